@@ -1,0 +1,7 @@
+"""``python -m urdfcal``."""
+
+import sys
+
+from urdfcal.cli import main
+
+sys.exit(main())

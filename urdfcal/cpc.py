@@ -1,0 +1,289 @@
+"""The complete and parametrically continuous (CPC) model (Zhuang, Roth & Hamano, 1992).
+
+Every actuated joint moves about or along the z axis of its own joint frame::
+
+    world_T_tip(q) = B · Q1(s1 q1) · V1 · Q2(s2 q2) · V2 ··· Qn(sn qn) · Vn
+
+``Qi(x)`` is ``Rot_z(x)`` (revolute, rad) or ``Trans_z(x)`` (prismatic, m); ``si = ±1``;
+``B`` maps joint frame 1 to the measurement (world) frame, ``Vi`` joint frame i+1 to joint
+frame i, and ``Vn`` the tip frame to joint frame n (paper eqs. 2-6). :func:`cpc_rotation`
+is the CPC rotation R(b) of eq. (5). A URDF chain ``O1 M1 O2 M2 ··· On Mn O_tool`` is in
+this form with ``B = W O1 A1``, ``Vi = Aiᵀ O(i+1) A(i+1)``, ``Vn = Anᵀ O_tool`` for any
+rotations ``Ai`` taking z to ``si·ai`` (METHOD.md §3).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from urdfcal.chain import Chain
+from urdfcal.spatial import invert_transforms, rot_x_pi, transforms_from
+
+#: Length (m) that weighs frame orientation against position when aligning link frames.
+ALIGN_LENGTH = 0.1
+
+
+def cpc_rotation(b: np.ndarray) -> np.ndarray:
+    """R(b) (3, 3), eq. (5): the CPC rotation taking z to the unit vector b, b_z > -1."""
+    bx, by, bz = np.asarray(b, dtype=float)
+    k = 1.0 / (1.0 + bz)
+    return np.array(
+        [
+            [1.0 - bx * bx * k, -bx * by * k, bx],
+            [-bx * by * k, 1.0 - by * by * k, by],
+            [-bx, -by, bz],
+        ]
+    )
+
+
+def rotation_from_z_to(v: np.ndarray) -> np.ndarray:
+    """A rotation (3, 3) taking z to the unit vector v: R(v), or R(-v)·Rot_x(π) near -z."""
+    v = np.asarray(v, dtype=float)
+    if v[2] > -0.5:
+        return cpc_rotation(v)
+    return cpc_rotation(-v) @ rot_x_pi()[:3, :3]
+
+
+def joint_motions(q: np.ndarray, signs: np.ndarray, prismatic: np.ndarray) -> np.ndarray:
+    """Qi(si qi) (N, n, 4, 4): Rot_z or Trans_z of si·qi; q (N, n) rad or m, signs and
+    prismatic (n,)."""
+    x = np.atleast_2d(q) * signs
+    out = np.zeros(x.shape + (4, 4))
+    c, s = np.cos(x), np.sin(x)
+    rev = ~np.asarray(prismatic, dtype=bool)
+    out[..., 0, 0] = np.where(rev, c, 1.0)
+    out[..., 1, 1] = out[..., 0, 0]
+    out[..., 0, 1] = np.where(rev, -s, 0.0)
+    out[..., 1, 0] = np.where(rev, s, 0.0)
+    out[..., 2, 2] = 1.0
+    out[..., 3, 3] = 1.0
+    out[..., 2, 3] = np.where(rev, 0.0, x)
+    return out
+
+
+@dataclass(frozen=True)
+class CpcModel:
+    """A serial chain in CPC form.
+
+    ``world_T_joint1`` (4, 4) is B; ``links`` (n, 4, 4) holds V1 … Vn (Vi: joint frame
+    i+1, or the tip frame for i = n, to joint frame i). ``signs`` (n,) are the si and
+    ``prismatic`` (n,) the joint types. ``tip_on_last_joint`` says the tip link is the
+    last joint's child, so a URDF can only hold tips whose origin lies on that axis
+    (revolute): Vn's translation is then kept along z.
+    """
+
+    joint_names: tuple[str, ...]
+    prismatic: np.ndarray
+    signs: np.ndarray
+    world_T_joint1: np.ndarray
+    links: np.ndarray
+    tip_on_last_joint: bool = False
+
+    @property
+    def n(self) -> int:
+        return len(self.joint_names)
+
+    @classmethod
+    def from_chain(cls, chain: Chain, world_T_base: np.ndarray | None = None) -> "CpcModel":
+        """The CPC form of a URDF chain, signs chosen from the tip inward so that every
+        joint axis seen from the next frame has a non-negative z (no singular R(b))."""
+        world_T_base = np.eye(4) if world_T_base is None else world_T_base
+        n = chain.n
+        signs = np.ones(n)
+        next_frame_z_in_link = None  # (3,) z of the next joint frame, in link i's frame
+        rotations = [np.eye(3)] * n
+        for i in range(n - 1, -1, -1):
+            joint = chain.joints[i]
+            if i == n - 1:
+                direction = chain.tool[:3, :3].T @ joint.axis  # joint axis seen from the tip
+                s = 1.0 if direction[2] >= -1e-12 else -1.0
+            else:
+                origin_rot = chain.joints[i + 1].origin[:3, :3]
+                dot = next_frame_z_in_link @ (origin_rot.T @ joint.axis)
+                s = 1.0 if dot >= -1e-12 else -1.0
+            signs[i] = s
+            rotations[i] = rotation_from_z_to(s * joint.axis)
+            next_frame_z_in_link = s * joint.axis
+        A = [transforms_from(r, np.zeros(3)) for r in rotations]
+        links = np.empty((n, 4, 4))
+        for i in range(n - 1):
+            links[i] = A[i].T @ chain.joints[i + 1].origin @ A[i + 1]
+        links[n - 1] = A[n - 1].T @ chain.tool
+        return cls(
+            joint_names=tuple(chain.names),
+            prismatic=np.array([j.prismatic for j in chain.joints]),
+            signs=signs,
+            world_T_joint1=world_T_base @ chain.joints[0].origin @ A[0],
+            links=links,
+            tip_on_last_joint=not chain.tool_joints,
+        )
+
+    def motions(self, q: np.ndarray) -> np.ndarray:
+        """Qi(si qi) for every row and joint, (N, n, 4, 4); q (N, n) in rad or m."""
+        return joint_motions(q, self.signs, self.prismatic)
+
+    def fk(self, q: np.ndarray) -> np.ndarray:
+        """world_T_tip (N, 4, 4) for joint values q (N, n), rad or m."""
+        return self.frames(q)[1]
+
+    def frames(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(world_T_moved (N, n, 4, 4), world_T_tip (N, 4, 4)).
+
+        ``world_T_moved[:, i]`` is joint frame i after its motion: ``B Q1 V1 ··· Qi``.
+        """
+        motions = self.motions(q)
+        N = motions.shape[0]
+        moved = np.empty((N, self.n, 4, 4))
+        current = np.broadcast_to(self.world_T_joint1, (N, 4, 4))
+        for i in range(self.n):
+            moved[:, i] = current @ motions[:, i]
+            current = moved[:, i] @ self.links[i]
+        return moved, current
+
+    def with_signs(self, signs: np.ndarray) -> "CpcModel":
+        """The same kinematics with joint i's sign flipped wherever ``signs`` differs: a half
+        turn about x on each side of Qi turns Qi(x) into Qi(-x)."""
+        flip = rot_x_pi()
+        base = self.world_T_joint1.copy()
+        links = self.links.copy()
+        for i in np.flatnonzero(np.asarray(signs) != self.signs):
+            if i == 0:
+                base = base @ flip
+            else:
+                links[i - 1] = links[i - 1] @ flip
+            links[i] = flip @ links[i]
+        return replace(self, signs=np.array(signs, dtype=float), world_T_joint1=base, links=links)
+
+    def joint_frames_at_zero(self) -> np.ndarray:
+        """Joint frames i = 1…n and the tip at q = 0, relative to joint frame 1, (n+1, 4, 4)."""
+        out = np.empty((self.n + 1, 4, 4))
+        out[0] = np.eye(4)
+        for i in range(self.n):
+            out[i + 1] = out[i] @ self.links[i]
+        return out
+
+
+@dataclass(frozen=True)
+class UrdfOrigins:
+    """A CPC model written back in URDF terms.
+
+    ``world_T_base`` (4, 4) places the base link in the measurement frame; ``origins``
+    maps joint names to their new own ``<origin>`` (parent link to joint frame, (4, 4));
+    ``axes`` maps joint names to a new unit ``<axis>`` where the old one cannot be kept.
+    """
+
+    world_T_base: np.ndarray
+    origins: dict[str, np.ndarray]
+    axes: dict[str, np.ndarray]
+
+
+def urdf_from_cpc(model: CpcModel, chain: Chain) -> UrdfOrigins:
+    """New joint origins that reproduce ``model`` exactly with the chain's own axes.
+
+    The redundancy of each joint (turning about and sliding along its own axis; any slide
+    for a prismatic joint) is spent to keep every link frame as close as possible to its
+    nominal pose in the base frame at q = 0. Joint 1's origin is kept (world_T_base absorbs
+    the difference); the tip correction goes into the last fixed joint before the tip.
+    """
+    nominal = CpcModel.from_chain(chain)
+    model = model.with_signs(nominal.signs)
+    axes_rot = [rotation_from_z_to(s * j.axis) for s, j in zip(nominal.signs, chain.joints)]
+    A = [transforms_from(r, np.zeros(3)) for r in axes_rot]
+    gauges = _align_gauges(model, nominal)
+    n = model.n
+    base = model.world_T_joint1 @ gauges[0]
+    links = np.array(
+        [
+            invert_transforms(gauges[i]) @ model.links[i] @ (gauges[i + 1] if i + 1 < n else np.eye(4))
+            for i in range(n)
+        ]
+    )
+    first = chain.joints[0]
+    world_T_base = base @ A[0].T @ invert_transforms(first.origin)
+    folded: dict[str, np.ndarray] = {}
+    for i in range(1, n):
+        folded[chain.joints[i].name] = A[i - 1] @ links[i - 1] @ A[i].T
+    axes: dict[str, np.ndarray] = {}
+    if chain.tool_joints:
+        tool = A[n - 1] @ links[n - 1]
+        prefix = np.eye(4)
+        for origin in chain.tool_origins[:-1]:
+            prefix = prefix @ origin
+        origins = {chain.tool_joints[-1]: invert_transforms(prefix) @ tool}
+    else:
+        last = chain.joints[n - 1]
+        left = A[n - 2] @ links[n - 2] if n > 1 else first.origin @ A[0]
+        folded[last.name] = left @ links[n - 1]
+        axes[last.name] = nominal.signs[n - 1] * links[n - 1][:3, :3].T[:, 2]
+        origins = {}
+    for joint in chain.joints:
+        if joint.name in folded:
+            origins[joint.name] = invert_transforms(joint.prefix) @ folded[joint.name]
+    return UrdfOrigins(world_T_base=world_T_base, origins=origins, axes=axes)
+
+
+def _gauge(prismatic: bool, target: np.ndarray) -> np.ndarray:
+    """The transform commuting with the joint motion that is closest to ``target`` (4, 4):
+    Rot_z(β)·Trans_z(d) for a revolute joint, Rot_z(β)·Trans(t) for a prismatic one."""
+    beta = np.arctan2(target[1, 0] - target[0, 1], target[0, 0] + target[1, 1])
+    c, s = np.cos(beta), np.sin(beta)
+    out = transforms_from(np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]), np.zeros(3))
+    if prismatic:
+        out[:3, 3] = target[:3, 3]
+    else:
+        out[2, 3] = target[2, 3]
+    return out
+
+
+def _frame_points(frames: np.ndarray) -> np.ndarray:
+    """Origins and axis tips (ALIGN_LENGTH along x, y, z) of frames (m, 4, 4), as (4m, 3)."""
+    pts = [frames[:, :3, 3]] + [
+        frames[:, :3, 3] + ALIGN_LENGTH * frames[:, :3, k] for k in range(3)
+    ]
+    return np.concatenate(pts)
+
+
+def _align_gauges(model: CpcModel, nominal: CpcModel, sweeps: int = 8) -> list[np.ndarray]:
+    """Gauge transforms X1 … Xn (4, 4) that bring the model's link frames closest to nominal.
+
+    With Gi the joint frames relative to joint frame 1 at q = 0, link i sits at
+    ``X1⁻¹ Gi Xi`` against the nominal ``Gi_nom``: Xi (i ≥ 2) has a closed form given X1,
+    and X1 is the Procrustes fit (about, or for a prismatic joint also across, joint 1's
+    axis) of the frames' points given the Xi. A few alternating sweeps converge.
+    """
+    n = model.n
+    G = model.joint_frames_at_zero()
+    G_nom = nominal.joint_frames_at_zero()
+    last_fixed = model.tip_on_last_joint
+    X = [np.eye(4) for _ in range(n)]
+    for _ in range(sweeps):
+        for i in range(1, n if not last_fixed else n - 1):
+            X[i] = _gauge(model.prismatic[i], invert_transforms(G[i]) @ X[0] @ G_nom[i])
+        if last_fixed and n > 1:
+            X[n - 1] = np.eye(4)
+        # link frames i >= 2 (Gi Xi) and the tip, against nominal
+        ident = np.array([G[i] @ X[i] for i in range(1, n)] + [G[n]])
+        nom = np.array([G_nom[i] for i in range(1, n)] + [G_nom[n]])
+        X[0] = _procrustes_about_z(_frame_points(nom), _frame_points(ident), model.prismatic[0])
+    return X
+
+
+def _procrustes_about_z(p: np.ndarray, h: np.ndarray, free_translation: bool) -> np.ndarray:
+    """X = Rot_z(β)·Trans_z(d) (or Rot_z(β)·Trans(t)) minimising Σ‖X p − h‖², p, h (m, 3)."""
+    if free_translation:
+        pc, hc = p - p.mean(0), h - h.mean(0)
+    else:
+        pc, hc = p, h
+    beta = np.arctan2(
+        np.sum(pc[:, 0] * hc[:, 1] - pc[:, 1] * hc[:, 0]),
+        np.sum(pc[:, 0] * hc[:, 0] + pc[:, 1] * hc[:, 1]),
+    )
+    c, s = np.cos(beta), np.sin(beta)
+    rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    if free_translation:
+        t = h.mean(0) - rot @ p.mean(0)
+    else:
+        t = np.array([0.0, 0.0, np.mean(h[:, 2] - p[:, 2])])
+    return transforms_from(rot, t)

@@ -1,0 +1,27 @@
+"""One exception family for everything a user can get wrong.
+
+The CLI catches :class:`UrdfcalError`, prints its one-line message and exits with
+status 2; any other exception is a bug (exit status 1).
+"""
+
+from __future__ import annotations
+
+
+class UrdfcalError(Exception):
+    """Base class: a problem with the user's input, data or options (exit status 2)."""
+
+
+class UrdfError(UrdfcalError):
+    """The URDF cannot be read, or its chain cannot be calibrated."""
+
+
+class MeasurementError(UrdfcalError):
+    """The measurements file is malformed (names the row and column where possible)."""
+
+
+class IdentificationError(UrdfcalError):
+    """The data cannot determine the model (a joint that never moves, rank deficiency...)."""
+
+
+class OutputError(UrdfcalError):
+    """An output cannot be written (folder missing, would overwrite an input or a file)."""

@@ -1,0 +1,218 @@
+"""The per-joint closed-form identification of Shih, Hung & Lin (1995).
+
+Joints are solved from the tip inward. For joint i, every pair of rows (a, b) in which
+joints 1 … i−1 read the same values gives, with ``K(q) = Q(i+1) V(i+1) ··· Qn Vn`` known,
+
+    A = K(q_a) · T_a⁻¹ · T_b · K(q_b)⁻¹,    Vi · A = Qi(si Δq) · Vi      (eq. 10)
+
+whose rotation and translation parts (eqs. 11-12) are solved in closed form: eqs. (16)-(18)
+for a prismatic joint, eqs. (21)-(25) for a revolute one. The base B follows from the
+"rotation of subspaces" SVD (eqs. 26-27). See METHOD.md §2. The redundant parameters (a
+turn about, and a slide along, each joint axis) are set to zero: Vi = [R(b), (tx, ty, 0)].
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from urdfcal.cpc import CpcModel, cpc_rotation, joint_motions
+from urdfcal.errors import IdentificationError
+from urdfcal.spatial import invert_transforms, rotvecs_from_rotations, transforms_from
+
+#: Smallest joint motion a pair must have to be used: 1° (revolute), 1 mm (prismatic).
+MIN_MOTION_RAD = np.deg2rad(1.0)
+MIN_MOTION_M = 1e-3
+#: Pairs used per joint at most (a seeded random subset beyond that).
+MAX_PAIRS = 20000
+
+
+# --- the paper's equations, one function each -----------------------------------------
+
+
+def revolute_axis(rotations_A: np.ndarray) -> np.ndarray:
+    """Eq. (24): the joint axis u (3,) seen from frame i+1, as the unit eigenvector of
+    Σ (R_A − I)ᵀ (R_A − I) with the smallest eigenvalue, signed so that u_z ≥ 0.
+    ``rotations_A`` (M, 3, 3)."""
+    D = rotations_A - np.eye(3)
+    _, vectors = np.linalg.eigh(np.einsum("mji,mjk->ik", D, D))
+    u = vectors[:, 0]
+    return -u if u[2] < 0 else u
+
+
+def revolute_rotation(u: np.ndarray) -> np.ndarray:
+    """R_Vi (3, 3) = R(b) with b = (−u_x, −u_y, u_z): it takes the axis u to z."""
+    return cpc_rotation(np.array([-u[0], -u[1], u[2]]))
+
+
+def revolute_sign(rotation_V: np.ndarray, rotations_A: np.ndarray, dq: np.ndarray) -> float:
+    """si from Rot_z(si Δq) = R_Vi R_A R_Viᵀ (eq. 21), compared through sines so that joint
+    moves larger than π do not reverse it. ``dq`` (M,) rad."""
+    rotated = np.einsum("ij,mjk,lk->mil", rotation_V, rotations_A, rotation_V)
+    score = np.sum(np.sin(dq) * rotated[:, 1, 0])
+    if abs(score) < 1e-9 * max(1.0, len(dq)):
+        raise IdentificationError(
+            "the sense of rotation cannot be told from moves of exactly 0 or 180 degrees"
+        )
+    return 1.0 if score > 0 else -1.0
+
+
+def revolute_translation(
+    rotation_V: np.ndarray, translations_A: np.ndarray, dq: np.ndarray, sign: float
+) -> np.ndarray:
+    """Eq. (25): the two components (tx, ty) of t_Vi perpendicular to the joint axis, by least
+    squares over all pairs of ``(Rot_z(si Δq) − I)[:2, :2] · t = (R_Vi t_A)[:2]``."""
+    c, s = np.cos(sign * dq), np.sin(sign * dq)
+    lhs = np.stack(
+        [np.stack([c - 1.0, -s], axis=-1), np.stack([s, c - 1.0], axis=-1)], axis=1
+    ).reshape(-1, 2)
+    rhs = (translations_A @ rotation_V.T)[:, :2].reshape(-1)
+    return np.linalg.lstsq(lhs, rhs, rcond=None)[0]
+
+
+def prismatic_axis(translations_A: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, float]:
+    """Eqs. (16)-(18): with t_A = si Δq u, the unit u (3,) ∝ Σ Δq t_A is the exact
+    constrained least-squares solution; si makes u_z ≥ 0. ``dq`` (M,) m."""
+    w = dq @ translations_A
+    u = w / np.linalg.norm(w)
+    return (-u, -1.0) if u[2] < 0 else (u, 1.0)
+
+
+def base_by_svd(world_T_tip: np.ndarray, joint1_T_tip: np.ndarray) -> np.ndarray:
+    """Eqs. (26)-(27): B (4, 4) minimising Σ ‖T_j − B K0_j‖ over rows; rotation from the SVD
+    of Σ R_Tj R_K0jᵀ with the determinant correction, translation as the mean residual."""
+    C = np.einsum("mij,mkj->ik", world_T_tip[:, :3, :3], joint1_T_tip[:, :3, :3])
+    U, _, Vt = np.linalg.svd(C)
+    rotation = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
+    t = np.mean(world_T_tip[:, :3, 3] - joint1_T_tip[:, :3, 3] @ rotation.T, axis=0)
+    return transforms_from(rotation, t)
+
+
+# --- the procedure --------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class JointFit:
+    """What the closed form used for one joint: pairs, their spread, consistency."""
+
+    name: str
+    pairs: int
+    max_motion: float  # largest |Δq| used, rad or m
+    rms_axis_residual: float  # revolute: RMS of ‖(R_A − I) u‖; prismatic: RMS rotation of R_A, rad
+
+
+@dataclass(frozen=True)
+class ClosedFormResult:
+    model: CpcModel
+    joints: tuple[JointFit, ...]
+
+
+def find_pairs(q: np.ndarray, i: int, tol: float) -> tuple[np.ndarray, np.ndarray]:
+    """All row pairs (a, b), a < b, whose joints 0 … i−1 agree within ``tol`` (rad or m).
+
+    Rows are grouped by rounding the held joints to ``tol``; groups are returned in
+    order of their first row. At most ``MAX_PAIRS`` pairs (a seeded random subset)."""
+    n_rows = q.shape[0]
+    if i == 0:
+        keys = np.zeros(n_rows, dtype=np.int64)
+    else:
+        held = np.round(q[:, :i] / tol).astype(np.int64)
+        _, keys = np.unique(held, axis=0, return_inverse=True)
+        keys = keys.reshape(-1)
+    order = np.argsort(keys, kind="stable")
+    bounds = np.flatnonzero(np.diff(keys[order])) + 1
+    a_list, b_list = [], []
+    for group in np.split(order, bounds):
+        if len(group) < 2:
+            continue
+        ia, ib = np.triu_indices(len(group), k=1)
+        a_list.append(group[ia])
+        b_list.append(group[ib])
+    if not a_list:
+        return np.empty(0, dtype=int), np.empty(0, dtype=int)
+    a, b = np.concatenate(a_list), np.concatenate(b_list)
+    if len(a) > MAX_PAIRS:
+        keep = np.sort(np.random.default_rng(0).choice(len(a), MAX_PAIRS, replace=False))
+        a, b = a[keep], b[keep]
+    return a, b
+
+
+def identify_closed_form(
+    template: CpcModel, q: np.ndarray, world_T_tip: np.ndarray, *, group_tol: float = 1e-5
+) -> ClosedFormResult:
+    """Identify every Vi (tip inward) and B from full-pose rows.
+
+    ``template`` supplies only the joint names, types and whether the tip is the last
+    joint's child; no nominal value is used. ``q`` (N, n) rad or m; ``world_T_tip``
+    (N, 4, 4) measured poses, m. Raises IdentificationError naming the joint and what to
+    measure when a joint has no usable pair.
+    """
+    n = template.n
+    names = template.joint_names
+    links = np.empty((n, 4, 4))
+    signs = np.ones(n)
+    tail = np.broadcast_to(np.eye(4), (q.shape[0], 4, 4)).copy()  # K(q) for the current joint
+    tip_inv = invert_transforms(world_T_tip)
+    fits: list[JointFit] = []
+    for i in range(n - 1, -1, -1):
+        prismatic = bool(template.prismatic[i])
+        a, b = find_pairs(q, i, group_tol)
+        dq = q[b, i] - q[a, i]
+        motion = np.abs(dq) if prismatic else 2.0 * np.abs(np.sin(dq / 2.0))
+        threshold = MIN_MOTION_M if prismatic else 2.0 * np.sin(MIN_MOTION_RAD / 2.0)
+        usable = motion >= threshold
+        if not usable.any():
+            raise IdentificationError(_no_pair_message(names, i, prismatic, len(a), dq))
+        a, b, dq = a[usable], b[usable], dq[usable]
+        A = tail[a] @ tip_inv[a] @ world_T_tip[b] @ invert_transforms(tail[b])
+        RA, tA = A[:, :3, :3], A[:, :3, 3]
+        if prismatic:
+            u, s = prismatic_axis(tA, dq)
+            rotation = revolute_rotation(u)
+            t = np.zeros(3)
+            residual = float(np.sqrt(np.mean(np.sum(rotvecs_from_rotations(RA) ** 2, axis=1))))
+        else:
+            u = revolute_axis(RA)
+            rotation = revolute_rotation(u)
+            try:
+                s = revolute_sign(rotation, RA, dq)
+            except IdentificationError as exc:
+                raise IdentificationError(f"joint '{names[i]}': {exc}") from None
+            t = np.zeros(3)
+            if not (template.tip_on_last_joint and i == n - 1):
+                t[:2] = revolute_translation(rotation, tA, dq, s)
+            residual = float(np.sqrt(np.mean(np.sum(((RA - np.eye(3)) @ u) ** 2, axis=1))))
+        links[i] = transforms_from(rotation, t)
+        signs[i] = s
+        fits.append(JointFit(names[i], len(a), float(np.max(np.abs(dq))), residual))
+        motion_i = joint_motions(q[:, i : i + 1], signs[i : i + 1], template.prismatic[i : i + 1])
+        tail = motion_i[:, 0] @ links[i] @ tail
+    model = CpcModel(
+        joint_names=names,
+        prismatic=template.prismatic.copy(),
+        signs=signs,
+        world_T_joint1=base_by_svd(world_T_tip, tail),
+        links=links,
+        tip_on_last_joint=template.tip_on_last_joint,
+    )
+    return ClosedFormResult(model=model, joints=tuple(reversed(fits)))
+
+
+def _no_pair_message(names, i: int, prismatic: bool, n_pairs: int, dq: np.ndarray) -> str:
+    held = ", ".join(names[:i])
+    unit, need = ("mm", "50 mm") if prismatic else ("degrees", "30 degrees")
+    scale = 1000.0 if prismatic else np.degrees(1.0)
+    if n_pairs == 0:
+        return (
+            f"no per-joint groups for joint '{names[i]}': no two rows hold {held} at the same "
+            f"values; measure several poses with {held} fixed and '{names[i]}' moved by at least "
+            f"{need} (see `urdfcal plan`), or use --method refine"
+        )
+    biggest = float(np.max(np.abs(dq))) * scale if len(dq) else 0.0
+    where = f" with {held} held" if held else ""
+    what = "never moves" if biggest < 1e-6 else f"moves at most {biggest:.3g} {unit}"
+    return (
+        f"joint '{names[i]}' {what}{where}; measure poses where it moves by at least {need}"
+        f"{' while ' + held + ' stay fixed' if held else ''}"
+    )

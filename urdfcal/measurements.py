@@ -1,0 +1,679 @@
+"""Read and write the measurements CSV: joint readings and measured tip poses or points.
+
+The format (the user contract):
+
+- A header row, then one data row per measured robot posture. Lines starting with ``#`` are
+  comments (anywhere, also before the header); blank lines are ignored. The file is UTF-8
+  (a BOM is accepted), with LF or CRLF line endings. The delimiter is a comma; a semicolon
+  or a tab is detected from the header and accepted with a warning; mixing them is an
+  error. Surrounding whitespace in names and cells is stripped.
+- One column per actuated joint of the chain, named exactly as in the URDF: radians for
+  revolute and continuous joints, metres for prismatic joints. A value beyond the joint
+  limits by more than max(10 % of the range, 0.05 rad or 5 mm) is an error; slightly
+  beyond, a warning.
+- The measurement, in the measurement frame, in one of three forms:
+
+  * full pose: ``x, y, z`` (position of the tip link origin, m) and ``qx, qy, qz, qw``
+    (unit quaternion of the tip link orientation, scalar last, either sign; a norm off by
+    up to 1e-3 is normalised silently, up to 0.1 with a warning);
+  * position only: ``x, y, z`` of the tip link origin;
+  * targets on the tip link: ``x_<id>, y_<id>, z_<id>`` per target (``<id>`` any non-empty
+    text without ``,`` or ``;``, e.g. ``1``). Three empty cells mean the target was not
+    seen in that row; each row must see at least one target.
+
+- Optional ``split`` column: ``train`` or ``test`` (case-insensitive); without it every row
+  is ``train``.
+- Any other column is ignored (with a warning).
+
+``angle_unit="deg"`` reads revolute joint columns in degrees; ``length_unit="mm"`` reads
+prismatic joint columns and all position columns in millimetres. :class:`Measurements`
+always holds SI units (rad, m).
+"""
+
+from __future__ import annotations
+
+import csv
+import difflib
+import io
+import math
+import os
+import re
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from urdfcal.errors import MeasurementError, OutputError
+
+__all__ = [
+    "JointSpec",
+    "Measurements",
+    "read_configurations",
+    "read_measurements",
+    "write_measurements",
+]
+
+_POSITION = ("x", "y", "z")
+_QUATERNION = ("qx", "qy", "qz", "qw")
+_TARGET = re.compile(r"([xyz])_(.+)")
+_SPLITS = ("train", "test")
+_REVOLUTE = ("revolute", "continuous")
+_DELIMITERS = (",", ";", "\t")
+_ANGLE_UNITS = ("rad", "deg")
+_LENGTH_UNITS = ("m", "mm")
+
+
+class JointSpec(Protocol):
+    """What the reader needs of an actuated joint of the chain."""
+
+    name: str
+    type: str  # "revolute" (includes continuous) or "prismatic"
+    lower: float | None  # rad or m; None for continuous or no limit
+    upper: float | None
+
+
+@dataclass(frozen=True, eq=False)
+class Measurements:
+    """Measured rows in SI units.
+
+    ``q``: (N, n) joint readings, rad (revolute) or m (prismatic), columns in
+    ``joint_names`` order. Exactly one of ``poses`` ((N, 4, 4) measured
+    ``world_T_tip``, m; world = the measurement frame) and ``points`` ((N, K, 3)
+    positions of the K targets in the measurement frame, m; NaN where a target was
+    not seen) is set. ``split``: (N,) ``"train"`` or ``"test"``; ``lines``: (N,) 1-based
+    line numbers in ``path``. ``joint_types`` (as :attr:`JointSpec.type`, same order
+    as ``joint_names``) is needed only to write revolute or prismatic columns in
+    deg or mm.
+    """
+
+    joint_names: tuple[str, ...]
+    q: np.ndarray
+    poses: np.ndarray | None
+    points: np.ndarray | None
+    target_ids: tuple[str, ...]
+    tip_point: bool
+    split: np.ndarray
+    lines: np.ndarray
+    ignored_columns: tuple[str, ...]
+    path: str
+    joint_types: tuple[str, ...] = ()
+
+    @property
+    def kind(self) -> str:
+        """``"pose"``, ``"position"`` (plain x, y, z of the tip) or ``"targets"``."""
+        if self.poses is not None:
+            return "pose"
+        return "position" if self.tip_point else "targets"
+
+    def select(self, mask: np.ndarray) -> Measurements:
+        """The rows picked by ``mask`` ((N,) bool, or row indices)."""
+        mask = np.asarray(mask)
+        return replace(
+            self,
+            q=self.q[mask],
+            poses=None if self.poses is None else self.poses[mask],
+            points=None if self.points is None else self.points[mask],
+            split=self.split[mask],
+            lines=self.lines[mask],
+        )
+
+    @property
+    def train(self) -> Measurements:
+        """The rows whose split is ``"train"``."""
+        return self.select(self.split == "train")
+
+    @property
+    def test(self) -> Measurements:
+        """The rows whose split is ``"test"``."""
+        return self.select(self.split == "test")
+
+
+def read_measurements(
+    path: str | os.PathLike[str],
+    joints: Sequence[JointSpec],
+    *,
+    angle_unit: str = "rad",
+    length_unit: str = "m",
+) -> tuple[Measurements, list[str]]:
+    """Read and validate a measurements CSV (format: see the module docstring).
+
+    ``joints`` are the chain's actuated joints in chain order. Returns the data in SI
+    units and one-line warnings for the CLI to print. Raises :class:`MeasurementError`
+    with a one-line message naming the file, line and column of the first problem.
+    """
+    path = os.fspath(path)
+    table = _read_joint_table(path, joints, angle_unit, length_unit, measurements=True)
+    header, cells, lines, q, split, warnings = table
+    joint_names = tuple(joint.name for joint in joints)
+    n_rows = len(lines)
+    targets = _measurement_columns(path, header, joint_names)
+    measured = {name for columns in targets.values() for name in columns}
+    measured |= set(_QUATERNION) & set(header)  # all four or none (checked above)
+    ignored = tuple(
+        name for name in header if name not in joint_names and name not in measured | {"split"}
+    )
+    if ignored:
+        warnings.append(f"{path}: ignoring columns: {', '.join(ignored)}")
+
+    tip_point = targets == {"tip": _POSITION}
+    allow_empty = not tip_point
+    points = np.stack(
+        [
+            np.stack(
+                [_numbers(path, c, cells[c], lines, allow_empty=allow_empty) for c in columns],
+                axis=-1,
+            )
+            for columns in targets.values()
+        ],
+        axis=1,
+    )
+    points = _to_si(points, length_unit)
+    if allow_empty:
+        _check_targets(path, targets, points, lines, warnings)
+    if length_unit == "m":
+        median = np.nanmedian(np.linalg.norm(points, axis=-1))
+        if median > 20.0:
+            raise MeasurementError(
+                f"{path}: positions look like millimetres (median distance {median:.4g} m "
+                "from the measurement frame origin): pass --length-unit mm"
+            )
+
+    poses = None
+    if "qw" in cells:
+        quaternions = np.stack([_numbers(path, c, cells[c], lines) for c in _QUATERNION], axis=-1)
+        poses = np.tile(np.eye(4), (n_rows, 1, 1))
+        poses[:, :3, :3] = _rotations(path, quaternions, lines, warnings)
+        poses[:, :3, 3] = points[:, 0]
+        points = None
+
+    measurements = Measurements(
+        joint_names=joint_names,
+        q=q,
+        poses=poses,
+        points=points,
+        target_ids=tuple(targets),
+        tip_point=tip_point,
+        split=split,
+        lines=np.asarray(lines, dtype=np.int64),
+        ignored_columns=ignored,
+        path=path,
+        joint_types=tuple(joint.type for joint in joints),
+    )
+    return measurements, warnings
+
+
+def read_configurations(
+    path: str | os.PathLike[str],
+    joints: Sequence[JointSpec],
+    *,
+    angle_unit: str = "rad",
+    length_unit: str = "m",
+) -> np.ndarray:
+    """Joint configurations (N, n), rad or m, from a CSV with one column per joint (as
+    ``urdfcal plan`` writes); other columns are ignored, the same checks as for
+    measurements apply to the joint columns."""
+    path = os.fspath(path)
+    return _read_joint_table(path, joints, angle_unit, length_unit, measurements=False)[3]
+
+
+def _read_joint_table(path, joints, angle_unit, length_unit, *, measurements: bool):
+    """(header, cells by column, line numbers, q (N, n) SI, split (N,), warnings) of a CSV."""
+    _check_units(angle_unit, length_unit)
+    warnings: list[str] = []
+    text_lines = _read_text(path).splitlines()
+    content = [
+        (number, line)
+        for number, line in enumerate(text_lines, 1)
+        if line.strip() and not line.lstrip().startswith("#")
+    ]
+    if not content:
+        raise MeasurementError(f"{path}: the file is empty; expected a header row and data rows")
+    header_line, header_text = content[0]
+    delimiter = _detect_delimiter(path, header_line, header_text, warnings)
+    header = [name.strip() for name in next(csv.reader([header_text], delimiter=delimiter))]
+    joint_names = tuple(joint.name for joint in joints)
+    _check_commented_header(path, header, joint_names, text_lines[: header_line - 1], delimiter)
+    _check_header(path, header_line, header)
+    data = [(number, line) for number, line in content[1:] if line.strip(delimiter + " \t")]
+    minimum = 2 if measurements else 1
+    if len(data) < minimum:
+        found = "no data rows" if not data else "only 1 data row"
+        raise MeasurementError(
+            f"{path}: {found} after the header; at least {minimum} "
+            f"{'are' if minimum > 1 else 'is'} needed"
+        )
+    _check_joint_columns(path, header, joint_names)
+    rows = _parse_rows(path, data, delimiter, len(header))
+    lines = [number for number, _ in data]
+    cells = dict(zip(header, zip(*rows, strict=True), strict=True))
+    q = np.empty((len(rows), len(joints)))
+    for k, joint in enumerate(joints):
+        revolute = joint.type in _REVOLUTE
+        unit = angle_unit if revolute else length_unit
+        values = _numbers(path, joint.name, cells[joint.name], lines)
+        q[:, k] = _to_si(values, unit)
+        _check_limits(path, joint, q[:, k], lines, unit, revolute, warnings)
+    if "split" in cells:
+        split = np.array([cell.strip().lower() for cell in cells["split"]])
+        bad = ~np.isin(split, _SPLITS)
+        if bad.any():
+            k = int(np.argmax(bad))
+            raise MeasurementError(
+                f"{path}: line {lines[k]}, column 'split': {cells['split'][k].strip()!r} "
+                "is not 'train' or 'test'"
+            )
+    else:
+        split = np.full(len(rows), "train")
+    return header, cells, lines, q, split, warnings
+
+
+def write_measurements(
+    path: str | os.PathLike[str],
+    m: Measurements,
+    *,
+    comments: Sequence[str] = (),
+    angle_unit: str = "rad",
+    length_unit: str = "m",
+    extra_columns: Mapping[str, np.ndarray] | None = None,
+) -> str:
+    """Return the CSV text of ``m`` (the caller writes it to ``path``).
+
+    Floats are written with ``repr`` precision, so reading the text back gives the same
+    numbers (in deg or mm: whenever the value has an exact decimal in that unit, as when
+    it was read from such a file; otherwise within 1 ulp; rotations within a few ulp).
+    ``comments`` become ``#`` lines before the header; ``extra_columns`` ((N,) arrays)
+    follow the split column. ``path`` only names the file in messages.
+    """
+    path = os.fspath(path)
+    _check_units(angle_unit, length_unit)
+    types = m.joint_types
+    if len(types) != len(m.joint_names):
+        if (angle_unit, length_unit) != ("rad", "m"):
+            raise ValueError("writing joints in deg or mm needs m.joint_types")
+        types = ("revolute",) * len(m.joint_names)  # in rad and m the type does not matter
+    columns: dict[str, list[object]] = {}
+    for k, (name, kind) in enumerate(zip(m.joint_names, types, strict=True)):
+        unit = angle_unit if kind in _REVOLUTE else length_unit
+        columns[name] = _cells(_from_si(m.q[:, k], unit))
+    if m.poses is not None:
+        positions = m.poses[:, :3, 3]
+        quaternions = Rotation.from_matrix(m.poses[:, :3, :3]).as_quat(canonical=True)
+        names = _POSITION
+    else:
+        positions = m.points.reshape(len(m.q), -1)
+        names = _POSITION if m.tip_point else tuple(f"{a}_{i}" for i in m.target_ids for a in "xyz")
+    for j, name in enumerate(names):
+        columns[name] = _cells(_from_si(positions[:, j], length_unit))
+    if m.poses is not None:
+        for j, name in enumerate(_QUATERNION):
+            columns[name] = _cells(quaternions[:, j])
+    columns["split"] = [str(s) for s in m.split]
+    for name, values in (extra_columns or {}).items():
+        if name in columns:
+            raise OutputError(f"{path}: extra column {name!r} clashes with a measurement column")
+        values = np.asarray(values)
+        if values.shape != (len(m.q),):
+            raise ValueError(
+                f"extra column {name!r} has shape {values.shape}, expected ({len(m.q)},)"
+            )
+        columns[name] = _cells(values)
+
+    out = io.StringIO()
+    for comment in comments:
+        out.writelines(f"# {line}\n" for line in comment.splitlines() or [""])
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(columns)
+    writer.writerows(zip(*columns.values(), strict=True))
+    return out.getvalue()
+
+
+def _check_units(angle_unit: str, length_unit: str) -> None:
+    if angle_unit not in _ANGLE_UNITS:
+        raise MeasurementError(
+            f"angle unit {angle_unit!r} is not one of: {', '.join(_ANGLE_UNITS)}"
+        )
+    if length_unit not in _LENGTH_UNITS:
+        raise MeasurementError(
+            f"length unit {length_unit!r} is not one of: {', '.join(_LENGTH_UNITS)}"
+        )
+
+
+def _to_si(values: np.ndarray, unit: str) -> np.ndarray:
+    """Values in ``unit`` ("rad", "deg", "m", "mm") converted to rad or m."""
+    if unit == "deg":
+        return np.radians(values)
+    if unit == "mm":
+        return values / 1000.0
+    return values
+
+
+def _from_si(values: np.ndarray, unit: str) -> np.ndarray:
+    """rad or m converted to ``unit``, choosing among neighbouring floats one that reads back
+    exactly through :func:`_to_si` when there is one."""
+    if unit in ("rad", "m"):
+        return values
+    best = np.degrees(values) if unit == "deg" else values * 1000.0
+    exact = _to_si(best, unit) == values
+    for step in (np.inf, -np.inf):
+        candidate = np.nextafter(best, step)
+        hit = ~exact & (_to_si(candidate, unit) == values)
+        best = np.where(hit, candidate, best)
+        exact |= hit
+    return best
+
+
+def _cells(values: np.ndarray) -> list[object]:
+    """(N,) values as CSV cells: Python floats (the csv writer uses ``repr``; NaN becomes an
+    empty cell), anything else as ``str``."""
+    if values.dtype.kind != "f":
+        return [str(v) for v in values.tolist()]
+    cells: list[object] = values.tolist()
+    for k in np.flatnonzero(np.isnan(values)):
+        cells[k] = None
+    return cells
+
+
+def _read_text(path: str) -> str:
+    """The file's text (UTF-8, BOM removed)."""
+    try:
+        raw = Path(path).read_bytes()
+    except FileNotFoundError:
+        raise MeasurementError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise MeasurementError(f"{path}: is a directory, expected a CSV file") from None
+    except OSError as error:
+        raise MeasurementError(f"{path}: cannot read the file ({error.strerror})") from None
+    if raw.startswith((b"\xff\xfe", b"\xfe\xff")):
+        raise MeasurementError(f"{path}: the file is UTF-16 text; save it as UTF-8 CSV")
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as error:
+        line = raw[: error.start].count(b"\n") + 1
+        raise MeasurementError(
+            f"{path}: line {line}: not UTF-8 text (byte 0x{raw[error.start]:02x}); "
+            "save the file as UTF-8 CSV"
+        ) from None
+    if "\0" in text:
+        line = text[: text.index("\0")].count("\n") + 1
+        raise MeasurementError(f"{path}: line {line}: NUL byte, this is not a text file")
+    return text
+
+
+def _detect_delimiter(path: str, line: int, header: str, warnings: list[str]) -> str:
+    found = [d for d in (",", ";") if d in header]
+    if len(found) > 1:
+        raise MeasurementError(
+            f"{path}: line {line}: the header mixes ',' and ';' delimiters; use one throughout"
+        )
+    delimiter = found[0] if found else "\t" if "\t" in header else ","
+    if delimiter != ",":
+        warnings.append(f"{path}: delimiter {delimiter!r} detected")
+    return delimiter
+
+
+def _check_header(path: str, line: int, header: list[str]) -> None:
+    if len(header) == 1:
+        raise MeasurementError(
+            f"{path}: line {line}: the header has a single column {header[0]!r}; "
+            "separate the column names with ','"
+        )
+    if "" in header:
+        raise MeasurementError(
+            f"{path}: line {line}: header column {header.index('') + 1} has no name"
+        )
+    duplicates = sorted({name for name in header if header.count(name) > 1}, key=header.index)
+    if duplicates:
+        names = ", ".join(repr(name) for name in duplicates)
+        raise MeasurementError(f"{path}: line {line}: duplicate column(s) {names} in the header")
+
+
+def _check_commented_header(
+    path: str, header: list[str], joint_names: tuple[str, ...], before: list[str], delimiter: str
+) -> None:
+    """Error if the header has no joint column but a comment in ``before`` (the lines before
+    the header) names them all, as ``numpy.savetxt(header=...)`` writes it."""
+    if set(header) & set(joint_names):
+        return
+    for number, line in enumerate(before, 1):
+        names = {cell.strip() for cell in line.lstrip().lstrip("#").split(delimiter)}
+        if names.issuperset(joint_names):
+            raise MeasurementError(
+                f"{path}: line {number}: the header row is commented out: remove the '#'"
+            )
+
+
+def _check_joint_columns(path: str, header: list[str], joint_names: tuple[str, ...]) -> None:
+    """Error listing the joints without a column, with close names present in the header."""
+    missing = [name for name in joint_names if name not in header]
+    if not missing:
+        return
+    others = [name for name in header if name not in joint_names]
+    described = []
+    for name in missing:
+        close = difflib.get_close_matches(name, others, n=3)
+        hint = f" (did you mean {' or '.join(repr(c) for c in close)}?)" if close else ""
+        described.append(name + hint)
+    raise MeasurementError(
+        f"{path}: missing joint column(s) {', '.join(described)}; "
+        "name one column per actuated joint as in the URDF"
+    )
+
+
+def _measurement_columns(
+    path: str, header: list[str], joint_names: tuple[str, ...]
+) -> dict[str, tuple[str, str, str]]:
+    """Target id -> its (x, y, z) column names; ``{"tip": ("x", "y", "z")}`` for plain x, y, z
+    (with or without a quaternion)."""
+    free = [name for name in header if name not in joint_names]
+    plain = [name for name in _POSITION if name in free]
+    quaternion = [name for name in _QUATERNION if name in free]
+    axes: dict[str, dict[str, str]] = {}
+    for name in free:
+        match = _TARGET.fullmatch(name)
+        if match and name not in _POSITION:
+            axes.setdefault(match[2], {})[match[1]] = name
+    if axes and (plain or quaternion):
+        raise MeasurementError(
+            f"{path}: the header mixes {', '.join(plain + quaternion)} with target columns "
+            "x_<id>, y_<id>, z_<id>; use plain x, y, z (optionally with qx, qy, qz, qw) "
+            "or targets, not both"
+        )
+    if axes:
+        for target, found in axes.items():
+            lacking = [f"{a}_{target}" for a in "xyz" if a not in found]
+            if lacking:
+                raise MeasurementError(
+                    f"{path}: target {target!r} has no column(s) {', '.join(lacking)}; "
+                    "each target needs x_<id>, y_<id>, z_<id>"
+                )
+        return {target: (f["x"], f["y"], f["z"]) for target, f in axes.items()}
+    if quaternion and len(plain) < 3:
+        raise MeasurementError(
+            f"{path}: quaternion columns need the position columns x, y, z, "
+            f"but the header has {', '.join(plain) or 'none of them'}"
+        )
+    if 0 < len(quaternion) < 4:
+        lacking = [name for name in _QUATERNION if name not in quaternion]
+        raise MeasurementError(
+            f"{path}: partial quaternion: no column(s) {', '.join(lacking)}; "
+            "a pose needs qx, qy, qz, qw (scalar last)"
+        )
+    if 0 < len(plain) < 3:
+        lacking = [name for name in _POSITION if name not in plain]
+        raise MeasurementError(
+            f"{path}: partial position: no column(s) {', '.join(lacking)}; a position needs x, y, z"
+        )
+    if not plain:
+        raise MeasurementError(
+            f"{path}: no measurement columns; expected x, y, z (position), "
+            "x, y, z, qx, qy, qz, qw (pose) or x_<id>, y_<id>, z_<id> per target"
+        )
+    return {"tip": _POSITION}
+
+
+def _parse_rows(
+    path: str, data: list[tuple[int, str]], delimiter: str, width: int
+) -> list[list[str]]:
+    """Split the data lines (line number, text) into cells, one row per line."""
+    reader = csv.reader((text for _, text in data), delimiter=delimiter, strict=True)
+    try:
+        rows = list(reader)
+    except csv.Error as error:
+        rows, problem = [], f"line {data[min(reader.line_num, len(data)) - 1][0]}: {error}"
+    else:
+        problem = "a quoted cell spans several lines"
+    if len(rows) != len(data):
+        line = next((n for n, text in data if text.count('"') % 2), None)
+        raise MeasurementError(
+            f"{path}: line {line}: unclosed quote '\"'" if line else f"{path}: {problem}"
+        )
+    widths = np.fromiter(map(len, rows), dtype=np.int64, count=len(rows))
+    if np.any(widths != width):
+        k = int(np.argmax(widths != width))
+        line, text = data[k]
+        others = [d for d in _DELIMITERS if d != delimiter and len(text.split(d)) == width]
+        if others:
+            raise MeasurementError(
+                f"{path}: line {line}: mixed delimiters: this line uses {others[0]!r}, "
+                f"the header {delimiter!r}"
+            )
+        raise MeasurementError(
+            f"{path}: line {line} has {widths[k]} cells but the header has {width} columns"
+        )
+    return rows
+
+
+def _numbers(
+    path: str, column: str, cells: Sequence[str], lines: list[int], *, allow_empty: bool = False
+) -> np.ndarray:
+    """(N,) finite floats of one column; NaN for empty cells when ``allow_empty``."""
+    try:
+        values = np.fromiter(map(float, cells), dtype=float, count=len(cells))
+    except ValueError:  # an empty or non-numeric cell: convert one by one, in row order
+        return np.array(
+            [_number(path, column, c, n, allow_empty) for c, n in zip(cells, lines, strict=True)]
+        )
+    bad = ~np.isfinite(values)
+    if bad.any():
+        k = int(np.argmax(bad))
+        _number(path, column, cells[k], lines[k], allow_empty)  # raises: not finite
+    return values
+
+
+def _number(path: str, column: str, cell: str, line: int, allow_empty: bool) -> float:
+    """One cell as a finite float (NaN if empty and ``allow_empty``)."""
+    where = f"{path}: line {line}, column {column!r}"
+    cell = cell.strip()
+    if not cell:
+        if allow_empty:
+            return math.nan
+        raise MeasurementError(f"{where} is empty")
+    try:
+        value = float(cell)
+    except ValueError:
+        hint = " (use '.' as the decimal separator)" if "," in cell else ""
+        raise MeasurementError(f"{where}: {cell!r} is not a number{hint}") from None
+    if not math.isfinite(value):
+        raise MeasurementError(f"{where}: {cell!r} is not a finite number")
+    return value
+
+
+def _check_limits(
+    path: str,
+    joint: JointSpec,
+    values: np.ndarray,
+    lines: list[int],
+    unit: str,
+    revolute: bool,
+    warnings: list[str],
+) -> None:
+    """Error if ``values`` (rad or m) leave the joint limits by far, warn if slightly."""
+    lower = -np.inf if joint.lower is None else joint.lower
+    upper = np.inf if joint.upper is None else joint.upper
+    if np.isinf(lower) and np.isinf(upper):
+        return
+    span = upper - lower if np.isfinite(upper - lower) else 0.0
+    margin = max(0.1 * span, 0.05 if revolute else 0.005)
+    excess = np.maximum(lower - values, values - upper)
+    shown = _from_si(np.array([lower, upper]), unit)
+    limits = f"[{shown[0]:.6g}, {shown[1]:.6g}] {unit}"
+    far = excess > margin
+    if far.any():
+        k = int(np.argmax(far))
+        largest = np.max(np.abs(values))
+        bound = max(abs(b) for b in (lower, upper) if np.isfinite(b))
+        hint = ""
+        if revolute and unit == "rad" and 2 * np.pi < largest <= 400:
+            hint = "; looks like degrees: pass --angle-unit deg"
+        elif not revolute and unit == "m" and largest > 20 * bound:
+            hint = "; looks like millimetres: pass --length-unit mm"
+        value = _from_si(values[k : k + 1], unit)[0]
+        raise MeasurementError(
+            f"{path}: line {lines[k]}, joint {joint.name!r}: {value:.6g} {unit} is outside "
+            f"the joint limits {limits} ({np.count_nonzero(far)} row(s) outside){hint}"
+        )
+    outside = excess > 0
+    if outside.any():
+        by = _from_si(np.array([np.max(excess)]), unit)[0]
+        warnings.append(
+            f"{path}: joint {joint.name!r} is slightly outside its limits {limits} on "
+            f"{np.count_nonzero(outside)} row(s) (by up to {by:.3g} {unit}, first at line "
+            f"{lines[int(np.argmax(outside))]}); accepted"
+        )
+
+
+def _check_targets(
+    path: str,
+    targets: dict[str, tuple[str, str, str]],
+    points: np.ndarray,
+    lines: list[int],
+    warnings: list[str],
+) -> None:
+    """``points``: (N, K, 3), NaN for empty cells; each target all-or-nothing per row."""
+    empty = np.isnan(points)
+    unseen = empty.all(axis=-1)
+    partial = empty.any(axis=-1) & ~unseen
+    if partial.any():
+        row, k = np.argwhere(partial)[0]
+        columns = targets[list(targets)[k]]
+        blank = [c for c, e in zip(columns, empty[row, k], strict=True) if e]
+        filled = [c for c in columns if c not in blank]
+        raise MeasurementError(
+            f"{path}: line {lines[row]}: target {list(targets)[k]!r} has {', '.join(blank)} "
+            f"empty but {', '.join(filled)} set; leave all three empty when the target "
+            "was not seen"
+        )
+    blind = unseen.all(axis=1)
+    if blind.any():
+        raise MeasurementError(
+            f"{path}: line {lines[int(np.argmax(blind))]}: no target seen (all target cells "
+            "are empty); each row needs at least one target"
+        )
+    never = [target for target, u in zip(targets, unseen.all(axis=0), strict=True) if u]
+    if never:
+        warnings.append(f"{path}: target(s) {', '.join(never)} never seen")
+
+
+def _rotations(
+    path: str, quaternions: np.ndarray, lines: list[int], warnings: list[str]
+) -> np.ndarray:
+    """(N, 3, 3) rotation matrices of (N, 4) quaternions (x, y, z, w), checked near unit."""
+    norms = np.linalg.norm(quaternions, axis=-1)
+    deviation = np.abs(norms - 1.0)
+    bad = ~(deviation < 0.1)
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise MeasurementError(
+            f"{path}: line {lines[k]}: quaternion (qx, qy, qz, qw) has norm {norms[k]:.4g}; "
+            "expected a unit quaternion"
+        )
+    off = deviation > 1e-3
+    if off.any():
+        warnings.append(
+            f"{path}: normalised {np.count_nonzero(off)} quaternion(s) with norm off by up to "
+            f"{np.max(deviation):.2g} (first at line {lines[int(np.argmax(off))]})"
+        )
+    return Rotation.from_quat(quaternions).as_matrix()

@@ -1,0 +1,106 @@
+"""Synthetic calibration data: a seeded "true" robot, the paper's protocol, its noise.
+
+The true robot differs from the nominal URDF in every joint origin on the chain (offsets,
+axis tilts, encoder zero offsets), and is written as a URDF of its own. Measurements are
+taken in a random measurement frame, with the paper's noise: independent uniform errors
+U[−θ, θ] on the tool's Z-Y-Z Euler angles and U[−τ, τ] on each position coordinate.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from urdfcal.chain import Chain, ChainJoint
+from urdfcal.spatial import transforms_from
+
+
+@dataclass(frozen=True)
+class TrueRobot:
+    """The perturbed chain, its new own origins by joint name, and world_T_base (4, 4)."""
+
+    chain: Chain
+    origins: dict[str, np.ndarray]
+    world_T_base: np.ndarray
+
+
+def joint_ranges(chain: Chain, margin: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper joint values (n,) inside the limits by ``margin`` (a fraction of the
+    range); continuous or unlimited revolute joints span [−π, π]."""
+    lo = np.array([-np.pi if j.lower is None else j.lower for j in chain.joints])
+    hi = np.array([np.pi if j.upper is None else j.upper for j in chain.joints])
+    pad = margin * (hi - lo)
+    return lo + pad, hi - pad
+
+
+def random_configs(chain: Chain, count: int, rng: np.random.Generator, margin: float = 0.05):
+    """``count`` configurations (count, n) drawn uniformly inside the limits."""
+    lo, hi = joint_ranges(chain, margin)
+    return rng.uniform(lo, hi, size=(count, chain.n))
+
+
+def protocol_configs(
+    chain: Chain, per_joint: int, rng: np.random.Generator, margin: float = 0.05
+) -> np.ndarray:
+    """The paper's protocol, (n·per_joint, n): for joint i, ``per_joint`` poses with joints
+    before i held at one home configuration, joint i spread over its whole range (large
+    moves) and the joints after it random."""
+    lo, hi = joint_ranges(chain, margin)
+    home = rng.uniform(lo, hi)
+    rows = []
+    for i in range(chain.n):
+        block = rng.uniform(lo, hi, size=(per_joint, chain.n))
+        block[:, :i] = home[:i]
+        block[:, i] = rng.permutation(np.linspace(lo[i], hi[i], per_joint))
+        rows.append(block)
+    return np.concatenate(rows)
+
+
+def perturb_robot(
+    chain: Chain, rng: np.random.Generator, *, offset_mm: float = 2.0, angle_deg: float = 0.5
+) -> TrueRobot:
+    """A random true robot: every actuated joint origin and the last tool joint origin get
+    a translation U[±offset_mm] per axis and a rotation of up to ``angle_deg`` about a
+    random axis (tilting the joint axis and shifting its zero), plus a random world_T_base."""
+    offset, angle = offset_mm / 1000.0, np.deg2rad(angle_deg)
+
+    def jitter(origin: np.ndarray) -> np.ndarray:
+        rotvec = rng.normal(size=3)
+        rotvec *= rng.uniform(0.2, 1.0) * angle / np.linalg.norm(rotvec)
+        delta = transforms_from(Rotation.from_rotvec(rotvec).as_matrix(), rng.uniform(-offset, offset, 3))
+        return origin @ delta
+
+    origins: dict[str, np.ndarray] = {}
+    joints: list[ChainJoint] = []
+    for joint in chain.joints:
+        new = jitter(joint.parent_T_joint)
+        origins[joint.name] = new
+        joints.append(replace(joint, parent_T_joint=new))
+    tool_origins = list(chain.tool_origins)
+    if tool_origins:
+        tool_origins[-1] = jitter(tool_origins[-1])
+        origins[chain.tool_joints[-1]] = tool_origins[-1]
+    tool = np.eye(4)
+    for origin in tool_origins:
+        tool = tool @ origin
+    true_chain = replace(chain, joints=tuple(joints), tool=tool, tool_origins=tuple(tool_origins))
+    world_T_base = transforms_from(Rotation.random(random_state=rng).as_matrix(), rng.uniform(-1, 1, 3))
+    return TrueRobot(true_chain, origins, world_T_base)
+
+
+def add_pose_noise(
+    world_T_tip: np.ndarray, rng: np.random.Generator, noise_deg: float, noise_mm: float
+) -> np.ndarray:
+    """The paper's noise: U[±noise_deg] on each Z-Y-Z (intrinsic) Euler angle of the tool and
+    U[±noise_mm] on each position coordinate. (N, 4, 4) -> (N, 4, 4)."""
+    euler = Rotation.from_matrix(world_T_tip[:, :3, :3]).as_euler("ZYZ")
+    euler += rng.uniform(-1.0, 1.0, euler.shape) * np.deg2rad(noise_deg)
+    position = world_T_tip[:, :3, 3] + rng.uniform(-1.0, 1.0, (len(euler), 3)) * noise_mm / 1000.0
+    return transforms_from(Rotation.from_euler("ZYZ", euler).as_matrix(), position)
+
+
+def add_point_noise(points: np.ndarray, rng: np.random.Generator, noise_mm: float) -> np.ndarray:
+    """U[±noise_mm] on each coordinate of points (..., 3), m."""
+    return points + rng.uniform(-1.0, 1.0, points.shape) * noise_mm / 1000.0
