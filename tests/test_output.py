@@ -1,0 +1,183 @@
+"""Tests of urdfcal.output: checks before writing, atomic replacement, cleanup."""
+
+from __future__ import annotations
+
+import errno
+import os
+from pathlib import Path
+
+import pytest
+
+from urdfcal.errors import OutputError
+from urdfcal.output import (
+    atomic_output,
+    atomic_write_bytes,
+    atomic_write_text,
+    check_output_path,
+)
+
+
+def _listing(folder: Path) -> list[str]:
+    return sorted(p.name for p in folder.iterdir())
+
+
+def test_check_returns_real_path_of_new_file(tmp_path: Path) -> None:
+    assert check_output_path(tmp_path / "out.urdf") == (tmp_path / "out.urdf").resolve()
+
+
+def test_check_missing_folder(tmp_path: Path) -> None:
+    with pytest.raises(OutputError, match=r"output folder .*nowhere does not exist: create it"):
+        check_output_path(tmp_path / "nowhere" / "out.urdf")
+
+
+def test_check_parent_is_a_file(tmp_path: Path) -> None:
+    (tmp_path / "robot.urdf").write_text("<robot/>")
+    with pytest.raises(OutputError, match=r"robot\.urdf is not a folder"):
+        check_output_path(tmp_path / "robot.urdf" / "out.urdf")
+
+
+def test_check_folder_not_writable(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(os, "access", lambda path, mode: False)
+    with pytest.raises(OutputError, match=r"output folder .* is not writable: choose another"):
+        check_output_path(tmp_path / "out.urdf")
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root may write anywhere")
+def test_check_folder_not_writable_really(tmp_path: Path) -> None:
+    folder = tmp_path / "ro"
+    folder.mkdir(mode=0o555)
+    with pytest.raises(OutputError, match="is not writable"):
+        check_output_path(folder / "out.urdf")
+
+
+@pytest.mark.parametrize("name", ["", "sub", "new/"])
+def test_check_path_is_a_folder(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, name: str) -> None:
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "sub").mkdir()
+    with pytest.raises(OutputError, match=r"is (a folder: give a file name|empty)"):
+        check_output_path(name)
+
+
+def test_check_existing_needs_force(tmp_path: Path) -> None:
+    out = tmp_path / "out.urdf"
+    out.write_text("old")
+    with pytest.raises(OutputError, match=r"out\.urdf exists: pass --force to overwrite"):
+        check_output_path(out)
+    assert check_output_path(out, force=True) == out.resolve()
+    assert out.read_text() == "old"
+
+
+def test_check_dangling_symlink_counts_as_existing(tmp_path: Path) -> None:
+    (tmp_path / "link.urdf").symlink_to(tmp_path / "missing.urdf")
+    with pytest.raises(OutputError, match="exists: pass --force"):
+        check_output_path(tmp_path / "link.urdf")
+
+
+def test_check_not_a_regular_file(tmp_path: Path) -> None:
+    os.mkfifo(tmp_path / "fifo")
+    with pytest.raises(OutputError, match="fifo is not a regular file"):
+        check_output_path(tmp_path / "fifo", force=True)
+
+
+def test_check_same_file_as_input(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    src = tmp_path / "robot.urdf"
+    src.write_text("<robot/>")
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "link.urdf").symlink_to(src)
+    os.link(src, tmp_path / "hard.urdf")
+    (tmp_path / "dirlink").symlink_to(tmp_path)
+    for out in [
+        "robot.urdf",
+        src,
+        "link.urdf",
+        "hard.urdf",
+        "dirlink/robot.urdf",
+        "x/../robot.urdf",
+    ]:
+        with pytest.raises(OutputError, match=r"is the input file robot\.urdf: choose another"):
+            check_output_path(out, inputs=["data.csv", "robot.urdf"], force=True)
+
+
+def test_check_same_file_as_missing_input(tmp_path: Path) -> None:
+    with pytest.raises(OutputError, match="is the input file"):
+        check_output_path(tmp_path / "a.csv", inputs=[tmp_path / "sub" / ".." / "a.csv"])
+
+
+def test_write_bytes_and_text(tmp_path: Path) -> None:
+    out = tmp_path / "out.txt"
+    assert atomic_write_bytes(out, b"\x00\xff") == out.resolve()
+    assert out.read_bytes() == b"\x00\xff"
+    atomic_write_text(out, "é\r\n", force=True)
+    assert out.read_bytes() == "é\r\n".encode()
+    assert _listing(tmp_path) == ["out.txt"]
+
+
+def test_write_mode_follows_umask(tmp_path: Path) -> None:
+    old = os.umask(0o027)
+    try:
+        atomic_write_text(tmp_path / "out.txt", "x")
+    finally:
+        os.umask(old)
+    assert (tmp_path / "out.txt").stat().st_mode & 0o777 == 0o640
+
+
+def test_write_through_symlink(tmp_path: Path) -> None:
+    (tmp_path / "real.urdf").write_text("old")
+    (tmp_path / "link.urdf").symlink_to("real.urdf")
+    atomic_write_text(tmp_path / "link.urdf", "new", force=True)
+    assert (tmp_path / "link.urdf").is_symlink()
+    assert (tmp_path / "real.urdf").read_text() == "new"
+
+
+def test_failed_write_keeps_existing_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    out = tmp_path / "out.urdf"
+    out.write_text("old")
+
+    def disk_full(self: Path, data: bytes) -> int:
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(Path, "write_bytes", disk_full)
+    with pytest.raises(OutputError, match=r"cannot write .*out\.urdf: No space left on device"):
+        atomic_write_bytes(out, b"new", force=True)
+    assert out.read_text() == "old"
+    assert _listing(tmp_path) == ["out.urdf"]
+
+
+def test_atomic_output_temporary_file(tmp_path: Path) -> None:
+    out = tmp_path / "plot.png"
+    with atomic_output(out, suffix=".png") as tmp:
+        assert tmp.parent == out.resolve().parent
+        assert tmp.name.startswith(".plot.png.") and tmp.name.endswith(".tmp.png")
+        assert tmp.exists() and not out.exists()
+        tmp.write_bytes(b"png")
+    assert out.read_bytes() == b"png"
+    assert _listing(tmp_path) == ["plot.png"]
+
+
+@pytest.mark.parametrize("error", [RuntimeError, KeyboardInterrupt])
+def test_atomic_output_exception_removes_temporary(tmp_path: Path, error: type) -> None:
+    out = tmp_path / "out.urdf"
+    out.write_text("old")
+    with pytest.raises(error), atomic_output(out, force=True) as tmp:
+        tmp.write_text("partial")
+        raise error()
+    assert not tmp.exists()
+    assert out.read_text() == "old"
+    assert _listing(tmp_path) == ["out.urdf"]
+
+
+def test_atomic_output_refuses_file_created_meanwhile(tmp_path: Path) -> None:
+    out = tmp_path / "out.urdf"
+    with pytest.raises(OutputError, match="exists: pass --force"), atomic_output(out) as tmp:
+        tmp.write_text("new")
+        out.write_text("someone else's")
+    assert out.read_text() == "someone else's"
+    assert _listing(tmp_path) == ["out.urdf"]
+
+
+def test_atomic_output_checks_before_writing(tmp_path: Path) -> None:
+    out = tmp_path / "out.urdf"
+    out.write_text("old")
+    with pytest.raises(OutputError, match="exists"), atomic_output(out):
+        pytest.fail("the body must not run")
+    assert _listing(tmp_path) == ["out.urdf"]

@@ -1,0 +1,141 @@
+"""The only way urdfcal writes files: checked first, then written atomically.
+
+Every output goes to a hidden temporary file in the target's folder
+(``.name.XXXXXXXX.tmp``), is flushed to disk, and is renamed onto the target, so a
+reader sees either the old file or the complete new one, never a partial file.
+"""
+
+from __future__ import annotations
+
+import os
+import secrets
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager, suppress
+from pathlib import Path
+
+from urdfcal.errors import OutputError
+
+StrPath = str | os.PathLike[str]
+
+
+def check_output_path(
+    path: StrPath, *, inputs: Sequence[StrPath] = (), force: bool = False
+) -> Path:
+    """Check that `path` may be written; return the real path to write (symlinks resolved).
+
+    Raises :class:`OutputError` if the folder is missing or not writable, `path` is a
+    folder or not a regular file, `path` is the same file as one of `inputs` (also
+    through symlinks and hard links), or `path` exists and `force` is False. A symlink
+    is written through: its target is replaced, the link stays.
+    """
+    given = os.fspath(path)
+    if not given:
+        raise OutputError("output path is empty: give a file name")
+    if given.endswith(("/", os.sep)) or os.path.isdir(given):
+        raise OutputError(f"output {given} is a folder: give a file name")
+    target = Path(os.path.realpath(given))
+    folder = target.parent
+    if not folder.exists():
+        raise OutputError(f"output folder {folder} does not exist: create it first")
+    if not folder.is_dir():
+        raise OutputError(f"output folder {folder} is not a folder: choose another output path")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise OutputError(f"output folder {folder} is not writable: choose another folder")
+    for source in inputs:
+        if _same_file(target, source):
+            raise OutputError(
+                f"output {given} is the input file {os.fspath(source)}: choose another output path"
+            )
+    if os.path.lexists(given):
+        if not force:
+            raise OutputError(f"output {given} exists: pass --force to overwrite")
+        if target.exists() and not target.is_file():
+            raise OutputError(f"output {given} is not a regular file: give a file path")
+    return target
+
+
+def atomic_write_bytes(
+    path: StrPath, data: bytes, *, inputs: Sequence[StrPath] = (), force: bool = False
+) -> Path:
+    """Write `data` to `path` atomically after :func:`check_output_path`; return the real path."""
+    with atomic_output(path, inputs=inputs, force=force) as tmp:
+        try:
+            tmp.write_bytes(data)
+        except OSError as err:
+            raise OutputError(f"cannot write {os.fspath(path)}: {err.strerror}") from err
+    return Path(os.path.realpath(path))
+
+
+def atomic_write_text(
+    path: StrPath, text: str, *, inputs: Sequence[StrPath] = (), force: bool = False
+) -> Path:
+    """Write `text` as UTF-8 (newlines as given) to `path` atomically; return the real path."""
+    return atomic_write_bytes(path, text.encode("utf-8"), inputs=inputs, force=force)
+
+
+@contextmanager
+def atomic_output(
+    path: StrPath, *, inputs: Sequence[StrPath] = (), force: bool = False, suffix: str = ""
+) -> Iterator[Path]:
+    """Yield an empty temporary file to write; on success it replaces `path` atomically.
+
+    The temporary file is in the target's folder and ends with ``.tmp`` + `suffix` (pass
+    ``".png"`` for libraries that pick the format from the extension). On normal exit
+    it is fsynced and renamed onto `path`; on any exception (KeyboardInterrupt too) it
+    is removed, `path` is left as it was, and the exception propagates. Everything is
+    checked (:func:`check_output_path`) before anything is written.
+    """
+    target = check_output_path(path, inputs=inputs, force=force)
+    tmp = _create_temporary(target, suffix)
+    try:
+        yield tmp
+        _commit(tmp, target, given=os.fspath(path), force=force)
+    except BaseException:
+        with suppress(OSError):
+            tmp.unlink()
+        raise
+
+
+def _same_file(target: Path, source: StrPath) -> bool:
+    """Whether the output `target` is the file `source` (same real path or same inode)."""
+    if target == Path(os.path.realpath(source)):
+        return True
+    try:
+        return os.path.samefile(target, source)
+    except OSError:  # one of them does not exist
+        return False
+
+
+def _create_temporary(target: Path, suffix: str) -> Path:
+    """Create a new empty hidden file next to `target`; its mode follows the umask."""
+    for _ in range(100):
+        tmp = target.with_name(f".{target.name[:64]}.{secrets.token_hex(4)}.tmp{suffix}")
+        try:
+            os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+        except FileExistsError:
+            continue
+        except OSError as err:
+            raise OutputError(f"cannot write in {target.parent}: {err.strerror}") from err
+        return tmp
+    raise OutputError(f"cannot create a temporary file in {target.parent}: remove its .*.tmp files")
+
+
+def _commit(tmp: Path, target: Path, *, given: str, force: bool) -> None:
+    """Flush `tmp` to disk and rename it onto `target` (refusing a file created meanwhile)."""
+    try:
+        fd = os.open(tmp, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        if not force and os.path.lexists(target):
+            raise OutputError(f"output {given} exists: pass --force to overwrite")
+        os.replace(tmp, target)
+    except OSError as err:
+        raise OutputError(f"cannot write {given}: {err.strerror}") from err
+    with suppress(OSError):  # make the rename durable where the platform allows it
+        fd = os.open(target.parent, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
