@@ -1,0 +1,34 @@
+"""Write the ready measurement files in sample_robots/ with `urdfcal simulate`.
+
+Every sample robot gets ``<name>.csv``: the paper's protocol (7 poses per joint), 32
+held-out random poses, and the paper's level-2 noise (0.05° on the tool's Z-Y-Z Euler
+angles, 0.1 mm on its position), seed 0. ``arm7_targets.csv`` holds laser-tracker style
+data instead: 3 reflectors on the tool, 200 random poses, 0.05 mm noise.
+
+    python scripts/make_samples.py
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from urdfcal.cli import main
+
+SAMPLES = Path(__file__).resolve().parents[1] / "sample_robots"
+
+
+def make() -> None:
+    for urdf in sorted(SAMPLES.glob("*.urdf")):
+        args = ["simulate", str(urdf), "-o", str(urdf.with_suffix(".csv")), "--tip", "tool0",
+                "--seed", "0", "--per-joint", "7", "--test", "32",
+                "--noise-deg", "0.05", "--noise-mm", "0.1", "--force"]
+        assert main(args) == 0
+    arm7 = SAMPLES / "arm7.urdf"
+    args = ["simulate", str(arm7), "-o", str(SAMPLES / "arm7_targets.csv"), "--tip", "tool0",
+            "--seed", "1", "--random", "200", "--test", "50", "--targets", "3",
+            "--noise-mm", "0.05", "--force"]
+    assert main(args) == 0
+
+
+if __name__ == "__main__":
+    make()

@@ -1,0 +1,150 @@
+"""The calibration pipeline behind ``urdfcal fit``: choose the path, run the identifiers,
+and check that a written URDF reproduces the identified model.
+
+Paths: ``closed-form`` (Shih, Hung & Lin; full-pose data with per-joint groups),
+``refine`` (least squares from the nominal URDF with its base fitted first), and ``auto``
+(the closed form when the data allow it, then least squares from it).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from urdfcal.chain import Chain, load_chain
+from urdfcal.cpc import CpcModel
+from urdfcal.errors import IdentificationError, UrdfError
+from urdfcal.identify.closed_form import ClosedFormResult, base_by_svd, identify_closed_form
+from urdfcal.identify.least_squares import RefineResult, refine
+from urdfcal.spatial import invert_transforms, rotvecs_from_rotations
+
+METHODS = ("auto", "closed-form", "refine")
+#: Largest difference allowed between a written URDF (with world_T_base) and the model.
+EXPORT_TOLERANCE = 1e-9
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """Everything ``fit`` identified. Models map joint values to world_T_tip (m, rad)."""
+
+    nominal: CpcModel  # the URDF's own kinematics with the fitted base
+    nominal_targets: np.ndarray | None  # (K, 3) tip frame, m, fitted with the nominal model
+    model: CpcModel  # the calibrated model
+    targets: np.ndarray | None
+    path: str  # "closed-form", "closed-form+refine" or "refine"
+    reason: str
+    closed_form: ClosedFormResult | None
+    refinement: RefineResult | None
+    nominal_fit: RefineResult | None
+
+
+def calibrate(
+    chain: Chain,
+    train,
+    *,
+    method: str = "auto",
+    group_tol: float = 1e-5,
+    sigma_mm: float | None = None,
+    sigma_deg: float | None = None,
+    loss: str = "linear",
+    outlier_threshold: float = 3.0,
+    allow_unidentifiable: bool = False,
+) -> Calibration:
+    """Identify the chain from the train rows (a :class:`~urdfcal.measurements.Measurements`).
+
+    Parameter combinations that the data leave undetermined are an IdentificationError
+    unless ``allow_unidentifiable``: then they keep their starting (nominal or closed-form)
+    values and the result lists them."""
+    if method not in METHODS:
+        raise IdentificationError(f"unknown method '{method}'; choose one of {', '.join(METHODS)}")
+    template = CpcModel.from_chain(chain)
+    weights = dict(sigma_mm=sigma_mm, sigma_deg=sigma_deg, outlier_threshold=outlier_threshold)
+    nominal, nominal_targets, nominal_fit = _nominal_with_base(template, train, weights)
+    closed_form = None
+    if train.poses is None:
+        if method == "closed-form":
+            raise IdentificationError(
+                "the closed form needs full poses (x, y, z, qx, qy, qz, qw); these data are "
+                "positions only: use --method refine (or auto)"
+            )
+        reason = "position data: the closed form needs full poses, so least squares from the nominal URDF"
+    elif method == "refine":
+        reason = "--method refine: least squares from the nominal URDF with a fitted base"
+    else:
+        try:
+            closed_form = identify_closed_form(template, train.q, train.poses, group_tol=group_tol)
+            reason = "full poses with per-joint groups: closed form (Shih, Hung & Lin 1995)"
+        except IdentificationError as exc:
+            if method == "closed-form":
+                raise
+            reason = f"closed form not possible ({exc}); least squares from the nominal URDF"
+    if method == "closed-form":
+        return Calibration(
+            nominal, nominal_targets, closed_form.model, None, "closed-form", reason,
+            closed_form, None, nominal_fit,
+        )
+    start = closed_form.model if closed_form is not None else nominal
+    refinement = refine(
+        start, train, targets=nominal_targets if closed_form is None else None, loss=loss, **weights
+    )
+    if refinement.rank < refinement.n_parameters and not allow_unidentifiable:
+        missing = refinement.n_parameters - refinement.rank
+        raise IdentificationError(
+            f"the data do not determine {missing} parameter combination(s): "
+            f"{'; '.join(refinement.unidentifiable)}; measure poses that move these joints "
+            "(see `urdfcal plan`), or pass --allow-unidentifiable to keep them nominal"
+        )
+    path = "closed-form+refine" if closed_form is not None else "refine"
+    reason += "; then least squares over all train rows"
+    return Calibration(
+        nominal, nominal_targets, refinement.model, refinement.targets, path, reason,
+        closed_form, refinement, nominal_fit,
+    )
+
+
+def _nominal_with_base(template: CpcModel, train, weights: dict):
+    """The nominal model with only the base (and target offsets) fitted to the train rows."""
+    if train.poses is not None:
+        joint1_T_tip = invert_transforms(template.world_T_joint1) @ template.fk(train.q)
+        base = base_by_svd(train.poses, joint1_T_tip)
+        return replace(template, world_T_joint1=base), None, None
+    fit = refine(template, train, free="base", **weights)
+    return fit.model, fit.targets, fit
+
+
+def verify_urdf(
+    path: Path, chain: Chain, world_T_base: np.ndarray, model: CpcModel, q: np.ndarray
+) -> tuple[float, float]:
+    """Reload a written URDF (yourdfpy) and compare world_T_base · base_T_tip with the
+    model on rows q (N, n). Returns (max position error m, max rotation error rad); raises
+    UrdfError when either exceeds EXPORT_TOLERANCE."""
+    written = load_chain(path, base=chain.base, tip=chain.tip)
+    expected = model.fk(q)
+    got = world_T_base @ written.fk(q)
+    got_yourdfpy = world_T_base @ _yourdfpy_fk(path, written, q[: min(len(q), 8)])
+    position = max(
+        float(np.max(np.abs(got[:, :3, 3] - expected[:, :3, 3]))),
+        float(np.max(np.abs(got_yourdfpy[:, :3, 3] - expected[: len(got_yourdfpy), :3, 3]))),
+    )
+    relative = np.einsum("nji,njk->nik", got[:, :3, :3], expected[:, :3, :3])
+    rotation = float(np.max(np.linalg.norm(rotvecs_from_rotations(relative), axis=1)))
+    if position > EXPORT_TOLERANCE or rotation > EXPORT_TOLERANCE:
+        raise UrdfError(
+            f"internal check failed: the written URDF differs from the identified model by "
+            f"{position * 1000:.3g} mm / {np.degrees(rotation):.3g} deg (nothing was written)"
+        )
+    return position, rotation
+
+
+def _yourdfpy_fk(path: Path, chain: Chain, q: np.ndarray) -> np.ndarray:
+    """base_T_tip (N, 4, 4) from yourdfpy's own forward kinematics, row by row."""
+    import yourdfpy
+
+    urdf = yourdfpy.URDF.load(str(path), load_meshes=False)
+    out = np.empty((len(q), 4, 4))
+    for k, row in enumerate(q):
+        urdf.update_cfg(dict(zip(chain.names, row)))
+        out[k] = urdf.get_transform(chain.tip, chain.base)
+    return out

@@ -1,0 +1,62 @@
+"""The ``urdfcal`` command line: one module per subcommand, each with
+``add_parser(subparsers)`` and ``run(args) -> int``.
+
+Exit status: 0 success, 2 bad input or usage (one line on stderr), 1 internal error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from urdfcal import __version__
+from urdfcal.errors import UrdfcalError
+
+SUBCOMMANDS = ("fit", "show", "simulate", "check", "diff")
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line usage errors (exit status 2)."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(2, f"urdfcal: error: {message} (see `{self.prog} --help`)\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    import importlib
+
+    parser = _Parser(prog="urdfcal", description="Kinematic calibration of robot arms from a URDF.")
+    parser.add_argument("--version", action="version", version=f"urdfcal {__version__}")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks of errors")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    for name in SUBCOMMANDS:
+        module = importlib.import_module(f"urdfcal.cli.{name}")
+        module.add_parser(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the CLI; returns the exit status (the console script exits with it)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except UrdfcalError as exc:
+        if args.debug:
+            raise
+        print(f"urdfcal: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("urdfcal: interrupted; no output was written", file=sys.stderr)
+        return 130
+    except Exception as exc:  # a bug: say so, and how to see it
+        if args.debug:
+            raise
+        print(
+            f"urdfcal: internal error: {type(exc).__name__}: {exc} "
+            "(please report it; rerun with --debug for the traceback)",
+            file=sys.stderr,
+        )
+        return 1

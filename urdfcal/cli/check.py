@@ -1,0 +1,229 @@
+"""``urdfcal check robot.urdf data.csv``: how well a URDF predicts the measurements.
+
+The forward kinematics come from pytorch-kinematics (:mod:`urdfcal.torch_fk`), a reader
+independent of the one ``fit`` uses, so ``check`` can vouch for any URDF: a calibrated
+one, a hand-edited one, a vendor's. The base frame is fitted to the train rows, freeing
+what ``fit``'s nominal fit frees (the SVD fit for poses; for positions Kabsch then least
+squares with the target offsets, or the measured point of plain x, y, z data, in the tip
+frame), or taken from a fit report (``--world-T-base report.json``, which also gives the
+target offsets). So ``check`` on the nominal URDF reproduces the report's ``nominal``
+residuals, and on the calibrated URDF with ``--world-T-base`` its ``calibrated`` ones.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import sys
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from urdfcal.chain import load_chain
+from urdfcal.cli.common import add_chain_options, add_unit_options
+from urdfcal.compare import (
+    ReportError,
+    RowResiduals,
+    base_and_targets_from_points,
+    base_from_tip_points,
+    base_from_tip_poses,
+    read_base_report,
+    residual_summaries,
+    row_residuals,
+)
+from urdfcal.errors import MeasurementError
+from urdfcal.measurements import read_measurements
+from urdfcal.output import atomic_write_text, check_output_path
+
+SPLITS = ("all", "train", "test")
+#: urdfcal's own FK and pytorch-kinematics' may differ by rounding only (m).
+FK_AGREEMENT = 1e-9
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    parser = sub.add_parser(
+        "check",
+        help="residuals of any URDF against measurements (pytorch-kinematics FK)",
+        description="Predict the measured tip poses or positions with a URDF (forward "
+        "kinematics by pytorch-kinematics) and print the residuals: position (mm) and "
+        "orientation (deg) for poses, per target for target data. The base frame is fitted "
+        "to the train rows, or taken from a fit report.",
+    )
+    parser.add_argument("urdf", help="the URDF to check (any: nominal, calibrated, edited)")
+    parser.add_argument("data", help="measurements CSV (the format `fit` reads)")
+    add_chain_options(parser)
+    add_unit_options(parser)
+    parser.add_argument(
+        "--world-T-base",
+        metavar="REPORT",
+        dest="report",
+        help="take world_T_base (and the target offsets) from this `fit --report` JSON "
+        "instead of fitting them; its chain's base and tip are the default --base/--tip",
+    )
+    parser.add_argument(
+        "--rows", metavar="PATH", help="write per-row residuals as CSV (line, split, mm, deg)"
+    )
+    parser.add_argument(
+        "--split",
+        choices=SPLITS,
+        default="all",
+        help="rows to check (default all); a fitted base always uses the train rows",
+    )
+    parser.add_argument("--force", action="store_true", help="overwrite an existing --rows file")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from urdfcal.torch_fk import torch_fk  # imports torch (~2 s): only when checking
+
+    report = read_base_report(args.report) if args.report else None
+    base, tip = _chain_ends(args, report)
+    chain = load_chain(args.urdf, base=base, tip=tip)
+    if report is not None:
+        report.check_joints(chain.names)
+    inputs = [args.urdf, args.data] + ([args.report] if args.report else [])
+    if args.rows:
+        check_output_path(args.rows, inputs=inputs, force=args.force)
+    data, warnings = read_measurements(
+        args.data, chain.joints, angle_unit=args.angle_unit, length_unit=args.length_unit
+    )
+    for warning in warnings:
+        print(f"urdfcal: warning: {warning}", file=sys.stderr)
+    base_T_tip = torch_fk(args.urdf, chain.base, chain.tip, data.q)
+    cross_check = float(np.max(np.abs(base_T_tip - chain.fk(data.q))))
+    if cross_check > FK_AGREEMENT:
+        print(
+            f"urdfcal: warning: pytorch-kinematics and urdfcal's URDF reader disagree by "
+            f"{cross_check:.3g} m on this chain (please report it); the residuals use "
+            "pytorch-kinematics",
+            file=sys.stderr,
+        )
+    if report is not None:
+        world_T_base = report.world_T_base
+        targets = report.target_offsets(data.target_ids, data.kind)
+        source = f"from {args.report}"
+    else:
+        world_T_base, targets, source = _fit_base(data, base_T_tip, chain)
+    residuals = row_residuals(data, world_T_base, base_T_tip, targets)
+    if args.split != "all":
+        chosen = residuals.split == args.split
+        if not chosen.any():
+            raise MeasurementError(f"{args.data}: no {args.split} rows (see its split column)")
+        residuals = residuals.select(chosen)
+    header = (
+        f"check {args.urdf} ({chain.base} -> {chain.tip}, {chain.n} joints; FK by "
+        f"pytorch-kinematics, max difference to urdfcal's own FK {cross_check:.2g} m) "
+        f"against {args.data} ({data.kind} data)"
+    )
+    print(header)
+    print(f"world_T_base {source}: {_pose_text(world_T_base)}")
+    if targets is not None:
+        for tid, t in zip(data.target_ids, targets, strict=True):
+            xyz = ", ".join(f"{v * 1000:+.4f}" for v in t)
+            print(
+                f"  {'target ' + tid if data.kind == 'targets' else 'tip point'}: "
+                f"({xyz}) mm in the {chain.tip} frame"
+            )
+    print()
+    print(format_table(residuals))
+    if args.rows:
+        atomic_write_text(args.rows, rows_csv(residuals), inputs=inputs, force=args.force)
+        print(f"\nwrote {args.rows}")
+    return 0
+
+
+def _chain_ends(args: argparse.Namespace, report) -> tuple[str | None, str | None]:
+    """--base/--tip, defaulting to the report's chain; an error if they contradict it."""
+    base, tip = args.base, args.tip
+    if report is None:
+        return base, tip
+    for given, fitted, role in ((base, report.base, "base"), (tip, report.tip, "tip")):
+        if given is not None and fitted is not None and given != fitted:
+            raise ReportError(
+                f"{report.path}: was fitted on the chain {report.base} -> {report.tip}, but "
+                f"--{role} is {given}; leave --{role} out to use the report's"
+            )
+    return base or report.base, tip or report.tip
+
+
+def _fit_base(data, base_T_tip: np.ndarray, chain):
+    """(world_T_base, targets or None, description) fitted to the train rows (all rows when
+    none is train), freeing what ``fit``'s nominal fit frees: the base; the target offsets
+    of target data; and the measured point of plain position data (one target ``tip``),
+    unless the tip link is the last revolute joint's child (then it is the tip origin)."""
+    rows = data.split == "train"
+    label = f"fitted to the {np.count_nonzero(rows)} train rows"
+    if not rows.any():
+        rows = np.ones(len(data.q), dtype=bool)
+        label = f"fitted to all {len(data.q)} rows (none is train)"
+    if data.kind == "pose":
+        return base_from_tip_poses(data.poses[rows], base_T_tip[rows]), None, label + " (SVD)"
+    if data.kind == "position" and not chain.tool_joints and not chain.joints[-1].prismatic:
+        world_T_base = base_from_tip_points(data.points[rows, 0], base_T_tip[rows, :3, 3])
+        return world_T_base, None, label + " (Kabsch; the tip link origin is measured)"
+    world_T_base, targets = base_and_targets_from_points(data.points[rows], base_T_tip[rows])
+    what = "the tip point" if data.kind == "position" else "the target offsets"
+    return world_T_base, targets, f"{label} with {what} (least squares)"
+
+
+def _pose_text(T: np.ndarray) -> str:
+    xyz = ", ".join(f"{v:+.6f}" for v in T[:3, 3])
+    rpy = ", ".join(f"{v:+.6f}" for v in Rotation.from_matrix(T[:3, :3]).as_euler("xyz"))
+    return f"xyz ({xyz}) m, rpy ({rpy}) rad"
+
+
+def format_table(residuals: RowResiduals) -> str:
+    """Summary per split present (train, test) and over all the rows: count, mean / RMS /
+    max of the position (mm) and orientation (deg) errors; for target data also per
+    target."""
+    groups = [(s, residuals.split == s) for s in ("train", "test")]
+    groups = [(s, m) for s, m in groups if m.any()]
+    if len(groups) != 1:
+        groups.append(("all", np.ones(len(residuals.split), dtype=bool)))
+    pose = residuals.orientation is not None
+    head = f"{'rows':<12} {'count':>6} {'mean mm':>10} {'rms mm':>10} {'max mm':>10}"
+    if pose:
+        head += f" {'mean deg':>10} {'rms deg':>10} {'max deg':>10}"
+    lines = [head]
+    per_target: list[str] = []
+    for label, mask in groups:
+        stats = residual_summaries(residuals.select(mask))
+        lines.append(
+            f"{label:<12} {_stats(stats['position_mm'])}"
+            + (f" {_stats(stats['orientation_deg'], count=False)}" if pose else "")
+        )
+        for tid, entry in stats.get("targets_mm", {}).items():
+            per_target.append(f"{label + ' ' + tid:<12} {_stats(entry)}")
+    if per_target:
+        lines += ["", "per target (mm)", *per_target]
+    return "\n".join(lines)
+
+
+def _stats(entry: dict | None, count: bool = True) -> str:
+    if entry is None:
+        return (f"{0:>6} " if count else "") + " ".join(f"{'-':>10}" for _ in range(3))
+    text = f"{entry['mean']:>10.4f} {entry['rms']:>10.4f} {entry['max']:>10.4f}"
+    return f"{entry['count']:>6} {text}" if count else text
+
+
+def rows_csv(residuals: RowResiduals) -> str:
+    """Per-row residuals as CSV text: ``line, split`` and ``position_mm`` (pose and position
+    data) and ``orientation_deg`` (pose data), or ``position_mm_<id>`` per target (empty
+    where the target was not seen). Full float precision."""
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    if residuals.kind == "targets":
+        writer.writerow(["line", "split", *(f"position_mm_{t}" for t in residuals.target_ids)])
+    else:
+        writer.writerow(
+            ["line", "split", "position_mm"]
+            + (["orientation_deg"] if residuals.kind == "pose" else [])
+        )
+    for k in range(len(residuals.lines)):
+        position = np.atleast_1d(residuals.position[k]) * 1000.0
+        cells = ["" if not np.isfinite(v) else repr(float(v)) for v in position]
+        if residuals.orientation is not None:
+            cells.append(repr(float(np.degrees(residuals.orientation[k]))))
+        writer.writerow([int(residuals.lines[k]), str(residuals.split[k]), *cells])
+    return out.getvalue()

@@ -1,0 +1,58 @@
+"""Options and helpers shared by several subcommands."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from urdfcal.chain import Chain, load_chain
+
+
+def add_chain_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--base", metavar="LINK", help="base link (default: the URDF's root link)")
+    parser.add_argument(
+        "--tip", metavar="LINK", help="tip link (default: the end of the longest chain)"
+    )
+
+
+def add_unit_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--angle-unit", choices=("rad", "deg"), default="rad",
+        help="unit of revolute joint columns (default rad)",
+    )
+    parser.add_argument(
+        "--length-unit", choices=("m", "mm"), default="m",
+        help="unit of prismatic joint and position columns (default m)",
+    )
+
+
+def chain_from_args(args: argparse.Namespace) -> Chain:
+    return load_chain(Path(args.urdf), base=args.base, tip=args.tip)
+
+
+def positive(text: str) -> float:
+    value = float(text)
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+    return value
+
+
+def non_negative(text: str) -> float:
+    value = float(text)
+    if not value >= 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    value = int(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
+    return value
+
+
+def fraction(text: str) -> float:
+    value = float(text)
+    if not 0 < value < 1:
+        raise argparse.ArgumentTypeError(f"must be between 0 and 1, got {text}")
+    return value

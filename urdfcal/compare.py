@@ -1,0 +1,529 @@
+"""The library behind ``urdfcal check`` (a URDF against measurements) and ``urdfcal diff``
+(two URDFs against each other).
+
+Transforms are named ``a_T_b`` (they map b coordinates to a coordinates); ``world`` is the
+measurement frame, ``base`` the chain's base link. Lengths in metres and angles in radians,
+except where a name says ``_mm`` or ``_deg``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from urdfcal.chain import Chain
+from urdfcal.errors import IdentificationError, UrdfcalError, UrdfError
+from urdfcal.identify.closed_form import base_by_svd
+from urdfcal.residuals import summary
+from urdfcal.spatial import rotations_from_rotvecs, transforms_from
+
+__all__ = [
+    "BaseReport",
+    "JointDifference",
+    "JointOrigin",
+    "ReportError",
+    "RowResiduals",
+    "angle_between",
+    "base_and_targets_from_points",
+    "base_from_tip_points",
+    "base_from_tip_poses",
+    "check_same_joints",
+    "chain_joint_origins",
+    "origin_differences",
+    "read_base_report",
+    "residual_summaries",
+    "rotation_angles",
+    "row_residuals",
+    "tip_difference",
+]
+
+#: Largest deviation of a report's world_T_base from a rigid transform.
+RIGID_TOLERANCE = 1e-6
+#: Origins or axes that differ by more than this (any element, m or unit-vector component)
+#: count as changed.
+ORIGIN_TOLERANCE = 1e-12
+
+
+class ReportError(UrdfcalError):
+    """A fit report given as input cannot be used (missing, not JSON, bad world_T_base)."""
+
+
+# --- rotations ---------------------------------------------------------------------------
+
+
+def rotation_angles(a_R: np.ndarray, b_R: np.ndarray) -> np.ndarray:
+    """Angles (...,) in rad of the rotations a_Rᵀ b_R between rotation matrices (..., 3, 3).
+
+    From the chord ‖a_R − b_R‖_F = 2√2 sin(θ/2): exactly 0 for equal matrices and accurate
+    for small angles.
+    """
+    chord = np.linalg.norm(np.asarray(a_R) - np.asarray(b_R), axis=(-2, -1))
+    return 2.0 * np.arcsin(np.clip(chord / (2.0 * np.sqrt(2.0)), 0.0, 1.0))
+
+
+# --- the base frame (check) -----------------------------------------------------------------
+
+
+def base_from_tip_poses(world_T_tip: np.ndarray, base_T_tip: np.ndarray) -> np.ndarray:
+    """world_T_base (4, 4) that best maps the predicted tip poses base_T_tip (N, 4, 4) onto
+    the measured world_T_tip (N, 4, 4): the SVD base fit of
+    :func:`urdfcal.identify.closed_form.base_by_svd` (rotation from the rotations, then the
+    mean translation)."""
+    return base_by_svd(np.asarray(world_T_tip, float), np.asarray(base_T_tip, float))
+
+
+def base_from_tip_points(world_p: np.ndarray, base_p: np.ndarray) -> np.ndarray:
+    """world_T_base (4, 4) minimising Σ ‖world_T_base · base_p_n − world_p_n‖² (Kabsch):
+    the same points (N, 3), m, in the base and in the measurement frame. Raises
+    :class:`IdentificationError` for fewer than 3 points."""
+    world_p, base_p = np.asarray(world_p, float), np.asarray(base_p, float)
+    if len(world_p) < 3:
+        raise IdentificationError(
+            f"{len(world_p)} measured points cannot place the robot; measure at least 3"
+        )
+    cw, cb = world_p.mean(axis=0), base_p.mean(axis=0)
+    U, _, Vt = np.linalg.svd((world_p - cw).T @ (base_p - cb))
+    rotation = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
+    return transforms_from(rotation, cw - rotation @ cb)
+
+
+def base_and_targets_from_points(
+    points: np.ndarray, base_T_tip: np.ndarray, *, max_iterations: int = 100
+) -> tuple[np.ndarray, np.ndarray]:
+    """world_T_base (4, 4) and the targets (K, 3) in the tip frame (m) minimising
+    Σ ‖world_T_base · base_T_tip_n · target_k − points_nk‖² over the seen targets.
+
+    ``points`` (N, K, 3) measured target positions in the measurement frame, m, NaN where a
+    target was not seen; ``base_T_tip`` (N, 4, 4) predicted tip poses. Start: Kabsch on
+    the tip origins with every target at the tip origin, then the targets for that base;
+    then Gauss-Newton (minimum-norm steps, so offsets that the data cannot tell from the
+    base, as when the tip never turns, stay small) until the steps vanish.
+    """
+    points = np.asarray(points, float)
+    base_T_tip = np.asarray(base_T_tip, float)
+    seen = np.isfinite(points).all(axis=-1)  # (N, K)
+    rows, ks = np.nonzero(seen)
+    y = points[rows, ks]  # (M, 3)
+    R_tip, p_tip = base_T_tip[rows, :3, :3], base_T_tip[rows, :3, 3]
+    K = points.shape[1]
+    world_T_base = base_from_tip_points(y, p_tip)
+    targets = _targets_for_base(world_T_base, R_tip, p_tip, y, ks, K)
+
+    def residual(W: np.ndarray, t: np.ndarray) -> np.ndarray:
+        x = np.einsum("mij,mj->mi", R_tip, t[ks]) + p_tip
+        return x @ W[:3, :3].T + W[:3, 3] - y
+
+    r = residual(world_T_base, targets)
+    cost = float(np.sum(r**2))
+    for _ in range(max_iterations):
+        x_world = (np.einsum("mij,mj->mi", R_tip, targets[ks]) + p_tip) @ world_T_base[:3, :3].T
+        J = np.zeros((len(y), 3, 6 + 3 * K))
+        J[:, :, :3] = -_skew(x_world)  # left perturbation exp(δω) of the base rotation
+        J[:, :, 3:6] = np.eye(3)
+        block = np.einsum("ij,mjk->mik", world_T_base[:3, :3], R_tip)
+        for k in range(K):
+            J[ks == k, :, 6 + 3 * k : 9 + 3 * k] = block[ks == k]
+        step = np.linalg.lstsq(J.reshape(-1, J.shape[-1]), -r.reshape(-1), rcond=None)[0]
+        for halving in range(30):  # the full Gauss-Newton step, halved until the cost drops
+            scale = 0.5**halving
+            W = transforms_from(
+                rotations_from_rotvecs(scale * step[:3]) @ world_T_base[:3, :3],
+                world_T_base[:3, 3] + scale * step[3:6],
+            )
+            t = targets + scale * step[6:].reshape(K, 3)
+            r_new = residual(W, t)
+            new_cost = float(np.sum(r_new**2))
+            if new_cost <= cost:
+                break
+        else:
+            break  # no step lowers the cost: at the minimum to rounding
+        decrease = cost - new_cost
+        world_T_base, targets, r, cost = W, t, r_new, new_cost
+        if scale * np.max(np.abs(step)) < 1e-15 or decrease <= 1e-15 * cost:
+            break
+    return world_T_base, targets
+
+
+def _targets_for_base(W, R_tip, p_tip, y, ks, K) -> np.ndarray:
+    """Targets (K, 3) in the tip frame that best explain the points for a fixed base."""
+    local = np.einsum("mji,mj->mi", R_tip, (y - W[:3, 3]) @ W[:3, :3] - p_tip)
+    out = np.zeros((K, 3))
+    for k in range(K):
+        if np.any(ks == k):
+            out[k] = local[ks == k].mean(axis=0)
+    return out
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    """Cross-product matrices (M, 3, 3) of vectors (M, 3)."""
+    out = np.zeros(v.shape[:-1] + (3, 3))
+    out[..., 0, 1], out[..., 0, 2] = -v[..., 2], v[..., 1]
+    out[..., 1, 0], out[..., 1, 2] = v[..., 2], -v[..., 0]
+    out[..., 2, 0], out[..., 2, 1] = -v[..., 1], v[..., 0]
+    return out
+
+
+# --- reading a fit report ---------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class BaseReport:
+    """What ``check`` takes from a ``fit`` report: world_T_base (4, 4), the target offsets
+    by id ((3,) in the tip frame, m; None when the report has none) and the chain it was
+    fitted on (None when the report does not say)."""
+
+    path: str
+    world_T_base: np.ndarray
+    targets: dict[str, np.ndarray] | None
+    base: str | None
+    tip: str | None
+    joints: tuple[str, ...] | None = None
+
+    def check_joints(self, names: list[str] | tuple[str, ...]) -> None:
+        """Raise :class:`ReportError` if the report names the chain's actuated joints and
+        they are not ``names``."""
+        if self.joints is not None and tuple(self.joints) != tuple(names):
+            raise ReportError(
+                f"{self.path}: was fitted on the joints {', '.join(self.joints)}, not "
+                f"{', '.join(names)}: give the report of a fit of this robot"
+            )
+
+    def target_offsets(self, target_ids: tuple[str, ...], kind: str) -> np.ndarray | None:
+        """Offsets (K, 3) for the data's targets, in their order; for plain tip positions
+        (``kind == "position"``) the report's ``tip`` offset if it has one, else None
+        (the tip origin). Raises :class:`ReportError` if target data need offsets the
+        report lacks."""
+        if kind == "pose":
+            return None
+        if kind == "position":
+            if self.targets is not None and "tip" in self.targets:
+                return self.targets["tip"][None, :]
+            return None
+        if self.targets is None:
+            raise ReportError(
+                f"{self.path}: has no 'targets', but the data measure targets "
+                f"{', '.join(target_ids)}: give the report of a fit on target data"
+            )
+        missing = [t for t in target_ids if t not in self.targets]
+        if missing:
+            raise ReportError(
+                f"{self.path}: no offset for target(s) {', '.join(missing)} under 'targets' "
+                f"(it has {', '.join(self.targets) or 'none'})"
+            )
+        return np.stack([self.targets[t] for t in target_ids])
+
+
+def read_base_report(path: str | os.PathLike[str]) -> BaseReport:
+    """Read world_T_base (and target offsets, chain base and tip) from a ``fit`` report.
+
+    Raises :class:`ReportError` with a one-line message when the file is missing or not
+    JSON, or world_T_base is missing, not 4×4 numbers, or not a rigid transform.
+    """
+    name = os.fspath(path)
+    try:
+        text = Path(name).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ReportError(f"{name}: no such file (give the JSON report of `urdfcal fit`)") from None
+    except IsADirectoryError:
+        raise ReportError(f"{name}: is a directory, expected a JSON report") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ReportError(f"{name}: cannot be read ({exc})") from None
+    try:
+        report = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ReportError(f"{name}: not JSON ({exc.msg}, line {exc.lineno})") from None
+    if not isinstance(report, dict):
+        raise ReportError(
+            f"{name}: expected a JSON object (a fit report), got {type(report).__name__}"
+        )
+    if "world_T_base" not in report:
+        raise ReportError(f"{name}: no 'world_T_base' (is it the report of `urdfcal fit`?)")
+    world_T_base = _matrix(report["world_T_base"], name)
+    targets = None
+    if report.get("targets") is not None:
+        targets = _targets(report["targets"], name)
+    chain = report.get("chain") if isinstance(report.get("chain"), dict) else {}
+    base, tip, joints = chain.get("base"), chain.get("tip"), chain.get("joints")
+    named = isinstance(joints, list) and all(isinstance(j, str) for j in joints)
+    return BaseReport(
+        name,
+        world_T_base,
+        targets,
+        base if isinstance(base, str) else None,
+        tip if isinstance(tip, str) else None,
+        tuple(joints) if named else None,
+    )
+
+
+def _matrix(value, name: str) -> np.ndarray:
+    shape_ok = (
+        isinstance(value, list)
+        and len(value) == 4
+        and all(isinstance(row, list) and len(row) == 4 for row in value)
+    )
+    numbers = shape_ok and all(
+        isinstance(x, (int, float)) and not isinstance(x, bool) for row in value for x in row
+    )
+    if not numbers:
+        shape = np.shape(value) if isinstance(value, list) else type(value).__name__
+        raise ReportError(
+            f"{name}: 'world_T_base' must be a 4x4 nested list of numbers (row-major), got {shape}"
+        )
+    T = np.array(value, dtype=float)
+    if not np.all(np.isfinite(T)):
+        raise ReportError(f"{name}: 'world_T_base' holds non-finite numbers")
+    R = T[:3, :3]
+    off = max(
+        float(np.max(np.abs(R.T @ R - np.eye(3)))), float(np.max(np.abs(T[3] - [0, 0, 0, 1])))
+    )
+    if off > RIGID_TOLERANCE or np.linalg.det(R) < 0:
+        raise ReportError(
+            f"{name}: 'world_T_base' is not a rigid transform (off by {off:.3g}"
+            + (", a reflection" if np.linalg.det(R) < 0 else "")
+            + ")"
+        )
+    return T
+
+
+def _targets(value, name: str) -> dict[str, np.ndarray]:
+    if not isinstance(value, dict):
+        raise ReportError(f"{name}: 'targets' must map target ids to {{\"tip_xyz_m\": [x, y, z]}}")
+    out = {}
+    for tid, entry in value.items():
+        xyz = entry.get("tip_xyz_m") if isinstance(entry, dict) else None
+        ok = (
+            isinstance(xyz, list)
+            and len(xyz) == 3
+            and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in xyz)
+        )
+        if not ok or not np.all(np.isfinite(np.array(xyz, dtype=float))):
+            raise ReportError(f"{name}: target '{tid}' needs 'tip_xyz_m': three finite numbers")
+        out[str(tid)] = np.array(xyz, dtype=float)
+    return out
+
+
+# --- residuals (check) ----------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RowResiduals:
+    """Per-row prediction errors in the measurement frame.
+
+    ``position`` (N,) m for pose and plain position rows, or (N, K) m per target (NaN
+    where unseen) for target rows; ``orientation`` (N,) rad for pose rows, else None.
+    ``lines`` (N,) file line numbers, ``split`` (N,) ``"train"``/``"test"``.
+    """
+
+    kind: str
+    target_ids: tuple[str, ...]
+    lines: np.ndarray
+    split: np.ndarray
+    position: np.ndarray
+    orientation: np.ndarray | None
+
+    def select(self, mask: np.ndarray) -> RowResiduals:
+        """The rows picked by ``mask`` ((N,) bool)."""
+        return RowResiduals(
+            self.kind,
+            self.target_ids,
+            self.lines[mask],
+            self.split[mask],
+            self.position[mask],
+            None if self.orientation is None else self.orientation[mask],
+        )
+
+
+def row_residuals(
+    data, world_T_base: np.ndarray, base_T_tip: np.ndarray, targets: np.ndarray | None = None
+) -> RowResiduals:
+    """Errors of the predictions world_T_base · base_T_tip (N, 4, 4) against ``data`` (a
+    :class:`~urdfcal.measurements.Measurements` with the same N rows). ``targets`` (K, 3)
+    in the tip frame, m, for target data (default: every target at the tip origin)."""
+    world_T_tip = np.asarray(world_T_base, float) @ np.asarray(base_T_tip, float)
+    if data.poses is not None:
+        position = np.linalg.norm(world_T_tip[:, :3, 3] - data.poses[:, :3, 3], axis=1)
+        orientation = rotation_angles(world_T_tip[:, :3, :3], data.poses[:, :3, :3])
+    else:
+        offsets = np.zeros((data.points.shape[1], 3)) if targets is None else np.asarray(targets)
+        predicted = (
+            np.einsum("nij,kj->nki", world_T_tip[:, :3, :3], offsets) + world_T_tip[:, None, :3, 3]
+        )
+        position = np.linalg.norm(predicted - data.points, axis=2)  # NaN where unseen
+        orientation = None
+        if data.kind == "position":
+            position = position[:, 0]
+    return RowResiduals(
+        data.kind,
+        tuple(data.target_ids),
+        np.asarray(data.lines),
+        np.asarray(data.split),
+        position,
+        orientation,
+    )
+
+
+def residual_summaries(residuals: RowResiduals) -> dict:
+    """``{"position_mm": {mean, rms, max, count} | None, "orientation_deg": ... | None}``
+    over the rows (every seen target of target rows counts once), as in the fit report;
+    target data add ``"targets_mm": {id: summary | None}``."""
+    position = residuals.position[np.isfinite(residuals.position)]
+    out = {
+        "position_mm": summary(position, 1000.0),
+        "orientation_deg": summary(residuals.orientation, float(np.degrees(1.0))),
+    }
+    if residuals.kind == "targets":
+        out["targets_mm"] = {
+            tid: summary(column[np.isfinite(column)], 1000.0)
+            for tid, column in zip(residuals.target_ids, residuals.position.T, strict=True)
+        }
+    return out
+
+
+# --- diff ----------------------------------------------------------------------------------
+
+
+def check_same_joints(chain_a: Chain, chain_b: Chain, name_a: str = "a", name_b: str = "b") -> None:
+    """Raise :class:`UrdfError` (one line, listing the differences) unless both chains have
+    the same actuated joints in the same order."""
+    a, b = chain_a.names, chain_b.names
+    if a == b:
+        return
+    only_a = [n for n in a if n not in b]
+    only_b = [n for n in b if n not in a]
+    where = f"{chain_a.base} -> {chain_a.tip}"
+    if not only_a and not only_b:
+        raise UrdfError(
+            f"{name_a} and {name_b} order the actuated joints on {where} differently: "
+            f"{', '.join(a)} vs {', '.join(b)}"
+        )
+    parts = []
+    if only_a:
+        parts.append(f"only in {name_a}: {', '.join(only_a)}")
+    if only_b:
+        parts.append(f"only in {name_b}: {', '.join(only_b)}")
+    raise UrdfError(f"the actuated joints on {where} differ: {'; '.join(parts)}")
+
+
+def tip_difference(chain_a: Chain, chain_b: Chain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(position (N,) m, rotation (N,) rad): how far b's tip is from a's for joint values q
+    (N, n), rad or m, both in the base-link frame (the chains share the base link's name
+    and their actuated joints, see :func:`check_same_joints`)."""
+    T_a, T_b = chain_a.fk(q), chain_b.fk(q)
+    position = np.linalg.norm(T_b[:, :3, 3] - T_a[:, :3, 3], axis=1)
+    return position, rotation_angles(T_a[:, :3, :3], T_b[:, :3, :3])
+
+
+@dataclass(frozen=True)
+class JointOrigin:
+    """One joint on a chain: its type (``revolute``, ``continuous``, ``prismatic`` or
+    ``fixed``), its own ``<origin>`` parent_T_joint (4, 4) and its unit axis (3,) in the
+    child frame (None for fixed joints)."""
+
+    name: str
+    type: str
+    origin: np.ndarray
+    axis: np.ndarray | None
+
+
+def chain_joint_origins(chain: Chain) -> list[JointOrigin]:
+    """Every joint on the chain, base to tip: the actuated ones and the fixed ones folded
+    into their prefixes and the tool. The fixed joints before an actuated joint are read
+    from ``chain.path`` (the chain stores only their product, which is checked)."""
+    out: list[JointOrigin] = []
+    needs_file = any(j.fixed_before for j in chain.joints)
+    origins = _fixed_origins(chain) if needs_file else {}
+    for joint in chain.joints:
+        prefix = np.eye(4)
+        for name in joint.fixed_before:
+            out.append(JointOrigin(name, "fixed", origins[name], None))
+            prefix = prefix @ origins[name]
+        if not np.allclose(prefix, joint.prefix, rtol=0.0, atol=1e-12):
+            raise ValueError(
+                f"the fixed joints before '{joint.name}' in {chain.path} do not match the chain "
+                "(was it edited in memory?)"
+            )
+        kind = "continuous" if joint.continuous else joint.type
+        out.append(JointOrigin(joint.name, kind, joint.parent_T_joint, joint.axis))
+    for name, origin in zip(chain.tool_joints, chain.tool_origins, strict=True):
+        out.append(JointOrigin(name, "fixed", origin, None))
+    return out
+
+
+def _fixed_origins(chain: Chain) -> dict[str, np.ndarray]:
+    import yourdfpy
+
+    urdf = yourdfpy.URDF.load(str(chain.path), load_meshes=False, build_scene_graph=False)
+    joints = {j.name: j for j in urdf.robot.joints}
+    return {
+        name: np.eye(4) if joints[name].origin is None else np.asarray(joints[name].origin, float)
+        for joint in chain.joints
+        for name in joint.fixed_before
+    }
+
+
+@dataclass(frozen=True)
+class JointDifference:
+    """A joint whose origin, axis or type differs between chain a and chain b, or that is on
+    only one of them (``status`` ``"changed"``, ``"only in a"``, ``"only in b"``).
+
+    ``translation`` (3,) m is b's origin position minus a's, in the parent link frame;
+    ``rotation`` rad the angle between the origins' rotations; ``axis_angle`` rad the
+    angle between the axes (0 for fixed joints). They are None unless ``changed``.
+    """
+
+    name: str
+    status: str
+    a: JointOrigin | None
+    b: JointOrigin | None
+    translation: np.ndarray | None
+    rotation: float | None
+    axis_angle: float | None
+
+
+def origin_differences(
+    chain_a: Chain, chain_b: Chain, tol: float = ORIGIN_TOLERANCE
+) -> list[JointDifference]:
+    """The joints on the chains (actuated and fixed, matched by name) whose origin or axis
+    differs by more than ``tol`` in any element, or whose type differs; then those on only
+    one chain. In a's order, then b's."""
+    joints_a, joints_b = chain_joint_origins(chain_a), chain_joint_origins(chain_b)
+    by_name_b = {j.name: j for j in joints_b}
+    names_a = {j.name for j in joints_a}
+    out: list[JointDifference] = []
+    for ja in joints_a:
+        jb = by_name_b.get(ja.name)
+        if jb is None:
+            out.append(JointDifference(ja.name, "only in a", ja, None, None, None, None))
+            continue
+        origin_off = float(np.max(np.abs(ja.origin - jb.origin)))
+        both_axes = ja.axis is not None and jb.axis is not None
+        axis_off = float(np.max(np.abs(ja.axis - jb.axis))) if both_axes else 0.0
+        if origin_off <= tol and axis_off <= tol and ja.type == jb.type:
+            continue
+        axis_angle = 0.0
+        if both_axes:
+            axis_angle = float(angle_between(ja.axis, jb.axis))
+        out.append(
+            JointDifference(
+                ja.name,
+                "changed",
+                ja,
+                jb,
+                jb.origin[:3, 3] - ja.origin[:3, 3],
+                float(rotation_angles(ja.origin[:3, :3], jb.origin[:3, :3])),
+                axis_angle,
+            )
+        )
+    for jb in joints_b:
+        if jb.name not in names_a:
+            out.append(JointDifference(jb.name, "only in b", None, jb, None, None, None))
+    return out
+
+
+def angle_between(u: np.ndarray, v: np.ndarray) -> float:
+    """Angle (rad) between unit vectors u, v (3,), accurate also for tiny angles."""
+    return float(2.0 * np.arcsin(np.clip(np.linalg.norm(u - v) / 2.0, 0.0, 1.0)))

@@ -1,0 +1,245 @@
+"""Forward kinematics of a URDF's base→tip chain through pytorch-kinematics, in float64.
+
+An independent second opinion on :mod:`urdfcal.chain`: the URDF is read with lxml (not
+yourdfpy), the base→tip path is copied into a minimal URDF (only its links and the
+``<parent>``, ``<child>``, ``<origin>``, ``<axis>`` and ``<limit>`` of its joints), that copy
+is parsed by pytorch-kinematics' own URDF parser, and its frames are built in float64 with
+pytorch-kinematics' classes (``Frame``, ``Joint``, ``Transform3d``,
+``quaternion_from_euler``); its batched FK kernel does the rest.
+
+Why not ``pytorch_kinematics.build_serial_chain_from_urdf``: in pytorch-kinematics 0.10.0
+it converts origins and axes to float32 while parsing (``.to(torch.float64)`` afterwards
+does not bring the lost digits back: FK differs by ~1e-7 m), it treats a missing
+``<axis>`` as z (the URDF spec says x), it ignores ``<mimic>``, and it raises KeyError on
+floating or planar joints anywhere in the file. Here a missing ``<axis>`` is x, and a
+mimic, floating or planar joint on the chain is a :class:`~urdfcal.errors.UrdfError`
+(off the chain, they are dropped with the rest of the tree).
+
+torch is imported inside the functions, so importing this module is cheap.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from lxml import etree
+
+from urdfcal.errors import UrdfError
+
+__all__ = ["TorchChain", "torch_chain", "torch_fk"]
+
+_SUPPORTED = ("revolute", "continuous", "prismatic", "fixed")
+
+
+@dataclass(frozen=True)
+class TorchChain:
+    """A float64 ``pytorch_kinematics.SerialChain`` from ``base`` to ``tip``.
+
+    ``joint_names``: the actuated joints on the chain, base to tip: the column order of
+    the joint values ``q`` that :meth:`fk` takes.
+    """
+
+    serial: Any  # pytorch_kinematics.SerialChain (float64, CPU)
+    base: str
+    tip: str
+    joint_names: tuple[str, ...]
+
+    def fk(self, q: np.ndarray) -> np.ndarray:
+        """base_T_tip (N, 4, 4), float64, m, for joint values q (N, n), rad or m, in
+        ``joint_names`` order; one batched call for all rows."""
+        import torch
+
+        q = np.asarray(q, dtype=np.float64)
+        q = q.reshape(1, -1) if q.ndim == 1 else q
+        if q.ndim != 2 or q.shape[1] != len(self.joint_names):
+            raise ValueError(
+                f"q has shape {q.shape}; expected (N, {len(self.joint_names)}) for the joints "
+                f"{', '.join(self.joint_names)}"
+            )
+        if len(q) == 0:
+            return np.empty((0, 4, 4))
+        with torch.no_grad():
+            th = torch.as_tensor(q, dtype=torch.float64)
+            matrices = self.serial.forward_kinematics(th).get_matrix()
+        return matrices.detach().cpu().numpy().astype(np.float64, copy=True)
+
+
+def torch_chain(urdf_path: str | Path, base: str, tip: str) -> TorchChain:
+    """The chain ``base`` → ``tip`` of a URDF file as a float64 pytorch-kinematics chain.
+
+    Raises :class:`UrdfError` when the file cannot be read, a link is missing, ``tip``
+    is not below ``base``, or a joint on the chain is mimic, floating or planar.
+    """
+    path = Path(urdf_path)
+    root = _read_xml(path)
+    joints = _path_joints(root, base, tip, path)
+    pruned = _pruned_urdf(root, base, joints)
+    return _build(pruned, base, tip, path)
+
+
+def torch_fk(urdf_path: str | Path, base: str, tip: str, q: np.ndarray) -> np.ndarray:
+    """base_T_tip (N, 4, 4), float64, m: FK of the URDF's chain ``base`` → ``tip`` through
+    pytorch-kinematics for joint values q (N, n), rad or m, columns in chain order (the
+    actuated joints from base to tip, as :func:`urdfcal.chain.load_chain` orders them)."""
+    return torch_chain(urdf_path, base, tip).fk(q)
+
+
+# --- reading and pruning the URDF --------------------------------------------------------
+
+
+def _read_xml(path: Path) -> etree._Element:
+    if not path.is_file():
+        raise UrdfError(f"{path}: no such file")
+    try:
+        root = etree.parse(str(path), etree.XMLParser(resolve_entities=False)).getroot()
+    except etree.XMLSyntaxError as exc:
+        raise UrdfError(
+            f"{path.name}: not well-formed XML ({exc.msg}, line {exc.lineno})"
+        ) from None
+    except OSError as exc:
+        raise UrdfError(f"{path}: cannot be read ({exc})") from None
+    if root.tag != "robot":
+        raise UrdfError(f"{path.name}: root element is <{root.tag}>, not <robot>: not a URDF")
+    return root
+
+
+def _path_joints(root: etree._Element, base: str, tip: str, path: Path) -> list[etree._Element]:
+    """The <joint> elements from ``base`` down to ``tip``, in that order."""
+    links = {link.get("name") for link in root.findall("link")}
+    for name, role in ((base, "base"), (tip, "tip")):
+        if name not in links:
+            raise UrdfError(f"{path.name}: no link named '{name}' for --{role}")
+    parent_joint: dict[str, etree._Element] = {}
+    for joint in root.findall("joint"):
+        child = joint.find("child")
+        if child is None or joint.find("parent") is None:
+            raise UrdfError(
+                f"{path.name}: joint '{joint.get('name')}' lacks a <parent link> or <child link>"
+            )
+        name = child.get("link")
+        if name in parent_joint:
+            raise UrdfError(
+                f"{path.name}: link '{name}' has two parent joints; a URDF must be a tree"
+            )
+        parent_joint[name] = joint
+    chain: list[etree._Element] = []
+    link = tip
+    while link != base:
+        joint = parent_joint.get(link)
+        if joint is None or len(chain) > len(parent_joint):
+            raise UrdfError(
+                f"{path.name}: no chain from '{base}' down to '{tip}'; the tip must be a "
+                "descendant of the base"
+            )
+        chain.append(joint)
+        link = joint.find("parent").get("link")
+    chain.reverse()
+    for joint in chain:
+        kind = joint.get("type")
+        if kind not in _SUPPORTED:
+            raise UrdfError(
+                f"{path.name}: joint '{joint.get('name')}' on the chain {base} -> {tip} is "
+                f"{kind}; only revolute, continuous, prismatic and fixed joints are supported"
+            )
+        if kind != "fixed" and joint.find("mimic") is not None:
+            raise UrdfError(
+                f"{path.name}: joint '{joint.get('name')}' on the chain {base} -> {tip} is a "
+                "<mimic> joint; choose a chain without mimic joints (--base/--tip)"
+            )
+    return chain
+
+
+def _pruned_urdf(root: etree._Element, base: str, joints: list[etree._Element]) -> bytes:
+    """A minimal URDF holding only the chain: bare links, and per joint its parent, child,
+    origin (xyz, rpy), axis (written out; x when missing, as the URDF spec says) and limit."""
+    robot = etree.Element("robot", name=root.get("name") or "robot")
+    etree.SubElement(robot, "link", name=base)
+    for joint in joints:
+        etree.SubElement(robot, "link", name=joint.find("child").get("link"))
+    for joint in joints:
+        kind = joint.get("type")
+        out = etree.SubElement(robot, "joint", name=joint.get("name"), type=kind)
+        etree.SubElement(out, "parent", link=joint.find("parent").get("link"))
+        etree.SubElement(out, "child", link=joint.find("child").get("link"))
+        origin = joint.find("origin")
+        if origin is not None:
+            attributes = {k: origin.get(k) for k in ("xyz", "rpy") if origin.get(k) is not None}
+            etree.SubElement(out, "origin", **attributes)
+        if kind != "fixed":
+            axis = joint.find("axis")
+            xyz = axis.get("xyz") if axis is not None and axis.get("xyz") is not None else "1 0 0"
+            etree.SubElement(out, "axis", xyz=xyz)
+        limit = joint.find("limit")
+        if limit is not None:
+            etree.SubElement(out, "limit", **{k: v for k, v in limit.attrib.items()})
+    return etree.tostring(robot)
+
+
+# --- building the float64 chain ------------------------------------------------------------
+
+
+def _build(pruned: bytes, base: str, tip: str, path: Path) -> TorchChain:
+    import pytorch_kinematics as pk
+    import torch
+    from pytorch_kinematics.urdf_parser_py import urdf as pk_urdf
+    from pytorch_kinematics.urdf_parser_py.xml_reflection import core as pk_xml
+
+    dtype = torch.float64
+    messages: list[str] = []
+    previous = pk_xml.on_error
+    pk_xml.on_error = messages.append  # the parser's warnings go to stderr otherwise
+    try:
+        robot = pk_urdf.URDF.from_xml_string(pruned)
+    except Exception as exc:  # the parser raises assorted types on values it cannot read
+        detail = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise UrdfError(
+            f"{path.name}: pytorch-kinematics cannot read the chain ({detail})"
+        ) from None
+    finally:
+        pk_xml.on_error = previous
+
+    def transform(origin) -> Any:
+        if origin is None:
+            return pk.Transform3d(dtype=dtype)
+        rpy = torch.tensor([float(v) for v in (origin.rpy or (0.0, 0.0, 0.0))], dtype=dtype)
+        xyz = [float(v) for v in (origin.xyz or (0.0, 0.0, 0.0))]
+        return pk.Transform3d(rot=pk.quaternion_from_euler(rpy, "sxyz"), pos=xyz, dtype=dtype)
+
+    root = pk.Frame(base, link=pk.Link(base), joint=pk.Joint(dtype=dtype))
+    root.children = []
+    frame = root
+    names: list[str] = []
+    for joint in robot.joints:  # already in base -> tip order
+        kind = {"continuous": "revolute"}.get(joint.type, joint.type)
+        axis = None if kind == "fixed" else [float(v) for v in joint.axis]
+        if axis is not None:
+            norm = float(np.linalg.norm(axis))
+            if not np.isfinite(norm) or norm < 1e-9:
+                raise UrdfError(f"{path.name}: joint '{joint.name}' has a zero-length <axis>")
+            names.append(joint.name)
+        limits = None
+        if joint.limit is not None and joint.type != "continuous":
+            limits = (joint.limit.lower, joint.limit.upper)
+        child = pk.Frame(joint.child)
+        child.children = []
+        child.link = pk.Link(joint.child)
+        child.joint = pk.Joint(
+            joint.name,
+            offset=transform(joint.origin),
+            joint_type=kind,
+            axis=axis if axis is not None else (0.0, 0.0, 1.0),
+            dtype=dtype,
+            limits=limits,
+        )
+        frame.children = [child]
+        frame = child
+    if not names:
+        raise UrdfError(f"{path.name}: no actuated joint on the chain {base} -> {tip}")
+    serial = pk.SerialChain(pk.Chain(root, dtype=dtype), tip, dtype=dtype)
+    got = tuple(serial.get_joint_parameter_names())
+    if got != tuple(names):  # the kernel's column order must be the chain order
+        raise UrdfError(f"{path.name}: pytorch-kinematics orders the joints {got}, not {names}")
+    return TorchChain(serial, base, tip, tuple(names))
