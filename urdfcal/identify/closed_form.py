@@ -24,7 +24,7 @@ from urdfcal.spatial import invert_transforms, rotvecs_from_rotations, transform
 #: Smallest joint motion a pair must have to be used: 1° (revolute), 1 mm (prismatic).
 MIN_MOTION_RAD = np.deg2rad(1.0)
 MIN_MOTION_M = 1e-3
-#: Pairs used per joint at most (a seeded random subset beyond that).
+#: Pairs used per joint at most (a seeded random sample beyond that).
 MAX_PAIRS = 20000
 
 
@@ -109,10 +109,11 @@ class ClosedFormResult:
 
 
 def find_pairs(q: np.ndarray, i: int, tol: float) -> tuple[np.ndarray, np.ndarray]:
-    """All row pairs (a, b), a < b, whose joints 0 … i−1 agree within ``tol`` (rad or m).
+    """Row pairs (a, b), a < b, whose joints 0 … i−1 agree within ``tol`` (rad or m).
 
-    Rows are grouped by rounding the held joints to ``tol``; groups are returned in
-    order of their first row. At most ``MAX_PAIRS`` pairs (a seeded random subset)."""
+    Rows are grouped by rounding the held joints to ``tol``. Every pair of a group is
+    used while there are at most ``MAX_PAIRS`` in all; beyond that, a seeded random
+    sample of that many, spread over the groups in proportion to their pair counts."""
     n_rows = q.shape[0]
     if i == 0:
         keys = np.zeros(n_rows, dtype=np.int64)
@@ -121,21 +122,24 @@ def find_pairs(q: np.ndarray, i: int, tol: float) -> tuple[np.ndarray, np.ndarra
         _, keys = np.unique(held, axis=0, return_inverse=True)
         keys = keys.reshape(-1)
     order = np.argsort(keys, kind="stable")
-    bounds = np.flatnonzero(np.diff(keys[order])) + 1
+    groups = [g for g in np.split(order, np.flatnonzero(np.diff(keys[order])) + 1) if len(g) > 1]
+    counts = np.array([len(g) * (len(g) - 1) // 2 for g in groups], dtype=np.int64)
+    if not groups:
+        return np.empty(0, dtype=int), np.empty(0, dtype=int)
+    rng = np.random.default_rng(0)
     a_list, b_list = [], []
-    for group in np.split(order, bounds):
-        if len(group) < 2:
-            continue
-        ia, ib = np.triu_indices(len(group), k=1)
+    for group, count in zip(groups, counts):
+        if counts.sum() <= MAX_PAIRS:
+            ia, ib = np.triu_indices(len(group), k=1)
+        else:
+            k = max(1, int(round(MAX_PAIRS * count / counts.sum())))
+            ia = rng.integers(len(group), size=k)
+            ib = rng.integers(len(group) - 1, size=k)
+            ib = ib + (ib >= ia)
+            ia, ib = np.minimum(ia, ib), np.maximum(ia, ib)
         a_list.append(group[ia])
         b_list.append(group[ib])
-    if not a_list:
-        return np.empty(0, dtype=int), np.empty(0, dtype=int)
-    a, b = np.concatenate(a_list), np.concatenate(b_list)
-    if len(a) > MAX_PAIRS:
-        keep = np.sort(np.random.default_rng(0).choice(len(a), MAX_PAIRS, replace=False))
-        a, b = a[keep], b[keep]
-    return a, b
+    return np.concatenate(a_list), np.concatenate(b_list)
 
 
 def identify_closed_form(
