@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import io
-import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -171,12 +170,11 @@ def test_no_split_column_means_all_train(tmp_path: Path) -> None:
     assert len(m.test.q) == 0
 
 
-def test_reading_100k_rows_is_fast(tmp_path: Path) -> None:
+def test_reading_100k_rows(tmp_path: Path) -> None:
+    # speed is measured by scripts/bench.py, not here
     row = "0.1,0.2,-0.3,0.5,-0.25,0.75,0.0,0.6,0.0,0.8,test\n"
     path = write(tmp_path, "j1,j2,j3,x,y,z,qx,qy,qz,qw,split\n" + row * 100_000)
-    start = time.perf_counter()
     m, _ = read_measurements(path, JOINTS)
-    assert time.perf_counter() - start < 3.0
     assert m.poses.shape == (100_000, 4, 4)
     np.testing.assert_array_equal(m.q[-1], [0.1, 0.2, -0.3])
 

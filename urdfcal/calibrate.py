@@ -15,7 +15,7 @@ import numpy as np
 
 from urdfcal.chain import Chain, load_chain
 from urdfcal.cpc import CpcModel
-from urdfcal.errors import IdentificationError, UrdfError
+from urdfcal.errors import IdentificationError
 from urdfcal.identify.closed_form import ClosedFormResult, base_by_svd, identify_closed_form
 from urdfcal.identify.least_squares import RefineResult, refine
 from urdfcal.spatial import invert_transforms, rotvecs_from_rotations
@@ -59,6 +59,11 @@ def calibrate(
     values and the result lists them."""
     if method not in METHODS:
         raise IdentificationError(f"unknown method '{method}'; choose one of {', '.join(METHODS)}")
+    if len(train.q) < 2:
+        raise IdentificationError(
+            f"{train.path}: {'only 1 train row' if len(train.q) else 'no train rows'}; "
+            "calibration needs at least 2 (check the split column and --holdout)"
+        )
     template = CpcModel.from_chain(chain)
     weights = dict(sigma_mm=sigma_mm, sigma_deg=sigma_deg, outlier_threshold=outlier_threshold)
     nominal, nominal_targets, nominal_fit = _nominal_with_base(template, train, weights)
@@ -69,7 +74,10 @@ def calibrate(
                 "the closed form needs full poses (x, y, z, qx, qy, qz, qw); these data are "
                 "positions only: use --method refine (or auto)"
             )
-        reason = "position data: the closed form needs full poses, so least squares from the nominal URDF"
+        reason = (
+            "position data: the closed form needs full poses, so least squares from the "
+            "nominal URDF"
+        )
     elif method == "refine":
         reason = "--method refine: least squares from the nominal URDF with a fitted base"
     else:
@@ -78,12 +86,23 @@ def calibrate(
             reason = "full poses with per-joint groups: closed form (Shih, Hung & Lin 1995)"
         except IdentificationError as exc:
             if method == "closed-form":
-                raise
+                if "--method refine" in str(exc):
+                    raise
+                raise IdentificationError(
+                    f"{exc}; or use --method refine (least squares needs no per-joint groups)"
+                ) from None
             reason = f"closed form not possible ({exc}); least squares from the nominal URDF"
     if method == "closed-form":
         return Calibration(
-            nominal, nominal_targets, closed_form.model, None, "closed-form", reason,
-            closed_form, None, nominal_fit,
+            nominal,
+            nominal_targets,
+            closed_form.model,
+            None,
+            "closed-form",
+            reason,
+            closed_form,
+            None,
+            nominal_fit,
         )
     start = closed_form.model if closed_form is not None else nominal
     refinement = refine(
@@ -99,8 +118,15 @@ def calibrate(
     path = "closed-form+refine" if closed_form is not None else "refine"
     reason += "; then least squares over all train rows"
     return Calibration(
-        nominal, nominal_targets, refinement.model, refinement.targets, path, reason,
-        closed_form, refinement, nominal_fit,
+        nominal,
+        nominal_targets,
+        refinement.model,
+        refinement.targets,
+        path,
+        reason,
+        closed_form,
+        refinement,
+        nominal_fit,
     )
 
 
@@ -119,7 +145,7 @@ def verify_urdf(
 ) -> tuple[float, float]:
     """Reload a written URDF (yourdfpy) and compare world_T_base · base_T_tip with the
     model on rows q (N, n). Returns (max position error m, max rotation error rad); raises
-    UrdfError when either exceeds EXPORT_TOLERANCE."""
+    RuntimeError (an internal error) when either exceeds EXPORT_TOLERANCE."""
     written = load_chain(path, base=chain.base, tip=chain.tip)
     expected = model.fk(q)
     got = world_T_base @ written.fk(q)
@@ -130,8 +156,8 @@ def verify_urdf(
     )
     relative = np.einsum("nji,njk->nik", got[:, :3, :3], expected[:, :3, :3])
     rotation = float(np.max(np.linalg.norm(rotvecs_from_rotations(relative), axis=1)))
-    if position > EXPORT_TOLERANCE or rotation > EXPORT_TOLERANCE:
-        raise UrdfError(
+    if not (position <= EXPORT_TOLERANCE and rotation <= EXPORT_TOLERANCE):  # NaN fails too
+        raise RuntimeError(  # a bug, not bad input: exit status 1
             f"internal check failed: the written URDF differs from the identified model by "
             f"{position * 1000:.3g} mm / {np.degrees(rotation):.3g} deg (nothing was written)"
         )
@@ -145,6 +171,6 @@ def _yourdfpy_fk(path: Path, chain: Chain, q: np.ndarray) -> np.ndarray:
     urdf = yourdfpy.URDF.load(str(path), load_meshes=False)
     out = np.empty((len(q), 4, 4))
     for k, row in enumerate(q):
-        urdf.update_cfg(dict(zip(chain.names, row)))
+        urdf.update_cfg(dict(zip(chain.names, row, strict=True)))
         out[k] = urdf.get_transform(chain.tip, chain.base)
     return out

@@ -20,6 +20,9 @@ from urdfcal.errors import UrdfError
 from urdfcal.spatial import axis_motions
 
 ACTUATED = {"revolute": "revolute", "continuous": "revolute", "prismatic": "prismatic"}
+#: Joint origins farther than this (m) are typos: no arm is 10 km long.
+MAX_OFFSET = 1e4
+URDF_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
 
 
 @dataclass(frozen=True)
@@ -113,17 +116,28 @@ def load_chain(path: str | Path, base: str | None = None, tip: str | None = None
         if joint.type not in ACTUATED:
             raise UrdfError(
                 f"{path.name}: joint '{joint.name}' on the chain {base} -> {tip} is {joint.type}; "
-                "only revolute, continuous, prismatic and fixed joints can be calibrated"
+                "only revolute, continuous, prismatic and fixed joints can be calibrated: "
+                "choose a chain without it (--base/--tip)"
             )
         if joint.mimic is not None:
             raise UrdfError(
                 f"{path.name}: joint '{joint.name}' on the chain {base} -> {tip} mimics "
-                f"'{joint.mimic.joint}'; calibrate a chain without mimic joints (choose --base/--tip)"
+                f"'{joint.mimic.joint}'; calibrate a chain without mimic joints "
+                "(choose --base/--tip)"
             )
         axis = np.array([1.0, 0.0, 0.0]) if joint.axis is None else np.asarray(joint.axis, float)
-        norm = float(np.linalg.norm(axis))
+        with np.errstate(over="ignore"):
+            norm = float(np.linalg.norm(axis))
+        if np.isinf(norm):
+            raise UrdfError(
+                f"{path.name}: joint '{joint.name}' has an <axis> too long to normalise; "
+                'give a unit vector, e.g. xyz="0 0 1"'
+            )
         if not np.isfinite(norm) or norm < 1e-9:
-            raise UrdfError(f"{path.name}: joint '{joint.name}' has a zero-length <axis>")
+            raise UrdfError(
+                f"{path.name}: joint '{joint.name}' has a zero-length <axis> (xyz "
+                f'{" ".join(f"{v:g}" for v in axis)}); give its direction, e.g. xyz="0 0 1"'
+            )
         limit = joint.limit
         continuous = joint.type == "continuous"
         lower = None if continuous or limit is None or limit.lower is None else float(limit.lower)
@@ -156,14 +170,28 @@ def load_chain(path: str | Path, base: str | None = None, tip: str | None = None
 
 
 def _parse_xml(path: Path) -> etree._Element:
+    if path.is_dir():
+        raise UrdfError(f"{path}: is a folder, expected a URDF file")
     if not path.is_file():
         raise UrdfError(f"{path}: no such file")
     try:
+        with path.open("rb") as file:
+            start = file.read(4)
         root = etree.parse(str(path), etree.XMLParser(resolve_entities=False)).getroot()
     except etree.XMLSyntaxError as exc:
-        raise UrdfError(f"{path.name}: not well-formed XML ({exc.msg}, line {exc.lineno})") from None
+        where = "" if "line" in exc.msg else f", line {exc.lineno}"
+        hint = (
+            "; is this the measurements file? give the URDF first"
+            if path.suffix.lower() in (".csv", ".txt")
+            else ""
+        )
+        raise UrdfError(f"{path.name}: not well-formed XML ({exc.msg}{where}){hint}") from None
     except OSError as exc:
-        raise UrdfError(f"{path}: cannot be read ({exc})") from None
+        raise UrdfError(f"{path}: cannot be read ({exc.strerror or exc})") from None
+    if start.startswith((b"\xff\xfe", b"\xfe\xff", b"\0\0\xfe\xff", b"<\0", b"\0<", b"\0\0")):
+        raise UrdfError(f"{path.name}: is UTF-16 or UTF-32 text; save it as UTF-8 (as ROS expects)")
+    if start.startswith(b"\x1f\x8b"):
+        raise UrdfError(f"{path.name}: is gzip-compressed; decompress it first (gunzip)")
     # generated URDFs often keep xmlns:xacro; only xacro elements or ${...} mean "not expanded"
     if any(
         isinstance(el.tag, str)
@@ -173,35 +201,61 @@ def _parse_xml(path: Path) -> etree._Element:
         raise UrdfError(
             f"{path.name}: is a xacro file; expand it first: xacro {path.name} > robot.urdf"
         )
+    if etree.QName(root).localname == "robot" and etree.QName(root).namespace:
+        raise UrdfError(
+            f"{path.name}: the <robot> element is in the XML namespace "
+            f"{etree.QName(root).namespace}; remove its xmlns attribute (URDF has no namespace)"
+        )
     if root.tag != "robot":
         raise UrdfError(f"{path.name}: root element is <{root.tag}>, not <robot>: not a URDF")
     return root
 
 
 def _check_structure(root: etree._Element, path: Path) -> None:
-    """Duplicate names, links with two parents and loops: checked on the raw XML."""
-    seen: set[str] = set()
-    for joint in root.findall("joint"):
-        name = joint.get("name")
-        if name in seen:
-            raise UrdfError(f"{path.name}: two joints are named '{name}'; joint names must be unique")
-        seen.add(name)
+    """Names, types, numbers, links with two parents and loops: checked on the raw XML."""
+    if not root.get("name"):
+        raise UrdfError(f'{path.name}: the <robot> element has no name attribute; add name="..."')
     link_names = [link.get("name") for link in root.findall("link")]
+    if not link_names:
+        raise UrdfError(f"{path.name}: the robot has no <link> elements; not a complete URDF")
+    if None in link_names or "" in link_names:
+        line = root.findall("link")[[n or None for n in link_names].index(None)].sourceline
+        raise UrdfError(f"{path.name}: line {line}: a <link> has no name attribute")
     dupes = sorted({n for n in link_names if link_names.count(n) > 1})
     if dupes:
         raise UrdfError(f"{path.name}: two links are named '{dupes[0]}'; link names must be unique")
+    seen: set[str] = set()
+    for joint in root.findall("joint"):
+        name = joint.get("name")
+        if not name:
+            raise UrdfError(
+                f"{path.name}: line {joint.sourceline}: a <joint> has no name attribute"
+            )
+        if name in seen:
+            raise UrdfError(
+                f"{path.name}: two joints are named '{name}'; joint names must be unique"
+            )
+        seen.add(name)
+        _check_joint(joint, path)
     parent_of: dict[str, str] = {}
+    known = set(link_names)
     for joint in root.findall("joint"):
         parent, child = joint.find("parent"), joint.find("child")
         if parent is None or child is None or not parent.get("link") or not child.get("link"):
             raise UrdfError(
                 f"{path.name}: joint '{joint.get('name')}' lacks a <parent link> or <child link>"
             )
+        for role, link in (("parent", parent.get("link")), ("child", child.get("link"))):
+            if link not in known:
+                close = difflib.get_close_matches(link, link_names, n=3)
+                hint = f" (did you mean {', '.join(repr(c) for c in close)}?)" if close else ""
+                raise UrdfError(
+                    f"{path.name}: joint '{joint.get('name')}' has {role} link '{link}', "
+                    f"but no <link> has that name{hint}"
+                )
         c = child.get("link")
         if c in parent_of:
-            raise UrdfError(
-                f"{path.name}: link '{c}' has two parent joints; a URDF must be a tree"
-            )
+            raise UrdfError(f"{path.name}: link '{c}' has two parent joints; a URDF must be a tree")
         parent_of[c] = parent.get("link")
     for start in parent_of:
         node, visited = start, set()
@@ -210,6 +264,65 @@ def _check_structure(root: etree._Element, path: Path) -> None:
                 raise UrdfError(f"{path.name}: the joints form a loop through link '{node}'")
             visited.add(node)
             node = parent_of[node]
+
+
+def _check_joint(joint: etree._Element, path: Path) -> None:
+    """A joint's type, and its <origin>, <axis> and <limit> numbers (3 finite numbers each)."""
+    name, kind = joint.get("name"), joint.get("type")
+    where = f"{path.name}: line {joint.sourceline}: joint '{name}'"
+    if kind not in URDF_TYPES:
+        close = difflib.get_close_matches(kind or "", URDF_TYPES, n=1)
+        hint = f" (did you mean '{close[0]}'?)" if close else ""
+        shown = "no type attribute" if kind is None else f"unknown type '{kind}'"
+        raise UrdfError(f"{where} has {shown}{hint}; use one of {', '.join(URDF_TYPES)}")
+    for tag in ("origin", "axis", "limit", "parent", "child", "mimic"):
+        found = joint.findall(tag)
+        if len(found) > 1:
+            raise UrdfError(f"{where} has {len(found)} <{tag}> elements; keep one")
+    for tag, attributes in (("origin", ("xyz", "rpy")), ("axis", ("xyz",))):
+        element = joint.find(tag)
+        for attribute in attributes if element is not None else ():
+            text = element.get(attribute)
+            if text is None:
+                if tag == "axis" and kind in ACTUATED:
+                    raise UrdfError(
+                        f'{where} has an <axis> without xyz; write <axis xyz="0 0 1"/> (the '
+                        "joint's axis in its child link frame)"
+                    )
+                continue
+            try:
+                values = [float(word) for word in text.split()]
+            except ValueError:
+                values = []
+            if len(values) != 3:
+                raise UrdfError(
+                    f'{where} has <{tag} {attribute}="{text}">, not 3 numbers: write 3 numbers '
+                    "separated by spaces"
+                )
+            if not all(np.isfinite(values)):
+                raise UrdfError(
+                    f'{where} has <{tag} {attribute}="{text}"> with a non-finite number; '
+                    "write finite numbers"
+                )
+            if attribute == "xyz" and tag == "origin" and max(map(abs, values)) > MAX_OFFSET:
+                raise UrdfError(
+                    f'{where} has <origin xyz="{text}">, more than {MAX_OFFSET:g} m: check the '
+                    "value (URDF lengths are in metres)"
+                )
+    limit = joint.find("limit")
+    for attribute in ("lower", "upper") if limit is not None else ():
+        text = limit.get(attribute)
+        if text is None:
+            continue
+        try:
+            value = float(text)
+        except ValueError:
+            value = None
+        if value is None or not np.isfinite(value):
+            raise UrdfError(
+                f'{where} has <limit {attribute}="{text}">, not a finite number: write the '
+                "limit in rad or m (or make the joint continuous)"
+            )
 
 
 def _load_yourdfpy(path: Path):
@@ -250,9 +363,11 @@ def _path(base: str, tip: str, parent_joint: dict, path: Path) -> list:
     joints = _ancestors(tip, parent_joint)
     parents = [j.parent for j in joints]
     if base not in parents:
+        swapped = tip in [j.parent for j in _ancestors(base, parent_joint)]
+        hint = " (--base and --tip swapped?)" if swapped else ""
         raise UrdfError(
             f"{path.name}: no chain from '{base}' down to '{tip}'; the tip must be a descendant "
-            "of the base"
+            f"of the base{hint}"
         )
     return joints[parents.index(base) :]
 
@@ -261,21 +376,33 @@ def _default_tip(base: str, links: list[str], parent_joint: dict, path: Path) ->
     has_child = {j.parent for j in parent_joint.values()}
     best: list[str] = []
     best_count = 0
+    excluded = ""
     for leaf in (link for link in links if link not in has_child):
         joints = _ancestors(leaf, parent_joint)
         parents = [j.parent for j in joints]
         if base not in parents:
             continue
         joints = joints[parents.index(base) :]
-        if any(j.mimic is not None or j.type not in (*ACTUATED, "fixed") for j in joints):
+        bad = [j for j in joints if j.mimic is not None or j.type not in (*ACTUATED, "fixed")]
+        if bad:
+            what = f"mimics '{bad[0].mimic.joint}'" if bad[0].mimic else f"is {bad[0].type}"
+            excluded = excluded or f" (the chain to '{leaf}' has joint '{bad[0].name}' that {what})"
             continue
         count = sum(j.type in ACTUATED for j in joints)
         if count > best_count:
             best, best_count = [leaf], count
         elif count == best_count and count > 0:
             best.append(leaf)
+    if not best and not excluded:
+        raise UrdfError(
+            f"{path.name}: no actuated joint below '{base}'; calibration needs revolute, "
+            "continuous or prismatic joints: check --base"
+        )
     if not best:
-        raise UrdfError(f"{path.name}: no calibratable chain below '{base}'; pass --tip")
+        raise UrdfError(
+            f"{path.name}: no calibratable chain below '{base}'{excluded}; only revolute, "
+            "continuous, prismatic and fixed joints without mimic can be calibrated: pass --tip"
+        )
     if len(best) > 1:
         raise UrdfError(
             f"{path.name}: several tip links end a chain of {best_count} actuated joints "

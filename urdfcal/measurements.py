@@ -64,6 +64,9 @@ _REVOLUTE = ("revolute", "continuous")
 _DELIMITERS = (",", ";", "\t")
 _ANGLE_UNITS = ("rad", "deg")
 _LENGTH_UNITS = ("m", "mm")
+#: Readings beyond these (rad, m) are typos or overflows, whatever the joint limits.
+_MAX_ANGLE = 1e6
+_MAX_LENGTH = 1e4
 
 
 class JointSpec(Protocol):
@@ -180,6 +183,9 @@ def read_measurements(
                 f"{path}: positions look like millimetres (median distance {median:.4g} m "
                 "from the measurement frame origin): pass --length-unit mm"
             )
+    for columns, values in zip(targets.values(), np.moveaxis(points, 1, 0), strict=True):
+        for column, v in zip(columns, values.T, strict=True):
+            _check_magnitude(path, column, v, lines, _MAX_LENGTH, "m")
 
     poses = None
     if "qw" in cells:
@@ -231,6 +237,10 @@ def _read_joint_table(path, joints, angle_unit, length_unit, *, measurements: bo
     ]
     if not content:
         raise MeasurementError(f"{path}: the file is empty; expected a header row and data rows")
+    if re.fullmatch(r'\s*"?sep=[,;\t]"?[,;\t]*\s*', content[0][1], re.IGNORECASE):
+        content = content[1:]  # Excel's delimiter hint; the delimiter is detected below
+        if not content:
+            raise MeasurementError(f"{path}: the file has no header row after its 'sep=' line")
     header_line, header_text = content[0]
     delimiter = _detect_delimiter(path, header_line, header_text, warnings)
     header = [name.strip() for name in next(csv.reader([header_text], delimiter=delimiter))]
@@ -256,6 +266,8 @@ def _read_joint_table(path, joints, angle_unit, length_unit, *, measurements: bo
         values = _numbers(path, joint.name, cells[joint.name], lines)
         q[:, k] = _to_si(values, unit)
         _check_limits(path, joint, q[:, k], lines, unit, revolute, warnings)
+        bound = (_MAX_ANGLE, "rad") if revolute else (_MAX_LENGTH, "m")
+        _check_magnitude(path, joint.name, q[:, k], lines, *bound)
     if "split" in cells:
         split = np.array([cell.strip().lower() for cell in cells["split"]])
         bad = ~np.isin(split, _SPLITS)
@@ -386,6 +398,10 @@ def _read_text(path: str) -> str:
         raise MeasurementError(f"{path}: is a directory, expected a CSV file") from None
     except OSError as error:
         raise MeasurementError(f"{path}: cannot read the file ({error.strerror})") from None
+    if raw.startswith(b"PK\x03\x04"):
+        raise MeasurementError(
+            f"{path}: is a zip archive (an Excel .xlsx workbook?); save the sheet as CSV (UTF-8)"
+        )
     if raw.startswith((b"\xff\xfe", b"\xfe\xff")):
         raise MeasurementError(f"{path}: the file is UTF-16 text; save it as UTF-8 CSV")
     try:
@@ -421,13 +437,18 @@ def _check_header(path: str, line: int, header: list[str]) -> None:
             "separate the column names with ','"
         )
     if "" in header:
+        trailing = all(not name for name in header[header.index("") :])
+        hint = "; remove the trailing delimiters (empty columns)" if trailing else ""
         raise MeasurementError(
-            f"{path}: line {line}: header column {header.index('') + 1} has no name"
+            f"{path}: line {line}: header column {header.index('') + 1} has no name{hint}"
         )
     duplicates = sorted({name for name in header if header.count(name) > 1}, key=header.index)
     if duplicates:
         names = ", ".join(repr(name) for name in duplicates)
-        raise MeasurementError(f"{path}: line {line}: duplicate column(s) {names} in the header")
+        raise MeasurementError(
+            f"{path}: line {line}: duplicate column(s) {names} in the header; rename or remove "
+            "the extra one"
+        )
 
 
 def _check_commented_header(
@@ -453,7 +474,8 @@ def _check_joint_columns(path: str, header: list[str], joint_names: tuple[str, .
     others = [name for name in header if name not in joint_names]
     described = []
     for name in missing:
-        close = difflib.get_close_matches(name, others, n=3)
+        same = [other for other in others if other.lower() == name.lower()]  # J1 for j1
+        close = same + [c for c in difflib.get_close_matches(name, others, n=3) if c not in same]
         hint = f" (did you mean {' or '.join(repr(c) for c in close)}?)" if close else ""
         described.append(name + hint)
     raise MeasurementError(
@@ -579,6 +601,19 @@ def _number(path: str, column: str, cell: str, line: int, allow_empty: bool) -> 
     if not math.isfinite(value):
         raise MeasurementError(f"{where}: {cell!r} is not a finite number")
     return value
+
+
+def _check_magnitude(
+    path: str, column: str, values: np.ndarray, lines: list[int], bound: float, unit: str
+) -> None:
+    """Error if a value (rad or m; NaN for an empty cell) exceeds ``bound`` in magnitude."""
+    far = np.abs(values) > bound
+    if far.any():
+        k = int(np.argmax(far))
+        raise MeasurementError(
+            f"{path}: line {lines[k]}, column {column!r}: {values[k]:.6g} {unit} is implausibly "
+            f"large (more than {bound:g} {unit}); check the value and its unit"
+        )
 
 
 def _check_limits(

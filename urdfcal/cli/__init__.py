@@ -7,8 +7,11 @@ Exit status: 0 success, 2 bad input or usage (one line on stderr), 1 internal er
 from __future__ import annotations
 
 import argparse
+import contextlib
+import logging
 import sys
-from collections.abc import Sequence
+import warnings
+from collections.abc import Iterator, Sequence
 
 from urdfcal import __version__
 from urdfcal.errors import UrdfcalError
@@ -40,23 +43,58 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the exit status (the console script exits with it)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
-    args = parser.parse_args(argv)
     try:
-        return int(args.func(args) or 0)
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # usage error (one line, status 2), --help or --version (0)
+        return exc.code if isinstance(exc.code, int) else int(exc.code is not None)
+    try:
+        with _quiet_libraries(args.debug):
+            return int(args.func(args) or 0)
     except UrdfcalError as exc:
         if args.debug:
             raise
-        print(f"urdfcal: error: {exc}", file=sys.stderr)
+        print(f"urdfcal: error: {_one_line(exc)}", file=sys.stderr)
+        return 2
+    except MemoryError as exc:  # a size the user asked for (rows, samples) does not fit
+        if args.debug:
+            raise
+        print(
+            f"urdfcal: error: not enough memory ({_one_line(exc) or 'MemoryError'}); use fewer "
+            "rows, samples or poses",
+            file=sys.stderr,
+        )
         return 2
     except KeyboardInterrupt:
-        print("urdfcal: interrupted; no output was written", file=sys.stderr)
+        print("urdfcal: interrupted; no partial output was left", file=sys.stderr)
         return 130
     except Exception as exc:  # a bug: say so, and how to see it
         if args.debug:
             raise
         print(
-            f"urdfcal: internal error: {type(exc).__name__}: {exc} "
+            f"urdfcal: internal error: {type(exc).__name__}: {_one_line(exc)} "
             "(please report it; rerun with --debug for the traceback)",
             file=sys.stderr,
         )
         return 1
+
+
+def _one_line(exc: BaseException) -> str:
+    """The exception's message on one line."""
+    return " ".join(str(exc).split("\n")).replace("\r", " ")
+
+
+@contextlib.contextmanager
+def _quiet_libraries(debug: bool) -> Iterator[None]:
+    """Keep Python warnings and library log records (numpy, yourdfpy, trimesh) off stderr,
+    so that a failed run prints exactly its one error line; ``--debug`` shows them."""
+    if debug:
+        yield
+        return
+    previous = logging.root.manager.disable
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        logging.disable(logging.CRITICAL)
+        try:
+            yield
+        finally:
+            logging.disable(previous)

@@ -21,7 +21,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from urdfcal.chain import load_chain
-from urdfcal.cli.common import add_chain_options, add_unit_options
+from urdfcal.cli.common import add_chain_options, add_unit_options, file_name
 from urdfcal.compare import (
     ReportError,
     RowResiduals,
@@ -56,13 +56,17 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     add_unit_options(parser)
     parser.add_argument(
         "--world-T-base",
+        type=file_name,
         metavar="REPORT",
         dest="report",
         help="take world_T_base (and the target offsets) from this `fit --report` JSON "
         "instead of fitting them; its chain's base and tip are the default --base/--tip",
     )
     parser.add_argument(
-        "--rows", metavar="PATH", help="write per-row residuals as CSV (line, split, mm, deg)"
+        "--rows",
+        type=file_name,
+        metavar="PATH",
+        help="write per-row residuals as CSV (line, split, mm, deg)",
     )
     parser.add_argument(
         "--split",
@@ -88,16 +92,12 @@ def run(args: argparse.Namespace) -> int:
     data, warnings = read_measurements(
         args.data, chain.joints, angle_unit=args.angle_unit, length_unit=args.length_unit
     )
-    for warning in warnings:
-        print(f"urdfcal: warning: {warning}", file=sys.stderr)
     base_T_tip = torch_fk(args.urdf, chain.base, chain.tip, data.q)
     cross_check = float(np.max(np.abs(base_T_tip - chain.fk(data.q))))
     if cross_check > FK_AGREEMENT:
-        print(
-            f"urdfcal: warning: pytorch-kinematics and urdfcal's URDF reader disagree by "
-            f"{cross_check:.3g} m on this chain (please report it); the residuals use "
-            "pytorch-kinematics",
-            file=sys.stderr,
+        warnings.append(
+            f"pytorch-kinematics and urdfcal's URDF reader disagree by {cross_check:.3g} m on "
+            "this chain (please report it); the residuals use pytorch-kinematics"
         )
     if report is not None:
         world_T_base = report.world_T_base
@@ -130,6 +130,8 @@ def run(args: argparse.Namespace) -> int:
     if args.rows:
         atomic_write_text(args.rows, rows_csv(residuals), inputs=inputs, force=args.force)
         print(f"\nwrote {args.rows}")
+    for warning in warnings:  # after success only: a failed run prints its one error line
+        print(f"urdfcal: warning: {warning}", file=sys.stderr)
     return 0
 
 

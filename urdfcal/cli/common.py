@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 from urdfcal.chain import Chain, load_chain
@@ -17,11 +18,15 @@ def add_chain_options(parser: argparse.ArgumentParser) -> None:
 
 def add_unit_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
-        "--angle-unit", choices=("rad", "deg"), default="rad",
+        "--angle-unit",
+        choices=("rad", "deg"),
+        default="rad",
         help="unit of revolute joint columns (default rad)",
     )
     parser.add_argument(
-        "--length-unit", choices=("m", "mm"), default="m",
+        "--length-unit",
+        choices=("m", "mm"),
+        default="m",
         help="unit of prismatic joint and position columns (default m)",
     )
 
@@ -30,29 +35,60 @@ def chain_from_args(args: argparse.Namespace) -> Chain:
     return load_chain(Path(args.urdf), base=args.base, tip=args.tip)
 
 
+def file_name(text: str) -> str:
+    """An output or input file option: a non-empty path."""
+    if not text:
+        raise argparse.ArgumentTypeError("is empty: give a file name")
+    return text
+
+
+def _number(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text}")
+    return value
+
+
+def _integer(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+
+
 def positive(text: str) -> float:
-    value = float(text)
+    value = _number(text)
     if not value > 0:
         raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
     return value
 
 
 def non_negative(text: str) -> float:
-    value = float(text)
+    value = _number(text)
     if not value >= 0:
         raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
     return value
 
 
 def positive_int(text: str) -> int:
-    value = int(text)
+    value = _integer(text)
     if value <= 0:
         raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
     return value
 
 
+def non_negative_int(text: str) -> int:
+    value = _integer(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text}")
+    return value
+
+
 def fraction(text: str) -> float:
-    value = float(text)
+    value = _number(text)
     if not 0 < value < 1:
         raise argparse.ArgumentTypeError(f"must be between 0 and 1, got {text}")
     return value

@@ -9,7 +9,7 @@ import json
 import numpy as np
 
 from urdfcal.chain import load_chain
-from urdfcal.cli.common import add_chain_options, positive_int
+from urdfcal.cli.common import add_chain_options, file_name, positive_int
 from urdfcal.compare import (
     ORIGIN_TOLERANCE,
     JointDifference,
@@ -42,7 +42,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="random configurations (default 1000)",
     )
     parser.add_argument("--seed", type=int, default=0, help="seed of the samples (default 0)")
-    parser.add_argument("--json", metavar="PATH", help="also write the comparison as JSON")
+    parser.add_argument(
+        "--json", type=file_name, metavar="PATH", help="also write the comparison as JSON"
+    )
     parser.add_argument("--force", action="store_true", help="overwrite an existing --json file")
     parser.set_defaults(func=run)
 

@@ -17,13 +17,15 @@ from urdfcal.cli.common import (
     add_chain_options,
     add_unit_options,
     chain_from_args,
+    file_name,
     fraction,
     positive,
 )
 from urdfcal.cpc import urdf_from_cpc
+from urdfcal.errors import OutputError, UrdfError
 from urdfcal.export import edit_urdf
 from urdfcal.measurements import read_measurements
-from urdfcal.output import atomic_output, atomic_write_text, check_output_path
+from urdfcal.output import atomic_output, check_output_path
 from urdfcal.report import build_report, format_summary
 
 LOSSES = ("linear", "huber", "soft_l1", "cauchy")
@@ -31,36 +33,75 @@ LOSSES = ("linear", "huber", "soft_l1", "cauchy")
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     parser = sub.add_parser(
-        "fit", help="identify the kinematics from measurements and write a corrected URDF",
+        "fit",
+        help="identify the kinematics from measurements and write a corrected URDF",
         description="Identify the true kinematic parameters from measured tip poses or "
         "positions and write a corrected URDF (only joint origins change).",
     )
     parser.add_argument("urdf", help="the nominal URDF (never modified)")
     parser.add_argument("data", help="measurements CSV (see README: the CSV format)")
-    parser.add_argument("-o", "--output", metavar="PATH",
-                        help="corrected URDF (default: <name>_calibrated.urdf in the current folder)")
-    parser.add_argument("--report", metavar="PATH", help="write a JSON report")
+    parser.add_argument(
+        "-o",
+        "--output",
+        type=file_name,
+        metavar="PATH",
+        help="corrected URDF (default: <name>_calibrated.urdf in the current folder)",
+    )
+    parser.add_argument("--report", type=file_name, metavar="PATH", help="write a JSON report")
     parser.add_argument("--force", action="store_true", help="overwrite existing outputs")
     add_chain_options(parser)
     add_unit_options(parser)
-    parser.add_argument("--method", choices=METHODS, default="auto",
-                        help="closed-form, refine, or auto: closed form when the data allow it, "
-                        "then least squares (default auto)")
-    parser.add_argument("--group-tol", type=positive, default=1e-5, metavar="TOL",
-                        help="joint readings within TOL (rad or m) count as held (default 1e-5)")
-    parser.add_argument("--sigma-mm", type=positive, metavar="S",
-                        help="position noise std of the instrument (default: estimated)")
-    parser.add_argument("--sigma-deg", type=positive, metavar="S",
-                        help="orientation noise std of the instrument (default: estimated)")
-    parser.add_argument("--loss", choices=LOSSES, default="linear",
-                        help="robust loss for least squares (default linear)")
-    parser.add_argument("--outlier-threshold", type=positive, default=3.0, metavar="K",
-                        help="list rows whose normalised residual exceeds K (default 3)")
-    parser.add_argument("--allow-unidentifiable", action="store_true",
-                        help="keep parameter combinations the data do not determine at their "
-                        "nominal values (listed in the report) instead of stopping")
-    parser.add_argument("--holdout", type=fraction, metavar="F",
-                        help="hold out a random fraction F of the train rows for validation")
+    parser.add_argument(
+        "--method",
+        choices=METHODS,
+        default="auto",
+        help="closed-form, refine, or auto: closed form when the data allow it, "
+        "then least squares (default auto)",
+    )
+    parser.add_argument(
+        "--group-tol",
+        type=positive,
+        default=1e-5,
+        metavar="TOL",
+        help="joint readings within TOL (rad or m) count as held (default 1e-5)",
+    )
+    parser.add_argument(
+        "--sigma-mm",
+        type=positive,
+        metavar="S",
+        help="position noise std of the instrument (default: estimated)",
+    )
+    parser.add_argument(
+        "--sigma-deg",
+        type=positive,
+        metavar="S",
+        help="orientation noise std of the instrument (default: estimated)",
+    )
+    parser.add_argument(
+        "--loss",
+        choices=LOSSES,
+        default="linear",
+        help="robust loss for least squares (default linear)",
+    )
+    parser.add_argument(
+        "--outlier-threshold",
+        type=positive,
+        default=3.0,
+        metavar="K",
+        help="list rows whose normalised residual exceeds K (default 3)",
+    )
+    parser.add_argument(
+        "--allow-unidentifiable",
+        action="store_true",
+        help="keep parameter combinations the data do not determine at their "
+        "nominal values (listed in the report) instead of stopping",
+    )
+    parser.add_argument(
+        "--holdout",
+        type=fraction,
+        metavar="F",
+        help="hold out a random fraction F of the train rows for validation",
+    )
     parser.add_argument("--seed", type=int, default=0, help="seed for --holdout (default 0)")
     parser.add_argument("--quiet", action="store_true", help="print nothing but errors")
     parser.set_defaults(func=run)
@@ -69,10 +110,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     chain = chain_from_args(args)
     inputs = [args.urdf, args.data]
-    output = Path(args.output) if args.output else Path.cwd() / f"{Path(args.urdf).stem}_calibrated.urdf"
-    check_output_path(output, inputs=inputs, force=args.force)
+    output = (
+        Path(args.output)
+        if args.output is not None
+        else Path.cwd() / f"{Path(args.urdf).stem}_calibrated.urdf"
+    )
+    real_output = check_output_path(output, inputs=inputs, force=args.force)
     if args.report:
-        check_output_path(args.report, inputs=inputs + [output], force=args.force)
+        if check_output_path(args.report, inputs=inputs, force=args.force) == real_output:
+            raise OutputError(f"--report {args.report} is the -o output: give another path")
     data, warnings = read_measurements(
         args.data, chain.joints, angle_unit=args.angle_unit, length_unit=args.length_unit
     )
@@ -81,8 +127,14 @@ def run(args: argparse.Namespace) -> int:
     train, test = data.train, data.test
     test = test if len(test.q) else None
     calibration = calibrate(
-        chain, train, method=args.method, group_tol=args.group_tol, sigma_mm=args.sigma_mm,
-        sigma_deg=args.sigma_deg, loss=args.loss, outlier_threshold=args.outlier_threshold,
+        chain,
+        train,
+        method=args.method,
+        group_tol=args.group_tol,
+        sigma_mm=args.sigma_mm,
+        sigma_deg=args.sigma_deg,
+        loss=args.loss,
+        outlier_threshold=args.outlier_threshold,
         allow_unidentifiable=args.allow_unidentifiable,
     )
     exported = urdf_from_cpc(calibration.model, chain)
@@ -92,28 +144,56 @@ def run(args: argparse.Namespace) -> int:
         f"on {stamp}; only joint origins changed. Place the base link in the measurement frame "
         f"with world_T_base from the report. "
     )
-    text = edit_urdf(
-        Path(args.urdf).read_bytes(), origins=exported.origins, axes=exported.axes, comment=comment
-    )
+    try:
+        text = edit_urdf(
+            Path(args.urdf).read_bytes(),
+            origins=exported.origins,
+            axes=exported.axes,
+            comment=comment,
+        )
+    except UrdfError as err:
+        raise UrdfError(f"{args.urdf}: {err}") from None
     report = build_report(
-        chain=chain, calibration=calibration, exported=exported, train=train, test=test,
+        chain=chain,
+        calibration=calibration,
+        exported=exported,
+        train=train,
+        test=test,
         inputs={"urdf": str(args.urdf), "data": str(args.data), "output": str(output)},
-        method=args.method, warnings=warnings,
+        method=args.method,
+        warnings=warnings,
     )
+    # both files are complete before either is renamed into place: no run leaves one alone
     with atomic_output(output, inputs=inputs, force=args.force, suffix=".urdf") as tmp:
-        tmp.write_bytes(text)
-        position, rotation = verify_urdf(tmp, chain, exported.world_T_base, calibration.model, data.q)
-    report["export_check"] = {"max_position_mm": position * 1000.0, "max_rotation_deg": float(np.degrees(rotation))}
-    if args.report:
-        atomic_write_text(args.report, json.dumps(report, indent=2) + "\n", inputs=inputs, force=args.force)
+        _write(tmp, text, output)
+        position, rotation = verify_urdf(
+            tmp, chain, exported.world_T_base, calibration.model, data.q
+        )
+        report["export_check"] = {
+            "max_position_mm": position * 1000.0,
+            "max_rotation_deg": float(np.degrees(rotation)),
+        }
+        if args.report:
+            report_text = (json.dumps(report, indent=2) + "\n").encode("utf-8")
+            with atomic_output(args.report, inputs=inputs, force=args.force) as report_tmp:
+                _write(report_tmp, report_text, args.report)
     for warning in warnings:  # after success only: a failed run prints its one error line
         print(f"urdfcal: warning: {warning}", file=sys.stderr)
     if not args.quiet:
         print(format_summary(report))
         print(f"\nwrote {output}" + (f" and {args.report}" if args.report else ""))
         if calibration.refinement is not None and not calibration.refinement.converged:
-            print("urdfcal: warning: least squares did not converge; see the report", file=sys.stderr)
+            print(
+                "urdfcal: warning: least squares did not converge; see the report", file=sys.stderr
+            )
     return 0
+
+
+def _write(tmp: Path, data: bytes, target) -> None:
+    try:
+        tmp.write_bytes(data)
+    except OSError as err:
+        raise OutputError(f"cannot write {target}: {err.strerror}") from err
 
 
 def _hold_out(data, fraction_: float, seed: int):
