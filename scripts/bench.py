@@ -23,10 +23,16 @@ import numpy as np
 
 from urdfcal.calibrate import calibrate
 from urdfcal.chain import load_chain
-from urdfcal.identify.closed_form import identify_closed_form
 from urdfcal.cpc import CpcModel
+from urdfcal.identify.closed_form import identify_closed_form
 from urdfcal.measurements import Measurements
-from urdfcal.simulate import add_point_noise, add_pose_noise, perturb_robot, protocol_configs, random_configs
+from urdfcal.simulate import (
+    add_point_noise,
+    add_pose_noise,
+    perturb_robot,
+    protocol_configs,
+    random_configs,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -34,15 +40,18 @@ ROOT = Path(__file__).resolve().parents[1]
 def random_chain_urdf(n: int, seed: int) -> str:
     """A serial chain of n joints (every fifth prismatic) with random axes and 0.1-0.2 m links."""
     rng = np.random.default_rng(seed)
-    parts = ['<robot name="chain%d">' % n, '<link name="base_link"/>']
+    parts = [f'<robot name="chain{n}">', '<link name="base_link"/>']
     parent = "base_link"
     for i in range(n):
         axis = rng.normal(size=3)
         axis /= np.linalg.norm(axis)
         xyz = rng.uniform(-0.1, 0.1, 3) + [0, 0, 0.1]
         rpy = rng.uniform(-0.5, 0.5, 3)
-        kind, limits = ("prismatic", 'lower="0" upper="0.3"') if i % 5 == 4 else (
-            "revolute", 'lower="-2.9" upper="2.9"')
+        kind, limits = (
+            ("prismatic", 'lower="0" upper="0.3"')
+            if i % 5 == 4
+            else ("revolute", 'lower="-2.9" upper="2.9"')
+        )
         parts.append(f'<link name="l{i}"/>')
         parts.append(
             f'<joint name="j{i}" type="{kind}"><parent link="{parent}"/><child link="l{i}"/>'
@@ -52,8 +61,10 @@ def random_chain_urdf(n: int, seed: int) -> str:
         )
         parent = f"l{i}"
     parts.append('<link name="tool0"/>')
-    parts.append(f'<joint name="tool" type="fixed"><parent link="{parent}"/><child link="tool0"/>'
-                 '<origin xyz="0 0 0.1" rpy="0.1 0 0"/></joint></robot>')
+    parts.append(
+        f'<joint name="tool" type="fixed"><parent link="{parent}"/><child link="tool0"/>'
+        '<origin xyz="0 0 0.1" rpy="0.1 0 0"/></joint></robot>'
+    )
     return "\n".join(parts)
 
 
@@ -65,9 +76,16 @@ def measurements(chain, truth, q, kind: str, rng) -> Measurements:
     else:
         points = add_point_noise(tip[:, None, :3, 3], rng, 0.1)
     return Measurements(
-        joint_names=tuple(chain.names), q=q, poses=poses, points=points, target_ids=("tip",),
-        tip_point=True, split=np.full(len(q), "train"), lines=np.arange(len(q)) + 1,
-        ignored_columns=(), path="<bench>",
+        joint_names=tuple(chain.names),
+        q=q,
+        poses=poses,
+        points=points,
+        target_ids=("tip",),
+        tip_point=True,
+        split=np.full(len(q), "train"),
+        lines=np.arange(len(q)) + 1,
+        ignored_columns=(),
+        path="<bench>",
     )
 
 
@@ -87,10 +105,19 @@ def run_case(chain, kind: str, n_rows: int, seed: int = 0) -> dict:
     data = measurements(chain, truth, random_configs(chain, n_rows, rng), kind, rng)
     result, elapsed, peak = measure(lambda: calibrate(chain, data, method="refine"))
     q_test = random_configs(chain, 200, rng)
-    err = np.linalg.norm(result.model.fk(q_test)[:, :3, 3]
-                         - (truth.world_T_base @ truth.chain.fk(q_test))[:, :3, 3], axis=1)
-    return {"joints": chain.n, "kind": kind, "rows": n_rows, "seconds": elapsed, "peak_mib": peak,
-            "held_out_mm": float(np.mean(err) * 1000), "converged": result.refinement.converged}
+    err = np.linalg.norm(
+        result.model.fk(q_test)[:, :3, 3] - (truth.world_T_base @ truth.chain.fk(q_test))[:, :3, 3],
+        axis=1,
+    )
+    return {
+        "joints": chain.n,
+        "kind": kind,
+        "rows": n_rows,
+        "seconds": elapsed,
+        "peak_mib": peak,
+        "held_out_mm": float(np.mean(err) * 1000),
+        "converged": result.refinement.converged,
+    }
 
 
 def run_closed_form(chain, per_joint: int, seed: int = 0) -> dict:
@@ -100,8 +127,15 @@ def run_closed_form(chain, per_joint: int, seed: int = 0) -> dict:
     poses = add_pose_noise(truth.world_T_base @ truth.chain.fk(q), rng, 0.05, 0.1)
     template = CpcModel.from_chain(chain)
     _, elapsed, peak = measure(lambda: identify_closed_form(template, q, poses))
-    return {"joints": chain.n, "kind": "pose (closed form only)", "rows": len(q),
-            "seconds": elapsed, "peak_mib": peak, "held_out_mm": float("nan"), "converged": True}
+    return {
+        "joints": chain.n,
+        "kind": "pose (closed form only)",
+        "rows": len(q),
+        "seconds": elapsed,
+        "peak_mib": peak,
+        "held_out_mm": float("nan"),
+        "converged": True,
+    }
 
 
 def main() -> None:
@@ -134,13 +168,18 @@ def main() -> None:
     print("|---:|---|---:|---:|---:|---:|")
     for r in results:
         err = "" if np.isnan(r["held_out_mm"]) else f"{r['held_out_mm']:.3f}"
-        print(f"| {r['joints']} | {r['kind']} | {r['rows']} | {r['seconds']:.3f} | "
-              f"{r['peak_mib']:.0f} | {err}{'' if r['converged'] else ' (not converged)'} |")
+        print(
+            f"| {r['joints']} | {r['kind']} | {r['rows']} | {r['seconds']:.3f} | "
+            f"{r['peak_mib']:.0f} | {err}{'' if r['converged'] else ' (not converged)'} |"
+        )
 
 
 def _print(r: dict) -> None:
-    print(f"{r['joints']:>3} joints {r['kind']:<24} {r['rows']:>7} rows: {r['seconds']:8.3f} s, "
-          f"peak {r['peak_mib']:7.1f} MiB, held-out {r['held_out_mm']:.4f} mm", flush=True)
+    print(
+        f"{r['joints']:>3} joints {r['kind']:<24} {r['rows']:>7} rows: {r['seconds']:8.3f} s, "
+        f"peak {r['peak_mib']:7.1f} MiB, held-out {r['held_out_mm']:.4f} mm",
+        flush=True,
+    )
 
 
 if __name__ == "__main__":

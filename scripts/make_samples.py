@@ -19,14 +19,46 @@ SAMPLES = Path(__file__).resolve().parents[1] / "sample_robots"
 
 def make() -> None:
     for urdf in sorted(SAMPLES.glob("*.urdf")):
-        args = ["simulate", str(urdf), "-o", str(urdf.with_suffix(".csv")), "--tip", "tool0",
-                "--seed", "0", "--per-joint", "7", "--test", "32",
-                "--noise-deg", "0.05", "--noise-mm", "0.1", "--force"]
+        args = [
+            "simulate",
+            str(urdf),
+            "-o",
+            str(urdf.with_suffix(".csv")),
+            "--tip",
+            "tool0",
+            "--seed",
+            "0",
+            "--per-joint",
+            "7",
+            "--test",
+            "32",
+            "--noise-deg",
+            "0.05",
+            "--noise-mm",
+            "0.1",
+            "--force",
+        ]
         assert main(args) == 0
     arm7 = SAMPLES / "arm7.urdf"
-    args = ["simulate", str(arm7), "-o", str(SAMPLES / "arm7_targets.csv"), "--tip", "tool0",
-            "--seed", "1", "--random", "200", "--test", "50", "--targets", "3",
-            "--noise-mm", "0.05", "--force"]
+    args = [
+        "simulate",
+        str(arm7),
+        "-o",
+        str(SAMPLES / "arm7_targets.csv"),
+        "--tip",
+        "tool0",
+        "--seed",
+        "1",
+        "--random",
+        "200",
+        "--test",
+        "50",
+        "--targets",
+        "3",
+        "--noise-mm",
+        "0.05",
+        "--force",
+    ]
     assert main(args) == 0
 
 

@@ -71,8 +71,10 @@ def main() -> None:
     args = parser.parse_args()
     results = run(args.robot, args.seeds, refine=not args.no_refine)
     methods = list(next(iter(results.values())))
-    print(f"{args.robot.name}: 7 poses per joint, 32 test poses, {args.seeds} seeds; "
-          "mean 3-D test position error (mm), mean ± std over seeds")
+    print(
+        f"{args.robot.name}: 7 poses per joint, 32 test poses, {args.seeds} seeds; "
+        "mean 3-D test position error (mm), mean ± std over seeds"
+    )
     print(f"{'level':<6} {'θ deg':>6} {'τ mm':>6}  " + "  ".join(f"{m:>28}" for m in methods))
     for k, (level, errors) in enumerate(results.items(), start=1):
         cells = "  ".join(f"{np.mean(errors[m]):>19.3f} ± {np.std(errors[m]):.3f}" for m in methods)

@@ -79,7 +79,9 @@ def test_prismatic_pair_equations(sign):
 def test_base_by_svd_recovers_the_base():
     rng = np.random.default_rng(3)
     B = transforms_from(Rotation.random(random_state=rng).as_matrix(), rng.normal(size=3))
-    K0 = transforms_from(Rotation.random(10, random_state=rng).as_matrix(), rng.normal(size=(10, 3)))
+    K0 = transforms_from(
+        Rotation.random(10, random_state=rng).as_matrix(), rng.normal(size=(10, 3))
+    )
     np.testing.assert_allclose(base_by_svd(B @ K0, K0), B, atol=1e-12)
 
 
@@ -118,23 +120,31 @@ def test_closed_form_uses_no_nominal_values(robot):
     _, chain = robot
     truth, q, poses, q_test, expected = _protocol(chain, seed=4)
     template = CpcModel.from_chain(chain)
-    scrambled = CpcModel(template.joint_names, template.prismatic, -template.signs,
-                         np.eye(4), np.zeros_like(template.links), template.tip_on_last_joint)
+    scrambled = CpcModel(
+        template.joint_names,
+        template.prismatic,
+        -template.signs,
+        np.eye(4),
+        np.zeros_like(template.links),
+        template.tip_on_last_joint,
+    )
     model = identify_closed_form(scrambled, q, poses).model
     assert np.max(np.abs(model.fk(q_test) - expected)) < 1e-9
 
 
 def test_noise_level_errors_are_in_the_papers_range():
     """The paper's level 2 (0.05°, 0.1 mm) on a 6R arm gives a few tenths of a mm."""
-    from urdfcal.chain import load_chain
     from tests.conftest import SAMPLES
+    from urdfcal.chain import load_chain
 
     chain = load_chain(SAMPLES / "puma560.urdf", tip="tool0")
     errors = []
     for seed in range(5):
         truth, q, poses, q_test, expected = _protocol(chain, seed=seed, noise=(0.05, 0.1))
         model = identify_closed_form(CpcModel.from_chain(chain), q, poses).model
-        errors.append(np.linalg.norm(model.fk(q_test)[:, :3, 3] - expected[:, :3, 3], axis=1).mean())
+        errors.append(
+            np.linalg.norm(model.fk(q_test)[:, :3, 3] - expected[:, :3, 3], axis=1).mean()
+        )
     assert 0.02e-3 < np.mean(errors) < 1.0e-3
 
 

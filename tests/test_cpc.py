@@ -94,7 +94,9 @@ def test_round_trip_of_the_nominal_model_gives_the_nominal_origins(robot):
         if name in out.origins:
             np.testing.assert_allclose(out.origins[name], origin, atol=1e-12)
     assert not out.axes or all(
-        np.allclose(out.axes[j.name], j.axis, atol=1e-12) for j in chain.joints if j.name in out.axes
+        np.allclose(out.axes[j.name], j.axis, atol=1e-12)
+        for j in chain.joints
+        if j.name in out.axes
     )
 
 
@@ -105,11 +107,16 @@ def test_round_trip_of_a_perturbed_model_reproduces_it(robot):
     model = CpcModel.from_chain(truth.chain, truth.world_T_base)
     out = urdf_from_cpc(model, chain)
     joints = tuple(
-        replace(j, parent_T_joint=out.origins.get(j.name, j.parent_T_joint),
-                axis=out.axes.get(j.name, j.axis))
+        replace(
+            j,
+            parent_T_joint=out.origins.get(j.name, j.parent_T_joint),
+            axis=out.axes.get(j.name, j.axis),
+        )
         for j in chain.joints
     )
-    tool_origins = tuple(out.origins.get(n, o) for n, o in zip(chain.tool_joints, chain.tool_origins))
+    tool_origins = tuple(
+        out.origins.get(n, o) for n, o in zip(chain.tool_joints, chain.tool_origins)
+    )
     tool = reduce(np.matmul, tool_origins, np.eye(4))
     rebuilt = replace(chain, joints=joints, tool=tool, tool_origins=tool_origins)
     q = random_configs(chain, 20, rng)
@@ -125,9 +132,11 @@ def test_round_trip_of_a_perturbed_model_reproduces_it(robot):
 ANTIPARALLEL = """<robot name="ap">
   <link name="base_link"/><link name="a"/><link name="b"/><link name="tool0"/>
   <joint name="j1" type="revolute"><parent link="base_link"/><child link="a"/>
-    <origin xyz="0 0 0.2"/><axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
+    <origin xyz="0 0 0.2"/><axis xyz="0 0 1"/>
+    <limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
   <joint name="j2" type="revolute"><parent link="a"/><child link="b"/>
-    <origin xyz="0.3 0 0"/><axis xyz="0 0 -1"/><limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
-  <joint name="t" type="fixed"><parent link="b"/><child link="tool0"/><origin xyz="0.1 0 0"/></joint>
+    <origin xyz="0.3 0 0"/><axis xyz="0 0 -1"/>
+    <limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
+  <joint name="t" type="fixed"><parent link="b"/><child link="tool0"/>
+    <origin xyz="0.1 0 0"/></joint>
 </robot>"""
-

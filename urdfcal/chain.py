@@ -42,6 +42,7 @@ class ChainJoint:
     parent_T_joint: np.ndarray
     prefix: np.ndarray
     fixed_before: tuple[str, ...]
+    fixed_origins: tuple[np.ndarray, ...]  # their own <origin>s (4, 4), prefix = their product
     parent: str
     child: str
     lower: float | None
@@ -153,6 +154,7 @@ def load_chain(path: str | Path, base: str | None = None, tip: str | None = None
                 parent_T_joint=origin,
                 prefix=pending,
                 fixed_before=tuple(pending_names),
+                fixed_origins=tuple(pending_origins),
                 parent=joint.parent,
                 child=joint.child,
                 lower=lower,

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from urdfcal.chain import Chain
-from urdfcal.errors import IdentificationError, UrdfcalError, UrdfError
+from urdfcal.errors import IdentificationError, ReportError, UrdfError
 from urdfcal.identify.closed_form import base_by_svd
 from urdfcal.residuals import summary
 from urdfcal.spatial import rotations_from_rotvecs, transforms_from
@@ -46,10 +46,6 @@ RIGID_TOLERANCE = 1e-6
 #: Origins or axes that differ by more than this (any element, m or unit-vector component)
 #: count as changed.
 ORIGIN_TOLERANCE = 1e-12
-
-
-class ReportError(UrdfcalError):
-    """A fit report given as input cannot be used (missing, not JSON, bad world_T_base)."""
 
 
 # --- rotations ---------------------------------------------------------------------------
@@ -430,39 +426,17 @@ class JointOrigin:
 
 
 def chain_joint_origins(chain: Chain) -> list[JointOrigin]:
-    """Every joint on the chain, base to tip: the actuated ones and the fixed ones folded
-    into their prefixes and the tool. The fixed joints before an actuated joint are read
-    from ``chain.path`` (the chain stores only their product, which is checked)."""
+    """Every joint on the chain, base to tip: the actuated ones, the fixed ones folded into
+    their prefixes, and the tool joints."""
     out: list[JointOrigin] = []
-    needs_file = any(j.fixed_before for j in chain.joints)
-    origins = _fixed_origins(chain) if needs_file else {}
     for joint in chain.joints:
-        prefix = np.eye(4)
-        for name in joint.fixed_before:
-            out.append(JointOrigin(name, "fixed", origins[name], None))
-            prefix = prefix @ origins[name]
-        if not np.allclose(prefix, joint.prefix, rtol=0.0, atol=1e-12):
-            raise ValueError(
-                f"the fixed joints before '{joint.name}' in {chain.path} do not match the chain "
-                "(was it edited in memory?)"
-            )
+        for name, origin in zip(joint.fixed_before, joint.fixed_origins, strict=True):
+            out.append(JointOrigin(name, "fixed", origin, None))
         kind = "continuous" if joint.continuous else joint.type
         out.append(JointOrigin(joint.name, kind, joint.parent_T_joint, joint.axis))
     for name, origin in zip(chain.tool_joints, chain.tool_origins, strict=True):
         out.append(JointOrigin(name, "fixed", origin, None))
     return out
-
-
-def _fixed_origins(chain: Chain) -> dict[str, np.ndarray]:
-    import yourdfpy
-
-    urdf = yourdfpy.URDF.load(str(chain.path), load_meshes=False, build_scene_graph=False)
-    joints = {j.name: j for j in urdf.robot.joints}
-    return {
-        name: np.eye(4) if joints[name].origin is None else np.asarray(joints[name].origin, float)
-        for joint in chain.joints
-        for name in joint.fixed_before
-    }
 
 
 @dataclass(frozen=True)

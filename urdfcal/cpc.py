@@ -86,7 +86,7 @@ class CpcModel:
         return len(self.joint_names)
 
     @classmethod
-    def from_chain(cls, chain: Chain, world_T_base: np.ndarray | None = None) -> "CpcModel":
+    def from_chain(cls, chain: Chain, world_T_base: np.ndarray | None = None) -> CpcModel:
         """The CPC form of a URDF chain, signs chosen from the tip inward so that every
         joint axis seen from the next frame has a non-negative z (no singular R(b))."""
         world_T_base = np.eye(4) if world_T_base is None else world_T_base
@@ -142,7 +142,7 @@ class CpcModel:
             current = moved[:, i] @ self.links[i]
         return moved, current
 
-    def with_signs(self, signs: np.ndarray) -> "CpcModel":
+    def with_signs(self, signs: np.ndarray) -> CpcModel:
         """The same kinematics with joint i's sign flipped wherever ``signs`` differs: a half
         turn about x on each side of Qi turns Qi(x) into Qi(-x)."""
         flip = rot_x_pi()
@@ -196,7 +196,9 @@ def urdf_from_cpc(model: CpcModel, chain: Chain) -> UrdfOrigins:
     base = model.world_T_joint1 @ gauges[0]
     links = np.array(
         [
-            invert_transforms(gauges[i]) @ model.links[i] @ (gauges[i + 1] if i + 1 < n else np.eye(4))
+            invert_transforms(gauges[i])
+            @ model.links[i]
+            @ (gauges[i + 1] if i + 1 < n else np.eye(4))
             for i in range(n)
         ]
     )

@@ -25,3 +25,7 @@ class IdentificationError(UrdfcalError):
 
 class OutputError(UrdfcalError):
     """An output cannot be written (folder missing, would overwrite an input or a file)."""
+
+
+class ReportError(UrdfcalError):
+    """A fit report given as input cannot be used (missing, not JSON, bad world_T_base)."""

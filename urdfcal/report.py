@@ -36,26 +36,37 @@ def joint_changes(chain: Chain, exported: UrdfOrigins) -> list[dict]:
     """Per chain joint (actuated, then the fixed tool joints): nominal and calibrated
     origin and axis, and the change (mm, deg)."""
     rows = []
-    entries = [(j.name, "continuous" if j.continuous else j.type, j.parent_T_joint, j.axis)
-               for j in chain.joints]
-    entries += [(name, "fixed", origin, None) for name, origin in zip(chain.tool_joints, chain.tool_origins)]
+    entries = [
+        (j.name, "continuous" if j.continuous else j.type, j.parent_T_joint, j.axis)
+        for j in chain.joints
+    ]
+    entries += [
+        (name, "fixed", origin, None) for name, origin in zip(chain.tool_joints, chain.tool_origins)
+    ]
     for name, kind, origin, axis in entries:
         new = exported.origins.get(name, origin)
         new_axis = exported.axes.get(name, axis)
         delta = np.linalg.inv(origin) @ new
-        rows.append({
-            "name": name,
-            "type": kind,
-            "nominal": {**_origin(origin), "axis": None if axis is None else axis.tolist()},
-            "calibrated": {**_origin(new), "axis": None if new_axis is None else new_axis.tolist()},
-            "change": {
-                "translation_mm": float(np.linalg.norm(new[:3, 3] - origin[:3, 3]) * 1000.0),
-                "rotation_deg": float(np.degrees(Rotation.from_matrix(delta[:3, :3]).magnitude())),
-                "axis_deg": 0.0 if axis is None else float(
-                    np.degrees(np.arccos(np.clip(axis @ new_axis, -1.0, 1.0)))
-                ),
-            },
-        })
+        rows.append(
+            {
+                "name": name,
+                "type": kind,
+                "nominal": {**_origin(origin), "axis": None if axis is None else axis.tolist()},
+                "calibrated": {
+                    **_origin(new),
+                    "axis": None if new_axis is None else new_axis.tolist(),
+                },
+                "change": {
+                    "translation_mm": float(np.linalg.norm(new[:3, 3] - origin[:3, 3]) * 1000.0),
+                    "rotation_deg": float(
+                        np.degrees(Rotation.from_matrix(delta[:3, :3]).magnitude())
+                    ),
+                    "axis_deg": 0.0
+                    if axis is None
+                    else float(np.degrees(np.arccos(np.clip(axis @ new_axis, -1.0, 1.0)))),
+                },
+            }
+        )
     return rows
 
 
@@ -78,7 +89,10 @@ def build_report(
         "chain": {"base": chain.base, "tip": chain.tip, "joints": chain.names},
         "data": {
             "kind": train.kind,
-            "rows": {"train": int(len(train.q)), "test": int(len(test.q)) if test is not None else 0},
+            "rows": {
+                "train": int(len(train.q)),
+                "test": int(len(test.q)) if test is not None else 0,
+            },
             "ignored_columns": list(train.ignored_columns),
             "warnings": warnings,
         },
@@ -103,8 +117,12 @@ def build_report(
         }
     if cal.closed_form is not None:
         report["closed_form"] = [
-            {"joint": f.name, "pairs": f.pairs, "max_motion": f.max_motion,
-             "rms_axis_residual": f.rms_axis_residual}
+            {
+                "joint": f.name,
+                "pairs": f.pairs,
+                "max_motion": f.max_motion,
+                "rms_axis_residual": f.rms_axis_residual,
+            }
             for f in cal.closed_form.joints
         ]
     if cal.refinement is not None:
@@ -138,7 +156,8 @@ def refinement_report(result, train, test) -> dict:
         if data is not None and len(data.q):
             std = result.predicted_position_std(data.q) * 1000.0
             out[f"predicted_position_std_mm_{label}"] = {
-                "mean": float(np.mean(std)), "max": float(np.max(std))
+                "mean": float(np.mean(std)),
+                "max": float(np.max(std)),
             }
     return out
 
@@ -156,8 +175,11 @@ def format_summary(report: dict) -> str:
             f"{j['name']:<28} {j['type']:<10} {c['translation_mm']:>12.3f} "
             f"{c['rotation_deg']:>10.4f} {c['axis_deg']:>10.4f}"
         )
-    lines += ["", f"{'residuals':<28} {'rows':>6} {'mean mm':>9} {'rms mm':>9} {'max mm':>9} "
-              f"{'mean deg':>9} {'max deg':>9}"]
+    lines += [
+        "",
+        f"{'residuals':<28} {'rows':>6} {'mean mm':>9} {'rms mm':>9} {'max mm':>9} "
+        f"{'mean deg':>9} {'max deg':>9}",
+    ]
     for split in ("train", "test"):
         for which in ("nominal", "calibrated"):
             entry = report["residuals"][split][which]
@@ -176,7 +198,8 @@ def format_summary(report: dict) -> str:
             f", {ref['sigma_deg']:.4g} deg" if ref.get("sigma_deg") is not None else ""
         )
         lines.append(
-            f"least squares: {'converged' if ref['converged'] else 'NOT CONVERGED: ' + ref['message']}; "
+            "least squares: "
+            f"{'converged' if ref['converged'] else 'NOT CONVERGED: ' + ref['message']}; "
             f"{sig} ({'estimated' if ref['sigma_estimated'] else 'given'}); rank {ref['rank']}/"
             f"{ref['parameters']}, condition {ref['condition']:.3g}"
         )

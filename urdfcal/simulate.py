@@ -69,7 +69,9 @@ def perturb_robot(
     def jitter(origin: np.ndarray) -> np.ndarray:
         rotvec = rng.normal(size=3)
         rotvec *= rng.uniform(0.2, 1.0) * angle / np.linalg.norm(rotvec)
-        delta = transforms_from(Rotation.from_rotvec(rotvec).as_matrix(), rng.uniform(-offset, offset, 3))
+        delta = transforms_from(
+            Rotation.from_rotvec(rotvec).as_matrix(), rng.uniform(-offset, offset, 3)
+        )
         return origin @ delta
 
     origins: dict[str, np.ndarray] = {}
@@ -86,7 +88,9 @@ def perturb_robot(
     for origin in tool_origins:
         tool = tool @ origin
     true_chain = replace(chain, joints=tuple(joints), tool=tool, tool_origins=tuple(tool_origins))
-    world_T_base = transforms_from(Rotation.random(random_state=rng).as_matrix(), rng.uniform(-1, 1, 3))
+    world_T_base = transforms_from(
+        Rotation.random(random_state=rng).as_matrix(), rng.uniform(-1, 1, 3)
+    )
     return TrueRobot(true_chain, origins, world_T_base)
 
 

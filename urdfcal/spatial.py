@@ -73,7 +73,8 @@ def rotvecs_from_rotations(rotations: np.ndarray) -> np.ndarray:
 
 
 def axis_motions(axes: np.ndarray, prismatic: bool, q: np.ndarray) -> np.ndarray:
-    """URDF joint motions (N, 4, 4): rotation about, or translation along, the unit ``axes`` (3,) by q (N,)."""
+    """URDF joint motions (N, 4, 4): rotation about, or translation along, the unit
+    ``axes`` (3,) by q (N,), rad or m."""
     q = np.asarray(q, dtype=float)
     if prismatic:
         return transforms_from(np.broadcast_to(np.eye(3), q.shape + (3, 3)), q[:, None] * axes)

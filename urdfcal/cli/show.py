@@ -12,7 +12,8 @@ from urdfcal.cpc import CpcModel
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     parser = sub.add_parser(
-        "show", help="print the chain and its CPC parameters",
+        "show",
+        help="print the chain and its CPC parameters",
         description="Print the base→tip chain: joints, types, signs and CPC parameters.",
     )
     parser.add_argument("urdf", help="the robot's URDF")
@@ -40,10 +41,15 @@ def format_chain(chain, model: CpcModel) -> str:
             f"{joint.name:<24} {kind:<10} {int(model.signs[i]):>+4d}  {_vec(joint.axis):<27} "
             f"{_vec(b):<27} {_vec(t, 2):<30} {', '.join(joint.fixed_before) or '-'}"
         )
-    rows.append(f"{'(tool)':<24} {'fixed':<10} {'':>4}  {'':<27} {'':<27} {'':<30} "
-                f"{', '.join(chain.tool_joints) or '- (tip is the last joint child)'}")
-    rows += ["", "b: the z axis of the next joint frame (last row: the tip frame) in this joint's "
-             f"frame; t: the origin of that frame (mm). next frames: {', '.join(next_names)}"]
+    rows.append(
+        f"{'(tool)':<24} {'fixed':<10} {'':>4}  {'':<27} {'':<27} {'':<30} "
+        f"{', '.join(chain.tool_joints) or '- (tip is the last joint child)'}"
+    )
+    rows += [
+        "",
+        "b: the z axis of the next joint frame (last row: the tip frame) in this joint's "
+        f"frame; t: the origin of that frame (mm). next frames: {', '.join(next_names)}",
+    ]
     return "\n".join(rows)
 
 
