@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from urdfcal.chain import Chain, load_chain
-from urdfcal.cpc import CpcModel
+from urdfcal.cpc import CpcModel, hold_tip_frame
 from urdfcal.errors import IdentificationError
 from urdfcal.identify.closed_form import ClosedFormResult, base_by_svd, identify_closed_form
 from urdfcal.identify.least_squares import RefineResult, refine
@@ -115,13 +115,16 @@ def calibrate(
             f"{'; '.join(refinement.unidentifiable)}; measure poses that move these joints "
             "(see `urdfcal plan`), or pass --allow-unidentifiable to keep them nominal"
         )
+    model, targets = refinement.model, refinement.targets
+    if train.poses is None:
+        model, targets = hold_tip_frame(model, nominal, targets)
     path = "closed-form+refine" if closed_form is not None else "refine"
     reason += "; then least squares over all train rows"
     return Calibration(
         nominal,
         nominal_targets,
-        refinement.model,
-        refinement.targets,
+        model,
+        targets,
         path,
         reason,
         closed_form,

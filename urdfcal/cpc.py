@@ -226,6 +226,36 @@ def urdf_from_cpc(model: CpcModel, chain: Chain) -> UrdfOrigins:
     return UrdfOrigins(world_T_base=world_T_base, origins=origins, axes=axes)
 
 
+def hold_tip_frame(
+    model: CpcModel, start: CpcModel, targets: np.ndarray | None
+) -> tuple[CpcModel, np.ndarray | None]:
+    """For position data: give the last joint's unobservable turn about (and slide along)
+    its axis to the measured points, so that the last link and the tip frame keep the pose
+    they have in ``start`` (the nominal model). Forward kinematics of every point is unchanged.
+
+    ``targets`` (K, 3) are in the tip frame (m); None for a plain x, y, z file, where the
+    measured point is the tip origin and only the tip orientation is held.
+    """
+    n = model.n
+    left = model.links[n - 2] if n > 1 else model.world_T_joint1
+    left_start = start.links[n - 2] if n > 1 else start.world_T_joint1
+    X = _gauge(model.prismatic[n - 1], invert_transforms(left) @ left_start)
+    X_inv = invert_transforms(X)
+    links = model.links.copy()
+    base = model.world_T_joint1
+    if n > 1:
+        links[n - 2] = left @ X
+    else:
+        base = left @ X
+    tip = model.links[n - 1]
+    if targets is None:  # the tip origin is the measured point; its orientation is free
+        links[n - 1] = transforms_from(start.links[n - 1][:3, :3], (X_inv @ tip)[:3, 3])
+        return replace(model, world_T_joint1=base, links=links), None
+    in_joint = targets @ tip[:3, :3].T + tip[:3, 3]
+    moved = in_joint @ X_inv[:3, :3].T + X_inv[:3, 3]
+    return replace(model, world_T_joint1=base, links=links), (moved - tip[:3, 3]) @ tip[:3, :3]
+
+
 def _gauge(prismatic: bool, target: np.ndarray) -> np.ndarray:
     """The transform commuting with the joint motion that is closest to ``target`` (4, 4):
     Rot_z(β)·Trans_z(d) for a revolute joint, Rot_z(β)·Trans(t) for a prismatic one."""

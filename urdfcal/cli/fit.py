@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 from dataclasses import replace
@@ -26,7 +27,9 @@ from urdfcal.errors import OutputError, UrdfError
 from urdfcal.export import edit_urdf
 from urdfcal.measurements import read_measurements
 from urdfcal.output import atomic_output, check_output_path
+from urdfcal.progress import Progress
 from urdfcal.report import build_report, format_summary
+from urdfcal.residuals import orientation_errors, position_errors
 
 LOSSES = ("linear", "huber", "soft_l1", "cauchy")
 
@@ -103,11 +106,22 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="hold out a random fraction F of the train rows for validation",
     )
     parser.add_argument("--seed", type=int, default=0, help="seed for --holdout (default 0)")
+    parser.add_argument(
+        "--plot",
+        metavar="PATH",
+        type=file_name,
+        help="write a figure of the residuals and corrections (.png; .html for a page)",
+    )
     parser.add_argument("--quiet", action="store_true", help="print nothing but errors")
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    with Progress("fit", total=4, quiet=args.quiet) as progress:
+        return _run(args, progress)
+
+
+def _run(args: argparse.Namespace, progress: Progress) -> int:
     chain = chain_from_args(args)
     inputs = [args.urdf, args.data]
     output = (
@@ -116,9 +130,13 @@ def run(args: argparse.Namespace) -> int:
         else Path.cwd() / f"{Path(args.urdf).stem}_calibrated.urdf"
     )
     real_output = check_output_path(output, inputs=inputs, force=args.force)
-    if args.report:
-        if check_output_path(args.report, inputs=inputs, force=args.force) == real_output:
-            raise OutputError(f"--report {args.report} is the -o output: give another path")
+    others = {}
+    for flag, path in (("--report", args.report), ("--plot", args.plot)):
+        if path:
+            real = check_output_path(path, inputs=inputs, force=args.force)
+            if real == real_output or real in others.values():
+                raise OutputError(f"{flag} {path} is another output of this run: give another path")
+            others[flag] = real
     data, warnings = read_measurements(
         args.data, chain.joints, angle_unit=args.angle_unit, length_unit=args.length_unit
     )
@@ -126,6 +144,7 @@ def run(args: argparse.Namespace) -> int:
         data = _hold_out(data, args.holdout, args.seed)
     train, test = data.train, data.test
     test = test if len(test.q) else None
+    progress.update(note="identifying")
     calibration = calibrate(
         chain,
         train,
@@ -137,6 +156,7 @@ def run(args: argparse.Namespace) -> int:
         outlier_threshold=args.outlier_threshold,
         allow_unidentifiable=args.allow_unidentifiable,
     )
+    progress.update(note="exporting")
     exported = urdf_from_cpc(calibration.model, chain)
     stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     comment = (
@@ -163,6 +183,9 @@ def run(args: argparse.Namespace) -> int:
         method=args.method,
         warnings=warnings,
     )
+    if args.holdout:
+        report["data"]["holdout_lines"] = data.lines[data.split == "test"].tolist()
+    progress.update(note="checking the written URDF")
     # both files are complete before either is renamed into place: no run leaves one alone
     with atomic_output(output, inputs=inputs, force=args.force, suffix=".urdf") as tmp:
         _write(tmp, text, output)
@@ -173,20 +196,54 @@ def run(args: argparse.Namespace) -> int:
             "max_position_mm": position * 1000.0,
             "max_rotation_deg": float(np.degrees(rotation)),
         }
-        if args.report:
-            report_text = (json.dumps(report, indent=2) + "\n").encode("utf-8")
-            with atomic_output(args.report, inputs=inputs, force=args.force) as report_tmp:
+        with contextlib.ExitStack() as stack:  # the report and plot are renamed first
+            if args.report:
+                report_text = (json.dumps(report, indent=2) + "\n").encode("utf-8")
+                report_tmp = stack.enter_context(
+                    atomic_output(args.report, inputs=inputs, force=args.force)
+                )
                 _write(report_tmp, report_text, args.report)
+            if args.plot:
+                from urdfcal.plots import plot_fit
+
+                errors = {"train": _plot_errors(calibration, train)}
+                if test is not None:
+                    errors["test"] = _plot_errors(calibration, test)
+                plot_fit(args.plot, report=report, errors=errors, inputs=inputs, force=args.force)
+    progress.update(note="done")
     for warning in warnings:  # after success only: a failed run prints its one error line
         print(f"urdfcal: warning: {warning}", file=sys.stderr)
     if not args.quiet:
         print(format_summary(report))
-        print(f"\nwrote {output}" + (f" and {args.report}" if args.report else ""))
+        written = [str(output)] + [p for p in (args.report, args.plot) if p]
+        print(f"\nwrote {', '.join(written)}")
         if calibration.refinement is not None and not calibration.refinement.converged:
             print(
                 "urdfcal: warning: least squares did not converge; see the report", file=sys.stderr
             )
     return 0
+
+
+def _plot_errors(calibration, data) -> dict:
+    """Per-observation errors of the nominal and calibrated models for :func:`plot_fit`:
+    {"nominal" | "calibrated": {position_mm (M,), orientation_deg (N,) | None, lines (M,)}}."""
+    if data.poses is not None:
+        lines = data.lines
+    else:  # one entry per seen target, row-major like position_errors
+        seen = np.all(np.isfinite(data.points), axis=2)
+        lines = np.broadcast_to(data.lines[:, None], seen.shape)[seen]
+    out = {}
+    for which, model, targets in (
+        ("nominal", calibration.nominal, calibration.nominal_targets),
+        ("calibrated", calibration.model, calibration.targets),
+    ):
+        orientation = orientation_errors(model, data)
+        out[which] = {
+            "position_mm": position_errors(model, data, targets) * 1000.0,
+            "orientation_deg": None if orientation is None else np.degrees(orientation),
+            "lines": lines,
+        }
+    return out
 
 
 def _write(tmp: Path, data: bytes, target) -> None:

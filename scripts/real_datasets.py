@@ -1,0 +1,97 @@
+"""Calibrate the real measured datasets in ../shared/datasets (when present) and print the
+held-out figures beside the published ones.
+
+- ABB IRB 120 (Wu et al. 2015): 4 laser-tracker style points on the tool, 39 train rows,
+  40 test rows (the paper's two test sets). No published numbers are stored.
+- TIAGo (FIGAROH held-out protocol v1): motion capture, 4 virtual points of the hand
+  body; train on 2021-11-30 15:44, test on three other sessions. Upstream reports the
+  RMS 3-D error of point BL (target 1), so this prints that per session, for urdfcal
+  fitted on all four points and on point BL alone (as upstream).
+
+    python scripts/real_datasets.py
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+from urdfcal.calibrate import calibrate
+from urdfcal.chain import load_chain
+from urdfcal.measurements import read_measurements
+from urdfcal.residuals import predicted_points
+
+DATASETS = Path(__file__).resolve().parents[2] / "shared" / "datasets"
+TIAGO_PUBLISHED = {  # norm RMSE of BL (mm), figaroh-plus 825b454, tiago_48_schunk.urdf
+    "registration only (9)": (3.37, 4.87, 4.58, 4.22),
+    "joint_offset (14)": (2.88, 4.23, 4.09, 3.83),
+    "full_params (31)": (1.64, 3.07, 2.83, 2.44),
+}
+TIAGO_SESSIONS = ("2021-11-30-1544", "2021-11-26-1105", "2021-11-30-1403", "2021-11-30-1504")
+
+
+def sessions(path: Path) -> np.ndarray:
+    rows = [r for r in csv.reader(line for line in path.open() if not line.startswith("#"))]
+    return np.array([r[rows[0].index("session")] for r in rows[1:]])
+
+
+def rms_of_target(model, targets, data, k: int, mask: np.ndarray) -> float:
+    pred = predicted_points(model, data.q[mask], targets)[:, k]
+    err = np.linalg.norm(pred - data.points[mask, k], axis=1)
+    err = err[np.isfinite(err)]
+    return float(np.sqrt(np.mean(err**2)) * 1000.0)
+
+
+def mean_of_all(model, targets, data, mask) -> tuple[float, float]:
+    pred = predicted_points(model, data.q[mask], targets)
+    err = np.linalg.norm(pred - data.points[mask], axis=2)
+    err = err[np.isfinite(err)] * 1000.0
+    return float(np.mean(err)), float(np.sqrt(np.mean(err**2)))
+
+
+def irb120() -> None:
+    folder = DATASETS / "irb120_wu2015"
+    chain = load_chain(folder / "irb120.urdf", base="base_link", tip="tool0")
+    data, _ = read_measurements(folder / "measurements.csv", chain.joints)
+    cal = calibrate(chain, data.train)
+    test = data.split == "test"
+    print("ABB IRB 120 (Wu et al. 2015), 39 train rows, 40 test points; 3-D error, mm")
+    print(f"{'model':<44} {'train mean':>10} {'train RMS':>10} {'test mean':>10} {'test RMS':>10}")
+    for label, model, targets in (
+        ("nominal URDF + fitted base and targets", cal.nominal, cal.nominal_targets),
+        (f"urdfcal ({cal.path}, {cal.refinement.n_parameters} parameters)", cal.model, cal.targets),
+    ):
+        tr = mean_of_all(model, targets, data, ~test)
+        te = mean_of_all(model, targets, data, test)
+        print(f"{label:<44} {tr[0]:>10.3f} {tr[1]:>10.3f} {te[0]:>10.3f} {te[1]:>10.3f}")
+
+
+def tiago() -> None:
+    folder = DATASETS / "tiago_mocap_figaroh"
+    chain = load_chain(folder / "tiago_no_hand.urdf", base="base_footprint", tip="wrist_ft_tool_link")
+    data, _ = read_measurements(folder / "measurements.csv", chain.joints)
+    session = sessions(folder / "measurements.csv")
+    print("\nTIAGo (FIGAROH held-out protocol v1): RMS 3-D error of point BL, mm")
+    print(f"{'model':<44} " + " ".join(f"{s:>16}" for s in TIAGO_SESSIONS))
+    for label, values in TIAGO_PUBLISHED.items():
+        print(f"{'FIGAROH ' + label:<44} " + " ".join(f"{v:>16.2f}" for v in values))
+    bl_only = data.select(np.ones(len(data.q), bool))
+    bl_only = type(data)(**{**bl_only.__dict__, "points": data.points[:, :1],
+                            "target_ids": data.target_ids[:1]})
+    for label, d in (("all four points", data), ("point BL only", bl_only)):
+        cal = calibrate(chain, d.train)
+        for name, model, targets in (
+            (f"urdfcal registration only, {label}", cal.nominal, cal.nominal_targets),
+            (f"urdfcal {cal.refinement.n_parameters} params, {label}", cal.model, cal.targets),
+        ):
+            cells = [rms_of_target(model, targets, d, 0, session == s) for s in TIAGO_SESSIONS]
+            print(f"{name:<44} " + " ".join(f"{v:>16.2f}" for v in cells))
+
+
+if __name__ == "__main__":
+    if not DATASETS.is_dir():
+        raise SystemExit(f"{DATASETS} not found: the real datasets are not part of a clone")
+    irb120()
+    tiago()

@@ -1,0 +1,221 @@
+"""plot_fit: one PNG (or HTML page) per fit, written atomically; std mapping per joint."""
+
+from __future__ import annotations
+
+import base64
+import math
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from urdfcal.errors import OutputError
+from urdfcal.plots import _joint_stds, plot_fit
+
+JOINTS = ("j1", "j2", "j3")
+
+
+def _report(kind: str = "pose", *, test: bool = True, refine: bool = True) -> dict:
+    """A build_report-shaped dict for a 3-joint arm with a fixed tool joint."""
+    joints = [
+        {
+            "name": name,
+            "type": kind_,
+            "change": {"translation_mm": t, "rotation_deg": r, "axis_deg": 0.0},
+        }
+        for name, kind_, t, r in (
+            ("j1", "revolute", 0.0, 0.0),
+            ("j2", "revolute", 2.1, 0.35),
+            ("j3", "continuous", 3.4, 0.29),
+            ("tool_joint", "fixed", 1.8, 0.52),
+        )
+    ]
+    pose = kind == "pose"
+    stat = {"mean": 0.1, "rms": 0.11, "max": 0.2, "count": 40}
+    entry = {"position_mm": stat, "orientation_deg": stat if pose else None}
+    report = {
+        "inputs": {"urdf": "/robots/arm.urdf", "data": "/data/arm <1>.csv"},
+        "data": {"kind": kind, "rows": {"train": 40, "test": 12 if test else 0}},
+        "method": {"path": "refine", "reason": "least squares <always>"},
+        "joints": joints,
+        "residuals": {
+            "train": {"nominal": entry, "calibrated": entry},
+            "test": {"nominal": entry if test else None, "calibrated": entry if test else None},
+        },
+    }
+    if refine:
+        owners = JOINTS if pose else JOINTS[:-1]  # targets data: the last link is fixed
+        stds = {f"base.{k}": 0.01 for k in ("rot_x_deg", "x_mm")}
+        for j in owners:
+            stds |= {f"{j}.x_mm": 0.03, f"{j}.y_mm": 0.04}
+            stds |= {f"{j}.rot_x_deg": 0.006, f"{j}.rot_y_deg": 0.008}
+        stds["j2.y_mm"] = None  # not determined by the data
+        report["refinement"] = {
+            "converged": True,
+            "message": "converged",
+            "sigma_mm": 0.05,
+            "sigma_deg": 0.02 if pose else None,
+            "sigma_estimated": True,
+            "parameters": 20,
+            "rank": 20,
+            "condition": 21.0,
+            "unidentifiable": [],
+            "parameter_std": stds,
+            "outliers": [{"row": 3, "line": 8, "normalised_residual": 4.2}],
+        }
+    return report
+
+
+def _split(rng, lines: np.ndarray, per_row: int, pose: bool) -> dict:
+    """Nominal (mm-sized) and calibrated (0.1 mm) errors, one per point."""
+    point_lines = np.repeat(lines, per_row)
+    out = {}
+    for which, scale in (("nominal", 5.0), ("calibrated", 0.1)):
+        out[which] = {
+            "position_mm": scale * rng.uniform(0.2, 2.0, len(point_lines)),
+            "orientation_deg": scale / 5 * rng.uniform(0.2, 2.0, len(lines)) if pose else None,
+            "lines": point_lines,
+        }
+    return out
+
+
+def _errors(kind: str = "pose", *, test: bool = True) -> dict:
+    rng = np.random.default_rng(0)
+    per_row = 3 if kind == "targets" else 1
+    errors = {"train": _split(rng, np.arange(5, 45), per_row, kind == "pose")}
+    if test:
+        errors["test"] = _split(rng, np.arange(45, 57), per_row, kind == "pose")
+    return errors
+
+
+def _is_png(data: bytes) -> bool:
+    return data.startswith(b"\x89PNG\r\n\x1a\n") and len(data) > 20_000
+
+
+@pytest.mark.parametrize(
+    ("kind", "test"),
+    [("pose", True), ("targets", True), ("position", False), ("pose", False)],
+)
+def test_writes_a_png(tmp_path: Path, kind: str, test: bool) -> None:
+    out = tmp_path / "fit.png"
+    written = plot_fit(out, report=_report(kind, test=test), errors=_errors(kind, test=test))
+    assert written == out.resolve()
+    assert _is_png(out.read_bytes())
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fit.png"]
+
+
+def test_png_without_refinement(tmp_path: Path) -> None:
+    out = tmp_path / "fit.png"
+    plot_fit(out, report=_report(refine=False), errors=_errors())
+    assert _is_png(out.read_bytes())
+
+
+def test_test_split_may_be_none_or_empty(tmp_path: Path) -> None:
+    errors = _errors(test=False)
+    empty = {"position_mm": [], "orientation_deg": [], "lines": []}
+    for i, test in enumerate((None, {"nominal": empty, "calibrated": empty})):
+        plot_fit(tmp_path / f"{i}.png", report=_report(test=False), errors={**errors, "test": test})
+        assert _is_png((tmp_path / f"{i}.png").read_bytes())
+
+
+def test_html_is_self_contained(tmp_path: Path) -> None:
+    out = tmp_path / "fit.html"
+    plot_fit(out, report=_report(), errors=_errors())
+    page = out.read_text(encoding="utf-8")
+    assert page.startswith("<!DOCTYPE html>")
+    match = re.search(r'src="data:image/png;base64,([A-Za-z0-9+/=]+)"', page)
+    assert match and _is_png(base64.b64decode(match.group(1)))
+    assert "<h2>Residuals</h2>" in page and "<h2>Per-joint changes</h2>" in page
+    assert "tool_joint" in page and "train" in page and "calibrated" in page
+    assert "arm &lt;1&gt;.csv" in page and "<always>" not in page  # escaped
+    assert "8 (4.20)" in page  # the outlier: file line (normalised residual)
+    assert "http" not in page.replace("<!DOCTYPE html>", "")  # nothing fetched
+
+
+def test_refuses_to_overwrite_without_force(tmp_path: Path) -> None:
+    out = tmp_path / "fit.png"
+    out.write_bytes(b"old")
+    with pytest.raises(OutputError, match=r"fit\.png exists: pass --force"):
+        plot_fit(out, report=_report(), errors=_errors())
+    assert out.read_bytes() == b"old"
+    plot_fit(out, report=_report(), errors=_errors(), force=True)
+    assert _is_png(out.read_bytes())
+
+
+def test_refuses_an_input(tmp_path: Path) -> None:
+    data = tmp_path / "data.csv"
+    data.write_text("x\n")
+    with pytest.raises(OutputError, match="is the input file"):
+        plot_fit(data, report=_report(), errors=_errors(), inputs=[data], force=True)
+    assert data.read_text() == "x\n"
+
+
+@pytest.mark.parametrize("name", ["fit.png", "fit.html"])
+def test_no_temporary_file_left_on_error(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, name: str
+) -> None:
+    from matplotlib.figure import Figure
+
+    def fail(self, *args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(Figure, "savefig", fail)
+    with pytest.raises(KeyboardInterrupt):
+        plot_fit(tmp_path / name, report=_report(), errors=_errors())
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_write_error_is_an_output_error(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from matplotlib.figure import Figure
+
+    def full(self, *args, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(Figure, "savefig", full)
+    with pytest.raises(OutputError, match=r"cannot write .*fit\.png: No space left on device"):
+        plot_fit(tmp_path / "fit.png", report=_report(), errors=_errors())
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_inconsistent_errors_are_refused(tmp_path: Path) -> None:
+    errors = _errors()
+    errors["train"]["calibrated"]["lines"] = errors["train"]["calibrated"]["lines"][:-1]
+    with pytest.raises(ValueError, match=r"'calibrated'\]: 40 position errors but 39 lines"):
+        plot_fit(tmp_path / "fit.png", report=_report(), errors=errors)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_joint_stds_follow_the_links_into_the_urdf_origins() -> None:
+    # link i (CPC parameters "<joint i>.*") goes into the origin of joint i+1, the last
+    # link into the tool joint; joint 1 is kept (world_T_base absorbs its change)
+    stds = _joint_stds(_report("pose"))
+    assert all(math.isnan(v) for v in stds["j1"])
+    assert stds["j2"] == pytest.approx((0.05, 0.01))  # link j1: hypot(0.03, 0.04), ...
+    assert math.isnan(stds["j3"][0])  # link j2: j2.y_mm is None
+    assert stds["j3"][1] == pytest.approx(0.01)
+    assert stds["tool_joint"] == pytest.approx((0.05, 0.01))  # link j3
+    targets = _joint_stds(_report("targets"))
+    assert all(math.isnan(v) for v in targets["tool_joint"])  # targets absorb the last link
+    assert all(math.isnan(v) for s in _joint_stds(_report(refine=False)).values() for v in s)
+
+
+def test_joint_stds_without_tool_joints() -> None:
+    report = _report()
+    report["joints"] = report["joints"][:-1]
+    stds = _joint_stds(report)
+    # the last joint's origin takes its own link and the one before it
+    assert stds["j3"][1] == pytest.approx(math.hypot(0.006, 0.008, 0.006, 0.008))
+
+
+def test_matplotlib_only_when_drawing(tmp_path: Path) -> None:
+    code = (
+        "import sys; import urdfcal.plots as p; assert 'matplotlib' not in sys.modules; "
+        "sys.path.insert(0, 'tests'); import test_plots as t; "
+        f"p.plot_fit({str(tmp_path / 'a.png')!r}, report=t._report(), errors=t._errors()); "
+        "assert 'matplotlib.pyplot' not in sys.modules"
+    )
+    root = Path(__file__).resolve().parents[1]
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=root)
