@@ -134,8 +134,10 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
     for flag, path in (("--report", args.report), ("--plot", args.plot)):
         if path:
             real = check_output_path(path, inputs=inputs, force=args.force)
-            if real == real_output or real in others.values():
-                raise OutputError(f"{flag} {path} is another output of this run: give another path")
+            if real == real_output:
+                raise OutputError(f"{flag} {path} is the -o output: give another path")
+            if real in others.values():
+                raise OutputError(f"{flag} {path} is the --report output: give another path")
             others[flag] = real
     data, warnings = read_measurements(
         args.data, chain.joints, angle_unit=args.angle_unit, length_unit=args.length_unit

@@ -19,8 +19,9 @@ RANK_TOLERANCE = 1e-8
 PARTICIPATION_TOLERANCE = 1e-4
 #: Entries of a null vector below this fraction of its largest one are left out of its text.
 DOMINANT_FRACTION = 0.1
-#: Rows per block of the blocked QR factorisation (cache-sized).
-QR_BLOCK_ROWS = 4096
+#: Rows per block of the blocked QR factorisation: near cache size, and few LAPACK calls
+#: (each one stalls when BLAS threads must share busy cores).
+QR_BLOCK_ROWS = 16384
 
 
 @dataclass(frozen=True)
@@ -46,12 +47,14 @@ class Identifiability:
         return float(s[0] / s[self.rank - 1]) if self.rank else float("inf")
 
 
-def triangular_factor(A: np.ndarray) -> np.ndarray:
-    """R (min(m, p), p) of a QR factorisation of A (m, p), by blocks of rows (AᵀA = RᵀR)."""
+def triangular_factor(A: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """R (min(m, p), p) of a QR factorisation of A / scale (A (m, p), scale (p,)), by
+    blocks of rows (so (A / scale)ᵀ(A / scale) = RᵀR, without an (m, p) copy)."""
     if len(A) <= 2 * QR_BLOCK_ROWS:
-        return np.linalg.qr(A, mode="r")
+        return np.linalg.qr(A / scale, mode="r")
     parts = [
-        np.linalg.qr(A[i : i + QR_BLOCK_ROWS], mode="r") for i in range(0, len(A), QR_BLOCK_ROWS)
+        np.linalg.qr(A[i : i + QR_BLOCK_ROWS] / scale, mode="r")
+        for i in range(0, len(A), QR_BLOCK_ROWS)
     ]
     return np.linalg.qr(np.concatenate(parts), mode="r")
 
@@ -64,7 +67,7 @@ def analyse_jacobian(J: np.ndarray) -> Identifiability:
     p = J.shape[1]
     norms = np.sqrt(np.einsum("ij,ij->j", J, J))
     scale = np.where(norms > 0.0, norms, 1.0)
-    _, s, Vt = np.linalg.svd(triangular_factor(J / scale))
+    _, s, Vt = np.linalg.svd(triangular_factor(J, scale))
     s = np.concatenate([s, np.zeros(p - len(s))])
     V = Vt.T if Vt.shape[0] == p else _complete(Vt.T)
     rank = int(np.sum(s > RANK_TOLERANCE * s[0])) if p and s[0] > 0 else 0

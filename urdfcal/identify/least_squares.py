@@ -27,6 +27,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 import scipy.optimize
+import scipy.sparse.linalg
 from scipy.spatial.transform import Rotation
 
 from urdfcal.cpc import CpcModel
@@ -48,8 +49,9 @@ LOSSES = ("linear", "huber", "soft_l1", "cauchy")
 ROBUST_SCALE = 2.0
 #: Noise stds (m, rad) are estimated until they change by less than this fraction.
 SIGMA_TOLERANCE = 1e-3
-#: Smallest estimated noise std (m or rad): noise-free data reach it.
-SIGMA_FLOOR = 1e-12
+#: Smallest estimated noise std (m or rad), far below any instrument's: noise-free data
+#: reach it (and not the round-off of the residuals).
+SIGMA_FLOOR = 1e-10
 #: Starting stds (m, rad) before estimation.
 SIGMA_START = 1e-3
 #: The fit has converged when the Gauss-Newton step left is below this, in std units.
@@ -101,6 +103,22 @@ def inverse_left_jacobians(e: np.ndarray) -> np.ndarray:
     return np.eye(3) - 0.5 * K + c[:, None, None] * (K @ K)
 
 
+def _rotvecs(R: np.ndarray) -> np.ndarray:
+    """Rotation vectors (N, 3), rad, of rotations R (N, 3, 3): from the skew part for angles
+    below 90° (fast and exact for the small errors of a fit), scipy beyond."""
+    v = 0.5 * np.stack(
+        [R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], 1
+    )
+    s = np.linalg.norm(v, axis=1)  # sin θ
+    c = 0.5 * (np.einsum("nii->n", R) - 1.0)  # cos θ
+    small = s < 1e-8
+    out = v * np.where(small, 1.0 + s**2 / 6.0, np.arctan2(s, c) / np.where(small, 1.0, s))[:, None]
+    wide = c < 0.0
+    if wide.any():
+        out[wide] = rotvecs_from_rotations(R[wide])
+    return out
+
+
 def _exp(xi: np.ndarray) -> np.ndarray:
     """E(ω, v) = [Rot(ω), v] (4, 4) for a twist vector (6,)."""
     return transforms_from(Rotation.from_rotvec(xi[:3]).as_matrix(), xi[3:])
@@ -146,6 +164,8 @@ def _twist_map(block: _Block, xi: np.ndarray, start: np.ndarray) -> np.ndarray:
 
 
 def _blocks_for(model: CpcModel, pose: bool, free: str) -> tuple[_Block, ...]:
+    """The minimal set for full poses or for positions (no Vn block: the points are free
+    instead); only the base with ``free="base"``."""
     blocks = [_Block("base", -1, tuple(range(6)))]
     if free == "base":
         return tuple(blocks)
@@ -175,11 +195,9 @@ def _target_basis(model: CpcModel, targets: np.ndarray, remove_gauge: bool) -> n
         return np.eye(3 * K)
     Vn = model.links[-1]
     c = targets @ Vn[:3, :3].T + Vn[:3, 3]  # (K, 3) joint frame n
-    z = np.array([0.0, 0.0, 1.0])
-    moves = [np.cross(z, c)] + [np.tile(a, (K, 1)) for a in np.eye(3)[[2]]]
-    if model.prismatic[-1]:
-        moves += [np.tile(a, (K, 1)) for a in np.eye(3)[:2]]
-    G = np.stack([(m @ Vn[:3, :3]).reshape(-1) for m in moves], axis=1)  # tip frame
+    slides = np.eye(3) if model.prismatic[-1] else np.eye(3)[2:]
+    moves = [np.cross([0.0, 0.0, 1.0], c)] + [np.tile(a, (K, 1)) for a in slides]
+    G = np.stack([(m @ Vn[:3, :3]).reshape(-1) for m in moves], axis=1)  # in the tip frame
     U, s, _ = np.linalg.svd(G, full_matrices=True)
     rank = int(np.sum(s > 1e-8 * s[0]))
     return U[:, rank:]
@@ -327,10 +345,9 @@ def _frames(
             Ri[:, :, 1] -= s * Rc[:, :, 0]
             Ri[:, :, 2] = Rc[:, :, 2]
             ti[...] = tc
-        V = model.links[i]
-        flat = Ri.reshape(-1, 3)
-        Rc = (flat @ V[:3, :3]).reshape(N, 3, 3)
-        tc = (flat @ V[:3, 3]).reshape(N, 3) + ti
+        # einsum, not BLAS: tall-skinny BLAS calls stall when its threads share busy cores
+        Rc = np.einsum("nij,jk->nik", Ri, model.links[i][:3, :3])
+        tc = np.einsum("nij,j->ni", Ri, model.links[i][:3, 3]) + ti
     return R, t, Rc, tc
 
 
@@ -338,37 +355,40 @@ def _point_derivatives(
     blocks, maps, base, R, t, rows, points, inverse_jacobians=None
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """Derivatives of world points (S, 3) m with respect to the ξ of all blocks, laid out
-    coordinate-major (3, S, P); with ``inverse_jacobians`` (S, 3, 3) (J_l⁻¹ of the
-    orientation errors) also those of the orientation errors, (3, S, P). ``R``, ``t`` are
-    the moved joint frames (see :func:`_frames`); observation s sits in row ``rows[s]``
-    (every row once when None). A twist (ω', v') of frame F moves a world point p by
-    R_F (ω' × R_Fᵀ(p − p_F) + v') and the orientation error by J_l⁻¹ R_F ω'."""
+    (parameter, coordinate, observation) = (P, 3, S); with ``inverse_jacobians`` (S, 3, 3)
+    (J_l⁻¹ of the orientation errors) also those of the orientation errors, (P, 3, S).
+    ``R``, ``t`` are the moved joint frames (see :func:`_frames`); observation s sits in
+    row ``rows[s]`` (every row once when None). A twist (ω', v') of frame F moves a world
+    point p by R_F (ω' × R_Fᵀ(p − p_F) + v') and the orientation error by J_l⁻¹ R_F ω'."""
     S = len(points)
     P = sum(M.shape[1] for M in maps)
-    dp = np.empty((3, S, P))
-    do = None if inverse_jacobians is None else np.empty((3, S, P))
+    dp = np.empty((P, 3, S))
+    do = None if inverse_jacobians is None else np.empty((P, 3, S))
     col = 0
     for block, M in zip(blocks, maps, strict=True):
         k = M.shape[1]
         cols = slice(col, col + k)
         if block.link < 0:
             Rf, tf = base[:3, :3], base[:3, 3]
-            w = [Rf[a] @ M[:3] for a in range(3)]  # (k,) each
-            u = [Rf[a] @ M[3:] for a in range(3)]
+            w = (Rf @ M[:3])[:, :, None]  # (3, k, 1)
+            u = (Rf @ M[3:])[:, :, None]
         else:
             Rf = R[block.link] if rows is None else R[block.link][rows]
             tf = t[block.link] if rows is None else t[block.link][rows]
-            w = [Rf[:, a] @ M[:3] for a in range(3)]  # (S, k) each
-            u = [Rf[:, a] @ M[3:] for a in range(3)]
-        d = np.ascontiguousarray((points - tf).T)[:, :, None]  # (3, S, 1)
+            columns = np.ascontiguousarray(Rf.transpose(1, 2, 0))  # (3, 3, S): R_F[a, j, s]
+            w = [np.einsum("jk,js->ks", M[:3], columns[a]) for a in range(3)]  # (k, S) each
+            u = [np.einsum("jk,js->ks", M[3:], columns[a]) for a in range(3)]
+        d = np.ascontiguousarray((points - tf).T)  # (3, S)
         for a in range(3):
             b, c = (a + 1) % 3, (a + 2) % 3
-            np.subtract(w[b] * d[c], w[c] * d[b], out=dp[a, :, cols])
-            dp[a, :, cols] += u[a]
+            out = dp[cols, a]
+            np.multiply(w[b], d[c], out=out)
+            out -= w[c] * d[b]
+            out += u[a]
         if do is not None:
-            rotated = np.matmul(inverse_jacobians, Rf)
+            rotated = np.ascontiguousarray(np.matmul(inverse_jacobians, Rf).transpose(1, 2, 0))
             for a in range(3):
-                do[a, :, cols] = rotated[:, a] @ M[:3]
+                do[cols, a] = np.einsum("jk,js->ks", M[:3], rotated[a])
         col += k
     return dp, do
 
@@ -381,14 +401,14 @@ def _evaluate(
     basis: np.ndarray | None = None,
     jacobian: bool = True,
 ):
-    """Normalised residuals z (m,) at θ and, if asked, their Jacobian (m, size), or
-    Jacobian · basis when ``basis`` (size, r) is given. Residuals are grouped by noise
-    group, then coordinate (x of every observation, then y, then z)."""
+    """Normalised residuals z (m,) at θ and, if asked, their Jacobian (m, size) (Fortran
+    order), or Jacobian · basis when ``basis`` (size, r) is given. Residuals are ordered by
+    noise group, then coordinate (x of every observation, then y, then z)."""
     model, targets = layout.apply(theta)
     R, t, R_tip, t_tip = _frames(model, obs.q)
     if obs.pose:
         p = t_tip
-        e = rotvecs_from_rotations(R_tip @ obs.rotation_t)
+        e = _rotvecs(R_tip @ obs.rotation_t)
         z = np.concatenate([((p - obs.position) / sigma[0]).T.ravel(), (e / sigma[1]).T.ravel()])
         rows = None
     else:
@@ -409,25 +429,24 @@ def _evaluate(
         p,
         inverse_left_jacobians(e) if obs.pose else None,
     )
-    parts = [(dp.reshape(3 * S, -1), sigma[0])]
-    if do is not None:
-        parts.append((do.reshape(3 * S, -1), sigma[1]))
+    parts = [(dp, sigma[0])] if do is None else [(dp, sigma[0]), (do, sigma[1])]
     nz = layout.size - n_xi
-    if basis is None:
-        J = np.zeros((len(z), layout.size))
-        for k, (part, s) in enumerate(parts):
-            np.divide(part, s, out=J[3 * S * k : 3 * S * (k + 1), :n_xi])
-    else:
-        J = np.empty((len(z), basis.shape[1]))
-        for k, (part, s) in enumerate(parts):
-            np.matmul(part, basis[:n_xi] / s, out=J[3 * S * k : 3 * S * (k + 1)])
+    dz = None
     if nz:
         per_target = layout.basis.reshape(-1, 3, nz)[obs.target]  # (S, 3, nz)
-        dz = np.einsum("sij,sjz->isz", R_tip, per_target).reshape(3 * S, nz) / sigma[0]
-        if basis is None:
-            J[:, n_xi:] = dz
-        else:
-            J += dz @ basis[n_xi:]
+        dz = np.einsum("sij,sjz->zis", R_tip, per_target).reshape(nz, 3 * S) / sigma[0]
+    if basis is None:
+        Jt = np.empty((layout.size, len(z)))  # Jᵀ, so that J is a Fortran-ordered view
+        for k, (part, s) in enumerate(parts):
+            np.divide(part.reshape(n_xi, 3 * S), s, out=Jt[:n_xi, 3 * S * k : 3 * S * (k + 1)])
+        if dz is not None:
+            Jt[n_xi:] = dz
+        return z, Jt.T
+    J = np.empty((len(z), basis.shape[1]))
+    for k, (part, s) in enumerate(parts):
+        np.matmul(part.reshape(n_xi, 3 * S).T, basis[:n_xi] / s, out=J[3 * S * k : 3 * S * (k + 1)])
+    if dz is not None:
+        J += dz.T @ basis[n_xi:]
     return z, J
 
 
@@ -486,10 +505,9 @@ class RefineResult:
         G, _ = _point_derivatives(layout.blocks, maps, self.model.world_T_joint1, R, t, None, p)
         n_targets = (len(self.covariance) - layout.n_xi) // 3
         if n_targets:
-            G = np.concatenate(
-                [G, np.tile(np.moveaxis(R_tip, 0, 1) / n_targets, n_targets)], axis=2
-            )
-        var = np.einsum("inp,pq,inq->n", G, self.covariance, G)
+            per_target = np.tile(R_tip.transpose(2, 1, 0) / n_targets, (n_targets, 1, 1))
+            G = np.concatenate([G, per_target])
+        var = np.einsum("pin,pq,qin->n", G, self.covariance, G)
         return np.sqrt(np.maximum(var, 0.0))
 
 
@@ -654,34 +672,43 @@ class _Fit:
                 )
                 return state, a
             state.sigma = state.sigma * factors
-            self._solve(state, a, factors, max_nfev)
+            start = [a.layout, a.z, a.J, a.ident.whitened]
+            del a  # _solve releases the start Jacobian as soon as scipy has its own
+            self._solve(state, start, factors, max_nfev)
         a = self.analyse(state)
         state.message = f"the fit did not settle in {MAX_ROUNDS} rounds of fitting and re-weighting"
         return state, a
 
-    def _solve(self, state: _State, a: _Analysis, factors: np.ndarray, max_nfev: int) -> None:
-        """scipy's least_squares over the identifiable subspace (whitened coordinates y,
-        θ = whitened · y) from y = 0, with the re-weighted stds."""
-        layout, obs, sigma, basis = a.layout, self.obs, state.sigma, a.ident.whitened
+    def _solve(self, state: _State, start: list, factors: np.ndarray, max_nfev: int) -> None:
+        """scipy's least_squares over the identifiable subspace in whitened coordinates y
+        (θ = basis · y, a unit step is one standard deviation), from y = 0 with the
+        re-weighted stds. ``start``: [layout, z, J · basis, basis] at y = 0, emptied."""
+        layout, z0, J0, basis = start
+        start.clear()
+        obs, sigma = self.obs, state.sigma
         rescale = np.concatenate(
             [np.full(g.stop - g.start, f) for g, f in zip(obs.groups(), factors, strict=True)]
         )
-        z0, J0 = a.z / rescale, a.J / rescale[:, None]
+        z0 = z0 / rescale
+        J0 /= rescale[:, None]
+        large = len(z0) * basis.shape[1] > LARGE_PROBLEM
+        w = _robust_weights(z0, self.loss)
+        reach = float(np.linalg.norm(J0.T @ (z0 if w is None else w * z0))) + 1.0
+        cached = {"J": J0}
+        del J0
 
         def fun(y: np.ndarray) -> np.ndarray:
             if not y.any():
                 return z0
             return _evaluate(layout, obs, basis @ y, sigma, jacobian=False)
 
-        def jac(y: np.ndarray) -> np.ndarray:
-            if not y.any():
-                return J0
-            return _evaluate(layout, obs, basis @ y, sigma, basis)[1]
+        def jac(y: np.ndarray):
+            J = cached.pop("J") if not y.any() and cached else None
+            if J is None:
+                J = _evaluate(layout, obs, basis @ y, sigma, basis)[1]
+            # a LinearOperator keeps scipy from copying a large Jacobian
+            return scipy.sparse.linalg.aslinearoperator(J) if large else J
 
-        w = _robust_weights(z0, self.loss)
-        wz = z0 if w is None else w * z0
-        reach = float(np.linalg.norm(J0.T @ wz)) + 1.0  # whitened: about the step length
-        large = len(z0) * basis.shape[1] > LARGE_PROBLEM
         solution = scipy.optimize.least_squares(
             fun,
             np.zeros(basis.shape[1]),
@@ -691,7 +718,7 @@ class _Fit:
             tr_options={"regularize": False} if large else {},
             loss=self.loss,
             f_scale=ROBUST_SCALE,
-            x_scale=2.0 * reach,
+            x_scale=2.0 * reach,  # whitened: the first step is about this long
             ftol=1e-10,
             xtol=1e-10,
             gtol=1e-10,
@@ -735,7 +762,8 @@ def refine(
     each orientation-error component; a missing one is estimated. ``loss``: one of LOSSES,
     its scale ROBUST_SCALE stds. ``free="base"`` fits the base (and the targets) only. Rows
     whose normalised residual exceeds ``outlier_threshold`` are listed, never dropped.
-    ``max_iterations`` bounds the solver's function evaluations in all. Raises
+    ``max_iterations`` bounds the solver's function evaluations in all (scipy's
+    ``max_nfev``; beyond WARM_START_ROWS·2 rows a seeded subset is fitted first). Raises
     IdentificationError when there are fewer residuals than parameters.
     """
     _check_options(loss, free, sigma_mm, sigma_deg, outlier_threshold)
@@ -778,7 +806,7 @@ def refine(
             obs.select(rows), blocks, estimate, group_names, loss, fixed_tip, fit.remove_gauge
         )
         state, _ = warm.run(state, max_iterations)
-        state = _State(state.model, state.targets, state.sigma, state.iterations)
+        state = _State(state.model, state.targets, state.sigma, state.iterations, state.nfev)
     state, final = fit.run(state, max_iterations)
     return _result(
         final, state, obs, data, pose, tip_point, fixed_tip, estimate, loss, outlier_threshold
@@ -798,7 +826,7 @@ def _result(a, state, obs, data, pose, tip_point, fixed_tip, estimate, loss, thr
     names = tuple(names)
     covariance, std, null = _covariance(a, obs, state.sigma, fixed_tip)
     unidentifiable = describe_groups(
-        null_space_groups(null, names), _hint_maker(layout.model, obs, pose)
+        null_space_groups(null, names), _hint_maker(layout.model, obs, pose, fixed_tip)
     )
     model, targets = layout.model, layout.targets
     point = np.zeros(3)
@@ -857,8 +885,9 @@ def _covariance(a: _Analysis, obs: _Observations, sigma: np.ndarray, fixed_tip: 
     return covariance, std, null
 
 
-def _hint_maker(model: CpcModel, obs: _Observations, pose: bool):
-    """hint(names) -> what data would determine that group of parameters."""
+def _hint_maker(model: CpcModel, obs: _Observations, pose: bool, on_axis: bool):
+    """hint(names) -> what data would determine that group of parameters; ``on_axis``: the
+    one measured point is the tip origin on the last revolute axis."""
     still = [i for i in range(model.n) if np.ptp(obs.q[:, i]) < 1e-9]
 
     def hint(names: list[str]) -> str:
@@ -870,6 +899,11 @@ def _hint_maker(model: CpcModel, obs: _Observations, pose: bool):
             if len(near) == 1:
                 return f"{which} never moves in these data: measure poses that move it"
             return f"{which} never move in these data: measure poses that move them"
+        if on_axis:
+            return (
+                f"the measured point lies on the axis of {model.joint_names[-1]}, which "
+                "therefore cannot be seen: measure a point off that axis, or full poses"
+            )
         if not pose:
             return (
                 "position data do not show the tool orientation: measure full poses, or "
