@@ -18,12 +18,19 @@ perturbations ``E(ω, v) = [Rot(ω), v]`` (ω a rotation vector, rad; v in m):
 Residuals are divided by their noise std (σ_p for each position coordinate, σ_r for each
 component of the orientation error ``rotvec(R_model R_measᵀ)``); unknown stds are found by
 variance-component estimation. The Jacobian is analytic and exact at any parameter value.
+
+A fit runs in rounds: linearise at the current model (rank and identifiable subspace from
+the column-scaled SVD, :mod:`urdfcal.identify.identifiability`), re-estimate the stds on
+the linearised problem, then let ``scipy.optimize.least_squares`` (trf) minimise over the
+identifiable subspace in whitened coordinates; until the stds settle and no Gauss-Newton
+step is left. Large problems take LSMR steps, after a warm start on a seeded subset.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from functools import cache
 
 import numpy as np
 import scipy.optimize
@@ -376,8 +383,9 @@ def _point_derivatives(
             Rf = R[block.link] if rows is None else R[block.link][rows]
             tf = t[block.link] if rows is None else t[block.link][rows]
             columns = np.ascontiguousarray(Rf.transpose(1, 2, 0))  # (3, 3, S): R_F[a, j, s]
-            w = [np.einsum("jk,js->ks", M[:3], columns[a]) for a in range(3)]  # (k, S) each
-            u = [np.einsum("jk,js->ks", M[3:], columns[a]) for a in range(3)]
+            # einsum, not BLAS (see _frames): R_F times the block's twists, (3, 2k, S)
+            both = np.einsum("jk,ajs->aks", np.hstack([M[:3], M[3:]]), columns)
+            w, u = both[:, :k], both[:, k:]
         d = np.ascontiguousarray((points - tf).T)  # (3, S)
         for a in range(3):
             b, c = (a + 1) % 3, (a + 2) % 3
@@ -387,8 +395,7 @@ def _point_derivatives(
             out += u[a]
         if do is not None:
             rotated = np.ascontiguousarray(np.matmul(inverse_jacobians, Rf).transpose(1, 2, 0))
-            for a in range(3):
-                do[cols, a] = np.einsum("jk,js->ks", M[:3], rotated[a])
+            np.einsum("jk,ajs->kas", M[:3], rotated, out=do[cols])
         col += k
     return dp, do
 
@@ -540,18 +547,32 @@ def _robust_cost(z: np.ndarray, loss: str) -> float:
     return float(0.5 * ROBUST_SCALE**2 * np.sum(rho))
 
 
+@cache
+def _psi_squared_mean(loss: str) -> float:
+    """E[ψ(z)²] for z ~ N(0, 1), ψ(z) = ρ'((z/c)²)·z the influence of a normalised residual:
+    the consistency factor of the robust noise estimate."""
+    z = np.linspace(-12.0, 12.0, 240_001)
+    w = _robust_weights(z, loss)
+    pdf = np.exp(-0.5 * z**2) / math.sqrt(2.0 * math.pi)
+    return float(np.sum((w * z) ** 2 * pdf) * (z[1] - z[0]))
+
+
 @dataclass(frozen=True)
 class _GroupStats:
     """Per noise group k, with the robust weights w: A_k = J_kᵀ w J_k (r, r), b_k = J_kᵀ w z_k
-    (r,), c_k = Σ w z², n_k = Σ w; J (whitened) and z normalised by the current stds."""
+    (r,), c_k = Σ w z², n_k = the residual count; J (whitened) and z normalised by the
+    current stds. ``z`` keeps each group's residuals for a robust loss."""
 
     A: list[np.ndarray]
     b: list[np.ndarray]
     c: list[float]
     n: list[float]
+    loss: str = "linear"
+    z: tuple[np.ndarray, ...] = ()
 
     @classmethod
-    def of(cls, J: np.ndarray, z: np.ndarray, groups: list[slice], w: np.ndarray | None):
+    def of(cls, J: np.ndarray, z: np.ndarray, groups: list[slice], loss: str):
+        w = _robust_weights(z, loss)
         A, b, c, n = [], [], [], []
         for g in groups:
             Jg, zg = J[g], z[g]
@@ -560,8 +581,8 @@ class _GroupStats:
             A.append(Jg.T @ WJ)
             b.append(WJ.T @ zg)
             c.append(float(np.sum(wg * zg**2)))
-            n.append(float(np.sum(wg)))
-        return cls(A, b, c, n)
+            n.append(float(len(zg)))
+        return cls(A, b, c, n, loss, () if w is None else tuple(z[g] for g in groups))
 
     def normal(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Normal matrix and gradient with group k's std multiplied by s_k."""
@@ -575,12 +596,22 @@ class _GroupStats:
         N, g = self.normal(np.ones(len(self.A)))
         return -np.linalg.lstsq(N, g, rcond=None)[0]
 
+    def sum_of_squares(self, k: int, s: float, dy: np.ndarray) -> float:
+        """Group k's sum of squared residuals, in the current std units, with its std
+        multiplied by s: after the linearised step dy (least squares), or robustly at this
+        point, s² Σ ψ(z/s)² / E[ψ²] (Huber's proposal 2, for a robust loss)."""
+        if not self.z:
+            return self.c[k] + 2.0 * self.b[k] @ dy + dy @ self.A[k] @ dy
+        zk = self.z[k] / s
+        psi = _robust_weights(zk, self.loss) * zk
+        return s**2 * float(psi @ psi) / _psi_squared_mean(self.loss)
+
 
 def _variance_components(
     stats: _GroupStats, estimate: list[bool], sigma: np.ndarray, names: list[str]
 ) -> np.ndarray:
     """Factors s_k for the group stds (σ_k ← s_k σ_k): the fixed point of σ_k² = RSS_k / r_k,
-    r_k = n_k − tr(N⁻¹ N_k), on the problem linearised here."""
+    r_k = n_k − tr(N⁻¹ N_k) (the redundancy of group k), on the problem linearised here."""
     s = np.ones(len(sigma))
     for _ in range(500):
         N, g = stats.normal(s)
@@ -588,7 +619,7 @@ def _variance_components(
         dy = -Ninv @ g
         new = s.copy()
         for k in np.flatnonzero(estimate):
-            rss = stats.c[k] + 2.0 * stats.b[k] @ dy + dy @ stats.A[k] @ dy
+            rss = stats.sum_of_squares(k, s[k], dy)
             redundancy = stats.n[k] - np.trace(Ninv @ stats.A[k]) / s[k] ** 2
             if redundancy < 1.0:
                 raise IdentificationError(
@@ -649,7 +680,7 @@ class _Fit:
         z, J = _evaluate(layout, self.obs, np.zeros(layout.size), state.sigma)
         ident = analyse_jacobian(J)
         J = J @ ident.whitened
-        stats = _GroupStats.of(J, z, self.obs.groups(), _robust_weights(z, self.loss))
+        stats = _GroupStats.of(J, z, self.obs.groups(), self.loss)
         return _Analysis(layout, z, ident, J, stats)
 
     def run(self, state: _State, max_nfev: int) -> tuple[_State, _Analysis]:
@@ -672,17 +703,22 @@ class _Fit:
                 )
                 return state, a
             state.sigma = state.sigma * factors
+            N, g = a.stats.normal(factors)
+            reach = float(np.linalg.norm(np.linalg.lstsq(N, g, rcond=None)[0]))
             start = [a.layout, a.z, a.J, a.ident.whitened]
             del a  # _solve releases the start Jacobian as soon as scipy has its own
-            self._solve(state, start, factors, max_nfev)
+            self._solve(state, start, factors, reach, max_nfev)
         a = self.analyse(state)
         state.message = f"the fit did not settle in {MAX_ROUNDS} rounds of fitting and re-weighting"
         return state, a
 
-    def _solve(self, state: _State, start: list, factors: np.ndarray, max_nfev: int) -> None:
+    def _solve(
+        self, state: _State, start: list, factors: np.ndarray, reach: float, max_nfev: int
+    ) -> None:
         """scipy's least_squares over the identifiable subspace in whitened coordinates y
-        (θ = basis · y, a unit step is one standard deviation), from y = 0 with the
-        re-weighted stds. ``start``: [layout, z, J · basis, basis] at y = 0, emptied."""
+        (θ = basis · y, a unit step is one standard deviation), from y = 0 with the stds
+        re-weighted by ``factors``. ``start``: [layout, z, J · basis, basis] at y = 0, emptied
+        here; ``reach``: the length of the Gauss-Newton step from there."""
         layout, z0, J0, basis = start
         start.clear()
         obs, sigma = self.obs, state.sigma
@@ -692,8 +728,6 @@ class _Fit:
         z0 = z0 / rescale
         J0 /= rescale[:, None]
         large = len(z0) * basis.shape[1] > LARGE_PROBLEM
-        w = _robust_weights(z0, self.loss)
-        reach = float(np.linalg.norm(J0.T @ (z0 if w is None else w * z0))) + 1.0
         cached = {"J": J0}
         del J0
 
@@ -718,7 +752,7 @@ class _Fit:
             tr_options={"regularize": False} if large else {},
             loss=self.loss,
             f_scale=ROBUST_SCALE,
-            x_scale=2.0 * reach,  # whitened: the first step is about this long
+            x_scale=2.0 * reach + 1.0,  # a first trust region that holds the first step
             ftol=1e-10,
             xtol=1e-10,
             gtol=1e-10,
@@ -775,7 +809,7 @@ def refine(
     fixed_tip = tip_point and _fixed_tip(model)
     if pose:
         start_targets = None
-    elif targets is not None:
+    elif targets is not None and not fixed_tip:
         start_targets = np.array(targets, dtype=float).reshape(obs.n_targets, 3)
     else:
         start_targets = np.zeros((obs.n_targets, 3))
@@ -814,6 +848,7 @@ def refine(
 
 
 def _result(a, state, obs, data, pose, tip_point, fixed_tip, estimate, loss, threshold):
+    """The RefineResult of the final analysis ``a`` (a plain tip point is moved into Vn)."""
     layout = a.layout
     names = [name for b in layout.blocks for name in b.names]
     if tip_point:
