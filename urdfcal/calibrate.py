@@ -116,8 +116,8 @@ def calibrate(
             "(see `urdfcal plan`), or pass --allow-unidentifiable to keep them nominal"
         )
     model, targets = refinement.model, refinement.targets
-    if train.poses is None:
-        model, targets = hold_tip_frame(model, nominal, targets)
+    if train.poses is None:  # a plain x, y, z file measures the tip origin itself
+        model, targets = hold_tip_frame(model, nominal, None if train.tip_point else targets)
     path = "closed-form+refine" if closed_form is not None else "refine"
     reason += "; then least squares over all train rows"
     return Calibration(

@@ -1,0 +1,236 @@
+"""The command line end to end, in a temporary folder: simulate → fit → compare with the truth."""
+
+from __future__ import annotations
+
+import difflib
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.conftest import ROBOTS, SAMPLES
+from urdfcal.chain import load_chain
+from urdfcal.cli import main
+from urdfcal.measurements import read_measurements
+
+
+def _true_world_T_base(csv: Path) -> np.ndarray:
+    for line in csv.read_text().splitlines():
+        if line.startswith("# true world_T_base"):
+            return np.array([float(v) for v in line.split(":", 1)[1].split()]).reshape(4, 4)
+    raise AssertionError("no true world_T_base comment")
+
+
+def _fit_noise_free(tmp_path: Path, name: str, *simulate_args: str, method: str = "auto") -> dict:
+    urdf, base, tip = ROBOTS[name]
+    chain_args = (["--base", base] if base else []) + ["--tip", tip]
+    data, truth = tmp_path / "d.csv", tmp_path / "true.urdf"
+    assert (
+        main(
+            [
+                "simulate",
+                str(urdf),
+                "-o",
+                str(data),
+                "--true-urdf",
+                str(truth),
+                *chain_args,
+                *simulate_args,
+            ]
+        )
+        == 0
+    )
+    out, report = tmp_path / "cal.urdf", tmp_path / "r.json"
+    assert (
+        main(
+            [
+                "fit",
+                str(urdf),
+                str(data),
+                "-o",
+                str(out),
+                "--report",
+                str(report),
+                "--method",
+                method,
+                "--quiet",
+                *chain_args,
+            ]
+        )
+        == 0
+    )
+    return {
+        "urdf": urdf,
+        "data": data,
+        "truth": truth,
+        "out": out,
+        "report": json.loads(report.read_text()),
+        "base": base,
+        "tip": tip,
+    }
+
+
+def _world_fk(path: Path, base, tip, world_T_base: np.ndarray, q: np.ndarray) -> np.ndarray:
+    return world_T_base @ load_chain(path, base=base, tip=tip).fk(q)
+
+
+@pytest.mark.parametrize("name", sorted(ROBOTS))
+def test_noise_free_fit_recovers_the_true_robot_to_machine_precision(tmp_path, name):
+    """Held-out poses within 1e-9 m (the issue's bar is 1e-6 mm) on every robot, through the
+    written URDF reloaded from disk and the reported world_T_base."""
+    run = _fit_noise_free(tmp_path, name)
+    report = run["report"]
+    assert report["method"]["path"] == "closed-form+refine"
+    assert report["residuals"]["test"]["calibrated"]["position_mm"]["max"] < 1e-6
+    chain = load_chain(run["urdf"], base=run["base"], tip=run["tip"])
+    q = np.random.default_rng(7).uniform(-1, 1, (50, chain.n)) * 0.5
+    got = _world_fk(run["out"], run["base"], run["tip"], np.array(report["world_T_base"]), q)
+    expected = _world_fk(run["truth"], run["base"], run["tip"], _true_world_T_base(run["data"]), q)
+    assert np.max(np.abs(got[:, :3, 3] - expected[:, :3, 3])) < 1e-9
+    assert np.max(np.abs(got[:, :3, :3] - expected[:, :3, :3])) < 1e-9
+
+
+@pytest.mark.parametrize("method", ["closed-form", "refine"])
+def test_each_method_alone_is_exact_on_noise_free_data(tmp_path, method):
+    run = _fit_noise_free(tmp_path, "mixed_chain", method=method)
+    assert run["report"]["method"]["path"] == method
+    assert run["report"]["residuals"]["test"]["calibrated"]["position_mm"]["max"] < 1e-6
+
+
+@pytest.mark.parametrize("kind", [["--position-only"], ["--targets", "3"]])
+def test_position_data_are_recovered_exactly(tmp_path, kind):
+    run = _fit_noise_free(tmp_path, "puma560", "--random", "80", *kind)
+    report = run["report"]
+    assert report["method"]["path"] == "refine"
+    assert report["residuals"]["test"]["calibrated"]["position_mm"]["max"] < 1e-6
+    assert report["residuals"]["test"]["nominal"]["position_mm"]["mean"] > 0.5
+    if kind == ["--position-only"]:  # the measured point is the tip origin of the written URDF
+        q = np.random.default_rng(8).uniform(-1, 1, (30, 6))
+        W = np.array(report["world_T_base"])
+        got = _world_fk(run["out"], None, "tool0", W, q)[:, :3, 3]
+        true_W = _true_world_T_base(run["data"])
+        expected = _world_fk(run["truth"], None, "tool0", true_W, q)[:, :3, 3]
+        assert np.max(np.abs(got - expected)) < 1e-9
+
+
+def test_export_changes_only_chain_origins(tmp_path):
+    """Every line of the written URDF off the chain's edited origins is the input's line."""
+    run = _fit_noise_free(tmp_path, "mixed_chain")
+    before = run["urdf"].read_text().splitlines()
+    after = run["out"].read_text().splitlines()
+    changed = [line for line in difflib.ndiff(before, after) if line[:2] in ("- ", "+ ")]
+    removed = [line[2:] for line in changed if line.startswith("- ")]
+    added = [line[2:] for line in changed if line.startswith("+ ")]
+    assert all("<origin" in line for line in removed)
+    assert all("<origin" in line for line in added if "calibrated by urdfcal" not in line)
+    # one comment line, and one <origin> created for j6, which has none in the input
+    assert len(added) == len(removed) + 2
+    edited = {j["name"] for j in run["report"]["joints"] if j["change"]["translation_mm"] > 0}
+    assert edited and "j1" not in edited  # joint 1's origin is kept: world_T_base absorbs it
+
+
+def test_report_has_the_documented_keys(tmp_path):
+    report = _fit_noise_free(tmp_path, "scara")["report"]
+    for key in (
+        "urdfcal_version",
+        "inputs",
+        "chain",
+        "data",
+        "method",
+        "world_T_base",
+        "joints",
+        "residuals",
+        "closed_form",
+        "refinement",
+        "export_check",
+    ):
+        assert key in report
+    assert np.array(report["world_T_base"]).shape == (4, 4)
+    joint = report["joints"][1]
+    assert set(joint) == {"name", "type", "nominal", "calibrated", "change"}
+    assert set(joint["nominal"]) == {"xyz", "rpy", "axis"}
+    for split in ("train", "test"):
+        for which in ("nominal", "calibrated"):
+            assert set(report["residuals"][split][which]["position_mm"]) >= {"mean", "rms", "max"}
+
+
+def test_default_output_goes_to_the_current_folder_and_is_not_overwritten(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    urdf, csv = SAMPLES / "scara.urdf", SAMPLES / "scara.csv"
+    assert main(["fit", str(urdf), str(csv), "--quiet"]) == 0
+    written = tmp_path / "scara_calibrated.urdf"
+    assert written.is_file()
+    before = written.read_bytes()
+    assert main(["fit", str(urdf), str(csv), "--quiet"]) == 2
+    assert written.read_bytes() == before
+    assert main(["fit", str(urdf), str(csv), "--quiet", "--force"]) == 0
+
+
+def test_bundled_samples_calibrate_to_the_noise_level(tmp_path):
+    """The ready measurement files (paper's level-2 noise) give sub-0.2 mm held-out means."""
+    for name in ("puma560", "scara", "gantry"):
+        report_path = tmp_path / f"{name}.json"
+        assert (
+            main(
+                [
+                    "fit",
+                    str(SAMPLES / f"{name}.urdf"),
+                    str(SAMPLES / f"{name}.csv"),
+                    "-o",
+                    str(tmp_path / f"{name}.urdf"),
+                    "--report",
+                    str(report_path),
+                    "--quiet",
+                ]
+            )
+            == 0
+        )
+        test = json.loads(report_path.read_text())["residuals"]["test"]
+        assert test["calibrated"]["position_mm"]["mean"] < 0.2
+        assert (
+            test["nominal"]["position_mm"]["mean"] > 10 * test["calibrated"]["position_mm"]["mean"]
+        )
+
+
+def test_show_prints_the_chain(capsys):
+    assert main(["show", str(SAMPLES / "mixed_chain.urdf"), "--tip", "tool0"]) == 0
+    out = capsys.readouterr().out
+    assert "RRPRRR" in out
+    for name in ("j1", "j2", "j3", "j4", "j5", "j6", "bracket_joint", "tool0_joint"):
+        assert name in out
+    line_j2 = next(line for line in out.splitlines() if line.startswith("j2 "))
+    assert " -1 " in line_j2  # anti-parallel to j1: its sign flips
+
+
+def test_simulate_protocol_has_the_papers_shape(tmp_path):
+    data = tmp_path / "d.csv"
+    assert (
+        main(
+            [
+                "simulate",
+                str(SAMPLES / "puma560.urdf"),
+                "-o",
+                str(data),
+                "--per-joint",
+                "7",
+                "--test",
+                "32",
+                "--noise-deg",
+                "0.05",
+                "--noise-mm",
+                "0.1",
+            ]
+        )
+        == 0
+    )
+    chain = load_chain(SAMPLES / "puma560.urdf")
+    m, _ = read_measurements(data, chain.joints)
+    assert len(m.train.q) == 42 and len(m.test.q) == 32
+    lo = np.array([j.lower for j in chain.joints])
+    hi = np.array([j.upper for j in chain.joints])
+    assert np.all((m.q >= lo) & (m.q <= hi))
+    for i in range(1, 6):  # joint i's block holds the joints before it
+        block = m.train.q[7 * i : 7 * i + 7]
+        assert np.all(block[:, :i] == block[0, :i])
+        assert np.ptp(block[:, i]) > 0.8 * (hi[i] - lo[i])
