@@ -19,7 +19,7 @@ from urdfcal.chain import Chain
 from urdfcal.errors import IdentificationError, ReportError, UrdfError
 from urdfcal.identify.closed_form import base_by_svd
 from urdfcal.residuals import summary
-from urdfcal.spatial import rotations_from_rotvecs, transforms_from
+from urdfcal.spatial import rigid_fit, rotations_from_rotvecs, transforms_from
 
 __all__ = [
     "BaseReport",
@@ -81,10 +81,7 @@ def base_from_tip_points(world_p: np.ndarray, base_p: np.ndarray) -> np.ndarray:
         raise IdentificationError(
             f"{len(world_p)} measured points cannot place the robot; measure at least 3"
         )
-    cw, cb = world_p.mean(axis=0), base_p.mean(axis=0)
-    U, _, Vt = np.linalg.svd((world_p - cw).T @ (base_p - cb))
-    rotation = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
-    return transforms_from(rotation, cw - rotation @ cb)
+    return rigid_fit(base_p, world_p)
 
 
 def base_and_targets_from_points(

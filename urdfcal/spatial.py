@@ -79,3 +79,12 @@ def axis_motions(axes: np.ndarray, prismatic: bool, q: np.ndarray) -> np.ndarray
     if prismatic:
         return transforms_from(np.broadcast_to(np.eye(3), q.shape + (3, 3)), q[:, None] * axes)
     return transforms_from(rotations_from_rotvecs(q[:, None] * axes), np.zeros(q.shape + (3,)))
+
+
+def rigid_fit(source: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """target_T_source (4, 4) minimising Σ ‖T·source_k − target_k‖² over points (M, 3), m
+    (Kabsch, with the determinant correction; no scale)."""
+    cs, ct = source.mean(axis=0), target.mean(axis=0)
+    U, _, Vt = np.linalg.svd((target - ct).T @ (source - cs))
+    rotation = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
+    return transforms_from(rotation, ct - rotation @ cs)
