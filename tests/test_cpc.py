@@ -140,3 +140,28 @@ ANTIPARALLEL = """<robot name="ap">
   <joint name="t" type="fixed"><parent link="b"/><child link="tool0"/>
     <origin xyz="0.1 0 0"/></joint>
 </robot>"""
+
+
+def test_written_origins_are_as_close_to_nominal_as_the_truth(robot):
+    """The redundancy is spent well: the written origins move less (frame points, summed
+    over the chain) than the true robot's own origins, which reproduce the same kinematics."""
+    from urdfcal.cpc import _frame_points
+
+    _, chain = robot
+    own = {j.name: j.parent_T_joint for j in chain.joints[1:]}
+    own.update(zip(chain.tool_joints, chain.tool_origins))
+
+    def moved(origins):
+        return sum(
+            np.sum(
+                (_frame_points((np.linalg.inv(own[k]) @ T)[None]) - _frame_points(np.eye(4)[None]))
+                ** 2
+            )
+            for k, T in origins.items()
+            if k in own
+        )
+
+    for seed in range(3):
+        truth = perturb_robot(chain, np.random.default_rng(seed))
+        out = urdf_from_cpc(CpcModel.from_chain(truth.chain, truth.world_T_base), chain)
+        assert moved(out.origins) <= moved(truth.origins) * (1 + 1e-9)

@@ -179,19 +179,21 @@ class UrdfOrigins:
     axes: dict[str, np.ndarray]
 
 
-def urdf_from_cpc(model: CpcModel, chain: Chain) -> UrdfOrigins:
+def urdf_from_cpc(model: CpcModel, chain: Chain, *, hold_last_link: bool = False) -> UrdfOrigins:
     """New joint origins that reproduce ``model`` exactly with the chain's own axes.
 
     The redundancy of each joint (turning about and sliding along its own axis; any slide
     for a prismatic joint) is spent to keep every link frame as close as possible to its
     nominal pose in the base frame at q = 0. Joint 1's origin is kept (world_T_base absorbs
     the difference); the tip correction goes into the last fixed joint before the tip.
+    ``hold_last_link`` keeps the model's own last link frame (for position data, whose tool
+    orientation is not observable: the tool joints then keep their nominal rotation).
     """
     nominal = CpcModel.from_chain(chain)
     model = model.with_signs(nominal.signs)
     axes_rot = [rotation_from_z_to(s * j.axis) for s, j in zip(nominal.signs, chain.joints)]
     A = [transforms_from(r, np.zeros(3)) for r in axes_rot]
-    gauges = _align_gauges(model, nominal)
+    gauges = _align_gauges(model, nominal, hold_last=hold_last_link or model.tip_on_last_joint)
     n = model.n
     base = model.world_T_joint1 @ gauges[0]
     links = np.array(
@@ -257,16 +259,13 @@ def hold_tip_frame(
 
 
 def _gauge(prismatic: bool, target: np.ndarray) -> np.ndarray:
-    """The transform commuting with the joint motion that is closest to ``target`` (4, 4):
-    Rot_z(β)·Trans_z(d) for a revolute joint, Rot_z(β)·Trans(t) for a prismatic one."""
-    beta = np.arctan2(target[1, 0] - target[0, 1], target[0, 0] + target[1, 1])
-    c, s = np.cos(beta), np.sin(beta)
-    out = transforms_from(np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]), np.zeros(3))
-    if prismatic:
-        out[:3, 3] = target[:3, 3]
-    else:
-        out[2, 3] = target[2, 3]
-    return out
+    """The transform commuting with the joint motion (Rot_z(β)·Trans_z(d) for a revolute
+    joint, Rot_z(β)·Trans(t) for a prismatic one) closest to ``target`` (4, 4): the one that
+    best maps a frame's points (origin and axis tips, see :func:`_frame_points`) onto
+    ``target``'s, the same measure :func:`_align_gauges` minimises."""
+    points = _frame_points(np.eye(4)[None])
+    moved = _frame_points(target[None])
+    return _procrustes_about_z(points, moved, prismatic)
 
 
 def _frame_points(frames: np.ndarray) -> np.ndarray:
@@ -277,28 +276,39 @@ def _frame_points(frames: np.ndarray) -> np.ndarray:
     return np.concatenate(pts)
 
 
-def _align_gauges(model: CpcModel, nominal: CpcModel, sweeps: int = 8) -> list[np.ndarray]:
-    """Gauge transforms X1 … Xn (4, 4) that bring the model's link frames closest to nominal.
+def _align_gauges(
+    model: CpcModel, nominal: CpcModel, *, hold_last: bool, sweeps: int = 30
+) -> list[np.ndarray]:
+    """Gauge transforms X1 … Xn (4, 4) that keep the written origins closest to nominal.
 
-    With Gi the joint frames relative to joint frame 1 at q = 0, link i sits at
-    ``X1⁻¹ Gi Xi`` against the nominal ``Gi_nom``: Xi (i ≥ 2) has a closed form given X1,
-    and X1 is the Procrustes fit (about, or for a prismatic joint also across, joint 1's
-    axis) of the frames' points given the Xi. A few alternating sweeps converge.
+    Link i's transform becomes ``Xi⁻¹ Vi X(i+1)`` (the tool's ``Xn⁻¹ Vn``), compared with
+    the nominal Vi on the frames' points (origin and axis tips, :func:`_frame_points`):
+    the measure is Σi ‖Xi⁻¹ Vi X(i+1) p − Vi_nom p‖². Each Xi enters two terms and,
+    given its neighbours, minimises both at once by one Procrustes fit about (for a
+    prismatic joint also across) its axis, so Gauss-Seidel sweeps decrease the measure
+    and converge. X1 is free (world_T_base absorbs it); ``hold_last`` keeps Xn = I (the
+    last link is the model's own).
     """
     n = model.n
-    G = model.joint_frames_at_zero()
-    G_nom = nominal.joint_frames_at_zero()
-    last_fixed = model.tip_on_last_joint
+    V, V_nom = model.links, nominal.links
+    frame = _frame_points(np.eye(4)[None])
     X = [np.eye(4) for _ in range(n)]
+    free = range(n - 1) if hold_last else range(n)
     for _ in range(sweeps):
-        for i in range(1, n if not last_fixed else n - 1):
-            X[i] = _gauge(model.prismatic[i], invert_transforms(G[i]) @ X[0] @ G_nom[i])
-        if last_fixed and n > 1:
-            X[n - 1] = np.eye(4)
-        # link frames i >= 2 (Gi Xi) and the tip, against nominal
-        ident = np.array([G[i] @ X[i] for i in range(1, n)] + [G[n]])
-        nom = np.array([G_nom[i] for i in range(1, n)] + [G_nom[n]])
-        X[0] = _procrustes_about_z(_frame_points(nom), _frame_points(ident), model.prismatic[0])
+        for i in free:
+            # X(i-1)⁻¹ V(i-1) Xi p ≈ V(i-1)_nom p   and   Xi Vi_nom p ≈ Vi X(i+1) p
+            source, target = [], []
+            if i > 0:
+                source.append(frame)
+                target.append(
+                    _frame_points((invert_transforms(V[i - 1]) @ X[i - 1] @ V_nom[i - 1])[None])
+                )
+            right = X[i + 1] if i + 1 < n else np.eye(4)
+            source.append(_frame_points(V_nom[i][None]))
+            target.append(_frame_points((V[i] @ right)[None]))
+            X[i] = _procrustes_about_z(
+                np.concatenate(source), np.concatenate(target), model.prismatic[i]
+            )
     return X
 
 

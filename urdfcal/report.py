@@ -110,6 +110,18 @@ def build_report(
             },
         },
     }
+    notes = []
+    if train.poses is None:
+        notes.append(
+            "tool orientation: not observable from position data; the tip frame keeps its "
+            "nominal orientation relative to the last link"
+        )
+    for name in exported.axes:
+        notes.append(
+            f"the tip link {chain.tip} is the child of joint '{name}', so its tilt is written "
+            f"into that joint's <axis> (a URDF joint turns its child about the child's origin)"
+        )
+    report["notes"] = notes
     if cal.targets is not None:
         report["targets"] = {
             tid: {"tip_xyz_m": t.tolist(), "nominal_fit_tip_xyz_m": n.tolist()}
@@ -191,6 +203,8 @@ def format_summary(report: dict) -> str:
                 f"{split + ' ' + which:<28} {p['count']:>6d} {p['mean']:>9.4f} {p['rms']:>9.4f} "
                 f"{p['max']:>9.4f} {ori}"
             )
+    if report.get("notes"):
+        lines += [""] + [f"note: {text}" for text in report["notes"]]
     ref = report.get("refinement")
     if ref:
         lines.append("")

@@ -159,7 +159,7 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
         allow_unidentifiable=args.allow_unidentifiable,
     )
     progress.update(note="exporting")
-    exported = urdf_from_cpc(calibration.model, chain)
+    exported = urdf_from_cpc(calibration.model, chain, hold_last_link=train.poses is None)
     stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     comment = (
         f" calibrated by urdfcal {__version__} from {Path(args.data).name} ({calibration.path}) "
