@@ -83,6 +83,8 @@ def test_noise_free_fit_recovers_the_true_robot_to_machine_precision(tmp_path, n
     report = run["report"]
     assert report["method"]["path"] == "closed-form+refine"
     assert report["residuals"]["test"]["calibrated"]["position_mm"]["max"] < 1e-6
+    # every <axis> is kept, also where the tip link is the last joint's child (iiwa)
+    assert all(j["calibrated"]["axis"] == j["nominal"]["axis"] for j in report["joints"])
     chain = load_chain(run["urdf"], base=run["base"], tip=run["tip"])
     q = np.random.default_rng(7).uniform(-1, 1, (50, chain.n)) * 0.5
     got = _world_fk(run["out"], run["base"], run["tip"], np.array(report["world_T_base"]), q)

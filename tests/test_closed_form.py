@@ -120,12 +120,15 @@ def test_closed_form_uses_no_nominal_values(robot):
     _, chain = robot
     truth, q, poses, q_test, expected = _protocol(chain, seed=4)
     template = CpcModel.from_chain(chain)
+    links, signs = np.zeros_like(template.links), -template.signs
+    if template.tip_on_last_joint:  # the tip link's frame about the last axis is the URDF's
+        links[-1], signs[-1] = template.links[-1], template.signs[-1]
     scrambled = CpcModel(
         template.joint_names,
         template.prismatic,
-        -template.signs,
+        signs,
         np.eye(4),
-        np.zeros_like(template.links),
+        links,
         template.tip_on_last_joint,
     )
     model = identify_closed_form(scrambled, q, poses).model
@@ -163,7 +166,7 @@ def test_a_joint_that_moves_only_a_little_is_named(robot):
     _, chain = robot
     truth, q, poses, _, _ = _protocol(chain)
     q = q.copy()
-    k = chain.n - 1
+    k = chain.n - 1 - (not chain.tool_joints)  # a tip link on the last joint needs no moves of it
     q[:, k] = q[0, k] + np.linspace(0, 1e-4, len(q))
     poses = truth.world_T_base @ truth.chain.fk(q)
     with pytest.raises(IdentificationError, match=f"'{chain.names[k]}' moves at most"):

@@ -169,9 +169,9 @@ def test_tip_on_the_last_axis_stays_there(tip_on_axis):
     assert start.tip_on_last_joint
     result = refine(start, Data(q, poses=true.fk(q)))
     assert result.converged, result.message
-    # the tool origin never leaves the last axis, and its orientation is identified
-    np.testing.assert_allclose(result.model.links[-1][:2, 3], 0.0, atol=1e-15)
-    assert "c.x" not in result.parameter_names and "c.rot_x" in result.parameter_names
+    # the tip link keeps its frame about the last axis (the URDF <axis> stays as it is)
+    np.testing.assert_array_equal(result.model.links[-1], start.links[-1])
+    assert not any(name.startswith("c.") for name in result.parameter_names)
     T, T_true = result.model.fk(q_test), true.fk(q_test)
     assert np.max(np.abs(T - T_true)) < 1e-9
 
@@ -253,11 +253,11 @@ def test_predicted_std_of_the_mean_target(rrpr):
     assert np.all(expected > 1e-6)
 
 
-@pytest.mark.parametrize("kind", ["pose", "targets", "pivot"])
+@pytest.mark.parametrize("kind", ["pose", "targets", "tip on the last axis"])
 def test_the_jacobian_is_exact_away_from_zero(kind, rrpr, tip_on_axis):
     """Analytic derivatives against central differences at a random θ ≠ 0."""
     rng = np.random.default_rng(4)
-    chain = tip_on_axis if kind == "pivot" else rrpr
+    chain = tip_on_axis if kind == "tip on the last axis" else rrpr
     model = CpcModel.from_chain(chain)
     q = random_configs(chain, 20, rng)
     T = add_pose_noise(model.fk(q), rng, 1.0, 10.0)
@@ -270,7 +270,8 @@ def test_the_jacobian_is_exact_away_from_zero(kind, rrpr, tip_on_axis):
     blocks = ls._blocks_for(model, obs.pose, "all")
     basis = None if targets is None else ls._target_basis(model, targets, True)
     layout = ls._Layout(model, blocks, targets, basis)
-    assert any(b.pivot for b in blocks) == (kind == "pivot")
+    # a tip link that is the last joint's child has no parameters of its own
+    assert any(b.link == model.n - 1 for b in blocks) == (kind == "pose")
     theta = rng.uniform(-0.2, 0.2, layout.size)
     sigma = np.array([1e-3, 1e-2])
     _, J = ls._evaluate(layout, obs, theta, sigma)

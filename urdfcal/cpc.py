@@ -220,7 +220,9 @@ def urdf_from_cpc(model: CpcModel, chain: Chain, *, hold_last_link: bool = False
         last = chain.joints[n - 1]
         left = A[n - 2] @ links[n - 2] if n > 1 else first.origin @ A[0]
         folded[last.name] = left @ links[n - 1]
-        axes[last.name] = nominal.signs[n - 1] * links[n - 1][:3, :3].T[:, 2]
+        axis = nominal.signs[n - 1] * links[n - 1][:3, :3].T[:, 2]
+        if np.max(np.abs(axis - last.axis)) > 1e-12:  # only a model from outside the fit
+            axes[last.name] = axis
         origins = {}
     for joint in chain.joints:
         if joint.name in folded:

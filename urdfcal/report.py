@@ -116,10 +116,11 @@ def build_report(
             "tool orientation: not observable from position data; the tip frame keeps its "
             "nominal orientation relative to the last link"
         )
-    for name in exported.axes:
+    if not chain.tool_joints:
         notes.append(
-            f"the tip link {chain.tip} is the child of joint '{name}', so its tilt is written "
-            f"into that joint's <axis> (a URDF joint turns its child about the child's origin)"
+            f"the tip link {chain.tip} is the last joint's own child: the measured frame is "
+            "taken as that link's frame, so no tool offset is fitted (add a fixed tool link "
+            "to the URDF to calibrate one)"
         )
     report["notes"] = notes
     if cal.targets is not None:

@@ -147,10 +147,11 @@ def identify_closed_form(
 ) -> ClosedFormResult:
     """Identify every Vi (tip inward) and B from full-pose rows.
 
-    ``template`` supplies only the joint names, types and whether the tip is the last
-    joint's child; no nominal value is used. ``q`` (N, n) rad or m; ``world_T_tip``
-    (N, 4, 4) measured poses, m. Raises IdentificationError naming the joint and what to
-    measure when a joint has no usable pair.
+    ``template`` supplies only the joint names, types and signs; no nominal value is
+    used, except when the tip link is the last joint's child: that link's frame relative
+    to the joint axis is then given by the URDF (``template.links[-1]``). ``q`` (N, n)
+    rad or m; ``world_T_tip`` (N, 4, 4) measured poses, m. Raises IdentificationError
+    naming the joint and what to measure when a joint has no usable pair.
     """
     n = template.n
     names = template.joint_names
@@ -160,36 +161,16 @@ def identify_closed_form(
     tip_inv = invert_transforms(world_T_tip)
     fits: list[JointFit] = []
     for i in range(n - 1, -1, -1):
-        prismatic = bool(template.prismatic[i])
-        a, b = find_pairs(q, i, group_tol)
-        dq = q[b, i] - q[a, i]
-        motion = np.abs(dq) if prismatic else 2.0 * np.abs(np.sin(dq / 2.0))
-        threshold = MIN_MOTION_M if prismatic else 2.0 * np.sin(MIN_MOTION_RAD / 2.0)
-        usable = motion >= threshold
-        if not usable.any():
-            raise IdentificationError(_no_pair_message(names, i, prismatic, len(a), dq))
-        a, b, dq = a[usable], b[usable], dq[usable]
-        A = tail[a] @ tip_inv[a] @ world_T_tip[b] @ invert_transforms(tail[b])
-        RA, tA = A[:, :3, :3], A[:, :3, 3]
-        if prismatic:
-            u, s = prismatic_axis(tA, dq)
-            rotation = revolute_rotation(u)
-            t = np.zeros(3)
-            residual = float(np.sqrt(np.mean(np.sum(rotvecs_from_rotations(RA) ** 2, axis=1))))
+        if template.tip_on_last_joint and i == n - 1:
+            # the tip link is this joint's child: its frame relative to the joint axis is
+            # fixed by the URDF <axis>, up to the gauge that V(n-1) absorbs
+            links[i], signs[i] = template.links[i], template.signs[i]
+            fits.append(JointFit(names[i], 0, 0.0, 0.0))
         else:
-            u = revolute_axis(RA)
-            rotation = revolute_rotation(u)
-            try:
-                s = revolute_sign(rotation, RA, dq)
-            except IdentificationError as exc:
-                raise IdentificationError(f"joint '{names[i]}': {exc}") from None
-            t = np.zeros(3)
-            if not (template.tip_on_last_joint and i == n - 1):
-                t[:2] = revolute_translation(rotation, tA, dq, s)
-            residual = float(np.sqrt(np.mean(np.sum(((RA - np.eye(3)) @ u) ** 2, axis=1))))
-        links[i] = transforms_from(rotation, t)
-        signs[i] = s
-        fits.append(JointFit(names[i], len(a), float(np.max(np.abs(dq))), residual))
+            links[i], signs[i], fit = _identify_joint(
+                template, i, q, tail, tip_inv, world_T_tip, group_tol
+            )
+            fits.append(fit)
         motion_i = joint_motions(q[:, i : i + 1], signs[i : i + 1], template.prismatic[i : i + 1])
         tail = motion_i[:, 0] @ links[i] @ tail
     model = CpcModel(
@@ -201,6 +182,41 @@ def identify_closed_form(
         tip_on_last_joint=template.tip_on_last_joint,
     )
     return ClosedFormResult(model=model, joints=tuple(reversed(fits)))
+
+
+def _identify_joint(
+    template: CpcModel, i: int, q, tail, tip_inv, world_T_tip, group_tol: float
+) -> tuple[np.ndarray, float, JointFit]:
+    """Vi (4, 4), si and what was used, from the pairs of rows that hold joints 0 … i−1;
+    ``tail`` (N, 4, 4) is K(q) of the joints after i."""
+    names = template.joint_names
+    prismatic = bool(template.prismatic[i])
+    a, b = find_pairs(q, i, group_tol)
+    dq = q[b, i] - q[a, i]
+    motion = np.abs(dq) if prismatic else 2.0 * np.abs(np.sin(dq / 2.0))
+    threshold = MIN_MOTION_M if prismatic else 2.0 * np.sin(MIN_MOTION_RAD / 2.0)
+    usable = motion >= threshold
+    if not usable.any():
+        raise IdentificationError(_no_pair_message(names, i, prismatic, len(a), dq))
+    a, b, dq = a[usable], b[usable], dq[usable]
+    A = tail[a] @ tip_inv[a] @ world_T_tip[b] @ invert_transforms(tail[b])
+    RA, tA = A[:, :3, :3], A[:, :3, 3]
+    t = np.zeros(3)
+    if prismatic:
+        u, s = prismatic_axis(tA, dq)
+        rotation = revolute_rotation(u)
+        residual = float(np.sqrt(np.mean(np.sum(rotvecs_from_rotations(RA) ** 2, axis=1))))
+    else:
+        u = revolute_axis(RA)
+        rotation = revolute_rotation(u)
+        try:
+            s = revolute_sign(rotation, RA, dq)
+        except IdentificationError as exc:
+            raise IdentificationError(f"joint '{names[i]}': {exc}") from None
+        t[:2] = revolute_translation(rotation, tA, dq, s)
+        residual = float(np.sqrt(np.mean(np.sum(((RA - np.eye(3)) @ u) ** 2, axis=1))))
+    fit = JointFit(names[i], len(a), float(np.max(np.abs(dq))), residual)
+    return transforms_from(rotation, t), s, fit
 
 
 def _no_pair_message(names, i: int, prismatic: bool, n_pairs: int, dq: np.ndarray) -> str:

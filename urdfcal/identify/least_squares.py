@@ -47,9 +47,9 @@ from urdfcal.identify.identifiability import (
     null_space_groups,
 )
 from urdfcal.residuals import predicted_points
-from urdfcal.spatial import rotvecs_from_rotations, transforms_from
+from urdfcal.spatial import rigid_fit, rotvecs_from_rotations, transforms_from
 
-__all__ = ["LOSSES", "RefineResult", "base_from_points", "refine"]
+__all__ = ["LOSSES", "RefineResult", "base_from_points", "design_jacobian", "refine"]
 
 LOSSES = ("linear", "huber", "soft_l1", "cauchy")
 #: Where a robust loss starts to down-weight a residual, in units of its noise std.
@@ -138,27 +138,23 @@ def _exp(xi: np.ndarray) -> np.ndarray:
 class _Block:
     """The parameters of one transform: the base (``link = -1``) or Vi (``link = i``).
 
-    ``directions`` index the twist components (ω, v) that are free; ``pivot`` turns Vi
-    about its own translation instead of about the joint frame origin (a tip kept on
-    the last axis)."""
+    ``directions`` index the twist components (ω, v) that are free."""
 
     name: str
     link: int
     directions: tuple[int, ...]
-    pivot: bool = False
 
     @property
     def names(self) -> list[str]:
         return [f"{self.name}.{DIRECTIONS[d]}" for d in self.directions]
 
 
-def _twist_map(block: _Block, xi: np.ndarray, start: np.ndarray) -> np.ndarray:
+def _twist_map(block: _Block, xi: np.ndarray) -> np.ndarray:
     """(6, p): the twist dE·E⁻¹ (ω, v), in the block's frame, of a unit step of each
-    parameter at ξ; ``start`` (4, 4) is the transform at ξ = 0 (for a pivot block)."""
+    parameter at ξ."""
     full = np.zeros(6)
     full[list(block.directions)] = xi
-    omega, v = full[:3], full[3:]
-    centre = start[:3, 3] if block.pivot else v
+    omega, centre = full[:3], full[3:]
     Jl = left_jacobian(omega)
     M = np.zeros((6, len(block.directions)))
     for j, d in enumerate(block.directions):
@@ -172,19 +168,17 @@ def _twist_map(block: _Block, xi: np.ndarray, start: np.ndarray) -> np.ndarray:
 
 def _blocks_for(model: CpcModel, pose: bool, free: str) -> tuple[_Block, ...]:
     """The minimal set for full poses or for positions (no Vn block: the points are free
-    instead); only the base with ``free="base"``."""
+    instead); only the base with ``free="base"``. A tip link that is the last joint's
+    child gets no Vn block either: it is that link's frame, which the joint's URDF
+    ``<axis>`` fixes up to the gauge of the frames to its left."""
     blocks = [_Block("base", -1, tuple(range(6)))]
     if free == "base":
         return tuple(blocks)
     n = model.n
     for i, name in enumerate(model.joint_names):
         dirs = PRISMATIC_DIRECTIONS if model.prismatic[i] else REVOLUTE_DIRECTIONS
-        if i == n - 1:
-            if not pose:
-                continue
-            if model.tip_on_last_joint and not model.prismatic[i]:
-                blocks.append(_Block(name, i, PRISMATIC_DIRECTIONS, pivot=True))
-                continue
+        if i == n - 1 and (not pose or model.tip_on_last_joint):
+            continue
         blocks.append(_Block(name, i, dirs))
     return tuple(blocks)
 
@@ -307,8 +301,6 @@ class _Layout:
             full[list(block.directions)] = xi
             if block.link < 0:
                 base = base @ _exp(full)
-            elif block.pivot:
-                links[block.link, :3, :3] = _exp(full)[:3, :3] @ links[block.link, :3, :3]
             else:
                 links[block.link] = _exp(full) @ links[block.link]
         model = replace(self.model, world_T_joint1=base, links=links)
@@ -318,11 +310,9 @@ class _Layout:
 
     def twist_maps(self, theta: np.ndarray) -> list[np.ndarray]:
         """Per block, the twists (6, p) of its unit parameter steps at θ."""
-        out = []
-        for block, xi in zip(self.blocks, self.split(theta), strict=True):
-            start = self.model.world_T_joint1 if block.link < 0 else self.model.links[block.link]
-            out.append(_twist_map(block, xi, start))
-        return out
+        return [
+            _twist_map(block, xi) for block, xi in zip(self.blocks, self.split(theta), strict=True)
+        ]
 
 
 def _frames(
@@ -987,7 +977,75 @@ def base_from_points(
         raise IdentificationError(
             f"{len(a)} measured points cannot place the robot; measure at least 3 poses"
         )
-    ca, cb = a.mean(axis=0), b.mean(axis=0)
-    U, _, Vt = np.linalg.svd((b - cb).T @ (a - ca))
-    R = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
-    return transforms_from(R, cb - R @ ca) @ model.world_T_joint1
+    return rigid_fit(a, b) @ model.world_T_joint1
+
+
+def design_jacobian(
+    model: CpcModel,
+    q: np.ndarray,
+    *,
+    pose: bool,
+    targets: np.ndarray | None = None,
+    sigma_mm: float = 0.1,
+    sigma_deg: float = 0.05,
+) -> tuple[np.ndarray, tuple[str, ...]]:
+    """The weighted Jacobian (N·r, P) of noise-free measurements at ``model`` with respect
+    to the complete minimal parameter set that :func:`refine` fits, and the P parameter
+    names: for experiment design (``urdfcal plan``).
+
+    ``q`` (N, n) rad or m. ``pose=True``: full poses, r = 6 residuals per configuration
+    (tip position x, y, z / σ_p, then the orientation error ω_x, ω_y, ω_z / σ_r);
+    ``pose=False``: points seen in every configuration, the tip origin (``targets`` None)
+    or the K ``targets`` (K, 3) in the tip frame, m; r = 3K (target by target, x, y, z,
+    / σ_p). ``sigma_mm``, ``sigma_deg``: the noise std of each position coordinate and of
+    each orientation-error component. Rows k·r … (k+1)·r − 1 belong to configuration k,
+    so that JᵀJ is the information matrix, the inverse covariance of the parameters that
+    :func:`refine` would report for such data. Parameters: the twists as in
+    :attr:`RefineResult.parameter_names` (rad, m), then, for points, the free moves of the
+    points in the tip frame (m) less those that the last joint's motion absorbs, named
+    ``tip.free_1`` … (the tip origin) or ``targets.free_1`` ….
+    """
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    if q.shape[1] != model.n:
+        raise ValueError(f"q has {q.shape[1]} columns for {model.n} joints")
+    _check_options("linear", "all", sigma_mm, sigma_deg if pose else None, 1.0)
+    blocks = _blocks_for(model, pose, "all")
+    N = len(q)
+    world_T_tip = model.fk(q)
+    if pose:
+        sigma = np.array([sigma_mm / 1000.0, np.deg2rad(sigma_deg)])
+        obs = _Observations(
+            q,
+            world_T_tip[:, :3, 3].copy(),
+            np.ascontiguousarray(np.swapaxes(world_T_tip[:, :3, :3], 1, 2)),
+            None,
+            None,
+            None,
+            0,
+        )
+        layout = _Layout(model, blocks, None, None)
+        shape = (6, N, 1)
+        extra: list[str] = []
+    else:
+        sigma = np.array([sigma_mm / 1000.0])
+        tip_point = targets is None
+        local = np.zeros((1, 3)) if tip_point else np.asarray(targets, dtype=float).reshape(-1, 3)
+        K = len(local)
+        if tip_point and _fixed_tip(model):
+            basis = np.zeros((3, 0))
+        else:
+            basis = _target_basis(model, local, True)
+        points = (
+            np.einsum("nij,kj->nki", world_T_tip[:, :3, :3], local) + world_T_tip[:, None, :3, 3]
+        )
+        row, target = np.repeat(np.arange(N), K), np.tile(np.arange(K), N)
+        obs = _Observations(q, None, None, row, target, points.reshape(-1, 3), K)
+        layout = _Layout(model, blocks, local, basis)
+        shape = (3, N, K)
+        owner = "tip" if tip_point else "targets"
+        extra = [f"{owner}.free_{k + 1}" for k in range(basis.shape[1])]
+    _, J = _evaluate(layout, obs, np.zeros(layout.size), sigma)
+    # refine's order (group, coordinate, observation) -> configuration, target, coordinate
+    J = J.reshape(shape + (layout.size,)).transpose(1, 2, 0, 3).reshape(-1, layout.size)
+    names = tuple(name for b in blocks for name in b.names) + tuple(extra)
+    return np.ascontiguousarray(J), names
