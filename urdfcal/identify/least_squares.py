@@ -612,9 +612,11 @@ def _variance_components(
             rss = stats.sum_of_squares(k, s[k], dy)
             redundancy = stats.n[k] - np.trace(Ninv @ stats.A[k]) / s[k] ** 2
             if redundancy < 1.0:
+                flag = "--sigma-mm" if names[k] == "position" else "--sigma-deg"
                 raise IdentificationError(
                     f"too few measurements to estimate the {names[k]} noise "
-                    f"({redundancy:.1f} redundant residuals); give its std instead"
+                    f"({max(redundancy, 0.0):.1f} redundant residuals): measure more rows, "
+                    f"or give the instrument's std with {flag}"
                 )
             new[k] = max(math.sqrt(max(rss, 0.0) / redundancy), SIGMA_FLOOR / sigma[k])
         if np.max(np.abs(new / s - 1.0)) < 1e-6:
@@ -819,8 +821,8 @@ def refine(
         per_row = 6 if pose else 3
         more = math.ceil((size - obs.n_residuals) / per_row)
         raise IdentificationError(
-            f"{obs.n_residuals} residuals for {size} parameters; measure at least {more} more "
-            f"{'poses' if pose else 'points'}"
+            f"{obs.n_residuals} residuals for {size} parameters: measure at least {more} more "
+            f"{'pose' if pose else 'point'}{'s' if more > 1 else ''}"
         )
 
     state = _State(model, start_targets, sigma)
