@@ -20,7 +20,8 @@ install: $(STAMP)
 demo: $(STAMP)
 	mkdir -p build
 	$(BIN)/urdfcal fit sample_robots/puma560.urdf sample_robots/puma560.csv \
-		-o build/puma560_calibrated.urdf --report build/puma560_report.json --force
+		-o build/puma560_calibrated.urdf --report build/puma560_report.json \
+		--plot build/puma560_fit.png --force
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -n 2
