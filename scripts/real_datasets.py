@@ -70,7 +70,9 @@ def irb120() -> None:
 
 def tiago() -> None:
     folder = DATASETS / "tiago_mocap_figaroh"
-    chain = load_chain(folder / "tiago_no_hand.urdf", base="base_footprint", tip="wrist_ft_tool_link")
+    chain = load_chain(
+        folder / "tiago_no_hand.urdf", base="base_footprint", tip="wrist_ft_tool_link"
+    )
     data, _ = read_measurements(folder / "measurements.csv", chain.joints)
     session = sessions(folder / "measurements.csv")
     print("\nTIAGo (FIGAROH held-out protocol v1): RMS 3-D error of point BL, mm")
@@ -78,8 +80,9 @@ def tiago() -> None:
     for label, values in TIAGO_PUBLISHED.items():
         print(f"{'FIGAROH ' + label:<44} " + " ".join(f"{v:>16.2f}" for v in values))
     bl_only = data.select(np.ones(len(data.q), bool))
-    bl_only = type(data)(**{**bl_only.__dict__, "points": data.points[:, :1],
-                            "target_ids": data.target_ids[:1]})
+    bl_only = type(data)(
+        **{**bl_only.__dict__, "points": data.points[:, :1], "target_ids": data.target_ids[:1]}
+    )
     for label, d in (("all four points", data), ("point BL only", bl_only)):
         cal = calibrate(chain, d.train)
         for name, model, targets in (

@@ -63,10 +63,15 @@ def analyse_jacobian(J: np.ndarray) -> Identifiability:
     """Numerical rank and identifiable subspace of a weighted Jacobian J (m, p).
 
     The columns are scaled to unit norm; the SVD of the QR factor R has the singular
-    values and right vectors of the scaled J."""
+    values and right vectors of the scaled J. A column that is round-off next to the
+    largest (below RANK_TOLERANCE of it) counts as zero: scaling it up would make noise
+    look like information."""
     p = J.shape[1]
     norms = np.sqrt(np.einsum("ij,ij->j", J, J))
-    scale = np.where(norms > 0.0, norms, 1.0)
+    dead = norms <= RANK_TOLERANCE * (norms.max() if p else 0.0)
+    if dead.any():
+        J = np.where(dead, 0.0, J)
+    scale = np.where(dead, 1.0, norms)
     _, s, Vt = np.linalg.svd(triangular_factor(J, scale))
     s = np.concatenate([s, np.zeros(p - len(s))])
     V = Vt.T if Vt.shape[0] == p else _complete(Vt.T)
