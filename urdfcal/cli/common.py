@@ -16,7 +16,9 @@ def add_chain_options(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def add_unit_options(parser: argparse.ArgumentParser) -> None:
+def add_unit_options(
+    parser: argparse.ArgumentParser, what: str = "of prismatic joint and position columns"
+) -> None:
     parser.add_argument(
         "--angle-unit",
         choices=("rad", "deg"),
@@ -27,7 +29,7 @@ def add_unit_options(parser: argparse.ArgumentParser) -> None:
         "--length-unit",
         choices=("m", "mm"),
         default="m",
-        help="unit of prismatic joint and position columns (default m)",
+        help=f"unit {what} (default m)",
     )
 
 

@@ -93,7 +93,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--angle-unit",
         choices=("rad", "deg"),
         default="rad",
-        help="unit of the revolute joint columns written (default rad; simulate --poses reads rad)",
+        help="unit of the revolute joint columns written (default rad)",
     )
     parser.add_argument(
         "--length-unit",

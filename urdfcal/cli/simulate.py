@@ -10,6 +10,7 @@ import numpy as np
 from urdfcal import __version__
 from urdfcal.cli.common import (
     add_chain_options,
+    add_unit_options,
     chain_from_args,
     file_name,
     fraction,
@@ -42,6 +43,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "-o", "--output", type=file_name, required=True, help="measurements CSV to write"
     )
     add_chain_options(parser)
+    add_unit_options(parser, what="of the --poses FILE columns")
     parser.add_argument(
         "--true-urdf", type=file_name, metavar="PATH", help="also write the true robot's URDF"
     )
@@ -122,7 +124,9 @@ def run(args: argparse.Namespace) -> int:
     rng = np.random.default_rng(args.seed)
     truth = perturb_robot(chain, rng, offset_mm=args.offset_mm, angle_deg=args.tilt_deg)
     if args.poses:
-        q_train = read_configurations(args.poses, chain.joints)
+        q_train = read_configurations(
+            args.poses, chain.joints, angle_unit=args.angle_unit, length_unit=args.length_unit
+        )
         protocol = f"poses from {Path(args.poses).name}"
     elif args.random:
         q_train = random_configs(chain, args.random, rng, args.margin)
