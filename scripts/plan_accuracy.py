@@ -1,0 +1,78 @@
+"""Predicted against achieved accuracy of `urdfcal plan` on the PUMA 560.
+
+For a D-optimal plan (`--random 60`) and the paper's protocol (`--per-joint 7`): the
+predicted mean 3-D tip error after calibration (σ = 0.1 mm per coordinate, 0.05° per
+orientation component), then, over seeds, a perturbed true robot measured at the planned
+poses with Gaussian noise of those stds, calibrated by `fit`'s pipeline, and its mean error
+against the truth on 1000 random poses.
+
+    python scripts/plan_accuracy.py [--seeds 20]
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from urdfcal.calibrate import calibrate
+from urdfcal.chain import load_chain
+from urdfcal.measurements import Measurements
+from urdfcal.plan import plan_d_optimal, plan_per_joint
+from urdfcal.simulate import perturb_robot, random_configs
+from urdfcal.spatial import transforms_from
+
+ROOT = Path(__file__).resolve().parents[1]
+SIGMA_MM, SIGMA_DEG = 0.1, 0.05
+
+
+def achieved(chain, q: np.ndarray, seed: int) -> float:
+    rng = np.random.default_rng(1000 + seed)
+    truth = perturb_robot(chain, rng)
+    tip = truth.world_T_base @ truth.chain.fk(q)
+    turn = Rotation.from_rotvec(rng.normal(0.0, np.deg2rad(SIGMA_DEG), (len(q), 3)))
+    noisy = transforms_from(
+        (turn * Rotation.from_matrix(tip[:, :3, :3])).as_matrix(),
+        tip[:, :3, 3] + rng.normal(0.0, SIGMA_MM / 1000.0, (len(q), 3)),
+    )
+    data = Measurements(
+        joint_names=tuple(chain.names),
+        q=q,
+        poses=noisy,
+        points=None,
+        target_ids=("tip",),
+        tip_point=True,
+        split=np.full(len(q), "train"),
+        lines=np.arange(len(q)) + 1,
+        ignored_columns=(),
+        path="<plan>",
+    )
+    model = calibrate(chain, data).model
+    q_test = random_configs(chain, 1000, rng)
+    expected = (truth.world_T_base @ truth.chain.fk(q_test))[:, :3, 3]
+    return float(np.mean(np.linalg.norm(model.fk(q_test)[:, :3, 3] - expected, axis=1)) * 1000)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=20)
+    args = parser.parse_args()
+    chain = load_chain(ROOT / "sample_robots" / "puma560.urdf", tip="tool0")
+    plans = {
+        "--random 60 (D-optimal)": plan_d_optimal(chain, 60, np.random.default_rng(0)),
+        "--per-joint 7 (protocol)": plan_per_joint(chain, 7, np.random.default_rng(0)),
+    }
+    print(f"puma560, σ = {SIGMA_MM} mm / {SIGMA_DEG}°, {args.seeds} seeds: mean 3-D error (mm)")
+    print(f"{'plan':<26} {'poses':>5} {'predicted':>10} {'achieved':>16}")
+    for label, plan in plans.items():
+        errors = [achieved(chain, plan.q, seed) for seed in range(args.seeds)]
+        print(
+            f"{label:<26} {len(plan.q):>5} {plan.accuracy.mean_mm:>10.3f} "
+            f"{np.mean(errors):>9.3f} ± {np.std(errors):.3f}"
+        )
+
+
+if __name__ == "__main__":
+    main()
