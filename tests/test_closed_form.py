@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from urdfcal.cpc import CpcModel
+from urdfcal.cpc import CpcModel, joint_motions
 from urdfcal.errors import IdentificationError
 from urdfcal.identify.closed_form import (
     base_by_svd,
@@ -19,7 +19,17 @@ from urdfcal.identify.closed_form import (
     revolute_translation,
 )
 from urdfcal.simulate import add_pose_noise, perturb_robot, protocol_configs, random_configs
-from urdfcal.spatial import invert_transforms, rot_z, trans_z, transforms_from
+from urdfcal.spatial import invert_transforms, transforms_from
+
+
+def rot_z(angles: np.ndarray) -> np.ndarray:
+    """Rot_z(x) (M, 4, 4): the revolute Qi of the CPC model."""
+    return joint_motions(np.asarray(angles, float)[:, None], np.ones(1), np.zeros(1, bool))[:, 0]
+
+
+def trans_z(distances: np.ndarray) -> np.ndarray:
+    """Trans_z(x) (M, 4, 4): the prismatic Qi of the CPC model."""
+    return joint_motions(np.asarray(distances, float)[:, None], np.ones(1), np.ones(1, bool))[:, 0]
 
 
 def _random_V(rng, uz_positive=True):

@@ -30,29 +30,6 @@ def invert_transforms(a_T_b: np.ndarray) -> np.ndarray:
     return transforms_from(rotation_t, translation)
 
 
-def rot_z(angles: np.ndarray) -> np.ndarray:
-    """Rotations about z by ``angles`` (rad), shape (...,) -> (..., 4, 4)."""
-    angles = np.asarray(angles, dtype=float)
-    c, s = np.cos(angles), np.sin(angles)
-    out = np.zeros(angles.shape + (4, 4))
-    out[..., 0, 0] = c
-    out[..., 0, 1] = -s
-    out[..., 1, 0] = s
-    out[..., 1, 1] = c
-    out[..., 2, 2] = 1.0
-    out[..., 3, 3] = 1.0
-    return out
-
-
-def trans_z(distances: np.ndarray) -> np.ndarray:
-    """Translations along z by ``distances`` (m), shape (...,) -> (..., 4, 4)."""
-    distances = np.asarray(distances, dtype=float)
-    out = np.zeros(distances.shape + (4, 4))
-    out[..., [0, 1, 2, 3], [0, 1, 2, 3]] = 1.0
-    out[..., 2, 3] = distances
-    return out
-
-
 def rot_x_pi() -> np.ndarray:
     """The half turn about x, (4, 4): it maps z to -z and conjugates Rot_z(x) to Rot_z(-x)."""
     return np.diag([1.0, -1.0, -1.0, 1.0])
