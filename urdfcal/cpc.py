@@ -156,14 +156,6 @@ class CpcModel:
             links[i] = flip @ links[i]
         return replace(self, signs=np.array(signs, dtype=float), world_T_joint1=base, links=links)
 
-    def joint_frames_at_zero(self) -> np.ndarray:
-        """Joint frames i = 1…n and the tip at q = 0, relative to joint frame 1, (n+1, 4, 4)."""
-        out = np.empty((self.n + 1, 4, 4))
-        out[0] = np.eye(4)
-        for i in range(self.n):
-            out[i + 1] = out[i] @ self.links[i]
-        return out
-
 
 @dataclass(frozen=True)
 class UrdfOrigins:
