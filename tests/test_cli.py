@@ -13,6 +13,7 @@ from tests.conftest import ROBOTS, SAMPLES
 from urdfcal.chain import load_chain
 from urdfcal.cli import main
 from urdfcal.measurements import read_measurements
+from urdfcal.simulate import joint_ranges
 
 
 def _true_world_T_base(csv: Path) -> np.ndarray:
@@ -232,7 +233,21 @@ def test_simulate_protocol_has_the_papers_shape(tmp_path):
     lo = np.array([j.lower for j in chain.joints])
     hi = np.array([j.upper for j in chain.joints])
     assert np.all((m.q >= lo) & (m.q <= hi))
+    lo, hi = joint_ranges(chain)  # a revolute range wider than a turn is cut to one turn
     for i in range(1, 6):  # joint i's block holds the joints before it
         block = m.train.q[7 * i : 7 * i + 7]
         assert np.all(block[:, :i] == block[0, :i])
         assert np.ptp(block[:, i]) > 0.8 * (hi[i] - lo[i])
+
+
+def test_simulate_keeps_huge_revolute_limits_to_one_turn(tmp_path):
+    """Some URDFs write 'continuous' as revolute with limits of ±1e16 rad."""
+    huge = (SAMPLES / "scara.urdf").read_text()
+    start = huge.index('name="joint_4"')
+    lower = huge.index('lower="', start)
+    end = huge.index('"', huge.index('upper="', start) + 7)
+    huge = huge[:lower] + 'lower="-1e+16" upper="1e+16' + huge[end:]
+    urdf, data = tmp_path / "r.urdf", tmp_path / "d.csv"
+    urdf.write_text(huge)
+    assert main(["simulate", str(urdf), "-o", str(data)]) == 0
+    assert main(["fit", str(urdf), str(data), "-o", str(tmp_path / "c.urdf"), "--quiet"]) == 0

@@ -28,9 +28,14 @@ class TrueRobot:
 
 def joint_ranges(chain: Chain, margin: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Lower and upper joint values (n,) inside the limits by ``margin`` (a fraction of the
-    range); continuous or unlimited revolute joints span [−π, π]."""
+    range). Continuous or unlimited revolute joints span [−π, π]; a revolute range wider
+    than a turn is cut to the turn nearest to zero inside it (further turns add nothing)."""
     lo = np.array([-np.pi if j.lower is None else j.lower for j in chain.joints])
     hi = np.array([np.pi if j.upper is None else j.upper for j in chain.joints])
+    wide = np.array([not j.prismatic for j in chain.joints]) & (hi - lo > 2 * np.pi)
+    centre = np.clip(0.0, lo + np.pi, hi - np.pi)
+    lo = np.where(wide, centre - np.pi, lo)
+    hi = np.where(wide, centre + np.pi, hi)
     pad = margin * (hi - lo)
     return lo + pad, hi - pad
 
