@@ -63,8 +63,6 @@ EXCHANGE_TOLERANCE = 1e-3
 #: Rank-r updates between fresh recomputations of the inverse and of every candidate's
 #: quadratic form (keeps round-off from accumulating).
 REFRESH = 64
-#: Jacobian columns below this fraction of the largest column norm are round-off only.
-ROUND_OFF = 1e-12
 #: Random configurations of the accuracy prediction, and normal samples per configuration.
 ACCURACY_POSES = 1000
 ACCURACY_SAMPLES = 4000
@@ -422,7 +420,7 @@ def _identifiable(
     random ones: (None, None) when every parameter; else an orthonormal basis (P, rank),
     in rad and m, of the parameter moves orthogonal to those that no configuration shows
     (they do not move the measured point either), and a warning naming them."""
-    ident = analyse_jacobian(_without_round_off(J))
+    ident = analyse_jacobian(J)
     if ident.rank == len(names):
         return None, None
     null = ident.null / ident.scale[:, None]  # the unobservable moves, rad and m
@@ -448,22 +446,10 @@ def _identifiable(
     return basis, what
 
 
-def _without_round_off(J: np.ndarray) -> np.ndarray:
-    """J with the columns that are round-off only (norm below ROUND_OFF times the largest)
-    set to zero: scaled to unit norm, they would pass for determinable parameters."""
-    norms = np.linalg.norm(J, axis=0)
-    tiny = norms < ROUND_OFF * np.max(norms)
-    if not tiny.any():
-        return J
-    J = J.copy()
-    J[:, tiny] = 0.0
-    return J
-
-
 def _summary(model, q, pose, sigma_mm, sigma_deg, rng, margin, chain, basis, advice):
     """(log det, rank, condition, accuracy) of the poses q."""
     J = _jacobian(model, q, pose, sigma_mm, sigma_deg)
-    ident = analyse_jacobian(_without_round_off(J))  # the condition as fit reports it
+    ident = analyse_jacobian(J)  # the condition as fit reports it
     rank = len(ident.scale) if basis is None else basis.shape[1]
     if basis is not None:
         J = J @ basis
