@@ -8,6 +8,7 @@ Paths: ``closed-form`` (Shih, Hung & Lin; full-pose data with per-joint groups),
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -51,12 +52,13 @@ def calibrate(
     loss: str = "linear",
     outlier_threshold: float = 3.0,
     allow_unidentifiable: bool = False,
+    progress: Callable[[str], None] | None = None,
 ) -> Calibration:
     """Identify the chain from the train rows (a :class:`~urdfcal.measurements.Measurements`).
 
     Parameter combinations that the data leave undetermined are an IdentificationError
     unless ``allow_unidentifiable``: then they keep their starting (nominal or closed-form)
-    values and the result lists them."""
+    values and the result lists them. ``progress`` receives one-line notes on long steps."""
     if method not in METHODS:
         raise IdentificationError(f"unknown method '{method}'; choose one of {', '.join(METHODS)}")
     if len(train.q) < 2:
@@ -106,7 +108,12 @@ def calibrate(
         )
     start = closed_form.model if closed_form is not None else nominal
     refinement = refine(
-        start, train, targets=nominal_targets if closed_form is None else None, loss=loss, **weights
+        start,
+        train,
+        targets=nominal_targets if closed_form is None else None,
+        loss=loss,
+        progress=progress,
+        **weights,
     )
     if refinement.rank < refinement.n_parameters and not allow_unidentifiable:
         missing = refinement.n_parameters - refinement.rank

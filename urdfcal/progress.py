@@ -44,6 +44,10 @@ class Progress:
         return self
 
     def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Erase the line (again on exit: harmless)."""
         self._write("")
 
     def update(self, n: int = 1, note: str = "") -> None:

@@ -157,6 +157,7 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
         loss=args.loss,
         outlier_threshold=args.outlier_threshold,
         allow_unidentifiable=args.allow_unidentifiable,
+        progress=lambda note: progress.update(0, note),
     )
     progress.update(note="exporting")
     exported = urdf_from_cpc(calibration.model, chain, hold_last_link=train.poses is None)
@@ -212,7 +213,7 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
                 if test is not None:
                     errors["test"] = _plot_errors(calibration, test)
                 plot_fit(args.plot, report=report, errors=errors, inputs=inputs, force=args.force)
-    progress.update(note="done")
+    progress.close()  # the summary below starts on a clean line
     for warning in warnings:  # after success only: a failed run prints its one error line
         print(f"urdfcal: warning: {warning}", file=sys.stderr)
     if not args.quiet:

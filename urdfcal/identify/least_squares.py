@@ -29,6 +29,7 @@ step is left. Large problems take LSMR steps, after a warm start on a seeded sub
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from functools import cache
 
@@ -675,8 +676,15 @@ class _Fit:
         stats = _GroupStats.of(J, z, self.obs.groups(), self.loss)
         return _Analysis(layout, z, ident, J, stats)
 
-    def run(self, state: _State, max_nfev: int) -> tuple[_State, _Analysis]:
-        for _ in range(MAX_ROUNDS):
+    def run(
+        self, state: _State, max_nfev: int, progress: Callable[[str], None] | None = None
+    ) -> tuple[_State, _Analysis]:
+        for round_ in range(MAX_ROUNDS):
+            if progress is not None:
+                progress(
+                    f"least squares, {len(self.obs.q)} rows: round {round_ + 1}, "
+                    f"{state.iterations} iterations"
+                )
             a = self.analyse(state)
             factors = np.ones(len(state.sigma))
             if any(self.estimate):
@@ -778,6 +786,7 @@ def refine(
     free: str = "all",
     outlier_threshold: float = 3.0,
     max_iterations: int = 100,
+    progress: Callable[[str], None] | None = None,
 ) -> RefineResult:
     """Weighted nonlinear least squares from ``model`` over every row of ``data``.
 
@@ -789,7 +798,8 @@ def refine(
     its scale ROBUST_SCALE stds. ``free="base"`` fits the base (and the targets) only. Rows
     whose normalised residual exceeds ``outlier_threshold`` are listed, never dropped.
     ``max_iterations`` bounds the solver's function evaluations in all (scipy's
-    ``max_nfev``; beyond WARM_START_ROWS·2 rows a seeded subset is fitted first). Raises
+    ``max_nfev``; beyond WARM_START_ROWS·2 rows a seeded subset is fitted first).
+    ``progress`` is called with a one-line note at each round. Raises
     IdentificationError when there are fewer residuals than parameters.
     """
     _check_options(loss, free, sigma_mm, sigma_deg, outlier_threshold)
@@ -831,9 +841,9 @@ def refine(
         warm = _Fit(
             obs.select(rows), blocks, estimate, group_names, loss, fixed_tip, fit.remove_gauge
         )
-        state, _ = warm.run(state, max_iterations)
+        state, _ = warm.run(state, max_iterations, progress)
         state = _State(state.model, state.targets, state.sigma, state.iterations, state.nfev)
-    state, final = fit.run(state, max_iterations)
+    state, final = fit.run(state, max_iterations, progress)
     return _result(
         final, state, obs, data, pose, tip_point, fixed_tip, estimate, loss, outlier_threshold
     )
