@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import re
 from pathlib import Path
 
 import numpy as np
@@ -214,14 +213,13 @@ def test_base_and_targets_fit_is_a_least_squares_minimum():
         assert cost(moved, targets + rng.normal(size=(3, 3)) * 1e-6) >= best
 
 
-def test_check_position_data_fits_the_tip_point(tmp_path, capsys):
+def test_check_position_data_measure_the_tip_origin(tmp_path, capsys):
+    """Plain x, y, z data measure the tip link origin: only the base is fitted, so a URDF
+    whose tool is wrong shows it."""
     scene = Scene(tmp_path, "position", noise=False)
     rows = tmp_path / "rows.csv"
     run_cli(["check", scene.true_urdf, scene.csv, "--rows", rows])
-    out = capsys.readouterr().out
-    assert "with the tip point (least squares)" in out
-    found = re.search(r"tip point: \((.*)\) mm in the tool0 frame", out)
-    assert np.abs(np.array(found.group(1).split(", "), dtype=float)).max() < 1e-6
+    assert "(Kabsch; the tip link origin is measured)" in capsys.readouterr().out
     assert list(read_rows(rows)[0]) == ["line", "split", "position_mm"]
     assert max(float(r["position_mm"]) for r in read_rows(rows)) < 1e-9
 

@@ -251,3 +251,97 @@ def test_simulate_keeps_huge_revolute_limits_to_one_turn(tmp_path):
     urdf.write_text(huge)
     assert main(["simulate", str(urdf), "-o", str(data)]) == 0
     assert main(["fit", str(urdf), str(data), "-o", str(tmp_path / "c.urdf"), "--quiet"]) == 0
+
+
+@pytest.mark.parametrize("kind", [["--position-only"], ["--targets", "3"]])
+def test_planar_arm_position_data_keep_the_unobservable_shift_nominal(tmp_path, kind):
+    """On a SCARA every axis is vertical: a shift of the base along them looks exactly like
+    a shift of the measured points. It must stay out of the tool (and the targets)."""
+    run = _fit_noise_free(tmp_path, "scara", "--random", "80", *kind)
+    report = run["report"]
+    tool = next(j for j in report["joints"] if j["name"] == "tool0_joint")
+    assert tool["change"]["translation_mm"] < 10.0
+    if "targets" in report:
+        for target in report["targets"].values():
+            assert np.linalg.norm(target["tip_xyz_m"]) < 0.2  # simulated within ±0.1 m
+
+
+def test_nominal_residuals_show_a_wrong_tool_with_position_data(tmp_path):
+    """Plain x, y, z measure the tip origin: the nominal fit frees only the base."""
+    urdf = SAMPLES / "puma560.urdf"
+    data = tmp_path / "d.csv"
+    assert (
+        main(
+            [
+                "simulate",
+                str(urdf),
+                "-o",
+                str(data),
+                "--position-only",
+                "--random",
+                "60",
+                "--offset-mm",
+                "0",
+                "--tilt-deg",
+                "0",
+            ]
+        )
+        == 0
+    )
+    text = urdf.read_text()
+    start = text.index('name="tool0_joint"')
+    xyz = text.index('xyz="', start) + 5
+    wrong = tmp_path / "wrong_tool.urdf"
+    wrong.write_text(text[:xyz] + "0.02" + text[text.index(" ", xyz) :])
+    report = tmp_path / "r.json"
+    assert (
+        main(
+            [
+                "fit",
+                str(wrong),
+                str(data),
+                "-o",
+                str(tmp_path / "c.urdf"),
+                "--report",
+                str(report),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
+    nominal = json.loads(report.read_text())["residuals"]["train"]["nominal"]["position_mm"]
+    assert nominal["mean"] > 5.0
+
+
+def test_exact_orientations_with_noisy_positions_still_fit(tmp_path):
+    """The orientation noise estimate must not collapse so far below the position noise
+    that parameters drop out of the rank."""
+    data = tmp_path / "d.csv"
+    assert (
+        main(
+            [
+                "simulate",
+                str(SAMPLES / "scara.urdf"),
+                "-o",
+                str(data),
+                "--noise-deg",
+                "0",
+                "--noise-mm",
+                "0.5",
+            ]
+        )
+        == 0
+    )
+    assert (
+        main(
+            [
+                "fit",
+                str(SAMPLES / "scara.urdf"),
+                str(data),
+                "-o",
+                str(tmp_path / "c.urdf"),
+                "--quiet",
+            ]
+        )
+        == 0
+    )

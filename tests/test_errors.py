@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.conftest import SAMPLES
 from urdfcal.cli import main
 
 ROBOT = """<?xml version="1.0"?>
@@ -895,3 +896,15 @@ def test_failed_report_leaves_nothing(
 
     monkeypatch.setattr(fit.json, "dumps", bad_report)
     fit_inputs.fails(FIT, "internal error: TypeError", status=1)
+
+
+def test_prismatic_axis_of_non_unit_length(tmp_path: Path, capsys) -> None:
+    text = (SAMPLES / "scara.urdf").read_text()
+    start = text.index('name="joint_3"')
+    axis = text.index("<axis", start)
+    end = text.index("/>", axis)
+    urdf = tmp_path / "r.urdf"
+    urdf.write_text(text[:axis] + '<axis xyz="0 0 -2"' + text[end:])
+    assert main(["show", str(urdf)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "of length 2" in err[0] and 'xyz="0 0 -1"' in err[0]

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from urdfcal.chain import Chain, load_chain
+from urdfcal.compare import base_and_targets_from_points, base_from_tip_points
 from urdfcal.cpc import CpcModel, hold_tip_frame
 from urdfcal.errors import IdentificationError
 from urdfcal.identify.closed_form import ClosedFormResult, base_by_svd, identify_closed_form
@@ -38,7 +39,6 @@ class Calibration:
     reason: str
     closed_form: ClosedFormResult | None
     refinement: RefineResult | None
-    nominal_fit: RefineResult | None
 
 
 def calibrate(
@@ -68,7 +68,7 @@ def calibrate(
         )
     template = CpcModel.from_chain(chain)
     weights = dict(sigma_mm=sigma_mm, sigma_deg=sigma_deg, outlier_threshold=outlier_threshold)
-    nominal, nominal_targets, nominal_fit = _nominal_with_base(template, train, weights)
+    nominal, nominal_targets = _nominal_with_base(template, train)
     closed_form = None
     if train.poses is None:
         if method == "closed-form":
@@ -104,7 +104,6 @@ def calibrate(
             reason,
             closed_form,
             None,
-            nominal_fit,
         )
     start = closed_form.model if closed_form is not None else nominal
     refinement = refine(
@@ -136,18 +135,24 @@ def calibrate(
         reason,
         closed_form,
         refinement,
-        nominal_fit,
     )
 
 
-def _nominal_with_base(template: CpcModel, train, weights: dict):
-    """The nominal model with only the base (and target offsets) fitted to the train rows."""
+def _nominal_with_base(template: CpcModel, train) -> tuple[CpcModel, np.ndarray | None]:
+    """The nominal model with only the base (and, for target data, the target offsets)
+    fitted to the train rows: the SVD base fit for poses, Kabsch for the tip origin,
+    Gauss-Newton with minimum-norm steps for targets (an offset the data cannot tell from
+    the base, as along the common axis of a planar arm, stays at the tip origin)."""
+    base_T_tip = template.fk(train.q)  # the template's world is the base link
     if train.poses is not None:
-        joint1_T_tip = invert_transforms(template.world_T_joint1) @ template.fk(train.q)
-        base = base_by_svd(train.poses, joint1_T_tip)
-        return replace(template, world_T_joint1=base), None, None
-    fit = refine(template, train, free="base", **weights)
-    return fit.model, fit.targets, fit
+        joint1_T_tip = invert_transforms(template.world_T_joint1) @ base_T_tip
+        return replace(template, world_T_joint1=base_by_svd(train.poses, joint1_T_tip)), None
+    if train.tip_point:
+        seen = np.all(np.isfinite(train.points[:, 0]), axis=1)
+        base = base_from_tip_points(train.points[seen, 0], base_T_tip[seen, :3, 3])
+        return replace(template, world_T_joint1=base @ template.world_T_joint1), None
+    world_T_base, targets = base_and_targets_from_points(train.points, base_T_tip)
+    return replace(template, world_T_joint1=world_T_base @ template.world_T_joint1), targets
 
 
 def verify_urdf(

@@ -139,6 +139,13 @@ def load_chain(path: str | Path, base: str | None = None, tip: str | None = None
                 f"{path.name}: joint '{joint.name}' has a zero-length <axis> (xyz "
                 f'{" ".join(f"{v:g}" for v in axis)}); give its direction, e.g. xyz="0 0 1"'
             )
+        if joint.type == "prismatic" and abs(norm - 1.0) > 1e-9:
+            # readers disagree on such an axis (yourdfpy moves q·axis, others q·axis/|axis|)
+            raise UrdfError(
+                f"{path.name}: prismatic joint '{joint.name}' has an <axis> of length "
+                f"{norm:.6g}; URDF readers disagree on its meaning: write the unit vector "
+                f'xyz="{" ".join(f"{v / norm:.9g}" for v in axis)}"'
+            )
         limit = joint.limit
         continuous = joint.type == "continuous"
         lower = None if continuous or limit is None or limit.lower is None else float(limit.lower)

@@ -104,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
         targets = report.target_offsets(data.target_ids, data.kind)
         source = f"from {args.report}"
     else:
-        world_T_base, targets, source = _fit_base(data, base_T_tip, chain)
+        world_T_base, targets, source = _fit_base(data, base_T_tip)
     residuals = row_residuals(data, world_T_base, base_T_tip, targets)
     if args.split != "all":
         chosen = residuals.split == args.split
@@ -121,10 +121,7 @@ def run(args: argparse.Namespace) -> int:
     if targets is not None:
         for tid, t in zip(data.target_ids, targets, strict=True):
             xyz = ", ".join(f"{v * 1000:+.4f}" for v in t)
-            print(
-                f"  {'target ' + tid if data.kind == 'targets' else 'tip point'}: "
-                f"({xyz}) mm in the {chain.tip} frame"
-            )
+            print(f"  target {tid}: ({xyz}) mm in the {chain.tip} frame")
     print()
     print(format_table(residuals))
     if args.rows:
@@ -149,11 +146,10 @@ def _chain_ends(args: argparse.Namespace, report) -> tuple[str | None, str | Non
     return base or report.base, tip or report.tip
 
 
-def _fit_base(data, base_T_tip: np.ndarray, chain):
+def _fit_base(data, base_T_tip: np.ndarray):
     """(world_T_base, targets or None, description) fitted to the train rows (all rows when
-    none is train), freeing what ``fit``'s nominal fit frees: the base; the target offsets
-    of target data; and the measured point of plain position data (one target ``tip``),
-    unless the tip link is the last revolute joint's child (then it is the tip origin)."""
+    none is train), freeing what ``fit``'s nominal fit frees: the base, and the target
+    offsets of target data (plain position data measure the tip link origin itself)."""
     rows = data.split == "train"
     label = f"fitted to the {np.count_nonzero(rows)} train rows"
     if not rows.any():
@@ -161,12 +157,12 @@ def _fit_base(data, base_T_tip: np.ndarray, chain):
         label = f"fitted to all {len(data.q)} rows (none is train)"
     if data.kind == "pose":
         return base_from_tip_poses(data.poses[rows], base_T_tip[rows]), None, label + " (SVD)"
-    if data.kind == "position" and not chain.tool_joints and not chain.joints[-1].prismatic:
-        world_T_base = base_from_tip_points(data.points[rows, 0], base_T_tip[rows, :3, 3])
+    if data.kind == "position":
+        seen = rows & np.all(np.isfinite(data.points[:, 0]), axis=1)
+        world_T_base = base_from_tip_points(data.points[seen, 0], base_T_tip[seen, :3, 3])
         return world_T_base, None, label + " (Kabsch; the tip link origin is measured)"
     world_T_base, targets = base_and_targets_from_points(data.points[rows], base_T_tip[rows])
-    what = "the tip point" if data.kind == "position" else "the target offsets"
-    return world_T_base, targets, f"{label} with {what} (least squares)"
+    return world_T_base, targets, f"{label} with the target offsets (least squares)"
 
 
 def _pose_text(T: np.ndarray) -> str:

@@ -60,6 +60,9 @@ SIGMA_TOLERANCE = 1e-3
 #: Smallest estimated noise std (m or rad), far below any instrument's: noise-free data
 #: reach it (and not the round-off of the residuals).
 SIGMA_FLOOR = 1e-10
+#: An estimated std is at least this fraction of the other group's (m against rad, i.e.
+#: over a lever of 1 m).
+SIGMA_RATIO_FLOOR = 1e-3
 #: Starting stds (m, rad) before estimation.
 SIGMA_START = 1e-3
 #: The fit has converged when the Gauss-Newton step left is below this, in std units.
@@ -620,6 +623,11 @@ def _variance_components(
                     f"or give the instrument's std with {flag}"
                 )
             new[k] = max(math.sqrt(max(rss, 0.0) / redundancy), SIGMA_FLOOR / sigma[k])
+        if len(new) == 2:  # exact orientations with noisy positions (or the reverse) must not
+            # weigh one group 1e6 times the other: that would hide parameters from the rank
+            other = (sigma * new)[::-1] * SIGMA_RATIO_FLOOR
+            for k in np.flatnonzero(estimate):
+                new[k] = max(new[k], other[k] / sigma[k])
         if np.max(np.abs(new / s - 1.0)) < 1e-6:
             return new
         s = new
@@ -808,7 +816,8 @@ def refine(
         raise ValueError(f"q has {obs.q.shape[1]} columns for {model.n} joints")
     pose = obs.pose
     tip_point = bool(getattr(data, "tip_point", False)) and not pose
-    fixed_tip = tip_point and _fixed_tip(model)
+    # the nominal URDF's tip origin is the measured point: a base-only fit keeps it there
+    fixed_tip = tip_point and (free == "base" or _fixed_tip(model))
     if pose:
         start_targets = None
     elif targets is not None and not fixed_tip:
