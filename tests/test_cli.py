@@ -345,3 +345,127 @@ def test_exact_orientations_with_noisy_positions_still_fit(tmp_path):
         )
         == 0
     )
+
+
+def _edit_csv(source: Path, target: Path, edit) -> None:
+    """Copy a measurements CSV, letting ``edit(line_number, cells, header)`` change rows."""
+    lines = source.read_text().splitlines()
+    first = next(i for i, line in enumerate(lines) if not line.startswith("#"))
+    header = lines[first].split(",")
+    out = lines[: first + 1]
+    for number, line in enumerate(lines[first + 1 :], start=first + 2):
+        cells = line.split(",")
+        edit(number, cells, header)
+        out.append(",".join(cells))
+    target.write_text("\n".join(out) + "\n")
+
+
+def test_gross_outliers_are_listed_with_their_lines_under_the_default_loss(tmp_path):
+    clean, dirty = tmp_path / "d.csv", tmp_path / "dirty.csv"
+    assert (
+        main(
+            [
+                "simulate",
+                str(SAMPLES / "puma560.urdf"),
+                "-o",
+                str(clean),
+                "--random",
+                "60",
+                "--noise-deg",
+                "0.05",
+                "--noise-mm",
+                "0.1",
+                "--seed",
+                "3",
+            ]
+        )
+        == 0
+    )
+    bad = {9, 21, 37}
+
+    def shift(number, cells, header):
+        if number in bad:
+            cells[header.index("x")] = repr(float(cells[header.index("x")]) + 0.02)
+
+    _edit_csv(clean, dirty, shift)
+    report = tmp_path / "r.json"
+    assert (
+        main(
+            [
+                "fit",
+                str(SAMPLES / "puma560.urdf"),
+                str(dirty),
+                "-o",
+                str(tmp_path / "c.urdf"),
+                "--report",
+                str(report),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
+    listed = {o["line"] for o in json.loads(report.read_text())["refinement"]["outliers"]}
+    assert listed == bad
+
+
+def test_a_target_seen_only_in_test_rows_is_left_out(tmp_path, capsys):
+    dirty = tmp_path / "t.csv"
+
+    def hide(number, cells, header):
+        if cells[header.index("split")] == "train":
+            for c in ("x_3", "y_3", "z_3"):
+                cells[header.index(c)] = ""
+
+    _edit_csv(SAMPLES / "arm7_targets.csv", dirty, hide)
+    report = tmp_path / "r.json"
+    assert (
+        main(
+            [
+                "fit",
+                str(SAMPLES / "arm7.urdf"),
+                str(dirty),
+                "-o",
+                str(tmp_path / "c.urdf"),
+                "--report",
+                str(report),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
+    assert "target(s) 3 never seen in a train row" in capsys.readouterr().err
+    r = json.loads(report.read_text())
+    assert set(r["targets"]) == {"1", "2"}
+    assert r["residuals"]["test"]["calibrated"]["position_mm"]["mean"] < 0.2
+
+
+def test_simulate_writes_the_units_it_is_given(tmp_path):
+    data = tmp_path / "d.csv"
+    urdf = SAMPLES / "stanford_arm.urdf"
+    assert (
+        main(["simulate", str(urdf), "-o", str(data), "--angle-unit", "deg", "--length-unit", "mm"])
+        == 0
+    )
+    assert "# units: revolute joints in deg" in data.read_text()
+    report = tmp_path / "r.json"
+    assert (
+        main(
+            [
+                "fit",
+                str(urdf),
+                str(data),
+                "--angle-unit",
+                "deg",
+                "--length-unit",
+                "mm",
+                "-o",
+                str(tmp_path / "c.urdf"),
+                "--report",
+                str(report),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
+    test = json.loads(report.read_text())["residuals"]["test"]["calibrated"]["position_mm"]
+    assert test["max"] < 1e-6

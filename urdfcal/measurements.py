@@ -133,6 +133,19 @@ class Measurements:
         """The rows whose split is ``"test"``."""
         return self.select(self.split == "test")
 
+    def trained_targets(self) -> tuple[Measurements, tuple[str, ...]]:
+        """These data without the targets that no train row sees (their offsets cannot be
+        identified, so they can be neither fitted nor predicted), and the dropped ids."""
+        if self.points is None or self.tip_point:
+            return self, ()
+        train = self.points[self.split == "train"]
+        keep = np.isfinite(train).all(axis=-1).any(axis=0)
+        if keep.all():
+            return self, ()
+        dropped = tuple(t for t, k in zip(self.target_ids, keep, strict=True) if not k)
+        kept = tuple(t for t, k in zip(self.target_ids, keep, strict=True) if k)
+        return replace(self, points=self.points[:, keep], target_ids=kept), dropped
+
 
 def read_measurements(
     path: str | os.PathLike[str],

@@ -223,5 +223,8 @@ def format_summary(report: dict) -> str:
         if ref["outliers"]:
             rows = ", ".join(str(o["line"]) for o in ref["outliers"][:10])
             more = "" if len(ref["outliers"]) <= 10 else f" and {len(ref['outliers']) - 10} more"
-            lines.append(f"  outliers (file lines): {rows}{more}")
+            lines.append(
+                f"  outliers (file lines): {rows}{more}; they are kept in the fit "
+                "(--loss huber limits their pull)"
+            )
     return "\n".join(lines)

@@ -104,6 +104,12 @@ def run(args: argparse.Namespace) -> int:
         targets = report.target_offsets(data.target_ids, data.kind)
         source = f"from {args.report}"
     else:
+        data, dropped = data.trained_targets()
+        if dropped:
+            warnings.append(
+                f"target(s) {', '.join(dropped)} never seen in a train row: their offsets "
+                "cannot be fitted, so they are left out"
+            )
         world_T_base, targets, source = _fit_base(data, base_T_tip)
     residuals = row_residuals(data, world_T_base, base_T_tip, targets)
     if args.split != "all":

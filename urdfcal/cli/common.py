@@ -16,20 +16,18 @@ def add_chain_options(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def add_unit_options(
-    parser: argparse.ArgumentParser, what: str = "of prismatic joint and position columns"
-) -> None:
+def add_unit_options(parser: argparse.ArgumentParser, where: str = "") -> None:
     parser.add_argument(
         "--angle-unit",
         choices=("rad", "deg"),
         default="rad",
-        help="unit of revolute joint columns (default rad)",
+        help=f"unit of revolute joint columns{where} (default rad)",
     )
     parser.add_argument(
         "--length-unit",
         choices=("m", "mm"),
         default="m",
-        help=f"unit {what} (default m)",
+        help=f"unit of prismatic joint and position columns{where} (default m)",
     )
 
 

@@ -23,7 +23,7 @@ from urdfcal.cli.common import (
     positive,
 )
 from urdfcal.cpc import urdf_from_cpc
-from urdfcal.errors import OutputError, UrdfError
+from urdfcal.errors import MeasurementError, OutputError, UrdfError
 from urdfcal.export import edit_urdf
 from urdfcal.measurements import read_measurements
 from urdfcal.output import atomic_output, check_output_path
@@ -139,11 +139,27 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
             if real in others.values():
                 raise OutputError(f"{flag} {path} is the --report output: give another path")
             others[flag] = real
-    data, warnings = read_measurements(
-        args.data, chain.joints, angle_unit=args.angle_unit, length_unit=args.length_unit
-    )
+    try:
+        data, warnings = read_measurements(
+            args.data, chain.joints, angle_unit=args.angle_unit, length_unit=args.length_unit
+        )
+    except MeasurementError as exc:
+        if args.tip is None and "missing joint column" in str(exc):  # the default tip?
+            raise MeasurementError(
+                f"{exc} (the chain runs {chain.base} -> {chain.tip}: pass --tip if the data "
+                "measure another link)"
+            ) from None
+        raise
     if args.holdout:
         data = _hold_out(data, args.holdout, args.seed)
+    if args.sigma_deg is not None and data.poses is None:
+        warnings.append("--sigma-deg is not used: position data have no orientation")
+    data, dropped = data.trained_targets()
+    if dropped:
+        warnings.append(
+            f"target(s) {', '.join(dropped)} never seen in a train row: left out of the fit "
+            "and of the residuals"
+        )
     train, test = data.train, data.test
     test = test if len(test.q) else None
     progress.update(note="identifying")

@@ -43,7 +43,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "-o", "--output", type=file_name, required=True, help="measurements CSV to write"
     )
     add_chain_options(parser)
-    add_unit_options(parser, what="of the --poses FILE columns")
+    add_unit_options(parser, " of the --poses FILE and of the written CSV")
     parser.add_argument(
         "--true-urdf", type=file_name, metavar="PATH", help="also write the true robot's URDF"
     )
@@ -178,7 +178,15 @@ def run(args: argparse.Namespace) -> int:
         path=str(out),
         joint_types=tuple(j.type for j in chain.joints),
     )
-    text = write_measurements(out, data, comments=comments)
+    if (args.angle_unit, args.length_unit) != ("rad", "m"):
+        comments.append(
+            f"units: revolute joints in {args.angle_unit}, prismatic joints and positions in "
+            f"{args.length_unit} (fit --angle-unit {args.angle_unit} --length-unit "
+            f"{args.length_unit})"
+        )
+    text = write_measurements(
+        out, data, comments=comments, angle_unit=args.angle_unit, length_unit=args.length_unit
+    )
     if not args.true_urdf:
         atomic_write_text(out, text, inputs=inputs, force=args.force)
     else:  # both complete before either is renamed into place

@@ -36,6 +36,7 @@ from functools import cache
 import numpy as np
 import scipy.optimize
 import scipy.sparse.linalg
+import scipy.stats
 from scipy.spatial.transform import Rotation
 
 from urdfcal.cpc import CpcModel
@@ -962,12 +963,22 @@ def _hint_maker(model: CpcModel, obs: _Observations, pose: bool, on_axis: bool):
 
 
 def _outliers(z: np.ndarray, obs: _Observations, lines, threshold: float) -> tuple[dict, ...]:
-    """Rows whose normalised residual sqrt(χ²/dof) exceeds ``threshold``."""
+    """Rows whose normalised residual sqrt(χ²/dof) exceeds ``threshold``.
+
+    The residuals are in units of the fitted noise stds, which gross outliers inflate
+    when the loss is linear; so they are rescaled by a robust scale first (the median
+    row value over its expectation for normal noise, never below 1), which clean data
+    leave at 1."""
     rows = obs.residual_rows()
     n_rows = len(obs.q)
     chi2 = np.bincount(rows, weights=z**2, minlength=n_rows)
     dof = np.bincount(rows, minlength=n_rows)
     value = np.sqrt(chi2 / np.maximum(dof, 1))
+    seen = dof > 0
+    if seen.any():
+        typical = float(np.median(np.sqrt(scipy.stats.chi2.median(dof[seen]) / dof[seen])))
+        scale = float(np.median(value[seen])) / typical
+        value = value / min(max(scale, 1e-12), 1.0) if scale < 1.0 else value
     return tuple(
         {
             "row": int(r),
