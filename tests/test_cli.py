@@ -126,9 +126,9 @@ def test_export_changes_only_chain_origins(tmp_path):
     removed = [line[2:] for line in changed if line.startswith("- ")]
     added = [line[2:] for line in changed if line.startswith("+ ")]
     assert all("<origin" in line for line in removed)
-    assert all("<origin" in line for line in added if "calibrated by urdfcal" not in line)
-    # one comment line, and one <origin> created for j6, which has none in the input
-    assert len(added) == len(removed) + 2
+    assert all("<origin" in line for line in added)
+    # one <origin> created for j6, which has none in the input
+    assert len(added) == len(removed) + 1
     edited = {j["name"] for j in run["report"]["joints"] if j["change"]["translation_mm"] > 0}
     assert edited and "j1" not in edited  # joint 1's origin is kept: world_T_base absorbs it
 

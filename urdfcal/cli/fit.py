@@ -7,12 +7,10 @@ import contextlib
 import json
 import sys
 from dataclasses import replace
-from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
 
-from urdfcal import __version__
 from urdfcal.calibrate import METHODS, calibrate, verify_urdf
 from urdfcal.cli.common import (
     add_chain_options,
@@ -177,19 +175,8 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
     )
     progress.update(note="exporting")
     exported = urdf_from_cpc(calibration.model, chain, hold_last_link=train.poses is None)
-    stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
-    comment = (
-        f" calibrated by urdfcal {__version__} from {Path(args.data).name} ({calibration.path}) "
-        f"on {stamp}; only joint origins changed. Place the base link in the measurement frame "
-        f"with world_T_base from the report. "
-    )
-    try:
-        text = edit_urdf(
-            Path(args.urdf).read_bytes(),
-            origins=exported.origins,
-            axes=exported.axes,
-            comment=comment,
-        )
+    try:  # no comment is added: every byte off the edited origins stays the input's
+        text = edit_urdf(Path(args.urdf).read_bytes(), origins=exported.origins, axes=exported.axes)
     except UrdfError as err:
         raise UrdfError(f"{args.urdf}: {err}") from None
     report = build_report(
