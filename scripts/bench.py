@@ -75,18 +75,7 @@ def measurements(chain, truth, q, kind: str, rng) -> Measurements:
         poses = add_pose_noise(tip, rng, 0.05, 0.1)
     else:
         points = add_point_noise(tip[:, None, :3, 3], rng, 0.1)
-    return Measurements(
-        joint_names=tuple(chain.names),
-        q=q,
-        poses=poses,
-        points=points,
-        target_ids=("tip",),
-        tip_point=True,
-        split=np.full(len(q), "train"),
-        lines=np.arange(len(q)) + 1,
-        ignored_columns=(),
-        path="<bench>",
-    )
+    return Measurements.of_rows(chain.joints, q, poses=poses, points=points, path="<bench>")
 
 
 def measure(func):

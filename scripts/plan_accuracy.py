@@ -37,18 +37,7 @@ def achieved(chain, q: np.ndarray, seed: int) -> float:
         (turn * Rotation.from_matrix(tip[:, :3, :3])).as_matrix(),
         tip[:, :3, 3] + rng.normal(0.0, SIGMA_MM / 1000.0, (len(q), 3)),
     )
-    data = Measurements(
-        joint_names=tuple(chain.names),
-        q=q,
-        poses=noisy,
-        points=None,
-        target_ids=("tip",),
-        tip_point=True,
-        split=np.full(len(q), "train"),
-        lines=np.arange(len(q)) + 1,
-        ignored_columns=(),
-        path="<plan>",
-    )
+    data = Measurements.of_rows(chain.joints, q, poses=noisy, path="<plan>")
     model = calibrate(chain, data).model
     q_test = random_configs(chain, 1000, rng)
     expected = (truth.world_T_base @ truth.chain.fk(q_test))[:, :3, 3]

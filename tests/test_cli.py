@@ -347,6 +347,14 @@ def test_exact_orientations_with_noisy_positions_still_fit(tmp_path):
     )
 
 
+def _fit_file(tmp_path: Path, urdf: Path, data: Path, *flags: str) -> dict:
+    """Run `fit` on a file into tmp_path and return its report."""
+    report = tmp_path / "r.json"
+    argv = ["fit", str(urdf), str(data), "-o", str(tmp_path / "c.urdf"), "--report", str(report)]
+    assert main([*argv, "--quiet", *flags]) == 0
+    return json.loads(report.read_text())
+
+
 def _edit_csv(source: Path, target: Path, edit) -> None:
     """Copy a measurements CSV, letting ``edit(line_number, cells, header)`` change rows."""
     lines = source.read_text().splitlines()
@@ -388,23 +396,8 @@ def test_gross_outliers_are_listed_with_their_lines_under_the_default_loss(tmp_p
             cells[header.index("x")] = repr(float(cells[header.index("x")]) + 0.02)
 
     _edit_csv(clean, dirty, shift)
-    report = tmp_path / "r.json"
-    assert (
-        main(
-            [
-                "fit",
-                str(SAMPLES / "puma560.urdf"),
-                str(dirty),
-                "-o",
-                str(tmp_path / "c.urdf"),
-                "--report",
-                str(report),
-                "--quiet",
-            ]
-        )
-        == 0
-    )
-    listed = {o["line"] for o in json.loads(report.read_text())["refinement"]["outliers"]}
+    report = _fit_file(tmp_path, SAMPLES / "puma560.urdf", dirty)
+    listed = {o["line"] for o in report["refinement"]["outliers"]}
     assert listed == bad
 
 
@@ -417,24 +410,9 @@ def test_a_target_seen_only_in_test_rows_is_left_out(tmp_path, capsys):
                 cells[header.index(c)] = ""
 
     _edit_csv(SAMPLES / "arm7_targets.csv", dirty, hide)
-    report = tmp_path / "r.json"
-    assert (
-        main(
-            [
-                "fit",
-                str(SAMPLES / "arm7.urdf"),
-                str(dirty),
-                "-o",
-                str(tmp_path / "c.urdf"),
-                "--report",
-                str(report),
-                "--quiet",
-            ]
-        )
-        == 0
-    )
+    report = _fit_file(tmp_path, SAMPLES / "arm7.urdf", dirty)
     assert "target(s) 3 never seen in a train row" in capsys.readouterr().err
-    r = json.loads(report.read_text())
+    r = report
     assert set(r["targets"]) == {"1", "2"}
     assert r["residuals"]["test"]["calibrated"]["position_mm"]["mean"] < 0.2
 

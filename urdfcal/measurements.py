@@ -133,6 +133,34 @@ class Measurements:
         """The rows whose split is ``"test"``."""
         return self.select(self.split == "test")
 
+    @classmethod
+    def of_rows(
+        cls,
+        joints: Sequence[JointSpec],
+        q: np.ndarray,
+        *,
+        poses: np.ndarray | None = None,
+        points: np.ndarray | None = None,
+        target_ids: tuple[str, ...] = ("tip",),
+        split: np.ndarray | None = None,
+        path: str = "<memory>",
+    ) -> Measurements:
+        """Rows made in memory (simulated), numbered from 1; all train unless ``split``.
+        ``points`` with the default ``("tip",)`` are the tip origin (a plain x, y, z file)."""
+        return cls(
+            joint_names=tuple(j.name for j in joints),
+            q=q,
+            poses=poses,
+            points=points,
+            target_ids=target_ids,
+            tip_point=target_ids == ("tip",),
+            split=np.full(len(q), "train") if split is None else split,
+            lines=np.arange(len(q)) + 1,
+            ignored_columns=(),
+            path=path,
+            joint_types=tuple(j.type for j in joints),
+        )
+
     def trained_targets(self) -> tuple[Measurements, tuple[str, ...]]:
         """These data without the targets that no train row sees (their offsets cannot be
         identified, so they can be neither fitted nor predicted), and the dropped ids."""

@@ -165,18 +165,14 @@ def run(args: argparse.Namespace) -> int:
         points = add_point_noise(world_T_tip[:, None, :3, 3], rng, args.noise_mm)
     else:
         poses = add_pose_noise(world_T_tip, rng, args.noise_deg, args.noise_mm)
-    data = Measurements(
-        joint_names=tuple(chain.names),
-        q=q,
+    data = Measurements.of_rows(
+        chain.joints,
+        q,
         poses=poses,
         points=points,
         target_ids=target_ids,
-        tip_point=not args.targets,
         split=split,
-        lines=np.arange(len(q)) + 1,
-        ignored_columns=(),
         path=str(out),
-        joint_types=tuple(j.type for j in chain.joints),
     )
     if (args.angle_unit, args.length_unit) != ("rad", "m"):
         comments.append(
