@@ -16,8 +16,6 @@ from urdfcal.cli import check, diff
 from urdfcal.compare import (
     ReportError,
     angle_between,
-    base_and_targets_from_points,
-    base_from_tip_points,
     origin_differences,
     read_base_report,
     rotation_angles,
@@ -27,6 +25,7 @@ from urdfcal.cpc import CpcModel
 from urdfcal.errors import MeasurementError, OutputError, UrdfError
 from urdfcal.export import edit_urdf
 from urdfcal.identify.closed_form import base_by_svd
+from urdfcal.identify.registration import base_and_targets_from_points, base_from_tip_points
 from urdfcal.measurements import Measurements, read_measurements, write_measurements
 from urdfcal.residuals import orientation_errors, position_errors, predicted_points, summary
 from urdfcal.simulate import add_point_noise, add_pose_noise, perturb_robot, random_configs

@@ -12,9 +12,11 @@ from scipy.spatial.transform import Rotation
 from urdfcal.chain import load_chain
 from urdfcal.cpc import CpcModel
 from urdfcal.errors import IdentificationError
+from urdfcal.identify import jacobian, parameters
 from urdfcal.identify import least_squares as ls
 from urdfcal.identify.closed_form import identify_closed_form
-from urdfcal.identify.least_squares import base_from_points, refine
+from urdfcal.identify.least_squares import refine
+from urdfcal.identify.registration import base_from_points
 from urdfcal.simulate import add_pose_noise, perturb_robot, protocol_configs, random_configs
 from urdfcal.spatial import rotvecs_from_rotations, transforms_from
 
@@ -233,7 +235,7 @@ def test_predicted_std_of_the_mean_target(rrpr):
     points = tip_points(true, q, targets) + rng.normal(0.0, 1e-4, (80, 3, 3))
     result = refine(start, Data(q, points=points))
     q_test = random_configs(rrpr, 5, rng)
-    layout = ls._Layout(result.model, result._blocks, None, None)
+    layout = parameters.Layout(result.model, result._blocks, None, None)
 
     def mean_point(named):
         model, _ = layout.apply(named[: layout.n_xi])
@@ -266,21 +268,21 @@ def test_the_jacobian_is_exact_away_from_zero(kind, rrpr, tip_on_axis):
         targets = rng.uniform(-0.1, 0.1, (2, 3))
     else:
         data, targets = Data(q, poses=T), None
-    obs = ls._Observations.from_data(data)
-    blocks = ls._blocks_for(model, obs.pose, "all")
-    basis = None if targets is None else ls._target_basis(model, targets, True)
-    layout = ls._Layout(model, blocks, targets, basis)
+    obs = jacobian.Observations.from_data(data)
+    blocks = parameters.blocks_for(model, obs.pose, "all")
+    basis = None if targets is None else parameters.target_basis(model, targets, True)
+    layout = parameters.Layout(model, blocks, targets, basis)
     # a tip link that is the last joint's child has no parameters of its own
     assert any(b.link == model.n - 1 for b in blocks) == (kind == "pose")
     theta = rng.uniform(-0.2, 0.2, layout.size)
     sigma = np.array([1e-3, 1e-2])
-    _, J = ls._evaluate(layout, obs, theta, sigma)
+    _, J = jacobian.evaluate(layout, obs, theta, sigma)
     h = 1e-6
     numeric = np.stack(
         [
             (
-                ls._evaluate(layout, obs, theta + h * e, sigma, jacobian=False)
-                - ls._evaluate(layout, obs, theta - h * e, sigma, jacobian=False)
+                jacobian.evaluate(layout, obs, theta + h * e, sigma, jacobian=False)
+                - jacobian.evaluate(layout, obs, theta - h * e, sigma, jacobian=False)
             )
             / (2 * h)
             for e in np.eye(layout.size)
@@ -289,7 +291,7 @@ def test_the_jacobian_is_exact_away_from_zero(kind, rrpr, tip_on_axis):
     )
     assert np.max(np.abs(J - numeric)) < 1e-6 * np.max(np.abs(J))
     W = rng.normal(size=(layout.size, 3))
-    _, JW = ls._evaluate(layout, obs, theta, sigma, W)
+    _, JW = jacobian.evaluate(layout, obs, theta, sigma, W)
     np.testing.assert_allclose(JW, J @ W, rtol=1e-12, atol=1e-9 * np.max(np.abs(J)))
 
 
@@ -460,7 +462,7 @@ def test_free_base_fits_only_the_base(rrpr):
     true = replace(nominal, world_T_joint1=B @ nominal.world_T_joint1)
     result = refine(nominal, Data(q, poses=true.fk(q)), free="base")
     assert result.converged, result.message
-    assert result.parameter_names == tuple(f"base.{d}" for d in ls.DIRECTIONS)
+    assert result.parameter_names == tuple(f"base.{d}" for d in parameters.DIRECTIONS)
     np.testing.assert_allclose(result.model.world_T_joint1, true.world_T_joint1, atol=1e-12)
     np.testing.assert_array_equal(result.model.links, nominal.links)
 

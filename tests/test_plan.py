@@ -15,7 +15,8 @@ from urdfcal.cli import main
 from urdfcal.cpc import CpcModel
 from urdfcal.errors import IdentificationError
 from urdfcal.identify.closed_form import identify_closed_form
-from urdfcal.identify.least_squares import design_jacobian, refine
+from urdfcal.identify.jacobian import design_jacobian
+from urdfcal.identify.least_squares import refine
 from urdfcal.measurements import read_configurations
 from urdfcal.plan import (
     format_configurations,

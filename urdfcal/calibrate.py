@@ -15,11 +15,11 @@ from pathlib import Path
 import numpy as np
 
 from urdfcal.chain import Chain, load_chain
-from urdfcal.compare import base_and_targets_from_points, base_from_tip_points
 from urdfcal.cpc import CpcModel, hold_tip_frame
 from urdfcal.errors import IdentificationError
 from urdfcal.identify.closed_form import ClosedFormResult, base_by_svd, identify_closed_form
 from urdfcal.identify.least_squares import RefineResult, refine
+from urdfcal.identify.registration import base_and_targets_from_points, base_from_tip_points
 from urdfcal.spatial import invert_transforms, rotvecs_from_rotations
 
 METHODS = ("auto", "closed-form", "refine")

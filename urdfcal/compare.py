@@ -16,10 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from urdfcal.chain import Chain
-from urdfcal.errors import IdentificationError, ReportError, UrdfError
-from urdfcal.identify.closed_form import base_by_svd
+from urdfcal.errors import ReportError, UrdfError
 from urdfcal.residuals import summary
-from urdfcal.spatial import rigid_fit, rotations_from_rotvecs, transforms_from
 
 __all__ = [
     "BaseReport",
@@ -28,9 +26,6 @@ __all__ = [
     "ReportError",
     "RowResiduals",
     "angle_between",
-    "base_and_targets_from_points",
-    "base_from_tip_points",
-    "base_from_tip_poses",
     "check_same_joints",
     "chain_joint_origins",
     "origin_differences",
@@ -59,105 +54,6 @@ def rotation_angles(a_R: np.ndarray, b_R: np.ndarray) -> np.ndarray:
     """
     chord = np.linalg.norm(np.asarray(a_R) - np.asarray(b_R), axis=(-2, -1))
     return 2.0 * np.arcsin(np.clip(chord / (2.0 * np.sqrt(2.0)), 0.0, 1.0))
-
-
-# --- the base frame (check) -----------------------------------------------------------------
-
-
-def base_from_tip_poses(world_T_tip: np.ndarray, base_T_tip: np.ndarray) -> np.ndarray:
-    """world_T_base (4, 4) that best maps the predicted tip poses base_T_tip (N, 4, 4) onto
-    the measured world_T_tip (N, 4, 4): the SVD base fit of
-    :func:`urdfcal.identify.closed_form.base_by_svd` (rotation from the rotations, then the
-    mean translation)."""
-    return base_by_svd(np.asarray(world_T_tip, float), np.asarray(base_T_tip, float))
-
-
-def base_from_tip_points(world_p: np.ndarray, base_p: np.ndarray) -> np.ndarray:
-    """world_T_base (4, 4) minimising Σ ‖world_T_base · base_p_n − world_p_n‖² (Kabsch):
-    the same points (N, 3), m, in the base and in the measurement frame. Raises
-    :class:`IdentificationError` for fewer than 3 points."""
-    world_p, base_p = np.asarray(world_p, float), np.asarray(base_p, float)
-    if len(world_p) < 3:
-        raise IdentificationError(
-            f"{len(world_p)} measured points cannot place the robot; measure at least 3"
-        )
-    return rigid_fit(base_p, world_p)
-
-
-def base_and_targets_from_points(
-    points: np.ndarray, base_T_tip: np.ndarray, *, max_iterations: int = 100
-) -> tuple[np.ndarray, np.ndarray]:
-    """world_T_base (4, 4) and the targets (K, 3) in the tip frame (m) minimising
-    Σ ‖world_T_base · base_T_tip_n · target_k − points_nk‖² over the seen targets.
-
-    ``points`` (N, K, 3) measured target positions in the measurement frame, m, NaN where a
-    target was not seen; ``base_T_tip`` (N, 4, 4) predicted tip poses. Start: Kabsch on
-    the tip origins with every target at the tip origin, then the targets for that base;
-    then Gauss-Newton (minimum-norm steps, so offsets that the data cannot tell from the
-    base, as when the tip never turns, stay small) until the steps vanish.
-    """
-    points = np.asarray(points, float)
-    base_T_tip = np.asarray(base_T_tip, float)
-    seen = np.isfinite(points).all(axis=-1)  # (N, K)
-    rows, ks = np.nonzero(seen)
-    y = points[rows, ks]  # (M, 3)
-    R_tip, p_tip = base_T_tip[rows, :3, :3], base_T_tip[rows, :3, 3]
-    K = points.shape[1]
-    world_T_base = base_from_tip_points(y, p_tip)
-    targets = _targets_for_base(world_T_base, R_tip, p_tip, y, ks, K)
-
-    def residual(W: np.ndarray, t: np.ndarray) -> np.ndarray:
-        x = np.einsum("mij,mj->mi", R_tip, t[ks]) + p_tip
-        return x @ W[:3, :3].T + W[:3, 3] - y
-
-    r = residual(world_T_base, targets)
-    cost = float(np.sum(r**2))
-    for _ in range(max_iterations):
-        x_world = (np.einsum("mij,mj->mi", R_tip, targets[ks]) + p_tip) @ world_T_base[:3, :3].T
-        J = np.zeros((len(y), 3, 6 + 3 * K))
-        J[:, :, :3] = -_skew(x_world)  # left perturbation exp(δω) of the base rotation
-        J[:, :, 3:6] = np.eye(3)
-        block = np.einsum("ij,mjk->mik", world_T_base[:3, :3], R_tip)
-        for k in range(K):
-            J[ks == k, :, 6 + 3 * k : 9 + 3 * k] = block[ks == k]
-        step = np.linalg.lstsq(J.reshape(-1, J.shape[-1]), -r.reshape(-1), rcond=None)[0]
-        for halving in range(30):  # the full Gauss-Newton step, halved until the cost drops
-            scale = 0.5**halving
-            W = transforms_from(
-                rotations_from_rotvecs(scale * step[:3]) @ world_T_base[:3, :3],
-                world_T_base[:3, 3] + scale * step[3:6],
-            )
-            t = targets + scale * step[6:].reshape(K, 3)
-            r_new = residual(W, t)
-            new_cost = float(np.sum(r_new**2))
-            if new_cost <= cost:
-                break
-        else:
-            break  # no step lowers the cost: at the minimum to rounding
-        decrease = cost - new_cost
-        world_T_base, targets, r, cost = W, t, r_new, new_cost
-        if scale * np.max(np.abs(step)) < 1e-15 or decrease <= 1e-15 * cost:
-            break
-    return world_T_base, targets
-
-
-def _targets_for_base(W, R_tip, p_tip, y, ks, K) -> np.ndarray:
-    """Targets (K, 3) in the tip frame that best explain the points for a fixed base."""
-    local = np.einsum("mji,mj->mi", R_tip, (y - W[:3, 3]) @ W[:3, :3] - p_tip)
-    out = np.zeros((K, 3))
-    for k in range(K):
-        if np.any(ks == k):
-            out[k] = local[ks == k].mean(axis=0)
-    return out
-
-
-def _skew(v: np.ndarray) -> np.ndarray:
-    """Cross-product matrices (M, 3, 3) of vectors (M, 3)."""
-    out = np.zeros(v.shape[:-1] + (3, 3))
-    out[..., 0, 1], out[..., 0, 2] = -v[..., 2], v[..., 1]
-    out[..., 1, 0], out[..., 1, 2] = v[..., 2], -v[..., 0]
-    out[..., 2, 0], out[..., 2, 1] = -v[..., 1], v[..., 0]
-    return out
 
 
 # --- reading a fit report ---------------------------------------------------------------------

@@ -36,7 +36,7 @@ from urdfcal.chain import Chain
 from urdfcal.cpc import CpcModel
 from urdfcal.errors import IdentificationError
 from urdfcal.identify.identifiability import analyse_jacobian, null_space_groups
-from urdfcal.identify.least_squares import design_jacobian
+from urdfcal.identify.jacobian import design_jacobian
 from urdfcal.simulate import joint_ranges, protocol_configs, random_configs
 
 __all__ = [

@@ -25,14 +25,16 @@ from urdfcal.cli.common import add_chain_options, add_unit_options, file_name
 from urdfcal.compare import (
     ReportError,
     RowResiduals,
-    base_and_targets_from_points,
-    base_from_tip_points,
-    base_from_tip_poses,
     read_base_report,
     residual_summaries,
     row_residuals,
 )
 from urdfcal.errors import MeasurementError
+from urdfcal.identify.registration import (
+    base_and_targets_from_points,
+    base_from_tip_points,
+    base_from_tip_poses,
+)
 from urdfcal.measurements import read_measurements
 from urdfcal.output import atomic_write_text, check_output_path
 

@@ -1,0 +1,102 @@
+"""What a finished fit says about itself: the parameter covariance and the directions the
+data leave undetermined, hints on what to measure, and the outlying rows.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.special
+
+from urdfcal.cpc import CpcModel
+from urdfcal.identify.identifiability import PARTICIPATION_TOLERANCE, Identifiability
+from urdfcal.identify.jacobian import Observations
+from urdfcal.identify.parameters import Layout
+
+
+def parameter_covariance(
+    layout: Layout,
+    ident: Identifiability,
+    J: np.ndarray,
+    obs: Observations,
+    sigma: np.ndarray,
+    fixed_tip: bool,
+):
+    """Covariance (P, P), stds (P,) NaN where undetermined, and the unobservable directions
+    (P, d) in scaled units, over the named parameters (the ξ, then target coordinates).
+    ``J`` (m, rank): the whitened Jacobian at the solution (``ident.whitened`` maps it back);
+    ``sigma``: the noise stds (m, rad)."""
+    cov_theta = ident.whitened @ np.linalg.pinv(J.T @ J) @ ident.whitened.T
+    n_xi = layout.n_xi
+    if layout.basis is None or fixed_tip:
+        A, null = np.eye(n_xi), ident.null[:n_xi]
+    else:
+        basis = layout.basis
+        A = np.zeros((n_xi + len(basis), layout.size))
+        A[:n_xi, :n_xi] = np.eye(n_xi)
+        A[n_xi:, n_xi:] = basis
+        # a target coordinate's column norm: sqrt(times seen) / σ_p (R_tip is orthonormal)
+        seen = np.bincount(obs.target, minlength=obs.n_targets)
+        norms = np.repeat(np.sqrt(seen), 3) / sigma[0]
+        moves = basis @ (ident.null[n_xi:] / ident.scale[n_xi:, None])
+        null = np.concatenate([ident.null[:n_xi], moves * norms[:, None]])
+    covariance = A @ cov_theta @ A.T
+    std = np.sqrt(np.maximum(np.diag(covariance), 0.0))
+    std[np.linalg.norm(null, axis=1) > PARTICIPATION_TOLERANCE] = np.nan
+    return covariance, std, null
+
+
+def hint_maker(model: CpcModel, obs: Observations, pose: bool, on_axis: bool):
+    """hint(names) -> what data would determine that group of parameters; ``on_axis``: the
+    one measured point is the tip origin on the last revolute axis."""
+    still = [i for i in range(model.n) if np.ptp(obs.q[:, i]) < 1e-9]
+
+    def hint(names: list[str]) -> str:
+        owners = {n.rsplit(".", 1)[0] for n in names}
+        links = {i for i, j in enumerate(model.joint_names) if j in owners}
+        near = [i for i in still if i in links or i - 1 in links]
+        if near:
+            which = ", ".join(model.joint_names[i] for i in near)
+            if len(near) == 1:
+                return f"{which} never moves in these data: measure poses that move it"
+            return f"{which} never move in these data: measure poses that move them"
+        if on_axis:
+            return (
+                f"the measured point lies on the axis of {model.joint_names[-1]}, which "
+                "therefore cannot be seen: measure a point off that axis, or full poses"
+            )
+        if not pose:
+            return (
+                "position data do not show the tool orientation: measure full poses, or "
+                "several targets spread over the tool and away from the last axis"
+            )
+        joints = ", ".join(sorted(owners))
+        return f"measure poses that move {joints} over wider ranges and in more combinations"
+
+    return hint
+
+
+def outlier_rows(z: np.ndarray, obs: Observations, lines, threshold: float) -> tuple[dict, ...]:
+    """Rows whose normalised residual sqrt(χ²/dof) exceeds ``threshold``.
+
+    The residuals are in units of the fitted noise stds, which gross outliers inflate
+    when the loss is linear; so they are rescaled by a robust scale first (the median
+    row value over its expectation for normal noise, never below 1), which clean data
+    leave at 1."""
+    rows = obs.residual_rows()
+    n_rows = len(obs.q)
+    chi2 = np.bincount(rows, weights=z**2, minlength=n_rows)
+    dof = np.bincount(rows, minlength=n_rows)
+    value = np.sqrt(chi2 / np.maximum(dof, 1))
+    seen = dof > 0
+    if seen.any():
+        typical = float(np.median(np.sqrt(scipy.special.chdtri(dof[seen], 0.5) / dof[seen])))
+        scale = float(np.median(value[seen])) / typical
+        value = value / min(max(scale, 1e-12), 1.0) if scale < 1.0 else value
+    return tuple(
+        {
+            "row": int(r),
+            "line": int(lines[r]) if lines is not None else int(r) + 1,
+            "normalised_residual": float(value[r]),
+        }
+        for r in np.flatnonzero(value > threshold)
+    )

@@ -1,0 +1,142 @@
+"""Noise weights for least squares: robust losses (scipy's, as IRLS weights) and the
+variance-component estimate of the position and orientation noise stds.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import cache
+
+import numpy as np
+
+from urdfcal.errors import IdentificationError
+
+LOSSES = ("linear", "huber", "soft_l1", "cauchy")
+#: Where a robust loss starts to down-weight a residual, in units of its noise std.
+ROBUST_SCALE = 2.0
+#: Smallest estimated noise std (m or rad), far below any instrument's: noise-free data
+#: reach it (and not the round-off of the residuals).
+SIGMA_FLOOR = 1e-10
+#: An estimated std is at least this fraction of the other group's (m against rad, i.e.
+#: over a lever of 1 m).
+SIGMA_RATIO_FLOOR = 1e-3
+
+
+def robust_weights(z: np.ndarray, loss: str) -> np.ndarray | None:
+    """IRLS weights ρ'((z/c)²) of scipy's losses with f_scale c = ROBUST_SCALE (None: linear)."""
+    if loss == "linear":
+        return None
+    s = (z / ROBUST_SCALE) ** 2
+    if loss == "huber":
+        return 1.0 / np.sqrt(np.maximum(s, 1.0))
+    if loss == "soft_l1":
+        return 1.0 / np.sqrt(1.0 + s)
+    return 1.0 / (1.0 + s)
+
+
+def robust_cost(z: np.ndarray, loss: str) -> float:
+    """scipy's cost ½ Σ c² ρ((z/c)²) with c = ROBUST_SCALE."""
+    s = (z / ROBUST_SCALE) ** 2
+    if loss == "linear":
+        rho = s
+    elif loss == "huber":
+        rho = np.where(s <= 1.0, s, 2.0 * np.sqrt(s) - 1.0)
+    elif loss == "soft_l1":
+        rho = 2.0 * (np.sqrt(1.0 + s) - 1.0)
+    else:
+        rho = np.log1p(s)
+    return float(0.5 * ROBUST_SCALE**2 * np.sum(rho))
+
+
+@cache
+def psi_squared_mean(loss: str) -> float:
+    """E[ψ(z)²] for z ~ N(0, 1), ψ(z) = ρ'((z/c)²)·z the influence of a normalised residual:
+    the consistency factor of the robust noise estimate."""
+    z = np.linspace(-12.0, 12.0, 240_001)
+    w = robust_weights(z, loss)
+    pdf = np.exp(-0.5 * z**2) / math.sqrt(2.0 * math.pi)
+    return float(np.sum((w * z) ** 2 * pdf) * (z[1] - z[0]))
+
+
+@dataclass(frozen=True)
+class GroupStats:
+    """Per noise group k, with the robust weights w: A_k = J_kᵀ w J_k (r, r), b_k = J_kᵀ w z_k
+    (r,), c_k = Σ w z², n_k = the residual count; J (whitened) and z normalised by the
+    current stds. ``z`` keeps each group's residuals for a robust loss."""
+
+    A: list[np.ndarray]
+    b: list[np.ndarray]
+    c: list[float]
+    n: list[float]
+    loss: str = "linear"
+    z: tuple[np.ndarray, ...] = ()
+
+    @classmethod
+    def of(cls, J: np.ndarray, z: np.ndarray, groups: list[slice], loss: str):
+        w = robust_weights(z, loss)
+        A, b, c, n = [], [], [], []
+        for g in groups:
+            Jg, zg = J[g], z[g]
+            wg = np.ones(len(zg)) if w is None else w[g]
+            WJ = Jg if w is None else Jg * wg[:, None]
+            A.append(Jg.T @ WJ)
+            b.append(WJ.T @ zg)
+            c.append(float(np.sum(wg * zg**2)))
+            n.append(float(len(zg)))
+        return cls(A, b, c, n, loss, () if w is None else tuple(z[g] for g in groups))
+
+    def normal(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Normal matrix and gradient with group k's std multiplied by s_k."""
+        lam = 1.0 / s**2
+        N = sum(x * a for x, a in zip(lam, self.A, strict=True))
+        g = sum(x * b for x, b in zip(lam, self.b, strict=True))
+        return N, g
+
+    def gauss_newton_step(self) -> np.ndarray:
+        """The Gauss-Newton step from here (whitened units: standard deviations)."""
+        N, g = self.normal(np.ones(len(self.A)))
+        return -np.linalg.lstsq(N, g, rcond=None)[0]
+
+    def sum_of_squares(self, k: int, s: float, dy: np.ndarray) -> float:
+        """Group k's sum of squared residuals, in the current std units, with its std
+        multiplied by s: after the linearised step dy (least squares), or robustly at this
+        point, s² Σ ψ(z/s)² / E[ψ²] (Huber's proposal 2, for a robust loss)."""
+        if not self.z:
+            return self.c[k] + 2.0 * self.b[k] @ dy + dy @ self.A[k] @ dy
+        zk = self.z[k] / s
+        psi = robust_weights(zk, self.loss) * zk
+        return s**2 * float(psi @ psi) / psi_squared_mean(self.loss)
+
+
+def variance_components(
+    stats: GroupStats, estimate: list[bool], sigma: np.ndarray, names: list[str]
+) -> np.ndarray:
+    """Factors s_k for the group stds (σ_k ← s_k σ_k): the fixed point of σ_k² = RSS_k / r_k,
+    r_k = n_k − tr(N⁻¹ N_k) (the redundancy of group k), on the problem linearised here."""
+    s = np.ones(len(sigma))
+    for _ in range(500):
+        N, g = stats.normal(s)
+        Ninv = np.linalg.pinv(N)
+        dy = -Ninv @ g
+        new = s.copy()
+        for k in np.flatnonzero(estimate):
+            rss = stats.sum_of_squares(k, s[k], dy)
+            redundancy = stats.n[k] - np.trace(Ninv @ stats.A[k]) / s[k] ** 2
+            if redundancy < 1.0:
+                flag = "--sigma-mm" if names[k] == "position" else "--sigma-deg"
+                raise IdentificationError(
+                    f"too few measurements to estimate the {names[k]} noise "
+                    f"({max(redundancy, 0.0):.1f} redundant residuals): measure more rows, "
+                    f"or give the instrument's std with {flag}"
+                )
+            new[k] = max(math.sqrt(max(rss, 0.0) / redundancy), SIGMA_FLOOR / sigma[k])
+        if len(new) == 2:  # exact orientations with noisy positions (or the reverse) must not
+            # weigh one group 1e6 times the other: that would hide parameters from the rank
+            other = (sigma * new)[::-1] * SIGMA_RATIO_FLOOR
+            for k in np.flatnonzero(estimate):
+                new[k] = max(new[k], other[k] / sigma[k])
+        if np.max(np.abs(new / s - 1.0)) < 1e-6:
+            return new
+        s = new
+    return s

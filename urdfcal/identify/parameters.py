@@ -1,0 +1,205 @@
+"""The complete minimal CPC parameter set that least squares fits (METHOD.md §1), as small
+rigid perturbations ``E(ω, v) = [Rot(ω), v]`` (ω a rotation vector, rad; v in m):
+
+- the base, ``B ← B·E(ξ0)``: 6 parameters ``base.rot_x … base.z``, a twist in joint frame 1
+  (so that nothing depends on the measurement frame);
+- every link, ``Vi ← E(ξi)·Vi`` with ξi in joint frame i after its motion, restricted to
+  the directions that do not commute with Qi: ``<joint>.rot_x, .rot_y, .x, .y`` for a
+  revolute joint, ``<joint>.rot_x, .rot_y`` for a prismatic one;
+- the tip: with full poses Vn is a link like the others, except that a tip link that is
+  the last revolute joint's child keeps its origin on that axis (only ``rot_x, rot_y``,
+  turning the tip frame about its own origin). With positions, Vn stays fixed and the
+  measured points ``t_k`` (tip frame, m) are free, less the motions of joint n that
+  commute with Qn (they move all points together and are absorbed by the frames to the
+  left).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from urdfcal.cpc import CpcModel
+from urdfcal.spatial import rotvecs_from_rotations, transforms_from
+
+#: Twist components, in the order of a twist vector (ω, v).
+DIRECTIONS = ("rot_x", "rot_y", "rot_z", "x", "y", "z")
+REVOLUTE_DIRECTIONS = (0, 1, 3, 4)
+PRISMATIC_DIRECTIONS = (0, 1)
+
+
+# --- SO(3) helpers ----------------------------------------------------------------------
+
+
+def skew(v: np.ndarray) -> np.ndarray:
+    """[v]× (..., 3, 3) for vectors (..., 3)."""
+    out = np.zeros(v.shape[:-1] + (3, 3))
+    out[..., 0, 1], out[..., 0, 2] = -v[..., 2], v[..., 1]
+    out[..., 1, 0], out[..., 1, 2] = v[..., 2], -v[..., 0]
+    out[..., 2, 0], out[..., 2, 1] = -v[..., 1], v[..., 0]
+    return out
+
+
+def left_jacobian(w: np.ndarray) -> np.ndarray:
+    """J_l(ω) (3, 3) of SO(3): d Rot(ω) · Rot(ω)ᵀ = (J_l(ω) dω)^, ω (3,) rad."""
+    theta = float(np.linalg.norm(w))
+    K = skew(np.asarray(w, dtype=float))
+    if theta < 1e-4:
+        a, b = 0.5 - theta**2 / 24.0, 1.0 / 6.0 - theta**2 / 120.0
+    else:
+        a = (1.0 - math.cos(theta)) / theta**2
+        b = (theta - math.sin(theta)) / theta**3
+    return np.eye(3) + a * K + b * (K @ K)
+
+
+def inverse_left_jacobians(e: np.ndarray) -> np.ndarray:
+    """J_l(e)⁻¹ (N, 3, 3) for rotation vectors e (N, 3): log(exp(δ) exp(e)) ≈ e + J_l⁻¹ δ."""
+    theta = np.linalg.norm(e, axis=1)
+    small = theta < 1e-3
+    t = np.where(small, 1.0, theta)
+    exact = 1.0 / t**2 - (1.0 + np.cos(t)) / (2.0 * t * np.sin(t))
+    c = np.where(small, 1.0 / 12.0 + theta**2 / 720.0 + theta**4 / 30240.0, exact)
+    K = skew(e)
+    return np.eye(3) - 0.5 * K + c[:, None, None] * (K @ K)
+
+
+def rotvecs(R: np.ndarray) -> np.ndarray:
+    """Rotation vectors (N, 3), rad, of rotations R (N, 3, 3): from the skew part for angles
+    below 90° (fast and exact for the small errors of a fit), scipy beyond."""
+    v = 0.5 * np.stack(
+        [R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], 1
+    )
+    s = np.linalg.norm(v, axis=1)  # sin θ
+    c = 0.5 * (np.einsum("nii->n", R) - 1.0)  # cos θ
+    small = s < 1e-8
+    out = v * np.where(small, 1.0 + s**2 / 6.0, np.arctan2(s, c) / np.where(small, 1.0, s))[:, None]
+    wide = c < 0.0
+    if wide.any():
+        out[wide] = rotvecs_from_rotations(R[wide])
+    return out
+
+
+def twist_exp(xi: np.ndarray) -> np.ndarray:
+    """E(ω, v) = [Rot(ω), v] (4, 4) for a twist vector (6,)."""
+    return transforms_from(Rotation.from_rotvec(xi[:3]).as_matrix(), xi[3:])
+
+
+# --- the parameter layout ---------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Block:
+    """The parameters of one transform: the base (``link = -1``) or Vi (``link = i``).
+
+    ``directions`` index the twist components (ω, v) that are free."""
+
+    name: str
+    link: int
+    directions: tuple[int, ...]
+
+    @property
+    def names(self) -> list[str]:
+        return [f"{self.name}.{DIRECTIONS[d]}" for d in self.directions]
+
+
+def twist_map(block: Block, xi: np.ndarray) -> np.ndarray:
+    """(6, p): the twist dE·E⁻¹ (ω, v), in the block's frame, of a unit step of each
+    parameter at ξ."""
+    full = np.zeros(6)
+    full[list(block.directions)] = xi
+    omega, centre = full[:3], full[3:]
+    Jl = left_jacobian(omega)
+    M = np.zeros((6, len(block.directions)))
+    for j, d in enumerate(block.directions):
+        if d < 3:
+            M[:3, j] = Jl[:, d]
+            M[3:, j] = -np.cross(Jl[:, d], centre)
+        else:
+            M[3 + d - 3, j] = 1.0
+    return M
+
+
+def blocks_for(model: CpcModel, pose: bool, free: str) -> tuple[Block, ...]:
+    """The minimal set for full poses or for positions (no Vn block: the points are free
+    instead); only the base with ``free="base"``. A tip link that is the last joint's
+    child gets no Vn block either: it is that link's frame, which the joint's URDF
+    ``<axis>`` fixes up to the gauge of the frames to its left."""
+    blocks = [Block("base", -1, tuple(range(6)))]
+    if free == "base":
+        return tuple(blocks)
+    n = model.n
+    for i, name in enumerate(model.joint_names):
+        dirs = PRISMATIC_DIRECTIONS if model.prismatic[i] else REVOLUTE_DIRECTIONS
+        if i == n - 1 and (not pose or model.tip_on_last_joint):
+            continue
+        blocks.append(Block(name, i, dirs))
+    return tuple(blocks)
+
+
+def fixed_tip_origin(model: CpcModel) -> bool:
+    """A plain tip position that must stay the origin of a link on the last revolute axis."""
+    return bool(model.tip_on_last_joint and not model.prismatic[-1])
+
+
+def target_basis(model: CpcModel, targets: np.ndarray, remove_gauge: bool) -> np.ndarray:
+    """(3K, nz): the free target moves (tip frame), orthogonal to the gauge motions of
+    joint n (about and along its axis; any slide for a prismatic joint)."""
+    K = len(targets)
+    if not remove_gauge:
+        return np.eye(3 * K)
+    Vn = model.links[-1]
+    c = targets @ Vn[:3, :3].T + Vn[:3, 3]  # (K, 3) joint frame n
+    slides = np.eye(3) if model.prismatic[-1] else np.eye(3)[2:]
+    moves = [np.cross([0.0, 0.0, 1.0], c)] + [np.tile(a, (K, 1)) for a in slides]
+    G = np.stack([(m @ Vn[:3, :3]).reshape(-1) for m in moves], axis=1)  # in the tip frame
+    U, s, _ = np.linalg.svd(G, full_matrices=True)
+    rank = int(np.sum(s > 1e-8 * s[0]))
+    return U[:, rank:]
+
+
+@dataclass(frozen=True)
+class Layout:
+    """The parameter vector θ = (ξ of every block, z) around ``model`` and ``targets``
+    (K, 3) (None for pose data): targets = start + basis · z, basis (3K, nz)."""
+
+    model: CpcModel
+    blocks: tuple[Block, ...]
+    targets: np.ndarray | None
+    basis: np.ndarray | None
+
+    @property
+    def n_xi(self) -> int:
+        return sum(len(b.directions) for b in self.blocks)
+
+    @property
+    def size(self) -> int:
+        return self.n_xi + (0 if self.basis is None else self.basis.shape[1])
+
+    def split(self, theta: np.ndarray) -> list[np.ndarray]:
+        bounds = np.cumsum([len(b.directions) for b in self.blocks])
+        return np.split(theta[: self.n_xi], bounds[:-1])
+
+    def apply(self, theta: np.ndarray) -> tuple[CpcModel, np.ndarray | None]:
+        """The model and targets at θ."""
+        base = self.model.world_T_joint1
+        links = self.model.links.copy()
+        for block, xi in zip(self.blocks, self.split(theta), strict=True):
+            full = np.zeros(6)
+            full[list(block.directions)] = xi
+            if block.link < 0:
+                base = base @ twist_exp(full)
+            else:
+                links[block.link] = twist_exp(full) @ links[block.link]
+        model = replace(self.model, world_T_joint1=base, links=links)
+        if self.targets is None:
+            return model, None
+        return model, self.targets + (self.basis @ theta[self.n_xi :]).reshape(-1, 3)
+
+    def twist_maps(self, theta: np.ndarray) -> list[np.ndarray]:
+        """Per block, the twists (6, p) of its unit parameter steps at θ."""
+        return [
+            twist_map(block, xi) for block, xi in zip(self.blocks, self.split(theta), strict=True)
+        ]
