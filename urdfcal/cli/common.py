@@ -7,12 +7,22 @@ import math
 from pathlib import Path
 
 from urdfcal.chain import Chain, load_chain
+from urdfcal.packages import package_dir
 
 
 def add_chain_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--base", metavar="LINK", help="base link (default: the URDF's root link)")
     parser.add_argument(
         "--tip", metavar="LINK", help="tip link (default: the end of the longest chain)"
+    )
+    parser.add_argument(
+        "--package-dir",
+        dest="package_dirs",
+        action="append",
+        type=package_dir,
+        default=[],
+        metavar="NAME=DIR",
+        help="where ROS package NAME lives, for package:// URIs and $(find NAME) (repeatable)",
     )
 
 
