@@ -6,7 +6,8 @@ form's protocol), 32 random held-out poses. Printed: the mean held-out 3-D tip p
 error of
 
   (a) the closed form of Shih, Hung & Lin,
-  (b) the closed form refined by least squares with estimated noise stds,
+  (b) the default ``fit`` (``urdfcal.calibrate.calibrate``: model selection, the closed form
+      refined by least squares with estimated noise stds),
   (c) the same refinement with fixed weights 0.1 mm / 0.01°,
   (d) the reference: a generic least-squares fit with 6 redundant parameters per transform
       (finite differences), started from the TRUE parameters and weighted with the TRUE
@@ -30,10 +31,12 @@ from scipy.spatial.transform import Rotation
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from urdfcal.calibrate import calibrate  # noqa: E402
 from urdfcal.chain import load_chain  # noqa: E402
 from urdfcal.cpc import CpcModel  # noqa: E402
 from urdfcal.identify.closed_form import identify_closed_form  # noqa: E402
 from urdfcal.identify.least_squares import refine  # noqa: E402
+from urdfcal.measurements import Measurements  # noqa: E402
 from urdfcal.simulate import (  # noqa: E402
     add_pose_noise,
     perturb_robot,
@@ -102,13 +105,16 @@ def run(robot: str, seeds: int) -> list[tuple]:
             measured = add_pose_noise(true.fk(q), rng, theta, tau)
             data = Poses(q, measured, lines=np.arange(len(q)) + 2)
             closed = identify_closed_form(nominal, q, measured).model
-            estimated = refine(closed, data)
+            # (b): the default `fit` (model selection, closed form, least squares)
+            estimated = calibrate(chain, Measurements.of_rows(chain.joints, q, poses=measured))
             fixed = refine(closed, data, sigma_mm=0.1, sigma_deg=0.01)
             reference = reference_fit(
                 true, q, measured, tau / 1000.0 / np.sqrt(3), np.deg2rad(theta) / np.sqrt(3)
             )
-            if not (estimated.converged and fixed.converged):
-                print(f"  {robot} seed {seed}: {estimated.message} / {fixed.message}")
+            if not (estimated.refinement.converged and fixed.converged):
+                print(f"  {robot} seed {seed}: {estimated.refinement.message} / {fixed.message}")
+            if estimated.refinement.n_parameters != fixed.n_parameters or estimated.compliance:
+                print(f"  {robot} seed {seed}: auto chose {estimated.selection['decision']}")
             errors.append(
                 [
                     held_out_error(m, true, q_test)
@@ -130,7 +136,8 @@ def main(argv: list[str] | None = None) -> int:
         f"mean held-out 3-D position error (mm), {POSES_PER_JOINT} poses per joint, "
         f"{HELD_OUT} held-out poses, {args.seeds} seeds"
     )
-    header = ("robot", "θ deg", "τ mm", "(a) closed", "(b) refine", "(c) fixed w", "(d) ref", "b/d")
+    header = ("robot", "θ deg", "τ mm", "(a) closed", "(b) urdfcal", "(c) fixed w", "(d) ref")
+    header += ("b/d",)
     print("{:<12} {:>6} {:>5} {:>11} {:>11} {:>11} {:>9} {:>6}".format(*header))
     for robot in args.robots:
         for row in run(robot, args.seeds):

@@ -37,15 +37,17 @@ def sessions(path: Path) -> np.ndarray:
     return np.array([r[rows[0].index("session")] for r in rows[1:]])
 
 
-def rms_of_target(model, targets, data, k: int, mask: np.ndarray) -> float:
-    pred = predicted_points(model, data.q[mask], targets)[:, k]
+def rms_of_target(model, targets, data, k: int, mask: np.ndarray, deflect=None) -> float:
+    q = data.q[mask] if deflect is None else deflect(data.q[mask])
+    pred = predicted_points(model, q, targets)[:, k]
     err = np.linalg.norm(pred - data.points[mask, k], axis=1)
     err = err[np.isfinite(err)]
     return float(np.sqrt(np.mean(err**2)) * 1000.0)
 
 
-def mean_of_all(model, targets, data, mask) -> tuple[float, float]:
-    pred = predicted_points(model, data.q[mask], targets)
+def mean_of_all(model, targets, data, mask, deflect=None) -> tuple[float, float]:
+    q = data.q[mask] if deflect is None else deflect(data.q[mask])
+    pred = predicted_points(model, q, targets)
     err = np.linalg.norm(pred - data.points[mask], axis=2)
     err = err[np.isfinite(err)] * 1000.0
     return float(np.mean(err)), float(np.sqrt(np.mean(err**2)))

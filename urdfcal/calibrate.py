@@ -4,25 +4,38 @@ and check that a written URDF reproduces the identified model.
 Paths: ``closed-form`` (Shih, Hung & Lin; full-pose data with per-joint groups),
 ``refine`` (least squares from the nominal URDF with its base fitted first), and ``auto``
 (the closed form when the data allow it, then least squares from it).
+
+Models (how much the least squares frees; :mod:`urdfcal.identify.selection`): ``full``
+(the complete minimal set), ``offsets`` (encoder zero offsets, base and tool), ``auto``
+(the complete set, with a prior toward the nominal URDF when the evidence asks for one);
+and a compliance term when the gravity load of the URDF's links explains the data
+(``compliance="auto"``, by BIC) or when asked (``"on"``).
 """
 
 from __future__ import annotations
 
+import difflib
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from urdfcal.chain import Chain, load_chain
 from urdfcal.cpc import CpcModel, hold_tip_frame
-from urdfcal.errors import IdentificationError
+from urdfcal.errors import IdentificationError, UrdfError
 from urdfcal.identify.closed_form import ClosedFormResult, base_by_svd, identify_closed_form
+from urdfcal.identify.compliance import MIN_TORQUE_NM, Compliance, gravity_model
 from urdfcal.identify.least_squares import RefineResult, refine
+from urdfcal.identify.parameters import blocks_for, candidate_names, zero_offset_name
+from urdfcal.identify.prior import Prior
 from urdfcal.identify.registration import base_and_targets_from_points, base_from_tip_points
+from urdfcal.identify.selection import BIC_MARGIN, bic, evidence_prior
 from urdfcal.spatial import invert_transforms, rotvecs_from_rotations
 
 METHODS = ("auto", "closed-form", "refine")
+MODELS = ("auto", "full", "offsets")
+COMPLIANCE = ("auto", "on", "off")
 #: Largest difference allowed between a written URDF (with world_T_base) and the model.
 EXPORT_TOLERANCE = 1e-9
 
@@ -39,6 +52,19 @@ class Calibration:
     reason: str
     closed_form: ClosedFormResult | None
     refinement: RefineResult | None
+    selection: dict = field(default_factory=dict)  # what the model frees and why (report)
+    compliance: Compliance | None = None  # joint compliance (not in the URDF)
+    dropped: tuple[dict, ...] = ()  # rows left out by drop_outliers (row, line, residual)
+
+    def deflect(self, q: np.ndarray) -> np.ndarray:
+        """The joint values (N, n) the calibrated geometric model sees (compliance applied)."""
+        return q if self.compliance is None else self.compliance.deflect(q)
+
+    def deflected(self, data):
+        """``data`` (Measurements or None) with the joint values the calibrated model sees."""
+        if data is None or self.compliance is None:
+            return data
+        return replace(data, q=self.compliance.deflect(data.q))
 
 
 def calibrate(
@@ -52,15 +78,32 @@ def calibrate(
     loss: str = "linear",
     outlier_threshold: float = 3.0,
     allow_unidentifiable: bool = False,
+    model: str = "auto",
+    prior: Prior | None = None,
+    free: tuple[str, ...] = (),
+    fix: tuple[str, ...] = (),
+    compliance: str = "auto",
+    drop_outliers: bool = False,
     progress: Callable[[str], None] | None = None,
 ) -> Calibration:
     """Identify the chain from the train rows (a :class:`~urdfcal.measurements.Measurements`).
 
-    Parameter combinations that the data leave undetermined are an IdentificationError
-    unless ``allow_unidentifiable``: then they keep their starting (nominal or closed-form)
-    values and the result lists them. ``progress`` receives one-line notes on long steps."""
-    if method not in METHODS:
-        raise IdentificationError(f"unknown method '{method}'; choose one of {', '.join(METHODS)}")
+    ``model`` ("auto", "full", "offsets"), ``prior`` (set by hand), ``free`` / ``fix``
+    (parameter names added to or taken from the model's set) and ``compliance`` ("auto",
+    "on", "off") choose what the least squares fits; ``drop_outliers`` refits once without
+    the rows over ``outlier_threshold``. Parameter combinations that the data leave
+    undetermined are an IdentificationError unless ``allow_unidentifiable``: then they keep
+    their starting (nominal or closed-form) values and the result lists them. ``progress``
+    receives one-line notes on long steps."""
+    for value, allowed, what in (
+        (method, METHODS, "method"),
+        (model, MODELS, "model"),
+        (compliance, COMPLIANCE, "compliance"),
+    ):
+        if value not in allowed:
+            raise IdentificationError(
+                f"unknown {what} '{value}'; choose one of {', '.join(allowed)}"
+            )
     if len(train.q) < 2:
         raise IdentificationError(
             f"{train.path}: {'only 1 train row' if len(train.q) else 'no train rows'}; "
@@ -69,8 +112,42 @@ def calibrate(
     template = CpcModel.from_chain(chain)
     weights = dict(sigma_mm=sigma_mm, sigma_deg=sigma_deg, outlier_threshold=outlier_threshold)
     nominal, nominal_targets = _nominal_with_base(template, train)
+    pose = train.poses is not None
+    custom = model != "auto" or prior is not None or free or fix or compliance == "on"
+    if method == "closed-form" and (custom or drop_outliers):
+        raise IdentificationError(
+            "--method closed-form identifies the complete model only: drop --model, --prior-*, "
+            "--free, --fix, --compliance on and --drop-outliers, or use --method auto"
+        )
+    names, selection = _free_set(nominal, pose, model, free, fix)
+    automatic = model == "auto" and prior is None and names == "all"
+    if automatic:
+        if progress is not None:
+            progress("choosing the model (evidence)")
+        chosen = evidence_prior(nominal, train, nominal_targets)
+        prior = chosen.prior
+        selection.update(
+            criterion="evidence (marginal likelihood of the linearised problem)",
+            log_evidence=float(chosen.log_evidence),
+            prior_std_mm=1000.0 * chosen.stds.get("length", float("nan")),
+            prior_std_deg=float(np.degrees(chosen.stds.get("angle", float("nan")))),
+            mean_shrinkage=chosen.shrinkage,
+            decision=(
+                "the data determine every link parameter: complete set, no prior"
+                if prior is None
+                else "few data for the complete set: a prior toward the nominal URDF with the "
+                "evidence-optimal strengths"
+            ),
+        )
+    elif prior is not None:
+        selection["decision"] = "prior set by hand"
+    if prior is not None:
+        selection["prior"] = {
+            "length_mm": None if prior.length_m is None else 1000.0 * prior.length_m,
+            "angle_deg": None if prior.angle_rad is None else float(np.degrees(prior.angle_rad)),
+        }
     closed_form = None
-    if train.poses is None:
+    if not pose:
         if method == "closed-form":
             raise IdentificationError(
                 "the closed form needs full poses (x, y, z, qx, qy, qz, qw); these data are "
@@ -82,6 +159,11 @@ def calibrate(
         )
     elif method == "refine":
         reason = "--method refine: least squares from the nominal URDF with a fitted base"
+    elif names != "all" or prior is not None:
+        reason = (
+            "a reduced or regularised model is fitted from the nominal URDF (the closed form "
+            "identifies the complete model only)"
+        )
     else:
         try:
             closed_form = identify_closed_form(template, train.q, train.poses, group_tol=group_tol)
@@ -93,7 +175,7 @@ def calibrate(
                 raise IdentificationError(
                     f"{exc}; or use --method refine (least squares needs no per-joint groups)"
                 ) from None
-            reason = f"closed form not possible ({exc}); least squares from the nominal URDF"
+            reason = f"closed form not possible ({exc}), so least squares from the nominal URDF"
     if method == "closed-form":
         return Calibration(
             nominal,
@@ -105,15 +187,67 @@ def calibrate(
             closed_form,
             None,
         )
-    start = closed_form.model if closed_form is not None else nominal
-    refinement = refine(
-        start,
-        train,
-        targets=nominal_targets if closed_form is None else None,
-        loss=loss,
-        progress=progress,
-        **weights,
-    )
+    config = {
+        "start": closed_form.model if closed_form is not None else nominal,
+        "targets": nominal_targets if closed_form is None else None,
+        "names": names,
+        "prior": prior,
+    }
+
+    def fit(rows, joints=(), regressors=None, config=config):
+        return refine(
+            config["start"],
+            rows,
+            targets=config["targets"],
+            loss=loss,
+            free=config["names"],
+            prior=config["prior"],
+            compliance=None if not joints else (joints, regressors),
+            progress=progress,
+            **weights,
+        )
+
+    refinement = fit(train)
+    if model == "auto" and automatic:  # the offsets model instead, if the BIC prefers it
+        offsets = {"start": nominal, "targets": nominal_targets, "prior": None}
+        offsets["names"] = _free_set(nominal, pose, "offsets", (), ())[0]
+        try:
+            alternative = fit(train, config=offsets)
+        except IdentificationError:
+            alternative = None
+        if alternative is not None and alternative.rank == alternative.n_parameters:
+            scores = {"complete": bic(refinement), "offsets": bic(alternative)}
+            selection["bic"] = scores
+            if scores["offsets"] < scores["complete"]:
+                config.update(offsets)
+                refinement, closed_form = alternative, None
+                reason = "the BIC prefers the offsets model: least squares from the nominal URDF"
+                selection["decision"] = (
+                    "the BIC prefers encoder zero offsets, base and tool only to the complete set"
+                )
+    fitted_compliance = None
+    if compliance != "off":
+        refinement, fitted_compliance, note = _with_compliance(
+            chain, train, refinement, fit, required=compliance == "on"
+        )
+        selection["compliance"] = note
+    dropped: tuple[dict, ...] = ()
+    if drop_outliers and refinement.outliers:
+        dropped = refinement.outliers
+        keep = np.ones(len(train.q), bool)
+        keep[[o["row"] for o in dropped]] = False
+        if keep.sum() < 2:
+            raise IdentificationError("--drop-outliers would leave fewer than 2 train rows")
+        train = train.select(keep)
+        regressors = None if fitted_compliance is None else fitted_compliance.regressors(train.q)
+        joints = () if fitted_compliance is None else fitted_compliance.joints
+        refinement = fit(train, joints, regressors)
+        if fitted_compliance is not None:
+            fitted_compliance = replace(
+                fitted_compliance,
+                coefficients=refinement.compliance,
+                std=refinement.parameter_std[-len(joints) :],
+            )
     if refinement.rank < refinement.n_parameters and not allow_unidentifiable:
         missing = refinement.n_parameters - refinement.rank
         raise IdentificationError(
@@ -121,21 +255,124 @@ def calibrate(
             f"{'; '.join(refinement.unidentifiable)}; measure poses that move these joints "
             "(see `urdfcal plan`), or pass --allow-unidentifiable to keep them nominal"
         )
-    model, targets = refinement.model, refinement.targets
-    if train.poses is None:  # a plain x, y, z file measures the tip origin itself
-        model, targets = hold_tip_frame(model, nominal, None if train.tip_point else targets)
+    selection["effective_parameters"] = float(refinement.effective_parameters)
+    selection["parameters"] = int(refinement.n_parameters)
+    model_, targets = refinement.model, refinement.targets
+    if not pose:  # a plain x, y, z file measures the tip origin itself
+        model_, targets = hold_tip_frame(model_, nominal, None if train.tip_point else targets)
     path = "closed-form+refine" if closed_form is not None else "refine"
-    reason += "; then least squares over all train rows"
+    if closed_form is not None:
+        reason += "; then least squares over all train rows"
     return Calibration(
         nominal,
         nominal_targets,
-        model,
+        model_,
         targets,
         path,
         reason,
         closed_form,
         refinement,
+        selection,
+        fitted_compliance,
+        dropped,
     )
+
+
+def _free_set(model: CpcModel, pose: bool, which: str, free, fix) -> tuple:
+    """The link parameters a fit frees ("all": the complete minimal set) for the model
+    ``which`` with ``free`` names added and ``fix`` names taken away, and the report's
+    start of a selection entry. Raises IdentificationError on an unknown name."""
+    minimal = [n for b in blocks_for(model, pose, "all")[1:] for n in b.names]
+    known = set(candidate_names(model, pose)) | set(minimal)
+    for name in (*free, *fix):
+        if name not in known:
+            close = difflib.get_close_matches(name, sorted(known), n=3)
+            hint = f" (did you mean {', '.join(close)}?)" if close else ""
+            raise IdentificationError(
+                f"unknown parameter '{name}' for --free/--fix{hint}; names are those of the "
+                "report's refinement.parameter_std, without the _mm/_deg unit"
+            )
+    if which == "offsets":
+        n = model.n
+        base = [zero_offset_name(model, i) for i in range(1, n) if pose or i < n - 1]
+        if pose:  # the tool: every direction of Vn
+            base += [
+                nm
+                for nm in candidate_names(model, pose)
+                if nm.startswith(model.joint_names[-1] + ".")
+            ]
+        chosen = list(dict.fromkeys(base))
+        entry = {"model": "offsets", "decision": "encoder zero offsets, base and tool only"}
+    else:
+        chosen = minimal
+        entry = {"model": which, "decision": "the complete minimal set"}
+    if not free and not fix and which != "offsets":
+        return "all", entry
+    chosen = [n for n in dict.fromkeys([*chosen, *free]) if n not in set(fix)]
+    entry["free"] = list(free)
+    entry["fix"] = list(fix)
+    if free or fix:
+        entry["decision"] += f", with {len(free)} parameter(s) freed and {len(fix)} fixed by hand"
+    return tuple(chosen), entry
+
+
+def _with_compliance(chain, train, geometric, fit, *, required: bool):
+    """The fit with a compliance term on the loaded joints when it is needed
+    (``required``) or when it lowers the BIC by more than BIC_MARGIN; with the negative
+    coefficients dropped one by one. Returns (refinement, Compliance or None, report note)."""
+    import yourdfpy
+
+    try:
+        urdf = yourdfpy.URDF.load(str(chain.path), load_meshes=False)
+        gravity = gravity_model(chain, urdf)
+    except UrdfError as exc:
+        if required:
+            raise
+        return geometric, None, {"used": False, "reason": str(exc)}
+    torques = gravity.torques(train.q)
+    spread = np.sqrt(np.mean((torques - torques.mean(axis=0)) ** 2, axis=0))
+    joints = [i for i in range(chain.n) if spread[i] > MIN_TORQUE_NM]
+    if not joints:
+        if required:
+            raise IdentificationError(
+                f"no joint's gravity load changes by more than {MIN_TORQUE_NM} N·m over the "
+                "train rows: --compliance on has nothing to fit"
+            )
+        return geometric, None, {"used": False, "reason": "no joint carries a changing load"}
+    reference = torques.mean(axis=0)
+    result = None
+    while joints:
+        regressors = torques[:, joints] - reference[joints]
+        result = fit(train, tuple(joints), regressors)
+        negative = int(np.argmin(result.compliance))
+        if result.compliance[negative] >= 0.0:
+            break
+        joints.pop(negative)  # not physical: a joint does not stiffen under load
+        result = None
+    names = [chain.joints[i].name for i in joints]
+    gain = bic(geometric) - bic(result) if result is not None else -np.inf
+    note = {
+        "candidates": [j.name for j, s in zip(chain.joints, spread) if s > MIN_TORQUE_NM],
+        "joints": names,
+        "torque_spread_nm": {j.name: float(s) for j, s in zip(chain.joints, spread)},
+        "bic_gain": float(gain),
+        "bic_margin": BIC_MARGIN,
+    }
+    if result is None or (not required and gain <= BIC_MARGIN):
+        note.update(used=False, reason="the compliance term does not lower the BIC enough")
+        return geometric, None, note
+    k = len(joints)
+    compliance = Compliance(
+        gravity,
+        tuple(joints),
+        result.compliance.copy(),
+        result.parameter_std[-k:].copy(),
+        reference[joints],
+    )
+    note.update(
+        used=True, reason="required" if required else "lowers the BIC by more than the margin"
+    )
+    return result, compliance, note
 
 
 def _nominal_with_base(template: CpcModel, train) -> tuple[CpcModel, np.ndarray | None]:

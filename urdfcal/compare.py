@@ -71,6 +71,8 @@ class BaseReport:
     base: str | None
     tip: str | None
     joints: tuple[str, ...] | None = None
+    #: joint name -> (coefficient rad/(N·m), reference torque N·m) of a compliance term
+    compliance: dict[str, tuple[float, float]] | None = None
 
     def check_joints(self, names: list[str] | tuple[str, ...]) -> None:
         """Raise :class:`ReportError` if the report names the chain's actuated joints and
@@ -138,6 +140,7 @@ def read_base_report(path: str | os.PathLike[str]) -> BaseReport:
     chain = report.get("chain") if isinstance(report.get("chain"), dict) else {}
     base, tip, joints = chain.get("base"), chain.get("tip"), chain.get("joints")
     named = isinstance(joints, list) and all(isinstance(j, str) for j in joints)
+    model = report.get("model") if isinstance(report.get("model"), dict) else {}
     return BaseReport(
         name,
         world_T_base,
@@ -145,7 +148,29 @@ def read_base_report(path: str | os.PathLike[str]) -> BaseReport:
         base if isinstance(base, str) else None,
         tip if isinstance(tip, str) else None,
         tuple(joints) if named else None,
+        _compliance(model.get("compliance_terms"), name),
     )
+
+
+def _compliance(value, name: str) -> dict[str, tuple[float, float]] | None:
+    """The report's ``model.compliance_terms`` as {joint: (rad/(N·m), reference N·m)}."""
+    if value is None:
+        return None
+    if not isinstance(value, dict):
+        raise ReportError(f"{name}: 'model.compliance_terms' must map joint names to terms")
+    out = {}
+    for joint, term in value.items():
+        numbers = [
+            term.get(k) if isinstance(term, dict) else None
+            for k in ("deg_per_nm", "reference_torque_nm")
+        ]
+        if not all(isinstance(x, (int, float)) and np.isfinite(x) for x in numbers):
+            raise ReportError(
+                f"{name}: compliance term '{joint}' needs finite 'deg_per_nm' and "
+                "'reference_torque_nm'"
+            )
+        out[str(joint)] = (float(np.deg2rad(numbers[0])), float(numbers[1]))
+    return out
 
 
 def _matrix(value, name: str) -> np.ndarray:

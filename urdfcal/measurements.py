@@ -103,6 +103,7 @@ class Measurements:
     ignored_columns: tuple[str, ...]
     path: str
     joint_types: tuple[str, ...] = ()
+    groups: np.ndarray | None = None  # (N,) str: the values of a --group-column, or None
 
     @property
     def kind(self) -> str:
@@ -121,6 +122,7 @@ class Measurements:
             points=None if self.points is None else self.points[mask],
             split=self.split[mask],
             lines=self.lines[mask],
+            groups=None if self.groups is None else self.groups[mask],
         )
 
     @property
@@ -181,10 +183,12 @@ def read_measurements(
     *,
     angle_unit: str = "rad",
     length_unit: str = "m",
+    group_column: str | None = None,
 ) -> tuple[Measurements, list[str]]:
     """Read and validate a measurements CSV (format: see the module docstring).
 
-    ``joints`` are the chain's actuated joints in chain order. Returns the data in SI
+    ``joints`` are the chain's actuated joints in chain order; ``group_column`` names a
+    column whose values group the rows for per-group residuals. Returns the data in SI
     units and one-line warnings for the CLI to print. Raises :class:`MeasurementError`
     with a one-line message naming the file, line and column of the first problem.
     """
@@ -196,9 +200,17 @@ def read_measurements(
     targets = _measurement_columns(path, header, joint_names)
     measured = {name for columns in targets.values() for name in columns}
     measured |= set(_QUATERNION) & set(header)  # all four or none (checked above)
-    ignored = tuple(
-        name for name in header if name not in joint_names and name not in measured | {"split"}
-    )
+    reserved = measured | {"split"} | ({group_column} if group_column else set())
+    if group_column is not None and group_column not in header:
+        raise MeasurementError(
+            f"{path}: no column {group_column!r} for --group-column; the header has "
+            f"{', '.join(header)}"
+        )
+    if group_column is not None and (group_column in joint_names or group_column in measured):
+        raise MeasurementError(
+            f"{path}: --group-column {group_column!r} is a joint or measurement column"
+        )
+    ignored = tuple(name for name in header if name not in joint_names and name not in reserved)
     if ignored:
         warnings.append(f"{path}: ignoring columns: {', '.join(ignored)}")
 
@@ -248,6 +260,7 @@ def read_measurements(
         ignored_columns=ignored,
         path=path,
         joint_types=tuple(joint.type for joint in joints),
+        groups=None if group_column is None else np.array([c.strip() for c in cells[group_column]]),
     )
     return measurements, warnings
 

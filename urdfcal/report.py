@@ -6,6 +6,8 @@ residuals are in millimetres and degrees, as their keys say.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -100,16 +102,24 @@ def build_report(
         "world_T_base": exported.world_T_base.tolist(),
         "joints": joint_changes(chain, exported),
         "residuals": {
-            "train": {
-                "nominal": residual_summary(cal.nominal, cal.nominal_targets, train),
-                "calibrated": residual_summary(cal.model, cal.targets, train),
-            },
-            "test": {
-                "nominal": residual_summary(cal.nominal, cal.nominal_targets, test),
-                "calibrated": residual_summary(cal.model, cal.targets, test),
-            },
+            split: {
+                "nominal": residual_summary(cal.nominal, cal.nominal_targets, rows),
+                "calibrated": residual_summary(cal.model, cal.targets, cal.deflected(rows)),
+                **(
+                    {"urdf_alone": residual_summary(cal.model, cal.targets, rows)}
+                    if cal.compliance is not None
+                    else {}
+                ),
+            }
+            for split, rows in (("train", train), ("test", test))
         },
+        "model": model_report(cal),
     }
+    breakdowns = residual_breakdowns(cal, test)
+    if breakdowns:
+        report["residuals"]["test_by"] = breakdowns
+    if cal.dropped:
+        report["dropped_rows"] = [dict(o) for o in cal.dropped]
     notes = []
     if train.poses is None:
         notes.append(
@@ -141,6 +151,56 @@ def build_report(
     if cal.refinement is not None:
         report["refinement"] = refinement_report(cal.refinement, train, test)
     return report
+
+
+def model_report(cal: Calibration) -> dict:
+    """What the least squares freed and why (``Calibration.selection``), and the fitted
+    compliance term, if any."""
+    out = dict(cal.selection)
+    if cal.compliance is not None:
+        c = cal.compliance
+        names = [cal.nominal.joint_names[j] for j in c.joints]
+        out["compliance_terms"] = {
+            name: {
+                "deg_per_nm": float(np.degrees(k)),
+                "std_deg_per_nm": float(np.degrees(s)),
+                "reference_torque_nm": float(r),
+            }
+            for name, k, s, r in zip(names, c.coefficients, c.std, c.reference, strict=True)
+        }
+        out["compliance_note"] = (
+            "joint i is seen at q_i + c_i (tau_i(q) - reference_i), tau the gravity torque of "
+            "the URDF's link masses (gravity along -z of the base link); the URDF holds the "
+            "geometry as loaded at the reference torques and cannot hold this term"
+        )
+    return out
+
+
+def residual_breakdowns(cal: Calibration, test) -> dict:
+    """Held-out residuals of the calibrated model per target (target data) and per value of
+    the --group-column (``groups``): {"target" | "group": {id: summary}}."""
+    out: dict = {}
+    if test is None or len(test.q) == 0:
+        return out
+    if test.points is not None and not test.tip_point and len(test.target_ids) > 1:
+        rows = cal.deflected(test)
+        per = {}
+        for k, tid in enumerate(test.target_ids):
+            one = replace(rows, points=rows.points[:, k : k + 1], target_ids=(tid,))
+            entry = residual_summary(cal.model, cal.targets[k : k + 1], one)
+            if entry is not None and entry["position_mm"] is not None:
+                per[tid] = entry
+        out["target"] = per
+    if test.groups is not None:
+        per = {}
+        for value in dict.fromkeys(test.groups.tolist()):
+            rows = test.select(test.groups == value)
+            per[value] = {
+                "nominal": residual_summary(cal.nominal, cal.nominal_targets, rows),
+                "calibrated": residual_summary(cal.model, cal.targets, cal.deflected(rows)),
+            }
+        out["group"] = per
+    return out
 
 
 def refinement_report(result, train, test) -> dict:
@@ -193,17 +253,51 @@ def format_summary(report: dict) -> str:
         f"{'residuals':<28} {'rows':>6} {'mean mm':>9} {'rms mm':>9} {'max mm':>9} "
         f"{'mean deg':>9} {'max deg':>9}",
     ]
+    compliant = "urdf_alone" in report["residuals"]["train"]
+    labels = {
+        "nominal": "nominal",
+        "calibrated": "calibrated+compliance" if compliant else "calibrated",
+        "urdf_alone": "URDF alone",
+    }
+
+    def row(label: str, entry: dict | None) -> None:
+        if entry is None or entry["position_mm"] is None:
+            return
+        p, o = entry["position_mm"], entry["orientation_deg"]
+        ori = f"{o['mean']:>9.4f} {o['max']:>9.4f}" if o else f"{'-':>9} {'-':>9}"
+        lines.append(
+            f"{label:<28} {p['count']:>6d} {p['mean']:>9.4f} {p['rms']:>9.4f} "
+            f"{p['max']:>9.4f} {ori}"
+        )
+
     for split in ("train", "test"):
-        for which in ("nominal", "calibrated"):
-            entry = report["residuals"][split][which]
-            if entry is None:
-                continue
-            p, o = entry["position_mm"], entry["orientation_deg"]
-            ori = f"{o['mean']:>9.4f} {o['max']:>9.4f}" if o else f"{'-':>9} {'-':>9}"
-            lines.append(
-                f"{split + ' ' + which:<28} {p['count']:>6d} {p['mean']:>9.4f} {p['rms']:>9.4f} "
-                f"{p['max']:>9.4f} {ori}"
-            )
+        for which, label in labels.items():
+            row(f"{split} {label}", report["residuals"][split].get(which))
+    by = report["residuals"].get("test_by", {})
+    if by:
+        lines.append("held-out, calibrated, by target / by group:")
+    for tid, entry in by.get("target", {}).items():
+        row(f"  target {tid}", entry)
+    for value, entry in by.get("group", {}).items():
+        row(f"  {value} nominal"[:28], entry["nominal"])
+        row(f"  {value} calibrated"[:28], entry["calibrated"])
+    model = report.get("model", {})
+    if model.get("decision"):
+        effective = model.get("effective_parameters")
+        count = (
+            f"; {model['parameters']} parameters, {effective:.1f} effective"
+            if effective is not None and "parameters" in model
+            else ""
+        )
+        lines += ["", f"model: {model['decision']}{count}"]
+    for name, term in model.get("compliance_terms", {}).items():
+        lines.append(
+            f"  compliance {name}: {term['deg_per_nm']:.4g} ± {term['std_deg_per_nm']:.2g} "
+            "deg/N·m (not in the URDF: see the report)"
+        )
+    if report.get("dropped_rows"):
+        rows = ", ".join(str(o["line"]) for o in report["dropped_rows"][:10])
+        lines.append(f"  dropped outliers (file lines): {rows}")
     if report.get("notes"):
         lines += [""] + [f"note: {text}" for text in report["notes"]]
     ref = report.get("refinement")

@@ -94,8 +94,11 @@ def run(args: argparse.Namespace) -> int:
     data, warnings = read_measurements(
         args.data, chain.joints, angle_unit=args.angle_unit, length_unit=args.length_unit
     )
-    base_T_tip = torch_fk(args.urdf, chain.base, chain.tip, data.q)
-    cross_check = float(np.max(np.abs(base_T_tip - chain.fk(data.q))))
+    q = data.q
+    if report is not None and report.compliance:
+        q = _deflect(chain, report, q)
+    base_T_tip = torch_fk(args.urdf, chain.base, chain.tip, q)
+    cross_check = float(np.max(np.abs(base_T_tip - chain.fk(q))))
     if cross_check > FK_AGREEMENT:
         warnings.append(
             f"pytorch-kinematics and urdfcal's URDF reader disagree by {cross_check:.3g} m on "
@@ -126,6 +129,11 @@ def run(args: argparse.Namespace) -> int:
     )
     print(header)
     print(f"world_T_base {source}: {_pose_text(world_T_base)}")
+    if report is not None and report.compliance:
+        terms = ", ".join(
+            f"{j} {np.degrees(c):.4g} deg/N·m" for j, (c, _) in report.compliance.items()
+        )
+        print(f"compliance from {args.report}: {terms} (joints deflected by their gravity load)")
     if targets is not None:
         for tid, t in zip(data.target_ids, targets, strict=True):
             xyz = ", ".join(f"{v * 1000:+.4f}" for v in t)
@@ -138,6 +146,27 @@ def run(args: argparse.Namespace) -> int:
     for warning in warnings:  # after success only: a failed run prints its one error line
         print(f"urdfcal: warning: {warning}", file=sys.stderr)
     return 0
+
+
+def _deflect(chain, report, q: np.ndarray) -> np.ndarray:
+    """q with the report's compliance term applied: q_j + c_j (τ_j(q) − reference_j), τ the
+    gravity torques of this URDF's link masses."""
+    import yourdfpy
+
+    from urdfcal.identify.compliance import gravity_model
+
+    missing = [j for j in report.compliance if j not in chain.names]
+    if missing:
+        raise ReportError(
+            f"{report.path}: compliance term(s) for {', '.join(missing)}, not on this chain"
+        )
+    gravity = gravity_model(chain, yourdfpy.URDF.load(str(chain.path), load_meshes=False))
+    tau = gravity.torques(q)
+    out = np.array(q, dtype=float)
+    for joint, (c, reference) in report.compliance.items():
+        k = chain.names.index(joint)
+        out[:, k] += c * (tau[:, k] - reference)
+    return out
 
 
 def _chain_ends(args: argparse.Namespace, report) -> tuple[str | None, str | None]:
@@ -200,7 +229,8 @@ def format_table(residuals: RowResiduals) -> str:
             + (f" {_stats(stats['orientation_deg'], count=False)}" if pose else "")
         )
         for tid, entry in stats.get("targets_mm", {}).items():
-            per_target.append(f"{label + ' ' + tid:<12} {_stats(entry)}")
+            if entry is not None:  # a target this split never sees has no line
+                per_target.append(f"{label + ' ' + tid:<12} {_stats(entry)}")
     if per_target:
         lines += ["", "per target (mm)", *per_target]
     return "\n".join(lines)

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from urdfcal.calibrate import METHODS, calibrate, verify_urdf
+from urdfcal.calibrate import COMPLIANCE, METHODS, MODELS, calibrate, verify_urdf
 from urdfcal.cli.common import (
     add_chain_options,
     add_unit_options,
@@ -23,6 +23,7 @@ from urdfcal.cli.common import (
 from urdfcal.cpc import urdf_from_cpc
 from urdfcal.errors import MeasurementError, OutputError, UrdfError
 from urdfcal.export import edit_urdf
+from urdfcal.identify.prior import Prior
 from urdfcal.measurements import read_measurements
 from urdfcal.output import atomic_output, check_output_path
 from urdfcal.progress import Progress
@@ -92,6 +93,60 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="list rows whose normalised residual exceeds K (default 3)",
     )
     parser.add_argument(
+        "--model",
+        choices=MODELS,
+        default="auto",
+        help="auto: the complete set, with a prior toward the nominal URDF when the evidence "
+        "asks for one; full: the complete minimal set; offsets: encoder zero offsets, base and "
+        "tool only (default auto)",
+    )
+    parser.add_argument(
+        "--prior-mm",
+        type=positive,
+        metavar="S",
+        help="a Gaussian prior of std S (mm) on every length parameter's change from nominal",
+    )
+    parser.add_argument(
+        "--prior-deg",
+        type=positive,
+        metavar="S",
+        help="a Gaussian prior of std S (deg) on every angle parameter's change from nominal",
+    )
+    parser.add_argument(
+        "--free",
+        nargs="+",
+        action="extend",
+        default=[],
+        metavar="NAME",
+        help="also free these parameters (names as in the report, e.g. arm_3_joint.rot_z: "
+        "joint arm_3's zero offset)",
+    )
+    parser.add_argument(
+        "--fix",
+        nargs="+",
+        action="extend",
+        default=[],
+        metavar="NAME",
+        help="keep these parameters at their nominal values",
+    )
+    parser.add_argument(
+        "--compliance",
+        choices=COMPLIANCE,
+        default="auto",
+        help="joint compliance under the links' gravity load (URDF inertials; not written to "
+        "the URDF): auto when the BIC asks for it, on, off (default auto)",
+    )
+    parser.add_argument(
+        "--drop-outliers",
+        action="store_true",
+        help="drop the rows over --outlier-threshold and refit once (the report lists them)",
+    )
+    parser.add_argument(
+        "--group-column",
+        metavar="NAME",
+        help="a CSV column (e.g. session) whose values group the held-out residuals",
+    )
+    parser.add_argument(
         "--allow-unidentifiable",
         action="store_true",
         help="keep parameter combinations the data do not determine at their "
@@ -139,7 +194,11 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
             others[flag] = real
     try:
         data, warnings = read_measurements(
-            args.data, chain.joints, angle_unit=args.angle_unit, length_unit=args.length_unit
+            args.data,
+            chain.joints,
+            angle_unit=args.angle_unit,
+            length_unit=args.length_unit,
+            group_column=args.group_column,
         )
     except MeasurementError as exc:
         if args.tip is None and "missing joint column" in str(exc):  # the default tip?
@@ -171,6 +230,12 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
         loss=args.loss,
         outlier_threshold=args.outlier_threshold,
         allow_unidentifiable=args.allow_unidentifiable,
+        model=args.model,
+        prior=_prior(args),
+        free=tuple(args.free),
+        fix=tuple(args.fix),
+        compliance=args.compliance,
+        drop_outliers=args.drop_outliers,
         progress=lambda note: progress.update(0, note),
     )
     progress.update(note="exporting")
@@ -239,17 +304,28 @@ def _plot_errors(calibration, data) -> dict:
         seen = np.all(np.isfinite(data.points), axis=2)
         lines = np.broadcast_to(data.lines[:, None], seen.shape)[seen]
     out = {}
-    for which, model, targets in (
-        ("nominal", calibration.nominal, calibration.nominal_targets),
-        ("calibrated", calibration.model, calibration.targets),
+    for which, model, targets, rows in (
+        ("nominal", calibration.nominal, calibration.nominal_targets, data),
+        ("calibrated", calibration.model, calibration.targets, calibration.deflected(data)),
     ):
-        orientation = orientation_errors(model, data)
+        orientation = orientation_errors(model, rows)
         out[which] = {
-            "position_mm": position_errors(model, data, targets) * 1000.0,
+            "position_mm": position_errors(model, rows, targets) * 1000.0,
             "orientation_deg": None if orientation is None else np.degrees(orientation),
             "lines": lines,
         }
     return out
+
+
+def _prior(args: argparse.Namespace) -> Prior | None:
+    """The prior set by hand with --prior-mm / --prior-deg, or None."""
+    if args.prior_mm is None and args.prior_deg is None:
+        return None
+    return Prior(
+        length_m=None if args.prior_mm is None else args.prior_mm / 1000.0,
+        angle_rad=None if args.prior_deg is None else float(np.deg2rad(args.prior_deg)),
+        zero_rad=None if args.prior_deg is None else float(np.deg2rad(args.prior_deg)),
+    )
 
 
 def _write(tmp: Path, data: bytes, target) -> None:

@@ -16,29 +16,33 @@ from urdfcal.identify.parameters import Layout
 def parameter_covariance(
     layout: Layout,
     ident: Identifiability,
-    J: np.ndarray,
+    information: np.ndarray,
     obs: Observations,
     sigma: np.ndarray,
     fixed_tip: bool,
 ):
     """Covariance (P, P), stds (P,) NaN where undetermined, and the unobservable directions
     (P, d) in scaled units, over the named parameters (the ξ, then target coordinates).
-    ``J`` (m, rank): the whitened Jacobian at the solution (``ident.whitened`` maps it back);
+    ``information`` (rank, rank): JᵀJ of the whitened Jacobian at the solution (with a
+    prior's rows, if any; ``ident.whitened`` maps it back);
     ``sigma``: the noise stds (m, rad)."""
-    cov_theta = ident.whitened @ np.linalg.pinv(J.T @ J) @ ident.whitened.T
-    n_xi = layout.n_xi
+    cov_theta = ident.whitened @ np.linalg.pinv(information) @ ident.whitened.T
+    n_xi, nz, nc = layout.n_xi, layout.n_target_moves, len(layout.compliant)
+    tail = slice(n_xi + nz, layout.size)  # the compliance coefficients, named as they are
     if layout.basis is None or fixed_tip:
-        A, null = np.eye(n_xi), ident.null[:n_xi]
+        keep = np.r_[np.arange(n_xi), np.arange(tail.start, tail.stop)]
+        A, null = np.eye(layout.size)[keep], ident.null[keep]
     else:
         basis = layout.basis
-        A = np.zeros((n_xi + len(basis), layout.size))
+        A = np.zeros((n_xi + len(basis) + nc, layout.size))
         A[:n_xi, :n_xi] = np.eye(n_xi)
-        A[n_xi:, n_xi:] = basis
+        A[n_xi : n_xi + len(basis), n_xi : n_xi + nz] = basis
+        A[n_xi + len(basis) :, tail] = np.eye(nc)
         # a target coordinate's column norm: sqrt(times seen) / σ_p (R_tip is orthonormal)
         seen = np.bincount(obs.target, minlength=obs.n_targets)
         norms = np.repeat(np.sqrt(seen), 3) / sigma[0]
-        moves = basis @ (ident.null[n_xi:] / ident.scale[n_xi:, None])
-        null = np.concatenate([ident.null[:n_xi], moves * norms[:, None]])
+        moves = basis @ (ident.null[n_xi : n_xi + nz] / ident.scale[n_xi : n_xi + nz, None])
+        null = np.concatenate([ident.null[:n_xi], moves * norms[:, None], ident.null[tail]])
     covariance = A @ cov_theta @ A.T
     std = np.sqrt(np.maximum(np.diag(covariance), 0.0))
     std[np.linalg.norm(null, axis=1) > PARTICIPATION_TOLERANCE] = np.nan

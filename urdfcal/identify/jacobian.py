@@ -30,7 +30,9 @@ class Observations:
     """The measured rows, ready for residuals.
 
     Pose data: ``position`` (N, 3) m and ``rotation_t`` (N, 3, 3) = R_measᵀ. Point data:
-    one observation per seen point, ``row`` (S,), ``target`` (S,), ``points`` (S, 3) m."""
+    one observation per seen point, ``row`` (S,), ``target`` (S,), ``points`` (S, 3) m.
+    ``torques`` (N, k): the compliance regressors of the rows (see
+    :mod:`urdfcal.identify.compliance`), N·m, or None."""
 
     q: np.ndarray
     position: np.ndarray | None
@@ -39,6 +41,7 @@ class Observations:
     target: np.ndarray | None
     points: np.ndarray | None
     n_targets: int
+    torques: np.ndarray | None = None
 
     @property
     def pose(self) -> bool:
@@ -63,14 +66,20 @@ class Observations:
 
     def select(self, rows: np.ndarray) -> Observations:
         """The observations of the given data rows (sorted indices), renumbered."""
+        torques = None if self.torques is None else self.torques[rows]
         if self.pose:
             return replace(
-                self, q=self.q[rows], position=self.position[rows], rotation_t=self.rotation_t[rows]
+                self,
+                q=self.q[rows],
+                position=self.position[rows],
+                rotation_t=self.rotation_t[rows],
+                torques=torques,
             )
         keep = np.isin(self.row, rows)
         return replace(
             self,
             q=self.q[rows],
+            torques=torques,
             row=np.searchsorted(rows, self.row[keep]),
             target=self.target[keep],
             points=self.points[keep],
@@ -178,7 +187,11 @@ def evaluate(
     order), or Jacobian · basis when ``basis`` (size, r) is given. Residuals are ordered by
     noise group, then coordinate (x of every observation, then y, then z)."""
     model, targets = layout.apply(theta)
-    R, t, R_tip, t_tip = moved_frames(model, obs.q)
+    q = obs.q
+    if layout.compliant:
+        q = q.copy()
+        q[:, list(layout.compliant)] += obs.torques * layout.compliance_at(theta)
+    R, t, R_tip, t_tip = moved_frames(model, q)
     if obs.pose:
         p = t_tip
         e = rotvecs(R_tip @ obs.rotation_t)
@@ -203,24 +216,51 @@ def evaluate(
         inverse_left_jacobians(e) if obs.pose else None,
     )
     parts = [(dp, sigma[0])] if do is None else [(dp, sigma[0]), (do, sigma[1])]
-    nz = layout.size - n_xi
+    nz, nc = layout.n_target_moves, len(layout.compliant)
     dz = None
     if nz:
         per_target = layout.basis.reshape(-1, 3, nz)[obs.target]  # (S, 3, nz)
         dz = np.einsum("sij,sjz->zis", R_tip, per_target).reshape(nz, 3 * S) / sigma[0]
+    dc = None
+    if nc:
+        dc = _compliance_derivatives(layout, obs, R, t, rows, p, e if obs.pose else None, sigma)
+    tail = [(n_xi, dz), (n_xi + nz, dc)]
     if basis is None:
         Jt = np.empty((layout.size, len(z)))  # Jᵀ, so that J is a Fortran-ordered view
         for k, (part, s) in enumerate(parts):
             np.divide(part.reshape(n_xi, 3 * S), s, out=Jt[:n_xi, 3 * S * k : 3 * S * (k + 1)])
-        if dz is not None:
-            Jt[n_xi:] = dz
+        for start, block in tail:
+            if block is not None:
+                Jt[start : start + len(block)] = block
         return z, Jt.T
     J = np.empty((len(z), basis.shape[1]))
     for k, (part, s) in enumerate(parts):
         np.matmul(part.reshape(n_xi, 3 * S).T, basis[:n_xi] / s, out=J[3 * S * k : 3 * S * (k + 1)])
-    if dz is not None:
-        J += dz.T @ basis[n_xi:]
+    for start, block in tail:
+        if block is not None:
+            J += block.T @ basis[start : start + len(block)]
     return z, J
+
+
+def _compliance_derivatives(layout, obs, R, t, rows, p, e, sigma) -> np.ndarray:
+    """(k, m): derivatives of the normalised residuals with respect to the compliance
+    coefficients: ∂/∂q_j of the point (and orientation error) times the row's regressor."""
+    out = []
+    for k, j in enumerate(layout.compliant):
+        Rj = R[j] if rows is None else R[j][rows]
+        axis = layout.model.signs[j] * Rj[:, :, 2]  # (S, 3) world direction of +q_j
+        tau = obs.torques[:, k] if rows is None else obs.torques[rows, k]
+        if layout.model.prismatic[j]:
+            dp = axis
+        else:
+            tj = t[j] if rows is None else t[j][rows]
+            dp = np.cross(axis, p - tj)
+        parts = [(dp * tau[:, None] / sigma[0]).T.ravel()]
+        if e is not None:
+            do = np.einsum("sij,sj->si", inverse_left_jacobians(e), axis) * tau[:, None]
+            parts.append((do / sigma[1]).T.ravel())
+        out.append(np.concatenate(parts))
+    return np.array(out)
 
 
 def design_jacobian(

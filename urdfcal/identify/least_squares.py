@@ -15,7 +15,7 @@ step is left. Large problems take LSMR steps, after a warm start on a seeded sub
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -39,7 +39,15 @@ from urdfcal.identify.noise import (
     robust_cost,
     variance_components,
 )
-from urdfcal.identify.parameters import Block, Layout, blocks_for, fixed_tip_origin, target_basis
+from urdfcal.identify.parameters import (
+    Block,
+    Layout,
+    blocks_for,
+    candidate_names,
+    fixed_tip_origin,
+    target_basis,
+)
+from urdfcal.identify.prior import Prior
 from urdfcal.spatial import transforms_from
 
 __all__ = ["LOSSES", "RefineResult", "refine"]
@@ -95,24 +103,31 @@ class RefineResult:
     iterations: int
     cost: float
     covariance: np.ndarray
+    compliance: np.ndarray = field(default_factory=lambda: np.zeros(0))  # rad/(N·m)
+    residual_ss: tuple[float, ...] = ()  # per noise group: Σ residual² (m², then rad²)
+    residual_counts: tuple[int, ...] = ()
+    effective_parameters: float = 0.0  # trace of the hat matrix (below the rank with a prior)
     _blocks: tuple[Block, ...] = field(default=(), repr=False)
     _point: np.ndarray = field(default_factory=lambda: np.zeros(3), repr=False)
 
     def predicted_position_std(self, q: np.ndarray) -> np.ndarray:
         """(N,) m: std of the predicted 3-D position (sqrt of the trace of its covariance)
         of the tip (pose data) or of the mean target, at configurations q (N, n) rad or m.
-        Directions the data do not determine count as known."""
+        Directions the data do not determine and the compliance coefficients count as
+        known."""
         q = np.atleast_2d(np.asarray(q, dtype=float))
         layout = Layout(self.model, self._blocks, None, None)
         R, t, R_tip, t_tip = moved_frames(self.model, q)
         p = R_tip @ self._point + t_tip
         maps = layout.twist_maps(np.zeros(layout.size))
         G, _ = point_derivatives(layout.blocks, maps, self.model.world_T_joint1, R, t, None, p)
-        n_targets = (len(self.covariance) - layout.n_xi) // 3
+        size = len(self.covariance) - len(self.compliance)
+        n_targets = (size - layout.n_xi) // 3
         if n_targets:
             per_target = np.tile(R_tip.transpose(2, 1, 0) / n_targets, (n_targets, 1, 1))
             G = np.concatenate([G, per_target])
-        var = np.einsum("pin,pq,qin->n", G, self.covariance, G)
+        cov = self.covariance[:size, :size]
+        var = np.einsum("pin,pq,qin->n", G, cov, G)
         return np.sqrt(np.maximum(var, 0.0))
 
 
@@ -130,6 +145,8 @@ class _State:
     nfev: int = 0
     converged: bool = False
     message: str = ""
+    deviation: np.ndarray | None = None  # (n_ξ,) the ξ moved since the start (the prior's)
+    compliance: np.ndarray | None = None  # (k,) rad/(N·m)
 
 
 @dataclass(frozen=True)
@@ -141,31 +158,66 @@ class _Analysis:
     ident: Identifiability
     J: np.ndarray  # (m, rank): Jacobian · ident.whitened
     stats: GroupStats
+    prior_J: np.ndarray | None = None  # (p, rank): the prior's rows · ident.whitened
+
+    @property
+    def information(self) -> np.ndarray:
+        """(rank, rank) JᵀJ of the data and the prior, in whitened units."""
+        info = self.J.T @ self.J
+        return info if self.prior_J is None else info + self.prior_J.T @ self.prior_J
 
 
 class _Fit:
     """Rounds of (linearise, analyse, re-weight, least squares) until the noise stds settle
     and no Gauss-Newton step is left."""
 
-    def __init__(self, obs, blocks, estimate, group_names, loss, fixed_tip, remove_gauge):
-        self.obs, self.blocks, self.estimate = obs, blocks, estimate
+    def __init__(
+        self,
+        obs,
+        blocks,
+        estimate,
+        group_names,
+        loss,
+        fixed_tip,
+        remove_gauge,
+        precision=None,
+        compliant=(),
+    ):
+        self.obs, self.blocks, self.estimate, self.compliant = obs, blocks, estimate, compliant
         self.group_names, self.loss = group_names, loss
         self.fixed_tip, self.remove_gauge = fixed_tip, remove_gauge
+        # the prior: sqrt of the precisions of the ξ that carry one, and which those are
+        self.prior_rows = None if precision is None else np.flatnonzero(precision > 0)
+        self.prior_root = None if precision is None else np.sqrt(precision[self.prior_rows])
 
-    def layout(self, model: CpcModel, targets: np.ndarray | None) -> Layout:
+    def prior(self, layout: Layout, deviation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The whitened prior rows at θ = 0: Jp (p, size) and zp (p,) = √w·(ξ moved so far)."""
+        Jp = np.zeros((len(self.prior_rows), layout.size))
+        Jp[np.arange(len(self.prior_rows)), self.prior_rows] = self.prior_root
+        return Jp, self.prior_root * deviation[self.prior_rows]
+
+    def layout(self, state: _State) -> Layout:
+        model, targets = state.model, state.targets
+        extra = dict(compliant=self.compliant, compliance=state.compliance)
         if targets is None:
-            return Layout(model, self.blocks, None, None)
+            return Layout(model, self.blocks, None, None, **extra)
         if self.fixed_tip:
-            return Layout(model, self.blocks, targets, np.zeros((3, 0)))
-        return Layout(model, self.blocks, targets, target_basis(model, targets, self.remove_gauge))
+            return Layout(model, self.blocks, targets, np.zeros((3, 0)), **extra)
+        basis = target_basis(model, targets, self.remove_gauge)
+        return Layout(model, self.blocks, targets, basis, **extra)
 
     def analyse(self, state: _State) -> _Analysis:
-        layout = self.layout(state.model, state.targets)
+        layout = self.layout(state)
         z, J = evaluate(layout, self.obs, np.zeros(layout.size), state.sigma)
-        ident = analyse_jacobian(J)
-        J = J @ ident.whitened
-        stats = GroupStats.of(J, z, self.obs.groups(), self.loss)
-        return _Analysis(layout, z, ident, J, stats)
+        if self.prior_rows is None:
+            ident = analyse_jacobian(J)
+            J = J @ ident.whitened
+            return _Analysis(layout, z, ident, J, GroupStats.of(J, z, self.obs.groups(), self.loss))
+        Jp, zp = self.prior(layout, state.deviation)
+        ident = analyse_jacobian(np.vstack([J, Jp]))
+        J, Jp = J @ ident.whitened, Jp @ ident.whitened
+        stats = GroupStats.of(J, z, self.obs.groups(), self.loss, (Jp, zp))
+        return _Analysis(layout, z, ident, J, stats, Jp)
 
     def run(
         self, state: _State, max_nfev: int, progress: Callable[[str], None] | None = None
@@ -220,15 +272,24 @@ class _Fit:
         cached = {"J": J0}
         del J0
 
+        if self.prior_rows is not None:  # the prior's rows: √w·(ξ moved so far + θ)
+            Jp, zp = self.prior(layout, state.deviation)
+            Jp = Jp @ basis
+            z0 = np.concatenate([z0, zp])
+            cached["J"] = np.vstack([cached["J"], Jp])
+
         def fun(y: np.ndarray) -> np.ndarray:
             if not y.any():
                 return z0
-            return evaluate(layout, obs, basis @ y, sigma, jacobian=False)
+            z = evaluate(layout, obs, basis @ y, sigma, jacobian=False)
+            return z if self.prior_rows is None else np.concatenate([z, zp + Jp @ y])
 
         def jac(y: np.ndarray):
             J = cached.pop("J") if not y.any() and cached else None
             if J is None:
                 J = evaluate(layout, obs, basis @ y, sigma, basis)[1]
+                if self.prior_rows is not None:
+                    J = np.vstack([J, Jp])
             # a LinearOperator keeps scipy from copying a large Jacobian
             return scipy.sparse.linalg.aslinearoperator(J) if large else J
 
@@ -249,14 +310,18 @@ class _Fit:
         )
         state.iterations += solution.njev
         state.nfev = max_nfev if solution.status == 0 else state.nfev + solution.nfev
-        state.model, state.targets = layout.apply(basis @ solution.x)
+        theta = basis @ solution.x
+        state.model, state.targets = layout.apply(theta)
+        state.compliance = layout.compliance_at(theta)
+        if state.deviation is not None:
+            state.deviation = state.deviation + theta[: layout.n_xi]
 
 
-def _check_options(loss: str, free: str, sigma_mm, sigma_deg, outlier_threshold) -> None:
+def _check_options(loss: str, free, sigma_mm, sigma_deg, outlier_threshold) -> None:
     if loss not in LOSSES:
         raise ValueError(f"loss {loss!r} is not one of: {', '.join(LOSSES)}")
-    if free not in ("all", "base"):
-        raise ValueError(f"free {free!r} is not 'all' or 'base'")
+    if isinstance(free, str) and free not in ("all", "base"):
+        raise ValueError(f"free {free!r} is not 'all', 'base' or a collection of names")
     for name, value in (("sigma_mm", sigma_mm), ("sigma_deg", sigma_deg)):
         if value is not None and not (np.isfinite(value) and value > 0):
             raise ValueError(f"{name} must be a positive number, not {value!r}")
@@ -272,7 +337,9 @@ def refine(
     sigma_mm: float | None = None,
     sigma_deg: float | None = None,
     loss: str = "linear",
-    free: str = "all",
+    free: str | Collection[str] = "all",
+    prior: Prior | None = None,
+    compliance: tuple[tuple[int, ...], np.ndarray] | None = None,
     outlier_threshold: float = 3.0,
     max_iterations: int = 100,
     progress: Callable[[str], None] | None = None,
@@ -284,7 +351,13 @@ def refine(
     ``lines`` (N,). ``targets`` (K, 3): starting target points in the tip frame, m
     (default 0). ``sigma_mm`` / ``sigma_deg``: noise std of each position coordinate and of
     each orientation-error component; a missing one is estimated. ``loss``: one of LOSSES,
-    its scale ROBUST_SCALE stds. ``free="base"`` fits the base (and the targets) only. Rows
+    its scale ROBUST_SCALE stds. ``free="base"`` fits the base (and the targets) only;
+    a collection of names (from :func:`~urdfcal.identify.parameters.candidate_names`) fits
+    the base, the targets and those link parameters. ``prior``: a Gaussian prior on the link
+    parameters' departures from ``model`` (MAP estimate; the covariance is the posterior's).
+    ``compliance`` (joints, regressors (N, k) N·m): fit a compliance coefficient per listed
+    joint, the joint seen at q + c·regressor (:mod:`urdfcal.identify.compliance`).
+    Rows
     whose normalised residual exceeds ``outlier_threshold`` are listed, never dropped.
     ``max_iterations`` bounds the solver's function evaluations in all (scipy's
     ``max_nfev``; beyond WARM_START_ROWS·2 rows a seeded subset is fitted first).
@@ -293,6 +366,10 @@ def refine(
     """
     _check_options(loss, free, sigma_mm, sigma_deg, outlier_threshold)
     obs = Observations.from_data(data)
+    compliant: tuple[int, ...] = ()
+    if compliance is not None:
+        compliant = tuple(int(j) for j in compliance[0])
+        obs = replace(obs, torques=np.asarray(compliance[1], dtype=float).reshape(len(obs.q), -1))
     if obs.q.shape[1] != model.n:
         raise ValueError(f"q has {obs.q.shape[1]} columns for {model.n} joints")
     pose = obs.pose
@@ -314,9 +391,27 @@ def refine(
         ]
     )
     estimate = [g is None for g in given]
+    if not isinstance(free, str):
+        unknown = sorted(set(free) - set(candidate_names(model, pose)))
+        if unknown:
+            raise ValueError(f"unknown parameter names: {', '.join(unknown)}")
     blocks = blocks_for(model, pose, free)
-    fit = _Fit(obs, blocks, estimate, group_names, loss, fixed_tip, free == "all" or model.n == 1)
-    size = fit.layout(model, start_targets).size
+    precision = None
+    if prior is not None and prior.active:
+        precision = prior.precisions(blocks, model)
+    remove_gauge = (isinstance(free, str) and free == "all") or model.n == 1
+    fit = _Fit(
+        obs, blocks, estimate, group_names, loss, fixed_tip, remove_gauge, precision, compliant
+    )
+    n_xi = sum(len(b.directions) for b in blocks)
+    state = _State(
+        model,
+        start_targets,
+        sigma,
+        deviation=np.zeros(n_xi),
+        compliance=np.zeros(len(compliant)),
+    )
+    size = fit.layout(state).size
     if obs.n_residuals < size:
         per_row = 6 if pose else 3
         more = math.ceil((size - obs.n_residuals) / per_row)
@@ -325,14 +420,29 @@ def refine(
             f"{'pose' if pose else 'point'}{'s' if more > 1 else ''}"
         )
 
-    state = _State(model, start_targets, sigma)
     if len(obs.q) > 2 * WARM_START_ROWS:
         rows = np.sort(np.random.default_rng(0).choice(len(obs.q), WARM_START_ROWS, replace=False))
         warm = _Fit(
-            obs.select(rows), blocks, estimate, group_names, loss, fixed_tip, fit.remove_gauge
+            obs.select(rows),
+            blocks,
+            estimate,
+            group_names,
+            loss,
+            fixed_tip,
+            fit.remove_gauge,
+            precision,
+            compliant,
         )
         state, _ = warm.run(state, max_iterations, progress)
-        state = _State(state.model, state.targets, state.sigma, state.iterations, state.nfev)
+        state = _State(
+            state.model,
+            state.targets,
+            state.sigma,
+            state.iterations,
+            state.nfev,
+            deviation=state.deviation,
+            compliance=state.compliance,
+        )
     state, final = fit.run(state, max_iterations, progress)
     return _result(
         final, state, obs, data, pose, tip_point, fixed_tip, estimate, loss, outlier_threshold
@@ -350,9 +460,10 @@ def _result(a, state, obs, data, pose, tip_point, fixed_tip, estimate, loss, thr
         if len(ids) != obs.n_targets:
             ids = tuple(str(k + 1) for k in range(obs.n_targets))
         names += [f"target_{i}.{c}" for i in ids for c in "xyz"]
+    names += [f"{layout.model.joint_names[j]}.compliance" for j in layout.compliant]
     names = tuple(names)
     covariance, std, null = parameter_covariance(
-        a.layout, a.ident, a.J, obs, state.sigma, fixed_tip
+        a.layout, a.ident, a.information, obs, state.sigma, fixed_tip
     )
     unidentifiable = describe_groups(
         null_space_groups(null, names), hint_maker(layout.model, obs, pose, fixed_tip)
@@ -385,6 +496,20 @@ def _result(a, state, obs, data, pose, tip_point, fixed_tip, estimate, loss, thr
         iterations=state.iterations,
         cost=robust_cost(a.z, loss),
         covariance=covariance,
+        compliance=np.array(state.compliance, dtype=float),
+        residual_ss=tuple(
+            float(np.sum((a.z[g] * s) ** 2)) for g, s in zip(obs.groups(), state.sigma, strict=True)
+        ),
+        residual_counts=tuple(g.stop - g.start for g in obs.groups()),
+        effective_parameters=_effective_parameters(a),
         _blocks=layout.blocks,
         _point=point,
     )
+
+
+def _effective_parameters(a: _Analysis) -> float:
+    """tr((JᵀJ + JpᵀJp)⁻¹ JᵀJ): the parameters the data (not the prior) determine."""
+    data = a.J.T @ a.J
+    if a.prior_J is None:
+        return float(a.ident.rank)
+    return float(np.trace(np.linalg.solve(a.information, data)))

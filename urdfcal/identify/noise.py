@@ -71,9 +71,20 @@ class GroupStats:
     n: list[float]
     loss: str = "linear"
     z: tuple[np.ndarray, ...] = ()
+    prior_A: np.ndarray | float = 0.0  # a fixed term (a prior's JᵀJ), never re-weighted
+    prior_b: np.ndarray | float = 0.0
 
     @classmethod
-    def of(cls, J: np.ndarray, z: np.ndarray, groups: list[slice], loss: str):
+    def of(
+        cls,
+        J: np.ndarray,
+        z: np.ndarray,
+        groups: list[slice],
+        loss: str,
+        prior: tuple[np.ndarray, np.ndarray] | None = None,
+    ):
+        """The stats of residuals z with Jacobian J; ``prior`` (Jp, zp): whitened prior rows,
+        a fixed term of the normal equations."""
         w = robust_weights(z, loss)
         A, b, c, n = [], [], [], []
         for g in groups:
@@ -84,13 +95,14 @@ class GroupStats:
             b.append(WJ.T @ zg)
             c.append(float(np.sum(wg * zg**2)))
             n.append(float(len(zg)))
-        return cls(A, b, c, n, loss, () if w is None else tuple(z[g] for g in groups))
+        fixed = (0.0, 0.0) if prior is None else (prior[0].T @ prior[0], prior[0].T @ prior[1])
+        return cls(A, b, c, n, loss, () if w is None else tuple(z[g] for g in groups), *fixed)
 
     def normal(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Normal matrix and gradient with group k's std multiplied by s_k."""
         lam = 1.0 / s**2
-        N = sum(x * a for x, a in zip(lam, self.A, strict=True))
-        g = sum(x * b for x, b in zip(lam, self.b, strict=True))
+        N = sum(x * a for x, a in zip(lam, self.A, strict=True)) + self.prior_A
+        g = sum(x * b for x, b in zip(lam, self.b, strict=True)) + self.prior_b
         return N, g
 
     def gauss_newton_step(self) -> np.ndarray:

@@ -17,6 +17,7 @@ rigid perturbations ``E(ω, v) = [Rot(ω), v]`` (ω a rotation vector, rad; v in
 from __future__ import annotations
 
 import math
+from collections.abc import Collection
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -122,21 +123,63 @@ def twist_map(block: Block, xi: np.ndarray) -> np.ndarray:
     return M
 
 
-def blocks_for(model: CpcModel, pose: bool, free: str) -> tuple[Block, ...]:
-    """The minimal set for full poses or for positions (no Vn block: the points are free
-    instead); only the base with ``free="base"``. A tip link that is the last joint's
-    child gets no Vn block either: it is that link's frame, which the joint's URDF
-    ``<axis>`` fixes up to the gauge of the frames to its left."""
+def blocks_for(
+    model: CpcModel, pose: bool, free: str | Collection[str] = "all"
+) -> tuple[Block, ...]:
+    """The parameter blocks that a fit frees.
+
+    ``free="all"``: the complete minimal set for full poses or for positions (no Vn block:
+    the points are free instead). A tip link that is the last joint's child gets no Vn
+    block either: it is that link's frame, which the joint's URDF ``<axis>`` fixes up to
+    the gauge of the frames to its left. ``free="base"``: the base only. A collection of
+    parameter names (see :func:`candidate_names`): the base and those, in candidate order.
+    """
     blocks = [Block("base", -1, tuple(range(6)))]
     if free == "base":
         return tuple(blocks)
     n = model.n
+    chosen = None if isinstance(free, str) else set(free)
     for i, name in enumerate(model.joint_names):
-        dirs = PRISMATIC_DIRECTIONS if model.prismatic[i] else REVOLUTE_DIRECTIONS
-        if i == n - 1 and (not pose or model.tip_on_last_joint):
-            continue
-        blocks.append(Block(name, i, dirs))
+        if chosen is None:
+            if i == n - 1 and (not pose or model.tip_on_last_joint):
+                continue
+            dirs = PRISMATIC_DIRECTIONS if model.prismatic[i] else REVOLUTE_DIRECTIONS
+        else:
+            dirs = tuple(d for d in range(6) if f"{name}.{DIRECTIONS[d]}" in chosen)
+        if dirs:
+            blocks.append(Block(name, i, dirs))
     return tuple(blocks)
+
+
+def zero_offset_name(model: CpcModel, i: int) -> str:
+    """The parameter that turns (revolute) or slides (prismatic) joint i's zero: the twist of
+    Vi about or along its own axis, in joint frame i after the motion. Joint 1's zero is
+    part of the base (``base.rot_z`` / ``base.z``)."""
+    owner = "base" if i == 0 else model.joint_names[i]
+    return f"{owner}.{'z' if model.prismatic[i] else 'rot_z'}"
+
+
+def candidate_names(model: CpcModel, pose: bool) -> tuple[str, ...]:
+    """Every link parameter a subset fit may free (the base and the targets are always free),
+    in chain order: the six twist directions of each Vi in joint frame i after its motion.
+    For a revolute joint i, ``rot_z`` is its encoder zero offset and ``z`` slides what
+    follows along the axis; ``rot_x, rot_y`` tilt the following axes and ``x, y`` offset
+    them (for a prismatic joint, ``z`` is the zero offset). Joint 1's motions about or along
+    its axis are the base's; position data have no Vn (the targets hold the tool); a tip on
+    the last joint keeps only that joint's zero offset."""
+    names = []
+    n = model.n
+    for i, name in enumerate(model.joint_names):
+        if i == n - 1 and not pose:
+            continue
+        if i == n - 1 and model.tip_on_last_joint:
+            dirs: tuple[int, ...] = (5,) if model.prismatic[i] else (2,)
+        elif i == 0:  # what commutes with Q1 is the base's own twist
+            dirs = (0, 1) if model.prismatic[0] else (0, 1, 3, 4)
+        else:
+            dirs = tuple(range(6))
+        names += [f"{name}.{DIRECTIONS[d]}" for d in dirs]
+    return tuple(names)
 
 
 def fixed_tip_origin(model: CpcModel) -> bool:
@@ -162,21 +205,33 @@ def target_basis(model: CpcModel, targets: np.ndarray, remove_gauge: bool) -> np
 
 @dataclass(frozen=True)
 class Layout:
-    """The parameter vector θ = (ξ of every block, z) around ``model`` and ``targets``
-    (K, 3) (None for pose data): targets = start + basis · z, basis (3K, nz)."""
+    """The parameter vector θ = (ξ of every block, z, c) around ``model`` and ``targets``
+    (K, 3) (None for pose data): targets = start + basis · z, basis (3K, nz); the compliance
+    coefficients of joints ``compliant`` (indices) are ``compliance`` + c (rad/(N·m))."""
 
     model: CpcModel
     blocks: tuple[Block, ...]
     targets: np.ndarray | None
     basis: np.ndarray | None
+    compliant: tuple[int, ...] = ()
+    compliance: np.ndarray | None = None
 
     @property
     def n_xi(self) -> int:
         return sum(len(b.directions) for b in self.blocks)
 
     @property
+    def n_target_moves(self) -> int:
+        return 0 if self.basis is None else self.basis.shape[1]
+
+    @property
     def size(self) -> int:
-        return self.n_xi + (0 if self.basis is None else self.basis.shape[1])
+        return self.n_xi + self.n_target_moves + len(self.compliant)
+
+    def compliance_at(self, theta: np.ndarray) -> np.ndarray:
+        """(k,) the compliance coefficients at θ."""
+        k = len(self.compliant)
+        return self.compliance + theta[self.size - k :] if k else np.zeros(0)
 
     def split(self, theta: np.ndarray) -> list[np.ndarray]:
         bounds = np.cumsum([len(b.directions) for b in self.blocks])
@@ -196,7 +251,8 @@ class Layout:
         model = replace(self.model, world_T_joint1=base, links=links)
         if self.targets is None:
             return model, None
-        return model, self.targets + (self.basis @ theta[self.n_xi :]).reshape(-1, 3)
+        moves = theta[self.n_xi : self.n_xi + self.n_target_moves]
+        return model, self.targets + (self.basis @ moves).reshape(-1, 3)
 
     def twist_maps(self, theta: np.ndarray) -> list[np.ndarray]:
         """Per block, the twists (6, p) of its unit parameter steps at θ."""

@@ -1,0 +1,123 @@
+"""Joint compliance: the deflection of each joint under the gravity load of the links it
+carries, ``Δq_i = c_i · (τ_i(q) − τ̄_i)`` (c_i ≥ 0, rad per N·m), for fits of arms whose
+gearboxes give under their own weight.
+
+``τ_i(q)`` is the gravity torque about joint i of every link distal to it, from the URDF
+``<inertial>`` masses and centres of mass, with gravity along −z of the base link (the base
+link level, z up, as URDF convention has it). The torques are taken relative to their mean
+``τ̄`` over the train rows, so that the geometric model (the URDF) holds the robot as loaded
+on average and the compliance term only the change of load from posture to posture. A URDF
+cannot hold the term: the written URDF stays geometric, and the report carries the
+coefficients. Prismatic joints carry no compliance term.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from urdfcal.chain import Chain
+from urdfcal.errors import UrdfError
+from urdfcal.spatial import axis_motions
+
+__all__ = ["GRAVITY", "MIN_TORQUE_NM", "Compliance", "GravityModel", "gravity_model"]
+
+#: Standard gravity (m/s²), along −z of the base link.
+GRAVITY = 9.80665
+#: A joint whose gravity torque varies by less than this RMS (N·m) over the train rows
+#: carries no real load, and gets no compliance term.
+MIN_TORQUE_NM = 0.5
+
+
+@dataclass(frozen=True)
+class GravityModel:
+    """The mass (kg) and centre of mass (m, in joint i's child-link frame) of the links that
+    move rigidly with each actuated joint i of a chain (its child link and everything fixed to
+    it, side branches at their zero), for gravity torques about the chain's joints."""
+
+    chain: Chain
+    masses: np.ndarray  # (n,)
+    centres: np.ndarray  # (n, 3)
+
+    def torques(self, q: np.ndarray) -> np.ndarray:
+        """τ (N, n) N·m: the gravity torque about each joint's axis (positive along the URDF
+        ``<axis>``) at configurations q (N, n), rad or m; 0 for prismatic joints."""
+        q = np.atleast_2d(np.asarray(q, dtype=float))
+        N, n = q.shape
+        frames = np.empty((n, N, 4, 4))
+        T = np.broadcast_to(np.eye(4), (N, 4, 4))
+        for i, joint in enumerate(self.chain.joints):
+            T = T @ joint.origin @ axis_motions(joint.axis, joint.prismatic, q[:, i])
+            frames[i] = T
+        coms = np.einsum("inab,ib->nia", frames[:, :, :3, :3], self.centres) + np.moveaxis(
+            frames[:, :, :3, 3], 0, 1
+        )  # (N, n, 3) base frame
+        weight = np.array([0.0, 0.0, -GRAVITY]) * self.masses[None, :, None]  # (1, n, 3)
+        tau = np.zeros((N, n))
+        for i, joint in enumerate(self.chain.joints):
+            if joint.prismatic:
+                continue
+            axis = frames[i, :, :3, :3] @ joint.axis  # (N, 3) world axis
+            lever = coms[:, i:] - frames[i, :, None, :3, 3]  # (N, n - i, 3)
+            moment = np.cross(lever, weight[:, i:]).sum(axis=1)  # (N, 3)
+            tau[:, i] = np.einsum("nj,nj->n", moment, axis)
+        return tau
+
+
+def gravity_model(chain: Chain, urdf) -> GravityModel:
+    """The :class:`GravityModel` of ``chain`` from a yourdfpy ``URDF`` of the same file.
+    Raises UrdfError when no link distal to the first joint has a mass."""
+    children: dict[str, list] = {}
+    for joint in urdf.robot.joints:
+        children.setdefault(joint.parent, []).append(joint)
+    chain_children = {j.child for j in chain.joints}
+    link_map = {link.name: link for link in urdf.robot.links}
+    masses, centres = [], []
+    for joint in chain.joints:
+        mass, moment = 0.0, np.zeros(3)
+        stack = [(joint.child, np.eye(4))]  # links rigid with this joint's child, child_T_link
+        while stack:
+            name, child_T_link = stack.pop()
+            inertial = link_map[name].inertial
+            if inertial is not None and inertial.mass and inertial.mass > 0:
+                origin = np.eye(4) if inertial.origin is None else np.asarray(inertial.origin)
+                mass += float(inertial.mass)
+                moment += float(inertial.mass) * (child_T_link @ origin)[:3, 3]
+            for sub in children.get(name, ()):
+                if sub.child in chain_children:
+                    continue
+                origin = np.eye(4) if sub.origin is None else np.asarray(sub.origin)
+                stack.append((sub.child, child_T_link @ origin))
+        masses.append(mass)
+        centres.append(moment / mass if mass > 0 else np.zeros(3))
+    masses = np.array(masses)
+    if not np.any(masses[1:] > 0) and not masses[-1] > 0:
+        raise UrdfError(
+            f"{chain.path}: no link after {chain.joints[0].name} has an <inertial> mass, so "
+            "gravity torques (--compliance) cannot be computed"
+        )
+    return GravityModel(chain, masses, np.array(centres))
+
+
+@dataclass(frozen=True)
+class Compliance:
+    """A fitted compliance term: ``joints`` (indices into the chain), their coefficients
+    ``coefficients`` (rad/(N·m)) with stds, and the mean torques ``reference`` (N·m) they
+    are taken from."""
+
+    gravity: GravityModel
+    joints: tuple[int, ...]
+    coefficients: np.ndarray
+    std: np.ndarray
+    reference: np.ndarray
+
+    def regressors(self, q: np.ndarray) -> np.ndarray:
+        """(N, k): τ_j(q) − τ̄_j of the compliant joints, N·m."""
+        return self.gravity.torques(q)[:, list(self.joints)] - self.reference
+
+    def deflect(self, q: np.ndarray) -> np.ndarray:
+        """The joint values (N, n) the geometric model sees: q + c·(τ(q) − τ̄)."""
+        q = np.array(np.atleast_2d(q), dtype=float)
+        q[:, list(self.joints)] += self.regressors(q) * self.coefficients
+        return q

@@ -1,0 +1,123 @@
+"""How much of the model the train rows can support (``fit --model auto``), decided on the
+train rows alone.
+
+- **Prior strengths by evidence.** On the problem linearised at the starting (nominal)
+  model, the noise stds and one prior std per kind of link parameter (lengths, angles; see
+  :mod:`urdfcal.identify.prior`) maximise the marginal likelihood (evidence) of the data,
+  the base and the targets under a flat prior (MacKay 1992). When the data determine the
+  link parameters so well that the best prior shrinks them by less than
+  ``NEGLIGIBLE_SHRINKAGE`` on average, the complete minimal set is fitted without prior.
+- **Compliance by BIC.** Joints whose gravity load changes by more than
+  :data:`~urdfcal.identify.compliance.MIN_TORQUE_NM` over the train rows get a compliance
+  term when it lowers the Bayesian information criterion of the fit by more than
+  ``BIC_MARGIN`` ("very strong" evidence on the Kass & Raftery scale); terms whose
+  coefficient comes out negative (not physical) are dropped one by one.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.optimize
+
+from urdfcal.cpc import CpcModel
+from urdfcal.identify.jacobian import Observations, evaluate
+from urdfcal.identify.parameters import Layout, blocks_for, target_basis
+from urdfcal.identify.prior import Prior, prior_kinds
+
+__all__ = ["BIC_MARGIN", "EvidencePrior", "bic", "evidence_prior"]
+
+#: Mean shrinkage of the link parameters below which the prior is dropped (fraction).
+NEGLIGIBLE_SHRINKAGE = 0.1
+#: A compliance term must lower the BIC by more than this.
+BIC_MARGIN = 10.0
+#: Bounds of the noise and prior stds searched, as factors of the starting values.
+SEARCH_DECADES = 6.0
+
+
+@dataclass(frozen=True)
+class EvidencePrior:
+    """The evidence-optimal prior: ``prior`` (None when negligible), the log evidence at the
+    optimum, the mean ``shrinkage`` of the link parameters, and ``effective`` (the number of
+    link parameters the data determine, of ``n_link``)."""
+
+    prior: Prior | None
+    stds: dict[str, float]
+    log_evidence: float
+    shrinkage: float
+    effective: float
+    n_link: int
+
+
+def evidence_prior(model: CpcModel, data, targets: np.ndarray | None) -> EvidencePrior:
+    """Prior strengths for the complete minimal set at ``model`` (with its base fitted to
+    ``data``; ``targets`` (K, 3) the nominal target offsets for point data), by maximising
+    the evidence of the problem linearised there."""
+    obs = Observations.from_data(data)
+    pose = obs.pose
+    blocks = blocks_for(model, pose, "all")
+    if pose:
+        layout = Layout(model, blocks, None, None)
+    else:
+        start = np.zeros((obs.n_targets, 3)) if targets is None else np.asarray(targets, float)
+        layout = Layout(model, blocks, start, target_basis(model, start, True))
+    sigma0 = np.array([1e-3, 1e-3]) if pose else np.array([1e-3])
+    z, J = evaluate(layout, obs, np.zeros(layout.size), sigma0)
+    J = np.asarray(J)
+    kinds = prior_kinds(blocks, model) + [None] * (layout.size - layout.n_xi)
+    names = sorted({k for k in kinds if k is not None})
+    columns = {k: np.array([c == k for c in kinds]) for k in names}
+    prior_cols = np.array([k is not None for k in kinds])
+    groups = obs.groups()
+    y = -z
+    P = J.shape[1]
+    # parameter units: 1 mm and 1 mrad start; J is per m / rad, so the prior starts at 1e-3
+    start = np.concatenate([np.zeros(len(groups)), np.full(len(names), math.log(1e-3))])
+
+    def solve(params):
+        s = np.exp(params[: len(groups)])
+        w = np.concatenate([np.full(g.stop - g.start, 1.0 / si) for g, si in zip(groups, s)])
+        Jw, yw = J * w[:, None], y * w
+        lam = np.zeros(P)
+        for k, name in enumerate(names):
+            lam[columns[name]] = math.exp(-2.0 * params[len(groups) + k])
+        A = Jw.T @ Jw + np.diag(lam)
+        x = np.linalg.lstsq(A, Jw.T @ yw, rcond=None)[0]
+        r = yw - Jw @ x
+        sign, logdet = np.linalg.slogdet(A)
+        if sign <= 0:
+            return math.inf, x, A, lam
+        n = np.array([g.stop - g.start for g in groups])
+        value = (
+            float(r @ r + x @ (lam * x))
+            + logdet
+            + float(2.0 * np.sum(n * np.log(s)))
+            - float(np.sum(np.log(lam[prior_cols])))
+        )
+        return value, x, A, lam
+
+    width = SEARCH_DECADES * math.log(10.0)
+    bounds = [(v - width, v + width) for v in start]
+    found = scipy.optimize.minimize(lambda p: solve(p)[0], start, method="L-BFGS-B", bounds=bounds)
+    value, _, A, lam = solve(found.x)
+    shrink = lam * np.diag(np.linalg.pinv(A))  # per parameter, 0 (free) to 1 (prior only)
+    n_link = int(prior_cols.sum())
+    effective = float(n_link - shrink[prior_cols].sum())
+    stds = {name: math.exp(found.x[len(groups) + k]) for k, name in enumerate(names)}
+    mean_shrinkage = float(shrink[prior_cols].mean()) if n_link else 0.0
+    prior = None
+    if mean_shrinkage >= NEGLIGIBLE_SHRINKAGE:
+        prior = Prior(length_m=stds.get("length"), angle_rad=stds.get("angle"))
+    return EvidencePrior(prior, stds, -0.5 * value, mean_shrinkage, effective, n_link)
+
+
+def bic(result, parameters: float | None = None) -> float:
+    """The Bayesian information criterion of a :class:`RefineResult`: Σ_g n_g log(RSS_g/n_g)
+    + k log n over its noise groups, k its effective number of parameters (or
+    ``parameters``), n the residual count."""
+    n = np.array(result.residual_counts, dtype=float)
+    rss = np.maximum(np.array(result.residual_ss), 1e-300)
+    k = result.effective_parameters if parameters is None else parameters
+    return float(np.sum(n * np.log(rss / n)) + k * math.log(n.sum()))
