@@ -190,3 +190,38 @@ def test_cli_drop_outliers_and_group_column(tmp_path, puma):
     assert kept < 0.5 * pulled["mean"]
     argv[-1] = "lot"
     assert main(argv + ["--force"]) == 2
+
+
+def test_cli_compliance_report_and_check(tmp_path, puma, capsys):
+    """fit writes the compliance term into the report (not the URDF); check with that
+    report applies it and reproduces fit's held-out residuals; without it, check sees the
+    URDF alone."""
+    rng = np.random.default_rng(9)
+    truth = perturb_robot(puma, rng)
+    true = CpcModel.from_chain(truth.chain, truth.world_T_base)
+    gravity = gravity_model(puma, yourdfpy.URDF.load(str(puma.path), load_meshes=False))
+    q = random_configs(puma, 50, rng)
+    c = np.zeros(puma.n)
+    c[1] = np.deg2rad(0.01)
+    poses = true.fk(q + c * gravity.torques(q))
+    split = np.where(np.arange(50) < 40, "train", "test")
+    csv, report, urdf = tmp_path / "d.csv", tmp_path / "r.json", tmp_path / "c.urdf"
+    data = Measurements.of_rows(puma.joints, q, poses=poses, split=split)
+    csv.write_text(write_measurements(csv, data))
+    argv = ["fit", str(puma.path), str(csv), "-o", str(urdf), "--report", str(report)]
+    assert main(argv + ["--quiet"]) == 0
+    r = json.loads(report.read_text())
+    term = r["model"]["compliance_terms"]["joint_2"]
+    assert term["deg_per_nm"] == pytest.approx(0.01, rel=1e-7)
+    assert r["residuals"]["test"]["calibrated"]["position_mm"]["max"] < 1e-6
+    alone = r["residuals"]["test"]["urdf_alone"]["position_mm"]["max"]
+    assert alone > 0.5
+    capsys.readouterr()
+    check = ["check", str(urdf), str(csv), "--world-T-base", str(report), "--split", "test"]
+    assert main(check) == 0
+    out = capsys.readouterr().out
+    assert "compliance from" in out
+    line = next(s for s in out.splitlines() if s.startswith("test "))
+    # check takes the gravity torques from the calibrated URDF, fit from the nominal one:
+    # the deflections differ by about 1 % of their size
+    assert float(line.split()[4]) < 0.05 * alone  # max mm

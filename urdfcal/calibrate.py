@@ -120,7 +120,7 @@ def calibrate(
             "--free, --fix, --compliance on and --drop-outliers, or use --method auto"
         )
     names, selection = _free_set(nominal, pose, model, free, fix)
-    automatic = model == "auto" and prior is None and names == "all"
+    automatic = model == "auto" and prior is None and names == "all" and method != "closed-form"
     if automatic:
         if progress is not None:
             progress("choosing the model (evidence)")

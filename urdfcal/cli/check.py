@@ -76,6 +76,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default="all",
         help="rows to check (default all); a fitted base always uses the train rows",
     )
+    parser.add_argument(
+        "--group-column",
+        metavar="NAME",
+        help="a CSV column (e.g. session) whose values get their own residual lines",
+    )
     parser.add_argument("--force", action="store_true", help="overwrite an existing --rows file")
     parser.set_defaults(func=run)
 
@@ -92,7 +97,11 @@ def run(args: argparse.Namespace) -> int:
     if args.rows:
         check_output_path(args.rows, inputs=inputs, force=args.force)
     data, warnings = read_measurements(
-        args.data, chain.joints, angle_unit=args.angle_unit, length_unit=args.length_unit
+        args.data,
+        chain.joints,
+        angle_unit=args.angle_unit,
+        length_unit=args.length_unit,
+        group_column=args.group_column,
     )
     q = data.q
     if report is not None and report.compliance:
@@ -117,11 +126,13 @@ def run(args: argparse.Namespace) -> int:
             )
         world_T_base, targets, source = _fit_base(data, base_T_tip)
     residuals = row_residuals(data, world_T_base, base_T_tip, targets)
+    groups = data.groups
     if args.split != "all":
         chosen = residuals.split == args.split
         if not chosen.any():
             raise MeasurementError(f"{args.data}: no {args.split} rows (see its split column)")
         residuals = residuals.select(chosen)
+        groups = None if groups is None else groups[chosen]
     header = (
         f"check {args.urdf} ({chain.base} -> {chain.tip}, {chain.n} joints; FK by "
         f"pytorch-kinematics, max difference to urdfcal's own FK {cross_check:.2g} m) "
@@ -140,6 +151,17 @@ def run(args: argparse.Namespace) -> int:
             print(f"  target {tid}: ({xyz}) mm in the {chain.tip} frame")
     print()
     print(format_table(residuals))
+    if groups is not None:
+        print(f"\nper {args.group_column} (all its rows)")
+        values = list(dict.fromkeys(groups.tolist()))
+        width = max([12, *map(len, values)])
+        for value in values:
+            stats = residual_summaries(residuals.select(groups == value))
+            pose = residuals.orientation is not None
+            print(
+                f"{value:<{width}} {_stats(stats['position_mm'])}"
+                + (f" {_stats(stats['orientation_deg'], count=False)}" if pose else "")
+            )
     if args.rows:
         atomic_write_text(args.rows, rows_csv(residuals), inputs=inputs, force=args.force)
         print(f"\nwrote {args.rows}")

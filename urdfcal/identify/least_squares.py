@@ -159,6 +159,7 @@ class _Analysis:
     J: np.ndarray  # (m, rank): Jacobian · ident.whitened
     stats: GroupStats
     prior_J: np.ndarray | None = None  # (p, rank): the prior's rows · ident.whitened
+    data_ident: Identifiability | None = None  # with a prior: what the data alone determine
 
     @property
     def information(self) -> np.ndarray:
@@ -214,10 +215,11 @@ class _Fit:
             J = J @ ident.whitened
             return _Analysis(layout, z, ident, J, GroupStats.of(J, z, self.obs.groups(), self.loss))
         Jp, zp = self.prior(layout, state.deviation)
+        data_ident = analyse_jacobian(J)
         ident = analyse_jacobian(np.vstack([J, Jp]))
         J, Jp = J @ ident.whitened, Jp @ ident.whitened
         stats = GroupStats.of(J, z, self.obs.groups(), self.loss, (Jp, zp))
-        return _Analysis(layout, z, ident, J, stats, Jp)
+        return _Analysis(layout, z, ident, J, stats, Jp, data_ident)
 
     def run(
         self, state: _State, max_nfev: int, progress: Callable[[str], None] | None = None
@@ -465,6 +467,11 @@ def _result(a, state, obs, data, pose, tip_point, fixed_tip, estimate, loss, thr
     covariance, std, null = parameter_covariance(
         a.layout, a.ident, a.information, obs, state.sigma, fixed_tip
     )
+    data_ident = a.ident if a.data_ident is None else a.data_ident
+    if a.data_ident is not None:  # a prior determines everything: report what the data do not
+        null = parameter_covariance(
+            a.layout, data_ident, np.eye(data_ident.rank), obs, state.sigma, fixed_tip
+        )[2]
     unidentifiable = describe_groups(
         null_space_groups(null, names), hint_maker(layout.model, obs, pose, fixed_tip)
     )
@@ -486,9 +493,9 @@ def _result(a, state, obs, data, pose, tip_point, fixed_tip, estimate, loss, thr
         sigma_mm=float(state.sigma[0] * 1000.0),
         sigma_deg=float(np.rad2deg(state.sigma[1])) if pose else None,
         sigma_estimated=any(estimate),
-        rank=a.ident.rank,
+        rank=data_ident.rank,
         n_parameters=layout.size,
-        condition=a.ident.condition,
+        condition=data_ident.condition,
         unidentifiable=unidentifiable,
         outliers=outlier_rows(a.z, obs, getattr(data, "lines", None), threshold),
         converged=state.converged,
