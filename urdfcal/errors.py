@@ -29,3 +29,7 @@ class OutputError(UrdfcalError):
 
 class ReportError(UrdfcalError):
     """A fit report given as input cannot be used (missing, not JSON, bad world_T_base)."""
+
+
+class RecordingError(UrdfcalError):
+    """A ROS recording cannot be read or gives no measurement rows (names topic or frame)."""

@@ -17,7 +17,7 @@ from collections.abc import Iterator, Sequence
 from urdfcal import __version__
 from urdfcal.errors import UrdfcalError
 
-SUBCOMMANDS = ("fit", "show", "simulate", "plan", "check", "diff")
+SUBCOMMANDS = ("fit", "show", "simulate", "plan", "check", "diff", "extract")
 
 
 class _Parser(argparse.ArgumentParser):

@@ -1,0 +1,290 @@
+"""``urdfcal extract``: real ROS 1 and ROS 2 (sqlite3, MCAP) bags written with rosbags' writers,
+a simulated session (plateaus, moves, noise, clock lag, dropped messages), extract -> fit."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from tests.conftest import SAMPLES
+from urdfcal.calibrate import calibrate
+from urdfcal.chain import load_chain
+from urdfcal.cli import main
+from urdfcal.errors import RecordingError
+from urdfcal.extract import Source, Thresholds, extract
+from urdfcal.measurements import Measurements, read_measurements, write_measurements
+from urdfcal.recording import Recording, Topic, Transform, session, write_bag
+from urdfcal.residuals import position_errors
+from urdfcal.simulate import add_point_noise, add_pose_noise, perturb_robot, random_configs
+from urdfcal.spatial import transforms_from
+
+URDF = SAMPLES / "puma560.urdf"
+CHAIN = load_chain(URDF, tip="tool0")
+HOLD, MOVE, TRIM = 1.2, 0.6, 0.2
+JOINT_HZ, MEASURE_HZ = 50.0, 30.0
+TARGETS = np.array([[0.05, 0.0, 0.02], [-0.03, 0.06, 0.0], [0.0, -0.04, 0.07]])
+MOCAP_T_WORLD = transforms_from(np.eye(3)[[1, 2, 0]], np.array([0.3, -0.2, 1.1]))
+
+
+@dataclass
+class Session:
+    truth: object
+    configs: np.ndarray  # (K, n) the plateaus, in order
+    bag: Path
+    clean: Measurements  # the same plateaus and measurement samples, averaged exactly
+
+
+def _record(
+    tmp: Path,
+    storage: str,
+    kind: str,
+    *,
+    plateaus: int = 12,
+    seed: int = 0,
+    noise: bool = True,
+    lag: float = 0.0,
+    drop: float = 0.0,
+) -> Session:
+    """Write a bag of a session on a perturbed PUMA 560 measured by ``kind`` ("pose",
+    "points" or "tf"), with the instrument's clock ``lag`` s ahead, a fraction ``drop`` of
+    the messages lost and (with ``drop``) 0.35 s of joint messages lost in one move."""
+    rng = np.random.default_rng(seed)
+    truth = perturb_robot(CHAIN, rng)
+    configs = random_configs(CHAIN, plateaus, rng)
+    t, q, holds = session(configs, hold_s=HOLD, move_s=MOVE, rate_hz=JOINT_HZ)
+    q_noisy = q + (rng.normal(0.0, 1e-5, q.shape) if noise else 0.0)
+    keep = rng.random(len(t)) >= drop
+    if drop:
+        keep &= ~((t > holds[3, 1] + 0.1) & (t < holds[3, 1] + 0.45))
+    gripper = 0.02 + 0.01 * np.sin(t)  # another joint in the same messages
+    tm, qm, _ = session(configs, hold_s=HOLD, move_s=MOVE, rate_hz=MEASURE_HZ)
+    world_T_tip = truth.world_T_base @ truth.chain.fk(qm)
+    kept = rng.random(len(tm)) >= drop
+    topics, transforms = [], []
+    if kind == "points":
+        points = np.einsum("nij,kj->nki", world_T_tip[:, :3, :3], TARGETS)
+        points = points + world_T_tip[:, None, :3, 3]
+        values = add_point_noise(points, rng, 0.1 if noise else 0.0)
+        for k in range(len(TARGETS)):
+            name = f"/mocap/m{k}"
+            topics.append(
+                Topic(name, "geometry_msgs/msg/PointStamped", (tm + lag)[kept], values[kept, k])
+            )
+    else:
+        values = add_pose_noise(world_T_tip, rng, 0.05 if noise else 0.0, 0.1 if noise else 0.0)
+        if kind == "pose":
+            topics.append(
+                Topic(
+                    "/mocap/tool", "geometry_msgs/msg/PoseStamped", (tm + lag)[kept], values[kept]
+                )
+            )
+        else:  # tf: mocap -> world static, mocap -> marker moving
+            transforms.append(Transform("mocap", "world", MOCAP_T_WORLD))
+            transforms.append(
+                Transform("mocap", "marker", MOCAP_T_WORLD @ values[kept], (tm + lag)[kept])
+            )
+    recording = Recording(
+        t=t[keep],
+        names=[*CHAIN.names, "gripper_joint"],
+        positions=np.c_[q_noisy, gripper][keep],
+        topics=topics,
+        transforms=transforms,
+        extra={"/cmd_vel": "geometry_msgs/msg/Twist"},  # a topic of another type
+    )
+    bag = write_bag(
+        tmp / ("rec.bag" if storage == "ros1" else f"rec_{storage}"), recording, storage
+    )
+    # the clean rows: the true plateaus, and the same kept samples averaged over each hold
+    inside = (tm[kept, None] > holds[:, 0] + TRIM) & (tm[kept, None] < holds[:, 1] - TRIM)
+    weights = inside / inside.sum(axis=0)
+    if kind == "points":
+        mean = np.einsum("mk,mtj->ktj", weights, values[kept])
+        clean = Measurements.of_rows(CHAIN.joints, configs, points=mean, target_ids=("0", "1", "2"))
+    else:
+        position = weights.T @ values[kept][:, :3, 3]
+        rotation = [
+            Rotation.from_matrix(values[kept][w > 0][:, :3, :3]).mean().as_matrix()
+            for w in weights.T
+        ]
+        clean = Measurements.of_rows(
+            CHAIN.joints, configs, poses=transforms_from(np.array(rotation), position)
+        )
+    return Session(truth, configs, bag, clean)
+
+
+def _source(kind: str) -> list[str]:
+    if kind == "pose":
+        return ["--pose-topic", "/mocap/tool"]
+    if kind == "points":
+        return [arg for k in range(3) for arg in ("--point-topic", f"{k}=/mocap/m{k}")]
+    return ["--tf", "world:marker"]
+
+
+def _held_out_mm(model, targets, truth) -> float:
+    """Mean 3-D error (mm) of ``model``'s measured points (tip origin, or ``targets``) on 200
+    random poses of the true robot."""
+    q = random_configs(CHAIN, 200, np.random.default_rng(5))
+    world_T_tip = truth.world_T_base @ truth.chain.fk(q)
+    if targets is None:
+        data = Measurements.of_rows(CHAIN.joints, q, poses=world_T_tip)
+    else:
+        points = np.einsum("nij,kj->nki", world_T_tip[:, :3, :3], TARGETS)
+        data = Measurements.of_rows(
+            CHAIN.joints, q, points=points + world_T_tip[:, None, :3, 3], target_ids=("0", "1", "2")
+        )
+    return float(np.mean(position_errors(model, data, targets))) * 1e3
+
+
+def _extract_cli(tmp: Path, bag: Path, *flags: str, name: str = "data.csv") -> tuple[int, Path]:
+    out = tmp / name
+    return main(["extract", str(URDF), str(bag), "-o", str(out), "--tip", "tool0", *flags]), out
+
+
+@pytest.mark.parametrize("storage, kind", [("ros1", "tf"), ("sqlite3", "pose"), ("mcap", "points")])
+def test_extract_then_fit_recovers_the_robot_as_well_as_the_clean_rows(tmp_path, storage, kind):
+    rec = _record(tmp_path, storage, kind, lag=0.35, drop=0.1)
+    status, out = _extract_cli(tmp_path, rec.bag, *_source(kind), "--lag", "0.35", "--quiet")
+    assert status == 0
+    data, _ = read_measurements(out, CHAIN.joints)
+    # every plateau found, in order, none invented
+    assert len(data.q) == len(rec.configs)
+    assert np.abs(data.q - rec.configs).max() < 1e-4
+    text = out.read_text()
+    assert "# plateaus: 12 found, 12 rows" in text and "lag 0.35 s" in text
+    clean_csv = tmp_path / "clean.csv"
+    clean_csv.write_text(write_measurements(clean_csv, rec.clean))
+    clean, _ = read_measurements(clean_csv, CHAIN.joints)
+    extracted, reference = (calibrate(CHAIN, d.train, method="refine") for d in (data, clean))
+    errors = [_held_out_mm(c.model, c.targets, rec.truth) for c in (extracted, reference)]
+    nominal = _held_out_mm(extracted.nominal, extracted.nominal_targets, rec.truth)
+    assert nominal > 2.0 and errors[0] < 0.1, (nominal, errors)
+    assert errors[0] <= 1.1 * errors[1], errors
+
+
+def test_noise_free_recording_is_recovered_to_machine_precision(tmp_path):
+    rec = _record(tmp_path, "sqlite3", "pose", noise=False)
+    result = extract(CHAIN, rec.bag, Source(pose_topic="/mocap/tool"))
+    true_poses = rec.truth.world_T_base @ rec.truth.chain.fk(rec.configs)
+    assert np.abs(result.data.q - rec.configs).max() < 1e-13
+    assert np.abs(result.data.poses - true_poses).max() < 1e-13
+    calibration = calibrate(CHAIN, result.data, method="refine")
+    assert _held_out_mm(calibration.model, None, rec.truth) < 1e-6  # 1e-9 m
+
+
+def test_a_wrong_lag_skips_and_counts_the_plateaus_whose_measurement_moves(tmp_path):
+    rec = _record(tmp_path, "mcap", "pose", lag=0.5, plateaus=6)
+    right = extract(
+        CHAIN, rec.bag, Source(pose_topic="/mocap/tool"), thresholds=Thresholds(lag_s=0.5)
+    )
+    assert right.counts["rows"] == 6
+    assert "# plateaus: 6 found, 6 rows; skipped: 0 with" in "\n".join(
+        f"# {c}" for c in right.comments
+    )
+    # without --lag each window sees the end of the move before: only the first stays still
+    counts = r"6 plateau\(s\) found but only 1 .* 5 with the measurement moving more than"
+    with pytest.raises(RecordingError, match=counts):
+        extract(CHAIN, rec.bag, Source(pose_topic="/mocap/tool"))
+
+
+@pytest.fixture(scope="module")
+def small_bag(tmp_path_factory) -> Path:
+    return _record(tmp_path_factory.mktemp("bag"), "sqlite3", "pose", plateaus=6).bag
+
+
+def test_split_every_and_seeded_test_fraction(tmp_path, small_bag):
+    source = Source(pose_topic="/mocap/tool")
+    every = extract(CHAIN, small_bag, source, split_every=3).data.split
+    assert every.tolist() == ["train", "train", "test"] * 2
+    first = extract(CHAIN, small_bag, source, test_fraction=0.5, seed=3).data.split
+    again = extract(CHAIN, small_bag, source, test_fraction=0.5, seed=3).data.split
+    assert (first == again).all() and (first == "test").sum() == 3
+    status, out = _extract_cli(
+        tmp_path, small_bag, "--pose-topic", "/mocap/tool", "--split-every", "2"
+    )
+    assert status == 0
+    data, _ = read_measurements(out, CHAIN.joints)
+    assert data.split.tolist() == ["train", "test"] * 3
+    assert "# split: every 2th row is test" in out.read_text()
+
+
+def _error(capsys, tmp, bag, *flags) -> str:
+    status, out = _extract_cli(tmp, bag, *flags)
+    err = capsys.readouterr().err
+    assert status == 2 and not out.exists(), err
+    assert err.count("\n") == 1 and err.startswith("urdfcal: error: "), err
+    return err
+
+
+def test_missing_topic_lists_the_topics_with_their_types(tmp_path, capsys, small_bag):
+    err = _error(capsys, tmp_path, small_bag, "--pose-topic", "/vicon/tool")
+    assert "no topic /vicon/tool" in err
+    assert "/joint_states (sensor_msgs/msg/JointState)" in err
+    assert "/mocap/tool (geometry_msgs/msg/PoseStamped)" in err
+    err = _error(
+        capsys, tmp_path, small_bag, "--pose-topic", "/mocap/tool", "--joints-topic", "/js"
+    )
+    assert "no topic /js" in err
+
+
+def test_wrong_message_type_is_named(tmp_path, capsys, small_bag):
+    err = _error(capsys, tmp_path, small_bag, "--pose-topic", "/cmd_vel")
+    assert "topic /cmd_vel carries geometry_msgs/msg/Twist, expected geometry_msgs/msg/Pose" in err
+    err = _error(capsys, tmp_path, small_bag, "--joints-topic", "/mocap/tool", "--tf", "a:b")
+    assert "expected sensor_msgs/msg/JointState" in err
+    err = _error(capsys, tmp_path, small_bag, "--joints-topic", "/mocap/tool", *_source("pose"))
+    assert "given for two roles" in err
+
+
+def test_unreadable_recordings(tmp_path, capsys):
+    garbage = tmp_path / "x.bag"
+    garbage.write_bytes(b"#ROSBAG V1.2\n" + bytes(range(256)) * 4)
+    assert "cannot read the recording" in _error(capsys, tmp_path, garbage, "--tf", "a:b")
+    folder = tmp_path / "empty_folder"
+    folder.mkdir()
+    assert "cannot read the recording" in _error(capsys, tmp_path, folder, "--tf", "a:b")
+    assert "no such file or folder" in _error(
+        capsys, tmp_path, tmp_path / "nope.bag", "--tf", "a:b"
+    )
+    text = tmp_path / "data.txt"
+    text.write_text("x")
+    assert "not a ROS 1 .bag file" in _error(capsys, tmp_path, text, "--tf", "a:b")
+
+
+def _bag(tmp: Path, names, positions, t, topics=()) -> Path:
+    return write_bag(
+        tmp / "b.bag", Recording(t=t, names=names, positions=positions, topics=topics), "ros1"
+    )
+
+
+def test_no_plateau_says_how_much_the_quietest_window_moves(tmp_path, capsys):
+    t = np.arange(0.0, 4.0, 0.02)
+    q = 0.3 * np.sin(np.outer(t, np.arange(1, 7) * 0.5))  # always moving
+    pose = Topic(
+        "/p", "geometry_msgs/msg/PoseStamped", t, np.broadcast_to(np.eye(4), (len(t), 4, 4))
+    )
+    bag = _bag(tmp_path, CHAIN.names, q, t, [pose])
+    err = _error(capsys, tmp_path, bag, "--pose-topic", "/p")
+    assert "no static plateau found" in err and "the quietest window" in err
+    assert "still moves joint 'joint" in err and "rad" in err
+
+
+def test_a_chain_joint_missing_from_the_messages_is_named(tmp_path, capsys):
+    t = np.arange(0.0, 3.0, 0.02)
+    pose = Topic(
+        "/p", "geometry_msgs/msg/PoseStamped", t, np.broadcast_to(np.eye(4), (len(t), 4, 4))
+    )
+    bag = _bag(tmp_path, CHAIN.names[:5], np.zeros((len(t), 5)), t, [pose])
+    err = _error(capsys, tmp_path, bag, "--pose-topic", "/p")
+    assert f"never name chain joint(s) {CHAIN.names[5]}" in err
+
+
+def test_tf_errors_name_the_frames(tmp_path, capsys):
+    rec = _record(tmp_path, "ros1", "tf", plateaus=3)
+    err = _error(capsys, tmp_path, rec.bag, "--tf", "world:gripper")
+    assert "no frame 'gripper'" in err and "marker" in err
+    with pytest.raises(RecordingError, match="static"):
+        extract(CHAIN, rec.bag, Source(tf=("world", "mocap")))

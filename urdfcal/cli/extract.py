@@ -1,0 +1,192 @@
+"""``urdfcal extract robot.urdf RECORDING -o data.csv``: measurement rows from a ROS bag."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+
+from urdfcal import __version__
+from urdfcal.cli.common import (
+    add_chain_options,
+    chain_from_args,
+    file_name,
+    fraction,
+    non_negative,
+    positive,
+    positive_int,
+)
+from urdfcal.extract import Source, Thresholds, extract, skipped_text
+from urdfcal.measurements import write_measurements
+from urdfcal.output import atomic_write_text, check_output_path
+from urdfcal.progress import Progress
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    parser = sub.add_parser(
+        "extract",
+        help="make a measurements CSV from a ROS 1 or ROS 2 recording",
+        description="Find the static plateaus of the chain's joints in a ROS 1 bag or ROS 2 "
+        "bag (sqlite3, MCAP) and write one row per plateau: the joints and the measurement "
+        "averaged over it.",
+    )
+    parser.add_argument("urdf", help="the robot's URDF (names the chain's joints)")
+    parser.add_argument("recording", help="a ROS 1 .bag file or a ROS 2 bag folder")
+    parser.add_argument(
+        "-o", "--output", type=file_name, required=True, help="measurements CSV to write"
+    )
+    parser.add_argument("--force", action="store_true", help="overwrite an existing output")
+    add_chain_options(parser)
+    parser.add_argument(
+        "--joints-topic",
+        default="/joint_states",
+        metavar="TOPIC",
+        help="sensor_msgs/JointState topic (default /joint_states)",
+    )
+    source = parser.add_mutually_exclusive_group(required=True)
+    source.add_argument(
+        "--pose-topic",
+        metavar="TOPIC",
+        help="measured tip pose (PoseStamped, PoseWithCovarianceStamped, TransformStamped, "
+        "Odometry)",
+    )
+    source.add_argument(
+        "--point-topic",
+        action="append",
+        type=_point_topic,
+        metavar="ID=TOPIC",
+        help="measured target ID on the tip link (PointStamped; repeatable: x_ID columns)",
+    )
+    source.add_argument(
+        "--tf",
+        type=_frame_pair,
+        metavar="PARENT:CHILD",
+        help="measured frame pair, looked up through /tf and /tf_static",
+    )
+    parser.add_argument(
+        "--still-rad",
+        type=positive,
+        default=Thresholds.still_rad,
+        metavar="R",
+        help=f"revolute joints move less than R rad in a plateau (default {Thresholds.still_rad})",
+    )
+    parser.add_argument(
+        "--still-m",
+        type=positive,
+        default=Thresholds.still_m,
+        metavar="M",
+        help=f"prismatic joints move less than M m in a plateau (default {Thresholds.still_m})",
+    )
+    parser.add_argument(
+        "--still-s",
+        type=positive,
+        default=Thresholds.still_s,
+        metavar="S",
+        help=f"... over windows of S seconds, the shortest plateau (default {Thresholds.still_s})",
+    )
+    parser.add_argument(
+        "--trim-s",
+        type=non_negative,
+        default=Thresholds.trim_s,
+        metavar="S",
+        help=f"average a plateau without S seconds at each end (default {Thresholds.trim_s})",
+    )
+    parser.add_argument(
+        "--lag",
+        type=_seconds,
+        default=0.0,
+        metavar="S",
+        help="the measurement clock is S seconds ahead of the robot's (default 0)",
+    )
+    parser.add_argument(
+        "--still-mm",
+        type=positive,
+        default=Thresholds.still_mm,
+        metavar="MM",
+        help="skip a plateau whose measured position moves more than MM from its mean "
+        f"(default {Thresholds.still_mm})",
+    )
+    split = parser.add_mutually_exclusive_group()
+    split.add_argument(
+        "--split-every", type=positive_int, metavar="K", help="make every K-th row split=test"
+    )
+    split.add_argument(
+        "--test-fraction",
+        type=fraction,
+        metavar="F",
+        help="make a seeded random fraction F of the rows split=test",
+    )
+    parser.add_argument("--seed", type=int, default=0, help="seed for --test-fraction (default 0)")
+    parser.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    chain = chain_from_args(args)
+    inputs = [args.urdf, args.recording]
+    check_output_path(args.output, inputs=inputs, force=args.force)
+    source = Source(
+        pose_topic=args.pose_topic, point_topics=tuple(args.point_topic or ()), tf=args.tf
+    )
+    thresholds = Thresholds(
+        still_rad=args.still_rad,
+        still_m=args.still_m,
+        still_s=args.still_s,
+        trim_s=args.trim_s,
+        lag_s=args.lag,
+        still_mm=args.still_mm,
+    )
+    with Progress(f"reading {args.recording}", quiet=args.quiet) as progress:
+        result = extract(
+            chain,
+            args.recording,
+            source,
+            joints_topic=args.joints_topic,
+            thresholds=thresholds,
+            split_every=args.split_every,
+            test_fraction=args.test_fraction,
+            seed=args.seed,
+            progress=progress.update,
+        )
+    comments = [f"urdfcal {__version__} extract {args.urdf} {args.recording}", *result.comments]
+    text = write_measurements(args.output, result.data, comments=comments)
+    atomic_write_text(args.output, text, inputs=inputs, force=args.force)
+    counts = result.counts
+    if not args.quiet:
+        print(
+            f"wrote {args.output}: {counts['rows']} rows ({result.data.kind} data) from "
+            f"{counts['plateaus']} plateaus"
+        )
+    if counts["rows"] < counts["plateaus"]:
+        skipped = counts["plateaus"] - counts["rows"]
+        print(
+            f"urdfcal: warning: {skipped} plateau(s) skipped: {skipped_text(counts)}",
+            file=sys.stderr,
+        )
+    return 0
+
+
+def _seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text}")
+    return value
+
+
+def _point_topic(text: str) -> tuple[str, str]:
+    target, sep, topic = text.partition("=")
+    if not sep or not target or not topic or any(c in target for c in ",;"):
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not ID=TOPIC (e.g. 1=/mocap/marker1; an ID without ',' or ';')"
+        )
+    return target, topic
+
+
+def _frame_pair(text: str) -> tuple[str, str]:
+    parent, sep, child = text.partition(":")
+    if not sep or not parent or not child:
+        raise argparse.ArgumentTypeError(f"{text!r} is not PARENT:CHILD (e.g. world:marker)")
+    return parent.lstrip("/"), child.lstrip("/")
