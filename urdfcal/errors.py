@@ -33,3 +33,7 @@ class ReportError(UrdfcalError):
 
 class RecordingError(UrdfcalError):
     """A ROS recording cannot be read or gives no measurement rows (names topic or frame)."""
+
+
+class OverlayError(UrdfcalError):
+    """The chain cannot be written in the requested calibration overlay layout."""

@@ -25,6 +25,8 @@ from urdfcal.errors import MeasurementError, OutputError, UrdfError
 from urdfcal.export import edit_urdf
 from urdfcal.measurements import read_measurements
 from urdfcal.output import atomic_output, check_output_path
+from urdfcal.overlay import FORMATS as OVERLAY_FORMATS
+from urdfcal.overlay import overlay_yaml
 from urdfcal.progress import Progress
 from urdfcal.report import build_report, format_summary
 from urdfcal.residuals import orientation_errors, position_errors
@@ -110,6 +112,19 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         type=file_name,
         help="write a figure of the residuals and corrections (.png; .html for a page)",
     )
+    parser.add_argument(
+        "--overlay",
+        type=file_name,
+        metavar="PATH",
+        help="write the calibrated joint origins as YAML for xacro's load_yaml",
+    )
+    parser.add_argument(
+        "--overlay-format",
+        choices=OVERLAY_FORMATS,
+        default="urdfcal",
+        help="urdfcal (origins by joint name, world_T_base, provenance) or ur (Universal "
+        "Robots' calibration YAML, for ur_description) (default urdfcal)",
+    )
     parser.add_argument("--quiet", action="store_true", help="print nothing but errors")
     parser.set_defaults(func=run)
 
@@ -129,13 +144,18 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
     )
     real_output = check_output_path(output, inputs=inputs, force=args.force)
     others = {}
-    for flag, path in (("--report", args.report), ("--plot", args.plot)):
+    for flag, path in (
+        ("--report", args.report),
+        ("--plot", args.plot),
+        ("--overlay", args.overlay),
+    ):
         if path:
             real = check_output_path(path, inputs=inputs, force=args.force)
             if real == real_output:
                 raise OutputError(f"{flag} {path} is the -o output: give another path")
-            if real in others.values():
-                raise OutputError(f"{flag} {path} is the --report output: give another path")
+            for other, seen in others.items():
+                if real == seen:
+                    raise OutputError(f"{flag} {path} is the {other} output: give another path")
             others[flag] = real
     try:
         data, warnings = read_measurements(
@@ -191,6 +211,11 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
     )
     if args.holdout:
         report["data"]["holdout_lines"] = data.lines[data.split == "test"].tolist()
+    if args.overlay:  # before anything is written: a chain the layout cannot hold is an error
+        overlay_text, overlay_warnings = overlay_yaml(
+            args.overlay_format, Path(args.urdf).read_bytes(), text, chain, exported, report
+        )
+        warnings.extend(overlay_warnings)
     progress.update(note="checking the written URDF")
     # both files are complete before either is renamed into place: no run leaves one alone
     with atomic_output(output, inputs=inputs, force=args.force, suffix=".urdf") as tmp:
@@ -209,6 +234,11 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
                     atomic_output(args.report, inputs=inputs, force=args.force)
                 )
                 _write(report_tmp, report_text, args.report)
+            if args.overlay:
+                overlay_tmp = stack.enter_context(
+                    atomic_output(args.overlay, inputs=inputs, force=args.force)
+                )
+                _write(overlay_tmp, overlay_text.encode("utf-8"), args.overlay)
             if args.plot:
                 from urdfcal.plots import plot_fit
 
@@ -221,7 +251,7 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
         print(f"urdfcal: warning: {warning}", file=sys.stderr)
     if not args.quiet:
         print(format_summary(report))
-        written = [str(output)] + [p for p in (args.report, args.plot) if p]
+        written = [str(output)] + [p for p in (args.report, args.plot, args.overlay) if p]
         print(f"\nwrote {', '.join(written)}")
         if calibration.refinement is not None and not calibration.refinement.converged:
             print(

@@ -1,0 +1,216 @@
+"""``fit --overlay``: the calibration as YAML for xacro's load_yaml, checked by expanding real
+xacro files (the ``xacro`` package, in-process) that load it."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xacro
+import yaml
+from lxml import etree
+
+from tests.conftest import FIXTURES, SAMPLES
+from urdfcal.chain import load_chain
+from urdfcal.cli import main
+from urdfcal.export import transform_from_origin
+from urdfcal.overlay import UR_ENTRIES, joint_attributes
+from urdfcal.simulate import random_configs
+
+XACRO_NS = "http://www.ros.org/wiki/xacro"
+#: config/ur5/default_kinematics.yaml of ur_description 2.4.5 (Universal_Robots_ROS2_Description)
+UR5_DEFAULT = {
+    "shoulder": (0, 0, 0.089159, 0, 0, 0),
+    "upper_arm": (0, 0, 0, 1.570796327, 0, 0),
+    "forearm": (-0.425, 0, 0, 0, 0, 0),
+    "wrist_1": (-0.39225, 0, 0.10915, 0, 0, 0),
+    "wrist_2": (0, -0.09465, -1.941303950897609e-11, 1.570796327, 0, 0),
+    "wrist_3": (0, 0.0823, -1.688001216681175e-11, 1.570796326589793, np.pi, np.pi),
+}
+KEYS = ("x", "y", "z", "roll", "pitch", "yaw")
+
+
+def _simulate_and_fit(tmp: Path, urdf: Path, tip: str, *fit_flags: str) -> tuple[int, Path]:
+    data = tmp / "data.csv"
+    args = ["--tip", tip]
+    assert main(["simulate", str(urdf), "-o", str(data), *args, "--noise-mm", "0.02"]) == 0
+    out = tmp / "cal.urdf"
+    status = main(["fit", str(urdf), str(data), "-o", str(out), "--quiet", *args, *fit_flags])
+    return status, out
+
+
+def _expand(path: Path, **mappings: str) -> Path:
+    """Expand a xacro file with the xacro package; returns the URDF written next to it."""
+    doc = xacro.process_file(str(path), mappings=mappings)
+    out = path.with_suffix(".urdf")
+    out.write_text(doc.toprettyxml(indent="  "))
+    return out
+
+
+def _fk(urdf: Path, tip: str, q: np.ndarray) -> np.ndarray:
+    return load_chain(urdf, tip=tip).fk(q)
+
+
+def test_overlay_reproduces_the_written_origins_exactly(tmp_path):
+    urdf = SAMPLES / "puma560.urdf"
+    overlay, report = tmp_path / "cal.yaml", tmp_path / "report.json"
+    status, out = _simulate_and_fit(
+        tmp_path, urdf, "tool0", "--overlay", str(overlay), "--report", str(report)
+    )
+    assert status == 0
+    cal = yaml.safe_load(overlay.read_text())
+    chain = load_chain(urdf, tip="tool0")
+    names = [*chain.names, *chain.tool_joints]
+    written = joint_attributes(out.read_bytes(), names)
+    nominal = joint_attributes(urdf.read_bytes(), names)
+    assert cal["joints"], "the fit changed no joint"
+    for name in names:
+        if name in cal["joints"]:
+            entry = cal["joints"][name]
+            assert (entry["xyz"], entry["rpy"]) == (written[name]["xyz"], written[name]["rpy"])
+            assert "axis" not in entry  # fit keeps every <axis>
+        else:
+            assert written[name] == nominal[name]
+    assert list(cal["joints"]) == [n for n in names if n in cal["joints"]]  # chain order
+    world_T_base = np.array(yaml.safe_load(report.read_text())["world_T_base"])
+    overlay_T = transform_from_origin(
+        *(np.array(cal["world_T_base"][k].split(), float) for k in ("xyz", "rpy"))
+    )
+    assert np.abs(overlay_T - world_T_base).max() < 1e-14  # rpy text round trip: a few ulp
+    assert cal["provenance"]["chain"]["tip"] == "tool0"
+    assert cal["provenance"]["calibrated_urdf"] == str(out)
+
+
+def test_a_xacro_that_loads_the_overlay_expands_to_the_calibrated_kinematics(tmp_path):
+    urdf = SAMPLES / "puma560.urdf"
+    overlay = tmp_path / "cal.yaml"
+    status, out = _simulate_and_fit(tmp_path, urdf, "tool0", "--overlay", str(overlay))
+    assert status == 0
+    changed = yaml.safe_load(overlay.read_text())["joints"]
+    # the description as a xacro: its chain joints take their origins from the overlay
+    root = etree.fromstring(urdf.read_bytes())
+    robot = etree.Element("robot", root.attrib, nsmap={"xacro": XACRO_NS})
+    robot.extend(root)
+    robot.insert(0, etree.Element(f"{{{XACRO_NS}}}arg", name="calibration", default=""))
+    robot.insert(
+        1,
+        etree.Element(
+            f"{{{XACRO_NS}}}property",
+            name="cal",
+            value="${xacro.load_yaml('$(arg calibration)')}",
+        ),
+    )
+    for joint in robot.iter("joint"):
+        name = joint.get("name")
+        if name in changed:
+            origin = joint.find("origin")
+            for key in ("xyz", "rpy"):
+                origin.set(key, f"${{cal['joints']['{name}']['{key}']}}")
+    source = tmp_path / "robot.urdf.xacro"
+    source.write_bytes(etree.tostring(robot, xml_declaration=True, encoding="utf-8"))
+    expanded = _expand(source, calibration=str(overlay))
+    q = random_configs(load_chain(urdf, tip="tool0"), 200, np.random.default_rng(0))
+    calibrated = _fk(out, "tool0", q)
+    assert np.abs(_fk(expanded, "tool0", q) - calibrated).max() < 1e-12
+    assert np.abs(_fk(urdf, "tool0", q) - calibrated).max() > 1e-3  # the calibration matters
+
+
+def _ur_xacro(path: Path) -> Path:
+    """ur_description's kinematic chain (ur_macro.xacro, ur_common.xacro of version 2.4.5:
+    the same joints, frames and property names, without meshes and inertias), loading the
+    kinematics file given as the argument ``kinematics``."""
+    joints = [
+        ("shoulder_pan_joint", "base_link_inertia", "shoulder_link", "shoulder", "2*pi"),
+        ("shoulder_lift_joint", "shoulder_link", "upper_arm_link", "upper_arm", "2*pi"),
+        ("elbow_joint", "upper_arm_link", "forearm_link", "forearm", "pi"),
+        ("wrist_1_joint", "forearm_link", "wrist_1_link", "wrist_1", "2*pi"),
+        ("wrist_2_joint", "wrist_1_link", "wrist_2_link", "wrist_2", "2*pi"),
+        ("wrist_3_joint", "wrist_2_link", "wrist_3_link", "wrist_3", "2*pi"),
+    ]
+    lines = [
+        '<?xml version="1.0"?>',
+        f'<robot xmlns:xacro="{XACRO_NS}" name="ur5">',
+        '  <xacro:arg name="kinematics" default=""/>',
+        '  <xacro:property name="sec_kinematics" '
+        "value=\"${xacro.load_yaml('$(arg kinematics)')['kinematics']}\"/>",
+    ]
+    for entry, _ in UR_ENTRIES:
+        value = "${{sec_kinematics['{}']['{}']}}"
+        lines += [
+            f'  <xacro:property name="{entry}_{k}" value="{value.format(entry, k)}"/>' for k in KEYS
+        ]
+    links = ["base_link", "base_link_inertia"] + [j[2] for j in joints] + ["flange", "tool0"]
+    lines += [f'  <link name="{link}"/>' for link in links]
+    lines += [
+        '  <joint name="base_link-base_link_inertia" type="fixed">',
+        '    <parent link="base_link"/><child link="base_link_inertia"/>',
+        '    <origin xyz="0 0 0" rpy="0 0 ${pi}"/>',
+        "  </joint>",
+    ]
+    for name, parent, child, e, limit in joints:
+        lines += [
+            f'  <joint name="{name}" type="revolute">',
+            f'    <parent link="{parent}"/><child link="{child}"/>',
+            f'    <origin xyz="${{{e}_x}} ${{{e}_y}} ${{{e}_z}}" '
+            f'rpy="${{{e}_roll}} ${{{e}_pitch}} ${{{e}_yaw}}"/>',
+            '    <axis xyz="0 0 1"/>',
+            f'    <limit lower="${{-{limit}}}" upper="${{{limit}}}" effort="150" velocity="3.14"/>',
+            "  </joint>",
+        ]
+    lines += [
+        '  <joint name="wrist_3-flange" type="fixed">',
+        '    <parent link="wrist_3_link"/><child link="flange"/>',
+        '    <origin xyz="0 0 0" rpy="0 ${-pi/2.0} ${-pi/2.0}"/>',
+        "  </joint>",
+        '  <joint name="flange-tool0" type="fixed">',
+        '    <parent link="flange"/><child link="tool0"/>',
+        '    <origin xyz="0 0 0" rpy="${pi/2.0} 0 ${pi/2.0}"/>',
+        "  </joint>",
+        "</robot>",
+    ]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_ur_overlay_loads_into_ur_descriptions_xacro_as_the_calibrated_arm(tmp_path, capsys):
+    default = tmp_path / "default_kinematics.yaml"
+    kinematics = {e: dict(zip(KEYS, map(float, v))) for e, v in UR5_DEFAULT.items()}
+    default.write_text(yaml.safe_dump({"kinematics": {**kinematics, "hash": "calib_0"}}))
+    source = _ur_xacro(tmp_path / "ur5.urdf.xacro")
+    nominal = _expand(source, kinematics=str(default))
+    overlay = tmp_path / "cal.yaml"
+    status, out = _simulate_and_fit(
+        tmp_path, nominal, "tool0", "--overlay", str(overlay), "--overlay-format", "ur"
+    )
+    assert status == 0
+    assert "no entry for fixed joint 'flange-tool0'" in capsys.readouterr().err
+    cal = yaml.safe_load(overlay.read_text())
+    assert list(cal) == ["kinematics"]
+    assert list(cal["kinematics"]) == [e for e, _ in UR_ENTRIES] + ["hash"]
+    assert all(list(cal["kinematics"][e]) == list(KEYS) for e, _ in UR_ENTRIES)
+    assert cal["kinematics"]["hash"].startswith("calib_")
+    calibrated_xacro = source.with_name("calibrated.urdf.xacro")
+    calibrated_xacro.write_text(source.read_text())
+    expanded = _expand(calibrated_xacro, kinematics=str(overlay))
+    q = random_configs(load_chain(nominal, tip="tool0"), 200, np.random.default_rng(0))
+    calibrated = _fk(out, "wrist_3_link", q)  # the UR layout has no tool entry
+    assert np.abs(_fk(expanded, "wrist_3_link", q) - calibrated).max() < 1e-12
+    assert np.abs(_fk(nominal, "wrist_3_link", q) - calibrated).max() > 1e-3
+
+
+@pytest.mark.parametrize(
+    "urdf, message",
+    [
+        (SAMPLES / "puma560.urdf", "needs the six UR joints"),
+        (FIXTURES / "ur5_robot.urdf", "turns about 0 1 0, but ur_description"),
+    ],
+)
+def test_ur_format_of_another_chain_is_an_error_and_writes_nothing(tmp_path, capsys, urdf, message):
+    overlay = tmp_path / "cal.yaml"
+    status, out = _simulate_and_fit(
+        tmp_path, urdf, "tool0", "--overlay", str(overlay), "--overlay-format", "ur"
+    )
+    err = capsys.readouterr().err
+    assert status == 2 and message in err and err.count("\n") == 1, err
+    assert not out.exists() and not overlay.exists()

@@ -1,0 +1,211 @@
+"""Calibration overlays: the calibrated joint origins in a YAML file that a xacro description
+loads with ``xacro.load_yaml``, so that the deployed robot description takes the calibration
+as an argument instead of a flattened URDF.
+
+Two layouts:
+
+- ``urdfcal``: every chain joint whose ``<origin>`` or ``<axis>`` the calibrated URDF changed,
+  keyed by joint name, with its ``xyz`` and ``rpy`` (and ``axis`` where it changed) as the
+  attribute text of the calibrated URDF (m, rad; e.g. ``<origin xyz="${cal['joints']['j2']
+  ['xyz']}" .../>``), ``world_T_base`` (the base link in the measurement frame, same form)
+  and the provenance of the fit.
+- ``ur``: Universal Robots' calibration YAML (``kinematics:`` with ``shoulder``, ``upper_arm``,
+  ``forearm``, ``wrist_1``, ``wrist_2``, ``wrist_3`` entries of ``x, y, z, roll, pitch, yaw``
+  and a ``hash``), as ``ur_description`` loads it into the origins of its six joints; only
+  for a chain described as ``ur_description`` describes a UR arm (the six joints in order,
+  each turning about its own z axis, no fixed joint between them).
+"""
+
+from __future__ import annotations
+
+import datetime
+import hashlib
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+from lxml import etree
+
+from urdfcal.chain import Chain
+from urdfcal.errors import OverlayError
+from urdfcal.export import format_vector, origin_from_transform
+
+FORMATS = ("urdfcal", "ur")
+#: UR calibration entries and the ur_description joint each one places.
+UR_ENTRIES = (
+    ("shoulder", "shoulder_pan_joint"),
+    ("upper_arm", "shoulder_lift_joint"),
+    ("forearm", "elbow_joint"),
+    ("wrist_1", "wrist_1_joint"),
+    ("wrist_2", "wrist_2_joint"),
+    ("wrist_3", "wrist_3_joint"),
+)
+_ZERO, _X = "0 0 0", "1 0 0"  # URDF defaults of <origin> and <axis>
+
+
+def joint_attributes(urdf: bytes, names: Sequence[str]) -> dict[str, dict[str, str]]:
+    """``{joint: {"xyz", "rpy", "axis"}}``: the attribute text of the named joints'
+    ``<origin>`` and ``<axis>`` in the URDF text ``urdf`` (URDF defaults where absent)."""
+    parser = etree.XMLParser(resolve_entities=False, no_network=True, huge_tree=True)
+    root = etree.fromstring(urdf, parser)
+    found: dict[str, dict[str, str]] = {}
+    for joint in root:
+        if not isinstance(joint.tag, str) or etree.QName(joint).localname != "joint":
+            continue
+        name = joint.get("name")
+        if name not in names:
+            continue
+        values = {"xyz": _ZERO, "rpy": _ZERO, "axis": _X}
+        for child in joint:
+            if not isinstance(child.tag, str):
+                continue
+            tag = etree.QName(child).localname
+            if tag == "origin":
+                values["xyz"] = child.get("xyz", _ZERO)
+                values["rpy"] = child.get("rpy", _ZERO)
+            elif tag == "axis":
+                values["axis"] = child.get("xyz", _X)
+        found[name] = values
+    return found
+
+
+def chain_joint_names(chain: Chain) -> list[str]:
+    """The chain's joints whose origins a fit may change: actuated, then the fixed tool
+    joints."""
+    return [*chain.names, *chain.tool_joints]
+
+
+def changed_joints(source: bytes, calibrated: bytes, chain: Chain) -> dict[str, dict[str, str]]:
+    """The chain joints whose origin or axis text differs between the nominal URDF text
+    ``source`` and the calibrated one: ``xyz`` and ``rpy`` of the calibrated origin, and
+    ``axis`` where it changed, in chain order."""
+    names = chain_joint_names(chain)
+    before, after = joint_attributes(source, names), joint_attributes(calibrated, names)
+    changed = {}
+    for name in names:
+        old, new = before[name], after[name]
+        entry = {}
+        if (old["xyz"], old["rpy"]) != (new["xyz"], new["rpy"]):
+            entry = {"xyz": new["xyz"], "rpy": new["rpy"]}
+        if old["axis"] != new["axis"]:
+            entry = {"xyz": new["xyz"], "rpy": new["rpy"], "axis": new["axis"]}
+        if entry:
+            changed[name] = entry
+    return changed
+
+
+def urdfcal_overlay(
+    source: bytes,
+    calibrated: bytes,
+    chain: Chain,
+    world_T_base: np.ndarray,
+    provenance: Mapping[str, object],
+) -> dict:
+    """The ``urdfcal`` overlay (see the module docstring) as a YAML-ready dict."""
+    xyz, rpy = origin_from_transform(world_T_base)
+    return {
+        "urdfcal_overlay": 1,
+        "provenance": dict(provenance),
+        "world_T_base": {"xyz": format_vector(xyz), "rpy": format_vector(rpy)},
+        "joints": changed_joints(source, calibrated, chain),
+    }
+
+
+def ur_overlay(source: bytes, calibrated: bytes, chain: Chain) -> tuple[dict, list[str]]:
+    """Universal Robots' calibration layout of the calibrated URDF text, and warnings for
+    the changed chain joints the layout has no entry for (the tool joints). Raises
+    :class:`OverlayError` unless the chain is a UR arm as ur_description describes it."""
+    names = chain.names
+    suffixes = [joint for _, joint in UR_ENTRIES]
+    prefix = names[0].removesuffix(suffixes[0]) if names else ""
+    expected = [prefix + s for s in suffixes]
+    if names != expected:
+        raise OverlayError(
+            f"--overlay-format ur needs the six UR joints {', '.join(suffixes)} (with one "
+            f"prefix) as the chain's actuated joints; this chain has {', '.join(names)}"
+        )
+    for joint in chain.joints:
+        if joint.prismatic or not np.array_equal(joint.axis, [0.0, 0.0, 1.0]):
+            raise OverlayError(
+                f"--overlay-format ur: joint '{joint.name}' turns about {format_vector(joint.axis)}"
+                ", but ur_description turns every UR joint about its own z axis (an older "
+                "description?); use --overlay-format urdfcal"
+            )
+        if joint is not chain.joints[0] and joint.fixed_before:
+            raise OverlayError(
+                f"--overlay-format ur: fixed joint(s) {', '.join(joint.fixed_before)} before "
+                f"'{joint.name}' are not part of ur_description's chain; use --overlay-format "
+                "urdfcal"
+            )
+    changed = changed_joints(source, calibrated, chain)
+    if any("axis" in entry for entry in changed.values()):
+        raise OverlayError(
+            "--overlay-format ur cannot hold a changed joint axis; use --overlay-format urdfcal"
+        )
+    values = joint_attributes(calibrated, names)
+    kinematics: dict[str, object] = {}
+    for (entry, _), name in zip(UR_ENTRIES, names, strict=True):
+        xyz, rpy = (_floats(values[name][key], name, key) for key in ("xyz", "rpy"))
+        kinematics[entry] = dict(zip(("x", "y", "z", "roll", "pitch", "yaw"), xyz + rpy))
+    digest = hashlib.sha256(repr(sorted(kinematics.items())).encode()).hexdigest()
+    kinematics["hash"] = f"calib_{int(digest[:15], 16)}"
+    warnings = [
+        f"the UR calibration layout has no entry for fixed joint '{name}' (changed by the fit): "
+        "its calibrated origin is in the calibrated URDF only"
+        for name in changed
+        if name in chain.tool_joints
+    ]
+    return {"kinematics": kinematics}, warnings
+
+
+def overlay_yaml(
+    layout: str, source: bytes, calibrated: bytes, chain: Chain, exported, report: Mapping
+) -> tuple[str, list[str]]:
+    """The overlay YAML text in ``layout`` (one of :data:`FORMATS`) of a fit: the nominal and
+    calibrated URDF texts, the exported origins (its ``world_T_base``) and the fit report
+    (provenance); and warnings."""
+    inputs = report["inputs"]
+    provenance = {
+        "urdfcal_version": report["urdfcal_version"],
+        "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "urdf": inputs["urdf"],
+        "data": inputs["data"],
+        "calibrated_urdf": inputs["output"],
+        "chain": dict(report["chain"], joints=list(report["chain"]["joints"])),
+        "method": report["method"]["path"],
+        "data_kind": report["data"]["kind"],
+        "rows": dict(report["data"]["rows"]),
+        "mean_position_error_mm": {
+            split: residuals["calibrated"]["position_mm"]["mean"]
+            for split, residuals in report["residuals"].items()
+            if residuals["calibrated"] is not None
+        },
+    }
+    if layout == "ur":
+        overlay, warnings = ur_overlay(source, calibrated, chain)
+        comments = [
+            f"Universal Robots calibration written by urdfcal {provenance['urdfcal_version']} "
+            f"from {provenance['urdf']} and {provenance['data']} ({provenance['created']})",
+            "hash: of these values, not the robot controller's own calibration checksum",
+        ]
+        return overlay_text(overlay, comments), warnings
+    overlay = urdfcal_overlay(source, calibrated, chain, exported.world_T_base, provenance)
+    return overlay_text(overlay), []
+
+
+def overlay_text(overlay: Mapping, comments: Sequence[str] = ()) -> str:
+    """YAML text of ``overlay`` (keys in order; floats written to round trip) after ``#``
+    comment lines."""
+    import yaml
+
+    head = "".join(f"# {line}\n" for line in comments)
+    return head + yaml.safe_dump(dict(overlay), sort_keys=False, default_flow_style=False)
+
+
+def _floats(text: str, joint: str, key: str) -> list[float]:
+    try:
+        values = [float(v) for v in text.split()]
+    except ValueError:
+        values = []
+    if len(values) != 3:
+        raise OverlayError(f"joint '{joint}': <origin {key}=\"{text}\"> is not 3 numbers")
+    return values
