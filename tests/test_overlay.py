@@ -43,7 +43,7 @@ def _simulate_and_fit(tmp: Path, urdf: Path, tip: str, *fit_flags: str) -> tuple
 def _expand(path: Path, **mappings: str) -> Path:
     """Expand a xacro file with the xacro package; returns the URDF written next to it."""
     doc = xacro.process_file(str(path), mappings=mappings)
-    out = path.with_suffix(".urdf")
+    out = path.with_name(path.name.removesuffix(".xacro").removesuffix(".urdf") + ".urdf")
     out.write_text(doc.toprettyxml(indent="  "))
     return out
 

@@ -197,7 +197,7 @@ def overlay_text(overlay: Mapping, comments: Sequence[str] = ()) -> str:
     comment lines."""
     import yaml
 
-    head = "".join(f"# {line}\n" for line in comments)
+    head = "".join(f"# {line}\n" for comment in comments for line in comment.splitlines())
     return head + yaml.safe_dump(dict(overlay), sort_keys=False, default_flow_style=False)
 
 
