@@ -15,7 +15,7 @@ from urdfcal.calibrate import calibrate
 from urdfcal.chain import load_chain
 from urdfcal.cli import main
 from urdfcal.errors import RecordingError
-from urdfcal.extract import Source, Thresholds, extract
+from urdfcal.extract import Source, Thresholds, extract, find_plateaus
 from urdfcal.measurements import Measurements, read_measurements, write_measurements
 from urdfcal.recording import Recording, Topic, Transform, session, write_bag
 from urdfcal.residuals import position_errors
@@ -270,6 +270,20 @@ def test_no_plateau_says_how_much_the_quietest_window_moves(tmp_path, capsys):
     err = _error(capsys, tmp_path, bag, "--pose-topic", "/p")
     assert "no static plateau found" in err and "the quietest window" in err
     assert "still moves joint 'joint" in err and "rad" in err
+
+
+def test_a_gap_in_the_joint_messages_ends_a_plateau():
+    t = np.r_[np.arange(0.0, 3.0, 0.01), np.arange(3.3, 4.5, 0.01)]  # 0.3 s lost at 3 s
+    q = np.zeros((len(t), 2))
+    runs = find_plateaus(t, q, np.full(2, 1e-3), still_s=1.0)  # gaps up to 0.25 s bridged
+    assert runs.tolist() == [[0, 299], [300, len(t) - 1]]
+    bridged = find_plateaus(t, q, np.full(2, 1e-3), still_s=1.3)  # up to 0.325 s bridged
+    assert len(bridged) == 1 and bridged[0, 0] == 0 and bridged[0, 1] > 300
+    sparse = np.arange(0.0, 10.0, 0.5)  # 2 Hz: no 1 s window without a gap over 0.25 s
+    assert find_plateaus(sparse, np.zeros((20, 2)), np.full(2, 1e-3), still_s=1.0).size == 0
+    assert find_plateaus(sparse, np.zeros((20, 2)), np.full(2, 1e-3), still_s=2.0).tolist() == [
+        [0, 19]
+    ]
 
 
 def test_a_chain_joint_missing_from_the_messages_is_named(tmp_path, capsys):

@@ -121,6 +121,8 @@ def extract(
             f"--trim-s {th.trim_s:g} must be at most a quarter of --still-s {th.still_s:g}"
         )
     name = os.fspath(recording)
+    if sum((bool(source.pose_topic), bool(source.point_topics), source.tf is not None)) != 1:
+        raise RecordingError("give exactly one of --pose-topic, --point-topic or --tf")
     ids = [target for target, _ in source.point_topics]
     if len(set(ids)) < len(ids):
         twice = sorted({i for i in ids if ids.count(i) > 1})
@@ -245,9 +247,12 @@ def _no_plateau(chain: Chain, t: np.ndarray, q: np.ndarray, tol: np.ndarray, th)
     start, end, valid = _windows(t, th.still_s)
     flags = f"--still-rad {th.still_rad:g} / --still-m {th.still_m:g}"
     if not valid.any():
+        interval = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
         return (
-            f"no static plateau found: the joint messages never span --still-s {th.still_s:g} s "
-            f"without a gap longer than {th.still_s / 4:g} s; shorten --still-s"
+            f"no static plateau found: the joint messages ({len(t)}, median interval "
+            f"{interval:.3g} s) never span --still-s {th.still_s:g} s without a gap longer than "
+            f"{th.still_s / 4:g} s (a quarter of it); record longer stops or, for sparse "
+            "messages, give a longer --still-s"
         )
     span = _window_range(q, start[valid], end[valid]) / tol
     worst = span.max(axis=1)
