@@ -208,7 +208,14 @@ def test_split_every_and_seeded_test_fraction(tmp_path, small_bag):
     assert status == 0
     data, _ = read_measurements(out, CHAIN.joints)
     assert data.split.tolist() == ["train", "test"] * 3
-    assert "# split: every 2th row is test" in out.read_text()
+    assert "# split: rows 2, 4, ... are test (--split-every 2)" in out.read_text()
+
+
+def test_a_ros2_bag_is_also_named_by_its_metadata_or_storage_file(small_bag):
+    source = Source(pose_topic="/mocap/tool")
+    rows = extract(CHAIN, small_bag, source).data.q
+    for path in (small_bag / "metadata.yaml", next(small_bag.glob("*.db3"))):
+        assert (extract(CHAIN, path, source).data.q == rows).all()
 
 
 def _error(capsys, tmp, bag, *flags) -> str:

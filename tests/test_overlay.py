@@ -14,8 +14,9 @@ from lxml import etree
 from tests.conftest import FIXTURES, SAMPLES
 from urdfcal.chain import load_chain
 from urdfcal.cli import main
-from urdfcal.export import transform_from_origin
-from urdfcal.overlay import UR_ENTRIES, joint_attributes
+from urdfcal.errors import OverlayError
+from urdfcal.export import edit_urdf, format_vector, transform_from_origin
+from urdfcal.overlay import UR_ENTRIES, changed_joints, joint_attributes, ur_overlay
 from urdfcal.simulate import random_configs
 
 XACRO_NS = "http://www.ros.org/wiki/xacro"
@@ -214,3 +215,27 @@ def test_ur_format_of_another_chain_is_an_error_and_writes_nothing(tmp_path, cap
     err = capsys.readouterr().err
     assert status == 2 and message in err and err.count("\n") == 1, err
     assert not out.exists() and not overlay.exists()
+
+
+def test_a_changed_axis_is_in_the_overlay_and_refused_by_the_ur_layout(tmp_path):
+    default = tmp_path / "k.yaml"
+    kinematics = {e: dict(zip(KEYS, map(float, v))) for e, v in UR5_DEFAULT.items()}
+    default.write_text(yaml.safe_dump({"kinematics": {**kinematics, "hash": "calib_0"}}))
+    nominal = _expand(_ur_xacro(tmp_path / "ur5.urdf.xacro"), kinematics=str(default))
+    chain = load_chain(nominal, tip="wrist_3_link")
+    tilted = np.array([0.0, np.sin(1e-3), np.cos(1e-3)])
+    source = nominal.read_bytes()
+    edited = edit_urdf(source, origins={}, axes={"wrist_3_joint": tilted})
+    changed = changed_joints(source, edited, chain)
+    assert list(changed) == ["wrist_3_joint"]
+    assert changed["wrist_3_joint"]["axis"] == format_vector(tilted)
+    assert (
+        changed["wrist_3_joint"]["xyz"]
+        == joint_attributes(source, ["wrist_3_joint"])["wrist_3_joint"]["xyz"]
+    )
+    with pytest.raises(OverlayError, match="cannot hold a changed joint axis"):
+        ur_overlay(source, edited, chain)
+    overlay, warnings = ur_overlay(source, source, chain)  # unchanged: the defaults back
+    assert warnings == []
+    for entry, values in UR5_DEFAULT.items():
+        assert [overlay["kinematics"][entry][k] for k in KEYS] == list(map(float, values))

@@ -183,7 +183,10 @@ def extract(
         + " ".join(f"{w0:.3f}-{w1:.3f}" for w0, w1 in windows[keep]),
     ]
     if split_every:
-        comments.append(f"split: every {split_every}th row is test")
+        comments.append(
+            f"split: rows {split_every}, {2 * split_every}, ... are test (--split-every "
+            f"{split_every})"
+        )
     elif test_fraction:
         comments.append(f"split: a fraction {test_fraction:g} of the rows is test, seed {seed}")
     return Extraction(data=data, comments=comments, counts=counts)
