@@ -15,7 +15,7 @@ from urdfcal.calibrate import calibrate
 from urdfcal.chain import load_chain
 from urdfcal.cli import main
 from urdfcal.errors import RecordingError
-from urdfcal.extract import Source, Thresholds, extract, find_plateaus
+from urdfcal.extract import Source, Thresholds, _window_range, extract, find_plateaus
 from urdfcal.measurements import Measurements, read_measurements, write_measurements
 from urdfcal.recording import Recording, Topic, Transform, session, write_bag
 from urdfcal.residuals import position_errors
@@ -175,6 +175,32 @@ def test_noise_free_recording_is_recovered_to_machine_precision(tmp_path):
     assert _held_out_mm(calibration.model, None, rec.truth) < 1e-6  # 1e-9 m
 
 
+def test_every_pose_message_type_gives_the_same_rows(tmp_path):
+    configs = random_configs(CHAIN, 3, np.random.default_rng(2))
+    t, q, _ = session(configs, hold_s=HOLD, move_s=MOVE, rate_hz=JOINT_HZ)
+    poses = CHAIN.fk(q)
+    kinds = [
+        "geometry_msgs/msg/PoseStamped",
+        "geometry_msgs/msg/PoseWithCovarianceStamped",
+        "geometry_msgs/msg/TransformStamped",
+        "nav_msgs/msg/Odometry",
+    ]
+    topics = [Topic(f"/pose{k}", kind, t, poses) for k, kind in enumerate(kinds)]
+    topics.append(Topic("/point", "geometry_msgs/msg/PointStamped", t, poses[:, :3, 3]))
+    bag = write_bag(
+        tmp_path / "b", Recording(t=t, names=CHAIN.names, positions=q, topics=topics), "mcap"
+    )
+    rows = [extract(CHAIN, bag, Source(pose_topic=f"/pose{k}")).data for k in range(len(kinds))]
+    for data in rows:
+        assert np.abs(data.poses - CHAIN.fk(configs)).max() < 1e-13
+    points = [
+        extract(CHAIN, bag, Source(point_topics=(("p", p),))).data.points
+        for p in ("/point", "/pose0")
+    ]
+    assert np.abs(points[0][:, 0] - CHAIN.fk(configs)[:, :3, 3]).max() < 1e-13
+    assert np.array_equal(points[0], points[1])  # a pose topic as a point: its position
+
+
 def test_a_wrong_lag_skips_and_counts_the_plateaus_whose_measurement_moves(tmp_path):
     rec = _record(tmp_path, "mcap", "pose", lag=0.5, plateaus=6)
     right = extract(
@@ -291,6 +317,15 @@ def test_a_gap_in_the_joint_messages_ends_a_plateau():
     assert find_plateaus(sparse, np.zeros((20, 2)), np.full(2, 1e-3), still_s=2.0).tolist() == [
         [0, 19]
     ]
+
+
+def test_window_ranges_match_a_direct_computation():
+    rng = np.random.default_rng(0)
+    q = rng.normal(size=(300, 3))
+    lo = rng.integers(0, 300, 500)
+    hi = np.minimum(lo + rng.integers(0, 120, 500), 299)
+    direct = np.array([q[a : b + 1].max(axis=0) - q[a : b + 1].min(axis=0) for a, b in zip(lo, hi)])
+    assert np.array_equal(_window_range(q, lo, hi), direct)
 
 
 def test_a_chain_joint_missing_from_the_messages_is_named(tmp_path, capsys):
