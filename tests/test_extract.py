@@ -201,6 +201,25 @@ def test_every_pose_message_type_gives_the_same_rows(tmp_path):
     assert np.array_equal(points[0], points[1])  # a pose topic as a point: its position
 
 
+def test_prismatic_and_continuous_joints_wrapping_at_pi(tmp_path):
+    chain = load_chain(SAMPLES / "mixed_chain.urdf", tip="tool0")  # RRPRRR, j6 continuous
+    configs = random_configs(chain, 3, np.random.default_rng(3))
+    configs[:, -1] = np.pi
+    t, q, _ = session(configs, hold_s=HOLD, move_s=MOVE, rate_hz=JOINT_HZ)
+    noisy = q + np.random.default_rng(4).normal(0.0, 1e-5, q.shape)
+    published = noisy.copy()
+    published[:, -1] = np.angle(np.exp(1j * noisy[:, -1]))  # the driver wraps: ±π flips
+    assert (published[:, -1] < 0).any() and (published[:, -1] > 0).any()
+    pose = Topic("/p", "geometry_msgs/msg/PoseStamped", t, chain.fk(q))
+    recording = Recording(t=t, names=chain.names, positions=published, topics=[pose])
+    bag = write_bag(tmp_path / "b.bag", recording, "ros1")
+    data = extract(chain, bag, Source(pose_topic="/p")).data
+    assert len(data.q) == 3
+    assert np.abs(np.exp(1j * data.q[:, -1]) - np.exp(1j * np.pi)).max() < 1e-5
+    assert (np.abs(data.q[:, -1]) <= np.pi).all()
+    assert np.abs(data.q[:, :-1] - configs[:, :-1]).max() < 1e-5  # the prismatic joint too
+
+
 def test_a_wrong_lag_skips_and_counts_the_plateaus_whose_measurement_moves(tmp_path):
     rec = _record(tmp_path, "mcap", "pose", lag=0.5, plateaus=6)
     right = extract(
