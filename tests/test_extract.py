@@ -363,3 +363,12 @@ def test_tf_errors_name_the_frames(tmp_path, capsys):
     assert "no frame 'gripper'" in err and "marker" in err
     with pytest.raises(RecordingError, match="static"):
         extract(CHAIN, rec.bag, Source(tf=("world", "mocap")))
+
+
+def test_bad_options_are_one_line_errors(tmp_path, capsys, small_bag):
+    assert "is not ID=TOPIC" in _error(capsys, tmp_path, small_bag, "--point-topic", "/m")
+    assert "is not PARENT:CHILD" in _error(capsys, tmp_path, small_bag, "--tf", "world")
+    err = _error(capsys, tmp_path, small_bag, *_source("pose"), "--trim-s", "0.3")
+    assert "--trim-s 0.3 must be at most a quarter of --still-s 1" in err
+    err = _error(capsys, tmp_path, small_bag, "--point-topic", "a=/x", "--point-topic", "a=/y")
+    assert "target id(s) a given twice" in err
