@@ -57,17 +57,37 @@ def irb120() -> None:
     folder = DATASETS / "irb120_wu2015"
     chain = load_chain(folder / "irb120.urdf", base="base_link", tip="tool0")
     data, _ = read_measurements(folder / "measurements.csv", chain.joints)
-    cal = calibrate(chain, data.train)
     test = data.split == "test"
     print("ABB IRB 120 (Wu et al. 2015), 39 train rows, 40 test points; 3-D error, mm")
-    print(f"{'model':<44} {'train mean':>10} {'train RMS':>10} {'test mean':>10} {'test RMS':>10}")
-    for label, model, targets in (
-        ("nominal URDF + fitted base and targets", cal.nominal, cal.nominal_targets),
-        (f"urdfcal ({cal.path}, {cal.refinement.n_parameters} parameters)", cal.model, cal.targets),
-    ):
-        tr = mean_of_all(model, targets, data, ~test)
-        te = mean_of_all(model, targets, data, test)
-        print(f"{label:<44} {tr[0]:>10.3f} {tr[1]:>10.3f} {te[0]:>10.3f} {te[1]:>10.3f}")
+    print(f"{'model':<52} {'train mean':>10} {'train RMS':>10} {'test mean':>10} {'test RMS':>10}")
+    default = calibrate(chain, data.train)
+    full = calibrate(chain, data.train, model="full", compliance="off")
+    rows = [
+        ("nominal URDF + fitted base and targets", default.nominal, default.nominal_targets, None)
+    ]
+    rows.append(
+        (f"urdfcal --model full ({full.refinement.n_parameters})", full.model, full.targets, None)
+    )
+    rows.append(
+        (f"urdfcal default: {_choice(default)}", default.model, default.targets, default.deflect)
+    )
+    for label, model, targets, deflect in rows:
+        tr = mean_of_all(model, targets, data, ~test, deflect)
+        te = mean_of_all(model, targets, data, test, deflect)
+        print(f"{label:<52} {tr[0]:>10.3f} {tr[1]:>10.3f} {te[0]:>10.3f} {te[1]:>10.3f}")
+
+
+def _choice(cal) -> str:
+    """A short label of what the default fit chose."""
+    sel = cal.selection
+    words = "offsets" if "offsets" in sel.get("decision", "") else "complete"
+    if "prior" in sel:
+        words += " + prior"
+    if cal.compliance is not None:
+        words += " + compliance " + ",".join(
+            cal.nominal.joint_names[j] for j in cal.compliance.joints
+        )
+    return f"{words} ({cal.refinement.n_parameters})"
 
 
 def tiago() -> None:
@@ -77,22 +97,58 @@ def tiago() -> None:
     )
     data, _ = read_measurements(folder / "measurements.csv", chain.joints)
     session = sessions(folder / "measurements.csv")
-    print("\nTIAGo (FIGAROH held-out protocol v1): RMS 3-D error of point BL, mm")
-    print(f"{'model':<44} " + " ".join(f"{s:>16}" for s in TIAGO_SESSIONS))
-    for label, values in TIAGO_PUBLISHED.items():
-        print(f"{'FIGAROH ' + label:<44} " + " ".join(f"{v:>16.2f}" for v in values))
-    bl_only = data.select(np.ones(len(data.q), bool))
-    bl_only = type(data)(
-        **{**bl_only.__dict__, "points": data.points[:, :1], "target_ids": data.target_ids[:1]}
+    print(
+        "\nTIAGo (FIGAROH held-out protocol v1): RMS 3-D error of point BL, mm; pooled held-out max"
     )
+    print(f"{'model':<72} " + " ".join(f"{s:>16}" for s in TIAGO_SESSIONS) + f" {'max':>6}")
+    for label, values in TIAGO_PUBLISHED.items():
+        print(f"{'FIGAROH ' + label:<72} " + " ".join(f"{v:>16.2f}" for v in values))
+    bl_only = type(data)(
+        **{**data.__dict__, "points": data.points[:, :1], "target_ids": data.target_ids[:1]}
+    )
+    held_out = data.split == "test"
     for label, d in (("all four points", data), ("point BL only", bl_only)):
-        cal = calibrate(chain, d.train)
-        for name, model, targets in (
-            (f"urdfcal registration only, {label}", cal.nominal, cal.nominal_targets),
-            (f"urdfcal {cal.refinement.n_parameters} params, {label}", cal.model, cal.targets),
-        ):
-            cells = [rms_of_target(model, targets, d, 0, session == s) for s in TIAGO_SESSIONS]
-            print(f"{name:<44} " + " ".join(f"{v:>16.2f}" for v in cells))
+        default = calibrate(chain, d.train)
+        full = calibrate(chain, d.train, model="full", compliance="off")
+        geometric = calibrate(chain, d.train, compliance="off")
+        rows = [
+            (f"registration only, {label}", default.nominal, default.nominal_targets, None),
+            (
+                f"--model full ({full.refinement.n_parameters}), {label}",
+                full.model,
+                full.targets,
+                None,
+            ),
+            (
+                f"--compliance off: {_choice(geometric)}, {label}",
+                geometric.model,
+                geometric.targets,
+                None,
+            ),
+            (
+                f"default: {_choice(default)}, {label}",
+                default.model,
+                default.targets,
+                default.deflect,
+            ),
+        ]
+        if default.compliance is not None:
+            rows.append(
+                (f"  the default's URDF alone, {label}", default.model, default.targets, None)
+            )
+        for name, model, targets, deflect in rows:
+            cells = [
+                rms_of_target(model, targets, d, 0, session == s, deflect) for s in TIAGO_SESSIONS
+            ]
+            q = d.q[held_out] if deflect is None else deflect(d.q[held_out])
+            err = np.linalg.norm(
+                predicted_points(model, q, targets)[:, 0] - d.points[held_out, 0], axis=1
+            )
+            print(
+                f"{'urdfcal ' + name:<72} "
+                + " ".join(f"{v:>16.2f}" for v in cells)
+                + f" {np.nanmax(err) * 1000.0:>6.1f}"
+            )
 
 
 if __name__ == "__main__":

@@ -208,7 +208,18 @@ def calibrate(
         )
 
     refinement = fit(train)
-    if model == "auto" and automatic:  # the offsets model instead, if the BIC prefers it
+    if automatic and prior is not None:  # the prior must also win by BIC over none
+        plain = {**config, "prior": None}
+        unregularised = fit(train, config=plain)
+        scores = {"prior": bic(refinement), "no prior": bic(unregularised)}
+        selection["bic_prior"] = scores
+        full_rank = unregularised.rank == unregularised.n_parameters
+        if full_rank and scores["no prior"] < scores["prior"]:
+            config.update(plain)
+            prior, refinement = None, unregularised
+            selection.pop("prior", None)
+            selection["decision"] = "the BIC prefers the complete set without a prior"
+    if automatic:  # the offsets model instead, if the BIC prefers it
         offsets = {"start": nominal, "targets": nominal_targets, "prior": None}
         offsets["names"] = _free_set(nominal, pose, "offsets", (), ())[0]
         try:

@@ -20,6 +20,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg
 import scipy.optimize
 
 from urdfcal.cpc import CpcModel
@@ -83,12 +84,19 @@ def evidence_prior(model: CpcModel, data, targets: np.ndarray | None) -> Evidenc
         lam = np.zeros(P)
         for k, name in enumerate(names):
             lam[columns[name]] = math.exp(-2.0 * params[len(groups) + k])
-        A = Jw.T @ Jw + np.diag(lam)
-        x = np.linalg.lstsq(A, Jw.T @ yw, rcond=None)[0]
+        # A = JwᵀJw + Λ, scaled to unit diagonal for a stable Cholesky factor
+        d = np.sqrt(np.einsum("ij,ij->j", Jw, Jw) + lam)
+        d[d == 0.0] = 1.0
+        Js = Jw / d
+        A = Js.T @ Js + np.diag(lam / d**2)
+        try:
+            L = np.linalg.cholesky(A + 1e-12 * np.eye(P))
+        except np.linalg.LinAlgError:
+            return 1e300, None, None, lam, d
+        xs = scipy.linalg.cho_solve((L, True), Js.T @ yw)
+        x = xs / d
         r = yw - Jw @ x
-        sign, logdet = np.linalg.slogdet(A)
-        if sign <= 0:
-            return math.inf, x, A, lam
+        logdet = 2.0 * float(np.sum(np.log(np.diag(L)))) + 2.0 * float(np.sum(np.log(d)))
         n = np.array([g.stop - g.start for g in groups])
         value = (
             float(r @ r + x @ (lam * x))
@@ -96,13 +104,14 @@ def evidence_prior(model: CpcModel, data, targets: np.ndarray | None) -> Evidenc
             + float(2.0 * np.sum(n * np.log(s)))
             - float(np.sum(np.log(lam[prior_cols])))
         )
-        return value, x, A, lam
+        return value, x, L, lam, d
 
     width = SEARCH_DECADES * math.log(10.0)
     bounds = [(v - width, v + width) for v in start]
     found = scipy.optimize.minimize(lambda p: solve(p)[0], start, method="L-BFGS-B", bounds=bounds)
-    value, _, A, lam = solve(found.x)
-    shrink = lam * np.diag(np.linalg.pinv(A))  # per parameter, 0 (free) to 1 (prior only)
+    value, _, L, lam, d = solve(found.x)
+    inverse = scipy.linalg.cho_solve((L, True), np.eye(P)) / np.outer(d, d)
+    shrink = lam * np.diag(inverse)  # per parameter, 0 (free) to 1 (prior only)
     n_link = int(prior_cols.sum())
     effective = float(n_link - shrink[prior_cols].sum())
     stds = {name: math.exp(found.x[len(groups) + k]) for k, name in enumerate(names)}
