@@ -1,0 +1,427 @@
+"""Collisions of a URDF robot moving with its chain, and of the cell around it.
+
+The robot is every link of the URDF, posed by the chain's joint values (the other joints
+at 0, or at the limit nearest to it) and expressed in the chain's base frame
+(``base_T_link`` maps link coordinates to base coordinates, metres). Each link's
+``<collision>`` elements become trimesh meshes: boxes exactly, cylinders and spheres as
+polyhedra that circumscribe them (so a pose found free is free for the exact shape too),
+mesh files (``package://`` resolved by :mod:`urdfcal.packages`, else next to the URDF)
+scaled as the URDF says. Pairs are checked by python-fcl through trimesh's
+``CollisionManager`` (convex shapes by GJK, so one inside another counts; non-convex
+meshes as triangle BVHs, as MoveIt does).
+
+Allowed pairs are decided as MoveIt's setup assistant decides them, by sampling: links
+joined by a joint (through links without geometry), pairs in contact at the default pose,
+and pairs in contact in every one of SAMPLES random configurations. Pairs that never
+collide are checked like any other. The cell: ``clearance`` (m) is the smallest distance
+allowed between any other pair (and to keep-out boxes and the floor); ``floor`` a ground
+plane z = floor in base coordinates that every link except those touching it at the
+default pose stays above; ``keep_out`` axis-aligned boxes in base coordinates that no link
+may touch.
+
+trimesh and python-fcl are imported only when a model is built.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from urdfcal.chain import Chain
+from urdfcal.errors import UrdfError
+from urdfcal.packages import resolve_uri
+from urdfcal.spatial import axis_motions, invert_transforms
+
+#: Random configurations that decide the allowed pairs (seeded: the same every run).
+SAMPLES = 1000
+#: Sides of the polygon that circumscribes a cylinder; subdivisions of a sphere's icosphere.
+CYLINDER_SECTIONS = 32
+SPHERE_SUBDIVISIONS = 2
+#: A link "touches" the floor at the default pose when it reaches this close to it (m).
+TOUCH = 1e-9
+
+
+@dataclass(frozen=True)
+class Cell:
+    """What surrounds the robot, in base coordinates (m): the smallest ``clearance``
+    between bodies, a ``floor`` plane z = floor (None: no floor), and ``keep_out`` boxes,
+    each (6,) x0, y0, z0, x1, y1, z1 (any two opposite corners)."""
+
+    clearance: float = 0.0
+    floor: float | None = None
+    keep_out: tuple[tuple[float, ...], ...] = ()
+
+
+@dataclass(frozen=True)
+class _Shape:
+    """One ``<collision>`` element: its ``link``, the trimesh ``mesh`` in link coordinates
+    and the convex-hull vertices (k, 3) of it (for the floor)."""
+
+    link: str
+    mesh: object
+    hull: np.ndarray
+
+
+@dataclass
+class CollisionModel:
+    """The robot's collision shapes, its allowed pairs and the cell; see the module
+    docstring. ``allowed`` maps sorted link pairs to why they are not checked
+    (``adjacent``, ``default``, ``always``); ``on_floor`` the links exempt from the floor;
+    ``warnings`` one-line remarks (meshes left out)."""
+
+    chain: Chain
+    cell: Cell
+    shapes: list[_Shape]
+    allowed: dict[tuple[str, str], str] = field(default_factory=dict)
+    on_floor: frozenset[str] = frozenset()
+    warnings: list[str] = field(default_factory=list)
+    _tree: list = field(default_factory=list, repr=False)  # (link, parent, joint) root first
+    _root_T_base: np.ndarray = field(default_factory=lambda: np.eye(4), repr=False)
+    _manager: object = field(default=None, repr=False)
+    _objects: list = field(default_factory=list, repr=False)  # fcl objects of the shapes
+    _boxes: list = field(default_factory=list, repr=False)  # fcl objects of keep-out boxes
+
+    @property
+    def default(self) -> np.ndarray:
+        """The default configuration (n,): every chain joint at 0, or at the limit nearest."""
+        return np.array([_default_value(j.lower, j.upper) for j in self.chain.joints])
+
+    def link_poses(self, q: np.ndarray) -> dict[str, np.ndarray]:
+        """base_T_link (N, 4, 4) of every link for chain joint values q (N, n), rad or m."""
+        q = np.atleast_2d(np.asarray(q, dtype=float))
+        column = {name: k for k, name in enumerate(self.chain.names)}
+        poses: dict[str, np.ndarray] = {}
+        for link, parent, joint in self._tree:
+            if joint is None:  # the root
+                poses[link] = np.broadcast_to(invert_transforms(self._root_T_base), (len(q), 4, 4))
+                continue
+            step = np.eye(4) if joint.origin is None else np.asarray(joint.origin, dtype=float)
+            if joint.type in ("revolute", "continuous", "prismatic"):
+                axis = np.array([1.0, 0.0, 0.0]) if joint.axis is None else joint.axis
+                axis = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
+                k = column.get(joint.name)
+                limit = joint.limit
+                value = (
+                    q[:, k]
+                    if k is not None
+                    else np.full(
+                        len(q),
+                        _default_value(
+                            None if limit is None or joint.type == "continuous" else limit.lower,
+                            None if limit is None or joint.type == "continuous" else limit.upper,
+                        ),
+                    )
+                )
+                step = step @ axis_motions(axis, joint.type == "prismatic", value)
+            poses[link] = poses[parent] @ step
+        return poses
+
+    def collisions(self, q: np.ndarray) -> list[list[str]]:
+        """For every configuration q (N, n), rad or m, what collides or comes closer than
+        the clearance: ``"link_a / link_b"``, ``"link / floor"``, ``"link / keep-out box
+        K"`` (K from 1, in the order given); an empty list for a free configuration."""
+        import fcl
+
+        q = np.atleast_2d(np.asarray(q, dtype=float))
+        poses = self.link_poses(q)
+        shape_poses = [poses[s.link] for s in self.shapes]
+        below = self._below_floor(poses)
+        names = [s.link for s in self.shapes]
+        clearance = self.cell.clearance
+        near_pairs = [
+            (a, b)
+            for a, b in itertools.combinations(range(len(self.shapes)), 2)
+            if names[a] != names[b] and tuple(sorted((names[a], names[b]))) not in self.allowed
+        ]
+        request = fcl.DistanceRequest()
+        out = []
+        for row in range(len(q)):
+            for k, pose in enumerate(shape_poses):
+                self._manager.set_transform(f"shape {k}", pose[row])
+            _, touching = self._manager.in_collision_internal(return_names=True)
+            found = set()
+            for a, b in touching:
+                what = self._pair_name(a, b)
+                if what is not None:
+                    found.add(what)
+            if clearance > 0.0:
+                for a, b in near_pairs:
+                    pair = _sorted_pair(names[a], names[b])
+                    if f"{pair[0]} / {pair[1]}" in found:
+                        continue
+                    d = fcl.distance(
+                        self._objects[a], self._objects[b], request, fcl.DistanceResult()
+                    )
+                    if d < clearance:
+                        found.add(f"{pair[0]} / {pair[1]}")
+                for a, obj in enumerate(self._objects):
+                    for b, box in enumerate(self._boxes):
+                        what = f"{names[a]} / keep-out box {b + 1}"
+                        if what in found:
+                            continue
+                        d = fcl.distance(obj, box, request, fcl.DistanceResult())
+                        if d < clearance:
+                            found.add(what)
+            found.update(f"{link} / floor" for link in below[row])
+            out.append(sorted(found))
+        return out
+
+    def free(self, q: np.ndarray) -> np.ndarray:
+        """(N,) bool: which configurations q (N, n) are free (see :meth:`collisions`)."""
+        return np.array([not hits for hits in self.collisions(q)], dtype=bool)
+
+    def _pair_name(self, a, b) -> str | None:
+        """The description of a touching pair of manager objects, None if allowed."""
+        la, lb = (self._object_link(x) for x in (a, b))
+        if la is None and lb is None:  # two keep-out boxes
+            return None
+        if la is None or lb is None:
+            link, box = (lb, a) if la is None else (la, b)
+            return f"{link} / keep-out box {int(box.split()[-1])}"
+        if la == lb or _sorted_pair(la, lb) in self.allowed:
+            return None
+        pair = _sorted_pair(la, lb)
+        return f"{pair[0]} / {pair[1]}"
+
+    def _object_link(self, name: str) -> str | None:
+        """The link of a manager object ("shape K"), None for a keep-out box."""
+        return self.shapes[int(name.split()[-1])].link if name.startswith("shape ") else None
+
+    def _below_floor(self, poses: dict[str, np.ndarray]) -> list[list[str]]:
+        """Per configuration, the links (not exempt) that reach below floor + clearance."""
+        N = len(next(iter(poses.values())))
+        out: list[list[str]] = [[] for _ in range(N)]
+        if self.cell.floor is None:
+            return out
+        level = self.cell.floor + self.cell.clearance
+        low: dict[str, np.ndarray] = {}
+        for shape in self.shapes:
+            if shape.link in self.on_floor:
+                continue
+            pose = poses[shape.link]
+            z = pose[:, 2, :3] @ shape.hull.T + pose[:, 2, 3:4]  # (N, k)
+            hit = z.min(axis=1) < level
+            low[shape.link] = low.get(shape.link, np.zeros(N, bool)) | hit
+        for link, hit in low.items():
+            for row in np.flatnonzero(hit):
+                out[row].append(link)
+        return out
+
+
+def load_collision_model(
+    chain: Chain,
+    *,
+    cell: Cell = Cell(),
+    packages: dict[str, Path] | None = None,
+    ignore_missing_meshes: bool = False,
+    urdf_path: str | Path | None = None,
+    samples: int = SAMPLES,
+) -> CollisionModel:
+    """The collision model of the URDF at ``urdf_path`` (default ``chain.path``) moving with
+    ``chain``: shapes loaded, allowed pairs sampled (``samples`` seeded random
+    configurations), the cell added. Raises UrdfError when a mesh file is missing or
+    unreadable (unless ``ignore_missing_meshes``: then it is left out with a warning), when
+    the robot has no collision geometry, or when a keep-out box is empty."""
+    import trimesh
+
+    path = Path(urdf_path if urdf_path is not None else chain.path)
+    urdf = _load(path)
+    robot = urdf.robot
+    warnings: list[str] = []
+    shapes: list[_Shape] = []
+    for link in robot.links:
+        for element in link.collisions:
+            mesh = _mesh(element.geometry, link.name, path, packages or {}, warnings,
+                         ignore_missing_meshes)
+            if mesh is None:
+                continue
+            origin = np.eye(4) if element.origin is None else np.asarray(element.origin, float)
+            mesh.apply_transform(origin)
+            shapes.append(_Shape(link.name, mesh, mesh.convex_hull.vertices.copy()))
+    if not shapes:
+        raise UrdfError(
+            f"{path.name}: no link has <collision> geometry: nothing to check collisions with"
+        )
+    tree, root_T_base = _tree(robot, chain.base)
+    model = CollisionModel(chain, cell, shapes, warnings=warnings, _tree=tree,
+                           _root_T_base=root_T_base)
+    manager = trimesh.collision.CollisionManager()
+    model._objects = [manager.add_object(f"shape {k}", s.mesh) for k, s in enumerate(shapes)]
+    model._manager = manager
+    model.allowed = _allowed_pairs(model, robot, samples)
+    for k, box in enumerate(cell.keep_out):
+        lo, hi = np.minimum(box[:3], box[3:]), np.maximum(box[:3], box[3:])
+        if np.any(hi - lo <= 0.0):
+            raise UrdfError(
+                f"--keep-out box {k + 1} ({','.join(f'{v:g}' for v in box)}) is flat: give two "
+                "opposite corners X0,Y0,Z0,X1,Y1,Z1 in metres"
+            )
+        mesh = trimesh.creation.box(extents=hi - lo)
+        mesh.apply_translation((lo + hi) / 2.0)
+        model._boxes.append(manager.add_object(f"keep-out box {k + 1}", mesh))
+    if cell.floor is not None:
+        level = cell.floor + cell.clearance + TOUCH
+        poses = model.link_poses(model.default[None])
+        model.on_floor = frozenset(
+            s.link
+            for s in shapes
+            if np.min(poses[s.link][0, 2, :3] @ s.hull.T + poses[s.link][0, 2, 3]) < level
+        )
+    return model
+
+
+def _default_value(lower: float | None, upper: float | None) -> float:
+    """0, or the limit nearest to it."""
+    value = 0.0 if lower is None else max(0.0, lower)
+    return value if upper is None else min(value, upper)
+
+
+def _sorted_pair(a: str, b: str) -> tuple[str, str]:
+    return (a, b) if a <= b else (b, a)
+
+
+def _load(path: Path):
+    import yourdfpy
+
+    try:
+        return yourdfpy.URDF.load(str(path), load_meshes=False, build_scene_graph=False)
+    except Exception as exc:  # yourdfpy raises assorted types on malformed files
+        message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise UrdfError(f"{path.name}: cannot be read as a URDF ({message})") from None
+
+
+def _mesh(geometry, link: str, path: Path, packages, warnings: list[str], ignore: bool):
+    """The trimesh of one <geometry>, in its <collision> frame; None when left out."""
+    import trimesh
+
+    if geometry.box is not None:
+        return trimesh.creation.box(extents=np.asarray(geometry.box.size, dtype=float))
+    if geometry.cylinder is not None:
+        radius = geometry.cylinder.radius / math.cos(math.pi / CYLINDER_SECTIONS)
+        return trimesh.creation.cylinder(
+            radius=radius, height=geometry.cylinder.length, sections=CYLINDER_SECTIONS
+        )
+    if geometry.sphere is not None:
+        mesh = trimesh.creation.icosphere(subdivisions=SPHERE_SUBDIVISIONS, radius=1.0)
+        inner = np.min(np.abs(np.einsum("fi,fi->f", mesh.face_normals, mesh.triangles[:, 0])))
+        mesh.apply_scale(geometry.sphere.radius / inner)
+        return mesh
+    if geometry.mesh is None:
+        return None
+    uri = geometry.mesh.filename
+    try:
+        file = resolve_uri(uri, path, packages)
+        if not file.is_file():
+            raise UrdfError(
+                f"{path.name}: link '{link}': collision mesh {uri} not found ({file}); pass "
+                "--package-dir NAME=DIR, or --ignore-missing-meshes to check without it"
+            )
+    except UrdfError as err:
+        if not ignore:
+            raise
+        warnings.append(f"{err}".split("; pass")[0] + ": left out of the collision check")
+        return None
+    try:
+        mesh = trimesh.load(str(file), force="mesh")
+    except Exception as exc:  # trimesh raises assorted types on unreadable files
+        raise UrdfError(
+            f"{path.name}: link '{link}': cannot read collision mesh {file} ({exc})"
+        ) from None
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise UrdfError(f"{path.name}: link '{link}': collision mesh {file} has no triangles")
+    scale = geometry.mesh.scale
+    if scale is not None:
+        mesh.apply_scale(np.broadcast_to(np.asarray(scale, dtype=float), (3,)))
+    return mesh
+
+
+def _tree(robot, base: str) -> tuple[list, np.ndarray]:
+    """The links in parent-first order as (link, parent, joint) (the root with None, None)
+    and root_T_base (4, 4) with every joint at its default value."""
+    children: dict[str, list] = {}
+    parents = set()
+    for joint in robot.joints:
+        children.setdefault(joint.parent, []).append(joint)
+        parents.add(joint.child)
+    root = next(link.name for link in robot.links if link.name not in parents)
+    order = [(root, None, None)]
+    stack = [root]
+    while stack:
+        link = stack.pop()
+        for joint in children.get(link, []):
+            order.append((joint.child, link, joint))
+            stack.append(joint.child)
+    # root_T_base: the joints above the base are not on the chain (at their defaults)
+    by_child = {joint.child: joint for joint in robot.joints}
+    root_T_base = np.eye(4)
+    link = base
+    while link in by_child:
+        joint = by_child[link]
+        step = np.eye(4) if joint.origin is None else np.asarray(joint.origin, dtype=float)
+        if joint.type in ("revolute", "continuous", "prismatic"):
+            axis = np.array([1.0, 0.0, 0.0]) if joint.axis is None else joint.axis
+            axis = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
+            limit = joint.limit
+            value = _default_value(
+                None if limit is None or joint.type == "continuous" else limit.lower,
+                None if limit is None or joint.type == "continuous" else limit.upper,
+            )
+            step = step @ axis_motions(axis, joint.type == "prismatic", np.array([value]))[0]
+        root_T_base = step @ root_T_base
+        link = joint.parent
+    return order, root_T_base
+
+
+def _adjacent(robot, with_geometry: set[str]) -> set[tuple[str, str]]:
+    """Link pairs joined by a joint, looking through links without collision geometry."""
+    neighbours: dict[str, set[str]] = {}
+    for joint in robot.joints:
+        neighbours.setdefault(joint.parent, set()).add(joint.child)
+        neighbours.setdefault(joint.child, set()).add(joint.parent)
+    out = set()
+    for start in with_geometry:
+        seen, stack = {start}, [start]
+        while stack:
+            for other in neighbours.get(stack.pop(), ()):
+                if other in seen:
+                    continue
+                seen.add(other)
+                if other in with_geometry:
+                    out.add(_sorted_pair(start, other))
+                else:
+                    stack.append(other)
+    return out
+
+
+def _allowed_pairs(model: CollisionModel, robot, samples: int) -> dict[tuple[str, str], str]:
+    """MoveIt's default allowed pairs: adjacent, in contact at the default pose, in contact
+    in every one of ``samples`` seeded random configurations within the limits."""
+    from urdfcal.simulate import random_configs
+
+    allowed = {pair: "adjacent" for pair in _adjacent(robot, {s.link for s in model.shapes})}
+
+    def touching(q: np.ndarray) -> list[set[tuple[str, str]]]:
+        poses = model.link_poses(q)
+        out = []
+        for row in range(len(q)):
+            for k, shape in enumerate(model.shapes):
+                model._manager.set_transform(f"shape {k}", poses[shape.link][row])
+            _, names = model._manager.in_collision_internal(return_names=True)
+            links = {
+                _sorted_pair(model._object_link(a), model._object_link(b)) for a, b in names
+            }
+            out.append({pair for pair in links if pair[0] != pair[1]})
+        return out
+
+    for pair in touching(model.default[None])[0]:
+        allowed.setdefault(pair, "default")
+    q = random_configs(model.chain, samples, np.random.default_rng(0), margin=0.0)
+    hits = touching(q)
+    always = set.intersection(*hits) if hits else set()
+    for pair in sorted(always):
+        allowed.setdefault(pair, "always")
+    return allowed
