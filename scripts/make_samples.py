@@ -4,12 +4,16 @@ Every sample robot gets ``<name>.csv``: the paper's protocol (7 poses per joint)
 held-out random poses, and the paper's level-2 noise (0.05° on the tool's Z-Y-Z Euler
 angles, 0.1 mm on its position), seed 0. ``arm7_targets.csv`` holds laser-tracker style
 data instead: 3 reflectors on the tool, 200 random poses, 0.05 mm noise.
+``arm6_collision.csv`` measures only poses free of collisions: the protocol planned by
+``urdfcal plan --avoid-collisions --floor 0`` (seed 0), no held-out rows (simulate's random
+ones are not checked for collisions).
 
     python scripts/make_samples.py
 """
 
 from __future__ import annotations
 
+import tempfile
 from pathlib import Path
 
 from urdfcal.cli import main
@@ -19,6 +23,8 @@ SAMPLES = Path(__file__).resolve().parents[1] / "sample_robots"
 
 def make() -> None:
     for urdf in sorted(SAMPLES.glob("*.urdf")):
+        if urdf.stem == "arm6_collision":
+            continue
         args = [
             "simulate",
             str(urdf),
@@ -60,6 +66,14 @@ def make() -> None:
         "--force",
     ]
     assert main(args) == 0
+    collision = SAMPLES / "arm6_collision.urdf"
+    with tempfile.TemporaryDirectory() as folder:
+        poses = str(Path(folder) / "poses.csv")
+        plan = ["plan", str(collision), "-o", poses, "--avoid-collisions", "--floor", "0"]
+        assert main([*plan, "--per-joint", "7", "--seed", "0", "--quiet"]) == 0
+        args = ["simulate", str(collision), "-o", str(collision.with_suffix(".csv")), "--poses"]
+        args += [poses, "--seed", "0", "--test", "0", "--noise-deg", "0.05", "--noise-mm", "0.1"]
+        assert main([*args, "--force"]) == 0
 
 
 if __name__ == "__main__":

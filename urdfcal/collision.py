@@ -58,12 +58,15 @@ class Cell:
 
 @dataclass(frozen=True)
 class _Shape:
-    """One ``<collision>`` element: its ``link``, the trimesh ``mesh`` in link coordinates
-    and the convex-hull vertices (k, 3) of it (for the floor)."""
+    """One ``<collision>`` element: its ``link``, the trimesh ``mesh`` in link coordinates,
+    the convex-hull vertices (k, 3) of it (for the floor), and a bounding sphere
+    (``centre`` (3,), ``radius``, m; for the clearance)."""
 
     link: str
     mesh: object
     hull: np.ndarray
+    centre: np.ndarray
+    radius: float
 
 
 @dataclass
@@ -138,37 +141,55 @@ class CollisionModel:
             if names[a] != names[b] and tuple(sorted((names[a], names[b]))) not in self.allowed
         ]
         request = fcl.DistanceRequest()
+        near = self._near(shape_poses, near_pairs) if clearance > 0.0 else None
         out = []
         for row in range(len(q)):
             for k, pose in enumerate(shape_poses):
                 self._manager.set_transform(f"shape {k}", pose[row])
             _, touching = self._manager.in_collision_internal(return_names=True)
-            found = set()
-            for a, b in touching:
-                what = self._pair_name(a, b)
-                if what is not None:
-                    found.add(what)
-            if clearance > 0.0:
-                for a, b in near_pairs:
+            found = {what for a, b in touching if (what := self._pair_name(a, b)) is not None}
+            for k in np.flatnonzero(near[row]) if near is not None else ():
+                a, b = near_pairs[k] if k < len(near_pairs) else (k - len(near_pairs), None)
+                if b is None:  # shape a and a keep-out box
+                    a, box = divmod(a, len(self._boxes))
+                    what = f"{names[a]} / keep-out box {box + 1}"
+                    other = self._boxes[box]
+                else:
                     pair = _sorted_pair(names[a], names[b])
-                    if f"{pair[0]} / {pair[1]}" in found:
-                        continue
-                    d = fcl.distance(
-                        self._objects[a], self._objects[b], request, fcl.DistanceResult()
-                    )
+                    what = f"{pair[0]} / {pair[1]}"
+                    other = self._objects[b]
+                if what not in found:
+                    d = fcl.distance(self._objects[a], other, request, fcl.DistanceResult())
                     if d < clearance:
-                        found.add(f"{pair[0]} / {pair[1]}")
-                for a, obj in enumerate(self._objects):
-                    for b, box in enumerate(self._boxes):
-                        what = f"{names[a]} / keep-out box {b + 1}"
-                        if what in found:
-                            continue
-                        d = fcl.distance(obj, box, request, fcl.DistanceResult())
-                        if d < clearance:
-                            found.add(what)
+                        found.add(what)
             found.update(f"{link} / floor" for link in below[row])
             out.append(sorted(found))
         return out
+
+    def _near(self, shape_poses: list[np.ndarray], pairs: list) -> np.ndarray:
+        """(N, len(pairs) + shapes·boxes) bool: where a checked pair, then each shape and
+        keep-out box, may be closer than the clearance (their bounding spheres are)."""
+        centres = np.stack(
+            [
+                pose[:, :3, :3] @ s.centre + pose[:, :3, 3]
+                for s, pose in zip(self.shapes, shape_poses, strict=True)
+            ],
+            axis=1,
+        )  # (N, S, 3)
+        radii = np.array([s.radius for s in self.shapes])
+        reach = self.cell.clearance
+        a = np.array([p[0] for p in pairs], dtype=int)
+        b = np.array([p[1] for p in pairs], dtype=int)
+        gap = np.linalg.norm(centres[:, a] - centres[:, b], axis=2) - radii[a] - radii[b]
+        columns = [gap < reach]
+        for box in self.cell.keep_out:
+            lo, hi = np.minimum(box[:3], box[3:]), np.maximum(box[:3], box[3:])
+            outside = np.linalg.norm(centres - np.clip(centres, lo, hi), axis=2) - radii
+            columns.append(outside < reach)
+        if self.cell.keep_out:  # shape-major: column len(pairs) + shape·boxes + box
+            boxes = np.stack(columns[1:], axis=2).reshape(len(centres), -1)
+            return np.concatenate([columns[0], boxes], axis=1)
+        return columns[0]
 
     def free(self, q: np.ndarray) -> np.ndarray:
         """(N,) bool: which configurations q (N, n) are free (see :meth:`collisions`)."""
@@ -235,20 +256,25 @@ def load_collision_model(
     shapes: list[_Shape] = []
     for link in robot.links:
         for element in link.collisions:
-            mesh = _mesh(element.geometry, link.name, path, packages or {}, warnings,
-                         ignore_missing_meshes)
+            mesh = _mesh(
+                element.geometry, link.name, path, packages or {}, warnings, ignore_missing_meshes
+            )
             if mesh is None:
                 continue
             origin = np.eye(4) if element.origin is None else np.asarray(element.origin, float)
             mesh.apply_transform(origin)
-            shapes.append(_Shape(link.name, mesh, mesh.convex_hull.vertices.copy()))
+            hull = mesh.convex_hull.vertices.copy()
+            centre = (hull.min(axis=0) + hull.max(axis=0)) / 2.0
+            radius = float(np.max(np.linalg.norm(hull - centre, axis=1)))
+            shapes.append(_Shape(link.name, mesh, hull, centre, radius))
     if not shapes:
         raise UrdfError(
             f"{path.name}: no link has <collision> geometry: nothing to check collisions with"
         )
     tree, root_T_base = _tree(robot, chain.base)
-    model = CollisionModel(chain, cell, shapes, warnings=warnings, _tree=tree,
-                           _root_T_base=root_T_base)
+    model = CollisionModel(
+        chain, cell, shapes, warnings=warnings, _tree=tree, _root_T_base=root_T_base
+    )
     manager = trimesh.collision.CollisionManager()
     model._objects = [manager.add_object(f"shape {k}", s.mesh) for k, s in enumerate(shapes)]
     model._manager = manager
@@ -271,6 +297,11 @@ def load_collision_model(
             for s in shapes
             if np.min(poses[s.link][0, 2, :3] @ s.hull.T + poses[s.link][0, 2, 3]) < level
         )
+        if model.on_floor == {s.link for s in shapes}:
+            raise UrdfError(
+                f"every link reaches below the floor z = {cell.floor:g} m at the default pose: "
+                "give --floor in metres, in base coordinates"
+            )
     return model
 
 
@@ -315,16 +346,18 @@ def _mesh(geometry, link: str, path: Path, packages, warnings: list[str], ignore
     uri = geometry.mesh.filename
     try:
         file = resolve_uri(uri, path, packages)
-        if not file.is_file():
-            raise UrdfError(
-                f"{path.name}: link '{link}': collision mesh {uri} not found ({file}); pass "
-                "--package-dir NAME=DIR, or --ignore-missing-meshes to check without it"
-            )
-    except UrdfError as err:
+    except UrdfError as err:  # an unknown package
         if not ignore:
             raise
-        warnings.append(f"{err}".split("; pass")[0] + ": left out of the collision check")
+        warnings.append(f"{str(err).split('; pass')[0]}: link '{link}' checked without it")
         return None
+    if not file.is_file():
+        what = f"{path.name}: link '{link}': collision mesh {uri} not found ({file})"
+        if ignore:
+            warnings.append(f"{what}: left out of the collision check")
+            return None
+        hint = "pass --package-dir NAME=DIR, or " if uri.startswith("package://") else "pass "
+        raise UrdfError(f"{what}; {hint}--ignore-missing-meshes to check without it")
     try:
         mesh = trimesh.load(str(file), force="mesh")
     except Exception as exc:  # trimesh raises assorted types on unreadable files
@@ -411,9 +444,7 @@ def _allowed_pairs(model: CollisionModel, robot, samples: int) -> dict[tuple[str
             for k, shape in enumerate(model.shapes):
                 model._manager.set_transform(f"shape {k}", poses[shape.link][row])
             _, names = model._manager.in_collision_internal(return_names=True)
-            links = {
-                _sorted_pair(model._object_link(a), model._object_link(b)) for a, b in names
-            }
+            links = {_sorted_pair(model._object_link(a), model._object_link(b)) for a, b in names}
             out.append({pair for pair in links if pair[0] != pair[1]})
         return out
 

@@ -52,6 +52,7 @@ __all__ = [
     "JointSpec",
     "Measurements",
     "read_configurations",
+    "read_configurations_with_lines",
     "read_measurements",
     "write_measurements",
 ]
@@ -264,6 +265,19 @@ def read_configurations(
     measurements apply to the joint columns."""
     path = os.fspath(path)
     return _read_joint_table(path, joints, angle_unit, length_unit, measurements=False)[3]
+
+
+def read_configurations_with_lines(
+    path: str | os.PathLike[str],
+    joints: Sequence[JointSpec],
+    *,
+    angle_unit: str = "rad",
+    length_unit: str = "m",
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`read_configurations` and the file line number (N,) of each row."""
+    path = os.fspath(path)
+    table = _read_joint_table(path, joints, angle_unit, length_unit, measurements=False)
+    return table[3], np.asarray(table[2], dtype=np.int64)
 
 
 def _read_joint_table(path, joints, angle_unit, length_unit, *, measurements: bool):

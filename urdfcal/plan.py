@@ -14,6 +14,12 @@ Two kinds of plan, both within the joint limits less a margin (a fraction of eac
   rank-r update of all candidates at once (r = 6 residuals per pose, 3 per point), by the
   matrix determinant lemma.
 
+With a collision check (``free``: a function of configurations (N, n) giving (N,) bool,
+e.g. :meth:`urdfcal.collision.CollisionModel.free`), both plans draw only collision-free
+configurations: the D-optimal candidates and the prediction's random poses are drawn until
+enough are free; in the protocol, a colliding pose has its later (random) joints drawn
+again, up to RESAMPLE times, and is skipped if it still collides.
+
 The prediction is that of the least-squares fit at the nominal model with the stated
 noise: the parameter covariance (JᵀJ)⁻¹ mapped to the 3-D tip position error at random
 configurations (linearised; the true robot is close to the nominal one). Parameter
@@ -27,6 +33,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -66,6 +73,14 @@ REFRESH = 64
 #: Random configurations of the accuracy prediction, and normal samples per configuration.
 ACCURACY_POSES = 1000
 ACCURACY_SAMPLES = 4000
+#: Redraws of a protocol pose's later joints while it collides; draws of random
+#: configurations at most, per free one needed.
+RESAMPLE = 50
+MAX_DRAWS = 100
+
+#: Which configurations (N, n) are collision-free, (N,) bool.
+Free = Callable[[np.ndarray], np.ndarray]
+
 #: Below these joint motions (rad, m) the closed form's axis of that joint is poorly
 #: determined (the paper: larger motions give better conditioning).
 WEAK_MOTION_RAD = math.radians(30.0)
@@ -132,7 +147,8 @@ class Plan:
     then for the others, and a warning names them). ``log_det``: log det(JᵀJ) of the
     weighted Jacobian on those (σ as in ``accuracy``; parameters in rad and m);
     ``random_log_det``: the same for as many random candidates (d-optimal only).
-    ``condition`` as ``fit`` reports it (column-scaled Jacobian). ``warnings``: one-line
+    ``condition`` as ``fit`` reports it (column-scaled Jacobian). ``collisions``: how the
+    poses were kept free of collisions ("" without a check). ``warnings``: one-line
     remarks for the user."""
 
     q: np.ndarray
@@ -148,6 +164,7 @@ class Plan:
     candidates: int = 0
     exchanges: int = 0
     passes: int = 0
+    collisions: str = ""
     warnings: tuple[str, ...] = ()
 
     @property
@@ -446,8 +463,9 @@ def _identifiable(
     return basis, what
 
 
-def _summary(model, q, pose, sigma_mm, sigma_deg, rng, margin, chain, basis, advice):
-    """(log det, rank, condition, accuracy) of the poses q."""
+def _summary(model, q, pose, sigma_mm, sigma_deg, rng, margin, chain, basis, advice, free=None):
+    """(log det, rank, condition, accuracy) of the poses q; the accuracy over random
+    configurations that ``free`` accepts."""
     J = _jacobian(model, q, pose, sigma_mm, sigma_deg)
     ident = analyse_jacobian(J)  # the condition as fit reports it
     rank = len(ident.scale) if basis is None else basis.shape[1]
@@ -458,12 +476,79 @@ def _summary(model, q, pose, sigma_mm, sigma_deg, rng, margin, chain, basis, adv
             f"these {len(q)} poses leave {rank - analyse_jacobian(J).rank} of the {rank} "
             f"parameters' combinations undetermined: {advice}"
         )
-    q_test = random_configs(chain, ACCURACY_POSES, rng, margin)
+    q_test = _free_configs(chain, ACCURACY_POSES, rng, margin, free)[0]
     accuracy = predict_accuracy(
         model, q, q_test, pose=pose, sigma_mm=sigma_mm, sigma_deg=sigma_deg, basis=basis
     )
     condition = float(ident.singular_values[0] / ident.singular_values[rank - 1])
     return _log_det(J), rank, condition, accuracy
+
+
+def _free_configs(
+    chain: Chain, count: int, rng: np.random.Generator, margin: float, free: Free | None
+) -> tuple[np.ndarray, int]:
+    """``count`` configurations (count, n) drawn uniformly inside the limits that ``free``
+    accepts (all, without it), and how many were drawn. Raises IdentificationError when
+    fewer than one in MAX_DRAWS is free (judged after 1000 draws at least)."""
+    if free is None:
+        return random_configs(chain, count, rng, margin), count
+    kept: list[np.ndarray] = []
+    have = drawn = 0
+    while have < count:
+        if drawn >= MAX_DRAWS * count or (drawn >= 1000 and have * MAX_DRAWS < drawn):
+            raise IdentificationError(
+                f"only {have} of {drawn} random configurations within the joint limits are "
+                "free of collisions: check the floor, keep-out boxes and clearance (plan "
+                "--check shows what collides)"
+            )
+        rate = max(have / drawn, 0.02) if drawn else 1.0
+        batch = random_configs(chain, int(math.ceil(1.1 * (count - have) / rate)), rng, margin)
+        drawn += len(batch)
+        batch = batch[free(batch)]
+        kept.append(batch)
+        have += len(batch)
+    return np.concatenate(kept)[:count], drawn
+
+
+def _free_protocol(
+    chain: Chain, per_joint: int, rng: np.random.Generator, margin: float, free: Free
+) -> tuple[np.ndarray, str]:
+    """The paper's protocol (:func:`urdfcal.simulate.protocol_configs`) with only free
+    poses: a free home configuration; a colliding pose has its later joints drawn again
+    (up to RESAMPLE times) and is skipped if it still collides. Returns the poses and a
+    sentence saying what was changed. Raises IdentificationError when a joint keeps fewer
+    than 2 poses."""
+    lo, hi = joint_ranges(chain, margin)
+    home = _free_configs(chain, 1, rng, margin, free)[0][0]
+    rows, resampled, skipped = [], 0, {}
+    for i, joint in enumerate(chain.joints):
+        block = rng.uniform(lo, hi, size=(per_joint, chain.n))
+        block[:, :i] = home[:i]
+        block[:, i] = rng.permutation(np.linspace(lo[i], hi[i], per_joint))
+        ok = free(block)
+        first = ok.copy()
+        for _ in range(RESAMPLE if i < chain.n - 1 else 0):
+            bad = np.flatnonzero(~ok)
+            if not bad.size:
+                break
+            block[bad, i + 1 :] = rng.uniform(lo[i + 1 :], hi[i + 1 :], (bad.size, chain.n - i - 1))
+            ok[bad] = free(block[bad])
+        resampled += int(np.sum(ok & ~first))
+        if not ok.all():
+            skipped[joint.name] = int(np.sum(~ok))
+        if ok.sum() < 2:
+            raise IdentificationError(
+                f"only {int(ok.sum())} of the {per_joint} protocol poses of joint "
+                f"'{joint.name}' are free of collisions (earlier joints at the home "
+                "configuration): try another --seed, or check the floor, keep-out boxes and "
+                "clearance"
+            )
+        rows.append(block[ok])
+    note = f"collision-free: {resampled} pose(s) had their later joints drawn again"
+    if skipped:
+        listed = ", ".join(f"{name} {count}" for name, count in skipped.items())
+        note += f"; colliding values skipped ({listed})"
+    return np.concatenate(rows), note
 
 
 def _motion_warnings(chain: Chain, margin: float) -> list[str]:
@@ -492,9 +577,11 @@ def plan_per_joint(
     pose: bool = True,
     sigma_mm: float = 0.1,
     sigma_deg: float = 0.05,
+    free: Free | None = None,
 ) -> Plan:
     """The paper's protocol, ``per_joint`` poses per joint (see the module docstring), with
-    the accuracy that a least-squares fit from it would reach. Raises IdentificationError
+    the accuracy that a least-squares fit from it would reach; only poses that ``free``
+    accepts, when given (colliding poses redrawn or skipped). Raises IdentificationError
     below 2 poses per joint (the closed form pairs poses) or when the poses do not
     determine what configurations within the limits can."""
     _check(margin, sigma_mm, sigma_deg)
@@ -504,7 +591,10 @@ def plan_per_joint(
             "plan at least 2 per joint (7 in the paper)"
         )
     model = CpcModel.from_chain(chain)
-    q = protocol_configs(chain, per_joint, rng, margin)
+    if free is None:
+        q, note = protocol_configs(chain, per_joint, rng, margin), ""
+    else:
+        q, note = _free_protocol(chain, per_joint, rng, margin, free)
     J, names = design_jacobian(model, q, pose=pose, sigma_mm=sigma_mm, sigma_deg=sigma_deg)
     basis, warning = None, None
     if analyse_jacobian(J).rank < len(names):  # the protocol's fault, or the robot's?
@@ -513,7 +603,17 @@ def plan_per_joint(
             model, _jacobian(model, many, pose, sigma_mm, sigma_deg), names, pose
         )
     log_det, rank, condition, accuracy = _summary(
-        model, q, pose, sigma_mm, sigma_deg, rng, margin, chain, basis, "plan more poses per joint"
+        model,
+        q,
+        pose,
+        sigma_mm,
+        sigma_deg,
+        rng,
+        margin,
+        chain,
+        basis,
+        "plan more poses per joint",
+        free,
     )
     warnings = [warning] if warning else []
     if pose:
@@ -534,6 +634,7 @@ def plan_per_joint(
         condition=condition,
         accuracy=accuracy,
         blocks=per_joint,
+        collisions=note,
         warnings=tuple(warnings),
     )
 
@@ -550,10 +651,12 @@ def plan_d_optimal(
     sigma_deg: float = 0.05,
     passes: int = EXCHANGE_PASSES,
     progress: _Progress | None = None,
+    free: Free | None = None,
 ) -> Plan:
     """``count`` poses chosen D-optimally (:func:`select_d_optimal`) from ``candidates``
-    (default max(2000, 20·count)) uniformly random configurations, with the accuracy a
-    least-squares fit from them would reach. Parameter combinations that no candidate
+    (default max(2000, 20·count)) uniformly random configurations (only ones that
+    ``free`` accepts, when given), with the accuracy a least-squares fit from them would
+    reach. Parameter combinations that no candidate
     determines are left out, with a warning. Raises IdentificationError when ``count``
     poses cannot determine the others (saying how many can)."""
     _check(margin, sigma_mm, sigma_deg)
@@ -564,7 +667,13 @@ def plan_d_optimal(
             f"{count} candidates"
         )
     model = CpcModel.from_chain(chain)
-    pool = random_configs(chain, candidates, rng, margin)
+    pool, drawn = _free_configs(chain, candidates, rng, margin, free)
+    note = (
+        f"collision-free: the {candidates} candidates are the free ones of {drawn} random "
+        f"configurations ({100.0 * candidates / drawn:.0f} %)"
+        if free is not None
+        else ""
+    )
     J, names = design_jacobian(model, pool, pose=pose, sigma_mm=sigma_mm, sigma_deg=sigma_deg)
     basis, warning = _identifiable(model, J, names, pose)
     if basis is not None:
@@ -573,7 +682,7 @@ def plan_d_optimal(
     selection = select_d_optimal(blocks, count, passes=passes, progress=progress)
     q = pool[selection.indices]
     log_det, rank, condition, accuracy = _summary(
-        model, q, pose, sigma_mm, sigma_deg, rng, margin, chain, basis, "plan more poses"
+        model, q, pose, sigma_mm, sigma_deg, rng, margin, chain, basis, "plan more poses", free
     )
     r = blocks.shape[1]
     warnings = [warning] if warning else []
@@ -597,6 +706,7 @@ def plan_d_optimal(
         candidates=candidates,
         exchanges=selection.exchanges,
         passes=selection.passes,
+        collisions=note,
         warnings=tuple(warnings),
     )
 

@@ -14,11 +14,13 @@ from urdfcal.cli.common import (
     chain_from_args,
     file_name,
     fraction,
+    non_negative,
     positive,
     positive_int,
 )
 from urdfcal.errors import UrdfcalError
 from urdfcal.output import atomic_write_text, check_output_path
+from urdfcal.packages import package_map
 from urdfcal.plan import Plan, format_configurations, plan_d_optimal, plan_per_joint
 from urdfcal.progress import Progress
 
@@ -35,7 +37,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("urdf", help="the nominal URDF")
     parser.add_argument(
-        "-o", "--output", type=file_name, required=True, help="configurations CSV to write"
+        "-o", "--output", type=file_name, help="configurations CSV to write (not with --check)"
     )
     add_chain_options(parser)
     poses = parser.add_mutually_exclusive_group()
@@ -101,12 +103,98 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default="m",
         help="unit of the prismatic joint columns written (default m)",
     )
+    collisions = parser.add_argument_group("collisions")
+    collisions.add_argument(
+        "--avoid-collisions",
+        action="store_true",
+        help="plan only configurations free of self-collision (the URDF's <collision> "
+        "geometry; neighbours and pairs touching at the default pose or always are allowed) "
+        "and of the cell below",
+    )
+    collisions.add_argument(
+        "--check",
+        type=file_name,
+        metavar="POSES.csv",
+        help="write nothing: report which rows of a configurations file (as plan writes it, "
+        "in --angle-unit / --length-unit) collide, and with what",
+    )
+    collisions.add_argument(
+        "--clearance",
+        type=non_negative,
+        default=0.0,
+        metavar="MM",
+        help="smallest distance allowed between bodies that are checked, mm (default 0)",
+    )
+    collisions.add_argument(
+        "--floor",
+        type=finite,
+        metavar="Z",
+        help="a ground plane z = Z in base coordinates, m: every link except those touching "
+        "it at the default pose stays above it",
+    )
+    collisions.add_argument(
+        "--keep-out",
+        dest="keep_out",
+        action="append",
+        type=box,
+        default=[],
+        metavar="X0,Y0,Z0,X1,Y1,Z1",
+        help="a box no link may touch: two opposite corners in base coordinates, m "
+        "(repeatable; write --keep-out=-1,... when it starts with a minus)",
+    )
+    collisions.add_argument(
+        "--ignore-missing-meshes",
+        action="store_true",
+        help="check with the remaining geometry when a collision mesh file is missing "
+        "(a warning names it) instead of stopping",
+    )
     parser.add_argument("--force", action="store_true", help="overwrite an existing output")
     parser.add_argument("--quiet", action="store_true", help="print nothing but errors")
     parser.set_defaults(func=run)
 
 
+def finite(text: str) -> float:
+    """A finite number (argparse type)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not np.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text}")
+    return value
+
+
+def box(text: str) -> tuple[float, ...]:
+    """``X0,Y0,Z0,X1,Y1,Z1`` (argparse type): six finite numbers, m."""
+    parts = text.split(",")
+    if len(parts) != 6:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not X0,Y0,Z0,X1,Y1,Z1 (six numbers, m, separated by commas)"
+        )
+    return tuple(finite(part.strip()) for part in parts)
+
+
 def run(args: argparse.Namespace) -> int:
+    checking = args.avoid_collisions or args.check is not None
+    if not checking:
+        given = [
+            flag
+            for flag, value in (
+                ("--clearance", args.clearance > 0.0),
+                ("--floor", args.floor is not None),
+                ("--keep-out", bool(args.keep_out)),
+                ("--ignore-missing-meshes", args.ignore_missing_meshes),
+            )
+            if value
+        ]
+        if given:
+            raise UrdfcalError(f"{given[0]} is for --avoid-collisions or --check")
+    if args.check is not None:
+        if args.output is not None:
+            raise UrdfcalError("--check writes nothing: drop -o (or drop --check to plan)")
+        return _check_poses(args)
+    if args.output is None:
+        raise UrdfcalError("give -o POSES.csv, the configurations file to write (or --check FILE)")
     if args.candidates is not None and args.random is None:
         raise UrdfcalError(
             "--candidates is for --random N: the per-joint protocol draws no candidates"
@@ -120,6 +208,9 @@ def run(args: argparse.Namespace) -> int:
     rng = np.random.default_rng(args.seed)
     pose = not args.position_only
     noise = dict(sigma_mm=args.sigma_mm, sigma_deg=args.sigma_deg)
+    collision = _collision_model(args, chain) if args.avoid_collisions else None
+    if collision is not None:
+        noise["free"] = collision.free
     if args.random is not None:
         with Progress("plan", quiet=args.quiet) as progress:
             plan = plan_d_optimal(
@@ -134,7 +225,7 @@ def run(args: argparse.Namespace) -> int:
             )
     else:
         plan = plan_per_joint(chain, args.per_joint, rng, margin=args.margin, pose=pose, **noise)
-    comments = _comments(args, chain, plan)
+    comments = _comments(args, chain, plan, collision)
     text = format_configurations(
         plan.q,
         chain,
@@ -144,9 +235,9 @@ def run(args: argparse.Namespace) -> int:
     )
     atomic_write_text(out, text, inputs=[args.urdf], force=args.force)
     if not args.quiet:
-        for line in _summary(args, plan):
+        for line in _summary(args, plan, collision):
             print(line)
-    for warning in plan.warnings:  # after success only
+    for warning in (collision.warnings if collision else []) + list(plan.warnings):
         print(f"urdfcal: warning: {warning}", file=sys.stderr)
     return 0
 
@@ -182,7 +273,64 @@ def _note(plan: Plan) -> str:
     return "for the least-squares fit" if plan.protocol == "per-joint" else ""
 
 
-def _comments(args: argparse.Namespace, chain, plan: Plan) -> list[str]:
+def _collision_model(args: argparse.Namespace, chain):
+    """The CollisionModel of the URDF with the cell of the options."""
+    from urdfcal.collision import Cell, load_collision_model
+
+    cell = Cell(clearance=args.clearance / 1000.0, floor=args.floor, keep_out=tuple(args.keep_out))
+    return load_collision_model(
+        chain,
+        cell=cell,
+        packages=package_map(args.package_dirs),
+        ignore_missing_meshes=args.ignore_missing_meshes,
+    )
+
+
+def _cell(model) -> str:
+    """The collision check in one line: allowed pairs and the cell."""
+    counts: dict[str, int] = {}
+    for reason in model.allowed.values():
+        counts[reason] = counts.get(reason, 0) + 1
+    allowed = ", ".join(f"{counts.get(r, 0)} {r}" for r in ("adjacent", "default", "always"))
+    links = len({s.link for s in model.shapes})
+    text = f"collision check: {links} links with geometry; allowed pairs: {allowed}"
+    cell = model.cell
+    if cell.clearance:
+        text += f"; clearance {cell.clearance * 1000.0:g} mm"
+    if cell.floor is not None:
+        touching = ", ".join(sorted(model.on_floor)) or "none"
+        text += f"; floor z = {cell.floor:g} m (touching it at the default pose: {touching})"
+    if cell.keep_out:
+        text += f"; {len(cell.keep_out)} keep-out box(es)"
+    return text
+
+
+def _check_poses(args: argparse.Namespace) -> int:
+    """``plan --check FILE``: which rows collide, and with what."""
+    from urdfcal.measurements import read_configurations_with_lines
+
+    chain = chain_from_args(args)
+    q, lines = read_configurations_with_lines(
+        args.check, chain.joints, angle_unit=args.angle_unit, length_unit=args.length_unit
+    )
+    collision = _collision_model(args, chain)
+    with Progress("check", total=len(q), quiet=args.quiet) as progress:
+        hits = []
+        for start in range(0, len(q), 100):
+            hits += collision.collisions(q[start : start + 100])
+            progress.update(min(100, len(q) - start))
+    bad = [(line, what) for line, what in zip(lines, hits, strict=True) if what]
+    if not args.quiet:
+        print(f"{args.check}: {len(bad)} of {len(q)} rows collide")
+        print(_cell(collision))
+        for line, what in bad:
+            print(f"line {line}: {'; '.join(what)}")
+    for warning in collision.warnings:
+        print(f"urdfcal: warning: {warning}", file=sys.stderr)
+    return 0
+
+
+def _comments(args: argparse.Namespace, chain, plan: Plan, collision=None) -> list[str]:
     units = f"revolute joints in {args.angle_unit}, prismatic joints in {args.length_unit}"
     lines = [
         f"urdfcal {__version__} plan {Path(args.urdf).name} (chain {chain.base} -> "
@@ -193,6 +341,8 @@ def _comments(args: argparse.Namespace, chain, plan: Plan) -> list[str]:
         plan.accuracy.describe(ascii=True, note=_note(plan)),
         f"columns: {units}",
     ]
+    if collision is not None:
+        lines[-1:-1] = [_cell(collision), plan.collisions]
     if plan.protocol == "per-joint":
         lines.insert(
             2,
@@ -202,9 +352,12 @@ def _comments(args: argparse.Namespace, chain, plan: Plan) -> list[str]:
     return lines
 
 
-def _summary(args: argparse.Namespace, plan: Plan) -> list[str]:
-    return [
+def _summary(args: argparse.Namespace, plan: Plan, collision=None) -> list[str]:
+    lines = [
         f"wrote {args.output}: {_what(plan, ascii=False)}",
         _information(plan, ascii=False),
         plan.accuracy.describe(note=_note(plan)),
     ]
+    if collision is not None:
+        lines += [_cell(collision), plan.collisions]
+    return lines
