@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+import json
 import math
 import re
 import subprocess
@@ -219,3 +220,71 @@ def test_matplotlib_only_when_drawing(tmp_path: Path) -> None:
     )
     root = Path(__file__).resolve().parents[1]
     subprocess.run([sys.executable, "-c", code], check=True, cwd=root)
+
+
+def _scene_of(page: str) -> dict:
+    match = re.search(r'<script type="application/json" id="v3d-data">(.*?)</script>', page, re.S)
+    assert match
+    return json.loads(match.group(1))
+
+
+@pytest.mark.parametrize(
+    ("data", "kind"), [("puma560.csv", "pose"), ("arm7_targets.csv", "targets")]
+)
+def test_html_3d_view_is_self_contained_and_carries_the_fit(tmp_path: Path, data, kind) -> None:
+    """fit --plot out.html: chains, points and residual vectors that agree with each other
+    and with the written URDF; nothing to fetch."""
+    from conftest import SAMPLES
+
+    from urdfcal.chain import load_chain
+    from urdfcal.cli import main
+    from urdfcal.view3d import joint_points
+
+    urdf = SAMPLES / ("puma560.urdf" if kind == "pose" else "arm7.urdf")
+    out, page_path, report_path = tmp_path / "c.urdf", tmp_path / "fit.html", tmp_path / "r.json"
+    args = ["fit", str(urdf), str(SAMPLES / data), "-o", str(out), "--plot", str(page_path)]
+    assert main([*args, "--report", str(report_path), "--quiet"]) == 0
+    page = page_path.read_text(encoding="utf-8")
+    assert not re.search(r"https?://", page) and "<script src" not in page
+    assert "<link " not in page and "@import" not in page and "<canvas" in page
+    scene = _scene_of(page)
+    report = json.loads(report_path.read_text())
+    rows = report["data"]["rows"]["train"] + report["data"]["rows"]["test"]
+    per_row = 1 if kind == "pose" else 3
+    assert len(scene["points"]) <= rows * per_row and len(scene["points"]) >= rows * (per_row - 1)
+    assert sorted(set(scene["split"])) == ["test", "train"]
+    # the calibrated chain is the written URDF's, in its own base frame
+    written = load_chain(out, tip="tool0")
+    chain = load_chain(urdf, tip="tool0")
+    from urdfcal.measurements import read_measurements
+
+    measured, _ = read_measurements(SAMPLES / data, chain.joints)
+    lines = list(measured.lines)
+    q = measured.q[[lines.index(line) for line in scene["chain_lines"]]]
+    assert np.allclose(scene["chains"]["calibrated"], joint_points(written, q), atol=1e-6)
+    # a residual vector ends where the model puts the point: for the tip origin of pose
+    # data, at the end of the chain (nominal and calibrated, each with its own base)
+    points = np.array(scene["points"])
+    if kind == "pose":
+        for model in ("nominal", "calibrated"):
+            ends = points + np.array(scene["residual"][model])
+            tips = np.array(scene["chains"][model])[:, -1]
+            chosen = [scene["row"].index(r) for r in scene["chain_rows"]]
+            assert np.allclose(ends[chosen], tips, atol=2e-6)
+    calibrated = np.linalg.norm(scene["residual"]["calibrated"], axis=1) * 1000.0
+    assert np.sqrt(np.mean(calibrated**2)) == pytest.approx(
+        report["residuals"]["train"]["calibrated"]["position_mm"]["rms"], rel=0.3
+    )
+    m = scene["magnification"]
+    assert m["calibrated"] > m["nominal"] >= 1
+    assert f"calibrated residuals ×{m['calibrated']:g}" in page
+
+
+def test_magnification_is_a_round_factor() -> None:
+    from urdfcal.view3d import magnification
+
+    r = np.tile([1e-4, 0.0, 0.0], (20, 1))  # 0.1 mm residuals in a 2 m scene
+    assert magnification(r, 2.0) == 1000.0  # 0.06 · 2 m / 0.1 mm = 1200, rounded down
+    assert magnification(r * 3, 2.0) == 200.0
+    assert magnification(r * 1e-8, 2.0) == 1.0  # round-off is not magnified
+    assert magnification(r * 1e4, 2.0) == 1.0  # never shrunk

@@ -1,7 +1,8 @@
 """Figures of a fit: residuals before and after, held-out errors, per-joint corrections.
 
 :func:`plot_fit` writes one PNG, or a self-contained HTML page (the same figure embedded
-as a base64 PNG, plus the report's summary tables). matplotlib is imported only when a
+as a base64 PNG, the report's summary tables and, given a scene, the 3-D view of
+:mod:`urdfcal.view3d`). matplotlib is imported only when a
 figure is drawn, and only its Agg canvas is used (no pyplot, no global backend change).
 """
 
@@ -31,6 +32,7 @@ def plot_fit(
     errors: dict,
     inputs: Sequence[StrPath] = (),
     force: bool = False,
+    scene: dict | None = None,
 ) -> Path:
     """Write the fit figure to `path` (PNG, or HTML if `path` ends in ``.html``); return
     the real path written.
@@ -52,6 +54,8 @@ def plot_fit(
     only, where M = N and the rows are in the same order), else None. Nominal and
     calibrated of a split must have the same ``lines``.
 
+    ``scene`` (:func:`urdfcal.view3d.build_scene`) adds the 3-D view to an HTML page.
+
     The file goes through :func:`urdfcal.output.atomic_output` (refused if it exists
     and not `force`, or if it is one of `inputs`; no partial file on error).
     """
@@ -65,7 +69,7 @@ def plot_fit(
             if as_html:
                 buffer = io.BytesIO()
                 fig.savefig(buffer, format="png", dpi=110)
-                tmp.write_text(_html_page(report, buffer.getvalue()), encoding="utf-8")
+                tmp.write_text(_html_page(report, buffer.getvalue(), scene), encoding="utf-8")
             else:
                 fig.savefig(tmp, format="png", dpi=110)
         except OSError as err:
@@ -313,8 +317,9 @@ def _corrections_panel(ax_t, ax_r, report: dict) -> None:
     ax_r.set_xlabel(caption, fontsize=8, labelpad=6)
 
 
-def _html_page(report: dict, png: bytes) -> str:
-    """A self-contained page: the figure as a data URI, then the summary tables."""
+def _html_page(report: dict, png: bytes, scene: dict | None = None) -> str:
+    """A self-contained page: the figure as a data URI, the 3-D view (given a scene), then
+    the summary tables."""
     e = html.escape
     image = base64.b64encode(png).decode("ascii")
     parts = [
@@ -328,6 +333,10 @@ def _html_page(report: dict, png: bytes) -> str:
         f"<h1>{e(_title(report))}</h1>",
         f'<img alt="fit residuals and per-joint corrections" src="data:image/png;base64,{image}">',
     ]
+    if scene is not None:
+        from urdfcal.view3d import scene_html
+
+        parts.append(scene_html(scene))
     method = report.get("method") or {}
     if method:
         parts.append(

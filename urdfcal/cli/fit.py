@@ -215,7 +215,17 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
                 errors = {"train": _plot_errors(calibration, train)}
                 if test is not None:
                     errors["test"] = _plot_errors(calibration, test)
-                plot_fit(args.plot, report=report, errors=errors, inputs=inputs, force=args.force)
+                scene = None
+                if str(args.plot).lower().endswith(".html"):
+                    scene = _scene(chain, tmp, calibration, exported, data)
+                plot_fit(
+                    args.plot,
+                    report=report,
+                    errors=errors,
+                    inputs=inputs,
+                    force=args.force,
+                    scene=scene,
+                )
     progress.close()  # the summary below starts on a clean line
     for warning in warnings:  # after success only: a failed run prints its one error line
         print(f"urdfcal: warning: {warning}", file=sys.stderr)
@@ -228,6 +238,23 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
                 "urdfcal: warning: least squares did not converge; see the report", file=sys.stderr
             )
     return 0
+
+
+def _scene(chain, written: Path, calibration, exported, data) -> dict:
+    """The 3-D view's data: the chain of the URDF as given and as written to ``written``."""
+    from urdfcal.chain import load_chain
+    from urdfcal.view3d import build_scene
+
+    return build_scene(
+        chain=chain,
+        calibrated_chain=load_chain(written, base=chain.base, tip=chain.tip),
+        nominal=calibration.nominal,
+        calibrated=calibration.model,
+        world_T_base=exported.world_T_base,
+        data=data,
+        nominal_targets=calibration.nominal_targets,
+        targets=calibration.targets,
+    )
 
 
 def _plot_errors(calibration, data) -> dict:
