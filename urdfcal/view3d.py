@@ -178,7 +178,7 @@ _SCRIPT = r"""
     const u = Math.cos(yaw) * x - Math.sin(yaw) * y;
     const d = Math.sin(yaw) * x + Math.cos(yaw) * y;
     const v = Math.cos(pitch) * z - Math.sin(pitch) * d;
-    const scale = zoom * 1.1 * Math.min(canvas.width, canvas.height) / (S.size || 1);
+    const scale = zoom * 0.9 * Math.min(canvas.width, canvas.height) / (S.size || 1);
     return [canvas.width / 2 + scale * u, canvas.height / 2 - scale * v];
   }
   function line(a, b, colour, width) {
