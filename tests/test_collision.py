@@ -329,7 +329,8 @@ def test_plan_without_collisions_loads_no_collision_model(tmp_path):
     """(yourdfpy, which reads the chain, imports trimesh itself.)"""
     code = (
         "import sys\nfrom urdfcal.cli import main\n"
-        f"assert main(['plan', {str(ARM)!r}, '-o', {str(tmp_path / 'p.csv')!r}, '--quiet']) == 0\n"
+        f"args = ['plan', {str(ARM)!r}, '-o', {str(tmp_path / 'p.csv')!r}, '--per-joint', '2']\n"
+        "assert main([*args, '--quiet']) == 0\n"
         "assert 'urdfcal.collision' not in sys.modules, 'imported'\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)

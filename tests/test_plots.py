@@ -228,21 +228,25 @@ def _scene_of(page: str) -> dict:
     return json.loads(match.group(1))
 
 
-@pytest.mark.parametrize(
-    ("data", "kind"), [("puma560.csv", "pose"), ("arm7_targets.csv", "targets")]
-)
-def test_html_3d_view_is_self_contained_and_carries_the_fit(tmp_path: Path, data, kind) -> None:
+@pytest.mark.parametrize("kind", ["pose", "targets"])
+def test_html_3d_view_is_self_contained_and_carries_the_fit(tmp_path: Path, kind) -> None:
     """fit --plot out.html: chains, points and residual vectors that agree with each other
     and with the written URDF; nothing to fetch."""
     from conftest import SAMPLES
 
     from urdfcal.chain import load_chain
     from urdfcal.cli import main
+    from urdfcal.measurements import read_measurements
     from urdfcal.view3d import joint_points
 
-    urdf = SAMPLES / ("puma560.urdf" if kind == "pose" else "arm7.urdf")
+    urdf = SAMPLES / "puma560.urdf"
+    data = SAMPLES / "puma560.csv"
+    if kind == "targets":  # laser-tracker style: 3 reflectors, 40 + 10 random poses
+        data = tmp_path / "targets.csv"
+        simulate = ["simulate", str(urdf), "-o", str(data), "--random", "40", "--test", "10"]
+        assert main([*simulate, "--targets", "3", "--noise-mm", "0.05"]) == 0
     out, page_path, report_path = tmp_path / "c.urdf", tmp_path / "fit.html", tmp_path / "r.json"
-    args = ["fit", str(urdf), str(SAMPLES / data), "-o", str(out), "--plot", str(page_path)]
+    args = ["fit", str(urdf), str(data), "-o", str(out), "--plot", str(page_path)]
     assert main([*args, "--report", str(report_path), "--quiet"]) == 0
     page = page_path.read_text(encoding="utf-8")
     assert not re.search(r"https?://", page) and "<script src" not in page
@@ -256,9 +260,7 @@ def test_html_3d_view_is_self_contained_and_carries_the_fit(tmp_path: Path, data
     # the calibrated chain is the written URDF's, in its own base frame
     written = load_chain(out, tip="tool0")
     chain = load_chain(urdf, tip="tool0")
-    from urdfcal.measurements import read_measurements
-
-    measured, _ = read_measurements(SAMPLES / data, chain.joints)
+    measured, _ = read_measurements(data, chain.joints)
     lines = list(measured.lines)
     q = measured.q[[lines.index(line) for line in scene["chain_lines"]]]
     assert np.allclose(scene["chains"]["calibrated"], joint_points(written, q), atol=1e-6)

@@ -102,25 +102,10 @@ class CollisionModel:
             if joint is None:  # the root
                 poses[link] = np.broadcast_to(invert_transforms(self._root_T_base), (len(q), 4, 4))
                 continue
-            step = np.eye(4) if joint.origin is None else np.asarray(joint.origin, dtype=float)
-            if joint.type in ("revolute", "continuous", "prismatic"):
-                axis = np.array([1.0, 0.0, 0.0]) if joint.axis is None else joint.axis
-                axis = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
-                k = column.get(joint.name)
-                limit = joint.limit
-                value = (
-                    q[:, k]
-                    if k is not None
-                    else np.full(
-                        len(q),
-                        _default_value(
-                            None if limit is None or joint.type == "continuous" else limit.lower,
-                            None if limit is None or joint.type == "continuous" else limit.upper,
-                        ),
-                    )
-                )
-                step = step @ axis_motions(axis, joint.type == "prismatic", value)
-            poses[link] = poses[parent] @ step
+            k = column.get(joint.name)
+            poses[link] = poses[parent] @ _joint_steps(
+                joint, None if k is None else q[:, k], len(q)
+            )
         return poses
 
     def collisions(self, q: np.ndarray) -> list[list[str]]:
@@ -394,19 +379,23 @@ def _tree(robot, base: str) -> tuple[list, np.ndarray]:
     link = base
     while link in by_child:
         joint = by_child[link]
-        step = np.eye(4) if joint.origin is None else np.asarray(joint.origin, dtype=float)
-        if joint.type in ("revolute", "continuous", "prismatic"):
-            axis = np.array([1.0, 0.0, 0.0]) if joint.axis is None else joint.axis
-            axis = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
-            limit = joint.limit
-            value = _default_value(
-                None if limit is None or joint.type == "continuous" else limit.lower,
-                None if limit is None or joint.type == "continuous" else limit.upper,
-            )
-            step = step @ axis_motions(axis, joint.type == "prismatic", np.array([value]))[0]
-        root_T_base = step @ root_T_base
+        root_T_base = _joint_steps(joint, None, 1)[0] @ root_T_base
         link = joint.parent
     return order, root_T_base
+
+
+def _joint_steps(joint, values: np.ndarray | None, count: int) -> np.ndarray:
+    """parent_T_child (count, 4, 4) of a yourdfpy joint at ``values`` (count,), rad or m,
+    or at its default (0, or the limit nearest to it) when None."""
+    origin = np.eye(4) if joint.origin is None else np.asarray(joint.origin, dtype=float)
+    if joint.type not in ("revolute", "continuous", "prismatic"):
+        return np.broadcast_to(origin, (count, 4, 4))
+    if values is None:
+        limit = None if joint.type == "continuous" else joint.limit
+        lower, upper = (None, None) if limit is None else (limit.lower, limit.upper)
+        values = np.full(count, _default_value(lower, upper))
+    axis = np.array([1.0, 0.0, 0.0]) if joint.axis is None else np.asarray(joint.axis, float)
+    return origin @ axis_motions(axis / np.linalg.norm(axis), joint.type == "prismatic", values)
 
 
 def _adjacent(robot, with_geometry: set[str]) -> set[tuple[str, str]]:
