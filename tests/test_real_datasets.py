@@ -60,3 +60,41 @@ def test_tiago_mocap(tmp_path):
     test = r["residuals"]["test"]
     assert test["calibrated"]["position_mm"]["rms"] < 0.75 * test["nominal"]["position_mm"]["rms"]
     assert r["refinement"]["converged"]
+
+
+def test_tiago_default_fit_beats_figaroh_full_params():
+    """Issue 8's bar: the default fit of the whole file (four points, train rows only)
+    predicts point BL on each held-out session with a lower RMS than FIGAROH's published
+    `full_params` (3.07 / 2.83 / 2.44 mm), and a pooled held-out maximum below 11.3 mm."""
+    import numpy as np
+
+    from urdfcal.calibrate import calibrate
+    from urdfcal.chain import load_chain
+    from urdfcal.measurements import read_measurements
+    from urdfcal.residuals import predicted_points
+
+    folder = DATASETS / "tiago_mocap_figaroh"
+    chain = load_chain(
+        folder / "tiago_no_hand.urdf", base="base_footprint", tip="wrist_ft_tool_link"
+    )
+    data, _ = read_measurements(folder / "measurements.csv", chain.joints, group_column="session")
+    cal = calibrate(chain, data.train)
+    q = cal.deflect(data.q)
+    error = np.linalg.norm(
+        predicted_points(cal.model, q, cal.targets)[:, 0] - data.points[:, 0], axis=1
+    )
+    for session, figaroh in (
+        ("2021-11-26-1105", 3.07),
+        ("2021-11-30-1403", 2.83),
+        ("2021-11-30-1504", 2.44),
+    ):
+        rows = data.groups == session
+        assert np.sqrt(np.mean(error[rows] ** 2)) * 1000.0 < figaroh, session
+    assert np.max(error[data.split == "test"]) * 1000.0 < 11.3
+    assert cal.compliance is not None  # what gets it there (README: choosing the model)
+
+
+def test_irb120_default_fit_not_worse(tmp_path):
+    """The default fit on the well-posed IRB 120 data: held-out mean at most 0.30 mm."""
+    r = _fit(tmp_path, "irb120_wu2015", "irb120.urdf", "base_link", "tool0")
+    assert r["residuals"]["test"]["calibrated"]["position_mm"]["mean"] <= 0.30
