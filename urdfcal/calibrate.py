@@ -17,9 +17,16 @@ import numpy as np
 from urdfcal.chain import Chain, load_chain
 from urdfcal.cpc import CpcModel, hold_tip_frame
 from urdfcal.errors import IdentificationError
+from urdfcal.frames import MEASURED_FRAMES
 from urdfcal.identify.closed_form import ClosedFormResult, base_by_svd, identify_closed_form
 from urdfcal.identify.least_squares import RefineResult, refine
-from urdfcal.identify.registration import base_and_targets_from_points, base_from_tip_points
+from urdfcal.identify.registration import (
+    base_and_targets_from_points,
+    base_and_tool_from_poses,
+    base_from_tip_points,
+    targets_for_base,
+    tool_from_poses,
+)
 from urdfcal.spatial import invert_transforms, rotvecs_from_rotations
 
 METHODS = ("auto", "closed-form", "refine")
@@ -39,6 +46,8 @@ class Calibration:
     reason: str
     closed_form: ClosedFormResult | None
     refinement: RefineResult | None
+    world_T_base: np.ndarray | None = None  # (4, 4) the known measurement frame, if given
+    measured_frame: str = "tip"  # "estimate": the model's tip is a frame fixed to the tip link
 
 
 def calibrate(
@@ -53,22 +62,44 @@ def calibrate(
     outlier_threshold: float = 3.0,
     allow_unidentifiable: bool = False,
     progress: Callable[[str], None] | None = None,
+    world_T_base: np.ndarray | None = None,
+    measured_frame: str = "tip",
 ) -> Calibration:
     """Identify the chain from the train rows (a :class:`~urdfcal.measurements.Measurements`).
 
     Parameter combinations that the data leave undetermined are an IdentificationError
     unless ``allow_unidentifiable``: then they keep their starting (nominal or closed-form)
-    values and the result lists them. ``progress`` receives one-line notes on long steps."""
+    values and the result lists them. ``progress`` receives one-line notes on long steps.
+    ``world_T_base`` (4, 4), m: the known pose of the base link in the measurement frame
+    (the nominal model uses it instead of a fitted base; the model's B stays free, and
+    export writes it into joint 1's origin). ``measured_frame="estimate"``: the measured
+    frame is an unknown frame fixed to the tip link (pose data only), fitted as the last
+    link Vn, also where the tip link is the last joint's child."""
     if method not in METHODS:
         raise IdentificationError(f"unknown method '{method}'; choose one of {', '.join(METHODS)}")
+    if measured_frame not in MEASURED_FRAMES:
+        raise IdentificationError(
+            f"unknown measured frame '{measured_frame}'; choose one of {', '.join(MEASURED_FRAMES)}"
+        )
+    estimate = measured_frame == "estimate"
+    if estimate and train.poses is None:
+        raise IdentificationError(
+            f"--measured-frame estimate needs full poses; these are {train.kind} data, whose "
+            "measured points are already free on the tip link (plain x, y, z: the tip origin "
+            "is moved onto the point; target columns x_<id>, y_<id>, z_<id> keep the tool "
+            "joints and report each offset): leave the flag out"
+        )
     if len(train.q) < 2:
         raise IdentificationError(
             f"{train.path}: {'only 1 train row' if len(train.q) else 'no train rows'}; "
             "calibration needs at least 2 (check the split column and --holdout)"
         )
     template = CpcModel.from_chain(chain)
+    if estimate:  # the measured frame is free: a link Vn like the others
+        template = replace(template, tip_on_last_joint=False)
     weights = dict(sigma_mm=sigma_mm, sigma_deg=sigma_deg, outlier_threshold=outlier_threshold)
-    nominal, nominal_targets = _nominal_with_base(template, train)
+    nominal, nominal_targets = _nominal_with_base(template, train, world_T_base, estimate)
+    known = dict(world_T_base=world_T_base, measured_frame=measured_frame)
     closed_form = None
     if train.poses is None:
         if method == "closed-form":
@@ -104,6 +135,7 @@ def calibrate(
             reason,
             closed_form,
             None,
+            **known,
         )
     start = closed_form.model if closed_form is not None else nominal
     refinement = refine(
@@ -135,15 +167,22 @@ def calibrate(
         reason,
         closed_form,
         refinement,
+        **known,
     )
 
 
-def _nominal_with_base(template: CpcModel, train) -> tuple[CpcModel, np.ndarray | None]:
+def _nominal_with_base(
+    template: CpcModel, train, world_T_base: np.ndarray | None = None, estimate: bool = False
+) -> tuple[CpcModel, np.ndarray | None]:
     """The nominal model with only the base (and, for target data, the target offsets)
     fitted to the train rows: the SVD base fit for poses, Kabsch for the tip origin,
     Gauss-Newton with minimum-norm steps for targets (an offset the data cannot tell from
-    the base, as along the common axis of a planar arm, stays at the tip origin)."""
+    the base, as along the common axis of a planar arm, stays at the tip origin). A known
+    ``world_T_base`` is used as it is (only target offsets are fitted); ``estimate`` fits
+    the measured frame on the tip link too (pose data)."""
     base_T_tip = template.fk(train.q)  # the template's world is the base link
+    if world_T_base is not None or estimate:
+        return _nominal_in_known_frames(template, train, base_T_tip, world_T_base, estimate)
     if train.poses is not None:
         joint1_T_tip = invert_transforms(template.world_T_joint1) @ base_T_tip
         return replace(template, world_T_joint1=base_by_svd(train.poses, joint1_T_tip)), None
@@ -155,16 +194,41 @@ def _nominal_with_base(template: CpcModel, train) -> tuple[CpcModel, np.ndarray 
     return replace(template, world_T_joint1=world_T_base @ template.world_T_joint1), targets
 
 
+def _nominal_in_known_frames(template, train, base_T_tip, world_T_base, estimate):
+    """:func:`_nominal_with_base` with a known base or an estimated measured frame."""
+    if train.poses is not None:
+        links = template.links.copy()
+        if world_T_base is None:  # estimate: both the base and the measured frame
+            world_T_base, tip_T_measured = base_and_tool_from_poses(train.poses, base_T_tip)
+            links[-1] = links[-1] @ tip_T_measured
+        elif estimate:
+            links[-1] = links[-1] @ tool_from_poses(train.poses, world_T_base @ base_T_tip)
+        base = world_T_base @ template.world_T_joint1
+        return replace(template, world_T_joint1=base, links=links), None
+    base = world_T_base @ template.world_T_joint1
+    if train.tip_point:
+        return replace(template, world_T_joint1=base), None
+    targets = targets_for_base(world_T_base, train.points, base_T_tip)
+    return replace(template, world_T_joint1=base), targets
+
+
 def verify_urdf(
-    path: Path, chain: Chain, world_T_base: np.ndarray, model: CpcModel, q: np.ndarray
+    path: Path,
+    chain: Chain,
+    world_T_base: np.ndarray,
+    model: CpcModel,
+    q: np.ndarray,
+    tip_T_measured: np.ndarray | None = None,
 ) -> tuple[float, float]:
-    """Reload a written URDF (yourdfpy) and compare world_T_base · base_T_tip with the
-    model on rows q (N, n). Returns (max position error m, max rotation error rad); raises
-    RuntimeError (an internal error) when either exceeds EXPORT_TOLERANCE."""
+    """Reload a written URDF (yourdfpy) and compare world_T_base · base_T_tip (·
+    tip_T_measured, when given) with the model on rows q (N, n). Returns (max position
+    error m, max rotation error rad); raises RuntimeError (an internal error) when either
+    exceeds EXPORT_TOLERANCE."""
     written = load_chain(path, base=chain.base, tip=chain.tip)
     expected = model.fk(q)
-    got = world_T_base @ written.fk(q)
-    got_yourdfpy = world_T_base @ _yourdfpy_fk(path, written, q[: min(len(q), 8)])
+    tool = np.eye(4) if tip_T_measured is None else tip_T_measured
+    got = world_T_base @ written.fk(q) @ tool
+    got_yourdfpy = world_T_base @ _yourdfpy_fk(path, written, q[: min(len(q), 8)]) @ tool
     position = max(
         float(np.max(np.abs(got[:, :3, 3] - expected[:, :3, 3]))),
         float(np.max(np.abs(got_yourdfpy[:, :3, 3] - expected[: len(got_yourdfpy), :3, 3]))),

@@ -30,6 +30,8 @@ __all__ = [
     "chain_joint_origins",
     "origin_differences",
     "read_base_report",
+    "read_json",
+    "rigid_matrix",
     "residual_summaries",
     "rotation_angles",
     "row_residuals",
@@ -62,8 +64,9 @@ def rotation_angles(a_R: np.ndarray, b_R: np.ndarray) -> np.ndarray:
 @dataclass(frozen=True)
 class BaseReport:
     """What ``check`` takes from a ``fit`` report: world_T_base (4, 4), the target offsets
-    by id ((3,) in the tip frame, m; None when the report has none) and the chain it was
-    fitted on (None when the report does not say)."""
+    by id ((3,) in the tip frame, m; None when the report has none), the chain it was
+    fitted on (None when the report does not say) and tip_T_measured (4, 4), m, of a fit
+    with ``--measured-frame estimate`` (None otherwise)."""
 
     path: str
     world_T_base: np.ndarray
@@ -71,6 +74,7 @@ class BaseReport:
     base: str | None
     tip: str | None
     joints: tuple[str, ...] | None = None
+    tip_T_measured: np.ndarray | None = None
 
     def check_joints(self, names: list[str] | tuple[str, ...]) -> None:
         """Raise :class:`ReportError` if the report names the chain's actuated joints and
@@ -107,31 +111,24 @@ class BaseReport:
 
 
 def read_base_report(path: str | os.PathLike[str]) -> BaseReport:
-    """Read world_T_base (and target offsets, chain base and tip) from a ``fit`` report.
+    """Read world_T_base (and target offsets, chain base and tip, tip_T_measured) from a
+    ``fit`` report.
 
     Raises :class:`ReportError` with a one-line message when the file is missing or not
-    JSON, or world_T_base is missing, not 4×4 numbers, or not a rigid transform.
+    JSON, or world_T_base (or tip_T_measured) is missing, not 4×4 numbers, or not rigid.
     """
     name = os.fspath(path)
-    try:
-        text = Path(name).read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ReportError(f"{name}: no such file (give the JSON report of `urdfcal fit`)") from None
-    except IsADirectoryError:
-        raise ReportError(f"{name}: is a directory, expected a JSON report") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ReportError(f"{name}: cannot be read ({exc})") from None
-    try:
-        report = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise ReportError(f"{name}: not JSON ({exc.msg}, line {exc.lineno})") from None
+    report = read_json(name)
     if not isinstance(report, dict):
         raise ReportError(
             f"{name}: expected a JSON object (a fit report), got {type(report).__name__}"
         )
     if "world_T_base" not in report:
         raise ReportError(f"{name}: no 'world_T_base' (is it the report of `urdfcal fit`?)")
-    world_T_base = _matrix(report["world_T_base"], name)
+    world_T_base = rigid_matrix(report["world_T_base"], name)
+    tip_T_measured = None
+    if report.get("tip_T_measured") is not None:
+        tip_T_measured = rigid_matrix(report["tip_T_measured"], name, "tip_T_measured")
     targets = None
     if report.get("targets") is not None:
         targets = _targets(report["targets"], name)
@@ -145,10 +142,30 @@ def read_base_report(path: str | os.PathLike[str]) -> BaseReport:
         base if isinstance(base, str) else None,
         tip if isinstance(tip, str) else None,
         tuple(joints) if named else None,
+        tip_T_measured,
     )
 
 
-def _matrix(value, name: str) -> np.ndarray:
+def read_json(name: str):
+    """The parsed JSON of the file ``name``; :class:`ReportError` (one line) when it is
+    missing, a folder, unreadable or not JSON."""
+    try:
+        text = Path(name).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ReportError(f"{name}: no such file (give the JSON report of `urdfcal fit`)") from None
+    except IsADirectoryError:
+        raise ReportError(f"{name}: is a directory, expected a JSON report") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ReportError(f"{name}: cannot be read ({exc})") from None
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ReportError(f"{name}: not JSON ({exc.msg}, line {exc.lineno})") from None
+
+
+def rigid_matrix(value, name: str, key: str = "world_T_base") -> np.ndarray:
+    """The rigid transform (4, 4) held as a 4x4 nested list of numbers under ``key`` of
+    the file ``name``; :class:`ReportError` (one line) when it is not one."""
     shape_ok = (
         isinstance(value, list)
         and len(value) == 4
@@ -160,18 +177,18 @@ def _matrix(value, name: str) -> np.ndarray:
     if not numbers:
         shape = np.shape(value) if isinstance(value, list) else type(value).__name__
         raise ReportError(
-            f"{name}: 'world_T_base' must be a 4x4 nested list of numbers (row-major), got {shape}"
+            f"{name}: '{key}' must be a 4x4 nested list of numbers (row-major), got {shape}"
         )
     T = np.array(value, dtype=float)
     if not np.all(np.isfinite(T)):
-        raise ReportError(f"{name}: 'world_T_base' holds non-finite numbers")
+        raise ReportError(f"{name}: '{key}' holds non-finite numbers")
     R = T[:3, :3]
     off = max(
         float(np.max(np.abs(R.T @ R - np.eye(3)))), float(np.max(np.abs(T[3] - [0, 0, 0, 1])))
     )
     if off > RIGID_TOLERANCE or np.linalg.det(R) < 0:
         raise ReportError(
-            f"{name}: 'world_T_base' is not a rigid transform (off by {off:.3g}"
+            f"{name}: '{key}' is not a rigid transform (off by {off:.3g}"
             + (", a reflection" if np.linalg.det(R) < 0 else "")
             + ")"
         )

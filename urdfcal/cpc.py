@@ -164,14 +164,24 @@ class UrdfOrigins:
     ``world_T_base`` (4, 4) places the base link in the measurement frame; ``origins``
     maps joint names to their new own ``<origin>`` (parent link to joint frame, (4, 4));
     ``axes`` maps joint names to a new unit ``<axis>`` where the old one cannot be kept.
+    ``tip_T_measured`` (4, 4), m: the measured frame in the tip link's frame when it is
+    estimated (the tool joints then keep their nominal origins); None otherwise.
     """
 
     world_T_base: np.ndarray
     origins: dict[str, np.ndarray]
     axes: dict[str, np.ndarray]
+    tip_T_measured: np.ndarray | None = None
 
 
-def urdf_from_cpc(model: CpcModel, chain: Chain, *, hold_last_link: bool = False) -> UrdfOrigins:
+def urdf_from_cpc(
+    model: CpcModel,
+    chain: Chain,
+    *,
+    hold_last_link: bool = False,
+    world_T_base: np.ndarray | None = None,
+    measured_frame: bool = False,
+) -> UrdfOrigins:
     """New joint origins that reproduce ``model`` exactly with the chain's own axes.
 
     The redundancy of each joint (turning about and sliding along its own axis; any slide
@@ -180,12 +190,24 @@ def urdf_from_cpc(model: CpcModel, chain: Chain, *, hold_last_link: bool = False
     the difference); the tip correction goes into the last fixed joint before the tip.
     ``hold_last_link`` keeps the model's own last link frame (for position data, whose tool
     orientation is not observable: the tool joints then keep their nominal rotation).
+
+    A known ``world_T_base`` (4, 4; the measurement frame's pose of the base link) is kept:
+    joint 1's own origin then takes the base ``world_T_base⁻¹ · B``, its turn about and
+    slide along the joint axis spent like the other links'. ``measured_frame``: the model's
+    tip is a measured frame fixed to the tip link, not the tip link itself: the tool joints
+    keep their nominal origins and the rest is returned as ``tip_T_measured``.
     """
     nominal = CpcModel.from_chain(chain)
     model = model.with_signs(nominal.signs)
     axes_rot = [rotation_from_z_to(s * j.axis) for s, j in zip(nominal.signs, chain.joints)]
     A = [transforms_from(r, np.zeros(3)) for r in axes_rot]
-    gauges = _align_gauges(model, nominal, hold_last=hold_last_link or model.tip_on_last_joint)
+    base_T_joint1 = None
+    if world_T_base is not None:
+        base_T_joint1 = invert_transforms(world_T_base) @ model.world_T_joint1
+    hold_last = not measured_frame and (hold_last_link or model.tip_on_last_joint)
+    gauges = _align_gauges(
+        model, nominal, hold_last=hold_last, base=base_T_joint1, free_tool=measured_frame
+    )
     n = model.n
     base = model.world_T_joint1 @ gauges[0]
     links = np.array(
@@ -197,12 +219,19 @@ def urdf_from_cpc(model: CpcModel, chain: Chain, *, hold_last_link: bool = False
         ]
     )
     first = chain.joints[0]
-    world_T_base = base @ A[0].T @ invert_transforms(first.origin)
     folded: dict[str, np.ndarray] = {}
+    if world_T_base is None:
+        world_T_base = base @ A[0].T @ invert_transforms(first.origin)
+    else:
+        folded[first.name] = invert_transforms(world_T_base) @ base @ A[0].T
     for i in range(1, n):
         folded[chain.joints[i].name] = A[i - 1] @ links[i - 1] @ A[i].T
     axes: dict[str, np.ndarray] = {}
-    if chain.tool_joints:
+    tip_T_measured = None
+    if measured_frame:
+        tip_T_measured = invert_transforms(chain.tool) @ A[n - 1] @ links[n - 1]
+        origins = {}
+    elif chain.tool_joints:
         tool = A[n - 1] @ links[n - 1]
         prefix = np.eye(4)
         for origin in chain.tool_origins[:-1]:
@@ -210,7 +239,7 @@ def urdf_from_cpc(model: CpcModel, chain: Chain, *, hold_last_link: bool = False
         origins = {chain.tool_joints[-1]: invert_transforms(prefix) @ tool}
     else:
         last = chain.joints[n - 1]
-        left = A[n - 2] @ links[n - 2] if n > 1 else first.origin @ A[0]
+        left = A[n - 2] @ links[n - 2] if n > 1 else folded.get(first.name, first.origin) @ A[0]
         folded[last.name] = left @ links[n - 1]
         axis = nominal.signs[n - 1] * links[n - 1][:3, :3].T[:, 2]
         if np.max(np.abs(axis - last.axis)) > 1e-12:  # only a model from outside the fit
@@ -219,7 +248,7 @@ def urdf_from_cpc(model: CpcModel, chain: Chain, *, hold_last_link: bool = False
     for joint in chain.joints:
         if joint.name in folded:
             origins[joint.name] = invert_transforms(joint.prefix) @ folded[joint.name]
-    return UrdfOrigins(world_T_base=world_T_base, origins=origins, axes=axes)
+    return UrdfOrigins(world_T_base, origins, axes, tip_T_measured)
 
 
 def hold_tip_frame(
@@ -271,7 +300,13 @@ def _frame_points(frames: np.ndarray) -> np.ndarray:
 
 
 def _align_gauges(
-    model: CpcModel, nominal: CpcModel, *, hold_last: bool, sweeps: int = 30
+    model: CpcModel,
+    nominal: CpcModel,
+    *,
+    hold_last: bool,
+    base: np.ndarray | None = None,
+    free_tool: bool = False,
+    sweeps: int = 30,
 ) -> list[np.ndarray]:
     """Gauge transforms X1 … Xn (4, 4) that keep the written origins closest to nominal.
 
@@ -280,8 +315,10 @@ def _align_gauges(
     the measure is Σi ‖Xi⁻¹ Vi X(i+1) p − Vi_nom p‖². Each Xi enters two terms and,
     given its neighbours, minimises both at once by one Procrustes fit about (for a
     prismatic joint also across) its axis, so Gauss-Seidel sweeps decrease the measure
-    and converge. X1 is free (world_T_base absorbs it); ``hold_last`` keeps Xn = I (the
-    last link is the model's own).
+    and converge. X1 is free (world_T_base absorbs it) unless ``base`` (4, 4), the
+    calibrated base_T_joint1 of a known world_T_base, adds the term ‖base X1 p − B_nom p‖²;
+    ``hold_last`` keeps Xn = I (the last link is the model's own); ``free_tool`` drops the
+    tool term (an estimated measured frame absorbs it).
     """
     n = model.n
     V, V_nom = model.links, nominal.links
@@ -297,12 +334,19 @@ def _align_gauges(
                 target.append(
                     _frame_points((invert_transforms(V[i - 1]) @ X[i - 1] @ V_nom[i - 1])[None])
                 )
-            right = X[i + 1] if i + 1 < n else np.eye(4)
-            source.append(_frame_points(V_nom[i][None]))
-            target.append(_frame_points((V[i] @ right)[None]))
-            X[i] = _procrustes_about_z(
-                np.concatenate(source), np.concatenate(target), model.prismatic[i]
-            )
+            elif base is not None:
+                source.append(frame)
+                target.append(
+                    _frame_points((invert_transforms(base) @ nominal.world_T_joint1)[None])
+                )
+            if i + 1 < n or not free_tool:
+                right = X[i + 1] if i + 1 < n else np.eye(4)
+                source.append(_frame_points(V_nom[i][None]))
+                target.append(_frame_points((V[i] @ right)[None]))
+            if source:  # a lone joint between an unknown base and a free tool: any X1 will do
+                X[i] = _procrustes_about_z(
+                    np.concatenate(source), np.concatenate(target), model.prismatic[i]
+                )
     return X
 
 

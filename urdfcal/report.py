@@ -14,6 +14,7 @@ from urdfcal.calibrate import Calibration
 from urdfcal.chain import Chain
 from urdfcal.cpc import UrdfOrigins
 from urdfcal.export import origin_from_transform
+from urdfcal.frames import turn_and_slide
 from urdfcal.residuals import orientation_errors, position_errors, summary
 
 
@@ -32,9 +33,12 @@ def _origin(T: np.ndarray) -> dict:
     return {"xyz": xyz.tolist(), "rpy": rpy.tolist()}
 
 
-def joint_changes(chain: Chain, exported: UrdfOrigins) -> list[dict]:
+def joint_changes(chain: Chain, exported: UrdfOrigins, *, base_known: bool = True) -> list[dict]:
     """Per chain joint (actuated, then the fixed tool joints): nominal and calibrated
-    origin and axis, and the change (mm, deg)."""
+    origin and axis, and the change (mm, deg): ``axis_deg`` is the tilt of the joint axis
+    in the parent link frame (what the new origin and axis express together), and
+    ``in_world_T_base`` says that the joint's origin is kept because world_T_base holds
+    its error (joint 1, unless ``base_known``)."""
     rows = []
     entries = [
         (j.name, "continuous" if j.continuous else j.type, j.parent_T_joint, j.axis)
@@ -43,10 +47,14 @@ def joint_changes(chain: Chain, exported: UrdfOrigins) -> list[dict]:
     entries += [
         (name, "fixed", origin, None) for name, origin in zip(chain.tool_joints, chain.tool_origins)
     ]
-    for name, kind, origin, axis in entries:
+    for k, (name, kind, origin, axis) in enumerate(entries):
         new = exported.origins.get(name, origin)
         new_axis = exported.axes.get(name, axis)
         delta = np.linalg.inv(origin) @ new
+        tilt = 0.0
+        if axis is not None:
+            cos = (origin[:3, :3] @ axis) @ (new[:3, :3] @ new_axis)
+            tilt = float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
         rows.append(
             {
                 "name": name,
@@ -61,9 +69,8 @@ def joint_changes(chain: Chain, exported: UrdfOrigins) -> list[dict]:
                     "rotation_deg": float(
                         np.degrees(Rotation.from_matrix(delta[:3, :3]).magnitude())
                     ),
-                    "axis_deg": 0.0
-                    if axis is None
-                    else float(np.degrees(np.arccos(np.clip(axis @ new_axis, -1.0, 1.0)))),
+                    "axis_deg": tilt,
+                    "in_world_T_base": k == 0 and not base_known,
                 },
             }
         )
@@ -98,7 +105,8 @@ def build_report(
         },
         "method": {"requested": method, "path": cal.path, "reason": cal.reason},
         "world_T_base": exported.world_T_base.tolist(),
-        "joints": joint_changes(chain, exported),
+        "frames": frames_report(chain, cal, exported),
+        "joints": joint_changes(chain, exported, base_known=cal.world_T_base is not None),
         "residuals": {
             "train": {
                 "nominal": residual_summary(cal.nominal, cal.nominal_targets, train),
@@ -110,13 +118,15 @@ def build_report(
             },
         },
     }
-    notes = []
+    if exported.tip_T_measured is not None:
+        report["tip_T_measured"] = exported.tip_T_measured.tolist()
+    notes = [frames_note(chain, report["frames"])]
     if train.poses is None:
         notes.append(
             "tool orientation: not observable from position data; the tip frame keeps its "
             "nominal orientation relative to the last link"
         )
-    if not chain.tool_joints:
+    if not chain.tool_joints and cal.measured_frame == "tip":
         notes.append(
             f"the tip link {chain.tip} is the last joint's own child: the measured frame is "
             "taken as that link's frame, so no tool offset is fitted (add a fixed tool link "
@@ -141,6 +151,49 @@ def build_report(
     if cal.refinement is not None:
         report["refinement"] = refinement_report(cal.refinement, train, test)
     return report
+
+
+def frames_report(chain: Chain, cal: Calibration, exported: UrdfOrigins) -> dict:
+    """Where world_T_base and the measured frame come from (``given`` / ``fitted``, ``tip``
+    / ``estimate``) and, for a fitted world_T_base, the turn (deg) about and the slide (mm)
+    along joint 1's axis that it holds (:func:`urdfcal.frames.turn_and_slide`)."""
+    out: dict = {
+        "world_T_base": "fitted" if cal.world_T_base is None else "given",
+        "measured_frame": cal.measured_frame,
+        "joint1_turn_deg": None,
+        "joint1_slide_mm": None,
+    }
+    if cal.world_T_base is None:
+        turn, slide = turn_and_slide(exported.world_T_base, chain)
+        out["joint1_turn_deg"], out["joint1_slide_mm"] = float(np.degrees(turn)), slide * 1000.0
+    return out
+
+
+def frames_note(chain: Chain, frames: dict) -> str:
+    """Plain words on what the written URDF holds of the base and of the measured frame."""
+    first = chain.joints[0].name
+    if frames["world_T_base"] == "given":
+        text = (
+            f"world_T_base was given: {first}'s origin is calibrated and written, so the URDF "
+            f"alone places the tip relative to the physical {chain.base}"
+        )
+    else:
+        text = (
+            f"the calibrated base link differs from the physical {chain.base} by what "
+            f"world_T_base holds: {first}'s origin error, including its turn about and slide "
+            f"along its axis, cannot be told from the measurement frame, so {first}'s origin "
+            f"is kept nominal and world_T_base takes it; read about {first}'s axis, "
+            f"world_T_base turns {frames['joint1_turn_deg']:.4f} deg and slides "
+            f"{frames['joint1_slide_mm']:.3f} mm (the measurement frame's placement and the "
+            f"joint's own error together); use the URDF with world_T_base, or pass "
+            "--world-T-base identity|FILE when the measurement frame is known"
+        )
+    if frames["measured_frame"] == "estimate":
+        text += (
+            "; the measured frame was estimated as tip_T_measured (fixed to the tip link): the "
+            "tool joints keep their origins, so the URDF's tip is not the measured frame"
+        )
+    return text
 
 
 def refinement_report(result, train, test) -> dict:
@@ -180,13 +233,19 @@ def format_summary(report: dict) -> str:
     lines = [
         f"method: {report['method']['path']} ({report['method']['reason']})",
         "",
-        f"{'joint':<28} {'type':<10} {'Δ origin mm':>12} {'Δ rot deg':>10} {'Δ axis deg':>10}",
+        f"{'joint':<28} {'type':<10} {'Δ origin mm':>12} {'Δ rot deg':>10} {'axis tilt deg':>13}",
     ]
     for j in report["joints"]:
         c = j["change"]
+        if c.get("in_world_T_base"):
+            lines.append(
+                f"{j['name']:<28} {j['type']:<10} in world_T_base: not separable from the "
+                "measurement frame (see the note below)"
+            )
+            continue
         lines.append(
             f"{j['name']:<28} {j['type']:<10} {c['translation_mm']:>12.3f} "
-            f"{c['rotation_deg']:>10.4f} {c['axis_deg']:>10.4f}"
+            f"{c['rotation_deg']:>10.4f} {c['axis_deg']:>13.4f}"
         )
     lines += [
         "",

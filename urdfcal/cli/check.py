@@ -61,8 +61,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         type=file_name,
         metavar="REPORT",
         dest="report",
-        help="take world_T_base (and the target offsets) from this `fit --report` JSON "
-        "instead of fitting them; its chain's base and tip are the default --base/--tip",
+        help="take world_T_base (and the target offsets, and tip_T_measured) from this "
+        "`fit --report` JSON instead of fitting them; its chain's base and tip are the "
+        "default --base/--tip",
     )
     parser.add_argument(
         "--rows",
@@ -105,6 +106,9 @@ def run(args: argparse.Namespace) -> int:
         world_T_base = report.world_T_base
         targets = report.target_offsets(data.target_ids, data.kind)
         source = f"from {args.report}"
+        if report.tip_T_measured is not None:  # the measured frame of an `estimate` fit
+            base_T_tip = base_T_tip @ report.tip_T_measured
+            source += f" (with its tip_T_measured: {_pose_text(report.tip_T_measured)})"
     else:
         data, dropped = data.trained_targets()
         if dropped:

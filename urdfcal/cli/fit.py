@@ -23,6 +23,7 @@ from urdfcal.cli.common import (
 from urdfcal.cpc import urdf_from_cpc
 from urdfcal.errors import MeasurementError, OutputError, UrdfError
 from urdfcal.export import edit_urdf
+from urdfcal.frames import IDENTITY, MEASURED_FRAMES, read_world_T_base
 from urdfcal.measurements import read_measurements
 from urdfcal.output import atomic_output, check_output_path
 from urdfcal.progress import Progress
@@ -58,6 +59,21 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default="auto",
         help="closed-form, refine, or auto: closed form when the data allow it, "
         "then least squares (default auto)",
+    )
+    parser.add_argument(
+        "--world-T-base",
+        metavar="identity|FILE",
+        help="the measurement frame is known: 'identity' (data in base-link coordinates) or "
+        "a JSON file with a 4x4 world_T_base (bare, or under 'world_T_base' as in a fit "
+        "report); joint 1's origin is then calibrated and written into the URDF",
+    )
+    parser.add_argument(
+        "--measured-frame",
+        choices=MEASURED_FRAMES,
+        default="tip",
+        help="tip (default): the measured frame is the tip link's; estimate: an unknown frame "
+        "fixed to the tip link (a tracked probe), reported as tip_T_measured, while the tool "
+        "joints keep their origins (pose data)",
     )
     parser.add_argument(
         "--group-tol",
@@ -122,6 +138,11 @@ def run(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace, progress: Progress) -> int:
     chain = chain_from_args(args)
     inputs = [args.urdf, args.data]
+    known_base = None
+    if args.world_T_base is not None:
+        known_base = read_world_T_base(args.world_T_base)
+        if args.world_T_base != IDENTITY:
+            inputs.append(args.world_T_base)
     output = (
         Path(args.output)
         if args.output is not None
@@ -172,9 +193,17 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
         outlier_threshold=args.outlier_threshold,
         allow_unidentifiable=args.allow_unidentifiable,
         progress=lambda note: progress.update(0, note),
+        world_T_base=known_base,
+        measured_frame=args.measured_frame,
     )
     progress.update(note="exporting")
-    exported = urdf_from_cpc(calibration.model, chain, hold_last_link=train.poses is None)
+    exported = urdf_from_cpc(
+        calibration.model,
+        chain,
+        hold_last_link=train.poses is None,
+        world_T_base=known_base,
+        measured_frame=args.measured_frame == "estimate",
+    )
     try:  # no comment is added: every byte off the edited origins stays the input's
         text = edit_urdf(Path(args.urdf).read_bytes(), origins=exported.origins, axes=exported.axes)
     except UrdfError as err:
@@ -196,7 +225,7 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
     with atomic_output(output, inputs=inputs, force=args.force, suffix=".urdf") as tmp:
         _write(tmp, text, output)
         position, rotation = verify_urdf(
-            tmp, chain, exported.world_T_base, calibration.model, data.q
+            tmp, chain, exported.world_T_base, calibration.model, data.q, exported.tip_T_measured
         )
         report["export_check"] = {
             "max_position_mm": position * 1000.0,

@@ -15,14 +15,25 @@ from urdfcal.errors import IdentificationError
 from urdfcal.identify.closed_form import base_by_svd
 from urdfcal.identify.parameters import skew
 from urdfcal.residuals import predicted_points
-from urdfcal.spatial import rigid_fit, rotations_from_rotvecs, transforms_from
+from urdfcal.spatial import (
+    invert_transforms,
+    rigid_fit,
+    rotations_from_rotvecs,
+    transforms_from,
+)
 
 __all__ = [
     "base_and_targets_from_points",
+    "base_and_tool_from_poses",
     "base_from_points",
     "base_from_tip_points",
     "base_from_tip_poses",
+    "targets_for_base",
+    "tool_from_poses",
 ]
+
+#: Alternations of the base and tool fits at most (each lowers the rotation misfit).
+MAX_ALTERNATIONS = 500
 
 
 def base_from_points(
@@ -133,3 +144,54 @@ def _targets_for_base(W, R_tip, p_tip, y, ks, K) -> np.ndarray:
         if np.any(ks == k):
             out[k] = local[ks == k].mean(axis=0)
     return out
+
+
+def targets_for_base(
+    world_T_base: np.ndarray, points: np.ndarray, base_T_tip: np.ndarray
+) -> np.ndarray:
+    """Targets (K, 3) in the tip frame (m) minimising Σ ‖world_T_base · base_T_tip_n ·
+    target_k − points_nk‖² for a known world_T_base (4, 4): the mean of each target's seen
+    points mapped into the tip frame. ``points`` (N, K, 3), NaN where unseen."""
+    points = np.asarray(points, float)
+    seen = np.isfinite(points).all(axis=-1)
+    rows, ks = np.nonzero(seen)
+    R_tip, p_tip = base_T_tip[rows, :3, :3], base_T_tip[rows, :3, 3]
+    return _targets_for_base(world_T_base, R_tip, p_tip, points[rows, ks], ks, points.shape[1])
+
+
+def tool_from_poses(world_T_measured: np.ndarray, world_T_tip: np.ndarray) -> np.ndarray:
+    """tip_T_measured (4, 4) minimising Σ ‖world_T_tip_n · X − world_T_measured_n‖ (the
+    measured frame fixed to the tip link): rotation from the SVD of Σ R_tipᵀ R_meas,
+    translation as the mean of R_tipᵀ (t_meas − t_tip). Both (N, 4, 4), m."""
+    local = invert_transforms(world_T_tip) @ world_T_measured
+    return transforms_from(_svd_rotation(local[:, :3, :3].sum(axis=0)), local[:, :3, 3].mean(0))
+
+
+def base_and_tool_from_poses(
+    world_T_measured: np.ndarray, base_T_tip: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(world_T_base, tip_T_measured) (4, 4) with world_T_base · base_T_tip_n ·
+    tip_T_measured ≈ world_T_measured_n (N, 4, 4): the rotations by alternating the two
+    SVD fits (each lowers Σ ‖R_W R_n R_X − R_meas‖²) until they settle, then both
+    translations at once by linear least squares."""
+    R_meas, t_meas = world_T_measured[:, :3, :3], world_T_measured[:, :3, 3]
+    R, t = base_T_tip[:, :3, :3], base_T_tip[:, :3, 3]
+    R_X = np.eye(3)
+    for _ in range(MAX_ALTERNATIONS):
+        R_W = _svd_rotation(np.einsum("nij,nkj->ik", R_meas, R @ R_X))
+        new = _svd_rotation(np.einsum("nji,njk->ik", R_W @ R, R_meas))
+        settled = np.max(np.abs(new - R_X)) < 1e-15
+        R_X = new
+        if settled:
+            break
+    # t_meas − R_W t = t_W + R_W R_n t_X: 3N equations in (t_W, t_X)
+    lhs = np.concatenate([np.broadcast_to(np.eye(3), R.shape), R_W @ R], axis=2)
+    rhs = t_meas - t @ R_W.T
+    solution = np.linalg.lstsq(lhs.reshape(-1, 6), rhs.reshape(-1), rcond=None)[0]
+    return transforms_from(R_W, solution[:3]), transforms_from(R_X, solution[3:])
+
+
+def _svd_rotation(C: np.ndarray) -> np.ndarray:
+    """The rotation R (3, 3) maximising trace(Rᵀ C) (with the determinant correction)."""
+    U, _, Vt = np.linalg.svd(C)
+    return U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt

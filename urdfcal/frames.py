@@ -1,0 +1,60 @@
+"""The frames around the calibrated chain that the URDF itself does not hold.
+
+- ``world_T_base`` (4, 4), m: maps base-link coordinates to measurement coordinates. When
+  the user knows it (``fit --world-T-base identity|FILE``), joint 1's origin is calibrated
+  and written; otherwise it is fitted, and it also holds joint 1's own origin error (its
+  turn about and slide along the joint axis included), which no tip measurement can tell
+  from the measurement frame.
+- ``tip_T_measured`` (4, 4), m: maps the measured frame (a tracked probe or camera) to the
+  tip link (``fit --measured-frame estimate``); by default the measured frame is the tip
+  link's frame.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from urdfcal.chain import Chain
+from urdfcal.compare import read_json, rigid_matrix
+from urdfcal.errors import ReportError
+from urdfcal.spatial import transforms_from
+
+MEASURED_FRAMES = ("tip", "estimate")
+IDENTITY = "identity"
+
+
+def read_world_T_base(text: str) -> np.ndarray:
+    """world_T_base (4, 4) of ``fit --world-T-base``: ``identity`` (the data are in
+    base-link coordinates) or a JSON file holding a 4x4 nested list (m), either bare or
+    under a top-level ``world_T_base`` key (a fit report). The rotation is projected onto
+    the nearest rotation matrix (it must be rigid to 1e-6 already). Raises
+    :class:`ReportError` (one line) when the file or its matrix is unusable."""
+    if text == IDENTITY:
+        return np.eye(4)
+    value = read_json(text)
+    if isinstance(value, dict):
+        if "world_T_base" not in value:
+            raise ReportError(
+                f"{text}: no 'world_T_base' key; give a 4x4 nested list (m, row-major), bare "
+                "or under 'world_T_base', or 'identity' for data in base-link coordinates"
+            )
+        value = value["world_T_base"]
+    T = rigid_matrix(value, text)
+    U, _, Vt = np.linalg.svd(T[:3, :3])
+    return transforms_from(U @ Vt, T[:3, 3])
+
+
+def turn_and_slide(world_T_base: np.ndarray, chain: Chain) -> tuple[float, float]:
+    """What ``world_T_base`` holds about joint 1's axis, read as a screw about it: the turn
+    (rad) of its rotation about the axis direction (the twist of a swing-twist split) and
+    the slide (m) of its translation, in base-link axes, along the axis. Exact for a pure
+    screw about any line parallel to the axis; a revolute first joint's turn is its zero
+    offset, a slide the height of everything after it."""
+    first = chain.joints[0]
+    a = first.origin[:3, :3] @ first.axis  # joint 1's axis in base-link coordinates
+    R, t = world_T_base[:3, :3], world_T_base[:3, 3]
+    x, y, z, w = Rotation.from_matrix(R).as_quat()
+    turn = 2.0 * np.arctan2(float(np.dot([x, y, z], a)), float(w))
+    turn = (turn + np.pi) % (2.0 * np.pi) - np.pi
+    return float(turn), float(a @ (R.T @ t))
