@@ -22,13 +22,16 @@ from urdfcal.spatial import transforms_from
 
 MEASURED_FRAMES = ("tip", "estimate")
 IDENTITY = "identity"
+#: A given rotation orthonormal to this is used as it is (a fit report's, for instance).
+EXACT = 1e-12
 
 
 def read_world_T_base(text: str) -> np.ndarray:
     """world_T_base (4, 4) of ``fit --world-T-base``: ``identity`` (the data are in
     base-link coordinates) or a JSON file holding a 4x4 nested list (m), either bare or
     under a top-level ``world_T_base`` key (a fit report). The rotation is projected onto
-    the nearest rotation matrix (it must be rigid to 1e-6 already). Raises
+    the nearest rotation matrix unless it is orthonormal to EXACT (it must be rigid to 1e-6
+    already). Raises
     :class:`ReportError` (one line) when the file or its matrix is unusable."""
     if text == IDENTITY:
         return np.eye(4)
@@ -41,6 +44,8 @@ def read_world_T_base(text: str) -> np.ndarray:
             )
         value = value["world_T_base"]
     T = rigid_matrix(value, text)
+    if np.max(np.abs(T[:3, :3].T @ T[:3, :3] - np.eye(3))) <= EXACT:
+        return T
     U, _, Vt = np.linalg.svd(T[:3, :3])
     return transforms_from(U @ Vt, T[:3, 3])
 
