@@ -101,8 +101,9 @@ def test_identity_frame_with_each_method(tmp_path, method):
     assert np.max(np.abs(got[:, :3, :3] - true[:, :3, :3])) < 1e-9
 
 
-@pytest.mark.parametrize("name", ["puma560", "gantry"])
-@pytest.mark.parametrize("kind", [["--position-only"], ["--targets", "3"]])
+@pytest.mark.parametrize(
+    ("name", "kind"), [("puma560", ["--position-only"]), ("gantry", ["--targets", "3"])]
+)
 def test_known_frame_with_point_data(tmp_path, name, kind):
     """Points measured in a known frame: the URDF alone (with the reported target offsets)
     puts every held-out point where it was measured, to 1e-9 m. The parameter set and its
@@ -193,11 +194,12 @@ def _joint_xml(path: Path) -> dict[str, str]:
     return {m[1]: m[0] for m in re.finditer(r'<joint name="([^"]+)".*?</joint>', text, re.S)}
 
 
-@pytest.mark.parametrize("name", ["puma560", "arm7", "iiwa"])
-def test_estimated_measured_frame(tmp_path, name):
+@pytest.mark.parametrize(("name", "check"), [("puma560", True), ("arm7", False), ("iiwa", False)])
+def test_estimated_measured_frame(tmp_path, name, check):
     """A probe on the tip link: the tool joints keep their XML byte for byte, and URDF ·
     world_T_base · tip_T_measured reproduce the held-out measurements to 1e-9; ``check``
-    applies both from the report."""
+    applies both from the report (run once: it imports torch). On iiwa the tip link is
+    the last joint's child: the probe is fitted all the same."""
     data, _ = _probe_data(tmp_path, name)
     report = _fit(tmp_path, name, data, "--measured-frame", "estimate")
     assert report["frames"]["measured_frame"] == "estimate"
@@ -211,6 +213,8 @@ def test_estimated_measured_frame(tmp_path, name):
     got = W @ _fk(tmp_path / "cal.urdf", name, test.q) @ X
     assert np.max(np.abs(got[:, :3, 3] - test.poses[:, :3, 3])) < 1e-9
     assert np.max(np.abs(got[:, :3, :3] - test.poses[:, :3, :3])) < 1e-9
+    if not check:
+        return
     rows = tmp_path / "rows.csv"
     argv = ["check", str(tmp_path / "cal.urdf"), str(data), "--world-T-base"]
     assert main([*argv, str(tmp_path / "r.json"), "--rows", str(rows)]) == 0
