@@ -180,18 +180,20 @@ def frames_note(chain: Chain, frames: dict) -> str:
     else:
         text = (
             f"the calibrated base link differs from the physical {chain.base} by what "
-            f"world_T_base holds: {first}'s origin error, including its turn about and slide "
-            f"along its axis, cannot be told from the measurement frame, so {first}'s origin "
-            f"is kept nominal and world_T_base takes it; read about {first}'s axis, "
-            f"world_T_base turns {frames['joint1_turn_deg']:.4f} deg and slides "
-            f"{frames['joint1_slide_mm']:.3f} mm (the measurement frame's placement and the "
-            f"joint's own error together); use the URDF with world_T_base, or pass "
-            "--world-T-base identity|FILE when the measurement frame is known"
+            f"world_T_base holds: {first}'s origin (its zero offset and height included) cannot "
+            "be told from the measurement frame, so it is kept nominal and world_T_base takes "
+            f"its error; world_T_base turns {frames['joint1_turn_deg']:.4f} deg about {first}'s "
+            "axis and slides "
+            f"{frames['joint1_slide_mm']:.3f} mm along it; use the URDF with world_T_base, or "
+            "pass --world-T-base identity|FILE if the measurement frame is known"
         )
     if frames["measured_frame"] == "estimate":
         text += (
-            "; the measured frame was estimated as tip_T_measured (fixed to the tip link): the "
-            "tool joints keep their origins, so the URDF's tip is not the measured frame"
+            "; the measured frame is estimated as tip_T_measured (fixed to the tip link): the "
+            "tool joints keep their origins, so the URDF's tip is not the measured frame; its "
+            "turn about and slide along the last joint's axis are not measured but chosen to "
+            "keep the last link frame nominal (the uncertainty of its tilt and offset across "
+            "that axis: the last joint's rot_x, rot_y, x, y in refinement.parameter_std)"
         )
     return text
 
@@ -263,6 +265,13 @@ def format_summary(report: dict) -> str:
                 f"{split + ' ' + which:<28} {p['count']:>6d} {p['mean']:>9.4f} {p['rms']:>9.4f} "
                 f"{p['max']:>9.4f} {ori}"
             )
+    if report.get("tip_T_measured") is not None:
+        xyz, rpy = origin_from_transform(np.array(report["tip_T_measured"]))
+        lines += [
+            "",
+            f"tip_T_measured (the measured frame in {report['chain']['tip']}): xyz "
+            f"{' '.join(f'{v:.6f}' for v in xyz)} m, rpy {' '.join(f'{v:.6f}' for v in rpy)} rad",
+        ]
     if report.get("notes"):
         lines += [""] + [f"note: {text}" for text in report["notes"]]
     ref = report.get("refinement")
