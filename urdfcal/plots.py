@@ -382,7 +382,7 @@ def _joint_table(report: dict) -> str:
     stds = _joint_stds(report)
     head = (
         "<tr><th>joint</th><th>type</th><th>Δ translation mm</th><th>σ mm (CPC)</th>"
-        "<th>Δ rotation deg</th><th>σ deg (CPC)</th><th>Δ axis deg</th></tr>"
+        "<th>Δ rotation deg</th><th>σ deg (CPC)</th><th>axis tilt deg</th></tr>"
     )
     rows = []
     for j in report.get("joints", []):
