@@ -281,3 +281,15 @@ def test_estimate_rejects_point_data(tmp_path, capsys):
     err = _fails(capsys, [*argv, "--measured-frame", "estimate"])
     assert "--measured-frame estimate needs full poses" in err
     assert not (tmp_path / "c.urdf").exists()
+
+
+def test_a_wrong_known_frame_is_warned_about(tmp_path, capsys):
+    """Tracker-frame points declared as base-link coordinates: least squares (from a fitted
+    base) still fits them exactly, but joint 1's origin has to move metres, and fit says so."""
+    data, _ = _simulate(tmp_path, "puma560", "--random", "60", "--position-only")
+    capsys.readouterr()
+    report = _fit(tmp_path, "puma560", data, "--world-T-base", "identity")
+    err = capsys.readouterr().err
+    assert "with --world-T-base identity, joint_1's origin moves" in err
+    assert any("joint_1's origin moves" in w for w in report["data"]["warnings"])
+    assert report["residuals"]["test"]["calibrated"]["position_mm"]["max"] < 1e-6

@@ -99,6 +99,11 @@ def calibrate(
         template = replace(template, tip_on_last_joint=False)
     weights = dict(sigma_mm=sigma_mm, sigma_deg=sigma_deg, outlier_threshold=outlier_threshold)
     nominal, nominal_targets = _nominal_with_base(template, train, world_T_base, estimate)
+    # least squares starts from a fitted base even when it is known: B is free either way,
+    # and a fitted one is the closer start should the given frame be off
+    guess, guess_targets = nominal, nominal_targets
+    if world_T_base is not None:
+        guess, guess_targets = _nominal_with_base(template, train, None, estimate)
     known = dict(world_T_base=world_T_base, measured_frame=measured_frame)
     closed_form = None
     if train.poses is None:
@@ -137,11 +142,11 @@ def calibrate(
             None,
             **known,
         )
-    start = closed_form.model if closed_form is not None else nominal
+    start = closed_form.model if closed_form is not None else guess
     refinement = refine(
         start,
         train,
-        targets=nominal_targets if closed_form is None else None,
+        targets=guess_targets if closed_form is None else None,
         loss=loss,
         progress=progress,
         **weights,

@@ -24,6 +24,8 @@ MEASURED_FRAMES = ("tip", "estimate")
 IDENTITY = "identity"
 #: A given rotation orthonormal to this is used as it is (a fit report's, for instance).
 EXACT = 1e-12
+#: A calibrated joint 1 origin this far from nominal (mm, deg) suggests a wrong given frame.
+SUSPECT_MM, SUSPECT_DEG = 50.0, 5.0
 
 
 def read_world_T_base(text: str) -> np.ndarray:
@@ -63,3 +65,17 @@ def turn_and_slide(world_T_base: np.ndarray, chain: Chain) -> tuple[float, float
     turn = 2.0 * np.arctan2(float(np.dot([x, y, z], a)), float(w))
     turn = (turn + np.pi) % (2.0 * np.pi) - np.pi
     return float(turn), float(a @ (R.T @ t))
+
+
+def base_warnings(first_joint: dict, given: str) -> list[str]:
+    """A warning when joint 1's calibrated origin (a report ``joints`` entry) is further
+    from nominal than SUSPECT_MM or SUSPECT_DEG, as when ``--world-T-base`` is not the
+    frame the data were measured in; none otherwise."""
+    change = first_joint["change"]
+    if change["translation_mm"] <= SUSPECT_MM and change["rotation_deg"] <= SUSPECT_DEG:
+        return []
+    return [
+        f"with --world-T-base {given}, {first_joint['name']}'s origin moves "
+        f"{change['translation_mm']:.1f} mm and turns {change['rotation_deg']:.2f} deg from "
+        "nominal: check that the data are measured in that frame (the fit itself is exact)"
+    ]

@@ -23,7 +23,7 @@ from urdfcal.cli.common import (
 from urdfcal.cpc import urdf_from_cpc
 from urdfcal.errors import MeasurementError, OutputError, UrdfError
 from urdfcal.export import edit_urdf
-from urdfcal.frames import IDENTITY, MEASURED_FRAMES, read_world_T_base
+from urdfcal.frames import IDENTITY, MEASURED_FRAMES, base_warnings, read_world_T_base
 from urdfcal.measurements import read_measurements
 from urdfcal.output import atomic_output, check_output_path
 from urdfcal.progress import Progress
@@ -218,6 +218,8 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
         method=args.method,
         warnings=warnings,
     )
+    if known_base is not None:
+        warnings += base_warnings(report["joints"][0], args.world_T_base)
     if args.holdout:
         report["data"]["holdout_lines"] = data.lines[data.split == "test"].tolist()
     progress.update(note="checking the written URDF")
