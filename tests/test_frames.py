@@ -171,9 +171,9 @@ def test_axis_tilt_of_joint_1_in_a_known_frame():
     first = chain.joints[0]
     nominal = first.parent_T_joint[:3, :3] @ first.axis
     true = truth.chain.joints[0].parent_T_joint[:3, :3] @ first.axis
-    expected = np.degrees(np.arccos(np.clip(nominal @ true, -1, 1)))
+    expected = np.degrees(np.arctan2(np.linalg.norm(np.cross(nominal, true)), nominal @ true))
     assert expected > 0.05
-    assert rows[0]["change"]["axis_deg"] == pytest.approx(expected, abs=1e-7)
+    assert rows[0]["change"]["axis_deg"] == pytest.approx(expected, abs=1e-9)
 
 
 def _probe_data(tmp_path: Path, name: str) -> tuple[Path, np.ndarray]:

@@ -52,9 +52,9 @@ def joint_changes(chain: Chain, exported: UrdfOrigins, *, base_known: bool = Tru
         new_axis = exported.axes.get(name, axis)
         delta = np.linalg.inv(origin) @ new
         tilt = 0.0
-        if axis is not None:
-            cos = (origin[:3, :3] @ axis) @ (new[:3, :3] @ new_axis)
-            tilt = float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
+        if axis is not None:  # the angle from atan2, accurate also when tiny
+            u, v = origin[:3, :3] @ axis, new[:3, :3] @ new_axis
+            tilt = float(np.degrees(np.arctan2(np.linalg.norm(np.cross(u, v)), u @ v)))
         rows.append(
             {
                 "name": name,
