@@ -145,20 +145,16 @@ ANTIPARALLEL = """<robot name="ap">
 def test_written_origins_are_as_close_to_nominal_as_the_truth(robot):
     """The redundancy is spent well: the written origins move less (frame points, summed
     over the chain) than the true robot's own origins, which reproduce the same kinematics."""
-    from urdfcal.cpc import _frame_points
+    from urdfcal.cpc import alignment_length, frame_distance
 
     _, chain = robot
     own = {j.name: j.parent_T_joint for j in chain.joints[1:]}
     own.update(zip(chain.tool_joints, chain.tool_origins))
+    length = alignment_length(CpcModel.from_chain(chain))
 
     def moved(origins):
         return sum(
-            np.sum(
-                (_frame_points((np.linalg.inv(own[k]) @ T)[None]) - _frame_points(np.eye(4)[None]))
-                ** 2
-            )
-            for k, T in origins.items()
-            if k in own
+            frame_distance(own[k], T, length)[0] ** 2 for k, T in origins.items() if k in own
         )
 
     for seed in range(3):

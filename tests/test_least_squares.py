@@ -171,9 +171,9 @@ def test_tip_on_the_last_axis_stays_there(tip_on_axis):
     assert start.tip_on_last_joint
     result = refine(start, Data(q, poses=true.fk(q)))
     assert result.converged, result.message
-    # the tip link keeps its frame about the last axis (the URDF <axis> stays as it is)
-    np.testing.assert_array_equal(result.model.links[-1], start.links[-1])
-    assert not any(name.startswith("c.") for name in result.parameter_names)
+    # the tip link's origin stays on the last axis: the fit may only tilt it (rot_x, rot_y)
+    np.testing.assert_array_equal(result.model.links[-1][:3, 3], start.links[-1][:3, 3])
+    assert [n for n in result.parameter_names if n.startswith("c.")] == ["c.rot_x", "c.rot_y"]
     T, T_true = result.model.fk(q_test), true.fk(q_test)
     assert np.max(np.abs(T - T_true)) < 1e-9
 
@@ -272,8 +272,9 @@ def test_the_jacobian_is_exact_away_from_zero(kind, rrpr, tip_on_axis):
     blocks = parameters.blocks_for(model, obs.pose, "all")
     basis = None if targets is None else parameters.target_basis(model, targets, True)
     layout = parameters.Layout(model, blocks, targets, basis)
-    # a tip link that is the last joint's child has no parameters of its own
-    assert any(b.link == model.n - 1 for b in blocks) == (kind == "pose")
+    # a tip link that is the last joint's child only tilts (its origin stays on the axis)
+    last = [b.directions for b in blocks if b.link == model.n - 1]
+    assert last == {"pose": [(0, 1, 3, 4)], "targets": [], "tip on the last axis": [(0, 1)]}[kind]
     theta = rng.uniform(-0.2, 0.2, layout.size)
     sigma = np.array([1e-3, 1e-2])
     _, J = jacobian.evaluate(layout, obs, theta, sigma)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +21,7 @@ from urdfcal.errors import IdentificationError
 from urdfcal.identify.closed_form import ClosedFormResult, base_by_svd, identify_closed_form
 from urdfcal.identify.least_squares import RefineResult, refine
 from urdfcal.identify.registration import base_and_targets_from_points, base_from_tip_points
+from urdfcal.identify.tip_link import refine_tip_on_axis
 from urdfcal.spatial import invert_transforms, rotvecs_from_rotations
 
 METHODS = ("auto", "closed-form", "refine")
@@ -106,7 +108,8 @@ def calibrate(
             None,
         )
     start = closed_form.model if closed_form is not None else nominal
-    refinement = refine(
+    on_axis = start.tip_on_last_joint and train.poses is not None and not start.prismatic[-1]
+    refinement = (partial(refine_tip_on_axis, tip=chain.tip) if on_axis else refine)(
         start,
         train,
         targets=nominal_targets if closed_form is None else None,

@@ -382,10 +382,16 @@ def _path(base: str, tip: str, parent_joint: dict, path: Path) -> list:
 
 
 def _default_tip(base: str, links: list[str], parent_joint: dict, path: Path) -> str:
+    """The leaf below ``base`` at the end of the most actuated joints, never through a
+    ``<mimic>`` joint or a joint that one follows (a gripper's fingers): those leaves are
+    dropped, so the arm's end (e.g. a TCP link beside the fingers) is chosen. Ties are an
+    error listing the candidates."""
     has_child = {j.parent for j in parent_joint.values()}
+    leaders = {j.mimic.joint for j in parent_joint.values() if j.mimic is not None}
     best: list[str] = []
     best_count = 0
     excluded = ""
+    gripper: list[str] = []
     for leaf in (link for link in links if link not in has_child):
         joints = _ancestors(leaf, parent_joint)
         parents = [j.parent for j in joints]
@@ -397,11 +403,19 @@ def _default_tip(base: str, links: list[str], parent_joint: dict, path: Path) ->
             what = f"mimics '{bad[0].mimic.joint}'" if bad[0].mimic else f"is {bad[0].type}"
             excluded = excluded or f" (the chain to '{leaf}' has joint '{bad[0].name}' that {what})"
             continue
+        if any(j.name in leaders for j in joints):
+            gripper.append(leaf)
+            continue
         count = sum(j.type in ACTUATED for j in joints)
         if count > best_count:
             best, best_count = [leaf], count
         elif count == best_count and count > 0:
             best.append(leaf)
+    if not best and gripper:
+        raise UrdfError(
+            f"{path.name}: every chain below '{base}' runs through a joint that a <mimic> "
+            f"follows (a gripper: {', '.join(gripper)}); pass --tip"
+        )
     if not best and not excluded:
         raise UrdfError(
             f"{path.name}: no actuated joint below '{base}'; calibration needs revolute, "

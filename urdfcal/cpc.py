@@ -17,6 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
+import scipy.optimize
 
 from urdfcal.chain import Chain
 from urdfcal.spatial import invert_transforms, rot_x_pi, transforms_from
@@ -212,9 +213,11 @@ def urdf_from_cpc(model: CpcModel, chain: Chain, *, hold_last_link: bool = False
         last = chain.joints[n - 1]
         left = A[n - 2] @ links[n - 2] if n > 1 else first.origin @ A[0]
         folded[last.name] = left @ links[n - 1]
+        # the tip link is the measured frame: a tilt of it to the last axis can only be
+        # held by that joint's <axis> (its origin is on the axis: Vn has no x, y offset)
         axis = nominal.signs[n - 1] * links[n - 1][:3, :3].T[:, 2]
-        if np.max(np.abs(axis - last.axis)) > 1e-12:  # only a model from outside the fit
-            axes[last.name] = axis
+        if np.max(np.abs(axis - last.axis)) > 1e-12:
+            axes[last.name] = axis / np.linalg.norm(axis)
         origins = {}
     for joint in chain.joints:
         if joint.name in folded:
@@ -235,7 +238,9 @@ def hold_tip_frame(
     n = model.n
     left = model.links[n - 2] if n > 1 else model.world_T_joint1
     left_start = start.links[n - 2] if n > 1 else start.world_T_joint1
-    X = _gauge(model.prismatic[n - 1], invert_transforms(left) @ left_start)
+    X = _gauge(
+        model.prismatic[n - 1], invert_transforms(left) @ left_start, alignment_length(start)
+    )
     X_inv = invert_transforms(X)
     links = model.links.copy()
     base = model.world_T_joint1
@@ -252,58 +257,122 @@ def hold_tip_frame(
     return replace(model, world_T_joint1=base, links=links), (moved - tip[:3, 3]) @ tip[:3, :3]
 
 
-def _gauge(prismatic: bool, target: np.ndarray) -> np.ndarray:
+def alignment_length(nominal: CpcModel) -> float:
+    """The robot's scale (m): the RMS length of its nominal links (ALIGN_LENGTH if all are
+    zero). A link frame's turn by θ counts like a shift by this length times θ."""
+    rms = float(np.sqrt(np.mean(np.sum(nominal.links[:, :3, 3] ** 2, axis=1))))
+    return rms if rms > 1e-6 else ALIGN_LENGTH
+
+
+def frame_points(frames: np.ndarray, length: float) -> np.ndarray:
+    """The origin and the points ``length`` (m) along ±x, ±y, ±z of frames (m, 4, 4), as
+    (m, 7, 3): their RMS distance to another frame's weighs its offset and its turn
+    alike, whichever way the frame's axes point."""
+    R, t = frames[:, :3, :3], frames[:, :3, 3]
+    tips = length * np.concatenate([np.eye(3), -np.eye(3)])  # (6, 3) in the frame
+    return np.concatenate([t[:, None], t[:, None] + np.einsum("mij,kj->mki", R, tips)], 1)
+
+
+def frame_distance(a: np.ndarray, b: np.ndarray, length: float) -> np.ndarray:
+    """RMS distance (m) between the :func:`frame_points` of frames a and b (..., 4, 4)."""
+    a, b = np.reshape(a, (-1, 4, 4)), np.reshape(b, (-1, 4, 4))
+    d = frame_points(a, length) - frame_points(b, length)
+    return np.sqrt(np.mean(np.sum(d**2, axis=2), axis=1))
+
+
+def _gauge(prismatic: bool, target: np.ndarray, length: float) -> np.ndarray:
     """The transform commuting with the joint motion (Rot_z(β)·Trans_z(d) for a revolute
-    joint, Rot_z(β)·Trans(t) for a prismatic one) closest to ``target`` (4, 4): the one that
-    best maps a frame's points (origin and axis tips, see :func:`_frame_points`) onto
-    ``target``'s, the same measure :func:`_align_gauges` minimises."""
-    points = _frame_points(np.eye(4)[None])
-    moved = _frame_points(target[None])
+    joint, Rot_z(β)·Trans(t) for a prismatic one) closest to ``target`` (4, 4) in the
+    :func:`frame_distance` that :func:`_align_gauges` minimises."""
+    points = frame_points(np.eye(4)[None], length)[0]
+    moved = frame_points(target[None], length)[0]
     return _procrustes_about_z(points, moved, prismatic)
 
 
-def _frame_points(frames: np.ndarray) -> np.ndarray:
-    """Origins and axis tips (ALIGN_LENGTH along x, y, z) of frames (m, 4, 4), as (4m, 3)."""
-    pts = [frames[:, :3, 3]] + [
-        frames[:, :3, 3] + ALIGN_LENGTH * frames[:, :3, k] for k in range(3)
-    ]
-    return np.concatenate(pts)
+def _gauge_transforms(x: np.ndarray, prismatic: np.ndarray, free: list[int]) -> np.ndarray:
+    """X1 … Xn (n, 4, 4) from the gauge parameters x: per free joint β (rad) and d (m) for
+    a revolute joint, β and t (3,) for a prismatic one; identity elsewhere."""
+    X = np.broadcast_to(np.eye(4), (len(prismatic), 4, 4)).copy()
+    k = 0
+    for i in free:
+        c, s = np.cos(x[k]), np.sin(x[k])
+        X[i, :2, :2] = [[c, -s], [s, c]]
+        if prismatic[i]:
+            X[i, :3, 3] = x[k + 1 : k + 4]
+            k += 4
+        else:
+            X[i, 2, 3] = x[k + 1]
+            k += 2
+    return X
 
 
-def _align_gauges(
-    model: CpcModel, nominal: CpcModel, *, hold_last: bool, sweeps: int = 30
-) -> list[np.ndarray]:
+def _gauge_parameters(X: np.ndarray, prismatic: np.ndarray, free: list[int]) -> np.ndarray:
+    """The inverse of :func:`_gauge_transforms`."""
+    x = []
+    for i in free:
+        x.append(np.arctan2(X[i, 1, 0], X[i, 0, 0]))
+        x.extend(X[i, :3, 3] if prismatic[i] else X[i, 2:3, 3])
+    return np.array(x)
+
+
+def _align_gauges(model: CpcModel, nominal: CpcModel, *, hold_last: bool) -> list[np.ndarray]:
     """Gauge transforms X1 … Xn (4, 4) that keep the written origins closest to nominal.
 
-    Link i's transform becomes ``Xi⁻¹ Vi X(i+1)`` (the tool's ``Xn⁻¹ Vn``), compared with
-    the nominal Vi on the frames' points (origin and axis tips, :func:`_frame_points`):
-    the measure is Σi ‖Xi⁻¹ Vi X(i+1) p − Vi_nom p‖². Each Xi enters two terms and,
-    given its neighbours, minimises both at once by one Procrustes fit about (for a
-    prismatic joint also across) its axis, so Gauss-Seidel sweeps decrease the measure
-    and converge. X1 is free (world_T_base absorbs it); ``hold_last`` keeps Xn = I (the
-    last link is the model's own).
+    Link i's transform becomes ``Xi⁻¹ Vi X(i+1)`` (the tool's ``Xn⁻¹ Vn``); all gauges
+    are fitted at once (scipy least squares) to minimise Σi d(Xi⁻¹ Vi X(i+1), Vi_nom)²,
+    d the :func:`frame_distance` at the robot's :func:`alignment_length`: every joint
+    origin (a link frame seen from its parent) as close to its nominal pose as the model
+    allows. The start puts every joint frame, seen from joint frame 1, closest to its
+    nominal pose (one closed-form fit per joint). X1 is free (world_T_base absorbs it);
+    ``hold_last`` keeps Xn = I (the last link is the model's own).
     """
     n = model.n
     V, V_nom = model.links, nominal.links
-    frame = _frame_points(np.eye(4)[None])
-    X = [np.eye(4) for _ in range(n)]
-    free = range(n - 1) if hold_last else range(n)
-    for _ in range(sweeps):
+    length = alignment_length(nominal)
+    free = list(range(n - 1) if hold_last else range(n))
+    start = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
+    reach, reach_nom = np.eye(4), np.eye(4)  # joint frame i seen from joint frame 1
+    for i in range(1, n):
+        reach, reach_nom = reach @ V[i - 1], reach_nom @ V_nom[i - 1]
+        if i in free:
+            start[i] = _gauge(model.prismatic[i], invert_transforms(reach) @ reach_nom, length)
+    goal = frame_points(V_nom, length).ravel()
+    owner = [i for i in free for _ in range(4 if model.prismatic[i] else 2)]  # per parameter
+    tips = frame_points(np.eye(4)[None], length)[0]  # (7, 3) in each link's frame
+
+    def links(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        X = _gauge_transforms(x, model.prismatic, free)
+        right = np.concatenate([X[1:], np.eye(4)[None]])
+        return X, invert_transforms(X) @ V @ right
+
+    def residuals(x: np.ndarray) -> np.ndarray:
+        return frame_points(links(x)[1], length).ravel() - goal
+
+    def jacobian(x: np.ndarray) -> np.ndarray:
+        # Xi⁻¹ dXi = G (β: a turn about z; t: a slide Rᵀ e); link i-1 moves by T·G, link i by -G·T
+        X, T = links(x)
+        G = np.zeros((len(x), 4, 4))
+        k = 0
         for i in free:
-            # X(i-1)⁻¹ V(i-1) Xi p ≈ V(i-1)_nom p   and   Xi Vi_nom p ≈ Vi X(i+1) p
-            source, target = [], []
+            G[k, 0, 1], G[k, 1, 0] = -1.0, 1.0
+            if model.prismatic[i]:
+                G[k + 1 : k + 4, :3, 3] = X[i, :3, :3]  # row j of R is Rᵀ e_j
+            else:
+                G[k + 1, 2, 3] = 1.0
+            k += 4 if model.prismatic[i] else 2
+        dT = np.zeros((len(x), n, 4, 4))
+        for p, i in enumerate(owner):
+            dT[p, i] = -G[p] @ T[i]
             if i > 0:
-                source.append(frame)
-                target.append(
-                    _frame_points((invert_transforms(V[i - 1]) @ X[i - 1] @ V_nom[i - 1])[None])
-                )
-            right = X[i + 1] if i + 1 < n else np.eye(4)
-            source.append(_frame_points(V_nom[i][None]))
-            target.append(_frame_points((V[i] @ right)[None]))
-            X[i] = _procrustes_about_z(
-                np.concatenate(source), np.concatenate(target), model.prismatic[i]
-            )
-    return X
+                dT[p, i - 1] = T[i - 1] @ G[p]
+        dP = np.einsum("pnij,kj->pnki", dT[..., :3, :3], tips) + dT[:, :, None, :3, 3]
+        return dP.reshape(len(x), -1).T
+
+    x0 = _gauge_parameters(start, model.prismatic, free)
+    solution = scipy.optimize.least_squares(
+        residuals, x0, jac=jacobian, method="lm", xtol=1e-10, ftol=1e-10
+    )
+    return list(_gauge_transforms(solution.x, model.prismatic, free))
 
 
 def _procrustes_about_z(p: np.ndarray, h: np.ndarray, free_translation: bool) -> np.ndarray:

@@ -8,7 +8,8 @@ rigid perturbations ``E(ω, v) = [Rot(ω), v]`` (ω a rotation vector, rad; v in
   revolute joint, ``<joint>.rot_x, .rot_y`` for a prismatic one;
 - the tip: with full poses Vn is a link like the others, except that a tip link that is
   the last revolute joint's child keeps its origin on that axis (only ``rot_x, rot_y``,
-  turning the tip frame about its own origin). With positions, Vn stays fixed and the
+  tilting the tip frame about its own origin, which the export writes into the joint's
+  ``<axis>``). With positions, Vn stays fixed and the
   measured points ``t_k`` (tip frame, m) are free, less the motions of joint n that
   commute with Qn (they move all points together and are absorbed by the frames to the
   left).
@@ -125,16 +126,18 @@ def twist_map(block: Block, xi: np.ndarray) -> np.ndarray:
 def blocks_for(model: CpcModel, pose: bool, free: str) -> tuple[Block, ...]:
     """The minimal set for full poses or for positions (no Vn block: the points are free
     instead); only the base with ``free="base"``. A tip link that is the last joint's
-    child gets no Vn block either: it is that link's frame, which the joint's URDF
-    ``<axis>`` fixes up to the gauge of the frames to its left."""
+    child is that link's frame, whose origin lies on the joint's axis: its Vn block only
+    tilts it (``rot_x, rot_y``)."""
     blocks = [Block("base", -1, tuple(range(6)))]
     if free == "base":
         return tuple(blocks)
     n = model.n
     for i, name in enumerate(model.joint_names):
         dirs = PRISMATIC_DIRECTIONS if model.prismatic[i] else REVOLUTE_DIRECTIONS
-        if i == n - 1 and (not pose or model.tip_on_last_joint):
+        if i == n - 1 and not pose:
             continue
+        if i == n - 1 and model.tip_on_last_joint:
+            dirs = PRISMATIC_DIRECTIONS
         blocks.append(Block(name, i, dirs))
     return tuple(blocks)
 
