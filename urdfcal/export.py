@@ -49,12 +49,17 @@ def transform_from_origin(xyz: Sequence[float], rpy: Sequence[float]) -> np.ndar
     return parent_T_child
 
 
-def origin_from_transform(parent_T_child: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def origin_from_transform(
+    parent_T_child: np.ndarray, near: Sequence[float] | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """URDF origin (xyz (3,) in m, rpy (3,) in rad) of a rigid transform parent_T_child (4, 4).
 
-    Exact to rounding also at and near gimbal lock (pitch = ±pi/2), where roll is set
-    to 0. Ranges: roll, yaw in [-pi, pi], pitch in [-pi/2, pi/2].
-    Raises ValueError if `parent_T_child` is not a finite rigid transform.
+    Exact to rounding also at and near gimbal lock (pitch = ±pi/2), where scipy's
+    ``as_euler`` (through a quaternion) loses about 1e-7 rad. Without ``near``: roll, yaw
+    in [-pi, pi], pitch in [-pi/2, pi/2], roll 0 at gimbal lock. With ``near`` (rpy, rad,
+    e.g. the nominal): of the equivalent forms (the two branches, each angle up to turns,
+    and at gimbal lock every roll and yaw with the same sum or difference) the one closest
+    to ``near``. Raises ValueError if `parent_T_child` is not a finite rigid transform.
     """
     T = np.asarray(parent_T_child, dtype=float)
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
@@ -66,7 +71,8 @@ def origin_from_transform(parent_T_child: np.ndarray) -> tuple[np.ndarray, np.nd
     # R = Rz(y) Ry(p) Rx(r). Take the yaw from the first column (or, at gimbal lock,
     # with roll = 0, from the second), then pitch and roll from Rz(y).T @ R = Ry(p) Rx(r),
     # whose entries used here are all of order 1, so any error in the yaw is absorbed.
-    if np.hypot(R[0, 0], R[1, 0]) < _GIMBAL_LOCK:
+    locked = bool(np.hypot(R[0, 0], R[1, 0]) < _GIMBAL_LOCK)
+    if locked:
         yaw = np.arctan2(-R[0, 1], R[1, 1])
     else:
         yaw = np.arctan2(R[1, 0], R[0, 0])
@@ -74,7 +80,27 @@ def origin_from_transform(parent_T_child: np.ndarray) -> tuple[np.ndarray, np.nd
     N = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]]) @ R
     pitch = np.arctan2(-N[2, 0], N[0, 0])
     roll = np.arctan2(-N[1, 2], N[1, 1])
-    return T[:3, 3].copy(), np.array([roll, pitch, yaw])
+    rpy = np.array([roll, pitch, yaw])
+    if near is None:
+        return T[:3, 3].copy(), rpy
+    return T[:3, 3].copy(), _closest_rpy(rpy, np.asarray(near, dtype=float), locked)
+
+
+def _closest_rpy(rpy: np.ndarray, near: np.ndarray, locked: bool) -> np.ndarray:
+    """Of the rpy forms of the same rotation as ``rpy`` (rad), the one closest to ``near``."""
+
+    def wrap(angles: np.ndarray, to: np.ndarray) -> np.ndarray:  # the turn nearest to `to`
+        return angles + 2.0 * np.pi * np.round((to - angles) / (2.0 * np.pi))
+
+    roll, pitch, yaw = rpy
+    if locked:  # pitch ±pi/2: only roll - yaw (pitch > 0) or roll + yaw (pitch < 0) counts
+        sign = -1.0 if pitch > 0 else 1.0
+        kept = wrap(np.array([roll + sign * yaw]), np.array([near[0] + sign * near[2]]))[0]
+        r = 0.5 * (kept + near[0] - sign * near[2])
+        return np.array([r, wrap(np.array([pitch]), near[1:2])[0], sign * (kept - r)])
+    forms = np.array([[roll, pitch, yaw], [roll + np.pi, np.pi - pitch, yaw + np.pi]])
+    forms = wrap(forms, near)
+    return forms[np.argmin(np.sum((forms - near) ** 2, axis=1))]
 
 
 def format_vector(v: Sequence[float]) -> str:
@@ -129,7 +155,7 @@ def edit_urdf(
             if origin is not None:
                 edits += _set_attributes(src_text, starts[origin], values)
             elif values:
-                xyz, rpy = map(format_vector, origin_from_transform(origins[name]))
+                xyz, rpy = map(format_vector, origin_from_transform(origins[name], np.zeros(3)))
                 values = {b"xyz": xyz.encode(), b"rpy": rpy.encode()}
                 new_children.append(_empty_element(prefix + b"origin", values))
         if name in axes:
@@ -268,9 +294,9 @@ def _origin_values(
     origin: etree._Element | None, parent_T_child: np.ndarray, joint: str
 ) -> dict[bytes, bytes]:
     """New text of the ``xyz``/``rpy`` of `origin` that differ from their old values."""
-    xyz, rpy = origin_from_transform(parent_T_child)
     old_xyz = _read_vector(origin, "xyz", joint, default=np.zeros(3))
     old_rpy = _read_vector(origin, "rpy", joint, default=np.zeros(3))
+    xyz, rpy = origin_from_transform(parent_T_child, old_rpy)
     values = {}
     if not _close(xyz, old_xyz):
         values[b"xyz"] = format_vector(xyz).encode()

@@ -27,8 +27,9 @@ def residual_summary(model, targets, data) -> dict | None:
     }
 
 
-def _origin(T: np.ndarray) -> dict:
-    xyz, rpy = origin_from_transform(T)
+def _origin(T: np.ndarray, near: list[float] | None = None) -> dict:
+    """xyz (m) and rpy (rad) of T; of the equivalent rpy, the one closest to ``near``."""
+    xyz, rpy = origin_from_transform(T, near)
     return {"xyz": xyz.tolist(), "rpy": rpy.tolist()}
 
 
@@ -47,13 +48,14 @@ def joint_changes(chain: Chain, exported: UrdfOrigins) -> list[dict]:
         new = exported.origins.get(name, origin)
         new_axis = exported.axes.get(name, axis)
         delta = np.linalg.inv(origin) @ new
+        nominal = _origin(origin)
         rows.append(
             {
                 "name": name,
                 "type": kind,
-                "nominal": {**_origin(origin), "axis": None if axis is None else axis.tolist()},
+                "nominal": {**nominal, "axis": None if axis is None else axis.tolist()},
                 "calibrated": {
-                    **_origin(new),
+                    **_origin(new, nominal["rpy"]),
                     "axis": None if new_axis is None else new_axis.tolist(),
                 },
                 "change": {
