@@ -258,10 +258,11 @@ def hold_tip_frame(
 
 
 def alignment_length(nominal: CpcModel) -> float:
-    """The robot's scale (m): the RMS length of its nominal links (ALIGN_LENGTH if all are
-    zero). A link frame's turn by θ counts like a shift by this length times θ."""
-    rms = float(np.sqrt(np.mean(np.sum(nominal.links[:, :3, 3] ** 2, axis=1))))
-    return rms if rms > 1e-6 else ALIGN_LENGTH
+    """The robot's scale (m): the root of the summed squared lengths of its nominal links
+    (ALIGN_LENGTH if all are zero), about how far a turn near the base moves the rest of
+    the chain. A link frame's turn by θ counts like a shift by this length times θ."""
+    length = float(np.sqrt(np.sum(nominal.links[:, :3, 3] ** 2)))
+    return length if length > 1e-6 else ALIGN_LENGTH
 
 
 def frame_points(frames: np.ndarray, length: float) -> np.ndarray:
