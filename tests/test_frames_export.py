@@ -4,6 +4,7 @@ the default tip (never a gripper finger)."""
 
 from __future__ import annotations
 
+import json
 import re
 from dataclasses import replace
 from pathlib import Path
@@ -55,18 +56,30 @@ def _tilted_iiwa(rng):
 
 def test_a_tilted_last_axis_of_a_tip_link_is_written_into_its_axis_exactly(tmp_path):
     chain, truth_chain, W = _tilted_iiwa(np.random.default_rng(3))
-    written, exported, expected, q = _fit_and_write(chain, truth_chain, W, tmp_path)
-    got = exported.world_T_base @ written.fk(q)
+    rng = np.random.default_rng(4)
+    q = protocol_configs(chain, 7, rng)
+    data = Measurements.of_rows(chain.joints, q, poses=W @ truth_chain.fk(q))
+    csv, out, report = tmp_path / "d.csv", tmp_path / "cal.urdf", tmp_path / "r.json"
+    csv.write_text(write_measurements(csv, data))
+    assert (
+        main(["fit", str(IIWA), str(csv), "-o", str(out), "--report", str(report), "--quiet"]) == 0
+    )
+    result = json.loads(report.read_text())
+    q_test = random_configs(chain, 40, rng)
+    got = np.array(result["world_T_base"]) @ load_chain(out, tip=chain.tip).fk(q_test)
+    expected = W @ truth_chain.fk(q_test)
     assert np.max(np.abs(got[:, :3, 3] - expected[:, :3, 3])) < 1e-9
     assert np.max(np.abs(got[:, :3, :3] - expected[:, :3, :3])) < 1e-9
     # only the last joint's <axis> changes, to the true tilted axis, written as a clean unit
-    # vector with the export's number format
-    assert list(exported.axes) == ["lbr_iiwa_joint_7"]
-    axis = exported.axes["lbr_iiwa_joint_7"]
+    # vector with the export's number format, and the report says why
+    axes = {j["name"]: j["calibrated"]["axis"] for j in result["joints"]}
+    changed = [j["name"] for j in result["joints"] if j["change"]["axis_deg"] > 0]
+    assert changed == ["lbr_iiwa_joint_7"]
+    axis = np.array(axes["lbr_iiwa_joint_7"])
     np.testing.assert_allclose(axis, truth_chain.joints[-1].axis, atol=1e-9)
-    text = (tmp_path / "calibrated.urdf").read_text()
-    assert f'<axis xyz="{format_vector(axis)}"/>' in text
+    assert f'<axis xyz="{format_vector(axis)}"/>' in out.read_text()
     assert abs(np.linalg.norm([float(v) for v in format_vector(axis).split()]) - 1) < 1e-15
+    assert any("<axis> of lbr_iiwa_joint_7 is rewritten" in note for note in result["notes"])
 
 
 def test_a_measured_frame_off_the_last_axis_is_refused_with_nothing_written(tmp_path, capsys):

@@ -119,11 +119,17 @@ def build_report(
             "nominal orientation relative to the last link"
         )
     if not chain.tool_joints:
+        last = chain.joints[-1].name
         notes.append(
             f"the tip link {chain.tip} is the last joint's own child: the measured frame is "
-            "taken as that link's frame, so no tool offset is fitted (add a fixed tool link "
-            "to the URDF to calibrate one)"
+            f"taken as that link's frame, whose origin a URDF puts on the axis of {last}, so "
+            "no tool offset is fitted (add a fixed tool link to the URDF to calibrate one)"
         )
+        if last in exported.axes:
+            notes.append(
+                f"the <axis> of {last} is rewritten: the measured {chain.tip} frame is tilted "
+                "to that joint's axis, and only the axis can hold the tilt"
+            )
     report["notes"] = notes
     if cal.targets is not None:
         report["targets"] = {
