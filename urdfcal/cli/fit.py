@@ -37,7 +37,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "fit",
         help="identify the kinematics from measurements and write a corrected URDF",
         description="Identify the true kinematic parameters from measured tip poses or "
-        "positions and write a corrected URDF (only joint origins change).",
+        "positions and write a corrected URDF (only joint origins change, and the last "
+        "joint's axis when the tip link is its child).",
     )
     parser.add_argument("urdf", help="the nominal URDF (never modified)")
     parser.add_argument("data", help="measurements CSV (see README: the CSV format)")
