@@ -369,6 +369,8 @@ def _align_gauges(model: CpcModel, nominal: CpcModel, *, hold_last: bool) -> lis
         dP = np.einsum("pnij,kj->pnki", dT[..., :3, :3], tips) + dT[:, :, None, :3, 3]
         return dP.reshape(len(x), -1).T
 
+    if not free:  # one joint, its last link held: nothing to choose
+        return list(start)
     x0 = _gauge_parameters(start, model.prismatic, free)
     solution = scipy.optimize.least_squares(
         residuals, x0, jac=jacobian, method="lm", xtol=1e-10, ftol=1e-10
