@@ -22,7 +22,8 @@ import scipy.optimize
 from urdfcal.chain import Chain
 from urdfcal.spatial import invert_transforms, rot_x_pi, transforms_from
 
-#: Length (m) that weighs frame orientation against position when aligning link frames.
+#: Length (m) that weighs frame orientation against position when aligning link frames of
+#: a robot whose links all have zero length (see :func:`alignment_length`).
 ALIGN_LENGTH = 0.1
 
 
@@ -173,12 +174,14 @@ class UrdfOrigins:
 
 
 def urdf_from_cpc(model: CpcModel, chain: Chain, *, hold_last_link: bool = False) -> UrdfOrigins:
-    """New joint origins that reproduce ``model`` exactly with the chain's own axes.
+    """New joint origins that reproduce ``model`` exactly with the chain's own axes (and,
+    for a tip link that is the last joint's child, that joint's axis tilted to the model's).
 
     The redundancy of each joint (turning about and sliding along its own axis; any slide
-    for a prismatic joint) is spent to keep every link frame as close as possible to its
-    nominal pose in the base frame at q = 0. Joint 1's origin is kept (world_T_base absorbs
-    the difference); the tip correction goes into the last fixed joint before the tip.
+    for a prismatic joint) is spent, all at once, to keep every joint origin (a link frame
+    seen from its parent) as close as possible to its nominal one (:func:`_align_gauges`).
+    Joint 1's origin is kept (world_T_base absorbs the difference); the tip correction
+    goes into the last fixed joint before the tip.
     ``hold_last_link`` keeps the model's own last link frame (for position data, whose tool
     orientation is not observable: the tool joints then keep their nominal rotation).
     """
