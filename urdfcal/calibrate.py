@@ -17,6 +17,7 @@ from __future__ import annotations
 import difflib
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -38,6 +39,7 @@ from urdfcal.identify.registration import (
     tool_from_poses,
 )
 from urdfcal.identify.selection import BIC_MARGIN, bic, evidence_prior
+from urdfcal.identify.tip_link import refine_tip_on_axis
 from urdfcal.spatial import invert_transforms, rotvecs_from_rotations
 
 METHODS = ("auto", "closed-form", "refine")
@@ -229,8 +231,13 @@ def calibrate(
     }
 
     def fit(rows, joints=(), regressors=None, config=config):
-        return refine(
-            config["start"],
+        start = config["start"]
+        on_axis = start.tip_on_last_joint and pose and not start.prismatic[-1]
+        fitter = refine
+        if on_axis and config["names"] == "all":  # the measured frame must sit on the axis
+            fitter = partial(refine_tip_on_axis, tip=chain.tip)
+        return fitter(
+            start,
             rows,
             targets=config["targets"],
             loss=loss,

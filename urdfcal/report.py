@@ -30,8 +30,9 @@ def residual_summary(model, targets, data) -> dict | None:
     }
 
 
-def _origin(T: np.ndarray) -> dict:
-    xyz, rpy = origin_from_transform(T)
+def _origin(T: np.ndarray, near: list[float] | None = None) -> dict:
+    """xyz (m) and rpy (rad) of T; of the equivalent rpy, the one closest to ``near``."""
+    xyz, rpy = origin_from_transform(T, near)
     return {"xyz": xyz.tolist(), "rpy": rpy.tolist()}
 
 
@@ -57,13 +58,14 @@ def joint_changes(chain: Chain, exported: UrdfOrigins, *, base_known: bool = Tru
         if axis is not None:  # the angle from atan2, accurate also when tiny
             u, v = origin[:3, :3] @ axis, new[:3, :3] @ new_axis
             tilt = float(np.degrees(np.arctan2(np.linalg.norm(np.cross(u, v)), u @ v)))
+        nominal = _origin(origin)
         rows.append(
             {
                 "name": name,
                 "type": kind,
-                "nominal": {**_origin(origin), "axis": None if axis is None else axis.tolist()},
+                "nominal": {**nominal, "axis": None if axis is None else axis.tolist()},
                 "calibrated": {
-                    **_origin(new),
+                    **_origin(new, nominal["rpy"]),
                     "axis": None if new_axis is None else new_axis.tolist(),
                 },
                 "change": {
@@ -137,11 +139,17 @@ def build_report(
             "nominal orientation relative to the last link"
         )
     if not chain.tool_joints and cal.measured_frame == "tip":
+        last = chain.joints[-1].name
         notes.append(
             f"the tip link {chain.tip} is the last joint's own child: the measured frame is "
-            "taken as that link's frame, so no tool offset is fitted (add a fixed tool link "
-            "to the URDF to calibrate one)"
+            f"taken as that link's frame, whose origin a URDF puts on the axis of {last}, so "
+            "no tool offset is fitted (add a fixed tool link to the URDF to calibrate one)"
         )
+        if last in exported.axes:
+            notes.append(
+                f"the <axis> of {last} is rewritten: the measured {chain.tip} frame is tilted "
+                "to that joint's axis, and only the axis can hold the tilt"
+            )
     report["notes"] = notes
     if cal.targets is not None:
         report["targets"] = {

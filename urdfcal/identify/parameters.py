@@ -8,7 +8,8 @@ rigid perturbations ``E(ω, v) = [Rot(ω), v]`` (ω a rotation vector, rad; v in
   revolute joint, ``<joint>.rot_x, .rot_y`` for a prismatic one;
 - the tip: with full poses Vn is a link like the others, except that a tip link that is
   the last revolute joint's child keeps its origin on that axis (only ``rot_x, rot_y``,
-  turning the tip frame about its own origin). With positions, Vn stays fixed and the
+  tilting the tip frame about its own origin, which the export writes into the joint's
+  ``<axis>``). With positions, Vn stays fixed and the
   measured points ``t_k`` (tip frame, m) are free, less the motions of joint n that
   commute with Qn (they move all points together and are absorbed by the frames to the
   left).
@@ -129,10 +130,10 @@ def blocks_for(
     """The parameter blocks that a fit frees.
 
     ``free="all"``: the complete minimal set for full poses or for positions (no Vn block:
-    the points are free instead). A tip link that is the last joint's child gets no Vn
-    block either: it is that link's frame, which the joint's URDF ``<axis>`` fixes up to
-    the gauge of the frames to its left. ``free="base"``: the base only. A collection of
-    parameter names (see :func:`candidate_names`): the base and those, in candidate order.
+    the points are free instead). A tip link that is the last joint's child is that link's
+    frame, whose origin lies on the joint's axis: its Vn block only tilts it (``rot_x,
+    rot_y``). ``free="base"``: the base only. A collection of parameter names (see
+    :func:`candidate_names`): the base and those, in candidate order.
     """
     blocks = [Block("base", -1, tuple(range(6)))]
     if free == "base":
@@ -141,9 +142,11 @@ def blocks_for(
     chosen = None if isinstance(free, str) else set(free)
     for i, name in enumerate(model.joint_names):
         if chosen is None:
-            if i == n - 1 and (not pose or model.tip_on_last_joint):
+            if i == n - 1 and not pose:
                 continue
             dirs = PRISMATIC_DIRECTIONS if model.prismatic[i] else REVOLUTE_DIRECTIONS
+            if i == n - 1 and model.tip_on_last_joint:
+                dirs = PRISMATIC_DIRECTIONS
         else:
             dirs = tuple(d for d in range(6) if f"{name}.{DIRECTIONS[d]}" in chosen)
         if dirs:
@@ -166,14 +169,14 @@ def candidate_names(model: CpcModel, pose: bool) -> tuple[str, ...]:
     follows along the axis; ``rot_x, rot_y`` tilt the following axes and ``x, y`` offset
     them (for a prismatic joint, ``z`` is the zero offset). Joint 1's motions about or along
     its axis are the base's; position data have no Vn (the targets hold the tool); a tip on
-    the last joint keeps only that joint's zero offset."""
+    the last joint keeps its origin on the axis (tilts and that joint's zero offset only)."""
     names = []
     n = model.n
     for i, name in enumerate(model.joint_names):
         if i == n - 1 and not pose:
             continue
-        if i == n - 1 and model.tip_on_last_joint:
-            dirs: tuple[int, ...] = (5,) if model.prismatic[i] else (2,)
+        if i == n - 1 and model.tip_on_last_joint:  # tilts and the zero of the last joint
+            dirs: tuple[int, ...] = (0, 1, 5) if model.prismatic[i] else (0, 1, 2)
         elif i == 0:  # what commutes with Q1 is the base's own twist
             dirs = (0, 1) if model.prismatic[0] else (0, 1, 3, 4)
         else:
