@@ -73,7 +73,9 @@ def test_a_tilted_last_axis_of_a_tip_link_is_written_into_its_axis_exactly(tmp_p
     # only the last joint's <axis> changes, to the true tilted axis, written as a clean unit
     # vector with the export's number format, and the report says why
     axes = {j["name"]: j["calibrated"]["axis"] for j in result["joints"]}
-    changed = [j["name"] for j in result["joints"] if j["change"]["axis_deg"] > 0]
+    changed = [  # axis_deg is the tilt the origins express too: compare the <axis> itself
+        j["name"] for j in result["joints"] if j["calibrated"]["axis"] != j["nominal"]["axis"]
+    ]
     assert changed == ["lbr_iiwa_joint_7"]
     axis = np.array(axes["lbr_iiwa_joint_7"])
     np.testing.assert_allclose(axis, truth_chain.joints[-1].axis, atol=1e-9)
