@@ -182,19 +182,20 @@ BRANCH = (
 
 URDF_CASES = {
     "not XML": ("hello, this is not XML", [], r"r\.urdf: not well-formed XML"),
-    "empty file": ("", [], "not well-formed XML"),
+    "empty file": ("", [], r"r\.urdf: is empty; expected a URDF"),
     "truncated": (URDF[:400], [], "not well-formed XML"),
     "not a robot": ("<sdf version='1.6'><model name='m'/></sdf>", [], "root element is <sdf>"),
-    "xacro": (
-        _sub(
-            '<robot name="r3">',
-            '<robot name="r3" xmlns:xacro="http://www.ros.org/wiki/xacro">'
-            '<xacro:property name="l" value="0.4"/>',
-        ),
+    "xacro argument missing": (
+        _sub('xyz="0.4 0 0"', 'xyz="$(arg length) 0 0"'),
         [],
-        r"xacro file; expand it first: xacro r\.urdf",
+        r"r\.urdf: xacro cannot expand it \(undefined argument length; pass --xacro-arg "
+        "length:=VALUE",
     ),
-    "xacro expression": (_sub('xyz="0.4 0 0"', 'xyz="${l} 0 0"'), [], "xacro file"),
+    "xacro expression": (
+        _sub('xyz="0.4 0 0"', 'xyz="${l} 0 0"'),
+        [],
+        r"r\.urdf: xacro cannot expand it \(.*name 'l' is not defined",
+    ),
     "utf-16": (URDF.encode("utf-16"), [], "UTF-16 or UTF-32 text; save it as UTF-8"),
     "unknown tip": (
         URDF,

@@ -121,12 +121,13 @@ def test_write_mode_follows_umask(tmp_path: Path) -> None:
     assert (tmp_path / "out.txt").stat().st_mode & 0o777 == 0o640
 
 
-def test_write_through_symlink(tmp_path: Path) -> None:
+def test_symlink_is_replaced_not_written_through(tmp_path: Path) -> None:
     (tmp_path / "real.urdf").write_text("old")
     (tmp_path / "link.urdf").symlink_to("real.urdf")
-    atomic_write_text(tmp_path / "link.urdf", "new", force=True)
-    assert (tmp_path / "link.urdf").is_symlink()
-    assert (tmp_path / "real.urdf").read_text() == "new"
+    assert atomic_write_text(tmp_path / "link.urdf", "new", force=True) == tmp_path / "link.urdf"
+    assert not (tmp_path / "link.urdf").is_symlink()
+    assert (tmp_path / "link.urdf").read_text() == "new"
+    assert (tmp_path / "real.urdf").read_text() == "old"
 
 
 def test_failed_write_keeps_existing_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

@@ -10,18 +10,25 @@ joint. Lengths in metres, angles in radians.
 from __future__ import annotations
 
 import difflib
-from dataclasses import dataclass
+import io
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from lxml import etree
 
+from urdfcal.document import UrdfDocument, read_document
 from urdfcal.errors import UrdfError
 from urdfcal.spatial import axis_motions
 
 ACTUATED = {"revolute": "revolute", "continuous": "revolute", "prismatic": "prismatic"}
 #: Joint origins farther than this (m) are typos: no arm is 10 km long.
 MAX_OFFSET = 1e4
+#: Origin angles beyond this (rad) are typos or overflows.
+MAX_ANGLE = 1e6
+#: Joint limits beyond this (rad or m) overflow ranges (some URDFs write ±1e16 or ±3.4e38
+#: for "no limit": those are accepted).
+MAX_LIMIT = 1e300
 URDF_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
 
 
@@ -69,6 +76,7 @@ class Chain:
     tool: np.ndarray  # (4, 4) last actuated child link -> tip link
     tool_joints: tuple[str, ...]  # the fixed joints folded into ``tool``, base to tip order
     tool_origins: tuple[np.ndarray, ...]  # their own <origin>s (4, 4)
+    document: UrdfDocument | None = field(default=None, repr=False, compare=False)
 
     @property
     def names(self) -> list[str]:
@@ -87,14 +95,17 @@ class Chain:
         return out @ self.tool
 
 
-def load_chain(path: str | Path, base: str | None = None, tip: str | None = None) -> Chain:
+def load_chain(
+    source: str | Path | UrdfDocument, base: str | None = None, tip: str | None = None
+) -> Chain:
     """Read the chain from ``base`` (default: the root link) to ``tip`` (default: the leaf
     link at the end of the path with the most actuated joints; an error lists the candidates
-    when several tie)."""
-    path = Path(path)
-    root = _parse_xml(path)
-    _check_structure(root, path)
-    urdf = _load_yourdfpy(path)
+    when several tie). ``source``: a URDF file, or a document already read
+    (:func:`urdfcal.document.read_document`, e.g. an expanded xacro file)."""
+    document = source if isinstance(source, UrdfDocument) else read_document(source)
+    path = document.path
+    _check_structure(document.root, path)
+    urdf = _load_yourdfpy(document)
     parent_joint = {j.child: j for j in urdf.robot.joints}
     links = [link.name for link in urdf.robot.links]
     base = base if base is not None else _root_link(links, parent_joint, path)
@@ -150,8 +161,11 @@ def load_chain(path: str | Path, base: str | None = None, tip: str | None = None
         continuous = joint.type == "continuous"
         lower = None if continuous or limit is None or limit.lower is None else float(limit.lower)
         upper = None if continuous or limit is None or limit.upper is None else float(limit.upper)
-        if lower is not None and upper is not None and lower >= upper:
-            lower = upper = None  # an unset <limit lower="0" upper="0">: no range to check
+        if lower is not None and upper is not None and lower > upper:
+            raise UrdfError(
+                f"{path.name}: joint '{joint.name}' has <limit lower=\"{lower:g}\" "
+                f'upper="{upper:g}">, lower above upper: swap them'
+            )
         actuated.append(
             ChainJoint(
                 name=joint.name,
@@ -174,50 +188,15 @@ def load_chain(path: str | Path, base: str | None = None, tip: str | None = None
             f"{path.name}: no actuated joint on the chain {base} -> {tip}; choose --base/--tip"
         )
     return Chain(
-        path, base, tip, tuple(actuated), pending, tuple(pending_names), tuple(pending_origins)
+        path,
+        base,
+        tip,
+        tuple(actuated),
+        pending,
+        tuple(pending_names),
+        tuple(pending_origins),
+        document,
     )
-
-
-def _parse_xml(path: Path) -> etree._Element:
-    if path.is_dir():
-        raise UrdfError(f"{path}: is a folder, expected a URDF file")
-    if not path.is_file():
-        raise UrdfError(f"{path}: no such file")
-    try:
-        with path.open("rb") as file:
-            start = file.read(4)
-        root = etree.parse(str(path), etree.XMLParser(resolve_entities=False)).getroot()
-    except etree.XMLSyntaxError as exc:
-        where = "" if "line" in exc.msg else f", line {exc.lineno}"
-        hint = (
-            "; is this the measurements file? give the URDF first"
-            if path.suffix.lower() in (".csv", ".txt")
-            else ""
-        )
-        raise UrdfError(f"{path.name}: not well-formed XML ({exc.msg}{where}){hint}") from None
-    except OSError as exc:
-        raise UrdfError(f"{path}: cannot be read ({exc.strerror or exc})") from None
-    if start.startswith((b"\xff\xfe", b"\xfe\xff", b"\0\0\xfe\xff", b"<\0", b"\0<", b"\0\0")):
-        raise UrdfError(f"{path.name}: is UTF-16 or UTF-32 text; save it as UTF-8 (as ROS expects)")
-    if start.startswith(b"\x1f\x8b"):
-        raise UrdfError(f"{path.name}: is gzip-compressed; decompress it first (gunzip)")
-    # generated URDFs often keep xmlns:xacro; only xacro elements or ${...} mean "not expanded"
-    if any(
-        isinstance(el.tag, str)
-        and ("xacro" in el.tag or any("${" in v for v in el.attrib.values()))
-        for el in root.iter()
-    ):
-        raise UrdfError(
-            f"{path.name}: is a xacro file; expand it first: xacro {path.name} > robot.urdf"
-        )
-    if etree.QName(root).localname == "robot" and etree.QName(root).namespace:
-        raise UrdfError(
-            f"{path.name}: the <robot> element is in the XML namespace "
-            f"{etree.QName(root).namespace}; remove its xmlns attribute (URDF has no namespace)"
-        )
-    if root.tag != "robot":
-        raise UrdfError(f"{path.name}: root element is <{root.tag}>, not <robot>: not a URDF")
-    return root
 
 
 def _check_structure(root: etree._Element, path: Path) -> None:
@@ -230,9 +209,11 @@ def _check_structure(root: etree._Element, path: Path) -> None:
     if None in link_names or "" in link_names:
         line = root.findall("link")[[n or None for n in link_names].index(None)].sourceline
         raise UrdfError(f"{path.name}: line {line}: a <link> has no name attribute")
-    dupes = sorted({n for n in link_names if link_names.count(n) > 1})
-    if dupes:
-        raise UrdfError(f"{path.name}: two links are named '{dupes[0]}'; link names must be unique")
+    known: set[str] = set()
+    for name in link_names:
+        if name in known:
+            raise UrdfError(f"{path.name}: two links are named '{name}'; link names must be unique")
+        known.add(name)
     seen: set[str] = set()
     for joint in root.findall("joint"):
         name = joint.get("name")
@@ -247,7 +228,6 @@ def _check_structure(root: etree._Element, path: Path) -> None:
         seen.add(name)
         _check_joint(joint, path)
     parent_of: dict[str, str] = {}
-    known = set(link_names)
     for joint in root.findall("joint"):
         parent, child = joint.find("parent"), joint.find("child")
         if parent is None or child is None or not parent.get("link") or not child.get("link"):
@@ -266,13 +246,15 @@ def _check_structure(root: etree._Element, path: Path) -> None:
         if c in parent_of:
             raise UrdfError(f"{path.name}: link '{c}' has two parent joints; a URDF must be a tree")
         parent_of[c] = parent.get("link")
+    done: set[str] = set()  # links known to lead up to a root: each link is walked once
     for start in parent_of:
-        node, visited = start, set()
-        while node in parent_of:
-            if node in visited:
+        node, walk = start, set()
+        while node in parent_of and node not in done:
+            if node in walk:
                 raise UrdfError(f"{path.name}: the joints form a loop through link '{node}'")
-            visited.add(node)
+            walk.add(node)
             node = parent_of[node]
+        done |= walk
 
 
 def _check_joint(joint: etree._Element, path: Path) -> None:
@@ -284,10 +266,10 @@ def _check_joint(joint: etree._Element, path: Path) -> None:
         hint = f" (did you mean '{close[0]}'?)" if close else ""
         shown = "no type attribute" if kind is None else f"unknown type '{kind}'"
         raise UrdfError(f"{where} has {shown}{hint}; use one of {', '.join(URDF_TYPES)}")
+    tags = [child.tag for child in joint]
     for tag in ("origin", "axis", "limit", "parent", "child", "mimic"):
-        found = joint.findall(tag)
-        if len(found) > 1:
-            raise UrdfError(f"{where} has {len(found)} <{tag}> elements; keep one")
+        if tags.count(tag) > 1:
+            raise UrdfError(f"{where} has {tags.count(tag)} <{tag}> elements; keep one")
     for tag, attributes in (("origin", ("xyz", "rpy")), ("axis", ("xyz",))):
         element = joint.find(tag)
         for attribute in attributes if element is not None else ():
@@ -318,6 +300,11 @@ def _check_joint(joint: etree._Element, path: Path) -> None:
                     f'{where} has <origin xyz="{text}">, more than {MAX_OFFSET:g} m: check the '
                     "value (URDF lengths are in metres)"
                 )
+            if attribute == "rpy" and max(map(abs, values)) > MAX_ANGLE:
+                raise UrdfError(
+                    f'{where} has <origin rpy="{text}">, more than {MAX_ANGLE:g} rad: check the '
+                    "value (URDF angles are in radians)"
+                )
     limit = joint.find("limit")
     for attribute in ("lower", "upper") if limit is not None else ():
         text = limit.get(attribute)
@@ -332,13 +319,24 @@ def _check_joint(joint: etree._Element, path: Path) -> None:
                 f'{where} has <limit {attribute}="{text}">, not a finite number: write the '
                 "limit in rad or m (or make the joint continuous)"
             )
+        if abs(value) > MAX_LIMIT:
+            raise UrdfError(
+                f'{where} has <limit {attribute}="{text}">, more than {MAX_LIMIT:g} (rad or m): '
+                "check the value (or make the joint continuous)"
+            )
 
 
-def _load_yourdfpy(path: Path):
+def _load_yourdfpy(document: UrdfDocument):
     import yourdfpy
 
-    try:
-        return yourdfpy.URDF.load(str(path), load_meshes=False, build_scene_graph=False)
+    path = document.path
+    try:  # the document's own bytes: yourdfpy builds the tree the checks saw
+        return yourdfpy.URDF.load(
+            io.BytesIO(document.data),
+            load_meshes=False,
+            build_scene_graph=False,
+            mesh_dir=str(path.parent),
+        )
     except Exception as exc:  # yourdfpy raises assorted types on malformed files
         message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise UrdfError(f"{path.name}: cannot be read as a URDF ({message})") from None
@@ -347,7 +345,8 @@ def _load_yourdfpy(path: Path):
 def _root_link(links: list[str], parent_joint: dict, path: Path) -> str:
     roots = [link for link in links if link not in parent_joint]
     if len(roots) != 1:
-        raise UrdfError(f"{path.name}: {len(roots)} root links ({', '.join(roots)}); pass --base")
+        shown = ", ".join(roots[:5]) + (f", ... ({len(roots) - 5} more)" if len(roots) > 5 else "")
+        raise UrdfError(f"{path.name}: {len(roots)} root links ({shown}); pass --base")
     return roots[0]
 
 

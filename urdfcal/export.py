@@ -20,6 +20,7 @@ import numpy as np
 from lxml import etree
 from scipy.spatial.transform import Rotation
 
+from urdfcal.document import UrdfDocument
 from urdfcal.errors import UrdfError
 from urdfcal.output import atomic_write_bytes
 
@@ -154,7 +155,7 @@ def edit_urdf(
 
 
 def write_urdf(
-    src_path: str | os.PathLike[str],
+    src: str | os.PathLike[str] | UrdfDocument,
     dst_path: str | os.PathLike[str],
     *,
     origins: Mapping[str, np.ndarray],
@@ -162,15 +163,20 @@ def write_urdf(
     comment: str | None = None,
     force: bool = False,
 ) -> Path:
-    """Write `src_path` edited by :func:`edit_urdf` to `dst_path` atomically; return its path.
+    """Write the URDF `src` (a file, or a document already read: its bytes, e.g. an expanded
+    xacro file) edited by :func:`edit_urdf` to `dst_path` atomically; return its path.
 
-    Raises :class:`UrdfError` (naming `src_path`) or :class:`OutputError`; `dst_path` may
-    not be `src_path`, nor an existing file unless `force`.
+    Raises :class:`UrdfError` (naming the source) or :class:`OutputError`; `dst_path` may
+    not be the source file, nor an existing file unless `force`.
     """
-    try:
-        src_text = Path(src_path).read_bytes()
-    except OSError as err:
-        raise UrdfError(f"cannot read URDF {os.fspath(src_path)}: {err.strerror}") from err
+    if isinstance(src, UrdfDocument):
+        src_path, src_text = src.path, src.data
+    else:
+        src_path = src
+        try:
+            src_text = Path(src_path).read_bytes()
+        except OSError as err:
+            raise UrdfError(f"cannot read URDF {os.fspath(src_path)}: {err.strerror}") from err
     try:
         dst_text = edit_urdf(src_text, origins=origins, axes=axes, comment=comment)
     except UrdfError as err:

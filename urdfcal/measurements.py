@@ -46,7 +46,7 @@ from typing import Protocol
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from urdfcal.errors import MeasurementError, OutputError
+from urdfcal.errors import MeasurementError, OutputError, UrdfError
 
 __all__ = [
     "JointSpec",
@@ -67,6 +67,20 @@ _LENGTH_UNITS = ("m", "mm")
 #: Readings beyond these (rad, m) are typos or overflows, whatever the joint limits.
 _MAX_ANGLE = 1e6
 _MAX_LENGTH = 1e4
+
+
+def check_column_names(joint_names: Sequence[str], urdf: str) -> None:
+    """Raise :class:`UrdfError` if a joint has the name of a column the CSV contract
+    reserves (``x``, ``qw``, ``split``, ``x_<id>``...): its column would be read as the
+    measurement (or the split), and a written file would hold the two under one name."""
+    reserved = {*_POSITION, *_QUATERNION, "split"}
+    for name in joint_names:
+        if name in reserved or _TARGET.fullmatch(name):
+            raise UrdfError(
+                f"{urdf}: joint {name!r} has the name of a measurements CSV column (x, y, z, "
+                "qx, qy, qz, qw, split and x_<id>, y_<id>, z_<id> are reserved); rename the "
+                "joint in the URDF"
+            )
 
 
 class JointSpec(Protocol):
@@ -687,6 +701,12 @@ def _check_limits(
         elif not revolute and unit == "m" and largest > 20 * bound:
             hint = "; looks like millimetres: pass --length-unit mm"
         value = _from_si(values[k : k + 1], unit)[0]
+        if lower == upper:
+            raise MeasurementError(
+                f"{path}: line {lines[k]}: joint {joint.name!r} has no range (its <limit> has "
+                f"lower = upper = {shown[0]:.6g} {unit}) and cannot be calibrated, but reads "
+                f"{value:.6g} {unit}: fix the joint's limits"
+            )
         raise MeasurementError(
             f"{path}: line {lines[k]}, joint {joint.name!r}: {value:.6g} {unit} is outside "
             f"the joint limits {limits} ({np.count_nonzero(far)} row(s) outside){hint}"

@@ -2,11 +2,16 @@
 
 Every output goes to a hidden temporary file in the target's folder
 (``.name.XXXXXXXX.tmp``), is flushed to disk, and is renamed onto the target, so a
-reader sees either the old file or the complete new one, never a partial file.
+reader sees either the old file or the complete new one, never a partial file. Without
+``force`` the file is put in place by a hard link, which fails if the target exists, so
+two writers cannot both create it (where the file system has no hard links, the check
+and the rename are separate steps). A symlink at the target is replaced, never written
+through.
 """
 
 from __future__ import annotations
 
+import errno
 import os
 import secrets
 from collections.abc import Iterator, Sequence
@@ -21,20 +26,21 @@ StrPath = str | os.PathLike[str]
 def check_output_path(
     path: StrPath, *, inputs: Sequence[StrPath] = (), force: bool = False
 ) -> Path:
-    """Check that `path` may be written; return the real path to write (symlinks resolved).
+    """Check that `path` may be written; return the path to write: `path` in its real
+    folder (symlinked folders resolved, a symlink at `path` itself kept: it is replaced by
+    the new file, its target is never written).
 
     Raises :class:`OutputError` if the folder is missing or not writable, `path` is a
     folder or not a regular file, `path` is the same file as one of `inputs` (also
-    through symlinks and hard links), or `path` exists and `force` is False. A symlink
-    is written through: its target is replaced, the link stays.
+    through symlinks and hard links), or `path` exists and `force` is False.
     """
     given = os.fspath(path)
     if not given:
         raise OutputError("output path is empty: give a file name")
     if given.endswith(("/", os.sep)) or os.path.isdir(given):
         raise OutputError(f"output {given} is a folder: give a file name")
-    target = Path(os.path.realpath(given))
-    folder = target.parent
+    folder = Path(os.path.realpath(os.path.dirname(os.path.abspath(given))))
+    target = folder / os.path.basename(given)
     if not folder.exists():
         raise OutputError(f"output folder {folder} does not exist: create it first")
     if not folder.is_dir():
@@ -49,7 +55,7 @@ def check_output_path(
     if os.path.lexists(given):
         if not force:
             raise OutputError(f"output {given} exists: pass --force to overwrite")
-        if target.exists() and not target.is_file():
+        if not target.is_symlink() and target.exists() and not target.is_file():
             raise OutputError(f"output {given} is not a regular file: give a file path")
     return target
 
@@ -58,12 +64,13 @@ def atomic_write_bytes(
     path: StrPath, data: bytes, *, inputs: Sequence[StrPath] = (), force: bool = False
 ) -> Path:
     """Write `data` to `path` atomically after :func:`check_output_path`; return the real path."""
+    target = check_output_path(path, inputs=inputs, force=force)
     with atomic_output(path, inputs=inputs, force=force) as tmp:
         try:
             tmp.write_bytes(data)
         except OSError as err:
             raise OutputError(f"cannot write {os.fspath(path)}: {err.strerror}") from err
-    return Path(os.path.realpath(path))
+    return target
 
 
 def atomic_write_text(
@@ -121,21 +128,46 @@ def _create_temporary(target: Path, suffix: str) -> Path:
 
 
 def _commit(tmp: Path, target: Path, *, given: str, force: bool) -> None:
-    """Flush `tmp` to disk and rename it onto `target` (refusing a file created meanwhile)."""
+    """Flush `tmp` to disk and put it at `target`: renamed over it with `force` (a symlink
+    there is replaced), else hard-linked, which fails if a file was created meanwhile."""
     try:
         fd = os.open(tmp, os.O_RDONLY)
         try:
             os.fsync(fd)
         finally:
             os.close(fd)
-        if not force and os.path.lexists(target):
-            raise OutputError(f"output {given} exists: pass --force to overwrite")
-        os.replace(tmp, target)
+        if force:
+            os.replace(tmp, target)
+        else:
+            _create(tmp, target, given)
     except OSError as err:
         raise OutputError(f"cannot write {given}: {err.strerror}") from err
-    with suppress(OSError):  # make the rename durable where the platform allows it
+    with suppress(OSError):  # make the new name durable where the platform allows it
         fd = os.open(target.parent, os.O_RDONLY)
         try:
             os.fsync(fd)
         finally:
             os.close(fd)
+
+
+#: os.link errors meaning "this file system has no hard links", not "the target exists".
+_NO_HARD_LINKS = {errno.EPERM, errno.EOPNOTSUPP, errno.ENOTSUP, errno.EXDEV, errno.EMLINK}
+_NO_HARD_LINKS.add(getattr(errno, "ENOSYS", errno.EPERM))
+
+
+def _create(tmp: Path, target: Path, given: str) -> None:
+    """Give `tmp` the name `target` unless `target` exists (then OutputError), atomically
+    with a hard link; on file systems without hard links, check then rename."""
+    try:
+        os.link(tmp, target, follow_symlinks=False)
+    except FileExistsError:
+        raise OutputError(f"output {given} exists: pass --force to overwrite") from None
+    except OSError as err:
+        if err.errno not in _NO_HARD_LINKS:
+            raise
+        if os.path.lexists(target):
+            raise OutputError(f"output {given} exists: pass --force to overwrite") from None
+        os.replace(tmp, target)
+        return
+    with suppress(OSError):
+        tmp.unlink()

@@ -14,6 +14,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from urdfcal.chain import Chain, ChainJoint
+from urdfcal.errors import UrdfError
 from urdfcal.spatial import transforms_from
 
 
@@ -30,6 +31,12 @@ def joint_ranges(chain: Chain, margin: float = 0.0) -> tuple[np.ndarray, np.ndar
     """Lower and upper joint values (n,) inside the limits by ``margin`` (a fraction of the
     range). Continuous or unlimited revolute joints span [−π, π]; a revolute range wider
     than a turn is cut to the turn nearest to zero inside it (further turns add nothing)."""
+    for joint in chain.joints:
+        if joint.lower is not None and joint.lower == joint.upper:
+            raise UrdfError(
+                f"{chain.path.name}: joint '{joint.name}' has no range (its <limit> has lower = "
+                f"upper = {joint.lower:g}) and cannot be calibrated: fix its limits"
+            )
     lo = np.array([-np.pi if j.lower is None else j.lower for j in chain.joints])
     hi = np.array([np.pi if j.upper is None else j.upper for j in chain.joints])
     wide = np.array([not j.prismatic for j in chain.joints]) & (hi - lo > 2 * np.pi)

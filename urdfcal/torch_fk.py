@@ -1,11 +1,18 @@
 """Forward kinematics of a URDF's base→tip chain through pytorch-kinematics, in float64.
 
-An independent second opinion on :mod:`urdfcal.chain`: the URDF is read with lxml (not
-yourdfpy), the base→tip path is copied into a minimal URDF (only its links and the
+An independent second opinion on :mod:`urdfcal.chain`: the URDF document (the one
+:func:`urdfcal.document.read_document` read, so both see the same elements) is walked with
+lxml (not yourdfpy), the base→tip path is copied into a minimal URDF (only its links and the
 ``<parent>``, ``<child>``, ``<origin>``, ``<axis>`` and ``<limit>`` of its joints), that copy
 is parsed by pytorch-kinematics' own URDF parser, and its frames are built in float64 with
 pytorch-kinematics' classes (``Frame``, ``Joint``, ``Transform3d``,
-``quaternion_from_euler``); its batched FK kernel does the rest.
+``quaternion_from_euler``, ``Chain``); its batched FK kernel does the rest.
+
+The frames form a serial chain already, so they go into a ``Chain``, not a ``SerialChain``
+(whose constructor deep-copies every ancestor's subtree: quadratic, and recursive beyond
+Python's default limit at ~170 joints). ``Chain``'s own walks are recursive too: they run
+under a raised recursion limit, restored afterwards, for chains up to
+:data:`MAX_TORCH_LINKS` links; longer ones are refused with a clear error.
 
 Why not ``pytorch_kinematics.build_serial_chain_from_urdf``: in pytorch-kinematics 0.10.0
 it converts origins and axes to float32 while parsing (``.to(torch.float64)`` afterwards
@@ -20,6 +27,9 @@ torch is imported inside the functions, so importing this module is cheap.
 
 from __future__ import annotations
 
+import contextlib
+import sys
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -27,22 +37,26 @@ from typing import Any
 import numpy as np
 from lxml import etree
 
+from urdfcal.document import UrdfDocument, read_document
 from urdfcal.errors import UrdfError
 
-__all__ = ["TorchChain", "torch_chain", "torch_fk"]
+__all__ = ["MAX_TORCH_LINKS", "TorchChain", "torch_chain", "torch_fk"]
 
 _SUPPORTED = ("revolute", "continuous", "prismatic", "fixed")
+#: Longest chain (joints, fixed ones included) handed to pytorch-kinematics: building its
+#: ``Chain`` costs time quadratic in the links (about 3 s for 300 on the 2-core machine).
+MAX_TORCH_LINKS = 500
 
 
 @dataclass(frozen=True)
 class TorchChain:
-    """A float64 ``pytorch_kinematics.SerialChain`` from ``base`` to ``tip``.
+    """A float64 ``pytorch_kinematics.Chain`` of the frames from ``base`` to ``tip``.
 
     ``joint_names``: the actuated joints on the chain, base to tip: the column order of
     the joint values ``q`` that :meth:`fk` takes.
     """
 
-    serial: Any  # pytorch_kinematics.SerialChain (float64, CPU)
+    serial: Any  # pytorch_kinematics.Chain (float64, CPU) holding only the serial chain
     base: str
     tip: str
     joint_names: tuple[str, ...]
@@ -61,49 +75,36 @@ class TorchChain:
             )
         if len(q) == 0:
             return np.empty((0, 4, 4))
-        with torch.no_grad():
+        with torch.no_grad(), _recursion_limit(len(self.serial.get_frame_names())):
             th = torch.as_tensor(q, dtype=torch.float64)
-            matrices = self.serial.forward_kinematics(th).get_matrix()
+            tip = self.serial.get_frame_indices(self.tip)
+            matrices = self.serial.forward_kinematics(th, frame_indices=tip)[self.tip].get_matrix()
         return matrices.detach().cpu().numpy().astype(np.float64, copy=True)
 
 
-def torch_chain(urdf_path: str | Path, base: str, tip: str) -> TorchChain:
-    """The chain ``base`` → ``tip`` of a URDF file as a float64 pytorch-kinematics chain.
+def torch_chain(source: str | Path | UrdfDocument, base: str, tip: str) -> TorchChain:
+    """The chain ``base`` → ``tip`` of a URDF (a file, or a document already read) as a
+    float64 pytorch-kinematics chain.
 
     Raises :class:`UrdfError` when the file cannot be read, a link is missing, ``tip``
-    is not below ``base``, or a joint on the chain is mimic, floating or planar.
+    is not below ``base``, a joint on the chain is mimic, floating or planar, or the chain
+    has more than :data:`MAX_TORCH_LINKS` joints.
     """
-    path = Path(urdf_path)
-    root = _read_xml(path)
+    document = source if isinstance(source, UrdfDocument) else read_document(source)
+    path, root = document.path, document.root
     joints = _path_joints(root, base, tip, path)
     pruned = _pruned_urdf(root, base, joints)
     return _build(pruned, base, tip, path)
 
 
-def torch_fk(urdf_path: str | Path, base: str, tip: str, q: np.ndarray) -> np.ndarray:
+def torch_fk(source: str | Path | UrdfDocument, base: str, tip: str, q: np.ndarray) -> np.ndarray:
     """base_T_tip (N, 4, 4), float64, m: FK of the URDF's chain ``base`` → ``tip`` through
     pytorch-kinematics for joint values q (N, n), rad or m, columns in chain order (the
     actuated joints from base to tip, as :func:`urdfcal.chain.load_chain` orders them)."""
-    return torch_chain(urdf_path, base, tip).fk(q)
+    return torch_chain(source, base, tip).fk(q)
 
 
 # --- reading and pruning the URDF --------------------------------------------------------
-
-
-def _read_xml(path: Path) -> etree._Element:
-    if not path.is_file():
-        raise UrdfError(f"{path}: no such file")
-    try:
-        root = etree.parse(str(path), etree.XMLParser(resolve_entities=False)).getroot()
-    except etree.XMLSyntaxError as exc:
-        raise UrdfError(
-            f"{path.name}: not well-formed XML ({exc.msg}, line {exc.lineno})"
-        ) from None
-    except OSError as exc:
-        raise UrdfError(f"{path}: cannot be read ({exc})") from None
-    if root.tag != "robot":
-        raise UrdfError(f"{path.name}: root element is <{root.tag}>, not <robot>: not a URDF")
-    return root
 
 
 def _path_joints(root: etree._Element, base: str, tip: str, path: Path) -> list[etree._Element]:
@@ -137,6 +138,12 @@ def _path_joints(root: etree._Element, base: str, tip: str, path: Path) -> list[
         chain.append(joint)
         link = joint.find("parent").get("link")
     chain.reverse()
+    if len(chain) > MAX_TORCH_LINKS:
+        raise UrdfError(
+            f"{path.name}: the chain {base} -> {tip} has {len(chain)} joints; pytorch-kinematics "
+            f"builds chains of at most {MAX_TORCH_LINKS} here (its builder is recursive and "
+            "quadratic): choose a shorter chain (--base/--tip)"
+        )
     for joint in chain:
         kind = joint.get("type")
         if kind not in _SUPPORTED:
@@ -238,8 +245,21 @@ def _build(pruned: bytes, base: str, tip: str, path: Path) -> TorchChain:
         frame = child
     if not names:
         raise UrdfError(f"{path.name}: no actuated joint on the chain {base} -> {tip}")
-    serial = pk.SerialChain(pk.Chain(root, dtype=dtype), tip, dtype=dtype)
-    got = tuple(serial.get_joint_parameter_names())
+    with _recursion_limit(len(robot.joints) + 1):
+        serial = pk.Chain(root, dtype=dtype)
+        got = tuple(serial.get_joint_parameter_names())
     if got != tuple(names):  # the kernel's column order must be the chain order
         raise UrdfError(f"{path.name}: pytorch-kinematics orders the joints {got}, not {names}")
     return TorchChain(serial, base, tip, tuple(names))
+
+
+@contextlib.contextmanager
+def _recursion_limit(frames: int) -> Iterator[None]:
+    """Python's recursion limit raised for pytorch-kinematics' recursive walks of a chain
+    of ``frames`` frames (a few calls per frame), restored on exit."""
+    previous = sys.getrecursionlimit()
+    sys.setrecursionlimit(max(previous, 1000 + 10 * frames))
+    try:
+        yield
+    finally:
+        sys.setrecursionlimit(previous)

@@ -1,7 +1,9 @@
 """The ``urdfcal`` command line: one module per subcommand, each with
 ``add_parser(subparsers)`` and ``run(args) -> int``.
 
-Exit status: 0 success, 2 bad input or usage (one line on stderr), 1 internal error.
+Exit status: 0 success, 2 bad input or usage (one line on stderr), 1 internal error;
+130 on SIGINT, 128 + N on SIGTERM or SIGHUP (no temporary file is left: the signal
+unwinds the run like an exception).
 """
 
 from __future__ import annotations
@@ -10,7 +12,9 @@ import argparse
 import contextlib
 import logging
 import os
+import signal
 import sys
+import threading
 import warnings
 from collections.abc import Iterator, Sequence
 
@@ -18,6 +22,16 @@ from urdfcal import __version__
 from urdfcal.errors import UrdfcalError
 
 SUBCOMMANDS = ("fit", "show", "simulate", "plan", "check", "diff")
+#: Signals that end a run the way Ctrl-C does: unwinding, so that no temporary file stays.
+_TERMINATING = (signal.SIGTERM, signal.SIGHUP)
+
+
+class Terminated(BaseException):
+    """SIGTERM or SIGHUP arrived (raised in the main thread, like KeyboardInterrupt)."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
 
 
 class _Parser(argparse.ArgumentParser):
@@ -49,7 +63,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as exc:  # usage error (one line, status 2), --help or --version (0)
         return exc.code if isinstance(exc.code, int) else int(exc.code is not None)
     try:
-        with _quiet_libraries(args.debug):
+        with _quiet_libraries(args.debug), _unwind_on_signals():
             return int(args.func(args) or 0)
     except UrdfcalError as exc:
         if args.debug:
@@ -68,6 +82,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("urdfcal: interrupted; no partial output was left", file=sys.stderr)
         return 130
+    except Terminated as exc:
+        print(f"urdfcal: stopped by {exc}; no partial output was left", file=sys.stderr)
+        return 128 + exc.signum
     except BrokenPipeError:  # `urdfcal show robot.urdf | head`: the reader left, not an error
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
@@ -85,6 +102,25 @@ def main(argv: Sequence[str] | None = None) -> int:
 def _one_line(exc: BaseException) -> str:
     """The exception's message on one line."""
     return " ".join(str(exc).split("\n")).replace("\r", " ")
+
+
+@contextlib.contextmanager
+def _unwind_on_signals() -> Iterator[None]:
+    """SIGTERM and SIGHUP raise :class:`Terminated` while the command runs (main thread
+    only; the previous handlers come back afterwards)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def terminate(signum: int, frame: object) -> None:
+        raise Terminated(signum)
+
+    previous = {sig: signal.signal(sig, terminate) for sig in _TERMINATING}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 @contextlib.contextmanager

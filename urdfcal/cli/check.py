@@ -21,7 +21,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from urdfcal.chain import load_chain
-from urdfcal.cli.common import add_chain_options, add_unit_options, file_name
+from urdfcal.cli.common import add_chain_options, add_unit_options, document_from_args, file_name
 from urdfcal.compare import (
     ReportError,
     RowResiduals,
@@ -35,7 +35,7 @@ from urdfcal.identify.registration import (
     base_from_tip_points,
     base_from_tip_poses,
 )
-from urdfcal.measurements import read_measurements
+from urdfcal.measurements import check_column_names, read_measurements
 from urdfcal.output import atomic_write_text, check_output_path
 
 SPLITS = ("all", "train", "test")
@@ -85,7 +85,8 @@ def run(args: argparse.Namespace) -> int:
 
     report = read_base_report(args.report) if args.report else None
     base, tip = _chain_ends(args, report)
-    chain = load_chain(args.urdf, base=base, tip=tip)
+    chain = load_chain(document_from_args(args), base=base, tip=tip)
+    check_column_names(chain.names, chain.path.name)
     if report is not None:
         report.check_joints(chain.names)
     inputs = [args.urdf, args.data] + ([args.report] if args.report else [])
@@ -94,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
     data, warnings = read_measurements(
         args.data, chain.joints, angle_unit=args.angle_unit, length_unit=args.length_unit
     )
-    base_T_tip = torch_fk(args.urdf, chain.base, chain.tip, data.q)
+    base_T_tip = torch_fk(chain.document, chain.base, chain.tip, data.q)
     cross_check = float(np.max(np.abs(base_T_tip - chain.fk(data.q))))
     if cross_check > FK_AGREEMENT:
         warnings.append(

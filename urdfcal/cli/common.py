@@ -7,7 +7,9 @@ import math
 from pathlib import Path
 
 from urdfcal.chain import Chain, load_chain
-from urdfcal.packages import package_dir
+from urdfcal.document import UrdfDocument, read_document, xacro_arg
+from urdfcal.measurements import check_column_names
+from urdfcal.packages import package_dir, package_map
 
 
 def add_chain_options(parser: argparse.ArgumentParser) -> None:
@@ -23,6 +25,15 @@ def add_chain_options(parser: argparse.ArgumentParser) -> None:
         default=[],
         metavar="NAME=DIR",
         help="where ROS package NAME lives, for package:// URIs and $(find NAME) (repeatable)",
+    )
+    parser.add_argument(
+        "--xacro-arg",
+        dest="xacro_args",
+        action="append",
+        type=xacro_arg,
+        default=[],
+        metavar="NAME:=VALUE",
+        help="argument of a xacro URDF (repeatable; a .xacro file is expanded in-process)",
     )
 
 
@@ -41,8 +52,27 @@ def add_unit_options(parser: argparse.ArgumentParser, where: str = "") -> None:
     )
 
 
-def chain_from_args(args: argparse.Namespace) -> Chain:
-    return load_chain(Path(args.urdf), base=args.base, tip=args.tip)
+def document_from_args(
+    args: argparse.Namespace, path: str | None = None, *, strict: bool = True
+) -> UrdfDocument:
+    """The URDF ``path`` (default ``args.urdf``) read once, xacro expanded with
+    ``--xacro-arg`` and ``--package-dir`` (``strict``: --xacro-arg on a plain URDF is an
+    error)."""
+    return read_document(
+        Path(args.urdf if path is None else path),
+        packages=package_map(args.package_dirs),
+        xacro_args=dict(args.xacro_args),
+        strict=strict,
+    )
+
+
+def chain_from_args(args: argparse.Namespace, *, csv: bool = False) -> Chain:
+    """The chain of ``args.urdf`` (``--base``, ``--tip``); ``csv``: also refuse joint names
+    that a measurements CSV reserves for its own columns."""
+    chain = load_chain(document_from_args(args), base=args.base, tip=args.tip)
+    if csv:
+        check_column_names(chain.names, chain.path.name)
+    return chain
 
 
 def file_name(text: str) -> str:

@@ -9,7 +9,7 @@ import json
 import numpy as np
 
 from urdfcal.chain import load_chain
-from urdfcal.cli.common import add_chain_options, file_name, positive_int
+from urdfcal.cli.common import add_chain_options, document_from_args, file_name, positive_int
 from urdfcal.compare import (
     ORIGIN_TOLERANCE,
     JointDifference,
@@ -55,12 +55,12 @@ def compare_urdfs(a, b, *, base=None, tip=None, samples: int = 1000, seed: int =
     max}) and ``joints`` (one entry per differing joint; see :func:`joint_entry`)."""
     chain_a = load_chain(a, base=base, tip=tip)
     chain_b = load_chain(b, base=chain_a.base, tip=chain_a.tip)
-    check_same_joints(chain_a, chain_b, str(a), str(b))
+    check_same_joints(chain_a, chain_b, str(chain_a.path), str(chain_b.path))
     q = random_configs(chain_a, samples, np.random.default_rng(seed), margin=0.0)
     position, rotation = tip_difference(chain_a, chain_b, q)
     return {
-        "a": str(a),
-        "b": str(b),
+        "a": str(chain_a.path),
+        "b": str(chain_b.path),
         "chain": {"base": chain_a.base, "tip": chain_a.tip, "joints": chain_a.names},
         "samples": samples,
         "seed": seed,
@@ -157,9 +157,10 @@ def format_comparison(result: dict) -> str:
 def run(args: argparse.Namespace) -> int:
     if args.json:
         check_output_path(args.json, inputs=[args.a, args.b], force=args.force)
-    result = compare_urdfs(
-        args.a, args.b, base=args.base, tip=args.tip, samples=args.samples, seed=args.seed
-    )
+    a, b = (document_from_args(args, path, strict=False) for path in (args.a, args.b))
+    if args.xacro_args and not (a.xacro or b.xacro):
+        document_from_args(args, args.a)  # the error: --xacro-arg given for no xacro file
+    result = compare_urdfs(a, b, base=args.base, tip=args.tip, samples=args.samples, seed=args.seed)
     print(format_comparison(result))
     if args.json:
         text = json.dumps(result, indent=2) + "\n"

@@ -120,12 +120,12 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace, progress: Progress) -> int:
-    chain = chain_from_args(args)
+    chain = chain_from_args(args, csv=True)
     inputs = [args.urdf, args.data]
     output = (
         Path(args.output)
         if args.output is not None
-        else Path.cwd() / f"{Path(args.urdf).stem}_calibrated.urdf"
+        else Path.cwd() / f"{_stem(Path(args.urdf))}_calibrated.urdf"
     )
     real_output = check_output_path(output, inputs=inputs, force=args.force)
     others = {}
@@ -176,7 +176,7 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
     progress.update(note="exporting")
     exported = urdf_from_cpc(calibration.model, chain, hold_last_link=train.poses is None)
     try:  # no comment is added: every byte off the edited origins stays the input's
-        text = edit_urdf(Path(args.urdf).read_bytes(), origins=exported.origins, axes=exported.axes)
+        text = edit_urdf(chain.document.data, origins=exported.origins, axes=exported.axes)
     except UrdfError as err:
         raise UrdfError(f"{args.urdf}: {err}") from None
     report = build_report(
@@ -250,6 +250,14 @@ def _plot_errors(calibration, data) -> dict:
             "lines": lines,
         }
     return out
+
+
+def _stem(path: Path) -> str:
+    """The file name without ``.xacro`` and ``.urdf``: robot.urdf.xacro -> robot."""
+    name = path.name
+    for suffix in (".xacro", ".urdf"):
+        name = name[: -len(suffix)] if name.lower().endswith(suffix) and name != suffix else name
+    return name
 
 
 def _write(tmp: Path, data: bytes, target) -> None:

@@ -115,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
         raise UrdfcalError(
             f"--margin {args.margin:g} leaves no room between the limits: give less than 0.5"
         )
-    chain = chain_from_args(args)
+    chain = chain_from_args(args, csv=True)
     out = check_output_path(args.output, inputs=[args.urdf], force=args.force)
     rng = np.random.default_rng(args.seed)
     pose = not args.position_only

@@ -115,7 +115,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    chain = chain_from_args(args)
+    chain = chain_from_args(args, csv=True)
     inputs = [args.urdf] + ([args.poses] if args.poses else [])
     out = check_output_path(args.output, inputs=inputs, force=args.force)
     if args.true_urdf:
@@ -192,7 +192,7 @@ def run(args: argparse.Namespace) -> int:
             except OSError as err:
                 raise OutputError(f"cannot write {args.output}: {err.strerror}") from err
             write_urdf(
-                args.urdf,
+                chain.document,
                 args.true_urdf,
                 origins=truth.origins,
                 force=args.force,
