@@ -10,6 +10,7 @@ reader, yourdfpy, ``check``'s pytorch-kinematics path and ``fit``'s exporter all
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import io
 import os
@@ -50,8 +51,6 @@ class UrdfDocument:
 
 def xacro_arg(text: str) -> tuple[str, str]:
     """argparse type of ``--xacro-arg NAME:=VALUE``: (NAME, VALUE)."""
-    import argparse
-
     name, sep, value = text.partition(":=")
     if not sep or not name.strip():
         raise argparse.ArgumentTypeError(f"{text!r} is not NAME:=VALUE (e.g. prefix:=left_)")
@@ -176,7 +175,9 @@ def _uses_xacro(data: bytes, root: etree._Element) -> bool:
     return False
 
 
-def _expand_xacro(data: bytes, path: Path, packages: dict[str, Path], args: dict[str, str]):
+def _expand_xacro(
+    data: bytes, path: Path, packages: dict[str, Path], args: dict[str, str]
+) -> bytes:
     """The xacro expansion of ``data`` (UTF-8 bytes, xacro's own pretty printing):
     ``$(find NAME)`` is ``packages[NAME]``, ``$(arg NAME)`` is ``args[NAME]``; includes are
     relative to ``path``'s folder. Xacro's messages are kept off the terminal."""
