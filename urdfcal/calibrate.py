@@ -373,11 +373,8 @@ def _with_compliance(chain, train, geometric, fit, *, required: bool):
     """The fit with a compliance term on the loaded joints when it is needed
     (``required``) or when it lowers the BIC by more than BIC_MARGIN; with the negative
     coefficients dropped one by one. Returns (refinement, Compliance or None, report note)."""
-    import yourdfpy
-
     try:
-        urdf = yourdfpy.URDF.load(str(chain.path), load_meshes=False)
-        gravity = gravity_model(chain, urdf)
+        gravity = gravity_model(chain)
     except UrdfError as exc:
         if required:
             raise

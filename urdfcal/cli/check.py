@@ -21,7 +21,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from urdfcal.chain import load_chain
-from urdfcal.cli.common import add_chain_options, add_unit_options, file_name
+from urdfcal.cli.common import add_chain_options, add_unit_options, document_from_args, file_name
 from urdfcal.compare import (
     ReportError,
     RowResiduals,
@@ -35,7 +35,7 @@ from urdfcal.identify.registration import (
     base_from_tip_points,
     base_from_tip_poses,
 )
-from urdfcal.measurements import read_measurements
+from urdfcal.measurements import check_column_names, read_measurements
 from urdfcal.output import atomic_write_text, check_output_path
 
 SPLITS = ("all", "train", "test")
@@ -91,7 +91,8 @@ def run(args: argparse.Namespace) -> int:
 
     report = read_base_report(args.report) if args.report else None
     base, tip = _chain_ends(args, report)
-    chain = load_chain(args.urdf, base=base, tip=tip)
+    chain = load_chain(document_from_args(args), base=base, tip=tip)
+    check_column_names(chain.names, chain.path.name)
     if report is not None:
         report.check_joints(chain.names)
     inputs = [args.urdf, args.data] + ([args.report] if args.report else [])
@@ -107,7 +108,7 @@ def run(args: argparse.Namespace) -> int:
     q = data.q
     if report is not None and report.compliance:
         q = _deflect(chain, report, q)
-    base_T_tip = torch_fk(args.urdf, chain.base, chain.tip, q)
+    base_T_tip = torch_fk(chain.document, chain.base, chain.tip, q)
     cross_check = float(np.max(np.abs(base_T_tip - chain.fk(q))))
     if cross_check > FK_AGREEMENT:
         warnings.append(
@@ -177,8 +178,6 @@ def run(args: argparse.Namespace) -> int:
 def _deflect(chain, report, q: np.ndarray) -> np.ndarray:
     """q with the report's compliance term applied: q_j + c_j (τ_j(q) − reference_j), τ the
     gravity torques of this URDF's link masses."""
-    import yourdfpy
-
     from urdfcal.identify.compliance import gravity_model
 
     missing = [j for j in report.compliance if j not in chain.names]
@@ -186,7 +185,7 @@ def _deflect(chain, report, q: np.ndarray) -> np.ndarray:
         raise ReportError(
             f"{report.path}: compliance term(s) for {', '.join(missing)}, not on this chain"
         )
-    gravity = gravity_model(chain, yourdfpy.URDF.load(str(chain.path), load_meshes=False))
+    gravity = gravity_model(chain)
     tau = gravity.torques(q)
     out = np.array(q, dtype=float)
     for joint, (c, reference) in report.compliance.items():

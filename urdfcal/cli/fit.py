@@ -207,7 +207,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace, progress: Progress) -> int:
-    chain = chain_from_args(args)
+    chain = chain_from_args(args, csv=True)
     inputs = [args.urdf, args.data]
     known_base = None
     if args.world_T_base is not None:
@@ -217,7 +217,7 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
     output = (
         Path(args.output)
         if args.output is not None
-        else Path.cwd() / f"{Path(args.urdf).stem}_calibrated.urdf"
+        else Path.cwd() / f"{_stem(Path(args.urdf))}_calibrated.urdf"
     )
     real_output = check_output_path(output, inputs=inputs, force=args.force)
     others = {}
@@ -291,7 +291,7 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
         measured_frame=args.measured_frame == "estimate",
     )
     try:  # no comment is added: every byte off the edited origins stays the input's
-        text = edit_urdf(Path(args.urdf).read_bytes(), origins=exported.origins, axes=exported.axes)
+        text = edit_urdf(chain.document.data, origins=exported.origins, axes=exported.axes)
     except UrdfError as err:
         raise UrdfError(f"{args.urdf}: {err}") from None
     report = build_report(
@@ -310,7 +310,7 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
         report["data"]["holdout_lines"] = data.lines[data.split == "test"].tolist()
     if args.overlay:  # before anything is written: a chain the layout cannot hold is an error
         overlay_text, overlay_warnings = overlay_yaml(
-            args.overlay_format, Path(args.urdf).read_bytes(), text, chain, exported, report
+            args.overlay_format, chain.document.data, text, chain, exported, report
         )
         warnings.extend(overlay_warnings)
     progress.update(note="checking the written URDF")
@@ -415,6 +415,14 @@ def _prior(args: argparse.Namespace) -> Prior | None:
         angle_rad=None if args.prior_deg is None else float(np.deg2rad(args.prior_deg)),
         zero_rad=None if args.prior_deg is None else float(np.deg2rad(args.prior_deg)),
     )
+
+
+def _stem(path: Path) -> str:
+    """The file name without ``.xacro`` and ``.urdf``: robot.urdf.xacro -> robot."""
+    name = path.name
+    for suffix in (".xacro", ".urdf"):
+        name = name[: -len(suffix)] if name.lower().endswith(suffix) and name != suffix else name
+    return name
 
 
 def _write(tmp: Path, data: bytes, target) -> None:

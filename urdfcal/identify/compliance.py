@@ -65,9 +65,16 @@ class GravityModel:
         return tau
 
 
-def gravity_model(chain: Chain, urdf) -> GravityModel:
-    """The :class:`GravityModel` of ``chain`` from a yourdfpy ``URDF`` of the same file.
-    Raises UrdfError when no link distal to the first joint has a mass."""
+def gravity_model(chain: Chain, urdf=None) -> GravityModel:
+    """The :class:`GravityModel` of ``chain`` from a yourdfpy ``URDF`` of the same file
+    (default: the chain's own document). Raises UrdfError when no link distal to the first
+    joint has a mass."""
+    if urdf is None:
+        from urdfcal.chain import load_yourdfpy
+        from urdfcal.document import read_document
+
+        document = chain.document if chain.document is not None else read_document(chain.path)
+        urdf = load_yourdfpy(document)
     children: dict[str, list] = {}
     for joint in urdf.robot.joints:
         children.setdefault(joint.parent, []).append(joint)
