@@ -28,7 +28,7 @@ from urdfcal.errors import IdentificationError, UrdfError
 from urdfcal.frames import MEASURED_FRAMES
 from urdfcal.identify.closed_form import ClosedFormResult, base_by_svd, identify_closed_form
 from urdfcal.identify.compliance import MIN_TORQUE_NM, Compliance, gravity_model
-from urdfcal.identify.least_squares import RefineResult, refine
+from urdfcal.identify.least_squares import LARGE_PROBLEM, RefineResult, refine
 from urdfcal.identify.parameters import blocks_for, candidate_names, zero_offset_name
 from urdfcal.identify.prior import Prior
 from urdfcal.identify.registration import (
@@ -156,6 +156,16 @@ def calibrate(
         )
     names, selection = _free_set(guess, pose, model, free, fix)
     automatic = model == "auto" and prior is None and names == "all" and method != "closed-form"
+    plentiful = _plentiful(guess, train)
+    if automatic and plentiful:  # the selection's extra fits would cost more than they tell
+        automatic = False
+        selection["decision"] = (
+            f"plentiful data (over {LARGE_PROBLEM:,} residuals × parameters): the complete "
+            "set, no prior"
+        )
+        if compliance == "auto":
+            compliance = "off"
+            selection["compliance"] = {"used": False, "reason": "plentiful data: not tried"}
     if automatic:
         if progress is not None:
             progress("choosing the model (evidence)")
@@ -329,6 +339,19 @@ def calibrate(
         compliance=fitted_compliance,
         dropped=dropped,
     )
+
+
+def _plentiful(model: CpcModel, train) -> bool:
+    """Whether the complete fit of ``train`` is a large problem (least squares by blocks of
+    rows): then the data determine every parameter and model selection is not tried."""
+    pose = train.poses is not None
+    parameters = sum(len(b.directions) for b in blocks_for(model, pose, "all"))
+    if pose:
+        residuals = 6 * len(train.q)
+    else:
+        residuals = 3 * int(np.count_nonzero(np.all(np.isfinite(train.points), axis=-1)))
+        parameters += 3 * train.points.shape[1]
+    return residuals * parameters > LARGE_PROBLEM
 
 
 def _free_set(model: CpcModel, pose: bool, which: str, free, fix) -> tuple:
