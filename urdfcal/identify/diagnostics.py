@@ -16,16 +16,16 @@ from urdfcal.identify.parameters import Layout
 def parameter_covariance(
     layout: Layout,
     ident: Identifiability,
-    J: np.ndarray,
+    gram: np.ndarray,
     obs: Observations,
     sigma: np.ndarray,
     fixed_tip: bool,
 ):
     """Covariance (P, P), stds (P,) NaN where undetermined, and the unobservable directions
     (P, d) in scaled units, over the named parameters (the ξ, then target coordinates).
-    ``J`` (m, rank): the whitened Jacobian at the solution (``ident.whitened`` maps it back);
-    ``sigma``: the noise stds (m, rad)."""
-    cov_theta = ident.whitened @ np.linalg.pinv(J.T @ J) @ ident.whitened.T
+    ``gram`` (rank, rank): JᵀJ of the whitened Jacobian J at the solution
+    (``ident.whitened`` maps it back); ``sigma``: the noise stds (m, rad)."""
+    cov_theta = ident.whitened @ np.linalg.pinv(gram) @ ident.whitened.T
     n_xi = layout.n_xi
     if layout.basis is None or fixed_tip:
         A, null = np.eye(n_xi), ident.null[:n_xi]

@@ -72,7 +72,26 @@ def analyse_jacobian(J: np.ndarray) -> Identifiability:
     if dead.any():
         J = np.where(dead, 0.0, J)
     scale = np.where(dead, 1.0, norms)
-    _, s, Vt = np.linalg.svd(triangular_factor(J, scale))
+    return _of_factor(triangular_factor(J, scale), scale)
+
+
+def analyse_factor(R: np.ndarray) -> Identifiability:
+    """As :func:`analyse_jacobian`, from the triangular factor R (p, p) of a QR
+    factorisation of J (J = QR: the columns of R are those of J in an orthonormal basis, so
+    they have the same norms, and scaling or zeroing columns commutes with Q)."""
+    p = R.shape[1]
+    norms = np.sqrt(np.einsum("ij,ij->j", R, R))
+    dead = norms <= RANK_TOLERANCE * (norms.max() if p else 0.0)
+    if dead.any():
+        R = np.where(dead, 0.0, R)
+    scale = np.where(dead, 1.0, norms)
+    return _of_factor(R / scale, scale)
+
+
+def _of_factor(R: np.ndarray, scale: np.ndarray) -> Identifiability:
+    """The Identifiability of J / scale = Q R (R (k, p), k ≤ p or p rows)."""
+    p = len(scale)
+    _, s, Vt = np.linalg.svd(R)
     s = np.concatenate([s, np.zeros(p - len(s))])
     V = Vt.T if Vt.shape[0] == p else _complete(Vt.T)
     rank = int(np.sum(s > RANK_TOLERANCE * s[0])) if p and s[0] > 0 else 0

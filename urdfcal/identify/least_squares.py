@@ -9,7 +9,8 @@ A fit runs in rounds: linearise at the current model (rank and identifiable subs
 the column-scaled SVD, :mod:`urdfcal.identify.identifiability`), re-estimate the stds on
 the linearised problem, then let ``scipy.optimize.least_squares`` (trf) minimise over the
 identifiable subspace in whitened coordinates; until the stds settle and no Gauss-Newton
-step is left. Large problems take LSMR steps, after a warm start on a seeded subset.
+step is left. Large problems are solved by blocks of rows without the whole Jacobian
+(:mod:`urdfcal.identify.normal_equations`), after a warm start on a seeded subset.
 """
 
 from __future__ import annotations
@@ -20,10 +21,10 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 import scipy.optimize
-import scipy.sparse.linalg
 
 from urdfcal.cpc import CpcModel
 from urdfcal.errors import IdentificationError
+from urdfcal.identify import normal_equations
 from urdfcal.identify.diagnostics import hint_maker, outlier_rows, parameter_covariance
 from urdfcal.identify.identifiability import (
     Identifiability,
@@ -54,8 +55,11 @@ STEP_TOLERANCE = 1e-2
 MAX_ROUNDS = 12
 #: Above this many rows, a seeded subset of WARM_START_ROWS rows is fitted first.
 WARM_START_ROWS = 2000
-#: Residuals × parameters above which the solver's steps come from LSMR, not an SVD.
+#: Residuals × parameters above which the problem is solved by blocks of rows
+#: (normal equations, :mod:`urdfcal.identify.normal_equations`), not on its whole Jacobian.
 LARGE_PROBLEM = 2_000_000
+#: Configurations per batch of :meth:`RefineResult.predicted_position_std`.
+PREDICTION_ROWS = 4096
 
 
 @dataclass(frozen=True)
@@ -103,6 +107,13 @@ class RefineResult:
         of the tip (pose data) or of the mean target, at configurations q (N, n) rad or m.
         Directions the data do not determine count as known."""
         q = np.atleast_2d(np.asarray(q, dtype=float))
+        if len(q) > PREDICTION_ROWS:  # in batches: the derivatives take (P, 3, N) floats
+            return np.concatenate(
+                [
+                    self.predicted_position_std(q[i : i + PREDICTION_ROWS])
+                    for i in range(0, len(q), PREDICTION_ROWS)
+                ]
+            )
         layout = Layout(self.model, self._blocks, None, None)
         R, t, R_tip, t_tip = moved_frames(self.model, q)
         p = R_tip @ self._point + t_tip
@@ -134,13 +145,15 @@ class _State:
 
 @dataclass(frozen=True)
 class _Analysis:
-    """The linearisation at a layout's θ = 0: residuals, rank, whitened Jacobian, stats."""
+    """The linearisation at a layout's θ = 0: residuals, rank, whitened Jacobian, stats.
+    A large problem keeps no Jacobian, only its ``gram`` JᵀJ (rank, rank)."""
 
     layout: Layout
     z: np.ndarray
     ident: Identifiability
-    J: np.ndarray  # (m, rank): Jacobian · ident.whitened
+    J: np.ndarray | None  # (m, rank): Jacobian · ident.whitened
     stats: GroupStats
+    gram: np.ndarray | None = None
 
 
 class _Fit:
@@ -161,6 +174,9 @@ class _Fit:
 
     def analyse(self, state: _State) -> _Analysis:
         layout = self.layout(state.model, state.targets)
+        if self.obs.n_residuals * layout.size > LARGE_PROBLEM:
+            b = normal_equations.analyse(layout, self.obs, state.sigma, self.loss)
+            return _Analysis(layout, b.z, b.ident, None, b.stats, b.gram)
         z, J = evaluate(layout, self.obs, np.zeros(layout.size), state.sigma)
         ident = analyse_jacobian(J)
         J = J @ ident.whitened
@@ -207,16 +223,25 @@ class _Fit:
         """scipy's least_squares over the identifiable subspace in whitened coordinates y
         (θ = basis · y, a unit step is one standard deviation), from y = 0 with the stds
         re-weighted by ``factors``. ``start``: [layout, z, J · basis, basis] at y = 0, emptied
-        here; ``reach``: the length of the Gauss-Newton step from there."""
+        here (J None: a large problem, solved by blocks of rows); ``reach``: the length of the
+        Gauss-Newton step from there."""
         layout, z0, J0, basis = start
         start.clear()
         obs, sigma = self.obs, state.sigma
+        if J0 is None:
+            budget = max(max_nfev - state.nfev, 1)
+            y, passes, done = normal_equations.gauss_newton(
+                layout, obs, basis, sigma, self.loss, budget
+            )
+            state.iterations += passes
+            state.nfev = state.nfev + passes if done else max_nfev
+            state.model, state.targets = layout.apply(basis @ y)
+            return
         rescale = np.concatenate(
             [np.full(g.stop - g.start, f) for g, f in zip(obs.groups(), factors, strict=True)]
         )
         z0 = z0 / rescale
         J0 /= rescale[:, None]
-        large = len(z0) * basis.shape[1] > LARGE_PROBLEM
         cached = {"J": J0}
         del J0
 
@@ -229,16 +254,14 @@ class _Fit:
             J = cached.pop("J") if not y.any() and cached else None
             if J is None:
                 J = evaluate(layout, obs, basis @ y, sigma, basis)[1]
-            # a LinearOperator keeps scipy from copying a large Jacobian
-            return scipy.sparse.linalg.aslinearoperator(J) if large else J
+            return J
 
         solution = scipy.optimize.least_squares(
             fun,
             np.zeros(basis.shape[1]),
             jac=jac,
             method="trf",
-            tr_solver="lsmr" if large else "exact",
-            tr_options={"regularize": False} if large else {},
+            tr_solver="exact",
             loss=self.loss,
             f_scale=ROBUST_SCALE,
             x_scale=2.0 * reach + 1.0,  # a first trust region that holds the first step
@@ -351,8 +374,9 @@ def _result(a, state, obs, data, pose, tip_point, fixed_tip, estimate, loss, thr
             ids = tuple(str(k + 1) for k in range(obs.n_targets))
         names += [f"target_{i}.{c}" for i in ids for c in "xyz"]
     names = tuple(names)
+    gram = a.gram if a.J is None else a.J.T @ a.J
     covariance, std, null = parameter_covariance(
-        a.layout, a.ident, a.J, obs, state.sigma, fixed_tip
+        a.layout, a.ident, gram, obs, state.sigma, fixed_tip
     )
     unidentifiable = describe_groups(
         null_space_groups(null, names), hint_maker(layout.model, obs, pose, fixed_tip)

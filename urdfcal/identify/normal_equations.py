@@ -1,0 +1,168 @@
+"""Least squares on many rows without the whole Jacobian: residuals and their derivatives
+are evaluated on blocks of rows (:func:`urdfcal.identify.jacobian.evaluate` on each) and
+reduced as they come, so memory grows with the rows only through the residual vector.
+
+- The linearisation (rank, identifiable subspace, per-group statistics) accumulates the
+  triangular factor R of each noise group's Jacobian by QR of ``[R; J_block]``, block after
+  block: ``RᵀR = JᵀJ`` without forming JᵀJ, so the rank analysis keeps the precision of a
+  QR of the full Jacobian.
+- The solver is Gauss-Newton (iteratively re-weighted for a robust loss) in the whitened
+  coordinates of that analysis, where ``JᵀJ`` is close to the identity: the normal
+  equations ``Σ J_bᵀ W J_b dy = −Σ J_bᵀ W z_b`` are well conditioned, and a step that
+  raises the cost is halved.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from urdfcal.identify.identifiability import Identifiability, analyse_factor
+from urdfcal.identify.jacobian import Observations, evaluate
+from urdfcal.identify.noise import GroupStats, robust_cost, robust_weights
+from urdfcal.identify.parameters import Layout
+
+#: Data rows per block: a pose block's Jacobian of ~40 parameters is about 8 MB.
+BLOCK_ROWS = 4096
+#: Gauss-Newton stops when its step is below this, in standard deviations.
+STEP_TOLERANCE = 1e-10
+#: A step that raises the cost is halved at most this many times.
+MAX_HALVINGS = 30
+#: A cost this much (relative) above the previous one is round-off, not an increase.
+COST_ROUNDING = 1e-13
+
+
+def row_blocks(obs: Observations, rows: int = BLOCK_ROWS) -> Iterator[tuple[slice, Observations]]:
+    """(slice of the observations, the observations of the data rows in it) for consecutive
+    blocks of ``rows`` data rows. Point observations are sorted by row (see
+    :meth:`Observations.from_data`), so each block is a slice."""
+    N = len(obs.q)
+    for start in range(0, N, rows):
+        stop = min(start + rows, N)
+        if obs.pose:
+            part = replace(
+                obs,
+                q=obs.q[start:stop],
+                position=obs.position[start:stop],
+                rotation_t=obs.rotation_t[start:stop],
+            )
+            yield slice(start, stop), part
+            continue
+        lo, hi = np.searchsorted(obs.row, [start, stop])
+        part = replace(
+            obs,
+            q=obs.q[start:stop],
+            row=obs.row[lo:hi] - start,
+            target=obs.target[lo:hi],
+            points=obs.points[lo:hi],
+        )
+        yield slice(lo, hi), part
+
+
+def _groups(obs: Observations) -> int:
+    return 2 if obs.pose else 1
+
+
+def _observations(obs: Observations) -> int:
+    return len(obs.q) if obs.pose else len(obs.row)
+
+
+def _qr_append(R: np.ndarray | None, rows: np.ndarray) -> np.ndarray:
+    """The triangular factor of ``[R; rows]``."""
+    stacked = rows if R is None else np.concatenate([R, rows])
+    return np.linalg.qr(stacked, mode="r")
+
+
+@dataclass(frozen=True)
+class BlockedAnalysis:
+    """The linearisation at θ = 0 (see :class:`urdfcal.identify.least_squares`): all
+    normalised residuals ``z`` (m,), the rank analysis, the group statistics in whitened
+    coordinates, and ``gram`` = (J·whitened)ᵀ(J·whitened) (rank, rank)."""
+
+    z: np.ndarray
+    ident: Identifiability
+    stats: GroupStats
+    gram: np.ndarray
+
+
+def analyse(layout: Layout, obs: Observations, sigma: np.ndarray, loss: str) -> BlockedAnalysis:
+    """Residuals, rank analysis and group statistics at the layout's θ = 0, block by block.
+
+    ``sigma`` (groups,): noise stds (m, rad); ``loss``: the robust loss of the weights."""
+    G, S = _groups(obs), _observations(obs)
+    theta = np.zeros(layout.size)
+    z = np.empty((G, 3, S))
+    R: list[np.ndarray | None] = [None] * G  # unweighted, for the rank
+    Rw: list[np.ndarray | None] = [None] * G  # with the robust weights, for the stats
+    b = [np.zeros(layout.size) for _ in range(G)]
+    c = [0.0] * G
+    for where, part in row_blocks(obs):
+        zb, Jb = evaluate(layout, part, theta, sigma)
+        z[:, :, where] = zb.reshape(G, 3, -1)
+        w = robust_weights(zb, loss)
+        for k, g in enumerate(part.groups()):
+            Jg, zg = Jb[g], zb[g]
+            R[k] = _qr_append(R[k], Jg)
+            wg = np.ones(len(zg)) if w is None else w[g]
+            if w is not None:
+                Rw[k] = _qr_append(Rw[k], Jg * np.sqrt(wg)[:, None])
+            b[k] += Jg.T @ (wg * zg)
+            c[k] += float(np.sum(wg * zg**2))
+    Rw = R if robust_weights(np.zeros(1), loss) is None else Rw
+    ident = analyse_factor(np.linalg.qr(np.concatenate(R), mode="r"))
+    V = ident.whitened
+    A = [(Rk @ V).T @ (Rk @ V) for Rk in Rw]
+    z = z.reshape(-1)
+    n = [float(3 * S)] * G
+    groups = () if loss == "linear" else tuple(z[k * 3 * S : (k + 1) * 3 * S] for k in range(G))
+    stats = GroupStats(A, [V.T @ bk for bk in b], c, n, loss, groups)
+    RV = np.concatenate(R) @ V
+    return BlockedAnalysis(z, ident, stats, RV.T @ RV)
+
+
+def _normal_equations(layout, obs, theta, sigma, basis, loss):
+    """(robust cost, JᵀWJ, JᵀWz) in the coordinates of ``basis`` at θ, over all blocks."""
+    r = basis.shape[1]
+    N, g, cost = np.zeros((r, r)), np.zeros(r), 0.0
+    for _, part in row_blocks(obs):
+        zb, Jb = evaluate(layout, part, theta, sigma, basis)
+        w = robust_weights(zb, loss)
+        WJ = Jb if w is None else Jb * w[:, None]
+        N += WJ.T @ Jb
+        g += WJ.T @ zb
+        cost += robust_cost(zb, loss)
+    return cost, N, g
+
+
+def gauss_newton(
+    layout: Layout,
+    obs: Observations,
+    basis: np.ndarray,
+    sigma: np.ndarray,
+    loss: str,
+    max_passes: int,
+) -> tuple[np.ndarray, int, bool]:
+    """Minimise the robust cost over θ = basis · y from y = 0.
+
+    Returns (y, passes over the data with derivatives, whether the step fell below
+    STEP_TOLERANCE within ``max_passes``)."""
+    y = np.zeros(basis.shape[1])
+    cost, N, g = _normal_equations(layout, obs, basis @ y, sigma, basis, loss)
+    passes = 1
+    while passes < max_passes:
+        step = -np.linalg.lstsq(N, g, rcond=None)[0]
+        if float(np.linalg.norm(step)) < STEP_TOLERANCE:
+            return y + step, passes, True
+        for _ in range(MAX_HALVINGS):
+            trial = _normal_equations(layout, obs, basis @ (y + step), sigma, basis, loss)
+            passes += 1
+            if trial[0] <= cost * (1.0 + COST_ROUNDING):
+                break
+            step = step / 2.0
+        else:
+            return y, passes, True  # no descent left: at the optimum to round-off
+        y = y + step
+        cost, N, g = trial
+    return y, passes, False
