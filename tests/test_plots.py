@@ -219,3 +219,12 @@ def test_matplotlib_only_when_drawing(tmp_path: Path) -> None:
     )
     root = Path(__file__).resolve().parents[1]
     subprocess.run([sys.executable, "-c", code], check=True, cwd=root)
+
+
+@pytest.mark.parametrize(("kind", "letters"), [("pose", "abcd"), ("targets", "abc")])
+def test_panels_are_lettered_once_each(kind: str, letters: str) -> None:
+    from urdfcal.plots import _check_errors, _figure
+
+    fig = _figure(_report(kind), _check_errors(_errors(kind)))
+    titles = [ax.get_title() for ax in fig.axes if ax.get_title()]
+    assert [t[1] for t in titles if t.startswith("(")] == list(letters), titles

@@ -67,6 +67,8 @@ _LENGTH_UNITS = ("m", "mm")
 #: Readings beyond these (rad, m) are typos or overflows, whatever the joint limits.
 _MAX_ANGLE = 1e6
 _MAX_LENGTH = 1e4
+#: Data lines split into cells at a time (the cells of a whole large file take GBs as text).
+CHUNK_ROWS = 65536
 
 
 class JointSpec(Protocol):
@@ -297,10 +299,9 @@ def _read_joint_table(path, joints, angle_unit, length_unit, *, measurements: bo
             f"{'are' if minimum > 1 else 'is'} needed"
         )
     _check_joint_columns(path, header, joint_names)
-    rows = _parse_rows(path, data, delimiter, len(header))
+    cells = _parse_columns(path, data, delimiter, header)
     lines = [number for number, _ in data]
-    cells = dict(zip(header, zip(*rows, strict=True), strict=True))
-    q = np.empty((len(rows), len(joints)))
+    q = np.empty((len(lines), len(joints)))
     for k, joint in enumerate(joints):
         revolute = joint.type in _REVOLUTE
         unit = angle_unit if revolute else length_unit
@@ -319,7 +320,7 @@ def _read_joint_table(path, joints, angle_unit, length_unit, *, measurements: bo
                 "is not 'train' or 'test'"
             )
     else:
-        split = np.full(len(rows), "train")
+        split = np.full(len(lines), "train")
     return header, cells, lines, q, split, warnings
 
 
@@ -609,21 +610,68 @@ def _parse_rows(
     return rows
 
 
-def _numbers(
-    path: str, column: str, cells: Sequence[str], lines: list[int], *, allow_empty: bool = False
-) -> np.ndarray:
-    """(N,) finite floats of one column; NaN for empty cells when ``allow_empty``."""
+class _Column:
+    """One column's cells as floats, read chunk by chunk (so that a large file never holds
+    all its cells as text): NaN where a cell is not a finite number, and of those cells the
+    row indices of the empty ones and the first other one with its text."""
+
+    def __init__(self) -> None:
+        self._parts: list[np.ndarray] = []
+        self.rows = 0
+        self.empty: list[int] = []
+        self.invalid: tuple[int, str] | None = None
+
+    def extend(self, cells: list[str]) -> None:
+        try:
+            values = np.fromiter(map(float, cells), dtype=float, count=len(cells))
+        except ValueError:  # an empty or non-numeric cell: convert one by one
+            values = np.array([_float_or_nan(c) for c in cells])
+        for k in np.flatnonzero(~np.isfinite(values)):
+            if not cells[k].strip():
+                self.empty.append(self.rows + int(k))
+            elif self.invalid is None:
+                self.invalid = (self.rows + int(k), cells[k])
+        self._parts.append(values)
+        self.rows += len(cells)
+
+    def values(self) -> np.ndarray:
+        return np.concatenate(self._parts) if self._parts else np.empty(0)
+
+
+def _float_or_nan(cell: str) -> float:
     try:
-        values = np.fromiter(map(float, cells), dtype=float, count=len(cells))
-    except ValueError:  # an empty or non-numeric cell: convert one by one, in row order
-        return np.array(
-            [_number(path, column, c, n, allow_empty) for c, n in zip(cells, lines, strict=True)]
-        )
-    bad = ~np.isfinite(values)
-    if bad.any():
-        k = int(np.argmax(bad))
-        _number(path, column, cells[k], lines[k], allow_empty)  # raises: not finite
-    return values
+        return float(cell)
+    except ValueError:
+        return math.nan
+
+
+def _parse_columns(
+    path: str, data: list[tuple[int, str]], delimiter: str, header: list[str]
+) -> dict[str, _Column | list[str]]:
+    """The data lines (line number, text) split into columns by chunks of CHUNK_ROWS lines:
+    the ``split`` column as its cells, every other one as a :class:`_Column`."""
+    columns: dict[str, _Column | list[str]] = {
+        name: [] if name == "split" else _Column() for name in header
+    }
+    for start in range(0, len(data), CHUNK_ROWS):
+        rows = _parse_rows(path, data[start : start + CHUNK_ROWS], delimiter, len(header))
+        for name, cells in zip(header, zip(*rows, strict=True), strict=True):
+            columns[name].extend(cells if name == "split" else list(cells))
+    return columns
+
+
+def _numbers(
+    path: str, column: str, cells: _Column, lines: list[int], *, allow_empty: bool = False
+) -> np.ndarray:
+    """(N,) finite floats of one column; NaN for empty cells when ``allow_empty``. The error
+    names the first cell in row order that is not a finite number (nor allowed empty)."""
+    first_empty = cells.empty[0] if cells.empty and not allow_empty else None
+    if first_empty is not None and (cells.invalid is None or first_empty < cells.invalid[0]):
+        _number(path, column, "", lines[first_empty], allow_empty)  # raises: empty
+    if cells.invalid is not None:
+        k, text = cells.invalid
+        _number(path, column, text, lines[k], allow_empty)  # raises: not a finite number
+    return cells.values()
 
 
 def _number(path: str, column: str, cell: str, line: int, allow_empty: bool) -> float:

@@ -107,7 +107,8 @@ def _check_errors(errors: dict) -> dict:
 
 
 def _figure(report: dict, splits: dict):
-    """The matplotlib Figure: (a) residuals per row, (b) histogram, (c) joint corrections."""
+    """The matplotlib Figure: (a) position residuals per row, (b) orientation residuals
+    (pose data), then the histogram and the joint corrections."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -126,16 +127,17 @@ def _figure(report: dict, splits: dict):
         ax_ori = fig.add_subplot(grid[2, :], sharex=ax_pos)
         _residual_panel(ax_ori, splits, "orientation_deg", outlier_lines)
         ax_ori.set_ylabel("orientation error (deg, log)")
-        ax_ori.set_title("(a) Orientation error per row, before and after calibration")
+        ax_ori.set_title("(b) Orientation error per row, before and after calibration")
         ax_ori.set_xlabel("line in the measurements file")
     else:
         ax_pos.set_xlabel("line in the measurements file")
 
-    _histogram_panel(fig.add_subplot(grid[-1, 0]), splits)
+    letters = iter("cd" if has_ori else "bc")
+    _histogram_panel(fig.add_subplot(grid[-1, 0]), splits, next(letters))
     corrections = grid[-1, 1].subgridspec(2, 1, hspace=0.05)
     ax_t = fig.add_subplot(corrections[0])
     ax_r = fig.add_subplot(corrections[1], sharex=ax_t)
-    _corrections_panel(ax_t, ax_r, report)
+    _corrections_panel(ax_t, ax_r, report, next(letters))
     legend = fig.add_subplot(grid[0, :])  # a row of its own: panel (a)'s legend
     legend.axis("off")
     handles, labels = ax_pos.get_legend_handles_labels()
@@ -200,8 +202,9 @@ def _residual_panel(ax, splits: dict, key: str, outlier_lines: set) -> None:
     ax.grid(True, which="major", alpha=0.3)
 
 
-def _histogram_panel(ax, splits: dict) -> None:
-    """Log-binned histogram of held-out (else train) position errors before and after."""
+def _histogram_panel(ax, splits: dict, letter: str) -> None:
+    """Panel ``letter``: log-binned histogram of held-out (else train) position errors
+    before and after."""
     split = "test" if "test" in splits else "train"
     entry = splits[split]
     data = {w: entry[w]["position_mm"] for w in ("nominal", "calibrated")}
@@ -221,9 +224,9 @@ def _histogram_panel(ax, splits: dict) -> None:
     ax.set_ylabel("points")
     n = len(data["nominal"])
     if split == "test":
-        ax.set_title(f"(b) Held-out (test) position errors, {n} points")
+        ax.set_title(f"({letter}) Held-out (test) position errors, {n} points")
     else:
-        ax.set_title(f"(b) Train position errors, {n} points\n(no test split: not held out)")
+        ax.set_title(f"({letter}) Train position errors, {n} points\n(no test split: not held out)")
     ax.legend(fontsize=8, title="dashed: RMS", title_fontsize=8)
     ax.grid(True, alpha=0.3)
 
@@ -260,8 +263,9 @@ def _joint_stds(report: dict) -> dict[str, tuple[float, float]]:
     return out
 
 
-def _corrections_panel(ax_t, ax_r, report: dict) -> None:
-    """Bars of each joint's origin translation (mm) and rotation (deg) change, ±1σ."""
+def _corrections_panel(ax_t, ax_r, report: dict, letter: str) -> None:
+    """Panel ``letter``: bars of each joint's origin translation (mm) and rotation (deg)
+    change, ±1σ."""
     joints = report.get("joints", [])
     names = [j["name"] for j in joints]
     x = np.arange(len(names))
@@ -299,7 +303,7 @@ def _corrections_panel(ax_t, ax_r, report: dict) -> None:
                     fontsize=7,
                     color="0.35",
                 )
-    ax_t.set_title("(c) Per-joint origin corrections (calibrated vs nominal URDF)")
+    ax_t.set_title(f"({letter}) Per-joint origin corrections (calibrated vs nominal URDF)")
     ax_t.tick_params(labelbottom=False)
     ax_r.set_xticks(x, names, rotation=30, ha="right", fontsize=8)
     if any(np.isfinite(v).any() for v in stds.values()):

@@ -14,6 +14,7 @@ from urdfcal.calibrate import Calibration
 from urdfcal.chain import Chain
 from urdfcal.cpc import UrdfOrigins
 from urdfcal.export import origin_from_transform
+from urdfcal.identify.diagnostics import robust_loss_helps
 from urdfcal.residuals import orientation_errors, position_errors, summary
 
 
@@ -223,8 +224,17 @@ def format_summary(report: dict) -> str:
         if ref["outliers"]:
             rows = ", ".join(str(o["line"]) for o in ref["outliers"][:10])
             more = "" if len(ref["outliers"]) <= 10 else f" and {len(ref['outliers']) - 10} more"
+            hint = robust_loss_helps(
+                [o["normalised_residual"] for o in ref["outliers"]],
+                ref.get("outlier_threshold", 3.0),
+                report["data"]["rows"]["train"],
+            )
             lines.append(
-                f"  outliers (file lines): {rows}{more}; they are kept in the fit "
-                "(--loss huber limits their pull)"
+                f"  outliers (file lines): {rows}{more}; they are kept in the fit"
+                + (
+                    " (--loss huber limits their pull)"
+                    if hint and ref.get("loss") == "linear"
+                    else ""
+                )
             )
     return "\n".join(lines)

@@ -16,6 +16,7 @@ from collections.abc import Iterator, Sequence
 
 from urdfcal import __version__
 from urdfcal.errors import UrdfcalError
+from urdfcal.threads import BlasThreads
 
 SUBCOMMANDS = ("fit", "show", "simulate", "plan", "check", "diff")
 
@@ -49,7 +50,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as exc:  # usage error (one line, status 2), --help or --version (0)
         return exc.code if isinstance(exc.code, int) else int(exc.code is not None)
     try:
-        with _quiet_libraries(args.debug):
+        with _quiet_libraries(args.debug), BlasThreads():  # one thread unless a command allows more
             return int(args.func(args) or 0)
     except UrdfcalError as exc:
         if args.debug:

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from urdfcal import threads
 from urdfcal.calibrate import METHODS, calibrate, verify_urdf
 from urdfcal.cli.common import (
     add_chain_options,
@@ -161,6 +162,7 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
     train, test = data.train, data.test
     test = test if len(test.q) else None
     progress.update(note="identifying")
+    threads.allow(threads.fit_work(train, chain.n))
     calibration = calibrate(
         chain,
         train,
@@ -189,6 +191,8 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
         method=args.method,
         warnings=warnings,
     )
+    if "refinement" in report:
+        report["refinement"].update(loss=args.loss, outlier_threshold=args.outlier_threshold)
     if args.holdout:
         report["data"]["holdout_lines"] = data.lines[data.split == "test"].tolist()
     progress.update(note="checking the written URDF")

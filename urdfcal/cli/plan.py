@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from urdfcal import __version__
+from urdfcal import __version__, threads
 from urdfcal.cli.common import (
     add_chain_options,
     chain_from_args,
@@ -121,6 +121,8 @@ def run(args: argparse.Namespace) -> int:
     pose = not args.position_only
     noise = dict(sigma_mm=args.sigma_mm, sigma_deg=args.sigma_deg)
     if args.random is not None:
+        pool = args.candidates or max(2000, 20 * args.random)  # plan_d_optimal's default
+        threads.allow(pool * (6 if pose else 3) * (4 * chain.n + 6))
         with Progress("plan", quiet=args.quiet) as progress:
             plan = plan_d_optimal(
                 chain,

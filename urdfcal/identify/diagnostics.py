@@ -12,6 +12,13 @@ from urdfcal.identify.identifiability import PARTICIPATION_TOLERANCE, Identifiab
 from urdfcal.identify.jacobian import Observations
 from urdfcal.identify.parameters import Layout
 
+#: A robust loss is suggested when the worst outlier exceeds the threshold by this factor,
+#: or when at least OUTLIER_SHARE of the rows (and at least OUTLIER_COUNT) are outliers:
+#: not for one row just above the threshold.
+CLEAR_OUTLIER_FACTOR = 1.5
+OUTLIER_SHARE = 0.01
+OUTLIER_COUNT = 3
+
 
 def parameter_covariance(
     layout: Layout,
@@ -100,3 +107,12 @@ def outlier_rows(z: np.ndarray, obs: Observations, lines, threshold: float) -> t
         }
         for r in np.flatnonzero(value > threshold)
     )
+
+
+def robust_loss_helps(values: list[float], threshold: float, rows: int) -> bool:
+    """Whether outliers with normalised residuals ``values`` (above ``threshold``, among
+    ``rows`` rows) are clear enough to suggest a robust loss."""
+    if not values:
+        return False
+    many = len(values) >= max(OUTLIER_COUNT, OUTLIER_SHARE * rows)
+    return many or max(values) >= CLEAR_OUTLIER_FACTOR * threshold
