@@ -1,31 +1,44 @@
-"""Benchmark `fit` (the library call behind it): time and peak memory against the number of
-poses and of joints, for full-pose and position-only data.
+"""Benchmark `fit`: the library call against the number of poses and of joints (time and
+peak memory), the whole command as a user runs it, BLAS threads, and 10^6 rows.
 
-Each case simulates a perturbed "true" robot (2 mm / 0.5° per joint), random poses with
-the paper's level-2 noise (0.05°, 0.1 mm; positions 0.1 mm), and times
+Each library case simulates a perturbed "true" robot (2 mm / 0.5° per joint), random poses
+with the paper's level-2 noise (0.05°, 0.1 mm; positions 0.1 mm), and times
 `urdfcal.calibrate.calibrate(..., method="refine")` from the nominal URDF (random poses
-have no per-joint groups), plus the closed form on the paper's protocol. Peak memory is
-the tracemalloc peak of the fit (numpy allocations included). Numbers are for the machine
-it runs on; the README quotes a 2-core run.
+have no per-joint groups) with the BLAS threads the CLI would choose
+(:mod:`urdfcal.threads`), plus the closed form on the paper's protocol. Peak memory is the
+tracemalloc peak of the fit (numpy allocations included).
 
-    python scripts/bench.py [--quick] [--markdown]
+The command cases run `urdfcal fit` in a subprocess, as a user does (no environment
+variable set; bytecode cached in a temporary folder): the PUMA 560 sample (42 poses)
+against `python -c "import yourdfpy, scipy.optimize"` in the same run (median of
+--repeats, and their ratio), the real datasets in ../shared/datasets when present, and a
+CSV of 10^6 full poses (its peak resident memory). `--threads` times fits with 1 and 2
+BLAS threads instead, with the load average beside them. Numbers are for the machine it
+runs on; the README quotes a 2-core run.
+
+    python scripts/bench.py [--quick] [--repeats R] [--threads]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import statistics
+import subprocess
+import sys
 import tempfile
 import time
 import tracemalloc
 from pathlib import Path
 
 import numpy as np
+from threadpoolctl import threadpool_info, threadpool_limits
 
 from urdfcal.calibrate import calibrate
 from urdfcal.chain import load_chain
 from urdfcal.cpc import CpcModel
 from urdfcal.identify.closed_form import identify_closed_form
-from urdfcal.measurements import Measurements
+from urdfcal.measurements import Measurements, write_measurements
 from urdfcal.simulate import (
     add_point_noise,
     add_pose_noise,
@@ -33,8 +46,21 @@ from urdfcal.simulate import (
     protocol_configs,
     random_configs,
 )
+from urdfcal.threads import blas_threads, fit_work
 
 ROOT = Path(__file__).resolve().parents[1]
+DATASETS = ROOT.parent / "shared" / "datasets"
+#: (name, folder, URDF, --base, --tip) of the real datasets whose whole `fit` is timed.
+REAL = (
+    (
+        "TIAGo (FIGAROH mocap)",
+        "tiago_mocap_figaroh",
+        "tiago_no_hand.urdf",
+        "base_footprint",
+        "wrist_ft_tool_link",
+    ),
+    ("ABB IRB 120 (Wu 2015)", "irb120_wu2015", "irb120.urdf", "base_link", "tool0"),
+)
 
 
 def random_chain_urdf(n: int, seed: int) -> str:
@@ -88,11 +114,18 @@ def measure(func):
     return result, elapsed, peak / 2**20
 
 
-def run_case(chain, kind: str, n_rows: int, seed: int = 0) -> dict:
+def run_case(chain, kind: str, n_rows: int, seed: int = 0, threads: int | None = None) -> dict:
+    """One library fit; ``threads``: BLAS threads (default: as the CLI chooses)."""
     rng = np.random.default_rng(seed)
     truth = perturb_robot(chain, rng)
     data = measurements(chain, truth, random_configs(chain, n_rows, rng), kind, rng)
-    result, elapsed, peak = measure(lambda: calibrate(chain, data, method="refine"))
+    if threads is None:
+        limit = blas_threads(fit_work(data, chain.n))
+    else:
+        limit = threadpool_limits(threads, user_api="blas")
+    with limit:
+        used = threads or threadpool_info()[0]["num_threads"]
+        result, elapsed, peak = measure(lambda: calibrate(chain, data, method="refine"))
     q_test = random_configs(chain, 200, rng)
     err = np.linalg.norm(
         result.model.fk(q_test)[:, :3, 3] - (truth.world_T_base @ truth.chain.fk(q_test))[:, :3, 3],
@@ -106,6 +139,7 @@ def run_case(chain, kind: str, n_rows: int, seed: int = 0) -> dict:
         "peak_mib": peak,
         "held_out_mm": float(np.mean(err) * 1000),
         "converged": result.refinement.converged,
+        "threads": used,
     }
 
 
@@ -127,11 +161,126 @@ def run_closed_form(chain, per_joint: int, seed: int = 0) -> dict:
     }
 
 
+def _environment(cache: Path) -> dict:
+    """The user's environment, with bytecode cached (as an installed package has it) and no
+    BLAS thread variable."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        env.pop(name, None)
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+    env["PYTHONPYCACHEPREFIX"] = str(cache)
+    return env
+
+
+def _run(command: list[str], env: dict) -> float:
+    start = time.perf_counter()
+    subprocess.run(command, env=env, check=True, stdout=subprocess.DEVNULL)
+    return time.perf_counter() - start
+
+
+def _fit_command(urdf, data, out: Path, *options: str) -> list[str]:
+    return [sys.executable, "-m", "urdfcal", "fit", str(urdf), str(data), "-o", str(out)] + [
+        "--force",
+        "--quiet",
+        *options,
+    ]
+
+
+def command_cases(tmp: Path, repeats: int, million: bool) -> list[str]:
+    """Whole `fit` runs in subprocesses; returns the lines to print."""
+    env = _environment(tmp / "pycache")
+    baseline = [sys.executable, "-c", "import yourdfpy, scipy.optimize"]
+    puma = _fit_command(
+        ROOT / "sample_robots" / "puma560.urdf",
+        ROOT / "sample_robots" / "puma560.csv",
+        tmp / "puma.urdf",
+    )
+    _run(baseline, env), _run(puma, env)  # warm the bytecode and file caches
+    times: dict[str, list[float]] = {"baseline": [], "fit": []}
+    for _ in range(repeats):  # interleaved, so that a load change hits both
+        times["baseline"].append(_run(baseline, env))
+        times["fit"].append(_run(puma, env))
+    base, fit = (statistics.median(times[k]) for k in ("baseline", "fit"))
+    out = [
+        f"`urdfcal fit` PUMA 560, 42 poses: {fit:.3f} s; `import yourdfpy, scipy.optimize`: "
+        f"{base:.3f} s; ratio {fit / base:.2f} (medians of {repeats})"
+    ]
+    for name, folder, urdf, base_link, tip in REAL:
+        where = DATASETS / folder
+        if not (where / urdf).exists():
+            out.append(f"{name}: skipped ({where} absent)")
+            continue
+        command = _fit_command(
+            where / urdf,
+            where / "measurements.csv",
+            tmp / f"{folder}.urdf",
+            "--base",
+            base_link,
+            "--tip",
+            tip,
+        )
+        _run(command, env)
+        seconds = statistics.median(_run(command, env) for _ in range(repeats))
+        out.append(f"{name}: whole `fit` {seconds:.3f} s (median of {repeats})")
+    if million:
+        out.append(million_rows(tmp, env))
+    return out
+
+
+def million_rows(tmp: Path, env: dict, rows: int = 1_000_000) -> str:
+    """Peak resident memory and time of `urdfcal fit` on a CSV of ``rows`` full poses of the
+    PUMA 560 (6 joints), measured by the kernel for the child process."""
+    chain = load_chain(ROOT / "sample_robots" / "puma560.urdf", tip="tool0")
+    rng = np.random.default_rng(0)
+    truth = perturb_robot(chain, rng)
+    data = measurements(chain, truth, random_configs(chain, rows, rng), "pose", rng)
+    csv = tmp / "million.csv"
+    csv.write_text(write_measurements(csv, data))
+    del data
+    command = _fit_command(
+        ROOT / "sample_robots" / "puma560.urdf", csv, tmp / "million.urdf", "--tip", "tool0"
+    )
+    child = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL)
+    start = time.perf_counter()
+    _, status, usage = os.wait4(child.pid, 0)
+    elapsed = time.perf_counter() - start
+    if status:
+        raise SystemExit(f"fit of {rows} rows failed (status {status})")
+    return (
+        f"`urdfcal fit` of {rows} full poses (6 joints, {csv.stat().st_size / 1e6:.0f} MB CSV): "
+        f"{elapsed:.1f} s, peak resident memory {usage.ru_maxrss / 2**20:.2f} GiB"
+    )
+
+
+def thread_cases(puma, rows_sweep: tuple[int, ...]) -> None:
+    """Library fits with 1 and 2 BLAS threads, alternately, with the load average."""
+    for n_rows in rows_sweep:
+        times = {1: [], 2: []}
+        for threads in (1, 2, 1, 2):
+            times[threads].append(run_case(puma, "pose", n_rows, threads=threads)["seconds"])
+        load = os.getloadavg()[0]
+        print(
+            f"{n_rows:>7} poses ({6 * n_rows * 30:>11,} residuals x parameters): "
+            f"1 thread {min(times[1]):7.3f} s, 2 threads {min(times[2]):7.3f} s "
+            f"(best of 2; load average {load:.1f})",
+            flush=True,
+        )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="skip the 100 000-row cases")
+    parser.add_argument(
+        "--quick", action="store_true", help="skip the 100 000-row and 10^6-row cases"
+    )
+    parser.add_argument("--repeats", type=int, default=7, help="runs per command case")
+    parser.add_argument("--threads", action="store_true", help="time 1 against 2 BLAS threads")
     args = parser.parse_args()
     puma = load_chain(ROOT / "sample_robots" / "puma560.urdf", tip="tool0")
+    if args.threads:
+        thread_cases(
+            puma, (42, 1000, 5000, 20000) if args.quick else (42, 1000, 5000, 20000, 100000)
+        )
+        return
     arm7 = load_chain(ROOT / "sample_robots" / "arm7.urdf", tip="tool0")
     tmp = Path(tempfile.mkdtemp())
     chains = {6: puma, 7: arm7}
@@ -139,6 +288,9 @@ def main() -> None:
         path = tmp / f"chain{n}.urdf"
         path.write_text(random_chain_urdf(n, seed=n))
         chains[n] = load_chain(path, tip="tool0")
+    commands = command_cases(tmp, args.repeats, million=not args.quick)
+    for line in commands:
+        print(line, flush=True)
     rows_sweep = (42, 1000, 10000) if args.quick else (42, 1000, 10000, 100000)
     results = []
     for kind in ("pose", "position"):
@@ -161,6 +313,9 @@ def main() -> None:
             f"| {r['joints']} | {r['kind']} | {r['rows']} | {r['seconds']:.3f} | "
             f"{r['peak_mib']:.0f} | {err}{'' if r['converged'] else ' (not converged)'} |"
         )
+    print()
+    for line in commands:
+        print(line)
 
 
 def _print(r: dict) -> None:

@@ -472,3 +472,33 @@ def test_quaternion_far_from_unit(tmp_path: Path, quat: list[float], norm: str) 
         MeasurementError, match=f"line 3: quaternion .* has norm {norm}; expected a unit"
     ):
         read(tmp_path, pose_text([[0, 0, 0, 1], quat]))
+
+
+@pytest.mark.parametrize("kind", ["pose", "targets"])
+def test_chunked_reading_matches_one_chunk(tmp_path: Path, kind: str, monkeypatch) -> None:
+    import urdfcal.measurements as module
+
+    text = write_measurements("d.csv", make(np.random.default_rng(4), kind, n_rows=23))
+    whole, _ = read(tmp_path, text)
+    monkeypatch.setattr(module, "CHUNK_ROWS", 4)
+    chunked, _ = read(tmp_path, text)
+    for name in ("q", "poses", "points", "split", "lines"):
+        np.testing.assert_array_equal(getattr(chunked, name), getattr(whole, name))
+
+
+def test_chunks_report_the_first_bad_cell_of_a_column(tmp_path: Path, monkeypatch) -> None:
+    """Row order within a column, columns in reading order, as without chunks."""
+    import urdfcal.measurements as module
+
+    monkeypatch.setattr(module, "CHUNK_ROWS", 2)
+    rows = ["0.1,0.2,0.3,1,2,3"] * 7
+    rows[5] = "0.1,0.2,0.3,1,,3"  # line 7: y empty, in the third chunk
+    rows[1] = "0.1,0.2,0.3,1,2,abc"  # line 3: z not a number, in the first chunk
+    rows[3] = "0.1,,0.3,1,2,3"  # line 5: j2 empty
+    text = "j1,j2,j3,x,y,z\n" + "\n".join(rows) + "\n"
+    with pytest.raises(MeasurementError, match=r"line 5, column 'j2' is empty"):
+        read(tmp_path, text)
+    rows[3] = "0.1,0.2,0.3,1,2,3"
+    text = "j1,j2,j3,x,y,z\n" + "\n".join(rows) + "\n"
+    with pytest.raises(MeasurementError, match=r"line 7, column 'y' is empty"):
+        read(tmp_path, text)

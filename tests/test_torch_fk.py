@@ -93,3 +93,15 @@ def test_floating_and_planar_joints_off_the_chain_are_dropped(tmp_path):
     np.testing.assert_allclose(torch_fk(path, "base", "tool", q), chain.fk(q), atol=1e-12)
     with pytest.raises(UrdfError, match="joint 'float' on the chain world -> tool is floating"):
         torch_chain(path, "world", "tool")
+
+
+def test_batches_give_the_one_call_result(monkeypatch):
+    import urdfcal.torch_fk as module
+
+    chain = torch_chain(SAMPLES / "puma560.urdf", "base_link", "tool0")
+    q = random_configs(
+        load_chain(SAMPLES / "puma560.urdf", tip="tool0"), 23, np.random.default_rng(1)
+    )
+    whole = chain.fk(q)
+    monkeypatch.setattr(module, "BATCH_ROWS", 5)
+    assert np.array_equal(chain.fk(q), whole)

@@ -288,17 +288,17 @@ def _align_gauges(
     frame = _frame_points(np.eye(4)[None])
     X = [np.eye(4) for _ in range(n)]
     free = range(n - 1) if hold_last else range(n)
+    V_inv = invert_transforms(np.stack(V))
+    nominal_points = [_frame_points(v[None]) for v in V_nom]
     for _ in range(sweeps):
         for i in free:
             # X(i-1)⁻¹ V(i-1) Xi p ≈ V(i-1)_nom p   and   Xi Vi_nom p ≈ Vi X(i+1) p
             source, target = [], []
             if i > 0:
                 source.append(frame)
-                target.append(
-                    _frame_points((invert_transforms(V[i - 1]) @ X[i - 1] @ V_nom[i - 1])[None])
-                )
+                target.append(_frame_points((V_inv[i - 1] @ X[i - 1] @ V_nom[i - 1])[None]))
             right = X[i + 1] if i + 1 < n else np.eye(4)
-            source.append(_frame_points(V_nom[i][None]))
+            source.append(nominal_points[i])
             target.append(_frame_points((V[i] @ right)[None]))
             X[i] = _procrustes_about_z(
                 np.concatenate(source), np.concatenate(target), model.prismatic[i]

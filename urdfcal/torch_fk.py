@@ -31,6 +31,9 @@ from urdfcal.errors import UrdfError
 
 __all__ = ["TorchChain", "torch_chain", "torch_fk"]
 
+#: Rows per batched forward-kinematics call.
+BATCH_ROWS = 65536
+
 _SUPPORTED = ("revolute", "continuous", "prismatic", "fixed")
 
 
@@ -49,7 +52,8 @@ class TorchChain:
 
     def fk(self, q: np.ndarray) -> np.ndarray:
         """base_T_tip (N, 4, 4), float64, m, for joint values q (N, n), rad or m, in
-        ``joint_names`` order; one batched call for all rows."""
+        ``joint_names`` order; one batched call per BATCH_ROWS rows (pytorch-kinematics
+        keeps several (N, 4, 4) tensors per joint)."""
         import torch
 
         q = np.asarray(q, dtype=np.float64)
@@ -61,10 +65,13 @@ class TorchChain:
             )
         if len(q) == 0:
             return np.empty((0, 4, 4))
+        out = np.empty((len(q), 4, 4))
         with torch.no_grad():
-            th = torch.as_tensor(q, dtype=torch.float64)
-            matrices = self.serial.forward_kinematics(th).get_matrix()
-        return matrices.detach().cpu().numpy().astype(np.float64, copy=True)
+            for start in range(0, len(q), BATCH_ROWS):
+                th = torch.as_tensor(q[start : start + BATCH_ROWS], dtype=torch.float64)
+                matrices = self.serial.forward_kinematics(th).get_matrix()
+                out[start : start + BATCH_ROWS] = matrices.detach().cpu().numpy()
+        return out
 
 
 def torch_chain(urdf_path: str | Path, base: str, tip: str) -> TorchChain:
