@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -83,3 +84,11 @@ def fit_work(data, n_joints: int) -> int:
         return 6 * len(data.q) * (4 * n_joints + 6)
     seen = int(np.count_nonzero(np.all(np.isfinite(data.points), axis=-1)))
     return 3 * seen * (4 * n_joints + 6 + 3 * data.points.shape[1])
+
+
+@contextlib.contextmanager
+def blas_threads(work: int = 0) -> Iterator[int]:
+    """A :class:`BlasThreads` block for a problem of ``work`` residuals × parameters;
+    yields the BLAS threads it allows."""
+    with BlasThreads() as threads:
+        yield threads.use(work)

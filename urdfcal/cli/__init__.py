@@ -28,7 +28,9 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"urdfcal: error: {message} (see `{self.prog} --help`)\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser; with ``command``, only that subcommand's module is imported (the others
+    get bare parsers: a run imports only what its command uses)."""
     import importlib
 
     parser = _Parser(prog="urdfcal", description="Kinematic calibration of robot arms from a URDF.")
@@ -36,15 +38,23 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--debug", action="store_true", help="show tracebacks of errors")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for name in SUBCOMMANDS:
-        module = importlib.import_module(f"urdfcal.cli.{name}")
-        module.add_parser(sub)
+        if command in (None, name):
+            importlib.import_module(f"urdfcal.cli.{name}").add_parser(sub)
+        else:
+            sub.add_parser(name)
     return parser
+
+
+def _command(argv: list[str]) -> str | None:
+    """The subcommand that ``argv`` runs (its first word that is not an option), if any."""
+    word = next((a for a in argv if not a.startswith("-")), None)
+    return word if word in SUBCOMMANDS else None
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the exit status (the console script exits with it)."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    parser = build_parser()
+    parser = build_parser(_command(argv))
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # usage error (one line, status 2), --help or --version (0)

@@ -210,7 +210,7 @@ class _Fit:
             state.sigma = state.sigma * factors
             N, g = a.stats.normal(factors)
             reach = float(np.linalg.norm(np.linalg.lstsq(N, g, rcond=None)[0]))
-            start = [a.layout, a.z, a.J, a.ident.whitened]
+            start = [a.layout, a.z, a.J, a.ident.whitened, (N, g)]
             del a  # _solve releases the start Jacobian as soon as scipy has its own
             self._solve(state, start, factors, reach, max_nfev)
         a = self.analyse(state)
@@ -222,25 +222,25 @@ class _Fit:
     ) -> None:
         """scipy's least_squares over the identifiable subspace in whitened coordinates y
         (θ = basis · y, a unit step is one standard deviation), from y = 0 with the stds
-        re-weighted by ``factors``. ``start``: [layout, z, J · basis, basis] at y = 0, emptied
-        here (J None: a large problem, solved by blocks of rows); ``reach``: the length of the
-        Gauss-Newton step from there."""
-        layout, z0, J0, basis = start
+        re-weighted by ``factors``. ``start``: [layout, z, J · basis, basis, (JᵀJ, Jᵀz)] at
+        y = 0, emptied here (J None: a large problem, solved by blocks of rows); ``reach``: the
+        length of the Gauss-Newton step from there."""
+        layout, z0, J0, basis, (N0, g0) = start
         start.clear()
         obs, sigma = self.obs, state.sigma
+        rescale = np.concatenate(
+            [np.full(g.stop - g.start, f) for g, f in zip(obs.groups(), factors, strict=True)]
+        )
+        z0 = z0 / rescale
         if J0 is None:
             budget = max(max_nfev - state.nfev, 1)
             y, passes, done = normal_equations.gauss_newton(
-                layout, obs, basis, sigma, self.loss, budget
+                layout, obs, basis, sigma, self.loss, budget, (robust_cost(z0, self.loss), N0, g0)
             )
             state.iterations += passes
             state.nfev = state.nfev + passes if done else max_nfev
             state.model, state.targets = layout.apply(basis @ y)
             return
-        rescale = np.concatenate(
-            [np.full(g.stop - g.start, f) for g, f in zip(obs.groups(), factors, strict=True)]
-        )
-        z0 = z0 / rescale
         J0 /= rescale[:, None]
         cached = {"J": J0}
         del J0

@@ -26,8 +26,10 @@ from urdfcal.identify.parameters import Layout
 
 #: Data rows per block: a pose block's Jacobian of ~40 parameters is about 8 MB.
 BLOCK_ROWS = 4096
-#: Gauss-Newton stops when its step is below this, in standard deviations.
-STEP_TOLERANCE = 1e-10
+#: Gauss-Newton stops when its step is below this, in standard deviations (far above the
+#: round-off of the gradient, ~1e-10 for 10^5 rows), or stops shrinking below ROUND_OFF_STEP.
+STEP_TOLERANCE = 1e-8
+ROUND_OFF_STEP = 1e-6
 #: A step that raises the cost is halved at most this many times.
 MAX_HALVINGS = 30
 #: A cost this much (relative) above the previous one is round-off, not an increase.
@@ -143,18 +145,26 @@ def gauss_newton(
     sigma: np.ndarray,
     loss: str,
     max_passes: int,
+    start: tuple[float, np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, int, bool]:
-    """Minimise the robust cost over θ = basis · y from y = 0.
+    """Minimise the robust cost over θ = basis · y from y = 0; ``start``: (cost, JᵀWJ,
+    JᵀWz) there, if known (else one more pass).
 
     Returns (y, passes over the data with derivatives, whether the step fell below
-    STEP_TOLERANCE within ``max_passes``)."""
+    STEP_TOLERANCE, or to round-off, within ``max_passes``)."""
     y = np.zeros(basis.shape[1])
-    cost, N, g = _normal_equations(layout, obs, basis @ y, sigma, basis, loss)
-    passes = 1
+    passes = 0
+    if start is None:
+        start = _normal_equations(layout, obs, basis @ y, sigma, basis, loss)
+        passes = 1
+    cost, N, g = start
+    previous = np.inf
     while passes < max_passes:
         step = -np.linalg.lstsq(N, g, rcond=None)[0]
-        if float(np.linalg.norm(step)) < STEP_TOLERANCE:
+        size = float(np.linalg.norm(step))
+        if size < STEP_TOLERANCE or (size < ROUND_OFF_STEP and size >= previous):
             return y + step, passes, True
+        previous = size
         for _ in range(MAX_HALVINGS):
             trial = _normal_equations(layout, obs, basis @ (y + step), sigma, basis, loss)
             passes += 1
