@@ -165,3 +165,14 @@ def test_written_origins_are_as_close_to_nominal_as_the_truth(robot):
         truth = perturb_robot(chain, np.random.default_rng(seed))
         out = urdf_from_cpc(CpcModel.from_chain(truth.chain, truth.world_T_base), chain)
         assert moved(out.origins) <= moved(truth.origins) * (1 + 1e-9)
+
+
+def test_fk_in_batches_gives_the_one_batch_result(robot, monkeypatch):
+    import urdfcal.cpc as module
+
+    _, chain = robot
+    model = CpcModel.from_chain(chain)
+    q = random_configs(chain, 11, np.random.default_rng(2))
+    whole = model.fk(q)
+    monkeypatch.setattr(module, "FK_ROWS", 4)
+    assert np.array_equal(model.fk(q), whole)

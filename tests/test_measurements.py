@@ -479,9 +479,12 @@ def test_chunked_reading_matches_one_chunk(tmp_path: Path, kind: str, monkeypatc
     import urdfcal.measurements as module
 
     text = write_measurements("d.csv", make(np.random.default_rng(4), kind, n_rows=23))
+    text = "# a comment\r\n\r\n" + text.replace("\n", "\r\n").replace("\r\n", "\n# c\n", 5)
     whole, _ = read(tmp_path, text)
     monkeypatch.setattr(module, "CHUNK_ROWS", 4)
+    monkeypatch.setattr(module, "TEXT_PIECE", 5)  # pieces of about one line
     chunked, _ = read(tmp_path, text)
+    assert whole.lines[-1] == len(text.splitlines())
     for name in ("q", "poses", "points", "split", "lines"):
         np.testing.assert_array_equal(getattr(chunked, name), getattr(whole, name))
 

@@ -21,6 +21,8 @@ import numpy as np
 from urdfcal.chain import Chain
 from urdfcal.spatial import invert_transforms, rot_x_pi, transforms_from
 
+#: Rows per batch of :meth:`CpcModel.fk`.
+FK_ROWS = 65536
 #: Length (m) that weighs frame orientation against position when aligning link frames.
 ALIGN_LENGTH = 0.1
 
@@ -125,8 +127,13 @@ class CpcModel:
         return joint_motions(q, self.signs, self.prismatic)
 
     def fk(self, q: np.ndarray) -> np.ndarray:
-        """world_T_tip (N, 4, 4) for joint values q (N, n), rad or m."""
-        return self.frames(q)[1]
+        """world_T_tip (N, 4, 4) for joint values q (N, n), rad or m (FK_ROWS rows at a
+        time: the frames of all joints take 2·n (N, 4, 4) arrays)."""
+        if len(q) <= FK_ROWS:
+            return self.frames(q)[1]
+        return np.concatenate(
+            [self.frames(q[k : k + FK_ROWS])[1] for k in range(0, len(q), FK_ROWS)]
+        )
 
     def frames(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(world_T_moved (N, n, 4, 4), world_T_tip (N, 4, 4)).

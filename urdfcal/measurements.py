@@ -35,10 +35,11 @@ from __future__ import annotations
 import csv
 import difflib
 import io
+import itertools
 import math
 import os
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Protocol
@@ -68,7 +69,9 @@ _LENGTH_UNITS = ("m", "mm")
 _MAX_ANGLE = 1e6
 _MAX_LENGTH = 1e4
 #: Data lines split into cells at a time (the cells of a whole large file take GBs as text).
-CHUNK_ROWS = 65536
+CHUNK_ROWS = 16384
+#: Characters of the file's text split into lines at a time.
+TEXT_PIECE = 1 << 22
 
 
 class JointSpec(Protocol):
@@ -272,35 +275,37 @@ def _read_joint_table(path, joints, angle_unit, length_unit, *, measurements: bo
     """(header, cells by column, line numbers, q (N, n) SI, split (N,), warnings) of a CSV."""
     _check_units(angle_unit, length_unit)
     warnings: list[str] = []
-    text_lines = _read_text(path).splitlines()
-    content = [
-        (number, line)
-        for number, line in enumerate(text_lines, 1)
-        if line.strip() and not line.lstrip().startswith("#")
-    ]
-    if not content:
+    # the lines are taken a chunk at a time: a list of all lines takes GBs for a large file
+    numbered = _NumberedLines(_read_text(path))
+    content = (
+        (n, line) for n, line in numbered if line.strip() and not line.lstrip().startswith("#")
+    )
+    first = next(content, None)
+    if first is None:
         raise MeasurementError(f"{path}: the file is empty; expected a header row and data rows")
-    if re.fullmatch(r'\s*"?sep=[,;\t]"?[,;\t]*\s*', content[0][1], re.IGNORECASE):
-        content = content[1:]  # Excel's delimiter hint; the delimiter is detected below
-        if not content:
+    if re.fullmatch(r'\s*"?sep=[,;\t]"?[,;\t]*\s*', first[1], re.IGNORECASE):
+        first = next(content, None)  # Excel's delimiter hint; the delimiter is detected below
+        if first is None:
             raise MeasurementError(f"{path}: the file has no header row after its 'sep=' line")
-    header_line, header_text = content[0]
+    header_line, header_text = first
+    before = numbered.before(header_line)  # every line before the header
     delimiter = _detect_delimiter(path, header_line, header_text, warnings)
     header = [name.strip() for name in next(csv.reader([header_text], delimiter=delimiter))]
     joint_names = tuple(joint.name for joint in joints)
-    _check_commented_header(path, header, joint_names, text_lines[: header_line - 1], delimiter)
+    _check_commented_header(path, header, joint_names, before, delimiter)
     _check_header(path, header_line, header)
-    data = [(number, line) for number, line in content[1:] if line.strip(delimiter + " \t")]
+    data = ((number, line) for number, line in content if line.strip(delimiter + " \t"))
+    chunks = iter(lambda: list(itertools.islice(data, CHUNK_ROWS)), [])
+    head = next(chunks, [])
     minimum = 2 if measurements else 1
-    if len(data) < minimum:
-        found = "no data rows" if not data else "only 1 data row"
+    if len(head) < minimum:
+        found = "no data rows" if not head else "only 1 data row"
         raise MeasurementError(
             f"{path}: {found} after the header; at least {minimum} "
             f"{'are' if minimum > 1 else 'is'} needed"
         )
     _check_joint_columns(path, header, joint_names)
-    cells = _parse_columns(path, data, delimiter, header)
-    lines = [number for number, _ in data]
+    cells, lines = _parse_columns(path, itertools.chain([head], chunks), delimiter, header)
     q = np.empty((len(lines), len(joints)))
     for k, joint in enumerate(joints):
         revolute = joint.type in _REVOLUTE
@@ -646,18 +651,50 @@ def _float_or_nan(cell: str) -> float:
 
 
 def _parse_columns(
-    path: str, data: list[tuple[int, str]], delimiter: str, header: list[str]
-) -> dict[str, _Column | list[str]]:
-    """The data lines (line number, text) split into columns by chunks of CHUNK_ROWS lines:
-    the ``split`` column as its cells, every other one as a :class:`_Column`."""
+    path: str, chunks: Iterable[list[tuple[int, str]]], delimiter: str, header: list[str]
+) -> tuple[dict[str, _Column | list[str]], list[int]]:
+    """The data lines (line number, text), given in chunks, split into columns: the
+    ``split`` column as its cells, every other one as a :class:`_Column`; and the line
+    numbers."""
     columns: dict[str, _Column | list[str]] = {
         name: [] if name == "split" else _Column() for name in header
     }
-    for start in range(0, len(data), CHUNK_ROWS):
-        rows = _parse_rows(path, data[start : start + CHUNK_ROWS], delimiter, len(header))
+    lines: list[int] = []
+    for chunk in chunks:
+        rows = _parse_rows(path, chunk, delimiter, len(header))
         for name, cells in zip(header, zip(*rows, strict=True), strict=True):
             columns[name].extend(cells if name == "split" else list(cells))
-    return columns
+        lines.extend(number for number, _ in chunk)
+    return columns, lines
+
+
+class _NumberedLines:
+    """(1-based number, line) of ``text.splitlines()``, split piece by piece (pieces end at
+    a newline, where splitlines always ends a line), remembering the first lines."""
+
+    def __init__(self, text: str) -> None:
+        self._text = text
+        self._start = 0
+        self._number = 0
+        self._first: list[str] | None = []
+
+    def __iter__(self) -> Iterator[tuple[int, str]]:
+        text = self._text
+        while self._start < len(text):
+            cut = text.find("\n", self._start + TEXT_PIECE)
+            stop = len(text) if cut < 0 else cut + 1
+            piece = text[self._start : stop].splitlines()
+            self._start = stop
+            for line in piece:
+                self._number += 1
+                if self._first is not None:
+                    self._first.append(line)
+                yield self._number, line
+
+    def before(self, number: int) -> list[str]:
+        """The lines before line ``number`` (read so far); stops remembering lines."""
+        first, self._first = self._first, None
+        return first[: number - 1]
 
 
 def _numbers(
