@@ -49,7 +49,11 @@ from urdfcal.simulate import (
 from urdfcal.threads import blas_threads, fit_work
 
 ROOT = Path(__file__).resolve().parents[1]
-DATASETS = ROOT.parent / "shared" / "datasets"
+#: ../shared/datasets beside the clone (or beside the folder of git worktrees).
+DATASETS = next(
+    (p / "shared" / "datasets" for p in ROOT.parents[:2] if (p / "shared" / "datasets").is_dir()),
+    ROOT.parent / "shared" / "datasets",
+)
 #: (name, folder, URDF, --base, --tip) of the real datasets whose whole `fit` is timed.
 REAL = (
     (
@@ -105,13 +109,14 @@ def measurements(chain, truth, q, kind: str, rng) -> Measurements:
 
 
 def measure(func):
+    """(result, wall time s, CPU time s of the process, tracemalloc peak MiB) of func()."""
     tracemalloc.start()
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     result = func()
-    elapsed = time.perf_counter() - start
+    elapsed, cpu = time.perf_counter() - start, time.process_time() - cpu
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
-    return result, elapsed, peak / 2**20
+    return result, elapsed, cpu, peak / 2**20
 
 
 def run_case(chain, kind: str, n_rows: int, seed: int = 0, threads: int | None = None) -> dict:
@@ -125,7 +130,7 @@ def run_case(chain, kind: str, n_rows: int, seed: int = 0, threads: int | None =
         limit = threadpool_limits(threads, user_api="blas")
     with limit:
         used = threads or threadpool_info()[0]["num_threads"]
-        result, elapsed, peak = measure(lambda: calibrate(chain, data, method="refine"))
+        result, elapsed, cpu, peak = measure(lambda: calibrate(chain, data, method="refine"))
     q_test = random_configs(chain, 200, rng)
     err = np.linalg.norm(
         result.model.fk(q_test)[:, :3, 3] - (truth.world_T_base @ truth.chain.fk(q_test))[:, :3, 3],
@@ -136,6 +141,7 @@ def run_case(chain, kind: str, n_rows: int, seed: int = 0, threads: int | None =
         "kind": kind,
         "rows": n_rows,
         "seconds": elapsed,
+        "cpu_seconds": cpu,
         "peak_mib": peak,
         "held_out_mm": float(np.mean(err) * 1000),
         "converged": result.refinement.converged,
@@ -149,12 +155,13 @@ def run_closed_form(chain, per_joint: int, seed: int = 0) -> dict:
     q = protocol_configs(chain, per_joint, rng)
     poses = add_pose_noise(truth.world_T_base @ truth.chain.fk(q), rng, 0.05, 0.1)
     template = CpcModel.from_chain(chain)
-    _, elapsed, peak = measure(lambda: identify_closed_form(template, q, poses))
+    _, elapsed, cpu, peak = measure(lambda: identify_closed_form(template, q, poses))
     return {
         "joints": chain.n,
         "kind": "pose (closed form only)",
         "rows": len(q),
         "seconds": elapsed,
+        "cpu_seconds": cpu,
         "peak_mib": peak,
         "held_out_mm": float("nan"),
         "converged": True,
@@ -172,10 +179,14 @@ def _environment(cache: Path) -> dict:
     return env
 
 
-def _run(command: list[str], env: dict) -> float:
+def _run(command: list[str], env: dict) -> tuple[float, float, float]:
+    """(wall time s, CPU time s, peak resident memory GiB) of a child process."""
     start = time.perf_counter()
-    subprocess.run(command, env=env, check=True, stdout=subprocess.DEVNULL)
-    return time.perf_counter() - start
+    child = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL)
+    _, status, usage = os.wait4(child.pid, 0)
+    if status:
+        raise SystemExit(f"{' '.join(command)} failed (status {status})")
+    return time.perf_counter() - start, usage.ru_utime + usage.ru_stime, usage.ru_maxrss / 2**20
 
 
 def _fit_command(urdf, data, out: Path, *options: str) -> list[str]:
@@ -196,14 +207,18 @@ def command_cases(tmp: Path, repeats: int, million: bool) -> list[str]:
         tmp / "puma.urdf",
     )
     _run(baseline, env), _run(puma, env)  # warm the bytecode and file caches
-    times: dict[str, list[float]] = {"baseline": [], "fit": []}
+    runs: dict[str, list] = {"baseline": [], "fit": []}
     for _ in range(repeats):  # interleaved, so that a load change hits both
-        times["baseline"].append(_run(baseline, env))
-        times["fit"].append(_run(puma, env))
-    base, fit = (statistics.median(times[k]) for k in ("baseline", "fit"))
+        runs["baseline"].append(_run(baseline, env))
+        runs["fit"].append(_run(puma, env))
+    (base, base_cpu), (fit, fit_cpu) = (
+        [statistics.median(r[i] for r in runs[k]) for i in (0, 1)] for k in ("baseline", "fit")
+    )
     out = [
-        f"`urdfcal fit` PUMA 560, 42 poses: {fit:.3f} s; `import yourdfpy, scipy.optimize`: "
-        f"{base:.3f} s; ratio {fit / base:.2f} (medians of {repeats})"
+        f"`urdfcal fit` PUMA 560, 42 poses: {fit:.3f} s ({fit_cpu:.3f} s CPU); "
+        f"`import yourdfpy, scipy.optimize`: {base:.3f} s ({base_cpu:.3f} s CPU); ratio "
+        f"{fit / base:.2f} ({fit_cpu / base_cpu:.2f} in CPU time; medians of {repeats}; "
+        f"load average {os.getloadavg()[0]:.1f})"
     ]
     for name, folder, urdf, base_link, tip in REAL:
         where = DATASETS / folder
@@ -220,8 +235,9 @@ def command_cases(tmp: Path, repeats: int, million: bool) -> list[str]:
             tip,
         )
         _run(command, env)
-        seconds = statistics.median(_run(command, env) for _ in range(repeats))
-        out.append(f"{name}: whole `fit` {seconds:.3f} s (median of {repeats})")
+        runs = [_run(command, env) for _ in range(repeats)]
+        seconds, cpu = (statistics.median(r[i] for r in runs) for i in (0, 1))
+        out.append(f"{name}: whole `fit` {seconds:.3f} s ({cpu:.3f} s CPU; medians of {repeats})")
     if million:
         out.append(million_rows(tmp, env))
     return out
@@ -240,15 +256,10 @@ def million_rows(tmp: Path, env: dict, rows: int = 1_000_000) -> str:
     command = _fit_command(
         ROOT / "sample_robots" / "puma560.urdf", csv, tmp / "million.urdf", "--tip", "tool0"
     )
-    child = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL)
-    start = time.perf_counter()
-    _, status, usage = os.wait4(child.pid, 0)
-    elapsed = time.perf_counter() - start
-    if status:
-        raise SystemExit(f"fit of {rows} rows failed (status {status})")
+    elapsed, cpu, peak = _run(command, env)
     return (
         f"`urdfcal fit` of {rows} full poses (6 joints, {csv.stat().st_size / 1e6:.0f} MB CSV): "
-        f"{elapsed:.1f} s, peak resident memory {usage.ru_maxrss / 2**20:.2f} GiB"
+        f"{elapsed:.1f} s ({cpu:.1f} s CPU), peak resident memory {peak:.2f} GiB"
     )
 
 
@@ -257,11 +268,12 @@ def thread_cases(puma, rows_sweep: tuple[int, ...]) -> None:
     for n_rows in rows_sweep:
         times = {1: [], 2: []}
         for threads in (1, 2, 1, 2):
-            times[threads].append(run_case(puma, "pose", n_rows, threads=threads)["seconds"])
+            case = run_case(puma, "pose", n_rows, threads=threads)
+            times[threads].append((case["seconds"], case["cpu_seconds"]))
         load = os.getloadavg()[0]
         print(
             f"{n_rows:>7} poses ({6 * n_rows * 30:>11,} residuals x parameters): "
-            f"1 thread {min(times[1]):7.3f} s, 2 threads {min(times[2]):7.3f} s "
+            f"1 thread {min(times[1])[0]:7.3f} s, 2 threads {min(times[2])[0]:7.3f} s "
             f"(best of 2; load average {load:.1f})",
             flush=True,
         )
@@ -305,13 +317,17 @@ def main() -> None:
         results.append(run_closed_form(puma, per_joint))
         _print(results[-1])
     print()
-    print("| joints | data | rows | fit time (s) | peak memory (MiB) | held-out mean error (mm) |")
-    print("|---:|---|---:|---:|---:|---:|")
+    print(
+        "| joints | data | rows | fit time (s) | CPU time (s) | peak memory (MiB) "
+        "| held-out mean error (mm) |"
+    )
+    print("|---:|---|---:|---:|---:|---:|---:|")
     for r in results:
         err = "" if np.isnan(r["held_out_mm"]) else f"{r['held_out_mm']:.3f}"
         print(
             f"| {r['joints']} | {r['kind']} | {r['rows']} | {r['seconds']:.3f} | "
-            f"{r['peak_mib']:.0f} | {err}{'' if r['converged'] else ' (not converged)'} |"
+            f"{r['cpu_seconds']:.3f} | {r['peak_mib']:.0f} | {err}"
+            f"{'' if r['converged'] else ' (not converged)'} |"
         )
     print()
     for line in commands:
@@ -320,7 +336,8 @@ def main() -> None:
 
 def _print(r: dict) -> None:
     print(
-        f"{r['joints']:>3} joints {r['kind']:<24} {r['rows']:>7} rows: {r['seconds']:8.3f} s, "
+        f"{r['joints']:>3} joints {r['kind']:<24} {r['rows']:>7} rows: {r['seconds']:8.3f} s "
+        f"({r['cpu_seconds']:.3f} s CPU), "
         f"peak {r['peak_mib']:7.1f} MiB, held-out {r['held_out_mm']:.4f} mm",
         flush=True,
     )

@@ -1,14 +1,15 @@
 """BLAS threads of a command run, chosen from the size of its problem (threadpoolctl).
 
 Multi-threaded BLAS pays only on large products, and only when the other cores are free:
-on small problems, and on any problem while other processes keep the cores busy, its
-threads wait for each other on every call (measured with ``scripts/bench.py --threads`` on
-a 2-core machine: the 42-pose PUMA 560 fit gains nothing from 2 threads, and a 20 000-pose
-fit takes 1.8-4× longer with 2 threads than with 1 while the other core is busy). So a run
-starts with one BLAS thread (:class:`BlasThreads`, entered by the CLI), and a command
-raises the limit for a problem of at least PARALLEL_WORK residuals × parameters when the
-cores are idle.
-"""
+while other processes keep the cores busy, its threads wait for each other on every call.
+Measured with ``scripts/bench.py --threads`` on the 2-core machine with the other core
+busy: the 42-pose PUMA 560 fit gains nothing from 2 threads, and fits of 1 000 to 100 000
+poses take 2-4× longer with 2 threads than with 1. So a run starts with one BLAS thread
+(:class:`BlasThreads`, entered by the CLI), and a command raises the limit only for a
+problem of at least PARALLEL_WORK residuals × parameters, and only to the cores that the
+load average leaves idle. (PARALLEL_WORK, 100 000 poses of a 6-joint arm, is where
+the block products of :mod:`urdfcal.identify.normal_equations` are large enough for a
+second thread; the development machine was never idle to measure it.)"""
 
 from __future__ import annotations
 
@@ -20,7 +21,7 @@ from typing import Any
 import numpy as np
 
 #: Residuals × parameters from which more BLAS threads pay (when the cores are idle).
-PARALLEL_WORK = 20_000_000
+PARALLEL_WORK = 18_000_000
 
 
 def threads_for(work: int) -> int:
