@@ -300,9 +300,6 @@ def main() -> None:
         path = tmp / f"chain{n}.urdf"
         path.write_text(random_chain_urdf(n, seed=n))
         chains[n] = load_chain(path, tip="tool0")
-    commands = command_cases(tmp, args.repeats, million=not args.quick)
-    for line in commands:
-        print(line, flush=True)
     rows_sweep = (42, 1000, 10000) if args.quick else (42, 1000, 10000, 100000)
     results = []
     for kind in ("pose", "position"):
@@ -330,8 +327,8 @@ def main() -> None:
             f"{'' if r['converged'] else ' (not converged)'} |"
         )
     print()
-    for line in commands:
-        print(line)
+    for line in command_cases(tmp, args.repeats, million=not args.quick):
+        print(line, flush=True)
 
 
 def _print(r: dict) -> None:
