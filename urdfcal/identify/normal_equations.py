@@ -112,7 +112,7 @@ def analyse(layout: Layout, obs: Observations, sigma: np.ndarray, loss: str) -> 
                 Rw[k] = _qr_append(Rw[k], Jg * np.sqrt(wg)[:, None])
             b[k] += Jg.T @ (wg * zg)
             c[k] += float(np.sum(wg * zg**2))
-    Rw = R if robust_weights(np.zeros(1), loss) is None else Rw
+    Rw = R if loss == "linear" else Rw
     ident = analyse_factor(np.linalg.qr(np.concatenate(R), mode="r"))
     V = ident.whitened
     A = [(Rk @ V).T @ (Rk @ V) for Rk in Rw]
