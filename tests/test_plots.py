@@ -290,3 +290,12 @@ def test_magnification_is_a_round_factor() -> None:
     assert magnification(r * 3, 2.0) == 200.0
     assert magnification(r * 1e-8, 2.0) == 1.0  # round-off is not magnified
     assert magnification(r * 1e4, 2.0) == 1.0  # never shrunk
+
+
+@pytest.mark.parametrize(("kind", "letters"), [("pose", "abcd"), ("targets", "abc")])
+def test_panels_are_lettered_once_each(kind: str, letters: str) -> None:
+    from urdfcal.plots import _check_errors, _figure
+
+    fig = _figure(_report(kind), _check_errors(_errors(kind)))
+    titles = [ax.get_title() for ax in fig.axes if ax.get_title()]
+    assert [t[1] for t in titles if t.startswith("(")] == list(letters), titles

@@ -42,6 +42,9 @@ from urdfcal.errors import UrdfError
 
 __all__ = ["MAX_TORCH_LINKS", "TorchChain", "torch_chain", "torch_fk"]
 
+#: Rows per batched forward-kinematics call.
+BATCH_ROWS = 65536
+
 _SUPPORTED = ("revolute", "continuous", "prismatic", "fixed")
 #: Longest chain (joints, fixed ones included) handed to pytorch-kinematics: building its
 #: ``Chain`` costs time quadratic in the links (about 3 s for 300 on the 2-core machine).
@@ -63,7 +66,8 @@ class TorchChain:
 
     def fk(self, q: np.ndarray) -> np.ndarray:
         """base_T_tip (N, 4, 4), float64, m, for joint values q (N, n), rad or m, in
-        ``joint_names`` order; one batched call for all rows."""
+        ``joint_names`` order; one batched call per BATCH_ROWS rows (pytorch-kinematics
+        keeps several (N, 4, 4) tensors per joint)."""
         import torch
 
         q = np.asarray(q, dtype=np.float64)
@@ -75,11 +79,14 @@ class TorchChain:
             )
         if len(q) == 0:
             return np.empty((0, 4, 4))
+        out = np.empty((len(q), 4, 4))
         with torch.no_grad(), _recursion_limit(len(self.serial.get_frame_names())):
-            th = torch.as_tensor(q, dtype=torch.float64)
             tip = self.serial.get_frame_indices(self.tip)
-            matrices = self.serial.forward_kinematics(th, frame_indices=tip)[self.tip].get_matrix()
-        return matrices.detach().cpu().numpy().astype(np.float64, copy=True)
+            for start in range(0, len(q), BATCH_ROWS):
+                th = torch.as_tensor(q[start : start + BATCH_ROWS], dtype=torch.float64)
+                frames = self.serial.forward_kinematics(th, frame_indices=tip)
+                out[start : start + BATCH_ROWS] = frames[self.tip].get_matrix().detach().numpy()
+        return out
 
 
 def torch_chain(source: str | Path | UrdfDocument, base: str, tip: str) -> TorchChain:

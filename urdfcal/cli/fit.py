@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from urdfcal import threads
 from urdfcal.calibrate import COMPLIANCE, METHODS, MODELS, calibrate, verify_urdf
 from urdfcal.cli.common import (
     add_chain_options,
@@ -262,6 +263,7 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
     train, test = data.train, data.test
     test = test if len(test.q) else None
     progress.update(note="identifying")
+    threads.allow(threads.fit_work(train, chain.n))
     calibration = calibrate(
         chain,
         train,
@@ -306,6 +308,8 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
     )
     if known_base is not None:
         warnings += base_warnings(report["joints"][0], args.world_T_base)
+    if "refinement" in report:
+        report["refinement"].update(loss=args.loss, outlier_threshold=args.outlier_threshold)
     if args.holdout:
         report["data"]["holdout_lines"] = data.lines[data.split == "test"].tolist()
     if args.overlay:  # before anything is written: a chain the layout cannot hold is an error

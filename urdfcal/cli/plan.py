@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from urdfcal import __version__
+from urdfcal import __version__, threads
 from urdfcal.cli.common import (
     add_chain_options,
     chain_from_args,
@@ -212,6 +212,8 @@ def run(args: argparse.Namespace) -> int:
     if collision is not None:
         noise["free"] = collision.free
     if args.random is not None:
+        pool = args.candidates or max(2000, 20 * args.random)  # plan_d_optimal's default
+        threads.allow(pool * (6 if pose else 3) * (4 * chain.n + 6))
         with Progress("plan", quiet=args.quiet) as progress:
             plan = plan_d_optimal(
                 chain,

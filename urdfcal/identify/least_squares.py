@@ -9,7 +9,8 @@ A fit runs in rounds: linearise at the current model (rank and identifiable subs
 the column-scaled SVD, :mod:`urdfcal.identify.identifiability`), re-estimate the stds on
 the linearised problem, then let ``scipy.optimize.least_squares`` (trf) minimise over the
 identifiable subspace in whitened coordinates; until the stds settle and no Gauss-Newton
-step is left. Large problems take LSMR steps, after a warm start on a seeded subset.
+step is left. Large problems are solved by blocks of rows without the whole Jacobian
+(:mod:`urdfcal.identify.normal_equations`), after a warm start on a seeded subset.
 """
 
 from __future__ import annotations
@@ -20,10 +21,10 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 import scipy.optimize
-import scipy.sparse.linalg
 
 from urdfcal.cpc import CpcModel
 from urdfcal.errors import IdentificationError
+from urdfcal.identify import normal_equations
 from urdfcal.identify.diagnostics import hint_maker, outlier_rows, parameter_covariance
 from urdfcal.identify.identifiability import (
     Identifiability,
@@ -62,8 +63,11 @@ STEP_TOLERANCE = 1e-2
 MAX_ROUNDS = 12
 #: Above this many rows, a seeded subset of WARM_START_ROWS rows is fitted first.
 WARM_START_ROWS = 2000
-#: Residuals × parameters above which the solver's steps come from LSMR, not an SVD.
+#: Residuals × parameters above which the problem is solved by blocks of rows
+#: (normal equations, :mod:`urdfcal.identify.normal_equations`), not on its whole Jacobian.
 LARGE_PROBLEM = 2_000_000
+#: Configurations per batch of :meth:`RefineResult.predicted_position_std`.
+PREDICTION_ROWS = 4096
 
 
 @dataclass(frozen=True)
@@ -116,6 +120,13 @@ class RefineResult:
         Directions the data do not determine and the compliance coefficients count as
         known."""
         q = np.atleast_2d(np.asarray(q, dtype=float))
+        if len(q) > PREDICTION_ROWS:  # in batches: the derivatives take (P, 3, N) floats
+            return np.concatenate(
+                [
+                    self.predicted_position_std(q[i : i + PREDICTION_ROWS])
+                    for i in range(0, len(q), PREDICTION_ROWS)
+                ]
+            )
         layout = Layout(self.model, self._blocks, None, None)
         R, t, R_tip, t_tip = moved_frames(self.model, q)
         p = R_tip @ self._point + t_tip
@@ -151,20 +162,22 @@ class _State:
 
 @dataclass(frozen=True)
 class _Analysis:
-    """The linearisation at a layout's θ = 0: residuals, rank, whitened Jacobian, stats."""
+    """The linearisation at a layout's θ = 0: residuals, rank, whitened Jacobian, stats.
+    A large problem keeps no Jacobian, only its ``gram`` JᵀJ (rank, rank)."""
 
     layout: Layout
     z: np.ndarray
     ident: Identifiability
-    J: np.ndarray  # (m, rank): Jacobian · ident.whitened
+    J: np.ndarray | None  # (m, rank): Jacobian · ident.whitened
     stats: GroupStats
     prior_J: np.ndarray | None = None  # (p, rank): the prior's rows · ident.whitened
     data_ident: Identifiability | None = None  # with a prior: what the data alone determine
+    gram: np.ndarray | None = None  # a large problem's JᵀJ (rank, rank), J being None
 
     @property
     def information(self) -> np.ndarray:
         """(rank, rank) JᵀJ of the data and the prior, in whitened units."""
-        info = self.J.T @ self.J
+        info = self.gram if self.J is None else self.J.T @ self.J
         return info if self.prior_J is None else info + self.prior_J.T @ self.prior_J
 
 
@@ -209,6 +222,9 @@ class _Fit:
 
     def analyse(self, state: _State) -> _Analysis:
         layout = self.layout(state)
+        if self.prior_rows is None and self.obs.n_residuals * layout.size > LARGE_PROBLEM:
+            b = normal_equations.analyse(layout, self.obs, state.sigma, self.loss)
+            return _Analysis(layout, b.z, b.ident, None, b.stats, gram=b.gram)
         z, J = evaluate(layout, self.obs, np.zeros(layout.size), state.sigma)
         if self.prior_rows is None:
             ident = analyse_jacobian(J)
@@ -248,7 +264,7 @@ class _Fit:
             state.sigma = state.sigma * factors
             N, g = a.stats.normal(factors)
             reach = float(np.linalg.norm(np.linalg.lstsq(N, g, rcond=None)[0]))
-            start = [a.layout, a.z, a.J, a.ident.whitened]
+            start = [a.layout, a.z, a.J, a.ident.whitened, (N, g)]
             del a  # _solve releases the start Jacobian as soon as scipy has its own
             self._solve(state, start, factors, reach, max_nfev)
         a = self.analyse(state)
@@ -260,17 +276,28 @@ class _Fit:
     ) -> None:
         """scipy's least_squares over the identifiable subspace in whitened coordinates y
         (θ = basis · y, a unit step is one standard deviation), from y = 0 with the stds
-        re-weighted by ``factors``. ``start``: [layout, z, J · basis, basis] at y = 0, emptied
-        here; ``reach``: the length of the Gauss-Newton step from there."""
-        layout, z0, J0, basis = start
+        re-weighted by ``factors``. ``start``: [layout, z, J · basis, basis, (JᵀJ, Jᵀz)] at
+        y = 0, emptied here (J None: a large problem, solved by blocks of rows); ``reach``: the
+        length of the Gauss-Newton step from there."""
+        layout, z0, J0, basis, (N0, g0) = start
         start.clear()
         obs, sigma = self.obs, state.sigma
         rescale = np.concatenate(
             [np.full(g.stop - g.start, f) for g, f in zip(obs.groups(), factors, strict=True)]
         )
         z0 = z0 / rescale
+        if J0 is None:
+            budget = max(max_nfev - state.nfev, 1)
+            y, passes, done = normal_equations.gauss_newton(
+                layout, obs, basis, sigma, self.loss, budget, (robust_cost(z0, self.loss), N0, g0)
+            )
+            state.iterations += passes
+            state.nfev = state.nfev + passes if done else max_nfev
+            theta = basis @ y
+            state.model, state.targets = layout.apply(theta)
+            state.compliance = layout.compliance_at(theta)
+            return
         J0 /= rescale[:, None]
-        large = len(z0) * basis.shape[1] > LARGE_PROBLEM
         cached = {"J": J0}
         del J0
 
@@ -292,16 +319,14 @@ class _Fit:
                 J = evaluate(layout, obs, basis @ y, sigma, basis)[1]
                 if self.prior_rows is not None:
                     J = np.vstack([J, Jp])
-            # a LinearOperator keeps scipy from copying a large Jacobian
-            return scipy.sparse.linalg.aslinearoperator(J) if large else J
+            return J
 
         solution = scipy.optimize.least_squares(
             fun,
             np.zeros(basis.shape[1]),
             jac=jac,
             method="trf",
-            tr_solver="lsmr" if large else "exact",
-            tr_options={"regularize": False} if large else {},
+            tr_solver="exact",
             loss=self.loss,
             f_scale=ROBUST_SCALE,
             x_scale=2.0 * reach + 1.0,  # a first trust region that holds the first step
@@ -516,7 +541,7 @@ def _result(a, state, obs, data, pose, tip_point, fixed_tip, estimate, loss, thr
 
 def _effective_parameters(a: _Analysis) -> float:
     """tr((JᵀJ + JpᵀJp)⁻¹ JᵀJ): the parameters the data (not the prior) determine."""
-    data = a.J.T @ a.J
     if a.prior_J is None:
         return float(a.ident.rank)
+    data = a.J.T @ a.J
     return float(np.trace(np.linalg.solve(a.information, data)))
