@@ -213,7 +213,10 @@ def read_measurements(
     with a one-line message naming the file, line and column of the first problem.
     """
     path = os.fspath(path)
-    table = _read_joint_table(path, joints, angle_unit, length_unit, measurements=True)
+    text_columns = ("split",) if group_column is None else ("split", group_column)
+    table = _read_joint_table(
+        path, joints, angle_unit, length_unit, measurements=True, text_columns=text_columns
+    )
     header, cells, lines, q, split, warnings = table
     joint_names = tuple(joint.name for joint in joints)
     n_rows = len(lines)
@@ -312,7 +315,9 @@ def read_configurations_with_lines(
     return table[3], np.asarray(table[2], dtype=np.int64)
 
 
-def _read_joint_table(path, joints, angle_unit, length_unit, *, measurements: bool):
+def _read_joint_table(
+    path, joints, angle_unit, length_unit, *, measurements: bool, text_columns=("split",)
+):
     """(header, cells by column, line numbers, q (N, n) SI, split (N,), warnings) of a CSV."""
     _check_units(angle_unit, length_unit)
     warnings: list[str] = []
@@ -346,7 +351,9 @@ def _read_joint_table(path, joints, angle_unit, length_unit, *, measurements: bo
             f"{'are' if minimum > 1 else 'is'} needed"
         )
     _check_joint_columns(path, header, joint_names)
-    cells, lines = _parse_columns(path, itertools.chain([head], chunks), delimiter, header)
+    cells, lines = _parse_columns(
+        path, itertools.chain([head], chunks), delimiter, header, set(text_columns)
+    )
     q = np.empty((len(lines), len(joints)))
     for k, joint in enumerate(joints):
         revolute = joint.type in _REVOLUTE
@@ -692,19 +699,23 @@ def _float_or_nan(cell: str) -> float:
 
 
 def _parse_columns(
-    path: str, chunks: Iterable[list[tuple[int, str]]], delimiter: str, header: list[str]
+    path: str,
+    chunks: Iterable[list[tuple[int, str]]],
+    delimiter: str,
+    header: list[str],
+    text: set[str],
 ) -> tuple[dict[str, _Column | list[str]], list[int]]:
     """The data lines (line number, text), given in chunks, split into columns: the
-    ``split`` column as its cells, every other one as a :class:`_Column`; and the line
-    numbers."""
+    ``text`` columns (``split``, a group column) as their cells, every other one as a
+    :class:`_Column`; and the line numbers."""
     columns: dict[str, _Column | list[str]] = {
-        name: [] if name == "split" else _Column() for name in header
+        name: [] if name in text else _Column() for name in header
     }
     lines: list[int] = []
     for chunk in chunks:
         rows = _parse_rows(path, chunk, delimiter, len(header))
         for name, cells in zip(header, zip(*rows, strict=True), strict=True):
-            columns[name].extend(cells if name == "split" else list(cells))
+            columns[name].extend(cells if name in text else list(cells))
         lines.extend(number for number, _ in chunk)
     return columns, lines
 
