@@ -225,3 +225,25 @@ def test_cli_compliance_report_and_check(tmp_path, puma, capsys):
     # check takes the gravity torques from the calibrated URDF, fit from the nominal one:
     # the deflections differ by about 1 % of their size
     assert float(line.split()[4]) < 0.05 * alone  # max mm
+
+
+def test_cli_prior_free_and_fix(tmp_path, puma):
+    """--prior-mm/--prior-deg, --free and --fix reach the fit and the report; an unknown
+    name is one exit-2 line."""
+    rng = np.random.default_rng(10)
+    truth = perturb_robot(puma, rng)
+    true = CpcModel.from_chain(truth.chain, truth.world_T_base)
+    q = random_configs(puma, 30, rng)
+    data = Measurements.of_rows(puma.joints, q, poses=add_pose_noise(true.fk(q), rng, 0.01, 0.05))
+    csv, report = tmp_path / "d.csv", tmp_path / "r.json"
+    csv.write_text(write_measurements(csv, data))
+    argv = ["fit", str(puma.path), str(csv), "-o", str(tmp_path / "c.urdf"), "--quiet"]
+    argv += ["--report", str(report), "--prior-mm", "1", "--prior-deg", "0.1"]
+    argv += ["--fix", "joint_3.x", "--free", "joint_4.rot_z"]
+    assert main(argv) == 0
+    r = json.loads(report.read_text())
+    assert r["model"]["prior"] == {"length_mm": pytest.approx(1.0), "angle_deg": pytest.approx(0.1)}
+    assert r["model"]["fix"] == ["joint_3.x"] and r["model"]["free"] == ["joint_4.rot_z"]
+    assert "joint_3.x_mm" not in r["refinement"]["parameter_std"]
+    assert "joint_4.rot_z_deg" in r["refinement"]["parameter_std"]
+    assert main([*argv[:-1], "joint_4.rot_q", "--force"]) == 2
