@@ -38,7 +38,7 @@ from urdfcal.identify.registration import (
     targets_for_base,
     tool_from_poses,
 )
-from urdfcal.identify.selection import BIC_MARGIN, bic, evidence_prior
+from urdfcal.identify.selection import BIC_MARGIN, bic, evidence_prior, screen_bic
 from urdfcal.identify.tip_link import refine_tip_on_axis
 from urdfcal.spatial import invert_transforms, rotvecs_from_rotations
 
@@ -271,16 +271,24 @@ def calibrate(
             selection.pop("prior", None)
             selection["decision"] = "the BIC prefers the complete set without a prior"
     if automatic:  # the offsets model instead, if the BIC prefers it
+        sigma = _sigmas(refinement)
         offsets = {"start": guess, "targets": guess_targets, "prior": None}
         offsets["names"] = _free_set(guess, pose, "offsets", (), ())[0]
-        try:
-            alternative = fit(train, config=offsets)
-        except IdentificationError:
-            alternative = None
-        if alternative is not None and alternative.rank == alternative.n_parameters:
-            scores = {"complete": bic(refinement), "offsets": bic(alternative)}
-            selection["bic"] = scores
-            if scores["offsets"] < scores["complete"]:
+        # the offsets model's BIC after one Gauss-Newton step from the nominal URDF (an
+        # upper bound of its fitted BIC) against the fitted model's; fitted if lower
+        scores = {
+            "complete": bic(refinement),
+            "offsets": screen_bic(guess, train, guess_targets, offsets["names"], sigma)[0],
+        }
+        selection["bic"] = scores
+        if scores["offsets"] < scores["complete"]:
+            try:
+                alternative = fit(train, config=offsets)
+            except IdentificationError:
+                alternative = None
+            full_rank = alternative is not None and alternative.rank == alternative.n_parameters
+            if full_rank and bic(alternative) < scores["complete"]:
+                scores["offsets"] = bic(alternative)
                 config.update(offsets)
                 refinement, closed_form = alternative, None
                 reason = "the BIC prefers the offsets model: least squares from the nominal URDF"
@@ -290,7 +298,7 @@ def calibrate(
     fitted_compliance = None
     if compliance != "off":
         refinement, fitted_compliance, note = _with_compliance(
-            chain, train, refinement, fit, required=compliance == "on"
+            chain, train, refinement, fit, config["names"], required=compliance == "on"
         )
         selection["compliance"] = note
     dropped: tuple[dict, ...] = ()
@@ -392,10 +400,20 @@ def _free_set(model: CpcModel, pose: bool, which: str, free, fix) -> tuple:
     return tuple(chosen), entry
 
 
-def _with_compliance(chain, train, geometric, fit, *, required: bool):
+def _sigmas(result: RefineResult) -> np.ndarray:
+    """The noise stds (m, then rad) a fit used."""
+    sigma = [result.sigma_mm / 1000.0]
+    if result.sigma_deg is not None:
+        sigma.append(float(np.deg2rad(result.sigma_deg)))
+    return np.array(sigma)
+
+
+def _with_compliance(chain, train, geometric, fit, names, *, required: bool):
     """The fit with a compliance term on the loaded joints when it is needed
-    (``required``) or when it lowers the BIC by more than BIC_MARGIN; with the negative
-    coefficients dropped one by one. Returns (refinement, Compliance or None, report note)."""
+    (``required``) or when it lowers the BIC by more than BIC_MARGIN (judged after one
+    Gauss-Newton step from the geometric fit, :func:`~urdfcal.identify.selection.screen_bic`),
+    with the negative coefficients dropped one by one. Returns (refinement, Compliance or
+    None, report note)."""
     try:
         gravity = gravity_model(chain)
     except UrdfError as exc:
@@ -403,7 +421,8 @@ def _with_compliance(chain, train, geometric, fit, *, required: bool):
             raise
         return geometric, None, {"used": False, "reason": str(exc)}
     torques = gravity.torques(train.q)
-    spread = np.sqrt(np.mean((torques - torques.mean(axis=0)) ** 2, axis=0))
+    reference = torques.mean(axis=0)
+    spread = np.sqrt(np.mean((torques - reference) ** 2, axis=0))
     joints = [i for i in range(chain.n) if spread[i] > MIN_TORQUE_NM]
     if not joints:
         if required:
@@ -412,27 +431,38 @@ def _with_compliance(chain, train, geometric, fit, *, required: bool):
                 "train rows: --compliance on has nothing to fit"
             )
         return geometric, None, {"used": False, "reason": "no joint carries a changing load"}
-    reference = torques.mean(axis=0)
+    note: dict = {
+        "candidates": [chain.joints[i].name for i in joints],
+        "torque_spread_nm": {j.name: float(s) for j, s in zip(chain.joints, spread)},
+        "bic_margin": BIC_MARGIN,
+    }
+    sigma = _sigmas(geometric)
+    model, targets = geometric.model, geometric.targets
+    without = screen_bic(model, train, targets, names, sigma)[0]
+    gain = -np.inf
+    while joints:  # screen: one step from the geometric fit, negative terms dropped
+        regressors = torques[:, joints] - reference[joints]
+        value, c = screen_bic(model, train, targets, names, sigma, (tuple(joints), regressors))
+        if np.min(c) >= 0.0:
+            gain = without - value
+            break
+        joints.pop(int(np.argmin(c)))  # not physical: a joint does not stiffen under load
+    note["bic_gain"] = float(gain)
+    if not joints or (not required and gain <= BIC_MARGIN):
+        note.update(
+            joints=[], used=False, reason="the compliance term does not lower the BIC enough"
+        )
+        return geometric, None, note
     result = None
     while joints:
-        regressors = torques[:, joints] - reference[joints]
-        result = fit(train, tuple(joints), regressors)
+        result = fit(train, tuple(joints), torques[:, joints] - reference[joints])
         negative = int(np.argmin(result.compliance))
         if result.compliance[negative] >= 0.0:
             break
-        joints.pop(negative)  # not physical: a joint does not stiffen under load
+        joints.pop(negative)
         result = None
-    names = [chain.joints[i].name for i in joints]
-    gain = bic(geometric) - bic(result) if result is not None else -np.inf
-    note = {
-        "candidates": [j.name for j, s in zip(chain.joints, spread) if s > MIN_TORQUE_NM],
-        "joints": names,
-        "torque_spread_nm": {j.name: float(s) for j, s in zip(chain.joints, spread)},
-        "bic_gain": float(gain),
-        "bic_margin": BIC_MARGIN,
-    }
-    if result is None or (not required and gain <= BIC_MARGIN):
-        note.update(used=False, reason="the compliance term does not lower the BIC enough")
+    if result is None:
+        note.update(joints=[], used=False, reason="every compliance coefficient came out negative")
         return geometric, None, note
     k = len(joints)
     compliance = Compliance(
@@ -443,7 +473,9 @@ def _with_compliance(chain, train, geometric, fit, *, required: bool):
         reference[joints],
     )
     note.update(
-        used=True, reason="required" if required else "lowers the BIC by more than the margin"
+        joints=[chain.joints[i].name for i in joints],
+        used=True,
+        reason="required" if required else "lowers the BIC by more than the margin",
     )
     return result, compliance, note
 

@@ -17,7 +17,7 @@ train rows alone.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.linalg
@@ -25,10 +25,10 @@ import scipy.optimize
 
 from urdfcal.cpc import CpcModel
 from urdfcal.identify.jacobian import Observations, evaluate
-from urdfcal.identify.parameters import Layout, blocks_for, target_basis
+from urdfcal.identify.parameters import Layout, blocks_for, fixed_tip_origin, target_basis
 from urdfcal.identify.prior import Prior, prior_kinds
 
-__all__ = ["BIC_MARGIN", "EvidencePrior", "bic", "evidence_prior"]
+__all__ = ["BIC_MARGIN", "EvidencePrior", "bic", "evidence_prior", "screen_bic"]
 
 #: Mean shrinkage of the link parameters below which the prior is dropped (fraction).
 NEGLIGIBLE_SHRINKAGE = 0.1
@@ -77,31 +77,31 @@ def evidence_prior(model: CpcModel, data, targets: np.ndarray | None) -> Evidenc
     # parameter units: 1 mm and 1 mrad start; J is per m / rad, so the prior starts at 1e-3
     start = np.concatenate([np.zeros(len(groups)), np.full(len(names), math.log(1e-3))])
 
+    grams = [(J[g].T @ J[g], J[g].T @ y[g], float(y[g] @ y[g])) for g in groups]
+
     def solve(params):
-        s = np.exp(params[: len(groups)])
-        w = np.concatenate([np.full(g.stop - g.start, 1.0 / si) for g, si in zip(groups, s)])
-        Jw, yw = J * w[:, None], y * w
+        s2 = np.exp(2.0 * params[: len(groups)])
         lam = np.zeros(P)
         for k, name in enumerate(names):
             lam[columns[name]] = math.exp(-2.0 * params[len(groups) + k])
+        JJ = sum(A / v for (A, _, _), v in zip(grams, s2))  # JwᵀJw of the whitened problem
+        Jy = sum(b / v for (_, b, _), v in zip(grams, s2))
         # A = JwᵀJw + Λ, scaled to unit diagonal for a stable Cholesky factor
-        d = np.sqrt(np.einsum("ij,ij->j", Jw, Jw) + lam)
+        d = np.sqrt(np.diag(JJ) + lam)
         d[d == 0.0] = 1.0
-        Js = Jw / d
-        A = Js.T @ Js + np.diag(lam / d**2)
+        A = (JJ + np.diag(lam)) / np.outer(d, d)
         try:
             L = np.linalg.cholesky(A + 1e-12 * np.eye(P))
         except np.linalg.LinAlgError:
             return 1e300, None, None, lam, d
-        xs = scipy.linalg.cho_solve((L, True), Js.T @ yw)
-        x = xs / d
-        r = yw - Jw @ x
+        x = scipy.linalg.cho_solve((L, True), Jy / d) / d
+        rr = sum((c - 2.0 * x @ b + x @ A_g @ x) / v for (A_g, b, c), v in zip(grams, s2))
         logdet = 2.0 * float(np.sum(np.log(np.diag(L)))) + 2.0 * float(np.sum(np.log(d)))
         n = np.array([g.stop - g.start for g in groups])
         value = (
-            float(r @ r + x @ (lam * x))
+            float(rr + x @ (lam * x))
             + logdet
-            + float(2.0 * np.sum(n * np.log(s)))
+            + float(np.sum(n * np.log(s2)))
             - float(np.sum(np.log(lam[prior_cols])))
         )
         return value, x, L, lam, d
@@ -130,3 +130,46 @@ def bic(result, parameters: float | None = None) -> float:
     rss = np.maximum(np.array(result.residual_ss), 1e-300)
     k = result.effective_parameters if parameters is None else parameters
     return float(np.sum(n * np.log(rss / n)) + k * math.log(n.sum()))
+
+
+def screen_bic(
+    model: CpcModel,
+    data,
+    targets: np.ndarray | None,
+    free,
+    sigma: np.ndarray,
+    compliance: tuple[tuple[int, ...], np.ndarray] | None = None,
+) -> tuple[float, np.ndarray]:
+    """The BIC of ``free`` (and a compliance term: joints, regressors (N, k)) after one
+    Gauss-Newton step from ``model`` with the noise stds ``sigma`` (m, rad), and the
+    compliance coefficients of that step: a cheap stand-in for a full fit when comparing
+    models near their optimum (one Jacobian, two residual evaluations). The layout follows
+    :func:`~urdfcal.identify.least_squares.refine`'s."""
+    obs = Observations.from_data(data)
+    joints: tuple[int, ...] = ()
+    if compliance is not None:
+        joints = tuple(compliance[0])
+        obs = replace(obs, torques=np.asarray(compliance[1], float).reshape(len(obs.q), -1))
+    pose = obs.pose
+    blocks = blocks_for(model, pose, free)
+    extra = dict(compliant=joints, compliance=np.zeros(len(joints)))
+    if pose:
+        layout = Layout(model, blocks, None, None, **extra)
+    else:
+        start = np.zeros((obs.n_targets, 3)) if targets is None else np.asarray(targets, float)
+        tip_point = bool(getattr(data, "tip_point", False))
+        if tip_point and fixed_tip_origin(model):
+            basis = np.zeros((3, 0))
+        else:
+            whole = isinstance(free, str) and free == "all"
+            basis = target_basis(model, start, whole or model.n == 1)
+        layout = Layout(model, blocks, start, basis, **extra)
+    z, J = evaluate(layout, obs, np.zeros(layout.size), sigma)
+    J = np.asarray(J)
+    step, _, rank, _ = np.linalg.lstsq(J, -z, rcond=None)
+    z = evaluate(layout, obs, step, sigma, jacobian=False)
+    groups = obs.groups()
+    n = np.array([g.stop - g.start for g in groups], dtype=float)
+    rss = np.array([np.sum((z[g] * s) ** 2) for g, s in zip(groups, sigma)])
+    value = float(np.sum(n * np.log(np.maximum(rss, 1e-300) / n)) + rank * math.log(n.sum()))
+    return value, step[layout.size - len(joints) :]
