@@ -109,11 +109,14 @@ def measurements(chain, truth, q, kind: str, rng) -> Measurements:
 
 
 def measure(func):
-    """(result, wall time s, CPU time s of the process, tracemalloc peak MiB) of func()."""
-    tracemalloc.start()
+    """(result, wall time s, CPU time s of the process, tracemalloc peak MiB) of func():
+    timed on a first run, the peak taken on a second one (tracing every allocation slows
+    Python code several times, so it must not be timed)."""
     start, cpu = time.perf_counter(), time.process_time()
     result = func()
     elapsed, cpu = time.perf_counter() - start, time.process_time() - cpu
+    tracemalloc.start()
+    func()
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     return result, elapsed, cpu, peak / 2**20
@@ -286,6 +289,7 @@ def main() -> None:
     )
     parser.add_argument("--repeats", type=int, default=7, help="runs per command case")
     parser.add_argument("--threads", action="store_true", help="time 1 against 2 BLAS threads")
+    parser.add_argument("--library-only", action="store_true", help="skip the whole-command cases")
     args = parser.parse_args()
     puma = load_chain(ROOT / "sample_robots" / "puma560.urdf", tip="tool0")
     if args.threads:
@@ -326,6 +330,8 @@ def main() -> None:
             f"{r['cpu_seconds']:.3f} | {r['peak_mib']:.0f} | {err}"
             f"{'' if r['converged'] else ' (not converged)'} |"
         )
+    if args.library_only:
+        return
     print()
     for line in command_cases(tmp, args.repeats, million=not args.quick):
         print(line, flush=True)

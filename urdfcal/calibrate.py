@@ -44,6 +44,9 @@ from urdfcal.spatial import invert_transforms, rotvecs_from_rotations
 
 METHODS = ("auto", "closed-form", "refine")
 MODELS = ("auto", "full", "offsets")
+#: Above this many train rows the data determine the complete set: ``model="auto"`` tries
+#: neither a prior nor the offsets model (the compliance term is still screened).
+SELECTION_ROWS = 1000
 COMPLIANCE = ("auto", "on", "off")
 #: Largest difference allowed between a written URDF (with world_T_base) and the model.
 EXPORT_TOLERANCE = 1e-9
@@ -156,16 +159,18 @@ def calibrate(
         )
     names, selection = _free_set(guess, pose, model, free, fix)
     automatic = model == "auto" and prior is None and names == "all" and method != "closed-form"
-    plentiful = _plentiful(guess, train)
-    if automatic and plentiful:  # the selection's extra fits would cost more than they tell
+    large = _plentiful(guess, train)
+    if automatic and (large or len(train.q) > SELECTION_ROWS):  # the data determine the set
         automatic = False
         selection["decision"] = (
-            f"plentiful data (over {LARGE_PROBLEM:,} residuals × parameters): the complete "
-            "set, no prior"
+            f"plentiful data (over {SELECTION_ROWS} rows): the complete set, no prior"
         )
-        if compliance == "auto":
-            compliance = "off"
-            selection["compliance"] = {"used": False, "reason": "plentiful data: not tried"}
+    if large and compliance == "auto":  # screening needs the whole Jacobian
+        compliance = "off"
+        selection["compliance"] = {
+            "used": False,
+            "reason": f"not tried above {LARGE_PROBLEM:,} residuals × parameters",
+        }
     if automatic:
         if progress is not None:
             progress("choosing the model (evidence)")
@@ -438,11 +443,16 @@ def _with_compliance(chain, train, geometric, fit, names, *, required: bool):
     }
     sigma = _sigmas(geometric)
     model, targets = geometric.model, geometric.targets
-    without = screen_bic(model, train, targets, names, sigma)[0]
+    rows = np.arange(len(train.q))  # many rows: screened on a seeded subset of them
+    if len(rows) > SELECTION_ROWS:
+        rows = np.sort(np.random.default_rng(0).choice(rows, SELECTION_ROWS, replace=False))
+    screened = train.select(rows)
+    without = screen_bic(model, screened, targets, names, sigma)[0]
     gain = -np.inf
     while joints:  # screen: one step from the geometric fit, negative terms dropped
-        regressors = torques[:, joints] - reference[joints]
-        value, c = screen_bic(model, train, targets, names, sigma, (tuple(joints), regressors))
+        regressors = torques[rows][:, joints] - reference[joints]
+        term = (tuple(joints), regressors)
+        value, c = screen_bic(model, screened, targets, names, sigma, term)
         if np.min(c) >= 0.0:
             gain = without - value
             break
