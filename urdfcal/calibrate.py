@@ -163,7 +163,7 @@ def calibrate(
     if automatic and (large or len(train.q) > SELECTION_ROWS):  # the data determine the set
         automatic = False
         selection["decision"] = (
-            f"plentiful data (over {SELECTION_ROWS} rows): the complete set, no prior"
+            f"plentiful data ({len(train.q)} train rows): the complete set, no prior"
         )
     if large and compliance == "auto":  # screening needs the whole Jacobian
         compliance = "off"
