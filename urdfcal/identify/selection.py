@@ -56,18 +56,10 @@ def evidence_prior(model: CpcModel, data, targets: np.ndarray | None) -> Evidenc
     """Prior strengths for the complete minimal set at ``model`` (with its base fitted to
     ``data``; ``targets`` (K, 3) the nominal target offsets for point data), by maximising
     the evidence of the problem linearised there."""
-    obs = Observations.from_data(data)
-    pose = obs.pose
-    blocks = blocks_for(model, pose, "all")
-    if pose:
-        layout = Layout(model, blocks, None, None)
-    else:
-        start = np.zeros((obs.n_targets, 3)) if targets is None else np.asarray(targets, float)
-        layout = Layout(model, blocks, start, target_basis(model, start, True))
+    pose = data.poses is not None
     sigma0 = np.array([1e-3, 1e-3]) if pose else np.array([1e-3])
-    z, J = evaluate(layout, obs, np.zeros(layout.size), sigma0)
-    J = np.asarray(J)
-    kinds = prior_kinds(blocks, model) + [None] * (layout.size - layout.n_xi)
+    obs, layout, z, J = _linearised(model, data, targets, "all", sigma0)
+    kinds = prior_kinds(layout.blocks, model) + [None] * (layout.size - layout.n_xi)
     names = sorted({k for k in kinds if k is not None})
     columns = {k: np.array([c == k for c in kinds]) for k in names}
     prior_cols = np.array([k is not None for k in kinds])
@@ -145,27 +137,8 @@ def screen_bic(
     compliance coefficients of that step: a cheap stand-in for a full fit when comparing
     models near their optimum (one Jacobian, two residual evaluations). The layout follows
     :func:`~urdfcal.identify.least_squares.refine`'s."""
-    obs = Observations.from_data(data)
-    joints: tuple[int, ...] = ()
-    if compliance is not None:
-        joints = tuple(compliance[0])
-        obs = replace(obs, torques=np.asarray(compliance[1], float).reshape(len(obs.q), -1))
-    pose = obs.pose
-    blocks = blocks_for(model, pose, free)
-    extra = dict(compliant=joints, compliance=np.zeros(len(joints)))
-    if pose:
-        layout = Layout(model, blocks, None, None, **extra)
-    else:
-        start = np.zeros((obs.n_targets, 3)) if targets is None else np.asarray(targets, float)
-        tip_point = bool(getattr(data, "tip_point", False))
-        if tip_point and fixed_tip_origin(model):
-            basis = np.zeros((3, 0))
-        else:
-            whole = isinstance(free, str) and free == "all"
-            basis = target_basis(model, start, whole or model.n == 1)
-        layout = Layout(model, blocks, start, basis, **extra)
-    z, J = evaluate(layout, obs, np.zeros(layout.size), sigma)
-    J = np.asarray(J)
+    obs, layout, z, J = _linearised(model, data, targets, free, sigma, compliance)
+    joints = layout.compliant
     step, _, rank, _ = np.linalg.lstsq(J, -z, rcond=None)
     z = evaluate(layout, obs, step, sigma, jacobian=False)
     groups = obs.groups()
@@ -173,3 +146,29 @@ def screen_bic(
     rss = np.array([np.sum((z[g] * s) ** 2) for g, s in zip(groups, sigma)])
     value = float(np.sum(n * np.log(np.maximum(rss, 1e-300) / n)) + rank * math.log(n.sum()))
     return value, step[layout.size - len(joints) :]
+
+
+def _linearised(model: CpcModel, data, targets, free, sigma, compliance=None):
+    """(observations, layout, z, J) of ``data`` at ``model`` for the parameters ``free``
+    (and a compliance term: joints, regressors (N, k)), laid out as
+    :func:`~urdfcal.identify.least_squares.refine` lays them out: point targets free less
+    the last joint's gauge for the complete set, none for a plain tip on the last axis."""
+    obs = Observations.from_data(data)
+    joints: tuple[int, ...] = ()
+    if compliance is not None:
+        joints = tuple(compliance[0])
+        obs = replace(obs, torques=np.asarray(compliance[1], float).reshape(len(obs.q), -1))
+    blocks = blocks_for(model, obs.pose, free)
+    extra = dict(compliant=joints, compliance=np.zeros(len(joints)))
+    if obs.pose:
+        layout = Layout(model, blocks, None, None, **extra)
+    else:
+        start = np.zeros((obs.n_targets, 3)) if targets is None else np.asarray(targets, float)
+        if getattr(data, "tip_point", False) and fixed_tip_origin(model):
+            basis = np.zeros((3, 0))
+        else:
+            whole = isinstance(free, str) and free == "all"
+            basis = target_basis(model, start, whole or model.n == 1)
+        layout = Layout(model, blocks, start, basis, **extra)
+    z, J = evaluate(layout, obs, np.zeros(layout.size), sigma)
+    return obs, layout, z, np.asarray(J)
