@@ -178,20 +178,17 @@ def run(args: argparse.Namespace) -> int:
 def _deflect(chain, report, q: np.ndarray) -> np.ndarray:
     """q with the report's compliance term applied: q_j + c_j (τ_j(q) − reference_j), τ the
     gravity torques of this URDF's link masses."""
-    from urdfcal.identify.compliance import gravity_model
+    from urdfcal.identify.compliance import Compliance, gravity_model
 
     missing = [j for j in report.compliance if j not in chain.names]
     if missing:
         raise ReportError(
             f"{report.path}: compliance term(s) for {', '.join(missing)}, not on this chain"
         )
-    gravity = gravity_model(chain)
-    tau = gravity.torques(q)
-    out = np.array(q, dtype=float)
-    for joint, (c, reference) in report.compliance.items():
-        k = chain.names.index(joint)
-        out[:, k] += c * (tau[:, k] - reference)
-    return out
+    joints = tuple(chain.names.index(j) for j in report.compliance)
+    c, reference = np.array(list(report.compliance.values()), dtype=float).reshape(-1, 2).T
+    term = Compliance(gravity_model(chain), joints, c, np.full(len(c), np.nan), reference)
+    return term.deflect(q)
 
 
 def _chain_ends(args: argparse.Namespace, report) -> tuple[str | None, str | None]:
