@@ -66,12 +66,7 @@ def analyse_jacobian(J: np.ndarray) -> Identifiability:
     values and right vectors of the scaled J. A column that is round-off next to the
     largest (below RANK_TOLERANCE of it) counts as zero: scaling it up would make noise
     look like information."""
-    p = J.shape[1]
-    norms = np.sqrt(np.einsum("ij,ij->j", J, J))
-    dead = norms <= RANK_TOLERANCE * (norms.max() if p else 0.0)
-    if dead.any():
-        J = np.where(dead, 0.0, J)
-    scale = np.where(dead, 1.0, norms)
+    J, scale = _live_columns(J)
     return _of_factor(triangular_factor(J, scale), scale)
 
 
@@ -79,13 +74,18 @@ def analyse_factor(R: np.ndarray) -> Identifiability:
     """As :func:`analyse_jacobian`, from the triangular factor R (p, p) of a QR
     factorisation of J (J = QR: the columns of R are those of J in an orthonormal basis, so
     they have the same norms, and scaling or zeroing columns commutes with Q)."""
-    p = R.shape[1]
-    norms = np.sqrt(np.einsum("ij,ij->j", R, R))
-    dead = norms <= RANK_TOLERANCE * (norms.max() if p else 0.0)
-    if dead.any():
-        R = np.where(dead, 0.0, R)
-    scale = np.where(dead, 1.0, norms)
+    R, scale = _live_columns(R)
     return _of_factor(R / scale, scale)
+
+
+def _live_columns(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A with its round-off columns (norm below RANK_TOLERANCE of the largest) zeroed, and
+    the column scale: the norms, 1 for a zeroed column."""
+    norms = np.sqrt(np.einsum("ij,ij->j", A, A))
+    dead = norms <= RANK_TOLERANCE * (norms.max() if A.shape[1] else 0.0)
+    if dead.any():
+        A = np.where(dead, 0.0, A)
+    return A, np.where(dead, 1.0, norms)
 
 
 def _of_factor(R: np.ndarray, scale: np.ndarray) -> Identifiability:
