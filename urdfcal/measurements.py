@@ -19,7 +19,10 @@ The format (the user contract):
   * position only: ``x, y, z`` of the tip link origin;
   * targets on the tip link: ``x_<id>, y_<id>, z_<id>`` per target (``<id>`` any non-empty
     text without ``,`` or ``;``, e.g. ``1``). Three empty cells mean the target was not
-    seen in that row; each row must see at least one target.
+    seen in that row; each row must see at least one target;
+  * contact (no position columns): ``plane`` (the id of the plane the probe point touches
+    in that row) or ``point`` (the id of the fixed point it sits on); a non-empty id per
+    row; a plane needs at least 3 rows, a point 2.
 
 - Optional ``split`` column: ``train`` or ``test`` (case-insensitive); without it every row
   is ``train``.
@@ -62,6 +65,8 @@ _POSITION = ("x", "y", "z")
 _QUATERNION = ("qx", "qy", "qz", "qw")
 _TARGET = re.compile(r"([xyz])_(.+)")
 _SPLITS = ("train", "test")
+#: Contact columns and the fewest rows an id needs (a plane has 3 parameters, a point 3).
+_CONTACT = {"plane": 3, "point": 2}
 _REVOLUTE = ("revolute", "continuous")
 _DELIMITERS = (",", ";", "\t")
 _ANGLE_UNITS = ("rad", "deg")
@@ -79,13 +84,13 @@ def check_column_names(joint_names: Sequence[str], urdf: str) -> None:
     """Raise :class:`UrdfError` if a joint has the name of a column the CSV contract
     reserves (``x``, ``qw``, ``split``, ``x_<id>``...): its column would be read as the
     measurement (or the split), and a written file would hold the two under one name."""
-    reserved = {*_POSITION, *_QUATERNION, "split"}
+    reserved = {*_POSITION, *_QUATERNION, "split", *_CONTACT}
     for name in joint_names:
         if name in reserved or _TARGET.fullmatch(name):
             raise UrdfError(
                 f"{urdf}: joint {name!r} has the name of a measurements CSV column (x, y, z, "
-                "qx, qy, qz, qw, split and x_<id>, y_<id>, z_<id> are reserved); rename the "
-                "joint in the URDF"
+                "qx, qy, qz, qw, split, plane, point and x_<id>, y_<id>, z_<id> are reserved); "
+                "rename the joint in the URDF"
             )
 
 
@@ -106,10 +111,12 @@ class Measurements:
     ``joint_names`` order. Exactly one of ``poses`` ((N, 4, 4) measured
     ``world_T_tip``, m; world = the measurement frame) and ``points`` ((N, K, 3)
     positions of the K targets in the measurement frame, m; NaN where a target was
-    not seen) is set. ``split``: (N,) ``"train"`` or ``"test"``; ``lines``: (N,) 1-based
-    line numbers in ``path``. ``joint_types`` (as :attr:`JointSpec.type`, same order
-    as ``joint_names``) is needed only to write revolute or prismatic columns in
-    deg or mm.
+    not seen) is set, except for contact data: ``contact_kind`` ``"plane"`` or ``"point"``,
+    ``contact`` (N,) int indexing ``contact_ids`` (the plane or fixed point each row's
+    probe point touches), with ``poses`` and ``points`` None. ``split``: (N,) ``"train"``
+    or ``"test"``; ``lines``: (N,) 1-based line numbers in ``path``. ``joint_types`` (as
+    :attr:`JointSpec.type`, same order as ``joint_names``) is needed only to write revolute
+    or prismatic columns in deg or mm.
     """
 
     joint_names: tuple[str, ...]
@@ -124,10 +131,16 @@ class Measurements:
     path: str
     joint_types: tuple[str, ...] = ()
     groups: np.ndarray | None = None  # (N,) str: the values of a --group-column, or None
+    contact_kind: str | None = None  # "plane" | "point" for contact data
+    contact: np.ndarray | None = None  # (N,) int: index into contact_ids
+    contact_ids: tuple[str, ...] = ()
 
     @property
     def kind(self) -> str:
-        """``"pose"``, ``"position"`` (plain x, y, z of the tip) or ``"targets"``."""
+        """``"pose"``, ``"position"`` (plain x, y, z of the tip), ``"targets"``, ``"plane"``
+        or ``"point"``."""
+        if self.contact_kind is not None:
+            return self.contact_kind
         if self.poses is not None:
             return "pose"
         return "position" if self.tip_point else "targets"
@@ -143,6 +156,7 @@ class Measurements:
             split=self.split[mask],
             lines=self.lines[mask],
             groups=None if self.groups is None else self.groups[mask],
+            contact=None if self.contact is None else self.contact[mask],
         )
 
     @property
@@ -166,9 +180,16 @@ class Measurements:
         target_ids: tuple[str, ...] = ("tip",),
         split: np.ndarray | None = None,
         path: str = "<memory>",
+        contact: np.ndarray | None = None,
+        contact_ids: tuple[str, ...] = (),
+        contact_kind: str | None = None,
     ) -> Measurements:
         """Rows made in memory (simulated), numbered from 1; all train unless ``split``.
-        ``points`` with the default ``("tip",)`` are the tip origin (a plain x, y, z file)."""
+        ``points`` with the default ``("tip",)`` are the tip origin (a plain x, y, z file).
+        Contact rows: ``contact_kind`` ("plane" | "point"), ``contact`` (N,) int indices into
+        ``contact_ids``, no poses or points."""
+        if contact_kind is not None and contact_kind not in _CONTACT:
+            raise ValueError(f"contact_kind must be 'plane' or 'point', not {contact_kind!r}")
         return cls(
             joint_names=tuple(j.name for j in joints),
             q=q,
@@ -181,11 +202,18 @@ class Measurements:
             ignored_columns=(),
             path=path,
             joint_types=tuple(j.type for j in joints),
+            contact_kind=contact_kind,
+            contact=None if contact is None else np.asarray(contact, dtype=np.int64),
+            contact_ids=tuple(contact_ids),
         )
 
     def trained_targets(self) -> tuple[Measurements, tuple[str, ...]]:
         """These data without the targets that no train row sees (their offsets cannot be
-        identified, so they can be neither fitted nor predicted), and the dropped ids."""
+        identified, so they can be neither fitted nor predicted), and the dropped ids. For
+        contact data: without the rows of the planes (points) that fewer than 3 (2) train
+        rows touch, the ids renumbered."""
+        if self.contact_kind is not None:
+            return self._trained_contacts()
         if self.points is None or self.tip_point:
             return self, ()
         train = self.points[self.split == "train"]
@@ -195,6 +223,17 @@ class Measurements:
         dropped = tuple(t for t, k in zip(self.target_ids, keep, strict=True) if not k)
         kept = tuple(t for t, k in zip(self.target_ids, keep, strict=True) if k)
         return replace(self, points=self.points[:, keep], target_ids=kept), dropped
+
+    def _trained_contacts(self) -> tuple[Measurements, tuple[str, ...]]:
+        counts = np.bincount(self.contact[self.split == "train"], minlength=len(self.contact_ids))
+        keep = counts >= _CONTACT[self.contact_kind]
+        if keep.all():
+            return self, ()
+        dropped = tuple(c for c, k in zip(self.contact_ids, keep, strict=True) if not k)
+        kept = tuple(c for c, k in zip(self.contact_ids, keep, strict=True) if k)
+        data = self.select(keep[self.contact])
+        renumber = np.cumsum(keep) - 1
+        return replace(data, contact=renumber[data.contact], contact_ids=kept), dropped
 
 
 def read_measurements(
@@ -213,16 +252,21 @@ def read_measurements(
     with a one-line message naming the file, line and column of the first problem.
     """
     path = os.fspath(path)
-    text_columns = ("split",) if group_column is None else ("split", group_column)
+    text_columns = ("split", *_CONTACT) + (() if group_column is None else (group_column,))
     table = _read_joint_table(
         path, joints, angle_unit, length_unit, measurements=True, text_columns=text_columns
     )
     header, cells, lines, q, split, warnings = table
     joint_names = tuple(joint.name for joint in joints)
     n_rows = len(lines)
-    targets = _measurement_columns(path, header, joint_names)
-    measured = {name for columns in targets.values() for name in columns}
-    measured |= set(_QUATERNION) & set(header)  # all four or none (checked above)
+    contact_kind = _contact_column(path, header, joint_names, group_column)
+    if contact_kind is not None:
+        targets = {}
+        measured = {contact_kind}
+    else:
+        targets = _measurement_columns(path, header, joint_names)
+        measured = {name for columns in targets.values() for name in columns}
+        measured |= set(_QUATERNION) & set(header)  # all four or none (checked above)
     reserved = measured | {"split"} | ({group_column} if group_column else set())
     if group_column is not None and group_column not in header:
         raise MeasurementError(
@@ -236,6 +280,27 @@ def read_measurements(
     ignored = tuple(name for name in header if name not in joint_names and name not in reserved)
     if ignored:
         warnings.append(f"{path}: ignoring columns: {', '.join(ignored)}")
+    groups = None if group_column is None else np.array([c.strip() for c in cells[group_column]])
+    if contact_kind is not None:
+        contact, contact_ids = _contact_ids(path, contact_kind, cells[contact_kind], lines)
+        measurements = Measurements(
+            joint_names=joint_names,
+            q=q,
+            poses=None,
+            points=None,
+            target_ids=(),
+            tip_point=False,
+            split=split,
+            lines=np.asarray(lines, dtype=np.int64),
+            ignored_columns=ignored,
+            path=path,
+            joint_types=tuple(joint.type for joint in joints),
+            groups=groups,
+            contact_kind=contact_kind,
+            contact=contact,
+            contact_ids=contact_ids,
+        )
+        return measurements, warnings
 
     tip_point = targets == {"tip": _POSITION}
     allow_empty = not tip_point
@@ -283,9 +348,66 @@ def read_measurements(
         ignored_columns=ignored,
         path=path,
         joint_types=tuple(joint.type for joint in joints),
-        groups=None if group_column is None else np.array([c.strip() for c in cells[group_column]]),
+        groups=groups,
     )
     return measurements, warnings
+
+
+def _contact_column(
+    path: str, header: list[str], joint_names: tuple[str, ...], group_column: str | None
+) -> str | None:
+    """``"plane"`` or ``"point"`` when the header has that contact column, else None; an
+    error when it has both, or one with position, quaternion or target columns."""
+    found = [name for name in _CONTACT if name in header and name != group_column]
+    if not found:
+        return None
+    if len(found) > 1:
+        raise MeasurementError(
+            f"{path}: the header has both 'plane' and 'point' columns; a file holds one kind "
+            "of contact data: split it into a plane file and a point file"
+        )
+    measured = [
+        name
+        for name in header
+        if name not in joint_names
+        and (name in _POSITION or name in _QUATERNION or _TARGET.fullmatch(name))
+    ]
+    if measured:
+        raise MeasurementError(
+            f"{path}: the header mixes {found[0]!r} (contact data) with measured positions "
+            f"({', '.join(measured)}); contact rows have joint columns and {found[0]!r} only"
+        )
+    return found[0]
+
+
+def _contact_ids(
+    path: str, kind: str, cells: list[str], lines: list[int]
+) -> tuple[np.ndarray, tuple[str, ...]]:
+    """(N,) int indices into the ids (in order of first appearance) of a contact column;
+    errors for an empty id and for an id with too few rows."""
+    ids = [cell.strip() for cell in cells]
+    if "" in ids:
+        k = ids.index("")
+        raise MeasurementError(
+            f"{path}: line {lines[k]}, column {kind!r} is empty; every row needs the id of "
+            f"the {kind} its probe point touches"
+        )
+    unique, first, index, counts = np.unique(
+        np.array(ids), return_index=True, return_inverse=True, return_counts=True
+    )
+    order = np.argsort(first)  # ids in order of first appearance
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    minimum = _CONTACT[kind]
+    few = [k for k in order if counts[k] < minimum]
+    if few:
+        shown = ", ".join(f"{str(unique[k])!r} ({counts[k]})" for k in few)
+        raise MeasurementError(
+            f"{path}: {kind}(s) {shown} have fewer than {minimum} rows; each {kind} needs at "
+            f"least {minimum} rows (its {'normal and offset' if kind == 'plane' else 'position'}"
+            " are fitted)"
+        )
+    return rank[index.ravel()].astype(np.int64), tuple(str(unique[k]) for k in order)
 
 
 def read_configurations(
@@ -405,7 +527,11 @@ def write_measurements(
     for k, (name, kind) in enumerate(zip(m.joint_names, types, strict=True)):
         unit = angle_unit if kind in _REVOLUTE else length_unit
         columns[name] = _cells(_from_si(m.q[:, k], unit))
-    if m.poses is not None:
+    if m.contact_kind is not None:
+        ids = np.asarray(m.contact_ids, dtype=object)
+        positions, names = np.zeros((len(m.q), 0)), ()
+        columns[m.contact_kind] = [str(c) for c in ids[m.contact]]
+    elif m.poses is not None:
         positions = m.poses[:, :3, 3]
         quaternions = Rotation.from_matrix(m.poses[:, :3, :3]).as_quat(canonical=True)
         names = _POSITION
@@ -626,7 +752,8 @@ def _measurement_columns(
     if not plain:
         raise MeasurementError(
             f"{path}: no measurement columns; expected x, y, z (position), "
-            "x, y, z, qx, qy, qz, qw (pose) or x_<id>, y_<id>, z_<id> per target"
+            "x, y, z, qx, qy, qz, qw (pose), x_<id>, y_<id>, z_<id> per target, or a plane "
+            "or point column (contact)"
         )
     return {"tip": _POSITION}
 
