@@ -87,3 +87,88 @@ def test_joint_named_plane_is_refused() -> None:
 
     with pytest.raises(UrdfError, match="joint 'plane' has the name of a measurements CSV"):
         check_column_names(("j1", "plane"), "robot.urdf")
+
+
+# --- simulated contact data (noise-free, by construction) -------------------------------
+
+
+def probe_points(model, q: np.ndarray, probe: np.ndarray) -> np.ndarray:
+    T = model.fk(np.atleast_2d(q))
+    return T[:, :3, :3] @ probe + T[:, :3, 3]
+
+
+def plane_rows(model, chain, probe, normals, per_plane, rng, solve=(1, 2)):
+    """Rows on planes of the given unit ``normals`` (K, 3): each plane passes through the
+    probe at a random configuration; every other row is a random configuration with one
+    joint of ``solve`` solved onto the plane by brentq. Returns q (N, n), contact (N,),
+    planes (K, 4)."""
+    from scipy.optimize import brentq
+
+    from urdfcal.simulate import joint_ranges, random_configs
+
+    lo, hi = joint_ranges(chain, 0.05)
+    qs, contact, planes = [], [], []
+    for k, n in enumerate(normals):
+        d = float(n @ probe_points(model, random_configs(chain, 1, rng), probe)[0])
+        planes.append([*n, d])
+        rows = 0
+        while rows < per_plane:
+            q = random_configs(chain, 1, rng)[0]
+            j = int(rng.choice(solve))
+            grid = np.linspace(lo[j], hi[j], 41)
+            trial = np.tile(q, (len(grid), 1))
+            trial[:, j] = grid
+            f = probe_points(model, trial, probe) @ n - d
+            change = np.flatnonzero(np.sign(f[:-1]) != np.sign(f[1:]))
+            if not len(change):
+                continue
+            i = int(rng.choice(change))
+
+            def g(x, q=q, j=j, n=n, d=d):
+                r = q.copy()
+                r[j] = x
+                return float(probe_points(model, r, probe)[0] @ n - d)
+
+            q[j] = brentq(g, grid[i], grid[i + 1], xtol=1e-15, rtol=4 * np.finfo(float).eps)
+            qs.append(q)
+            contact.append(k)
+            rows += 1
+    return np.array(qs), np.array(contact), np.array(planes)
+
+
+def point_rows(model, chain, probe, count, per_point, rng, solve=(0, 1, 2)):
+    """Rows at ``count`` fixed points: each point is the probe at a random configuration;
+    every other row draws the other joints and solves the joints ``solve`` onto the point
+    (scipy least squares, kept when within the limits and exact to 1e-13 m). Returns q,
+    contact, points (K, 3)."""
+    from scipy.optimize import least_squares
+
+    from urdfcal.simulate import joint_ranges, random_configs
+
+    lo, hi = joint_ranges(chain, 0.02)
+    solve = list(solve)
+    qs, contact, points = [], [], []
+    for k in range(count):
+        q0 = random_configs(chain, 1, rng, margin=0.2)[0]
+        c = probe_points(model, q0, probe)[0]
+        points.append(c)
+        rows = 0
+        while rows < per_point:
+            q = random_configs(chain, 1, rng)[0]
+            q[solve] = q0[solve]
+            q[[i for i in range(chain.n) if i not in solve]] = q0[
+                [i for i in range(chain.n) if i not in solve]
+            ] + rng.uniform(-0.6, 0.6, chain.n - len(solve))
+
+            def f(x, q=q, c=c):
+                r = q.copy()
+                r[solve] = x
+                return probe_points(model, r, probe)[0] - c
+
+            sol = least_squares(f, q[solve], xtol=1e-15, ftol=1e-15, gtol=1e-15)
+            q[solve] = sol.x
+            if np.max(np.abs(f(sol.x))) < 1e-13 and np.all((q >= lo) & (q <= hi)):
+                qs.append(q)
+                contact.append(k)
+                rows += 1
+    return np.array(qs), np.array(contact), np.array(points)

@@ -101,6 +101,8 @@ def calibrate(
     progress: Callable[[str], None] | None = None,
     world_T_base: np.ndarray | None = None,
     measured_frame: str = "tip",
+    probe: np.ndarray | None = None,
+    known_length: tuple[str, str, float] | None = None,
 ) -> Calibration:
     """Identify the chain from the train rows (a :class:`~urdfcal.measurements.Measurements`).
 
@@ -115,7 +117,8 @@ def calibrate(
     the model's B stays free, and export writes it into joint 1's origin).
     ``measured_frame="estimate"``: the measured frame is an unknown frame fixed to the tip
     link (pose data only), fitted as the last link Vn, also where the tip link is the last
-    joint's child."""
+    joint's child. Contact data (plane / point): see :func:`_calibrate_contact`; ``probe``
+    (3,) tip frame, m, fixes the probe point, ``known_length`` (id, id, m) the scale."""
     for value, allowed, what in (
         (method, METHODS, "method"),
         (model, MODELS, "model"),
@@ -127,6 +130,34 @@ def calibrate(
                 f"unknown {what} '{value}'; choose one of {', '.join(allowed)}"
             )
     estimate = measured_frame == "estimate"
+    if getattr(train, "contact_kind", None) is None and (
+        probe is not None or known_length is not None
+    ):
+        flag = "--probe" if probe is not None else "--known-length"
+        raise IdentificationError(
+            f"{flag} is for plane or point contact data; these are {train.kind} data"
+        )
+    if getattr(train, "contact_kind", None) is not None:
+        return _calibrate_contact(
+            chain,
+            train,
+            method=method,
+            sigma_mm=sigma_mm,
+            sigma_deg=sigma_deg,
+            loss=loss,
+            outlier_threshold=outlier_threshold,
+            allow_unidentifiable=allow_unidentifiable,
+            model=model,
+            prior=prior,
+            free=free,
+            fix=fix,
+            compliance=compliance,
+            drop_outliers=drop_outliers,
+            progress=progress,
+            world_T_base=world_T_base,
+            probe=probe,
+            known_length=known_length,
+        )
     if estimate and train.poses is None:
         raise IdentificationError(
             f"--measured-frame estimate needs full poses; these are {train.kind} data, whose "
@@ -350,6 +381,115 @@ def calibrate(
         **known,
         selection=selection,
         compliance=fitted_compliance,
+        dropped=dropped,
+    )
+
+
+def _calibrate_contact(
+    chain: Chain,
+    train,
+    *,
+    method,
+    sigma_mm,
+    sigma_deg,
+    loss,
+    outlier_threshold,
+    allow_unidentifiable,
+    model,
+    prior,
+    free,
+    fix,
+    compliance,
+    drop_outliers,
+    progress,
+    world_T_base,
+    probe,
+    known_length,
+) -> Calibration:
+    """Plane contact or fixed-point rows (:mod:`urdfcal.identify.contact`): least squares
+    of the complete set from the nominal URDF, in the base link frame (the base stays
+    nominal: the planes or points take any rigid motion of the whole arm). No model
+    selection: the evidence prior, the offsets model and the compliance screening are
+    written for tracker rows; ``model="auto"`` fits the complete set."""
+    from urdfcal.identify.contact import fit_geometry, refine_contact
+
+    kind = train.contact_kind
+    for given, flag in (
+        (method == "closed-form", "--method closed-form (it needs full poses)"),
+        (model == "offsets", "--model offsets"),
+        (prior is not None, "--prior-mm / --prior-deg"),
+        (bool(free) or bool(fix), "--free / --fix"),
+        (compliance == "on", "--compliance on"),
+        (world_T_base is not None, "--world-T-base (the planes' frame is the base link)"),
+    ):
+        if given:
+            raise IdentificationError(
+                f"{flag} is not available for {kind} contact data, which fit the complete "
+                "minimal set in the base link frame: leave it out"
+            )
+    template = CpcModel.from_chain(chain)
+    start_probe = np.zeros(3) if probe is None else np.asarray(probe, dtype=float)
+    points = template.fk(train.q)[:, :3, :3] @ start_probe + template.fk(train.q)[:, :3, 3]
+    nominal_geometry = fit_geometry(kind, train.contact_ids, start_probe, points, train.contact)
+    selection = {
+        "model": "full",
+        "decision": (
+            f"{kind} contact data: the complete minimal set, no model selection (the evidence "
+            "prior, the offsets model and the compliance screening are written for tracker "
+            "rows)"
+        ),
+        "compliance": {"used": False, "reason": f"not screened for {kind} contact data"},
+    }
+
+    def fit(rows):
+        return refine_contact(
+            template,
+            rows,
+            probe=probe,
+            sigma_mm=sigma_mm,
+            loss=loss,
+            known_length=known_length,
+            outlier_threshold=outlier_threshold,
+            progress=progress,
+        )
+
+    refinement = fit(train)
+    dropped: tuple[dict, ...] = ()
+    if drop_outliers and refinement.outliers:
+        dropped = refinement.outliers
+        keep = np.ones(len(train.q), bool)
+        keep[[o["row"] for o in dropped]] = False
+        kept, lost = train.select(keep).trained_targets()
+        if lost:
+            raise IdentificationError(
+                f"--drop-outliers would leave {kind}(s) {', '.join(lost)} with too few rows"
+            )
+        refinement = fit(kept)
+    if refinement.rank < refinement.n_parameters and not allow_unidentifiable:
+        missing = refinement.n_parameters - refinement.rank
+        raise IdentificationError(
+            f"the data do not determine {missing} parameter combination(s): "
+            f"{'; '.join(refinement.unidentifiable)}; or pass --allow-unidentifiable to keep "
+            "them nominal"
+        )
+    selection["effective_parameters"] = float(refinement.effective_parameters)
+    selection["parameters"] = int(refinement.n_parameters)
+    # the last joint's unobservable turn about (and slide along) its axis goes to the probe
+    geometry = refinement.contact.geometry
+    model_, held = hold_tip_frame(refinement.model, template, geometry.probe[None])
+    geometry = replace(geometry, probe=held[0])
+    refinement = replace(refinement, contact=replace(refinement.contact, geometry=geometry))
+    return Calibration(
+        template,
+        nominal_geometry,
+        model_,
+        geometry,
+        "refine",
+        f"{kind} contact data: least squares from the nominal URDF (the closed form needs "
+        "full poses)",
+        None,
+        refinement,
+        selection=selection,
         dropped=dropped,
     )
 

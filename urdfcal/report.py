@@ -133,8 +133,11 @@ def build_report(
         report["dropped_rows"] = [dict(o) for o in cal.dropped]
     if exported.tip_T_measured is not None:
         report["tip_T_measured"] = exported.tip_T_measured.tolist()
-    notes = [frames_note(chain, report["frames"])]
-    if train.poses is None:
+    contact = getattr(train, "contact_kind", None) is not None
+    notes = [contact_note(chain, cal) if contact else frames_note(chain, report["frames"])]
+    if contact:
+        report.update(contact_report(cal))
+    elif train.poses is None:
         notes.append(
             "tool orientation: not observable from position data; the tip frame keeps its "
             "nominal orientation relative to the last link"
@@ -152,7 +155,7 @@ def build_report(
                 "to that joint's axis, and only the axis can hold the tilt"
             )
     report["notes"] = notes
-    if cal.targets is not None:
+    if cal.targets is not None and not contact:
         report["targets"] = {
             tid: {"tip_xyz_m": t.tolist(), "nominal_fit_tip_xyz_m": n.tolist()}
             for tid, t, n in zip(train.target_ids, cal.targets, cal.nominal_targets)
@@ -170,6 +173,49 @@ def build_report(
     if cal.refinement is not None:
         report["refinement"] = refinement_report(cal.refinement, train, test)
     return report
+
+
+def contact_note(chain: Chain, cal: Calibration) -> str:
+    """Plain words on what contact data cannot see: the base, the probe's share of the last
+    joint, and (without prismatic joints) the scale."""
+    kind = cal.targets.kind
+    return (
+        f"{kind} contact data: the {kind}s are fitted in the {chain.base} frame, whose pose in "
+        f"the cell is not observed: {chain.joints[0].name}'s origin (its zero offset and "
+        f"height included) is kept nominal (any rigid motion of the arm moves the {kind}s "
+        "with it); the probe point's turn about and slide along the last joint's axis are "
+        f"not observable (the probe is reported, not written); {cal.refinement.contact.scale}"
+    )
+
+
+def contact_report(cal: Calibration) -> dict:
+    """``probe_xyz_m``, ``probe_std_m`` and ``planes`` (id -> normal, offset_m, std:
+    tilt_deg, offset_m) or ``points`` (id -> xyz_m, std_m) of a contact fit."""
+    fit = cal.refinement.contact
+    g = fit.geometry
+
+    def number(v: float, scale: float = 1.0) -> float | None:
+        return None if not np.isfinite(v) else float(v * scale)
+
+    out: dict = {"probe_xyz_m": g.probe.tolist(), "probe_std_m": [number(v) for v in fit.probe_std]}
+    if g.kind == "plane":
+        out["planes"] = {
+            cid: {
+                "normal": plane[:3].tolist(),
+                "offset_m": float(plane[3]),
+                "std": {
+                    "tilt_deg": number(np.hypot(std[0], std[1]), float(np.degrees(1.0))),
+                    "offset_m": number(std[2]),
+                },
+            }
+            for cid, plane, std in zip(g.ids, g.planes, fit.contact_std, strict=True)
+        }
+    else:
+        out["points"] = {
+            cid: {"xyz_m": point.tolist(), "std_m": [number(v) for v in std]}
+            for cid, point, std in zip(g.ids, g.points, fit.contact_std, strict=True)
+        }
+    return out
 
 
 def model_report(cal: Calibration) -> dict:
@@ -210,6 +256,13 @@ def residual_breakdowns(cal: Calibration, test) -> dict:
             if entry is not None and entry["position_mm"] is not None:
                 per[tid] = entry
         out["target"] = per
+    if getattr(test, "contact_kind", None) is not None:
+        rows = cal.deflected(test)
+        out[test.contact_kind] = {
+            cid: residual_summary(cal.model, cal.targets, rows.select(rows.contact == k))
+            for k, cid in enumerate(test.contact_ids)
+            if np.any(rows.contact == k)
+        }
     if test.groups is not None:
         per = {}
         for value in dict.fromkeys(test.groups.tolist()):
@@ -299,6 +352,30 @@ def refinement_report(result, train, test) -> dict:
     return out
 
 
+def _contact_lines(report: dict) -> str:
+    """The probe and the planes / points of a contact fit, with their stds, as text."""
+
+    def mm(values) -> str:
+        return " ".join("?" if v is None else f"{v * 1000:.4f}" for v in values)
+
+    tip = report["chain"]["tip"]
+    lines = [
+        f"probe (in {tip}): {mm(report['probe_xyz_m'])} mm, std {mm(report['probe_std_m'])} mm"
+    ]
+    for cid, plane in report.get("planes", {}).items():
+        std = plane["std"]
+        tilt = "?" if std["tilt_deg"] is None else f"{std['tilt_deg']:.4f}"
+        offset = "?" if std["offset_m"] is None else f"{std['offset_m'] * 1000:.4f}"
+        normal = " ".join(f"{v:+.6f}" for v in plane["normal"])
+        lines.append(
+            f"  plane {cid}: normal {normal}, offset {plane['offset_m'] * 1000:.4f} mm "
+            f"(std {tilt} deg, {offset} mm)"
+        )
+    for cid, point in report.get("points", {}).items():
+        lines.append(f"  point {cid}: {mm(point['xyz_m'])} mm (std {mm(point['std_m'])} mm)")
+    return "\n".join(lines)
+
+
 def format_summary(report: dict) -> str:
     """A short human-readable summary: per-joint changes and before/after residuals."""
     lines = [
@@ -345,9 +422,12 @@ def format_summary(report: dict) -> str:
             row(f"{split} {label}", report["residuals"][split].get(which))
     by = report["residuals"].get("test_by", {})
     if by:
-        lines.append("held-out, calibrated, by target / by group:")
+        lines.append("held-out, calibrated, by target / plane / point / group:")
     for tid, entry in by.get("target", {}).items():
         row(f"  target {tid}", entry)
+    for kind in ("plane", "point"):
+        for cid, entry in by.get(kind, {}).items():
+            row(f"  {kind} {cid}", entry)
     for value, entry in by.get("group", {}).items():
         row(f"  {value} nominal"[:28], entry["nominal"])
         row(f"  {value} calibrated"[:28], entry["calibrated"])
@@ -375,6 +455,8 @@ def format_summary(report: dict) -> str:
             f"tip_T_measured (the measured frame in {report['chain']['tip']}): xyz "
             f"{' '.join(f'{v:.6f}' for v in xyz)} m, rpy {' '.join(f'{v:.6f}' for v in rpy)} rad",
         ]
+    if report.get("probe_xyz_m") is not None:
+        lines += ["", _contact_lines(report)]
     if report.get("notes"):
         lines += [""] + [f"note: {text}" for text in report["notes"]]
     ref = report.get("refinement")

@@ -22,7 +22,10 @@ def predicted_points(model: CpcModel, q: np.ndarray, targets: np.ndarray) -> np.
 def position_errors(model: CpcModel, data, targets: np.ndarray | None = None) -> np.ndarray:
     """3-D position errors (M,) in m, one per observed point: the tip origin of pose rows,
     or every seen target of target rows (``targets`` (K, 3) in the tip frame; default the
-    tip origin for a plain position file)."""
+    tip origin for a plain position file). Contact rows: each row's distance to its plane
+    or point, ``targets`` being the :class:`~urdfcal.identify.contact.ContactGeometry`."""
+    if getattr(data, "contact_kind", None) is not None:
+        return targets.distances(model, data)
     if data.poses is not None:
         return np.linalg.norm(model.fk(data.q)[:, :3, 3] - data.poses[:, :3, 3], axis=1)
     offsets = np.zeros((data.points.shape[1], 3)) if targets is None else targets

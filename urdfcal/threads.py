@@ -83,6 +83,8 @@ def fit_work(data, n_joints: int) -> int:
     joint, 6 for the base, 3 per target: an upper bound)."""
     if data.poses is not None:
         return 6 * len(data.q) * (4 * n_joints + 6)
+    if getattr(data, "contact_kind", None) is not None:
+        return 3 * len(data.q) * (4 * n_joints + 3 + 3 * len(data.contact_ids))
     seen = int(np.count_nonzero(np.all(np.isfinite(data.points), axis=-1)))
     return 3 * seen * (4 * n_joints + 6 + 3 * data.points.shape[1])
 

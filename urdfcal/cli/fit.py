@@ -198,8 +198,49 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="urdfcal (origins by joint name, world_T_base, provenance) or ur (Universal "
         "Robots' calibration YAML, for ur_description) (default urdfcal)",
     )
+    parser.add_argument(
+        "--probe",
+        type=_probe,
+        metavar="X,Y,Z",
+        help="plane / point contact data: the probe point in the tip link frame (m), fixed "
+        "(default: fitted, from the tip link origin)",
+    )
+    parser.add_argument(
+        "--known-length",
+        type=_known_length,
+        metavar="A,B,L",
+        help="plane / point contact data: the distance L (m) between planes A and B (along "
+        "their mean normal; parallel faces) or points A and B, measured independently: fixes "
+        "the scale, which contact data cannot see on an arm without prismatic joints",
+    )
     parser.add_argument("--quiet", action="store_true", help="print nothing but errors")
     parser.set_defaults(func=run)
+
+
+def _probe(text: str) -> np.ndarray:
+    try:
+        values = np.array([float(v) for v in text.split(",")])
+    except ValueError:
+        values = np.array([])
+    if values.shape != (3,) or not np.all(np.isfinite(values)):
+        raise argparse.ArgumentTypeError(f"expected X,Y,Z (three numbers, m), got {text!r}")
+    if np.max(np.abs(values)) > 10.0:
+        raise argparse.ArgumentTypeError(f"{text!r}: more than 10 m from the tip link: give metres")
+    return values
+
+
+def _known_length(text: str) -> tuple[str, str, float]:
+    parts = [p.strip() for p in text.rsplit(",", 2)]
+    try:
+        length = float(parts[2]) if len(parts) == 3 else float("nan")
+    except ValueError:
+        length = float("nan")
+    if len(parts) != 3 or not parts[0] or not parts[1] or not (0 < length < 100):
+        raise argparse.ArgumentTypeError(
+            f"expected A,B,L (two plane or point ids and their distance in m, 0 < L < 100), "
+            f"got {text!r}"
+        )
+    return parts[0], parts[1], length
 
 
 def run(args: argparse.Namespace) -> int:
@@ -253,9 +294,15 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
     if args.holdout:
         data = _hold_out(data, args.holdout, args.seed)
     if args.sigma_deg is not None and data.poses is None:
-        warnings.append("--sigma-deg is not used: position data have no orientation")
+        kind = "contact" if data.contact_kind is not None else "position"
+        warnings.append(f"--sigma-deg is not used: {kind} data have no orientation")
     data, dropped = data.trained_targets()
-    if dropped:
+    if dropped and data.contact_kind is not None:
+        warnings.append(
+            f"{data.contact_kind}(s) {', '.join(dropped)} touched by too few train rows to be "
+            "fitted: left out of the fit and of the residuals"
+        )
+    elif dropped:
         warnings.append(
             f"target(s) {', '.join(dropped)} never seen in a train row: left out of the fit "
             "and of the residuals"
@@ -283,6 +330,8 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
         progress=lambda note: progress.update(0, note),
         world_T_base=known_base,
         measured_frame=args.measured_frame,
+        probe=args.probe,
+        known_length=args.known_length,
     )
     progress.update(note="exporting")
     exported = urdf_from_cpc(
@@ -347,7 +396,7 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
                 if test is not None:
                     errors["test"] = _plot_errors(calibration, test)
                 scene = None
-                if str(args.plot).lower().endswith(".html"):
+                if str(args.plot).lower().endswith(".html") and data.contact_kind is None:
                     scene = _scene(chain, tmp, calibration, exported, data)
                 plot_fit(
                     args.plot,
@@ -391,7 +440,7 @@ def _scene(chain, written: Path, calibration, exported, data) -> dict:
 def _plot_errors(calibration, data) -> dict:
     """Per-observation errors of the nominal and calibrated models for :func:`plot_fit`:
     {"nominal" | "calibrated": {position_mm (M,), orientation_deg (N,) | None, lines (M,)}}."""
-    if data.poses is not None:
+    if data.poses is not None or data.contact_kind is not None:
         lines = data.lines
     else:  # one entry per seen target, row-major like position_errors
         seen = np.all(np.isfinite(data.points), axis=2)

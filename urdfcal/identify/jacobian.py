@@ -31,6 +31,8 @@ class Observations:
 
     Pose data: ``position`` (N, 3) m and ``rotation_t`` (N, 3, 3) = R_measᵀ. Point data:
     one observation per seen point, ``row`` (S,), ``target`` (S,), ``points`` (S, 3) m.
+    Contact data: ``contact_kind`` ("plane" | "point") and ``contact`` (N,) the plane or
+    point of each row (:mod:`urdfcal.identify.contact`), ``n_targets`` their count.
     ``torques`` (N, k): the compliance regressors of the rows (see
     :mod:`urdfcal.identify.compliance`), N·m, or None."""
 
@@ -42,6 +44,8 @@ class Observations:
     points: np.ndarray | None
     n_targets: int
     torques: np.ndarray | None = None
+    contact_kind: str | None = None
+    contact: np.ndarray | None = None
 
     @property
     def pose(self) -> bool:
@@ -49,6 +53,8 @@ class Observations:
 
     @property
     def n_residuals(self) -> int:
+        if self.contact_kind is not None:
+            return len(self.q) * (1 if self.contact_kind == "plane" else 3)
         return 6 * len(self.q) if self.pose else 3 * len(self.row)
 
     def groups(self) -> list[slice]:
@@ -62,11 +68,15 @@ class Observations:
         """(m,) the data row of every residual."""
         if self.pose:
             return np.tile(np.arange(len(self.q)), 6)
+        if self.contact_kind is not None:
+            return np.tile(np.arange(len(self.q)), self.n_residuals // len(self.q))
         return np.tile(self.row, 3)
 
     def select(self, rows: np.ndarray) -> Observations:
         """The observations of the given data rows (sorted indices), renumbered."""
         torques = None if self.torques is None else self.torques[rows]
+        if self.contact_kind is not None:
+            return replace(self, q=self.q[rows], torques=torques, contact=self.contact[rows])
         if self.pose:
             return replace(
                 self,
@@ -86,8 +96,17 @@ class Observations:
         )
 
     @classmethod
+    def of_contact(cls, q: np.ndarray, contact: np.ndarray, kind: str, count: int) -> Observations:
+        """Contact rows: q (N, n), ``contact`` (N,) indices of ``count`` planes or points."""
+        q = np.atleast_2d(np.asarray(q, dtype=float))
+        contact = np.asarray(contact, dtype=np.int64)
+        return cls(q, None, None, None, None, None, count, contact_kind=kind, contact=contact)
+
+    @classmethod
     def from_data(cls, data) -> Observations:
         q = np.atleast_2d(np.asarray(data.q, dtype=float))
+        if getattr(data, "contact_kind", None) is not None:
+            return cls.of_contact(q, data.contact, data.contact_kind, len(data.contact_ids))
         if data.poses is not None:
             poses = np.asarray(data.poses, dtype=float)
             rotation_t = np.ascontiguousarray(np.swapaxes(poses[:, :3, :3], 1, 2))
@@ -271,6 +290,11 @@ def design_jacobian(
     targets: np.ndarray | None = None,
     sigma_mm: float = 0.1,
     sigma_deg: float = 0.05,
+    contact_kind: str | None = None,
+    contact: np.ndarray | None = None,
+    planes: np.ndarray | None = None,
+    points: np.ndarray | None = None,
+    probe: np.ndarray | None = None,
 ) -> tuple[np.ndarray, tuple[str, ...]]:
     """The weighted Jacobian (N·r, P) of noise-free measurements at ``model`` with respect
     to the complete minimal parameter set that :func:`refine` fits, and the P parameter
@@ -287,10 +311,29 @@ def design_jacobian(
     :attr:`RefineResult.parameter_names` (rad, m), then, for points, the free moves of the
     points in the tip frame (m) less those that the last joint's motion absorbs, named
     ``tip.free_1`` … (the tip origin) or ``targets.free_1`` ….
+
+    Contact data (``contact_kind`` "plane" or "point", ``pose`` ignored): ``contact`` (N,)
+    the plane / point index of each configuration, ``planes`` (K, 4) unit normal and offset
+    (m) or ``points`` (K, 3) m in the base frame (``model``'s world), ``probe`` (3,) tip
+    frame, m (default the tip origin); see
+    :func:`urdfcal.identify.contact.contact_design_jacobian` (r = 1 or 3; no base block).
     """
     q = np.atleast_2d(np.asarray(q, dtype=float))
     if q.shape[1] != model.n:
         raise ValueError(f"q has {q.shape[1]} columns for {model.n} joints")
+    if contact_kind is not None:
+        from urdfcal.identify.contact import contact_design_jacobian
+
+        return contact_design_jacobian(
+            model,
+            q,
+            contact_kind=contact_kind,
+            contact=contact,
+            planes=planes,
+            points=points,
+            probe=probe,
+            sigma_mm=sigma_mm,
+        )
     for name, value in (("sigma_mm", sigma_mm), ("sigma_deg", sigma_deg if pose else 1.0)):
         if not (np.isfinite(value) and value > 0):
             raise ValueError(f"{name} must be a positive number, not {value!r}")

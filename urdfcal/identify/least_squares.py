@@ -113,6 +113,7 @@ class RefineResult:
     effective_parameters: float = 0.0  # trace of the hat matrix (below the rank with a prior)
     _blocks: tuple[Block, ...] = field(default=(), repr=False)
     _point: np.ndarray = field(default_factory=lambda: np.zeros(3), repr=False)
+    contact: object | None = None  # contact data: a urdfcal.identify.contact.ContactFit
 
     def predicted_position_std(self, q: np.ndarray) -> np.ndarray:
         """(N,) m: std of the predicted 3-D position (sqrt of the trace of its covariance)
@@ -133,6 +134,8 @@ class RefineResult:
         maps = layout.twist_maps(np.zeros(layout.size))
         G, _ = point_derivatives(layout.blocks, maps, self.model.world_T_joint1, R, t, None, p)
         size = len(self.covariance) - len(self.compliance)
+        if self.contact is not None:  # the probe point: links, then probe x, y, z
+            size = layout.n_xi + 3
         n_targets = (size - layout.n_xi) // 3
         if n_targets:
             per_target = np.tile(R_tip.transpose(2, 1, 0) / n_targets, (n_targets, 1, 1))
@@ -389,9 +392,26 @@ def refine(
     ``max_iterations`` bounds the solver's function evaluations in all (scipy's
     ``max_nfev``; beyond WARM_START_ROWS·2 rows a seeded subset is fitted first).
     ``progress`` is called with a one-line note at each round. Raises
-    IdentificationError when there are fewer residuals than parameters.
+    IdentificationError when there are fewer residuals than parameters. Contact data
+    (``data.contact_kind``) go to :func:`urdfcal.identify.contact.refine_contact`, with
+    ``targets`` as its fixed ``probe`` (3,) when given.
     """
     _check_options(loss, free, sigma_mm, sigma_deg, outlier_threshold)
+    if getattr(data, "contact_kind", None) is not None:  # plane / point contact rows
+        from urdfcal.identify.contact import refine_contact
+
+        if free != "all" or prior is not None or compliance is not None:
+            raise ValueError("contact data fit the complete set only (no free, prior, compliance)")
+        return refine_contact(
+            model,
+            data,
+            probe=targets,
+            sigma_mm=sigma_mm,
+            loss=loss,
+            outlier_threshold=outlier_threshold,
+            max_iterations=max_iterations,
+            progress=progress,
+        )
     obs = Observations.from_data(data)
     compliant: tuple[int, ...] = ()
     if compliance is not None:
