@@ -77,6 +77,29 @@ class BaseReport:
     tip_T_measured: np.ndarray | None = None
     #: joint name -> (coefficient rad/(N·m), reference torque N·m) of a compliance term
     compliance: dict[str, tuple[float, float]] | None = None
+    #: a contact fit's probe (3,) tip frame, m, and planes {id: (4,) normal, offset m} or
+    #: points {id: (3,) m} in the base frame: (probe, "plane" | "point", by id), or None
+    contact: tuple[np.ndarray, str, dict[str, np.ndarray]] | None = None
+
+    def contact_geometry(self, kind: str, ids: tuple[str, ...]):
+        """The :class:`~urdfcal.identify.contact.ContactGeometry` of the data's ``ids``
+        from this report; :class:`ReportError` when it has no such contacts."""
+        from urdfcal.identify.contact import ContactGeometry
+
+        if self.contact is None or self.contact[1] != kind:
+            raise ReportError(
+                f"{self.path}: has no '{kind}s' (is it the report of a fit on {kind} data?)"
+            )
+        probe, _, by_id = self.contact
+        missing = [i for i in ids if i not in by_id]
+        if missing:
+            raise ReportError(
+                f"{self.path}: no {kind}(s) {', '.join(missing)} (it has {', '.join(by_id)})"
+            )
+        values = np.stack([by_id[i] for i in ids])
+        if kind == "plane":
+            return ContactGeometry(kind, ids, probe, planes=values)
+        return ContactGeometry(kind, ids, probe, points=values)
 
     def check_joints(self, names: list[str] | tuple[str, ...]) -> None:
         """Raise :class:`ReportError` if the report names the chain's actuated joints and
@@ -147,7 +170,48 @@ def read_base_report(path: str | os.PathLike[str]) -> BaseReport:
         tuple(joints) if named else None,
         tip_T_measured,
         compliance=_compliance(model.get("compliance_terms"), name),
+        contact=_contact(report, name),
     )
+
+
+def _finite(value, count: int) -> bool:
+    return (
+        isinstance(value, list)
+        and len(value) == count
+        and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in value)
+        and bool(np.all(np.isfinite(np.array(value, dtype=float))))
+    )
+
+
+def _contact(report: dict, name: str):
+    """A contact fit's (probe, kind, {id: plane (4,) | point (3,)}), or None."""
+    if report.get("probe_xyz_m") is None:
+        return None
+    if not _finite(report["probe_xyz_m"], 3):
+        raise ReportError(f"{name}: 'probe_xyz_m' must be three finite numbers (m)")
+    probe = np.array(report["probe_xyz_m"], dtype=float)
+    kind = "plane" if report.get("planes") is not None else "point"
+    entries = report.get(f"{kind}s")
+    if not isinstance(entries, dict):
+        raise ReportError(f"{name}: a report with 'probe_xyz_m' needs 'planes' or 'points'")
+    out = {}
+    for cid, entry in entries.items():
+        entry = entry if isinstance(entry, dict) else {}
+        if kind == "plane":
+            normal, offset = entry.get("normal"), entry.get("offset_m")
+            ok = _finite(normal, 3) and _finite([offset], 1)
+            if ok and abs(np.linalg.norm(normal) - 1.0) > 1e-6:
+                ok = False
+            if not ok:
+                raise ReportError(
+                    f"{name}: plane '{cid}' needs a unit 'normal' (three numbers) and 'offset_m'"
+                )
+            out[str(cid)] = np.array([*normal, offset], dtype=float)
+        else:
+            if not _finite(entry.get("xyz_m"), 3):
+                raise ReportError(f"{name}: point '{cid}' needs 'xyz_m': three finite numbers")
+            out[str(cid)] = np.array(entry["xyz_m"], dtype=float)
+    return probe, kind, out
 
 
 def _compliance(value, name: str) -> dict[str, tuple[float, float]] | None:
@@ -255,6 +319,7 @@ class RowResiduals:
     split: np.ndarray
     position: np.ndarray
     orientation: np.ndarray | None
+    contact: np.ndarray | None = None  # contact rows: (N,) index into target_ids
 
     def select(self, mask: np.ndarray) -> RowResiduals:
         """The rows picked by ``mask`` ((N,) bool)."""
@@ -265,6 +330,7 @@ class RowResiduals:
             self.split[mask],
             self.position[mask],
             None if self.orientation is None else self.orientation[mask],
+            None if self.contact is None else self.contact[mask],
         )
 
 
@@ -310,6 +376,11 @@ def residual_summaries(residuals: RowResiduals) -> dict:
         out["targets_mm"] = {
             tid: summary(column[np.isfinite(column)], 1000.0)
             for tid, column in zip(residuals.target_ids, residuals.position.T, strict=True)
+        }
+    if residuals.contact is not None:  # per plane / point (as targets_mm)
+        out["targets_mm"] = {
+            cid: summary(residuals.position[residuals.contact == k], 1000.0)
+            for k, cid in enumerate(residuals.target_ids)
         }
     return out
 

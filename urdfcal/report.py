@@ -136,7 +136,7 @@ def build_report(
     contact = getattr(train, "contact_kind", None) is not None
     notes = [contact_note(chain, cal) if contact else frames_note(chain, report["frames"])]
     if contact:
-        report.update(contact_report(cal))
+        report.update(contact_report(cal, exported.world_T_base))
     elif train.poses is None:
         notes.append(
             "tool orientation: not observable from position data; the tip frame keeps its "
@@ -188,11 +188,19 @@ def contact_note(chain: Chain, cal: Calibration) -> str:
     )
 
 
-def contact_report(cal: Calibration) -> dict:
+def contact_report(cal: Calibration, world_T_base: np.ndarray) -> dict:
     """``probe_xyz_m``, ``probe_std_m`` and ``planes`` (id -> normal, offset_m, std:
-    tilt_deg, offset_m) or ``points`` (id -> xyz_m, std_m) of a contact fit."""
+    tilt_deg, offset_m) or ``points`` (id -> xyz_m, std_m) of a contact fit, in the written
+    URDF's base link frame (the model's world is ``world_T_base`` of it: the export may
+    spend a turn about and a slide along joint 1's axis there)."""
     fit = cal.refinement.contact
     g = fit.geometry
+    R, t = world_T_base[:3, :3], world_T_base[:3, 3]
+    if g.kind == "plane":
+        normals = g.planes[:, :3] @ R  # Rᵀ n
+        g = replace(g, planes=np.column_stack([normals, g.planes[:, 3] - g.planes[:, :3] @ t]))
+    else:
+        g = replace(g, points=(g.points - t) @ R)
 
     def number(v: float, scale: float = 1.0) -> float | None:
         return None if not np.isfinite(v) else float(v * scale)

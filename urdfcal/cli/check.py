@@ -115,7 +115,12 @@ def run(args: argparse.Namespace) -> int:
             f"pytorch-kinematics and urdfcal's URDF reader disagree by {cross_check:.3g} m on "
             "this chain (please report it); the residuals use pytorch-kinematics"
         )
-    if report is not None:
+    if data.contact_kind is not None:
+        data, geometry, source, more = _contact_geometry(data, report, base_T_tip, args)
+        warnings += more
+        residuals = contact_residuals(data, geometry, base_T_tip)
+        world_T_base, targets = np.eye(4), None
+    elif report is not None:
         world_T_base = report.world_T_base
         targets = report.target_offsets(data.target_ids, data.kind)
         source = f"from {args.report}"
@@ -130,7 +135,8 @@ def run(args: argparse.Namespace) -> int:
                 "cannot be fitted, so they are left out"
             )
         world_T_base, targets, source = _fit_base(data, base_T_tip)
-    residuals = row_residuals(data, world_T_base, base_T_tip, targets)
+    if data.contact_kind is None:
+        residuals = row_residuals(data, world_T_base, base_T_tip, targets)
     groups = data.groups
     if args.split != "all":
         chosen = residuals.split == args.split
@@ -144,7 +150,10 @@ def run(args: argparse.Namespace) -> int:
         f"against {args.data} ({data.kind} data)"
     )
     print(header)
-    print(f"world_T_base {source}: {_pose_text(world_T_base)}")
+    if data.contact_kind is not None:
+        print(source)
+    else:
+        print(f"world_T_base {source}: {_pose_text(world_T_base)}")
     if report is not None and report.compliance:
         terms = ", ".join(
             f"{j} {np.degrees(c):.4g} deg/N·m" for j, (c, _) in report.compliance.items()
@@ -173,6 +182,59 @@ def run(args: argparse.Namespace) -> int:
     for warning in warnings:  # after success only: a failed run prints its one error line
         print(f"urdfcal: warning: {warning}", file=sys.stderr)
     return 0
+
+
+def _contact_geometry(data, report, base_T_tip: np.ndarray, args):
+    """(data, ContactGeometry, what it is, warnings) for contact rows: the report's probe and
+    planes / points, or, without a report, planes / points refitted to the train rows with
+    the probe at the tip link origin."""
+    from urdfcal.identify.contact import ContactGeometry, fit_geometry
+
+    kind = data.contact_kind
+    if report is not None:
+        geometry = report.contact_geometry(kind, data.contact_ids)
+        xyz = ", ".join(f"{v * 1000:+.4f}" for v in geometry.probe)
+        return data, geometry, f"probe ({xyz}) mm and the {kind}s from {args.report}", []
+    data, dropped = data.trained_targets()
+    warnings = []
+    if dropped:
+        warnings.append(
+            f"{kind}(s) {', '.join(dropped)} touched by too few train rows to be refitted: left out"
+        )
+    rows = data.split == "train"
+    label = f"the {np.count_nonzero(rows)} train rows"
+    if not rows.any():
+        rows, label = np.ones(len(data.q), dtype=bool), f"all {len(data.q)} rows (none is train)"
+    sub = data.select(rows)
+    geometry: ContactGeometry = fit_geometry(
+        kind, data.contact_ids, np.zeros(3), base_T_tip[rows, :3, 3], sub.contact
+    )
+    text = (
+        f"no report: the {kind}s are refitted to {label} with the probe at the {args.tip or 'tip'}"
+        " link origin (give the fit's report with --world-T-base REPORT to use its probe and "
+        f"{kind}s)"
+    )
+    return data, geometry, text, warnings
+
+
+def contact_residuals(data, geometry, base_T_tip: np.ndarray) -> RowResiduals:
+    """Per contact row, the distance (m) of the probe point (base_T_tip (N, 4, 4) · probe)
+    to its plane or point."""
+    p = base_T_tip[:, :3, :3] @ geometry.probe + base_T_tip[:, :3, 3]
+    if geometry.kind == "plane":
+        plane = geometry.planes[data.contact]
+        distance = np.abs(np.einsum("ni,ni->n", plane[:, :3], p) - plane[:, 3])
+    else:
+        distance = np.linalg.norm(p - geometry.points[data.contact], axis=1)
+    return RowResiduals(
+        data.kind,
+        tuple(data.contact_ids),
+        np.asarray(data.lines),
+        np.asarray(data.split),
+        distance,
+        None,
+        np.asarray(data.contact),
+    )
 
 
 def _deflect(chain, report, q: np.ndarray) -> np.ndarray:
@@ -254,7 +316,9 @@ def format_table(residuals: RowResiduals) -> str:
             if entry is not None:  # a target this split never sees has no line
                 per_target.append(f"{label + ' ' + tid:<12} {_stats(entry)}")
     if per_target:
-        lines += ["", "per target (mm)", *per_target]
+        what = "target" if residuals.contact is None else residuals.kind
+        lines += ["", f"per {what} (mm{', distance' if residuals.contact is not None else ''})"]
+        lines += per_target
     return "\n".join(lines)
 
 
@@ -271,6 +335,18 @@ def rows_csv(residuals: RowResiduals) -> str:
     where the target was not seen). Full float precision."""
     out = io.StringIO()
     writer = csv.writer(out, lineterminator="\n")
+    if residuals.contact is not None:
+        writer.writerow(["line", "split", residuals.kind, "distance_mm"])
+        for k in range(len(residuals.lines)):
+            writer.writerow(
+                [
+                    int(residuals.lines[k]),
+                    str(residuals.split[k]),
+                    residuals.target_ids[residuals.contact[k]],
+                    repr(float(residuals.position[k] * 1000.0)),
+                ]
+            )
+        return out.getvalue()
     if residuals.kind == "targets":
         writer.writerow(["line", "split", *(f"position_mm_{t}" for t in residuals.target_ids)])
     else:
