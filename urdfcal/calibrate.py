@@ -411,7 +411,7 @@ def _calibrate_contact(
     nominal: the planes or points take any rigid motion of the whole arm). No model
     selection: the evidence prior, the offsets model and the compliance screening are
     written for tracker rows; ``model="auto"`` fits the complete set."""
-    from urdfcal.identify.contact import fit_geometry, refine_contact
+    from urdfcal.identify.contact import nominal_contact, refine_contact
 
     kind = train.contact_kind
     for given, flag in (
@@ -428,9 +428,9 @@ def _calibrate_contact(
                 "minimal set in the base link frame: leave it out"
             )
     template = CpcModel.from_chain(chain)
-    start_probe = np.zeros(3) if probe is None else np.asarray(probe, dtype=float)
-    points = template.fk(train.q)[:, :3, :3] @ start_probe + template.fk(train.q)[:, :3, 3]
-    nominal_geometry = fit_geometry(kind, train.contact_ids, start_probe, points, train.contact)
+    if progress is not None:
+        progress(f"fitting the probe and the {kind}s to the nominal URDF")
+    nominal_geometry = nominal_contact(template, train, probe, loss)
     selection = {
         "model": "full",
         "decision": (
@@ -441,10 +441,11 @@ def _calibrate_contact(
         "compliance": {"used": False, "reason": f"not screened for {kind} contact data"},
     }
 
-    def fit(rows):
+    def fit(rows, start=nominal_geometry):
         return refine_contact(
             template,
             rows,
+            start=start,
             probe=probe,
             sigma_mm=sigma_mm,
             loss=loss,
@@ -464,7 +465,7 @@ def _calibrate_contact(
             raise IdentificationError(
                 f"--drop-outliers would leave {kind}(s) {', '.join(lost)} with too few rows"
             )
-        refinement = fit(kept)
+        refinement = fit(kept, None)
     if refinement.rank < refinement.n_parameters and not allow_unidentifiable:
         missing = refinement.n_parameters - refinement.rank
         raise IdentificationError(

@@ -162,7 +162,12 @@ class ContactLayout:
         return np.array([_tangents(n) for n in self.geometry.planes[:, :3]])
 
     def apply(self, theta: np.ndarray) -> tuple[CpcModel, ContactGeometry]:
-        model, probe = self.robot.apply(theta[: self.n_robot])
+        robot = self.robot
+        if robot.blocks:
+            model, probe = robot.apply(theta[: self.n_robot])
+        else:  # the probe and contacts only (Layout.split needs a block)
+            model = robot.model
+            probe = robot.targets + (robot.basis @ theta[: self.n_robot]).reshape(1, 3)
         g = self.geometry
         moves = theta[self.n_robot :].reshape(-1, 3)
         if g.kind == "point":
@@ -173,10 +178,13 @@ class ContactLayout:
         return model, replace(g, probe=probe[0], planes=planes)
 
 
-def layout_for(model: CpcModel, geometry: ContactGeometry, fixed_probe: bool) -> ContactLayout:
+def layout_for(
+    model: CpcModel, geometry: ContactGeometry, fixed_probe: bool, links: bool = True
+) -> ContactLayout:
     """The contact layout at ``model`` and ``geometry``: links as for position data (no base,
-    no last link), the probe free less the last joint's gauge (none when ``fixed_probe``)."""
-    blocks = blocks_for(model, False, "all")[1:]
+    no last link; none unless ``links``), the probe free less the last joint's gauge (none
+    when ``fixed_probe``)."""
+    blocks = blocks_for(model, False, "all")[1:] if links else ()
     probe = geometry.probe[None]
     basis = np.zeros((3, 0)) if fixed_probe else target_basis(model, probe, True)
     return ContactLayout(Layout(model, blocks, probe, basis), geometry)
@@ -204,9 +212,10 @@ def evaluate_contact(
         return z
     robot = layout.robot
     N = len(obs.q)
-    dp, _ = point_derivatives(
-        robot.blocks, robot.twist_maps(theta), robot.model.world_T_joint1, R, t, None, p
-    )  # (n_xi, 3, N)
+    dp = np.zeros((0, 3, N))  # (n_xi, 3, N)
+    if robot.blocks:
+        maps = robot.twist_maps(theta[: layout.n_robot])
+        dp, _ = point_derivatives(robot.blocks, maps, robot.model.world_T_joint1, R, t, None, p)
     dprobe = np.einsum("nij,jz->zin", R_tip, robot.basis)  # (nz, 3, N)
     dp = np.concatenate([dp, dprobe])
     if g.kind == "plane":
@@ -389,93 +398,53 @@ class ContactFit:
     scale: str
 
 
-def refine_contact(
-    model: CpcModel,
-    data,
+@dataclass
+class _Solution:
+    """Where a contact fit ended: the state, the last linearisation and how it went."""
+
+    model: CpcModel
+    geometry: ContactGeometry
+    layout: ContactLayout
+    z: np.ndarray
+    J: np.ndarray
+    gauge: np.ndarray  # (size, size or size − 1): the steps the scale gauge allows
+    ident: object
+    basis: np.ndarray  # gauge · ident.whitened
+    sigma: float
+    converged: bool
+    message: str
+    iterations: int
+
+
+def _solve(
+    model,
+    geometry,
+    obs,
     *,
-    probe: np.ndarray | None = None,
-    sigma_mm: float | None = None,
-    loss: str = "linear",
-    known_length: tuple[str, str, float] | None = None,
-    outlier_threshold: float = 3.0,
-    max_iterations: int = 100,
-    progress: Callable[[str], None] | None = None,
-):
-    """Weighted least squares of contact rows from ``model`` (base = the base link frame).
-
-    ``probe`` (3,) tip frame, m: fixed when given, else free from the tip origin.
-    ``known_length`` (id a, id b, m) fixes the scale of an arm without prismatic joints;
-    without it the scale is held at nominal. Returns a
-    :class:`~urdfcal.identify.least_squares.RefineResult` whose ``contact`` is a
-    :class:`ContactFit`."""
-    from urdfcal.identify.diagnostics import outlier_rows
-    from urdfcal.identify.least_squares import RefineResult
-
-    obs = Observations.from_data(data)
-    kind, ids = data.contact_kind, tuple(data.contact_ids)
-    fixed_probe = probe is not None
-    start_probe = np.zeros(3) if probe is None else np.asarray(probe, dtype=float)
-    geometry = fit_geometry(
-        kind, ids, start_probe, _probe_points(model, obs.q, start_probe), obs.contact
-    )
-    scale_free = not bool(np.any(model.prismatic))
-    known = None
-    if known_length is not None:
-        if not scale_free:
-            raise IdentificationError(
-                "--known-length: the arm has a prismatic joint, whose readings (m) already fix "
-                "the scale; leave the flag out"
-            )
-        a, b, length = known_length
-        for name in (a, b):
-            if name not in ids:
-                raise IdentificationError(
-                    f"--known-length: no {kind} {name!r} in the train rows (they have "
-                    f"{', '.join(ids)})"
-                )
-        if a == b:
-            raise IdentificationError(
-                f"--known-length needs two different {kind}s, not {a!r} twice"
-            )
-        ia, ib = ids.index(a), ids.index(b)
-        centre = None
-        if kind == "plane":
-            p = _probe_points(model, obs.q, start_probe)
-            centre = p[np.isin(obs.contact, [ia, ib])].mean(axis=0)
-            if abs(geometry.planes[ia, :3] @ geometry.planes[ib, :3]) < math.cos(np.radians(30)):
-                raise IdentificationError(
-                    f"--known-length: planes {a!r} and {b!r} are more than 30 deg from "
-                    "parallel; their distance is measured along their mean normal, so give two "
-                    "parallel faces (a gauge block)"
-                )
-        known = KnownLength(ia, ib, float(length), centre)
+    links,
+    fixed_probe,
+    scale,
+    known,
+    sigma,
+    estimate,
+    loss,
+    max_iterations,
+    progress,
+) -> _Solution:
+    """Rounds of (hold the scale, linearise, re-weight, least squares) until the noise std
+    settles and no Gauss-Newton step is left. ``links=False`` fits the probe and the
+    contacts only; ``scale``: the value of the scale functional to hold (None: no gauge)."""
+    kind = geometry.kind
     group = [slice(0, ROWS_PER_CONTACT[kind] * len(obs.q))]
-    estimate = sigma_mm is None
-    sigma = SIGMA_START if estimate else sigma_mm / 1000.0
-    state_model, state_geometry = model, geometry
-    target = None
-    if scale_free:
-        if known is None:
-            target = _spread(model, gauge_configurations(model.n))
-        else:
-            target = known.length
-    iterations, nfev, converged, message = 0, 0, False, ""
-    size = layout_for(model, geometry, fixed_probe).size - (1 if scale_free else 0)
-    if group[0].stop < size:
-        more = math.ceil((size - group[0].stop) / ROWS_PER_CONTACT[kind])
-        raise IdentificationError(
-            f"{group[0].stop} residuals for {size} parameters: measure at least {more} more "
-            f"{kind} contact row{'s' if more > 1 else ''}"
-        )
 
     def analyse(m, g, s):
-        if scale_free:  # onto the scale functional exactly, then hold it to first order
+        if scale is not None:  # onto the scale functional exactly, then hold it to first order
             now = _spread(m, gauge_configurations(m.n)) if known is None else _length(g, known)
-            k = math.sqrt(target / now) if known is None else target / now
+            k = math.sqrt(scale / now) if known is None else scale / now
             m, g = scale_model(m, g, k)
-        lay = layout_for(m, g, fixed_probe)
+        lay = layout_for(m, g, fixed_probe, links)
         z, J = evaluate_contact(lay, obs, np.zeros(lay.size), s)
-        if scale_free:
+        if scale is not None:
             gauge = scipy.linalg.null_space(scale_constraint(lay, known)[None])
         else:
             gauge = np.eye(lay.size)
@@ -484,12 +453,12 @@ def refine_contact(
         stats = GroupStats.of(J @ step_basis, z, group, loss)
         return m, g, lay, z, J, gauge, ident, step_basis, stats
 
+    iterations, nfev, converged, message = 0, 0, False, ""
+    stage = "links, probe and " if links else "probe and "
     for round_ in range(MAX_ROUNDS + 1):
         if progress is not None:
-            progress(f"least squares, {len(obs.q)} {kind} rows: round {round_ + 1}")
-        state_model, state_geometry, lay, z, J, gauge, ident, basis, stats = analyse(
-            state_model, state_geometry, sigma
-        )
+            progress(f"least squares ({stage}{kind}s), {len(obs.q)} rows: round {round_ + 1}")
+        model, geometry, lay, z, J, gauge, ident, basis, stats = analyse(model, geometry, sigma)
         factor = 1.0
         if estimate:
             factor = float(variance_components(stats, [True], np.array([sigma]), ["position"])[0])
@@ -535,7 +504,128 @@ def refine_contact(
         )
         iterations += solution.njev
         nfev = max_iterations if solution.status == 0 else nfev + solution.nfev
-        state_model, state_geometry = lay.apply(basis @ solution.x)
+        model, geometry = lay.apply(basis @ solution.x)
+    return _Solution(
+        model, geometry, lay, z, J, gauge, ident, basis, sigma, converged, message, iterations
+    )
+
+
+def nominal_contact(
+    model: CpcModel, data, probe: np.ndarray | None = None, loss: str = "linear"
+) -> ContactGeometry:
+    """The probe (free from the tip origin, or ``probe`` (3,) m fixed) and the planes or
+    points that fit ``model`` best, its links held: the start of :func:`refine_contact`
+    and the geometry of the nominal URDF's residuals. Planes and points start from a
+    linear fit to the probe points of their rows."""
+    obs = Observations.from_data(data)
+    start = np.zeros(3) if probe is None else np.asarray(probe, dtype=float)
+    points = _probe_points(model, obs.q, start)
+    geometry = fit_geometry(data.contact_kind, tuple(data.contact_ids), start, points, obs.contact)
+    return _solve(
+        model,
+        geometry,
+        obs,
+        links=False,
+        fixed_probe=probe is not None,
+        scale=None,
+        known=None,
+        sigma=SIGMA_START,
+        estimate=True,
+        loss=loss,
+        max_iterations=100,
+        progress=None,
+    ).geometry
+
+
+def refine_contact(
+    model: CpcModel,
+    data,
+    *,
+    probe: np.ndarray | None = None,
+    sigma_mm: float | None = None,
+    loss: str = "linear",
+    known_length: tuple[str, str, float] | None = None,
+    outlier_threshold: float = 3.0,
+    max_iterations: int = 100,
+    progress: Callable[[str], None] | None = None,
+    start: ContactGeometry | None = None,
+):
+    """Weighted least squares of contact rows from ``model`` (base = the base link frame).
+
+    ``probe`` (3,) tip frame, m: fixed when given, else free. ``start``: the starting probe
+    and contacts (default :func:`nominal_contact`). ``known_length`` (id a, id b, m) fixes
+    the scale of an arm without prismatic joints; without it the scale is held at nominal.
+    Returns a :class:`~urdfcal.identify.least_squares.RefineResult` whose ``contact`` is a
+    :class:`ContactFit`."""
+    from urdfcal.identify.diagnostics import hint_maker, outlier_rows
+    from urdfcal.identify.least_squares import RefineResult
+
+    obs = Observations.from_data(data)
+    kind, ids = data.contact_kind, tuple(data.contact_ids)
+    fixed_probe = probe is not None
+    scale_free = not bool(np.any(model.prismatic))
+    dummy = ContactGeometry(kind, ids, np.zeros(3), np.tile([0.0, 0.0, 1.0, 0.0], (len(ids), 1)))
+    size = layout_for(model, dummy, fixed_probe).size
+    size -= 1 if scale_free else 0
+    residuals = ROWS_PER_CONTACT[kind] * len(obs.q)
+    if residuals < size:
+        more = math.ceil((size - residuals) / ROWS_PER_CONTACT[kind])
+        raise IdentificationError(
+            f"{residuals} residuals for {size} parameters: measure at least {more} more "
+            f"{kind} contact row{'s' if more > 1 else ''}"
+        )
+    geometry = nominal_contact(model, data, probe, loss) if start is None else start
+    known = None
+    if known_length is not None:
+        if not scale_free:
+            raise IdentificationError(
+                "--known-length: the arm has a prismatic joint, whose readings (m) already fix "
+                "the scale; leave the flag out"
+            )
+        a, b, length = known_length
+        for name in (a, b):
+            if name not in ids:
+                raise IdentificationError(
+                    f"--known-length: no {kind} {name!r} in the train rows (they have "
+                    f"{', '.join(ids)})"
+                )
+        if a == b:
+            raise IdentificationError(
+                f"--known-length needs two different {kind}s, not {a!r} twice"
+            )
+        ia, ib = ids.index(a), ids.index(b)
+        centre = None
+        if kind == "plane":
+            p = _probe_points(model, obs.q, geometry.probe)
+            centre = p[np.isin(obs.contact, [ia, ib])].mean(axis=0)
+            if abs(geometry.planes[ia, :3] @ geometry.planes[ib, :3]) < math.cos(np.radians(30)):
+                raise IdentificationError(
+                    f"--known-length: planes {a!r} and {b!r} are more than 30 deg from "
+                    "parallel; their distance is measured along their mean normal, so give two "
+                    "parallel faces (a gauge block)"
+                )
+        known = KnownLength(ia, ib, float(length), centre)
+    scale = None
+    if scale_free:
+        scale = _spread(model, gauge_configurations(model.n)) if known is None else known.length
+    estimate = sigma_mm is None
+    fit_ = _solve(
+        model,
+        geometry,
+        obs,
+        links=True,
+        fixed_probe=fixed_probe,
+        scale=scale,
+        known=known,
+        sigma=SIGMA_START if estimate else sigma_mm / 1000.0,
+        estimate=estimate,
+        loss=loss,
+        max_iterations=max_iterations,
+        progress=progress,
+    )
+    lay, z, J, gauge, ident, basis = fit_.layout, fit_.z, fit_.J, fit_.gauge, fit_.ident, fit_.basis
+    sigma, state_model, state_geometry = fit_.sigma, fit_.model, fit_.geometry
+    converged, message, iterations = fit_.converged, fit_.message, fit_.iterations
 
     # covariance and stds over the named parameters: links, probe x, y, z, contacts
     robot = lay.robot
@@ -558,7 +648,8 @@ def refine_contact(
     std[np.linalg.norm(null, axis=1) > PARTICIPATION_TOLERANCE] = np.nan
     robot_names = [n for b in robot.blocks for n in b.names] + [f"probe.{c}" for c in "xyz"]
     names = tuple(robot_names) + _contact_names(state_geometry)
-    unidentifiable = describe_groups(null_space_groups(null, names), _hint(kind))
+    hint = _hint(kind, hint_maker(state_model, obs, False, False))
+    unidentifiable = describe_groups(null_space_groups(null, names), hint)
     if not scale_free:
         scale = "the prismatic joint readings determine the scale"
     elif known is None:
@@ -610,8 +701,14 @@ def _probe_points(model: CpcModel, q: np.ndarray, probe: np.ndarray) -> np.ndarr
     return T[:, :3, :3] @ probe + T[:, :3, 3]
 
 
-def _hint(kind: str) -> Callable[[list[str]], str]:
+def _hint(kind: str, still: Callable[[list[str]], str]) -> Callable[[list[str]], str]:
+    """What would determine a group of parameters: ``still``'s hint when a joint near them
+    never moves, else more contacts."""
+
     def hint(names: list[str]) -> str:
+        text = still(names)
+        if "never move" in text:
+            return text
         if kind == "plane":
             return (
                 "touch at least 4 planes with independent normals, each in widely varied "
