@@ -293,7 +293,12 @@ def test_the_contact_jacobian_is_exact_away_from_zero() -> None:
 def test_design_jacobian_of_contacts_and_its_scale_direction() -> None:
     import scipy.linalg
 
-    from urdfcal.identify.contact import ContactGeometry, layout_for, scale_constraint
+    from urdfcal.identify.contact import (
+        ContactGeometry,
+        design_scale_constraint,
+        layout_for,
+        scale_constraint,
+    )
     from urdfcal.identify.identifiability import analyse_jacobian
     from urdfcal.identify.jacobian import design_jacobian
 
@@ -316,6 +321,8 @@ def test_design_jacobian_of_contacts_and_its_scale_direction() -> None:
     assert analyse_jacobian(J).rank == len(names) - 1  # the scale
     g = ContactGeometry("plane", tuple("12345"), PROBE, planes=geometry)
     c = scale_constraint(layout_for(true, g, fixed_probe=False))
+    same = design_scale_constraint(true, contact_kind="plane", planes=geometry, probe=PROBE)
+    np.testing.assert_array_equal(c, same)
     assert analyse_jacobian(J @ scipy.linalg.null_space(c[None])).rank == len(names) - 1
     Jp, names_p = design_jacobian(
         true,
@@ -504,3 +511,27 @@ def test_a_joint_that_never_moves_is_reported() -> None:
     result = refine_contact(CpcModel.from_chain(chain), data)
     assert result.rank < result.n_parameters
     assert any("joint_4 never moves in these data" in text for text in result.unidentifiable)
+
+
+def test_a_given_probe_is_held(tmp_path: Path) -> None:
+    import json
+
+    data, _ = write_case(tmp_path, "plane")
+    report = tmp_path / "r.json"
+    code, _, err = run_cli(
+        "fit",
+        str(SAMPLES / "puma560.urdf"),
+        str(data),
+        "-o",
+        str(tmp_path / "c.urdf"),
+        "--report",
+        str(report),
+        "--probe",
+        "0.01,-0.02,0.06",
+        "--quiet",
+        "--allow-unidentifiable",
+    )
+    assert code == 0, err
+    r = json.loads(report.read_text())
+    assert r["probe_std_m"] == [0.0, 0.0, 0.0]
+    assert abs(np.linalg.norm(r["probe_xyz_m"]) - np.linalg.norm(PROBE)) < 1e-12

@@ -49,6 +49,7 @@ __all__ = [
     "ContactGeometry",
     "KnownLength",
     "contact_design_jacobian",
+    "design_scale_constraint",
     "fit_geometry",
     "refine_contact",
     "scale_constraint",
@@ -372,6 +373,30 @@ def contact_design_jacobian(
     if contact_kind == "point":  # (coordinate, row) -> (row, coordinate)
         J = J.reshape(3, len(q), layout.size).transpose(1, 0, 2).reshape(-1, layout.size)
     return np.ascontiguousarray(J), _names(layout)
+
+
+def design_scale_constraint(
+    model: CpcModel,
+    *,
+    contact_kind: str,
+    planes: np.ndarray | None = None,
+    points: np.ndarray | None = None,
+    probe: np.ndarray | None = None,
+) -> np.ndarray | None:
+    """(P,) the scale constraint on the columns of :func:`contact_design_jacobian` (same
+    arguments), or None when a prismatic joint fixes the scale: for experiment design,
+    ``J @ scipy.linalg.null_space(c[None])`` has the scale direction removed."""
+    if np.any(model.prismatic):
+        return None
+    K = len(planes) if contact_kind == "plane" else len(points)
+    geometry = ContactGeometry(
+        contact_kind,
+        tuple(str(k + 1) for k in range(K)),
+        np.zeros(3) if probe is None else np.asarray(probe, dtype=float),
+        planes=None if planes is None else np.asarray(planes, dtype=float),
+        points=None if points is None else np.asarray(points, dtype=float),
+    )
+    return scale_constraint(layout_for(model, geometry, fixed_probe=False))
 
 
 def _names(layout: ContactLayout) -> tuple[str, ...]:
