@@ -87,7 +87,7 @@ def calibrate(
     *,
     method: str = "auto",
     group_tol: float = 1e-5,
-    sigma_mm: float | None = None,
+    sigma_mm: float | tuple[float, float, float] | None = None,
     sigma_deg: float | None = None,
     loss: str = "linear",
     outlier_threshold: float = 3.0,
@@ -226,6 +226,8 @@ def calibrate(
                     f"{exc}; or use --method refine (least squares needs no per-joint groups)"
                 ) from None
             reason = f"closed form not possible ({exc}), so least squares from the nominal URDF"
+    if getattr(train, "pose_of", "tip-in-world") == "world-in-tip":
+        reason = f"camera rows (world-in-tip, inverted to world_T_measured): {reason}"
     if method == "closed-form":
         return Calibration(
             nominal,
@@ -406,11 +408,8 @@ def _free_set(model: CpcModel, pose: bool, which: str, free, fix) -> tuple:
 
 
 def _sigmas(result: RefineResult) -> np.ndarray:
-    """The noise stds (m, then rad) a fit used."""
-    sigma = [result.sigma_mm / 1000.0]
-    if result.sigma_deg is not None:
-        sigma.append(float(np.deg2rad(result.sigma_deg)))
-    return np.array(sigma)
+    """The noise stds (m, then rad) a fit used, one per noise group."""
+    return np.array(result.sigma)
 
 
 def _with_compliance(chain, train, geometric, fit, names, *, required: bool):

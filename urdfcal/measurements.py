@@ -21,6 +21,10 @@ The format (the user contract):
     text without ``,`` or ``;``, e.g. ``1``). Three empty cells mean the target was not
     seen in that row; each row must see at least one target.
 
+- ``pose_of="world-in-tip"`` (an eye-in-hand camera): the full pose columns hold
+  measured_T_world, the world (marker) frame seen from the measured (camera) frame, the
+  inverse of the usual ``tip-in-world``; it is inverted when read (``poses`` always holds
+  world_T_measured) and inverted back when written.
 - Optional ``split`` column: ``train`` or ``test`` (case-insensitive); without it every row
   is ``train``.
 - Any other column is ignored (with a warning).
@@ -48,8 +52,10 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from urdfcal.errors import MeasurementError, OutputError, UrdfError
+from urdfcal.spatial import invert_transforms
 
 __all__ = [
+    "POSE_OF",
     "JointSpec",
     "Measurements",
     "read_configurations",
@@ -62,6 +68,9 @@ _POSITION = ("x", "y", "z")
 _QUATERNION = ("qx", "qy", "qz", "qw")
 _TARGET = re.compile(r"([xyz])_(.+)")
 _SPLITS = ("train", "test")
+#: What the pose columns hold: the measured frame in the world (tracker), or the world
+#: (a marker) in the measured frame (an eye-in-hand camera).
+POSE_OF = ("tip-in-world", "world-in-tip")
 _REVOLUTE = ("revolute", "continuous")
 _DELIMITERS = (",", ";", "\t")
 _ANGLE_UNITS = ("rad", "deg")
@@ -109,7 +118,8 @@ class Measurements:
     not seen) is set. ``split``: (N,) ``"train"`` or ``"test"``; ``lines``: (N,) 1-based
     line numbers in ``path``. ``joint_types`` (as :attr:`JointSpec.type`, same order
     as ``joint_names``) is needed only to write revolute or prismatic columns in
-    deg or mm.
+    deg or mm. ``pose_of``: what the file's pose columns held (:data:`POSE_OF`);
+    ``poses`` is world_T_measured either way.
     """
 
     joint_names: tuple[str, ...]
@@ -124,6 +134,7 @@ class Measurements:
     path: str
     joint_types: tuple[str, ...] = ()
     groups: np.ndarray | None = None  # (N,) str: the values of a --group-column, or None
+    pose_of: str = "tip-in-world"
 
     @property
     def kind(self) -> str:
@@ -166,9 +177,11 @@ class Measurements:
         target_ids: tuple[str, ...] = ("tip",),
         split: np.ndarray | None = None,
         path: str = "<memory>",
+        pose_of: str = "tip-in-world",
     ) -> Measurements:
         """Rows made in memory (simulated), numbered from 1; all train unless ``split``.
-        ``points`` with the default ``("tip",)`` are the tip origin (a plain x, y, z file)."""
+        ``points`` with the default ``("tip",)`` are the tip origin (a plain x, y, z file);
+        ``poses`` are world_T_measured also when ``pose_of`` is ``"world-in-tip"``."""
         return cls(
             joint_names=tuple(j.name for j in joints),
             q=q,
@@ -181,6 +194,7 @@ class Measurements:
             ignored_columns=(),
             path=path,
             joint_types=tuple(j.type for j in joints),
+            pose_of=pose_of,
         )
 
     def trained_targets(self) -> tuple[Measurements, tuple[str, ...]]:
@@ -204,15 +218,20 @@ def read_measurements(
     angle_unit: str = "rad",
     length_unit: str = "m",
     group_column: str | None = None,
+    pose_of: str = "tip-in-world",
 ) -> tuple[Measurements, list[str]]:
     """Read and validate a measurements CSV (format: see the module docstring).
 
     ``joints`` are the chain's actuated joints in chain order; ``group_column`` names a
-    column whose values group the rows for per-group residuals. Returns the data in SI
-    units and one-line warnings for the CLI to print. Raises :class:`MeasurementError`
-    with a one-line message naming the file, line and column of the first problem.
+    column whose values group the rows for per-group residuals; ``pose_of`` (one of
+    :data:`POSE_OF`) says what the pose columns hold (world-in-tip poses are inverted).
+    Returns the data in SI units and one-line warnings for the CLI to print. Raises
+    :class:`MeasurementError` with a one-line message naming the file, line and column of
+    the first problem.
     """
     path = os.fspath(path)
+    if pose_of not in POSE_OF:
+        raise ValueError(f"pose_of {pose_of!r} is not one of {', '.join(POSE_OF)}")
     text_columns = ("split",) if group_column is None else ("split", group_column)
     table = _read_joint_table(
         path, joints, angle_unit, length_unit, measurements=True, text_columns=text_columns
@@ -270,6 +289,14 @@ def read_measurements(
         poses[:, :3, :3] = _rotations(path, quaternions, lines, warnings)
         poses[:, :3, 3] = points[:, 0]
         points = None
+        if pose_of == "world-in-tip":  # measured_T_world -> world_T_measured
+            poses = invert_transforms(poses)
+    elif pose_of == "world-in-tip":
+        raise MeasurementError(
+            f"{path}: --pose-of world-in-tip needs full poses (x, y, z, qx, qy, qz, qw: the "
+            "marker seen from the camera); these are "
+            f"{'position' if tip_point else 'target'} columns: leave the flag out"
+        )
 
     measurements = Measurements(
         joint_names=joint_names,
@@ -284,6 +311,7 @@ def read_measurements(
         path=path,
         joint_types=tuple(joint.type for joint in joints),
         groups=None if group_column is None else np.array([c.strip() for c in cells[group_column]]),
+        pose_of=pose_of,
     )
     return measurements, warnings
 
@@ -392,7 +420,8 @@ def write_measurements(
     numbers (in deg or mm: whenever the value has an exact decimal in that unit, as when
     it was read from such a file; otherwise within 1 ulp; rotations within a few ulp).
     ``comments`` become ``#`` lines before the header; ``extra_columns`` ((N,) arrays)
-    follow the split column. ``path`` only names the file in messages.
+    follow the split column. ``path`` only names the file in messages. The poses of
+    ``m.pose_of == "world-in-tip"`` data are written as measured_T_world.
     """
     path = os.fspath(path)
     _check_units(angle_unit, length_unit)
@@ -406,8 +435,9 @@ def write_measurements(
         unit = angle_unit if kind in _REVOLUTE else length_unit
         columns[name] = _cells(_from_si(m.q[:, k], unit))
     if m.poses is not None:
-        positions = m.poses[:, :3, 3]
-        quaternions = Rotation.from_matrix(m.poses[:, :3, :3]).as_quat(canonical=True)
+        poses = invert_transforms(m.poses) if m.pose_of == "world-in-tip" else m.poses
+        positions = poses[:, :3, 3]
+        quaternions = Rotation.from_matrix(poses[:, :3, :3]).as_quat(canonical=True)
         names = _POSITION
     else:
         positions = m.points.reshape(len(m.q), -1)

@@ -18,17 +18,29 @@ from urdfcal.cpc import UrdfOrigins
 from urdfcal.export import origin_from_transform
 from urdfcal.frames import turn_and_slide
 from urdfcal.identify.diagnostics import robust_loss_helps
-from urdfcal.residuals import orientation_errors, position_errors, summary
+from urdfcal.residuals import (
+    camera_errors,
+    camera_summary,
+    orientation_errors,
+    position_errors,
+    summary,
+)
 
 
 def residual_summary(model, targets, data) -> dict | None:
-    """Position (mm) and orientation (deg) error statistics of ``model`` on ``data``."""
+    """Position (mm) and orientation (deg) error statistics of ``model`` on ``data``; for
+    world-in-tip (camera) data also ``camera_mm``, the marker position error in the camera
+    frame per axis and in all (:func:`~urdfcal.residuals.camera_summary`)."""
     if data is None or len(data.q) == 0:
         return None
-    return {
+    out = {
         "position_mm": summary(position_errors(model, data, targets), 1000.0),
         "orientation_deg": summary(orientation_errors(model, data), np.degrees(1.0)),
     }
+    camera = camera_errors(model, data)
+    if camera is not None:
+        out["camera_mm"] = camera_summary(camera)
+    return out
 
 
 def _origin(T: np.ndarray, near: list[float] | None = None) -> dict:
@@ -101,6 +113,7 @@ def build_report(
         "chain": {"base": chain.base, "tip": chain.tip, "joints": chain.names},
         "data": {
             "kind": train.kind,
+            "pose_of": getattr(train, "pose_of", "tip-in-world"),
             "rows": {
                 "train": int(len(train.q)),
                 "test": int(len(test.q)) if test is not None else 0,
@@ -282,6 +295,11 @@ def refinement_report(result, train, test) -> dict:
         "sigma_mm": result.sigma_mm,
         "sigma_deg": result.sigma_deg,
         "sigma_estimated": bool(result.sigma_estimated),
+        **(
+            {"sigma_mm_camera": dict(zip("xyz", result.sigma_mm_camera, strict=True))}
+            if result.sigma_mm_camera is not None
+            else {}
+        ),
         "parameters": int(result.n_parameters),
         "rank": int(result.rank),
         "condition": float(result.condition),
@@ -339,6 +357,13 @@ def format_summary(report: dict) -> str:
             f"{label:<28} {p['count']:>6d} {p['mean']:>9.4f} {p['rms']:>9.4f} "
             f"{p['max']:>9.4f} {ori}"
         )
+        camera = entry.get("camera_mm")
+        if camera:
+            lines.append(
+                "  in the camera frame, rms x, y, z "
+                + ", ".join(f"{camera[a]['rms']:.4f}" for a in "xyz")
+                + f" mm; 3-D mean {camera['total']['mean']:.4f} mm"
+            )
 
     for split in ("train", "test"):
         for which, label in labels.items():
@@ -380,9 +405,12 @@ def format_summary(report: dict) -> str:
     ref = report.get("refinement")
     if ref:
         lines.append("")
-        sig = f"σ = {ref['sigma_mm']:.4g} mm" + (
-            f", {ref['sigma_deg']:.4g} deg" if ref.get("sigma_deg") is not None else ""
-        )
+        axes = ref.get("sigma_mm_camera")
+        sig = (
+            "σ camera x, y, z = " + ", ".join(f"{axes[a]:.4g}" for a in "xyz") + " mm"
+            if axes
+            else f"σ = {ref['sigma_mm']:.4g} mm"
+        ) + (f", {ref['sigma_deg']:.4g} deg" if ref.get("sigma_deg") is not None else "")
         lines.append(
             "least squares: "
             f"{'converged' if ref['converged'] else 'NOT CONVERGED: ' + ref['message']}; "

@@ -2,7 +2,8 @@
 
 Positions in metres, angles in radians. Pose rows give one position error (the tip
 origin) and one orientation error per row; target rows give one position error per seen
-target.
+target. Camera rows (world-in-tip data) also give the error of the marker position in the
+camera frame, per axis (:func:`camera_errors`).
 """
 
 from __future__ import annotations
@@ -38,6 +39,34 @@ def orientation_errors(model: CpcModel, data) -> np.ndarray | None:
         return None
     R = np.einsum("nji,njk->nik", model.fk(data.q)[:, :3, :3], data.poses[:, :3, :3])
     return np.linalg.norm(rotvecs_from_rotations(R), axis=1)
+
+
+def camera_errors(model: CpcModel, data) -> np.ndarray | None:
+    """(N, 3) m: the error of the marker (world origin) position in the camera (measured)
+    frame, model minus measurement, per camera axis, for world-in-tip data; else None."""
+    if data.poses is None or getattr(data, "pose_of", "tip-in-world") != "world-in-tip":
+        return None
+    return camera_error_of(model.fk(data.q), data.poses)
+
+
+def camera_error_of(world_T_model: np.ndarray, world_T_measured: np.ndarray) -> np.ndarray:
+    """(N, 3) m: −R_mᵀ p_m − (−R_Mᵀ p_M), the marker in the camera frame of the model
+    (N, 4, 4) less that of the measurement (N, 4, 4), both world_T_measured."""
+
+    def marker(T: np.ndarray) -> np.ndarray:
+        return -np.einsum("nji,nj->ni", T[:, :3, :3], T[:, :3, 3])
+
+    return marker(world_T_model) - marker(world_T_measured)
+
+
+def camera_summary(errors: np.ndarray | None) -> dict | None:
+    """{"x", "y", "z": summary of |error| per camera axis, "total": of the 3-D error}, mm,
+    of camera errors (N, 3) m, or None."""
+    if errors is None or len(errors) == 0:
+        return None
+    out = {a: summary(np.abs(errors[:, k]), 1000.0) for k, a in enumerate("xyz")}
+    out["total"] = summary(np.linalg.norm(errors, axis=1), 1000.0)
+    return out
 
 
 def summary(values: np.ndarray | None, scale: float) -> dict | None:

@@ -132,3 +132,25 @@ def fraction(text: str) -> float:
     if not 0 < value < 1:
         raise argparse.ArgumentTypeError(f"must be between 0 and 1, got {text}")
     return value
+
+
+def one_or_three(text: str) -> float | tuple[float, float, float]:
+    """A positive number, or three separated by commas (x, y, z in the camera frame)."""
+    parts = [p.strip() for p in text.split(",")]
+    if len(parts) not in (1, 3):
+        raise argparse.ArgumentTypeError(
+            f"expected one value or three (X,Y,Z in the camera frame), got {text!r}"
+        )
+    values = tuple(positive(p) for p in parts)
+    return values[0] if len(values) == 1 else values
+
+
+def non_negative_one_or_three(text: str) -> float | tuple[float, float, float]:
+    """A number >= 0, or three separated by commas (x, y, z in the camera frame)."""
+    parts = [p.strip() for p in text.split(",")]
+    if len(parts) not in (1, 3):
+        raise argparse.ArgumentTypeError(
+            f"expected one value or three (X,Y,Z in the camera frame), got {text!r}"
+        )
+    values = tuple(non_negative(p) for p in parts)
+    return values[0] if len(values) == 1 else values

@@ -19,6 +19,7 @@ from urdfcal.cli.common import (
     chain_from_args,
     file_name,
     fraction,
+    one_or_three,
     positive,
 )
 from urdfcal.cpc import urdf_from_cpc
@@ -26,7 +27,7 @@ from urdfcal.errors import MeasurementError, OutputError, UrdfError
 from urdfcal.export import edit_urdf
 from urdfcal.frames import IDENTITY, MEASURED_FRAMES, base_warnings, read_world_T_base
 from urdfcal.identify.prior import Prior
-from urdfcal.measurements import read_measurements
+from urdfcal.measurements import POSE_OF, read_measurements
 from urdfcal.output import atomic_output, check_output_path
 from urdfcal.overlay import FORMATS as OVERLAY_FORMATS
 from urdfcal.overlay import overlay_yaml
@@ -80,6 +81,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "fixed to the tip link (a tracked probe), reported as tip_T_measured, while the tool "
         "joints keep their origins (pose data)",
     )
+    add_pose_of_option(parser)
     parser.add_argument(
         "--group-tol",
         type=positive,
@@ -89,9 +91,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     parser.add_argument(
         "--sigma-mm",
-        type=positive,
-        metavar="S",
-        help="position noise std of the instrument (default: estimated)",
+        type=one_or_three,
+        metavar="S|X,Y,Z",
+        help="position noise std of the instrument (default: estimated); three values for "
+        "--pose-of world-in-tip: x, y, z of the camera frame",
     )
     parser.add_argument(
         "--sigma-deg",
@@ -202,12 +205,30 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
+def add_pose_of_option(parser: argparse.ArgumentParser) -> None:
+    """``--pose-of``: what the CSV's pose columns hold (fit, check)."""
+    parser.add_argument(
+        "--pose-of",
+        choices=POSE_OF,
+        default="tip-in-world",
+        help="tip-in-world (default): the pose columns are world_T_measured (a tracker); "
+        "world-in-tip: measured_T_world, the fixed marker seen from a camera on the tip "
+        "(use with --measured-frame estimate for the camera's mount)",
+    )
+
+
 def run(args: argparse.Namespace) -> int:
     with Progress("fit", total=4, quiet=args.quiet) as progress:
         return _run(args, progress)
 
 
 def _run(args: argparse.Namespace, progress: Progress) -> int:
+    if isinstance(args.sigma_mm, tuple) and args.pose_of != "world-in-tip":
+        raise MeasurementError(
+            "--sigma-mm with three values (x, y, z in the camera frame) needs --pose-of "
+            "world-in-tip (a camera on the tip seeing a marker); give one value for "
+            "tracker data"
+        )
     chain = chain_from_args(args, csv=True)
     inputs = [args.urdf, args.data]
     known_base = None
@@ -242,6 +263,7 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
             angle_unit=args.angle_unit,
             length_unit=args.length_unit,
             group_column=args.group_column,
+            pose_of=args.pose_of,
         )
     except MeasurementError as exc:
         if args.tip is None and "missing joint column" in str(exc):  # the default tip?

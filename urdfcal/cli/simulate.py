@@ -16,9 +16,11 @@ from urdfcal.cli.common import (
     fraction,
     non_negative,
     non_negative_int,
+    non_negative_one_or_three,
+    positive,
     positive_int,
 )
-from urdfcal.errors import OutputError
+from urdfcal.errors import MeasurementError, OutputError
 from urdfcal.export import write_urdf
 from urdfcal.measurements import Measurements, read_configurations, write_measurements
 from urdfcal.output import atomic_output, atomic_write_text, check_output_path
@@ -29,6 +31,7 @@ from urdfcal.simulate import (
     protocol_configs,
     random_configs,
 )
+from urdfcal.spatial import invert_transforms
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -52,9 +55,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     poses.add_argument(
         "--per-joint",
         type=positive_int,
-        default=7,
         metavar="K",
-        help="the paper's protocol: K poses per joint (default 7)",
+        help="the paper's protocol: K poses per joint (default 7; --kind camera: 42 random "
+        "poses in view instead)",
     )
     poses.add_argument("--random", type=positive_int, metavar="N", help="N random poses instead")
     poses.add_argument(
@@ -79,10 +82,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     parser.add_argument(
         "--noise-mm",
-        type=non_negative,
+        type=non_negative_one_or_three,
         default=0.0,
         metavar="τ",
-        help="U[-τ, τ] on each position coordinate (default 0)",
+        help="U[-τ, τ] on each position coordinate (default 0); --kind camera: the Gaussian "
+        "std in the camera frame, one value or three (X,Y,Z)",
     )
     parser.add_argument(
         "--offset-mm",
@@ -95,6 +99,39 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         type=non_negative,
         default=0.5,
         help="true robot: origin rotations (tilts, zero offsets) up to this (default 0.5)",
+    )
+    parser.add_argument(
+        "--kind",
+        choices=("pose", "camera"),
+        default="pose",
+        help="pose (default): a tracker measures the tip (or --position-only, --targets); "
+        "camera: a camera on the tip sees a marker fixed in the cell (the world frame), rows "
+        "written as world-in-tip poses (fit --pose-of world-in-tip --measured-frame estimate)",
+    )
+    camera = parser.add_argument_group("--kind camera")
+    camera.add_argument(
+        "--mount-mm",
+        type=non_negative,
+        default=80.0,
+        help="the camera's offset from the tip link, up to this per axis (default 80)",
+    )
+    camera.add_argument(
+        "--mount-deg",
+        type=non_negative,
+        default=20.0,
+        help="the camera's turn from the tip link's axes (default 20)",
+    )
+    camera.add_argument(
+        "--fov-deg",
+        type=positive,
+        default=30.0,
+        help="half angle of the camera's view cone (default 30)",
+    )
+    camera.add_argument(
+        "--near-m", type=positive, default=0.2, help="nearest marker distance (default 0.2)"
+    )
+    camera.add_argument(
+        "--far-m", type=positive, default=1.0, help="farthest marker distance (default 1.0)"
     )
     kind = parser.add_mutually_exclusive_group()
     kind.add_argument("--position-only", action="store_true", help="measure the tip origin only")
@@ -114,7 +151,31 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
+def _check_camera_options(args: argparse.Namespace) -> None:
+    """Options that --kind camera (or any other kind) cannot take: an error naming them."""
+    if args.kind != "camera":
+        if isinstance(args.noise_mm, tuple):
+            raise MeasurementError(
+                "--noise-mm with three values (x, y, z in the camera frame) needs --kind camera"
+            )
+        return
+    for flag, given in (
+        ("--position-only", args.position_only),
+        ("--targets", args.targets),
+        ("--poses", args.poses),
+        ("--per-joint", args.per_joint),
+    ):
+        if given:
+            raise MeasurementError(
+                f"--kind camera draws random configurations that see the marker: drop {flag} "
+                "(use --random N)"
+            )
+    if not args.near_m < args.far_m:
+        raise MeasurementError(f"--near-m {args.near_m:g} must be below --far-m {args.far_m:g}")
+
+
 def run(args: argparse.Namespace) -> int:
+    _check_camera_options(args)
     chain = chain_from_args(args, csv=True)
     inputs = [args.urdf] + ([args.poses] if args.poses else [])
     out = check_output_path(args.output, inputs=inputs, force=args.force)
@@ -123,6 +184,8 @@ def run(args: argparse.Namespace) -> int:
             raise OutputError(f"--true-urdf {args.true_urdf} is the -o output: give another path")
     rng = np.random.default_rng(args.seed)
     truth = perturb_robot(chain, rng, offset_mm=args.offset_mm, angle_deg=args.tilt_deg)
+    if args.kind == "camera":
+        return _camera(args, chain, truth, rng, out, inputs)
     if args.poses:
         q_train = read_configurations(
             args.poses, chain.joints, angle_unit=args.angle_unit, length_unit=args.length_unit
@@ -132,8 +195,9 @@ def run(args: argparse.Namespace) -> int:
         q_train = random_configs(chain, args.random, rng, args.margin)
         protocol = f"{args.random} random poses"
     else:
-        q_train = protocol_configs(chain, args.per_joint, rng, args.margin)
-        protocol = f"{args.per_joint} poses per joint (Shih, Hung & Lin protocol)"
+        per_joint = args.per_joint or 7
+        q_train = protocol_configs(chain, per_joint, rng, args.margin)
+        protocol = f"{per_joint} poses per joint (Shih, Hung & Lin protocol)"
     q = np.concatenate([q_train, random_configs(chain, max(args.test, 0), rng, args.margin)])
     split = np.array(["train"] * len(q_train) + ["test"] * max(args.test, 0))
     world_T_tip = truth.world_T_base @ truth.chain.fk(q)
@@ -174,6 +238,12 @@ def run(args: argparse.Namespace) -> int:
         split=split,
         path=str(out),
     )
+    _write(args, chain, truth, out, inputs, data, comments, len(q_train))
+    return 0
+
+
+def _write(args, chain, truth, out, inputs, data, comments, n_train) -> None:
+    """Write the CSV (and the true URDF): both complete before either is renamed."""
     if (args.angle_unit, args.length_unit) != ("rad", "m"):
         comments.append(
             f"units: revolute joints in {args.angle_unit}, prismatic joints and positions in "
@@ -199,7 +269,69 @@ def run(args: argparse.Namespace) -> int:
                 comment=f"true robot simulated by urdfcal {__version__} from "
                 f"{Path(args.urdf).name}, seed {args.seed}",
             )
-    print(f"wrote {out} ({len(q_train)} train + {args.test} test rows, {data.kind} data)")
+    kind = "camera (world-in-tip pose)" if args.kind == "camera" else data.kind
+    print(f"wrote {out} ({n_train} train + {args.test} test rows, {kind} data)")
     if args.true_urdf:
         print(f"wrote {args.true_urdf} (the true robot)")
+
+
+def _camera(args, chain, truth, rng, out, inputs) -> int:
+    """--kind camera: a camera on the tip sees a marker fixed in the cell (the world)."""
+    from urdfcal.camera import (
+        View,
+        add_camera_noise,
+        configurations_in_view,
+        place_marker,
+        random_mount,
+    )
+
+    view = View(fov_deg=args.fov_deg, near_m=args.near_m, far_m=args.far_m)
+    tip_T_camera = random_mount(rng, args.mount_mm / 1000.0, args.mount_deg)
+
+    def base_T_camera(q: np.ndarray) -> np.ndarray:
+        return truth.chain.fk(q) @ tip_T_camera
+
+    base_T_marker = place_marker(
+        base_T_camera(random_configs(chain, 1, rng, args.margin))[0], rng, view
+    )
+    n_train = args.random or 42
+    q = configurations_in_view(
+        lambda k: random_configs(chain, k, rng, args.margin),
+        base_T_camera,
+        base_T_marker,
+        n_train + args.test,
+        view,
+    )
+    split = np.array(["train"] * n_train + ["test"] * args.test)
+    marker_T_base = invert_transforms(base_T_marker)
+    sigma_mm = args.noise_mm if isinstance(args.noise_mm, tuple) else (args.noise_mm,) * 3
+    camera_T_marker = invert_transforms(marker_T_base @ base_T_camera(q))
+    noisy = add_camera_noise(camera_T_marker, rng, sigma_mm, args.noise_deg)
+    data = Measurements.of_rows(
+        chain.joints,
+        q,
+        poses=invert_transforms(noisy),
+        split=split,
+        path=str(out),
+        pose_of="world-in-tip",
+    )
+
+    def row_major(T: np.ndarray) -> str:
+        return " ".join(repr(float(v)) for v in T.reshape(-1))
+
+    comments = [
+        f"urdfcal {__version__} simulate {Path(args.urdf).name} "
+        f"(chain {chain.base} -> {chain.tip}), seed {args.seed}: a camera on the tip sees a "
+        f"marker (the world frame); {n_train} random poses in view, {args.test} test poses",
+        "rows: measured_T_world, the marker in the camera frame (fit --pose-of world-in-tip "
+        "--measured-frame estimate)",
+        f"view: within {args.fov_deg:g} deg of the optical axis, {args.near_m:g} to "
+        f"{args.far_m:g} m, the marker facing the camera within {view.facing_deg:g} deg",
+        "noise: Gaussian in the camera frame, std x, y, z "
+        + ", ".join(f"{v:g}" for v in sigma_mm)
+        + f" mm, {args.noise_deg:g} deg per rotation component",
+        "true world_T_base (row-major): " + row_major(marker_T_base),
+        "true tip_T_measured (row-major): " + row_major(tip_T_camera),
+    ]
+    _write(args, chain, truth, out, inputs, data, comments, n_train)
     return 0

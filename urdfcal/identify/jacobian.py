@@ -4,6 +4,12 @@ to the minimal parameter set (:mod:`urdfcal.identify.parameters`), vectorised ov
 Residuals are divided by their noise std (σ_p for each position coordinate, σ_r for each
 component of the orientation error ``rotvec(R_model R_measᵀ)``). The Jacobian is exact at
 any parameter value.
+
+Camera rows (an eye-in-hand camera seeing a fixed marker, ``pose_of="world-in-tip"``) have
+their own residual kind (:func:`evaluate_camera`): the position residual is the one the
+camera measures, the marker (world origin) in the camera (measured) frame, −R_mᵀ p_m of
+the model minus −R_Mᵀ p_M of the measurement, in three noise groups (x, y, z of the
+camera), each with its own std; the orientation residual is the pose path's.
 """
 
 from __future__ import annotations
@@ -22,7 +28,14 @@ from urdfcal.identify.parameters import (
     target_basis,
 )
 
-__all__ = ["Observations", "design_jacobian", "evaluate", "moved_frames", "point_derivatives"]
+__all__ = [
+    "Observations",
+    "design_jacobian",
+    "evaluate",
+    "evaluate_camera",
+    "moved_frames",
+    "point_derivatives",
+]
 
 
 @dataclass(frozen=True)
@@ -32,7 +45,8 @@ class Observations:
     Pose data: ``position`` (N, 3) m and ``rotation_t`` (N, 3, 3) = R_measᵀ. Point data:
     one observation per seen point, ``row`` (S,), ``target`` (S,), ``points`` (S, 3) m.
     ``torques`` (N, k): the compliance regressors of the rows (see
-    :mod:`urdfcal.identify.compliance`), N·m, or None."""
+    :mod:`urdfcal.identify.compliance`), N·m, or None. ``camera``: pose rows of an
+    eye-in-hand camera (world-in-tip data), scored by :func:`evaluate_camera`."""
 
     q: np.ndarray
     position: np.ndarray | None
@@ -42,6 +56,7 @@ class Observations:
     points: np.ndarray | None
     n_targets: int
     torques: np.ndarray | None = None
+    camera: bool = False
 
     @property
     def pose(self) -> bool:
@@ -52,7 +67,11 @@ class Observations:
         return 6 * len(self.q) if self.pose else 3 * len(self.row)
 
     def groups(self) -> list[slice]:
-        """Residual slices of the noise groups: position (then orientation)."""
+        """Residual slices of the noise groups: position (then orientation); for camera
+        rows the camera's x, y, z positions, then orientation."""
+        if self.camera:
+            N = len(self.q)
+            return [slice(k * N, (k + 1) * N) for k in range(3)] + [slice(3 * N, 6 * N)]
         if self.pose:
             N = len(self.q)
             return [slice(0, 3 * N), slice(3 * N, 6 * N)]
@@ -91,7 +110,8 @@ class Observations:
         if data.poses is not None:
             poses = np.asarray(data.poses, dtype=float)
             rotation_t = np.ascontiguousarray(np.swapaxes(poses[:, :3, :3], 1, 2))
-            return cls(q, poses[:, :3, 3].copy(), rotation_t, None, None, None, 0)
+            camera = getattr(data, "pose_of", "tip-in-world") == "world-in-tip"
+            return cls(q, poses[:, :3, 3].copy(), rotation_t, None, None, None, 0, camera=camera)
         points = np.asarray(data.points, dtype=float)
         if points.ndim == 2:
             points = points[:, None, :]
@@ -186,6 +206,8 @@ def evaluate(
     """Normalised residuals z (m,) at θ and, if asked, their Jacobian (m, size) (Fortran
     order), or Jacobian · basis when ``basis`` (size, r) is given. Residuals are ordered by
     noise group, then coordinate (x of every observation, then y, then z)."""
+    if obs.camera:
+        return evaluate_camera(layout, obs, theta, sigma, basis, jacobian)
     model, targets = layout.apply(theta)
     q = obs.q
     if layout.compliant:
@@ -240,6 +262,89 @@ def evaluate(
         if block is not None:
             J += block.T @ basis[start : start + len(block)]
     return z, J
+
+
+def noise_group_names(obs: Observations) -> list[str]:
+    """The names of the noise groups of :meth:`Observations.groups`, in order."""
+    if obs.camera:
+        return [f"camera {a} position" for a in "xyz"] + ["orientation"]
+    return ["position", "orientation"] if obs.pose else ["position"]
+
+
+def camera_positions(world_T_measured: np.ndarray) -> np.ndarray:
+    """(N, 3) m: the world (marker) origin in the measured (camera) frame, the translation
+    of measured_T_world = world_T_measured⁻¹, −Rᵀp."""
+    R, p = world_T_measured[:, :3, :3], world_T_measured[:, :3, 3]
+    return -np.einsum("nji,nj->ni", R, p)
+
+
+def evaluate_camera(
+    layout: Layout,
+    obs: Observations,
+    theta: np.ndarray,
+    sigma: np.ndarray,
+    basis: np.ndarray | None = None,
+    jacobian: bool = True,
+):
+    """:func:`evaluate` for camera rows (``obs.camera``): ``sigma`` (4,) holds the stds of
+    the camera's x, y, z position (m) and of the orientation (rad). Residuals: the marker in
+    the camera frame, model minus measurement, c = −R_tipᵀ p_tip (x of every row, then y,
+    then z), then the orientation error rotvec(R_tip R_measᵀ). With dφ the world-frame
+    rotation of the tip and dp its move, dc = −R_tipᵀ (dp + p × dφ) (from d(Rᵀp) =
+    Rᵀ(dp + [p]× dφ)) and de = J_l⁻¹ dφ."""
+    model, _ = layout.apply(theta)
+    q = obs.q
+    if layout.compliant:
+        q = q.copy()
+        q[:, list(layout.compliant)] += obs.torques * layout.compliance_at(theta)
+    R, t, R_tip, t_tip = moved_frames(model, q)
+    N = len(q)
+    measured = -np.einsum("nij,nj->ni", obs.rotation_t, obs.position)  # R_Mᵀ rows
+    c = -np.einsum("nji,nj->ni", R_tip, t_tip)
+    e = rotvecs(R_tip @ obs.rotation_t)
+    scale = np.concatenate([np.asarray(sigma[:3], float), np.full(3, sigma[3])])
+    z = (np.hstack([c - measured, e]) / scale).T.ravel()
+    if not jacobian:
+        return z
+    n_xi, nc = layout.n_xi, len(layout.compliant)
+    identity = np.broadcast_to(np.eye(3), (N, 3, 3))
+    dp, dphi = point_derivatives(
+        layout.blocks,
+        layout.twist_maps(theta),
+        layout.model.world_T_joint1,
+        R,
+        t,
+        None,
+        t_tip,
+        identity,
+    )
+    D = np.empty((n_xi + nc, 6, N))
+    D[:n_xi, :3] = _camera_rows(R_tip, t_tip, dp, dphi)
+    inverse = inverse_left_jacobians(e)
+    np.einsum("nij,pjn->pin", inverse, dphi, out=D[:n_xi, 3:])
+    for k, j in enumerate(layout.compliant):  # ∂/∂q_j times the row's regressor
+        axis = layout.model.signs[j] * R[j][:, :, 2]  # (N, 3) world direction of +q_j
+        tau = obs.torques[:, k, None]
+        if layout.model.prismatic[j]:
+            move, turn = axis, np.zeros_like(axis)
+        else:
+            move, turn = np.cross(axis, t_tip - t[j]), axis
+        D[n_xi + k, :3] = _camera_rows(R_tip, t_tip, (move * tau).T[None], (turn * tau).T[None])[0]
+        D[n_xi + k, 3:] = np.einsum("nij,nj->in", inverse, turn * tau)
+    D /= scale[None, :, None]
+    Jt = D.reshape(n_xi + nc, 6 * N)
+    return (z, Jt.T) if basis is None else (z, Jt.T @ basis)  # pose rows have no targets
+
+
+def _camera_rows(R_tip, p, dp, dphi) -> np.ndarray:
+    """(P, 3, N): −R_tipᵀ (dp + p × dφ) of world-frame moves dp and rotations dφ (P, 3, N)
+    of the tip at p (N, 3): the derivatives of the marker position in the camera frame."""
+    u = dp.copy()
+    pt = p.T
+    for a in range(3):
+        b, c = (a + 1) % 3, (a + 2) % 3
+        u[:, a] += pt[b] * dphi[:, c] - pt[c] * dphi[:, b]
+    return -np.einsum("nji,pjn->pin", R_tip, u)
 
 
 def _compliance_derivatives(layout, obs, R, t, rows, p, e, sigma) -> np.ndarray:

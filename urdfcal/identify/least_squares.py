@@ -32,7 +32,13 @@ from urdfcal.identify.identifiability import (
     describe_groups,
     null_space_groups,
 )
-from urdfcal.identify.jacobian import Observations, evaluate, moved_frames, point_derivatives
+from urdfcal.identify.jacobian import (
+    Observations,
+    evaluate,
+    moved_frames,
+    noise_group_names,
+    point_derivatives,
+)
 from urdfcal.identify.noise import (
     LOSSES,
     ROBUST_SCALE,
@@ -87,7 +93,9 @@ class RefineResult:
     the solution. ``sigma_mm`` / ``sigma_deg``: the noise stds used, estimated when
     ``sigma_estimated``; ``sigma_deg`` is None for position data. ``outliers``: rows whose
     normalised residual sqrt(χ²/dof) exceeds the threshold. ``cost``: half the sum of the
-    (robust) squared normalised residuals; ``iterations``: Jacobian evaluations.
+    (robust) squared normalised residuals; ``iterations``: Jacobian evaluations. ``sigma``:
+    the std of each noise group (m, then rad), and for camera rows ``sigma_mm_camera`` the
+    camera's x, y, z position stds (mm; ``sigma_mm`` is then their RMS).
     """
 
     model: CpcModel
@@ -111,6 +119,8 @@ class RefineResult:
     residual_ss: tuple[float, ...] = ()  # per noise group: Σ residual² (m², then rad²)
     residual_counts: tuple[int, ...] = ()
     effective_parameters: float = 0.0  # trace of the hat matrix (below the rank with a prior)
+    sigma: tuple[float, ...] = ()  # per noise group (m, then rad)
+    sigma_mm_camera: tuple[float, float, float] | None = None  # camera rows: x, y, z (mm)
     _blocks: tuple[Block, ...] = field(default=(), repr=False)
     _point: np.ndarray = field(default_factory=lambda: np.zeros(3), repr=False)
 
@@ -349,9 +359,13 @@ def _check_options(loss: str, free, sigma_mm, sigma_deg, outlier_threshold) -> N
         raise ValueError(f"loss {loss!r} is not one of: {', '.join(LOSSES)}")
     if isinstance(free, str) and free not in ("all", "base"):
         raise ValueError(f"free {free!r} is not 'all', 'base' or a collection of names")
-    for name, value in (("sigma_mm", sigma_mm), ("sigma_deg", sigma_deg)):
-        if value is not None and not (np.isfinite(value) and value > 0):
-            raise ValueError(f"{name} must be a positive number, not {value!r}")
+    if sigma_mm is not None and np.ndim(sigma_mm) == 1 and len(sigma_mm) == 3:
+        values = [("sigma_mm", float(v)) for v in sigma_mm]
+    else:
+        values = [("sigma_mm", sigma_mm)]
+    for name, value in (*values, ("sigma_deg", sigma_deg)):
+        if value is not None and not (np.isscalar(value) and np.isfinite(value) and value > 0):
+            raise ValueError(f"{name} must be a positive number (or 3 of them), not {value!r}")
     if not outlier_threshold > 0:
         raise ValueError("outlier_threshold must be positive")
 
@@ -361,7 +375,7 @@ def refine(
     data,
     *,
     targets: np.ndarray | None = None,
-    sigma_mm: float | None = None,
+    sigma_mm: float | tuple[float, float, float] | None = None,
     sigma_deg: float | None = None,
     loss: str = "linear",
     free: str | Collection[str] = "all",
@@ -377,7 +391,9 @@ def refine(
     (N, K, 3) m in the measurement (world) frame with NaN where unseen, ``tip_point`` and
     ``lines`` (N,). ``targets`` (K, 3): starting target points in the tip frame, m
     (default 0). ``sigma_mm`` / ``sigma_deg``: noise std of each position coordinate and of
-    each orientation-error component; a missing one is estimated. ``loss``: one of LOSSES,
+    each orientation-error component; a missing one is estimated. Camera rows
+    (``data.pose_of == "world-in-tip"``) take three ``sigma_mm`` (x, y, z of the camera)
+    or one for all three, and estimate each axis's std on its own. ``loss``: one of LOSSES,
     its scale ROBUST_SCALE stds. ``free="base"`` fits the base (and the targets) only;
     a collection of names (from :func:`~urdfcal.identify.parameters.candidate_names`) fits
     the base, the targets and those link parameters. ``prior``: a Gaussian prior on the link
@@ -409,12 +425,20 @@ def refine(
         start_targets = np.array(targets, dtype=float).reshape(obs.n_targets, 3)
     else:
         start_targets = np.zeros((obs.n_targets, 3))
-    group_names = ["position", "orientation"] if pose else ["position"]
-    given = [sigma_mm, sigma_deg] if pose else [sigma_mm]
+    group_names = noise_group_names(obs)
+    axes = sigma_mm is not None and np.ndim(sigma_mm) == 1
+    if axes and not obs.camera:
+        raise ValueError("three sigma_mm values (x, y, z) need camera (world-in-tip) rows")
+    if obs.camera:
+        given = [*(sigma_mm if axes else [sigma_mm] * 3), sigma_deg]
+    else:
+        given = [sigma_mm, sigma_deg] if pose else [sigma_mm]
     sigma = np.array(
         [
-            SIGMA_START if g is None else (g / 1000.0 if k == 0 else float(np.deg2rad(g)))
-            for k, g in enumerate(given)
+            SIGMA_START
+            if g is None
+            else (g / 1000.0 if "position" in name else float(np.deg2rad(g)))
+            for name, g in zip(group_names, given, strict=True)
         ]
     )
     estimate = [g is None for g in given]
@@ -510,13 +534,14 @@ def _result(a, state, obs, data, pose, tip_point, fixed_tip, estimate, loss, thr
         targets = np.zeros((1, 3))
     elif not pose:
         point = targets.mean(axis=0)
+    position = 1000.0 * state.sigma[:3] if obs.camera else 1000.0 * state.sigma[:1]
     return RefineResult(
         model=model,
         targets=targets,
         parameter_names=names,
         parameter_std=std,
-        sigma_mm=float(state.sigma[0] * 1000.0),
-        sigma_deg=float(np.rad2deg(state.sigma[1])) if pose else None,
+        sigma_mm=float(np.sqrt(np.mean(position**2))),
+        sigma_deg=float(np.rad2deg(state.sigma[-1])) if pose else None,
         sigma_estimated=any(estimate),
         rank=data_ident.rank,
         n_parameters=layout.size,
@@ -534,6 +559,8 @@ def _result(a, state, obs, data, pose, tip_point, fixed_tip, estimate, loss, thr
         ),
         residual_counts=tuple(g.stop - g.start for g in obs.groups()),
         effective_parameters=_effective_parameters(a),
+        sigma=tuple(float(v) for v in state.sigma),
+        sigma_mm_camera=tuple(float(v) for v in position) if obs.camera else None,
         _blocks=layout.blocks,
         _point=point,
     )

@@ -136,7 +136,7 @@ def variance_components(
             rss = stats.sum_of_squares(k, s[k], dy)
             redundancy = stats.n[k] - np.trace(Ninv @ stats.A[k]) / s[k] ** 2
             if redundancy < 1.0:
-                flag = "--sigma-mm" if names[k] == "position" else "--sigma-deg"
+                flag = "--sigma-mm" if "position" in names[k] else "--sigma-deg"
                 raise IdentificationError(
                     f"too few measurements to estimate the {names[k]} noise "
                     f"({max(redundancy, 0.0):.1f} redundant residuals): measure more rows, "

@@ -67,6 +67,11 @@ def row_blocks(obs: Observations, rows: int = BLOCK_ROWS) -> Iterator[tuple[slic
 
 
 def _groups(obs: Observations) -> int:
+    return len(obs.groups())
+
+
+def _coordinate_blocks(obs: Observations) -> int:
+    """Blocks of 3 coordinates per observation: position (then orientation)."""
     return 2 if obs.pose else 1
 
 
@@ -96,16 +101,16 @@ def analyse(layout: Layout, obs: Observations, sigma: np.ndarray, loss: str) -> 
     """Residuals, rank analysis and group statistics at the layout's θ = 0, block by block.
 
     ``sigma`` (groups,): noise stds (m, rad); ``loss``: the robust loss of the weights."""
-    G, S = _groups(obs), _observations(obs)
+    G, C, S = _groups(obs), _coordinate_blocks(obs), _observations(obs)
     theta = np.zeros(layout.size)
-    z = np.empty((G, 3, S))
+    z = np.empty((C, 3, S))
     R: list[np.ndarray | None] = [None] * G  # unweighted, for the rank
     Rw: list[np.ndarray | None] = [None] * G  # with the robust weights, for the stats
     b = [np.zeros(layout.size) for _ in range(G)]
     c = [0.0] * G
     for where, part in row_blocks(obs):
         zb, Jb = evaluate(layout, part, theta, sigma)
-        z[:, :, where] = zb.reshape(G, 3, -1)
+        z[:, :, where] = zb.reshape(C, 3, -1)
         w = robust_weights(zb, loss)
         for k, g in enumerate(part.groups()):
             Jg, zg = Jb[g], zb[g]
@@ -120,8 +125,9 @@ def analyse(layout: Layout, obs: Observations, sigma: np.ndarray, loss: str) -> 
     V = ident.whitened
     A = [(Rk @ V).T @ (Rk @ V) for Rk in Rw]
     z = z.reshape(-1)
-    n = [float(3 * S)] * G
-    groups = () if loss == "linear" else tuple(z[k * 3 * S : (k + 1) * 3 * S] for k in range(G))
+    whole = obs.groups()
+    n = [float(g.stop - g.start) for g in whole]
+    groups = () if loss == "linear" else tuple(z[g] for g in whole)
     stats = GroupStats(A, [V.T @ bk for bk in b], c, n, loss, groups)
     RV = np.concatenate(R) @ V
     return BlockedAnalysis(z, ident, stats, RV.T @ RV)

@@ -56,8 +56,7 @@ def evidence_prior(model: CpcModel, data, targets: np.ndarray | None) -> Evidenc
     """Prior strengths for the complete minimal set at ``model`` (with its base fitted to
     ``data``; ``targets`` (K, 3) the nominal target offsets for point data), by maximising
     the evidence of the problem linearised there."""
-    pose = data.poses is not None
-    sigma0 = np.array([1e-3, 1e-3]) if pose else np.array([1e-3])
+    sigma0 = np.full(len(Observations.from_data(data).groups()), 1e-3)
     obs, layout, z, J = _linearised(model, data, targets, "all", sigma0)
     kinds = prior_kinds(layout.blocks, model) + [None] * (layout.size - layout.n_xi)
     names = sorted({k for k in kinds if k is not None})
