@@ -17,7 +17,7 @@ import numpy as np
 
 from urdfcal.chain import Chain
 from urdfcal.errors import ReportError, UrdfError
-from urdfcal.residuals import summary
+from urdfcal.residuals import camera_error_of, camera_summary, summary
 
 __all__ = [
     "BaseReport",
@@ -246,7 +246,9 @@ class RowResiduals:
 
     ``position`` (N,) m for pose and plain position rows, or (N, K) m per target (NaN
     where unseen) for target rows; ``orientation`` (N,) rad for pose rows, else None.
-    ``lines`` (N,) file line numbers, ``split`` (N,) ``"train"``/``"test"``.
+    ``lines`` (N,) file line numbers, ``split`` (N,) ``"train"``/``"test"``. Camera rows
+    (world-in-tip data) are scored in the camera frame: ``camera`` (N, 3) m, the marker
+    position error per camera axis (model minus measurement), and ``position`` its norm.
     """
 
     kind: str
@@ -255,6 +257,7 @@ class RowResiduals:
     split: np.ndarray
     position: np.ndarray
     orientation: np.ndarray | None
+    camera: np.ndarray | None = None
 
     def select(self, mask: np.ndarray) -> RowResiduals:
         """The rows picked by ``mask`` ((N,) bool)."""
@@ -265,6 +268,7 @@ class RowResiduals:
             self.split[mask],
             self.position[mask],
             None if self.orientation is None else self.orientation[mask],
+            None if self.camera is None else self.camera[mask],
         )
 
 
@@ -275,7 +279,12 @@ def row_residuals(
     :class:`~urdfcal.measurements.Measurements` with the same N rows). ``targets`` (K, 3)
     in the tip frame, m, for target data (default: every target at the tip origin)."""
     world_T_tip = np.asarray(world_T_base, float) @ np.asarray(base_T_tip, float)
-    if data.poses is not None:
+    camera = None
+    if data.poses is not None and getattr(data, "pose_of", "tip-in-world") == "world-in-tip":
+        camera = camera_error_of(world_T_tip, data.poses)
+        position = np.linalg.norm(camera, axis=1)
+        orientation = rotation_angles(world_T_tip[:, :3, :3], data.poses[:, :3, :3])
+    elif data.poses is not None:
         position = np.linalg.norm(world_T_tip[:, :3, 3] - data.poses[:, :3, 3], axis=1)
         orientation = rotation_angles(world_T_tip[:, :3, :3], data.poses[:, :3, :3])
     else:
@@ -294,13 +303,15 @@ def row_residuals(
         np.asarray(data.split),
         position,
         orientation,
+        camera,
     )
 
 
 def residual_summaries(residuals: RowResiduals) -> dict:
     """``{"position_mm": {mean, rms, max, count} | None, "orientation_deg": ... | None}``
     over the rows (every seen target of target rows counts once), as in the fit report;
-    target data add ``"targets_mm": {id: summary | None}``."""
+    target data add ``"targets_mm": {id: summary | None}``, camera rows ``"camera_mm"``
+    (:func:`~urdfcal.residuals.camera_summary`)."""
     position = residuals.position[np.isfinite(residuals.position)]
     out = {
         "position_mm": summary(position, 1000.0),
@@ -311,6 +322,8 @@ def residual_summaries(residuals: RowResiduals) -> dict:
             tid: summary(column[np.isfinite(column)], 1000.0)
             for tid, column in zip(residuals.target_ids, residuals.position.T, strict=True)
         }
+    if residuals.camera is not None:
+        out["camera_mm"] = camera_summary(residuals.camera)
     return out
 
 

@@ -21,7 +21,13 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from urdfcal.chain import load_chain
-from urdfcal.cli.common import add_chain_options, add_unit_options, document_from_args, file_name
+from urdfcal.cli.common import (
+    add_chain_options,
+    add_pose_of_option,
+    add_unit_options,
+    document_from_args,
+    file_name,
+)
 from urdfcal.compare import (
     ReportError,
     RowResiduals,
@@ -82,6 +88,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         metavar="NAME",
         help="a CSV column (e.g. session) whose values get their own residual lines",
     )
+    add_pose_of_option(parser)
     parser.add_argument("--force", action="store_true", help="overwrite an existing --rows file")
     parser.set_defaults(func=run)
 
@@ -104,6 +111,7 @@ def run(args: argparse.Namespace) -> int:
         angle_unit=args.angle_unit,
         length_unit=args.length_unit,
         group_column=args.group_column,
+        pose_of=args.pose_of,
     )
     q = data.q
     if report is not None and report.compliance:
@@ -141,7 +149,9 @@ def run(args: argparse.Namespace) -> int:
     header = (
         f"check {args.urdf} ({chain.base} -> {chain.tip}, {chain.n} joints; FK by "
         f"pytorch-kinematics, max difference to urdfcal's own FK {cross_check:.2g} m) "
-        f"against {args.data} ({data.kind} data)"
+        f"against {args.data} ({data.kind} data"
+        + (", world-in-tip: errors in the camera frame" if args.pose_of == "world-in-tip" else "")
+        + ")"
     )
     print(header)
     print(f"world_T_base {source}: {_pose_text(world_T_base)}")
@@ -244,6 +254,7 @@ def format_table(residuals: RowResiduals) -> str:
         head += f" {'mean deg':>10} {'rms deg':>10} {'max deg':>10}"
     lines = [head]
     per_target: list[str] = []
+    per_axis: list[str] = []
     for label, mask in groups:
         stats = residual_summaries(residuals.select(mask))
         lines.append(
@@ -253,8 +264,12 @@ def format_table(residuals: RowResiduals) -> str:
         for tid, entry in stats.get("targets_mm", {}).items():
             if entry is not None:  # a target this split never sees has no line
                 per_target.append(f"{label + ' ' + tid:<12} {_stats(entry)}")
+        for axis in "xyz" if stats.get("camera_mm") else "":
+            per_axis.append(f"{label + ' ' + axis:<12} {_stats(stats['camera_mm'][axis])}")
     if per_target:
         lines += ["", "per target (mm)", *per_target]
+    if per_axis:
+        lines += ["", "marker position error per camera axis, |error| (mm)", *per_axis]
     return "\n".join(lines)
 
 
@@ -268,20 +283,25 @@ def _stats(entry: dict | None, count: bool = True) -> str:
 def rows_csv(residuals: RowResiduals) -> str:
     """Per-row residuals as CSV text: ``line, split`` and ``position_mm`` (pose and position
     data) and ``orientation_deg`` (pose data), or ``position_mm_<id>`` per target (empty
-    where the target was not seen). Full float precision."""
+    where the target was not seen); camera rows add ``camera_x_mm`` ... (signed, the
+    camera frame; ``position_mm`` is then their norm). Full float precision."""
     out = io.StringIO()
     writer = csv.writer(out, lineterminator="\n")
+    camera = residuals.camera
     if residuals.kind == "targets":
         writer.writerow(["line", "split", *(f"position_mm_{t}" for t in residuals.target_ids)])
     else:
         writer.writerow(
             ["line", "split", "position_mm"]
             + (["orientation_deg"] if residuals.kind == "pose" else [])
+            + ([f"camera_{a}_mm" for a in "xyz"] if camera is not None else [])
         )
     for k in range(len(residuals.lines)):
         position = np.atleast_1d(residuals.position[k]) * 1000.0
         cells = ["" if not np.isfinite(v) else repr(float(v)) for v in position]
         if residuals.orientation is not None:
             cells.append(repr(float(np.degrees(residuals.orientation[k]))))
+        if camera is not None:
+            cells += [repr(float(v * 1000.0)) for v in camera[k]]
         writer.writerow([int(residuals.lines[k]), str(residuals.split[k]), *cells])
     return out.getvalue()

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from urdfcal.chain import Chain, load_chain
 from urdfcal.document import UrdfDocument, read_document, xacro_arg
-from urdfcal.measurements import check_column_names
+from urdfcal.measurements import POSE_OF, check_column_names
 from urdfcal.packages import package_dir, package_map
 
 
@@ -154,3 +154,15 @@ def non_negative_one_or_three(text: str) -> float | tuple[float, float, float]:
         )
     values = tuple(non_negative(p) for p in parts)
     return values[0] if len(values) == 1 else values
+
+
+def add_pose_of_option(parser: argparse.ArgumentParser) -> None:
+    """``--pose-of``: what the CSV's pose columns hold (fit, check)."""
+    parser.add_argument(
+        "--pose-of",
+        choices=POSE_OF,
+        default="tip-in-world",
+        help="tip-in-world (default): the pose columns are world_T_measured (a tracker); "
+        "world-in-tip: measured_T_world, the fixed marker seen from a camera on the tip "
+        "(use with --measured-frame estimate for the camera's mount)",
+    )

@@ -15,6 +15,7 @@ from urdfcal import threads
 from urdfcal.calibrate import COMPLIANCE, METHODS, MODELS, calibrate, verify_urdf
 from urdfcal.cli.common import (
     add_chain_options,
+    add_pose_of_option,
     add_unit_options,
     chain_from_args,
     file_name,
@@ -27,7 +28,7 @@ from urdfcal.errors import MeasurementError, OutputError, UrdfError
 from urdfcal.export import edit_urdf
 from urdfcal.frames import IDENTITY, MEASURED_FRAMES, base_warnings, read_world_T_base
 from urdfcal.identify.prior import Prior
-from urdfcal.measurements import POSE_OF, read_measurements
+from urdfcal.measurements import read_measurements
 from urdfcal.output import atomic_output, check_output_path
 from urdfcal.overlay import FORMATS as OVERLAY_FORMATS
 from urdfcal.overlay import overlay_yaml
@@ -203,18 +204,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--quiet", action="store_true", help="print nothing but errors")
     parser.set_defaults(func=run)
-
-
-def add_pose_of_option(parser: argparse.ArgumentParser) -> None:
-    """``--pose-of``: what the CSV's pose columns hold (fit, check)."""
-    parser.add_argument(
-        "--pose-of",
-        choices=POSE_OF,
-        default="tip-in-world",
-        help="tip-in-world (default): the pose columns are world_T_measured (a tracker); "
-        "world-in-tip: measured_T_world, the fixed marker seen from a camera on the tip "
-        "(use with --measured-frame estimate for the camera's mount)",
-    )
 
 
 def run(args: argparse.Namespace) -> int:
