@@ -222,3 +222,53 @@ def test_camera_errors_are_one_line_exit_2(
     assert status == 2
     assert len(err) == 1 and message in err[0], err
     assert not (tmp_path / "o.csv").exists() and not (tmp_path / "puma560_calibrated.urdf").exists()
+
+
+def test_closed_form_runs_on_inverted_world_in_tip_poses(tmp_path: Path) -> None:
+    """Tracker protocol rows (per-joint groups) written as world-in-tip: the closed form
+    starts the fit on the inverted poses, and the noise-free robot is recovered."""
+    path = ROBOTS["puma560"][0]
+    tracker, truth = tmp_path / "tracker.csv", tmp_path / "true.urdf"
+    argv = ["simulate", str(path), "-o", str(tracker), "--true-urdf", str(truth), "--test", "10"]
+    assert main(argv) == 0
+    chain = load_chain(path)
+    rows, _ = read_measurements(tracker, chain.joints)
+    camera = tmp_path / "cam.csv"
+    camera.write_text(write_measurements(camera, replace(rows, pose_of="world-in-tip")))
+    report, urdf = _fit(tmp_path, "puma560", camera, "--method", "auto")
+    assert report["method"]["path"] == "closed-form+refine"
+    assert "closed form (Shih, Hung & Lin 1995)" in report["method"]["reason"]
+    test = rows.test
+    fitted = np.array(report["world_T_base"]) @ load_chain(urdf).fk(test.q)
+    fitted = fitted @ np.array(report["tip_T_measured"])
+    assert np.max(np.abs(fitted - test.poses)) < 1e-9
+
+
+@pytest.mark.parametrize("loss", ["linear", "huber"])
+def test_camera_rows_take_the_blocked_path_alike(loss: str, monkeypatch) -> None:
+    """Large problems (blocks of rows, normal equations) give the whole-Jacobian result
+    with the four camera noise groups."""
+    from urdfcal.calibrate import _nominal_with_base
+    from urdfcal.camera import add_camera_noise
+    from urdfcal.identify import least_squares as ls
+    from urdfcal.identify import normal_equations as ne
+
+    rng = np.random.default_rng(5)
+    chain = load_chain(ROBOTS["puma560"][0])
+    truth = perturb_robot(chain, rng)
+    q = random_configs(chain, 300, rng)
+    seen = invert_transforms(truth.world_T_base @ truth.chain.fk(q))
+    noisy = invert_transforms(add_camera_noise(seen, rng, (0.05, 0.05, 0.5), 0.02))
+    data = Measurements.of_rows(chain.joints, q, poses=noisy, pose_of="world-in-tip")
+    start, _ = _nominal_with_base(CpcModel.from_chain(chain), data)
+    monkeypatch.setattr(ls, "LARGE_PROBLEM", 10**15)
+    whole = ls.refine(start, data, loss=loss)
+    monkeypatch.setattr(ls, "LARGE_PROBLEM", 0)
+    monkeypatch.setattr(ne, "BLOCK_ROWS", 64)
+    blocked = ls.refine(start, data, loss=loss)
+    assert whole.converged and blocked.converged
+    np.testing.assert_allclose(blocked.sigma, whole.sigma, rtol=1e-9)
+    np.testing.assert_allclose(blocked.covariance, whole.covariance, rtol=1e-7, atol=1e-20)
+    links = [np.stack(m.links) for m in (whole.model, blocked.model)]
+    np.testing.assert_allclose(links[0], links[1], rtol=0, atol=1e-12)
+    assert whole.sigma_mm_camera[2] > 5 * whole.sigma_mm_camera[0]
