@@ -193,6 +193,15 @@ def test_check_scores_camera_rows_in_the_camera_frame(tmp_path: Path, capsys) ->
             ["simulate", "{urdf}", "-o", "{out}", "--kind", "camera", "--per-joint", "3"],
             "--per-joint",
         ),
+        (["simulate", "{urdf}", "-o", "{out}", "--kind", "camera", "--poses", "{urdf}"], "--poses"),
+        (
+            ["simulate", "{urdf}", "-o", "{out}", "--kind", "camera", "--position-only"],
+            "drop --position-only",
+        ),
+        (
+            ["fit", "{urdf}", "{camera}", "--pose-of", "world-in-tip", "--model", "full"],
+            "to estimate the camera x position noise",
+        ),
         (
             ["simulate", "{urdf}", "-o", "{out}", "--kind", "camera", "--near-m", "2"],
             "below --far-m",
@@ -211,7 +220,7 @@ def test_camera_errors_are_one_line_exit_2(
     urdf = str(ROBOTS["puma560"][0])
     files = {"urdf": urdf, "out": str(tmp_path / "o.csv")}
     if any("{camera}" in a or "{tracker}" in a for a in argv):
-        files["camera"] = str(_simulate(tmp_path, "puma560", "--random", "8", "--test", "0"))
+        files["camera"] = str(_simulate(tmp_path, "puma560", "--random", "7", "--test", "0"))
         files["tracker"] = files["camera"]
     if any("{points}" in a for a in argv):
         files["points"] = str(tmp_path / "p.csv")
