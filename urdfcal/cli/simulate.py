@@ -8,6 +8,13 @@ from pathlib import Path
 import numpy as np
 
 from urdfcal import __version__
+from urdfcal.camera import (
+    View,
+    add_camera_noise,
+    configurations_in_view,
+    place_marker,
+    random_mount,
+)
 from urdfcal.cli.common import (
     add_chain_options,
     add_unit_options,
@@ -277,14 +284,6 @@ def _write(args, chain, truth, out, inputs, data, comments, n_train) -> None:
 
 def _camera(args, chain, truth, rng, out, inputs) -> int:
     """--kind camera: a camera on the tip sees a marker fixed in the cell (the world)."""
-    from urdfcal.camera import (
-        View,
-        add_camera_noise,
-        configurations_in_view,
-        place_marker,
-        random_mount,
-    )
-
     view = View(fov_deg=args.fov_deg, near_m=args.near_m, far_m=args.far_m)
     tip_T_camera = random_mount(rng, args.mount_mm / 1000.0, args.mount_deg)
 

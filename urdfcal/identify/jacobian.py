@@ -271,13 +271,6 @@ def noise_group_names(obs: Observations) -> list[str]:
     return ["position", "orientation"] if obs.pose else ["position"]
 
 
-def camera_positions(world_T_measured: np.ndarray) -> np.ndarray:
-    """(N, 3) m: the world (marker) origin in the measured (camera) frame, the translation
-    of measured_T_world = world_T_measured⁻¹, −Rᵀp."""
-    R, p = world_T_measured[:, :3, :3], world_T_measured[:, :3, 3]
-    return -np.einsum("nji,nj->ni", R, p)
-
-
 def evaluate_camera(
     layout: Layout,
     obs: Observations,
@@ -299,7 +292,7 @@ def evaluate_camera(
         q[:, list(layout.compliant)] += obs.torques * layout.compliance_at(theta)
     R, t, R_tip, t_tip = moved_frames(model, q)
     N = len(q)
-    measured = -np.einsum("nij,nj->ni", obs.rotation_t, obs.position)  # R_Mᵀ rows
+    measured = -np.einsum("nij,nj->ni", obs.rotation_t, obs.position)  # −R_Mᵀ p_M
     c = -np.einsum("nji,nj->ni", R_tip, t_tip)
     e = rotvecs(R_tip @ obs.rotation_t)
     scale = np.concatenate([np.asarray(sigma[:3], float), np.full(3, sigma[3])])
