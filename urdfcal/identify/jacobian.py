@@ -314,7 +314,7 @@ def evaluate_camera(
     D = np.empty((n_xi + nc, 6, N))
     D[:n_xi, :3] = _camera_rows(R_tip, t_tip, dp, dphi)
     inverse = inverse_left_jacobians(e)
-    np.einsum("nij,pjn->pin", inverse, dphi, out=D[:n_xi, 3:])
+    D[:n_xi, 3:] = _rotated(inverse, dphi)
     for k, j in enumerate(layout.compliant):  # ∂/∂q_j times the row's regressor
         axis = layout.model.signs[j] * R[j][:, :, 2]  # (N, 3) world direction of +q_j
         tau = obs.torques[:, k, None]
@@ -337,7 +337,17 @@ def _camera_rows(R_tip, p, dp, dphi) -> np.ndarray:
     for a in range(3):
         b, c = (a + 1) % 3, (a + 2) % 3
         u[:, a] += pt[b] * dphi[:, c] - pt[c] * dphi[:, b]
-    return -np.einsum("nji,pjn->pin", R_tip, u)
+    return -_rotated(R_tip, u, transpose=True)
+
+
+def _rotated(M: np.ndarray, v: np.ndarray, transpose: bool = False) -> np.ndarray:
+    """(P, 3, N): M_n v[p, :, n] (or M_nᵀ v) for matrices M (N, 3, 3) and vectors v
+    (P, 3, N), as nine broadcast products (einsum is slower here)."""
+    out = np.zeros_like(v)
+    for i in range(3):
+        for j in range(3):
+            out[:, i] += (M[:, j, i] if transpose else M[:, i, j]) * v[:, j]
+    return out
 
 
 def _compliance_derivatives(layout, obs, R, t, rows, p, e, sigma) -> np.ndarray:
