@@ -280,3 +280,24 @@ def test_camera_rows_take_the_blocked_path_alike(monkeypatch) -> None:
     links = [np.stack(m.links) for m in (whole.model, blocked.model)]
     np.testing.assert_allclose(links[0], links[1], rtol=0, atol=1e-10)
     assert whole.sigma_mm_camera[2] > 5 * whole.sigma_mm_camera[0]
+
+
+def test_exact_orientations_do_not_outweigh_the_camera_positions() -> None:
+    """As for tracker poses, an estimated std is at least SIGMA_RATIO_FLOOR of the other
+    kind's: exact orientations get 1e-3 (rad per m) of the largest camera axis std."""
+    from urdfcal.calibrate import _nominal_with_base
+    from urdfcal.camera import add_camera_noise
+    from urdfcal.identify.least_squares import refine
+    from urdfcal.identify.noise import SIGMA_RATIO_FLOOR
+
+    rng = np.random.default_rng(2)
+    chain = load_chain(ROBOTS["puma560"][0])
+    truth = perturb_robot(chain, rng)
+    q = random_configs(chain, 60, rng)
+    seen = invert_transforms(truth.world_T_base @ truth.chain.fk(q))
+    noisy = invert_transforms(add_camera_noise(seen, rng, (0.1, 0.1, 1.0), 0.0))
+    data = Measurements.of_rows(chain.joints, q, poses=noisy, pose_of="world-in-tip")
+    start, _ = _nominal_with_base(CpcModel.from_chain(chain), data)
+    result = refine(start, data)
+    assert result.sigma[3] == pytest.approx(SIGMA_RATIO_FLOOR * max(result.sigma[:3]))
+    assert result.rank == result.n_parameters and result.sigma_mm_camera[2] > 0.5

@@ -143,12 +143,23 @@ def variance_components(
                     f"or give the instrument's std with {flag}"
                 )
             new[k] = max(math.sqrt(max(rss, 0.0) / redundancy), SIGMA_FLOOR / sigma[k])
-        if len(new) == 2:  # exact orientations with noisy positions (or the reverse) must not
-            # weigh one group 1e6 times the other: that would hide parameters from the rank
-            other = (sigma * new)[::-1] * SIGMA_RATIO_FLOOR
+        if "orientation" in names:  # exact orientations with noisy positions (or the
+            # reverse) must not weigh one group 1e6 times the other: that would hide
+            # parameters from the rank (camera rows: each axis against the orientation)
+            other = _other_group_floors(sigma * new, names)
             for k in np.flatnonzero(estimate):
                 new[k] = max(new[k], other[k] / sigma[k])
         if np.max(np.abs(new / s - 1.0)) < 1e-6:
             return new
         s = new
     return s
+
+
+def _other_group_floors(stds: np.ndarray, names: list[str]) -> np.ndarray:
+    """Per group, SIGMA_RATIO_FLOOR times the std of the other kind (m against rad): of the
+    orientation for a position group, of the largest position group for the orientation."""
+    orientation = names.index("orientation")
+    positions = [k for k in range(len(names)) if k != orientation]
+    floors = np.full(len(names), stds[orientation])
+    floors[orientation] = max(stds[k] for k in positions)
+    return floors * SIGMA_RATIO_FLOOR
