@@ -275,6 +275,7 @@ def test_camera_rows_take_the_blocked_path_alike(monkeypatch) -> None:
     monkeypatch.setattr(ne, "BLOCK_ROWS", 48)
     blocked = ls.refine(start, data, loss="huber")
     assert whole.converged and blocked.converged
+    assert blocked.iterations <= 40  # no line search stalled at the cost's round-off
     np.testing.assert_allclose(blocked.sigma, whole.sigma, rtol=1e-9)
     np.testing.assert_allclose(blocked.covariance, whole.covariance, rtol=1e-7, atol=1e-20)
     links = [np.stack(m.links) for m in (whole.model, blocked.model)]

@@ -177,7 +177,10 @@ def gauss_newton(
         for _ in range(MAX_HALVINGS):
             trial = _normal_equations(layout, obs, basis @ (y + step), sigma, basis, loss)
             passes += 1
-            if trial[0] <= cost * (1.0 + COST_ROUNDING):
+            # a step whose predicted decrease is below the cost's round-off cannot be
+            # checked against the cost: taken as it is (halving it would only stall)
+            predicted = -(g @ step + 0.5 * step @ N @ step)
+            if trial[0] <= cost * (1.0 + COST_ROUNDING) or predicted <= COST_ROUNDING * cost:
                 break
             step = step / 2.0
         else:
