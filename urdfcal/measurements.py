@@ -24,6 +24,10 @@ The format (the user contract):
     in that row) or ``point`` (the id of the fixed point it sits on); a non-empty id per
     row; a plane needs at least 3 rows, a point 2.
 
+- ``pose_of="world-in-tip"`` (an eye-in-hand camera): the full pose columns hold
+  measured_T_world, the world (marker) frame seen from the measured (camera) frame, the
+  inverse of the usual ``tip-in-world``; it is inverted when read (``poses`` always holds
+  world_T_measured) and inverted back when written.
 - Optional ``split`` column: ``train`` or ``test`` (case-insensitive); without it every row
   is ``train``.
 - Any other column is ignored (with a warning).
@@ -51,8 +55,10 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from urdfcal.errors import MeasurementError, OutputError, UrdfError
+from urdfcal.spatial import invert_transforms
 
 __all__ = [
+    "POSE_OF",
     "JointSpec",
     "Measurements",
     "read_configurations",
@@ -67,6 +73,9 @@ _TARGET = re.compile(r"([xyz])_(.+)")
 _SPLITS = ("train", "test")
 #: Contact columns and the fewest rows an id needs (a plane has 3 parameters, a point 3).
 _CONTACT = {"plane": 3, "point": 2}
+#: What the pose columns hold: the measured frame in the world (tracker), or the world
+#: (a marker) in the measured frame (an eye-in-hand camera).
+POSE_OF = ("tip-in-world", "world-in-tip")
 _REVOLUTE = ("revolute", "continuous")
 _DELIMITERS = (",", ";", "\t")
 _ANGLE_UNITS = ("rad", "deg")
@@ -116,7 +125,8 @@ class Measurements:
     probe point touches), with ``poses`` and ``points`` None. ``split``: (N,) ``"train"``
     or ``"test"``; ``lines``: (N,) 1-based line numbers in ``path``. ``joint_types`` (as
     :attr:`JointSpec.type`, same order as ``joint_names``) is needed only to write revolute
-    or prismatic columns in deg or mm.
+    or prismatic columns in deg or mm. ``pose_of``: what the file's pose columns held (:data:`POSE_OF`);
+    ``poses`` is world_T_measured either way.
     """
 
     joint_names: tuple[str, ...]
@@ -134,6 +144,7 @@ class Measurements:
     contact_kind: str | None = None  # "plane" | "point" for contact data
     contact: np.ndarray | None = None  # (N,) int: index into contact_ids
     contact_ids: tuple[str, ...] = ()
+    pose_of: str = "tip-in-world"
 
     @property
     def kind(self) -> str:
@@ -183,9 +194,11 @@ class Measurements:
         contact: np.ndarray | None = None,
         contact_ids: tuple[str, ...] = (),
         contact_kind: str | None = None,
+        pose_of: str = "tip-in-world",
     ) -> Measurements:
         """Rows made in memory (simulated), numbered from 1; all train unless ``split``.
-        ``points`` with the default ``("tip",)`` are the tip origin (a plain x, y, z file).
+        ``points`` with the default ``("tip",)`` are the tip origin (a plain x, y, z file);
+        ``poses`` are world_T_measured also when ``pose_of`` is ``"world-in-tip"``.
         Contact rows: ``contact_kind`` ("plane" | "point"), ``contact`` (N,) int indices into
         ``contact_ids``, no poses or points."""
         if contact_kind is not None and contact_kind not in _CONTACT:
@@ -205,6 +218,7 @@ class Measurements:
             contact_kind=contact_kind,
             contact=None if contact is None else np.asarray(contact, dtype=np.int64),
             contact_ids=tuple(contact_ids),
+            pose_of=pose_of,
         )
 
     def trained_targets(self) -> tuple[Measurements, tuple[str, ...]]:
@@ -243,16 +257,21 @@ def read_measurements(
     angle_unit: str = "rad",
     length_unit: str = "m",
     group_column: str | None = None,
+    pose_of: str = "tip-in-world",
 ) -> tuple[Measurements, list[str]]:
     """Read and validate a measurements CSV (format: see the module docstring).
 
     ``joints`` are the chain's actuated joints in chain order; ``group_column`` names a
-    column whose values group the rows for per-group residuals. Returns the data in SI
-    units and one-line warnings for the CLI to print. Raises :class:`MeasurementError`
-    with a one-line message naming the file, line and column of the first problem.
+    column whose values group the rows for per-group residuals; ``pose_of`` (one of
+    :data:`POSE_OF`) says what the pose columns hold (world-in-tip poses are inverted).
+    Returns the data in SI units and one-line warnings for the CLI to print. Raises
+    :class:`MeasurementError` with a one-line message naming the file, line and column of
+    the first problem.
     """
     path = os.fspath(path)
     text_columns = ("split", *_CONTACT) + (() if group_column is None else (group_column,))
+    if pose_of not in POSE_OF:
+        raise ValueError(f"pose_of {pose_of!r} is not one of {', '.join(POSE_OF)}")
     table = _read_joint_table(
         path, joints, angle_unit, length_unit, measurements=True, text_columns=text_columns
     )
@@ -282,6 +301,12 @@ def read_measurements(
         warnings.append(f"{path}: ignoring columns: {', '.join(ignored)}")
     groups = None if group_column is None else np.array([c.strip() for c in cells[group_column]])
     if contact_kind is not None:
+        if pose_of == "world-in-tip":
+            raise MeasurementError(
+                f"{path}: --pose-of world-in-tip needs full poses (x, y, z, qx, qy, qz, qw: the "
+                f"marker seen from the camera); these are {contact_kind} contact rows: leave "
+                "the flag out"
+            )
         contact, contact_ids = _contact_ids(path, contact_kind, cells[contact_kind], lines)
         measurements = Measurements(
             joint_names=joint_names,
@@ -335,6 +360,14 @@ def read_measurements(
         poses[:, :3, :3] = _rotations(path, quaternions, lines, warnings)
         poses[:, :3, 3] = points[:, 0]
         points = None
+        if pose_of == "world-in-tip":  # measured_T_world -> world_T_measured
+            poses = invert_transforms(poses)
+    elif pose_of == "world-in-tip":
+        raise MeasurementError(
+            f"{path}: --pose-of world-in-tip needs full poses (x, y, z, qx, qy, qz, qw: the "
+            "marker seen from the camera); these are "
+            f"{'position' if tip_point else 'target'} columns: leave the flag out"
+        )
 
     measurements = Measurements(
         joint_names=joint_names,
@@ -349,6 +382,7 @@ def read_measurements(
         path=path,
         joint_types=tuple(joint.type for joint in joints),
         groups=groups,
+        pose_of=pose_of,
     )
     return measurements, warnings
 
@@ -514,7 +548,8 @@ def write_measurements(
     numbers (in deg or mm: whenever the value has an exact decimal in that unit, as when
     it was read from such a file; otherwise within 1 ulp; rotations within a few ulp).
     ``comments`` become ``#`` lines before the header; ``extra_columns`` ((N,) arrays)
-    follow the split column. ``path`` only names the file in messages.
+    follow the split column. ``path`` only names the file in messages. The poses of
+    ``m.pose_of == "world-in-tip"`` data are written as measured_T_world.
     """
     path = os.fspath(path)
     _check_units(angle_unit, length_unit)
@@ -532,8 +567,9 @@ def write_measurements(
         positions, names = np.zeros((len(m.q), 0)), ()
         columns[m.contact_kind] = [str(c) for c in ids[m.contact]]
     elif m.poses is not None:
-        positions = m.poses[:, :3, 3]
-        quaternions = Rotation.from_matrix(m.poses[:, :3, :3]).as_quat(canonical=True)
+        poses = invert_transforms(m.poses) if m.pose_of == "world-in-tip" else m.poses
+        positions = poses[:, :3, 3]
+        quaternions = Rotation.from_matrix(poses[:, :3, :3]).as_quat(canonical=True)
         names = _POSITION
     else:
         positions = m.points.reshape(len(m.q), -1)

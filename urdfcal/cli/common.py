@@ -8,7 +8,7 @@ from pathlib import Path
 
 from urdfcal.chain import Chain, load_chain
 from urdfcal.document import UrdfDocument, read_document, xacro_arg
-from urdfcal.measurements import check_column_names
+from urdfcal.measurements import POSE_OF, check_column_names
 from urdfcal.packages import package_dir, package_map
 
 
@@ -132,3 +132,37 @@ def fraction(text: str) -> float:
     if not 0 < value < 1:
         raise argparse.ArgumentTypeError(f"must be between 0 and 1, got {text}")
     return value
+
+
+def one_or_three(text: str) -> float | tuple[float, float, float]:
+    """A positive number, or three separated by commas (x, y, z in the camera frame)."""
+    parts = [p.strip() for p in text.split(",")]
+    if len(parts) not in (1, 3):
+        raise argparse.ArgumentTypeError(
+            f"expected one value or three (X,Y,Z in the camera frame), got {text!r}"
+        )
+    values = tuple(positive(p) for p in parts)
+    return values[0] if len(values) == 1 else values
+
+
+def non_negative_one_or_three(text: str) -> float | tuple[float, float, float]:
+    """A number >= 0, or three separated by commas (x, y, z in the camera frame)."""
+    parts = [p.strip() for p in text.split(",")]
+    if len(parts) not in (1, 3):
+        raise argparse.ArgumentTypeError(
+            f"expected one value or three (X,Y,Z in the camera frame), got {text!r}"
+        )
+    values = tuple(non_negative(p) for p in parts)
+    return values[0] if len(values) == 1 else values
+
+
+def add_pose_of_option(parser: argparse.ArgumentParser) -> None:
+    """``--pose-of``: what the CSV's pose columns hold (fit, check)."""
+    parser.add_argument(
+        "--pose-of",
+        choices=POSE_OF,
+        default="tip-in-world",
+        help="tip-in-world (default): the pose columns are world_T_measured (a tracker); "
+        "world-in-tip: measured_T_world, the fixed marker seen from a camera on the tip "
+        "(use with --measured-frame estimate for the camera's mount)",
+    )

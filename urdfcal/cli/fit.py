@@ -15,10 +15,12 @@ from urdfcal import threads
 from urdfcal.calibrate import COMPLIANCE, METHODS, MODELS, calibrate, verify_urdf
 from urdfcal.cli.common import (
     add_chain_options,
+    add_pose_of_option,
     add_unit_options,
     chain_from_args,
     file_name,
     fraction,
+    one_or_three,
     positive,
 )
 from urdfcal.cpc import urdf_from_cpc
@@ -80,6 +82,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "fixed to the tip link (a tracked probe), reported as tip_T_measured, while the tool "
         "joints keep their origins (pose data)",
     )
+    add_pose_of_option(parser)
     parser.add_argument(
         "--group-tol",
         type=positive,
@@ -89,9 +92,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     parser.add_argument(
         "--sigma-mm",
-        type=positive,
-        metavar="S",
-        help="position noise std of the instrument (default: estimated)",
+        type=one_or_three,
+        metavar="S|X,Y,Z",
+        help="position noise std of the instrument (default: estimated); three values for "
+        "--pose-of world-in-tip: x, y, z of the camera frame",
     )
     parser.add_argument(
         "--sigma-deg",
@@ -249,6 +253,12 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace, progress: Progress) -> int:
+    if isinstance(args.sigma_mm, tuple) and args.pose_of != "world-in-tip":
+        raise MeasurementError(
+            "--sigma-mm with three values (x, y, z in the camera frame) needs --pose-of "
+            "world-in-tip (a camera on the tip seeing a marker); give one value for "
+            "tracker data"
+        )
     chain = chain_from_args(args, csv=True)
     inputs = [args.urdf, args.data]
     known_base = None
@@ -283,6 +293,7 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
             angle_unit=args.angle_unit,
             length_unit=args.length_unit,
             group_column=args.group_column,
+            pose_of=args.pose_of,
         )
     except MeasurementError as exc:
         if args.tip is None and "missing joint column" in str(exc):  # the default tip?
