@@ -142,25 +142,29 @@ ANTIPARALLEL = """<robot name="ap">
 </robot>"""
 
 
-def test_written_origins_are_as_close_to_nominal_as_the_truth(robot):
-    """The redundancy is spent well: the written origins move less (frame points, summed
-    over the chain) than the true robot's own origins, which reproduce the same kinematics."""
-    from urdfcal.cpc import alignment_length, frame_distance
+@pytest.mark.parametrize("known_base", [False, True])
+def test_no_written_origin_turns_further_than_the_truths(robot, known_base):
+    """The gauges minimise the largest turn first: the true robot's origins reproduce the
+    same kinematics, so no written origin turns further from nominal than the truth's
+    furthest-turned one (joint 1's counts when world_T_base is given, as it is written)."""
+    from urdfcal.cpc import origin_changes
 
     _, chain = robot
-    own = {j.name: j.parent_T_joint for j in chain.joints[1:]}
-    own.update(zip(chain.tool_joints, chain.tool_origins))
-    length = alignment_length(CpcModel.from_chain(chain))
-
-    def moved(origins):
-        return sum(
-            frame_distance(own[k], T, length)[0] ** 2 for k, T in origins.items() if k in own
-        )
-
+    joints = chain.joints if known_base else chain.joints[1:]
+    own = {j.name: j.parent_T_joint for j in joints}
+    own.update(zip(chain.tool_joints[-1:], chain.tool_origins[-1:]))
+    nominal = np.array(list(own.values()))
     for seed in range(3):
         truth = perturb_robot(chain, np.random.default_rng(seed))
-        out = urdf_from_cpc(CpcModel.from_chain(truth.chain, truth.world_T_base), chain)
-        assert moved(out.origins) <= moved(truth.origins) * (1 + 1e-9)
+        W = truth.world_T_base
+        out = urdf_from_cpc(
+            CpcModel.from_chain(truth.chain, W), chain, world_T_base=W if known_base else None
+        )
+        written = np.array([out.origins.get(k, T) for k, T in own.items()])
+        true = np.array([truth.origins.get(k, T) for k, T in own.items()])
+        assert np.max(origin_changes(nominal, written)[1]) <= np.max(
+            origin_changes(nominal, true)[1]
+        ) + 1e-9
 
 
 def test_fk_in_batches_gives_the_one_batch_result(robot, monkeypatch):

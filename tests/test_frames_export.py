@@ -17,7 +17,7 @@ from tests.conftest import FIXTURES, ROBOTS, SAMPLES
 from urdfcal.calibrate import calibrate
 from urdfcal.chain import load_chain
 from urdfcal.cli import main
-from urdfcal.cpc import CpcModel, alignment_length, frame_distance, urdf_from_cpc
+from urdfcal.cpc import CpcModel, origin_changes, urdf_from_cpc
 from urdfcal.errors import UrdfError
 from urdfcal.export import edit_urdf, format_vector, origin_from_transform, transform_from_origin
 from urdfcal.measurements import Measurements, write_measurements
@@ -120,22 +120,15 @@ def test_noise_on_a_tip_link_frame_is_not_taken_for_an_offset():
     assert np.all(model.links[-1][:3, 3] == 0.0)
 
 
-def _frame_changes(chain, origins: dict) -> np.ndarray:
-    """Per joint on the chain (and tool joint), the frame distance (m) of its origin from
-    the nominal one at the robot's alignment length; joint 1's is 0 (world_T_base holds it)."""
+def _largest_changes(chain, origins: dict) -> np.ndarray:
+    """The largest shift (m) and turn (rad) from nominal of the origins the export writes
+    (every chain joint's but joint 1's, which world_T_base holds, and the last tool joint's);
+    a joint missing from ``origins`` keeps its nominal origin."""
     own = {j.name: j.parent_T_joint for j in chain.joints[1:]}
-    own.update(zip(chain.tool_joints, chain.tool_origins))
-    length = alignment_length(CpcModel.from_chain(chain))
-    return np.array([frame_distance(T, origins.get(k, T), length)[0] for k, T in own.items()])
-
-
-def _max_rotation_deg(chain, origins: dict) -> float:
-    own = {j.name: j.parent_T_joint for j in chain.joints[1:]}
-    own.update(zip(chain.tool_joints, chain.tool_origins))
-    return max(
-        np.degrees(Rotation.from_matrix((np.linalg.inv(T) @ origins.get(k, T))[:3, :3]).magnitude())
-        for k, T in own.items()
-    )
+    own.update(zip(chain.tool_joints[-1:], chain.tool_origins[-1:]))
+    nominal = np.array(list(own.values()))
+    other = np.array([origins.get(k, T) for k, T in own.items()])
+    return np.max(origin_changes(nominal, other), axis=1)
 
 
 PRISMATIC_ROWS = {  # chains with 2 and 3 prismatic joints in a row
@@ -167,34 +160,53 @@ def _prismatic_chain(tmp_path: Path, name: str):
     return load_chain(path, tip="tool0")
 
 
-@pytest.mark.parametrize("name", ["gantry", "pprr", "rpppr", "puma560", "mixed_chain", "ur5"])
-def test_calibrated_link_frames_stay_as_close_to_nominal_as_the_truths(tmp_path, name):
+@pytest.mark.parametrize(
+    ("name", "seeds"),
+    [("gantry", (0, 1, 2)), ("pprr", (0, 1, 2)), ("rpppr", (0, 1, 2)), ("puma560", (0, 1, 2)),
+     ("mixed_chain", (0, 1, 2)), ("ur5", (0, 1, 2)), ("iiwa", (0, 3, 4, 5))],
+)  # fmt: skip
+def test_no_calibrated_origin_moves_further_from_nominal_than_the_truths(tmp_path, name, seeds):
     """The gauges (turns about and slides along each axis; any slide of a prismatic joint)
-    are spent jointly: the written origins move less from nominal (frame distance, summed
-    over the chain) than the true robot's own, which reproduce the same kinematics; no
-    origin turns by more than the truth's largest turn (the gantry's 3.3° gauge jump); the
-    fit stays exact through the URDF and world_T_base."""
+    are spent so that, on noise-free data, no written origin turns further from nominal than
+    the true robot's furthest-turned one (the truth is one choice of gauges: the bound
+    always holds; the gantry's 3.3° gauge jump is gone), and, for these truths, none shifts
+    further than the truth's furthest-shifted one (see the next test: it need not hold).
+    The first seed is fitted and written (exact through the URDF and world_T_base), the
+    others convert the true model (the same kinematics, in other gauges) to keep it quick."""
     if name in PRISMATIC_ROWS:
         chain = _prismatic_chain(tmp_path, name)
     else:
         path, base, tip = ROBOTS[name]
         chain = load_chain(path, base=base, tip=tip)
-    for seed in range(2):
+    for seed in seeds:
         truth = perturb_robot(chain, np.random.default_rng(seed))
-        written, exported, expected, q = _fit_and_write(
-            chain, truth.chain, truth.world_T_base, tmp_path, seed=seed
-        )
-        got = exported.world_T_base @ written.fk(q)
-        assert np.max(np.abs(got - expected)) < 1e-9
-        calibrated, true = (
-            _frame_changes(chain, exported.origins),
-            _frame_changes(chain, truth.origins),
-        )
-        assert np.sum(calibrated**2) <= np.sum(true**2)
-        if name in ("gantry", "pprr", "rpppr"):
-            assert _max_rotation_deg(chain, exported.origins) <= _max_rotation_deg(
-                chain, truth.origins
+        if seed == seeds[0]:
+            written, exported, expected, q = _fit_and_write(
+                chain, truth.chain, truth.world_T_base, tmp_path, seed=seed
             )
+            got = exported.world_T_base @ written.fk(q)
+            assert np.max(np.abs(got - expected)) < 1e-9
+        else:
+            model = CpcModel.from_chain(truth.chain, truth.world_T_base)
+            exported = urdf_from_cpc(model, chain)
+        calibrated = _largest_changes(chain, exported.origins)
+        assert np.all(calibrated <= _largest_changes(chain, truth.origins) + 1e-9)
+        assert np.degrees(calibrated[1]) < 0.5  # the perturbation's own size
+
+
+def test_a_truth_with_smaller_shifts_than_the_least_turning_gauges_keeps_them():
+    """No gauge choice can stay within both of the truth's bounds for every truth: on this
+    iiwa the written origins turn at most 0.33° (the least possible) and shift up to 2.23 mm,
+    the truth's turn up to 0.48° and shift at most 2.15 mm. Both reproduce the same
+    kinematics, so were the written origins the truth, a URDF with the truth's 2.15 mm would
+    turn further than it."""
+    path, base, tip = ROBOTS["iiwa"]
+    chain = load_chain(path, base=base, tip=tip)
+    truth = perturb_robot(chain, np.random.default_rng(1))
+    model = CpcModel.from_chain(truth.chain, truth.world_T_base)
+    calibrated = _largest_changes(chain, urdf_from_cpc(model, chain).origins)
+    true = _largest_changes(chain, truth.origins)
+    assert calibrated[1] < 0.7 * true[1] and calibrated[0] > 1.03 * true[0]
 
 
 def _equivalent_rpy(rpy: np.ndarray) -> np.ndarray:

@@ -20,7 +20,12 @@ import numpy as np
 import scipy.optimize
 
 from urdfcal.chain import Chain
-from urdfcal.spatial import invert_transforms, rot_x_pi, transforms_from
+from urdfcal.spatial import (
+    invert_transforms,
+    rot_x_pi,
+    rotvecs_from_rotations,
+    transforms_from,
+)
 
 #: Rows per batch of :meth:`CpcModel.fk`.
 FK_ROWS = 65536
@@ -320,6 +325,15 @@ def frame_distance(a: np.ndarray, b: np.ndarray, length: float) -> np.ndarray:
     return np.sqrt(np.mean(np.sum(d**2, axis=2), axis=1))
 
 
+def origin_changes(nominal: np.ndarray, other: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """How far origins (m, 4, 4) moved from nominal ones (m, 4, 4): (shift ‖Δt‖ (m,) m, turn
+    (m,) rad, the rotation angle of R_nomᵀ R), the two measures :func:`_align_gauges` bounds."""
+    nominal, other = np.reshape(nominal, (-1, 4, 4)), np.reshape(other, (-1, 4, 4))
+    shift = np.linalg.norm(other[:, :3, 3] - nominal[:, :3, 3], axis=1)
+    turn = rotvecs_from_rotations(np.swapaxes(nominal[:, :3, :3], 1, 2) @ other[:, :3, :3])
+    return shift, np.linalg.norm(turn, axis=1)
+
+
 def _gauge(prismatic: bool, target: np.ndarray, length: float) -> np.ndarray:
     """The transform commuting with the joint motion (Rot_z(β)·Trans_z(d) for a revolute
     joint, Rot_z(β)·Trans(t) for a prismatic one) closest to ``target`` (4, 4) in the
@@ -355,6 +369,61 @@ def _gauge_parameters(X: np.ndarray, prismatic: np.ndarray, free: list[int]) -> 
     return np.array(x)
 
 
+class _GaugedLinks:
+    """The link frames a choice of gauges gives (see :func:`_align_gauges`), and their
+    derivatives. ``free`` lists the joints whose gauge is free, ``kept`` how many links count
+    (the tool's is dropped when an estimated measured frame absorbs it), and ``base`` (4, 4),
+    the calibrated base_T_joint1 of a known world_T_base, adds the frame ``base · X1``."""
+
+    def __init__(
+        self, links: np.ndarray, prismatic: np.ndarray, free: list[int], kept: int, base
+    ) -> None:
+        self.links, self.prismatic, self.free, self.kept, self.base = (
+            links,
+            prismatic,
+            free,
+            kept,
+            base,
+        )
+        #: per gauge parameter: the joint it belongs to, and whether it is that joint's β;
+        #: a slide's direction is row ``axis`` of the gauge's rotation (Rᵀ e_axis)
+        sizes = [4 if prismatic[i] else 2 for i in free]
+        self.owner = np.repeat(free, sizes).astype(int)
+        position = np.concatenate([np.arange(m) for m in sizes]).astype(int)
+        self.turn = position == 0
+        self.axis = np.where(prismatic[self.owner], position - 1, 2)[~self.turn]
+
+    def frames(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(X (n, 4, 4), the counted frames (K, 4, 4)): links ``Xi⁻¹ Vi X(i+1)`` (the tool's
+        ``Xn⁻¹ Vn``) and ``base · X1`` when the base is known."""
+        X = _gauge_transforms(x, self.prismatic, self.free)
+        right = np.concatenate([X[1:], np.eye(4)[None]])
+        T = (invert_transforms(X) @ self.links @ right)[: self.kept]
+        return X, T if self.base is None else np.concatenate([T, (self.base @ X[0])[None]])
+
+    def derivatives(self, x: np.ndarray) -> np.ndarray:
+        """d(frames)/dx, (p, K, 4, 4).
+
+        Xi⁻¹ dXi = G (β: a turn about z; t: a slide Rᵀ e): link i-1 moves by T·G, link i by
+        -G·T, and the base term base·X1 by base·X1·G."""
+        X = _gauge_transforms(x, self.prismatic, self.free)
+        n, p = len(self.links), len(x)
+        right = np.concatenate([X[1:], np.eye(4)[None]])
+        T = invert_transforms(X) @ self.links @ right
+        G = np.zeros((p, 4, 4))
+        G[self.turn, 0, 1], G[self.turn, 1, 0] = -1.0, 1.0
+        slide = ~self.turn
+        G[slide, :3, 3] = X[self.owner[slide], self.axis, :3]
+        rows = np.arange(p)
+        dT = np.zeros((p, n + 1, 4, 4))
+        dT[rows, self.owner] = -G @ T[self.owner]
+        inner = self.owner > 0
+        dT[rows[inner], self.owner[inner] - 1] = T[self.owner[inner] - 1] @ G[inner]
+        if self.base is not None:
+            dT[rows[~inner], n] = self.base @ X[0] @ G[~inner]
+        return dT[:, list(range(self.kept)) + ([n] if self.base is not None else [])]
+
+
 def _align_gauges(
     model: CpcModel,
     nominal: CpcModel,
@@ -365,16 +434,25 @@ def _align_gauges(
 ) -> list[np.ndarray]:
     """Gauge transforms X1 … Xn (4, 4) that keep the written origins closest to nominal.
 
-    Link i's transform becomes ``Xi⁻¹ Vi X(i+1)`` (the tool's ``Xn⁻¹ Vn``); all gauges
-    are fitted at once (scipy least squares) to minimise Σi d(Xi⁻¹ Vi X(i+1), Vi_nom)²,
-    d the :func:`frame_distance` at the robot's :func:`alignment_length`: every joint
-    origin (a link frame seen from its parent) as close to its nominal pose as the model
-    allows. The start puts every joint frame, seen from joint frame 1 (or from the base
-    link), closest to its nominal pose (one closed-form fit per joint). X1 is free
-    (world_T_base absorbs it) unless ``base`` (4, 4), the calibrated base_T_joint1 of a
-    known world_T_base, adds the term d(base X1, B_nom)²; ``hold_last`` keeps Xn = I (the
-    last link is the model's own); ``free_tool`` drops the tool term (an estimated measured
-    frame absorbs it).
+    Link i's transform becomes ``Xi⁻¹ Vi X(i+1)`` (the tool's ``Xn⁻¹ Vn``): each is a joint
+    origin (a link frame seen from its parent) up to fixed rotations that change neither
+    its shift ‖Δt‖ (m) nor its turn (the rotation angle of R_nomᵀ R, rad) from nominal.
+    X1 is free (world_T_base absorbs it) unless ``base`` (4, 4), the calibrated
+    base_T_joint1 of a known world_T_base, adds joint 1's origin ``base X1`` (nominal
+    B_nom); ``hold_last`` keeps Xn = I (the last link is the model's own); ``free_tool``
+    drops the tool (an estimated measured frame absorbs it).
+
+    What is minimised, in this order (:func:`_minimax_gauges`): (1) the largest turn of
+    any origin; (2) among those gauges, the largest shift; (3) among those, the summed
+    squared :func:`frame_distance` at the robot's :func:`alignment_length` (the frame
+    points least squares that also gives the start). The true robot's origins are one
+    choice of gauges (they reproduce the same kinematics), so on noise-free data no
+    origin turns further from nominal than the truth's furthest-turned origin. Shifts are
+    bounded by the truth's only when it is no better than (1) at turns: no choice can be
+    bounded by the truth's in both at once, since another gauge-equivalent truth (that of
+    (1)) is then exactly as consistent with the data.
+    The start puts every joint frame, seen from joint frame 1 (or from the base link),
+    closest to its nominal pose (one closed-form fit per joint).
     """
     n = model.n
     V, V_nom = model.links, nominal.links
@@ -390,56 +468,147 @@ def _align_gauges(
         if i in free:
             start[i] = _gauge(model.prismatic[i], invert_transforms(reach) @ reach_nom, length)
     kept = n - 1 if free_tool else n  # the links whose distance counts
-    goal = frame_points(V_nom[:kept], length).ravel()
+    goal = V_nom[:kept]
     if base is not None:
-        goal = np.concatenate([goal, frame_points(nominal.world_T_joint1[None], length).ravel()])
-    owner = [i for i in free for _ in range(4 if model.prismatic[i] else 2)]  # per parameter
-    tips = frame_points(np.eye(4)[None], length)[0]  # (7, 3) in each link's frame
-
-    def links(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        X = _gauge_transforms(x, model.prismatic, free)
-        right = np.concatenate([X[1:], np.eye(4)[None]])
-        return X, invert_transforms(X) @ V @ right
-
-    def frames(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        X, T = links(x)
-        T = T[:kept]
-        return X, T if base is None else np.concatenate([T, (base @ X[0])[None]])
-
-    def residuals(x: np.ndarray) -> np.ndarray:
-        return frame_points(frames(x)[1], length).ravel() - goal
-
-    def jacobian(x: np.ndarray) -> np.ndarray:
-        # Xi⁻¹ dXi = G (β: a turn about z; t: a slide Rᵀ e); link i-1 moves by T·G, link i by
-        # -G·T, and the base term base·X1 by base·X1·G
-        X, T = links(x)
-        G = np.zeros((len(x), 4, 4))
-        k = 0
-        for i in free:
-            G[k, 0, 1], G[k, 1, 0] = -1.0, 1.0
-            if model.prismatic[i]:
-                G[k + 1 : k + 4, :3, 3] = X[i, :3, :3]  # row j of R is Rᵀ e_j
-            else:
-                G[k + 1, 2, 3] = 1.0
-            k += 4 if model.prismatic[i] else 2
-        dT = np.zeros((len(x), n + 1, 4, 4))
-        for p, i in enumerate(owner):
-            dT[p, i] = -G[p] @ T[i]
-            if i > 0:
-                dT[p, i - 1] = T[i - 1] @ G[p]
-            elif base is not None:
-                dT[p, n] = base @ X[0] @ G[p]
-        dT = dT[:, list(range(kept)) + ([n] if base is not None else [])]
-        dP = np.einsum("pnij,kj->pnki", dT[..., :3, :3], tips) + dT[:, :, None, :3, 3]
-        return dP.reshape(len(x), -1).T
-
+        goal = np.concatenate([goal, nominal.world_T_joint1[None]])
     if not free or len(goal) == 0:  # nothing to choose (a lone joint, no term to keep)
         return list(start)
-    x0 = _gauge_parameters(start, model.prismatic, free)
+    gauged = _GaugedLinks(V, model.prismatic, free, kept, base)
     solution = scipy.optimize.least_squares(
-        residuals, x0, jac=jacobian, method="lm", xtol=1e-10, ftol=1e-10
+        lambda x: (
+            frame_points(gauged.frames(x)[1], length).ravel() - frame_points(goal, length).ravel()
+        ),
+        _gauge_parameters(start, model.prismatic, free),
+        jac=lambda x: _point_derivatives(gauged.derivatives(x), length).T,
+        method="lm",
+        xtol=1e-10,
+        ftol=1e-10,
     )
-    return list(_gauge_transforms(solution.x, model.prismatic, free))
+    x = _minimax_gauges(gauged, goal, solution.x, length)
+    return list(_gauge_transforms(x, model.prismatic, free))
+
+
+def _point_derivatives(dT: np.ndarray, length: float) -> np.ndarray:
+    """d(:func:`frame_points`)/dx (p, K·7·3) from frame derivatives dT (p, K, 4, 4)."""
+    tips = frame_points(np.eye(4)[None], length)[0]  # (7, 3) in each frame
+    dP = np.einsum("pnij,kj->pnki", dT[..., :3, :3], tips) + dT[:, :, None, :3, 3]
+    return dP.reshape(len(dT), -1)
+
+
+def _changes(gauged: _GaugedLinks, goal: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The change of every counted frame from ``goal`` (K, 4, 4) at gauges x, linearised:
+    (shift (K, 3) m, d shift/dx (K, 3, p), turn vector log(R_nomᵀ R) (K, 3) rad, d turn/dx
+    (K, 3, p)); the shift is in the parent's frame (its norm is the origin's ‖Δt‖)."""
+    T = gauged.frames(x)[1]
+    dT = gauged.derivatives(x)
+    shift = T[:, :3, 3] - goal[:, :3, 3]
+    d_shift = np.moveaxis(dT[:, :, :3, 3], 0, -1)
+    turn = rotvecs_from_rotations(np.swapaxes(goal[:, :3, :3], 1, 2) @ T[:, :3, :3])
+    # d log(D) = Jr⁻¹(log D) · vee(Rᵀ dR)
+    M = np.einsum("kji,pkjl->pkil", T[:, :3, :3], dT[:, :, :3, :3])
+    xi = np.stack([M[..., 2, 1] - M[..., 1, 2], M[..., 0, 2] - M[..., 2, 0]], -1)
+    xi = np.concatenate([xi, (M[..., 1, 0] - M[..., 0, 1])[..., None]], -1) / 2  # (p, K, 3)
+    angle = np.linalg.norm(turn, axis=1)
+    W = _skew(turn)
+    small = angle < 1e-4
+    safe = np.where(small, 1.0, angle)
+    coef = np.where(
+        small,
+        1 / 12 + angle**2 / 720,
+        1 / safe**2 - (1 + np.cos(safe)) / (2 * safe * np.sin(safe)),
+    )
+    jr_inv = np.eye(3) + W / 2 + coef[:, None, None] * (W @ W)
+    return shift, d_shift, turn, np.einsum("kij,pkj->kip", jr_inv, xi)
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    """[v]× (..., 3, 3) of vectors v (..., 3)."""
+    out = np.zeros(v.shape[:-1] + (3, 3))
+    out[..., 0, 1], out[..., 0, 2], out[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
+    out[..., 1, 0], out[..., 2, 0], out[..., 2, 1] = v[..., 2], -v[..., 1], v[..., 0]
+    return out
+
+
+#: Relative slacks, tried in turn, of the largest turn that the shift stage of
+#: :func:`_minimax_gauges` keeps (its optimum is the edge of the feasible set; 1e-7 is about
+#: 1e-9 rad), also the relative tolerance of its stop; the weight of the proximal term (per
+#: mm² of step, against mm of shift), the step (scaled, mm) that ends the passes, and the
+#: passes allowed.
+MINIMAX_SLACK = (1e-7, 1e-6, 1e-5)
+MINIMAX_PROXIMAL = 1e-5
+MINIMAX_STEP = 1e-2
+MINIMAX_PASSES = 8
+
+
+def _minimax_gauges(
+    gauged: _GaugedLinks, goal: np.ndarray, x: np.ndarray, length: float
+) -> np.ndarray:
+    """From gauges x, the lexicographic minimax of :func:`_align_gauges`: (1) the least
+    largest turn ρ; (2) the least largest shift with every turn within ρ.
+
+    Each pass linearises the shifts and turn vectors at x and solves (1) and (2) as
+    second-order cone programs (Clarabel); x moves to (2)'s solution until x itself is as
+    good as that linearised optimum (the changes are nearly linear in the gauges: two or
+    three passes). (2) adds a small proximal term, so that gauges that change no largest
+    turn or shift stay where the start (the frame points least squares) put them. Gauges
+    are scaled to mm (β times the alignment length), turns to mm at that length. If a cone
+    program fails, x stays where the last pass left it (any gauges are exact).
+    """
+    import clarabel
+    import scipy.sparse
+
+    scale = np.where(gauged.turn, 1e-3 / length, 1e-3)  # x = x0 + scale · y, y in mm
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    solved = (clarabel.SolverStatus.Solved, clarabel.SolverStatus.AlmostSolved)
+    p = len(x)
+    objective = np.r_[np.zeros(p), 1.0]  # z = (y, u): minimise u
+
+    def solve(proximal: float, blocks: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray | None:
+        """min ½ proximal ‖y‖² + u s.t. ‖G z + g‖ ≤ c·z + c0 per frame, the blocks giving
+        the rows (K, 4, p + 1) and constants (K, 4) of (c·z + c0, G z + g)."""
+        A = -np.concatenate([rows for rows, _ in blocks]).reshape(-1, p + 1)
+        b = np.concatenate([constants for _, constants in blocks]).ravel()
+        diagonal = np.arange(p + 1)
+        P = scipy.sparse.csc_matrix((np.r_[np.full(p, proximal), 0.0], (diagonal, diagonal)))
+        cones = [clarabel.SecondOrderConeT(4)] * (len(b) // 4)
+        solution = clarabel.DefaultSolver(
+            P, objective, scipy.sparse.csc_matrix(A), b, cones, settings
+        ).solve()
+        return np.array(solution.x) if solution.status in solved else None
+
+    def cones(change: np.ndarray, d_change: np.ndarray, bound: float | None) -> tuple:
+        """‖change + d_change·y‖ ≤ u (bound None) or ≤ bound, per frame."""
+        rows = np.zeros((len(change), 4, p + 1))
+        rows[:, 0, p] = 1.0 if bound is None else 0.0
+        rows[:, 1:, :p] = d_change
+        constants = np.zeros((len(change), 4))
+        constants[:, 0], constants[:, 1:] = bound or 0.0, change
+        return rows, constants
+
+    for _ in range(MINIMAX_PASSES):
+        shift, d_shift, turn, d_turn = _changes(gauged, goal, x)
+        shift, d_shift = shift / 1e-3, d_shift * scale / 1e-3  # mm, per mm of gauge
+        turn, d_turn = turn * length / 1e-3, d_turn * scale * length / 1e-3
+        z = solve(0.0, [cones(turn, d_turn, None)])
+        if z is None:
+            break
+        # the largest turn at (1)'s solution: reached, so (2) has room
+        reached = np.max(np.linalg.norm(turn + np.einsum("kip,p->ki", d_turn, z[:p]), axis=1))
+        for slack in MINIMAX_SLACK:  # a thinner room can stall the interior point method
+            bound = reached * (1 + slack) + 1e-12
+            z = solve(MINIMAX_PROXIMAL, [cones(shift, d_shift, None), cones(turn, d_turn, bound)])
+            if z is not None:
+                break
+        if z is None:
+            break
+        largest = np.max(np.linalg.norm(turn, axis=1)), np.max(np.linalg.norm(shift, axis=1))
+        if largest[0] <= 2 * bound - reached and largest[1] <= z[-1] * (1 + slack) + 1e-12:
+            break  # x is as good as the linearised optimum about it: converged
+        x = x + scale * z[:p]
+        if np.max(np.abs(z[:p])) < MINIMAX_STEP:
+            break  # a step this small leaves a second-order error below 1e-12 m or rad
+    return x
 
 
 def _procrustes_about_z(p: np.ndarray, h: np.ndarray, free_translation: bool) -> np.ndarray:
