@@ -162,9 +162,10 @@ def test_no_written_origin_turns_further_than_the_truths(robot, known_base):
         )
         written = np.array([out.origins.get(k, T) for k, T in own.items()])
         true = np.array([truth.origins.get(k, T) for k, T in own.items()])
-        assert np.max(origin_changes(nominal, written)[1]) <= np.max(
-            origin_changes(nominal, true)[1]
-        ) + 1e-9
+        assert (
+            np.max(origin_changes(nominal, written)[1])
+            <= np.max(origin_changes(nominal, true)[1]) + 1e-9
+        )
 
 
 def test_fk_in_batches_gives_the_one_batch_result(robot, monkeypatch):

@@ -443,14 +443,16 @@ def _align_gauges(
     drops the tool (an estimated measured frame absorbs it).
 
     What is minimised, in this order (:func:`_minimax_gauges`): (1) the largest turn of
-    any origin; (2) among those gauges, the largest shift; (3) among those, the summed
-    squared :func:`frame_distance` at the robot's :func:`alignment_length` (the frame
-    points least squares that also gives the start). The true robot's origins are one
-    choice of gauges (they reproduce the same kinematics), so on noise-free data no
-    origin turns further from nominal than the truth's furthest-turned origin. Shifts are
-    bounded by the truth's only when it is no better than (1) at turns: no choice can be
-    bounded by the truth's in both at once, since another gauge-equivalent truth (that of
-    (1)) is then exactly as consistent with the data.
+    any origin; (2) among those gauges, the largest shift; what neither fixes stays where
+    a least-squares fit of all frames (the summed squared :func:`frame_distance` at the
+    robot's :func:`alignment_length`) put it. The true robot's origins are one choice of
+    gauges (they reproduce the same kinematics), so on noise-free data no origin turns
+    further from nominal than the truth's furthest-turned one (the least largest turn is at
+    most the truth's). Shifts stay within the truth's largest when the truth turns as
+    little as (1) allows, or shifts at least as much as (2)'s result. No rule can bound
+    both for every truth: the result of (1)-(2) is an equally exact truth, for which only
+    (1)'s least turns qualify, and then a truth that turns more but shifts less than (2)'s
+    result (the iiwa of tests/test_frames_export.py) gets larger shifts than its own.
     The start puts every joint frame, seen from joint frame 1 (or from the base link),
     closest to its nominal pose (one closed-form fit per joint).
     """
@@ -564,17 +566,25 @@ def _minimax_gauges(
     p = len(x)
     objective = np.r_[np.zeros(p), 1.0]  # z = (y, u): minimise u
 
-    def solve(proximal: float, blocks: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray | None:
-        """min ½ proximal ‖y‖² + u s.t. ‖G z + g‖ ≤ c·z + c0 per frame, the blocks giving
+    def diagonal(value: float) -> scipy.sparse.csc_matrix:
+        """value · I on y, 0 on u, (p + 1, p + 1)."""
+        columns = np.r_[np.arange(p + 1), p]
+        return scipy.sparse.csc_matrix((np.full(p, value), np.arange(p), columns), (p + 1,) * 2)
+
+    plain, proximal = diagonal(0.0), diagonal(MINIMAX_PROXIMAL)
+
+    def solve(P: scipy.sparse.csc_matrix, blocks: list[tuple]) -> np.ndarray | None:
+        """min ½ zᵀPz + u s.t. ‖G z + g‖ ≤ c·z + c0 per frame, the blocks giving
         the rows (K, 4, p + 1) and constants (K, 4) of (c·z + c0, G z + g)."""
         A = -np.concatenate([rows for rows, _ in blocks]).reshape(-1, p + 1)
         b = np.concatenate([constants for _, constants in blocks]).ravel()
-        diagonal = np.arange(p + 1)
-        P = scipy.sparse.csc_matrix((np.r_[np.full(p, proximal), 0.0], (diagonal, diagonal)))
-        cones = [clarabel.SecondOrderConeT(4)] * (len(b) // 4)
-        solution = clarabel.DefaultSolver(
-            P, objective, scipy.sparse.csc_matrix(A), b, cones, settings
-        ).solve()
+        m = len(b)  # A is dense: its CSC form directly (cheaper than a conversion)
+        A = scipy.sparse.csc_matrix(
+            (A.T.ravel(), np.tile(np.arange(m), p + 1), np.arange(0, m * (p + 1) + 1, m)),
+            shape=A.shape,
+        )
+        cones = [clarabel.SecondOrderConeT(4)] * (m // 4)
+        solution = clarabel.DefaultSolver(P, objective, A, b, cones, settings).solve()
         return np.array(solution.x) if solution.status in solved else None
 
     def cones(change: np.ndarray, d_change: np.ndarray, bound: float | None) -> tuple:
@@ -590,14 +600,14 @@ def _minimax_gauges(
         shift, d_shift, turn, d_turn = _changes(gauged, goal, x)
         shift, d_shift = shift / 1e-3, d_shift * scale / 1e-3  # mm, per mm of gauge
         turn, d_turn = turn * length / 1e-3, d_turn * scale * length / 1e-3
-        z = solve(0.0, [cones(turn, d_turn, None)])
+        z = solve(plain, [cones(turn, d_turn, None)])
         if z is None:
             break
         # the largest turn at (1)'s solution: reached, so (2) has room
         reached = np.max(np.linalg.norm(turn + np.einsum("kip,p->ki", d_turn, z[:p]), axis=1))
         for slack in MINIMAX_SLACK:  # a thinner room can stall the interior point method
             bound = reached * (1 + slack) + 1e-12
-            z = solve(MINIMAX_PROXIMAL, [cones(shift, d_shift, None), cones(turn, d_turn, bound)])
+            z = solve(proximal, [cones(shift, d_shift, None), cones(turn, d_turn, bound)])
             if z is not None:
                 break
         if z is None:
