@@ -124,32 +124,52 @@ class CpcModel:
             tip_on_last_joint=not chain.tool_joints,
         )
 
-    def motions(self, q: np.ndarray) -> np.ndarray:
-        """Qi(si qi) for every row and joint, (N, n, 4, 4); q (N, n) in rad or m."""
-        return joint_motions(q, self.signs, self.prismatic)
-
     def fk(self, q: np.ndarray) -> np.ndarray:
         """world_T_tip (N, 4, 4) for joint values q (N, n), rad or m (FK_ROWS rows at a
-        time: the frames of all joints take 2·n (N, 4, 4) arrays)."""
-        if len(q) <= FK_ROWS:
-            return self.frames(q)[1]
-        return np.concatenate(
-            [self.frames(q[k : k + FK_ROWS])[1] for k in range(0, len(q), FK_ROWS)]
-        )
+        time)."""
+        q = np.atleast_2d(q)
+        out = np.zeros((len(q), 4, 4))
+        out[:, 3, 3] = 1.0
+        for k in range(0, len(q), FK_ROWS):
+            _, _, R_tip, t_tip = self.rows_last_frames(q[k : k + FK_ROWS], keep=False)
+            out[k : k + FK_ROWS, :3, :3] = R_tip.transpose(2, 0, 1)
+            out[k : k + FK_ROWS, :3, 3] = t_tip.T
+        return out
 
-    def frames(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(world_T_moved (N, n, 4, 4), world_T_tip (N, 4, 4)).
-
-        ``world_T_moved[:, i]`` is joint frame i after its motion: ``B Q1 V1 ··· Qi``.
-        """
-        motions = self.motions(q)
-        N = motions.shape[0]
-        moved = np.empty((N, self.n, 4, 4))
-        current = np.broadcast_to(self.world_T_joint1, (N, 4, 4))
-        for i in range(self.n):
-            moved[:, i] = current @ motions[:, i]
-            current = moved[:, i] @ self.links[i]
-        return moved, current
+    def rows_last_frames(
+        self, q: np.ndarray, keep: bool = True
+    ) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray, np.ndarray]:
+        """The moved joint frames ``B Q1 V1 ··· Qi`` of joint values q (N, n), rad or m, with
+        the rows last (every row's entry (a, b) side by side, for products over rows):
+        rotations R (n, 3, 3, N) and translations t (n, 3, N) (None unless ``keep``), and
+        the tip's R_tip (3, 3, N), t_tip (3, N)."""
+        x = np.ascontiguousarray((np.atleast_2d(q) * self.signs).T)  # (n, N)
+        n, N = x.shape
+        R = np.empty((n, 3, 3, N)) if keep else None
+        t = np.empty((n, 3, N)) if keep else None
+        Rc = np.broadcast_to(self.world_T_joint1[:3, :3, None], (3, 3, N))
+        tc = np.broadcast_to(self.world_T_joint1[:3, 3, None], (3, N))
+        cos, sin = np.cos(x), np.sin(x)
+        for i in range(n):
+            Ri = R[i] if keep else np.empty((3, 3, N))  # Ri[a, j]: entry (a, j) of each row
+            ti = t[i] if keep else np.empty((3, N))
+            if self.prismatic[i]:
+                Ri[...] = Rc
+                np.multiply(Rc[:, 2], x[i], out=ti)
+                ti += tc
+            else:  # Rc · Rot_z(x): columns 0 and 1 turn
+                c, s = cos[i], sin[i]
+                np.multiply(c, Rc[:, 0], out=Ri[:, 0])
+                Ri[:, 0] += s * Rc[:, 1]
+                np.multiply(c, Rc[:, 1], out=Ri[:, 1])
+                Ri[:, 1] -= s * Rc[:, 0]
+                Ri[:, 2] = Rc[:, 2]
+                ti[...] = tc
+            # einsum, not BLAS: tall-skinny BLAS calls stall when its threads share busy cores
+            Rc = np.einsum("ajs,jk->aks", Ri, self.links[i][:3, :3])
+            tc = np.einsum("ajs,j->as", Ri, self.links[i][:3, 3])
+            tc += ti
+        return R, t, Rc, tc
 
     def with_signs(self, signs: np.ndarray) -> CpcModel:
         """The same kinematics with joint i's sign flipped wherever ``signs`` differs: a half

@@ -90,7 +90,9 @@ class Observations:
         q = np.atleast_2d(np.asarray(data.q, dtype=float))
         if data.poses is not None:
             poses = np.asarray(data.poses, dtype=float)
-            rotation_t = np.ascontiguousarray(np.swapaxes(poses[:, :3, :3], 1, 2))
+            # R_measᵀ as a view of an array holding the rows last, as evaluate reads it
+            rotation_t = np.ascontiguousarray(poses[:, :3, :3].transpose(2, 1, 0))
+            rotation_t = rotation_t.transpose(2, 0, 1)
             return cls(q, poses[:, :3, 3].copy(), rotation_t, None, None, None, 0)
         points = np.asarray(data.points, dtype=float)
         if points.ndim == 2:
@@ -103,34 +105,19 @@ class Observations:
 def moved_frames(
     model: CpcModel, q: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The moved joint frames and the tip, as :meth:`CpcModel.frames` but split into
-    rotations and translations and laid out joint-major (faster on many rows):
-    R (n, N, 3, 3), t (n, N, 3) of ``B Q1 V1 ··· Qi``, and R_tip (N, 3, 3), t_tip (N, 3)."""
-    x = q * model.signs
-    N, n = x.shape
-    R = np.empty((n, N, 3, 3))
-    t = np.empty((n, N, 3))
-    base = model.world_T_joint1
-    Rc = np.broadcast_to(base[:3, :3], (N, 3, 3))
-    tc = np.broadcast_to(base[:3, 3], (N, 3))
-    for i in range(n):
-        Ri, ti, xi = R[i], t[i], x[:, i, None]
-        if model.prismatic[i]:
-            Ri[...] = Rc
-            np.multiply(Rc[:, :, 2], xi, out=ti)
-            ti += tc
-        else:
-            c, s = np.cos(xi), np.sin(xi)
-            np.multiply(c, Rc[:, :, 0], out=Ri[:, :, 0])
-            Ri[:, :, 0] += s * Rc[:, :, 1]
-            np.multiply(c, Rc[:, :, 1], out=Ri[:, :, 1])
-            Ri[:, :, 1] -= s * Rc[:, :, 0]
-            Ri[:, :, 2] = Rc[:, :, 2]
-            ti[...] = tc
-        # einsum, not BLAS: tall-skinny BLAS calls stall when its threads share busy cores
-        Rc = np.einsum("nij,jk->nik", Ri, model.links[i][:3, :3])
-        tc = np.einsum("nij,j->ni", Ri, model.links[i][:3, 3]) + ti
-    return R, t, Rc, tc
+    """The moved joint frames ``B Q1 V1 ··· Qi`` and the tip, split into rotations and
+    translations and laid out joint-major: R (n, N, 3, 3), t (n, N, 3), and R_tip
+    (N, 3, 3), t_tip (N, 3). They are views of :meth:`CpcModel.rows_last_frames` (the rows
+    last), so that products over rows run on contiguous memory."""
+    R, t, R_tip, t_tip = model.rows_last_frames(q)
+    return R.transpose(0, 3, 1, 2), t.transpose(0, 2, 1), R_tip.transpose(2, 0, 1), t_tip.T
+
+
+def _rows_last(a: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
+    """(..., S) contiguous: a (N, ...) with its first axis moved last (rows ``rows`` of it,
+    every row when None); no copy for a view of such an array (see :func:`moved_frames`)."""
+    moved = a.transpose(*range(1, a.ndim), 0)
+    return np.ascontiguousarray(moved if rows is None else moved[..., rows])
 
 
 def point_derivatives(
@@ -146,6 +133,15 @@ def point_derivatives(
     P = sum(M.shape[1] for M in maps)
     dp = np.empty((P, 3, S))
     do = None if inverse_jacobians is None else np.empty((P, 3, S))
+    _derivatives_into(blocks, maps, base, R, t, rows, points, inverse_jacobians, dp, do)
+    return dp, do
+
+
+def _derivatives_into(blocks, maps, base, R, t, rows, points, inverse_jacobians, dp, do) -> None:
+    """:func:`point_derivatives`, written into ``dp`` and ``do`` (P, 3, S) (``do`` None
+    without ``inverse_jacobians``)."""
+    p = _rows_last(points)  # (3, S)
+    Ji = None if do is None else _rows_last(inverse_jacobians)  # (3, 3, S): J_l⁻¹[a, b]
     col = 0
     for block, M in zip(blocks, maps, strict=True):
         k = M.shape[1]
@@ -154,14 +150,14 @@ def point_derivatives(
             Rf, tf = base[:3, :3], base[:3, 3]
             w = (Rf @ M[:3])[:, :, None]  # (3, k, 1)
             u = (Rf @ M[3:])[:, :, None]
+            d = p - tf[:, None]
         else:
-            Rf = R[block.link] if rows is None else R[block.link][rows]
-            tf = t[block.link] if rows is None else t[block.link][rows]
-            columns = np.ascontiguousarray(Rf.transpose(1, 2, 0))  # (3, 3, S): R_F[a, j, s]
             # einsum, not BLAS (see moved_frames): R_F times the block's twists, (3, 2k, S)
-            both = np.einsum("jk,ajs->aks", np.hstack([M[:3], M[3:]]), columns)
+            both = np.einsum(
+                "jk,ajs->aks", np.hstack([M[:3], M[3:]]), _rows_last(R[block.link], rows)
+            )
             w, u = both[:, :k], both[:, k:]
-        d = np.ascontiguousarray((points - tf).T)  # (3, S)
+            d = p - _rows_last(t[block.link], rows)  # (3, S)
         for a in range(3):
             b, c = (a + 1) % 3, (a + 2) % 3
             out = dp[cols, a]
@@ -169,10 +165,8 @@ def point_derivatives(
             out -= w[c] * d[b]
             out += u[a]
         if do is not None:
-            rotated = np.ascontiguousarray(np.matmul(inverse_jacobians, Rf).transpose(1, 2, 0))
-            np.einsum("jk,ajs->kas", M[:3], rotated, out=do[cols])
+            np.einsum("abs,bks->kas", Ji, w, out=do[cols])
         col += k
-    return dp, do
 
 
 def evaluate(
@@ -191,21 +185,31 @@ def evaluate(
     if layout.compliant:
         q = q.copy()
         q[:, list(layout.compliant)] += obs.torques * layout.compliance_at(theta)
-    R, t, R_tip, t_tip = moved_frames(model, q)
+    R_rows_last, t_rows_last, tip_rotation, tip_position = model.rows_last_frames(q)
+    R, t = R_rows_last.transpose(0, 3, 1, 2), t_rows_last.transpose(0, 2, 1)  # as moved_frames
     if obs.pose:
-        p = t_tip
-        e = rotvecs(R_tip @ obs.rotation_t)
-        z = np.concatenate([((p - obs.position) / sigma[0]).T.ravel(), (e / sigma[1]).T.ravel()])
         rows = None
+        measured_t = obs.rotation_t.transpose(1, 2, 0)  # R_measᵀ, rows last
+        e = rotvecs(np.einsum("ajs,jbs->abs", tip_rotation, measured_t).transpose(2, 0, 1))
+        z = np.concatenate(
+            [((tip_position - obs.position.T) / sigma[0]).ravel(), (e.T / sigma[1]).ravel()]
+        )
+        p = tip_position.T
     else:
         rows = obs.row
-        R_tip = R_tip[rows]
-        p = np.einsum("sij,sj->si", R_tip, targets[obs.target]) + t_tip[rows]
-        z = ((p - obs.points) / sigma[0]).T.ravel()
+        tip_rotation = tip_rotation[:, :, rows]
+        local = targets[obs.target].T  # (3, S)
+        p_rows_last = np.einsum("ijs,js->is", tip_rotation, local) + tip_position[:, rows]
+        z = ((p_rows_last - obs.points.T) / sigma[0]).ravel()
+        p = p_rows_last.T
     if not jacobian:
         return z
     S, n_xi = len(p), layout.n_xi
-    dp, do = point_derivatives(
+    groups = 2 if obs.pose else 1
+    m = len(z)
+    Jt = np.empty((layout.size if basis is None else n_xi, m))  # Jᵀ: J is a Fortran view
+    derivatives = Jt[:n_xi].reshape(n_xi, groups, 3, S)
+    _derivatives_into(
         layout.blocks,
         layout.twist_maps(theta),
         layout.model.world_T_joint1,
@@ -214,28 +218,29 @@ def evaluate(
         rows,
         p,
         inverse_left_jacobians(e) if obs.pose else None,
+        derivatives[:, 0],
+        derivatives[:, 1] if obs.pose else None,
     )
-    parts = [(dp, sigma[0])] if do is None else [(dp, sigma[0]), (do, sigma[1])]
     nz, nc = layout.n_target_moves, len(layout.compliant)
     dz = None
     if nz:
         per_target = layout.basis.reshape(-1, 3, nz)[obs.target]  # (S, 3, nz)
-        dz = np.einsum("sij,sjz->zis", R_tip, per_target).reshape(nz, 3 * S) / sigma[0]
+        dz = np.einsum("ijs,sjz->zis", tip_rotation, per_target).reshape(nz, 3 * S) / sigma[0]
     dc = None
     if nc:
         dc = _compliance_derivatives(layout, obs, R, t, rows, p, e if obs.pose else None, sigma)
     tail = [(n_xi, dz), (n_xi + nz, dc)]
     if basis is None:
-        Jt = np.empty((layout.size, len(z)))  # Jᵀ, so that J is a Fortran-ordered view
-        for k, (part, s) in enumerate(parts):
-            np.divide(part.reshape(n_xi, 3 * S), s, out=Jt[:n_xi, 3 * S * k : 3 * S * (k + 1)])
+        for k in range(groups):
+            Jt[:n_xi, 3 * S * k : 3 * S * (k + 1)] /= sigma[k]
         for start, block in tail:
             if block is not None:
                 Jt[start : start + len(block)] = block
         return z, Jt.T
-    J = np.empty((len(z), basis.shape[1]))
-    for k, (part, s) in enumerate(parts):
-        np.matmul(part.reshape(n_xi, 3 * S).T, basis[:n_xi] / s, out=J[3 * S * k : 3 * S * (k + 1)])
+    J = np.empty((m, basis.shape[1]))
+    for k in range(groups):
+        part = slice(3 * S * k, 3 * S * (k + 1))
+        np.matmul(Jt[:, part].T, basis[:n_xi] / sigma[k], out=J[part])
     for start, block in tail:
         if block is not None:
             J += block.T @ basis[start : start + len(block)]

@@ -19,7 +19,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from urdfcal.identify.identifiability import Identifiability, analyse_factor
+from urdfcal.identify.identifiability import Identifiability, analyse_factor, stacked_factor
 from urdfcal.identify.jacobian import Observations, evaluate
 from urdfcal.identify.noise import GroupStats, robust_cost, robust_weights
 from urdfcal.identify.parameters import Layout
@@ -74,12 +74,6 @@ def _observations(obs: Observations) -> int:
     return len(obs.q) if obs.pose else len(obs.row)
 
 
-def _qr_append(R: np.ndarray | None, rows: np.ndarray) -> np.ndarray:
-    """The triangular factor of ``[R; rows]``."""
-    stacked = rows if R is None else np.concatenate([R, rows])
-    return np.linalg.qr(stacked, mode="r")
-
-
 @dataclass(frozen=True)
 class BlockedAnalysis:
     """The linearisation at θ = 0 (see :class:`urdfcal.identify.least_squares`): all
@@ -109,10 +103,10 @@ def analyse(layout: Layout, obs: Observations, sigma: np.ndarray, loss: str) -> 
         w = robust_weights(zb, loss)
         for k, g in enumerate(part.groups()):
             Jg, zg = Jb[g], zb[g]
-            R[k] = _qr_append(R[k], Jg)
+            R[k] = stacked_factor(R[k], Jg)
             wg = np.ones(len(zg)) if w is None else w[g]
             if w is not None:
-                Rw[k] = _qr_append(Rw[k], Jg * np.sqrt(wg)[:, None])
+                Rw[k] = stacked_factor(Rw[k], Jg * np.sqrt(wg)[:, None])
             b[k] += Jg.T @ (wg * zg)
             c[k] += float(np.sum(wg * zg**2))
     Rw = R if loss == "linear" else Rw

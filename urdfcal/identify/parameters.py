@@ -58,14 +58,27 @@ def left_jacobian(w: np.ndarray) -> np.ndarray:
 
 
 def inverse_left_jacobians(e: np.ndarray) -> np.ndarray:
-    """J_l(e)⁻¹ (N, 3, 3) for rotation vectors e (N, 3): log(exp(δ) exp(e)) ≈ e + J_l⁻¹ δ."""
-    theta = np.linalg.norm(e, axis=1)
+    """J_l(e)⁻¹ (N, 3, 3) for rotation vectors e (N, 3): log(exp(δ) exp(e)) ≈ e + J_l⁻¹ δ.
+    I − K/2 + c K² with K = [e]×, K² = e eᵀ − θ² I; a view of an array holding the rows
+    last (as :func:`urdfcal.identify.jacobian.moved_frames` returns)."""
+    v = np.ascontiguousarray(e.T)  # (3, N)
+    squared = np.einsum("an,an->n", v, v)
+    theta = np.sqrt(squared)
     small = theta < 1e-3
     t = np.where(small, 1.0, theta)
     exact = 1.0 / t**2 - (1.0 + np.cos(t)) / (2.0 * t * np.sin(t))
-    c = np.where(small, 1.0 / 12.0 + theta**2 / 720.0 + theta**4 / 30240.0, exact)
-    K = skew(e)
-    return np.eye(3) - 0.5 * K + c[:, None, None] * (K @ K)
+    c = np.where(small, 1.0 / 12.0 + squared / 720.0 + squared**2 / 30240.0, exact)
+    cv = c * v
+    out = np.einsum("an,bn->abn", cv, v)
+    out[[0, 1, 2], [0, 1, 2]] += 1.0 - c * squared
+    half = 0.5 * v
+    out[0, 1] += half[2]
+    out[1, 0] -= half[2]
+    out[0, 2] -= half[1]
+    out[2, 0] += half[1]
+    out[1, 2] += half[0]
+    out[2, 1] -= half[0]
+    return out.transpose(2, 0, 1)
 
 
 def rotvecs(R: np.ndarray) -> np.ndarray:
@@ -82,11 +95,6 @@ def rotvecs(R: np.ndarray) -> np.ndarray:
     if wide.any():
         out[wide] = rotvecs_from_rotations(R[wide])
     return out
-
-
-def twist_exp(xi: np.ndarray) -> np.ndarray:
-    """E(ω, v) = [Rot(ω), v] (4, 4) for a twist vector (6,)."""
-    return transforms_from(Rotation.from_rotvec(xi[:3]).as_matrix(), xi[3:])
 
 
 # --- the parameter layout ---------------------------------------------------------------
@@ -109,19 +117,15 @@ class Block:
 
 def twist_map(block: Block, xi: np.ndarray) -> np.ndarray:
     """(6, p): the twist dE·E⁻¹ (ω, v), in the block's frame, of a unit step of each
-    parameter at ξ."""
+    parameter at ξ: (J_l(ω), v × J_l(ω)) for the ω directions, unit v for the others."""
     full = np.zeros(6)
     full[list(block.directions)] = xi
-    omega, centre = full[:3], full[3:]
-    Jl = left_jacobian(omega)
-    M = np.zeros((6, len(block.directions)))
-    for j, d in enumerate(block.directions):
-        if d < 3:
-            M[:3, j] = Jl[:, d]
-            M[3:, j] = -np.cross(Jl[:, d], centre)
-        else:
-            M[3 + d - 3, j] = 1.0
-    return M
+    Jl = left_jacobian(full[:3])
+    M = np.zeros((6, 6))
+    M[:3, :3] = Jl
+    M[3:, :3] = skew(full[3:]) @ Jl
+    M[3:, 3:] = np.eye(3)
+    return M[:, list(block.directions)]
 
 
 def blocks_for(
@@ -242,15 +246,17 @@ class Layout:
 
     def apply(self, theta: np.ndarray) -> tuple[CpcModel, np.ndarray | None]:
         """The model and targets at θ."""
+        twists = np.zeros((len(self.blocks), 6))
+        for k, (block, xi) in enumerate(zip(self.blocks, self.split(theta), strict=True)):
+            twists[k, list(block.directions)] = xi
+        moves = transforms_from(Rotation.from_rotvec(twists[:, :3]).as_matrix(), twists[:, 3:])
         base = self.model.world_T_joint1
         links = self.model.links.copy()
-        for block, xi in zip(self.blocks, self.split(theta), strict=True):
-            full = np.zeros(6)
-            full[list(block.directions)] = xi
+        for block, E in zip(self.blocks, moves, strict=True):
             if block.link < 0:
-                base = base @ twist_exp(full)
+                base = base @ E
             else:
-                links[block.link] = twist_exp(full) @ links[block.link]
+                links[block.link] = E @ links[block.link]
         model = replace(self.model, world_T_joint1=base, links=links)
         if self.targets is None:
             return model, None
