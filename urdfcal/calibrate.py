@@ -547,7 +547,7 @@ def verify_urdf(
     expected = model.fk(q)
     tool = np.eye(4) if tip_T_measured is None else tip_T_measured
     got = world_T_base @ written.fk(q) @ tool
-    got_yourdfpy = world_T_base @ _yourdfpy_fk(path, written, q[: min(len(q), 8)]) @ tool
+    got_yourdfpy = world_T_base @ _yourdfpy_fk(written, q[: min(len(q), 8)]) @ tool
     position = max(
         float(np.max(np.abs(got[:, :3, 3] - expected[:, :3, 3]))),
         float(np.max(np.abs(got_yourdfpy[:, :3, 3] - expected[: len(got_yourdfpy), :3, 3]))),
@@ -562,11 +562,12 @@ def verify_urdf(
     return position, rotation
 
 
-def _yourdfpy_fk(path: Path, chain: Chain, q: np.ndarray) -> np.ndarray:
-    """base_T_tip (N, 4, 4) from yourdfpy's own forward kinematics, row by row."""
+def _yourdfpy_fk(chain: Chain, q: np.ndarray) -> np.ndarray:
+    """base_T_tip (N, 4, 4) from yourdfpy's own forward kinematics (its scene graph, built
+    on the robot that :func:`load_chain` read), row by row."""
     import yourdfpy
 
-    urdf = yourdfpy.URDF.load(str(path), load_meshes=False)
+    urdf = yourdfpy.URDF(robot=chain.urdf.robot, build_scene_graph=True, load_meshes=False)
     out = np.empty((len(q), 4, 4))
     for k, row in enumerate(q):
         urdf.update_cfg(dict(zip(chain.names, row, strict=True)))

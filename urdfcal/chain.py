@@ -13,6 +13,7 @@ import difflib
 import io
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from lxml import etree
@@ -77,6 +78,7 @@ class Chain:
     tool_joints: tuple[str, ...]  # the fixed joints folded into ``tool``, base to tip order
     tool_origins: tuple[np.ndarray, ...]  # their own <origin>s (4, 4)
     document: UrdfDocument | None = field(default=None, repr=False, compare=False)
+    urdf: Any = field(default=None, repr=False, compare=False)  # its yourdfpy URDF, read once
 
     @property
     def names(self) -> list[str]:
@@ -196,6 +198,7 @@ def load_chain(
         tuple(pending_names),
         tuple(pending_origins),
         document,
+        urdf,
     )
 
 

@@ -16,7 +16,6 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from urdfcal.chain import Chain
-from urdfcal.compare import read_json, rigid_matrix
 from urdfcal.errors import ReportError
 from urdfcal.spatial import transforms_from
 
@@ -37,6 +36,8 @@ def read_world_T_base(text: str) -> np.ndarray:
     :class:`ReportError` (one line) when the file or its matrix is unusable."""
     if text == IDENTITY:
         return np.eye(4)
+    from urdfcal.compare import read_json, rigid_matrix  # the library of `check` and `diff`
+
     value = read_json(text)
     if isinstance(value, dict):
         if "world_T_base" not in value:

@@ -82,7 +82,7 @@ def prismatic_axis(translations_A: np.ndarray, dq: np.ndarray) -> tuple[np.ndarr
 def base_by_svd(world_T_tip: np.ndarray, joint1_T_tip: np.ndarray) -> np.ndarray:
     """Eqs. (26)-(27): B (4, 4) minimising Σ ‖T_j − B K0_j‖ over rows; rotation from the SVD
     of Σ R_Tj R_K0jᵀ with the determinant correction, translation as the mean residual."""
-    C = np.einsum("mij,mkj->ik", world_T_tip[:, :3, :3], joint1_T_tip[:, :3, :3])
+    C = np.tensordot(world_T_tip[:, :3, :3], joint1_T_tip[:, :3, :3], axes=([0, 2], [0, 2]))
     U, _, Vt = np.linalg.svd(C)
     rotation = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
     t = np.mean(world_T_tip[:, :3, 3] - joint1_T_tip[:, :3, 3] @ rotation.T, axis=0)

@@ -67,8 +67,9 @@ class GravityModel:
 
 def gravity_model(chain: Chain, urdf=None) -> GravityModel:
     """The :class:`GravityModel` of ``chain`` from a yourdfpy ``URDF`` of the same file
-    (default: the chain's own document). Raises UrdfError when no link distal to the first
-    joint has a mass."""
+    (default: the chain's own, as read by :func:`~urdfcal.chain.load_chain`). Raises
+    UrdfError when no link distal to the first joint has a mass."""
+    urdf = chain.urdf if urdf is None else urdf
     if urdf is None:
         from urdfcal.chain import load_yourdfpy
         from urdfcal.document import read_document
