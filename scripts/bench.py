@@ -9,10 +9,11 @@ have no per-joint groups) with the BLAS threads the CLI would choose
 tracemalloc peak of the fit (numpy allocations included).
 
 The command cases run `urdfcal fit` in a subprocess, as a user does (no environment
-variable set; bytecode cached in a temporary folder): the PUMA 560 sample (42 poses)
-against `python -c "import yourdfpy, scipy.optimize"` in the same run (median of
---repeats, and their ratio), the real datasets in ../shared/datasets when present, and a
-CSV of 10^6 full poses (its peak resident memory). `--threads` times fits with 1 and 2
+variable set; bytecode cached in a temporary folder): the PUMA 560 sample (42 poses) and
+the real datasets in ../shared/datasets (when present), each against
+`python -c "import yourdfpy, scipy.optimize"` in the same rounds (medians of --repeats,
+their ratio and the difference: urdfcal's own share), and a CSV of 10^6 full poses (its
+peak resident memory). `--threads` times fits with 1 and 2
 BLAS threads instead, with the load average beside them. Numbers are for the machine it
 runs on; the README quotes a 2-core run.
 
@@ -201,34 +202,24 @@ def _fit_command(urdf, data, out: Path, *options: str) -> list[str]:
 
 
 def command_cases(tmp: Path, repeats: int, million: bool) -> list[str]:
-    """Whole `fit` runs in subprocesses; returns the lines to print."""
+    """Whole `fit` runs in subprocesses, each beside `import yourdfpy, scipy.optimize` (what
+    any yourdfpy tool pays at start-up) in the same rounds; returns the lines to print."""
     env = _environment(tmp / "pycache")
-    baseline = [sys.executable, "-c", "import yourdfpy, scipy.optimize"]
-    puma = _fit_command(
-        ROOT / "sample_robots" / "puma560.urdf",
-        ROOT / "sample_robots" / "puma560.csv",
-        tmp / "puma.urdf",
-    )
-    _run(baseline, env), _run(puma, env)  # warm the bytecode and file caches
-    runs: dict[str, list] = {"baseline": [], "fit": []}
-    for _ in range(repeats):  # interleaved, so that a load change hits both
-        runs["baseline"].append(_run(baseline, env))
-        runs["fit"].append(_run(puma, env))
-    (base, base_cpu), (fit, fit_cpu) = (
-        [statistics.median(r[i] for r in runs[k]) for i in (0, 1)] for k in ("baseline", "fit")
-    )
-    out = [
-        f"`urdfcal fit` PUMA 560, 42 poses: {fit:.3f} s ({fit_cpu:.3f} s CPU); "
-        f"`import yourdfpy, scipy.optimize`: {base:.3f} s ({base_cpu:.3f} s CPU); ratio "
-        f"{fit / base:.2f} ({fit_cpu / base_cpu:.2f} in CPU time; medians of {repeats}; "
-        f"load average {os.getloadavg()[0]:.1f})"
-    ]
+    commands = {
+        "baseline": [sys.executable, "-c", "import yourdfpy, scipy.optimize"],
+        "PUMA 560, 42 poses": _fit_command(
+            ROOT / "sample_robots" / "puma560.urdf",
+            ROOT / "sample_robots" / "puma560.csv",
+            tmp / "puma.urdf",
+        ),
+    }
+    out = []
     for name, folder, urdf, base_link, tip in REAL:
         where = DATASETS / folder
         if not (where / urdf).exists():
             out.append(f"{name}: skipped ({where} absent)")
             continue
-        command = _fit_command(
+        commands[name] = _fit_command(
             where / urdf,
             where / "measurements.csv",
             tmp / f"{folder}.urdf",
@@ -237,10 +228,26 @@ def command_cases(tmp: Path, repeats: int, million: bool) -> list[str]:
             "--tip",
             tip,
         )
+    for command in commands.values():  # warm the bytecode and file caches
         _run(command, env)
-        runs = [_run(command, env) for _ in range(repeats)]
-        seconds, cpu = (statistics.median(r[i] for r in runs) for i in (0, 1))
-        out.append(f"{name}: whole `fit` {seconds:.3f} s ({cpu:.3f} s CPU; medians of {repeats})")
+    runs: dict[str, list] = {name: [] for name in commands}
+    for _ in range(repeats):  # interleaved, so that a load change hits every command
+        for name, command in commands.items():
+            runs[name].append(_run(command, env))
+    median = {k: [statistics.median(r[i] for r in v) for i in (0, 1)] for k, v in runs.items()}
+    base, base_cpu = median.pop("baseline")
+    load = os.getloadavg()[0]
+    out.insert(
+        0,
+        f"`import yourdfpy, scipy.optimize`: {base:.3f} s ({base_cpu:.3f} s CPU; medians of "
+        f"{repeats}; load average {load:.1f})",
+    )
+    for name, (seconds, cpu) in median.items():
+        out.append(
+            f"{name}: whole `fit` {seconds:.3f} s ({cpu:.3f} s CPU); ratio to the import "
+            f"{seconds / base:.2f} ({cpu / base_cpu:.2f} in CPU time); urdfcal's own share "
+            f"{seconds - base:.3f} s ({cpu - base_cpu:.3f} s CPU)"
+        )
     if million:
         out.append(million_rows(tmp, env))
     return out

@@ -100,7 +100,8 @@ def outlier_rows(z: np.ndarray, obs: Observations, lines, threshold: float) -> t
     value = np.sqrt(chi2 / np.maximum(dof, 1))
     seen = dof > 0
     if seen.any():
-        typical = float(np.median(np.sqrt(scipy.special.chdtri(dof[seen], 0.5) / dof[seen])))
+        counts, which = np.unique(dof[seen], return_inverse=True)  # few distinct counts
+        typical = float(np.median(np.sqrt(scipy.special.chdtri(counts, 0.5) / counts)[which]))
         scale = float(np.median(value[seen])) / typical
         value = value / min(max(scale, 1e-12), 1.0) if scale < 1.0 else value
     return tuple(
