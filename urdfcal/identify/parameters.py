@@ -17,7 +17,6 @@ rigid perturbations ``E(ω, v) = [Rot(ω), v]`` (ω a rotation vector, rad; v in
 
 from __future__ import annotations
 
-import math
 from collections.abc import Collection
 from dataclasses import dataclass, replace
 
@@ -45,16 +44,16 @@ def skew(v: np.ndarray) -> np.ndarray:
     return out
 
 
-def left_jacobian(w: np.ndarray) -> np.ndarray:
-    """J_l(ω) (3, 3) of SO(3): d Rot(ω) · Rot(ω)ᵀ = (J_l(ω) dω)^, ω (3,) rad."""
-    theta = float(np.linalg.norm(w))
-    K = skew(np.asarray(w, dtype=float))
-    if theta < 1e-4:
-        a, b = 0.5 - theta**2 / 24.0, 1.0 / 6.0 - theta**2 / 120.0
-    else:
-        a = (1.0 - math.cos(theta)) / theta**2
-        b = (theta - math.sin(theta)) / theta**3
-    return np.eye(3) + a * K + b * (K @ K)
+def left_jacobians(w: np.ndarray) -> np.ndarray:
+    """J_l(ω) (B, 3, 3) of SO(3) for rotation vectors ω (B, 3), rad:
+    d Rot(ω) · Rot(ω)ᵀ = (J_l(ω) dω)^."""
+    theta = np.linalg.norm(w, axis=1)
+    small = theta < 1e-4
+    t = np.where(small, 1.0, theta)
+    a = np.where(small, 0.5 - theta**2 / 24.0, (1.0 - np.cos(t)) / t**2)
+    b = np.where(small, 1.0 / 6.0 - theta**2 / 120.0, (t - np.sin(t)) / t**3)
+    K = skew(w)
+    return np.eye(3) + a[:, None, None] * K + b[:, None, None] * (K @ K)
 
 
 def inverse_left_jacobians(e: np.ndarray) -> np.ndarray:
@@ -113,19 +112,6 @@ class Block:
     @property
     def names(self) -> list[str]:
         return [f"{self.name}.{DIRECTIONS[d]}" for d in self.directions]
-
-
-def twist_map(block: Block, xi: np.ndarray) -> np.ndarray:
-    """(6, p): the twist dE·E⁻¹ (ω, v), in the block's frame, of a unit step of each
-    parameter at ξ: (J_l(ω), v × J_l(ω)) for the ω directions, unit v for the others."""
-    full = np.zeros(6)
-    full[list(block.directions)] = xi
-    Jl = left_jacobian(full[:3])
-    M = np.zeros((6, 6))
-    M[:3, :3] = Jl
-    M[3:, :3] = skew(full[3:]) @ Jl
-    M[3:, 3:] = np.eye(3)
-    return M[:, list(block.directions)]
 
 
 def blocks_for(
@@ -244,11 +230,16 @@ class Layout:
         bounds = np.cumsum([len(b.directions) for b in self.blocks])
         return np.split(theta[: self.n_xi], bounds[:-1])
 
-    def apply(self, theta: np.ndarray) -> tuple[CpcModel, np.ndarray | None]:
-        """The model and targets at θ."""
+    def twists(self, theta: np.ndarray) -> np.ndarray:
+        """(blocks, 6): each block's twist (ω, v) at θ, zero in the directions it keeps."""
         twists = np.zeros((len(self.blocks), 6))
         for k, (block, xi) in enumerate(zip(self.blocks, self.split(theta), strict=True)):
             twists[k, list(block.directions)] = xi
+        return twists
+
+    def apply(self, theta: np.ndarray) -> tuple[CpcModel, np.ndarray | None]:
+        """The model and targets at θ."""
+        twists = self.twists(theta)
         moves = transforms_from(Rotation.from_rotvec(twists[:, :3]).as_matrix(), twists[:, 3:])
         base = self.model.world_T_joint1
         links = self.model.links.copy()
@@ -264,7 +255,13 @@ class Layout:
         return model, self.targets + (self.basis @ moves).reshape(-1, 3)
 
     def twist_maps(self, theta: np.ndarray) -> list[np.ndarray]:
-        """Per block, the twists (6, p) of its unit parameter steps at θ."""
-        return [
-            twist_map(block, xi) for block, xi in zip(self.blocks, self.split(theta), strict=True)
-        ]
+        """Per block, the twists dE·E⁻¹ (ω, v) (6, p), in the block's frame, of its unit
+        parameter steps at θ: (J_l(ω), v × J_l(ω)) for the ω directions, unit v for the
+        others."""
+        twists = self.twists(theta)
+        Jl = left_jacobians(twists[:, :3])
+        M = np.zeros((len(twists), 6, 6))
+        M[:, :3, :3] = Jl
+        M[:, 3:, :3] = skew(twists[:, 3:]) @ Jl
+        M[:, 3:, 3:] = np.eye(3)
+        return [M[k][:, list(block.directions)] for k, block in enumerate(self.blocks)]
