@@ -22,6 +22,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import scipy.linalg
 import scipy.optimize
+from scipy.linalg import lapack
 
 from urdfcal.cpc import CpcModel
 from urdfcal.identify.jacobian import Observations, evaluate
@@ -70,6 +71,8 @@ def evidence_prior(model: CpcModel, data, targets: np.ndarray | None) -> Evidenc
     start = np.concatenate([np.zeros(len(groups)), np.full(len(names), math.log(1e-3))])
 
     grams = [(J[g].T @ J[g], J[g].T @ y[g], float(y[g] @ y[g])) for g in groups]
+    n = np.array([g.stop - g.start for g in groups])
+    jitter = 1e-12 * np.eye(P)
 
     def solve(params):
         s2 = np.exp(2.0 * params[: len(groups)])
@@ -83,13 +86,12 @@ def evidence_prior(model: CpcModel, data, targets: np.ndarray | None) -> Evidenc
         d[d == 0.0] = 1.0
         A = (JJ + np.diag(lam)) / np.outer(d, d)
         try:
-            L = np.linalg.cholesky(A + 1e-12 * np.eye(P))
+            L = np.linalg.cholesky(A + jitter)
         except np.linalg.LinAlgError:
             return 1e300, None, None, lam, d
-        x = scipy.linalg.cho_solve((L, True), Jy / d) / d
+        x = lapack.dpotrs(L, Jy / d, lower=True)[0] / d  # scipy's cho_solve, without its checks
         rr = sum((c - 2.0 * x @ b + x @ A_g @ x) / v for (A_g, b, c), v in zip(grams, s2))
         logdet = 2.0 * float(np.sum(np.log(np.diag(L)))) + 2.0 * float(np.sum(np.log(d)))
-        n = np.array([g.stop - g.start for g in groups])
         value = (
             float(rr + x @ (lam * x))
             + logdet
