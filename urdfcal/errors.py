@@ -37,3 +37,7 @@ class RecordingError(UrdfcalError):
 
 class OverlayError(UrdfcalError):
     """The chain cannot be written in the requested calibration overlay layout."""
+
+
+class CellError(UrdfcalError):
+    """A cell geometry file (plates, fixed points: ``plan --cells``) cannot be used."""

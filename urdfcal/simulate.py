@@ -120,3 +120,12 @@ def add_pose_noise(
 def add_point_noise(points: np.ndarray, rng: np.random.Generator, noise_mm: float) -> np.ndarray:
     """U[±noise_mm] on each coordinate of points (..., 3), m."""
     return points + rng.uniform(-1.0, 1.0, points.shape) * noise_mm / 1000.0
+
+
+def add_joint_noise(
+    chain: Chain, q: np.ndarray, rng: np.random.Generator, sigma_deg: float, sigma_mm: float
+) -> np.ndarray:
+    """Joint readings (N, n): q plus N(0, sigma_deg) on each revolute joint and N(0,
+    sigma_mm) on each prismatic joint (encoder noise), rad or m."""
+    sigma = np.where([j.prismatic for j in chain.joints], sigma_mm / 1000.0, np.deg2rad(sigma_deg))
+    return q + rng.normal(size=q.shape) * sigma

@@ -132,3 +132,12 @@ def fraction(text: str) -> float:
     if not 0 < value < 1:
         raise argparse.ArgumentTypeError(f"must be between 0 and 1, got {text}")
     return value
+
+
+def xyz_m(text: str) -> tuple[float, float, float]:
+    """``X,Y,Z`` (argparse type): three finite numbers, m."""
+    parts = text.split(",")
+    if len(parts) != 3:
+        raise argparse.ArgumentTypeError(f"{text!r} is not X,Y,Z (three numbers, m, with commas)")
+    x, y, z = (_number(part.strip()) for part in parts)
+    return x, y, z

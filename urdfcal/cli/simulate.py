@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from contextlib import ExitStack
 from pathlib import Path
 
 import numpy as np
@@ -16,13 +17,16 @@ from urdfcal.cli.common import (
     fraction,
     non_negative,
     non_negative_int,
+    positive,
     positive_int,
+    xyz_m,
 )
-from urdfcal.errors import OutputError
+from urdfcal.errors import OutputError, UrdfcalError
 from urdfcal.export import write_urdf
 from urdfcal.measurements import Measurements, read_configurations, write_measurements
 from urdfcal.output import atomic_output, atomic_write_text, check_output_path
 from urdfcal.simulate import (
+    add_joint_noise,
     add_point_noise,
     add_pose_noise,
     perturb_robot,
@@ -52,7 +56,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     poses.add_argument(
         "--per-joint",
         type=positive_int,
-        default=7,
         metavar="K",
         help="the paper's protocol: K poses per joint (default 7)",
     )
@@ -73,14 +76,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--noise-deg",
         type=non_negative,
-        default=0.0,
         metavar="θ",
         help="U[-θ, θ] on each Z-Y-Z Euler angle of the tool (default 0)",
     )
     parser.add_argument(
         "--noise-mm",
         type=non_negative,
-        default=0.0,
         metavar="τ",
         help="U[-τ, τ] on each position coordinate (default 0)",
     )
@@ -110,11 +111,122 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default=0.05,
         help="keep poses this fraction of each range inside the limits (default 0.05)",
     )
+    parser.add_argument(
+        "--kind",
+        choices=("tracker", "plane", "point"),
+        default="tracker",
+        help="tracker: the tip measured by a tracker (full poses, --position-only or "
+        "--targets; default); plane: a touch probe on the tip link touching plates; point: "
+        "the probe brought onto fixed points",
+    )
+    contact = parser.add_argument_group("plane and point contact (--kind plane|point)")
+    contact.add_argument(
+        "--planes", type=positive_int, metavar="K", help="random plates in reach (default 4)"
+    )
+    contact.add_argument(
+        "--points", type=positive_int, metavar="K", help="fixed points in reach (default 3)"
+    )
+    contact.add_argument(
+        "--rows",
+        type=positive_int,
+        metavar="M",
+        help="train rows, spread evenly over the plates or points (default 100)",
+    )
+    contact.add_argument(
+        "--probe",
+        type=xyz_m,
+        metavar="X,Y,Z",
+        help="the probe point on the tip link, m (default 0.012,-0.018,0.045)",
+    )
+    contact.add_argument(
+        "--plate-size",
+        type=positive,
+        metavar="M",
+        help="plate diameter, m (default 0.4 of the probe's RMS distance from its mean over "
+        "the workspace)",
+    )
+    contact.add_argument(
+        "--sigma-mm",
+        type=non_negative,
+        metavar="S",
+        help="contact noise std, mm: the touch probe triggering off the plate along its "
+        "normal; the probe centre off the point, per axis (default 0)",
+    )
+    contact.add_argument(
+        "--joint-noise-deg",
+        type=non_negative,
+        metavar="S",
+        help="noise std of each revolute joint reading, deg (default 0)",
+    )
+    contact.add_argument(
+        "--joint-noise-mm",
+        type=non_negative,
+        metavar="S",
+        help="noise std of each prismatic joint reading, mm (default 0)",
+    )
+    contact.add_argument(
+        "--true-cells",
+        type=file_name,
+        metavar="PATH",
+        help="also write the true plates or points and probe (YAML, as plan --cells reads it)",
+    )
     parser.add_argument("--force", action="store_true", help="overwrite existing outputs")
     parser.set_defaults(func=run)
 
 
+_TRACKER_ONLY = (
+    "per_joint",
+    "random",
+    "poses",
+    "noise_deg",
+    "noise_mm",
+    "targets",
+)
+_CONTACT_ONLY = (
+    "planes",
+    "points",
+    "rows",
+    "probe",
+    "plate_size",
+    "sigma_mm",
+    "joint_noise_deg",
+    "joint_noise_mm",
+    "true_cells",
+)
+
+
+def _flag(dest: str) -> str:
+    return "--" + dest.replace("_", "-")
+
+
+def _check_kind_flags(args: argparse.Namespace) -> None:
+    """Flags of the other kind are errors; tracker defaults filled in."""
+    if args.kind == "tracker":
+        given = [d for d in _CONTACT_ONLY if getattr(args, d) is not None]
+        if given:
+            raise UsageError(f"{_flag(given[0])} is for --kind plane or point")
+        args.per_joint = 7 if args.per_joint is None else args.per_joint
+        args.noise_deg = 0.0 if args.noise_deg is None else args.noise_deg
+        args.noise_mm = 0.0 if args.noise_mm is None else args.noise_mm
+        return
+    given = [d for d in _TRACKER_ONLY if getattr(args, d) is not None]
+    if args.position_only:
+        given.insert(0, "position_only")
+    if given:
+        hint = {"noise_mm": " (give --sigma-mm)", "noise_deg": " (give --joint-noise-deg)"}
+        raise UsageError(
+            f"{_flag(given[0])} is for --kind tracker{hint.get(given[0], '')}: --kind "
+            f"{args.kind} draws its own configurations"
+        )
+    other = "points" if args.kind == "plane" else "planes"
+    if getattr(args, other) is not None:
+        raise UsageError(f"--{other} is for --kind {other[:-1]}")
+
+
 def run(args: argparse.Namespace) -> int:
+    _check_kind_flags(args)
+    if args.kind != "tracker":
+        return _run_contact(args)
     chain = chain_from_args(args, csv=True)
     inputs = [args.urdf] + ([args.poses] if args.poses else [])
     out = check_output_path(args.output, inputs=inputs, force=args.force)
@@ -203,3 +315,168 @@ def run(args: argparse.Namespace) -> int:
     if args.true_urdf:
         print(f"wrote {args.true_urdf} (the true robot)")
     return 0
+
+
+class UsageError(UrdfcalError):
+    """Flags that do not go together."""
+
+
+def _run_contact(args: argparse.Namespace) -> int:
+    """``simulate --kind plane|point``: a touch probe on plates, or on fixed points."""
+    from urdfcal.cells import format_cells
+    from urdfcal.contact_poses import (
+        DEFAULT_PROBE,
+        plane_contacts,
+        point_contacts,
+        random_plates,
+        random_points,
+    )
+
+    chain = chain_from_args(args, csv=True)
+    inputs = [args.urdf]
+    out = check_output_path(args.output, inputs=inputs, force=args.force)
+    extra = [p for p in (args.true_urdf, args.true_cells) if p]
+    seen = {out}
+    for path in extra:
+        target = check_output_path(path, inputs=inputs, force=args.force)
+        if target in seen:
+            raise OutputError(f"{path} is given as two outputs: give another path")
+        seen.add(target)
+    plane = args.kind == "plane"
+    count = (args.planes or 4) if plane else (args.points or 3)
+    rows = args.rows or 100
+    least = 3 if plane else 2  # fit drops the planes (points) with fewer train rows
+    what = "plate" if plane else "point"
+    if rows < least * count:
+        raise UsageError(
+            f"--rows {rows} gives {count} {what}s fewer than {least} rows each: give at least "
+            f"{least * count} rows (or fewer {what}s)"
+        )
+    rng = np.random.default_rng(args.seed)
+    truth = perturb_robot(chain, rng, offset_mm=args.offset_mm, angle_deg=args.tilt_deg)
+    probe = np.array(args.probe if args.probe is not None else DEFAULT_PROBE, dtype=float)
+    sigma_m = (args.sigma_mm or 0.0) / 1000.0
+    split_counts = [(_spread(rows, count), "train"), (_spread(args.test, count), "test")]
+    if plane:
+        plates = random_plates(
+            truth.chain, probe, count, rng, size=args.plate_size, margin=args.margin
+        )
+        ids = tuple(plate.id for plate in plates)
+        pieces = [
+            (
+                plane_contacts(
+                    truth.chain, probe, plates, c, rng, margin=args.margin, sigma_m=sigma_m
+                ),
+                s,
+            )
+            for c, s in split_counts
+            if c.sum()
+        ]
+        cells = format_cells(plates=plates, probe=probe, comment=_truth_comment(args, chain))
+    else:
+        points = random_points(truth.chain, probe, count, rng, margin=args.margin)
+        ids = tuple(f"P{k + 1}" for k in range(count))
+        pieces = [
+            (
+                point_contacts(
+                    truth.chain,
+                    probe,
+                    points,
+                    c,
+                    rng,
+                    margin=args.margin,
+                    sigma_m=sigma_m,
+                    ids=list(ids),
+                ),
+                s,
+            )
+            for c, s in split_counts
+            if c.sum()
+        ]
+        cells = format_cells(
+            points=points, point_ids=ids, probe=probe, comment=_truth_comment(args, chain)
+        )
+    q = np.concatenate([c.q for c, _ in pieces])
+    q = add_joint_noise(chain, q, rng, args.joint_noise_deg or 0.0, args.joint_noise_mm or 0.0)
+    data = Measurements.of_rows(
+        chain.joints,
+        q,
+        split=np.concatenate([np.full(len(c.q), s) for c, s in pieces]),
+        path=str(out),
+        contact=np.concatenate([c.contact for c, _ in pieces]),
+        contact_ids=ids,
+        contact_kind=args.kind,
+    )
+    noise = (
+        f"noise: N(0, {args.sigma_mm or 0:g} mm) "
+        + (
+            "along each plate's normal (touch probe trigger)"
+            if plane
+            else "per axis of the probe centre"
+        )
+        + f"; joint readings N(0, {args.joint_noise_deg or 0:g} deg) revolute, "
+        f"N(0, {args.joint_noise_mm or 0:g} mm) prismatic"
+    )
+    comments = [
+        f"urdfcal {__version__} simulate {Path(args.urdf).name} (chain {chain.base} -> "
+        f"{chain.tip}), seed {args.seed}: {args.kind} contact, {count} {what}s, {rows} train "
+        f"+ {args.test} test rows",
+        noise,
+        "true probe on the tip link (m): " + " ".join(repr(float(v)) for v in probe),
+        *_cell_comments(cells),
+    ]
+    if (args.angle_unit, args.length_unit) != ("rad", "m"):
+        comments.append(
+            f"units: revolute joints in {args.angle_unit}, prismatic joints in "
+            f"{args.length_unit} (fit --angle-unit {args.angle_unit} --length-unit "
+            f"{args.length_unit})"
+        )
+    text = write_measurements(
+        out, data, comments=comments, angle_unit=args.angle_unit, length_unit=args.length_unit
+    )
+    with ExitStack() as stack:  # every output complete before any is renamed into place
+        for path, content in ((out, text), (args.true_cells, cells)):
+            if path:
+                tmp = stack.enter_context(atomic_output(path, inputs=inputs, force=args.force))
+                try:
+                    tmp.write_text(content, encoding="utf-8", newline="")
+                except OSError as err:
+                    raise OutputError(f"cannot write {path}: {err.strerror}") from err
+        if args.true_urdf:
+            write_urdf(
+                chain.document,
+                args.true_urdf,
+                origins=truth.origins,
+                force=args.force,
+                comment=f"true robot simulated by urdfcal {__version__} from "
+                f"{Path(args.urdf).name}, seed {args.seed}",
+            )
+    print(
+        f"wrote {out} ({len(data.train.q)} train + {len(data.test.q)} test rows, {data.kind} data)"
+    )
+    for path, what in ((args.true_urdf, "the true robot"), (args.true_cells, "the true cell")):
+        if path:
+            print(f"wrote {path} ({what})")
+    return 0
+
+
+def _spread(total: int, count: int) -> np.ndarray:
+    """``total`` rows over ``count`` plates or points, (count,), as evenly as possible."""
+    counts = np.full(count, total // count)
+    counts[: total % count] += 1
+    return counts
+
+
+def _truth_comment(args: argparse.Namespace, chain) -> str:
+    return (
+        f"true {'plates' if args.kind == 'plane' else 'fixed points'} and probe of urdfcal "
+        f"{__version__} simulate {Path(args.urdf).name}, seed {args.seed}; in the base link "
+        f"frame ({chain.base}) of the true robot, m"
+    )
+
+
+def _cell_comments(cells: str) -> list[str]:
+    """The true cell YAML as CSV comment lines (its own comments left out)."""
+    return ["true cell (YAML, base link frame, m):"] + [
+        "  " + line for line in cells.splitlines() if not line.startswith("#")
+    ]
