@@ -55,6 +55,8 @@ EXACT_M = 1e-12
 #: Random configurations drawn per batch, and batches at most per plate or point.
 BATCH = 4096
 MAX_BATCHES = 50
+#: After this many batches, a plate or point that no configuration has touched is out of reach.
+HOPELESS = 5
 #: The one joint solved onto a plate moves at most this far from the random configuration:
 #: a fraction of its range (radians at most PLANE_STEP_RAD).
 PLANE_STEP = 0.25
@@ -199,11 +201,13 @@ def plane_contacts(
     offsets = np.array([plate.offset for plate in plates])
     found: list[list[tuple[np.ndarray, np.ndarray]]] = [[] for _ in plates]
     have = np.zeros(len(plates), dtype=int)
-    for _ in range(MAX_BATCHES):
+    drawn = 0
+    for batch in range(MAX_BATCHES):
         need = np.flatnonzero(have < counts)
-        if not need.size:
+        if not need.size or (batch >= HOPELESS and np.any(have[need] == 0)):
             break
         q = random_configs(chain, BATCH, rng, margin)
+        drawn += BATCH
         p = probe_positions(chain, q, probe)
         rows, which = [], []
         for k in need:
@@ -231,7 +235,7 @@ def plane_contacts(
             take = np.flatnonzero(mine)[: counts[k] - have[k]]
             found[k].append((q[take], eps[take]))
             have[k] += len(take)
-    _check_found(have, counts, [plate.id for plate in plates], "plate")
+    _check_found(have, counts, [plate.id for plate in plates], "plate", drawn)
     return _collect(found)
 
 
@@ -293,11 +297,13 @@ def point_contacts(
     radius = 0.3 * workspace_spread(chain, probe, np.random.default_rng(0))
     found: list[list[tuple[np.ndarray, np.ndarray]]] = [[] for _ in points]
     have = np.zeros(len(points), dtype=int)
-    for _ in range(MAX_BATCHES):
+    drawn = 0
+    for batch in range(MAX_BATCHES):
         need = np.flatnonzero(have < counts)
-        if not need.size:
+        if not need.size or (batch >= HOPELESS and np.any(have[need] == 0)):
             break
         q = random_configs(chain, BATCH, rng, margin)
+        drawn += BATCH
         p = probe_positions(chain, q, probe)
         rows, which = [], []
         for k in need:
@@ -320,7 +326,7 @@ def point_contacts(
             take = np.flatnonzero(ok & (which == k))[: counts[k] - have[k]]
             found[k].append((q[take], eps[take]))
             have[k] += len(take)
-    _check_found(have, counts, ids, "point")
+    _check_found(have, counts, ids, "point", drawn)
     return _collect(found)
 
 
@@ -374,13 +380,15 @@ def _chunks(count: int, size: int) -> list[slice]:
     return [slice(start, min(start + size, count)) for start in range(0, count, size)]
 
 
-def _check_found(have: np.ndarray, counts: np.ndarray, ids: list[str], what: str) -> None:
+def _check_found(
+    have: np.ndarray, counts: np.ndarray, ids: list[str], what: str, drawn: int
+) -> None:
     short = np.flatnonzero(have < counts)
     if short.size:
         k = int(short[0])
         raise IdentificationError(
             f"{what} '{ids[k]}' is out of reach: {have[k]} of the {counts[k]} contacts wanted "
-            f"found in {MAX_BATCHES * BATCH} random configurations within the joint limits; "
+            f"found from {drawn} random configurations within the joint limits; "
             f"move it nearer the arm's workspace, or reduce the margin"
         )
 
