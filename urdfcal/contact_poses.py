@@ -133,6 +133,32 @@ def normals_spread(normals: np.ndarray) -> float:
     return float(np.linalg.svd(normals, compute_uv=False)[2] / math.sqrt(len(normals) / 3))
 
 
+def _reachable_positions(
+    chain: Chain,
+    probe: np.ndarray,
+    count: int,
+    rng: np.random.Generator,
+    radius: float,
+    margin: float,
+) -> np.ndarray:
+    """``count`` probe positions (count, 3), m, where the workspace is dense (so that many
+    configurations reach them): of the probe positions at random configurations, those
+    with at least the median number of others within ``radius``, picked in random order
+    at least ``radius`` apart (closer ones when too few are)."""
+    p = probe_positions(chain, random_configs(chain, 2000, rng, margin), probe)
+    candidates = p[:400]
+    density = np.sum(np.linalg.norm(candidates[:, None] - p[None], axis=2) < radius, axis=1)
+    order = rng.permutation(np.flatnonzero(density >= np.median(density)))
+    picked: list[int] = []
+    for k in order:
+        if all(np.linalg.norm(candidates[k] - candidates[j]) >= radius for j in picked):
+            picked.append(int(k))
+        if len(picked) == count:
+            break
+    picked += [int(k) for k in order if k not in picked][: count - len(picked)]
+    return candidates[picked]
+
+
 def random_plates(
     chain: Chain,
     probe: np.ndarray,
@@ -143,14 +169,13 @@ def random_plates(
     margin: float = 0.05,
     min_spread: float = 0.5,
 ) -> list[Plate]:
-    """``count`` plates in reach: each centre is the probe at a random configuration
-    (kept 0.2 of each range inside the limits), each normal random, redrawn until the
-    normals' :func:`normals_spread` reaches ``min_spread`` (3 plates or more); ``size``
-    (m) defaults to 0.4 of the :func:`workspace_spread`. Ids ``A``, ``B``, …"""
+    """``count`` plates in reach: centres where the workspace is dense, at least a plate
+    size apart where possible; normals random, redrawn until their
+    :func:`normals_spread` reaches ``min_spread`` (3 plates or more); ``size`` (m)
+    defaults to 0.4 of the :func:`workspace_spread`. Ids ``A``, ``B``, …"""
     size = 0.4 * workspace_spread(chain, probe, rng) if size is None else size
-    margin = max(margin, 0.2)
+    centres = _reachable_positions(chain, probe, count, rng, size, margin)
     while True:
-        centres = probe_positions(chain, random_configs(chain, count, rng, margin), probe)
         normals = rng.normal(size=(count, 3))
         normals /= np.linalg.norm(normals, axis=1, keepdims=True)
         if count < 3 or normals_spread(normals) >= min_spread:
@@ -161,9 +186,11 @@ def random_plates(
 def random_points(
     chain: Chain, probe: np.ndarray, count: int, rng: np.random.Generator, *, margin: float = 0.05
 ) -> np.ndarray:
-    """``count`` fixed points in reach (K, 3), m: the probe at random configurations kept
-    0.2 of each range inside the limits (so that many wrist orientations reach them)."""
-    return probe_positions(chain, random_configs(chain, count, rng, max(margin, 0.2)), probe)
+    """``count`` fixed points in reach (K, 3), m: where the workspace is dense (so that
+    many wrist orientations reach them), 0.4 of the :func:`workspace_spread` apart where
+    possible."""
+    radius = 0.4 * workspace_spread(chain, probe, rng)
+    return _reachable_positions(chain, probe, count, rng, radius, margin)
 
 
 def _letters(k: int) -> str:
