@@ -45,6 +45,7 @@ __all__ = [
     "probe_positions",
     "random_plates",
     "random_points",
+    "spread_counts",
     "workspace_spread",
 ]
 
@@ -401,6 +402,13 @@ def _least_squares_points(chain, probe, q0, targets, lo, hi, *, tight: bool) -> 
         max_nfev=50 if tight else 30,
     )
     return result.x.reshape(m, n)
+
+
+def spread_counts(total: int, count: int) -> np.ndarray:
+    """``total`` rows over ``count`` plates or points, (count,), as evenly as possible."""
+    counts = np.full(count, total // count)
+    counts[: total % count] += 1
+    return counts
 
 
 def _chunks(count: int, size: int) -> list[slice]:

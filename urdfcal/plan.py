@@ -40,8 +40,10 @@ from typing import Protocol
 import numpy as np
 
 from urdfcal.chain import Chain
+from urdfcal.contact_poses import Plate, plane_contacts, point_contacts, spread_counts
 from urdfcal.cpc import CpcModel
 from urdfcal.errors import IdentificationError
+from urdfcal.identify.contact import ROWS_PER_CONTACT
 from urdfcal.identify.identifiability import analyse_jacobian, null_space_groups
 from urdfcal.identify.jacobian import design_jacobian
 from urdfcal.simulate import joint_ranges, protocol_configs, random_configs
@@ -51,6 +53,7 @@ __all__ = [
     "Plan",
     "Selection",
     "format_configurations",
+    "plan_contact",
     "plan_d_optimal",
     "plan_per_joint",
     "predict_accuracy",
@@ -144,7 +147,9 @@ class Plan:
     ``passes`` passes). ``pose``: planned for full poses (else positions of the tip
     origin). ``parameter_names``: the minimal set; ``rank``: how many combinations of them
     the plan determines (all, unless no configuration within the limits can: the plan is
-    then for the others, and a warning names them). ``log_det``: log det(JᵀJ) of the
+    then for the others, and a warning names them, or a note for what the data kind cannot
+    see). ``kind``: ``"tracker"``, or ``"plane"`` / ``"point"`` contact, whose rows touch
+    ``contact_ids[contact[k]]`` (``protocol`` ``"d-optimal"``). ``log_det``: log det(JᵀJ) of the
     weighted Jacobian on those (σ as in ``accuracy``; parameters in rad and m);
     ``random_log_det``: the same for as many random candidates (d-optimal only).
     ``condition`` as ``fit`` reports it (column-scaled Jacobian). ``collisions``: how the
@@ -166,6 +171,10 @@ class Plan:
     passes: int = 0
     collisions: str = ""
     warnings: tuple[str, ...] = ()
+    kind: str = "tracker"
+    contact: np.ndarray | None = None
+    contact_ids: tuple[str, ...] = ()
+    notes: tuple[str, ...] = ()
 
     @property
     def n_parameters(self) -> int:
@@ -398,6 +407,14 @@ def predict_accuracy(
     Jt = _jacobian(model, q_test, pose, sigma_mm, sigma_deg, basis)
     r = 6 if pose else 3
     G = Jt.reshape(len(q_test), r, -1)[:, :3] * (sigma_mm / 1000.0)  # m per parameter unit
+    return _accuracy(G, covariance, sigma_mm, sigma_deg if pose else None)
+
+
+def _accuracy(
+    G: np.ndarray, covariance: np.ndarray, sigma_mm: float, sigma_deg: float | None
+) -> Accuracy:
+    """The Accuracy of points whose moves per parameter unit are G (K, 3, P), m, for the
+    parameter covariance (P, P)."""
     cov = np.einsum("kip,pq,kjq->kij", G, covariance, G)
     lam = np.clip(np.linalg.eigvalsh(cov), 0.0, None)  # (K, 3) m²
     z2 = np.random.default_rng(0).standard_normal((ACCURACY_SAMPLES, 3)) ** 2
@@ -407,9 +424,9 @@ def predict_accuracy(
         mean_mm=mean * 1000.0,
         rms_mm=float(np.sqrt(np.mean(trace))) * 1000.0,
         max_mm=float(np.sqrt(np.max(trace))) * 1000.0,
-        poses=len(q_test),
+        poses=len(G),
         sigma_mm=float(sigma_mm),
-        sigma_deg=float(sigma_deg) if pose else None,
+        sigma_deg=None if sigma_deg is None else float(sigma_deg),
     )
 
 
@@ -431,12 +448,13 @@ def _check(margin: float, sigma_mm: float, sigma_deg: float) -> None:
 
 
 def _identifiable(
-    model: CpcModel, J: np.ndarray, names: tuple[str, ...], pose: bool
+    model: CpcModel, J: np.ndarray, names: tuple[str, ...], pose: bool, tip_point: bool = True
 ) -> tuple[np.ndarray | None, str | None]:
     """What configurations within the limits can determine, from the Jacobian J of many
     random ones: (None, None) when every parameter; else an orthonormal basis (P, rank),
     in rad and m, of the parameter moves orthogonal to those that no configuration shows
-    (they do not move the measured point either), and a warning naming them."""
+    (they do not move the measured point either), and a warning naming them (``tip_point``:
+    position data measure the tip origin, which the warning checks against the last axis)."""
     ident = analyse_jacobian(J)
     if ident.rank == len(names):
         return None, None
@@ -452,7 +470,7 @@ def _identifiable(
         f"within the joint limits; planned for the other {ident.rank} (fit needs "
         "--allow-unidentifiable)"
     )
-    if not pose and not model.prismatic[-1]:
+    if not pose and tip_point and not model.prismatic[-1]:
         c = model.links[-1][:3, 3]  # the tip origin in joint frame n
         if math.hypot(c[0], c[1]) < 1e-6:
             what = (
@@ -711,6 +729,134 @@ def plan_d_optimal(
     )
 
 
+def plan_contact(
+    chain: Chain,
+    kind: str,
+    count: int,
+    rng: np.random.Generator,
+    *,
+    probe: np.ndarray,
+    plates: tuple[Plate, ...] | list[Plate] = (),
+    points: np.ndarray | None = None,
+    point_ids: tuple[str, ...] | list[str] = (),
+    candidates: int | None = None,
+    margin: float = 0.05,
+    sigma_mm: float = 0.1,
+    passes: int = EXCHANGE_PASSES,
+    progress: _Progress | None = None,
+) -> Plan:
+    """``count`` plane (``kind`` "plane": ``plates``) or fixed-point (``"point"``:
+    ``points`` (K, 3), m, named ``point_ids``) contact rows chosen D-optimally
+    (:func:`select_d_optimal`) from ``candidates`` configurations (default max(2000,
+    20·count) for plates, max(500, 10·count) for points, spread evenly over them) that
+    put the nominal ``probe`` (3,) (tip link frame, m) on the nominal plates or at the
+    points (:mod:`urdfcal.contact_poses`); base link frame. The information is that of
+    the contact fit (links, the probe, 3 parameters per plate or point; σ ``sigma_mm`` per
+    residual: the distance to the plane, each coordinate from the point); the overall
+    scale, which contact data of an arm without prismatic joints cannot see, is left out
+    with a note. The accuracy is that of the probe over random configurations, in the
+    base frame with the scale held. Raises IdentificationError naming a plate or point
+    out of reach, or when ``count`` rows cannot determine the parameters."""
+    _check(margin, sigma_mm, 1.0)
+    if kind == "plane":
+        ids = tuple(plate.id for plate in plates)
+        geometry = {"planes": np.array([[*plate.normal, plate.offset] for plate in plates])}
+    else:
+        ids = tuple(point_ids)
+        geometry = {"points": np.asarray(points, dtype=float).reshape(-1, 3)}
+    default = max(2000, 20 * count) if kind == "plane" else max(500, 10 * count)
+    candidates = default if candidates is None else candidates
+    if count > candidates:
+        raise IdentificationError(
+            f"{count} rows cannot be chosen from {candidates} candidates: give at least "
+            f"{count} candidates"
+        )
+    spread = spread_counts(candidates, len(ids))
+    if kind == "plane":
+        pool = plane_contacts(chain, probe, list(plates), spread, rng, margin=margin)
+    else:
+        pool = point_contacts(
+            chain, probe, geometry["points"], spread, rng, margin=margin, ids=list(ids)
+        )
+    model = CpcModel.from_chain(chain)
+
+    def jacobian(q: np.ndarray, contact: np.ndarray) -> tuple[np.ndarray, tuple[str, ...]]:
+        return design_jacobian(
+            model,
+            q,
+            pose=False,
+            sigma_mm=sigma_mm,
+            contact_kind=kind,
+            contact=contact,
+            probe=probe,
+            **geometry,
+        )
+
+    J, names = jacobian(pool.q, pool.contact)
+    basis, warning = _identifiable(model, J, names, pose=False, tip_point=False)
+    notes = []
+    if basis is not None and not model.prismatic.any() and basis.shape[1] == len(names) - 1:
+        warning = None
+        notes.append(
+            f"{kind} contact cannot see the arm's overall scale (no prismatic joint): planned "
+            f"for the other {len(names) - 1} parameter combinations; fit keeps the scale at "
+            "nominal unless --known-length gives a measured distance"
+        )
+    Jb = J if basis is None else J @ basis
+    r = ROWS_PER_CONTACT[kind]
+    blocks = Jb.reshape(len(pool.q), r, -1)
+    selection = select_d_optimal(blocks, count, passes=passes, progress=progress)
+    q, contact = pool.q[selection.indices], pool.contact[selection.indices]
+    Js = jacobian(q, contact)[0]
+    ident = analyse_jacobian(Js)
+    rank = Jb.shape[1]
+    Jsb = Js if basis is None else Js @ basis
+    whitened = analyse_jacobian(Jsb).whitened
+    q_test = random_configs(chain, ACCURACY_POSES, rng, margin)
+    Jp, point_names = design_jacobian(
+        model,
+        q_test,
+        pose=False,
+        sigma_mm=sigma_mm,
+        contact_kind="point",
+        contact=np.zeros(len(q_test), dtype=int),
+        points=np.zeros((1, 3)),
+        probe=probe,
+    )
+    robot = len(names) - 3 * len(ids)  # the links and the probe, the same in both layouts
+    assert point_names[:robot] == names[:robot]
+    G = Jp[:, :robot] if basis is None else Jp[:, :robot] @ basis[:robot]
+    G = G.reshape(len(q_test), 3, -1) * (sigma_mm / 1000.0)
+    accuracy = _accuracy(G, whitened @ whitened.T, sigma_mm, None)
+    warnings = [warning] if warning else []
+    spare = count * r - rank
+    if spare < 2 * rank:
+        warnings.append(
+            f"{count} rows give only {spare} residuals beyond the {rank} parameters: fit "
+            "estimates the noise from these; plan more rows, or give fit --sigma-mm"
+        )
+    random_rows = rng.choice(len(pool.q), count, replace=False)
+    return Plan(
+        q=q,
+        protocol="d-optimal",
+        pose=False,
+        parameter_names=names,
+        log_det=_log_det(Jsb),
+        random_log_det=_log_det(blocks[random_rows].reshape(count * r, -1)),
+        rank=rank,
+        condition=float(ident.singular_values[0] / ident.singular_values[rank - 1]),
+        accuracy=accuracy,
+        candidates=candidates,
+        exchanges=selection.exchanges,
+        passes=selection.passes,
+        warnings=tuple(warnings),
+        kind=kind,
+        contact=contact,
+        contact_ids=ids,
+        notes=tuple(notes),
+    )
+
+
 def format_configurations(
     q: np.ndarray,
     chain: Chain,
@@ -718,11 +864,14 @@ def format_configurations(
     comments: list[str] | tuple[str, ...] = (),
     angle_unit: str = "rad",
     length_unit: str = "m",
+    labels: tuple[str, list[str]] | None = None,
 ) -> str:
     """CSV text of configurations q (N, n), rad or m: ``#`` comment lines, a header of the
     chain's joint names and one row per configuration, revolute (and continuous) joints in
     ``angle_unit`` (rad or deg), prismatic ones in ``length_unit`` (m or mm), floats at
-    ``repr`` precision; as :func:`urdfcal.measurements.read_configurations` reads it."""
+    ``repr`` precision; as :func:`urdfcal.measurements.read_configurations` reads it.
+    ``labels``: (column name, N strings), a last column (the plate or point of contact
+    rows)."""
     if angle_unit not in ("rad", "deg") or length_unit not in ("m", "mm"):
         raise ValueError(f"units {angle_unit!r}, {length_unit!r}: expected rad|deg and m|mm")
     q = np.atleast_2d(np.asarray(q, dtype=float))
@@ -736,8 +885,14 @@ def format_configurations(
     for comment in comments:
         out.writelines(f"# {line}\n" for line in comment.splitlines() or [""])
     writer = csv.writer(out, lineterminator="\n")
-    writer.writerow(chain.names)
-    writer.writerows(values.tolist())
+    if labels is None:
+        writer.writerow(chain.names)
+        writer.writerows(values.tolist())
+    else:
+        writer.writerow([*chain.names, labels[0]])
+        writer.writerows(
+            [*row, label] for row, label in zip(values.tolist(), labels[1], strict=True)
+        )
     return out.getvalue()
 
 

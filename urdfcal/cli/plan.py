@@ -17,6 +17,7 @@ from urdfcal.cli.common import (
     non_negative,
     positive,
     positive_int,
+    xyz_m,
 )
 from urdfcal.errors import UrdfcalError
 from urdfcal.output import atomic_write_text, check_output_path
@@ -44,7 +45,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     poses.add_argument(
         "--per-joint",
         type=positive_int,
-        default=7,
         metavar="K",
         help="the paper's protocol: K poses per joint, joint 1's block first; in block i the "
         "joints before i stay at one home configuration, joint i moves over its range, the "
@@ -81,7 +81,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--sigma-deg",
         type=positive,
-        default=0.05,
         metavar="S",
         help="measurement noise std of each orientation component, degrees (default 0.05)",
     )
@@ -102,6 +101,35 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         choices=("m", "mm"),
         default="m",
         help="unit of the prismatic joint columns written (default m)",
+    )
+    contact = parser.add_argument_group("plane and point contact (--kind plane|point)")
+    contact.add_argument(
+        "--kind",
+        choices=("tracker", "plane", "point"),
+        default="tracker",
+        help="tracker: poses or positions of the tip (default); plane: a probe on the tip "
+        "link touching the plates of --cells; point: the probe on its fixed points",
+    )
+    contact.add_argument(
+        "--cells",
+        type=file_name,
+        metavar="CELLS.yaml",
+        help="the nominal plates (plane) or fixed points (point) and probe, base link frame "
+        "(YAML: see the README)",
+    )
+    contact.add_argument(
+        "--rows",
+        type=positive_int,
+        metavar="M",
+        help="contact rows to choose, D-optimally from candidates on the plates or at the "
+        "points (default 100)",
+    )
+    contact.add_argument(
+        "--probe",
+        type=xyz_m,
+        metavar="X,Y,Z",
+        help="the nominal probe point on the tip link, m (default: the cell file's probe, "
+        "else the tip link origin)",
     )
     collisions = parser.add_argument_group("collisions")
     collisions.add_argument(
@@ -174,7 +202,110 @@ def box(text: str) -> tuple[float, ...]:
     return tuple(finite(part.strip()) for part in parts)
 
 
+def _check_contact_flags(args: argparse.Namespace) -> None:
+    """Flags of the other kind are errors; the tracker default filled in."""
+    if args.kind == "tracker":
+        for flag, value in (
+            ("--cells", args.cells),
+            ("--rows", args.rows),
+            ("--probe", args.probe),
+        ):
+            if value is not None:
+                raise UrdfcalError(f"{flag} is for --kind plane or point")
+        args.per_joint = 7 if args.per_joint is None else args.per_joint
+        return
+    for flag, given in (
+        ("--per-joint", args.per_joint is not None),
+        ("--random", args.random is not None),
+        ("--position-only", args.position_only),
+        ("--avoid-collisions", args.avoid_collisions),
+        ("--check", args.check is not None),
+        ("--sigma-deg", args.sigma_deg is not None),
+    ):
+        if given:
+            raise UrdfcalError(
+                f"{flag} is for --kind tracker: --kind {args.kind} plans --rows M contacts "
+                "on the cells of --cells"
+            )
+    if args.cells is None:
+        what = "plates" if args.kind == "plane" else "fixed points"
+        raise UrdfcalError(f"--kind {args.kind} needs --cells CELLS.yaml, the nominal {what}")
+
+
+def _run_contact(args: argparse.Namespace) -> int:
+    """``plan --kind plane|point --cells CELLS.yaml``: D-optimal contact rows."""
+    from urdfcal.cells import read_cells
+    from urdfcal.plan import plan_contact
+
+    if args.output is None:
+        raise UrdfcalError("give -o POSES.csv, the configurations file to write")
+    if args.margin >= 0.5:
+        raise UrdfcalError(
+            f"--margin {args.margin:g} leaves no room between the limits: give less than 0.5"
+        )
+    chain = chain_from_args(args, csv=True)
+    out = check_output_path(args.output, inputs=[args.urdf, args.cells], force=args.force)
+    cells = read_cells(args.cells, args.kind)
+    if args.probe is not None:
+        probe, source = np.array(args.probe), "--probe"
+    elif cells.probe is not None:
+        probe, source = cells.probe, Path(args.cells).name
+    else:
+        probe, source = np.zeros(3), "the tip link origin"
+    rows = args.rows or 100
+    threads.allow((args.candidates or 2000) * 3 * (4 * chain.n + 6))
+    with Progress("plan", quiet=args.quiet) as progress:
+        plan = plan_contact(
+            chain,
+            args.kind,
+            rows,
+            np.random.default_rng(args.seed),
+            probe=probe,
+            plates=cells.plates,
+            points=cells.points,
+            point_ids=cells.point_ids,
+            candidates=args.candidates,
+            margin=args.margin,
+            sigma_mm=args.sigma_mm,
+            progress=progress,
+        )
+    probe_text = ", ".join(f"{v:g}" for v in probe)
+    comments = _comments(args, chain, plan)
+    comments[-1] = (
+        f"columns: revolute joints in {args.angle_unit}, prismatic joints in "
+        f"{args.length_unit}; {args.kind}: the {'plate' if args.kind == 'plane' else 'point'} "
+        f"the probe touches (probe at {probe_text} m on {chain.tip}, from {source})"
+    )
+    comments[2:2] = [
+        f"each row puts the nominal probe on its {'plate' if args.kind == 'plane' else 'point'} "
+        f"of {Path(args.cells).name} (base link frame)",
+        *plan.notes,
+    ]
+    ids = np.asarray(plan.contact_ids, dtype=object)[plan.contact]
+    text = format_configurations(
+        plan.q,
+        chain,
+        comments=comments,
+        angle_unit=args.angle_unit,
+        length_unit=args.length_unit,
+        labels=(args.kind, [str(i) for i in ids]),
+    )
+    atomic_write_text(out, text, inputs=[args.urdf, args.cells], force=args.force)
+    if not args.quiet:
+        for line in _summary(args, plan):
+            print(line)
+        for note in plan.notes:
+            print(f"note: {note}")
+    for warning in plan.warnings:
+        print(f"urdfcal: warning: {warning}", file=sys.stderr)
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
+    _check_contact_flags(args)
+    if args.kind != "tracker":
+        return _run_contact(args)
+    args.sigma_deg = 0.05 if args.sigma_deg is None else args.sigma_deg
     checking = args.avoid_collisions or args.check is not None
     if not checking:
         given = [
@@ -252,6 +383,14 @@ def _what(plan: Plan, ascii: bool) -> str:
             f"{plan.blocks} per joint, joint 1's block first"
         )
     kind = "full poses" if plan.pose else "positions"
+    if plan.kind != "tracker":
+        what = "plates" if plan.kind == "plane" else "fixed points"
+        return (
+            f"{len(plan.q)} rows, D-optimal for {plan.kind} contact from {plan.candidates} "
+            f"candidates on {len(plan.contact_ids)} {what} (greedy, then {plan.passes} exchange "
+            f"pass{'es' if plan.passes != 1 else ''} with {plan.exchanges} "
+            f"swap{'s' if plan.exchanges != 1 else ''})"
+        )
     return (
         f"{len(plan.q)} poses, D-optimal for {kind} from {plan.candidates} random candidates "
         f"(greedy, then {plan.passes} exchange pass{'es' if plan.passes != 1 else ''} with "
@@ -261,13 +400,16 @@ def _what(plan: Plan, ascii: bool) -> str:
 
 def _information(plan: Plan, ascii: bool) -> str:
     kind = "full poses" if plan.pose else "positions"
+    if plan.kind != "tracker":
+        kind = f"{plan.kind} contact"
     det = "log det(J^T J)" if ascii else "log det(JᵀJ)"
     text = f"minimal set: {plan.n_parameters} parameters ({kind})"
     if plan.rank < plan.n_parameters:
         text += f", {plan.rank} combinations of them determinable"
     text += f"; {det} {plan.log_det:.1f}"
     if plan.random_log_det is not None:
-        text += f" ({len(plan.q)} random poses: {plan.random_log_det:.1f})"
+        rows = "rows" if plan.kind != "tracker" else "poses"
+        text += f" ({len(plan.q)} random {rows}: {plan.random_log_det:.1f})"
     return text + f"; condition {plan.condition:.3g}"
 
 

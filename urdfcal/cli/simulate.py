@@ -330,6 +330,7 @@ def _run_contact(args: argparse.Namespace) -> int:
         point_contacts,
         random_plates,
         random_points,
+        spread_counts,
     )
 
     chain = chain_from_args(args, csv=True)
@@ -356,7 +357,10 @@ def _run_contact(args: argparse.Namespace) -> int:
     truth = perturb_robot(chain, rng, offset_mm=args.offset_mm, angle_deg=args.tilt_deg)
     probe = np.array(args.probe if args.probe is not None else DEFAULT_PROBE, dtype=float)
     sigma_m = (args.sigma_mm or 0.0) / 1000.0
-    split_counts = [(_spread(rows, count), "train"), (_spread(args.test, count), "test")]
+    split_counts = [
+        (spread_counts(rows, count), "train"),
+        (spread_counts(args.test, count), "test"),
+    ]
     if plane:
         plates = random_plates(
             truth.chain, probe, count, rng, size=args.plate_size, margin=args.margin
@@ -458,13 +462,6 @@ def _run_contact(args: argparse.Namespace) -> int:
         if path:
             print(f"wrote {path} ({what})")
     return 0
-
-
-def _spread(total: int, count: int) -> np.ndarray:
-    """``total`` rows over ``count`` plates or points, (count,), as evenly as possible."""
-    counts = np.full(count, total // count)
-    counts[: total % count] += 1
-    return counts
 
 
 def _truth_comment(args: argparse.Namespace, chain) -> str:
