@@ -97,7 +97,9 @@ def read_cells(path: str | os.PathLike[str], kind: str) -> Cells:
                 or not (math.isfinite(size) and size > 0)
             ):
                 raise CellError(f"{name}: {where} size must be a positive number (m), not {size!r}")
-            plates.append(Plate(ident, centre, normal / length, float(size)))
+            if abs(length - 1.0) > 1e-12:  # a unit normal is kept bit for bit
+                normal = normal / length
+            plates.append(Plate(ident, centre, normal, float(size)))
         else:
             points.append(_vector(name, f"{where} xyz", entry.get("xyz")))
     return Cells(
