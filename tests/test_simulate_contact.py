@@ -198,3 +198,74 @@ def test_simulate_contact_errors(tmp_path: Path, capsys, extra, message) -> None
     assert main(["simulate", str(SAMPLES / "puma560.urdf"), "-o", str(out), *extra]) == 2
     assert message in capsys.readouterr().err
     assert not out.exists()
+
+
+def _aligned_error(a: np.ndarray, b: np.ndarray, scale: bool) -> float:
+    """Largest distance (m) between points b (M, 3) and points a after the best similarity
+    (``scale``) or rigid transform of a onto b (Umeyama)."""
+    ma, mb = a.mean(axis=0), b.mean(axis=0)
+    U, S, Vt = np.linalg.svd((b - mb).T @ (a - ma))
+    D = np.diag([1.0, 1.0, np.linalg.det(U @ Vt)])
+    R = U @ D @ Vt
+    s = np.trace(np.diag(S) @ D) / np.sum((a - ma) ** 2) if scale else 1.0
+    return float(np.max(np.linalg.norm(s * (a - ma) @ R.T + mb - b, axis=1)))
+
+
+@pytest.mark.parametrize(
+    ("robot", "kind", "rows"),
+    [("puma560", "plane", 60), ("puma560", "point", 30), ("gantry", "plane", 60)],
+)
+def test_noise_free_contact_data_recover_the_true_robot(tmp_path: Path, robot, kind, rows):
+    """simulate → fit: the calibrated URDF with the fitted probe puts the probe where the true
+    robot does, to 1e-9 m at held-out configurations, after the best similarity transform
+    (an arm without prismatic joints: scale unobservable) or rigid one (the gantry)."""
+    import json
+
+    urdf = SAMPLES / f"{robot}.urdf"
+    paths = {k: tmp_path / k for k in ("d.csv", "t.urdf", "c.yaml", "cal.urdf", "r.json")}
+    assert (
+        main(
+            [
+                "simulate",
+                str(urdf),
+                "-o",
+                str(paths["d.csv"]),
+                "--kind",
+                kind,
+                "--rows",
+                str(rows),
+                "--test",
+                "0",
+                "--seed",
+                "2",
+                "--true-urdf",
+                str(paths["t.urdf"]),
+                "--true-cells",
+                str(paths["c.yaml"]),
+            ]
+        )
+        == 0
+    )
+    assert (
+        main(
+            [
+                "fit",
+                str(urdf),
+                str(paths["d.csv"]),
+                "-o",
+                str(paths["cal.urdf"]),
+                "--report",
+                str(paths["r.json"]),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
+    report = json.loads(paths["r.json"].read_text())
+    truth, calibrated = load_chain(paths["t.urdf"]), load_chain(paths["cal.urdf"])
+    q = random_configs(truth, 200, np.random.default_rng(7))
+    a = probe_positions(calibrated, q, np.array(report["probe_xyz_m"]))
+    b = probe_positions(truth, q, read_cells(paths["c.yaml"], kind).probe)
+    prismatic = any(j.prismatic for j in truth.joints)
+    assert _aligned_error(a, b, scale=not prismatic) < 1e-9
+    assert _aligned_error(a, b, scale=False) > 1e-6 or prismatic  # the scale was not seen
