@@ -204,7 +204,7 @@ def _check_kind_flags(args: argparse.Namespace) -> None:
     if args.kind == "tracker":
         given = [d for d in _CONTACT_ONLY if getattr(args, d) is not None]
         if given:
-            raise UsageError(f"{_flag(given[0])} is for --kind plane or point")
+            raise UrdfcalError(f"{_flag(given[0])} is for --kind plane or point")
         args.per_joint = 7 if args.per_joint is None else args.per_joint
         args.noise_deg = 0.0 if args.noise_deg is None else args.noise_deg
         args.noise_mm = 0.0 if args.noise_mm is None else args.noise_mm
@@ -214,13 +214,13 @@ def _check_kind_flags(args: argparse.Namespace) -> None:
         given.insert(0, "position_only")
     if given:
         hint = {"noise_mm": " (give --sigma-mm)", "noise_deg": " (give --joint-noise-deg)"}
-        raise UsageError(
+        raise UrdfcalError(
             f"{_flag(given[0])} is for --kind tracker{hint.get(given[0], '')}: --kind "
             f"{args.kind} draws its own configurations"
         )
     other = "points" if args.kind == "plane" else "planes"
     if getattr(args, other) is not None:
-        raise UsageError(f"--{other} is for --kind {other[:-1]}")
+        raise UrdfcalError(f"--{other} is for --kind {other[:-1]}")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -317,10 +317,6 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-class UsageError(UrdfcalError):
-    """Flags that do not go together."""
-
-
 def _run_contact(args: argparse.Namespace) -> int:
     """``simulate --kind plane|point``: a touch probe on plates, or on fixed points."""
     from urdfcal.cells import format_cells
@@ -349,7 +345,7 @@ def _run_contact(args: argparse.Namespace) -> int:
     least = 3 if plane else 2  # fit drops the planes (points) with fewer train rows
     what = "plate" if plane else "point"
     if rows < least * count:
-        raise UsageError(
+        raise UrdfcalError(
             f"--rows {rows} gives {count} {what}s fewer than {least} rows each: give at least "
             f"{least * count} rows (or fewer {what}s)"
         )
