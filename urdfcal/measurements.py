@@ -125,8 +125,8 @@ class Measurements:
     probe point touches), with ``poses`` and ``points`` None. ``split``: (N,) ``"train"``
     or ``"test"``; ``lines``: (N,) 1-based line numbers in ``path``. ``joint_types`` (as
     :attr:`JointSpec.type`, same order as ``joint_names``) is needed only to write revolute
-    or prismatic columns in deg or mm. ``pose_of``: what the file's pose columns held (:data:`POSE_OF`);
-    ``poses`` is world_T_measured either way.
+    or prismatic columns in deg or mm. ``pose_of``: what the file's pose columns held
+    (:data:`POSE_OF`); ``poses`` is world_T_measured either way.
     """
 
     joint_names: tuple[str, ...]

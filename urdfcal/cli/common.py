@@ -166,3 +166,10 @@ def add_pose_of_option(parser: argparse.ArgumentParser) -> None:
         "world-in-tip: measured_T_world, the fixed marker seen from a camera on the tip "
         "(use with --measured-frame estimate for the camera's mount)",
     )
+def xyz_m(text: str) -> tuple[float, float, float]:
+    """``X,Y,Z`` (argparse type): three finite numbers, m."""
+    parts = text.split(",")
+    if len(parts) != 3:
+        raise argparse.ArgumentTypeError(f"{text!r} is not X,Y,Z (three numbers, m, with commas)")
+    x, y, z = (_number(part.strip()) for part in parts)
+    return x, y, z
