@@ -166,6 +166,8 @@ def add_pose_of_option(parser: argparse.ArgumentParser) -> None:
         "world-in-tip: measured_T_world, the fixed marker seen from a camera on the tip "
         "(use with --measured-frame estimate for the camera's mount)",
     )
+
+
 def xyz_m(text: str) -> tuple[float, float, float]:
     """``X,Y,Z`` (argparse type): three finite numbers, m."""
     parts = text.split(",")
