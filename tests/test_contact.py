@@ -534,4 +534,5 @@ def test_a_given_probe_is_held(tmp_path: Path) -> None:
     assert code == 0, err
     r = json.loads(report.read_text())
     assert r["probe_std_m"] == [0.0, 0.0, 0.0]
-    assert abs(np.linalg.norm(r["probe_xyz_m"]) - np.linalg.norm(PROBE)) < 1e-12
+    assert r["probe_xyz_m"] == [0.01, -0.02, 0.06]
+    assert any("determined by the given probe point" in n for n in r["notes"])

@@ -475,11 +475,13 @@ def _calibrate_contact(
         )
     selection["effective_parameters"] = float(refinement.effective_parameters)
     selection["parameters"] = int(refinement.n_parameters)
-    # the last joint's unobservable turn about (and slide along) its axis goes to the probe
-    geometry = refinement.contact.geometry
-    model_, held = hold_tip_frame(refinement.model, template, geometry.probe[None])
-    geometry = replace(geometry, probe=held[0])
-    refinement = replace(refinement, contact=replace(refinement.contact, geometry=geometry))
+    # the last joint's unobservable turn about (and slide along) its axis goes to a fitted
+    # probe (a given one stays as given, and the links hold them)
+    geometry, model_ = refinement.contact.geometry, refinement.model
+    if probe is None:
+        model_, held = hold_tip_frame(model_, template, geometry.probe[None])
+        geometry = replace(geometry, probe=held[0])
+        refinement = replace(refinement, contact=replace(refinement.contact, geometry=geometry))
     return Calibration(
         template,
         nominal_geometry,

@@ -36,6 +36,7 @@ from urdfcal.cpc import CpcModel
 from urdfcal.errors import IdentificationError
 from urdfcal.identify.identifiability import (
     PARTICIPATION_TOLERANCE,
+    Identifiability,
     analyse_jacobian,
     describe_groups,
     null_space_groups,
@@ -84,8 +85,7 @@ class ContactGeometry:
 
     def probe_points(self, model: CpcModel, q: np.ndarray) -> np.ndarray:
         """(N, 3) the probe point in the base frame, m, at q (N, n)."""
-        T = model.fk(np.atleast_2d(q))
-        return T[:, :3, :3] @ self.probe + T[:, :3, 3]
+        return _probe_points(model, np.atleast_2d(q), self.probe)
 
     def residuals(self, model: CpcModel, data) -> np.ndarray:
         """Signed distance to the plane (N,) or the offset from the point (N, 3), m."""
@@ -433,7 +433,7 @@ class _Solution:
     z: np.ndarray
     J: np.ndarray
     gauge: np.ndarray  # (size, size or size − 1): the steps the scale gauge allows
-    ident: object
+    ident: Identifiability
     basis: np.ndarray  # gauge · ident.whitened
     sigma: float
     converged: bool
@@ -588,7 +588,9 @@ def refine_contact(
     obs = Observations.from_data(data)
     kind, ids = data.contact_kind, tuple(data.contact_ids)
     fixed_probe = probe is not None
-    scale_free = not bool(np.any(model.prismatic))
+    prismatic = bool(np.any(model.prismatic))
+    # a given probe, with the nominal tool joints, is a known length on the arm
+    scale_free = not prismatic and not fixed_probe
     dummy = ContactGeometry(kind, ids, np.zeros(3), np.tile([0.0, 0.0, 1.0, 0.0], (len(ids), 1)))
     size = layout_for(model, dummy, fixed_probe).size
     size -= 1 if scale_free else 0
@@ -603,10 +605,12 @@ def refine_contact(
     known = None
     if known_length is not None:
         if not scale_free:
-            raise IdentificationError(
-                "--known-length: the arm has a prismatic joint, whose readings (m) already fix "
-                "the scale; leave the flag out"
+            why = (
+                "the arm has a prismatic joint, whose readings (m) already fix the scale"
+                if prismatic
+                else "--probe gives the probe point, which with the nominal tool fixes the scale"
             )
+            raise IdentificationError(f"--known-length: {why}; leave the flag out")
         a, b, length = known_length
         for name in (a, b):
             if name not in ids:
@@ -675,8 +679,13 @@ def refine_contact(
     names = tuple(robot_names) + _contact_names(state_geometry)
     hint = _hint(kind, hint_maker(state_model, obs, False, False))
     unidentifiable = describe_groups(null_space_groups(null, names), hint)
-    if not scale_free:
+    if prismatic:
         scale = "the prismatic joint readings determine the scale"
+    elif fixed_probe:
+        scale = (
+            "the scale is determined by the given probe point (--probe) with the nominal tool "
+            "joints, a lever that may be short next to the arm (see the stds)"
+        )
     elif known is None:
         scale = (
             "the overall scale is not observable from contact data of an arm without "
