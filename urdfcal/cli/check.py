@@ -8,6 +8,9 @@ squares with the target offsets, or the measured point of plain x, y, z data, in
 frame), or taken from a fit report (``--world-T-base report.json``, which also gives the
 target offsets). So ``check`` on the nominal URDF reproduces the report's ``nominal``
 residuals, and on the calibrated URDF with ``--world-T-base`` its ``calibrated`` ones.
+Plane and point contact rows are scored by the probe point's distance to its plane or
+point, with the report's probe and planes / points (refitted to the train rows, the probe
+at the tip link origin, without a report).
 """
 
 from __future__ import annotations
@@ -61,7 +64,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         type=file_name,
         metavar="REPORT",
         dest="report",
-        help="take world_T_base (and the target offsets, and tip_T_measured) from this "
+        help="take world_T_base (and the target offsets, tip_T_measured, or a contact fit's "
+        "probe and planes / points) from this "
         "`fit --report` JSON instead of fitting them; its chain's base and tip are the "
         "default --base/--tip",
     )
