@@ -296,6 +296,42 @@ def test_the_jacobian_is_exact_away_from_zero(kind, rrpr, tip_on_axis):
     np.testing.assert_allclose(JW, J @ W, rtol=1e-12, atol=1e-9 * np.max(np.abs(J)))
 
 
+@pytest.mark.parametrize("kind", ["pose", "targets"])
+def test_the_compliance_columns_are_exact(kind, rrpr):
+    """The compliance coefficients' derivatives against central differences, on every joint
+    of a chain with a prismatic one (a slide moves the tip but turns nothing)."""
+    rng = np.random.default_rng(11)
+    model = CpcModel.from_chain(rrpr)
+    q = random_configs(rrpr, 15, rng)
+    if kind == "pose":
+        data, targets = Data(q, poses=add_pose_noise(model.fk(q), rng, 1.0, 10.0)), None
+    else:
+        targets = rng.uniform(-0.1, 0.1, (2, 3))
+        data = Data(q, points=tip_points(model, q, targets))
+    obs = replace(jacobian.Observations.from_data(data), torques=rng.normal(0, 5, (15, rrpr.n)))
+    blocks = parameters.blocks_for(model, obs.pose, "all")
+    basis = None if targets is None else parameters.target_basis(model, targets, True)
+    joints = tuple(range(rrpr.n))
+    layout = parameters.Layout(model, blocks, targets, basis, joints, np.full(rrpr.n, 1e-3))
+    theta = rng.uniform(-0.1, 0.1, layout.size)
+    sigma = np.array([1e-3, 1e-2])
+    _, J = jacobian.evaluate(layout, obs, theta, sigma)
+    h = 1e-7
+    columns = range(layout.size - rrpr.n, layout.size)
+    numeric = np.stack(
+        [
+            (
+                jacobian.evaluate(layout, obs, theta + h * e, sigma, jacobian=False)
+                - jacobian.evaluate(layout, obs, theta - h * e, sigma, jacobian=False)
+            )
+            / (2 * h)
+            for e in np.eye(layout.size)[list(columns)]
+        ],
+        axis=1,
+    )
+    assert np.max(np.abs(J[:, list(columns)] - numeric)) < 1e-6 * np.max(np.abs(numeric))
+
+
 # --- noisy data ---------------------------------------------------------------------------
 
 

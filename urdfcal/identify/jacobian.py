@@ -388,8 +388,9 @@ def _compliance_derivatives(layout, obs, R, t, rows, p, e, sigma) -> np.ndarray:
             tj = t[j] if rows is None else t[j][rows]
             dp = np.cross(axis, p - tj)
         parts = [(dp * tau[:, None] / sigma[0]).T.ravel()]
-        if e is not None:
-            do = np.einsum("sij,sj->si", inverse_left_jacobians(e), axis) * tau[:, None]
+        if e is not None:  # a slide turns nothing
+            turn = np.zeros_like(axis) if layout.model.prismatic[j] else axis
+            do = np.einsum("sij,sj->si", inverse_left_jacobians(e), turn) * tau[:, None]
             parts.append((do / sigma[1]).T.ravel())
         out.append(np.concatenate(parts))
     return np.array(out)
