@@ -78,8 +78,9 @@ def aligned_error(a: np.ndarray, b: np.ndarray, scale: bool) -> np.ndarray:
     return np.linalg.norm(s * (a - ma) @ R.T + mb - b, axis=1)
 
 
-def run(robot: str, kind: str, seed: int, rows: int, folder: Path) -> tuple[float, float]:
-    """Mean and largest held-out error (mm) of one simulated data set of ``kind``."""
+def run(robot: str, kind: str, seed: int, rows: int, folder: Path) -> tuple[float, float, float]:
+    """Mean and largest held-out error (mm) of one simulated data set of ``kind``, and the
+    mean after a rigid transform only (the scale error included)."""
     urdf = ROOT / "sample_robots" / f"{robot}.urdf"
     data, truth, cells = folder / "d.csv", folder / "t.urdf", folder / "c.yaml"
     calibrated, report = folder / "cal.urdf", folder / "r.json"
@@ -130,7 +131,8 @@ def run(robot: str, kind: str, seed: int, rows: int, folder: Path) -> tuple[floa
     else:
         a, b, scale = fitted.fk(q)[:, :3, 3], true_chain.fk(q)[:, :3, 3], False
     error = aligned_error(a, b, scale) * 1000.0
-    return float(error.mean()), float(error.max())
+    rigid = aligned_error(a, b, False) * 1000.0
+    return float(error.mean()), float(error.max()), float(rigid.mean())
 
 
 def main_script() -> None:
@@ -147,8 +149,11 @@ def main_script() -> None:
         f"{args.rows} train rows per data set, {args.seeds} seeds; held-out error (mm) of the "
         "measured point at 500 random configurations after alignment"
     )
-    print("| robot | kind | noise (σ) | alignment | mean error mm (± over seeds) | max mm |")
-    print("|---|---|---|---|---|---|")
+    print(
+        "| robot | kind | noise (σ) | alignment | mean error mm (± over seeds) | max mm "
+        "| rigid mean mm |"
+    )
+    print("|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         for robot in args.robots:
             prismatic = any(
@@ -163,7 +168,7 @@ def main_script() -> None:
                     f"| {robot} | {kind} | {NOISE[kind]} | "
                     f"{'similarity' if similarity else 'rigid'} | "
                     f"{results[:, 0].mean():.4f} ± {results[:, 0].std():.4f} | "
-                    f"{results[:, 1].max():.4f} |",
+                    f"{results[:, 1].max():.4f} | {results[:, 2].mean():.4f} |",
                     flush=True,
                 )
 
