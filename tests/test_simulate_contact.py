@@ -213,7 +213,7 @@ def _aligned_error(a: np.ndarray, b: np.ndarray, scale: bool) -> float:
 
 @pytest.mark.parametrize(
     ("robot", "kind", "rows"),
-    [("puma560", "plane", 60), ("puma560", "point", 30), ("gantry", "plane", 60)],
+    [("puma560", "plane", 40), ("puma560", "point", 20), ("gantry", "plane", 60)],
 )
 def test_noise_free_contact_data_recover_the_true_robot(tmp_path: Path, robot, kind, rows):
     """simulate → fit: the calibrated URDF with the fitted probe puts the probe where the true
