@@ -38,12 +38,13 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
+import scipy.linalg
 
 from urdfcal.chain import Chain
 from urdfcal.contact_poses import Plate, plane_contacts, point_contacts, spread_counts
 from urdfcal.cpc import CpcModel
 from urdfcal.errors import IdentificationError
-from urdfcal.identify.contact import ROWS_PER_CONTACT
+from urdfcal.identify.contact import ROWS_PER_CONTACT, design_scale_constraint
 from urdfcal.identify.identifiability import analyse_jacobian, null_space_groups
 from urdfcal.identify.jacobian import design_jacobian
 from urdfcal.simulate import joint_ranges, protocol_configs, random_configs
@@ -754,9 +755,10 @@ def plan_contact(
     the contact fit (links, the probe, 3 parameters per plate or point; σ ``sigma_mm`` per
     residual: the distance to the plane, each coordinate from the point); the overall
     scale, which contact data of an arm without prismatic joints cannot see, is left out
-    with a note. The accuracy is that of the probe over random configurations, in the
-    base frame with the scale held. Raises IdentificationError naming a plate or point
-    out of reach, or when ``count`` rows cannot determine the parameters."""
+    with a note (planned in the gauge of fit's scale constraint). The accuracy is that of
+    the probe over random configurations, in the base frame with the scale held. Raises
+    IdentificationError naming a plate or point out of reach, or when ``count`` rows
+    cannot determine the parameters."""
     _check(margin, sigma_mm, 1.0)
     if kind == "plane":
         ids = tuple(plate.id for plate in plates)
@@ -793,10 +795,11 @@ def plan_contact(
         )
 
     J, names = jacobian(pool.q, pool.contact)
+    scale = design_scale_constraint(model, contact_kind=kind, probe=probe, **geometry)
     basis, warning = _identifiable(model, J, names, pose=False, tip_point=False)
     notes = []
-    if basis is not None and not model.prismatic.any() and basis.shape[1] == len(names) - 1:
-        warning = None
+    if scale is not None and basis is not None and basis.shape[1] == len(names) - 1:
+        basis, warning = scipy.linalg.null_space(scale[None]), None  # fit's scale gauge
         notes.append(
             f"{kind} contact cannot see the arm's overall scale (no prismatic joint): planned "
             f"for the other {len(names) - 1} parameter combinations; fit keeps the scale at "
