@@ -11,11 +11,13 @@ held-out error (mm) over the seeds, with its spread and the worst configuration'
 
 Noise (standard deviations): laser tracker 0.05 mm per coordinate (and 0.01° per axis of
 orientation for full poses: uniform U[±√3 σ], as `simulate --noise-mm`); touch probe on
-plates 0.02 mm along the normal; probe centred on fixed points 0.05 mm per coordinate; no
-joint-reading noise (the same for every kind). Kinds that `simulate --kind` does not offer
-on this branch (camera) are skipped with a note.
+plates 0.02 mm along the normal; probe centred on fixed points 0.05 mm per coordinate; an
+eye-in-hand camera seeing a marker 0.1, 0.1, 1.0 mm (x, y, z of the camera: depth is
+worse) and 0.05° (Gaussian), fitted with `--pose-of world-in-tip --measured-frame estimate`
+and scored at the tip link origin; no joint-reading noise (the same for every kind).
 
     python scripts/data_kinds.py [--robots puma560 stanford_arm] [--seeds 3] [--rows 60]
+        [--kinds pose position plane point camera]
 """
 
 from __future__ import annotations
@@ -49,14 +51,16 @@ KINDS = {
     "position": ["--position-only", "--noise-mm", f"{TRACKER_MM * math.sqrt(3):.4g}"],
     "plane": ["--kind", "plane", "--sigma-mm", f"{PLANE_MM:g}"],
     "point": ["--kind", "point", "--sigma-mm", f"{POINT_MM:g}"],
-    "camera": ["--kind", "camera"],
+    "camera": ["--kind", "camera", "--noise-mm", "0.1,0.1,1.0", "--noise-deg", "0.05"],
 }
+#: `fit` options a kind needs (all else default).
+FIT = {"camera": ["--pose-of", "world-in-tip", "--measured-frame", "estimate"]}
 NOISE = {
     "pose": f"tracker {TRACKER_MM:g} mm, {TRACKER_DEG:g}°",
     "position": f"tracker {TRACKER_MM:g} mm",
     "plane": f"probe {PLANE_MM:g} mm ⊥ plate",
     "point": f"probe {POINT_MM:g} mm",
-    "camera": "camera",
+    "camera": "camera 0.1/0.1/1.0 mm, 0.05°",
 }
 
 
@@ -118,6 +122,7 @@ def run(robot: str, kind: str, seed: int, rows: int, folder: Path) -> tuple[floa
                     str(report),
                     "--force",
                     "--quiet",
+                    *FIT.get(kind, []),
                 ]
             )
     if code != 0:
@@ -140,8 +145,9 @@ def main_script() -> None:
     parser.add_argument("--robots", nargs="+", default=["puma560", "stanford_arm"])
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--rows", type=int, default=60)
+    parser.add_argument("--kinds", nargs="+", choices=list(KINDS), default=list(KINDS))
     args = parser.parse_args()
-    kinds = [k for k in KINDS if k in available_kinds()]
+    kinds = [k for k in args.kinds if k in available_kinds()]
     for k in KINDS:
         if k not in kinds:
             print(f"note: `simulate --kind {k}` is not on this branch: {k} skipped")
