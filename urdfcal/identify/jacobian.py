@@ -29,8 +29,10 @@ __all__ = ["Observations", "design_jacobian", "evaluate", "moved_frames", "point
 class Observations:
     """The measured rows, ready for residuals.
 
-    Pose data: ``position`` (N, 3) m and ``rotation_t`` (N, 3, 3) = R_measᵀ. Point data:
-    one observation per seen point, ``row`` (S,), ``target`` (S,), ``points`` (S, 3) m.
+    Pose data: ``position`` (N, 3) m and ``rotation_t`` (N, 3, 3) = R_measᵀ (any layout;
+    :meth:`from_data` makes it a view of a rows-last array, as :func:`evaluate` reads it).
+    Point data: one observation per seen point, ``row`` (S,), ``target`` (S,), ``points``
+    (S, 3) m.
     ``torques`` (N, k): the compliance regressors of the rows (see
     :mod:`urdfcal.identify.compliance`), N·m, or None."""
 
