@@ -42,8 +42,10 @@ __all__ = [
 class Observations:
     """The measured rows, ready for residuals.
 
-    Pose data: ``position`` (N, 3) m and ``rotation_t`` (N, 3, 3) = R_measᵀ. Point data:
-    one observation per seen point, ``row`` (S,), ``target`` (S,), ``points`` (S, 3) m.
+    Pose data: ``position`` (N, 3) m and ``rotation_t`` (N, 3, 3) = R_measᵀ (any layout;
+    :meth:`from_data` makes it a view of a rows-last array, as :func:`evaluate` reads it).
+    Point data: one observation per seen point, ``row`` (S,), ``target`` (S,), ``points``
+    (S, 3) m.
     Contact data: ``contact_kind`` ("plane" | "point") and ``contact`` (N,) the plane or
     point of each row (:mod:`urdfcal.identify.contact`), ``n_targets`` their count.
     ``torques`` (N, k): the compliance regressors of the rows (see
