@@ -318,13 +318,6 @@ def frame_points(frames: np.ndarray, length: float) -> np.ndarray:
     return np.concatenate([t[:, None], t[:, None] + np.einsum("mij,kj->mki", R, tips)], 1)
 
 
-def frame_distance(a: np.ndarray, b: np.ndarray, length: float) -> np.ndarray:
-    """RMS distance (m) between the :func:`frame_points` of frames a and b (..., 4, 4)."""
-    a, b = np.reshape(a, (-1, 4, 4)), np.reshape(b, (-1, 4, 4))
-    d = frame_points(a, length) - frame_points(b, length)
-    return np.sqrt(np.mean(np.sum(d**2, axis=2), axis=1))
-
-
 def origin_changes(nominal: np.ndarray, other: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """How far origins (m, 4, 4) moved from nominal ones (m, 4, 4): (shift ‖Δt‖ (m,) m, turn
     (m,) rad, the rotation angle of R_nomᵀ R), the two measures :func:`_align_gauges` bounds."""
@@ -336,8 +329,8 @@ def origin_changes(nominal: np.ndarray, other: np.ndarray) -> tuple[np.ndarray, 
 
 def _gauge(prismatic: bool, target: np.ndarray, length: float) -> np.ndarray:
     """The transform commuting with the joint motion (Rot_z(β)·Trans_z(d) for a revolute
-    joint, Rot_z(β)·Trans(t) for a prismatic one) closest to ``target`` (4, 4) in the
-    :func:`frame_distance` that :func:`_align_gauges` minimises."""
+    joint, Rot_z(β)·Trans(t) for a prismatic one) closest to ``target`` (4, 4): the least
+    squared distance of their :func:`frame_points`, as in :func:`_align_gauges`' start."""
     points = frame_points(np.eye(4)[None], length)[0]
     moved = frame_points(target[None], length)[0]
     return _procrustes_about_z(points, moved, prismatic)
@@ -444,12 +437,13 @@ def _align_gauges(
 
     What is minimised, in this order (:func:`_minimax_gauges`): (1) the largest turn of
     any origin; (2) among those gauges, the largest shift; what neither fixes stays where
-    a least-squares fit of all frames (the summed squared :func:`frame_distance` at the
-    robot's :func:`alignment_length`) put it. The true robot's origins are one choice of
-    gauges (they reproduce the same kinematics), so on noise-free data no origin turns
-    further from nominal than the truth's furthest-turned one (the least largest turn is at
-    most the truth's). Shifts stay within the truth's largest when the truth turns as
-    little as (1) allows, or shifts at least as much as (2)'s result. No rule can bound
+    a least-squares fit of all frames (the summed squared distance of their
+    :func:`frame_points` at the robot's :func:`alignment_length`) put it. The true robot's
+    origins are one choice of gauges (they reproduce the same kinematics), so on
+    noise-free data no origin turns further from nominal than the truth's furthest-turned
+    one (the least largest turn is at most the truth's). Shifts stay within the truth's
+    largest when the truth turns as little as (1) allows, or shifts at least as much as
+    (2)'s result. No rule can bound
     both for every truth: the result of (1)-(2) is an equally exact truth, for which only
     (1)'s least turns qualify, and then a truth that turns more but shifts less than (2)'s
     result (the iiwa of tests/test_frames_export.py) gets larger shifts than its own.
