@@ -3,7 +3,8 @@ fitted with `fit`'s default settings, scored against the true robot.
 
 For every sample robot, seed and kind: `urdfcal simulate` (a seeded perturbed true robot),
 `urdfcal fit` with no options, then the measured point of the calibrated URDF (the tip link
-origin for tracker data; the fitted probe `probe_xyz_m` for contact data) against the true
+origin for tracker data; the fitted probe `probe_xyz_m` for contact data; the camera,
+the tip link's frame with the fitted `tip_T_measured`) against the true
 robot's at 500 random held-out configurations, after the best rigid transform (the world, or
 for contact data the cell, is not observed), or the best similarity transform where the data
 cannot see the scale (contact data of an arm without prismatic joints). Prints the mean
@@ -82,6 +83,13 @@ def aligned_error(a: np.ndarray, b: np.ndarray, scale: bool) -> np.ndarray:
     return np.linalg.norm(s * (a - ma) @ R.T + mb - b, axis=1)
 
 
+def true_mount(csv: Path) -> np.ndarray:
+    """The true tip_T_measured (4, 4) that `simulate --kind camera` writes in its comments."""
+    key = "true tip_T_measured (row-major):"
+    line = next(x for x in csv.read_text().splitlines() if key in x)
+    return np.array([float(v) for v in line.split(key)[1].split()]).reshape(4, 4)
+
+
 def run(robot: str, kind: str, seed: int, rows: int, folder: Path) -> tuple[float, float, float]:
     """Mean and largest held-out error (mm) of one simulated data set of ``kind``, and the
     mean after a rigid transform only (the scale error included)."""
@@ -133,6 +141,11 @@ def run(robot: str, kind: str, seed: int, rows: int, folder: Path) -> tuple[floa
         a = probe_positions(fitted, q, np.array(json.loads(report.read_text())["probe_xyz_m"]))
         b = probe_positions(true_chain, q, read_cells(cells, kind).probe)
         scale = not any(j.prismatic for j in true_chain.joints)
+    elif kind == "camera":  # the camera's own frame: the tip link's is not all observed
+        fitted_mount = np.array(json.loads(report.read_text())["tip_T_measured"])
+        a = (fitted.fk(q) @ fitted_mount)[:, :3, 3]
+        b = (true_chain.fk(q) @ true_mount(data))[:, :3, 3]
+        scale = False
     else:
         a, b, scale = fitted.fk(q)[:, :3, 3], true_chain.fk(q)[:, :3, 3], False
     error = aligned_error(a, b, scale) * 1000.0
@@ -148,7 +161,7 @@ def main_script() -> None:
     parser.add_argument("--kinds", nargs="+", choices=list(KINDS), default=list(KINDS))
     args = parser.parse_args()
     kinds = [k for k in args.kinds if k in available_kinds()]
-    for k in KINDS:
+    for k in args.kinds:
         if k not in kinds:
             print(f"note: `simulate --kind {k}` is not on this branch: {k} skipped")
     print(
