@@ -134,26 +134,25 @@ def fraction(text: str) -> float:
     return value
 
 
-def one_or_three(text: str) -> float | tuple[float, float, float]:
-    """A positive number, or three separated by commas (x, y, z in the camera frame)."""
+def _one_or_three(text: str, each) -> float | tuple[float, float, float]:
+    """``each`` (an argparse type) of one value, or of three separated by commas."""
     parts = [p.strip() for p in text.split(",")]
     if len(parts) not in (1, 3):
         raise argparse.ArgumentTypeError(
             f"expected one value or three (X,Y,Z in the camera frame), got {text!r}"
         )
-    values = tuple(positive(p) for p in parts)
+    values = tuple(each(p) for p in parts)
     return values[0] if len(values) == 1 else values
+
+
+def one_or_three(text: str) -> float | tuple[float, float, float]:
+    """A positive number, or three separated by commas (x, y, z in the camera frame)."""
+    return _one_or_three(text, positive)
 
 
 def non_negative_one_or_three(text: str) -> float | tuple[float, float, float]:
     """A number >= 0, or three separated by commas (x, y, z in the camera frame)."""
-    parts = [p.strip() for p in text.split(",")]
-    if len(parts) not in (1, 3):
-        raise argparse.ArgumentTypeError(
-            f"expected one value or three (X,Y,Z in the camera frame), got {text!r}"
-        )
-    values = tuple(non_negative(p) for p in parts)
-    return values[0] if len(values) == 1 else values
+    return _one_or_three(text, non_negative)
 
 
 def add_pose_of_option(parser: argparse.ArgumentParser) -> None:
