@@ -210,6 +210,15 @@ def _derivatives_into(blocks, maps, base, R, t, rows, points, inverse_jacobians,
         col += k
 
 
+def _deflected(layout: Layout, obs: Observations, theta: np.ndarray) -> np.ndarray:
+    """(N, n) the rows' joint readings with the compliance term at θ added (rad or m)."""
+    if not layout.compliant:
+        return obs.q
+    q = obs.q.copy()
+    q[:, list(layout.compliant)] += obs.torques * layout.compliance_at(theta)
+    return q
+
+
 def evaluate(
     layout: Layout,
     obs: Observations,
@@ -224,10 +233,7 @@ def evaluate(
     if obs.camera:
         return evaluate_camera(layout, obs, theta, sigma, basis, jacobian)
     model, targets = layout.apply(theta)
-    q = obs.q
-    if layout.compliant:
-        q = q.copy()
-        q[:, list(layout.compliant)] += obs.torques * layout.compliance_at(theta)
+    q = _deflected(layout, obs, theta)
     R_rows_last, t_rows_last, tip_rotation, tip_position = model.rows_last_frames(q)
     R, t = R_rows_last.transpose(0, 3, 1, 2), t_rows_last.transpose(0, 2, 1)  # as moved_frames
     if obs.pose:
@@ -312,10 +318,7 @@ def evaluate_camera(
     rotation of the tip and dp its move, dc = −R_tipᵀ (dp + p × dφ) (from d(Rᵀp) =
     Rᵀ(dp + [p]× dφ)) and de = J_l⁻¹ dφ."""
     model, _ = layout.apply(theta)
-    q = obs.q
-    if layout.compliant:
-        q = q.copy()
-        q[:, list(layout.compliant)] += obs.torques * layout.compliance_at(theta)
+    q = _deflected(layout, obs, theta)
     R, t, R_tip, t_tip = moved_frames(model, q)
     N = len(q)
     measured = -np.einsum("nij,nj->ni", obs.rotation_t, obs.position)  # −R_Mᵀ p_M
