@@ -462,6 +462,7 @@ def test_known_length_on_the_command_line(tmp_path: Path) -> None:
         (["--compliance", "on"], "--compliance on is not available"),
         (["--method", "closed-form"], "--method closed-form"),
         (["--world-T-base", "identity"], "--world-T-base"),
+        (["--measured-frame", "estimate"], "--measured-frame estimate needs full poses"),
     ],
 )
 def test_contact_flag_errors(tmp_path: Path, extra: list[str], message: str) -> None:

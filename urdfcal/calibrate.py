@@ -138,6 +138,12 @@ def calibrate(
             f"{flag} is for plane or point contact data; these are {train.kind} data"
         )
     if getattr(train, "contact_kind", None) is not None:
+        if estimate:
+            raise IdentificationError(
+                f"--measured-frame estimate needs full poses; these are {train.kind} contact "
+                "data, whose probe point is already free on the tip link (reported as "
+                "probe_xyz_m): leave the flag out"
+            )
         return _calibrate_contact(
             chain,
             train,
