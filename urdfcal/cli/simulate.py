@@ -32,7 +32,7 @@ from urdfcal.cli.common import (
 from urdfcal.errors import MeasurementError, OutputError, UrdfcalError
 from urdfcal.export import write_urdf
 from urdfcal.measurements import Measurements, read_configurations, write_measurements
-from urdfcal.output import atomic_output, atomic_write_text, check_output_path
+from urdfcal.output import atomic_output, check_output_path
 from urdfcal.simulate import (
     add_joint_noise,
     add_point_noise,
@@ -350,29 +350,31 @@ def run(args: argparse.Namespace) -> int:
         split=split,
         path=str(out),
     )
-    _write(args, chain, truth, out, inputs, data, comments, len(q_train))
+    _write(args, chain, truth, out, inputs, data, comments)
     return 0
 
 
-def _write(args, chain, truth, out, inputs, data, comments, n_train) -> None:
-    """Write the CSV (and the true URDF): both complete before either is renamed."""
+def _write(args, chain, truth, out, inputs, data, comments, extra=()) -> None:
+    """Write the CSV, the ``extra`` (path or None, text, what) files and the true URDF:
+    every output complete before any is renamed into place."""
     if (args.angle_unit, args.length_unit) != ("rad", "m"):
+        lengths = "prismatic joints" + (" and positions" if data.contact_kind is None else "")
         comments.append(
-            f"units: revolute joints in {args.angle_unit}, prismatic joints and positions in "
-            f"{args.length_unit} (fit --angle-unit {args.angle_unit} --length-unit "
-            f"{args.length_unit})"
+            f"units: revolute joints in {args.angle_unit}, {lengths} in {args.length_unit} "
+            f"(fit --angle-unit {args.angle_unit} --length-unit {args.length_unit})"
         )
     text = write_measurements(
         out, data, comments=comments, angle_unit=args.angle_unit, length_unit=args.length_unit
     )
-    if not args.true_urdf:
-        atomic_write_text(out, text, inputs=inputs, force=args.force)
-    else:  # both complete before either is renamed into place
-        with atomic_output(out, inputs=inputs, force=args.force) as tmp:
+    files = [(out, text)] + [(path, content) for path, content, _ in extra if path]
+    with ExitStack() as stack:
+        for path, content in files:
+            tmp = stack.enter_context(atomic_output(path, inputs=inputs, force=args.force))
             try:
-                tmp.write_text(text, encoding="utf-8", newline="")
+                tmp.write_text(content, encoding="utf-8", newline="")
             except OSError as err:
-                raise OutputError(f"cannot write {args.output}: {err.strerror}") from err
+                raise OutputError(f"cannot write {path}: {err.strerror}") from err
+        if args.true_urdf:
             write_urdf(
                 chain.document,
                 args.true_urdf,
@@ -381,10 +383,12 @@ def _write(args, chain, truth, out, inputs, data, comments, n_train) -> None:
                 comment=f"true robot simulated by urdfcal {__version__} from "
                 f"{Path(args.urdf).name}, seed {args.seed}",
             )
-    kind = "camera (world-in-tip pose)" if args.kind == "camera" else data.kind
-    print(f"wrote {out} ({n_train} train + {args.test} test rows, {kind} data)")
-    if args.true_urdf:
-        print(f"wrote {args.true_urdf} (the true robot)")
+    kind = "camera (world-in-tip pose)" if data.pose_of == "world-in-tip" else data.kind
+    train, test = len(data.train.q), len(data.test.q)
+    print(f"wrote {out} ({train} train + {test} test rows, {kind} data)")
+    for path, what in [(args.true_urdf, "the true robot")] + [(p, w) for p, _, w in extra]:
+        if path:
+            print(f"wrote {path} ({what})")
 
 
 def _camera(args, chain, truth, rng, out, inputs) -> int:
@@ -437,7 +441,7 @@ def _camera(args, chain, truth, rng, out, inputs) -> int:
         "true world_T_base (row-major): " + row_major(marker_T_base),
         "true tip_T_measured (row-major): " + row_major(tip_T_camera),
     ]
-    _write(args, chain, truth, out, inputs, data, comments, n_train)
+    _write(args, chain, truth, out, inputs, data, comments)
     return 0
 
 
@@ -549,38 +553,9 @@ def _run_contact(args: argparse.Namespace) -> int:
         "true probe on the tip link (m): " + " ".join(repr(float(v)) for v in probe),
         *_cell_comments(cells),
     ]
-    if (args.angle_unit, args.length_unit) != ("rad", "m"):
-        comments.append(
-            f"units: revolute joints in {args.angle_unit}, prismatic joints in "
-            f"{args.length_unit} (fit --angle-unit {args.angle_unit} --length-unit "
-            f"{args.length_unit})"
-        )
-    text = write_measurements(
-        out, data, comments=comments, angle_unit=args.angle_unit, length_unit=args.length_unit
+    _write(
+        args, chain, truth, out, inputs, data, comments, [(args.true_cells, cells, "the true cell")]
     )
-    with ExitStack() as stack:  # every output complete before any is renamed into place
-        for path, content in ((out, text), (args.true_cells, cells)):
-            if path:
-                tmp = stack.enter_context(atomic_output(path, inputs=inputs, force=args.force))
-                try:
-                    tmp.write_text(content, encoding="utf-8", newline="")
-                except OSError as err:
-                    raise OutputError(f"cannot write {path}: {err.strerror}") from err
-        if args.true_urdf:
-            write_urdf(
-                chain.document,
-                args.true_urdf,
-                origins=truth.origins,
-                force=args.force,
-                comment=f"true robot simulated by urdfcal {__version__} from "
-                f"{Path(args.urdf).name}, seed {args.seed}",
-            )
-    print(
-        f"wrote {out} ({len(data.train.q)} train + {len(data.test.q)} test rows, {data.kind} data)"
-    )
-    for path, what in ((args.true_urdf, "the true robot"), (args.true_cells, "the true cell")):
-        if path:
-            print(f"wrote {path} ({what})")
     return 0
 
 
