@@ -22,6 +22,7 @@ point), and draw more random configurations until every plate or point has its r
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -227,28 +228,15 @@ def plane_contacts(
     )
     normals = np.array([plate.normal for plate in plates])
     offsets = np.array([plate.offset for plate in plates])
-    found: list[list[tuple[np.ndarray, np.ndarray]]] = [[] for _ in plates]
-    have = np.zeros(len(plates), dtype=int)
-    drawn = 0
-    for batch in range(MAX_BATCHES):
-        need = np.flatnonzero(have < counts)
-        if not need.size or (batch >= HOPELESS and np.any(have[need] == 0)):
-            break
-        q = random_configs(chain, BATCH, rng, margin)
-        drawn += BATCH
-        p = probe_positions(chain, q, probe)
-        rows, which = [], []
-        for k in need:
-            plate = plates[k]
-            h = p @ plate.normal - plate.offset
-            radial = np.linalg.norm(p - plate.centre - h[:, None] * plate.normal, axis=1)
-            near = np.flatnonzero((np.abs(h) < 0.5 * plate.size) & (radial < 0.5 * plate.size))
-            rows.append(near[: 3 * (counts[k] - have[k])])
-            which.append(np.full(len(rows[-1]), k))
-        rows, which = np.concatenate(rows), np.concatenate(which)
-        if not rows.size:
-            continue
-        q, eps = q[rows], rng.normal(0.0, sigma_m, len(rows))
+
+    def near(p: np.ndarray, k: int) -> np.ndarray:
+        plate = plates[k]
+        h = p @ plate.normal - plate.offset
+        radial = np.linalg.norm(p - plate.centre - h[:, None] * plate.normal, axis=1)
+        return np.flatnonzero((np.abs(h) < 0.5 * plate.size) & (radial < 0.5 * plate.size))
+
+    def solve(q: np.ndarray, which: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        eps = rng.normal(0.0, sigma_m, len(q))
         q, ok = _solve_plane(chain, probe, q, normals[which], offsets[which] + eps, lo, hi, step)
         p = probe_positions(chain, q, probe)
         h = np.einsum("ka,ka->k", normals[which], p) - offsets[which]
@@ -257,14 +245,10 @@ def plane_contacts(
         sizes = np.array([plates[k].size for k in which])
         ok &= np.abs(h - eps) <= EXACT_M
         ok &= radial <= 0.5 * sizes
-        ok &= np.all((q >= lo) & (q <= hi), axis=1)
-        for k in need:
-            mine = ok & (which == k)
-            take = np.flatnonzero(mine)[: counts[k] - have[k]]
-            found[k].append((q[take], eps[take]))
-            have[k] += len(take)
-    _check_found(have, counts, [plate.id for plate in plates], "plate", drawn)
-    return _collect(found)
+        return q, eps, ok
+
+    ids = [plate.id for plate in plates]
+    return _gather(chain, probe, counts, ids, "plate", rng, margin, near, 3, solve)
 
 
 def _solve_plane(
@@ -323,39 +307,22 @@ def point_contacts(
     ids = ids or [str(k + 1) for k in range(len(points))]
     lo, hi = joint_ranges(chain, margin)
     radius = 0.3 * workspace_spread(chain, probe, np.random.default_rng(0))
-    found: list[list[tuple[np.ndarray, np.ndarray]]] = [[] for _ in points]
-    have = np.zeros(len(points), dtype=int)
-    drawn = 0
-    for batch in range(MAX_BATCHES):
-        need = np.flatnonzero(have < counts)
-        if not need.size or (batch >= HOPELESS and np.any(have[need] == 0)):
-            break
-        q = random_configs(chain, BATCH, rng, margin)
-        drawn += BATCH
-        p = probe_positions(chain, q, probe)
-        rows, which = [], []
-        for k in need:
-            near = np.flatnonzero(np.linalg.norm(p - points[k], axis=1) < radius)
-            rows.append(near[: 2 * (counts[k] - have[k])])
-            which.append(np.full(len(rows[-1]), k))
-        rows, which = np.concatenate(rows), np.concatenate(which)
-        if not rows.size:
-            continue
-        eps = rng.normal(0.0, sigma_m, (len(rows), 3))
+
+    def near(p: np.ndarray, k: int) -> np.ndarray:
+        return np.flatnonzero(np.linalg.norm(p - points[k], axis=1) < radius)
+
+    def solve(q: np.ndarray, which: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        eps = rng.normal(0.0, sigma_m, (len(q), 3))
         q = np.concatenate(
             [
-                _solve_points(chain, probe, q[rows[s]], points[which[s]] + eps[s], lo, hi)
-                for s in _chunks(len(rows), SOLVE_CHUNK)
+                _solve_points(chain, probe, q[s], points[which[s]] + eps[s], lo, hi)
+                for s in _chunks(len(q), SOLVE_CHUNK)
             ]
         )
         error = np.linalg.norm(probe_positions(chain, q, probe) - points[which] - eps, axis=1)
-        ok = (error <= EXACT_M) & np.all((q >= lo) & (q <= hi), axis=1)
-        for k in need:
-            take = np.flatnonzero(ok & (which == k))[: counts[k] - have[k]]
-            found[k].append((q[take], eps[take]))
-            have[k] += len(take)
-    _check_found(have, counts, ids, "point", drawn)
-    return _collect(found)
+        return q, eps, error <= EXACT_M
+
+    return _gather(chain, probe, counts, ids, "point", rng, margin, near, 2, solve)
 
 
 def _solve_points(
@@ -413,6 +380,52 @@ def spread_counts(total: int, count: int) -> np.ndarray:
 
 def _chunks(count: int, size: int) -> list[slice]:
     return [slice(start, min(start + size, count)) for start in range(0, count, size)]
+
+
+def _gather(
+    chain: Chain,
+    probe: np.ndarray,
+    counts: np.ndarray,
+    ids: list[str],
+    what: str,
+    rng: np.random.Generator,
+    margin: float,
+    near: Callable[[np.ndarray, int], np.ndarray],
+    spare: int,
+    solve: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]],
+) -> Contacts:
+    """``counts[k]`` contacts with contact k, in batches of BATCH random configurations:
+    ``near(p, k)`` picks the rows whose probe positions p (BATCH, 3) lie close to contact
+    k (up to ``spare`` times the rows it still needs), ``solve(q, which)`` moves them onto
+    their contacts and returns (q, the aimed deviation, whether each row got there); rows
+    outside the limits are dropped. Raises IdentificationError (``what`` '<id>' out of
+    reach) when MAX_BATCHES batches do not give enough."""
+    lo, hi = joint_ranges(chain, margin)
+    found: list[list[tuple[np.ndarray, np.ndarray]]] = [[] for _ in ids]
+    have = np.zeros(len(ids), dtype=int)
+    drawn = 0
+    for batch in range(MAX_BATCHES):
+        need = np.flatnonzero(have < counts)
+        if not need.size or (batch >= HOPELESS and np.any(have[need] == 0)):
+            break
+        q = random_configs(chain, BATCH, rng, margin)
+        drawn += BATCH
+        p = probe_positions(chain, q, probe)
+        rows, which = [], []
+        for k in need:
+            rows.append(near(p, k)[: spare * (counts[k] - have[k])])
+            which.append(np.full(len(rows[-1]), k))
+        rows, which = np.concatenate(rows), np.concatenate(which)
+        if not rows.size:
+            continue
+        q, eps, ok = solve(q[rows], which)
+        ok &= np.all((q >= lo) & (q <= hi), axis=1)
+        for k in need:
+            take = np.flatnonzero(ok & (which == k))[: counts[k] - have[k]]
+            found[k].append((q[take], eps[take]))
+            have[k] += len(take)
+    _check_found(have, counts, ids, what, drawn)
+    return _collect(found)
 
 
 def _check_found(
