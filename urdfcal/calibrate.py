@@ -362,15 +362,12 @@ def calibrate(
                 coefficients=refinement.compliance,
                 std=refinement.parameter_std[-len(joints) :],
             )
-    if refinement.rank < refinement.n_parameters and not allow_unidentifiable:
-        missing = refinement.n_parameters - refinement.rank
-        raise IdentificationError(
-            f"the data do not determine {missing} parameter combination(s): "
-            f"{'; '.join(refinement.unidentifiable)}; measure poses that move these joints "
-            "(see `urdfcal plan`), or pass --allow-unidentifiable to keep them nominal"
-        )
-    selection["effective_parameters"] = float(refinement.effective_parameters)
-    selection["parameters"] = int(refinement.n_parameters)
+    _check_rank(
+        refinement,
+        allow_unidentifiable,
+        selection,
+        "measure poses that move these joints (see `urdfcal plan`), ",
+    )
     model_, targets = refinement.model, refinement.targets
     if not pose:  # a plain x, y, z file measures the tip origin itself
         model_, targets = hold_tip_frame(model_, nominal, None if train.tip_point else targets)
@@ -474,15 +471,7 @@ def _calibrate_contact(
                 f"--drop-outliers would leave {kind}(s) {', '.join(lost)} with too few rows"
             )
         refinement = fit(kept, None)
-    if refinement.rank < refinement.n_parameters and not allow_unidentifiable:
-        missing = refinement.n_parameters - refinement.rank
-        raise IdentificationError(
-            f"the data do not determine {missing} parameter combination(s): "
-            f"{'; '.join(refinement.unidentifiable)}; or pass --allow-unidentifiable to keep "
-            "them nominal"
-        )
-    selection["effective_parameters"] = float(refinement.effective_parameters)
-    selection["parameters"] = int(refinement.n_parameters)
+    _check_rank(refinement, allow_unidentifiable, selection, "")
     # the last joint's unobservable turn about (and slide along) its axis goes to a fitted
     # probe (a given one stays as given, and the links hold them)
     geometry, model_ = refinement.contact.geometry, refinement.model
@@ -503,6 +492,21 @@ def _calibrate_contact(
         selection=selection,
         dropped=dropped,
     )
+
+
+def _check_rank(refinement, allow_unidentifiable: bool, selection: dict, advice: str) -> None:
+    """An IdentificationError naming the combinations the data leave undetermined (``advice``
+    before the --allow-unidentifiable way out), unless allowed; the parameter counts go
+    into ``selection``."""
+    if refinement.rank < refinement.n_parameters and not allow_unidentifiable:
+        missing = refinement.n_parameters - refinement.rank
+        raise IdentificationError(
+            f"the data do not determine {missing} parameter combination(s): "
+            f"{'; '.join(refinement.unidentifiable)}; {advice}or pass --allow-unidentifiable "
+            "to keep them nominal"
+        )
+    selection["effective_parameters"] = float(refinement.effective_parameters)
+    selection["parameters"] = int(refinement.n_parameters)
 
 
 def _plentiful(model: CpcModel, train) -> bool:
