@@ -705,13 +705,7 @@ def plan_d_optimal(
     )
     r = blocks.shape[1]
     warnings = [warning] if warning else []
-    spare = count * r - rank
-    if spare < 2 * rank:
-        warnings.append(
-            f"{count} poses give only {spare} residuals beyond the {rank} parameters: "
-            "fit estimates the noise from these; plan more poses, or give fit --sigma-mm"
-            + (" and --sigma-deg" if pose else "")
-        )
+    warnings += _few_residuals(count, r, rank, "poses", " and --sigma-deg" if pose else "")
     return Plan(
         q=q,
         protocol="d-optimal",
@@ -728,6 +722,19 @@ def plan_d_optimal(
         collisions=note,
         warnings=tuple(warnings),
     )
+
+
+def _few_residuals(count: int, per_row: int, rank: int, unit: str, more: str) -> list[str]:
+    """The warning (a list of 0 or 1) when ``count`` rows of ``per_row`` residuals leave
+    fewer than twice the ``rank`` parameters for the noise estimate; ``more``: flags
+    beside fit's --sigma-mm that fix the noise instead."""
+    spare = count * per_row - rank
+    if spare >= 2 * rank:
+        return []
+    return [
+        f"{count} {unit} give only {spare} residuals beyond the {rank} parameters: fit "
+        f"estimates the noise from these; plan more {unit}, or give fit --sigma-mm{more}"
+    ]
 
 
 def plan_contact(
@@ -832,12 +839,7 @@ def plan_contact(
     G = G.reshape(len(q_test), 3, -1) * (sigma_mm / 1000.0)
     accuracy = _accuracy(G, whitened @ whitened.T, sigma_mm, None)
     warnings = [warning] if warning else []
-    spare = count * r - rank
-    if spare < 2 * rank:
-        warnings.append(
-            f"{count} rows give only {spare} residuals beyond the {rank} parameters: fit "
-            "estimates the noise from these; plan more rows, or give fit --sigma-mm"
-        )
+    warnings += _few_residuals(count, r, rank, "rows", "")
     random_rows = rng.choice(len(pool.q), count, replace=False)
     return Plan(
         q=q,
