@@ -49,8 +49,9 @@ def read_world_T_base(text: str) -> np.ndarray:
     T = rigid_matrix(value, text)
     if np.max(np.abs(T[:3, :3].T @ T[:3, :3] - np.eye(3))) <= EXACT:
         return T
-    U, _, Vt = np.linalg.svd(T[:3, :3])
-    return transforms_from(U @ Vt, T[:3, 3])
+    # the nearest rotation (Markley's method), through a unit quaternion: orthonormal to
+    # rounding whatever LAPACK's SVD kernel would leave
+    return transforms_from(Rotation.from_matrix(T[:3, :3]).as_matrix(), T[:3, 3])
 
 
 def turn_and_slide(world_T_base: np.ndarray, chain: Chain) -> tuple[float, float]:
