@@ -34,7 +34,7 @@ def _world(rng) -> np.ndarray:
 
 def _held_out(cal, true: CpcModel, q, q_true=None) -> float:
     """Mean 3-D tip error (mm) of the calibrated model at q against the truth (seen at q_true)."""
-    got = cal.model.fk(cal.deflect(q))[:, :3, 3]
+    got = cal.model.fk(q)[:, :3, 3]
     want = true.fk(q if q_true is None else q_true)[:, :3, 3]
     return float(np.mean(np.linalg.norm(got - want, axis=1)) * 1000.0)
 
@@ -83,7 +83,7 @@ def test_plentiful_data_free_the_complete_set(puma):
     assert cal.refinement.n_parameters == 30
     assert cal.selection["decision"].startswith("the data determine every link parameter")
     assert cal.refinement.effective_parameters == cal.refinement.n_parameters
-    assert cal.compliance is None and cal.selection["compliance"]["used"] is False
+    assert cal.compensation is None and cal.selection["compliance"]["used"] is False
 
 
 def test_few_noisy_points_get_a_prior():
@@ -150,12 +150,13 @@ def test_compliance_recovered_and_not_invented(puma):
     c[1], c[2] = np.deg2rad(0.01), np.deg2rad(0.02)  # rad per N·m
     sag = lambda qs: qs + c * gravity.torques(qs)  # noqa: E731
     data = Measurements.of_rows(puma.joints, q, poses=true.fk(sag(q)))
-    cal = calibrate(puma, data)
-    assert cal.compliance is not None and cal.compliance.joints == (1, 2)
-    np.testing.assert_allclose(cal.compliance.coefficients, c[1:3], rtol=1e-8)
-    assert _held_out(cal, true, q_test, sag(q_test)) < 1e-9
+    comp = calibrate(puma, data).compensation
+    assert comp is not None and comp.compliance.joints == (1, 2)
+    np.testing.assert_allclose(comp.compliance.coefficients, c[1:3], rtol=1e-8)
+    got = comp.model.fk(comp.deflect(q_test))[:, :3, 3]
+    assert np.max(np.linalg.norm(got - true.fk(sag(q_test))[:, :3, 3], axis=1)) < 1e-12
     noisy = Measurements.of_rows(puma.joints, q, poses=add_pose_noise(true.fk(q), rng, 0.05, 0.1))
-    assert calibrate(puma, noisy).compliance is None
+    assert calibrate(puma, noisy).compensation is None
     with pytest.raises(IdentificationError, match="identifies the complete model only"):
         calibrate(puma, data, method="closed-form", compliance="on")
 
@@ -193,9 +194,10 @@ def test_cli_drop_outliers_and_group_column(tmp_path, puma):
 
 
 def test_cli_compliance_report_and_check(tmp_path, puma, capsys):
-    """fit writes the compliance term into the report (not the URDF); check with that
-    report applies it and reproduces fit's held-out residuals; without it, check sees the
-    URDF alone."""
+    """fit writes the compliance term into the report's compensation (not the -o URDF, which
+    is the fit without it); check of the -o URDF with that report sees the URDF alone and
+    reproduces fit's calibrated residuals; the compensation applied by check
+    (--compensation) reproduces fit's compensated ones."""
     rng = np.random.default_rng(9)
     truth = perturb_robot(puma, rng)
     true = CpcModel.from_chain(truth.chain, truth.world_T_base)
@@ -208,23 +210,29 @@ def test_cli_compliance_report_and_check(tmp_path, puma, capsys):
     csv, report, urdf = tmp_path / "d.csv", tmp_path / "r.json", tmp_path / "c.urdf"
     data = Measurements.of_rows(puma.joints, q, poses=poses, split=split)
     csv.write_text(write_measurements(csv, data))
+    comp = tmp_path / "comp.yaml"
     argv = ["fit", str(puma.path), str(csv), "-o", str(urdf), "--report", str(report)]
-    assert main(argv + ["--quiet"]) == 0
+    assert main(argv + ["--quiet", "--compensation", str(comp)]) == 0
     r = json.loads(report.read_text())
-    term = r["model"]["compliance_terms"]["joint_2"]
+    term = r["compensation"]["compliance_terms"]["joint_2"]
     assert term["deg_per_nm"] == pytest.approx(0.01, rel=1e-7)
-    assert r["residuals"]["test"]["calibrated"]["position_mm"]["max"] < 1e-6
-    alone = r["residuals"]["test"]["urdf_alone"]["position_mm"]["max"]
+    assert "compliance_terms" not in r["model"]
+    assert r["residuals"]["test"]["compensated"]["position_mm"]["max"] < 1e-6
+    alone = r["residuals"]["test"]["calibrated"]["position_mm"]["max"]
     assert alone > 0.5
     capsys.readouterr()
     check = ["check", str(urdf), str(csv), "--world-T-base", str(report), "--split", "test"]
     assert main(check) == 0
     out = capsys.readouterr().out
-    assert "compliance from" in out
+    assert "compliance from" not in out
     line = next(s for s in out.splitlines() if s.startswith("test "))
-    # check takes the gravity torques from the calibrated URDF, fit from the nominal one:
-    # the deflections differ by about 1 % of their size
-    assert float(line.split()[4]) < 0.05 * alone  # max mm
+    assert float(line.split()[4]) == pytest.approx(alone, rel=1e-6)  # max mm
+    check = ["check", str(tmp_path / "comp.urdf"), str(csv), "--compensation", str(comp)]
+    assert main(check + ["--split", "test"]) == 0
+    out = capsys.readouterr().out
+    assert "compensation from" in out
+    line = next(s for s in out.splitlines() if s.startswith("test "))
+    assert float(line.split()[4]) < 1e-6
 
 
 def test_cli_prior_free_and_fix(tmp_path, puma):

@@ -9,7 +9,10 @@ Models (how much the least squares frees; :mod:`urdfcal.identify.selection`): ``
 (the complete minimal set), ``offsets`` (encoder zero offsets, base and tool), ``auto``
 (the complete set, with a prior toward the nominal URDF when the evidence asks for one);
 and a compliance term when the gravity load of the URDF's links explains the data
-(``compliance="auto"``, by BIC) or when asked (``"on"``).
+(``compliance="auto"``, by BIC) or when asked (``"on"``). The compliance term never
+changes the calibrated model (the URDF that ``fit`` writes, the fit without the term): it
+and the geometry fitted jointly with it are a separate :class:`Compensation`, for a
+controller that applies the term.
 """
 
 from __future__ import annotations
@@ -53,8 +56,32 @@ EXPORT_TOLERANCE = 1e-9
 
 
 @dataclass(frozen=True)
+class Compensation:
+    """A compliance term and the geometry fitted jointly with it (models map joint values to
+    world_T_tip, m, rad): ``model`` predicts the robot at the joint values
+    ``compliance.deflect(q)`` of the readings q, not at q itself. ``dropped``: rows its own
+    drop_outliers refit left out."""
+
+    model: CpcModel
+    targets: np.ndarray | None  # (K, 3) tip frame, m
+    compliance: Compliance
+    refinement: RefineResult
+    dropped: tuple[dict, ...] = ()
+
+    def deflect(self, q: np.ndarray) -> np.ndarray:
+        """The joint values (N, n), rad or m, that ``model`` sees at the readings q."""
+        return self.compliance.deflect(q)
+
+    def deflected(self, data):
+        """``data`` (Measurements or None) with the joint values ``model`` sees."""
+        return None if data is None else replace(data, q=self.compliance.deflect(data.q))
+
+
+@dataclass(frozen=True)
 class Calibration:
-    """Everything ``fit`` identified. Models map joint values to world_T_tip (m, rad)."""
+    """Everything ``fit`` identified. Models map joint values to world_T_tip (m, rad).
+    ``model`` is the purely geometric fit (the URDF ``fit`` writes); a compliance term, when
+    one is found, is in ``compensation`` with its own geometry."""
 
     nominal: CpcModel  # the URDF's own kinematics with the fitted base
     nominal_targets: np.ndarray | None  # (K, 3) tip frame, m, fitted with the nominal model
@@ -67,18 +94,8 @@ class Calibration:
     world_T_base: np.ndarray | None = None  # (4, 4) the known measurement frame, if given
     measured_frame: str = "tip"  # "estimate": the model's tip is a frame fixed to the tip link
     selection: dict = field(default_factory=dict)  # what the model frees and why (report)
-    compliance: Compliance | None = None  # joint compliance (not in the URDF)
+    compensation: Compensation | None = None  # the compliance term and its geometry
     dropped: tuple[dict, ...] = ()  # rows left out by drop_outliers (row, line, residual)
-
-    def deflect(self, q: np.ndarray) -> np.ndarray:
-        """The joint values (N, n) the calibrated geometric model sees (compliance applied)."""
-        return q if self.compliance is None else self.compliance.deflect(q)
-
-    def deflected(self, data):
-        """``data`` (Measurements or None) with the joint values the calibrated model sees."""
-        if data is None or self.compliance is None:
-            return data
-        return replace(data, q=self.compliance.deflect(data.q))
 
 
 def calibrate(
@@ -339,29 +356,24 @@ def calibrate(
                 selection["decision"] = (
                     "the BIC prefers encoder zero offsets, base and tool only to the complete set"
                 )
-    fitted_compliance = None
-    if compliance != "off":
-        refinement, fitted_compliance, note = _with_compliance(
-            chain, train, refinement, fit, config["names"], required=compliance == "on"
+    compensation = None
+    if compliance != "off":  # on the rows and from the geometric fit before any drop
+        compensation, note = _with_compliance(
+            chain,
+            train,
+            refinement,
+            fit,
+            config["names"],
+            required=compliance == "on",
+            drop_outliers=drop_outliers,
+            allow_unidentifiable=allow_unidentifiable,
+            hold=None if pose else nominal,
         )
         selection["compliance"] = note
     dropped: tuple[dict, ...] = ()
     if drop_outliers and refinement.outliers:
         dropped = refinement.outliers
-        keep = np.ones(len(train.q), bool)
-        keep[[o["row"] for o in dropped]] = False
-        if keep.sum() < 2:
-            raise IdentificationError("--drop-outliers would leave fewer than 2 train rows")
-        train = train.select(keep)
-        regressors = None if fitted_compliance is None else fitted_compliance.regressors(train.q)
-        joints = () if fitted_compliance is None else fitted_compliance.joints
-        refinement = fit(train, joints, regressors)
-        if fitted_compliance is not None:
-            fitted_compliance = replace(
-                fitted_compliance,
-                coefficients=refinement.compliance,
-                std=refinement.parameter_std[-len(joints) :],
-            )
+        train, refinement = _drop_rows(train, dropped, fit)
     _check_rank(
         refinement,
         allow_unidentifiable,
@@ -385,7 +397,7 @@ def calibrate(
         refinement,
         **known,
         selection=selection,
-        compliance=fitted_compliance,
+        compensation=compensation,
         dropped=dropped,
     )
 
@@ -565,18 +577,44 @@ def _sigmas(result: RefineResult) -> np.ndarray:
     return np.array(result.sigma)
 
 
-def _with_compliance(chain, train, geometric, fit, names, *, required: bool):
-    """The fit with a compliance term on the loaded joints when it is needed
-    (``required``) or when it lowers the BIC by more than BIC_MARGIN (judged after one
-    Gauss-Newton step from the geometric fit, :func:`~urdfcal.identify.selection.screen_bic`),
-    with the negative coefficients dropped one by one. Returns (refinement, Compliance or
-    None, report note)."""
+def _drop_rows(train, dropped, fit, term: Compliance | None = None):
+    """(train without the ``dropped`` rows, the refit on them: ``fit`` with the joints and
+    regressors of ``term``, when given)."""
+    keep = np.ones(len(train.q), bool)
+    keep[[o["row"] for o in dropped]] = False
+    if keep.sum() < 2:
+        raise IdentificationError("--drop-outliers would leave fewer than 2 train rows")
+    kept = train.select(keep)
+    if term is None:
+        return kept, fit(kept)
+    return kept, fit(kept, term.joints, term.regressors(kept.q))
+
+
+def _with_compliance(
+    chain,
+    train,
+    geometric,
+    fit,
+    names,
+    *,
+    required: bool,
+    drop_outliers: bool,
+    allow_unidentifiable: bool,
+    hold: CpcModel | None,
+) -> tuple[Compensation | None, dict]:
+    """The compensation (a compliance term on the loaded joints and the geometry fitted
+    jointly with it, from the geometric fit) when it is needed (``required``) or when it
+    lowers the BIC by more than BIC_MARGIN (judged after one Gauss-Newton step from the
+    geometric fit, :func:`~urdfcal.identify.selection.screen_bic`), with the negative
+    coefficients dropped one by one; ``drop_outliers`` refits it once without its own
+    outliers, ``hold`` (the nominal model, position data) gets the tip frame as for the
+    calibrated model. Returns (Compensation or None, report note)."""
     try:
         gravity = gravity_model(chain)
     except UrdfError as exc:
         if required:
             raise
-        return geometric, None, {"used": False, "reason": str(exc)}
+        return None, {"used": False, "reason": str(exc)}
     torques = gravity.torques(train.q)
     reference = torques.mean(axis=0)
     spread = np.sqrt(np.mean((torques - reference) ** 2, axis=0))
@@ -587,7 +625,7 @@ def _with_compliance(chain, train, geometric, fit, names, *, required: bool):
                 f"no joint's gravity load changes by more than {MIN_TORQUE_NM} N·m over the "
                 "train rows: --compliance on has nothing to fit"
             )
-        return geometric, None, {"used": False, "reason": "no joint carries a changing load"}
+        return None, {"used": False, "reason": "no joint carries a changing load"}
     note: dict = {
         "candidates": [chain.joints[i].name for i in joints],
         "torque_spread_nm": {j.name: float(s) for j, s in zip(chain.joints, spread)},
@@ -614,7 +652,7 @@ def _with_compliance(chain, train, geometric, fit, names, *, required: bool):
         note.update(
             joints=[], used=False, reason="the compliance term does not lower the BIC enough"
         )
-        return geometric, None, note
+        return None, note
     result = None
     while joints:
         result = fit(train, tuple(joints), torques[:, joints] - reference[joints])
@@ -625,7 +663,7 @@ def _with_compliance(chain, train, geometric, fit, names, *, required: bool):
         result = None
     if result is None:
         note.update(joints=[], used=False, reason="every compliance coefficient came out negative")
-        return geometric, None, note
+        return None, note
     k = len(joints)
     compliance = Compliance(
         gravity,
@@ -634,12 +672,31 @@ def _with_compliance(chain, train, geometric, fit, names, *, required: bool):
         result.parameter_std[-k:].copy(),
         reference[joints],
     )
+    dropped: tuple[dict, ...] = ()
+    if drop_outliers and result.outliers:
+        dropped = result.outliers
+        kept, result = _drop_rows(train, dropped, fit, compliance)
+        compliance = replace(
+            compliance, coefficients=result.compliance, std=result.parameter_std[-k:]
+        )
+    if result.rank < result.n_parameters and not allow_unidentifiable:
+        if required:
+            _check_rank(result, False, {}, "")  # raises, naming the combinations
+        note.update(
+            joints=[],
+            used=False,
+            reason="with the term, the data do not determine every parameter combination",
+        )
+        return None, note
+    model_, targets_ = result.model, result.targets
+    if hold is not None:  # position data: as for the calibrated model
+        model_, targets_ = hold_tip_frame(model_, hold, None if train.tip_point else targets_)
     note.update(
         joints=[chain.joints[i].name for i in joints],
         used=True,
         reason="required" if required else "lowers the BIC by more than the margin",
     )
-    return result, compliance, note
+    return Compensation(model_, targets_, compliance, result, dropped), note
 
 
 def _nominal_with_base(

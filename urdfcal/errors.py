@@ -41,3 +41,7 @@ class OverlayError(UrdfcalError):
 
 class CellError(UrdfcalError):
     """A cell geometry file (plates, fixed points: ``plan --cells``) cannot be used."""
+
+
+class CompensationError(UrdfcalError):
+    """A compensation file (``fit --compensation``) cannot be used, or cannot be applied."""

@@ -104,8 +104,10 @@ def build_report(
     inputs: dict,
     method: str,
     warnings: list[str],
+    compensation_base: np.ndarray | None = None,
 ) -> dict:
-    """The JSON report of a fit (see README, "Report")."""
+    """The JSON report of a fit (see README, "Report"); ``compensation_base`` (4, 4): the
+    world_T_base of the compensation's exported URDF, when there is one."""
     cal = calibration
     report: dict = {
         "urdfcal_version": __version__,
@@ -128,17 +130,17 @@ def build_report(
         "residuals": {
             split: {
                 "nominal": residual_summary(cal.nominal, cal.nominal_targets, rows),
-                "calibrated": residual_summary(cal.model, cal.targets, cal.deflected(rows)),
+                "calibrated": residual_summary(cal.model, cal.targets, rows),
                 **(
-                    {"urdf_alone": residual_summary(cal.model, cal.targets, rows)}
-                    if cal.compliance is not None
-                    else {}
+                    {"compensated": _compensated(cal, rows)} if cal.compensation is not None else {}
                 ),
             }
             for split, rows in (("train", train), ("test", test))
         },
         "model": model_report(cal),
     }
+    if cal.compensation is not None:
+        report["compensation"] = compensation_report(cal, compensation_base)
     breakdowns = residual_breakdowns(cal, test)
     if breakdowns:
         report["residuals"]["test_by"] = breakdowns
@@ -240,36 +242,58 @@ def contact_report(cal: Calibration, world_T_base: np.ndarray) -> dict:
 
 
 def model_report(cal: Calibration) -> dict:
-    """What the least squares freed and why (``Calibration.selection``), and the fitted
-    compliance term, if any."""
-    out = dict(cal.selection)
-    if cal.compliance is not None:
-        c = cal.compliance
-        names = [cal.nominal.joint_names[j] for j in c.joints]
-        out["compliance_terms"] = {
+    """What the least squares freed and why (``Calibration.selection``)."""
+    return dict(cal.selection)
+
+
+def _compensated(cal: Calibration, rows) -> dict | None:
+    """Residuals of the compensation (its URDF at the deflected joint values) on ``rows``."""
+    comp = cal.compensation
+    return residual_summary(comp.model, comp.targets, comp.deflected(rows))
+
+
+def compensation_report(cal: Calibration, world_T_base: np.ndarray | None) -> dict:
+    """The compliance term and how its joint fit went: per joint ``deg_per_nm``,
+    ``std_deg_per_nm``, ``reference_torque_nm``; the compensated URDF's ``world_T_base``;
+    ``sigma_mm``, ``sigma_deg``, ``rank``, ``parameters``, ``converged`` and the rows its
+    --drop-outliers refit left out."""
+    comp = cal.compensation
+    c, fit = comp.compliance, comp.refinement
+    names = [cal.nominal.joint_names[j] for j in c.joints]
+    return {
+        "compliance_terms": {
             name: {
                 "deg_per_nm": float(np.degrees(k)),
                 "std_deg_per_nm": float(np.degrees(s)),
                 "reference_torque_nm": float(r),
             }
             for name, k, s, r in zip(names, c.coefficients, c.std, c.reference, strict=True)
-        }
-        out["compliance_note"] = (
+        },
+        "note": (
             "joint i is seen at q_i + c_i (tau_i(q) - reference_i), tau the gravity torque of "
-            "the URDF's link masses (gravity along -z of the base link); the URDF holds the "
-            "geometry as loaded at the reference torques and cannot hold this term"
-        )
-    return out
+            "the URDF's link masses (gravity along -z of the base link), with the geometry "
+            "fitted jointly with the term: a controller applies it (fit --compensation, "
+            "urdfcal compensate); the -o URDF is the fit without the term"
+        ),
+        "world_T_base": None if world_T_base is None else world_T_base.tolist(),
+        "sigma_mm": fit.sigma_mm,
+        "sigma_deg": fit.sigma_deg,
+        "rank": int(fit.rank),
+        "parameters": int(fit.n_parameters),
+        "converged": bool(fit.converged),
+        "dropped_rows": [dict(o) for o in comp.dropped],
+    }
 
 
 def residual_breakdowns(cal: Calibration, test) -> dict:
-    """Held-out residuals of the calibrated model per target (target data) and per value of
-    the --group-column (``groups``): {"target" | "group": {id: summary}}."""
+    """Held-out residuals of the calibrated model (the URDF alone) per target (target data)
+    and per value of the --group-column (``groups``, also of the compensation when there is
+    one): {"target" | "group": {id: summary}}."""
     out: dict = {}
     if test is None or len(test.q) == 0:
         return out
     if test.points is not None and not test.tip_point and len(test.target_ids) > 1:
-        rows = cal.deflected(test)
+        rows = test
         per = {}
         for k, tid in enumerate(test.target_ids):
             one = replace(rows, points=rows.points[:, k : k + 1], target_ids=(tid,))
@@ -278,7 +302,7 @@ def residual_breakdowns(cal: Calibration, test) -> dict:
                 per[tid] = entry
         out["target"] = per
     if getattr(test, "contact_kind", None) is not None:
-        rows = cal.deflected(test)
+        rows = test
         out[test.contact_kind] = {
             cid: residual_summary(cal.model, cal.targets, rows.select(rows.contact == k))
             for k, cid in enumerate(test.contact_ids)
@@ -290,8 +314,10 @@ def residual_breakdowns(cal: Calibration, test) -> dict:
             rows = test.select(test.groups == value)
             per[value] = {
                 "nominal": residual_summary(cal.nominal, cal.nominal_targets, rows),
-                "calibrated": residual_summary(cal.model, cal.targets, cal.deflected(rows)),
+                "calibrated": residual_summary(cal.model, cal.targets, rows),
             }
+            if cal.compensation is not None:
+                per[value]["compensated"] = _compensated(cal, rows)
         out["group"] = per
     return out
 
@@ -426,11 +452,11 @@ def format_summary(report: dict) -> str:
         f"{'residuals':<28} {'rows':>6} {'mean mm':>9} {'rms mm':>9} {'max mm':>9} "
         f"{'mean deg':>9} {'max deg':>9}",
     ]
-    compliant = "urdf_alone" in report["residuals"]["train"]
+    compensated = "compensated" in report["residuals"]["train"]
     labels = {
         "nominal": "nominal",
-        "calibrated": "calibrated+compliance" if compliant else "calibrated",
-        "urdf_alone": "URDF alone",
+        "calibrated": "calibrated URDF alone" if compensated else "calibrated",
+        "compensated": "compensated URDF+term",
     }
 
     def row(label: str, entry: dict | None) -> None:
@@ -464,6 +490,8 @@ def format_summary(report: dict) -> str:
     for value, entry in by.get("group", {}).items():
         row(f"  {value} nominal"[:28], entry["nominal"])
         row(f"  {value} calibrated"[:28], entry["calibrated"])
+        if "compensated" in entry:
+            row(f"  {value} compensated"[:28], entry["compensated"])
     model = report.get("model", {})
     if model.get("decision"):
         effective = model.get("effective_parameters")
@@ -473,10 +501,16 @@ def format_summary(report: dict) -> str:
             else ""
         )
         lines += ["", f"model: {model['decision']}{count}"]
-    for name, term in model.get("compliance_terms", {}).items():
+    terms = report.get("compensation", {}).get("compliance_terms", {})
+    if terms:
         lines.append(
-            f"  compliance {name}: {term['deg_per_nm']:.4g} ± {term['std_deg_per_nm']:.2g} "
-            "deg/N·m (not in the URDF: see the report)"
+            "  compensation (not in the -o URDF: fit --compensation writes it with its own "
+            "URDF; urdfcal compensate applies it):"
+        )
+    for name, term in terms.items():
+        lines.append(
+            f"    compliance {name}: {term['deg_per_nm']:.4g} ± {term['std_deg_per_nm']:.2g} "
+            "deg/N·m"
         )
     if report.get("dropped_rows"):
         rows = ", ".join(str(o["line"]) for o in report["dropped_rows"][:10])

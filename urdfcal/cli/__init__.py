@@ -22,7 +22,7 @@ from urdfcal import __version__
 from urdfcal.errors import UrdfcalError
 from urdfcal.threads import BlasThreads
 
-SUBCOMMANDS = ("fit", "show", "simulate", "plan", "check", "diff", "extract")
+SUBCOMMANDS = ("fit", "show", "simulate", "plan", "check", "diff", "extract", "compensate")
 #: Signals that end a run the way Ctrl-C does: unwinding, so that no temporary file stays.
 _TERMINATING = (signal.SIGTERM, signal.SIGHUP)
 

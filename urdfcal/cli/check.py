@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import csv
 import io
+import os
 import sys
 
 import numpy as np
@@ -92,6 +93,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         metavar="NAME",
         help="a CSV column (e.g. session) whose values get their own residual lines",
     )
+    parser.add_argument(
+        "--compensation",
+        type=file_name,
+        metavar="PATH.yaml",
+        help="apply this compensation (`fit --compensation`) to the joint readings, with "
+        "its world_T_base and target offsets: check its URDF (named in the YAML) with it",
+    )
     add_pose_of_option(parser)
     parser.add_argument("--force", action="store_true", help="overwrite an existing --rows file")
     parser.set_defaults(func=run)
@@ -100,13 +108,26 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from urdfcal.torch_fk import torch_fk  # imports torch (~2 s): only when checking
 
-    report = read_base_report(args.report) if args.report else None
+    compensation = None
+    if args.compensation:
+        from urdfcal.compensation import read_compensation
+
+        if args.report:
+            raise ReportError(
+                "--compensation carries the world_T_base of its own fit: leave --world-T-base out"
+            )
+        compensation = read_compensation(args.compensation)
+        report = compensation.base_report()
+    else:
+        report = read_base_report(args.report) if args.report else None
     base, tip = _chain_ends(args, report)
     chain = load_chain(document_from_args(args), base=base, tip=tip)
     check_column_names(chain.names, chain.path.name)
+    if compensation is not None:
+        compensation.check_chain(chain)
     if report is not None:
         report.check_joints(chain.names)
-    inputs = [args.urdf, args.data] + ([args.report] if args.report else [])
+    inputs = [args.urdf, args.data] + [p for p in (args.report, args.compensation) if p]
     if args.rows:
         check_output_path(args.rows, inputs=inputs, force=args.force)
     data, warnings = read_measurements(
@@ -118,7 +139,19 @@ def run(args: argparse.Namespace) -> int:
         pose_of=args.pose_of,
     )
     q = data.q
-    if report is not None and report.compliance:
+    if compensation is not None:
+        if data.contact_kind is not None:
+            raise ReportError(
+                f"{args.compensation}: a compensation comes from a tracker fit; these are "
+                f"{data.kind} contact data"
+            )
+        q = compensation.compliance.deflect(q)
+        if not _same_file(args.urdf, compensation.urdf):
+            warnings.append(
+                f"{args.urdf} is not the URDF of {args.compensation} ({compensation.urdf.name}),"
+                " whose geometry was fitted with the term"
+            )
+    elif report is not None and report.compliance:
         q = _deflect(chain, report, q)
     base_T_tip = torch_fk(chain.document, chain.base, chain.tip, q)
     cross_check = float(np.max(np.abs(base_T_tip - chain.fk(q))))
@@ -168,7 +201,17 @@ def run(args: argparse.Namespace) -> int:
         print(source)
     else:
         print(f"world_T_base {source}: {_pose_text(world_T_base)}")
-    if report is not None and report.compliance:
+    if compensation is not None:
+        c = compensation.compliance
+        terms = ", ".join(
+            f"{chain.names[j]} {np.degrees(k):.4g} deg/N·m"
+            for j, k in zip(c.joints, c.coefficients)
+        )
+        print(
+            f"compensation from {args.compensation}: {terms} (readings turned into the joint "
+            "values its URDF sees, q + c (tau(q) - tau_ref))"
+        )
+    elif report is not None and report.compliance:
         terms = ", ".join(
             f"{j} {np.degrees(c):.4g} deg/N·m" for j, (c, _) in report.compliance.items()
         )
@@ -265,6 +308,13 @@ def _deflect(chain, report, q: np.ndarray) -> np.ndarray:
     c, reference = np.array(list(report.compliance.values()), dtype=float).reshape(-1, 2).T
     term = Compliance(gravity_model(chain), joints, c, np.full(len(c), np.nan), reference)
     return term.deflect(q)
+
+
+def _same_file(a, b) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return False
 
 
 def _chain_ends(args: argparse.Namespace, report) -> tuple[str | None, str | None]:

@@ -24,7 +24,7 @@ from urdfcal.cli.common import (
     positive,
 )
 from urdfcal.cpc import urdf_from_cpc
-from urdfcal.errors import MeasurementError, OutputError, UrdfError
+from urdfcal.errors import IdentificationError, MeasurementError, OutputError, UrdfError
 from urdfcal.export import edit_urdf
 from urdfcal.frames import IDENTITY, MEASURED_FRAMES, base_warnings, read_world_T_base
 from urdfcal.identify.prior import Prior
@@ -157,8 +157,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--compliance",
         choices=COMPLIANCE,
         default="auto",
-        help="joint compliance under the links' gravity load (URDF inertials; not written to "
-        "the URDF): auto when the BIC asks for it, on, off (default auto)",
+        help="joint compliance under the links' gravity load (URDF inertials): auto when the "
+        "BIC asks for it, on, off (default auto); it never changes the -o URDF (see "
+        "--compensation)",
+    )
+    parser.add_argument(
+        "--compensation",
+        type=file_name,
+        metavar="PATH.yaml",
+        help="write the compliance term (coefficients, reference torques, gravity model, "
+        "provenance) to this YAML and the geometry fitted with it to a URDF beside it "
+        "(PATH with .urdf), for a controller that applies it (`urdfcal compensate`); an "
+        "error when no term is found",
     )
     parser.add_argument(
         "--drop-outliers",
@@ -272,11 +282,20 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
         else Path.cwd() / f"{_stem(Path(args.urdf))}_calibrated.urdf"
     )
     real_output = check_output_path(output, inputs=inputs, force=args.force)
+    compensation_urdf = None
+    if args.compensation:
+        if args.compliance == "off":
+            raise IdentificationError(
+                "--compensation writes a compliance term: drop --compliance off (or --compensation)"
+            )
+        compensation_urdf = _compensation_urdf(args.compensation)
     others = {}
     for flag, path in (
         ("--report", args.report),
         ("--plot", args.plot),
         ("--overlay", args.overlay),
+        ("--compensation", args.compensation),
+        ("--compensation's URDF", compensation_urdf),
     ):
         if path:
             real = check_output_path(path, inputs=inputs, force=args.force)
@@ -344,18 +363,18 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
         probe=args.probe,
         known_length=args.known_length,
     )
+    compensation = calibration.compensation
+    if args.compensation and compensation is None:
+        reason = calibration.selection.get("compliance", {}).get("reason", "")
+        raise IdentificationError(
+            f"--compensation {args.compensation}: no compliance term was found"
+            + (f" ({reason})" if reason else "")
+            + "; nothing to write: leave --compensation out, or pass --compliance on"
+        )
     progress.update(note="exporting")
-    exported = urdf_from_cpc(
-        calibration.model,
-        chain,
-        hold_last_link=train.poses is None,
-        world_T_base=known_base,
-        measured_frame=args.measured_frame == "estimate",
-    )
-    try:  # no comment is added: every byte off the edited origins stays the input's
-        text = edit_urdf(chain.document.data, origins=exported.origins, axes=exported.axes)
-    except UrdfError as err:
-        raise UrdfError(f"{args.urdf}: {err}") from None
+    exported, text = _export(calibration.model, chain, train, known_base, args)
+    if compensation is not None:
+        comp_exported, comp_text = _export(compensation.model, chain, train, known_base, args)
     report = build_report(
         chain=chain,
         calibration=calibration,
@@ -365,7 +384,14 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
         inputs={"urdf": str(args.urdf), "data": str(args.data), "output": str(output)},
         method=args.method,
         warnings=warnings,
+        compensation_base=None if compensation is None else comp_exported.world_T_base,
     )
+    if compensation is not None:
+        report["compensation"]["files"] = (
+            {"yaml": str(args.compensation), "urdf": str(compensation_urdf)}
+            if args.compensation
+            else None
+        )
     if known_base is not None:
         warnings += base_warnings(report["joints"][0], args.world_T_base)
     if "refinement" in report:
@@ -395,6 +421,19 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
                     atomic_output(args.report, inputs=inputs, force=args.force)
                 )
                 _write(report_tmp, report_text, args.report)
+            if args.compensation:
+                _write_compensation(
+                    stack,
+                    args,
+                    inputs,
+                    chain,
+                    train,
+                    compensation,
+                    comp_exported,
+                    comp_text,
+                    compensation_urdf,
+                    data.q,
+                )
             if args.overlay:
                 overlay_tmp = stack.enter_context(
                     atomic_output(args.overlay, inputs=inputs, force=args.force)
@@ -422,7 +461,11 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
         print(f"urdfcal: warning: {warning}", file=sys.stderr)
     if not args.quiet:
         print(format_summary(report))
-        written = [str(output)] + [p for p in (args.report, args.plot, args.overlay) if p]
+        written = [str(output)] + [
+            str(p)
+            for p in (args.report, args.plot, args.overlay, args.compensation, compensation_urdf)
+            if p
+        ]
         print(f"\nwrote {', '.join(written)}")
         if calibration.refinement is not None and not calibration.refinement.converged:
             print(
@@ -459,7 +502,7 @@ def _plot_errors(calibration, data) -> dict:
     out = {}
     for which, model, targets, rows in (
         ("nominal", calibration.nominal, calibration.nominal_targets, data),
-        ("calibrated", calibration.model, calibration.targets, calibration.deflected(data)),
+        ("calibrated", calibration.model, calibration.targets, data),
     ):
         orientation = orientation_errors(model, rows)
         out[which] = {
@@ -468,6 +511,66 @@ def _plot_errors(calibration, data) -> dict:
             "lines": lines,
         }
     return out
+
+
+def _export(model, chain, train, known_base, args):
+    """(UrdfOrigins, URDF bytes) of ``model``: the input URDF with the new origins and axes
+    (no comment is added: every byte off the edited origins stays the input's)."""
+    exported = urdf_from_cpc(
+        model,
+        chain,
+        hold_last_link=train.poses is None,
+        world_T_base=known_base,
+        measured_frame=args.measured_frame == "estimate",
+    )
+    try:
+        text = edit_urdf(chain.document.data, origins=exported.origins, axes=exported.axes)
+    except UrdfError as err:
+        raise UrdfError(f"{args.urdf}: {err}") from None
+    return exported, text
+
+
+def _compensation_urdf(path: str) -> Path:
+    """The compensated URDF's path: the YAML's, with ``.urdf`` for its suffix."""
+    yaml_path = Path(path)
+    if yaml_path.suffix.lower() == ".urdf":
+        raise OutputError(
+            f"--compensation {path}: give the YAML's path (e.g. comp.yaml); its URDF is "
+            "written beside it"
+        )
+    return yaml_path.with_suffix(".urdf")
+
+
+def _write_compensation(
+    stack, args, inputs, chain, train, compensation, exported, text, urdf_path, q
+) -> None:
+    """Write the compensated URDF (checked against its model on rows q like the -o URDF)
+    and the compensation YAML, each complete before the -o output is renamed into place."""
+    from urdfcal.compensation import compensation_yaml  # imports yaml: only when asked
+
+    urdf_tmp = stack.enter_context(
+        atomic_output(urdf_path, inputs=inputs, force=args.force, suffix=".urdf")
+    )
+    _write(urdf_tmp, text, urdf_path)
+    verify_urdf(
+        urdf_tmp, chain, exported.world_T_base, compensation.model, q, exported.tip_T_measured
+    )
+    targets = None
+    if compensation.targets is not None:
+        targets = dict(zip(train.target_ids, compensation.targets, strict=True))
+    yaml_text = compensation_yaml(
+        compensation.compliance,
+        chain,
+        urdf=urdf_path.name,
+        world_T_base=exported.world_T_base,
+        tip_T_measured=exported.tip_T_measured,
+        targets=targets,
+        inputs={"urdf": args.urdf, "data": args.data},
+    )
+    yaml_tmp = stack.enter_context(
+        atomic_output(args.compensation, inputs=inputs, force=args.force)
+    )
+    _write(yaml_tmp, yaml_text.encode("utf-8"), args.compensation)
 
 
 def _prior(args: argparse.Namespace) -> Prior | None:

@@ -13,32 +13,51 @@ coefficients. Prismatic joints carry no compliance term.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from urdfcal.chain import Chain
-from urdfcal.errors import UrdfError
+from urdfcal.errors import CompensationError, UrdfError
 from urdfcal.spatial import axis_motions
 
-__all__ = ["GRAVITY", "MIN_TORQUE_NM", "Compliance", "GravityModel", "gravity_model"]
+__all__ = [
+    "COMMAND_TOLERANCE",
+    "GRAVITY",
+    "MIN_TORQUE_NM",
+    "Compliance",
+    "GravityModel",
+    "gravity_model",
+]
 
 #: Standard gravity (m/s²), along −z of the base link.
 GRAVITY = 9.80665
 #: A joint whose gravity torque varies by less than this RMS (N·m) over the train rows
 #: carries no real load, and gets no compliance term.
 MIN_TORQUE_NM = 0.5
+#: :meth:`Compliance.command` solves deflect(q) = q_plan to this (rad), well inside 1e-12.
+COMMAND_TOLERANCE = 1e-13
+#: Fixed-point iterations :meth:`Compliance.command` allows (each gains a factor of about
+#: c·dτ/dq, 1e-2 or less for real gearboxes).
+COMMAND_ITERATIONS = 200
 
 
 @dataclass(frozen=True)
 class GravityModel:
-    """The mass (kg) and centre of mass (m, in joint i's child-link frame) of the links that
-    move rigidly with each actuated joint i of a chain (its child link and everything fixed to
-    it, side branches at their zero), for gravity torques about the chain's joints."""
+    """What gravity torques about a chain's actuated joints need: per joint i (base to tip)
+    its ``name``, ``origins`` O_i (4, 4) (the previous actuated child link, or the base link,
+    to joint i's frame at q = 0, m), unit ``axes`` (3,) in its child-link frame, whether it
+    is ``prismatic``, and the mass (kg) and centre of mass (m, in joint i's child-link frame)
+    of the links that move rigidly with it (its child link and everything fixed to it, side
+    branches at their zero); ``gravity`` (3,) m/s² in the base link frame."""
 
-    chain: Chain
+    names: tuple[str, ...]
+    origins: np.ndarray  # (n, 4, 4)
+    axes: np.ndarray  # (n, 3)
+    prismatic: np.ndarray  # (n,) bool
     masses: np.ndarray  # (n,)
     centres: np.ndarray  # (n, 3)
+    gravity: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, -GRAVITY]))
 
     def torques(self, q: np.ndarray) -> np.ndarray:
         """τ (N, n) N·m: the gravity torque about each joint's axis (positive along the URDF
@@ -47,18 +66,18 @@ class GravityModel:
         N, n = q.shape
         frames = np.empty((n, N, 4, 4))
         T = np.broadcast_to(np.eye(4), (N, 4, 4))
-        for i, joint in enumerate(self.chain.joints):
-            T = T @ joint.origin @ axis_motions(joint.axis, joint.prismatic, q[:, i])
+        for i in range(n):
+            T = T @ self.origins[i] @ axis_motions(self.axes[i], self.prismatic[i], q[:, i])
             frames[i] = T
         coms = np.einsum("inab,ib->nia", frames[:, :, :3, :3], self.centres) + np.moveaxis(
             frames[:, :, :3, 3], 0, 1
         )  # (N, n, 3) base frame
-        weight = np.array([0.0, 0.0, -GRAVITY]) * self.masses[None, :, None]  # (1, n, 3)
+        weight = self.gravity[None, None, :] * self.masses[None, :, None]  # (1, n, 3)
         tau = np.zeros((N, n))
-        for i, joint in enumerate(self.chain.joints):
-            if joint.prismatic:
+        for i in range(n):
+            if self.prismatic[i]:
                 continue
-            axis = frames[i, :, :3, :3] @ joint.axis  # (N, 3) world axis
+            axis = frames[i, :, :3, :3] @ self.axes[i]  # (N, 3) world axis
             lever = coms[:, i:] - frames[i, :, None, :3, 3]  # (N, n - i, 3)
             moment = np.cross(lever, weight[:, i:]).sum(axis=1)  # (N, 3)
             tau[:, i] = np.einsum("nj,nj->n", moment, axis)
@@ -105,7 +124,14 @@ def gravity_model(chain: Chain, urdf=None) -> GravityModel:
             f"{chain.path}: no link after {chain.joints[0].name} has an <inertial> mass, so "
             "gravity torques (--compliance) cannot be computed"
         )
-    return GravityModel(chain, masses, np.array(centres))
+    return GravityModel(
+        tuple(chain.names),
+        np.array([j.origin for j in chain.joints]),
+        np.array([j.axis for j in chain.joints]),
+        np.array([j.prismatic for j in chain.joints]),
+        masses,
+        np.array(centres),
+    )
 
 
 @dataclass(frozen=True)
@@ -129,3 +155,26 @@ class Compliance:
         q = np.array(np.atleast_2d(q), dtype=float)
         q[:, list(self.joints)] += self.regressors(q) * self.coefficients
         return q
+
+    def command(self, q_plan: np.ndarray, tol: float = COMMAND_TOLERANCE) -> np.ndarray:
+        """The commands q (N, n), rad or m, that the arm deflects onto ``q_plan`` (N, n):
+        ``deflect(q) = q_plan`` to ``tol`` rad, by the fixed-point iteration
+        q ← q_plan − c·(τ(q) − τ̄), all rows at once. Raises CompensationError when a row
+        does not converge (a term so soft that gravity could fold the arm)."""
+        target = np.array(np.atleast_2d(q_plan), dtype=float)
+        q = target.copy()
+        joints = list(self.joints)
+        for _ in range(COMMAND_ITERATIONS):
+            error = self.deflect(q)[:, joints] - target[:, joints]
+            worst = float(np.max(np.abs(error), initial=0.0))
+            if worst <= tol:
+                return q
+            if not np.isfinite(worst):
+                break
+            q[:, joints] -= error
+        bad = np.flatnonzero(~(np.max(np.abs(error), axis=1) <= tol))
+        raise CompensationError(
+            f"plan-to-command does not converge on {len(bad)} row(s) (first: row {bad[0] + 1}, "
+            f"off by {np.max(np.abs(error[bad[0]])):.3g} rad after {COMMAND_ITERATIONS} "
+            "iterations): the compliance term is too soft for these postures"
+        )
