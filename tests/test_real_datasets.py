@@ -79,9 +79,11 @@ def test_tiago_default_fit_beats_figaroh_full_params():
     )
     data, _ = read_measurements(folder / "measurements.csv", chain.joints, group_column="session")
     cal = calibrate(chain, data.train)
-    q = cal.deflect(data.q)
+    comp = cal.compensation  # the compliance term and the geometry fitted with it
+    assert comp is not None  # what gets it there (README: choosing the model)
+    q = comp.deflect(data.q)
     error = np.linalg.norm(
-        predicted_points(cal.model, q, cal.targets)[:, 0] - data.points[:, 0], axis=1
+        predicted_points(comp.model, q, comp.targets)[:, 0] - data.points[:, 0], axis=1
     )
     for session, figaroh in (
         ("2021-11-26-1105", 3.07),
@@ -91,7 +93,6 @@ def test_tiago_default_fit_beats_figaroh_full_params():
         rows = data.groups == session
         assert np.sqrt(np.mean(error[rows] ** 2)) * 1000.0 < figaroh, session
     assert np.max(error[data.split == "test"]) * 1000.0 < 11.3
-    assert cal.compliance is not None  # what gets it there (README: choosing the model)
 
 
 def test_irb120_default_fit_not_worse(tmp_path):

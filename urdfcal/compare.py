@@ -75,8 +75,6 @@ class BaseReport:
     tip: str | None
     joints: tuple[str, ...] | None = None
     tip_T_measured: np.ndarray | None = None
-    #: joint name -> (coefficient rad/(N·m), reference torque N·m) of a compliance term
-    compliance: dict[str, tuple[float, float]] | None = None
     #: a contact fit's probe (3,) tip frame, m, and planes {id: (4,) normal, offset m} or
     #: points {id: (3,) m} in the base frame: (probe, "plane" | "point", by id), or None
     contact: tuple[np.ndarray, str, dict[str, np.ndarray]] | None = None
@@ -160,7 +158,6 @@ def read_base_report(path: str | os.PathLike[str]) -> BaseReport:
     chain = report.get("chain") if isinstance(report.get("chain"), dict) else {}
     base, tip, joints = chain.get("base"), chain.get("tip"), chain.get("joints")
     named = isinstance(joints, list) and all(isinstance(j, str) for j in joints)
-    model = report.get("model") if isinstance(report.get("model"), dict) else {}
     return BaseReport(
         name,
         world_T_base,
@@ -169,7 +166,6 @@ def read_base_report(path: str | os.PathLike[str]) -> BaseReport:
         tip if isinstance(tip, str) else None,
         tuple(joints) if named else None,
         tip_T_measured,
-        compliance=_compliance(model.get("compliance_terms"), name),
         contact=_contact(report, name),
     )
 
@@ -212,27 +208,6 @@ def _contact(report: dict, name: str):
                 raise ReportError(f"{name}: point '{cid}' needs 'xyz_m': three finite numbers")
             out[str(cid)] = np.array(entry["xyz_m"], dtype=float)
     return probe, kind, out
-
-
-def _compliance(value, name: str) -> dict[str, tuple[float, float]] | None:
-    """The report's ``model.compliance_terms`` as {joint: (rad/(N·m), reference N·m)}."""
-    if value is None:
-        return None
-    if not isinstance(value, dict):
-        raise ReportError(f"{name}: 'model.compliance_terms' must map joint names to terms")
-    out = {}
-    for joint, term in value.items():
-        numbers = [
-            term.get(k) if isinstance(term, dict) else None
-            for k in ("deg_per_nm", "reference_torque_nm")
-        ]
-        if not all(isinstance(x, (int, float)) and np.isfinite(x) for x in numbers):
-            raise ReportError(
-                f"{name}: compliance term '{joint}' needs finite 'deg_per_nm' and "
-                "'reference_torque_nm'"
-            )
-        out[str(joint)] = (float(np.deg2rad(numbers[0])), float(numbers[1]))
-    return out
 
 
 def read_json(name: str):

@@ -151,8 +151,7 @@ def run(args: argparse.Namespace) -> int:
                 f"{args.urdf} is not the URDF of {args.compensation} ({compensation.urdf.name}),"
                 " whose geometry was fitted with the term"
             )
-    elif report is not None and report.compliance:
-        q = _deflect(chain, report, q)
+
     base_T_tip = torch_fk(chain.document, chain.base, chain.tip, q)
     cross_check = float(np.max(np.abs(base_T_tip - chain.fk(q))))
     if cross_check > FK_AGREEMENT:
@@ -211,11 +210,6 @@ def run(args: argparse.Namespace) -> int:
             f"compensation from {args.compensation}: {terms} (readings turned into the joint "
             "values its URDF sees, q + c (tau(q) - tau_ref))"
         )
-    elif report is not None and report.compliance:
-        terms = ", ".join(
-            f"{j} {np.degrees(c):.4g} deg/N·m" for j, (c, _) in report.compliance.items()
-        )
-        print(f"compliance from {args.report}: {terms} (joints deflected by their gravity load)")
     if targets is not None:
         for tid, t in zip(data.target_ids, targets, strict=True):
             xyz = ", ".join(f"{v * 1000:+.4f}" for v in t)
@@ -292,22 +286,6 @@ def contact_residuals(data, geometry, base_T_tip: np.ndarray) -> RowResiduals:
         None,
         np.asarray(data.contact),
     )
-
-
-def _deflect(chain, report, q: np.ndarray) -> np.ndarray:
-    """q with the report's compliance term applied: q_j + c_j (τ_j(q) − reference_j), τ the
-    gravity torques of this URDF's link masses."""
-    from urdfcal.identify.compliance import Compliance, gravity_model
-
-    missing = [j for j in report.compliance if j not in chain.names]
-    if missing:
-        raise ReportError(
-            f"{report.path}: compliance term(s) for {', '.join(missing)}, not on this chain"
-        )
-    joints = tuple(chain.names.index(j) for j in report.compliance)
-    c, reference = np.array(list(report.compliance.values()), dtype=float).reshape(-1, 2).T
-    term = Compliance(gravity_model(chain), joints, c, np.full(len(c), np.nan), reference)
-    return term.deflect(q)
 
 
 def _same_file(a, b) -> bool:
