@@ -113,7 +113,7 @@ def run(robot: str, seeds: int) -> list[tuple]:
             )
             if not (estimated.refinement.converged and fixed.converged):
                 print(f"  {robot} seed {seed}: {estimated.refinement.message} / {fixed.message}")
-            if estimated.refinement.n_parameters != fixed.n_parameters or estimated.compliance:
+            if estimated.refinement.n_parameters != fixed.n_parameters or estimated.compensation:
                 print(f"  {robot} seed {seed}: auto chose {estimated.selection['decision']}")
             errors.append(
                 [

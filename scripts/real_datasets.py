@@ -68,9 +68,10 @@ def irb120() -> None:
     rows.append(
         (f"urdfcal --model full ({full.refinement.n_parameters})", full.model, full.targets, None)
     )
-    rows.append(
-        (f"urdfcal default: {_choice(default)}", default.model, default.targets, default.deflect)
-    )
+    rows.append((f"urdfcal default: {_choice(default)}", default.model, default.targets, None))
+    comp = default.compensation
+    if comp is not None:
+        rows.append(("  its compensation (URDF + term)", comp.model, comp.targets, comp.deflect))
     for label, model, targets, deflect in rows:
         tr = mean_of_all(model, targets, data, ~test, deflect)
         te = mean_of_all(model, targets, data, test, deflect)
@@ -83,9 +84,9 @@ def _choice(cal) -> str:
     words = "offsets" if "offsets" in sel.get("decision", "") else "complete"
     if "prior" in sel:
         words += " + prior"
-    if cal.compliance is not None:
-        words += " + compliance " + ",".join(
-            cal.nominal.joint_names[j] for j in cal.compliance.joints
+    if cal.compensation is not None:
+        words += "; compensation " + ",".join(
+            cal.nominal.joint_names[j] for j in cal.compensation.compliance.joints
         )
     return f"{words} ({cal.refinement.n_parameters})"
 
@@ -126,15 +127,21 @@ def tiago() -> None:
                 None,
             ),
             (
-                f"default: {_choice(default)}, {label}",
+                f"default (-o URDF alone): {_choice(default)}, {label}",
                 default.model,
                 default.targets,
-                default.deflect,
+                None,
             ),
         ]
-        if default.compliance is not None:
+        comp = default.compensation
+        if comp is not None:
             rows.append(
-                (f"  the default's URDF alone, {label}", default.model, default.targets, None)
+                (
+                    f"  its compensation (URDF + term), {label}",
+                    comp.model,
+                    comp.targets,
+                    comp.deflect,
+                )
             )
         for name, model, targets, deflect in rows:
             cells = [

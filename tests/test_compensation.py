@@ -258,6 +258,7 @@ def _bad(tmp_path, fitted, edit) -> str:
         ),
         (lambda d: d["compliance"]["joint_2"].update(rad_per_nm=-1e-4), "must not be negative"),
         (lambda d: d["compliance"]["joint_2"].update(rad_per_nm="1e-4"), "must be a number"),
+        (lambda d: d["compliance"]["joint_2"].update(rad_per_nm=10**400), "must be a number"),
         (
             lambda d: d["gravity"]["joints"][0].update(origin=[[1, 0], [0, 1]]),
             "4 × 4 finite numbers",
@@ -350,7 +351,7 @@ def test_check_with_the_compensation(fitted, capsys):
     line = next(s for s in out.out.splitlines() if s.startswith("train "))
     want = r["residuals"]["train"]["compensated"]["position_mm"]
     assert float(line.split()[4]) == pytest.approx(want["max"], abs=1e-9)
-    assert "warning" not in out.err
+    assert "warning" not in out.err and f"world_T_base from {comp}:" in out.out
     assert (
         main(["check", str(fitted / "cal.urdf"), str(fitted / "d.csv"), "--compensation", comp])
         == 0

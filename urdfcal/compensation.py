@@ -219,13 +219,13 @@ def read_compensation(path: str | os.PathLike[str]) -> CompensationFile:
     CompensationError with one line naming the file and the entry."""
     name = os.fspath(path)
     try:
-        size = os.path.getsize(name)
-        if size > MAX_BYTES:
+        with open(name, "rb") as handle:  # bounded, also for a FIFO
+            raw = handle.read(MAX_BYTES + 1)
+        if len(raw) > MAX_BYTES:
             raise CompensationError(
                 f"{name}: is larger than {MAX_BYTES // 1024} kB: not a compensation file"
             )
-        with open(name, encoding="utf-8") as handle:
-            document = yaml.safe_load(handle)
+        document = yaml.safe_load(raw.decode("utf-8"))
     except FileNotFoundError:
         raise CompensationError(
             f"{name}: no such file (write one with `urdfcal fit --compensation`)"
@@ -305,16 +305,27 @@ def _mapping(name: str, key: str, value) -> dict:
 
 def _numbers(name: str, key: str, value, shape: tuple[int, ...]) -> np.ndarray:
     """``value`` (a number or nested lists of numbers) as finite floats of ``shape``;
-    CompensationError otherwise."""
-    flat = np.array(value, dtype=object)
-    numeric = flat.shape == shape and all(
-        isinstance(v, (int, float)) and not isinstance(v, bool) for v in flat.ravel()
-    )
-    array = np.array(value, dtype=float) if numeric else np.array([])
-    if not numeric or not np.all(np.isfinite(array)):
+    CompensationError otherwise. Checked element by element before any conversion, so an
+    aliased YAML node costs no more than the shape."""
+    try:
+        array = np.array(value, float) if _fits(value, shape) else None
+    except OverflowError:  # an integer beyond the float range
+        array = None
+    if array is None or not np.all(np.isfinite(array)):
         what = "a number" if shape == () else f"{' × '.join(map(str, shape))} finite numbers"
         raise CompensationError(f"{name}: '{key}' must be {what}")
     return array
+
+
+def _fits(value, shape: tuple[int, ...]) -> bool:
+    """Whether ``value`` is a number (not a bool) or nested lists of them of ``shape``."""
+    if not shape:
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
+    return (
+        isinstance(value, list)
+        and len(value) == shape[0]
+        and all(_fits(v, shape[1:]) for v in value)
+    )
 
 
 def _rigid(name: str, key: str, value) -> np.ndarray:

@@ -167,7 +167,7 @@ def run(args: argparse.Namespace) -> int:
     elif report is not None:
         world_T_base = report.world_T_base
         targets = report.target_offsets(data.target_ids, data.kind)
-        source = f"from {args.report}"
+        source = f"from {args.report or args.compensation}"
         if report.tip_T_measured is not None:  # the measured frame of an `estimate` fit
             base_T_tip = base_T_tip @ report.tip_T_measured
             source += f" (with its tip_T_measured: {_pose_text(report.tip_T_measured)})"
