@@ -163,6 +163,7 @@ def test_fit_compensation_errors_and_no_clobber(tmp_path, fitted, puma, sagging,
         (["--compensation", str(tmp_path / "c.yaml")], "no compliance term was found"),
         (["--compensation", str(tmp_path / "c.yaml"), "--compliance", "off"], "drop --compl"),
         (["--compensation", str(tmp_path / "c.urdf")], "give the YAML's path"),
+        (["--compensation", str(tmp_path / "o.yaml")], "'s URDF"),  # o.urdf is -o
     ):
         capsys.readouterr()
         assert main(base + extra) == 2

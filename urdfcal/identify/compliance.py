@@ -7,8 +7,9 @@ gearboxes give under their own weight.
 link level, z up, as URDF convention has it). The torques are taken relative to their mean
 ``τ̄`` over the train rows, so that the geometric model (the URDF) holds the robot as loaded
 on average and the compliance term only the change of load from posture to posture. A URDF
-cannot hold the term: the written URDF stays geometric, and the report carries the
-coefficients. Prismatic joints carry no compliance term.
+cannot hold the term: the term and the geometry fitted with it are a compensation
+(:mod:`urdfcal.compensation`), and ``fit``'s ``-o`` URDF is the fit without it. Prismatic
+joints carry no compliance term.
 """
 
 from __future__ import annotations
