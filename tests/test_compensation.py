@@ -191,8 +191,9 @@ def test_compensate_csv_end_to_end(tmp_path, fitted, puma, sagging, capsys):
         "# a comment\n",
         *(ln.rstrip("\n") + ',"a, b"\n' for ln in lines[k + 1 :]),
     ]
+    lines.insert(k + 3, "\n")  # a blank line
     csv = tmp_path / "in.csv"
-    csv.write_text("".join(lines))
+    csv.write_bytes("".join(lines).replace("\n", "\r\n").encode())  # CRLF line ends
     out = tmp_path / "true.csv"
     argv = ["compensate", str(fitted / "comp.yaml"), str(csv), "-o", str(out)]
     assert main(argv + ["--direction", "reading-to-true"]) == 0
@@ -202,8 +203,13 @@ def test_compensate_csv_end_to_end(tmp_path, fitted, puma, sagging, capsys):
     # the true sag less its mean, c·τ̄, which the compensated URDF's zero offsets hold
     assert np.max(np.ptp(got - sag(data.q), axis=0)) < 1e-12
     header = puma.names
+    before_lines = csv.read_bytes().split(b"\r\n")
+    assert (
+        len(out.read_bytes().split(b"\r\n")) == len(before_lines)
+        and b"\r\n\r\n" in out.read_bytes()
+    )
     for before, after in zip(csv.read_text().splitlines(), out.read_text().splitlines()):
-        if before.startswith("#") or before.startswith("joint_1"):
+        if not before or before.startswith("#") or before.startswith("joint_1"):
             assert after == before
             continue
         a, b = before.split(","), after.split(",")
