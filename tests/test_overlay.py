@@ -3,6 +3,8 @@ xacro files (the ``xacro`` package, in-process) that load it."""
 
 from __future__ import annotations
 
+import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +20,7 @@ from urdfcal.errors import OverlayError
 from urdfcal.export import edit_urdf, format_vector, transform_from_origin
 from urdfcal.overlay import UR_ENTRIES, changed_joints, joint_attributes, ur_overlay
 from urdfcal.simulate import random_configs
+from urdfcal.spatial import rotvecs_from_rotations
 
 XACRO_NS = "http://www.ros.org/wiki/xacro"
 #: config/ur5/default_kinematics.yaml of ur_description 2.4.5 (Universal_Robots_ROS2_Description)
@@ -120,7 +123,8 @@ def test_a_xacro_that_loads_the_overlay_expands_to_the_calibrated_kinematics(tmp
 def _ur_xacro(path: Path) -> Path:
     """ur_description's kinematic chain (ur_macro.xacro, ur_common.xacro of version 2.4.5:
     the same joints, frames and property names, without meshes and inertias), loading the
-    kinematics file given as the argument ``kinematics``."""
+    kinematics file given as the argument ``kinematics_params`` (ur.urdf.xacro's name; its
+    macro's ``kinematics_parameters_file``)."""
     joints = [
         ("shoulder_pan_joint", "base_link_inertia", "shoulder_link", "shoulder", "2*pi"),
         ("shoulder_lift_joint", "shoulder_link", "upper_arm_link", "upper_arm", "2*pi"),
@@ -132,9 +136,9 @@ def _ur_xacro(path: Path) -> Path:
     lines = [
         '<?xml version="1.0"?>',
         f'<robot xmlns:xacro="{XACRO_NS}" name="ur5">',
-        '  <xacro:arg name="kinematics" default=""/>',
+        '  <xacro:arg name="kinematics_params" default=""/>',
         '  <xacro:property name="sec_kinematics" '
-        "value=\"${xacro.load_yaml('$(arg kinematics)')['kinematics']}\"/>",
+        "value=\"${xacro.load_yaml('$(arg kinematics_params)')['kinematics']}\"/>",
     ]
     for entry, _ in UR_ENTRIES:
         value = "${{sec_kinematics['{}']['{}']}}"
@@ -174,30 +178,130 @@ def _ur_xacro(path: Path) -> Path:
     return path
 
 
-def test_ur_overlay_loads_into_ur_descriptions_xacro_as_the_calibrated_arm(tmp_path, capsys):
-    default = tmp_path / "default_kinematics.yaml"
-    kinematics = {e: dict(zip(KEYS, map(float, v))) for e, v in UR5_DEFAULT.items()}
+def _ur_nominal(tmp: Path, kinematics: dict | None = None) -> tuple[Path, Path]:
+    """(the UR-like xacro, its expansion with ``kinematics`` (default: UR5_DEFAULT) written
+    as a UR kinematics file), in folder ``tmp``."""
+    tmp.mkdir(exist_ok=True)
+    if kinematics is None:
+        kinematics = {e: dict(zip(KEYS, map(float, v))) for e, v in UR5_DEFAULT.items()}
+    default = tmp / "kinematics.yaml"
     default.write_text(yaml.safe_dump({"kinematics": {**kinematics, "hash": "calib_0"}}))
-    source = _ur_xacro(tmp_path / "ur5.urdf.xacro")
-    nominal = _expand(source, kinematics=str(default))
-    overlay = tmp_path / "cal.yaml"
+    source = _ur_xacro(tmp / "ur5.urdf.xacro")
+    return source, _expand(source, kinematics_params=str(default.resolve()))
+
+
+def _deployed(source: Path, overlay: Path) -> Path:
+    """ur_description's way to deploy: the same xacro with ``kinematics_params:=`` the
+    overlay (an absolute path)."""
+    deployed = source.with_name("deployed.urdf.xacro")
+    deployed.write_text(source.read_text())
+    return _expand(deployed, kinematics_params=str(overlay.resolve()))
+
+
+def _pose_gap(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """(largest position gap m, largest turn rad) between poses a, b (N, 4, 4)."""
+    turn = np.linalg.norm(
+        rotvecs_from_rotations(np.swapaxes(a[:, :3, :3], 1, 2) @ b[:, :3, :3]), axis=1
+    )
+    return float(np.max(np.linalg.norm(a[:, :3, 3] - b[:, :3, 3], axis=1))), float(turn.max())
+
+
+def test_ur_overlay_loads_into_ur_descriptions_xacro_as_the_calibrated_arm(tmp_path):
+    # simulate's truth also moves flange-tool0 off wrist_3's axis: the layout cannot hold
+    # that, and the warning says by how much ur_description misplaces tool0
+    source, nominal = _ur_nominal(tmp_path)
+    overlay, report = tmp_path / "cal.yaml", tmp_path / "report.json"
     status, out = _simulate_and_fit(
-        tmp_path, nominal, "tool0", "--overlay", str(overlay), "--overlay-format", "ur"
+        tmp_path,
+        nominal,
+        "tool0",
+        "--overlay",
+        str(overlay),
+        "--overlay-format",
+        "ur",
+        "--report",
+        str(report),
     )
     assert status == 0
-    assert "no entry for fixed joint 'flange-tool0'" in capsys.readouterr().err
+    (warning,) = [
+        w
+        for w in json.loads(report.read_text())["data"]["warnings"]
+        if "UR calibration layout" in w
+    ]
+    found = re.search(r"'flange-tool0', which the fit changed by (\S+) mm / (\S+) deg", warning)
+    assert found and "--fix wrist_3_joint.rot_x wrist_3_joint.rot_y wrist_3_joint.x" in warning
     cal = yaml.safe_load(overlay.read_text())
     assert list(cal) == ["kinematics"]
     assert list(cal["kinematics"]) == [e for e, _ in UR_ENTRIES] + ["hash"]
     assert all(list(cal["kinematics"][e]) == list(KEYS) for e, _ in UR_ENTRIES)
     assert cal["kinematics"]["hash"].startswith("calib_")
-    calibrated_xacro = source.with_name("calibrated.urdf.xacro")
-    calibrated_xacro.write_text(source.read_text())
-    expanded = _expand(calibrated_xacro, kinematics=str(overlay))
+    expanded = _deployed(source, overlay)
     q = random_configs(load_chain(nominal, tip="tool0"), 200, np.random.default_rng(0))
-    calibrated = _fk(out, "wrist_3_link", q)  # the UR layout has no tool entry
+    calibrated = _fk(out, "wrist_3_link", q)  # up to wrist_3, the layout holds the fit
     assert np.abs(_fk(expanded, "wrist_3_link", q) - calibrated).max() < 1e-12
     assert np.abs(_fk(nominal, "wrist_3_link", q) - calibrated).max() > 1e-3
+    shift, turn = _pose_gap(_fk(expanded, "tool0", q), _fk(out, "tool0", q))
+    assert shift * 1000 == pytest.approx(float(found[1]), rel=1e-2)  # the stated gap
+    assert np.degrees(turn) == pytest.approx(float(found[2]), rel=1e-2)
+
+
+def _perturbed_ur(rng: np.random.Generator) -> dict:
+    """UR5_DEFAULT with every entry moved by up to 2 mm and 0.5 deg: a true UR arm whose
+    tool sits on wrist_3 as nominal (what UR's kinematics file describes)."""
+    return {
+        e: {
+            k: float(v)
+            + rng.uniform(-2e-3, 2e-3) * (k in "xyz")
+            + rng.uniform(-0.01, 0.01) * (k not in "xyz")
+            for k, v in zip(KEYS, values)
+        }
+        for e, values in UR5_DEFAULT.items()
+    }
+
+
+@pytest.mark.parametrize("noise", [False, True])
+def test_ur_overlay_alone_deploys_the_fit_at_tool0(tmp_path, noise):
+    """--overlay-format ur spends wrist_3's zero and slide on the tool: ur_description with
+    the YAML is the calibrated URDF at tool0 (1e-9) when the truth's tool is UR's (noise
+    free), or with --fix of the tool's place off the axis on noisy data."""
+    source, nominal = _ur_nominal(tmp_path / "nominal")
+    _, truth = _ur_nominal(tmp_path / "truth", _perturbed_ur(np.random.default_rng(1)))
+    data, out = tmp_path / "data.csv", tmp_path / "cal.urdf"
+    overlay, report = tmp_path / "cal.yaml", tmp_path / "report.json"
+    noise_flags = ["--noise-mm", "0.02", "--noise-deg", "0.01"] if noise else []
+    truth_flags = ["--offset-mm", "0", "--tilt-deg", "0", *noise_flags]  # the truth as given
+    assert main(["simulate", str(truth), "-o", str(data), "--tip", "tool0", *truth_flags]) == 0
+    fix = ["--fix", *(f"wrist_3_joint.{d}" for d in ("rot_x", "rot_y", "x", "y"))]
+    args = ["--overlay", str(overlay), "--overlay-format", "ur", "--report", str(report)]
+    status = main(
+        ["fit", str(nominal), str(data), "-o", str(out), "--tip", "tool0", "--quiet", *args]
+        + (fix if noise else [])
+    )
+    assert status == 0
+    assert not [w for w in json.loads(report.read_text())["data"]["warnings"] if "UR calib" in w]
+    tools = ["wrist_3-flange", "flange-tool0"]
+    assert joint_attributes(out.read_bytes(), tools) == joint_attributes(
+        nominal.read_bytes(), tools
+    )
+    q = random_configs(load_chain(nominal, tip="tool0"), 200, np.random.default_rng(0))
+    calibrated = _fk(out, "tool0", q)
+    assert max(_pose_gap(_fk(_deployed(source, overlay), "tool0", q), calibrated)) < 1e-9
+    assert _pose_gap(_fk(nominal, "tool0", q), calibrated)[0] > 1e-3  # the calibration matters
+
+
+def test_the_default_gauge_moves_the_tool_joint_the_ur_layout_lacks(tmp_path):
+    """Without the UR gauge (the default layout), the same noise-free fit spreads wrist_3's
+    zero into flange-tool0: the reason --overlay-format ur chooses its own gauge."""
+    _, nominal = _ur_nominal(tmp_path / "nominal")
+    _, truth = _ur_nominal(tmp_path / "truth", _perturbed_ur(np.random.default_rng(1)))
+    data, out = tmp_path / "data.csv", tmp_path / "cal.urdf"
+    flags = ["--offset-mm", "0", "--tilt-deg", "0"]
+    assert main(["simulate", str(truth), "-o", str(data), "--tip", "tool0", *flags]) == 0
+    assert main(["fit", str(nominal), str(data), "-o", str(out), "--tip", "tool0", "--quiet"]) == 0
+    changed = changed_joints(
+        nominal.read_bytes(), out.read_bytes(), load_chain(nominal, tip="tool0")
+    )
+    assert "flange-tool0" in changed
 
 
 @pytest.mark.parametrize(
@@ -221,7 +325,7 @@ def test_a_changed_axis_is_in_the_overlay_and_refused_by_the_ur_layout(tmp_path)
     default = tmp_path / "k.yaml"
     kinematics = {e: dict(zip(KEYS, map(float, v))) for e, v in UR5_DEFAULT.items()}
     default.write_text(yaml.safe_dump({"kinematics": {**kinematics, "hash": "calib_0"}}))
-    nominal = _expand(_ur_xacro(tmp_path / "ur5.urdf.xacro"), kinematics=str(default))
+    nominal = _expand(_ur_xacro(tmp_path / "ur5.urdf.xacro"), kinematics_params=str(default))
     chain = load_chain(nominal, tip="wrist_3_link")
     tilted = np.array([0.0, np.sin(1e-3), np.cos(1e-3)])
     source = nominal.read_bytes()

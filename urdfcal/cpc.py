@@ -215,6 +215,7 @@ def urdf_from_cpc(
     hold_last_link: bool = False,
     world_T_base: np.ndarray | None = None,
     measured_frame: bool = False,
+    hold_tool: bool = False,
 ) -> UrdfOrigins:
     """New joint origins that reproduce ``model`` exactly with the chain's own axes (and,
     for a tip link that is the last joint's child, that joint's axis tilted to the model's).
@@ -232,15 +233,22 @@ def urdf_from_cpc(
     slide along the joint axis spent like the other links'. ``measured_frame``: the model's
     tip is a measured frame fixed to the tip link, not the tip link itself: the tool joints
     keep their nominal origins and the rest is returned as ``tip_T_measured``.
+    ``hold_tool`` (pose data, tool joints on the chain): the last joint's turn about and
+    slide along its axis is spent first, to put the tool frame where the nominal tool joints
+    put it (:func:`_tool_on_nominal`), so that a layout without tool entries (Universal
+    Robots') holds the calibration whenever the fit left the tool's place off the last axis
+    as nominal; what it moved there still goes into the last tool joint.
     """
     nominal = CpcModel.from_chain(chain)
     model = model.with_signs(nominal.signs)
+    hold_last = not measured_frame and (hold_last_link or model.tip_on_last_joint)
+    if hold_tool and chain.tool_joints and not hold_last and not measured_frame:
+        model, hold_last = _tool_on_nominal(model, nominal), True
     axes_rot = [rotation_from_z_to(s * j.axis) for s, j in zip(nominal.signs, chain.joints)]
     A = [transforms_from(r, np.zeros(3)) for r in axes_rot]
     base_T_joint1 = None
     if world_T_base is not None:
         base_T_joint1 = invert_transforms(world_T_base) @ model.world_T_joint1
-    hold_last = not measured_frame and (hold_last_link or model.tip_on_last_joint)
     gauges = _align_gauges(
         model, nominal, hold_last=hold_last, base=base_T_joint1, free_tool=measured_frame
     )
@@ -287,6 +295,27 @@ def urdf_from_cpc(
         if joint.name in folded:
             origins[joint.name] = invert_transforms(joint.prefix) @ folded[joint.name]
     return UrdfOrigins(world_T_base, origins, axes, tip_T_measured)
+
+
+def _tool_on_nominal(model: CpcModel, nominal: CpcModel) -> CpcModel:
+    """The same kinematics with the last joint's gauge X = Rot_z(β)·Trans_z(d) (any slide
+    for a prismatic joint) moved from the tool link Vn to the link before it (``V(n-1)·X``,
+    ``X⁻¹·Vn``), X chosen so that the tool frame is closest to nominal: the least squared
+    distance of its :func:`frame_points` (joint frame n, m) to the nominal Vn's. Exact when
+    the fitted Vn is the nominal one up to such a gauge."""
+    n = model.n
+    length = alignment_length(nominal)
+    X = _procrustes_about_z(
+        frame_points(nominal.links[n - 1 :], length)[0],
+        frame_points(model.links[n - 1 :], length)[0],
+        bool(model.prismatic[n - 1]),
+    )
+    links = model.links.copy()
+    links[n - 1] = invert_transforms(X) @ links[n - 1]
+    if n == 1:
+        return replace(model, world_T_joint1=model.world_T_joint1 @ X, links=links)
+    links[n - 2] = links[n - 2] @ X
+    return replace(model, links=links)
 
 
 def hold_tip_frame(

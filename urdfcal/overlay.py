@@ -26,8 +26,9 @@ import numpy as np
 from lxml import etree
 
 from urdfcal.chain import Chain
+from urdfcal.cpc import origin_changes
 from urdfcal.errors import OverlayError
-from urdfcal.export import format_vector, origin_from_transform
+from urdfcal.export import format_vector, origin_from_transform, transform_from_origin
 
 FORMATS = ("urdfcal", "ur")
 #: UR calibration entries and the ur_description joint each one places.
@@ -40,6 +41,8 @@ UR_ENTRIES = (
     ("wrist_3", "wrist_3_joint"),
 )
 _ZERO, _X = "0 0 0", "1 0 0"  # URDF defaults of <origin> and <axis>
+#: A tool joint change (m, rad) at most this is rounding: the UR layout holds the fit.
+TOOL_TOLERANCE = 1e-9
 
 
 def joint_attributes(urdf: bytes, names: Sequence[str]) -> dict[str, dict[str, str]]:
@@ -110,10 +113,14 @@ def urdfcal_overlay(
     }
 
 
-def ur_overlay(source: bytes, calibrated: bytes, chain: Chain) -> tuple[dict, list[str]]:
+def ur_overlay(
+    source: bytes, calibrated: bytes, chain: Chain, pose: bool = True
+) -> tuple[dict, list[str]]:
     """Universal Robots' calibration layout of the calibrated URDF text, and warnings for
-    the changed chain joints the layout has no entry for (the tool joints). Raises
-    :class:`OverlayError` unless the chain is a UR arm as ur_description describes it."""
+    the changed chain joints the layout has no entry for (the tool joints), with how far
+    that puts the tip from the calibrated URDF's (mm, deg) and, for ``pose`` data, the
+    ``--fix`` names that fit only what the layout holds. Raises :class:`OverlayError`
+    unless the chain is a UR arm as ur_description describes it."""
     names = chain.names
     suffixes = [joint for _, joint in UR_ENTRIES]
     prefix = names[0].removesuffix(suffixes[0]) if names else ""
@@ -148,13 +155,38 @@ def ur_overlay(source: bytes, calibrated: bytes, chain: Chain) -> tuple[dict, li
         kinematics[entry] = dict(zip(("x", "y", "z", "roll", "pitch", "yaw"), xyz + rpy))
     digest = hashlib.sha256(repr(sorted(kinematics.items())).encode()).hexdigest()
     kinematics["hash"] = f"calib_{int(digest[:15], 16)}"
-    warnings = [
-        f"the UR calibration layout has no entry for fixed joint '{name}' (changed by the fit): "
-        "its calibrated origin is in the calibrated URDF only"
-        for name in changed
-        if name in chain.tool_joints
-    ]
+    tools = [name for name in changed if name in chain.tool_joints]
+    before = joint_attributes(source, tools)
+    warnings = []
+    for name in tools:
+        shift, turn = _origin_change(before[name], changed[name], name)
+        if max(shift, turn) <= TOOL_TOLERANCE:
+            continue
+        hint = (
+            "; to fit only what the layout holds, pass --fix "
+            + " ".join(f"{names[-1]}.{d}" for d in ("rot_x", "rot_y", "x", "y"))
+            if pose
+            else ""
+        )
+        warnings.append(
+            f"the UR calibration layout has no entry for fixed joint '{name}', which the fit "
+            f"changed by {shift * 1000:.3g} mm / {np.degrees(turn):.3g} deg (the tool's place "
+            f"off {names[-1]}'s axis): ur_description with this file puts {chain.tip} that "
+            f"far from the calibrated URDF's{hint}"
+        )
     return {"kinematics": kinematics}, warnings
+
+
+def _origin_change(
+    old: Mapping[str, str], new: Mapping[str, str], joint: str
+) -> tuple[float, float]:
+    """(shift m, turn rad) of a joint's ``<origin>`` text ``new`` from ``old``."""
+    before, after = (
+        transform_from_origin(_floats(v["xyz"], joint, "xyz"), _floats(v["rpy"], joint, "rpy"))
+        for v in (old, new)
+    )
+    shift, turn = origin_changes(before, after)
+    return float(shift[0]), float(turn[0])
 
 
 def overlay_yaml(
@@ -181,7 +213,9 @@ def overlay_yaml(
         },
     }
     if layout == "ur":
-        overlay, warnings = ur_overlay(source, calibrated, chain)
+        overlay, warnings = ur_overlay(
+            source, calibrated, chain, pose=report["data"]["kind"] == "pose"
+        )
         comments = [
             f"Universal Robots calibration written by urdfcal {provenance['urdfcal_version']} "
             f"from {provenance['urdf']} and {provenance['data']} ({provenance['created']})",

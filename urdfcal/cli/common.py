@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
+from collections.abc import Iterable
 from pathlib import Path
 
 from urdfcal.chain import Chain, load_chain
@@ -35,6 +37,20 @@ def add_chain_options(parser: argparse.ArgumentParser) -> None:
         metavar="NAME:=VALUE",
         help="argument of a xacro URDF (repeatable; a .xacro file is expanded in-process)",
     )
+
+
+def add_quiet_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--quiet", action="store_true", help="print nothing but errors (no summary, no warnings)"
+    )
+
+
+def print_warnings(warnings: Iterable[str], quiet: bool) -> None:
+    """Each warning as one ``urdfcal: warning:`` line on stderr, none when ``quiet``."""
+    if quiet:
+        return
+    for warning in warnings:
+        print(f"urdfcal: warning: {warning}", file=sys.stderr)
 
 
 def add_unit_options(parser: argparse.ArgumentParser, where: str = "") -> None:

@@ -4,17 +4,18 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
 
 from urdfcal import __version__
 from urdfcal.cli.common import (
     add_chain_options,
+    add_quiet_option,
     chain_from_args,
     file_name,
     fraction,
     non_negative,
     positive,
     positive_int,
+    print_warnings,
 )
 from urdfcal.extract import Source, Thresholds, extract, skipped_text
 from urdfcal.measurements import write_measurements
@@ -117,7 +118,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="make a seeded random fraction F of the rows split=test",
     )
     parser.add_argument("--seed", type=int, default=0, help="seed for --test-fraction (default 0)")
-    parser.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    add_quiet_option(parser)
     parser.set_defaults(func=run)
 
 
@@ -159,10 +160,7 @@ def run(args: argparse.Namespace) -> int:
         )
     if counts["rows"] < counts["plateaus"]:
         skipped = counts["plateaus"] - counts["rows"]
-        print(
-            f"urdfcal: warning: {skipped} plateau(s) skipped: {skipped_text(counts)}",
-            file=sys.stderr,
-        )
+        print_warnings([f"{skipped} plateau(s) skipped: {skipped_text(counts)}"], args.quiet)
     return 0
 
 

@@ -16,12 +16,14 @@ from urdfcal.calibrate import COMPLIANCE, METHODS, MODELS, calibrate, verify_urd
 from urdfcal.cli.common import (
     add_chain_options,
     add_pose_of_option,
+    add_quiet_option,
     add_unit_options,
     chain_from_args,
     file_name,
     fraction,
     one_or_three,
     positive,
+    print_warnings,
 )
 from urdfcal.cpc import urdf_from_cpc
 from urdfcal.errors import MeasurementError, OutputError, UrdfError
@@ -217,7 +219,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "their mean normal; parallel faces) or points A and B, measured independently: fixes "
         "the scale, which contact data cannot see on an arm without prismatic joints",
     )
-    parser.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    add_quiet_option(parser)
     parser.set_defaults(func=run)
 
 
@@ -351,6 +353,7 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
         hold_last_link=train.poses is None,
         world_T_base=known_base,
         measured_frame=args.measured_frame == "estimate",
+        hold_tool=args.overlay_format == "ur",  # the UR layout has no tool entries
     )
     try:  # no comment is added: every byte off the edited origins stays the input's
         text = edit_urdf(chain.document.data, origins=exported.origins, axes=exported.axes)
@@ -418,8 +421,7 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
                     scene=scene,
                 )
     progress.close()  # the summary below starts on a clean line
-    for warning in warnings:  # after success only: a failed run prints its one error line
-        print(f"urdfcal: warning: {warning}", file=sys.stderr)
+    print_warnings(warnings, args.quiet)  # after success only: a failed run prints one line
     if not args.quiet:
         print(format_summary(report))
         written = [str(output)] + [p for p in (args.report, args.plot, args.overlay) if p]

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -11,12 +10,14 @@ import numpy as np
 from urdfcal import __version__, threads
 from urdfcal.cli.common import (
     add_chain_options,
+    add_quiet_option,
     chain_from_args,
     file_name,
     fraction,
     non_negative,
     positive,
     positive_int,
+    print_warnings,
     xyz_m,
 )
 from urdfcal.errors import UrdfcalError
@@ -177,7 +178,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "(a warning names it) instead of stopping",
     )
     parser.add_argument("--force", action="store_true", help="overwrite an existing output")
-    parser.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    add_quiet_option(parser)
     parser.set_defaults(func=run)
 
 
@@ -296,8 +297,7 @@ def _run_contact(args: argparse.Namespace) -> int:
             print(line)
         for note in plan.notes:
             print(f"note: {note}")
-    for warning in plan.warnings:
-        print(f"urdfcal: warning: {warning}", file=sys.stderr)
+    print_warnings(plan.warnings, args.quiet)
     return 0
 
 
@@ -370,8 +370,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.quiet:
         for line in _summary(args, plan, collision):
             print(line)
-    for warning in (collision.warnings if collision else []) + list(plan.warnings):
-        print(f"urdfcal: warning: {warning}", file=sys.stderr)
+    print_warnings((collision.warnings if collision else []) + list(plan.warnings), args.quiet)
     return 0
 
 
@@ -469,8 +468,7 @@ def _check_poses(args: argparse.Namespace) -> int:
         print(_cell(collision))
         for line, what in bad:
             print(f"line {line}: {'; '.join(what)}")
-    for warning in collision.warnings:
-        print(f"urdfcal: warning: {warning}", file=sys.stderr)
+    print_warnings(collision.warnings, args.quiet)
     return 0
 
 
