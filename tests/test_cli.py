@@ -410,8 +410,24 @@ def test_a_target_seen_only_in_test_rows_is_left_out(tmp_path, capsys):
                 cells[header.index(c)] = ""
 
     _edit_csv(SAMPLES / "arm7_targets.csv", dirty, hide)
-    report = _fit_file(tmp_path, SAMPLES / "arm7.urdf", dirty)
-    assert "target(s) 3 never seen in a train row" in capsys.readouterr().err
+    capsys.readouterr()
+    report = _fit_file(tmp_path, SAMPLES / "arm7.urdf", dirty)  # --quiet: warnings in the report
+    assert capsys.readouterr() == ("", "")
+    assert any("target(s) 3 never seen in a train row" in w for w in report["data"]["warnings"])
+    assert (
+        main(
+            [
+                "fit",
+                str(SAMPLES / "arm7.urdf"),
+                str(dirty),
+                "-o",
+                str(tmp_path / "c.urdf"),
+                "--force",
+            ]
+        )
+        == 0
+    )
+    assert "warning: target(s) 3 never seen in a train row" in capsys.readouterr().err
     r = report
     assert set(r["targets"]) == {"1", "2"}
     assert r["residuals"]["test"]["calibrated"]["position_mm"]["mean"] < 0.2
@@ -447,3 +463,15 @@ def test_simulate_writes_the_units_it_is_given(tmp_path):
     )
     test = json.loads(report.read_text())["residuals"]["test"]["calibrated"]["position_mm"]
     assert test["max"] < 1e-6
+
+
+def test_quiet_plan_prints_nothing_not_even_its_warnings(tmp_path, capsys):
+    """--quiet means nothing but errors (plan; fit above): its warnings are left out too."""
+    poses = tmp_path / "p.csv"
+    argv = ["plan", str(SAMPLES / "puma560.urdf"), "-o", str(poses), "--per-joint", "3"]
+    capsys.readouterr()
+    assert main([*argv, "--position-only"]) == 0
+    assert "urdfcal: warning: position data: fit uses least squares" in capsys.readouterr().err
+    assert main([*argv, "--position-only", "--force", "--quiet"]) == 0
+    assert capsys.readouterr() == ("", "")
+    assert poses.exists()
