@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -402,7 +403,13 @@ def test_fit_report_and_check_round_trip(tmp_path: Path, kind: str) -> None:
     assert (
         f"{kind} contact data" in text and "kept at nominal" in text and "probe (in tool0)" in text
     )
+    # contact data have no measurement frame: joint 1 is not said to be in world_T_base
+    assert "world_T_base" not in text
+    assert re.search(
+        rf"joint_1 +revolute +kept nominal: not separable from where the {kind}s", text
+    )
     r = json.loads(report.read_text())
+    assert not r["joints"][0]["change"]["in_world_T_base"]
     assert r["data"]["kind"] == kind and len(r["probe_xyz_m"]) == 3 and len(r["probe_std_m"]) == 3
     entries = r[f"{kind}s"]
     assert sorted(entries) == sorted({f"{kind[:2]}{k}" for k in range(len(entries))})

@@ -54,7 +54,8 @@ def joint_changes(chain: Chain, exported: UrdfOrigins, *, base_known: bool = Tru
     origin and axis, and the change (mm, deg): ``axis_deg`` is the tilt of the joint axis
     in the parent link frame (what the new origin and axis express together), and
     ``in_world_T_base`` says that the joint's origin is kept because world_T_base holds
-    its error (joint 1, unless ``base_known``)."""
+    its error (joint 1, unless ``base_known``: a given world_T_base, or contact data, which
+    have none)."""
     rows = []
     entries = [
         (j.name, "continuous" if j.continuous else j.type, j.parent_T_joint, j.axis)
@@ -124,7 +125,13 @@ def build_report(
         "method": {"requested": method, "path": cal.path, "reason": cal.reason},
         "world_T_base": exported.world_T_base.tolist(),
         "frames": frames_report(chain, cal, exported),
-        "joints": joint_changes(chain, exported, base_known=cal.world_T_base is not None),
+        # contact data have no measurement frame: joint 1's error is in the contacts' poses
+        "joints": joint_changes(
+            chain,
+            exported,
+            base_known=cal.world_T_base is not None
+            or getattr(train, "contact_kind", None) is not None,
+        ),
         "residuals": {
             split: {
                 "nominal": residual_summary(cal.nominal, cal.nominal_targets, rows),
@@ -409,8 +416,15 @@ def format_summary(report: dict) -> str:
         "",
         f"{'joint':<28} {'type':<10} {'Δ origin mm':>12} {'Δ rot deg':>10} {'axis tilt deg':>13}",
     ]
-    for j in report["joints"]:
+    kind = report["data"]["kind"]
+    for k, j in enumerate(report["joints"]):
         c = j["change"]
+        if k == 0 and kind in ("plane", "point"):
+            lines.append(
+                f"{j['name']:<28} {j['type']:<10} kept nominal: not separable from where the "
+                f"{kind}s are (see the note below)"
+            )
+            continue
         if c.get("in_world_T_base"):
             lines.append(
                 f"{j['name']:<28} {j['type']:<10} in world_T_base: not separable from the "
