@@ -299,3 +299,65 @@ def test_panels_are_lettered_once_each(kind: str, letters: str) -> None:
     fig = _figure(_report(kind), _check_errors(_errors(kind)))
     titles = [ax.get_title() for ax in fig.axes if ax.get_title()]
     assert [t[1] for t in titles if t.startswith("(")] == list(letters), titles
+
+
+@pytest.mark.parametrize(
+    ("kind", "pose_of", "label"),
+    [
+        ("pose", "tip-in-world", "3-D position error"),
+        ("pose", "world-in-tip", "marker position error in the camera frame"),
+        ("plane", None, "distance to the plane"),
+        ("point", None, "distance to the point"),
+    ],
+)
+def test_position_panels_say_what_the_errors_are(kind: str, pose_of, label: str) -> None:
+    from urdfcal.plots import _check_errors, _figure
+
+    report = _report(kind if kind == "pose" else "position")
+    report["data"].update(kind=kind, pose_of=pose_of)
+    fig = _figure(report, _check_errors(_errors("pose" if kind == "pose" else "position")))
+    labels = [ax.get_ylabel() for ax in fig.axes] + [ax.get_xlabel() for ax in fig.axes]
+    assert labels.count(f"{label} (mm, log)") == 2  # panel (a) and the histogram
+    assert ("3-D position error (mm, log)" in labels) == (label == "3-D position error")
+    kept = [t.get_text() for ax in fig.axes for t in ax.texts]
+    contact = kind in ("plane", "point")
+    assert kept == 2 * [
+        f"kept:\nthe {kind}s\nabsorb it" if contact else "kept:\nworld_T_base\nabsorbs it"
+    ]
+
+
+def test_the_camera_figure_plots_the_camera_frame_errors_the_report_quotes(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import urdfcal.plots
+    from tests.conftest import SAMPLES
+    from urdfcal.cli import main
+
+    drawn = {}
+    monkeypatch.setattr(urdfcal.plots, "plot_fit", lambda path, **kw: drawn.update(kw))
+    urdf, data, report = SAMPLES / "puma560.urdf", tmp_path / "d.csv", tmp_path / "r.json"
+    sim = ["--kind", "camera", "--random", "40", "--test", "20", "--noise-mm", "0.1,0.1,1.0"]
+    sim += ["--noise-deg", "0.05"]
+    assert main(["simulate", str(urdf), "-o", str(data), *sim]) == 0
+    fit = ["--pose-of", "world-in-tip", "--measured-frame", "estimate", "--quiet"]
+    out = [
+        "-o",
+        str(tmp_path / "c.urdf"),
+        "--report",
+        str(report),
+        "--plot",
+        str(tmp_path / "f.png"),
+    ]
+    assert main(["fit", str(urdf), str(data), *out, *fit]) == 0
+    residuals = json.loads(report.read_text())["residuals"]
+    for split in ("train", "test"):
+        for which in ("nominal", "calibrated"):
+            plotted = drawn["errors"][split][which]["position_mm"]
+            quoted = residuals[split][which]["camera_mm"]["total"]
+            assert np.mean(plotted) == pytest.approx(quoted["mean"], rel=1e-9)
+            assert np.max(plotted) == pytest.approx(quoted["max"], rel=1e-9)
+    # not the world-frame errors, which turns of the camera make differ
+    for which in ("nominal", "calibrated"):
+        world = residuals["test"][which]["position_mm"]["mean"]
+        camera = residuals["test"][which]["camera_mm"]["total"]["mean"]
+        assert abs(world - camera) > 1e-3 * camera

@@ -123,10 +123,11 @@ def _figure(report: dict, splits: dict):
     grid = fig.add_gridspec(len(ratios), 2, height_ratios=ratios, width_ratios=[1, 1.15])
     outlier_lines = {o["line"] for o in (report.get("refinement") or {}).get("outliers", [])}
 
+    label, noun = _position_label(report)
     ax_pos = fig.add_subplot(grid[1, :])
     _residual_panel(ax_pos, splits, "position_mm", outlier_lines)
-    ax_pos.set_ylabel("3-D position error (mm, log)")
-    ax_pos.set_title("(a) Position error per measured point, before and after calibration")
+    ax_pos.set_ylabel(f"{label} (mm, log)")
+    ax_pos.set_title(f"(a) {noun.capitalize()} per measured point, before and after calibration")
     if has_ori:
         ax_ori = fig.add_subplot(grid[2, :], sharex=ax_pos)
         _residual_panel(ax_ori, splits, "orientation_deg", outlier_lines)
@@ -137,7 +138,7 @@ def _figure(report: dict, splits: dict):
         ax_pos.set_xlabel("line in the measurements file")
 
     letters = iter("cd" if has_ori else "bc")
-    _histogram_panel(fig.add_subplot(grid[-1, 0]), splits, next(letters))
+    _histogram_panel(fig.add_subplot(grid[-1, 0]), splits, next(letters), label, noun)
     corrections = grid[-1, 1].subgridspec(2, 1, hspace=0.05)
     ax_t = fig.add_subplot(corrections[0])
     ax_r = fig.add_subplot(corrections[1], sharex=ax_t)
@@ -151,6 +152,21 @@ def _figure(report: dict, splits: dict):
         handle.set_sizes([70.0 if "outlier" in label else 40.0 if "test" in label else 25.0])
     fig.suptitle(_title(report), fontsize=12)
     return fig
+
+
+def _position_label(report: dict) -> tuple[str, str]:
+    """(axis label, plural noun) of the ``position_mm`` errors of the report's data kind:
+    a contact row's distance to its plane or point, a camera row's marker position error
+    in the camera frame, else the 3-D position error in the measurement frame."""
+    data = report.get("data", {})
+    kind = data.get("kind")
+    if kind == "plane":
+        return "distance to the plane", "distances to the plane"
+    if kind == "point":
+        return "distance to the point", "distances to the point"
+    if data.get("pose_of") == "world-in-tip":
+        return "marker position error in the camera frame", "marker position errors"
+    return "3-D position error", "position errors"
 
 
 def _title(report: dict) -> str:
@@ -206,9 +222,9 @@ def _residual_panel(ax, splits: dict, key: str, outlier_lines: set) -> None:
     ax.grid(True, which="major", alpha=0.3)
 
 
-def _histogram_panel(ax, splits: dict, letter: str) -> None:
+def _histogram_panel(ax, splits: dict, letter: str, label: str, noun: str) -> None:
     """Panel ``letter``: log-binned histogram of held-out (else train) position errors
-    before and after."""
+    before and after (axis ``label``, ``noun`` in the title: see :func:`_position_label`)."""
     split = "test" if "test" in splits else "train"
     entry = splits[split]
     data = {w: entry[w]["position_mm"] for w in ("nominal", "calibrated")}
@@ -224,13 +240,13 @@ def _histogram_panel(ax, splits: dict, letter: str) -> None:
         ax.hist(v, bins=bins, color=colour, alpha=0.55, label=f"{which} (RMS {rms:.3g} mm)")
         ax.axvline(rms, color=colour, linestyle="--", linewidth=1.2)
     ax.set_xscale("log")
-    ax.set_xlabel("3-D position error (mm, log)")
+    ax.set_xlabel(f"{label} (mm, log)")
     ax.set_ylabel("points")
     n = len(data["nominal"])
     if split == "test":
-        ax.set_title(f"({letter}) Held-out (test) position errors, {n} points")
+        ax.set_title(f"({letter}) Held-out (test) {noun}, {n} points")
     else:
-        ax.set_title(f"({letter}) Train position errors, {n} points\n(no test split: not held out)")
+        ax.set_title(f"({letter}) Train {noun}, {n} points\n(no test split: not held out)")
     ax.legend(fontsize=8, title="dashed: RMS", title_fontsize=8)
     ax.grid(True, alpha=0.3)
 
@@ -274,6 +290,9 @@ def _corrections_panel(ax_t, ax_r, report: dict, letter: str) -> None:
     names = [j["name"] for j in joints]
     x = np.arange(len(names))
     stds = _joint_stds(report)
+    kind = report.get("data", {}).get("kind")
+    contact = kind in ("plane", "point")
+    absorbed = f"kept:\nthe {kind}s\nabsorb it" if contact else "kept:\nworld_T_base\nabsorbs it"
     for ax, key, index, label, colour in (
         (ax_t, "translation_mm", 0, "translation (mm)", "#2ca02c"),
         (ax_r, "rotation_deg", 1, "rotation (deg)", "#9467bd"),
@@ -301,7 +320,7 @@ def _corrections_panel(ax_t, ax_r, report: dict, letter: str) -> None:
                 ax.text(
                     i,
                     top * 0.03,
-                    "kept:\nworld_T_base\nabsorbs it",
+                    absorbed,
                     ha="center",
                     va="bottom",
                     fontsize=7,

@@ -36,7 +36,7 @@ from urdfcal.overlay import FORMATS as OVERLAY_FORMATS
 from urdfcal.overlay import overlay_yaml
 from urdfcal.progress import Progress
 from urdfcal.report import build_report, format_summary
-from urdfcal.residuals import orientation_errors, position_errors
+from urdfcal.residuals import camera_errors, orientation_errors, position_errors
 
 LOSSES = ("linear", "huber", "soft_l1", "cauchy")
 
@@ -452,7 +452,8 @@ def _scene(chain, written: Path, calibration, exported, data) -> dict:
 
 def _plot_errors(calibration, data) -> dict:
     """Per-observation errors of the nominal and calibrated models for :func:`plot_fit`:
-    {"nominal" | "calibrated": {position_mm (M,), orientation_deg (N,) | None, lines (M,)}}."""
+    {"nominal" | "calibrated": {position_mm (M,), orientation_deg (N,) | None, lines (M,)}};
+    position_mm of camera rows (world-in-tip) is the marker's error in the camera frame."""
     if data.poses is not None or data.contact_kind is not None:
         lines = data.lines
     else:  # one entry per seen target, row-major like position_errors
@@ -464,8 +465,14 @@ def _plot_errors(calibration, data) -> dict:
         ("calibrated", calibration.model, calibration.targets, calibration.deflected(data)),
     ):
         orientation = orientation_errors(model, rows)
+        camera = camera_errors(model, rows)  # camera rows: the marker in the camera frame
         out[which] = {
-            "position_mm": position_errors(model, rows, targets) * 1000.0,
+            "position_mm": 1000.0
+            * (
+                position_errors(model, rows, targets)
+                if camera is None
+                else np.linalg.norm(camera, axis=1)
+            ),
             "orientation_deg": None if orientation is None else np.degrees(orientation),
             "lines": lines,
         }
