@@ -444,3 +444,47 @@ def test_diff_mismatched_joints(tmp_path):
 def test_diff_other_urdf_lacks_the_tip(tmp_path):
     with pytest.raises(UrdfError, match="no link named"):
         run_cli(["diff", PUMA, SAMPLES.parent / "tests" / "fixtures" / "panda.urdf"])
+
+
+def test_diff_in_the_measurement_frame_puts_a_calibration_on_its_truth(tmp_path, capsys):
+    """A true URDF against its (noise-free) calibration: in the base link frames they differ
+    by what world_T_base holds (joint 1's zero and height); with --world-T-base TRUE REPORT
+    the tips agree to rounding, and the JSON records both frames."""
+    from urdfcal.cli import main
+
+    scene = Scene(tmp_path, "pose", noise=False)
+    cal, report = tmp_path / "cal.urdf", tmp_path / "report.json"
+    argv = ["fit", PUMA, scene.csv, "-o", cal, "--report", report, "--quiet"]
+    assert main([str(a) for a in argv]) == 0
+    truth = scene.report(tmp_path / "truth.json")  # {"world_T_base": the true frame}
+    assert run_cli(["diff", scene.true_urdf, cal, "--samples", "200"]) == 0
+    base_frame = capsys.readouterr().out
+    assert "in the base_link frame" in base_frame
+    out = tmp_path / "diff.json"
+    argv = ["diff", scene.true_urdf, cal, "--samples", "200", "--json", out]
+    assert run_cli([*argv, "--world-T-base", truth, report]) == 0
+    assert "in the measurement frame (--world-T-base)" in capsys.readouterr().out
+    result = json.loads(out.read_text())
+    assert result["tip_difference"]["position_mm"]["max"] < 1e-6
+    assert result["tip_difference"]["rotation_deg"]["max"] < 1e-7
+    assert np.allclose(result["world_T_base"]["a"], scene.truth.world_T_base, atol=1e-12)
+    assert result["world_T_base"]["b"] == json.loads(report.read_text())["world_T_base"]
+    run_cli(["diff", scene.true_urdf, cal, "--samples", "200", "--json", tmp_path / "plain.json"])
+    plain = json.loads((tmp_path / "plain.json").read_text())
+    assert plain["world_T_base"] is None
+    assert plain["tip_difference"]["position_mm"]["mean"] > 0.1  # the frames differ
+
+
+def test_diff_world_T_base_errors_are_one_line_and_write_nothing(tmp_path, capsys):
+    from urdfcal.cli import main
+
+    bad, out = tmp_path / "bad.json", tmp_path / "diff.json"
+    bad.write_text('{"chain": {}}')
+    argv = ["diff", str(PUMA), str(PUMA), "--json", str(out), "--world-T-base"]
+    assert main([*argv, "identity", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "no 'world_T_base' key" in err and not out.exists()
+    assert main([*argv, "identity"]) == 2  # two values: A and B
+    assert "expected 2 arguments" in capsys.readouterr().err
+    assert main([*argv, "identity", "identity"]) == 0
+    assert json.loads(out.read_text())["tip_difference"]["position_mm"]["max"] == 0.0

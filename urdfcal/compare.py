@@ -423,11 +423,19 @@ def check_same_joints(chain_a: Chain, chain_b: Chain, name_a: str = "a", name_b:
     raise UrdfError(f"the actuated joints on {where} differ: {'; '.join(parts)}")
 
 
-def tip_difference(chain_a: Chain, chain_b: Chain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def tip_difference(
+    chain_a: Chain,
+    chain_b: Chain,
+    q: np.ndarray,
+    world_T_bases: tuple[np.ndarray, np.ndarray] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """(position (N,) m, rotation (N,) rad): how far b's tip is from a's for joint values q
     (N, n), rad or m, both in the base-link frame (the chains share the base link's name
-    and their actuated joints, see :func:`check_same_joints`)."""
+    and their actuated joints, see :func:`check_same_joints`), or, given ``world_T_bases``
+    (each chain's base link in one measurement frame, (4, 4), m), in that frame."""
     T_a, T_b = chain_a.fk(q), chain_b.fk(q)
+    if world_T_bases is not None:
+        T_a, T_b = world_T_bases[0] @ T_a, world_T_bases[1] @ T_b
     position = np.linalg.norm(T_b[:, :3, 3] - T_a[:, :3, 3], axis=1)
     return position, rotation_angles(T_a[:, :3, :3], T_b[:, :3, :3])
 
