@@ -472,7 +472,7 @@ def test_diff_in_the_measurement_frame_puts_a_calibration_on_its_truth(tmp_path,
     run_cli(["diff", scene.true_urdf, cal, "--samples", "200", "--json", tmp_path / "plain.json"])
     plain = json.loads((tmp_path / "plain.json").read_text())
     assert plain["world_T_base"] is None
-    assert plain["tip_difference"]["position_mm"]["mean"] > 0.1  # the frames differ
+    assert plain["tip_difference"]["position_mm"]["mean"] > 1.0  # the frames differ
 
 
 def test_diff_world_T_base_errors_are_one_line_and_write_nothing(tmp_path, capsys):
