@@ -8,11 +8,12 @@ data instead: 3 reflectors on the tool, 200 random poses, 0.05 mm noise.
 ``urdfcal plan --avoid-collisions --floor 0`` (seed 0), no held-out rows (simulate's random
 ones are not checked for collisions).
 
-    python scripts/make_samples.py
+    python scripts/make_samples.py          # overwrites the sample CSVs
 """
 
 from __future__ import annotations
 
+import argparse
 import tempfile
 from pathlib import Path
 
@@ -76,5 +77,16 @@ def make() -> None:
         assert main([*args, "--force"]) == 0
 
 
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    """The (option-free) command line: ``--help`` prints what the script writes and exits."""
+    parser = argparse.ArgumentParser(
+        description="Regenerate the measurement files in sample_robots/ with `urdfcal "
+        "simulate` (seeded: the same bytes each run): <name>.csv for every sample robot, "
+        "arm7_targets.csv and arm6_collision.csv. Overwrites them; takes no options.",
+    )
+    return parser.parse_args(argv)
+
+
 if __name__ == "__main__":
+    parse_args()
     make()

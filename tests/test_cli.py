@@ -475,3 +475,22 @@ def test_quiet_plan_prints_nothing_not_even_its_warnings(tmp_path, capsys):
     assert main([*argv, "--position-only", "--force", "--quiet"]) == 0
     assert capsys.readouterr() == ("", "")
     assert poses.exists()
+
+
+@pytest.mark.parametrize(("flag", "status"), [("--help", 0), ("--bogus", 2)])
+def test_make_samples_help_writes_nothing(flag, status):
+    """scripts/make_samples.py --help (or a bad option) prints and exits: no sample file
+    is regenerated."""
+    import os
+    import subprocess
+    import sys
+
+    before = {p: p.stat().st_mtime_ns for p in SAMPLES.glob("*.csv")}
+    script = SAMPLES.parent / "scripts" / "make_samples.py"
+    env = {**os.environ, "PYTHONPATH": str(SAMPLES.parent)}
+    done = subprocess.run(
+        [sys.executable, str(script), flag], capture_output=True, text=True, env=env, timeout=60
+    )
+    assert done.returncode == status, done.stderr
+    assert "usage: make_samples.py" in done.stdout + done.stderr
+    assert {p: p.stat().st_mtime_ns for p in SAMPLES.glob("*.csv")} == before
