@@ -259,23 +259,28 @@ def _perturbed_ur(rng: np.random.Generator) -> dict:
     }
 
 
-@pytest.mark.parametrize("noise", [False, True])
-def test_ur_overlay_alone_deploys_the_fit_at_tool0(tmp_path, noise):
-    """--overlay-format ur spends wrist_3's zero and slide on the tool: ur_description with
-    the YAML is the calibrated URDF at tool0 (1e-9) when the truth's tool is UR's (noise
-    free), or with --fix of the tool's place off the axis on noisy data."""
+@pytest.mark.parametrize(("kind", "noise"), [("pose", False), ("pose", True), ("position", False)])
+def test_ur_overlay_alone_deploys_the_fit_at_tool0(tmp_path, kind, noise):
+    """--overlay-format ur spends wrist_3's zero and slide (position data: the slide) on the
+    tool: ur_description with the YAML is the calibrated URDF at tool0 (1e-9) when the
+    truth's tool is UR's (noise free), or with --fix of the tool's place off the axis on
+    noisy data."""
     source, nominal = _ur_nominal(tmp_path / "nominal")
     _, truth = _ur_nominal(tmp_path / "truth", _perturbed_ur(np.random.default_rng(1)))
     data, out = tmp_path / "data.csv", tmp_path / "cal.urdf"
     overlay, report = tmp_path / "cal.yaml", tmp_path / "report.json"
     noise_flags = ["--noise-mm", "0.02", "--noise-deg", "0.01"] if noise else []
     truth_flags = ["--offset-mm", "0", "--tilt-deg", "0", *noise_flags]  # the truth as given
+    if kind == "position":
+        truth_flags.append("--position-only")
     assert main(["simulate", str(truth), "-o", str(data), "--tip", "tool0", *truth_flags]) == 0
-    fix = ["--fix", *(f"wrist_3_joint.{d}" for d in ("rot_x", "rot_y", "x", "y"))]
     args = ["--overlay", str(overlay), "--overlay-format", "ur", "--report", str(report)]
+    if noise:
+        args += ["--fix", *(f"wrist_3_joint.{d}" for d in ("rot_x", "rot_y", "x", "y"))]
+    if kind == "position":  # tool0 on wrist_3's axis: its turn is not seen
+        args.append("--allow-unidentifiable")
     status = main(
         ["fit", str(nominal), str(data), "-o", str(out), "--tip", "tool0", "--quiet", *args]
-        + (fix if noise else [])
     )
     assert status == 0
     assert not [w for w in json.loads(report.read_text())["data"]["warnings"] if "UR calib" in w]

@@ -233,17 +233,18 @@ def urdf_from_cpc(
     slide along the joint axis spent like the other links'. ``measured_frame``: the model's
     tip is a measured frame fixed to the tip link, not the tip link itself: the tool joints
     keep their nominal origins and the rest is returned as ``tip_T_measured``.
-    ``hold_tool`` (pose data, tool joints on the chain): the last joint's turn about and
-    slide along its axis is spent first, to put the tool frame where the nominal tool joints
-    put it (:func:`_tool_on_nominal`), so that a layout without tool entries (Universal
-    Robots') holds the calibration whenever the fit left the tool's place off the last axis
-    as nominal; what it moved there still goes into the last tool joint.
+    ``hold_tool`` (tool joints on the chain): the last joint's turn about and slide along
+    its axis (position data: the slide) is spent first, to put the tool frame where the
+    nominal tool joints put it (:func:`_tool_on_nominal`), so that a layout without tool
+    entries (Universal Robots') holds the calibration whenever the fit left the tool's
+    place off the last axis as nominal; what it moved there still goes into the last tool
+    joint.
     """
     nominal = CpcModel.from_chain(chain)
     model = model.with_signs(nominal.signs)
     hold_last = not measured_frame and (hold_last_link or model.tip_on_last_joint)
-    if hold_tool and chain.tool_joints and not hold_last and not measured_frame:
-        model, hold_last = _tool_on_nominal(model, nominal), True
+    if hold_tool and chain.tool_joints and not measured_frame:
+        model, hold_last = _tool_on_nominal(model, nominal, turn=not hold_last), True
     axes_rot = [rotation_from_z_to(s * j.axis) for s, j in zip(nominal.signs, chain.joints)]
     A = [transforms_from(r, np.zeros(3)) for r in axes_rot]
     base_T_joint1 = None
@@ -297,19 +298,26 @@ def urdf_from_cpc(
     return UrdfOrigins(world_T_base, origins, axes, tip_T_measured)
 
 
-def _tool_on_nominal(model: CpcModel, nominal: CpcModel) -> CpcModel:
+def _tool_on_nominal(model: CpcModel, nominal: CpcModel, *, turn: bool) -> CpcModel:
     """The same kinematics with the last joint's gauge X = Rot_z(β)·Trans_z(d) (any slide
     for a prismatic joint) moved from the tool link Vn to the link before it (``V(n-1)·X``,
     ``X⁻¹·Vn``), X chosen so that the tool frame is closest to nominal: the least squared
-    distance of its :func:`frame_points` (joint frame n, m) to the nominal Vn's. Exact when
-    the fitted Vn is the nominal one up to such a gauge."""
+    distance of its :func:`frame_points` (joint frame n, m) to the nominal Vn's. Without
+    ``turn`` (position data, whose tool orientation is a convention: keep it) X is a slide
+    only, putting the tip origin nominal along the axis (any slide of a prismatic joint:
+    onto it). Exact when the fitted Vn is the nominal one up to such a gauge."""
     n = model.n
-    length = alignment_length(nominal)
-    X = _procrustes_about_z(
-        frame_points(nominal.links[n - 1 :], length)[0],
-        frame_points(model.links[n - 1 :], length)[0],
-        bool(model.prismatic[n - 1]),
-    )
+    prismatic = bool(model.prismatic[n - 1])
+    if turn:
+        length = alignment_length(nominal)
+        X = _procrustes_about_z(
+            frame_points(nominal.links[n - 1 :], length)[0],
+            frame_points(model.links[n - 1 :], length)[0],
+            prismatic,
+        )
+    else:
+        slide = model.links[n - 1][:3, 3] - nominal.links[n - 1][:3, 3]
+        X = transforms_from(np.eye(3), slide if prismatic else slide * [0.0, 0.0, 1.0])
     links = model.links.copy()
     links[n - 1] = invert_transforms(X) @ links[n - 1]
     if n == 1:
