@@ -202,7 +202,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         choices=OVERLAY_FORMATS,
         default="urdfcal",
         help="urdfcal (origins by joint name, world_T_base, provenance) or ur (Universal "
-        "Robots' calibration YAML, for ur_description) (default urdfcal)",
+        "Robots' calibration YAML, for ur_description's kinematics_params; the last joint's "
+        "zero and slide keep the tool joints nominal where the fit allows) (default urdfcal)",
     )
     parser.add_argument(
         "--probe",
