@@ -289,7 +289,7 @@ def test_a_wrong_known_frame_is_warned_about(tmp_path, capsys):
     data, _ = _simulate(tmp_path, "puma560", "--random", "60", "--position-only")
     capsys.readouterr()
     report = _fit(tmp_path, "puma560", data, "--world-T-base", "identity")
-    err = capsys.readouterr().err
-    assert "with --world-T-base identity, joint_1's origin moves" in err
-    assert any("joint_1's origin moves" in w for w in report["data"]["warnings"])
+    assert capsys.readouterr().err == ""  # --quiet: the warning is in the report only
+    warned = "with --world-T-base identity, joint_1's origin moves"
+    assert any(warned in w for w in report["data"]["warnings"])
     assert report["residuals"]["test"]["calibrated"]["position_mm"]["max"] < 1e-6
