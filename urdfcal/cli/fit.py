@@ -16,12 +16,14 @@ from urdfcal.calibrate import COMPLIANCE, METHODS, MODELS, calibrate, verify_urd
 from urdfcal.cli.common import (
     add_chain_options,
     add_pose_of_option,
+    add_quiet_option,
     add_unit_options,
     chain_from_args,
     file_name,
     fraction,
     one_or_three,
     positive,
+    print_warnings,
 )
 from urdfcal.cpc import urdf_from_cpc
 from urdfcal.errors import IdentificationError, MeasurementError, OutputError, UrdfError
@@ -34,7 +36,7 @@ from urdfcal.overlay import FORMATS as OVERLAY_FORMATS
 from urdfcal.overlay import overlay_yaml
 from urdfcal.progress import Progress
 from urdfcal.report import build_report, format_summary
-from urdfcal.residuals import orientation_errors, position_errors
+from urdfcal.residuals import camera_errors, orientation_errors, position_errors
 
 LOSSES = ("linear", "huber", "soft_l1", "cauchy")
 
@@ -210,7 +212,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         choices=OVERLAY_FORMATS,
         default="urdfcal",
         help="urdfcal (origins by joint name, world_T_base, provenance) or ur (Universal "
-        "Robots' calibration YAML, for ur_description) (default urdfcal)",
+        "Robots' calibration YAML, for ur_description's kinematics_params; the last joint's "
+        "zero and slide keep the tool joints nominal where the fit allows) (default urdfcal)",
     )
     parser.add_argument(
         "--probe",
@@ -227,7 +230,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "their mean normal; parallel faces) or points A and B, measured independently: fixes "
         "the scale, which contact data cannot see on an arm without prismatic joints",
     )
-    parser.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    add_quiet_option(parser)
     parser.set_defaults(func=run)
 
 
@@ -457,8 +460,7 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
                     scene=scene,
                 )
     progress.close()  # the summary below starts on a clean line
-    for warning in warnings:  # after success only: a failed run prints its one error line
-        print(f"urdfcal: warning: {warning}", file=sys.stderr)
+    print_warnings(warnings, args.quiet)  # after success only: a failed run prints one line
     if not args.quiet:
         print(format_summary(report))
         written = [str(output)] + [
@@ -493,7 +495,8 @@ def _scene(chain, written: Path, calibration, exported, data) -> dict:
 
 def _plot_errors(calibration, data) -> dict:
     """Per-observation errors of the nominal and calibrated models for :func:`plot_fit`:
-    {"nominal" | "calibrated": {position_mm (M,), orientation_deg (N,) | None, lines (M,)}}."""
+    {"nominal" | "calibrated": {position_mm (M,), orientation_deg (N,) | None, lines (M,)}};
+    position_mm of camera rows (world-in-tip) is the marker's error in the camera frame."""
     if data.poses is not None or data.contact_kind is not None:
         lines = data.lines
     else:  # one entry per seen target, row-major like position_errors
@@ -505,8 +508,14 @@ def _plot_errors(calibration, data) -> dict:
         ("calibrated", calibration.model, calibration.targets, data),
     ):
         orientation = orientation_errors(model, rows)
+        camera = camera_errors(model, rows)  # camera rows: the marker in the camera frame
         out[which] = {
-            "position_mm": position_errors(model, rows, targets) * 1000.0,
+            "position_mm": 1000.0
+            * (
+                position_errors(model, rows, targets)
+                if camera is None
+                else np.linalg.norm(camera, axis=1)
+            ),
             "orientation_deg": None if orientation is None else np.degrees(orientation),
             "lines": lines,
         }
@@ -522,6 +531,7 @@ def _export(model, chain, train, known_base, args):
         hold_last_link=train.poses is None,
         world_T_base=known_base,
         measured_frame=args.measured_frame == "estimate",
+        hold_tool=args.overlay_format == "ur",  # the UR layout has no tool entries
     )
     try:
         text = edit_urdf(chain.document.data, origins=exported.origins, axes=exported.axes)
