@@ -17,6 +17,7 @@ import numpy as np
 
 from urdfcal.chain import Chain
 from urdfcal.errors import ReportError, UrdfError
+from urdfcal.ranges import JointRange, ranges_from_report
 from urdfcal.residuals import camera_error_of, camera_summary, summary
 
 __all__ = [
@@ -80,6 +81,8 @@ class BaseReport:
     #: a contact fit's probe (3,) tip frame, m, and planes {id: (4,) normal, offset m} or
     #: points {id: (3,) m} in the base frame: (probe, "plane" | "point", by id), or None
     contact: tuple[np.ndarray, str, dict[str, np.ndarray]] | None = None
+    #: the fit's per-joint train ranges (``joint_ranges``; None in a report without them)
+    ranges: tuple[JointRange, ...] | None = None
 
     def contact_geometry(self, kind: str, ids: tuple[str, ...]):
         """The :class:`~urdfcal.identify.contact.ContactGeometry` of the data's ``ids``
@@ -171,6 +174,7 @@ def read_base_report(path: str | os.PathLike[str]) -> BaseReport:
         tip_T_measured,
         compliance=_compliance(model.get("compliance_terms"), name),
         contact=_contact(report, name),
+        ranges=ranges_from_report(report.get("joint_ranges"), name),
     )
 
 

@@ -18,6 +18,7 @@ from urdfcal.cpc import UrdfOrigins
 from urdfcal.export import origin_from_transform
 from urdfcal.frames import turn_and_slide
 from urdfcal.identify.diagnostics import robust_loss_helps
+from urdfcal.ranges import format_prediction, format_ranges, predict_over_limits, train_ranges
 from urdfcal.residuals import (
     camera_errors,
     camera_summary,
@@ -185,6 +186,12 @@ def build_report(
         ]
     if cal.refinement is not None:
         report["refinement"] = refinement_report(cal.refinement, train, test)
+    report["joint_ranges"] = [r.as_dict() for r in train_ranges(chain, train.q)]
+    if cal.refinement is not None:  # the covariance comes from the least squares
+        predicted = predict_over_limits(
+            lambda q: cal.refinement.predicted_position_std(cal.deflect(q)), chain, train.q
+        )
+        report["prediction"] = predicted.as_dict()
     return report
 
 
@@ -402,8 +409,10 @@ def _contact_lines(report: dict) -> str:
     return "\n".join(lines)
 
 
-def format_summary(report: dict) -> str:
-    """A short human-readable summary: per-joint changes and before/after residuals."""
+def format_summary(report: dict, *, angle_unit: str = "rad", length_unit: str = "m") -> str:
+    """A short human-readable summary: per-joint changes and before/after residuals, the
+    train ranges (joint values in ``angle_unit`` and ``length_unit``) and the predicted
+    accuracy."""
     lines = [
         f"method: {report['method']['path']} ({report['method']['reason']})",
         "",
@@ -481,6 +490,13 @@ def format_summary(report: dict) -> str:
     if report.get("dropped_rows"):
         rows = ", ".join(str(o["line"]) for o in report["dropped_rows"][:10])
         lines.append(f"  dropped outliers (file lines): {rows}")
+    if report.get("joint_ranges"):
+        lines += [
+            "",
+            *format_ranges(report["joint_ranges"], angle_unit=angle_unit, length_unit=length_unit),
+        ]
+    if report.get("prediction"):
+        lines += format_prediction(report["prediction"])
     if report.get("tip_T_measured") is not None:
         xyz, rpy = origin_from_transform(np.array(report["tip_T_measured"]))
         lines += [

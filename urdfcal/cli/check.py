@@ -46,6 +46,7 @@ from urdfcal.identify.registration import (
 )
 from urdfcal.measurements import check_column_names, read_measurements
 from urdfcal.output import atomic_write_text, check_output_path
+from urdfcal.ranges import format_excess, outside_train_ranges
 
 SPLITS = ("all", "train", "test")
 #: urdfcal's own FK and pytorch-kinematics' may differ by rounding only (m).
@@ -149,13 +150,20 @@ def run(args: argparse.Namespace) -> int:
         world_T_base, targets, source = _fit_base(data, base_T_tip)
     if data.contact_kind is None:
         residuals = row_residuals(data, world_T_base, base_T_tip, targets)
-    groups = data.groups
+    groups, checked = data.groups, data.q
     if args.split != "all":
         chosen = residuals.split == args.split
         if not chosen.any():
             raise MeasurementError(f"{args.data}: no {args.split} rows (see its split column)")
         residuals = residuals.select(chosen)
         groups = None if groups is None else groups[chosen]
+        checked = checked[chosen]
+    if report is not None and report.ranges:  # where the calibrated URDF extrapolates
+        outside, excess = outside_train_ranges(report.ranges, chain.names, checked)
+        if excess:
+            units = {"angle_unit": args.angle_unit, "length_unit": args.length_unit}
+            text = format_excess(excess, int(outside.sum()), len(checked), **units)
+            warnings.append(f"{text} (train ranges from {args.report})")
     header = (
         f"check {args.urdf} ({chain.base} -> {chain.tip}, {chain.n} joints; FK by "
         f"pytorch-kinematics, max difference to urdfcal's own FK {cross_check:.2g} m) "

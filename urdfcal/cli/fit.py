@@ -421,7 +421,7 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
     for warning in warnings:  # after success only: a failed run prints its one error line
         print(f"urdfcal: warning: {warning}", file=sys.stderr)
     if not args.quiet:
-        print(format_summary(report))
+        print(format_summary(report, angle_unit=args.angle_unit, length_unit=args.length_unit))
         written = [str(output)] + [p for p in (args.report, args.plot, args.overlay) if p]
         print(f"\nwrote {', '.join(written)}")
         if calibration.refinement is not None and not calibration.refinement.converged:
