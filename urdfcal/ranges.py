@@ -140,16 +140,15 @@ def train_ranges(chain: Chain, q: np.ndarray) -> tuple[JointRange, ...]:
 def _shortest_arc(values: np.ndarray) -> tuple[float, float]:
     """(start, end) rad of the shortest arc of the circle holding every angle of
     ``values``: it leaves out the largest gap between neighbouring angles. Values that do
-    not wrap keep their (min, max); otherwise the start is shifted by whole turns to lie
-    nearest the smallest value, and the end may pass π."""
-    wrapped = np.sort(np.mod(values, TURN))
+    not wrap keep their (min, max); otherwise the arc starts in [−π, π) and may end past
+    π."""
+    wrapped = np.sort(np.mod(values + math.pi, TURN) - math.pi)
     gaps = np.diff(wrapped, append=wrapped[0] + TURN)
     k = int(np.argmax(gaps))
     arc = float(TURN - gaps[k])
     if np.ptp(values) <= arc + 1e-12:
         return float(np.min(values)), float(np.max(values))
     start = float(wrapped[(k + 1) % len(wrapped)])
-    start += TURN * round((float(np.min(values)) - start) / TURN)
     return start, start + arc
 
 
@@ -316,8 +315,9 @@ def format_ranges(
     for r in ranges or ():
         unit = _shown(0.0, r.unit, angle_unit, length_unit)[1]
         cells = [_text(v, r.unit, angle_unit, length_unit) for v in (r.train_min, r.train_max)]
-        if r.lower is None or r.upper is None:
-            limits = f"{'continuous' if r.type == 'continuous' else 'none':>10} {'(a turn)':>10}"
+        if r.lower is None or r.upper is None:  # the turn the prediction samples
+            turn = "±" + _text(math.pi, r.unit, angle_unit, length_unit)
+            limits = f"{'continuous' if r.type == 'continuous' else 'none':>10} {turn:>10}"
         else:
             limits = " ".join(
                 f"{_text(v, r.unit, angle_unit, length_unit):>10}" for v in (r.lower, r.upper)
@@ -357,8 +357,9 @@ def format_excess(
     and per joint how many and by how much at most (in the user's units)."""
     parts = []
     for e in excess:
-        shown, unit = _shown(e.largest, e.joint.unit, angle_unit, length_unit)
-        parts.append(f"{e.joint.name} {e.rows} row(s), by up to {shown:.4g} {unit}")
+        unit = _shown(0.0, e.joint.unit, angle_unit, length_unit)[1]
+        by = _text(e.largest, e.joint.unit, angle_unit, length_unit)
+        parts.append(f"{e.joint.name} {e.rows} row(s), by up to {by} {unit}")
     return (
         f"{outside} of the {checked} checked rows lie outside the fit's train ranges, where "
         f"the calibrated URDF extrapolates: {'; '.join(parts)}"
