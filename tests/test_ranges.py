@@ -20,6 +20,8 @@ from urdfcal.measurements import Measurements, read_measurements
 from urdfcal.plan import predict_accuracy
 from urdfcal.ranges import (
     EXTRAPOLATION_FACTOR,
+    Prediction,
+    format_prediction,
     outside_train_ranges,
     predict_over_limits,
     ranges_from_report,
@@ -69,6 +71,38 @@ def test_ranges_limits_and_coverage(mixed):
     # the report's entries read back as they were
     entries = json.loads(json.dumps([j.as_dict() for j in train_ranges(mixed, q)]))
     assert ranges_from_report(entries, "r.json") == train_ranges(mixed, q)
+
+
+def test_a_revolute_range_of_more_than_a_turn_is_circular():
+    """gantry's wrist_1 has limits ±6.2832 rad: its train range is an arc of the turn, its
+    limits are kept as the URDF gives them; the prismatic joints are linear, in m."""
+    gantry = load_chain(SAMPLES / "gantry.urdf")
+    q = random_configs(gantry, 30, np.random.default_rng(1), margin=0.0)
+    q[:, 0] = np.linspace(0.2, 0.7, 30)
+    q[:, 3] = np.linspace(3.0, 4.0, 30)  # past π: one arc of 1 rad, not cut at π
+    r = train_ranges(gantry, q)
+    assert (r[0].type, r[0].circular, r[0].coverage) == ("prismatic", False, pytest.approx(0.5))
+    wrist = r[3]
+    assert (wrist.type, wrist.lower, wrist.upper, wrist.circular) == (
+        "revolute",
+        -6.2832,
+        6.2832,
+        True,
+    )
+    assert (wrist.train_min, wrist.train_max) == (3.0, 4.0)
+    assert wrist.coverage == pytest.approx(1.0 / (2 * math.pi), rel=1e-12)
+    assert wrist.excess(np.array([4.0 - 2 * math.pi, 2.5, 3.5]))[0] == pytest.approx(0, abs=1e-12)
+    assert wrist.excess(np.array([2.5]))[0] == pytest.approx(0.5, abs=1e-12)
+    assert r[5].type == "continuous"
+
+
+def test_prediction_with_nothing_to_extrapolate_from():
+    """A zero predicted error at the train postures and not over the limits is flagged,
+    with no ratio in the report."""
+    got = Prediction(0.0, 0.0, 0.1, 0.2, 10, 2000, 0)
+    assert got.extrapolates and got.as_dict()["ratio"] is None
+    assert "many times" in format_prediction(got.as_dict())[1]
+    assert not Prediction(0.0, 0.0, 0.0, 0.0, 10, 2000, 0).extrapolates
 
 
 def test_excess_outside_the_train_ranges(mixed):

@@ -341,7 +341,7 @@ def format_prediction(entry: dict) -> list[str]:
         "the joint limits"
     ]
     if entry["extrapolates"]:
-        ratio = "infinitely" if entry["ratio"] is None else f"{entry['ratio']:.1f} times"
+        ratio = "many times" if entry["ratio"] is None else f"{entry['ratio']:.1f} times"
         lines.append(
             f"  over the joint limits the error is predicted {ratio} that at the train "
             f"postures (more than {entry['factor']:g}): the fit extrapolates beyond the train "
