@@ -334,10 +334,10 @@ def format_prediction(entry: dict) -> list[str]:
     high = f"p{PERCENTILE}"
     train, limits = entry["train_postures_mm"], entry["joint_limits_mm"]
     lines = [
-        f"predicted position error std (from the fit's covariance): RMS {train['rms']:.3g} mm "
-        f"({PERCENTILE}th percentile {train[high]:.3g}) at the {train['postures']} train "
-        f"postures; RMS {limits['rms']:.3g} mm ({PERCENTILE}th percentile "
-        f"{limits[high]:.3g}) over {limits['configurations']} random configurations within "
+        f"predicted position error std (from the fit's covariance): RMS {train['rms']:#.3g} mm "
+        f"({PERCENTILE}th percentile {train[high]:#.3g}) at the {train['postures']} train "
+        f"postures; RMS {limits['rms']:#.3g} mm ({PERCENTILE}th percentile "
+        f"{limits[high]:#.3g}) over {limits['configurations']} random configurations within "
         "the joint limits"
     ]
     if entry["extrapolates"]:
