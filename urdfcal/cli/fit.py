@@ -462,7 +462,7 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
     progress.close()  # the summary below starts on a clean line
     print_warnings(warnings, args.quiet)  # after success only: a failed run prints one line
     if not args.quiet:
-        print(format_summary(report))
+        print(format_summary(report, angle_unit=args.angle_unit, length_unit=args.length_unit))
         written = [str(output)] + [
             str(p)
             for p in (args.report, args.plot, args.overlay, args.compensation, compensation_urdf)
