@@ -185,15 +185,20 @@ URDF_CASES = {
     "empty file": ("", [], r"r\.urdf: is empty; expected a URDF"),
     "truncated": (URDF[:400], [], "not well-formed XML"),
     "not a robot": ("<sdf version='1.6'><model name='m'/></sdf>", [], "root element is <sdf>"),
+    "xacro in a .urdf": (
+        _sub('xyz="0.4 0 0"', 'xyz="${0.4} 0 0"'),
+        [],
+        r"r\.urdf: line \d+ uses xacro .* not named \*\.xacro; .*pass --xacro",
+    ),
     "xacro argument missing": (
         _sub('xyz="0.4 0 0"', 'xyz="$(arg length) 0 0"'),
-        [],
+        ["--xacro"],
         r"r\.urdf: xacro cannot expand it \(undefined argument length; pass --xacro-arg "
         "length:=VALUE",
     ),
     "xacro expression": (
         _sub('xyz="0.4 0 0"', 'xyz="${l} 0 0"'),
-        [],
+        ["--xacro"],
         r"r\.urdf: xacro cannot expand it \(.*name 'l' is not defined",
     ),
     "utf-16": (URDF.encode("utf-16"), [], "UTF-16 or UTF-32 text; save it as UTF-8"),

@@ -274,11 +274,29 @@ def test_xacro_errors_are_one_line(xacro_robot, clean, tmp_path, capsys) -> None
     assert_refused(["show", src, "--xacro-arg", "nothing"], capsys, "is not NAME:=VALUE")
 
 
-def test_xacro_namespace_root_is_expanded_whatever_the_name(xacro_robot, capsys) -> None:
+def test_xacro_is_expanded_only_as_xacro_or_with_the_flag(xacro_robot, capsys) -> None:
+    """xacro is a program: a .urdf that uses it is refused, naming the line and --xacro;
+    with --xacro it expands as the .xacro does."""
     renamed = xacro_robot["folder"] / "arm.urdf"
     renamed.write_text(xacro_robot["path"].read_text())
-    status, err = run_cli(["show", str(renamed), *xacro_robot["flags"]], capsys)
+    flags, folder = xacro_robot["flags"], xacro_robot["folder"]
+    data = folder / "data.csv"
+    data.write_text("j1,j2,j3,j4,x,y,z\n0,0,0,0,0,0,0\n")
+    commands = {
+        "show": [],
+        "simulate": ["-o", str(folder / "sim.csv")],
+        "plan": ["-o", str(folder / "poses.csv"), "--random", "5"],
+        "check": [str(data)],
+        "diff": [str(renamed)],
+        "fit": [str(data)],
+    }
+    for command, rest in commands.items():
+        status, err = run_cli([command, str(renamed), *rest, *flags], capsys)
+        assert status == 2 and err.count("\n") == 1, (command, err)
+        assert "arm.urdf: line 3 uses xacro" in err and "pass --xacro" in err, err
+    status, err = run_cli(["show", str(renamed), *flags, "--xacro"], capsys)
     assert status == 0, err
+    assert not any((folder / name).exists() for name in ("sim.csv", "poses.csv"))
 
 
 # --- 2. long chains ----------------------------------------------------------------------

@@ -1,7 +1,8 @@
 """The one URDF document every reader sees: the file's bytes, read once, checked, parsed.
 
 :func:`read_document` reads the file once (a regular file, a FIFO or ``/dev/stdin``: the
-bytes, never reopened by name), expands xacro in-process, refuses what would let two
+bytes, never reopened by name), expands xacro (only a ``*.xacro`` file or with
+``--xacro``; in the sandbox of :mod:`urdfcal.xacro_sandbox`), refuses what would let two
 readers see different robots (XML entities: urdfcal's checks, yourdfpy, pytorch-kinematics
 and the exporter must all read the same elements), bounds the size, and parses. The chain
 reader, yourdfpy, ``check``'s pytorch-kinematics path and ``fit``'s exporter all take
@@ -11,7 +12,6 @@ reader, yourdfpy, ``check``'s pytorch-kinematics path and ``fit``'s exporter all
 from __future__ import annotations
 
 import argparse
-import contextlib
 import io
 import os
 from collections.abc import Mapping
@@ -63,23 +63,39 @@ def read_document(
     packages: Mapping[str, Path] | None = None,
     xacro_args: Mapping[str, str] | None = None,
     strict: bool = True,
+    xacro: bool = False,
+    xacro_env: bool = False,
 ) -> UrdfDocument:
-    """Read, expand (xacro) and parse a URDF. ``packages``: {NAME: DIR} for xacro's
-    ``$(find NAME)``; ``xacro_args``: {NAME: VALUE} for its ``$(arg NAME)`` (with
-    ``strict``, an error for a file that is not xacro). A file is xacro when its name ends
-    in ``.xacro`` or it uses xacro (elements in the xacro namespace, ``${...}`` or
-    ``$(...)`` in attributes). Raises :class:`UrdfError` with one line."""
+    """Read, expand (xacro) and parse a URDF. The file is expanded as xacro when its name
+    ends in ``.xacro`` or ``xacro`` is set (``--xacro``), in the sandbox of
+    :mod:`urdfcal.xacro_sandbox`: ``packages`` {NAME: DIR} for ``$(find NAME)`` (and the
+    folders it may read), ``xacro_args`` {NAME: VALUE} for ``$(arg NAME)``, ``xacro_env``
+    for ``$(env)``. Any other file that uses xacro (elements in its namespace, ``${...}``
+    or ``$(...)`` in attributes) is an error, as is ``xacro_args`` for a file not expanded
+    (with ``strict``). Raises :class:`UrdfError` with one line."""
     path = Path(path)
     data = _read_bytes(path)
     root = _parse(data, path)
-    xacro = path.suffix.lower() == ".xacro" or _uses_xacro(data, root)
-    if xacro:
-        data = _expand_xacro(data, path, dict(packages or {}), dict(xacro_args or {}))
+    expand = xacro or path.suffix.lower() == ".xacro"
+    if expand:
+        from urdfcal.xacro_sandbox import expand as expand_xacro
+
+        data = expand_xacro(
+            data, path, dict(packages or {}), dict(xacro_args or {}), env=xacro_env
+        )
         root = _parse(data, path, expanded=True)
-    elif xacro_args and strict:
-        raise UrdfError(f"{path.name}: is not a xacro file, so --xacro-arg does not apply")
+    else:
+        line = _xacro_line(data, root)
+        if line is not None:
+            raise UrdfError(
+                f"{path.name}: line {line} uses xacro (${{...}}, $(...) or a xacro element), "
+                "but the file is not named *.xacro; a xacro file is a program: pass --xacro "
+                "to expand it if you trust it"
+            )
+        if xacro_args and strict:
+            raise UrdfError(f"{path.name}: is not a xacro file, so --xacro-arg does not apply")
     _check_root(root, path)
-    return UrdfDocument(path, data, root, xacro)
+    return UrdfDocument(path, data, root, expand)
 
 
 def _read_bytes(path: Path) -> bytes:
@@ -162,58 +178,17 @@ def _syntax_message(exc: etree.XMLSyntaxError, path: Path) -> str:
     return f"not well-formed XML ({exc.msg}{where}){hint}"
 
 
-def _uses_xacro(data: bytes, root: etree._Element) -> bool:
-    """Whether the document uses xacro: elements in its namespace or ${...} / $(...)
-    substitutions in attributes (a declared but unused xmlns:xacro does not count)."""
+def _xacro_line(data: bytes, root: etree._Element) -> int | None:
+    """The first line that uses xacro: an element in its namespace or a ${...} / $(...)
+    substitution in an attribute (a declared but unused xmlns:xacro does not count)."""
     if not any(mark in data for mark in (b"${", b"$(", XACRO_NAMESPACE.encode())):
-        return False  # the common case, decided without walking the tree
+        return None  # the common case, decided without walking the tree
     for element in root.iter(etree.Element):
         if element.tag.startswith(f"{{{XACRO_NAMESPACE}}}"):
-            return True
+            return element.sourceline
         if any("${" in v or "$(" in v for v in element.attrib.values()):
-            return True
-    return False
-
-
-def _expand_xacro(
-    data: bytes, path: Path, packages: dict[str, Path], args: dict[str, str]
-) -> bytes:
-    """The xacro expansion of ``data`` (UTF-8 bytes, xacro's own pretty printing):
-    ``$(find NAME)`` is ``packages[NAME]``, ``$(arg NAME)`` is ``args[NAME]``; includes are
-    relative to ``path``'s folder. Xacro's messages are kept off the terminal."""
-    import xacro
-    from xacro import substitution_args
-
-    def find(package: str) -> str:
-        if package not in packages:
-            raise UrdfError(
-                f"{path.name}: $(find {package}): package '{package}' is unknown; pass "
-                f"--package-dir {package}=DIR"
-            )
-        return str(packages[package].resolve())
-
-    saved = substitution_args._eval_find, substitution_args._eval_dict.get("find")
-    substitution_args._eval_find = substitution_args._eval_dict["find"] = find
-    chatter = io.StringIO()
-    try:
-        with contextlib.redirect_stderr(chatter), contextlib.redirect_stdout(chatter):
-            xacro.init_stacks(str(path))
-            doc = xacro.parse(io.BytesIO(data))
-            xacro.process_doc(doc, mappings=args)
-            return doc.toprettyxml(indent="  ", encoding="utf-8")
-    except UrdfError:
-        raise
-    except Exception as exc:  # xacro raises its own and assorted Python errors
-        cause = getattr(exc, "exc", None)
-        if isinstance(cause, UrdfError):
-            raise cause from None
-        message = " ".join(str(exc).split()) or type(exc).__name__
-        for error in (exc, cause):
-            if isinstance(error, substitution_args.ArgException):
-                message = f"undefined argument {error}; pass --xacro-arg {error}:=VALUE"
-        raise UrdfError(f"{path.name}: xacro cannot expand it ({message})") from None
-    finally:
-        substitution_args._eval_find, substitution_args._eval_dict["find"] = saved
+            return element.sourceline
+    return None
 
 
 def _check_root(root: etree._Element, path: Path) -> None:

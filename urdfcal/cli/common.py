@@ -33,7 +33,18 @@ def add_chain_options(parser: argparse.ArgumentParser) -> None:
         type=xacro_arg,
         default=[],
         metavar="NAME:=VALUE",
-        help="argument of a xacro URDF (repeatable; a .xacro file is expanded in-process)",
+        help="argument of a xacro URDF (repeatable)",
+    )
+    parser.add_argument(
+        "--xacro",
+        action="store_true",
+        help="expand the URDF as xacro although it is not named *.xacro (xacro is a "
+        "program: in a sandbox, reading only its folder and the --package-dir folders)",
+    )
+    parser.add_argument(
+        "--xacro-env",
+        action="store_true",
+        help="let the xacro read environment variables ($(env NAME), $(optenv NAME))",
     )
 
 
@@ -55,14 +66,16 @@ def add_unit_options(parser: argparse.ArgumentParser, where: str = "") -> None:
 def document_from_args(
     args: argparse.Namespace, path: str | None = None, *, strict: bool = True
 ) -> UrdfDocument:
-    """The URDF ``path`` (default ``args.urdf``) read once, xacro expanded with
-    ``--xacro-arg`` and ``--package-dir`` (``strict``: --xacro-arg on a plain URDF is an
-    error)."""
+    """The URDF ``path`` (default ``args.urdf``) read once, xacro expanded (a ``*.xacro``
+    file, or any with ``--xacro``) with ``--xacro-arg``, ``--package-dir`` and
+    ``--xacro-env`` (``strict``: --xacro-arg on a plain URDF is an error)."""
     return read_document(
         Path(args.urdf if path is None else path),
         packages=package_map(args.package_dirs),
         xacro_args=dict(args.xacro_args),
         strict=strict,
+        xacro=args.xacro,
+        xacro_env=args.xacro_env,
     )
 
 
