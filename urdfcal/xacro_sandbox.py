@@ -39,8 +39,8 @@ from urdfcal.errors import UrdfError
 
 #: CPU seconds and address space of the expansion process; wall-clock seconds before it is
 #: stopped. Real descriptions (UR, Franka, KUKA) expand in well under a second and 100 MB.
-CPU_S = 5
-WALL_S = 15
+CPU_S = 3
+WALL_S = 10
 MEMORY_BYTES = 1 << 30
 #: Largest YAML file ``xacro.load_yaml`` reads (bytes), and most nodes with aliases expanded.
 MAX_YAML_BYTES = 10 * 2**20
@@ -359,8 +359,6 @@ def _expand_here(request: dict, path: Path) -> bytes:
         doc = xacro_parse(io.BytesIO(base64.b64decode(request["data"])))
         xacro.process_doc(doc, mappings=request["args"])
         data = doc.toprettyxml(indent="  ", encoding="utf-8")
-    except MemoryError:
-        raise
     except Exception as exc:  # xacro raises its own and assorted Python errors
         raise UrdfError(f"{path.name}: xacro cannot expand it ({_message(exc)})") from None
     if len(data) > MAX_BYTES:
@@ -417,6 +415,8 @@ def _message(exc: BaseException) -> str:
             return str(error)
         if isinstance(error, substitution_args.ArgException):
             return f"undefined argument {error}; pass --xacro-arg {error}:=VALUE"
+        if isinstance(error, MemoryError):
+            raise MemoryError from None  # said by the caller, with the limit
         if isinstance(error, RecursionError):
             return "nested too deeply (a macro or include that recurses?)"
         error = getattr(error, "exc", None) or error.__cause__ or error.__context__

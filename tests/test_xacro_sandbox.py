@@ -1,0 +1,212 @@
+"""xacro is code (issue 18): expanded only as ``*.xacro`` or with ``--xacro``, in a sandbox
+that runs no Python beyond checked expressions, reads only the xacro's folder and the
+``--package-dir`` folders, and is bounded in time and memory. Every payload here tries to
+create a marker file; none may exist afterwards, and each refusal is one line."""
+
+from __future__ import annotations
+
+import os
+import re
+import time
+from pathlib import Path
+
+import pytest
+
+from urdfcal import xacro_sandbox
+from urdfcal.cli import main
+from urdfcal.document import read_document
+from urdfcal.errors import UrdfError
+
+XACRO_NS = "http://www.ros.org/wiki/xacro"
+
+
+def arm(x: str = "0.3", extra: str = "") -> str:
+    """A 2R xacro arm whose j2 origin x is ``x`` (an expression or text), ``extra``
+    elements before its links."""
+    return (
+        f'<robot name="arm" xmlns:xacro="{XACRO_NS}">{extra}'
+        '<link name="base_link"/><link name="l1"/><link name="l2"/>'
+        '<joint name="j1" type="revolute"><origin xyz="0 0 0.1"/><parent link="base_link"/>'
+        '<child link="l1"/><axis xyz="0 0 1"/>'
+        '<limit lower="-2" upper="2" effort="1" velocity="1"/></joint>'
+        f'<joint name="j2" type="revolute"><origin xyz="{x} 0 0.2"/><parent link="l1"/>'
+        '<child link="l2"/><axis xyz="0 1 0"/>'
+        '<limit lower="-2" upper="2" effort="1" velocity="1"/></joint></robot>'
+    )
+
+
+def load(x: str = "0.3", extra: str = "") -> str:
+    """``extra`` plus a property p holding ``xacro.load_yaml(x)``, j2's x taken from it."""
+    return arm("${p}", extra + f"<xacro:property name=\"p\" value=\"${{xacro.load_yaml('{x}')}}\"/>")
+
+
+def expand(folder: Path, text: str, name: str = "arm.urdf.xacro", **kwargs) -> bytes:
+    path = folder / name
+    path.write_text(text)
+    return read_document(path, **kwargs).data
+
+
+def refused(folder: Path, text: str, pattern: str, **kwargs) -> str:
+    with pytest.raises(UrdfError) as info:
+        expand(folder, text, **kwargs)
+    message = str(info.value)
+    assert "\n" not in message and re.search(pattern, message), message
+    return message
+
+
+@pytest.fixture
+def marker(tmp_path):
+    """The marker file every payload tries to create; checked absent after the test."""
+    path = tmp_path / "MARKER"
+    yield path
+    assert not path.exists(), "a payload ran code"
+
+
+CODE_PAYLOADS = {
+    "python.vars/type": (
+        "${python.vars(python.type('x', (), dict()))}",
+        r"python\.\* is not allowed",
+    ),
+    "builtins via python.*": ("${python.getattr(1, 'real')}", r"python\.\* is not allowed"),
+    "dunder class walk": (
+        "${[c for c in (1).__class__.__base__.__subclasses__() if c.__name__ == 'Popen']}",
+        r"the name '__\w+__' is not allowed",
+    ),
+    "generator frame": (
+        "${[g for g in (y for y in [1]).gi_frame.f_back.f_globals['os'].system('touch M')]}",
+        r"the name '(gi_frame|f_back|f_globals)' is not allowed",
+    ),
+    "format string attribute": ("${'{0.real.__class__}'.format(1)}", "is not allowed|invalid"),
+    "str.format": ("${str.format('%s', 1)}", r"'format' is not allowed"),
+    "lambda": ("${(lambda: 1)()}", "Lambda is not allowed"),
+    "type via mro": ("${str.mro()}", r"'mro' is not allowed"),
+    "$(eval) builtins": ("$(eval open)", "'open' is not defined|not allowed"),
+}
+
+
+@pytest.mark.parametrize("name", CODE_PAYLOADS)
+def test_expressions_run_no_python(tmp_path, marker, name) -> None:
+    expression, pattern = CODE_PAYLOADS[name]
+    expression = expression.replace("touch M", f"touch {marker}")
+    refused(tmp_path, arm(expression), r"arm\.urdf\.xacro: xacro cannot expand it \(.*" + pattern)
+
+
+def test_documented_xacro_still_works(tmp_path) -> None:
+    """Arithmetic, math, properties, macros, comprehensions, load_yaml with unit tags and
+    $(arg): the expansion holds the values xacro's documentation gives."""
+    (tmp_path / "cal.yaml").write_text("a: !degrees 90\nb: !millimeters 250\nc: [1, 2, 3]\n")
+    extra = (
+        "<xacro:arg name='s' default='2'/>"
+        "<xacro:property name='cal' value=\"${xacro.load_yaml('cal.yaml')}\"/>"
+        "<xacro:property name='k' value='${len([v for v in cal.c]) * max(cal.c) * int($(arg s))}'/>"
+    )
+    data = expand(tmp_path, arm("${cal.b + cal['a'] / pi + k + 2**3 - radians(180) / pi}", extra))
+    x = 0.25 + 0.5 + 18 + 8 - 1
+    assert f'xyz="{x} 0 0.2"'.encode() in data, data
+
+
+YAML_PAYLOADS = {
+    "!!python/object/apply": "x: !!python/object/apply:os.system ['touch M']\n",
+    "!!python/name": "x: !!python/name:os.system\n",
+    "!degrees code": "x: !degrees __import__('os').system('touch M')\n",
+    "!degrees python.*": "x: !degrees python.eval(\"__import__('os').system('touch M')\")\n",
+    "!meters walk": "x: !meters (1).__class__.__mro__\n",
+}
+
+
+@pytest.mark.parametrize("name", YAML_PAYLOADS)
+def test_yaml_runs_no_code(tmp_path, marker, name) -> None:
+    (tmp_path / "p.yaml").write_text(YAML_PAYLOADS[name].replace("touch M", f"touch {marker}"))
+    refused(tmp_path, load("p.yaml"), r"xacro cannot expand it \(.*(not allowed|could not determine)")
+
+
+def test_reads_stay_in_the_xacro_folder_and_the_packages(tmp_path) -> None:
+    """load_yaml, includes and $(find) read only the xacro's folder and the --package-dir
+    folders: an absolute path, a `..`, a symbolic link out and a package path that climbs
+    out are refused; $(env) needs --xacro-env; entities are refused in included files."""
+    robot, outside, package = tmp_path / "robot", tmp_path / "outside", tmp_path / "pkg"
+    for folder in (robot, outside, package / "urdf"):
+        folder.mkdir(parents=True)
+    (outside / "secret.yaml").write_text("x: 0.7\n")
+    (outside / "part.xacro").write_text(f'<robot xmlns:xacro="{XACRO_NS}"/>')
+    (robot / "link.yaml").symlink_to(outside / "secret.yaml")
+    (package / "urdf" / "ok.yaml").write_text("x: 0.4\n")
+    where = r"is outside the xacro file's folder and the --package-dir folders"
+    packages = {"pkg": package}
+    for path in (str(outside / "secret.yaml"), "../outside/secret.yaml", "link.yaml", "/etc/passwd"):
+        refused(robot, load(path).replace("${p}", "${p.x}"), where, packages=packages)
+    escape = "$(find pkg)/../outside/secret.yaml"
+    refused(robot, load(escape).replace("${p}", "${p.x}"), where, packages=packages)
+    data = expand(robot, load("$(find pkg)/urdf/ok.yaml").replace("${p}", "${p.x}"), packages=packages)
+    assert b'xyz="0.4 0 0.2"' in data
+    include = f"<xacro:include filename='{outside / 'part.xacro'}'/>"
+    refused(robot, arm(extra=include), "xacro:include: .*" + where)
+    refused(robot, arm("$(find nothere)"), r"package 'nothere' is unknown; pass --package-dir")
+    # entities in an included file
+    (robot / "ent.xacro").write_text(
+        '<!DOCTYPE r [<!ENTITY e "0.5">]><robot xmlns:xacro="' + XACRO_NS + '">&e;</robot>'
+    )
+    refused(robot, arm(extra="<xacro:include filename='ent.xacro'/>"), "declares the XML entities e")
+    # environment variables
+    os.environ["URDFCAL_TEST_X"] = "0.6"
+    try:
+        refused(robot, arm("$(env URDFCAL_TEST_X)"), r"\$\(env \.\.\.\).* are off; pass --xacro-env")
+        refused(robot, arm("$(optenv URDFCAL_TEST_X 1)"), "pass --xacro-env")
+        assert b'xyz="0.6 0 0.2"' in expand(robot, arm("$(env URDFCAL_TEST_X)"), xacro_env=True)
+    finally:
+        del os.environ["URDFCAL_TEST_X"]
+
+
+BOMBS = {
+    "YAML alias bomb": (
+        "a: &a [x, x, x, x, x, x, x, x, x, x]\n"
+        + "".join(f"{c}: &{c} [{', '.join([f'*{p}'] * 10)}]\n" for p, c in zip("abcdefgh", "bcdefghi"))
+        + "x: 0.1\n",
+        None,
+        r"more than 1,000,000 values with its aliases expanded",
+    ),
+    "2^40 macros": (
+        None,
+        "".join(
+            f"<xacro:macro name='m{i}'><xacro:m{i + 1}/><xacro:m{i + 1}/></xacro:macro>"
+            for i in range(40)
+        )
+        + "<xacro:macro name='m40'><link name='x${1}'/></xacro:macro><xacro:m0/>",
+        r"needed more than \d+ s of CPU|took more than|needed more than \d+ MB",
+    ),
+    "10**(10**8)": (None, None, r"10 \*\* 100000000 has more than 100,000 bits"),
+    "huge string": (None, None, r"needed more than \d+ MB of memory"),
+}
+
+
+@pytest.mark.parametrize("name", BOMBS)
+def test_bombs_are_bounded(tmp_path, name, monkeypatch) -> None:
+    """Each bomb stops with one line within the limits (the macro bomb with a CPU limit of
+    1 s instead of 3 s, to keep the test quick)."""
+    yaml_text, extra, pattern = BOMBS[name]
+    monkeypatch.setattr(xacro_sandbox, "CPU_S", 1)
+    if yaml_text is not None:
+        (tmp_path / "bomb.yaml").write_text(yaml_text)
+        text = load("bomb.yaml").replace("${p}", "${p.x}")
+    elif extra is not None:
+        text = arm(extra=extra)
+    else:
+        text = arm("${10**(10**8)}" if name == "10**(10**8)" else "${len('ab' * 2**31)}")
+    start = time.monotonic()
+    refused(tmp_path, text, pattern)
+    assert time.monotonic() - start < xacro_sandbox.WALL_S
+
+
+def test_cli_refusals_are_one_line_and_write_nothing(tmp_path, marker, capsys) -> None:
+    (tmp_path / "arm.xacro").write_text(arm("${python.vars(1)}"))
+    out = tmp_path / "sim.csv"
+    for args in (
+        ["show", str(tmp_path / "arm.xacro")],
+        ["simulate", str(tmp_path / "arm.xacro"), "-o", str(out)],
+        ["plan", str(tmp_path / "arm.xacro"), "-o", str(out), "--random", "5"],
+    ):
+        capsys.readouterr()
+        assert main(args) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "python.* is not allowed" in err, err
+    assert not out.exists()
