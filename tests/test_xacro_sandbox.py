@@ -1,7 +1,9 @@
 """xacro is code (issue 18): expanded only as ``*.xacro`` or with ``--xacro``, in a sandbox
 that runs no Python beyond checked expressions, reads only the xacro's folder and the
 ``--package-dir`` folders, and is bounded in time and memory. Every payload here tries to
-create a marker file; none may exist afterwards, and each refusal is one line."""
+create a marker file; none may exist afterwards, and each refusal is one line. Collision
+checks read the expanded document; meshes stay in their folders, within size limits, in
+metres."""
 
 from __future__ import annotations
 
@@ -11,6 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import SAMPLES
 
 from urdfcal import xacro_sandbox
 from urdfcal.cli import main
@@ -210,3 +213,143 @@ def test_cli_refusals_are_one_line_and_write_nothing(tmp_path, marker, capsys) -
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and "python.* is not allowed" in err, err
     assert not out.exists()
+
+
+# --- one document everywhere: collision geometry and meshes ------------------------------
+
+
+def test_plan_avoids_macro_made_collision_geometry(tmp_path, capsys) -> None:
+    """arm6_collision as a xacro whose <collision> elements are all made by a macro: the
+    planned poses are free under fcl run directly on the expanded URDF (the collision model
+    reads the expansion, not the file)."""
+    from lxml import etree
+    from test_collision import Independent
+
+    from urdfcal.chain import load_chain
+    from urdfcal.measurements import read_configurations
+
+    root = etree.parse(str(SAMPLES / "arm6_collision.urdf")).getroot()
+    robot = etree.Element("robot", root.attrib, nsmap={"xacro": XACRO_NS})
+    macro = etree.fromstring(
+        f'<xacro:macro xmlns:xacro="{XACRO_NS}" name="shape" params="xyz rpy *geometry">'
+        '<collision><origin xyz="${xyz}" rpy="${rpy}"/><xacro:insert_block name="geometry"/>'
+        "</collision></xacro:macro>"
+    )
+    robot.append(macro)
+    robot.extend(root)
+    made = 0
+    for collision in list(robot.iter("collision")):
+        if collision.getparent().tag != "link":
+            continue
+        origin = collision.find("origin")
+        call = etree.Element(f"{{{XACRO_NS}}}shape", xyz=origin.get("xyz"), rpy=origin.get("rpy"))
+        call.append(collision.find("geometry"))
+        collision.getparent().replace(collision, call)
+        made += 1
+    assert made >= 8
+    source = tmp_path / "arm6.urdf.xacro"
+    source.write_bytes(etree.tostring(robot))
+    expanded = tmp_path / "expanded.urdf"
+    expanded.write_bytes(read_document(source).data)
+    chain = load_chain(expanded)
+    check = Independent(expanded, "base_link", chain.names)
+    out = tmp_path / "poses.csv"
+    args = ["plan", str(source), "-o", str(out), "--avoid-collisions", "--floor", "0"]
+    capsys.readouterr()
+    status = main([*args, "--random", "12", "--candidates", "60", "--seed", "3"])
+    captured = capsys.readouterr()
+    assert status == 0, captured.err
+    assert "collision check: 8 links with geometry" in captured.out
+    q = read_configurations(out, chain.joints)
+    assert len(q) == 12
+    for row in q:
+        assert not check.hits(row, floor=0.0, on_floor={"base_link"})
+
+
+MESH_ARM = (
+    '<robot name="m"><link name="base_link"><collision><geometry><box size="0.2 0.2 0.1"/>'
+    "</geometry></collision></link><link name=\"l1\"><collision><origin xyz=\"0 0 0.3\"/>"
+    "<geometry>{geometry}</geometry></collision></link>"
+    '<joint name="j1" type="revolute"><origin xyz="0 0 0.1"/><parent link="base_link"/>'
+    '<child link="l1"/><axis xyz="0 0 1"/><limit lower="-2" upper="2" effort="1" '
+    'velocity="1"/></joint><link name="l2"/><joint name="j2" type="revolute">'
+    '<origin xyz="0 0 0.5"/><parent link="l1"/><child link="l2"/><axis xyz="0 1 0"/>'
+    '<limit lower="-2" upper="2" effort="1" velocity="1"/></joint></robot>'
+)
+
+
+def _check(tmp_path: Path, capsys, geometry: str, *flags: str) -> tuple[int, str]:
+    """``plan --check`` of MESH_ARM with link l1's ``geometry``: (status, stderr)."""
+    urdf = tmp_path / "robot" / "m.urdf"
+    urdf.write_text(MESH_ARM.format(geometry=geometry))
+    poses = tmp_path / "q.csv"
+    poses.write_text("j1,j2\n0,0\n")
+    capsys.readouterr()
+    status = main(["plan", str(urdf), "--check", str(poses), *flags])
+    return status, capsys.readouterr().err
+
+
+@pytest.fixture
+def robot_folder(tmp_path) -> Path:
+    import trimesh
+
+    folder = tmp_path / "robot"
+    (folder / "meshes").mkdir(parents=True)
+    trimesh.creation.box(extents=(0.1, 0.1, 0.4)).export(folder / "meshes" / "link.stl")
+    trimesh.creation.box(extents=(100, 100, 400)).export(folder / "meshes" / "link_mm.stl")
+    flat = trimesh.Trimesh([[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0], [0.1, 0.1, 0]], [[0, 1, 2], [1, 3, 2]])
+    flat.export(folder / "meshes" / "flat.stl")
+    (tmp_path / "outside.stl").write_bytes((folder / "meshes" / "link.stl").read_bytes())
+    (folder / "meshes" / "out.stl").symlink_to(tmp_path / "outside.stl")
+    return folder
+
+
+MESH_CASES = {
+    "package path climbing out": (
+        '<mesh filename="package://m/../../outside.stl"/>',
+        r"package://m/\.\./\.\./outside\.stl resolves to .*outside\.stl, outside .*robot",
+    ),
+    "relative path climbing out": ('<mesh filename="../outside.stl"/>', r"resolves to .*, outside"),
+    "symbolic link out": ('<mesh filename="meshes/out.stl"/>', r"resolves to .*outside\.stl, outside"),
+    "mesh in mm": (
+        '<mesh filename="package://m/meshes/link_mm.stl"/>',
+        r"link 'l1': its collision geometry spans 42\d\.?\d* m, \d+ times the sum of all joint "
+        r"offsets \(0\.6 m\): is the mesh in mm\?",
+    ),
+    "degenerate mesh": ('<mesh filename="meshes/flat.stl"/>', r"link 'l1': a collision shape is degenerate"),
+    "NaN scale": ('<mesh filename="meshes/link.stl" scale="nan nan nan"/>', r"has scale nan nan nan"),
+    "box with two numbers": ('<box size="0.1 0.2"/>', r"collision box size is 0\.1 0\.2; expected 3 finite"),
+    "zero cylinder": ('<cylinder radius="0" length="0.2"/>', r"collision cylinder radius is 0; expected 1"),
+    "not a mesh format": ('<mesh filename="m.urdf"/>', r"\.urdf is not a mesh format urdfcal reads"),
+}
+
+
+@pytest.mark.parametrize("name", MESH_CASES)
+def test_mesh_refusals_are_one_line(tmp_path, capsys, robot_folder, name) -> None:
+    geometry, pattern = MESH_CASES[name]
+    status, err = _check(tmp_path, capsys, geometry, "--package-dir", f"m={robot_folder}")
+    assert status == 2 and err.count("\n") == 1 and re.search(pattern, err), err
+
+
+def test_mesh_limits_are_checked_before_reading(tmp_path, capsys, robot_folder) -> None:
+    """A zip mesh that inflates beyond the limit and a 5M-triangle STL (sparse: 250 MB) are
+    refused from their headers, fast; the proper mesh is read."""
+    import zipfile
+
+    from urdfcal.collision import MAX_MESH_BYTES
+
+    with zipfile.ZipFile(robot_folder / "bomb.zip", "w", zipfile.ZIP_DEFLATED) as archive:
+        archive.writestr("link.stl", b"\0" * (MAX_MESH_BYTES + 2**20))
+    assert (robot_folder / "bomb.zip").stat().st_size < 2**20
+    big = robot_folder / "big.stl"
+    with open(big, "wb") as file:
+        file.write(b"\0" * 80 + (5_000_000).to_bytes(4, "little"))
+        file.truncate(84 + 50 * 5_000_000)
+    start = time.monotonic()
+    status, err = _check(tmp_path, capsys, '<mesh filename="bomb.zip"/>')
+    assert status == 2 and re.search(r"bomb\.zip: inflates to 53,477,376 bytes in 1 files", err), err
+    status, err = _check(tmp_path, capsys, '<mesh filename="big.stl"/>')
+    assert status == 2 and err.count("\n") == 1 and "big.stl: is larger than 50 MB" in err, err
+    assert time.monotonic() - start < 10.0
+    status, err = _check(tmp_path, capsys, '<mesh filename="meshes/link.stl"/>')
+    assert status == 0, err

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -43,6 +44,14 @@ CYLINDER_SECTIONS = 32
 SPHERE_SUBDIVISIONS = 2
 #: A link "touches" the floor at the default pose when it reaches this close to it (m).
 TOUCH = 1e-9
+#: Mesh files read for collision geometry: formats, bytes (also once inflated, for a zip
+#: archive), triangles.
+MESH_FORMATS = ("stl", "obj", "dae", "ply", "off", "glb", "3mf", "zip")
+MAX_MESH_BYTES = 50 * 2**20
+MAX_TRIANGLES = 1_000_000
+#: A link's collision geometry spanning more than this many times the sum of all joint
+#: offsets is in the wrong units (a mesh in mm is 1000 times too large).
+UNITS_FACTOR = 10.0
 
 
 @dataclass(frozen=True)
@@ -224,19 +233,19 @@ def load_collision_model(
     cell: Cell = Cell(),
     packages: dict[str, Path] | None = None,
     ignore_missing_meshes: bool = False,
-    urdf_path: str | Path | None = None,
     samples: int = SAMPLES,
 ) -> CollisionModel:
-    """The collision model of the URDF at ``urdf_path`` (default ``chain.path``) moving with
-    ``chain``: shapes loaded, allowed pairs sampled (``samples`` seeded random
-    configurations), the cell added. Raises UrdfError when a mesh file is missing or
-    unreadable (unless ``ignore_missing_meshes``: then it is left out with a warning), when
-    the robot has no collision geometry, or when a keep-out box is empty."""
+    """The collision model of the chain's URDF document (the one the chain was read from:
+    for a xacro file its expansion) moving with ``chain``: shapes loaded, allowed pairs
+    sampled (``samples`` seeded random configurations), the cell added. Raises UrdfError
+    when a mesh file is missing or unreadable (unless ``ignore_missing_meshes``: then it is
+    left out with a warning), too large, degenerate or in the wrong units, when a shape's
+    size is malformed, when the robot has no collision geometry, or when a keep-out box is
+    empty."""
     import trimesh
 
-    path = Path(urdf_path if urdf_path is not None else chain.path)
-    urdf = _load(path)
-    robot = urdf.robot
+    path = chain.path
+    robot = _robot(chain)
     warnings: list[str] = []
     shapes: list[_Shape] = []
     for link in robot.links:
@@ -248,14 +257,12 @@ def load_collision_model(
                 continue
             origin = np.eye(4) if element.origin is None else np.asarray(element.origin, float)
             mesh.apply_transform(origin)
-            hull = mesh.convex_hull.vertices.copy()
-            centre = (hull.min(axis=0) + hull.max(axis=0)) / 2.0
-            radius = float(np.max(np.linalg.norm(hull - centre, axis=1)))
-            shapes.append(_Shape(link.name, mesh, hull, centre, radius))
+            shapes.append(_shape(link.name, mesh, path))
     if not shapes:
         raise UrdfError(
             f"{path.name}: no link has <collision> geometry: nothing to check collisions with"
         )
+    _check_units(robot, shapes, path)
     tree, root_T_base = _tree(robot, chain.base)
     model = CollisionModel(
         chain, cell, shapes, warnings=warnings, _tree=tree, _root_T_base=root_T_base
@@ -300,14 +307,68 @@ def _sorted_pair(a: str, b: str) -> tuple[str, str]:
     return (a, b) if a <= b else (b, a)
 
 
-def _load(path: Path):
-    import yourdfpy
+def _robot(chain: Chain):
+    """The yourdfpy robot of the chain's own document (read again only for a chain built
+    without one)."""
+    from urdfcal.chain import load_yourdfpy
+    from urdfcal.document import read_document
 
+    if chain.urdf is not None:
+        return chain.urdf.robot
+    document = chain.document if chain.document is not None else read_document(chain.path)
+    return load_yourdfpy(document).robot
+
+
+def _shape(link: str, mesh, path: Path) -> _Shape:
+    """The _Shape of a mesh in link coordinates; a mesh spanning no volume is an error."""
+    points = np.asarray(mesh.vertices, dtype=float)
+    spread = np.linalg.svd(points - points.mean(axis=0), compute_uv=False) if len(points) else []
     try:
-        return yourdfpy.URDF.load(str(path), load_meshes=False, build_scene_graph=False)
-    except Exception as exc:  # yourdfpy raises assorted types on malformed files
-        message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise UrdfError(f"{path.name}: cannot be read as a URDF ({message})") from None
+        flat = len(spread) < 3 or spread[2] <= 1e-9 * spread[0]
+        hull = None if flat else mesh.convex_hull.vertices.copy()
+    except Exception:  # scipy's QhullError: the points are flat, on a line or one point
+        hull = None
+    if hull is None or len(hull) < 4:
+        raise UrdfError(
+            f"{path.name}: link '{link}': a collision shape is degenerate (its points are flat, "
+            "on a line or one point): give it a volume"
+        )
+    centre = (hull.min(axis=0) + hull.max(axis=0)) / 2.0
+    radius = float(np.max(np.linalg.norm(hull - centre, axis=1)))
+    return _Shape(link, mesh, hull, centre, radius)
+
+
+def _check_units(robot, shapes: list[_Shape], path: Path) -> None:
+    """A link whose collision geometry spans more than :data:`UNITS_FACTOR` times the sum
+    of all joint offsets (m) is an error: its mesh is almost surely in mm (or scaled
+    wrong). Robots whose joints all sit at one point are not checked."""
+    reach = sum(
+        float(np.linalg.norm(np.asarray(j.origin, float)[:3, 3]))
+        for j in robot.joints
+        if j.origin is not None
+    )
+    if reach <= 0.0:
+        return
+    for shape in shapes:
+        span = float(np.linalg.norm(shape.hull.max(axis=0) - shape.hull.min(axis=0)))
+        if span > UNITS_FACTOR * reach:
+            raise UrdfError(
+                f"{path.name}: link '{shape.link}': its collision geometry spans {span:.4g} m, "
+                f"{span / reach:.0f} times the sum of all joint offsets ({reach:.4g} m): is "
+                'the mesh in mm? give <mesh ... scale="0.001 0.001 0.001"/>'
+            )
+
+
+def _sizes(values, count: int, what: str, link: str, path: Path) -> np.ndarray:
+    """``values`` as ``count`` finite numbers > 0 (m), or an error naming the shape."""
+    sizes = np.atleast_1d(np.asarray(values if values is not None else [], dtype=float))
+    if sizes.shape != (count,) or not np.all(np.isfinite(sizes)) or np.any(sizes <= 0.0):
+        shown = " ".join(f"{v:g}" for v in sizes) or "nothing"
+        raise UrdfError(
+            f"{path.name}: link '{link}': collision {what} is {shown}; expected {count} finite "
+            f"number{'s' if count > 1 else ''} > 0 (m)"
+        )
+    return sizes
 
 
 def _mesh(geometry, link: str, path: Path, packages, warnings: list[str], ignore: bool):
@@ -315,16 +376,20 @@ def _mesh(geometry, link: str, path: Path, packages, warnings: list[str], ignore
     import trimesh
 
     if geometry.box is not None:
-        return trimesh.creation.box(extents=np.asarray(geometry.box.size, dtype=float))
+        return trimesh.creation.box(extents=_sizes(geometry.box.size, 3, "box size", link, path))
     if geometry.cylinder is not None:
-        radius = geometry.cylinder.radius / math.cos(math.pi / CYLINDER_SECTIONS)
+        cylinder = geometry.cylinder
+        radius = _sizes(cylinder.radius, 1, "cylinder radius", link, path)[0]
+        length = _sizes(cylinder.length, 1, "cylinder length", link, path)[0]
+        radius = radius / math.cos(math.pi / CYLINDER_SECTIONS)
         return trimesh.creation.cylinder(
-            radius=radius, height=geometry.cylinder.length, sections=CYLINDER_SECTIONS
+            radius=radius, height=length, sections=CYLINDER_SECTIONS
         )
     if geometry.sphere is not None:
+        radius = _sizes(geometry.sphere.radius, 1, "sphere radius", link, path)[0]
         mesh = trimesh.creation.icosphere(subdivisions=SPHERE_SUBDIVISIONS, radius=1.0)
         inner = np.min(np.abs(np.einsum("fi,fi->f", mesh.face_normals, mesh.triangles[:, 0])))
-        mesh.apply_scale(geometry.sphere.radius / inner)
+        mesh.apply_scale(radius / inner)
         return mesh
     if geometry.mesh is None:
         return None
@@ -343,17 +408,87 @@ def _mesh(geometry, link: str, path: Path, packages, warnings: list[str], ignore
             return None
         hint = "pass --package-dir NAME=DIR, or " if uri.startswith("package://") else "pass "
         raise UrdfError(f"{what}; {hint}--ignore-missing-meshes to check without it")
-    try:
-        mesh = trimesh.load(str(file), force="mesh")
-    except Exception as exc:  # trimesh raises assorted types on unreadable files
-        raise UrdfError(
-            f"{path.name}: link '{link}': cannot read collision mesh {file} ({exc})"
-        ) from None
-    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-        raise UrdfError(f"{path.name}: link '{link}': collision mesh {file} has no triangles")
     scale = geometry.mesh.scale
+    factors = np.ones(3)
     if scale is not None:
-        mesh.apply_scale(np.broadcast_to(np.asarray(scale, dtype=float), (3,)))
+        factors = np.atleast_1d(np.asarray(scale, dtype=float))
+        if factors.shape not in ((1,), (3,)) or not np.all(np.isfinite(factors)) or np.any(
+            factors == 0.0
+        ):
+            shown = " ".join(f"{v:g}" for v in factors) or "nothing"
+            raise UrdfError(
+                f"{path.name}: link '{link}': collision mesh {uri} has scale {shown}; expected "
+                "3 finite non-zero numbers"
+            )
+    mesh = read_mesh(file, f"{path.name}: link '{link}': collision mesh {file}")
+    mesh.apply_scale(np.broadcast_to(factors, (3,)))
+    return mesh
+
+
+def read_mesh(file: Path, where: str):
+    """The trimesh of a mesh file (one mesh, in the file's units), read once within the
+    limits: a regular file of a format in :data:`MESH_FORMATS`, at most
+    :data:`MAX_MESH_BYTES` (a zip archive, e.g. 3MF, at most that much once inflated), at
+    most :data:`MAX_TRIANGLES` triangles (a binary STL is counted from its header before it
+    is read), no XML entities (COLLADA). ``where`` starts each error message."""
+    import io
+    import stat
+    import zipfile
+
+    import trimesh
+
+    kind = file.suffix.lower().lstrip(".")
+    if kind not in MESH_FORMATS:
+        raise UrdfError(
+            f"{where}: .{kind} is not a mesh format urdfcal reads ({', '.join(MESH_FORMATS)})"
+        )
+    try:
+        with open(file, "rb") as stream:
+            status = os.fstat(stream.fileno())
+            if not stat.S_ISREG(status.st_mode):
+                raise UrdfError(f"{where}: is not a regular file")
+            data = b"" if status.st_size > MAX_MESH_BYTES else stream.read(MAX_MESH_BYTES + 1)
+    except OSError as exc:
+        raise UrdfError(f"{where}: cannot be read ({exc.strerror or exc})") from None
+    limit = f"{MAX_MESH_BYTES // 2**20} MB, the most urdfcal reads for a collision mesh"
+    if len(data) > MAX_MESH_BYTES or status.st_size > MAX_MESH_BYTES:
+        raise UrdfError(f"{where}: is larger than {limit}: simplify it")
+    if data.startswith(b"PK\x03\x04"):
+        try:
+            members = zipfile.ZipFile(io.BytesIO(data)).infolist()
+        except (zipfile.BadZipFile, ValueError) as exc:
+            raise UrdfError(f"{where}: is a broken zip archive ({exc})") from None
+        inflated = sum(member.file_size for member in members)
+        if inflated > MAX_MESH_BYTES or len(members) > 1000:
+            raise UrdfError(
+                f"{where}: inflates to {inflated:,} bytes in {len(members)} files, more than "
+                f"{limit}"
+            )
+    if kind == "stl" and len(data) >= 84 and not data[:5].lower() == b"solid":
+        triangles = int.from_bytes(data[80:84], "little")
+        if triangles > MAX_TRIANGLES:
+            raise UrdfError(
+                f"{where}: has {triangles:,} triangles, more than {MAX_TRIANGLES:,}, the most "
+                "urdfcal checks: simplify it (a collision mesh rarely needs 10 000)"
+            )
+    if kind == "dae" and (b"<!ENTITY" in data or b"<!DOCTYPE" in data):
+        raise UrdfError(f"{where}: declares a DOCTYPE or XML entities, which urdfcal refuses")
+    try:
+        mesh = trimesh.load(io.BytesIO(data), file_type=kind, force="mesh")
+    except MemoryError:
+        raise UrdfError(f"{where}: not enough memory to read it") from None
+    except Exception as exc:  # trimesh raises assorted types on unreadable files
+        message = " ".join(str(exc).split()) or type(exc).__name__
+        raise UrdfError(f"{where}: cannot be read ({message})") from None
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise UrdfError(f"{where}: has no triangles")
+    if len(mesh.faces) > MAX_TRIANGLES:
+        raise UrdfError(
+            f"{where}: has {len(mesh.faces):,} triangles, more than {MAX_TRIANGLES:,}, the most "
+            "urdfcal checks: simplify it (a collision mesh rarely needs 10 000)"
+        )
+    if not np.all(np.isfinite(mesh.vertices)):
+        raise UrdfError(f"{where}: has vertices that are not finite numbers")
     return mesh
 
 
