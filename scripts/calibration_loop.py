@@ -44,7 +44,8 @@ COMMANDS = {
     "--overlay {out}/calibration.yaml --force",
     "check": "urdfcal check {out}/puma560_calibrated.urdf {out}/data.csv "
     "--world-T-base {out}/report.json --split test",
-    "xacro": "xacro {out}/puma560.urdf.xacro calibration:={out}/calibration.yaml",
+    # load_yaml reads a relative path from the xacro file's folder ({out}), not from here
+    "xacro": "xacro {out}/puma560.urdf.xacro calibration:=calibration.yaml",
     "diff": "urdfcal diff {out}/puma560_calibrated.urdf {out}/puma560_from_xacro.urdf",
 }
 XACRO_NS = "http://www.ros.org/wiki/xacro"
@@ -89,6 +90,17 @@ def record(out: Path, seed: int = 7) -> TrueRobot:
 def xacro_from_overlay(out: Path) -> None:
     """Write a xacro version of the URDF whose changed joints take their origins from the
     overlay, and expand it with the xacro package's command (into puma560_from_xacro.urdf)."""
+    write_xacro(out)
+    command = COMMANDS["xacro"].format(out=out)
+    print(f"\n$ {command} > {out}/puma560_from_xacro.urdf", flush=True)
+    xacro = Path(sys.executable).with_name("xacro")  # the xacro package's console script
+    with open(out / "puma560_from_xacro.urdf", "wb") as urdf:
+        subprocess.run([str(xacro), *shlex.split(command)[1:]], stdout=urdf, check=True)
+
+
+def write_xacro(out: Path) -> None:
+    """``out``/puma560.urdf.xacro: the URDF whose joints changed in ``out``/calibration.yaml
+    take their origins from it (``xacro.load_yaml('$(arg calibration)')``)."""
     changed = yaml.safe_load((out / "calibration.yaml").read_text())["joints"]
     root = etree.fromstring((ROOT / URDF).read_bytes())
     robot = etree.Element("robot", root.attrib, nsmap={"xacro": XACRO_NS})
@@ -104,11 +116,6 @@ def xacro_from_overlay(out: Path) -> None:
     (out / "puma560.urdf.xacro").write_bytes(
         etree.tostring(robot, xml_declaration=True, encoding="utf-8")
     )
-    command = COMMANDS["xacro"].format(out=out)
-    print(f"\n$ {command} > {out}/puma560_from_xacro.urdf", flush=True)
-    xacro = Path(sys.executable).with_name("xacro")  # the xacro package's console script
-    with open(out / "puma560_from_xacro.urdf", "wb") as urdf:
-        subprocess.run([str(xacro), *shlex.split(command)[1:]], stdout=urdf, check=True)
 
 
 def true_error_mm(out: Path, truth) -> float:

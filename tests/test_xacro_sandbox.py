@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import SAMPLES
+from conftest import ROOT, SAMPLES
 
 from urdfcal import xacro_sandbox
 from urdfcal.cli import main
@@ -40,7 +40,7 @@ def arm(x: str = "0.3", extra: str = "") -> str:
 
 def load(x: str = "0.3", extra: str = "") -> str:
     """``extra`` plus a property p holding ``xacro.load_yaml(x)``, j2's x taken from it."""
-    return arm("${p}", extra + f"<xacro:property name=\"p\" value=\"${{xacro.load_yaml('{x}')}}\"/>")
+    return arm("${p}", extra + f'<xacro:property name="p" value="${{xacro.load_yaml(\'{x}\')}}"/>')
 
 
 def expand(folder: Path, text: str, name: str = "arm.urdf.xacro", **kwargs) -> bytes:
@@ -120,7 +120,9 @@ YAML_PAYLOADS = {
 @pytest.mark.parametrize("name", YAML_PAYLOADS)
 def test_yaml_runs_no_code(tmp_path, marker, name) -> None:
     (tmp_path / "p.yaml").write_text(YAML_PAYLOADS[name].replace("touch M", f"touch {marker}"))
-    refused(tmp_path, load("p.yaml"), r"xacro cannot expand it \(.*(not allowed|could not determine)")
+    refused(
+        tmp_path, load("p.yaml"), r"xacro cannot expand it \(.*(not allowed|could not determine)"
+    )
 
 
 def test_reads_stay_in_the_xacro_folder_and_the_packages(tmp_path) -> None:
@@ -136,11 +138,18 @@ def test_reads_stay_in_the_xacro_folder_and_the_packages(tmp_path) -> None:
     (package / "urdf" / "ok.yaml").write_text("x: 0.4\n")
     where = r"is outside the xacro file's folder and the --package-dir folders"
     packages = {"pkg": package}
-    for path in (str(outside / "secret.yaml"), "../outside/secret.yaml", "link.yaml", "/etc/passwd"):
+    for path in (
+        str(outside / "secret.yaml"),
+        "../outside/secret.yaml",
+        "link.yaml",
+        "/etc/passwd",
+    ):
         refused(robot, load(path).replace("${p}", "${p.x}"), where, packages=packages)
     escape = "$(find pkg)/../outside/secret.yaml"
     refused(robot, load(escape).replace("${p}", "${p.x}"), where, packages=packages)
-    data = expand(robot, load("$(find pkg)/urdf/ok.yaml").replace("${p}", "${p.x}"), packages=packages)
+    data = expand(
+        robot, load("$(find pkg)/urdf/ok.yaml").replace("${p}", "${p.x}"), packages=packages
+    )
     assert b'xyz="0.4 0 0.2"' in data
     include = f"<xacro:include filename='{outside / 'part.xacro'}'/>"
     refused(robot, arm(extra=include), "xacro:include: .*" + where)
@@ -149,11 +158,15 @@ def test_reads_stay_in_the_xacro_folder_and_the_packages(tmp_path) -> None:
     (robot / "ent.xacro").write_text(
         '<!DOCTYPE r [<!ENTITY e "0.5">]><robot xmlns:xacro="' + XACRO_NS + '">&e;</robot>'
     )
-    refused(robot, arm(extra="<xacro:include filename='ent.xacro'/>"), "declares the XML entities e")
+    refused(
+        robot, arm(extra="<xacro:include filename='ent.xacro'/>"), "declares the XML entities e"
+    )
     # environment variables
     os.environ["URDFCAL_TEST_X"] = "0.6"
     try:
-        refused(robot, arm("$(env URDFCAL_TEST_X)"), r"\$\(env \.\.\.\).* are off; pass --xacro-env")
+        refused(
+            robot, arm("$(env URDFCAL_TEST_X)"), r"\$\(env \.\.\.\).* are off; pass --xacro-env"
+        )
         refused(robot, arm("$(optenv URDFCAL_TEST_X 1)"), "pass --xacro-env")
         assert b'xyz="0.6 0 0.2"' in expand(robot, arm("$(env URDFCAL_TEST_X)"), xacro_env=True)
     finally:
@@ -163,7 +176,9 @@ def test_reads_stay_in_the_xacro_folder_and_the_packages(tmp_path) -> None:
 BOMBS = {
     "YAML alias bomb": (
         "a: &a [x, x, x, x, x, x, x, x, x, x]\n"
-        + "".join(f"{c}: &{c} [{', '.join([f'*{p}'] * 10)}]\n" for p, c in zip("abcdefgh", "bcdefghi"))
+        + "".join(
+            f"{c}: &{c} [{', '.join([f'*{p}'] * 10)}]\n" for p, c in zip("abcdefgh", "bcdefghi")
+        )
         + "x: 0.1\n",
         None,
         r"more than 1,000,000 values with its aliases expanded",
@@ -198,6 +213,25 @@ def test_bombs_are_bounded(tmp_path, name, monkeypatch) -> None:
     start = time.monotonic()
     refused(tmp_path, text, pattern)
     assert time.monotonic() - start < xacro_sandbox.WALL_S
+
+
+def test_output_and_wall_clock_are_bounded(tmp_path, monkeypatch) -> None:
+    """An expansion larger than the URDF size limit (here lowered to 4 kB) is refused; an
+    expansion still running at the wall-clock limit (here 0.5 s) is stopped."""
+    from urdfcal import document
+
+    many = (
+        "".join(
+            f"<xacro:macro name='m{i}'><xacro:m{i + 1}/><xacro:m{i + 1}/></xacro:macro>"
+            for i in range(8)
+        )
+        + "<xacro:macro name='m8'><link name='x'/></xacro:macro><xacro:m0/>"
+    )
+    monkeypatch.setattr(document, "MAX_BYTES", 4000)
+    refused(tmp_path, arm(extra=many), r"xacro expansion is larger than 0\.0038\d* MB")
+    monkeypatch.undo()
+    monkeypatch.setattr(xacro_sandbox, "WALL_S", 0.5)
+    refused(tmp_path, arm(extra=BOMBS["2^40 macros"][1]), r"took more than 0\.5 s, the most")
 
 
 def test_cli_refusals_are_one_line_and_write_nothing(tmp_path, marker, capsys) -> None:
@@ -268,7 +302,7 @@ def test_plan_avoids_macro_made_collision_geometry(tmp_path, capsys) -> None:
 
 MESH_ARM = (
     '<robot name="m"><link name="base_link"><collision><geometry><box size="0.2 0.2 0.1"/>'
-    "</geometry></collision></link><link name=\"l1\"><collision><origin xyz=\"0 0 0.3\"/>"
+    '</geometry></collision></link><link name="l1"><collision><origin xyz="0 0 0.3"/>'
     "<geometry>{geometry}</geometry></collision></link>"
     '<joint name="j1" type="revolute"><origin xyz="0 0 0.1"/><parent link="base_link"/>'
     '<child link="l1"/><axis xyz="0 0 1"/><limit lower="-2" upper="2" effort="1" '
@@ -297,7 +331,9 @@ def robot_folder(tmp_path) -> Path:
     (folder / "meshes").mkdir(parents=True)
     trimesh.creation.box(extents=(0.1, 0.1, 0.4)).export(folder / "meshes" / "link.stl")
     trimesh.creation.box(extents=(100, 100, 400)).export(folder / "meshes" / "link_mm.stl")
-    flat = trimesh.Trimesh([[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0], [0.1, 0.1, 0]], [[0, 1, 2], [1, 3, 2]])
+    flat = trimesh.Trimesh(
+        [[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0], [0.1, 0.1, 0]], [[0, 1, 2], [1, 3, 2]]
+    )
     flat.export(folder / "meshes" / "flat.stl")
     (tmp_path / "outside.stl").write_bytes((folder / "meshes" / "link.stl").read_bytes())
     (folder / "meshes" / "out.stl").symlink_to(tmp_path / "outside.stl")
@@ -310,17 +346,35 @@ MESH_CASES = {
         r"package://m/\.\./\.\./outside\.stl resolves to .*outside\.stl, outside .*robot",
     ),
     "relative path climbing out": ('<mesh filename="../outside.stl"/>', r"resolves to .*, outside"),
-    "symbolic link out": ('<mesh filename="meshes/out.stl"/>', r"resolves to .*outside\.stl, outside"),
+    "symbolic link out": (
+        '<mesh filename="meshes/out.stl"/>',
+        r"resolves to .*outside\.stl, outside",
+    ),
     "mesh in mm": (
         '<mesh filename="package://m/meshes/link_mm.stl"/>',
         r"link 'l1': its collision geometry spans 42\d\.?\d* m, \d+ times the sum of all joint "
         r"offsets \(0\.6 m\): is the mesh in mm\?",
     ),
-    "degenerate mesh": ('<mesh filename="meshes/flat.stl"/>', r"link 'l1': a collision shape is degenerate"),
-    "NaN scale": ('<mesh filename="meshes/link.stl" scale="nan nan nan"/>', r"has scale nan nan nan"),
-    "box with two numbers": ('<box size="0.1 0.2"/>', r"collision box size is 0\.1 0\.2; expected 3 finite"),
-    "zero cylinder": ('<cylinder radius="0" length="0.2"/>', r"collision cylinder radius is 0; expected 1"),
-    "not a mesh format": ('<mesh filename="m.urdf"/>', r"\.urdf is not a mesh format urdfcal reads"),
+    "degenerate mesh": (
+        '<mesh filename="meshes/flat.stl"/>',
+        r"link 'l1': a collision shape is degenerate",
+    ),
+    "NaN scale": (
+        '<mesh filename="meshes/link.stl" scale="nan nan nan"/>',
+        r"has scale nan nan nan",
+    ),
+    "box with two numbers": (
+        '<box size="0.1 0.2"/>',
+        r"collision box size is 0\.1 0\.2; expected 3 finite",
+    ),
+    "zero cylinder": (
+        '<cylinder radius="0" length="0.2"/>',
+        r"collision cylinder radius is 0; expected 1",
+    ),
+    "not a mesh format": (
+        '<mesh filename="m.urdf"/>',
+        r"\.urdf is not a mesh format urdfcal reads",
+    ),
 }
 
 
@@ -347,9 +401,84 @@ def test_mesh_limits_are_checked_before_reading(tmp_path, capsys, robot_folder) 
         file.truncate(84 + 50 * 5_000_000)
     start = time.monotonic()
     status, err = _check(tmp_path, capsys, '<mesh filename="bomb.zip"/>')
-    assert status == 2 and re.search(r"bomb\.zip: inflates to 53,477,376 bytes in 1 files", err), err
+    assert status == 2 and re.search(r"bomb\.zip: inflates to 53,477,376 bytes in 1 files", err), (
+        err
+    )
     status, err = _check(tmp_path, capsys, '<mesh filename="big.stl"/>')
     assert status == 2 and err.count("\n") == 1 and "big.stl: is larger than 50 MB" in err, err
     assert time.monotonic() - start < 10.0
     status, err = _check(tmp_path, capsys, '<mesh filename="meshes/link.stl"/>')
     assert status == 0, err
+
+
+# --- README's whole loop, step 5, as printed ---------------------------------------------
+
+
+def _readme_steps() -> dict[int, list[list[str]]]:
+    """The commands of README's "whole loop" block by step number, each split as the shell
+    would (continuation lines joined)."""
+    import shlex
+
+    section = (ROOT / "README.md").read_text().split("## The whole loop")[1].split("\n## ")[0]
+    block = section.split("```sh\n")[1].split("```")[0].replace("\\\n", " ")
+    steps: dict[int, list[list[str]]] = {}
+    step = 0
+    for line in block.splitlines():
+        mark = re.match(r"\s*# (\d)\. ", line)
+        if mark:
+            step = int(mark.group(1))
+        elif line.strip() and not line.lstrip().startswith("#"):
+            steps.setdefault(step, []).append(shlex.split(line))
+    return steps
+
+
+def test_readme_whole_loop_step_5_runs_as_printed(tmp_path, monkeypatch, capsys) -> None:
+    """Steps 4 and 5 of README's whole loop, exactly as printed (relative paths, from a copy
+    of the repository root), on simulated stops: the xacro package's own command expands the
+    xacro that loads the overlay into the calibrated kinematics. The commands are the ones
+    scripts/calibration_loop.py runs."""
+    import importlib.util
+    import shutil
+    import subprocess
+    import sys
+
+    import numpy as np
+
+    from urdfcal.chain import load_chain
+
+    spec = importlib.util.spec_from_file_location("loop", ROOT / "scripts" / "calibration_loop.py")
+    loop = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(loop)
+    steps = _readme_steps()
+    out = "build/loop"
+    assert [" ".join(c) for c in steps[4]] == [loop.COMMANDS["fit"].format(out=out)]
+    printed = [" ".join(c) for c in steps[5]]
+    assert printed == [
+        loop.COMMANDS["check"].format(out=out),
+        loop.COMMANDS["xacro"].format(out=out) + f" > {out}/puma560_from_xacro.urdf",
+        loop.COMMANDS["diff"].format(out=out),
+    ]
+    (tmp_path / "sample_robots").mkdir()
+    shutil.copy(ROOT / loop.URDF, tmp_path / loop.URDF)
+    (tmp_path / out).mkdir(parents=True)
+    monkeypatch.chdir(tmp_path)
+    simulate = f"simulate {loop.URDF} -o {out}/data.csv --random 30 --test 8 --noise-mm 0.01"
+    assert main(simulate.split()) == 0
+    for command in steps[4]:
+        assert main(command[1:]) == 0, capsys.readouterr().err
+    loop.write_xacro(Path(out))
+    for command in steps[5]:
+        if command[0] == "urdfcal":
+            assert main(command[1:]) == 0, capsys.readouterr().err
+            continue
+        assert command[0] == "xacro" and command[-2] == ">"
+        with open(command[-1], "wb") as urdf:
+            xacro = Path(sys.executable).with_name("xacro")
+            run = subprocess.run([str(xacro), *command[1:-2]], stdout=urdf, stderr=subprocess.PIPE)
+        assert run.returncode == 0, run.stderr.decode()
+    calibrated = load_chain(f"{out}/puma560_calibrated.urdf")
+    deployed = load_chain(f"{out}/puma560_from_xacro.urdf")
+    q = np.random.default_rng(0).uniform(-1.0, 1.0, (20, calibrated.n))
+    assert np.allclose(deployed.fk(q), calibrated.fk(q), rtol=0.0, atol=1e-12)
+    nominal = load_chain(loop.URDF)
+    assert not np.allclose(nominal.fk(q), calibrated.fk(q), rtol=0.0, atol=1e-6)

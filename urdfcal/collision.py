@@ -3,10 +3,13 @@
 The robot is every link of the URDF, posed by the chain's joint values (the other joints
 at 0, or at the limit nearest to it) and expressed in the chain's base frame
 (``base_T_link`` maps link coordinates to base coordinates, metres). Each link's
-``<collision>`` elements become trimesh meshes: boxes exactly, cylinders and spheres as
-polyhedra that circumscribe them (so a pose found free is free for the exact shape too),
-mesh files (``package://`` resolved by :mod:`urdfcal.packages`, else next to the URDF)
-scaled as the URDF says. Pairs are checked by python-fcl through trimesh's
+``<collision>`` elements (of the chain's own document: for a xacro file, its expansion)
+become trimesh meshes: boxes exactly, cylinders and spheres as polyhedra that circumscribe
+them (so a pose found free is free for the exact shape too), mesh files (``package://``
+resolved by :mod:`urdfcal.packages` inside the package folder, else next to the URDF) read
+within :data:`MAX_MESH_BYTES` and :data:`MAX_TRIANGLES` and scaled as the URDF says. A
+shape that spans no volume, or spans more than :data:`UNITS_FACTOR` times the robot's joint
+offsets (a mesh in mm), is an error. Pairs are checked by python-fcl through trimesh's
 ``CollisionManager`` (convex shapes by GJK, so one inside another counts; non-convex
 meshes as triangle BVHs, as MoveIt does).
 
@@ -382,9 +385,7 @@ def _mesh(geometry, link: str, path: Path, packages, warnings: list[str], ignore
         radius = _sizes(cylinder.radius, 1, "cylinder radius", link, path)[0]
         length = _sizes(cylinder.length, 1, "cylinder length", link, path)[0]
         radius = radius / math.cos(math.pi / CYLINDER_SECTIONS)
-        return trimesh.creation.cylinder(
-            radius=radius, height=length, sections=CYLINDER_SECTIONS
-        )
+        return trimesh.creation.cylinder(radius=radius, height=length, sections=CYLINDER_SECTIONS)
     if geometry.sphere is not None:
         radius = _sizes(geometry.sphere.radius, 1, "sphere radius", link, path)[0]
         mesh = trimesh.creation.icosphere(subdivisions=SPHERE_SUBDIVISIONS, radius=1.0)
@@ -412,8 +413,10 @@ def _mesh(geometry, link: str, path: Path, packages, warnings: list[str], ignore
     factors = np.ones(3)
     if scale is not None:
         factors = np.atleast_1d(np.asarray(scale, dtype=float))
-        if factors.shape not in ((1,), (3,)) or not np.all(np.isfinite(factors)) or np.any(
-            factors == 0.0
+        if (
+            factors.shape not in ((1,), (3,))
+            or not np.all(np.isfinite(factors))
+            or np.any(factors == 0.0)
         ):
             shown = " ".join(f"{v:g}" for v in factors) or "nothing"
             raise UrdfError(

@@ -80,9 +80,7 @@ def read_document(
     if expand:
         from urdfcal.xacro_sandbox import expand as expand_xacro
 
-        data = expand_xacro(
-            data, path, dict(packages or {}), dict(xacro_args or {}), env=xacro_env
-        )
+        data = expand_xacro(data, path, dict(packages or {}), dict(xacro_args or {}), env=xacro_env)
         root = _parse(data, path, expanded=True)
     else:
         line = _xacro_line(data, root)

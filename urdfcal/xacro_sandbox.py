@@ -82,7 +82,7 @@ def expand(
         "packages": {name: os.path.realpath(folder) for name, folder in packages.items()},
         "args": dict(args),
         "env": env,
-        "limits": [CPU_S, MEMORY_BYTES, MAX_BYTES + 2**20],
+        "limits": [CPU_S, MEMORY_BYTES, MAX_BYTES],
     }
     code = (
         "import sys; sys.path.insert(0, sys.argv[1]); "
@@ -103,7 +103,7 @@ def expand(
             ).returncode
         except subprocess.TimeoutExpired:
             raise UrdfError(
-                f"{path.name}: xacro expansion took more than {WALL_S} s, the most urdfcal "
+                f"{path.name}: xacro expansion took more than {WALL_S:g} s, the most urdfcal "
                 "allows (a macro that recurses without end?)"
             ) from None
         stdout.seek(0)
@@ -119,7 +119,7 @@ def expand(
         )
     if status == -signal.SIGXFSZ or len(out) > MAX_BYTES:
         raise UrdfError(
-            f"{path.name}: xacro expansion is larger than {MAX_BYTES // 2**20} MB, the most "
+            f"{path.name}: xacro expansion is larger than {MAX_BYTES / 2**20:g} MB, the most "
             "urdfcal reads (a macro that multiplies without end?)"
         )
     raise UrdfError(f"{path.name}: xacro expansion failed (exit status {status})")
@@ -150,9 +150,7 @@ def check_expression(text: str) -> ast.Expression:
                     f"${{{text.strip()}}}: python.* is not allowed in urdfcal's xacro "
                     "(arithmetic, math, xacro's functions and literals only)"
                 )
-        if name is not None and (
-            name.startswith(_DENIED_PREFIXES) or name in _DENIED_ATTRIBUTES
-        ):
+        if name is not None and (name.startswith(_DENIED_PREFIXES) or name in _DENIED_ATTRIBUTES):
             raise _Refused(
                 f"${{{text.strip()}}}: the name {name!r} is not allowed in urdfcal's xacro "
                 "(it could reach Python's internals)"
@@ -213,12 +211,12 @@ def _child() -> None:
     cpu, memory, output = request["limits"]
     resource.setrlimit(resource.RLIMIT_CPU, (cpu, cpu + 1))
     resource.setrlimit(resource.RLIMIT_AS, (memory, memory))
-    resource.setrlimit(resource.RLIMIT_FSIZE, (output, output))
+    resource.setrlimit(resource.RLIMIT_FSIZE, (output + 2**20, output + 2**20))
     out = sys.stdout.buffer
     path = Path(request["path"])
     sys.stdout = sys.stderr  # xacro's own messages (stderr goes nowhere)
     try:
-        result = _expand_here(request, path)
+        result = _expand_here(request, path, output)
         status = 0
     except MemoryError:
         result = (
@@ -233,8 +231,9 @@ def _child() -> None:
     os._exit(status)
 
 
-def _expand_here(request: dict, path: Path) -> bytes:
-    """The expansion in this process (the child): xacro patched as the module says."""
+def _expand_here(request: dict, path: Path, limit: int) -> bytes:
+    """The expansion in this process (the child): xacro patched as the module says; at
+    most ``limit`` bytes."""
     import io
 
     import xacro
@@ -361,9 +360,9 @@ def _expand_here(request: dict, path: Path) -> bytes:
         data = doc.toprettyxml(indent="  ", encoding="utf-8")
     except Exception as exc:  # xacro raises its own and assorted Python errors
         raise UrdfError(f"{path.name}: xacro cannot expand it ({_message(exc)})") from None
-    if len(data) > MAX_BYTES:
+    if len(data) > limit:
         raise UrdfError(
-            f"{path.name}: xacro expansion is larger than {MAX_BYTES // 2**20} MB, the most "
+            f"{path.name}: xacro expansion is larger than {limit / 2**20:g} MB, the most "
             "urdfcal reads (a macro that multiplies without end?)"
         )
     return data
