@@ -235,18 +235,29 @@ def test_output_and_wall_clock_are_bounded(tmp_path, monkeypatch) -> None:
 
 
 def test_cli_refusals_are_one_line_and_write_nothing(tmp_path, marker, capsys) -> None:
-    (tmp_path / "arm.xacro").write_text(arm("${python.vars(1)}"))
-    out = tmp_path / "sim.csv"
+    """A payload in an included file, through every command that reads a URDF."""
+    (tmp_path / "part.xacro").write_text(
+        f'<robot xmlns:xacro="{XACRO_NS}"><xacro:property name="x" '
+        'value="${python.vars(1)}"/></robot>'
+    )
+    source = tmp_path / "arm.xacro"
+    source.write_text(arm("${x}", "<xacro:include filename='part.xacro'/>"))
+    data = tmp_path / "data.csv"
+    data.write_text("j1,j2,x,y,z\n0,0,0,0,0\n")
+    out, urdf = tmp_path / "out.csv", tmp_path / "out.urdf"
     for args in (
-        ["show", str(tmp_path / "arm.xacro")],
-        ["simulate", str(tmp_path / "arm.xacro"), "-o", str(out)],
-        ["plan", str(tmp_path / "arm.xacro"), "-o", str(out), "--random", "5"],
+        ["show", str(source)],
+        ["simulate", str(source), "-o", str(out), "--true-urdf", str(urdf)],
+        ["plan", str(source), "-o", str(out), "--random", "5"],
+        ["fit", str(source), str(data), "-o", str(urdf)],
+        ["check", str(source), str(data)],
+        ["diff", str(source), str(source)],
     ):
         capsys.readouterr()
-        assert main(args) == 2
+        assert main(args) == 2, args
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and "python.* is not allowed" in err, err
-    assert not out.exists()
+    assert not out.exists() and not urdf.exists()
 
 
 # --- one document everywhere: collision geometry and meshes ------------------------------

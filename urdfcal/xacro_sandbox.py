@@ -77,7 +77,8 @@ def expand(
     request = {
         "data": base64.b64encode(data).decode("ascii"),
         "path": str(path),
-        "roots": [str(Path(os.path.realpath(path)).parent)]
+        # the folder as given (a link to the file: includes are relative to it) and the real one
+        "roots": sorted({os.path.realpath(path.parent), str(Path(os.path.realpath(path)).parent)})
         + [os.path.realpath(folder) for folder in packages.values()],
         "packages": {name: os.path.realpath(folder) for name, folder in packages.items()},
         "args": dict(args),
