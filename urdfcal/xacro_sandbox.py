@@ -111,8 +111,9 @@ def expand(
         out = stdout.read(MAX_BYTES + 1)
     if status == 0 and len(out) <= MAX_BYTES:
         return out
-    if status == _FAILED:
-        raise UrdfError(out.decode("utf-8", "replace").strip().splitlines()[0])
+    lines = out.decode("utf-8", "replace").strip().splitlines()
+    if status == _FAILED and lines:
+        raise UrdfError(lines[0])
     if status in (-signal.SIGXCPU, -signal.SIGKILL):
         raise UrdfError(
             f"{path.name}: xacro expansion needed more than {CPU_S} s of CPU, the most urdfcal "
