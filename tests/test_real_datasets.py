@@ -62,37 +62,60 @@ def test_tiago_mocap(tmp_path):
     assert r["refinement"]["converged"]
 
 
-def test_tiago_default_fit_beats_figaroh_full_params():
-    """Issue 8's bar: the default fit of the whole file (four points, train rows only)
-    predicts point BL on each held-out session with a lower RMS than FIGAROH's published
-    `full_params` (3.07 / 2.83 / 2.44 mm), and a pooled held-out maximum below 11.3 mm."""
+TIAGO_SESSIONS = {  # FIGAROH full_params, held-out RMS of point BL (mm)
+    "2021-11-26-1105": 3.07,
+    "2021-11-30-1403": 2.83,
+    "2021-11-30-1504": 2.44,
+}
+
+
+def _bl_errors_mm(urdf, csv, world_T_base, bl_offset):
+    """(rows of ``csv``, error (N,) mm of point BL): the URDF file's forward kinematics
+    from base_footprint to wrist_ft_tool_link, mapped by world_T_base, at BL's offset."""
     import numpy as np
 
-    from urdfcal.calibrate import calibrate
     from urdfcal.chain import load_chain
+    from urdfcal.cpc import CpcModel
     from urdfcal.measurements import read_measurements
     from urdfcal.residuals import predicted_points
 
+    chain = load_chain(urdf, base="base_footprint", tip="wrist_ft_tool_link")
+    data, _ = read_measurements(csv, chain.joints, group_column="session")
+    model = CpcModel.from_chain(chain, np.asarray(world_T_base, float))
+    predicted = predicted_points(model, data.q, np.asarray(bl_offset, float)[None, :])[:, 0]
+    return data, np.linalg.norm(predicted - data.points[:, 0], axis=1) * 1000.0
+
+
+def test_tiago_compensation_beats_figaroh_full_params(tmp_path):
+    """Issue 17: the default fit of the whole file (four points, train rows only) with
+    ``--compensation``; the compensated URDF it writes, at the joint values that
+    ``urdfcal compensate --direction reading-to-true`` writes, predicts point BL on each
+    held-out session with a lower RMS than FIGAROH's published ``full_params`` (3.07 /
+    2.83 / 2.44 mm) and a pooled held-out maximum below 11.3 mm. The ``-o`` URDF alone
+    (what a planner loads) is the fit without the term, scored the same way from the
+    files."""
+    import numpy as np
+
+    from urdfcal.compensation import read_compensation
+
     folder = DATASETS / "tiago_mocap_figaroh"
-    chain = load_chain(
-        folder / "tiago_no_hand.urdf", base="base_footprint", tip="wrist_ft_tool_link"
-    )
-    data, _ = read_measurements(folder / "measurements.csv", chain.joints, group_column="session")
-    cal = calibrate(chain, data.train)
-    comp = cal.compensation  # the compliance term and the geometry fitted with it
-    assert comp is not None  # what gets it there (README: choosing the model)
-    q = comp.deflect(data.q)
-    error = np.linalg.norm(
-        predicted_points(comp.model, q, comp.targets)[:, 0] - data.points[:, 0], axis=1
-    )
-    for session, figaroh in (
-        ("2021-11-26-1105", 3.07),
-        ("2021-11-30-1403", 2.83),
-        ("2021-11-30-1504", 2.44),
-    ):
-        rows = data.groups == session
-        assert np.sqrt(np.mean(error[rows] ** 2)) * 1000.0 < figaroh, session
-    assert np.max(error[data.split == "test"]) * 1000.0 < 11.3
+    csv = folder / "measurements.csv"
+    out, report, yaml_path = tmp_path / "cal.urdf", tmp_path / "r.json", tmp_path / "comp.yaml"
+    argv = ["fit", str(folder / "tiago_no_hand.urdf"), str(csv), "--base", "base_footprint"]
+    argv += ["--tip", "wrist_ft_tool_link", "-o", str(out), "--report", str(report)]
+    assert main([*argv, "--compensation", str(yaml_path), "--quiet"]) == 0
+    true_csv = tmp_path / "true.csv"
+    argv = ["compensate", str(yaml_path), str(csv), "-o", str(true_csv)]
+    assert main([*argv, "--direction", "reading-to-true"]) == 0
+    comp = read_compensation(yaml_path)
+    data, error = _bl_errors_mm(comp.urdf, true_csv, comp.world_T_base, comp.targets["1"])
+    for session, figaroh in TIAGO_SESSIONS.items():
+        rms = float(np.sqrt(np.mean(error[data.groups == session] ** 2)))
+        assert rms < figaroh, session
+    assert np.max(error[data.split == "test"]) < 11.3
+    r = json.loads(report.read_text())  # the -o URDF alone: finite, and scored from its files
+    data, alone = _bl_errors_mm(out, csv, r["world_T_base"], r["targets"]["1"]["tip_xyz_m"])
+    assert np.all(np.isfinite(alone[data.split == "test"]))
 
 
 def test_irb120_default_fit_not_worse(tmp_path):
