@@ -24,6 +24,7 @@ t was taken at robot time t − ``lag_s``.
 from __future__ import annotations
 
 import os
+import stat
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,6 +32,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from urdfcal.bagdecode import BatchDecoder, Joints, Samples, is_standard
 from urdfcal.chain import Chain
 from urdfcal.errors import RecordingError
 from urdfcal.measurements import Measurements
@@ -83,11 +85,15 @@ class Source:
 
 @dataclass(frozen=True)
 class Extraction:
-    """The rows found, the ``#`` comment lines for the CSV and the plateau counts."""
+    """The rows found, the ``#`` comment lines for the CSV, the plateau counts, the messages
+    skipped ({"topic: reason": count}) and, for a partial recording read with
+    ``allow_partial``, what is missing ("" otherwise)."""
 
     data: Measurements
     comments: list[str]
     counts: dict[str, int]
+    skipped: dict[str, int]
+    partial: str
 
 
 @dataclass(frozen=True)
@@ -109,12 +115,15 @@ def extract(
     split_every: int | None = None,
     test_fraction: float | None = None,
     seed: int = 0,
-    progress: Callable[[int], None] | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    allow_partial: bool = False,
 ) -> Extraction:
     """Rows of ``chain``'s joints and the measurement at every static plateau of
     ``recording``. Raises :class:`RecordingError` (one line) for an unreadable recording, a
-    missing topic or frame, a wrong message type, a chain joint the messages never carry, or
-    fewer than two usable plateaus. ``progress`` receives the count of messages read."""
+    missing topic or frame, a wrong message type, a chain joint the messages never carry,
+    fewer than two usable plateaus, or a recording that gives fewer messages than its index
+    lists (with ``allow_partial``: the rows from what was read, and ``partial`` says so).
+    ``progress`` receives the messages read so far and the total the index lists."""
     th = thresholds
     if not th.trim_s <= th.still_s / 4:  # then every averaging window holds a sample
         raise RecordingError(
@@ -127,8 +136,9 @@ def extract(
     if len(set(ids)) < len(ids):
         twice = sorted({i for i in ids if ids.count(i) > 1})
         raise RecordingError(f"--point-topic: target id(s) {', '.join(twice)} given twice")
-    streams, storage, kinds = _read(Path(recording), chain, source, joints_topic, progress)
-    t, q = _joint_series(name, chain, joints_topic, streams.pop(joints_topic))
+    read = _read(Path(recording), chain, source, joints_topic, progress, allow_partial)
+    streams, storage, kinds = read.streams, read.storage, read.kinds
+    t, q = streams.pop(joints_topic)
     topics = ", ".join(
         f"{topic} ({kind}, {count} messages)" for topic, (kind, count) in kinds.items()
     )
@@ -145,6 +155,7 @@ def extract(
     continuous = np.array([j.continuous for j in chain.joints])
     q_mean[:, continuous] = np.angle(np.exp(1j * q_mean[:, continuous]))
     counts = {"plateaus": len(runs), "joints_drifting": int(drifting.sum())}
+    counts["messages_skipped"] = sum(read.skipped.values())
 
     measured = _measure(name, source, streams, windows + th.lag_s, th.still_mm / 1000.0)
     keep = ~drifting & measured.usable
@@ -154,8 +165,9 @@ def extract(
     if counts["rows"] < 2:
         raise RecordingError(
             f"{name}: {counts['plateaus']} plateau(s) found but only {counts['rows']} with a "
-            f"steady measurement ({skipped_text(counts)}); a fit needs at least 2: check the "
-            "measurement source, --lag and --still-mm"
+            f"steady measurement ({skipped_text(counts)}; messages skipped: "
+            f"{messages_text(read.skipped)}); a fit needs at least 2: check the measurement "
+            "source, --lag and --still-mm"
         )
     split = _split(counts["rows"], split_every, test_fraction, seed)
     poses = measured.poses[keep] if measured.poses is not None else None
@@ -179,6 +191,8 @@ def extract(
         f"{th.still_mm:g} mm",
         f"plateaus: {counts['plateaus']} found, {counts['rows']} rows; skipped: "
         + skipped_text(counts),
+        "messages skipped: " + messages_text(read.skipped),
+        *([f"PARTIAL RECORDING (--allow-partial): {read.partial}"] if read.partial else []),
         "plateau windows (s from the first message, robot clock): "
         + " ".join(f"{w0:.3f}-{w1:.3f}" for w0, w1 in windows[keep]),
     ]
@@ -189,7 +203,13 @@ def extract(
         )
     elif test_fraction:
         comments.append(f"split: a fraction {test_fraction:g} of the rows is test, seed {seed}")
-    return Extraction(data=data, comments=comments, counts=counts)
+    return Extraction(
+        data=data,
+        comments=comments,
+        counts=counts,
+        skipped=read.skipped,
+        partial=read.partial,
+    )
 
 
 def find_plateaus(t: np.ndarray, q: np.ndarray, tol: np.ndarray, still_s: float) -> np.ndarray:
@@ -278,6 +298,11 @@ def skipped_text(counts: dict[str, int]) -> str:
         f"without a measurement, {counts['measurement_moving']} with the measurement "
         "moving more than --still-mm"
     )
+
+
+def messages_text(skipped: dict[str, int]) -> str:
+    """The skipped messages by topic and reason, in words ("none" if none)."""
+    return ", ".join(f"{count} ({why})" for why, count in skipped.items()) or "none"
 
 
 def _split(rows: int, every: int | None, fraction: float | None, seed: int) -> np.ndarray:
@@ -379,12 +404,69 @@ def _average(series: Series, windows: np.ndarray, still: float):
 
 # --- reading the recording ----------------------------------------------------------------
 
+#: Messages decoded together (per connection); the raw bytes held at once stay this small.
+BATCH = 8192
+#: Largest chunk (uncompressed bytes) a recording's index may declare, and largest
+#: metadata.yaml read.
+CHUNK_LIMIT = 256 * 2**20
+METADATA_LIMIT = 16 * 2**20
 
-def _read(path: Path, chain: Chain, source: Source, joints_topic: str, progress):
-    """One pass over the recording: {topic: Series} for the measurement topics, the joint
-    topic as [(t, names, positions)] and the tf topics as [(t, parent, child, xyz, xyzw,
-    static)] per message; the storage ("ROS 1 bag", ...) and {topic: (type, count)}."""
-    from rosbags.highlevel import AnyReader, AnyReaderError
+
+@dataclass
+class _Read:
+    """What one pass over the recording gave: joint samples (t, q) for the chain, the
+    measurement streams ({topic: Series}; tf topics as lists of Samples), the storage, the
+    topics read ({topic: (type, count in the index)}), the messages skipped by reason, and
+    the partial-recording warning ("" if every indexed message was read)."""
+
+    streams: dict
+    storage: str
+    kinds: dict[str, tuple[str, int]]
+    skipped: dict[str, int]
+    partial: str
+
+
+class _Sink:
+    """One connection's messages waiting to be decoded in a batch, and what was decoded."""
+
+    def __init__(self, topic: str, decoder: BatchDecoder) -> None:
+        self.topic, self.decoder = topic, decoder
+        self.raws: list[bytes] = []
+        self.records: list[int] = []  # record time, ns
+        self.order: list[int] = []  # arrival number in the whole pass
+        self.joints: list[Joints] = []
+        self.samples: list[Samples] = []
+        self.mismatched: dict[tuple[str, ...], int] = {}
+        self.read = 0
+
+    def flush(self, t0: int) -> None:
+        """Decode the waiting messages: stamps become seconds from ``t0`` (ns; the record time
+        where a stamp is zero), indices arrival numbers."""
+        if not self.raws:
+            return
+        try:
+            decoded = self.decoder.decode(self.raws, 0)
+        except Exception as err:  # noqa: BLE001 - rosbags' deserialiser on untrusted bytes
+            raise RecordingError(f"cannot decode a {self.topic} message ({_one_line(err)})") from None
+        records = np.array(self.records, dtype=np.int64)
+        order = np.array(self.order, dtype=np.int64)
+        for part in (*decoded.joints, *decoded.samples):
+            ns = np.where(part.ns != 0, part.ns, records[part.index])
+            part.ns = (ns - t0).astype(float) * 1e-9  # now seconds
+            part.index = order[part.index]
+        self.joints += decoded.joints
+        self.samples += decoded.samples
+        for names, count in decoded.mismatched.items():
+            self.mismatched[names] = self.mismatched.get(names, 0) + count
+        self.read += len(self.raws)
+        self.raws, self.records, self.order = [], [], []
+
+
+def _read(
+    path: Path, chain: Chain, source: Source, joints_topic: str, progress, allow_partial: bool
+) -> _Read:
+    """One pass over the recording, decoding only the wanted topics in batches."""
+    from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
     name = os.fspath(path)
@@ -398,15 +480,17 @@ def _read(path: Path, chain: Chain, source: Source, joints_topic: str, progress)
         topics = [topic for _, topic, _ in roles]
         twice = sorted({topic for topic in topics if topics.count(topic) > 1})
         raise RecordingError(f"topic(s) {', '.join(twice)} given for two roles: give each once")
+    _check_files(name, bag)
     try:
         reader = AnyReader([bag], default_typestore=get_typestore(Stores.LATEST))
         reader.open()
-    except (AnyReaderError, OSError, ValueError, KeyError) as err:
+    except Exception as err:  # noqa: BLE001 - any failure of rosbags on untrusted bytes
         raise RecordingError(
             f"{name}: cannot read the recording ({_one_line(err)}); expected a ROS 1 .bag file "
             "or a ROS 2 bag folder with its metadata.yaml"
         ) from None
     try:
+        _check_index(name, reader)
         topics = reader.topics
         for topic, types in wanted.items():
             _check_topic(name, topics, topic, types)
@@ -421,32 +505,170 @@ def _read(path: Path, chain: Chain, source: Source, joints_topic: str, progress)
                 _check_topic(name, topics, topic, (TF_TYPE,))
                 wanted[topic] = (TF_TYPE,)
         connections = [c for c in reader.connections if c.topic in wanted]
-        samples: dict[str, list] = {topic: [] for topic in wanted}
-        decoders = {topic: _decoder(topic, joints_topic) for topic in wanted}
-        t0 = None
+        ros1 = not reader.is2
+        sinks = {
+            c.id: _Sink(
+                c.topic,
+                BatchDecoder(
+                    c.msgtype,
+                    ros1,
+                    _deserialiser(reader, c.msgtype),
+                    is_standard(reader.typestore, c.msgtype, ros1),
+                ),
+            )
+            for c in connections
+        }
+        kinds = {topic: (topics[topic].msgtype, topics[topic].msgcount) for topic in wanted}
+        total = sum(count for _, count in kinds.values())
+        t0, done, stopped = None, 0, ""
         try:
             for connection, stamp, raw in reader.messages(connections=connections):
-                message = reader.deserialize(raw, connection.msgtype)
-                t0 = stamp if t0 is None else t0
-                decoders[connection.topic](samples[connection.topic], message, stamp, t0)
-                if progress is not None:
-                    progress(1)
-        except (AnyReaderError, OSError, ValueError, KeyError, EOFError) as err:
-            raise RecordingError(f"{name}: cannot read the messages ({_one_line(err)})") from None
-        kinds = {topic: (topics[topic].msgtype, topics[topic].msgcount) for topic in wanted}
+                if t0 is None:
+                    t0 = stamp
+                sink = sinks[connection.id]
+                sink.raws.append(raw)
+                sink.records.append(stamp)
+                sink.order.append(done)
+                done += 1
+                if len(sink.raws) >= BATCH:
+                    sink.flush(t0)
+                if progress is not None and not done % 4096:
+                    progress(done, total)
+        except RecordingError as err:
+            raise RecordingError(f"{name}: {err}") from None
+        except Exception as err:  # noqa: BLE001 - any failure of rosbags on untrusted bytes
+            if not allow_partial:
+                raise RecordingError(
+                    f"{name}: cannot read the messages after {done} of {total} "
+                    f"({_one_line(err)}); --allow-partial uses the messages read before"
+                ) from None
+            stopped = f"reading stopped after {done} messages ({_one_line(err)})"
+        try:
+            for sink in sinks.values():
+                sink.flush(t0 or 0)
+        except RecordingError as err:
+            raise RecordingError(f"{name}: {err}") from None
+        if progress is not None:
+            progress(done, total)
     finally:
         reader.close()
+    partial = _partial(name, sinks, kinds, stopped, allow_partial)
     storage = "ROS 1 bag"
     if bag.is_dir():
         files = {f.suffix for f in bag.iterdir()}
         storage = "ROS 2 bag, " + ("MCAP" if ".mcap" in files else "sqlite3") + " storage"
-    streams = {}
-    for topic, rows in samples.items():
-        if topic == joints_topic or topic in TF_TOPICS:
-            streams[topic] = rows
+    skipped: dict[str, int] = {}
+    streams: dict = {}
+    for topic in wanted:
+        mine = [s for s in sinks.values() if s.topic == topic]
+        if topic == joints_topic:
+            streams[topic] = _joint_series(name, chain, topic, mine, skipped)
+        elif topic in TF_TOPICS:
+            streams[topic] = _valid(
+                [x for s in mine for x in s.samples], topic, True, skipped
+            )
         else:
-            streams[topic] = _to_series(rows)
-    return streams, storage, kinds
+            samples = _valid([x for s in mine for x in s.samples], topic, _is_pose(source, topic), skipped)
+            streams[topic] = _to_series(samples, _is_pose(source, topic))
+    return _Read(streams, storage, kinds, skipped, partial)
+
+
+def _deserialiser(reader, msgtype: str):
+    """rosbags' deserialiser of ``msgtype`` messages for ``reader``."""
+    return lambda raw: reader.deserialize(raw, msgtype)
+
+
+def _is_pose(source: Source, topic: str) -> bool:
+    return topic == source.pose_topic
+
+
+def _partial(name: str, sinks, kinds, stopped: str, allow: bool) -> str:
+    """"" when every message the index lists was read; else an error or, with ``allow``,
+    the warning's text with the counts."""
+    read: dict[str, int] = {}
+    for sink in sinks.values():
+        read[sink.topic] = read.get(sink.topic, 0) + sink.read
+    short = [
+        f"{topic} {read.get(topic, 0)} of {count}"
+        for topic, (_, count) in kinds.items()
+        if read.get(topic, 0) < count
+    ]
+    if not short and not stopped:
+        return ""
+    counts = ", ".join(short) or "every topic complete"
+    text = f"the recording is damaged or ends early: messages read per topic against its index: {counts}"
+    if stopped:
+        text += f"; {stopped}"
+    if not allow:
+        raise RecordingError(f"{name}: {text}; --allow-partial uses what was read")
+    return text
+
+
+def _check_files(name: str, bag: Path) -> None:
+    """Refuse device files, FIFOs and sockets (read until memory runs out, or forever) and an
+    oversized metadata.yaml, before rosbags opens anything."""
+    files = [bag]
+    if bag.is_dir():
+        files = [f for f in bag.iterdir() if f.name == "metadata.yaml" or f.suffix in (".db3", ".mcap", ".zstd")]
+    for f in files:
+        try:
+            info = f.stat()
+        except OSError as err:
+            raise RecordingError(f"{name}: cannot read {f} ({_one_line(err)})") from None
+        if not stat.S_ISREG(info.st_mode):
+            raise RecordingError(f"{name}: {f} is not a regular file (a device, FIFO or socket)")
+        if f.name == "metadata.yaml" and info.st_size > METADATA_LIMIT:
+            raise RecordingError(
+                f"{name}: {f} is {info.st_size} bytes, over the {METADATA_LIMIT} bytes a bag's "
+                "metadata can need"
+            )
+
+
+def _check_index(name: str, reader) -> None:
+    """Every chunk the index lists lies inside its file and declares at most
+    :data:`CHUNK_LIMIT` bytes uncompressed (so no chunk is read past the file's end or
+    inflated without bound)."""
+    for sub in reader.readers:
+        if not reader.is2:
+            _check_ros1_chunks(name, sub)
+            continue
+        for storage in sub.storage.storages:
+            size = storage.path.stat().st_size
+            for chunk in getattr(storage, "chunks", ()):
+                end = chunk.chunk_start_offset + chunk.chunk_length
+                if end > size or chunk.compressed_size > chunk.chunk_length:
+                    raise RecordingError(
+                        f"{name}: a chunk at byte {chunk.chunk_start_offset} claims "
+                        f"{chunk.chunk_length} bytes, past the end of the file ({size} bytes)"
+                    )
+                if chunk.uncompressed_size > CHUNK_LIMIT:
+                    raise RecordingError(
+                        f"{name}: a chunk at byte {chunk.chunk_start_offset} claims "
+                        f"{chunk.uncompressed_size} bytes uncompressed, over {CHUNK_LIMIT}"
+                    )
+
+
+def _check_ros1_chunks(name: str, reader) -> None:
+    from rosbags.rosbag1.reader import Header, ReaderError, RecordType
+
+    size = reader.path.stat().st_size
+    with reader.path.open("rb") as bio:
+        for pos, chunk in reader.chunks.items():
+            if chunk.datapos + chunk.datasize > size:
+                raise RecordingError(
+                    f"{name}: the chunk at byte {pos} claims {chunk.datasize} bytes, past the end "
+                    f"of the file ({size} bytes)"
+                )
+            bio.seek(pos)
+            try:
+                declared = Header.read(bio, RecordType.CHUNK).get_uint32("size")
+            except ReaderError as err:
+                raise RecordingError(f"{name}: the chunk at byte {pos}: {_one_line(err)}") from None
+            if declared > CHUNK_LIMIT:
+                raise RecordingError(
+                    f"{name}: the chunk at byte {pos} claims {declared} bytes uncompressed, over "
+                    f"{CHUNK_LIMIT}"
+                )
 
 
 def _bag_path(path: Path) -> Path:
@@ -457,7 +679,7 @@ def _bag_path(path: Path) -> Path:
             return path.parent
     if not path.exists():
         raise RecordingError(f"{path}: no such file or folder")
-    if path.is_file() and path.suffix != ".bag":
+    if path.suffix != ".bag" and not path.is_dir():
         raise RecordingError(
             f"{path}: not a ROS 1 .bag file; a ROS 2 recording is the folder with metadata.yaml"
         )
@@ -482,102 +704,95 @@ def _one_line(err: BaseException) -> str:
     return " ".join(str(err).split()) or type(err).__name__
 
 
-def _stamp(message, record: int, t0: int) -> float:
-    """Seconds from the first message: the header stamp, or the record time if it is zero."""
-    stamp = message.header.stamp
-    ns = stamp.sec * 1_000_000_000 + stamp.nanosec
-    return ((ns if ns else record) - t0) * 1e-9
+def _concat(samples: list[Samples]) -> Samples:
+    """The samples of one topic in arrival order (batches decode out of order)."""
+    if not samples:
+        empty = np.zeros((0, 3))
+        return Samples(np.zeros(0, dtype=np.int64), np.zeros(0), empty, np.zeros((0, 4)), [])
+    index = np.concatenate([s.index for s in samples])
+    order = np.argsort(index, kind="stable")
+    frames = [f for s in samples for f in (s.frames or [None] * len(s.index))]
+    return Samples(
+        index[order],
+        np.concatenate([s.ns for s in samples])[order],
+        np.concatenate([s.xyz for s in samples])[order],
+        np.concatenate([s.xyzw for s in samples])[order],
+        [frames[i] for i in order],
+    )
 
 
-def _decoder(topic: str, joints_topic: str):
-    """A function appending one message's samples to its topic's list."""
-    if topic == joints_topic:
-
-        def joints(rows, message, record, t0):
-            rows.append((_stamp(message, record, t0), tuple(message.name), message.position))
-
-        return joints
-    if topic in TF_TOPICS:
-        static = topic == "/tf_static"
-
-        def tf(rows, message, record, t0):
-            for tr in message.transforms:
-                rows.append(
-                    (
-                        _stamp(tr, record, t0),
-                        tr.header.frame_id.lstrip("/"),
-                        tr.child_frame_id.lstrip("/"),
-                        _vector(tr.transform.translation),
-                        _quaternion(tr.transform.rotation),
-                        static,
-                    )
-                )
-
-        return tf
-
-    def measurement(rows, message, record, t0):
-        kind = message.__msgtype__
-        if kind in POINT_TYPES:
-            rows.append((_stamp(message, record, t0), _vector(message.point), None))
-            return
-        body = message
-        for attribute in POSE_TYPES[kind]:
-            body = getattr(body, attribute)
-        if kind == "geometry_msgs/msg/TransformStamped":
-            position, orientation = body.translation, body.rotation
-        else:
-            position, orientation = body.position, body.orientation
-        rows.append((_stamp(message, record, t0), _vector(position), _quaternion(orientation)))
-
-    return measurement
+def _valid(parts: list[Samples], topic: str, pose: bool, skipped: dict[str, int]) -> Samples:
+    """The samples in arrival order without those whose position (and, for a pose, quaternion)
+    is not finite or whose quaternion is zero; those are counted in ``skipped``."""
+    samples = _concat(parts)
+    good = np.isfinite(samples.xyz).all(axis=1)
+    if pose:
+        norm = np.linalg.norm(samples.xyzw, axis=1)
+        good &= np.isfinite(norm) & (norm > 0)
+    bad = int((~good).sum())
+    if bad:
+        what = "position or quaternion not finite, or a zero quaternion" if pose else "position not finite"
+        skipped[f"{topic}: {what}"] = bad
+        keep = np.flatnonzero(good)
+        samples = Samples(
+            samples.index[keep],
+            samples.ns[keep],
+            samples.xyz[keep],
+            samples.xyzw[keep],
+            [samples.frames[i] for i in keep],
+        )
+    return samples
 
 
-def _vector(v) -> tuple[float, float, float]:
-    return (v.x, v.y, v.z)
-
-
-def _quaternion(r) -> tuple[float, float, float, float]:
-    return (r.x, r.y, r.z, r.w)
-
-
-def _to_series(rows: list) -> Series:
-    """Series of the decoded measurement samples, sorted by time: points (a point topic, or
-    a pose topic read as a point) or transforms."""
-    t = np.array([row[0] for row in rows], dtype=float)
-    positions = np.array([row[1] for row in rows], dtype=float).reshape(-1, 3)
-    order = np.argsort(t, kind="stable")
-    if not rows or rows[0][2] is None:
-        return Series(t[order], positions[order])
-    quaternions = np.array([row[2] for row in rows], dtype=float)
-    poses = transforms_from(Rotation.from_quat(quaternions).as_matrix(), positions)
-    return Series(t[order], poses[order])
+def _to_series(samples: Samples, pose: bool) -> Series:
+    """Series of a measurement topic, sorted by time (stable: arrival order within a time):
+    transforms for the pose topic, points otherwise (a pose topic read as a point: its
+    position)."""
+    order = np.argsort(samples.ns, kind="stable")
+    if not pose:
+        return Series(samples.ns[order], samples.xyz[order])
+    poses = transforms_from(Rotation.from_quat(samples.xyzw).as_matrix(), samples.xyz)
+    return Series(samples.ns[order], poses[order])
 
 
 def _as_points(series: Series) -> Series:
     return series if series.values.ndim == 2 else Series(series.t, series.values[:, :3, 3])
 
 
-def _joint_series(name: str, chain: Chain, topic: str, rows: list) -> tuple[np.ndarray, np.ndarray]:
+def _joint_series(
+    name: str, chain: Chain, topic: str, sinks: list[_Sink], skipped: dict[str, int]
+) -> tuple[np.ndarray, np.ndarray]:
     """Times (N,) sorted and chain joint values (N, n) from JointState samples; messages
-    that lack a chain joint (another publisher's joints) are left out, other joints are
-    ignored. Continuous joints are unwrapped over time."""
+    that lack a chain joint (another publisher's joints), carry a position count unlike their
+    name count or a non-finite chain joint are left out and counted in ``skipped``, other
+    joints are ignored. Continuous joints are unwrapped over time."""
     wanted = chain.names
-    times, values = [], []
+    groups: dict[tuple[str, ...], list[Joints]] = {}
+    for part in sorted((p for s in sinks for p in s.joints), key=lambda p: int(p.index[0])):
+        groups.setdefault(part.names, []).append(part)
     seen: set[str] = set()
-    groups: dict[tuple[str, ...], list[int]] = {}
-    for k, (_, names, _) in enumerate(rows):
-        groups.setdefault(names, []).append(k)
-    for names, members in groups.items():
+    lacking = 0
+    for sink in sinks:
+        for names, count in sink.mismatched.items():
+            seen.update(names)
+            key = f"{topic}: position count unlike the name count"
+            skipped[key] = skipped.get(key, 0) + count
+    times, values = [], []
+    for names, parts in groups.items():
         seen.update(names)
+        count = sum(len(p.index) for p in parts)
         if not set(wanted) <= set(names):
+            lacking += count
             continue
-        index = [names.index(j) for j in wanted]
-        positions = [rows[k][2] for k in members if len(rows[k][2]) == len(names)]
-        if positions:
-            times.append(np.array([rows[k][0] for k in members if len(rows[k][2]) == len(names)]))
-            values.append(np.asarray(positions, dtype=float)[:, index])
+        index = np.concatenate([p.index for p in parts])
+        order = np.argsort(index, kind="stable")
+        times.append(np.concatenate([p.ns for p in parts])[order])
+        columns = [names.index(j) for j in wanted]
+        values.append(np.concatenate([p.positions for p in parts])[order][:, columns])
+    if lacking:
+        skipped[f"{topic}: not naming every chain joint"] = lacking
     if not times:
-        if not rows:
+        if not groups and not seen:
             raise RecordingError(f"{name}: topic {topic} has no messages")
         missing = [j for j in wanted if j not in seen]
         if missing:
@@ -595,6 +810,8 @@ def _joint_series(name: str, chain: Chain, topic: str, rows: list) -> tuple[np.n
     order = np.argsort(t, kind="stable")
     t, q = t[order], q[order]
     bad = ~np.isfinite(q).all(axis=1)
+    if bad.any():
+        skipped[f"{topic}: a chain joint not finite"] = int(bad.sum())
     t, q = t[~bad], q[~bad]
     continuous = [j.continuous for j in chain.joints]
     q[:, continuous] = np.unwrap(q[:, continuous], axis=0)
@@ -606,10 +823,17 @@ def _tf_series(name: str, source: Source, streams) -> Series:
     two frames (the other moving transforms taken at their latest sample before)."""
     assert source.tf is not None
     parent, child = source.tf
-    rows = [row for topic in TF_TOPICS for row in streams.get(topic, [])]
-    edges: dict[tuple[str, str], list] = {}
-    for row in rows:
-        edges.setdefault((row[1], row[2]), []).append(row)
+    edges: dict[tuple[str, str], list[tuple[Samples, np.ndarray, bool]]] = {}
+    for topic in TF_TOPICS:
+        if topic not in streams:
+            continue
+        samples = streams[topic]
+        pairs = [(p.lstrip("/"), c.lstrip("/")) for p, c in samples.frames]
+        members: dict[tuple[str, str], list[int]] = {}
+        for k, pair in enumerate(pairs):
+            members.setdefault(pair, []).append(k)
+        for pair, rows in members.items():
+            edges.setdefault(pair, []).append((samples, np.array(rows), topic == "/tf_static"))
     frames = {f for edge in edges for f in edge}
     for frame in (parent, child):
         if frame not in frames:
@@ -624,12 +848,14 @@ def _tf_series(name: str, source: Source, streams) -> Series:
         )
     series = []
     for edge, forward in path:
-        samples = edges[edge]
-        static = all(s[5] for s in samples)
-        t = np.array([s[0] for s in samples])
+        parts = edges[edge]
+        static = all(part[2] for part in parts)
+        t = np.concatenate([samples.ns[rows] for samples, rows, _ in parts])
         poses = transforms_from(
-            Rotation.from_quat(np.array([s[4] for s in samples])).as_matrix(),
-            np.array([s[3] for s in samples]),
+            Rotation.from_quat(
+                np.concatenate([samples.xyzw[rows] for samples, rows, _ in parts])
+            ).as_matrix(),
+            np.concatenate([samples.xyz[rows] for samples, rows, _ in parts]),
         )
         order = np.argsort(t, kind="stable")
         t, poses = t[order], poses[order]

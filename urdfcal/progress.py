@@ -19,7 +19,8 @@ from typing import TextIO
 
 
 class Progress:
-    """``label: 40% (400/1000) 2.1 s note`` (without `total`: ``label: 400 2.1 s note``).
+    """``label: 40% (400/1000) 2.1 s, 3.2 s left note`` (without `total`: ``label: 400 2.1 s
+    note``); the time left assumes the rate so far.
 
     `quiet` or a `stream` (default: ``sys.stderr`` at construction) that is not a TTY
     turns it off; `interval` (s) is the least time between redraws.
@@ -50,6 +51,12 @@ class Progress:
         """Erase the line (again on exit: harmless)."""
         self._write("")
 
+    def advance(self, done: int, total: int | None = None) -> None:
+        """Set the count to `done` (and the total, once known); redraw as :meth:`update`."""
+        if total is not None:
+            self.total = total
+        self.update(done - self.count)
+
     def update(self, n: int = 1, note: str = "") -> None:
         """Count `n` more done; redraw if the last redraw is `interval` old."""
         self.count += n
@@ -57,10 +64,13 @@ class Progress:
         if not self.enabled or now - self.last < self.interval:
             return
         self.last = now
-        done = f"{self.count}"
+        elapsed = now - self.start
+        done = f"{self.count} {elapsed:.1f} s"
         if self.total:
-            done = f"{100 * self.count / self.total:.0f}% ({self.count}/{self.total})"
-        text = f"{self.label}: {done} {now - self.start:.1f} s {note}".rstrip()
+            done = f"{100 * self.count / self.total:.0f}% ({self.count}/{self.total}) {elapsed:.1f} s"
+            if 0 < self.count < self.total:
+                done += f", {elapsed * (self.total - self.count) / self.count:.1f} s left"
+        text = f"{self.label}: {done} {note}".rstrip()
         self._write(text[: shutil.get_terminal_size((80, 24)).columns - 1])
 
     def _write(self, text: str) -> None:

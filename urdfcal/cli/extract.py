@@ -16,7 +16,7 @@ from urdfcal.cli.common import (
     positive,
     positive_int,
 )
-from urdfcal.extract import Source, Thresholds, extract, skipped_text
+from urdfcal.extract import Source, Thresholds, extract, messages_text, skipped_text
 from urdfcal.measurements import write_measurements
 from urdfcal.output import atomic_write_text, check_output_path
 from urdfcal.progress import Progress
@@ -117,6 +117,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="make a seeded random fraction F of the rows split=test",
     )
     parser.add_argument("--seed", type=int, default=0, help="seed for --test-fraction (default 0)")
+    parser.add_argument(
+        "--allow-partial",
+        action="store_true",
+        help="use a damaged or truncated recording's readable messages (warns with the counts) "
+        "instead of stopping",
+    )
     parser.add_argument("--quiet", action="store_true", help="print nothing but errors")
     parser.set_defaults(func=run)
 
@@ -146,12 +152,21 @@ def run(args: argparse.Namespace) -> int:
             split_every=args.split_every,
             test_fraction=args.test_fraction,
             seed=args.seed,
-            progress=progress.update,
+            progress=progress.advance,
+            allow_partial=args.allow_partial,
         )
     comments = [f"urdfcal {__version__} extract {args.urdf} {args.recording}", *result.comments]
     text = write_measurements(args.output, result.data, comments=comments)
     atomic_write_text(args.output, text, inputs=inputs, force=args.force)
     counts = result.counts
+    if result.partial:
+        print(f"urdfcal: warning: PARTIAL RECORDING: {result.partial}", file=sys.stderr)
+    if result.skipped:
+        print(
+            f"urdfcal: warning: {sum(result.skipped.values())} message(s) skipped: "
+            f"{messages_text(result.skipped)}",
+            file=sys.stderr,
+        )
     if not args.quiet:
         print(
             f"wrote {args.output}: {counts['rows']} rows ({result.data.kind} data) from "
