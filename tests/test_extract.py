@@ -372,3 +372,162 @@ def test_bad_options_are_one_line_errors(tmp_path, capsys, small_bag):
     assert "--trim-s 0.3 must be at most a quarter of --still-s 1" in err
     err = _error(capsys, tmp_path, small_bag, "--point-topic", "a=/x", "--point-topic", "a=/y")
     assert "target id(s) a given twice" in err
+
+
+# --- the batch decoder, damaged and hostile recordings, skipped messages --------------------
+
+EXPECTED = Path(__file__).parent / "fixtures" / "extract"
+
+
+@pytest.mark.parametrize("storage", ["ros1", "sqlite3", "mcap"])
+def test_output_is_byte_identical_to_the_per_message_reader_before(tmp_path, storage):
+    """The CSVs in fixtures/extract were written by the reader before the batch decoder
+    (rosbags' deserialiser on every message); the new line of skipped messages aside, the
+    output is the same to the byte."""
+    from urdfcal import __version__
+
+    for kind in ("pose", "points", "tf"):
+        (tmp_path / kind).mkdir()
+        rec = _record(tmp_path / kind, storage, kind, plateaus=5, lag=0.35, drop=0.1, seed=7)
+        status, out = _extract_cli(tmp_path / kind, rec.bag, *_source(kind), "--lag", "0.35")
+        assert status == 0
+        text = out.read_text()
+        assert "# messages skipped: none\n" in text
+        text = text.replace("# messages skipped: none\n", "")
+        for value, placeholder in ((rec.bag, "<recording>"), (URDF, "<urdf>")):
+            text = text.replace(str(value), placeholder)
+        text = text.replace(__version__, "<version>")
+        assert text == (EXPECTED / f"{storage}_{kind}.csv").read_text()
+
+
+def _stamp(types, ns: int, ros1: bool, frame: str = ""):
+    time = types["builtin_interfaces/msg/Time"](sec=ns // 10**9, nanosec=ns % 10**9)
+    header = types["std_msgs/msg/Header"]
+    if ros1:
+        return header(seq=7, stamp=time, frame_id=frame)
+    return header(stamp=time, frame_id=frame)
+
+
+def _varied_messages(types, ros1: bool, rng) -> list[tuple[str, str, object]]:
+    """(topic, type, message) of every batch-decoded type, in layouts that vary: name lists
+    and frame ids changing, velocities and efforts present or not, two transforms in one tf
+    message, zero stamps (the record time is used), a position count unlike the names."""
+    out = []
+    point = types["geometry_msgs/msg/Point"]
+    quaternion = types["geometry_msgs/msg/Quaternion"]
+    vector = types["geometry_msgs/msg/Vector3"]
+    for k in range(60):
+        ns = 0 if k % 17 == 3 else 1_700_000_000_000_000_000 + k * 4_000_000
+        names = ["a", "bb", "c"] if k % 3 else ["a", "bb", "c", "gripper_finger"]
+        count = len(names) - (k % 29 == 5)
+        vel = rng.normal(size=len(names)) if k % 2 else np.zeros(0)
+        eff = rng.normal(size=len(names)) if k % 5 == 1 else np.zeros(0)
+        out.append(
+            (
+                "/joint_states",
+                "sensor_msgs/msg/JointState",
+                types["sensor_msgs/msg/JointState"](
+                    header=_stamp(types, ns, ros1, "base" * (k % 4)),
+                    name=names,
+                    position=rng.normal(size=count),
+                    velocity=vel,
+                    effort=eff,
+                ),
+            )
+        )
+        xyz, q = rng.normal(size=3), rng.normal(size=4)
+        p = point(x=xyz[0], y=xyz[1], z=xyz[2])
+        r = quaternion(x=q[0], y=q[1], z=q[2], w=q[3])
+        frame = "world" if k % 2 else "w"
+        pose = types["geometry_msgs/msg/Pose"](position=p, orientation=r)
+        transform = types["geometry_msgs/msg/Transform"](
+            translation=vector(x=xyz[0], y=xyz[1], z=xyz[2]), rotation=r
+        )
+        covariance = types["geometry_msgs/msg/PoseWithCovariance"](
+            pose=pose, covariance=rng.normal(size=36)
+        )
+        header = _stamp(types, ns, ros1, frame)
+        out += [
+            ("/pose", "geometry_msgs/msg/PoseStamped", types["geometry_msgs/msg/PoseStamped"](header=header, pose=pose)),
+            ("/point", "geometry_msgs/msg/PointStamped", types["geometry_msgs/msg/PointStamped"](header=header, point=p)),
+            (
+                "/covariance",
+                "geometry_msgs/msg/PoseWithCovarianceStamped",
+                types["geometry_msgs/msg/PoseWithCovarianceStamped"](header=header, pose=covariance),
+            ),
+        ]
+        stamped = types["geometry_msgs/msg/TransformStamped"]
+        transforms = [
+            stamped(header=header, child_frame_id=f"marker{k % 3}", transform=transform),
+            stamped(header=_stamp(types, ns + 1, ros1, "mocap"), child_frame_id="m", transform=transform),
+        ][: 1 + k % 2]
+        out.append(("/tf", "tf2_msgs/msg/TFMessage", types["tf2_msgs/msg/TFMessage"](transforms=transforms)))
+        out.append(("/transform", "geometry_msgs/msg/TransformStamped", transforms[0]))
+    return out
+
+
+def _write_messages(path: Path, storage: str, rng) -> Path:
+    from rosbags.rosbag1 import Writer as Writer1
+    from rosbags.rosbag2 import StoragePlugin
+    from rosbags.rosbag2 import Writer as Writer2
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    ros1 = storage == "ros1"
+    store = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
+    if ros1:
+        store.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms", "tf2_msgs/msg/TFMessage"))
+        writer = Writer1(path)
+    else:
+        plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+        writer = Writer2(path, version=9, storage_plugin=plugin)
+    serialise = store.serialize_ros1 if ros1 else store.serialize_cdr
+    with writer:
+        links = {}
+        for k, (topic, msgtype, message) in enumerate(_varied_messages(store.types, ros1, rng)):
+            if topic not in links:
+                links[topic] = writer.add_connection(topic, msgtype, typestore=store)
+            writer.write(links[topic], 1_700_000_000_000_000_000 + k, serialise(message, msgtype))
+    return path
+
+
+@pytest.mark.parametrize("storage", ["ros1", "sqlite3", "mcap"])
+def test_batch_decoder_matches_rosbags_deserialiser_message_by_message(tmp_path, storage):
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    from urdfcal.bagdecode import BatchDecoder, is_standard
+
+    bag = _write_messages(tmp_path / ("b.bag" if storage == "ros1" else "b"), storage, np.random.default_rng(0))
+    with AnyReader([bag], default_typestore=get_typestore(Stores.LATEST)) as reader:
+        ros1 = not reader.is2
+        for connection in reader.connections:
+            raws = [raw for _, _, raw in reader.messages(connections=[connection])]
+            def deserialise(raw, kind=connection.msgtype):
+                return reader.deserialize(raw, kind)
+            assert is_standard(reader.typestore, connection.msgtype, ros1)
+            batch = BatchDecoder(connection.msgtype, ros1, deserialise, True).decode(raws, 0)
+            each = BatchDecoder(connection.msgtype, ros1, deserialise, False).decode(raws, 0)
+            assert batch.deserialised == 0 and each.deserialised == len(raws)
+            assert batch.mismatched == each.mismatched
+            if connection.msgtype == "sensor_msgs/msg/JointState":
+                assert sum(batch.mismatched.values()) == 2  # messages 5 and 34
+                assert len(batch.joints) < len(raws) / 2 and len(each.joints) == len(raws) - 2
+                fast = {int(i): (j.names, j.ns[n], j.positions[n]) for j in batch.joints for n, i in enumerate(j.index)}
+                slow = {int(j.index[0]): (j.names, j.ns[0], j.positions[0]) for j in each.joints}
+                assert fast.keys() == slow.keys()
+                for i in slow:
+                    assert fast[i][:2] == slow[i][:2]
+                    assert np.array_equal(fast[i][2], slow[i][2])
+                continue
+            def rows(decoded):
+                out = []
+                for s in decoded.samples:
+                    for n, i in enumerate(s.index):
+                        frames = s.frames[n] if s.frames else None
+                        out.append((int(i), int(s.ns[n]), frames, *s.xyz[n], *s.xyzw[n]))
+                return sorted(out, key=lambda r: (r[0], r[1]))
+            fast, slow = rows(batch), rows(each)
+            assert len(fast) == len(slow) >= len(raws)
+            # equal to the bit (NaN, for a point's quaternion, in the same places)
+            assert np.array_equal(np.array([r[3:] for r in fast]), np.array([r[3:] for r in slow]), equal_nan=True)
+            assert [r[:3] for r in fast] == [r[:3] for r in slow]

@@ -80,6 +80,8 @@ class Decoded:
     mismatched: dict[tuple[str, ...], int] = field(default_factory=dict)
     #: messages decoded by rosbags' deserialiser (no batch layout)
     deserialised: int = 0
+    #: messages rosbags could not deserialise either (skipped with ``skip_bad``)
+    undecodable: int = 0
 
 
 class _Walk:
@@ -213,12 +215,19 @@ def _text(row: np.ndarray, span: tuple[int, int]) -> str:
 class BatchDecoder:
     """Decodes batches of one connection's raw messages; ``deserialise(raw)`` is rosbags'
     deserialiser for messages without a batch layout (and for every message when
-    ``batch`` is False: a non-standard definition)."""
+    ``batch`` is False: a non-standard definition). A message it rejects raises, or with
+    ``skip_bad`` is counted in :attr:`Decoded.undecodable`."""
 
     def __init__(
-        self, msgtype: str, ros1: bool, deserialise: Callable[[bytes], object], batch: bool
+        self,
+        msgtype: str,
+        ros1: bool,
+        deserialise: Callable[[bytes], object],
+        batch: bool,
+        skip_bad: bool = False,
     ) -> None:
         self.msgtype, self.ros1, self.deserialise, self.batch = msgtype, ros1, deserialise, batch
+        self.skip_bad = skip_bad
 
     def decode(self, raws: Sequence[bytes], first: int) -> Decoded:
         """Decode ``raws``, the messages numbered ``first``, ``first + 1``, ... ."""
@@ -232,7 +241,14 @@ class BatchDecoder:
                 members = np.flatnonzero(lengths == length)
                 rest += self._by_layout(raws, members, int(length), first, out)
         for k in sorted(rest):
-            self._one(self.deserialise(raws[k]), first + k, out)
+            try:
+                message = self.deserialise(raws[k])
+            except Exception:
+                if not self.skip_bad:
+                    raise
+                out.undecodable += 1
+                continue
+            self._one(message, first + k, out)
             out.deserialised += 1
         return out
 

@@ -437,7 +437,7 @@ class _Sink:
         self.joints: list[Joints] = []
         self.samples: list[Samples] = []
         self.mismatched: dict[tuple[str, ...], int] = {}
-        self.read = 0
+        self.read = self.undecodable = 0
 
     def flush(self, t0: int) -> None:
         """Decode the waiting messages: stamps become seconds from ``t0`` (ns; the record time
@@ -456,6 +456,7 @@ class _Sink:
             part.index = order[part.index]
         self.joints += decoded.joints
         self.samples += decoded.samples
+        self.undecodable += decoded.undecodable
         for names, count in decoded.mismatched.items():
             self.mismatched[names] = self.mismatched.get(names, 0) + count
         self.read += len(self.raws)
@@ -514,6 +515,7 @@ def _read(
                     ros1,
                     _deserialiser(reader, c.msgtype),
                     is_standard(reader.typestore, c.msgtype, ros1),
+                    skip_bad=allow_partial,
                 ),
             )
             for c in connections
@@ -561,6 +563,8 @@ def _read(
     streams: dict = {}
     for topic in wanted:
         mine = [s for s in sinks.values() if s.topic == topic]
+        if sum(s.undecodable for s in mine):
+            skipped[f"{topic}: undecodable (--allow-partial)"] = sum(s.undecodable for s in mine)
         if topic == joints_topic:
             streams[topic] = _joint_series(name, chain, topic, mine, skipped)
         elif topic in TF_TOPICS:

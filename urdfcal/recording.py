@@ -77,11 +77,14 @@ class Recording:
     extra: dict[str, str] = field(default_factory=dict)  # topic -> msgtype, no messages
 
 
-def write_bag(path: str | os.PathLike[str], recording: Recording, storage: str) -> Path:
+def write_bag(
+    path: str | os.PathLike[str], recording: Recording, storage: str, *, compress: bool = False
+) -> Path:
     """Write ``recording`` as a ``storage`` bag ("ros1": a .bag file; "sqlite3" or "mcap":
-    a ROS 2 bag folder) at ``path``, which must not exist; returns the path."""
+    a ROS 2 bag folder) at ``path``, which must not exist; returns the path. ``compress``:
+    lz4 chunks (ROS 1), zstd chunks (MCAP) or zstd messages (sqlite3)."""
     from rosbags.rosbag1 import Writer as Writer1
-    from rosbags.rosbag2 import StoragePlugin
+    from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin
     from rosbags.rosbag2 import Writer as Writer2
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
@@ -95,9 +98,14 @@ def write_bag(path: str | os.PathLike[str], recording: Recording, storage: str) 
         typestore.register(tf)
     if ros1:
         writer = Writer1(path)
+        if compress:
+            writer.set_compression(Writer1.CompressionFormat.LZ4)
     else:
         plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
         writer = Writer2(path, version=9, storage_plugin=plugin)
+        if compress:
+            mode = CompressionMode.STORAGE if storage == "mcap" else CompressionMode.MESSAGE
+            writer.set_compression(mode, CompressionFormat.ZSTD)
     serialize = typestore.serialize_ros1 if ros1 else typestore.serialize_cdr
     messages = _Messages(typestore, ros1)
     outbox: list[tuple[int, object, bytes]] = []
