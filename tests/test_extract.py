@@ -531,3 +531,130 @@ def test_batch_decoder_matches_rosbags_deserialiser_message_by_message(tmp_path,
             # equal to the bit (NaN, for a point's quaternion, in the same places)
             assert np.array_equal(np.array([r[3:] for r in fast]), np.array([r[3:] for r in slow]), equal_nan=True)
             assert [r[:3] for r in fast] == [r[:3] for r in slow]
+
+
+def _plain(tmp: Path, storage: str, *, compress: bool = False, plateaus: int = 8, edit=None) -> Path:
+    """A recording of ``plateaus`` stops measured by /p (PoseStamped); ``edit(t, q, poses)``
+    may change the samples before they are written."""
+    configs = random_configs(CHAIN, plateaus, np.random.default_rng(1))
+    t, q, _ = session(configs, hold_s=HOLD, move_s=MOVE, rate_hz=JOINT_HZ)
+    names = list(CHAIN.names)
+    poses = CHAIN.fk(q)
+    if edit is not None:
+        edit(t, q, poses)
+    recording = Recording(
+        t=t, names=names, positions=q, topics=[Topic("/p", "geometry_msgs/msg/PoseStamped", t, poses)]
+    )
+    name = "r.bag" if storage == "ros1" else f"r_{storage}"
+    return write_bag(tmp / name, recording, storage, compress=compress)
+
+
+def _storage_file(bag: Path) -> Path:
+    return bag if bag.is_file() else next(f for f in bag.iterdir() if f.suffix in (".mcap", ".db3"))
+
+
+def _ros1_chunks(bag: Path) -> list[tuple[int, int]]:
+    """(record start, data start) of each chunk of a ROS 1 bag."""
+    from rosbags.rosbag1 import Reader
+
+    with Reader(bag) as reader:
+        return sorted((pos, chunk.datapos) for pos, chunk in reader.chunks.items())
+
+
+def _edit_bytes(path: Path, start: int, new: bytes) -> None:
+    data = bytearray(path.read_bytes())
+    data[start : start + len(new)] = new
+    path.write_bytes(bytes(data))
+
+
+def test_damaged_chunks_are_one_line_errors(tmp_path, capsys):
+    pose = ("--pose-topic", "/p")
+    bag = _plain(tmp_path, "ros1", plateaus=3)
+    (pos, datapos), *_ = _ros1_chunks(bag)
+    original = bag.read_bytes()
+    _edit_bytes(bag, pos, bytes(datapos - pos + 200))  # the chunk's record header zeroed
+    assert "cannot read" in _error(capsys, tmp_path, bag, *pose)
+    bag.write_bytes(original)
+    _edit_bytes(bag, datapos - 4, (2**31).to_bytes(4, "little"))  # its length set to 2^31
+    assert "cannot read the recording" in _error(capsys, tmp_path, bag, *pose)
+    for storage in ("ros1", "mcap"):  # lz4 and zstd chunks with bytes flipped
+        (tmp_path / storage).mkdir()
+        packed = _storage_file(_plain(tmp_path / storage, storage, compress=True, plateaus=3))
+        data = bytearray(packed.read_bytes())
+        for k in range(len(data) // 3, len(data) // 3 + 64, 4):
+            data[k] ^= 0xA5
+        packed.write_bytes(bytes(data))
+        err = _error(capsys, tmp_path, packed.parent if storage == "mcap" else packed, *pose)
+        assert "cannot read" in err or "damaged or ends early" in err
+
+
+def test_messages_missing_against_the_index_are_an_error_or_a_loud_warning(tmp_path, capsys):
+    bag = _plain(tmp_path, "mcap")
+    mcap = _storage_file(bag)
+    size = mcap.stat().st_size
+    _edit_bytes(mcap, size // 2, bytes(size // 20))  # 5 % zeroed: chunks lose messages
+    err = _error(capsys, tmp_path, bag, "--pose-topic", "/p")
+    assert "damaged or ends early" in err and "/joint_states 384 of 690, /p 384 of 690" in err
+    assert "--allow-partial" in err
+    status, out = _extract_cli(tmp_path, bag, "--pose-topic", "/p", "--allow-partial")
+    err = capsys.readouterr().err
+    assert status == 0 and "warning: PARTIAL RECORDING" in err and "384 of 690" in err
+    text = out.read_text()
+    assert "# PARTIAL RECORDING (--allow-partial): the recording is damaged" in text
+    assert "# plateaus: 4 found, 4 rows" in text
+
+
+def test_device_files_and_fifos_are_refused(tmp_path, capsys):
+    import os
+
+    device = tmp_path / "zero.bag"
+    device.symlink_to("/dev/zero")
+    assert "is not a regular file" in _error(capsys, tmp_path, device, "--pose-topic", "/p")
+    fifo = tmp_path / "pipe.bag"
+    os.mkfifo(fifo)
+    assert "is not a regular file" in _error(capsys, tmp_path, fifo, "--pose-topic", "/p")
+    folder = tmp_path / "ros2"
+    folder.mkdir()
+    (folder / "metadata.yaml").symlink_to("/dev/zero")
+    assert "is not a regular file" in _error(capsys, tmp_path, folder, "--pose-topic", "/p")
+
+
+def test_skipped_messages_are_counted_and_reported(tmp_path, capsys):
+    def spoil(t, q, poses):
+        q[70, 2] = np.nan  # in the first move (samples 60-89)
+        q[40:43, 0] = np.inf  # inside the first stop: its mean is of the other samples
+        poses[21, 0, 3] = np.nan
+
+    clean = _plain(tmp_path, "ros1", plateaus=3)
+    (tmp_path / "spoilt").mkdir()
+    spoilt = _plain(tmp_path / "spoilt", "ros1", plateaus=3, edit=spoil)
+    configs = random_configs(CHAIN, 3, np.random.default_rng(1))
+    poses = CHAIN.fk(session(configs, hold_s=HOLD, move_s=MOVE, rate_hz=JOINT_HZ)[1])
+    data = spoilt.read_bytes()
+    for k, value in ((75, 0.0), (80, np.nan)):  # a zero and a NaN quaternion, in the bytes
+        quaternion = np.array(Rotation.from_matrix(poses[k, :3, :3]).as_quat()).tobytes()
+        assert data.count(quaternion) == 1
+        data = data.replace(quaternion, np.full(4, value).tobytes())
+    spoilt.write_bytes(data)
+    source = Source(pose_topic="/p")
+    result = extract(CHAIN, spoilt, source)
+    assert result.skipped == {
+        "/joint_states: a chain joint not finite": 4,
+        "/p: position or quaternion not finite, or a zero quaternion": 3,
+    }
+    assert result.counts["messages_skipped"] == 7
+    assert np.abs(result.data.q - extract(CHAIN, clean, source).data.q).max() < 1e-3
+    status, out = _extract_cli(tmp_path, spoilt, "--pose-topic", "/p")
+    err = capsys.readouterr().err
+    assert status == 0 and "warning: 7 message(s) skipped: 4 (/joint_states: a chain" in err
+    assert "# messages skipped: 4 (/joint_states: a chain joint not finite), 3 (/p: " in out.read_text()
+
+
+def test_progress_counts_against_the_total_of_the_index(small_bag):
+    calls = []
+    extract(CHAIN, small_bag, Source(pose_topic="/mocap/tool"), progress=lambda *a: calls.append(a))
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([small_bag]) as reader:
+        total = sum(reader.topics[t].msgcount for t in ("/joint_states", "/mocap/tool"))
+    assert calls[-1] == (total, total)

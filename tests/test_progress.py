@@ -94,3 +94,17 @@ def test_closed_stream_stops_drawing():
     progress.update()  # no exception
     progress.__exit__(None, None, None)
     assert not progress.enabled
+
+
+def test_advance_sets_the_total_and_shows_the_time_left(monkeypatch):
+    clock = [0.0]
+    monkeypatch.setattr("urdfcal.progress.time.monotonic", lambda: clock[0])
+    stream = FakeTty()
+    with Progress("reading", stream=stream, interval=0.0) as progress:
+        clock[0] = 2.0
+        progress.advance(250, 1000)  # a quarter in 2 s: 6 s left at that rate
+        clock[0] = 8.0
+        progress.advance(1000)
+    out = stream.getvalue()
+    assert "\rreading: 25% (250/1000) 2.0 s, 6.0 s left" in out
+    assert "100% (1000/1000) 8.0 s" in out and "8.0 s," not in out
