@@ -448,20 +448,38 @@ def _varied_messages(types, ros1: bool, rng) -> list[tuple[str, str, object]]:
         )
         header = _stamp(types, ns, ros1, frame)
         out += [
-            ("/pose", "geometry_msgs/msg/PoseStamped", types["geometry_msgs/msg/PoseStamped"](header=header, pose=pose)),
-            ("/point", "geometry_msgs/msg/PointStamped", types["geometry_msgs/msg/PointStamped"](header=header, point=p)),
+            (
+                "/pose",
+                "geometry_msgs/msg/PoseStamped",
+                types["geometry_msgs/msg/PoseStamped"](header=header, pose=pose),
+            ),
+            (
+                "/point",
+                "geometry_msgs/msg/PointStamped",
+                types["geometry_msgs/msg/PointStamped"](header=header, point=p),
+            ),
             (
                 "/covariance",
                 "geometry_msgs/msg/PoseWithCovarianceStamped",
-                types["geometry_msgs/msg/PoseWithCovarianceStamped"](header=header, pose=covariance),
+                types["geometry_msgs/msg/PoseWithCovarianceStamped"](
+                    header=header, pose=covariance
+                ),
             ),
         ]
         stamped = types["geometry_msgs/msg/TransformStamped"]
         transforms = [
             stamped(header=header, child_frame_id=f"marker{k % 3}", transform=transform),
-            stamped(header=_stamp(types, ns + 1, ros1, "mocap"), child_frame_id="m", transform=transform),
+            stamped(
+                header=_stamp(types, ns + 1, ros1, "mocap"), child_frame_id="m", transform=transform
+            ),
         ][: 1 + k % 2]
-        out.append(("/tf", "tf2_msgs/msg/TFMessage", types["tf2_msgs/msg/TFMessage"](transforms=transforms)))
+        out.append(
+            (
+                "/tf",
+                "tf2_msgs/msg/TFMessage",
+                types["tf2_msgs/msg/TFMessage"](transforms=transforms),
+            )
+        )
         out.append(("/transform", "geometry_msgs/msg/TransformStamped", transforms[0]))
     return out
 
@@ -475,7 +493,11 @@ def _write_messages(path: Path, storage: str, rng) -> Path:
     ros1 = storage == "ros1"
     store = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
     if ros1:
-        store.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms", "tf2_msgs/msg/TFMessage"))
+        store.register(
+            get_types_from_msg(
+                "geometry_msgs/TransformStamped[] transforms", "tf2_msgs/msg/TFMessage"
+            )
+        )
         writer = Writer1(path)
     else:
         plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
@@ -490,6 +512,16 @@ def _write_messages(path: Path, storage: str, rng) -> Path:
     return path
 
 
+def _sample_rows(decoded) -> list[tuple]:
+    """(message index, stamp ns, frames, x, y, z, qx, qy, qz, qw) of every sample, in order."""
+    out = []
+    for s in decoded.samples:
+        for n, i in enumerate(s.index):
+            frames = s.frames[n] if s.frames else None
+            out.append((int(i), int(s.ns[n]), frames, *s.xyz[n], *s.xyzw[n]))
+    return sorted(out, key=lambda row: (row[0], row[1]))
+
+
 @pytest.mark.parametrize("storage", ["ros1", "sqlite3", "mcap"])
 def test_batch_decoder_matches_rosbags_deserialiser_message_by_message(tmp_path, storage):
     from rosbags.highlevel import AnyReader
@@ -497,13 +529,17 @@ def test_batch_decoder_matches_rosbags_deserialiser_message_by_message(tmp_path,
 
     from urdfcal.bagdecode import BatchDecoder, is_standard
 
-    bag = _write_messages(tmp_path / ("b.bag" if storage == "ros1" else "b"), storage, np.random.default_rng(0))
+    bag = _write_messages(
+        tmp_path / ("b.bag" if storage == "ros1" else "b"), storage, np.random.default_rng(0)
+    )
     with AnyReader([bag], default_typestore=get_typestore(Stores.LATEST)) as reader:
         ros1 = not reader.is2
         for connection in reader.connections:
             raws = [raw for _, _, raw in reader.messages(connections=[connection])]
+
             def deserialise(raw, kind=connection.msgtype):
                 return reader.deserialize(raw, kind)
+
             assert is_standard(reader.typestore, connection.msgtype, ros1)
             batch = BatchDecoder(connection.msgtype, ros1, deserialise, True).decode(raws, 0)
             each = BatchDecoder(connection.msgtype, ros1, deserialise, False).decode(raws, 0)
@@ -512,28 +548,30 @@ def test_batch_decoder_matches_rosbags_deserialiser_message_by_message(tmp_path,
             if connection.msgtype == "sensor_msgs/msg/JointState":
                 assert sum(batch.mismatched.values()) == 2  # messages 5 and 34
                 assert len(batch.joints) < len(raws) / 2 and len(each.joints) == len(raws) - 2
-                fast = {int(i): (j.names, j.ns[n], j.positions[n]) for j in batch.joints for n, i in enumerate(j.index)}
+                fast = {
+                    int(i): (j.names, j.ns[n], j.positions[n])
+                    for j in batch.joints
+                    for n, i in enumerate(j.index)
+                }
                 slow = {int(j.index[0]): (j.names, j.ns[0], j.positions[0]) for j in each.joints}
                 assert fast.keys() == slow.keys()
                 for i in slow:
                     assert fast[i][:2] == slow[i][:2]
                     assert np.array_equal(fast[i][2], slow[i][2])
                 continue
-            def rows(decoded):
-                out = []
-                for s in decoded.samples:
-                    for n, i in enumerate(s.index):
-                        frames = s.frames[n] if s.frames else None
-                        out.append((int(i), int(s.ns[n]), frames, *s.xyz[n], *s.xyzw[n]))
-                return sorted(out, key=lambda r: (r[0], r[1]))
-            fast, slow = rows(batch), rows(each)
+
+            fast, slow = _sample_rows(batch), _sample_rows(each)
             assert len(fast) == len(slow) >= len(raws)
             # equal to the bit (NaN, for a point's quaternion, in the same places)
-            assert np.array_equal(np.array([r[3:] for r in fast]), np.array([r[3:] for r in slow]), equal_nan=True)
+            assert np.array_equal(
+                np.array([r[3:] for r in fast]), np.array([r[3:] for r in slow]), equal_nan=True
+            )
             assert [r[:3] for r in fast] == [r[:3] for r in slow]
 
 
-def _plain(tmp: Path, storage: str, *, compress: bool = False, plateaus: int = 8, edit=None) -> Path:
+def _plain(
+    tmp: Path, storage: str, *, compress: bool = False, plateaus: int = 8, edit=None
+) -> Path:
     """A recording of ``plateaus`` stops measured by /p (PoseStamped); ``edit(t, q, poses)``
     may change the samples before they are written."""
     configs = random_configs(CHAIN, plateaus, np.random.default_rng(1))
@@ -543,7 +581,10 @@ def _plain(tmp: Path, storage: str, *, compress: bool = False, plateaus: int = 8
     if edit is not None:
         edit(t, q, poses)
     recording = Recording(
-        t=t, names=names, positions=q, topics=[Topic("/p", "geometry_msgs/msg/PoseStamped", t, poses)]
+        t=t,
+        names=names,
+        positions=q,
+        topics=[Topic("/p", "geometry_msgs/msg/PoseStamped", t, poses)],
     )
     name = "r.bag" if storage == "ros1" else f"r_{storage}"
     return write_bag(tmp / name, recording, storage, compress=compress)
@@ -647,7 +688,10 @@ def test_skipped_messages_are_counted_and_reported(tmp_path, capsys):
     status, out = _extract_cli(tmp_path, spoilt, "--pose-topic", "/p")
     err = capsys.readouterr().err
     assert status == 0 and "warning: 7 message(s) skipped: 4 (/joint_states: a chain" in err
-    assert "# messages skipped: 4 (/joint_states: a chain joint not finite), 3 (/p: " in out.read_text()
+    assert (
+        "# messages skipped: 4 (/joint_states: a chain joint not finite), 3 (/p: "
+        in out.read_text()
+    )
 
 
 def test_progress_counts_against_the_total_of_the_index(small_bag):

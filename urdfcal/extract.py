@@ -447,7 +447,9 @@ class _Sink:
         try:
             decoded = self.decoder.decode(self.raws, 0)
         except Exception as err:  # noqa: BLE001 - rosbags' deserialiser on untrusted bytes
-            raise RecordingError(f"cannot decode a {self.topic} message ({_one_line(err)})") from None
+            raise RecordingError(
+                f"cannot decode a {self.topic} message ({_one_line(err)})"
+            ) from None
         records = np.array(self.records, dtype=np.int64)
         order = np.array(self.order, dtype=np.int64)
         for part in (*decoded.joints, *decoded.samples):
@@ -568,11 +570,11 @@ def _read(
         if topic == joints_topic:
             streams[topic] = _joint_series(name, chain, topic, mine, skipped)
         elif topic in TF_TOPICS:
-            streams[topic] = _valid(
-                [x for s in mine for x in s.samples], topic, True, skipped
-            )
+            streams[topic] = _valid([x for s in mine for x in s.samples], topic, True, skipped)
         else:
-            samples = _valid([x for s in mine for x in s.samples], topic, _is_pose(source, topic), skipped)
+            samples = _valid(
+                [x for s in mine for x in s.samples], topic, _is_pose(source, topic), skipped
+            )
             streams[topic] = _to_series(samples, _is_pose(source, topic))
     return _Read(streams, storage, kinds, skipped, partial)
 
@@ -587,7 +589,7 @@ def _is_pose(source: Source, topic: str) -> bool:
 
 
 def _partial(name: str, sinks, kinds, stopped: str, allow: bool) -> str:
-    """"" when every message the index lists was read; else an error or, with ``allow``,
+    """ "" when every message the index lists was read; else an error or, with ``allow``,
     the warning's text with the counts."""
     read: dict[str, int] = {}
     for sink in sinks.values():
@@ -600,7 +602,10 @@ def _partial(name: str, sinks, kinds, stopped: str, allow: bool) -> str:
     if not short and not stopped:
         return ""
     counts = ", ".join(short) or "every topic complete"
-    text = f"the recording is damaged or ends early: messages read per topic against its index: {counts}"
+    text = (
+        "the recording is damaged or ends early: messages read per topic against its "
+        f"index: {counts}"
+    )
     if stopped:
         text += f"; {stopped}"
     if not allow:
@@ -613,7 +618,11 @@ def _check_files(name: str, bag: Path) -> None:
     oversized metadata.yaml, before rosbags opens anything."""
     files = [bag]
     if bag.is_dir():
-        files = [f for f in bag.iterdir() if f.name == "metadata.yaml" or f.suffix in (".db3", ".mcap", ".zstd")]
+        files = [
+            f
+            for f in bag.iterdir()
+            if f.name == "metadata.yaml" or f.suffix in (".db3", ".mcap", ".zstd")
+        ]
     for f in files:
         try:
             info = f.stat()
@@ -735,7 +744,11 @@ def _valid(parts: list[Samples], topic: str, pose: bool, skipped: dict[str, int]
         good &= np.isfinite(norm) & (norm > 0)
     bad = int((~good).sum())
     if bad:
-        what = "position or quaternion not finite, or a zero quaternion" if pose else "position not finite"
+        what = (
+            "position or quaternion not finite, or a zero quaternion"
+            if pose
+            else "position not finite"
+        )
         skipped[f"{topic}: {what}"] = bad
         keep = np.flatnonzero(good)
         samples = Samples(

@@ -67,7 +67,9 @@ class Progress:
         elapsed = now - self.start
         done = f"{self.count} {elapsed:.1f} s"
         if self.total:
-            done = f"{100 * self.count / self.total:.0f}% ({self.count}/{self.total}) {elapsed:.1f} s"
+            done = (
+                f"{100 * self.count / self.total:.0f}% ({self.count}/{self.total}) {elapsed:.1f} s"
+            )
             if 0 < self.count < self.total:
                 done += f", {elapsed * (self.total - self.count) / self.count:.1f} s left"
         text = f"{self.label}: {done} {note}".rstrip()
