@@ -14,10 +14,12 @@ the real datasets in ../shared/datasets (when present), each against
 `python -c "import yourdfpy, scipy.optimize"` in the same rounds (medians of --repeats,
 their ratio and the difference: urdfcal's own share), and a CSV of 10^6 full poses (its
 peak resident memory). `--threads` times fits with 1 and 2
-BLAS threads instead, with the load average beside them. Numbers are for the machine it
-runs on; the README quotes a 2-core run.
+BLAS threads instead, with the load average beside them. `--extract` times `urdfcal
+extract` instead (:func:`extract_cases`; also run at the end of a full run): on a recording
+it writes, beside rosbags' own loop that deserialises every message, in the same rounds.
+Numbers are for the machine it runs on; the README quotes a 2-core run.
 
-    python scripts/bench.py [--quick] [--repeats R] [--threads]
+    python scripts/bench.py [--quick] [--repeats R] [--threads] [--extract]
 """
 
 from __future__ import annotations
@@ -273,6 +275,93 @@ def million_rows(tmp: Path, env: dict, rows: int = 1_000_000) -> str:
     )
 
 
+def write_extract_recordings(tmp: Path) -> dict[str, Path]:
+    """A 1000 s session of the PUMA 560: 200 stops of 3 s with 2 s moves, joint states at
+    250 Hz and a tracker's PoseStamped at 100 Hz (349 300 messages), as a ROS 2 bag with
+    MCAP storage (rosbags' writer) and the same raw messages copied into sqlite3 storage."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    from urdfcal.recording import Recording, Topic, session, write_bag
+
+    chain = load_chain(ROOT / "sample_robots" / "puma560.urdf", tip="tool0")
+    rng = np.random.default_rng(0)
+    configs = random_configs(chain, 200, rng)
+    t, q, _ = session(configs, hold_s=3.0, move_s=2.0, rate_hz=250.0)
+    tm, qm, _ = session(configs, hold_s=3.0, move_s=2.0, rate_hz=100.0)
+    truth = perturb_robot(chain, rng)
+    poses = add_pose_noise(truth.world_T_base @ truth.chain.fk(qm), rng, 0.05, 0.1)
+    tracker = Topic("/tracker/tool", "geometry_msgs/msg/PoseStamped", tm, poses)
+    recording = Recording(t=t, names=chain.names, positions=q, topics=[tracker])
+    bags = {"mcap": write_bag(tmp / "session_mcap", recording, "mcap")}
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    with (
+        AnyReader([bags["mcap"]], default_typestore=store) as reader,
+        Writer(tmp / "session_sqlite3", version=9, storage_plugin=StoragePlugin.SQLITE3) as out,
+    ):
+        links = {
+            c.id: out.add_connection(c.topic, c.msgtype, typestore=store)
+            for c in reader.connections
+        }
+        for connection, stamp, raw in reader.messages():
+            out.write(links[connection.id], stamp, raw)
+    bags["sqlite3"] = tmp / "session_sqlite3"
+    return bags
+
+
+def naive_loop(bag: Path) -> int:
+    """rosbags' own loop: open the bag, deserialise every message; returns the count."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    count = 0
+    with AnyReader([bag], default_typestore=get_typestore(Stores.LATEST)) as reader:
+        for connection, _, raw in reader.messages():
+            reader.deserialize(raw, connection.msgtype)
+            count += 1
+    return count
+
+
+def extract_cases(tmp: Path, repeats: int) -> list[str]:
+    """`urdfcal extract` on :func:`write_extract_recordings`' bags: the library call
+    (`urdfcal.extract.extract`, the bag opened, read, decoded and its plateaus averaged)
+    against :func:`naive_loop` in alternating rounds (medians of ``repeats``), then the whole
+    command in a subprocess (its wall time and peak resident memory, measured by the
+    kernel)."""
+    from urdfcal.extract import Source, extract
+
+    start = time.perf_counter()
+    bags = write_extract_recordings(tmp)
+    out = [f"recordings written in {time.perf_counter() - start:.0f} s"]
+    chain = load_chain(ROOT / "sample_robots" / "puma560.urdf", tip="tool0")
+    source = Source(pose_topic="/tracker/tool")
+    env = _environment(tmp / "pycache")
+    for storage, bag in bags.items():
+        size = sum(f.stat().st_size for f in bag.iterdir()) / 1e6
+        naive, ours = [], []
+        for _ in range(repeats):
+            begin = time.perf_counter()
+            count = naive_loop(bag)
+            naive.append(time.perf_counter() - begin)
+            begin = time.perf_counter()
+            result = extract(chain, bag, source)
+            ours.append(time.perf_counter() - begin)
+        assert result.counts["rows"] == 200, result.counts
+        command = [sys.executable, "-m", "urdfcal", "extract"]
+        command += [str(ROOT / "sample_robots" / "puma560.urdf"), str(bag), "--tip", "tool0"]
+        command += ["--pose-topic", "/tracker/tool", "-o", str(tmp / f"{storage}.csv")]
+        elapsed, cpu, peak = _run([*command, "--force", "--quiet"], env)
+        a, b = statistics.median(naive), statistics.median(ours)
+        out.append(
+            f"{storage} ({count} messages, {size:.0f} MB): rosbags' deserialise-every-message "
+            f"loop {a:.2f} s, extract {b:.2f} s: {b / a:.2f}x (medians of {repeats}; load "
+            f"average {os.getloadavg()[0]:.1f}); whole `urdfcal extract` {elapsed:.2f} s "
+            f"({cpu:.2f} s CPU), peak resident memory {peak * 1024:.0f} MiB"
+        )
+    return out
+
+
 def thread_cases(puma, rows_sweep: tuple[int, ...]) -> None:
     """Library fits with 1 and 2 BLAS threads, alternately, with the load average."""
     for n_rows in rows_sweep:
@@ -297,7 +386,14 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=7, help="runs per command case")
     parser.add_argument("--threads", action="store_true", help="time 1 against 2 BLAS threads")
     parser.add_argument("--library-only", action="store_true", help="skip the whole-command cases")
+    parser.add_argument(
+        "--extract", action="store_true", help="time only `extract` against rosbags' loop"
+    )
     args = parser.parse_args()
+    if args.extract:
+        for line in extract_cases(Path(tempfile.mkdtemp()), repeats=3):
+            print(line, flush=True)
+        return
     puma = load_chain(ROOT / "sample_robots" / "puma560.urdf", tip="tool0")
     if args.threads:
         thread_cases(
@@ -342,6 +438,10 @@ def main() -> None:
     print()
     for line in command_cases(tmp, args.repeats, million=not args.quick):
         print(line, flush=True)
+    if not args.quick:
+        print()
+        for line in extract_cases(tmp, repeats=3):
+            print(line, flush=True)
 
 
 def _print(r: dict) -> None:

@@ -702,3 +702,20 @@ def test_progress_counts_against_the_total_of_the_index(small_bag):
     with AnyReader([small_bag]) as reader:
         total = sum(reader.topics[t].msgcount for t in ("/joint_states", "/mocap/tool"))
     assert calls[-1] == (total, total)
+
+
+def test_compressed_chunks_read_alike_and_inflate_to_their_declared_size_at_most(tmp_path, capsys):
+    source = Source(pose_topic="/p")
+    rows = extract(CHAIN, _plain(tmp_path, "ros1", plateaus=3), source).data.q
+    for storage in ("ros1", "mcap"):
+        (tmp_path / storage).mkdir()
+        packed = _plain(tmp_path / storage, storage, compress=True, plateaus=3)
+        assert np.array_equal(extract(CHAIN, packed, source).data.q, rows)
+    bag = tmp_path / "ros1" / "r.bag"
+    pos, _ = _ros1_chunks(bag)[0]
+    data = bag.read_bytes()
+    at = data.index(b"size=", pos) + 5
+    declared = int.from_bytes(data[at : at + 4], "little")
+    _edit_bytes(bag, at, (declared // 2).to_bytes(4, "little"))  # it inflates to twice that
+    err = _error(capsys, tmp_path, bag, "--pose-topic", "/p")
+    assert f"inflates to other than its declared {declared // 2} bytes" in err

@@ -23,6 +23,7 @@ t was taken at robot time t − ``lag_s``.
 
 from __future__ import annotations
 
+import functools
 import os
 import stat
 from collections.abc import Callable, Sequence
@@ -662,6 +663,9 @@ def _check_index(name: str, reader) -> None:
 
 
 def _check_ros1_chunks(name: str, reader) -> None:
+    """A ROS 1 bag's chunks lie inside the file and declare at most :data:`CHUNK_LIMIT`
+    bytes; each is then inflated to its declared size at most (a chunk that inflates further
+    fails to read)."""
     from rosbags.rosbag1.reader import Header, ReaderError, RecordType
 
     size = reader.path.stat().st_size
@@ -674,7 +678,8 @@ def _check_ros1_chunks(name: str, reader) -> None:
                 )
             bio.seek(pos)
             try:
-                declared = Header.read(bio, RecordType.CHUNK).get_uint32("size")
+                header = Header.read(bio, RecordType.CHUNK)
+                declared, compression = header.get_uint32("size"), header.get_string("compression")
             except ReaderError as err:
                 raise RecordingError(f"{name}: the chunk at byte {pos}: {_one_line(err)}") from None
             if declared > CHUNK_LIMIT:
@@ -682,6 +687,25 @@ def _check_ros1_chunks(name: str, reader) -> None:
                     f"{name}: the chunk at byte {pos} claims {declared} bytes uncompressed, over "
                     f"{CHUNK_LIMIT}"
                 )
+            if compression in ("lz4", "bz2"):
+                bounded = functools.partial(_inflate, compression, declared)
+                reader.chunks[pos] = chunk._replace(decompressor=bounded)
+
+
+def _inflate(compression: str, size: int, data: bytes) -> bytes:
+    """``data`` (a ROS 1 chunk, lz4 or bz2) inflated to at most ``size`` bytes, its declared
+    size; ValueError if it holds more."""
+    import bz2
+
+    import lz4.frame
+
+    if compression == "lz4":
+        out = lz4.frame.LZ4FrameDecompressor().decompress(data, max_length=size + 1)
+    else:
+        out = bz2.BZ2Decompressor().decompress(data, max_length=size + 1)
+    if len(out) != size:
+        raise ValueError(f"a chunk inflates to other than its declared {size} bytes")
+    return out
 
 
 def _bag_path(path: Path) -> Path:
