@@ -310,6 +310,15 @@ def write_extract_recordings(tmp: Path) -> dict[str, Path]:
     return bags
 
 
+#: `urdfcal ARGS`, then the process's own peak resident memory (kB, VmHWM) on stdout: the
+#: kernel's ru_maxrss of a child also counts the forking parent's memory.
+_PEAK = (
+    "import sys\nfrom urdfcal.cli import main\nstatus = main(sys.argv[1:])\n"
+    "hwm = [l for l in open('/proc/self/status') if l.startswith('VmHWM')][0]\n"
+    "print(hwm.split()[1])\nsys.exit(status)"
+)
+
+
 def naive_loop(bag: Path) -> int:
     """rosbags' own loop: open the bag, deserialise every message; returns the count."""
     from rosbags.highlevel import AnyReader
@@ -348,16 +357,21 @@ def extract_cases(tmp: Path, repeats: int) -> list[str]:
             result = extract(chain, bag, source)
             ours.append(time.perf_counter() - begin)
         assert result.counts["rows"] == 200, result.counts
-        command = [sys.executable, "-m", "urdfcal", "extract"]
+        command = [sys.executable, "-c", _PEAK, "extract"]
         command += [str(ROOT / "sample_robots" / "puma560.urdf"), str(bag), "--tip", "tool0"]
         command += ["--pose-topic", "/tracker/tool", "-o", str(tmp / f"{storage}.csv")]
-        elapsed, cpu, peak = _run([*command, "--force", "--quiet"], env)
+        start = time.perf_counter()
+        child = subprocess.run([*command, "--force", "--quiet"], env=env, capture_output=True)
+        elapsed = time.perf_counter() - start
+        if child.returncode:
+            raise SystemExit(child.stderr.decode())
+        peak = int(child.stdout.split()[-1]) / 1024
         a, b = statistics.median(naive), statistics.median(ours)
         out.append(
             f"{storage} ({count} messages, {size:.0f} MB): rosbags' deserialise-every-message "
             f"loop {a:.2f} s, extract {b:.2f} s: {b / a:.2f}x (medians of {repeats}; load "
-            f"average {os.getloadavg()[0]:.1f}); whole `urdfcal extract` {elapsed:.2f} s "
-            f"({cpu:.2f} s CPU), peak resident memory {peak * 1024:.0f} MiB"
+            f"average {os.getloadavg()[0]:.1f}); whole `urdfcal extract` {elapsed:.2f} s, "
+            f"peak resident memory {peak:.0f} MiB"
         )
     return out
 

@@ -199,8 +199,19 @@ def _merge(ranges: list[tuple[int, int]]) -> list[tuple[int, int]]:
     return out
 
 
+def _columns(ranges: list[tuple[int, int]]) -> np.ndarray:
+    """The byte columns of ``ranges``, repeated at the end to a multiple of 8 (compared as
+    uint64 words)."""
+    columns = np.concatenate([np.arange(a, b) for a, b in ranges])
+    return np.r_[columns, np.full(-len(columns) % 8, columns[-1])]
+
+
 def _column(rows: np.ndarray, offset: int, size: int, dtype: str) -> np.ndarray:
-    return np.ascontiguousarray(rows[:, offset : offset + size]).view(dtype)
+    """(M, size / itemsize) values at byte ``offset`` of each row of ``rows`` (M, L),
+    C-contiguous: a strided read, copied (the rows' buffer is not kept)."""
+    itemsize = np.dtype(dtype).itemsize
+    shape, strides = (len(rows), size // itemsize), (rows.shape[1], itemsize)
+    return np.ndarray(shape, dtype, buffer=rows, offset=offset, strides=strides).copy()
 
 
 def _stamps(rows: np.ndarray, offset: int) -> np.ndarray:
@@ -255,7 +266,7 @@ class BatchDecoder:
     def _by_layout(self, raws, members: np.ndarray, length: int, first: int, out: Decoded):
         """Decode the messages ``members`` (all ``length`` bytes) by template; returns the
         ones left to the deserialiser."""
-        rows = np.frombuffer(b"".join([raws[k] for k in members]), dtype=np.uint8)
+        rows = np.frombuffer(b"".join([raws[k] for k in members.tolist()]), dtype=np.uint8)
         rows = rows.reshape(len(members), length)
         left = np.arange(len(members))
         for _ in range(TEMPLATES):
@@ -265,10 +276,15 @@ class BatchDecoder:
             if layout is None:
                 break
             template = rows[left[0]]
-            match = np.ones(len(left), dtype=bool)
-            for a, b in layout.checks:
-                match &= (rows[left, a:b] == template[a:b]).all(axis=1)
-            self._emit(rows[left[match]], members[left[match]] + first, layout, template, out)
+            columns = _columns(layout.checks)
+            candidates = rows if len(left) == len(rows) else rows[left]
+            shared = np.ascontiguousarray(candidates[:, columns]).view("<u8")
+            match = (shared == template[columns].view("<u8")).all(axis=1)
+            if match.all():
+                self._emit(candidates, members[left] + first, layout, template, out)
+                left = left[:0]
+                break
+            self._emit(candidates[match], members[left[match]] + first, layout, template, out)
             left = left[~match]
         return [int(k) for k in members[left]]
 

@@ -248,6 +248,10 @@ def _windows(t: np.ndarray, still_s: float) -> tuple[np.ndarray, np.ndarray, np.
     return start, end, valid & (segment[end] == segment)
 
 
+#: Windows whose ranges are taken at once (the temporaries stay a few MB).
+_BLOCK = 1 << 16
+
+
 def _window_range(q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """max − min of ``q`` (N, n) over the rows lo..hi (inclusive) of each window, (W, n): a
     sparse table built one power of two at a time (memory O(N·n))."""
@@ -256,8 +260,8 @@ def _window_range(q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     top, bottom = q.copy(), q.copy()  # max and min over rows [i, i + 2**k)
     out = np.empty((len(lo), q.shape[1]))
     for k in range(int(level.max()) + 1):
-        pick = np.flatnonzero(level == k)
-        if len(pick):
+        picks = np.flatnonzero(level == k)
+        for pick in np.split(picks, range(_BLOCK, len(picks), _BLOCK)):  # bounded temporaries
             a, b = lo[pick], hi[pick] - (1 << k) + 1
             out[pick] = np.maximum(top[a], top[b]) - np.minimum(bottom[a], bottom[b])
         step = 1 << k
