@@ -19,6 +19,12 @@ which every chain joint stays within ``still_rad`` (revolute) or ``still_m`` (pr
 samples further apart than ``still_s / 4`` (dropped messages) break a run. Joints and the
 measurement are averaged over the plateau minus ``trim_s`` at each end; a measurement stamped
 t was taken at robot time t − ``lag_s``.
+
+Only the chosen topics are read, in one pass, their messages decoded in batches by
+:mod:`urdfcal.bagdecode`; what is kept is the samples (times, joint values, measurements),
+not the messages. Messages that cannot be used (a joint not finite, a zero quaternion, ...)
+are skipped and counted; a recording that gives fewer messages than its index lists is an
+error unless ``allow_partial``.
 """
 
 from __future__ import annotations
