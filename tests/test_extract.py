@@ -484,7 +484,9 @@ def _varied_messages(types, ros1: bool, rng) -> list[tuple[str, str, object]]:
     return out
 
 
-def _write_messages(path: Path, storage: str, rng) -> Path:
+def _write_messages(path: Path, storage: str, build) -> Path:
+    """A bag of the messages ``build(types, ros1)`` gives as (topic, type, message), each
+    recorded 1 ns after the one before."""
     from rosbags.rosbag1 import Writer as Writer1
     from rosbags.rosbag2 import StoragePlugin
     from rosbags.rosbag2 import Writer as Writer2
@@ -505,7 +507,7 @@ def _write_messages(path: Path, storage: str, rng) -> Path:
     serialise = store.serialize_ros1 if ros1 else store.serialize_cdr
     with writer:
         links = {}
-        for k, (topic, msgtype, message) in enumerate(_varied_messages(store.types, ros1, rng)):
+        for k, (topic, msgtype, message) in enumerate(build(store.types, ros1)):
             if topic not in links:
                 links[topic] = writer.add_connection(topic, msgtype, typestore=store)
             writer.write(links[topic], 1_700_000_000_000_000_000 + k, serialise(message, msgtype))
@@ -529,8 +531,11 @@ def test_batch_decoder_matches_rosbags_deserialiser_message_by_message(tmp_path,
 
     from urdfcal.bagdecode import BatchDecoder, is_standard
 
+    rng = np.random.default_rng(0)
     bag = _write_messages(
-        tmp_path / ("b.bag" if storage == "ros1" else "b"), storage, np.random.default_rng(0)
+        tmp_path / ("b.bag" if storage == "ros1" else "b"),
+        storage,
+        lambda types, ros1: _varied_messages(types, ros1, rng),
     )
     with AnyReader([bag], default_typestore=get_typestore(Stores.LATEST)) as reader:
         ros1 = not reader.is2
@@ -719,3 +724,48 @@ def test_compressed_chunks_read_alike_and_inflate_to_their_declared_size_at_most
     _edit_bytes(bag, at, (declared // 2).to_bytes(4, "little"))  # it inflates to twice that
     err = _error(capsys, tmp_path, bag, "--pose-topic", "/p")
     assert f"inflates to other than its declared {declared // 2} bytes" in err
+
+
+def test_joint_messages_of_another_publisher_or_the_wrong_length_are_counted(tmp_path):
+    configs = random_configs(CHAIN, 3, np.random.default_rng(1))
+    t, q, _ = session(configs, hold_s=HOLD, move_s=MOVE, rate_hz=JOINT_HZ)
+    poses = CHAIN.fk(q)
+
+    def build(types, ros1):
+        out = []
+        for k, (time, row, pose) in enumerate(zip(t, q, poses, strict=True)):
+            ns = 1_700_000_000_000_000_000 + int(round(time * 1e9))
+            names, positions = list(CHAIN.names), row
+            if k % 10 == 3:  # another publisher: the gripper alone
+                names, positions = ["gripper_joint"], row[:1]
+            elif k % 10 == 6:  # one position short
+                positions = row[:-1]
+            state = types["sensor_msgs/msg/JointState"](
+                header=_stamp(types, ns, ros1),
+                name=names,
+                position=positions,
+                velocity=np.zeros(0),
+                effort=np.zeros(0),
+            )
+            x, y, z, w = Rotation.from_matrix(pose[:3, :3]).as_quat()
+            body = types["geometry_msgs/msg/Pose"](
+                position=types["geometry_msgs/msg/Point"](x=pose[0, 3], y=pose[1, 3], z=pose[2, 3]),
+                orientation=types["geometry_msgs/msg/Quaternion"](x=x, y=y, z=z, w=w),
+            )
+            measured = types["geometry_msgs/msg/PoseStamped"](
+                header=_stamp(types, ns, ros1, "world"), pose=body
+            )
+            out += [
+                ("/joint_states", "sensor_msgs/msg/JointState", state),
+                ("/p", "geometry_msgs/msg/PoseStamped", measured),
+            ]
+        return out
+
+    bag = _write_messages(tmp_path / "j.bag", "ros1", build)
+    result = extract(CHAIN, bag, Source(pose_topic="/p"))
+    count = len(t) // 10 + (len(t) % 10 > 3), len(t) // 10 + (len(t) % 10 > 6)
+    assert result.skipped == {
+        "/joint_states: position count unlike the name count": count[1],
+        "/joint_states: not naming every chain joint": count[0],
+    }
+    assert np.abs(result.data.q - configs).max() < 1e-12
