@@ -769,3 +769,30 @@ def test_joint_messages_of_another_publisher_or_the_wrong_length_are_counted(tmp
         "/joint_states: not naming every chain joint": count[0],
     }
     assert np.abs(result.data.q - configs).max() < 1e-12
+
+
+def test_chunks_inflate_to_their_declared_size_plus_one_byte_at_most():
+    import bz2
+
+    import lz4.frame
+    from rosbags.rosbag2 import storage_mcap
+
+    from urdfcal.extract import _bounded_mcap_chunks, inflate_at_most
+
+    bomb = bytes(10**7)  # 10 MB of zeros, a few kB packed
+    try:
+        from compression import zstd
+    except ImportError:
+        from backports import zstd
+    packed = {
+        "lz4": lz4.frame.compress(bomb),
+        "bz2": bz2.compress(bomb),
+        "zstd": zstd.compress(bomb),
+    }
+    for kind, data in packed.items():
+        assert inflate_at_most(kind, 1001, data) == bytes(1001)
+    before = dict(storage_mcap.DECOMPRESSORS)
+    with _bounded_mcap_chunks():
+        with pytest.raises(Exception, match="expected 1000 bytes, got 1001"):
+            storage_mcap.decompress(packed["zstd"], "zstd", 1000, 0)
+    assert storage_mcap.DECOMPRESSORS == before

@@ -29,6 +29,7 @@ error unless ``allow_partial``.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
 import stat
@@ -479,7 +480,15 @@ class _Sink:
 def _read(
     path: Path, chain: Chain, source: Source, joints_topic: str, progress, allow_partial: bool
 ) -> _Read:
-    """One pass over the recording, decoding only the wanted topics in batches."""
+    """One pass over the recording, decoding only the wanted topics in batches (MCAP chunks
+    inflated to their declared size at most)."""
+    with _bounded_mcap_chunks():
+        return _read_bag(path, chain, source, joints_topic, progress, allow_partial)
+
+
+def _read_bag(
+    path: Path, chain: Chain, source: Source, joints_topic: str, progress, allow_partial: bool
+) -> _Read:
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
@@ -703,19 +712,50 @@ def _check_ros1_chunks(name: str, reader) -> None:
 
 
 def _inflate(compression: str, size: int, data: bytes) -> bytes:
-    """``data`` (a ROS 1 chunk, lz4 or bz2) inflated to at most ``size`` bytes, its declared
-    size; ValueError if it holds more."""
+    """``data`` (a chunk, lz4, bz2 or zstd) inflated to at most ``size`` bytes, its declared
+    size; ValueError if it holds more or less."""
+    out = inflate_at_most(compression, size + 1, data)
+    if len(out) != size:
+        raise ValueError(f"a chunk inflates to other than its declared {size} bytes")
+    return out
+
+
+def inflate_at_most(compression: str, limit: int, data: bytes) -> bytes:
+    """The first ``limit`` bytes at most of ``data`` inflated (lz4 frame, bz2 or zstd)."""
     import bz2
 
     import lz4.frame
 
     if compression == "lz4":
-        out = lz4.frame.LZ4FrameDecompressor().decompress(data, max_length=size + 1)
-    else:
-        out = bz2.BZ2Decompressor().decompress(data, max_length=size + 1)
-    if len(out) != size:
-        raise ValueError(f"a chunk inflates to other than its declared {size} bytes")
-    return out
+        return lz4.frame.LZ4FrameDecompressor().decompress(data, max_length=limit)
+    if compression == "bz2":
+        return bz2.BZ2Decompressor().decompress(data, max_length=limit)
+    try:
+        from compression import zstd  # type: ignore[import-not-found]
+    except ImportError:  # before Python 3.14: the backport rosbags uses
+        from backports import zstd  # type: ignore[import-not-found,no-redef]
+    return zstd.ZstdDecompressor().decompress(data, max_length=limit)
+
+
+@contextlib.contextmanager
+def _bounded_mcap_chunks():
+    """While open: rosbags inflates an MCAP chunk to one byte beyond the size its index
+    declares at most (then reports the mismatch), not without bound."""
+    from rosbags.rosbag2 import storage_mcap
+
+    table = storage_mcap.DECOMPRESSORS
+    saved = dict(table)
+    for kind in ("lz4", "zstd"):
+        table[kind] = functools.partial(_mcap_inflate, kind)
+    try:
+        yield
+    finally:
+        table.clear()
+        table.update(saved)
+
+
+def _mcap_inflate(compression: str, data: bytes, size: int) -> bytes:
+    return inflate_at_most(compression, size + 1, data)
 
 
 def _bag_path(path: Path) -> Path:
