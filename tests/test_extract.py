@@ -481,6 +481,16 @@ def _varied_messages(types, ros1: bool, rng) -> list[tuple[str, str, object]]:
             )
         )
         out.append(("/transform", "geometry_msgs/msg/TransformStamped", transforms[0]))
+        twist = types["geometry_msgs/msg/TwistWithCovariance"](
+            twist=types["geometry_msgs/msg/Twist"](
+                linear=vector(x=q[0], y=q[1], z=q[2]), angular=vector(x=q[3], y=0.5, z=1.5)
+            ),
+            covariance=rng.normal(size=36),
+        )
+        odometry = types["nav_msgs/msg/Odometry"](
+            header=header, child_frame_id="tip" * (k % 3), pose=covariance, twist=twist
+        )
+        out.append(("/odometry", "nav_msgs/msg/Odometry", odometry))
     return out
 
 

@@ -4,7 +4,7 @@ A batch of one topic's raw messages (ROS 2 little-endian CDR, or ROS 1 serialisa
 split by byte length; within a length, the first message is walked once in Python to find
 its layout (where the stamps, strings and float64 fields lie) and every message whose
 length prefixes, counts and (for names and frame ids) string bytes equal the first's has
-that layout, so its fields are read for all at once as numpy views. Messages of another
+that layout, so its fields are read for all of them at once with numpy. Messages of another
 layout take the next template; after a few templates the rest, and any message the walk
 cannot read, go to ``rosbags``' deserialiser. Only the standard definitions are decoded
 here (their ROS 1 MD5 / ROS 2 RIHS01 hash is checked against ``rosbags``' stores); any other
