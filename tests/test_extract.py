@@ -806,3 +806,35 @@ def test_chunks_inflate_to_their_declared_size_plus_one_byte_at_most():
         with pytest.raises(Exception, match="expected 1000 bytes, got 1001"):
             storage_mcap.decompress(packed["zstd"], "zstd", 1000, 0)
     assert storage_mcap.DECOMPRESSORS == before
+
+
+def test_a_name_that_is_not_utf8_goes_to_rosbags_which_rejects_it():
+    from rosbags.highlevel import AnyReaderError
+    from rosbags.typesys import Stores, get_typestore
+
+    from urdfcal.bagdecode import BatchDecoder
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    kind = "sensor_msgs/msg/JointState"
+    message = store.types[kind](
+        header=_stamp(store.types, 5, False),
+        name=["j\u00e9"],
+        position=np.ones(1),
+        velocity=np.zeros(0),
+        effort=np.zeros(0),
+    )
+    good = bytes(store.serialize_cdr(message, kind))
+    bad = good.replace("é".encode(), b"\xff\xfe")
+
+    def deserialise(raw):
+        try:
+            return store.deserialize_cdr(raw, kind)
+        except Exception as err:
+            raise AnyReaderError(str(err)) from None
+
+    decoded = BatchDecoder(kind, False, deserialise, True).decode([good, good], 0)
+    assert decoded.deserialised == 0 and decoded.joints[0].names == ("j\u00e9",)
+    with pytest.raises(AnyReaderError):
+        BatchDecoder(kind, False, deserialise, True).decode([bad, good], 0)
+    decoded = BatchDecoder(kind, False, deserialise, True, skip_bad=True).decode([bad, good], 0)
+    assert decoded.undecodable == 1 and decoded.joints[0].index.tolist() == [1]

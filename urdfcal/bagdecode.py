@@ -280,15 +280,16 @@ class BatchDecoder:
             candidates = rows if len(left) == len(rows) else rows[left]
             shared = np.ascontiguousarray(candidates[:, columns]).view("<u8")
             match = (shared == template[columns].view("<u8")).all(axis=1)
-            if match.all():
-                self._emit(candidates, members[left] + first, layout, template, out)
-                left = left[:0]
+            chosen = slice(None) if match.all() else match
+            try:
+                self._emit(candidates[chosen], members[left[chosen]] + first, layout, template, out)
+            except UnicodeDecodeError:  # a name or frame id that is not UTF-8: rosbags says so
                 break
-            self._emit(candidates[match], members[left[match]] + first, layout, template, out)
             left = left[~match]
         return [int(k) for k in members[left]]
 
     def _emit(self, rows, index, layout: _Layout, template, out: Decoded) -> None:
+        """Append the fields of ``rows`` (messages ``index``, all of ``layout``) to ``out``."""
         if self.msgtype == JOINT_STATE:
             names = tuple(_text(template, s) for s in layout.strings)
             if layout.count != len(names):
@@ -297,6 +298,7 @@ class BatchDecoder:
             values = _column(rows, layout.values[0], 8 * layout.count, "<f8")
             out.joints.append(Joints(names, index, _stamps(rows, layout.stamps[0]), values))
             return
+        parts = []  # appended once all decoded: a frame id not UTF-8 leaves ``out`` as it was
         for item, (stamp, offset) in enumerate(zip(layout.stamps, layout.values, strict=True)):
             values = _column(rows, offset, 8 * layout.count, "<f8")
             xyzw = values[:, 3:7] if layout.count == 7 else np.full((len(rows), 4), np.nan)
@@ -308,7 +310,8 @@ class BatchDecoder:
                 cut = spans[0][1] - spans[0][0]
                 names = [(u[:cut].tobytes().decode(), u[cut:].tobytes().decode()) for u in unique]
                 samples.frames = [names[i] for i in inverse.reshape(-1)]
-            out.samples.append(samples)
+            parts.append(samples)
+        out.samples += parts
 
     def _one(self, message, index: int, out: Decoded) -> None:
         """One deserialised message, as the batch path gives it."""
