@@ -673,6 +673,11 @@ def test_device_files_and_fifos_are_refused(tmp_path, capsys):
     folder.mkdir()
     (folder / "metadata.yaml").symlink_to("/dev/zero")
     assert "is not a regular file" in _error(capsys, tmp_path, folder, "--pose-topic", "/p")
+    bag = _plain(tmp_path, "sqlite3", plateaus=2)
+    storage = _storage_file(bag)
+    storage.rename(bag / "data.bin")
+    os.mkfifo(storage)  # where metadata.yaml points
+    assert "is not a regular file" in _error(capsys, tmp_path, bag, "--pose-topic", "/p")
 
 
 def test_skipped_messages_are_counted_and_reported(tmp_path, capsys):

@@ -637,17 +637,13 @@ def _check_files(name: str, bag: Path) -> None:
     """Refuse device files, FIFOs and sockets (read until memory runs out, or forever) and an
     oversized metadata.yaml, before rosbags opens anything."""
     files = [bag]
-    if bag.is_dir():
-        files = [
-            f
-            for f in bag.iterdir()
-            if f.name == "metadata.yaml" or f.suffix in (".db3", ".mcap", ".zstd")
-        ]
+    if bag.is_dir():  # rosbags opens the files its metadata.yaml names, in this folder
+        files = [f for f in bag.iterdir() if not f.is_dir()]
     for f in files:
         try:
             info = f.stat()
-        except OSError as err:
-            raise RecordingError(f"{name}: cannot read {f} ({_one_line(err)})") from None
+        except OSError:  # a dangling link: rosbags says so if it needs the file
+            continue
         if not stat.S_ISREG(info.st_mode):
             raise RecordingError(f"{name}: {f} is not a regular file (a device, FIFO or socket)")
         if f.name == "metadata.yaml" and info.st_size > METADATA_LIMIT:
