@@ -405,8 +405,9 @@ def main() -> None:
     )
     args = parser.parse_args()
     if args.extract:
-        for line in extract_cases(Path(tempfile.mkdtemp()), repeats=3):
-            print(line, flush=True)
+        with tempfile.TemporaryDirectory() as folder:  # 130 MB of recordings
+            for line in extract_cases(Path(folder), repeats=3):
+                print(line, flush=True)
         return
     puma = load_chain(ROOT / "sample_robots" / "puma560.urdf", tip="tool0")
     if args.threads:
