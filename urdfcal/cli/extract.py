@@ -160,14 +160,11 @@ def run(args: argparse.Namespace) -> int:
     text = write_measurements(args.output, result.data, comments=comments)
     atomic_write_text(args.output, text, inputs=inputs, force=args.force)
     counts = result.counts
-    if result.partial:
-        print(f"urdfcal: warning: PARTIAL RECORDING: {result.partial}", file=sys.stderr)
+    warnings = [f"PARTIAL RECORDING: {result.partial}"] if result.partial else []
     if result.skipped:
-        print(
-            f"urdfcal: warning: {sum(result.skipped.values())} message(s) skipped: "
-            f"{messages_text(result.skipped)}",
-            file=sys.stderr,
-        )
+        total = sum(result.skipped.values())
+        warnings.append(f"{total} message(s) skipped: {messages_text(result.skipped)}")
+    print_warnings(warnings, args.quiet)  # the CSV's comments keep them under --quiet too
     if not args.quiet:
         print(
             f"wrote {args.output}: {counts['rows']} rows ({result.data.kind} data) from "
