@@ -816,7 +816,7 @@ def test_library_warnings_stay_off_stderr(
     import logging
     import warnings
 
-    import urdfcal.cli.fit as fit
+    import urdfcal.api as fit
 
     real = fit.read_measurements
 
@@ -835,7 +835,7 @@ def test_library_warnings_stay_off_stderr(
 
 
 def test_internal_error(fit_inputs: Workspace, monkeypatch: pytest.MonkeyPatch) -> None:
-    import urdfcal.cli.fit as fit
+    import urdfcal.api as fit
 
     def boom(*args, **kwargs):
         raise RuntimeError("boom\nsecond line")
@@ -895,7 +895,7 @@ def test_simulate_interrupted_while_writing_the_true_urdf(
 def test_failed_report_leaves_nothing(
     fit_inputs: Workspace, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import urdfcal.cli.fit as fit
+    import urdfcal.api as fit
 
     def bad_report(*args, **kwargs):
         raise TypeError("Object of type float32 is not JSON serializable")

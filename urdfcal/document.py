@@ -120,6 +120,15 @@ def _read_bytes(path: Path) -> bytes:
     return data
 
 
+def parse_document(data: bytes, path: str | os.PathLike[str]) -> UrdfDocument:
+    """A URDF held in memory (e.g. one urdfcal wrote), parsed as :func:`read_document`
+    parses a file named ``path`` that is not xacro."""
+    path = Path(path)
+    root = _parse(data, path)
+    _check_root(root, path)
+    return UrdfDocument(path, data, root, False)
+
+
 def _parse(data: bytes, path: Path, *, expanded: bool = False) -> etree._Element:
     """The root element of ``data``, counting elements as they are built (at most
     :data:`MAX_ELEMENTS`); entity declarations and references are refused."""

@@ -52,6 +52,7 @@ from pathlib import Path
 from typing import Protocol
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.spatial.transform import Rotation
 
 from urdfcal.errors import MeasurementError, OutputError, UrdfError
@@ -145,6 +146,7 @@ class Measurements:
     contact: np.ndarray | None = None  # (N,) int: index into contact_ids
     contact_ids: tuple[str, ...] = ()
     pose_of: str = "tip-in-world"
+    warnings: tuple[str, ...] = ()  # one-line warnings of reading (the CLI prints them)
 
     @property
     def kind(self) -> str:
@@ -221,6 +223,138 @@ class Measurements:
             pose_of=pose_of,
         )
 
+    @classmethod
+    def from_arrays(
+        cls,
+        q: ArrayLike,
+        *,
+        joint_names: Sequence[str],
+        poses: ArrayLike | None = None,
+        points: ArrayLike | None = None,
+        target_ids: Sequence[str] | None = None,
+        planes: ArrayLike | None = None,
+        contact_points: ArrayLike | None = None,
+        split: ArrayLike | None = None,
+        joint_types: Sequence[str] = (),
+        pose_of: str = "tip-in-world",
+        name: str = "<arrays>",
+    ) -> Measurements:
+        """Rows from arrays (or pandas DataFrames: ``q``'s columns picked by name), SI units.
+
+        ``q`` (N, n): joint values, rad or m, columns in ``joint_names`` order; and exactly
+        one of: ``poses`` (N, 4, 4) world_T_tip (m; measured_T_world with ``pose_of``
+        ``"world-in-tip"``), ``points`` (N, 3) tip positions or (N, K, 3) positions of
+        the K ``target_ids`` (NaN: not seen) in the world frame (m), ``planes`` (N,) the id
+        of the plane each row's probe touches, ``contact_points`` (N,) the id of the fixed
+        point it touches. ``split``: (N,) ``"train"`` / ``"test"`` (default all train).
+        Raises :class:`MeasurementError` with one line.
+
+        >>> q, xyz = np.zeros((2, 1)), np.ones((2, 3))
+        >>> rows = Measurements.from_arrays(q, joint_names=["j"], points=xyz)
+        >>> rows.kind
+        'position'
+        """
+        names = tuple(joint_names)
+        if hasattr(q, "columns"):  # a DataFrame: its joint columns by name
+            missing = [n for n in names if n not in q.columns]
+            if missing:
+                raise MeasurementError(f"{name}: missing joint column(s) {', '.join(missing)}")
+            q = q[list(names)]
+        q = np.array(q, dtype=float, ndmin=2)
+        if q.ndim != 2 or q.shape[1] != len(names) or not len(q):
+            raise MeasurementError(
+                f"{name}: q must be (N, {len(names)}) with N >= 1, got {q.shape}"
+            )
+        _check_array(name, "q", q, _MAX_ANGLE)
+        given = [
+            k
+            for k, v in (
+                ("poses", poses),
+                ("points", points),
+                ("planes", planes),
+                ("contact_points", contact_points),
+            )
+            if v is not None
+        ]
+        if len(given) != 1:
+            raise MeasurementError(
+                f"{name}: give exactly one of poses, points, planes, contact_points (got "
+                f"{', '.join(given) or 'none'})"
+            )
+        rows = len(q)
+        split_ = np.full(rows, "train") if split is None else np.asarray(split, dtype=str)
+        if split_.shape != (rows,) or not np.isin(split_, ("train", "test")).all():
+            raise MeasurementError(f"{name}: split must be ({rows},) of 'train' or 'test'")
+        if pose_of not in POSE_OF:
+            raise MeasurementError(f"{name}: pose_of must be one of {', '.join(POSE_OF)}")
+        common = dict(
+            joint_names=names,
+            q=q,
+            split=split_,
+            lines=np.arange(1, rows + 1),
+            ignored_columns=(),
+            path=name,
+            joint_types=tuple(joint_types),
+        )
+        if planes is not None or contact_points is not None:
+            kind = "plane" if planes is not None else "point"
+            ids = np.asarray(planes if planes is not None else contact_points).astype(str)
+            if ids.shape != (rows,):
+                raise MeasurementError(f"{name}: {given[0]} must be ({rows},), got {ids.shape}")
+            contact, contact_ids = _contact_ids(name, kind, ids.tolist(), list(common["lines"]))
+            return cls(
+                **common,
+                poses=None,
+                points=None,
+                target_ids=(),
+                tip_point=False,
+                contact_kind=kind,
+                contact=contact,
+                contact_ids=contact_ids,
+            )
+        if poses is not None:
+            poses_ = np.array(poses, dtype=float)
+            if poses_.shape != (rows, 4, 4):
+                raise MeasurementError(f"{name}: poses must be ({rows}, 4, 4), got {poses_.shape}")
+            _check_array(name, "poses", poses_, _MAX_LENGTH)
+            rotations = poses_[:, :3, :3]
+            error = np.abs(np.einsum("nji,njk->nik", rotations, rotations) - np.eye(3)).max()
+            bottom = np.abs(poses_[:, 3] - [0.0, 0.0, 0.0, 1.0]).max()
+            if error > 1e-6 or bottom > 0 or np.linalg.det(rotations).min() < 0:
+                raise MeasurementError(
+                    f"{name}: poses must be rigid transforms (rotation, then 0 0 0 1)"
+                )
+            if pose_of == "world-in-tip":
+                poses_ = invert_transforms(poses_)
+            return cls(
+                **common,
+                poses=poses_,
+                points=None,
+                target_ids=("tip",),
+                tip_point=False,
+                pose_of=pose_of,
+            )
+        if pose_of == "world-in-tip":
+            raise MeasurementError(f"{name}: pose_of world-in-tip needs poses")
+        points_ = np.array(points, dtype=float)
+        tip = points_.shape == (rows, 3)
+        points_ = points_[:, None] if tip else points_
+        ids = ("tip",) if tip and target_ids is None else tuple(target_ids or ())
+        if (
+            points_.ndim != 3
+            or points_.shape[0] != rows
+            or points_.shape[2] != 3
+            or len(ids) != points_.shape[1]
+        ):
+            raise MeasurementError(
+                f"{name}: points must be ({rows}, 3), or ({rows}, K, 3) with K target_ids"
+            )
+        seen = np.isfinite(points_).all(axis=-1)
+        if (tip and not seen.all()) or not seen.any(axis=1).all():
+            raise MeasurementError(f"{name}: every row needs a finite point")
+        _check_array(name, "points", points_[seen], _MAX_LENGTH)
+        return cls(**common, poses=None, points=points_, target_ids=ids, tip_point=ids == ("tip",))
+
     def trained_targets(self) -> tuple[Measurements, tuple[str, ...]]:
         """These data without the targets that no train row sees (their offsets cannot be
         identified, so they can be neither fitted nor predicted), and the dropped ids. For
@@ -248,6 +382,14 @@ class Measurements:
         data = self.select(keep[self.contact])
         renumber = np.cumsum(keep) - 1
         return replace(data, contact=renumber[data.contact], contact_ids=kept), dropped
+
+
+def _check_array(name: str, what: str, values: np.ndarray, limit: float) -> None:
+    """A MeasurementError unless every value is finite and within ``limit``."""
+    if not np.all(np.isfinite(values)):
+        raise MeasurementError(f"{name}: {what} holds a NaN or infinite value")
+    if values.size and np.abs(values).max() > limit:
+        raise MeasurementError(f"{name}: {what} holds a value over {limit:g} (not SI units?)")
 
 
 def read_measurements(

@@ -7,11 +7,15 @@ import math
 import sys
 from collections.abc import Iterable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from urdfcal.chain import Chain, load_chain
 from urdfcal.document import UrdfDocument, read_document, xacro_arg
 from urdfcal.measurements import POSE_OF, check_column_names
 from urdfcal.packages import package_dir, package_map
+
+if TYPE_CHECKING:
+    from urdfcal.api import Robot
 
 
 def add_chain_options(parser: argparse.ArgumentParser) -> None:
@@ -102,6 +106,24 @@ def chain_from_args(args: argparse.Namespace, *, csv: bool = False) -> Chain:
     if csv:
         check_column_names(chain.names, chain.path.name)
     return chain
+
+
+def robot_from_args(
+    args: argparse.Namespace, *, base: str | None = None, tip: str | None = None
+) -> Robot:
+    """:func:`urdfcal.load_robot` of ``args.urdf`` with the chain options (``base`` and
+    ``tip``: instead of ``--base`` / ``--tip``, when given)."""
+    from urdfcal.api import load_robot
+
+    return load_robot(
+        args.urdf,
+        base=args.base if base is None else base,
+        tip=args.tip if tip is None else tip,
+        xacro=args.xacro,
+        package_dirs=package_map(args.package_dirs),
+        xacro_args=dict(args.xacro_args),
+        xacro_env=args.xacro_env,
+    )
 
 
 def file_name(text: str) -> str:

@@ -3,40 +3,29 @@
 from __future__ import annotations
 
 import argparse
-import contextlib
-import json
 import sys
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from urdfcal import threads
-from urdfcal.calibrate import COMPLIANCE, METHODS, MODELS, calibrate, verify_urdf
+from urdfcal import api
+from urdfcal.calibrate import COMPLIANCE, METHODS, MODELS
 from urdfcal.cli.common import (
     add_chain_options,
     add_pose_of_option,
     add_quiet_option,
     add_unit_options,
-    chain_from_args,
     file_name,
     fraction,
     one_or_three,
     positive,
     print_warnings,
+    robot_from_args,
 )
-from urdfcal.cpc import urdf_from_cpc
-from urdfcal.errors import IdentificationError, MeasurementError, OutputError, UrdfError
-from urdfcal.export import edit_urdf
-from urdfcal.frames import IDENTITY, MEASURED_FRAMES, base_warnings, read_world_T_base
-from urdfcal.identify.prior import Prior
-from urdfcal.measurements import read_measurements
-from urdfcal.output import atomic_output, check_output_path
+from urdfcal.frames import MEASURED_FRAMES
 from urdfcal.overlay import FORMATS as OVERLAY_FORMATS
-from urdfcal.overlay import overlay_yaml
 from urdfcal.progress import Progress
-from urdfcal.report import build_report, format_summary
-from urdfcal.residuals import camera_errors, orientation_errors, position_errors
+from urdfcal.report import format_summary
 
 LOSSES = ("linear", "huber", "soft_l1", "cauchy")
 
@@ -265,355 +254,69 @@ def run(args: argparse.Namespace) -> int:
         return _run(args, progress)
 
 
-def _run(args: argparse.Namespace, progress: Progress) -> int:
-    if isinstance(args.sigma_mm, tuple) and args.pose_of != "world-in-tip":
-        raise MeasurementError(
-            "--sigma-mm with three values (x, y, z in the camera frame) needs --pose-of "
-            "world-in-tip (a camera on the tip seeing a marker); give one value for "
-            "tracker data"
-        )
-    chain = chain_from_args(args, csv=True)
-    inputs = [args.urdf, args.data]
-    known_base = None
-    if args.world_T_base is not None:
-        known_base = read_world_T_base(args.world_T_base)
-        if args.world_T_base != IDENTITY:
-            inputs.append(args.world_T_base)
-    output = (
-        Path(args.output)
-        if args.output is not None
-        else Path.cwd() / f"{_stem(Path(args.urdf))}_calibrated.urdf"
-    )
-    real_output = check_output_path(output, inputs=inputs, force=args.force)
-    compensation_urdf = None
-    if args.compensation:
-        if args.compliance == "off":
-            raise IdentificationError(
-                "--compensation writes a compliance term: drop --compliance off (or --compensation)"
-            )
-        compensation_urdf = _compensation_urdf(args.compensation)
-    others = {}
-    for flag, path in (
-        ("--report", args.report),
-        ("--plot", args.plot),
-        ("--overlay", args.overlay),
-        ("--compensation", args.compensation),
-        ("--compensation's URDF", compensation_urdf),
-    ):
-        if path:
-            real = check_output_path(path, inputs=inputs, force=args.force)
-            if real == real_output:
-                raise OutputError(f"{flag} {path} is the -o output: give another path")
-            for other, seen in others.items():
-                if real == seen:
-                    raise OutputError(f"{flag} {path} is the {other} output: give another path")
-            others[flag] = real
-    try:
-        data, warnings = read_measurements(
-            args.data,
-            chain.joints,
-            angle_unit=args.angle_unit,
-            length_unit=args.length_unit,
-            group_column=args.group_column,
-            pose_of=args.pose_of,
-        )
-    except MeasurementError as exc:
-        if args.tip is None and "missing joint column" in str(exc):  # the default tip?
-            raise MeasurementError(
-                f"{exc} (the chain runs {chain.base} -> {chain.tip}: pass --tip if the data "
-                "measure another link)"
-            ) from None
-        raise
-    if args.holdout:
-        data = _hold_out(data, args.holdout, args.seed)
-    if args.sigma_deg is not None and data.poses is None:
-        kind = "contact" if data.contact_kind is not None else "position"
-        warnings.append(f"--sigma-deg is not used: {kind} data have no orientation")
-    data, dropped = data.trained_targets()
-    if dropped and data.contact_kind is not None:
-        warnings.append(
-            f"{data.contact_kind}(s) {', '.join(dropped)} touched by too few train rows to be "
-            "fitted: left out of the fit and of the residuals"
-        )
-    elif dropped:
-        warnings.append(
-            f"target(s) {', '.join(dropped)} never seen in a train row: left out of the fit "
-            "and of the residuals"
-        )
-    train, test = data.train, data.test
-    test = test if len(test.q) else None
-    progress.update(note="identifying")
-    threads.allow(threads.fit_work(train, chain.n))
-    calibration = calibrate(
-        chain,
-        train,
+def _options(args: argparse.Namespace) -> api.FitOptions:
+    """The flags as :class:`urdfcal.FitOptions`."""
+    return api.FitOptions(
         method=args.method,
+        world_T_base=args.world_T_base,
+        measured_frame=args.measured_frame,
         group_tol=args.group_tol,
         sigma_mm=args.sigma_mm,
         sigma_deg=args.sigma_deg,
         loss=args.loss,
         outlier_threshold=args.outlier_threshold,
-        allow_unidentifiable=args.allow_unidentifiable,
         model=args.model,
-        prior=_prior(args),
+        prior_mm=args.prior_mm,
+        prior_deg=args.prior_deg,
         free=tuple(args.free),
         fix=tuple(args.fix),
         compliance=args.compliance,
         drop_outliers=args.drop_outliers,
-        progress=lambda note: progress.update(0, note),
-        world_T_base=known_base,
-        measured_frame=args.measured_frame,
-        probe=args.probe,
+        allow_unidentifiable=args.allow_unidentifiable,
+        holdout=args.holdout,
+        seed=args.seed,
+        overlay_format=args.overlay_format,
+        probe=None if args.probe is None else tuple(float(v) for v in args.probe),
         known_length=args.known_length,
     )
-    compensation = calibration.compensation
-    if args.compensation and compensation is None:
-        reason = calibration.selection.get("compliance", {}).get("reason", "")
-        raise IdentificationError(
-            f"--compensation {args.compensation}: no compliance term was found"
-            + (f" ({reason})" if reason else "")
-            + "; nothing to write: leave --compensation out, or pass --compliance on"
-        )
-    progress.update(note="exporting")
-    exported, text = _export(calibration.model, chain, train, known_base, args)
-    if compensation is not None:
-        comp_exported, comp_text = _export(compensation.model, chain, train, known_base, args)
-    report = build_report(
-        chain=chain,
-        calibration=calibration,
-        exported=exported,
-        train=train,
-        test=test,
-        inputs={"urdf": str(args.urdf), "data": str(args.data), "output": str(output)},
-        method=args.method,
-        warnings=warnings,
-        compensation_base=None if compensation is None else comp_exported.world_T_base,
-    )
-    if compensation is not None:
-        report["compensation"]["files"] = (
-            {"yaml": str(args.compensation), "urdf": str(compensation_urdf)}
-            if args.compensation
-            else None
-        )
-    if known_base is not None:
-        warnings += base_warnings(report["joints"][0], args.world_T_base)
-    if "refinement" in report:
-        report["refinement"].update(loss=args.loss, outlier_threshold=args.outlier_threshold)
-    if args.holdout:
-        report["data"]["holdout_lines"] = data.lines[data.split == "test"].tolist()
-    if args.overlay:  # before anything is written: a chain the layout cannot hold is an error
-        overlay_text, overlay_warnings = overlay_yaml(
-            args.overlay_format, chain.document.data, text, chain, exported, report
-        )
-        warnings.extend(overlay_warnings)
-    progress.update(note="checking the written URDF")
-    # both files are complete before either is renamed into place: no run leaves one alone
-    with atomic_output(output, inputs=inputs, force=args.force, suffix=".urdf") as tmp:
-        _write(tmp, text, output)
-        position, rotation = verify_urdf(
-            tmp, chain, exported.world_T_base, calibration.model, data.q, exported.tip_T_measured
-        )
-        report["export_check"] = {
-            "max_position_mm": position * 1000.0,
-            "max_rotation_deg": float(np.degrees(rotation)),
-        }
-        with contextlib.ExitStack() as stack:  # the report and plot are renamed first
-            if args.report:
-                report_text = (json.dumps(report, indent=2) + "\n").encode("utf-8")
-                report_tmp = stack.enter_context(
-                    atomic_output(args.report, inputs=inputs, force=args.force)
-                )
-                _write(report_tmp, report_text, args.report)
-            if args.compensation:
-                _write_compensation(
-                    stack,
-                    args,
-                    inputs,
-                    chain,
-                    train,
-                    compensation,
-                    comp_exported,
-                    comp_text,
-                    compensation_urdf,
-                    data.q,
-                )
-            if args.overlay:
-                overlay_tmp = stack.enter_context(
-                    atomic_output(args.overlay, inputs=inputs, force=args.force)
-                )
-                _write(overlay_tmp, overlay_text.encode("utf-8"), args.overlay)
-            if args.plot:
-                from urdfcal.plots import plot_fit
 
-                errors = {"train": _plot_errors(calibration, train)}
-                if test is not None:
-                    errors["test"] = _plot_errors(calibration, test)
-                scene = None
-                if str(args.plot).lower().endswith(".html") and data.contact_kind is None:
-                    scene = _scene(chain, tmp, calibration, exported, data)
-                plot_fit(
-                    args.plot,
-                    report=report,
-                    errors=errors,
-                    inputs=inputs,
-                    force=args.force,
-                    scene=scene,
-                )
+
+def _run(args: argparse.Namespace, progress: Progress) -> int:
+    options = _options(args)
+    options.check(args.pose_of)
+    robot = robot_from_args(args)
+    options.known_base()  # a bad --world-T-base file: its error before the outputs' checks
+    output = Path(args.output) if args.output is not None else api.default_output(args.urdf)
+    outputs = api.Outputs(output, args.report, args.plot, args.overlay, args.compensation)
+    inputs = [args.urdf, args.data, *options.input_files()]
+    outputs.check(inputs, force=args.force, compliance=options.compliance)
+    data = api.read_measurements(
+        args.data,
+        robot,
+        angle_unit=args.angle_unit,
+        length_unit=args.length_unit,
+        group_column=args.group_column,
+        pose_of=args.pose_of,
+    )
+    cal = api.fit(robot, data, options, progress=progress.update)
+    written = cal.write(
+        output,
+        report=args.report,
+        force=args.force,
+        plot=args.plot,
+        overlay=args.overlay,
+        compensation=args.compensation,
+        progress=progress.update,
+    )
     progress.close()  # the summary below starts on a clean line
-    print_warnings(warnings, args.quiet)  # after success only: a failed run prints one line
+    print_warnings([*cal.warnings, *written.warnings], args.quiet)  # after success only
     if not args.quiet:
+        report = cal.report_for(output, args.compensation)
         print(format_summary(report, angle_unit=args.angle_unit, length_unit=args.length_unit))
-        written = [str(output)] + [
-            str(p)
-            for p in (args.report, args.plot, args.overlay, args.compensation, compensation_urdf)
-            if p
-        ]
-        print(f"\nwrote {', '.join(written)}")
-        if calibration.refinement is not None and not calibration.refinement.converged:
+        print(f"\nwrote {', '.join(written.paths)}")
+        refinement = cal.calibration.refinement
+        if refinement is not None and not refinement.converged:
             print(
                 "urdfcal: warning: least squares did not converge; see the report", file=sys.stderr
             )
     return 0
-
-
-def _scene(chain, written: Path, calibration, exported, data) -> dict:
-    """The 3-D view's data: the chain of the URDF as given and as written to ``written``."""
-    from urdfcal.chain import load_chain
-    from urdfcal.view3d import build_scene
-
-    return build_scene(
-        chain=chain,
-        calibrated_chain=load_chain(written, base=chain.base, tip=chain.tip),
-        nominal=calibration.nominal,
-        calibrated=calibration.model,
-        world_T_base=exported.world_T_base,
-        data=data,
-        nominal_targets=calibration.nominal_targets,
-        targets=calibration.targets,
-    )
-
-
-def _plot_errors(calibration, data) -> dict:
-    """Per-observation errors of the nominal and calibrated models for :func:`plot_fit`:
-    {"nominal" | "calibrated": {position_mm (M,), orientation_deg (N,) | None, lines (M,)}};
-    position_mm of camera rows (world-in-tip) is the marker's error in the camera frame."""
-    if data.poses is not None or data.contact_kind is not None:
-        lines = data.lines
-    else:  # one entry per seen target, row-major like position_errors
-        seen = np.all(np.isfinite(data.points), axis=2)
-        lines = np.broadcast_to(data.lines[:, None], seen.shape)[seen]
-    out = {}
-    for which, model, targets, rows in (
-        ("nominal", calibration.nominal, calibration.nominal_targets, data),
-        ("calibrated", calibration.model, calibration.targets, data),
-    ):
-        orientation = orientation_errors(model, rows)
-        camera = camera_errors(model, rows)  # camera rows: the marker in the camera frame
-        out[which] = {
-            "position_mm": 1000.0
-            * (
-                position_errors(model, rows, targets)
-                if camera is None
-                else np.linalg.norm(camera, axis=1)
-            ),
-            "orientation_deg": None if orientation is None else np.degrees(orientation),
-            "lines": lines,
-        }
-    return out
-
-
-def _export(model, chain, train, known_base, args):
-    """(UrdfOrigins, URDF bytes) of ``model``: the input URDF with the new origins and axes
-    (no comment is added: every byte off the edited origins stays the input's)."""
-    exported = urdf_from_cpc(
-        model,
-        chain,
-        hold_last_link=train.poses is None,
-        world_T_base=known_base,
-        measured_frame=args.measured_frame == "estimate",
-        hold_tool=args.overlay_format == "ur",  # the UR layout has no tool entries
-    )
-    try:
-        text = edit_urdf(chain.document.data, origins=exported.origins, axes=exported.axes)
-    except UrdfError as err:
-        raise UrdfError(f"{args.urdf}: {err}") from None
-    return exported, text
-
-
-def _compensation_urdf(path: str) -> Path:
-    """The compensated URDF's path: the YAML's, with ``.urdf`` for its suffix."""
-    yaml_path = Path(path)
-    if yaml_path.suffix.lower() == ".urdf":
-        raise OutputError(
-            f"--compensation {path}: give the YAML's path (e.g. comp.yaml); its URDF is "
-            "written beside it"
-        )
-    return yaml_path.with_suffix(".urdf")
-
-
-def _write_compensation(
-    stack, args, inputs, chain, train, compensation, exported, text, urdf_path, q
-) -> None:
-    """Write the compensated URDF (checked against its model on rows q like the -o URDF)
-    and the compensation YAML, each complete before the -o output is renamed into place."""
-    from urdfcal.compensation import compensation_yaml  # imports yaml: only when asked
-
-    urdf_tmp = stack.enter_context(
-        atomic_output(urdf_path, inputs=inputs, force=args.force, suffix=".urdf")
-    )
-    _write(urdf_tmp, text, urdf_path)
-    verify_urdf(
-        urdf_tmp, chain, exported.world_T_base, compensation.model, q, exported.tip_T_measured
-    )
-    targets = None
-    if compensation.targets is not None:
-        targets = dict(zip(train.target_ids, compensation.targets, strict=True))
-    yaml_text = compensation_yaml(
-        compensation.compliance,
-        chain,
-        urdf=urdf_path.name,
-        world_T_base=exported.world_T_base,
-        tip_T_measured=exported.tip_T_measured,
-        targets=targets,
-        inputs={"urdf": args.urdf, "data": args.data},
-    )
-    yaml_tmp = stack.enter_context(
-        atomic_output(args.compensation, inputs=inputs, force=args.force)
-    )
-    _write(yaml_tmp, yaml_text.encode("utf-8"), args.compensation)
-
-
-def _prior(args: argparse.Namespace) -> Prior | None:
-    """The prior set by hand with --prior-mm / --prior-deg, or None."""
-    if args.prior_mm is None and args.prior_deg is None:
-        return None
-    return Prior(
-        length_m=None if args.prior_mm is None else args.prior_mm / 1000.0,
-        angle_rad=None if args.prior_deg is None else float(np.deg2rad(args.prior_deg)),
-        zero_rad=None if args.prior_deg is None else float(np.deg2rad(args.prior_deg)),
-    )
-
-
-def _stem(path: Path) -> str:
-    """The file name without ``.xacro`` and ``.urdf``: robot.urdf.xacro -> robot."""
-    name = path.name
-    for suffix in (".xacro", ".urdf"):
-        name = name[: -len(suffix)] if name.lower().endswith(suffix) and name != suffix else name
-    return name
-
-
-def _write(tmp: Path, data: bytes, target) -> None:
-    try:
-        tmp.write_bytes(data)
-    except OSError as err:
-        raise OutputError(f"cannot write {target}: {err.strerror}") from err
-
-
-def _hold_out(data, fraction_: float, seed: int):
-    """Move a seeded random fraction of the train rows to the test split."""
-    train_rows = np.flatnonzero(data.split == "train")
-    count = int(round(fraction_ * len(train_rows)))
-    chosen = np.random.default_rng(seed).choice(train_rows, size=count, replace=False)
-    split = data.split.copy()
-    split[chosen] = "test"
-    return replace(data, split=split)

@@ -1,0 +1,142 @@
+"""The public library API: the README's example run verbatim, its URDF byte-identical to
+`urdfcal fit`'s; arrays in; the CLI's import rule; quick `import urdfcal`."""
+
+from __future__ import annotations
+
+import ast
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import urdfcal
+from urdfcal.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+SAMPLES = ROOT / "sample_robots"
+#: CLI modules not yet reduced to parse-call-print: they may still import the internals
+#: (a shrinking list; issue 19).
+NOT_YET_THIN = {"plan", "simulate", "extract", "diff", "compensate", "show"}
+INTERNALS = ("urdfcal.identify", "urdfcal.cpc", "urdfcal.export")
+
+
+def _readme_example() -> str:
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    section = text.split("\n## Python API\n", 1)[1].split("\n## ", 1)[0]
+    blocks = re.findall(r"```python\n(.*?)```", section, flags=re.S)
+    assert len(blocks) == 1, "the Python API section has one example"
+    return blocks[0]
+
+
+def test_readme_example_runs_and_matches_the_cli(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(ROOT)  # the example's paths are the repository's
+    namespace: dict = {}
+    exec(compile(_readme_example(), "README.md", "exec"), namespace)
+    printed = capsys.readouterr().out
+    folder = namespace["folder"]
+    try:
+        urdf = (folder / "puma560_calibrated.urdf").read_bytes()
+        report = json.loads((folder / "report.json").read_text())
+    finally:
+        for file in folder.iterdir():
+            file.unlink()
+        folder.rmdir()
+    out, cli_report = tmp_path / "cli.urdf", tmp_path / "cli.json"
+    args = ["fit", "sample_robots/puma560.urdf", "sample_robots/puma560.csv", "--model", "auto"]
+    assert main([*args, "-o", str(out), "--report", str(cli_report), "--quiet"]) == 0
+    assert urdf == out.read_bytes()
+    expected = json.loads(cli_report.read_text())
+    for which in (report, expected):
+        which["inputs"].pop("output")
+    assert report == expected
+    rms = expected["residuals"]["train"]["calibrated"]["position_mm"]["rms"]
+    assert printed.splitlines()[0] == f"{rms} mm rms"
+    assert namespace["world_T_tip"].shape == (5, 4, 4)
+    assert namespace["written"].paths == (
+        str(folder / "puma560_calibrated.urdf"),
+        str(folder / "report.json"),
+    )
+
+
+def test_fit_from_arrays_is_the_fit_from_the_csv(tmp_path):
+    robot = urdfcal.load_robot(SAMPLES / "puma560.urdf")
+    read = urdfcal.read_measurements(SAMPLES / "puma560.csv", robot)
+    arrays = urdfcal.Measurements.from_arrays(
+        read.q[:, ::-1], joint_names=robot.joint_names[::-1], poses=read.poses, split=read.split
+    )
+    options = urdfcal.FitOptions(model="full")
+    a, b = urdfcal.fit(robot, read, options), urdfcal.fit(robot, arrays, options)
+    assert a.urdf_text == b.urdf_text
+    np.testing.assert_array_equal(a.predict(read.q), b.predict(read.q))
+    measured = read.train.poses[:, :3, 3]
+    predicted = a.predict(read.train.q)[:, :3, 3]
+    rms = a.report["residuals"]["train"]["calibrated"]["position_mm"]["rms"]
+    assert np.sqrt(np.mean(np.sum((predicted - measured) ** 2, axis=1))) * 1000 == pytest.approx(
+        rms, rel=1e-9
+    )
+    a.write(tmp_path / "a.urdf")
+    with pytest.raises(urdfcal.OutputError, match="exists: pass --force"):
+        a.write(tmp_path / "a.urdf")
+    assert (tmp_path / "a.urdf").read_bytes() == a.urdf_text
+    with pytest.raises(urdfcal.IdentificationError, match="no compliance term"):
+        a.compensation_files(tmp_path / "c.yaml")
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"poses": np.zeros((3, 4, 4))}, "rigid transforms"),
+        ({"points": np.ones((3, 2))}, r"points must be \(3, 3\)"),
+        ({}, "exactly one of"),
+        ({"points": np.ones((3, 3)), "split": ["train"] * 2 + ["x"]}, "split must be"),
+        ({"planes": ["a", "a", "a"], "points": np.ones((3, 3))}, "exactly one of"),
+    ],
+)
+def test_from_arrays_refuses_bad_arrays(kwargs, message):
+    with pytest.raises(urdfcal.MeasurementError, match=message):
+        urdfcal.Measurements.from_arrays(np.zeros((3, 2)), joint_names=["a", "b"], **kwargs)
+
+
+def test_from_arrays_takes_a_dataframe():
+    pd = pytest.importorskip("pandas")
+    frame = pd.DataFrame({"b": [0.1, 0.2], "a": [0.3, 0.4], "note": ["x", "y"]})
+    data = urdfcal.Measurements.from_arrays(frame, joint_names=["a", "b"], points=np.ones((2, 3)))
+    np.testing.assert_array_equal(data.q, [[0.3, 0.1], [0.4, 0.2]])
+
+
+def test_cli_modules_call_the_api_not_the_internals():
+    """The converted commands' modules import nothing from identify/, cpc or export."""
+    offenders = []
+    for path in sorted((ROOT / "urdfcal" / "cli").glob("*.py")):
+        if path.stem in NOT_YET_THIN:
+            continue
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            names = []
+            if isinstance(node, ast.ImportFrom) and node.module:
+                names = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+            elif isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            for name in names:
+                if any(name == m or name.startswith(m + ".") for m in INTERNALS):
+                    offenders.append(f"{path.name}: {name}")
+    assert offenders == []
+    present = {p.stem for p in (ROOT / "urdfcal" / "cli").glob("*.py")}
+    assert NOT_YET_THIN <= present  # a module converted or gone leaves the list
+
+
+def test_import_urdfcal_is_quick():
+    code = (
+        "import sys, urdfcal\n"
+        "assert set(urdfcal.__all__) <= set(dir(urdfcal))\n"
+        "print(sorted(m for m in ('numpy', 'torch', 'pytorch_kinematics', 'matplotlib', "
+        "'trimesh', 'yourdfpy', 'scipy') if m in sys.modules))"
+    )
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert run.stdout.strip() == "[]"
+    assert urdfcal.fit.__module__ == "urdfcal.api"
+    with pytest.raises(AttributeError, match="no attribute 'nope'"):
+        urdfcal.nope  # noqa: B018
