@@ -703,6 +703,7 @@ def _plot_errors(calibration: Calibration, data: Measurements) -> dict[str, Any]
     if data.poses is not None or data.contact_kind is not None:
         lines = data.lines
     else:  # one entry per seen target, row-major like position_errors
+        assert data.points is not None
         seen = np.all(np.isfinite(data.points), axis=2)
         lines = np.broadcast_to(data.lines[:, None], seen.shape)[seen]
     out = {}

@@ -27,6 +27,7 @@ import numpy as np
 
 from urdfcal.chain import Chain, load_chain
 from urdfcal.cpc import CpcModel, hold_tip_frame
+from urdfcal.document import UrdfDocument
 from urdfcal.errors import IdentificationError, UrdfError
 from urdfcal.frames import MEASURED_FRAMES
 from urdfcal.identify.closed_form import ClosedFormResult, base_by_svd, identify_closed_form
@@ -741,17 +742,17 @@ def _nominal_in_known_frames(template, train, base_T_tip, world_T_base, estimate
 
 
 def verify_urdf(
-    path: Path,
+    path: Path | UrdfDocument,
     chain: Chain,
     world_T_base: np.ndarray,
     model: CpcModel,
     q: np.ndarray,
     tip_T_measured: np.ndarray | None = None,
 ) -> tuple[float, float]:
-    """Reload a written URDF (yourdfpy) and compare world_T_base · base_T_tip (·
-    tip_T_measured, when given) with the model on rows q (N, n). Returns (max position
-    error m, max rotation error rad); raises RuntimeError (an internal error) when either
-    exceeds EXPORT_TOLERANCE."""
+    """Reload a written URDF (a file, or its bytes parsed; yourdfpy) and compare
+    world_T_base · base_T_tip (· tip_T_measured, when given) with the model on rows q
+    (N, n). Returns (max position error m, max rotation error rad); raises RuntimeError
+    (an internal error) when either exceeds EXPORT_TOLERANCE."""
     written = load_chain(path, base=chain.base, tip=chain.tip)
     expected = model.fk(q)
     tool = np.eye(4) if tip_T_measured is None else tip_T_measured

@@ -283,6 +283,7 @@ def _contact_geometry(
     if not rows.any():
         rows, label = np.ones(len(data.q), dtype=bool), f"all {len(data.q)} rows (none is train)"
     sub = data.select(rows)
+    assert sub.contact is not None
     geometry = fit_geometry(
         kind, data.contact_ids, np.zeros(3), base_T_tip[rows, :3, 3], sub.contact
     )
@@ -301,10 +302,13 @@ def contact_residuals(
     """Per contact row, the distance (m) of the probe point (base_T_tip (N, 4, 4) · probe)
     to its plane or point."""
     p = base_T_tip[:, :3, :3] @ geometry.probe + base_T_tip[:, :3, 3]
+    assert data.contact is not None
     if geometry.kind == "plane":
+        assert geometry.planes is not None
         plane = geometry.planes[data.contact]
         distance = np.abs(np.einsum("ni,ni->n", plane[:, :3], p) - plane[:, 3])
     else:
+        assert geometry.points is not None
         distance = np.linalg.norm(p - geometry.points[data.contact], axis=1)
     return RowResiduals(
         data.kind,

@@ -105,12 +105,21 @@ def check_column_names(joint_names: Sequence[str], urdf: str) -> None:
 
 
 class JointSpec(Protocol):
-    """What the reader needs of an actuated joint of the chain."""
+    """What the reader needs of an actuated joint of the chain (read-only)."""
 
-    name: str
-    type: str  # "revolute" (includes continuous) or "prismatic"
-    lower: float | None  # rad or m; None for continuous or no limit
-    upper: float | None
+    @property
+    def name(self) -> str: ...
+
+    @property
+    def type(self) -> str:  # "revolute" (includes continuous) or "prismatic"
+        ...
+
+    @property
+    def lower(self) -> float | None:  # rad or m; None for continuous or no limit
+        ...
+
+    @property
+    def upper(self) -> float | None: ...
 
 
 @dataclass(frozen=True, eq=False)
