@@ -20,7 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SAMPLES = ROOT / "sample_robots"
 #: CLI modules not yet reduced to parse-call-print: they may still import the internals
 #: (a shrinking list; issue 19).
-NOT_YET_THIN = {"plan", "simulate", "extract", "diff", "compensate", "show"}
+NOT_YET_THIN = {"simulate"}
 INTERNALS = ("urdfcal.identify", "urdfcal.cpc", "urdfcal.export")
 
 

@@ -29,7 +29,9 @@ from urdfcal.errors import (
 
 __version__ = "0.1.0"
 
-#: Public name -> the module that defines it (imported on first access).
+#: Public name -> the module that defines it (imported on first access); ``extract``'s
+#: twin is ``extract_measurements`` (``urdfcal.extract`` is its module).
+_RENAMED = {"extract_measurements": ("urdfcal.extract", "extract")}
 _LAZY = {
     "Calibrated": "urdfcal.api",
     "FitOptions": "urdfcal.api",
@@ -44,17 +46,29 @@ _LAZY = {
     "Reference": "urdfcal.checking",
     "check": "urdfcal.checking",
     "read_reference": "urdfcal.checking",
+    "diff_urdfs": "urdfcal.diffing",
+    "CompensationFile": "urdfcal.compensation",
+    "compensate_csv": "urdfcal.compensation",
+    "read_compensation": "urdfcal.compensation",
+    "plan_contact": "urdfcal.plan",
+    "plan_d_optimal": "urdfcal.plan",
+    "plan_per_joint": "urdfcal.plan",
+    "Source": "urdfcal.extract",
+    "Thresholds": "urdfcal.extract",
 }
 
 __all__ = [
     "Calibrated",
     "CheckResult",
+    "CompensationFile",
     "FitOptions",
     "IdentificationError",
     "MeasurementError",
     "Measurements",
     "OutputError",
     "Outputs",
+    "Source",
+    "Thresholds",
     "Reference",
     "Robot",
     "UrdfError",
@@ -62,8 +76,15 @@ __all__ = [
     "Written",
     "__version__",
     "check",
+    "compensate_csv",
+    "diff_urdfs",
+    "extract_measurements",
     "fit",
     "load_robot",
+    "plan_contact",
+    "plan_d_optimal",
+    "plan_per_joint",
+    "read_compensation",
     "read_measurements",
     "read_reference",
 ]
@@ -80,18 +101,23 @@ if TYPE_CHECKING:
         read_measurements,
     )
     from urdfcal.checking import CheckResult, Reference, check, read_reference
+    from urdfcal.compensation import CompensationFile, compensate_csv, read_compensation
+    from urdfcal.diffing import diff_urdfs
+    from urdfcal.extract import Source, Thresholds
+    from urdfcal.extract import extract as extract_measurements
     from urdfcal.measurements import Measurements
+    from urdfcal.plan import plan_contact, plan_d_optimal, plan_per_joint
 
 
 def __getattr__(name: str) -> Any:
     """The public API's names, each imported from its module on first use."""
-    module = _LAZY.get(name)
+    module, attribute = _RENAMED.get(name, (_LAZY.get(name), name))
     if module is None:
         raise AttributeError(f"module 'urdfcal' has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
+    value = getattr(importlib.import_module(module), attribute)
     globals()[name] = value
     return value
 
 
 def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_LAZY))
+    return sorted(set(globals()) | set(_LAZY) | set(_RENAMED))

@@ -109,10 +109,15 @@ def chain_from_args(args: argparse.Namespace, *, csv: bool = False) -> Chain:
 
 
 def robot_from_args(
-    args: argparse.Namespace, *, base: str | None = None, tip: str | None = None
+    args: argparse.Namespace,
+    *,
+    base: str | None = None,
+    tip: str | None = None,
+    csv: bool = True,
 ) -> Robot:
     """:func:`urdfcal.load_robot` of ``args.urdf`` with the chain options (``base`` and
-    ``tip``: instead of ``--base`` / ``--tip``, when given)."""
+    ``tip``: instead of ``--base`` / ``--tip``, when given; ``csv``: refuse joint names
+    that a measurements CSV reserves)."""
     from urdfcal.api import load_robot
 
     return load_robot(
@@ -123,6 +128,7 @@ def robot_from_args(
         package_dirs=package_map(args.package_dirs),
         xacro_args=dict(args.xacro_args),
         xacro_env=args.xacro_env,
+        csv=csv,
     )
 
 

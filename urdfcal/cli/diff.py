@@ -6,22 +6,10 @@ from __future__ import annotations
 import argparse
 import json
 
-import numpy as np
-
-from urdfcal.chain import load_chain
 from urdfcal.cli.common import add_chain_options, document_from_args, file_name, positive_int
-from urdfcal.compare import (
-    ORIGIN_TOLERANCE,
-    JointDifference,
-    JointOrigin,
-    check_same_joints,
-    origin_differences,
-    tip_difference,
-)
-from urdfcal.export import origin_from_transform
+from urdfcal.diffing import diff_urdfs
 from urdfcal.frames import IDENTITY, read_world_T_base
 from urdfcal.output import atomic_write_text, check_output_path
-from urdfcal.simulate import random_configs
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -58,83 +46,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--force", action="store_true", help="overwrite an existing --json file")
     parser.set_defaults(func=run)
-
-
-def compare_urdfs(
-    a,
-    b,
-    *,
-    base=None,
-    tip=None,
-    samples: int = 1000,
-    seed: int = 0,
-    world_T_bases: tuple[np.ndarray, np.ndarray] | None = None,
-) -> dict:
-    """The comparison as a JSON-ready dict (lengths in mm, angles in deg): ``chain``,
-    ``samples``, ``seed``, ``world_T_base`` ({a, b}: the 4x4 lists of ``world_T_bases``, the
-    base links' poses (m) in the frame of the tip difference, or null: the base link's
-    frame), ``tip_difference`` ({position_mm, rotation_deg}: {mean, rms, max}) and
-    ``joints`` (one entry per differing joint; see :func:`joint_entry`)."""
-    chain_a = load_chain(a, base=base, tip=tip)
-    chain_b = load_chain(b, base=chain_a.base, tip=chain_a.tip)
-    check_same_joints(chain_a, chain_b, str(chain_a.path), str(chain_b.path))
-    q = random_configs(chain_a, samples, np.random.default_rng(seed), margin=0.0)
-    position, rotation = tip_difference(chain_a, chain_b, q, world_T_bases)
-    return {
-        "a": str(chain_a.path),
-        "b": str(chain_b.path),
-        "chain": {"base": chain_a.base, "tip": chain_a.tip, "joints": chain_a.names},
-        "samples": samples,
-        "seed": seed,
-        "world_T_base": None
-        if world_T_bases is None
-        else {"a": world_T_bases[0].tolist(), "b": world_T_bases[1].tolist()},
-        "tip_difference": {
-            "position_mm": _stats(position * 1000.0),
-            "rotation_deg": _stats(np.degrees(rotation)),
-        },
-        "tolerance": ORIGIN_TOLERANCE,
-        "joints": [joint_entry(d) for d in origin_differences(chain_a, chain_b)],
-    }
-
-
-def _stats(values: np.ndarray) -> dict:
-    return {
-        "mean": float(np.mean(values)),
-        "rms": float(np.sqrt(np.mean(values**2))),
-        "max": float(np.max(values)),
-    }
-
-
-def joint_entry(d: JointDifference) -> dict:
-    """One differing joint: name, status, types, a's and b's origin and axis, and the change
-    (translation_mm (3,) in the parent frame and its norm, rotation_deg, axis_deg)."""
-    entry = {
-        "name": d.name,
-        "status": d.status,
-        "a": _origin(d.a),
-        "b": _origin(d.b),
-    }
-    if d.status == "changed":
-        entry["change"] = {
-            "translation_mm": (d.translation * 1000.0).tolist(),
-            "distance_mm": float(np.linalg.norm(d.translation) * 1000.0),
-            "rotation_deg": float(np.degrees(d.rotation)),
-            "axis_deg": float(np.degrees(d.axis_angle)),
-        }
-    return entry
-
-
-def _origin(j: JointOrigin | None) -> dict | None:
-    if j is None:
-        return None
-    xyz, rpy = origin_from_transform(j.origin)
-    return {
-        "type": j.type,
-        "xyz": (xyz + 0.0).tolist(),  # + 0.0: no -0.0 in the JSON
-        "rpy": (rpy + 0.0).tolist(),
-        "axis": None if j.axis is None else j.axis.tolist(),
-    }
 
 
 def format_comparison(result: dict) -> str:
@@ -192,7 +103,7 @@ def run(args: argparse.Namespace) -> int:
     a, b = (document_from_args(args, path, strict=False) for path in (args.a, args.b))
     if args.xacro_args and not (a.xacro or b.xacro):
         document_from_args(args, args.a)  # the error: --xacro-arg given for no xacro file
-    result = compare_urdfs(
+    result = diff_urdfs(
         a,
         b,
         base=args.base,
