@@ -19,6 +19,7 @@ import pytest
 
 from tests.conftest import SAMPLES
 from urdfcal.cli import main
+from urdfcal.output import TemporaryOutput
 
 ROBOT = """<?xml version="1.0"?>
 <robot name="r3">
@@ -854,17 +855,17 @@ def test_interrupted_while_writing(
 
     (fit_inputs.out / "o.urdf").write_text("old urdf")
     (fit_inputs.out / "r.json").write_text("old report")
-    real_write = Path.write_bytes
+    real_write = TemporaryOutput.write_bytes
     interrupted = []
 
-    def write_bytes(self: Path, content: bytes) -> int:
-        if (stage == "urdf") == self.name.startswith(".o.urdf"):
+    def write_bytes(self: TemporaryOutput, content: bytes) -> int:
+        if (stage == "urdf") == self.path.name.startswith(".o.urdf"):
             real_write(self, content[: len(content) // 2])
-            interrupted.append(self.name)
+            interrupted.append(self.path.name)
             raise error("disk full") if error is OSError else error()
         return real_write(self, content)
 
-    monkeypatch.setattr(Path, "write_bytes", write_bytes)
+    monkeypatch.setattr(TemporaryOutput, "write_bytes", write_bytes)
     before = fit_inputs.snapshot()
     rc, err, _ = fit_inputs.run([*FIT, "--force"])
     assert interrupted and interrupted[0].endswith(".tmp.urdf" if stage == "urdf" else ".tmp")
@@ -876,10 +877,14 @@ def test_interrupted_while_writing(
 def test_simulate_interrupted_while_writing_the_true_urdf(
     fit_inputs: Workspace, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    def write_bytes(self: Path, content: bytes) -> int:
-        raise KeyboardInterrupt
+    real_write = TemporaryOutput.write_bytes
 
-    monkeypatch.setattr(Path, "write_bytes", write_bytes)
+    def write_bytes(self: TemporaryOutput, content: bytes) -> int:
+        if self.path.name.startswith(".t.urdf"):  # the CSV is written, the true URDF not
+            raise KeyboardInterrupt
+        return real_write(self, content)
+
+    monkeypatch.setattr(TemporaryOutput, "write_bytes", write_bytes)
     rc, err, _ = fit_inputs.run(
         ["simulate", "IN/r.urdf", "-o", "OUT/s.csv", "--true-urdf", "OUT/t.urdf"]
     )

@@ -1,4 +1,5 @@
-"""Tests of urdfcal.output: checks before writing, atomic replacement, cleanup."""
+"""Tests of urdfcal.output: checks before writing, atomic replacement, cleanup, and no
+write redirected by a file swapped in at the temporary name."""
 
 from __future__ import annotations
 
@@ -6,8 +7,12 @@ import errno
 import os
 from pathlib import Path
 
+from tests.conftest import SAMPLES
+
 import pytest
 
+from urdfcal import output
+from urdfcal.cli import main
 from urdfcal.errors import OutputError
 from urdfcal.output import (
     atomic_output,
@@ -134,10 +139,10 @@ def test_failed_write_keeps_existing_file(tmp_path: Path, monkeypatch: pytest.Mo
     out = tmp_path / "out.urdf"
     out.write_text("old")
 
-    def disk_full(self: Path, data: bytes) -> int:
+    def disk_full(fd: int, data: bytes) -> int:
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
 
-    monkeypatch.setattr(Path, "write_bytes", disk_full)
+    monkeypatch.setattr(os, "write", disk_full)
     with pytest.raises(OutputError, match=r"cannot write .*out\.urdf: No space left on device"):
         atomic_write_bytes(out, b"new", force=True)
     assert out.read_text() == "old"
@@ -147,9 +152,9 @@ def test_failed_write_keeps_existing_file(tmp_path: Path, monkeypatch: pytest.Mo
 def test_atomic_output_temporary_file(tmp_path: Path) -> None:
     out = tmp_path / "plot.png"
     with atomic_output(out, suffix=".png") as tmp:
-        assert tmp.parent == out.resolve().parent
-        assert tmp.name.startswith(".plot.png.") and tmp.name.endswith(".tmp.png")
-        assert tmp.exists() and not out.exists()
+        assert tmp.path.parent == out.resolve().parent
+        assert tmp.path.name.startswith(".plot.png.") and tmp.path.name.endswith(".tmp.png")
+        assert tmp.path.exists() and not out.exists()
         tmp.write_bytes(b"png")
     assert out.read_bytes() == b"png"
     assert _listing(tmp_path) == ["plot.png"]
@@ -162,7 +167,7 @@ def test_atomic_output_exception_removes_temporary(tmp_path: Path, error: type) 
     with pytest.raises(error), atomic_output(out, force=True) as tmp:
         tmp.write_text("partial")
         raise error()
-    assert not tmp.exists()
+    assert not tmp.path.exists()
     assert out.read_text() == "old"
     assert _listing(tmp_path) == ["out.urdf"]
 
@@ -182,3 +187,84 @@ def test_atomic_output_checks_before_writing(tmp_path: Path) -> None:
     with pytest.raises(OutputError, match="exists"), atomic_output(out):
         pytest.fail("the body must not run")
     assert _listing(tmp_path) == ["out.urdf"]
+
+
+def swap_in_symlink(monkeypatch: pytest.MonkeyPatch, victim: Path, *, names: str = "") -> list:
+    """Make every new temporary file (whose name contains `names`) a symlink to `victim`
+    just after it is created, as another user of the folder could; return the swapped."""
+    create, swapped = output._create_temporary, []
+
+    def create_and_swap(target: Path, suffix: str) -> output.TemporaryOutput:
+        tmp = create(target, suffix)
+        if names in tmp.path.name:
+            tmp.path.unlink()
+            tmp.path.symlink_to(victim)
+            swapped.append(tmp.path)
+        return tmp
+
+    monkeypatch.setattr(output, "_create_temporary", create_and_swap)
+    return swapped
+
+
+@pytest.mark.parametrize("force", [False, True])
+def test_symlink_swapped_in_at_the_temporary_cannot_redirect_the_write(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, force: bool
+) -> None:
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious")
+    swapped = swap_in_symlink(monkeypatch, victim)
+    with pytest.raises(OutputError, match=r"temporary file .* was replaced .*/out\.txt was not written"):
+        atomic_write_text(tmp_path / "out.txt", "hostile", force=force)
+    assert swapped and victim.read_text() == "precious"
+    assert not (tmp_path / "out.txt").exists()
+    assert sorted(_listing(tmp_path)) == sorted([victim.name, swapped[0].name])  # theirs, kept
+
+
+def test_swap_between_check_and_rename_leaves_no_output(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A swap just after the last check moves the intruder to the output name: it is
+    removed again and the write is an error (the victim is never written)."""
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious")
+    real_replace = os.replace
+
+    def swap_then_replace(src, dst) -> None:
+        os.unlink(src)
+        os.symlink(victim, src)
+        real_replace(src, dst)
+
+    monkeypatch.setattr(os, "replace", swap_then_replace)
+    (tmp_path / "out.txt").write_text("old")
+    with pytest.raises(OutputError, match="was replaced by another file"):
+        atomic_write_text(tmp_path / "out.txt", "new", force=True)
+    assert victim.read_text() == "precious"
+    assert _listing(tmp_path) == ["victim.txt"]
+
+
+def test_write_goes_through_the_creating_descriptor(tmp_path: Path) -> None:
+    """Writes go to the file created with O_EXCL even after its name was taken away."""
+    with pytest.raises(OutputError, match="was replaced"):
+        with atomic_output(tmp_path / "out.bin") as tmp:
+            os.rename(tmp.path, tmp_path / "moved")  # the file keeps its inode
+            tmp.write_bytes(b"\x00data")
+    assert (tmp_path / "moved").read_bytes() == b"\x00data"
+    assert _listing(tmp_path) == ["moved"]
+
+
+@pytest.mark.parametrize("plot", ["fit.html", "fit.png"])
+def test_fit_plot_through_a_swapped_symlink_writes_nothing(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys, plot: str
+) -> None:
+    urdf, data = SAMPLES / "puma560.urdf", tmp_path / "data.csv"
+    assert main(["simulate", str(urdf), "-o", str(data), "--random", "30"]) == 0
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious")
+    swapped = swap_in_symlink(monkeypatch, victim, names=f".{plot}.")
+    capsys.readouterr()
+    args = ["fit", str(urdf), str(data), "-o", str(tmp_path / "cal.urdf"), "--quiet"]
+    assert main([*args, "--report", str(tmp_path / "r.json"), "--plot", str(tmp_path / plot)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "was replaced by another file" in err, err
+    assert len(swapped) == 1 and victim.read_text() == "precious"
+    assert sorted(_listing(tmp_path)) == sorted(["data.csv", "victim.txt", swapped[0].name])

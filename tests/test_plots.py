@@ -170,12 +170,12 @@ def test_no_temporary_file_left_on_error(
 
 
 def test_write_error_is_an_output_error(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from matplotlib.figure import Figure
+    from urdfcal.output import TemporaryOutput
 
     def full(self, *args, **kwargs):
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(Figure, "savefig", full)
+    monkeypatch.setattr(TemporaryOutput, "write_bytes", full)
     with pytest.raises(OutputError, match=r"cannot write .*fit\.png: No space left on device"):
         plot_fit(tmp_path / "fit.png", report=_report(), errors=_errors())
     assert list(tmp_path.iterdir()) == []

@@ -1,12 +1,15 @@
 """The only way urdfcal writes files: checked first, then written atomically.
 
 Every output goes to a hidden temporary file in the target's folder
-(``.name.XXXXXXXX.tmp``), is flushed to disk, and is renamed onto the target, so a
-reader sees either the old file or the complete new one, never a partial file. Without
-``force`` the file is put in place by a hard link, which fails if the target exists, so
-two writers cannot both create it (where the file system has no hard links, the check
-and the rename are separate steps). A symlink at the target is replaced, never written
-through.
+(``.name.XXXXXXXX.tmp``), created new (``O_EXCL``) and written through the descriptor
+that created it (never reopened by its name, so a file or symlink swapped in at that name
+cannot redirect the write), flushed to disk, and renamed onto the target, so a reader sees
+either the old file or the complete new one, never a partial file. Without ``force`` the
+file is put in place by a hard link, which fails if the target exists, so two writers
+cannot both create it (where the file system has no hard links, the check and the rename
+are separate steps). A symlink at the target is replaced, never written through. A
+temporary name that no longer holds the file written is an error, and nothing is put in
+place.
 """
 
 from __future__ import annotations
@@ -80,17 +83,53 @@ def atomic_write_text(
     return atomic_write_bytes(path, text.encode("utf-8"), inputs=inputs, force=force)
 
 
+class TemporaryOutput:
+    """The new temporary file of an output, open for writing. ``path`` is its name (for
+    messages, and for readers that check what was written); every write goes through the
+    descriptor that created the file, never through the name."""
+
+    def __init__(self, path: Path, fd: int) -> None:
+        self.path = path
+        self.fd = fd
+
+    def write_bytes(self, data: bytes) -> int:
+        """Append `data` to the file; return its length (OSError, e.g. disk full, propagates)."""
+        view = memoryview(data).cast("B")
+        while view:
+            view = view[os.write(self.fd, view) :]
+        return len(data)
+
+    def write_text(self, text: str, encoding: str = "utf-8", newline: str | None = None) -> int:
+        """Append `text` encoded; ``newline`` as for :meth:`pathlib.Path.write_text` (None:
+        ``\\n`` becomes the platform's line separator; ``""`` or ``"\\n"``: kept)."""
+        newline = os.linesep if newline is None else newline
+        if newline not in ("", "\n"):
+            text = text.replace("\n", newline)
+        return self.write_bytes(text.encode(encoding))
+
+    def holds_the_file_at(self, path: Path) -> bool:
+        """Whether the name `path` (not followed if a symlink) is this open file."""
+        try:
+            named = os.lstat(path)
+        except OSError:
+            return False
+        opened = os.fstat(self.fd)
+        return (named.st_dev, named.st_ino) == (opened.st_dev, opened.st_ino)
+
+
 @contextmanager
 def atomic_output(
     path: StrPath, *, inputs: Sequence[StrPath] = (), force: bool = False, suffix: str = ""
-) -> Iterator[Path]:
-    """Yield an empty temporary file to write; on success it replaces `path` atomically.
+) -> Iterator[TemporaryOutput]:
+    """Yield a new empty temporary file to write (:class:`TemporaryOutput`); on success it
+    replaces `path` atomically.
 
-    The temporary file is in the target's folder and ends with ``.tmp`` + `suffix` (pass
-    ``".png"`` for libraries that pick the format from the extension). On normal exit
-    it is fsynced and renamed onto `path`; on any exception (KeyboardInterrupt too) it
-    is removed, `path` is left as it was, and the exception propagates. Everything is
-    checked (:func:`check_output_path`) before anything is written.
+    The temporary file is in the target's folder and ends with ``.tmp`` + `suffix` (e.g.
+    ``".urdf"``, for readers that check the written file by its name). On normal exit it
+    is fsynced and renamed onto `path`, unless its name no longer holds the file written
+    (something was swapped in: :class:`OutputError`); on any exception (KeyboardInterrupt
+    too) it is removed, `path` is left as it was, and the exception propagates.
+    Everything is checked (:func:`check_output_path`) before anything is written.
     """
     target = check_output_path(path, inputs=inputs, force=force)
     tmp = _create_temporary(target, suffix)
@@ -98,9 +137,12 @@ def atomic_output(
         yield tmp
         _commit(tmp, target, given=os.fspath(path), force=force)
     except BaseException:
-        with suppress(OSError):
-            tmp.unlink()
+        if tmp.holds_the_file_at(tmp.path):  # never remove what someone else put there
+            with suppress(OSError):
+                tmp.path.unlink()
         raise
+    finally:
+        os.close(tmp.fd)
 
 
 def _same_file(target: Path, source: StrPath) -> bool:
@@ -113,41 +155,52 @@ def _same_file(target: Path, source: StrPath) -> bool:
         return False
 
 
-def _create_temporary(target: Path, suffix: str) -> Path:
-    """Create a new empty hidden file next to `target`; its mode follows the umask."""
+def _create_temporary(target: Path, suffix: str) -> TemporaryOutput:
+    """Create a new empty hidden file next to `target`, open for writing; its mode follows
+    the umask. ``O_NOFOLLOW``: a symlink planted at the new name is never followed."""
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | getattr(os, "O_CLOEXEC", 0)
     for _ in range(100):
         tmp = target.with_name(f".{target.name[:64]}.{secrets.token_hex(4)}.tmp{suffix}")
         try:
-            os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+            fd = os.open(tmp, flags, 0o666)
         except FileExistsError:
             continue
         except OSError as err:
             raise OutputError(f"cannot write in {target.parent}: {err.strerror}") from err
-        return tmp
+        return TemporaryOutput(tmp, fd)
     raise OutputError(f"cannot create a temporary file in {target.parent}: remove its .*.tmp files")
 
 
-def _commit(tmp: Path, target: Path, *, given: str, force: bool) -> None:
+def _commit(tmp: TemporaryOutput, target: Path, *, given: str, force: bool) -> None:
     """Flush `tmp` to disk and put it at `target`: renamed over it with `force` (a symlink
-    there is replaced), else hard-linked, which fails if a file was created meanwhile."""
+    there is replaced), else hard-linked, which fails if a file was created meanwhile.
+    Checked before and after: the name moved is the file written."""
     try:
-        fd = os.open(tmp, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
+        os.fsync(tmp.fd)
+        if not tmp.holds_the_file_at(tmp.path):
+            raise OutputError(_SWAPPED.format(tmp=tmp.path, given=given))
         if force:
-            os.replace(tmp, target)
+            os.replace(tmp.path, target)
         else:
-            _create(tmp, target, given)
+            _create(tmp.path, target, given)
     except OSError as err:
         raise OutputError(f"cannot write {given}: {err.strerror}") from err
+    if not tmp.holds_the_file_at(target):  # swapped between the check and the rename
+        with suppress(OSError):
+            target.unlink()
+        raise OutputError(_SWAPPED.format(tmp=tmp.path, given=given))
     with suppress(OSError):  # make the new name durable where the platform allows it
         fd = os.open(target.parent, os.O_RDONLY)
         try:
             os.fsync(fd)
         finally:
             os.close(fd)
+
+
+_SWAPPED = (
+    "the temporary file {tmp} was replaced by another file while urdfcal wrote it, so "
+    "{given} was not written: is another program writing in that folder?"
+)
 
 
 #: os.link errors meaning "this file system has no hard links", not "the target exists".

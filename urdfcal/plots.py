@@ -65,13 +65,13 @@ def plot_fit(
     with atomic_output(
         path, inputs=inputs, force=force, suffix=".html" if as_html else ".png"
     ) as tmp:
+        buffer = io.BytesIO()  # rendered in memory, written through the temporary's descriptor
+        fig.savefig(buffer, format="png", dpi=110)
         try:
             if as_html:
-                buffer = io.BytesIO()
-                fig.savefig(buffer, format="png", dpi=110)
                 tmp.write_text(_html_page(report, buffer.getvalue(), scene), encoding="utf-8")
             else:
-                fig.savefig(tmp, format="png", dpi=110)
+                tmp.write_bytes(buffer.getvalue())
         except OSError as err:
             raise OutputError(f"cannot write {os.fspath(path)}: {err.strerror}") from err
     return Path(os.path.realpath(path))

@@ -29,7 +29,7 @@ from urdfcal.export import edit_urdf
 from urdfcal.frames import IDENTITY, MEASURED_FRAMES, base_warnings, read_world_T_base
 from urdfcal.identify.prior import Prior
 from urdfcal.measurements import read_measurements
-from urdfcal.output import atomic_output, check_output_path
+from urdfcal.output import TemporaryOutput, atomic_output, check_output_path
 from urdfcal.overlay import FORMATS as OVERLAY_FORMATS
 from urdfcal.overlay import overlay_yaml
 from urdfcal.progress import Progress
@@ -382,7 +382,12 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
     with atomic_output(output, inputs=inputs, force=args.force, suffix=".urdf") as tmp:
         _write(tmp, text, output)
         position, rotation = verify_urdf(
-            tmp, chain, exported.world_T_base, calibration.model, data.q, exported.tip_T_measured
+            tmp.path,
+            chain,
+            exported.world_T_base,
+            calibration.model,
+            data.q,
+            exported.tip_T_measured,
         )
         report["export_check"] = {
             "max_position_mm": position * 1000.0,
@@ -408,7 +413,7 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
                     errors["test"] = _plot_errors(calibration, test)
                 scene = None
                 if str(args.plot).lower().endswith(".html") and data.contact_kind is None:
-                    scene = _scene(chain, tmp, calibration, exported, data)
+                    scene = _scene(chain, tmp.path, calibration, exported, data)
                 plot_fit(
                     args.plot,
                     report=report,
@@ -489,7 +494,7 @@ def _stem(path: Path) -> str:
     return name
 
 
-def _write(tmp: Path, data: bytes, target) -> None:
+def _write(tmp: TemporaryOutput, data: bytes, target) -> None:
     try:
         tmp.write_bytes(data)
     except OSError as err:
