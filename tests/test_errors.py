@@ -895,12 +895,12 @@ def test_simulate_interrupted_while_writing_the_true_urdf(
 def test_failed_report_leaves_nothing(
     fit_inputs: Workspace, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import urdfcal.cli.fit as fit
+    import urdfcal.output as output
 
     def bad_report(*args, **kwargs):
         raise TypeError("Object of type float32 is not JSON serializable")
 
-    monkeypatch.setattr(fit.json, "dumps", bad_report)
+    monkeypatch.setattr(output.json, "dumps", bad_report)
     fit_inputs.fails(FIT, "internal error: TypeError", status=1)
 
 

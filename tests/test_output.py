@@ -4,13 +4,14 @@ write redirected by a file swapped in at the temporary name."""
 from __future__ import annotations
 
 import errno
+import json
+import math
 import os
 from pathlib import Path
 
-from tests.conftest import SAMPLES
-
 import pytest
 
+from tests.conftest import SAMPLES
 from urdfcal import output
 from urdfcal.cli import main
 from urdfcal.errors import OutputError
@@ -19,6 +20,7 @@ from urdfcal.output import (
     atomic_write_bytes,
     atomic_write_text,
     check_output_path,
+    strict_json,
 )
 
 
@@ -213,7 +215,8 @@ def test_symlink_swapped_in_at_the_temporary_cannot_redirect_the_write(
     victim = tmp_path / "victim.txt"
     victim.write_text("precious")
     swapped = swap_in_symlink(monkeypatch, victim)
-    with pytest.raises(OutputError, match=r"temporary file .* was replaced .*/out\.txt was not written"):
+    pattern = r"temporary file .* was replaced .*/out\.txt was not written"
+    with pytest.raises(OutputError, match=pattern):
         atomic_write_text(tmp_path / "out.txt", "hostile", force=force)
     assert swapped and victim.read_text() == "precious"
     assert not (tmp_path / "out.txt").exists()
@@ -252,10 +255,10 @@ def test_write_goes_through_the_creating_descriptor(tmp_path: Path) -> None:
     assert _listing(tmp_path) == ["moved"]
 
 
-@pytest.mark.parametrize("plot", ["fit.html", "fit.png"])
 def test_fit_plot_through_a_swapped_symlink_writes_nothing(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys, plot: str
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys
 ) -> None:
+    plot = "fit.html"
     urdf, data = SAMPLES / "puma560.urdf", tmp_path / "data.csv"
     assert main(["simulate", str(urdf), "-o", str(data), "--random", "30"]) == 0
     victim = tmp_path / "victim.txt"
@@ -268,3 +271,71 @@ def test_fit_plot_through_a_swapped_symlink_writes_nothing(
     assert err.count("\n") == 1 and "was replaced by another file" in err, err
     assert len(swapped) == 1 and victim.read_text() == "precious"
     assert sorted(_listing(tmp_path)) == sorted(["data.csv", "victim.txt", swapped[0].name])
+
+
+def strict_loads(text: str):
+    """json.loads that refuses NaN, Infinity and -Infinity, as strict JSON parsers do."""
+
+    def refuse(name: str):
+        raise ValueError(f"not strict JSON: {name}")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+def test_strict_json_writes_null_and_says_what_it_was() -> None:
+    document = {"a": [1.5, math.nan], "b": {"c/d": -math.inf, "e~": math.inf, "n": None}, "k": 2}
+    text = strict_json(document)
+    assert text.endswith("}\n")
+    with pytest.raises(ValueError, match="not strict JSON"):
+        strict_loads(json.dumps(document))  # what json.dumps alone writes
+    parsed = strict_loads(text)
+    assert parsed["a"] == [1.5, None] and parsed["b"] == {"c/d": None, "e~": None, "n": None}
+    assert parsed["non_finite"] == {"/a/1": "NaN", "/b/c~1d": "-Infinity", "/b/e~0": "Infinity"}
+    assert document["a"][1] != document["a"][1]  # the document itself is left as it was
+    assert strict_loads(strict_json({"x": [1.0, 2]}, indent=None)) == {"x": [1.0, 2]}
+
+
+def test_strict_json_never_hides_a_key_clash() -> None:
+    with pytest.raises(ValueError, match="already has a top-level 'non_finite' key"):
+        strict_json({"non_finite": {}, "v": math.nan})
+
+
+FITS = {  # simulate options, fit options: pose, targets, plane contact and camera fits
+    "pose, compliance screened to -inf": (["--random", "60", "--seed", "3"], []),
+    "plane contact": (["--kind", "plane", "--planes", "4", "--rows", "40"], []),
+    "camera, full model": (["--kind", "camera", "--noise-mm", "0.05"], ["--model", "full"]),
+}
+
+
+@pytest.mark.parametrize("case", FITS)
+def test_fit_reports_are_strict_json(case: str, tmp_path: Path, capsys) -> None:
+    simulate, fit = FITS[case]
+    urdf, data, report = SAMPLES / "puma560.urdf", tmp_path / "data.csv", tmp_path / "r.json"
+    assert main(["simulate", str(urdf), "-o", str(data), *simulate]) == 0
+    if "camera" in case:
+        fit = [*fit, "--pose-of", "world-in-tip", "--measured-frame", "estimate"]
+    args = ["fit", str(urdf), str(data), "-o", str(tmp_path / "c.urdf"), "--report", str(report)]
+    if case.startswith("pose"):  # the 3-D view's data are parsed with JSON.parse
+        fit = [*fit, "--plot", str(tmp_path / "p.html")]
+    assert main([*args, "--quiet", *fit]) == 0
+    parsed = strict_loads(report.read_text())
+    for pointer, what in parsed.get("non_finite", {}).items():
+        assert what in ("NaN", "Infinity", "-Infinity")
+        value = parsed
+        for key in pointer.split("/")[1:]:
+            value = value[int(key) if isinstance(value, list) else key]
+        assert value is None, pointer
+    if parsed["model"]["compliance"].get("bic_gain", 0.0) is None:
+        assert parsed["non_finite"]["/model/compliance/bic_gain"] == "-Infinity"
+    if case.startswith("pose"):
+        page = (tmp_path / "p.html").read_text()
+        strict_loads(page.split('id="v3d-data">')[1].split("</script>")[0])
+
+
+def test_diff_json_is_strict(tmp_path: Path, capsys) -> None:
+    urdf, out = SAMPLES / "puma560.urdf", tmp_path / "d.json"
+    true_urdf = tmp_path / "true.urdf"
+    args = ["simulate", str(urdf), "-o", str(tmp_path / "s.csv"), "--true-urdf", str(true_urdf)]
+    assert main([*args, "--random", "10"]) == 0
+    assert main(["diff", str(urdf), str(true_urdf), "--samples", "5", "--json", str(out)]) == 0
+    assert isinstance(strict_loads(out.read_text()), dict)

@@ -15,6 +15,8 @@ place.
 from __future__ import annotations
 
 import errno
+import json
+import math
 import os
 import secrets
 from collections.abc import Iterator, Sequence
@@ -24,6 +26,9 @@ from pathlib import Path
 from urdfcal.errors import OutputError
 
 StrPath = str | os.PathLike[str]
+
+#: The top-level key of :func:`strict_json` output listing the numbers written as null.
+NON_FINITE_KEY = "non_finite"
 
 
 def check_output_path(
@@ -115,6 +120,40 @@ class TemporaryOutput:
             return False
         opened = os.fstat(self.fd)
         return (named.st_dev, named.st_ino) == (opened.st_dev, opened.st_ino)
+
+
+def strict_json(document: dict, *, indent: int | None = 2) -> str:
+    """`document` as strict JSON (RFC 8259), the text ending with a newline when indented.
+
+    JSON has no NaN or Infinity: each float that is not finite is written as ``null`` and
+    the top-level key :data:`NON_FINITE_KEY` (added only then) maps its JSON Pointer (RFC
+    6901, e.g. ``/model/compliance/bic_gain``) to what it was: ``"NaN"``, ``"Infinity"``
+    or ``"-Infinity"``. Serialised with ``allow_nan=False``, so a value this walk misses
+    is a ValueError (a bug), never invalid JSON.
+    """
+    found: dict[str, str] = {}
+
+    def finite(value: object, pointer: str) -> object:
+        if isinstance(value, dict):
+            return {
+                key: finite(item, f"{pointer}/{str(key).replace('~', '~0').replace('/', '~1')}")
+                for key, item in value.items()
+            }
+        if isinstance(value, list | tuple):
+            return [finite(item, f"{pointer}/{k}") for k, item in enumerate(value)]
+        if isinstance(value, float) and not math.isfinite(value):
+            found[pointer] = "NaN" if math.isnan(value) else f"{'-' if value < 0 else ''}Infinity"
+            return None
+        return value
+
+    clean = finite(document, "")
+    if found:
+        if NON_FINITE_KEY in clean:
+            raise ValueError(f"the document already has a top-level {NON_FINITE_KEY!r} key")
+        clean[NON_FINITE_KEY] = found
+    separators = None if indent is not None else (",", ":")
+    text = json.dumps(clean, indent=indent, separators=separators, allow_nan=False)
+    return text + "\n" if indent is not None else text
 
 
 @contextmanager

@@ -14,13 +14,13 @@ orthographic projection, drag to turn, wheel to zoom): no library, nothing fetch
 from __future__ import annotations
 
 import html
-import json
 import math
 
 import numpy as np
 
 from urdfcal.chain import Chain
 from urdfcal.cpc import CpcModel
+from urdfcal.output import strict_json
 from urdfcal.residuals import predicted_points
 from urdfcal.spatial import axis_motions, invert_transforms
 
@@ -138,7 +138,7 @@ def _round(values: np.ndarray, digits: int) -> list:
 def scene_html(scene: dict) -> str:
     """The view's HTML: a canvas, its controls, the scene as JSON and the inline script."""
     m = scene["magnification"]
-    data = json.dumps(scene, separators=(",", ":")).replace("</", "<\\/")
+    data = strict_json(scene, indent=None).replace("</", "<\\/")  # for JSON.parse
     caption = (
         f"In the {html.escape(scene['frame'])}. Red: nominal URDF (with its fitted base); "
         "blue: calibrated URDF. Dots: measured points (grey train, black ring test; orange: "

@@ -4,7 +4,6 @@ and which joint origins or axes differ."""
 from __future__ import annotations
 
 import argparse
-import json
 
 import numpy as np
 
@@ -19,7 +18,7 @@ from urdfcal.compare import (
     tip_difference,
 )
 from urdfcal.export import origin_from_transform
-from urdfcal.output import atomic_write_text, check_output_path
+from urdfcal.output import atomic_write_text, check_output_path, strict_json
 from urdfcal.simulate import random_configs
 
 
@@ -163,7 +162,7 @@ def run(args: argparse.Namespace) -> int:
     result = compare_urdfs(a, b, base=args.base, tip=args.tip, samples=args.samples, seed=args.seed)
     print(format_comparison(result))
     if args.json:
-        text = json.dumps(result, indent=2) + "\n"
+        text = strict_json(result)
         atomic_write_text(args.json, text, inputs=[args.a, args.b], force=args.force)
         print(f"\nwrote {args.json}")
     return 0

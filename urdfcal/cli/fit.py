@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -29,7 +28,7 @@ from urdfcal.export import edit_urdf
 from urdfcal.frames import IDENTITY, MEASURED_FRAMES, base_warnings, read_world_T_base
 from urdfcal.identify.prior import Prior
 from urdfcal.measurements import read_measurements
-from urdfcal.output import TemporaryOutput, atomic_output, check_output_path
+from urdfcal.output import TemporaryOutput, atomic_output, check_output_path, strict_json
 from urdfcal.overlay import FORMATS as OVERLAY_FORMATS
 from urdfcal.overlay import overlay_yaml
 from urdfcal.progress import Progress
@@ -395,7 +394,7 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
         }
         with contextlib.ExitStack() as stack:  # the report and plot are renamed first
             if args.report:
-                report_text = (json.dumps(report, indent=2) + "\n").encode("utf-8")
+                report_text = strict_json(report).encode("utf-8")
                 report_tmp = stack.enter_context(
                     atomic_output(args.report, inputs=inputs, force=args.force)
                 )
