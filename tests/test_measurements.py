@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import os
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -192,10 +193,10 @@ def test_missing_file_and_directory(tmp_path: Path) -> None:
 def test_unreadable_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     path = write(tmp_path, "j1,j2,j3,x,y,z\n" + ROWS)
 
-    def refuse(self: Path) -> bytes:
+    def refuse(*args, **kwargs) -> int:
         raise PermissionError(13, "Permission denied")
 
-    monkeypatch.setattr(Path, "read_bytes", refuse)
+    monkeypatch.setattr(os, "open", refuse)  # how urdfcal.inputs opens every input
     with pytest.raises(MeasurementError, match=r"cannot read the file \(Permission denied\)"):
         read_measurements(path, JOINTS)
 

@@ -27,6 +27,7 @@ import yaml
 
 from urdfcal.contact_poses import Plate
 from urdfcal.errors import CellError
+from urdfcal.inputs import MAX_YAML_BYTES, check_digits, read_input, shown
 
 __all__ = ["Cells", "format_cells", "read_cells"]
 
@@ -46,17 +47,36 @@ class Cells:
     probe: np.ndarray | None
 
 
+class _Loader(yaml.SafeLoader):
+    """PyYAML's safe loader (plain data, no tags that run code) whose integers have at most
+    :data:`urdfcal.inputs.MAX_DIGITS` digits (they fit a float)."""
+
+
+def _integer(loader: _Loader, node: yaml.ScalarNode) -> int:
+    try:
+        check_digits(str(node.value))
+    except ValueError as err:
+        raise yaml.constructor.ConstructorError(None, None, str(err), node.start_mark) from None
+    return yaml.SafeLoader.construct_yaml_int(loader, node)
+
+
+_Loader.add_constructor("tag:yaml.org,2002:int", _integer)
+
+
 def read_cells(path: str | os.PathLike[str], kind: str) -> Cells:
     """Read the cell file at ``path`` for ``kind`` ``"plane"`` (it must list plates) or
     ``"point"`` (points). Raises CellError with one line naming the file and the entry."""
     name = os.fspath(path)
     try:
-        with open(name, encoding="utf-8") as handle:
-            document = yaml.safe_load(handle)
+        raw = read_input(name, limit=MAX_YAML_BYTES, what="a YAML cell file", error=CellError)
     except OSError as err:
         raise CellError(f"cannot read cell file {name}: {err.strerror}") from err
+    try:
+        document = yaml.load(raw.decode("utf-8"), Loader=_Loader)  # a safe loader
     except (yaml.YAMLError, UnicodeDecodeError) as err:
         raise CellError(f"{name} is not a YAML file: {str(err).splitlines()[0]}") from err
+    except RecursionError:
+        raise CellError(f"{name}: its YAML is nested too deeply to read") from None
     if not isinstance(document, dict):
         raise CellError(f"{name}: expected a mapping with 'plates' or 'points' (and 'probe')")
     _known(name, "the file", document, _TOP)
@@ -77,6 +97,8 @@ def read_cells(path: str | os.PathLike[str], kind: str) -> Cells:
             raise CellError(f"{name}: {where} is not a mapping")
         _known(name, where, entry, _PLATE if kind == "plane" else _POINT)
         ident = entry.get("id")
+        if isinstance(ident, list | dict):
+            raise CellError(f"{name}: {where} id must be a name or number, not {shown(ident)}")
         if ident is None or str(ident).strip() == "":
             raise CellError(f"{name}: {where} has no id")
         ident = str(ident).strip()
@@ -96,7 +118,9 @@ def read_cells(path: str | os.PathLike[str], kind: str) -> Cells:
                 or not isinstance(size, int | float)
                 or not (math.isfinite(size) and size > 0)
             ):
-                raise CellError(f"{name}: {where} size must be a positive number (m), not {size!r}")
+                raise CellError(
+                    f"{name}: {where} size must be a positive number (m), not {shown(size)}"
+                )
             if abs(length - 1.0) > 1e-12:  # a unit normal is kept bit for bit
                 normal = normal / length
             plates.append(Plate(ident, centre, normal, float(size)))
@@ -158,5 +182,7 @@ def _vector(name: str, where: str, value: object) -> np.ndarray:
         or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
         or not all(math.isfinite(v) for v in value)
     ):
-        raise CellError(f"{name}: {where} must be three finite numbers [x, y, z], not {value!r}")
+        raise CellError(
+            f"{name}: {where} must be three finite numbers [x, y, z], not {shown(value)}"
+        )
     return np.array(value, dtype=float)

@@ -11,12 +11,12 @@ from __future__ import annotations
 import json
 import os
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from urdfcal.chain import Chain
 from urdfcal.errors import ReportError, UrdfError
+from urdfcal.inputs import MAX_JSON_BYTES, check_digits, read_input
 from urdfcal.residuals import camera_error_of, camera_summary, summary
 
 __all__ = [
@@ -236,10 +236,13 @@ def _compliance(value, name: str) -> dict[str, tuple[float, float]] | None:
 
 
 def read_json(name: str):
-    """The parsed JSON of the file ``name``; :class:`ReportError` (one line) when it is
-    missing, a folder, unreadable or not JSON."""
+    """The parsed JSON of the file ``name`` (a regular file of at most MAX_JSON_BYTES);
+    :class:`ReportError` (one line) when it is missing, a folder, a device or FIFO, too
+    large, unreadable, not JSON, nested too deeply or holds an integer too long to read."""
     try:
-        text = Path(name).read_text(encoding="utf-8")
+        text = read_input(name, limit=MAX_JSON_BYTES, what="a JSON file", error=ReportError).decode(
+            "utf-8"
+        )
     except FileNotFoundError:
         raise ReportError(f"{name}: no such file (give the JSON report of `urdfcal fit`)") from None
     except IsADirectoryError:
@@ -247,9 +250,21 @@ def read_json(name: str):
     except (OSError, UnicodeDecodeError) as exc:
         raise ReportError(f"{name}: cannot be read ({exc})") from None
     try:
-        return json.loads(text)
+        return json.loads(text, parse_int=_integer)
     except json.JSONDecodeError as exc:
         raise ReportError(f"{name}: not JSON ({exc.msg}, line {exc.lineno})") from None
+    except RecursionError:
+        raise ReportError(
+            f"{name}: its JSON is nested too deeply to read (a fit report nests a few levels)"
+        ) from None
+    except ValueError as exc:  # from _integer
+        raise ReportError(f"{name}: not usable JSON: {exc}") from None
+
+
+def _integer(text: str) -> int:
+    """A JSON integer of at most MAX_DIGITS digits (ValueError beyond)."""
+    check_digits(text)
+    return int(text)
 
 
 def rigid_matrix(value, name: str, key: str = "world_T_base") -> np.ndarray:
@@ -264,7 +279,7 @@ def rigid_matrix(value, name: str, key: str = "world_T_base") -> np.ndarray:
         isinstance(x, (int, float)) and not isinstance(x, bool) for row in value for x in row
     )
     if not numbers:
-        shape = np.shape(value) if isinstance(value, list) else type(value).__name__
+        shape = _shape(value)
         raise ReportError(
             f"{name}: '{key}' must be a 4x4 nested list of numbers (row-major), got {shape}"
         )
@@ -282,6 +297,16 @@ def rigid_matrix(value, name: str, key: str = "world_T_base") -> np.ndarray:
             + ")"
         )
     return T
+
+
+def _shape(value) -> str:
+    """What a JSON value that should be a matrix is: its shape, or its type."""
+    if not isinstance(value, list):
+        return type(value).__name__
+    try:
+        return str(np.shape(value))
+    except ValueError:  # rows of different lengths
+        return f"a ragged list of {len(value)} rows"
 
 
 def _targets(value, name: str) -> dict[str, np.ndarray]:

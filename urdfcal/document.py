@@ -21,6 +21,7 @@ from pathlib import Path
 from lxml import etree
 
 from urdfcal.errors import UrdfError
+from urdfcal.inputs import read_input
 
 #: Larger files are refused before parsing (bytes); real URDFs are well under 5 MB.
 MAX_BYTES = 50 * 2**20
@@ -85,18 +86,19 @@ def read_document(
 def _read_bytes(path: Path) -> bytes:
     if path.is_dir():
         raise UrdfError(f"{path}: is a folder, expected a URDF file")
-    try:
-        with path.open("rb") as file:  # FIFOs and /dev/stdin too: read once, never reopened
-            data = file.read(MAX_BYTES + 1)
+    try:  # FIFOs and /dev/stdin too: read once, never reopened; devices refused
+        data = read_input(
+            path,
+            limit=MAX_BYTES,
+            what="a URDF file",
+            error=UrdfError,
+            fifo=True,
+            typical=" (a URDF is rarely over 5 MB)",
+        )
     except FileNotFoundError:
         raise UrdfError(f"{path}: no such file") from None
     except OSError as exc:
         raise UrdfError(f"{path}: cannot be read ({exc.strerror or exc})") from None
-    if len(data) > MAX_BYTES:
-        raise UrdfError(
-            f"{path.name}: is larger than {MAX_BYTES // 2**20} MB, the most urdfcal reads "
-            "(a URDF is rarely over 5 MB): is it the right file?"
-        )
     if not data.strip():
         raise UrdfError(f"{path.name}: is empty; expected a URDF")
     if data.startswith((b"\xff\xfe", b"\xfe\xff", b"\0\0\xfe\xff", b"<\0", b"\0<", b"\0\0")):

@@ -48,13 +48,13 @@ import os
 import re
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, replace
-from pathlib import Path
 from typing import Protocol
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from urdfcal.errors import MeasurementError, OutputError, UrdfError
+from urdfcal.inputs import MAX_CSV_BYTES, read_input
 from urdfcal.spatial import invert_transforms
 
 __all__ = [
@@ -492,7 +492,10 @@ def _read_joint_table(
     header_line, header_text = first
     before = numbered.before(header_line)  # every line before the header
     delimiter = _detect_delimiter(path, header_line, header_text, warnings)
-    header = [name.strip() for name in next(csv.reader([header_text], delimiter=delimiter))]
+    try:
+        header = [name.strip() for name in next(csv.reader([header_text], delimiter=delimiter))]
+    except csv.Error as error:  # e.g. a field over csv's limit of 131 072 characters
+        raise MeasurementError(f"{path}: line {header_line}: {error}") from None
     joint_names = tuple(joint.name for joint in joints)
     _check_commented_header(path, header, joint_names, before, delimiter)
     _check_header(path, header_line, header)
@@ -646,9 +649,9 @@ def _cells(values: np.ndarray) -> list[object]:
 
 
 def _read_text(path: str) -> str:
-    """The file's text (UTF-8, BOM removed)."""
+    """The file's text (UTF-8, BOM removed); a regular file of at most MAX_CSV_BYTES."""
     try:
-        raw = Path(path).read_bytes()
+        raw = read_input(path, limit=MAX_CSV_BYTES, what="a CSV file", error=MeasurementError)
     except FileNotFoundError:
         raise MeasurementError(f"{path}: no such file") from None
     except IsADirectoryError:
