@@ -20,8 +20,9 @@ import numpy as np
 from lxml import etree
 from scipy.spatial.transform import Rotation
 
-from urdfcal.document import UrdfDocument
+from urdfcal.document import MAX_BYTES, UrdfDocument
 from urdfcal.errors import UrdfError
+from urdfcal.inputs import read_input
 from urdfcal.output import atomic_write_bytes
 
 _NO_AXES: Mapping[str, np.ndarray] = MappingProxyType({})
@@ -200,7 +201,9 @@ def write_urdf(
     else:
         src_path = src
         try:
-            src_text = Path(src_path).read_bytes()
+            src_text = read_input(
+                src_path, limit=MAX_BYTES, what="a URDF file", error=UrdfError, fifo=True
+            )
         except OSError as err:
             raise UrdfError(f"cannot read URDF {os.fspath(src_path)}: {err.strerror}") from err
     try:
