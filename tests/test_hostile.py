@@ -4,6 +4,7 @@ symlinked output's target is never written. Every file is generated here."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -13,11 +14,13 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from urdfcal import cells, compare, measurements
 from urdfcal import document as urdf_document
 from urdfcal.chain import load_chain
 from urdfcal.cli import main
@@ -542,3 +545,190 @@ def test_out_of_memory_while_parsing_says_so(tmp_path) -> None:
         timeout=120,
     )
     assert "big.urdf: not enough memory to parse it" in result.stdout, result
+
+
+# --- 10. reading never runs away: devices, FIFOs, caps, hostile CSV / JSON / YAML --------
+
+IDENTITY_JSON = "[[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]"
+PLATE = "{id: p, centre: [0.5, 0, 0.2], normal: [0, 0, 1], size: 0.2}"
+
+
+def input_commands(clean: dict[str, Path], out: Path) -> dict[str, Callable[[Path], list[str]]]:
+    """Every command and option that reads an input file, given that file."""
+    u, d = str(clean["urdf"]), str(clean["data"])
+    fit = ["fit", u, "-o", str(out / "cal.urdf"), "--quiet"]
+    return {
+        "fit data": lambda f: [*fit[:2], str(f), *fit[2:]],
+        "check data": lambda f: ["check", u, str(f)],
+        "simulate --poses": lambda f: ["simulate", u, "--poses", str(f), "-o", str(out / "s.csv")],
+        "fit --world-T-base": lambda f: [*fit[:2], d, *fit[2:], "--world-T-base", str(f)],
+        "check --world-T-base": lambda f: ["check", u, d, "--world-T-base", str(f)],
+        "plan --cells": lambda f: [
+            *["plan", u, "--kind", "plane", "--cells", str(f), "-o", str(out / "p.csv")]
+        ],
+        "show urdf": lambda f: ["show", str(f)],
+    }
+
+
+def test_devices_and_fifos_are_refused_before_reading(clean, tmp_path, capsys) -> None:
+    """/dev/zero would be read until memory runs out, and a FIFO without a writer would
+    block forever: both are refused by every reader (a FIFO URDF is read, as documented)."""
+    fifo = tmp_path / "stream"
+    os.mkfifo(fifo)
+
+    def unblock() -> None:  # only if a reader wrongly opened the FIFO: fail, do not hang
+        with contextlib.suppress(OSError):
+            os.close(os.open(fifo, os.O_WRONLY | os.O_NONBLOCK))
+
+    timer = threading.Timer(30, unblock)
+    timer.start()
+    try:
+        for name, command in input_commands(clean, tmp_path).items():
+            assert_refused(command(Path("/dev/zero")), capsys, r"/dev/zero: is a device, not a")
+            if name != "show urdf":
+                assert_refused(command(fifo), capsys, r"stream: is a pipe \(FIFO\), not a file")
+    finally:
+        timer.cancel()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["stream"]
+
+
+@pytest.mark.parametrize(
+    ("name", "cap"),
+    [
+        ("fit data", measurements.MAX_CSV_BYTES),
+        ("simulate --poses", measurements.MAX_CSV_BYTES),
+        ("check --world-T-base", compare.MAX_JSON_BYTES),
+        ("fit --world-T-base", compare.MAX_JSON_BYTES),
+        ("plan --cells", cells.MAX_YAML_BYTES),
+    ],
+)
+def test_a_file_over_its_cap_is_refused_unread(name, cap, clean, tmp_path, capsys) -> None:
+    big = tmp_path / "big.input"
+    with big.open("wb") as handle:  # sparse: the size is all that is looked at
+        handle.truncate(cap + 1)
+    command = input_commands(clean, tmp_path)[name]
+    assert_refused(command(big), capsys, rf"big\.input: is larger than {cap // 2**20} MB, the")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["big.input"]
+
+
+def test_caps_apply_to_what_is_read_not_only_to_the_size(clean, tmp_path, monkeypatch) -> None:
+    """A file that grows while it is read (or a FIFO) is cut at its cap plus one byte."""
+    from urdfcal.errors import MeasurementError
+    from urdfcal.inputs import read_input
+
+    path = tmp_path / "a.csv"
+    path.write_bytes(b"x" * 100)
+    real_fstat = os.fstat
+
+    def smaller(fd: int) -> os.stat_result:  # as if the file grew after fstat
+        info = real_fstat(fd)
+        return os.stat_result((info.st_mode, *info[1:6], 10, *info[7:]))
+
+    monkeypatch.setattr(os, "fstat", smaller)
+    assert read_input(path, limit=100, what="a CSV file", error=MeasurementError) == b"x" * 100
+    with pytest.raises(MeasurementError, match="is larger than 0 MB, the most urdfcal reads for"):
+        read_input(path, limit=99, what="a CSV file", error=MeasurementError)
+
+
+#: nine lists of nine references to the one before: 9**9 ones when walked (or printed)
+BOMB = (
+    "[&a [1, 1, 1, 1, 1, 1, 1, 1, 1], "
+    + ", ".join(
+        f"&{b} [{', '.join([f'*{a}'] * 9)}]" for a, b in zip("abcdefgh", "bcdefghi", strict=True)
+    )
+    + "]"
+)
+HOSTILE_INPUTS = {  # what, file content, commands, the one-line error (None: exit 0)
+    "deep JSON": (b"[" * 100_000 + b"]" * 100_000, "world", "nested too deeply to read"),
+    "deep JSON object": (
+        b'{"a":' * 100_000 + b"1" + b"}" * 100_000,
+        "world",
+        "nested too deeply to read",
+    ),
+    "5000-digit JSON integer": (
+        f"[[{'9' * 5000},0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]".encode(),
+        "world",
+        r"not usable JSON: an integer of 5000 digits \(at most 300 are read\)",
+    ),
+    "400-digit JSON integer": (
+        f"[[{'9' * 400},0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]".encode(),
+        "world",
+        "an integer of 400 digits",
+    ),
+    "400-digit report offset": (
+        f'{{"world_T_base": {IDENTITY_JSON}, "targets": {{"tip": [{"9" * 400}, 0, 0]}}}}'.encode(),
+        "check world",
+        "an integer of 400 digits",
+    ),
+    "ragged JSON matrix": (
+        b'{"world_T_base": [[1,0,0,0],[0,1,0],[0,0,1,0],[0,0,0,1]]}',
+        "world",
+        "must be a 4x4 nested list of numbers .*got a ragged list of 4 rows",
+    ),
+    "JSON of binary junk": (bytes(range(256)) * 4, "world", "cannot be read|not JSON"),
+    "JSON with a BOM": (f"\ufeff{IDENTITY_JSON}".encode(), "world", "not JSON"),
+    "empty JSON": (b"", "world", "not JSON"),
+    "CSV header field of 140 000 characters": (
+        None,  # built from the clean data below
+        "csv",
+        r"line \d+: field larger than field limit \(131072\)",
+    ),
+    "CSV of binary junk": (bytes(range(1, 256)) * 40, "csv", r"line \d+: not UTF-8 text"),
+    "CSV of NUL bytes": (b"\0" * 1000, "csv", r"line 1: NUL byte, this is not a text file"),
+    "empty CSV": (b"", "csv", "the file is empty"),
+    "UTF-16 CSV": ("j1,j2\n1,2\n".encode("utf-16"), "csv", "is UTF-16 text; save it as UTF-8"),
+    "YAML of deep lists": (
+        b"[" * 100_000 + b"]" * 100_000,
+        "cells",
+        r"is not a YAML file: exceeded maximum nesting depth \(line 1\)|nested too deeply",
+    ),
+    "YAML alias bomb": (
+        f"plates:\n- {{id: p, centre: {BOMB}}}\n".encode(),
+        "cells",
+        r"plates\[0\] \(p\) centre must be three finite numbers \[x, y, z\], not \[\[",
+    ),
+    "YAML alias bomb as an id": (
+        f"plates:\n- {{id: {BOMB}}}\n".encode(),
+        "cells",
+        r"plates\[0\] id must be a name or number, not \[\[",
+    ),
+    "5000-digit YAML integer": (
+        f"plates:\n- {{id: p, centre: [{'9' * 5000}, 0, 0]}}\n".encode(),
+        "cells",
+        "an integer of 5000 digits",
+    ),
+    "400-digit YAML probe": (
+        f"probe: [{'9' * 400}, 0, 0]\nplates:\n- {PLATE}\n".encode(),
+        "cells",
+        "an integer of 400 digits",
+    ),
+    "YAML python tag": (
+        b"plates: !!python/object/apply:os.system ['touch marker']\n",
+        "cells",
+        "is not a YAML file: could not determine a constructor for the tag .*python/object",
+    ),
+    "YAML of binary junk": (bytes(range(1, 256)) * 4, "cells", "is not a YAML file"),
+}
+GROUPS = {
+    "world": ("fit --world-T-base", "check --world-T-base"),
+    "check world": ("check --world-T-base",),
+    "csv": ("fit data", "check data", "simulate --poses"),
+    "cells": ("plan --cells",),
+}
+
+
+@pytest.mark.parametrize("case", HOSTILE_INPUTS)
+def test_hostile_input_files_are_one_line_errors(case, clean, tmp_path, capsys) -> None:
+    content, group, pattern = HOSTILE_INPUTS[case]
+    if content is None:
+        lines = clean["data"].read_text().splitlines()
+        k = next(i for i, line in enumerate(lines) if not line.startswith("#"))
+        content = "\n".join([*lines[:k], lines[k] + "," + "a" * 140_000, *lines[k + 1 :]]).encode()
+    hostile = tmp_path / "hostile.input"
+    hostile.write_bytes(content)
+    commands_ = input_commands(clean, tmp_path)
+    for name in GROUPS[group]:
+        started = time.monotonic()
+        assert_refused(commands_[name](hostile), capsys, pattern)
+        assert time.monotonic() - started < 20, f"{name} took long"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["hostile.input"]

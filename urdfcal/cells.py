@@ -47,9 +47,10 @@ class Cells:
     probe: np.ndarray | None
 
 
-class _Loader(yaml.SafeLoader):
-    """PyYAML's safe loader (plain data, no tags that run code) whose integers have at most
-    :data:`urdfcal.inputs.MAX_DIGITS` digits (they fit a float)."""
+class _Loader(getattr(yaml, "CSafeLoader", yaml.SafeLoader)):  # type: ignore[misc]
+    """PyYAML's safe loader (plain data, no tags that make objects; libyaml's parser where
+    installed) whose integers have at most :data:`urdfcal.inputs.MAX_DIGITS` digits (they
+    fit a float)."""
 
 
 def _integer(loader: _Loader, node: yaml.ScalarNode) -> int:
@@ -73,6 +74,10 @@ def read_cells(path: str | os.PathLike[str], kind: str) -> Cells:
         raise CellError(f"cannot read cell file {name}: {err.strerror}") from err
     try:
         document = yaml.load(raw.decode("utf-8"), Loader=_Loader)  # a safe loader
+    except yaml.MarkedYAMLError as err:  # what is wrong, and where
+        where = f" (line {err.problem_mark.line + 1})" if err.problem_mark else ""
+        problem = err.problem or str(err).splitlines()[0]
+        raise CellError(f"{name} is not a YAML file: {problem}{where}") from err
     except (yaml.YAMLError, UnicodeDecodeError) as err:
         raise CellError(f"{name} is not a YAML file: {str(err).splitlines()[0]}") from err
     except RecursionError:

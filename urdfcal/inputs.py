@@ -24,7 +24,7 @@ StrPath = str | os.PathLike[str]
 #: ``--world-T-base`` file, a YAML file (cells). A URDF's is :data:`urdfcal.document.MAX_BYTES`.
 MAX_CSV_BYTES = 2**30
 MAX_JSON_BYTES = 64 * 2**20
-MAX_YAML_BYTES = 16 * 2**20
+MAX_YAML_BYTES = 2**20
 
 #: Bytes asked of the system per read once a file's size is exceeded (or unknown).
 _CHUNK = 16 * 2**20
