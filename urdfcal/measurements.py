@@ -46,6 +46,7 @@ import itertools
 import math
 import os
 import re
+from collections import Counter
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Protocol
@@ -298,7 +299,8 @@ def read_measurements(
         )
     ignored = tuple(name for name in header if name not in joint_names and name not in reserved)
     if ignored:
-        warnings.append(f"{path}: ignoring columns: {', '.join(ignored)}")
+        more = f" and {len(ignored) - 20} more" if len(ignored) > 20 else ""
+        warnings.append(f"{path}: ignoring columns: {', '.join(ignored[:20])}{more}")
     groups = None if group_column is None else np.array([c.strip() for c in cells[group_column]])
     if contact_kind is not None:
         if pose_of == "world-in-tip":
@@ -702,7 +704,8 @@ def _check_header(path: str, line: int, header: list[str]) -> None:
         raise MeasurementError(
             f"{path}: line {line}: header column {header.index('') + 1} has no name{hint}"
         )
-    duplicates = sorted({name for name in header if header.count(name) > 1}, key=header.index)
+    counts = Counter(header)  # in header order: linear, also for 100 000 columns
+    duplicates = [name for name, count in counts.items() if count > 1]
     if duplicates:
         names = ", ".join(repr(name) for name in duplicates)
         raise MeasurementError(
