@@ -669,9 +669,57 @@ HOSTILE_INPUTS = {  # what, file content, commands, the one-line error (None: ex
     "JSON with a BOM": (f"\ufeff{IDENTITY_JSON}".encode(), "world", "not JSON"),
     "empty JSON": (b"", "world", "not JSON"),
     "CSV header field of 140 000 characters": (
-        None,  # built from the clean data below
+        lambda head, rows: [head + "," + "a" * 140_000, *(r + ",0" for r in rows)],
         "csv",
         r"line \d+: field larger than field limit \(131072\)",
+    ),
+    "CSV cell of 140 000 characters": (
+        lambda head, rows: [head, rows[0].replace(",", "," + "1" * 140_000, 1), *rows[1:]],
+        "csv",
+        r"line \d+: field larger than field limit \(131072\)",
+    ),
+    "CSV cell of 5000 digits": (
+        lambda head, rows: [head, "9" * 5000 + rows[0][rows[0].index(",") :], *rows[1:]],
+        "csv",
+        r"line \d+, column 'j1': '9{27}\.\.\.9{28}' is not a finite number$",
+    ),
+    "CSV cell 1e999": (
+        lambda head, rows: [head, *rows[:3], "1e999" + rows[3][rows[3].index(",") :], *rows[4:]],
+        "csv",
+        r"line \d+, column 'j1': '1e999' is not a finite number",
+    ),
+    "CSV NaN cell": (
+        lambda head, rows: [head, "nan" + rows[0][rows[0].index(",") :], *rows[1:]],
+        "csv",
+        r"line \d+, column 'j1': 'nan' is not a finite number",
+    ),
+    "CSV -inf cell": (
+        lambda head, rows: [head, "-inf" + rows[0][rows[0].index(",") :], *rows[1:]],
+        "csv",
+        r"line \d+, column 'j1': '-inf' is not a finite number",
+    ),
+    "CSV duplicated header": (
+        lambda head, rows: [head + ",j2", *(r + ",0" for r in rows)],
+        "csv",
+        r"line \d+: duplicate column\(s\) 'j2' in the header",
+    ),
+    "CSV of 100 000 columns, one duplicated": (
+        lambda head, rows: [
+            head + "".join(f",c{k}" for k in range(100_000)) + ",c7",
+            *(r + ",0" * 100_001 for r in rows[:3]),
+        ],
+        "csv",
+        r"line \d+: duplicate column\(s\) 'c7' in the header",
+    ),
+    "CSV row with invalid UTF-8": (
+        lambda head, rows: [head, *rows[:5], rows[5] + "\udcff", *rows[6:]],
+        "csv",
+        r"line \d+: not UTF-8 text \(byte 0xff\); save the file as UTF-8 CSV",
+    ),
+    "CSV row with a NUL byte": (
+        lambda head, rows: [head, *rows[:5], rows[5].replace(",", ",\0", 1), *rows[6:]],
+        "csv",
+        r"line \d+: NUL byte, this is not a text file",
     ),
     "CSV of binary junk": (bytes(range(1, 256)) * 40, "csv", r"line \d+: not UTF-8 text"),
     "CSV of NUL bytes": (b"\0" * 1000, "csv", r"line 1: NUL byte, this is not a text file"),
@@ -720,10 +768,11 @@ GROUPS = {
 @pytest.mark.parametrize("case", HOSTILE_INPUTS)
 def test_hostile_input_files_are_one_line_errors(case, clean, tmp_path, capsys) -> None:
     content, group, pattern = HOSTILE_INPUTS[case]
-    if content is None:
+    if callable(content):  # an edit of the clean data: (header, rows) -> lines
         lines = clean["data"].read_text().splitlines()
         k = next(i for i, line in enumerate(lines) if not line.startswith("#"))
-        content = "\n".join([*lines[:k], lines[k] + "," + "a" * 140_000, *lines[k + 1 :]]).encode()
+        edited = content(lines[k], lines[k + 1 :])
+        content = "\n".join([*lines[:k], *edited, ""]).encode("utf-8", "surrogateescape")
     hostile = tmp_path / "hostile.input"
     hostile.write_bytes(content)
     commands_ = input_commands(clean, tmp_path)
@@ -732,3 +781,20 @@ def test_hostile_input_files_are_one_line_errors(case, clean, tmp_path, capsys) 
         assert_refused(commands_[name](hostile), capsys, pattern)
         assert time.monotonic() - started < 20, f"{name} took long"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["hostile.input"]
+
+
+@pytest.mark.parametrize("variant", ["BOM", "CRLF", "BOM and CRLF", "CR"])
+def test_csv_encodings_read_like_the_clean_file(variant, clean, tmp_path, capsys) -> None:
+    """A UTF-8 BOM and Windows (or old Mac) line ends change nothing: `check` prints the
+    same residuals as on the clean file."""
+    text = clean["data"].read_text()
+    ends = {"BOM": "\n", "CRLF": "\r\n", "BOM and CRLF": "\r\n", "CR": "\r"}[variant]
+    edited = ("\ufeff" if "BOM" in variant else "") + text.replace("\n", ends)
+    path = tmp_path / "edited.csv"
+    path.write_bytes(edited.encode("utf-8"))
+    outputs = []
+    for data in (clean["data"], path):
+        capsys.readouterr()
+        assert main(["check", str(clean["urdf"]), str(data)]) == 0
+        outputs.append(capsys.readouterr().out.replace(str(data), "DATA"))
+    assert outputs[0] == outputs[1] and "train" in outputs[0]

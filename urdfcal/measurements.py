@@ -55,7 +55,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from urdfcal.errors import MeasurementError, OutputError, UrdfError
-from urdfcal.inputs import MAX_CSV_BYTES, read_input
+from urdfcal.inputs import MAX_CSV_BYTES, read_input, shown
 from urdfcal.spatial import invert_transforms
 
 __all__ = [
@@ -944,9 +944,9 @@ def _number(path: str, column: str, cell: str, line: int, allow_empty: bool) -> 
         value = float(cell)
     except ValueError:
         hint = " (use '.' as the decimal separator)" if "," in cell else ""
-        raise MeasurementError(f"{where}: {cell!r} is not a number{hint}") from None
+        raise MeasurementError(f"{where}: {shown(cell)} is not a number{hint}") from None
     if not math.isfinite(value):
-        raise MeasurementError(f"{where}: {cell!r} is not a finite number")
+        raise MeasurementError(f"{where}: {shown(cell)} is not a finite number")
     return value
 
 
