@@ -17,6 +17,7 @@ import numpy as np
 from urdfcal.chain import Chain
 from urdfcal.errors import ReportError, UrdfError
 from urdfcal.inputs import MAX_JSON_BYTES, check_digits, read_input
+from urdfcal.ranges import JointRange, ranges_from_report
 from urdfcal.residuals import camera_error_of, camera_summary, summary
 
 __all__ = [
@@ -75,11 +76,11 @@ class BaseReport:
     tip: str | None
     joints: tuple[str, ...] | None = None
     tip_T_measured: np.ndarray | None = None
-    #: joint name -> (coefficient rad/(N·m), reference torque N·m) of a compliance term
-    compliance: dict[str, tuple[float, float]] | None = None
     #: a contact fit's probe (3,) tip frame, m, and planes {id: (4,) normal, offset m} or
     #: points {id: (3,) m} in the base frame: (probe, "plane" | "point", by id), or None
     contact: tuple[np.ndarray, str, dict[str, np.ndarray]] | None = None
+    #: the fit's per-joint train ranges (``joint_ranges``; None in a report without them)
+    ranges: tuple[JointRange, ...] | None = None
 
     def contact_geometry(self, kind: str, ids: tuple[str, ...]):
         """The :class:`~urdfcal.identify.contact.ContactGeometry` of the data's ``ids``
@@ -160,7 +161,6 @@ def read_base_report(path: str | os.PathLike[str]) -> BaseReport:
     chain = report.get("chain") if isinstance(report.get("chain"), dict) else {}
     base, tip, joints = chain.get("base"), chain.get("tip"), chain.get("joints")
     named = isinstance(joints, list) and all(isinstance(j, str) for j in joints)
-    model = report.get("model") if isinstance(report.get("model"), dict) else {}
     return BaseReport(
         name,
         world_T_base,
@@ -169,8 +169,8 @@ def read_base_report(path: str | os.PathLike[str]) -> BaseReport:
         tip if isinstance(tip, str) else None,
         tuple(joints) if named else None,
         tip_T_measured,
-        compliance=_compliance(model.get("compliance_terms"), name),
         contact=_contact(report, name),
+        ranges=ranges_from_report(report.get("joint_ranges"), name),
     )
 
 
@@ -212,27 +212,6 @@ def _contact(report: dict, name: str):
                 raise ReportError(f"{name}: point '{cid}' needs 'xyz_m': three finite numbers")
             out[str(cid)] = np.array(entry["xyz_m"], dtype=float)
     return probe, kind, out
-
-
-def _compliance(value, name: str) -> dict[str, tuple[float, float]] | None:
-    """The report's ``model.compliance_terms`` as {joint: (rad/(N·m), reference N·m)}."""
-    if value is None:
-        return None
-    if not isinstance(value, dict):
-        raise ReportError(f"{name}: 'model.compliance_terms' must map joint names to terms")
-    out = {}
-    for joint, term in value.items():
-        numbers = [
-            term.get(k) if isinstance(term, dict) else None
-            for k in ("deg_per_nm", "reference_torque_nm")
-        ]
-        if not all(isinstance(x, (int, float)) and np.isfinite(x) for x in numbers):
-            raise ReportError(
-                f"{name}: compliance term '{joint}' needs finite 'deg_per_nm' and "
-                "'reference_torque_nm'"
-            )
-        out[str(joint)] = (float(np.deg2rad(numbers[0])), float(numbers[1]))
-    return out
 
 
 def read_json(name: str):
@@ -448,11 +427,19 @@ def check_same_joints(chain_a: Chain, chain_b: Chain, name_a: str = "a", name_b:
     raise UrdfError(f"the actuated joints on {where} differ: {'; '.join(parts)}")
 
 
-def tip_difference(chain_a: Chain, chain_b: Chain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def tip_difference(
+    chain_a: Chain,
+    chain_b: Chain,
+    q: np.ndarray,
+    world_T_bases: tuple[np.ndarray, np.ndarray] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """(position (N,) m, rotation (N,) rad): how far b's tip is from a's for joint values q
     (N, n), rad or m, both in the base-link frame (the chains share the base link's name
-    and their actuated joints, see :func:`check_same_joints`)."""
+    and their actuated joints, see :func:`check_same_joints`), or, given ``world_T_bases``
+    (each chain's base link in one measurement frame, (4, 4), m), in that frame."""
     T_a, T_b = chain_a.fk(q), chain_b.fk(q)
+    if world_T_bases is not None:
+        T_a, T_b = world_T_bases[0] @ T_a, world_T_bases[1] @ T_b
     position = np.linalg.norm(T_b[:, :3, 3] - T_a[:, :3, 3], axis=1)
     return position, rotation_angles(T_a[:, :3, :3], T_b[:, :3, :3])
 
