@@ -31,6 +31,7 @@ from urdfcal.chain import Chain
 from urdfcal.compare import BaseReport
 from urdfcal.errors import CompensationError, MeasurementError
 from urdfcal.identify.compliance import Compliance, GravityModel
+from urdfcal.inputs import read_input, require_file
 from urdfcal.measurements import _detect_delimiter, _from_si, _read_joint_table, _read_text
 
 __all__ = [
@@ -129,7 +130,11 @@ def compensate(compliance: Compliance, q: np.ndarray, direction: str) -> np.ndar
 
 
 def sha256_of(path: str | os.PathLike[str]) -> str:
-    """The SHA-256 (hex) of a file's bytes."""
+    """The SHA-256 (hex) of a file's bytes (an input read before: a regular file, so a FIFO
+    or device given as the input is an error here, not a read without end)."""
+    require_file(
+        path, what="a file (its SHA-256 goes into the compensation file)", error=CompensationError
+    )
     digest = hashlib.sha256()
     with open(path, "rb") as handle:
         for block in iter(lambda: handle.read(1 << 20), b""):
@@ -219,12 +224,7 @@ def read_compensation(path: str | os.PathLike[str]) -> CompensationFile:
     CompensationError with one line naming the file and the entry."""
     name = os.fspath(path)
     try:
-        with open(name, "rb") as handle:  # bounded, also for a FIFO
-            raw = handle.read(MAX_BYTES + 1)
-        if len(raw) > MAX_BYTES:
-            raise CompensationError(
-                f"{name}: is larger than {MAX_BYTES // 1024} kB: not a compensation file"
-            )
+        raw = read_input(name, limit=MAX_BYTES, what="a compensation YAML", error=CompensationError)
         document = yaml.safe_load(raw.decode("utf-8"))
     except FileNotFoundError:
         raise CompensationError(

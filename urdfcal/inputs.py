@@ -75,6 +75,13 @@ def read_input(
     return b"".join(chunks)
 
 
+def require_file(path: StrPath, *, what: str, error: type[UrdfcalError]) -> None:
+    """Raise `error` (one line) unless `path` is a regular file (a symlink is followed), for
+    a reader that streams a file read before (e.g. to hash it); OSError propagates."""
+    name = os.fspath(path)
+    _check_kind(name, os.stat(name).st_mode, what, error, fifo=False)
+
+
 def _check_kind(name: str, mode: int, what: str, error: type[UrdfcalError], fifo: bool) -> None:
     """Raise `error` unless `mode` is a regular file (or, with `fifo`, a FIFO); a folder
     is IsADirectoryError, for the caller's own message."""

@@ -567,7 +567,7 @@ def _write_compensation(
     )
     _write(urdf_tmp, text, urdf_path)
     verify_urdf(
-        urdf_tmp, chain, exported.world_T_base, compensation.model, q, exported.tip_T_measured
+        urdf_tmp.path, chain, exported.world_T_base, compensation.model, q, exported.tip_T_measured
     )
     targets = None
     if compensation.targets is not None:
