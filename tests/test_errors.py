@@ -19,6 +19,7 @@ import pytest
 
 from tests.conftest import SAMPLES
 from urdfcal.cli import main
+from urdfcal.output import TemporaryOutput
 
 ROBOT = """<?xml version="1.0"?>
 <robot name="r3">
@@ -859,17 +860,17 @@ def test_interrupted_while_writing(
 
     (fit_inputs.out / "o.urdf").write_text("old urdf")
     (fit_inputs.out / "r.json").write_text("old report")
-    real_write = Path.write_bytes
+    real_write = TemporaryOutput.write_bytes
     interrupted = []
 
-    def write_bytes(self: Path, content: bytes) -> int:
-        if (stage == "urdf") == self.name.startswith(".o.urdf"):
+    def write_bytes(self: TemporaryOutput, content: bytes) -> int:
+        if (stage == "urdf") == self.path.name.startswith(".o.urdf"):
             real_write(self, content[: len(content) // 2])
-            interrupted.append(self.name)
+            interrupted.append(self.path.name)
             raise error("disk full") if error is OSError else error()
         return real_write(self, content)
 
-    monkeypatch.setattr(Path, "write_bytes", write_bytes)
+    monkeypatch.setattr(TemporaryOutput, "write_bytes", write_bytes)
     before = fit_inputs.snapshot()
     rc, err, _ = fit_inputs.run([*FIT, "--force"])
     assert interrupted and interrupted[0].endswith(".tmp.urdf" if stage == "urdf" else ".tmp")
@@ -881,10 +882,14 @@ def test_interrupted_while_writing(
 def test_simulate_interrupted_while_writing_the_true_urdf(
     fit_inputs: Workspace, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    def write_bytes(self: Path, content: bytes) -> int:
-        raise KeyboardInterrupt
+    real_write = TemporaryOutput.write_bytes
 
-    monkeypatch.setattr(Path, "write_bytes", write_bytes)
+    def write_bytes(self: TemporaryOutput, content: bytes) -> int:
+        if self.path.name.startswith(".t.urdf"):  # the CSV is written, the true URDF not
+            raise KeyboardInterrupt
+        return real_write(self, content)
+
+    monkeypatch.setattr(TemporaryOutput, "write_bytes", write_bytes)
     rc, err, _ = fit_inputs.run(
         ["simulate", "IN/r.urdf", "-o", "OUT/s.csv", "--true-urdf", "OUT/t.urdf"]
     )
@@ -895,12 +900,12 @@ def test_simulate_interrupted_while_writing_the_true_urdf(
 def test_failed_report_leaves_nothing(
     fit_inputs: Workspace, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import urdfcal.api as fit
+    import urdfcal.output as output
 
     def bad_report(*args, **kwargs):
         raise TypeError("Object of type float32 is not JSON serializable")
 
-    monkeypatch.setattr(fit.json, "dumps", bad_report)
+    monkeypatch.setattr(output.json, "dumps", bad_report)
     fit_inputs.fails(FIT, "internal error: TypeError", status=1)
 
 

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import contextlib
 import copy
-import json
 import os
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
@@ -37,7 +36,13 @@ from urdfcal.frames import IDENTITY, base_warnings, read_world_T_base
 from urdfcal.identify.prior import Prior
 from urdfcal.measurements import Measurements, check_column_names
 from urdfcal.measurements import read_measurements as _read_csv
-from urdfcal.output import StrPath, atomic_output, check_output_path
+from urdfcal.output import (
+    StrPath,
+    TemporaryOutput,
+    atomic_output,
+    check_output_path,
+    strict_json,
+)
 from urdfcal.report import build_report
 from urdfcal.residuals import camera_errors, orientation_errors, position_errors
 
@@ -425,7 +430,7 @@ class Calibrated:
         with atomic_output(path, inputs=inputs, force=force, suffix=".urdf") as tmp:
             _write(tmp, self.urdf_text, path)
             verify_urdf(
-                tmp,
+                tmp.path,
                 self.robot.chain,
                 exported.world_T_base,
                 model,
@@ -437,7 +442,7 @@ class Calibrated:
                     report_tmp = stack.enter_context(
                         atomic_output(report, inputs=inputs, force=force)
                     )
-                    _write(report_tmp, (json.dumps(full, indent=2) + "\n").encode("utf-8"), report)
+                    _write(report_tmp, strict_json(full).encode("utf-8"), report)
                 if compensation is not None:
                     self._write_compensation(stack, compensation, inputs, force)
                 if overlay is not None:
@@ -446,7 +451,7 @@ class Calibrated:
                     )
                     _write(overlay_tmp, overlay_text.encode("utf-8"), overlay)
                 if plot is not None:
-                    self._plot(plot, full, inputs, force, tmp)
+                    self._plot(plot, full, inputs, force, tmp.path)
         return Written(tuple(outputs.written()), tuple(overlay_warnings))
 
     def _write_compensation(
@@ -464,7 +469,7 @@ class Calibrated:
         _write(urdf_tmp, urdf_text, urdf_path)
         origins = exported.origins
         verify_urdf(
-            urdf_tmp,
+            urdf_tmp.path,
             self.robot.chain,
             origins.world_T_base,
             compensation.model,
@@ -777,7 +782,7 @@ def _hold_out(data: Measurements, fraction: float, seed: int) -> Measurements:
     return replace(data, split=split)
 
 
-def _write(tmp: Path, data: bytes, target: StrPath) -> None:
+def _write(tmp: TemporaryOutput, data: bytes, target: StrPath) -> None:
     try:
         tmp.write_bytes(data)
     except OSError as err:

@@ -46,9 +46,9 @@ import itertools
 import math
 import os
 import re
+from collections import Counter
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, replace
-from pathlib import Path
 from typing import Protocol
 
 import numpy as np
@@ -56,6 +56,7 @@ from numpy.typing import ArrayLike
 from scipy.spatial.transform import Rotation
 
 from urdfcal.errors import MeasurementError, OutputError, UrdfError
+from urdfcal.inputs import MAX_CSV_BYTES, read_input, shown
 from urdfcal.spatial import invert_transforms
 
 __all__ = [
@@ -449,7 +450,8 @@ def read_measurements(
         )
     ignored = tuple(name for name in header if name not in joint_names and name not in reserved)
     if ignored:
-        warnings.append(f"{path}: ignoring columns: {', '.join(ignored)}")
+        more = f" and {len(ignored) - 20} more" if len(ignored) > 20 else ""
+        warnings.append(f"{path}: ignoring columns: {', '.join(ignored[:20])}{more}")
     groups = None if group_column is None else np.array([c.strip() for c in cells[group_column]])
     if contact_kind is not None:
         if pose_of == "world-in-tip":
@@ -643,7 +645,10 @@ def _read_joint_table(
     header_line, header_text = first
     before = numbered.before(header_line)  # every line before the header
     delimiter = _detect_delimiter(path, header_line, header_text, warnings)
-    header = [name.strip() for name in next(csv.reader([header_text], delimiter=delimiter))]
+    try:
+        header = [name.strip() for name in next(csv.reader([header_text], delimiter=delimiter))]
+    except csv.Error as error:  # e.g. a field over csv's limit of 131 072 characters
+        raise MeasurementError(f"{path}: line {header_line}: {error}") from None
     joint_names = tuple(joint.name for joint in joints)
     _check_commented_header(path, header, joint_names, before, delimiter)
     _check_header(path, header_line, header)
@@ -797,9 +802,9 @@ def _cells(values: np.ndarray) -> list[object]:
 
 
 def _read_text(path: str) -> str:
-    """The file's text (UTF-8, BOM removed)."""
+    """The file's text (UTF-8, BOM removed); a regular file of at most MAX_CSV_BYTES."""
     try:
-        raw = Path(path).read_bytes()
+        raw = read_input(path, limit=MAX_CSV_BYTES, what="a CSV file", error=MeasurementError)
     except FileNotFoundError:
         raise MeasurementError(f"{path}: no such file") from None
     except IsADirectoryError:
@@ -850,7 +855,8 @@ def _check_header(path: str, line: int, header: list[str]) -> None:
         raise MeasurementError(
             f"{path}: line {line}: header column {header.index('') + 1} has no name{hint}"
         )
-    duplicates = sorted({name for name in header if header.count(name) > 1}, key=header.index)
+    counts = Counter(header)  # in header order: linear, also for 100 000 columns
+    duplicates = [name for name, count in counts.items() if count > 1]
     if duplicates:
         names = ", ".join(repr(name) for name in duplicates)
         raise MeasurementError(
@@ -1089,9 +1095,9 @@ def _number(path: str, column: str, cell: str, line: int, allow_empty: bool) -> 
         value = float(cell)
     except ValueError:
         hint = " (use '.' as the decimal separator)" if "," in cell else ""
-        raise MeasurementError(f"{where}: {cell!r} is not a number{hint}") from None
+        raise MeasurementError(f"{where}: {shown(cell)} is not a number{hint}") from None
     if not math.isfinite(value):
-        raise MeasurementError(f"{where}: {cell!r} is not a finite number")
+        raise MeasurementError(f"{where}: {shown(cell)} is not a finite number")
     return value
 
 

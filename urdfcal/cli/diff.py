@@ -4,12 +4,11 @@ and which joint origins or axes differ."""
 from __future__ import annotations
 
 import argparse
-import json
 
 from urdfcal.cli.common import add_chain_options, document_from_args, file_name, positive_int
 from urdfcal.diffing import diff_urdfs
 from urdfcal.frames import IDENTITY, read_world_T_base
-from urdfcal.output import atomic_write_text, check_output_path
+from urdfcal.output import atomic_write_text, check_output_path, strict_json
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -114,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
     )
     print(format_comparison(result))
     if args.json:
-        text = json.dumps(result, indent=2) + "\n"
+        text = strict_json(result)
         atomic_write_text(args.json, text, inputs=inputs, force=args.force)
         print(f"\nwrote {args.json}")
     return 0
