@@ -18,9 +18,6 @@ from urdfcal.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLES = ROOT / "sample_robots"
-#: CLI modules not yet reduced to parse-call-print: they may still import the internals
-#: (a shrinking list; issue 19).
-NOT_YET_THIN = {"simulate"}
 INTERNALS = ("urdfcal.identify", "urdfcal.cpc", "urdfcal.export")
 
 
@@ -109,11 +106,11 @@ def test_from_arrays_takes_a_dataframe():
 
 
 def test_cli_modules_call_the_api_not_the_internals():
-    """The converted commands' modules import nothing from identify/, cpc or export."""
+    """No CLI module imports anything from identify/, cpc or export: they call the API."""
     offenders = []
-    for path in sorted((ROOT / "urdfcal" / "cli").glob("*.py")):
-        if path.stem in NOT_YET_THIN:
-            continue
+    paths = sorted((ROOT / "urdfcal" / "cli").glob("*.py"))
+    assert len(paths) >= 10
+    for path in paths:
         for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
             names = []
             if isinstance(node, ast.ImportFrom) and node.module:
@@ -124,8 +121,6 @@ def test_cli_modules_call_the_api_not_the_internals():
                 if any(name == m or name.startswith(m + ".") for m in INTERNALS):
                     offenders.append(f"{path.name}: {name}")
     assert offenders == []
-    present = {p.stem for p in (ROOT / "urdfcal" / "cli").glob("*.py")}
-    assert NOT_YET_THIN <= present  # a module converted or gone leaves the list
 
 
 def test_import_urdfcal_is_quick():
@@ -140,3 +135,36 @@ def test_import_urdfcal_is_quick():
     assert urdfcal.fit.__module__ == "urdfcal.api"
     with pytest.raises(AttributeError, match="no attribute 'nope'"):
         urdfcal.nope  # noqa: B018
+
+
+def test_simulate_twin_writes_what_the_cli_writes_and_fits_exactly(tmp_path, capsys):
+    robot = urdfcal.load_robot(SAMPLES / "puma560.urdf")
+    options = urdfcal.SimulateOptions(random=30, test=4, noise_mm=0.0, noise_deg=0.0, seed=3)
+    sim = urdfcal.simulate_measurements(robot, options)
+    written = sim.write(tmp_path / "a.csv", true_urdf=tmp_path / "a.urdf")
+    assert [what for _, what in written] == ["30 train + 4 test rows, pose data", "the true robot"]
+    args = ["simulate", str(SAMPLES / "puma560.urdf"), "-o", str(tmp_path / "b.csv")]
+    args += ["--true-urdf", str(tmp_path / "b.urdf"), "--random", "30", "--test", "4"]
+    assert main([*args, "--noise-mm", "0", "--noise-deg", "0", "--seed", "3"]) == 0
+    assert (tmp_path / "a.csv").read_bytes() == (tmp_path / "b.csv").read_bytes()
+    assert (tmp_path / "a.urdf").read_bytes() == (tmp_path / "b.urdf").read_bytes()
+    assert sim.true_urdf() == (tmp_path / "a.urdf").read_bytes()
+    # noise-free: the fit reproduces the true robot on unseen configurations
+    cal = urdfcal.fit(robot, sim.data, urdfcal.FitOptions(model="full"))
+    truth = sim.truth.world_T_base @ sim.truth.chain.fk(sim.data.test.q)
+    assert np.max(np.abs(cal.predict(sim.data.test.q) - truth)) < 1e-9
+    diff = urdfcal.diff_urdfs(tmp_path / "a.urdf", SAMPLES / "puma560.urdf", samples=20)
+    assert diff["tip_difference"]["position_mm"]["max"] > 0.1
+    assert {j["status"] for j in diff["joints"]} == {"changed"}
+    assert urdfcal.diff_urdfs(tmp_path / "a.urdf", tmp_path / "b.urdf", samples=5)["joints"] == []
+    capsys.readouterr()
+    assert main(["show", str(SAMPLES / "puma560.urdf")]) == 0
+    assert capsys.readouterr().out == robot.describe() + "\n"
+
+
+def test_simulate_options_of_another_kind_are_errors():
+    robot = urdfcal.load_robot(SAMPLES / "puma560.urdf")
+    with pytest.raises(urdfcal.UrdfcalError, match="--planes is for --kind plane or point"):
+        urdfcal.simulate_measurements(robot, urdfcal.SimulateOptions(planes=3))
+    with pytest.raises(urdfcal.UrdfcalError, match="--noise-mm is for --kind tracker"):
+        urdfcal.simulate_measurements(robot, urdfcal.SimulateOptions(kind="plane", noise_mm=1.0))

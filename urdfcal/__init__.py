@@ -53,6 +53,9 @@ _LAZY = {
     "plan_contact": "urdfcal.plan",
     "plan_d_optimal": "urdfcal.plan",
     "plan_per_joint": "urdfcal.plan",
+    "SimulateOptions": "urdfcal.simulating",
+    "Simulation": "urdfcal.simulating",
+    "simulate_measurements": "urdfcal.simulating",
     "Source": "urdfcal.extract",
     "Thresholds": "urdfcal.extract",
 }
@@ -67,6 +70,8 @@ __all__ = [
     "Measurements",
     "OutputError",
     "Outputs",
+    "SimulateOptions",
+    "Simulation",
     "Source",
     "Thresholds",
     "Reference",
@@ -87,6 +92,7 @@ __all__ = [
     "read_compensation",
     "read_measurements",
     "read_reference",
+    "simulate_measurements",
 ]
 
 if TYPE_CHECKING:
@@ -107,6 +113,7 @@ if TYPE_CHECKING:
     from urdfcal.extract import extract as extract_measurements
     from urdfcal.measurements import Measurements
     from urdfcal.plan import plan_contact, plan_d_optimal, plan_per_joint
+    from urdfcal.simulating import SimulateOptions, Simulation, simulate_measurements
 
 
 def __getattr__(name: str) -> Any:
