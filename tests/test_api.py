@@ -168,3 +168,23 @@ def test_simulate_options_of_another_kind_are_errors():
         urdfcal.simulate_measurements(robot, urdfcal.SimulateOptions(planes=3))
     with pytest.raises(urdfcal.UrdfcalError, match="--noise-mm is for --kind tracker"):
         urdfcal.simulate_measurements(robot, urdfcal.SimulateOptions(kind="plane", noise_mm=1.0))
+
+
+def test_docstring_examples(monkeypatch):
+    """The examples in the public modules' docstrings run (``robot``, ``data`` and a fitted
+    ``cal`` of the PUMA 560 sample are given to them)."""
+    import doctest
+
+    from urdfcal import api, checking, diffing, measurements, simulating
+
+    monkeypatch.chdir(ROOT)
+    robot = urdfcal.load_robot("sample_robots/puma560.urdf")
+    data = urdfcal.read_measurements("sample_robots/puma560.csv", robot)
+    cal = urdfcal.fit(robot, data, urdfcal.FitOptions(model="full"))
+    given = {"robot": robot, "data": data, "cal": cal}
+    attempted = 0
+    for module in (urdfcal, api, checking, diffing, measurements, simulating):
+        result = doctest.testmod(module, extraglobs=given, optionflags=doctest.ELLIPSIS)
+        assert result.failed == 0, module.__name__
+        attempted += result.attempted
+    assert attempted >= 40

@@ -7,9 +7,11 @@ functions below, which return objects and bytes) → :mod:`urdfcal.cli` (parse, 
 print). Only :meth:`Calibrated.write` and the ``write_*`` methods write files.
 
 >>> import urdfcal
->>> robot = urdfcal.load_robot("sample_robots/puma560.urdf")  # doctest: +SKIP
->>> data = urdfcal.read_measurements("sample_robots/puma560.csv", robot)  # doctest: +SKIP
->>> cal = urdfcal.fit(robot, data, urdfcal.FitOptions(model="auto"))  # doctest: +SKIP
+>>> robot = urdfcal.load_robot("sample_robots/puma560.urdf")
+>>> data = urdfcal.read_measurements("sample_robots/puma560.csv", robot)
+>>> cal = urdfcal.fit(robot, data, urdfcal.FitOptions(model="full"))
+>>> cal.urdf_text.startswith(b"<?xml")
+True
 
 The public names are imported on first use, so ``import urdfcal`` stays quick.
 """

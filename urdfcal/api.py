@@ -8,9 +8,10 @@ written unless :meth:`Calibrated.write` is called, with the CLI's atomic, no-clo
 >>> import urdfcal
 >>> robot = urdfcal.load_robot("sample_robots/puma560.urdf")
 >>> data = urdfcal.read_measurements("sample_robots/puma560.csv", robot)
->>> cal = urdfcal.fit(robot, data, urdfcal.FitOptions())
->>> cal.predict(data.q[:2]).shape
-(2, 4, 4)
+>>> data.q.shape[1] == len(robot.joint_names)
+True
+
+Then ``cal = urdfcal.fit(robot, data, urdfcal.FitOptions())`` (see :func:`fit`).
 """
 
 from __future__ import annotations
@@ -84,12 +85,20 @@ class Robot:
         return self.chain.document.data
 
     def fk(self, q: np.ndarray) -> np.ndarray:
-        """Nominal base_T_tip (N, 4, 4), m, at joint values q (N, n), rad or m."""
+        """Nominal base_T_tip (N, 4, 4), m, at joint values q (N, n), rad or m.
+
+        >>> robot.fk(np.zeros((1, 6))).shape
+        (1, 4, 4)
+        """
         return self.chain.fk(q)
 
     def describe(self) -> str:
         """The chain as ``urdfcal show`` prints it: per joint its type, sign, URDF axis and
-        the next frame's axis and offset (mm) in its CPC frame."""
+        the next frame's axis and offset (mm) in its CPC frame.
+
+        >>> robot.describe().splitlines()[0]
+        'chain base_link -> tool0: 6 actuated joints (RRRRRR)'
+        """
         return _chain_table(self.chain, CpcModel.from_chain(self.chain))
 
 
@@ -147,7 +156,7 @@ def load_robot(
     refuses joint names that a measurements CSV reserves. Raises :class:`UrdfError`.
 
     >>> load_robot("sample_robots/puma560.urdf").joint_names[:2]
-    ('joint1', 'joint2')
+    ('joint_1', 'joint_2')
     """
     packages = dict(package_dirs.items() if isinstance(package_dirs, Mapping) else package_dirs)
     arguments = dict(xacro_args.items() if isinstance(xacro_args, Mapping) else xacro_args)
@@ -249,7 +258,11 @@ class FitOptions:
             )
 
     def known_base(self) -> np.ndarray | None:
-        """``world_T_base`` as a (4, 4) array (m), read from its file if a path; or None."""
+        """``world_T_base`` as a (4, 4) array (m), read from its file if a path; or None.
+
+        >>> FitOptions(world_T_base="identity").known_base().shape
+        (4, 4)
+        """
         if self.world_T_base is None:
             return None
         if isinstance(self.world_T_base, str):
@@ -262,7 +275,11 @@ class FitOptions:
         return [given] if isinstance(given, str) and given != IDENTITY else []
 
     def prior(self) -> Prior | None:
-        """The prior set by hand with ``prior_mm`` / ``prior_deg``, or None."""
+        """The prior set by hand with ``prior_mm`` / ``prior_deg``, or None.
+
+        >>> FitOptions(prior_mm=2.0).prior().length_m
+        0.002
+        """
         if self.prior_mm is None and self.prior_deg is None:
             return None
         return Prior(
@@ -319,7 +336,11 @@ class Calibrated:
         self, output: StrPath | None = None, compensation: StrPath | None = None
     ) -> dict:
         """The report naming ``output`` (the corrected URDF's path) and the compensation
-        files (``compensation``: the YAML's path)."""
+        files (``compensation``: the YAML's path).
+
+        >>> cal.report_for("out.urdf")["inputs"]["output"]
+        'out.urdf'
+        """
         report = copy.deepcopy(self._report)
         report["inputs"]["output"] = None if output is None else os.fspath(output)
         if "compensation" in report and self._compensation is not None:
@@ -336,7 +357,7 @@ class Calibrated:
     def predict(self, q: np.ndarray) -> np.ndarray:
         """world_T_tip (N, 4, 4), m, of the calibrated model at joint values q (N, n).
 
-        >>> cal.predict(data.q[:1]).shape  # doctest: +SKIP
+        >>> cal.predict(data.q[:1]).shape
         (1, 4, 4)
         """
         q = np.atleast_2d(np.asarray(q, dtype=float))
@@ -347,7 +368,11 @@ class Calibrated:
     def overlay(self, fmt: str | None = None, output: StrPath | None = None) -> str:
         """The overlay YAML text (``"urdfcal"`` or ``"ur"``; default: the fit's
         ``overlay_format``, which ``"ur"`` needs), naming ``output`` as the calibrated URDF.
-        Raises :class:`UrdfError` when the layout cannot hold the chain."""
+        Raises :class:`UrdfError` when the layout cannot hold the chain.
+
+        >>> "joint_1" in cal.overlay()
+        True
+        """
         return self._overlay(fmt, self.report_for(output))[0]
 
     def _overlay(self, fmt: str | None, report: dict) -> tuple[str, list[str]]:
@@ -364,7 +389,12 @@ class Calibrated:
     def compensation_files(self, yaml_path: StrPath) -> tuple[str, bytes]:
         """(YAML text, URDF bytes) of the compliance term, as ``--compensation yaml_path``
         writes them (the YAML names its URDF ``yaml_path`` with ``.urdf``). Raises
-        :class:`IdentificationError` when the fit found no term."""
+        :class:`IdentificationError` when the fit found no term.
+
+        >>> cal.compensation_files("comp.yaml")
+        Traceback (most recent call last):
+        urdfcal.errors.IdentificationError: --compensation comp.yaml: no compliance term...
+        """
         from urdfcal.compensation import compensation_yaml  # imports yaml: only when asked
 
         compensation = self.calibration.compensation
@@ -412,6 +442,12 @@ class Calibrated:
         complete (and the URDF re-read and checked) before any is renamed into place; an
         existing file is an :class:`OutputError` unless ``force``. Returns the paths written
         and the overlay's warnings (also in the written report).
+
+        >>> import shutil, tempfile
+        >>> folder = Path(tempfile.mkdtemp())
+        >>> cal.write(folder / "out.urdf", report=folder / "r.json").paths[1].endswith("r.json")
+        True
+        >>> shutil.rmtree(folder)
         """
         inputs = self.input_files()
         outputs = Outputs(path, report, plot, overlay, compensation)
@@ -567,14 +603,22 @@ class Outputs:
                 others[flag] = real
 
     def written(self) -> list[str]:
-        """The paths written, the URDF first (the CLI's ``wrote`` line)."""
+        """The paths written, the URDF first (the CLI's ``wrote`` line).
+
+        >>> Outputs("a.urdf", report="r.json").written()
+        ['a.urdf', 'r.json']
+        """
         extra = None if self.compensation is None else compensation_urdf_path(self.compensation)
         paths = (self.report, self.plot, self.overlay, self.compensation, extra)
         return [os.fspath(self.urdf)] + [os.fspath(p) for p in paths if p]
 
 
 def compensation_urdf_path(yaml_path: StrPath) -> Path:
-    """The compensated URDF's path: the YAML's, with ``.urdf`` for its suffix."""
+    """The compensated URDF's path: the YAML's, with ``.urdf`` for its suffix.
+
+    >>> compensation_urdf_path("out/comp.yaml").name
+    'comp.urdf'
+    """
     path = Path(yaml_path)
     if path.suffix.lower() == ".urdf":
         raise OutputError(
@@ -585,7 +629,11 @@ def compensation_urdf_path(yaml_path: StrPath) -> Path:
 
 
 def default_output(urdf: StrPath) -> Path:
-    """``<name>_calibrated.urdf`` in the current folder (robot.urdf.xacro -> robot)."""
+    """``<name>_calibrated.urdf`` in the current folder (robot.urdf.xacro -> robot).
+
+    >>> default_output("robots/ur5.urdf.xacro").name
+    'ur5_calibrated.urdf'
+    """
     name = Path(urdf).name
     for suffix in (".xacro", ".urdf"):
         name = name[: -len(suffix)] if name.lower().endswith(suffix) and name != suffix else name
@@ -605,8 +653,8 @@ def fit(
     Raises :class:`MeasurementError`, :class:`IdentificationError` or :class:`UrdfError`
     with one line; ``progress`` (steps, note) hears of the stages.
 
-    >>> cal = fit(robot, data, FitOptions(model="full"))  # doctest: +SKIP
-    >>> cal.report["method"]["path"]  # doctest: +SKIP
+    >>> cal = fit(robot, data, FitOptions(model="full"))
+    >>> cal.report["method"]["path"]
     'closed-form+refine'
     """
     options = FitOptions() if options is None else options

@@ -144,14 +144,22 @@ class CheckResult:
         return residual_summaries(self.residuals)
 
     def group_summaries(self) -> dict[str, dict[str, Any]]:
-        """:meth:`summary` per group-column value, in order of first appearance."""
+        """:meth:`summary` per group-column value, in order of first appearance.
+
+        >>> check(robot, data).group_summaries()  # no group column read
+        {}
+        """
         if self.groups is None:
             return {}
         values = list(dict.fromkeys(self.groups.tolist()))
         return {v: residual_summaries(self.residuals.select(self.groups == v)) for v in values}
 
     def rows_csv(self) -> str:
-        """The per-row residuals as CSV text (``check --rows``)."""
+        """The per-row residuals as CSV text (``check --rows``).
+
+        >>> check(robot, data).rows_csv().splitlines()[0]
+        'line,split,position_mm,orientation_deg'
+        """
         return rows_csv(self.residuals)
 
     def write_rows(self, path: StrPath, force: bool = False) -> None:
@@ -176,9 +184,9 @@ def check(
     shape the warning text on rows outside the train ranges. Raises MeasurementError or
     ReportError with one line.
 
-    >>> result = check(robot, data)  # doctest: +SKIP
-    >>> result.summary()["position_mm"]["rms"]  # doctest: +SKIP
-    0.05
+    >>> result = check(robot, data)
+    >>> result.residuals.kind, result.summary()["position_mm"]["count"] == len(data.q)
+    ('pose', True)
     """
     from urdfcal.torch_fk import torch_fk  # imports torch (~2 s): only when checking
 

@@ -7,9 +7,9 @@ plates or fixed points. Units: m, rad (options in mm and deg where their names s
 Nothing is written unless :meth:`Simulation.write` is called.
 
 >>> import urdfcal
->>> robot = urdfcal.load_robot("sample_robots/puma560.urdf")  # doctest: +SKIP
->>> sim = simulate_measurements(robot, SimulateOptions(noise_mm=0.0))  # doctest: +SKIP
->>> sim.data.kind  # doctest: +SKIP
+>>> robot = urdfcal.load_robot("sample_robots/puma560.urdf")
+>>> sim = simulate_measurements(robot, SimulateOptions(noise_mm=0.0))
+>>> sim.data.kind
 'pose'
 """
 
@@ -223,7 +223,15 @@ class Simulation:
     ) -> list[tuple[str, str]]:
         """Write the CSV to ``output`` and, when given, the true robot's URDF and (contact
         kinds) the true cell YAML: every path checked first, each file complete before any
-        is renamed into place. Returns (path, what) of each file written."""
+        is renamed into place. Returns (path, what) of each file written.
+
+        >>> import shutil, tempfile
+        >>> folder = Path(tempfile.mkdtemp())
+        >>> sim = simulate_measurements(robot, SimulateOptions(random=10, test=0))
+        >>> [what for _, what in sim.write(folder / "s.csv", true_urdf=folder / "t.urdf")]
+        ['10 train + 0 test rows, pose data', 'the true robot']
+        >>> shutil.rmtree(folder)
+        """
         inputs = self.input_files()
         out = check_output(
             output,
@@ -290,8 +298,8 @@ def simulate_measurements(robot: Robot, options: SimulateOptions | None = None) 
     """Measure a true robot drawn from ``robot`` (seeded by ``options.seed``) as
     ``options.kind`` says, with its noise. Raises :class:`UrdfcalError` (one line).
 
-    >>> sim = simulate_measurements(robot, SimulateOptions(random=20, test=0))  # doctest: +SKIP
-    >>> sim.data.q.shape  # doctest: +SKIP
+    >>> sim = simulate_measurements(robot, SimulateOptions(random=20, test=0))
+    >>> sim.data.q.shape
     (20, 6)
     """
     o = (SimulateOptions() if options is None else options).checked()
