@@ -175,7 +175,7 @@ def test_docstring_examples(monkeypatch):
     ``cal`` of the PUMA 560 sample are given to them)."""
     import doctest
 
-    from urdfcal import api, checking, diffing, measurements, simulating
+    from urdfcal import api, checking, diffing, measurements, planning, simulating
 
     monkeypatch.chdir(ROOT)
     robot = urdfcal.load_robot("sample_robots/puma560.urdf")
@@ -183,8 +183,28 @@ def test_docstring_examples(monkeypatch):
     cal = urdfcal.fit(robot, data, urdfcal.FitOptions(model="full"))
     given = {"robot": robot, "data": data, "cal": cal}
     attempted = 0
-    for module in (urdfcal, api, checking, diffing, measurements, simulating):
+    for module in (urdfcal, api, checking, diffing, measurements, planning, simulating):
         result = doctest.testmod(module, extraglobs=given, optionflags=doctest.ELLIPSIS)
         assert result.failed == 0, module.__name__
         attempted += result.attempted
     assert attempted >= 40
+
+
+def test_plan_twin_writes_what_the_cli_writes(tmp_path):
+    robot = urdfcal.load_robot(SAMPLES / "puma560.urdf")
+    options = urdfcal.PlanOptions(random=12, candidates=200, seed=5, angle_unit="deg")
+    planned = urdfcal.plan_poses(robot, options)
+    planned.write(tmp_path / "a.csv")
+    args = ["plan", str(SAMPLES / "puma560.urdf"), "-o", str(tmp_path / "b.csv"), "--quiet"]
+    assert (
+        main(
+            [*args, "--random", "12", "--candidates", "200", "--seed", "5"]
+            + ["--angle-unit", "deg"]
+        )
+        == 0
+    )
+    assert (tmp_path / "a.csv").read_bytes() == (tmp_path / "b.csv").read_bytes()
+    assert planned.plan.q.shape == (12, 6)
+    assert planned.summary("a.csv")[0].startswith("wrote a.csv: 12 poses, D-optimal")
+    with pytest.raises(urdfcal.UrdfcalError, match="--floor is for --avoid-collisions"):
+        urdfcal.plan_poses(robot, urdfcal.PlanOptions(floor=0.0))

@@ -55,6 +55,11 @@ _LAZY = {
     "plan_contact": "urdfcal.plan",
     "plan_d_optimal": "urdfcal.plan",
     "plan_per_joint": "urdfcal.plan",
+    "PlanOptions": "urdfcal.planning",
+    "PlannedPoses": "urdfcal.planning",
+    "PoseCheck": "urdfcal.planning",
+    "check_poses": "urdfcal.planning",
+    "plan_poses": "urdfcal.planning",
     "SimulateOptions": "urdfcal.simulating",
     "Simulation": "urdfcal.simulating",
     "simulate_measurements": "urdfcal.simulating",
@@ -72,6 +77,9 @@ __all__ = [
     "Measurements",
     "OutputError",
     "Outputs",
+    "PlanOptions",
+    "PlannedPoses",
+    "PoseCheck",
     "SimulateOptions",
     "Simulation",
     "Source",
@@ -83,6 +91,7 @@ __all__ = [
     "Written",
     "__version__",
     "check",
+    "check_poses",
     "compensate_csv",
     "diff_urdfs",
     "extract_measurements",
@@ -91,6 +100,7 @@ __all__ = [
     "plan_contact",
     "plan_d_optimal",
     "plan_per_joint",
+    "plan_poses",
     "read_compensation",
     "read_measurements",
     "read_reference",
@@ -115,6 +125,7 @@ if TYPE_CHECKING:
     from urdfcal.extract import extract as extract_measurements
     from urdfcal.measurements import Measurements
     from urdfcal.plan import plan_contact, plan_d_optimal, plan_per_joint
+    from urdfcal.planning import PlannedPoses, PlanOptions, PoseCheck, check_poses, plan_poses
     from urdfcal.simulating import SimulateOptions, Simulation, simulate_measurements
 
 

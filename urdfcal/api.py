@@ -56,12 +56,14 @@ class Robot:
     """A URDF's kinematic chain from ``base`` to ``tip``, read by :func:`load_robot`.
 
     ``chain``: the actuated joints and fixed transforms (m, rad); ``source``: the URDF path
-    as given (reports, messages); ``default_tip``: whether the tip was chosen by urdfcal.
+    as given (reports, messages); ``default_tip``: whether the tip was chosen by urdfcal;
+    ``packages``: {NAME: DIR} of its ``package://`` URIs (meshes).
     """
 
     chain: Chain
     source: str
     default_tip: bool = False
+    packages: Mapping[str, Path] = field(default_factory=dict)
 
     @property
     def base(self) -> str:
@@ -158,11 +160,12 @@ def load_robot(
     >>> load_robot("sample_robots/puma560.urdf").joint_names[:2]
     ('joint_1', 'joint_2')
     """
-    packages = dict(package_dirs.items() if isinstance(package_dirs, Mapping) else package_dirs)
+    pairs = dict(package_dirs.items() if isinstance(package_dirs, Mapping) else package_dirs)
+    packages = {name: Path(folder) for name, folder in pairs.items()}
     arguments = dict(xacro_args.items() if isinstance(xacro_args, Mapping) else xacro_args)
     document = read_document(
         Path(path),
-        packages={name: Path(folder) for name, folder in packages.items()},
+        packages=packages,
         xacro_args=arguments,
         xacro=xacro,
         xacro_env=xacro_env,
@@ -170,7 +173,7 @@ def load_robot(
     chain = load_chain(document, base=base, tip=tip)
     if csv:
         check_column_names(chain.names, chain.path.name)
-    return Robot(chain, os.fspath(path), default_tip=tip is None)
+    return Robot(chain, os.fspath(path), default_tip=tip is None, packages=packages)
 
 
 def read_measurements(

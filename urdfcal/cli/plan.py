@@ -3,27 +3,24 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 import numpy as np
 
-from urdfcal import __version__, threads
 from urdfcal.cli.common import (
     add_chain_options,
     add_quiet_option,
-    chain_from_args,
     file_name,
     fraction,
     non_negative,
     positive,
     positive_int,
     print_warnings,
+    robot_from_args,
     xyz_m,
 )
 from urdfcal.errors import UrdfcalError
-from urdfcal.output import atomic_write_text, check_output_path
-from urdfcal.packages import package_map
-from urdfcal.plan import Plan, format_configurations, plan_d_optimal, plan_per_joint
+from urdfcal.output import check_output_path
+from urdfcal.planning import KINDS, PlanOptions, check_poses, plan_poses
 from urdfcal.progress import Progress
 
 
@@ -106,7 +103,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     contact = parser.add_argument_group("plane and point contact (--kind plane|point)")
     contact.add_argument(
         "--kind",
-        choices=("tracker", "plane", "point"),
+        choices=KINDS,
         default="tracker",
         help="tracker: poses or positions of the tip (default); plane: a probe on the tip "
         "link touching the plates of --cells; point: the probe on its fixed points",
@@ -203,303 +200,57 @@ def box(text: str) -> tuple[float, ...]:
     return tuple(finite(part.strip()) for part in parts)
 
 
-def _check_contact_flags(args: argparse.Namespace) -> None:
-    """Flags of the other kind are errors; the tracker default filled in."""
-    if args.kind == "tracker":
-        for flag, value in (
-            ("--cells", args.cells),
-            ("--rows", args.rows),
-            ("--probe", args.probe),
-        ):
-            if value is not None:
-                raise UrdfcalError(f"{flag} is for --kind plane or point")
-        args.per_joint = 7 if args.per_joint is None else args.per_joint
-        return
-    for flag, given in (
-        ("--per-joint", args.per_joint is not None),
-        ("--random", args.random is not None),
-        ("--position-only", args.position_only),
-        ("--avoid-collisions", args.avoid_collisions),
-        ("--check", args.check is not None),
-        ("--sigma-deg", args.sigma_deg is not None),
-    ):
-        if given:
-            raise UrdfcalError(
-                f"{flag} is for --kind tracker: --kind {args.kind} plans --rows M contacts "
-                "on the cells of --cells"
-            )
-    if args.cells is None:
-        what = "plates" if args.kind == "plane" else "fixed points"
-        raise UrdfcalError(f"--kind {args.kind} needs --cells CELLS.yaml, the nominal {what}")
-
-
-def _run_contact(args: argparse.Namespace) -> int:
-    """``plan --kind plane|point --cells CELLS.yaml``: D-optimal contact rows."""
-    from urdfcal.cells import read_cells
-    from urdfcal.plan import plan_contact
-
-    if args.output is None:
-        raise UrdfcalError("give -o POSES.csv, the configurations file to write")
-    if args.margin >= 0.5:
-        raise UrdfcalError(
-            f"--margin {args.margin:g} leaves no room between the limits: give less than 0.5"
-        )
-    chain = chain_from_args(args, csv=True)
-    out = check_output_path(args.output, inputs=[args.urdf, args.cells], force=args.force)
-    cells = read_cells(args.cells, args.kind)
-    if args.probe is not None:
-        probe, source = np.array(args.probe), "--probe"
-    elif cells.probe is not None:
-        probe, source = cells.probe, Path(args.cells).name
-    else:
-        probe, source = np.zeros(3), "the tip link origin"
-    rows = args.rows or 100
-    threads.allow((args.candidates or 2000) * 3 * (4 * chain.n + 6))
-    with Progress("plan", quiet=args.quiet) as progress:
-        plan = plan_contact(
-            chain,
-            args.kind,
-            rows,
-            np.random.default_rng(args.seed),
-            probe=probe,
-            plates=cells.plates,
-            points=cells.points,
-            point_ids=cells.point_ids,
-            candidates=args.candidates,
-            margin=args.margin,
-            sigma_mm=args.sigma_mm,
-            progress=progress,
-        )
-    probe_text = ", ".join(f"{v:g}" for v in probe)
-    comments = _comments(args, chain, plan)
-    comments[-1] = (
-        f"columns: revolute joints in {args.angle_unit}, prismatic joints in "
-        f"{args.length_unit}; {args.kind}: the {'plate' if args.kind == 'plane' else 'point'} "
-        f"the probe touches (probe at {probe_text} m on {chain.tip}, from {source})"
-    )
-    comments[2:2] = [
-        f"each row puts the nominal probe on its {'plate' if args.kind == 'plane' else 'point'} "
-        f"of {Path(args.cells).name} (base link frame)",
-        *plan.notes,
-    ]
-    ids = np.asarray(plan.contact_ids, dtype=object)[plan.contact]
-    text = format_configurations(
-        plan.q,
-        chain,
-        comments=comments,
+def _options(args: argparse.Namespace) -> PlanOptions:
+    """The flags as :class:`urdfcal.PlanOptions`."""
+    return PlanOptions(
+        kind=args.kind,
+        seed=args.seed,
+        per_joint=args.per_joint,
+        random=args.random,
+        candidates=args.candidates,
+        margin=args.margin,
+        sigma_mm=args.sigma_mm,
+        sigma_deg=args.sigma_deg,
+        position_only=args.position_only,
         angle_unit=args.angle_unit,
         length_unit=args.length_unit,
-        labels=(args.kind, [str(i) for i in ids]),
-    )
-    atomic_write_text(out, text, inputs=[args.urdf, args.cells], force=args.force)
-    if not args.quiet:
-        for line in _summary(args, plan):
-            print(line)
-        for note in plan.notes:
-            print(f"note: {note}")
-    print_warnings(plan.warnings, args.quiet)
-    return 0
-
-
-def run(args: argparse.Namespace) -> int:
-    _check_contact_flags(args)
-    if args.kind != "tracker":
-        return _run_contact(args)
-    args.sigma_deg = 0.05 if args.sigma_deg is None else args.sigma_deg
-    checking = args.avoid_collisions or args.check is not None
-    if not checking:
-        given = [
-            flag
-            for flag, value in (
-                ("--clearance", args.clearance > 0.0),
-                ("--floor", args.floor is not None),
-                ("--keep-out", bool(args.keep_out)),
-                ("--ignore-missing-meshes", args.ignore_missing_meshes),
-            )
-            if value
-        ]
-        if given:
-            raise UrdfcalError(f"{given[0]} is for --avoid-collisions or --check")
-    if args.check is not None:
-        if args.output is not None:
-            raise UrdfcalError("--check writes nothing: drop -o (or drop --check to plan)")
-        return _check_poses(args)
-    if args.output is None:
-        raise UrdfcalError("give -o POSES.csv, the configurations file to write (or --check FILE)")
-    if args.candidates is not None and args.random is None:
-        raise UrdfcalError(
-            "--candidates is for --random N: the per-joint protocol draws no candidates"
-        )
-    if args.margin >= 0.5:
-        raise UrdfcalError(
-            f"--margin {args.margin:g} leaves no room between the limits: give less than 0.5"
-        )
-    chain = chain_from_args(args, csv=True)
-    out = check_output_path(args.output, inputs=[args.urdf], force=args.force)
-    rng = np.random.default_rng(args.seed)
-    pose = not args.position_only
-    noise = dict(sigma_mm=args.sigma_mm, sigma_deg=args.sigma_deg)
-    collision = _collision_model(args, chain) if args.avoid_collisions else None
-    if collision is not None:
-        noise["free"] = collision.free
-    if args.random is not None:
-        pool = args.candidates or max(2000, 20 * args.random)  # plan_d_optimal's default
-        threads.allow(pool * (6 if pose else 3) * (4 * chain.n + 6))
-        with Progress("plan", quiet=args.quiet) as progress:
-            plan = plan_d_optimal(
-                chain,
-                args.random,
-                rng,
-                candidates=args.candidates,
-                margin=args.margin,
-                pose=pose,
-                progress=progress,
-                **noise,
-            )
-    else:
-        plan = plan_per_joint(chain, args.per_joint, rng, margin=args.margin, pose=pose, **noise)
-    comments = _comments(args, chain, plan, collision)
-    text = format_configurations(
-        plan.q,
-        chain,
-        comments=comments,
-        angle_unit=args.angle_unit,
-        length_unit=args.length_unit,
-    )
-    atomic_write_text(out, text, inputs=[args.urdf], force=args.force)
-    if not args.quiet:
-        for line in _summary(args, plan, collision):
-            print(line)
-    print_warnings((collision.warnings if collision else []) + list(plan.warnings), args.quiet)
-    return 0
-
-
-def _what(plan: Plan, ascii: bool) -> str:
-    """How the poses were chosen, in a few words."""
-    if plan.protocol == "per-joint":
-        return (
-            f"{len(plan.q)} poses, the per-joint protocol of Shih, Hung & Lin (1995): "
-            f"{plan.blocks} per joint, joint 1's block first"
-        )
-    kind = "full poses" if plan.pose else "positions"
-    if plan.kind != "tracker":
-        what = "plates" if plan.kind == "plane" else "fixed points"
-        return (
-            f"{len(plan.q)} rows, D-optimal for {plan.kind} contact from {plan.candidates} "
-            f"candidates on {len(plan.contact_ids)} {what} (greedy, then {plan.passes} exchange "
-            f"pass{'es' if plan.passes != 1 else ''} with {plan.exchanges} "
-            f"swap{'s' if plan.exchanges != 1 else ''})"
-        )
-    return (
-        f"{len(plan.q)} poses, D-optimal for {kind} from {plan.candidates} random candidates "
-        f"(greedy, then {plan.passes} exchange pass{'es' if plan.passes != 1 else ''} with "
-        f"{plan.exchanges} swap{'s' if plan.exchanges != 1 else ''})"
-    )
-
-
-def _information(plan: Plan, ascii: bool) -> str:
-    kind = "full poses" if plan.pose else "positions"
-    if plan.kind != "tracker":
-        kind = f"{plan.kind} contact"
-    det = "log det(J^T J)" if ascii else "log det(JᵀJ)"
-    text = f"minimal set: {plan.n_parameters} parameters ({kind})"
-    if plan.rank < plan.n_parameters:
-        text += f", {plan.rank} combinations of them determinable"
-    text += f"; {det} {plan.log_det:.1f}"
-    if plan.random_log_det is not None:
-        rows = "rows" if plan.kind != "tracker" else "poses"
-        text += f" ({len(plan.q)} random {rows}: {plan.random_log_det:.1f})"
-    return text + f"; condition {plan.condition:.3g}"
-
-
-def _note(plan: Plan) -> str:
-    return "for the least-squares fit" if plan.protocol == "per-joint" else ""
-
-
-def _collision_model(args: argparse.Namespace, chain):
-    """The CollisionModel of the URDF with the cell of the options."""
-    from urdfcal.collision import Cell, load_collision_model
-
-    cell = Cell(clearance=args.clearance / 1000.0, floor=args.floor, keep_out=tuple(args.keep_out))
-    return load_collision_model(
-        chain,
-        cell=cell,
-        packages=package_map(args.package_dirs),
+        cells=args.cells,
+        rows=args.rows,
+        probe=args.probe,
+        avoid_collisions=args.avoid_collisions,
+        clearance=args.clearance,
+        floor=args.floor,
+        keep_out=tuple(args.keep_out),
         ignore_missing_meshes=args.ignore_missing_meshes,
     )
 
 
-def _cell(model) -> str:
-    """The collision check in one line: allowed pairs and the cell."""
-    counts: dict[str, int] = {}
-    for reason in model.allowed.values():
-        counts[reason] = counts.get(reason, 0) + 1
-    allowed = ", ".join(f"{counts.get(r, 0)} {r}" for r in ("adjacent", "default", "always"))
-    links = len({s.link for s in model.shapes})
-    text = f"collision check: {links} links with geometry; allowed pairs: {allowed}"
-    cell = model.cell
-    if cell.clearance:
-        text += f"; clearance {cell.clearance * 1000.0:g} mm"
-    if cell.floor is not None:
-        touching = ", ".join(sorted(model.on_floor)) or "none"
-        text += f"; floor z = {cell.floor:g} m (touching it at the default pose: {touching})"
-    if cell.keep_out:
-        text += f"; {len(cell.keep_out)} keep-out box(es)"
-    return text
-
-
-def _check_poses(args: argparse.Namespace) -> int:
-    """``plan --check FILE``: which rows collide, and with what."""
-    from urdfcal.measurements import read_configurations_with_lines
-
-    chain = chain_from_args(args)
-    q, lines = read_configurations_with_lines(
-        args.check, chain.joints, angle_unit=args.angle_unit, length_unit=args.length_unit
-    )
-    collision = _collision_model(args, chain)
-    with Progress("check", total=len(q), quiet=args.quiet) as progress:
-        hits = []
-        for start in range(0, len(q), 100):
-            hits += collision.collisions(q[start : start + 100])
-            progress.update(min(100, len(q) - start))
-    bad = [(line, what) for line, what in zip(lines, hits, strict=True) if what]
+def run(args: argparse.Namespace) -> int:
+    options = _options(args).checked(check=args.check is not None)
+    if args.check is not None:
+        if args.output is not None:
+            raise UrdfcalError("--check writes nothing: drop -o (or drop --check to plan)")
+        robot = robot_from_args(args, csv=False)
+        with Progress("check", quiet=args.quiet) as progress:
+            checked = check_poses(robot, args.check, options, progress=progress.advance)
+        if not args.quiet:
+            for line in checked.summary():
+                print(line)
+        print_warnings(checked.collision.warnings, args.quiet)
+        return 0
+    if args.output is None:
+        what = " (or --check FILE)" if options.kind == "tracker" else ""
+        raise UrdfcalError(f"give -o POSES.csv, the configurations file to write{what}")
+    options.check_ranges()
+    robot = robot_from_args(args)
+    check_output_path(args.output, inputs=[args.urdf, *options.input_files()], force=args.force)
+    with Progress("plan", quiet=args.quiet) as progress:
+        planned = plan_poses(robot, options, progress=progress)
+    planned.write(args.output, force=args.force)
     if not args.quiet:
-        print(f"{args.check}: {len(bad)} of {len(q)} rows collide")
-        print(_cell(collision))
-        for line, what in bad:
-            print(f"line {line}: {'; '.join(what)}")
-    print_warnings(collision.warnings, args.quiet)
+        for line in planned.summary(args.output):
+            print(line)
+        for note in planned.plan.notes if options.kind != "tracker" else ():
+            print(f"note: {note}")
+    print_warnings(planned.warnings, args.quiet)
     return 0
-
-
-def _comments(args: argparse.Namespace, chain, plan: Plan, collision=None) -> list[str]:
-    units = f"revolute joints in {args.angle_unit}, prismatic joints in {args.length_unit}"
-    lines = [
-        f"urdfcal {__version__} plan {Path(args.urdf).name} (chain {chain.base} -> "
-        f"{chain.tip}), seed {args.seed}: joint configurations to measure, in this order",
-        _what(plan, ascii=True),
-        f"within the joint limits less {args.margin:g} of each range",
-        _information(plan, ascii=True),
-        plan.accuracy.describe(ascii=True, note=_note(plan)),
-        f"columns: {units}",
-    ]
-    if collision is not None:
-        lines[-1:-1] = [_cell(collision), plan.collisions]
-    if plan.protocol == "per-joint":
-        lines.insert(
-            2,
-            "in block i the joints before i stay at one home configuration, joint i moves "
-            "over its range, the later joints are random",
-        )
-    return lines
-
-
-def _summary(args: argparse.Namespace, plan: Plan, collision=None) -> list[str]:
-    lines = [
-        f"wrote {args.output}: {_what(plan, ascii=False)}",
-        _information(plan, ascii=False),
-        plan.accuracy.describe(note=_note(plan)),
-    ]
-    if collision is not None:
-        lines += [_cell(collision), plan.collisions]
-    return lines
