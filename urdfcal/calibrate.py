@@ -24,10 +24,11 @@ import numpy as np
 
 from urdfcal.chain import Chain, load_chain
 from urdfcal.cpc import CpcModel, hold_tip_frame
-from urdfcal.errors import IdentificationError, UrdfError
+from urdfcal.errors import IdentificationError, PoorFitError, UrdfError
 from urdfcal.frames import MEASURED_FRAMES
 from urdfcal.identify.closed_form import ClosedFormResult, base_by_svd, identify_closed_form
 from urdfcal.identify.compliance import MIN_TORQUE_NM, Compliance, gravity_model
+from urdfcal.identify.judge import Verdict, judge_fit, unseen_joints
 from urdfcal.identify.least_squares import LARGE_PROBLEM, RefineResult, refine
 from urdfcal.identify.parameters import blocks_for, candidate_names, zero_offset_name
 from urdfcal.identify.prior import Prior
@@ -69,6 +70,7 @@ class Calibration:
     selection: dict = field(default_factory=dict)  # what the model frees and why (report)
     compliance: Compliance | None = None  # joint compliance (not in the URDF)
     dropped: tuple[dict, ...] = ()  # rows left out by drop_outliers (row, line, residual)
+    verdict: Verdict | None = None  # the judge's, for tracker rows
 
     def deflect(self, q: np.ndarray) -> np.ndarray:
         """The joint values (N, n) the calibrated geometric model sees (compliance applied)."""
@@ -103,6 +105,7 @@ def calibrate(
     measured_frame: str = "tip",
     probe: np.ndarray | None = None,
     known_length: tuple[str, str, float] | None = None,
+    accept_poor_fit: bool = False,
 ) -> Calibration:
     """Identify the chain from the train rows (a :class:`~urdfcal.measurements.Measurements`).
 
@@ -118,7 +121,11 @@ def calibrate(
     ``measured_frame="estimate"``: the measured frame is an unknown frame fixed to the tip
     link (pose data only), fitted as the last link Vn, also where the tip link is the last
     joint's child. Contact data (plane / point): see :func:`_calibrate_contact`; ``probe``
-    (3,) tip frame, m, fixes the probe point, ``known_length`` (id, id, m) the scale."""
+    (3,) tip frame, m, fixes the probe point, ``known_length`` (id, id, m) the scale.
+    Tracker rows are then judged (:mod:`urdfcal.identify.judge`): a joint whose motion the
+    rows cannot see above the noise is an IdentificationError (with
+    ``allow_unidentifiable``, it is held at its median and its parameters stay nominal), and
+    a fit that cannot be this robot's a PoorFitError unless ``accept_poor_fit``."""
     for value, allowed, what in (
         (method, METHODS, "method"),
         (model, MODELS, "model"),
@@ -176,6 +183,89 @@ def calibrate(
             f"{train.path}: {'only 1 train row' if len(train.q) else 'no train rows'}; "
             "calibration needs at least 2 (check the split column and --holdout)"
         )
+    options = dict(
+        method=method,
+        group_tol=group_tol,
+        sigma_mm=sigma_mm,
+        sigma_deg=sigma_deg,
+        loss=loss,
+        outlier_threshold=outlier_threshold,
+        allow_unidentifiable=allow_unidentifiable,
+        model=model,
+        prior=prior,
+        free=free,
+        fix=fix,
+        compliance=compliance,
+        drop_outliers=drop_outliers,
+        progress=progress,
+        world_T_base=world_T_base,
+        measured_frame=measured_frame,
+    )
+    # the rank is checked below, after the excitation (which names the joint and its range)
+    calibration = _calibrate_tracker(chain, train, **{**options, "allow_unidentifiable": True})
+    verdict = judge_fit(calibration, train, chain)
+    if verdict.cause is not None and not accept_poor_fit:  # a mix-up explains the residuals
+        raise PoorFitError(verdict.message())
+    unseen = []
+    if calibration.refinement is not None and verdict.cause is None:  # no mix-up explains
+        # the residuals: judge the excitation on the data (not through the prior)
+        unseen = unseen_joints(
+            calibration.nominal, train, calibration.targets, calibration.refinement.sigma
+        )
+    if unseen and not allow_unidentifiable:
+        raise IdentificationError(
+            f"{'; '.join(u.text() for u in unseen)}: the data cannot determine "
+            f"{'its' if len(unseen) == 1 else 'their'} parameters; measure poses that move "
+            f"{'it' if len(unseen) == 1 else 'them'} (see `urdfcal plan`), or pass "
+            "--allow-unidentifiable to keep them nominal"
+        )
+    if unseen:  # held at the median: like a constant joint, its parameters stay nominal
+        q = train.q.copy()
+        index = [chain.names.index(u.name) for u in unseen]
+        q[:, index] = np.median(q[:, index], axis=0)
+        calibration = _calibrate_tracker(chain, replace(train, q=q), **options)
+        calibration.selection["unseen_joints"] = [
+            {
+                "joint": u.name,
+                "low": u.low,
+                "high": u.high,
+                "unit": u.unit,
+                "motion_in_noise_stds": u.snr,
+                "kept": "held at its median in the fit: its parameters stay nominal",
+            }
+            for u in unseen
+        ]
+        verdict = judge_fit(calibration, train, chain)
+    if calibration.refinement is not None:
+        _check_rank(calibration.refinement, allow_unidentifiable, calibration.selection, _MOVE)
+    if verdict.poor and not accept_poor_fit:
+        raise PoorFitError(verdict.message())
+    return replace(calibration, verdict=replace(verdict, accepted=verdict.poor))
+
+
+def _calibrate_tracker(
+    chain: Chain,
+    train,
+    *,
+    method: str,
+    group_tol: float,
+    sigma_mm,
+    sigma_deg,
+    loss: str,
+    outlier_threshold: float,
+    allow_unidentifiable: bool,
+    model: str,
+    prior: Prior | None,
+    free: tuple[str, ...],
+    fix: tuple[str, ...],
+    compliance: str,
+    drop_outliers: bool,
+    progress: Callable[[str], None] | None,
+    world_T_base: np.ndarray | None,
+    measured_frame: str,
+) -> Calibration:
+    """:func:`calibrate` of tracker rows (poses, tip positions, targets), before the judge."""
+    estimate = measured_frame == "estimate"
     template = CpcModel.from_chain(chain)
     if estimate:  # the measured frame is free: a link Vn like the others
         template = replace(template, tip_on_last_joint=False)
@@ -362,12 +452,7 @@ def calibrate(
                 coefficients=refinement.compliance,
                 std=refinement.parameter_std[-len(joints) :],
             )
-    _check_rank(
-        refinement,
-        allow_unidentifiable,
-        selection,
-        "measure poses that move these joints (see `urdfcal plan`), ",
-    )
+    _check_rank(refinement, allow_unidentifiable, selection, _MOVE)
     model_, targets = refinement.model, refinement.targets
     if not pose:  # a plain x, y, z file measures the tip origin itself
         model_, targets = hold_tip_frame(model_, nominal, None if train.tip_point else targets)
@@ -492,6 +577,9 @@ def _calibrate_contact(
         selection=selection,
         dropped=dropped,
     )
+
+
+_MOVE = "measure poses that move these joints (see `urdfcal plan`), "
 
 
 def _check_rank(refinement, allow_unidentifiable: bool, selection: dict, advice: str) -> None:

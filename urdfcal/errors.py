@@ -23,6 +23,10 @@ class IdentificationError(UrdfcalError):
     """The data cannot determine the model (a joint that never moves, rank deficiency...)."""
 
 
+class PoorFitError(IdentificationError):
+    """The fitted residuals cannot come from this robot (mixed-up data, a moved tracker)."""
+
+
 class OutputError(UrdfcalError):
     """An output cannot be written (folder missing, would overwrite an input or a file)."""
 

@@ -144,6 +144,8 @@ def build_report(
         report["residuals"]["test_by"] = breakdowns
     if cal.dropped:
         report["dropped_rows"] = [dict(o) for o in cal.dropped]
+    if cal.verdict is not None:
+        report["judgement"] = cal.verdict.report()
     if exported.tip_T_measured is not None:
         report["tip_T_measured"] = exported.tip_T_measured.tolist()
     contact = getattr(train, "contact_kind", None) is not None

@@ -177,6 +177,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "nominal values (listed in the report) instead of stopping",
     )
     parser.add_argument(
+        "--accept-poor-fit",
+        action="store_true",
+        help="write the URDF even when the fit cannot be this robot's (mixed-up data, a "
+        "moved tracker, no convergence); the report's judgement says so",
+    )
+    parser.add_argument(
         "--holdout",
         type=fraction,
         metavar="F",
@@ -332,6 +338,7 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
         loss=args.loss,
         outlier_threshold=args.outlier_threshold,
         allow_unidentifiable=args.allow_unidentifiable,
+        accept_poor_fit=args.accept_poor_fit,
         model=args.model,
         prior=_prior(args),
         free=tuple(args.free),
@@ -418,6 +425,8 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
                     scene=scene,
                 )
     progress.close()  # the summary below starts on a clean line
+    if calibration.verdict is not None and calibration.verdict.poor:
+        warnings.append(f"written with --accept-poor-fit: {calibration.verdict.summary()}")
     for warning in warnings:  # after success only: a failed run prints its one error line
         print(f"urdfcal: warning: {warning}", file=sys.stderr)
     if not args.quiet:
