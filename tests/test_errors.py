@@ -72,6 +72,18 @@ def _simulate(folder: Path, urdf: str, *extra: str) -> str:
     return out.read_text()
 
 
+def _held_poses(root: Path, joint: str, value: float, jitter: float = 0.0) -> Path:
+    """A joint-configuration CSV (for simulate --poses): seeded random configurations of
+    the test arm with ``joint`` held at ``value`` (plus N(0, ``jitter``) encoder noise)."""
+    rng = np.random.default_rng(5)
+    q = rng.uniform(-1.8, 1.8, (24, 3))
+    index = ["j1", "j2", "j3"].index(joint)
+    q[:, index] = value + jitter * rng.standard_normal(len(q))
+    path = root / f"held_{joint}.csv"
+    path.write_text("j1,j2,j3\n" + "".join(",".join(repr(float(v)) for v in row) + "\n" for row in q))
+    return path
+
+
 @pytest.fixture(scope="module")
 def data(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
     """Valid simulated CSVs: the paper's protocol, random poses, the prismatic arm."""
@@ -80,6 +92,7 @@ def data(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
         "protocol": _simulate(root / "protocol", URDF),
         "random": _simulate(root / "random", URDF, "--random", "40"),
         "prismatic": _simulate(root / "prismatic", URDF_P),
+        "held": _simulate(root / "held", URDF, "--poses", str(_held_poses(root, "j3", 0.3))),
     }
 
 
@@ -664,9 +677,20 @@ def test_undetermined_model(ws: Workspace, data: dict[str, str], name: str) -> N
 
 def test_allow_unidentifiable_proceeds(ws: Workspace, data: dict[str, str]) -> None:
     ws.write("r.urdf", URDF)
-    ws.write("d.csv", _hold("j3", lambda v, i: 0.3)(data))
+    ws.write("d.csv", data["held"])  # simulated with j3 held: the data are this robot's
     ws.succeeds([*FIT, "--method", "refine", "--allow-unidentifiable"])
     assert sorted(os.listdir(ws.out)) == ["o.urdf", "r.json"]
+
+
+def test_held_column_of_a_moving_joint_is_refused(ws: Workspace, data: dict[str, str]) -> None:
+    """A joint column overwritten with a constant while the joint moved: the rank is short,
+    and with --allow-unidentifiable the fit cannot be this robot's (nothing written)."""
+    ws.write("r.urdf", URDF)
+    ws.write("d.csv", _hold("j3", lambda v, i: 0.3)(data))
+    ws.fails(
+        [*FIT, "--method", "refine", "--allow-unidentifiable"],
+        r"cannot be this robot's: train RMS .* mm .*above the .* mm that an instrument can give",
+    )
 
 
 def test_holdout_leaving_no_train_rows(ws: Workspace, data: dict[str, str]) -> None:

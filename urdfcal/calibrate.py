@@ -210,7 +210,11 @@ def calibrate(
     if calibration.refinement is not None and verdict.cause is None:  # no mix-up explains
         # the residuals: judge the excitation on the data (not through the prior)
         unseen = unseen_joints(
-            calibration.nominal, train, calibration.targets, calibration.refinement.sigma
+            calibration.nominal,
+            train,
+            calibration.targets,
+            calibration.refinement.sigma,
+            verdict.figures["plausible_rms_mm"] / 1000.0,
         )
     if unseen and not allow_unidentifiable:
         raise IdentificationError(

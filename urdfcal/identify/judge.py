@@ -31,6 +31,9 @@ from urdfcal.spatial import invert_transforms, rotvecs_from_rotations
 #: A joint must move the measured frame by this many noise stds over all train rows
 #: (root of the sum of squares), or its axis has a std above 1/MIN_MOTION_SNR rad.
 MIN_MOTION_SNR = 10.0
+#: A joint whose values span less than this (rad or m) is constant: an exact rank defect,
+#: which the rank check reports.
+CONSTANT = 1e-9
 #: A calibrated train RMS position error above this fraction of the reach (largest distance
 #: of a measured point from joint 1's origin) comes from no instrument nor unmodelled effect
 #: of a robot (laser trackers give 0.01-0.1 mm, cameras and motion capture 0.1-1 mm,
@@ -112,17 +115,24 @@ class Verdict:
 
 
 def unseen_joints(
-    model: CpcModel, data, targets: np.ndarray | None, sigma: tuple[float, ...]
+    model: CpcModel,
+    data,
+    targets: np.ndarray | None,
+    sigma: tuple[float, ...],
+    plausible_m: float = np.inf,
 ) -> list[UnseenJoint]:
-    """The joints whose motion over the rows of ``data`` (q (N, n)) moves the measured
-    frame by less than MIN_MOTION_SNR noise stds in all: each joint in turn is held at its
+    """The joints (not constant) whose motion over the rows of ``data`` (q (N, n)) moves the
+    measured frame by less than MIN_MOTION_SNR noise stds in all: each joint in turn is held at its
     median and the displacement of the tip pose (or of the ``targets`` (K, 3), tip frame)
     under ``model`` is divided by ``sigma`` (the position stds, m, then the orientation's,
-    rad, as :class:`~urdfcal.identify.least_squares.RefineResult.sigma`)."""
+    rad, as :class:`~urdfcal.identify.least_squares.RefineResult.sigma`), each at most what
+    an instrument gives (``plausible_m``, PLAUSIBLE_ANGLE_DEG): larger residuals are not
+    noise, and must not hide a joint's motion."""
     q = np.asarray(data.q, dtype=float)
     pose = data.poses is not None
     position_std = float(np.sqrt(np.mean(np.square(sigma[:-1] if pose else sigma[:1]))))
-    angle_std = float(sigma[-1]) if pose else None
+    position_std = min(position_std, plausible_m)
+    angle_std = min(float(sigma[-1]), np.radians(PLAUSIBLE_ANGLE_DEG)) if pose else None
     seen = None if pose else np.all(np.isfinite(data.points), axis=2)
     offsets = (
         None if pose else (np.zeros((data.points.shape[1], 3)) if targets is None else targets)
@@ -130,6 +140,8 @@ def unseen_joints(
     reference = _measured_frames(model, q, offsets)
     out = []
     for i in range(q.shape[1]):
+        if np.ptp(q[:, i]) < CONSTANT:  # the rank check names it ("never moves")
+            continue
         held = q.copy()
         held[:, i] = np.median(q[:, i])
         moved = _measured_frames(model, held, offsets)
