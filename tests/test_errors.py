@@ -80,7 +80,8 @@ def _held_poses(root: Path, joint: str, value: float, jitter: float = 0.0) -> Pa
     index = ["j1", "j2", "j3"].index(joint)
     q[:, index] = value + jitter * rng.standard_normal(len(q))
     path = root / f"held_{joint}.csv"
-    path.write_text("j1,j2,j3\n" + "".join(",".join(repr(float(v)) for v in row) + "\n" for row in q))
+    lines = "".join(",".join(repr(float(v)) for v in row) + "\n" for row in q)
+    path.write_text("j1,j2,j3\n" + lines)
     return path
 
 

@@ -50,8 +50,13 @@ CHANGE_FRACTION = 0.1
 #: Configurations drawn within the train rows' joint ranges for the change (seeded).
 CHANGE_SAMPLES = 256
 #: A step over row order: fitting the measurement frame separately before and after a row
-#: removes at least this fraction of the calibrated residuals' sum of squares.
+#: removes at least this fraction of the calibrated residuals' sum of squares, and more
+#: than STEP_CHI2 squared noise stds (far beyond chance for the 6 parameters of a frame).
 STEP_FRACTION = 0.75
+STEP_CHI2 = 50.0
+#: No instrument resolves less than this (m) over a robot's reach: smaller residuals are
+#: round-off, whatever noise std a fit of noise-free data reports.
+MIN_NOISE_M = 1e-7
 #: A mix-up is named when the nominal URDF fits the rows with it at least this many times
 #: better (RMS position error, or orientation error) than as given.
 MIX_UP_GAIN = 3.0
@@ -228,7 +233,8 @@ def judge_fit(calibration, train, chain=None) -> Verdict:
     refinement = calibration.refinement
     if refinement is not None and not refinement.converged:
         findings.append(f"least squares did not converge ({refinement.message})")
-    step = frame_step(cal_p, meas_p, _row_index(train))
+    sigma = max(_noise_floor(calibration) / 2.0, MIN_NOISE_M)
+    step = frame_step(cal_p, meas_p, _row_index(train), sigma)
     moved = None
     if step is not None:
         moved, fraction, turn, shift = step
@@ -296,12 +302,13 @@ def _change(nominal: CpcModel, model: CpcModel, train) -> float:
 
 
 def frame_step(
-    predicted: np.ndarray, measured: np.ndarray, row: np.ndarray
+    predicted: np.ndarray, measured: np.ndarray, row: np.ndarray, sigma: float = 0.0
 ) -> tuple[int, float, float, float] | None:
     """Where the measurement frame moved: the first row k (0-based) of the split (each side
     keeping at least a tenth of the rows, and 5) for which separate rigid registrations of
     the ``measured`` points (M, 3) onto the ``predicted`` ones before and after k remove at
-    least STEP_FRACTION of the sum of squares that one registration leaves; with that
+    least STEP_FRACTION of the sum of squares that one registration leaves (and more than
+    STEP_CHI2 · ``sigma``², the position noise std, m); with that
     fraction, the turn (rad) and shift (m) between the two frames. None: no such row.
     ``row`` (M,): each point's row, non-decreasing. All splits at once, from prefix sums."""
     n_rows = int(row[-1]) + 1 if len(row) else 0
@@ -319,7 +326,7 @@ def frame_step(
     split = _registration_rss(before) + _registration_rss(after)
     fraction = 1.0 - split / whole
     best = int(np.argmax(fraction))
-    if fraction[best] < STEP_FRACTION:
+    if fraction[best] < STEP_FRACTION or whole - split[best] <= STEP_CHI2 * sigma**2:
         return None
     at = int(k[best])
     a = row < at
