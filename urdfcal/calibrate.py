@@ -28,6 +28,7 @@ from urdfcal.errors import IdentificationError, PoorFitError, UrdfError
 from urdfcal.frames import MEASURED_FRAMES
 from urdfcal.identify.closed_form import ClosedFormResult, base_by_svd, identify_closed_form
 from urdfcal.identify.compliance import MIN_TORQUE_NM, Compliance, gravity_model
+from urdfcal.identify.consensus import consensus_rows, row_outliers
 from urdfcal.identify.judge import Verdict, judge_fit, unseen_joints
 from urdfcal.identify.least_squares import LARGE_PROBLEM, RefineResult, refine
 from urdfcal.identify.parameters import blocks_for, candidate_names, zero_offset_name
@@ -49,6 +50,8 @@ MODELS = ("auto", "full", "offsets")
 #: neither a prior nor the offsets model (the compliance term is still screened).
 SELECTION_ROWS = 1000
 COMPLIANCE = ("auto", "on", "off")
+#: --drop-outliers: fits at most, each refitting the rows its predecessor did not flag.
+DROP_ROUNDS = 4
 #: Largest difference allowed between a written URDF (with world_T_base) and the model.
 EXPORT_TOLERANCE = 1e-9
 
@@ -202,7 +205,11 @@ def calibrate(
         measured_frame=measured_frame,
     )
     # the rank is checked below, after the excitation (which names the joint and its range)
-    calibration = _calibrate_tracker(chain, train, **{**options, "allow_unidentifiable": True})
+    first = {**options, "allow_unidentifiable": True}
+    if drop_outliers and method != "closed-form":  # (which refuses --drop-outliers itself)
+        calibration, train = _without_outliers(chain, train, first)
+    else:
+        calibration = _calibrate_tracker(chain, train, **first)
     verdict = judge_fit(calibration, train, chain)
     if verdict.cause is not None and not accept_poor_fit:  # a mix-up explains the residuals
         raise PoorFitError(verdict.message())
@@ -227,7 +234,10 @@ def calibrate(
         q = train.q.copy()
         index = [chain.names.index(u.name) for u in unseen]
         q[:, index] = np.median(q[:, index], axis=0)
-        calibration = _calibrate_tracker(chain, replace(train, q=q), **options)
+        held = {**options, "drop_outliers": False}
+        calibration = replace(
+            _calibrate_tracker(chain, replace(train, q=q), **held), dropped=calibration.dropped
+        )
         calibration.selection["unseen_joints"] = [
             {
                 "joint": u.name,
@@ -245,6 +255,36 @@ def calibrate(
     if verdict.poor and not accept_poor_fit:
         raise PoorFitError(verdict.message())
     return replace(calibration, verdict=replace(verdict, accepted=verdict.poor))
+
+
+def _without_outliers(chain: Chain, train, options: dict) -> tuple[Calibration, object]:
+    """``--drop-outliers`` on tracker rows: from a robust start (the rows that agree with a
+    consensus registration of the nominal URDF, :func:`~urdfcal.identify.consensus.
+    consensus_rows`), fit, then flag every train row over the outlier threshold under that
+    fit and refit the others, until the flagged rows repeat (at most DROP_ROUNDS fits).
+    Returns the Calibration (``dropped`` lists the rows left out) and the kept rows."""
+    threshold = options["outlier_threshold"]
+    single = {**options, "drop_outliers": False}
+    keep = consensus_rows(CpcModel.from_chain(chain), train)
+    seen: list[bytes] = []
+    for _ in range(DROP_ROUNDS):
+        calibration = _calibrate_tracker(chain, train.select(keep), **single)
+        seen.append(keep.tobytes())
+        value = row_outliers(calibration, train, threshold)
+        flagged = value > threshold
+        if flagged.all() or flagged.sum() > len(flagged) - 2:
+            raise IdentificationError("--drop-outliers would leave fewer than 2 train rows")
+        if (~flagged).tobytes() in seen:
+            keep = ~flagged
+            if keep.tobytes() != seen[-1]:
+                calibration = _calibrate_tracker(chain, train.select(keep), **single)
+            break
+        keep = ~flagged
+    dropped = tuple(
+        {"row": int(r), "line": int(train.lines[r]), "normalised_residual": float(value[r])}
+        for r in np.flatnonzero(~keep)
+    )
+    return replace(calibration, dropped=dropped), train.select(keep)
 
 
 def _calibrate_tracker(

@@ -340,7 +340,7 @@ class _Fit:
             jac=jac,
             method="trf",
             tr_solver="exact",
-            loss=self.loss,
+            loss=self.loss if self.prior_rows is None else _data_loss(self.loss, len(z0) - len(zp)),
             f_scale=ROBUST_SCALE,
             x_scale=2.0 * reach + 1.0,  # a first trust region that holds the first step
             ftol=1e-10,
@@ -355,6 +355,37 @@ class _Fit:
         state.compliance = layout.compliance_at(theta)
         if state.deviation is not None:
             state.deviation = state.deviation + theta[: layout.n_xi]
+
+
+def _data_loss(loss: str, n_data: int):
+    """scipy's ``loss`` on the first ``n_data`` residuals and the plain square on the rest
+    (a prior's rows): the objective whose optimum the convergence test (robust weights on
+    the data, a quadratic prior) looks for. Returns scipy's rho (3, m) of z = (f/c)²."""
+    if loss == "linear":
+        return loss
+
+    def rho(z: np.ndarray) -> np.ndarray:
+        out = np.empty((3, len(z)))
+        out[0], out[1], out[2] = z, 1.0, 0.0
+        d = z[:n_data]
+        if loss == "huber":
+            big = d > 1.0
+            root = np.sqrt(np.where(big, d, 1.0))
+            out[0, :n_data] = np.where(big, 2.0 * root - 1.0, d)
+            out[1, :n_data] = np.where(big, 1.0 / root, 1.0)
+            out[2, :n_data] = np.where(big, -0.5 / root**3, 0.0)
+        elif loss == "soft_l1":
+            t = 1.0 + d
+            out[0, :n_data] = 2.0 * (np.sqrt(t) - 1.0)
+            out[1, :n_data] = 1.0 / np.sqrt(t)
+            out[2, :n_data] = -0.5 * t**-1.5
+        else:  # cauchy
+            out[0, :n_data] = np.log1p(d)
+            out[1, :n_data] = 1.0 / (1.0 + d)
+            out[2, :n_data] = -1.0 / (1.0 + d) ** 2
+        return out
+
+    return rho
 
 
 def _check_options(loss: str, free, sigma_mm, sigma_deg, outlier_threshold) -> None:

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import cache
 
 import numpy as np
 
@@ -15,6 +14,8 @@ from urdfcal.errors import IdentificationError
 LOSSES = ("linear", "huber", "soft_l1", "cauchy")
 #: Where a robust loss starts to down-weight a residual, in units of its noise std.
 ROBUST_SCALE = 2.0
+#: 1 / Φ⁻¹(3/4): the median absolute value of normal noise is 1/MAD_FACTOR stds.
+MAD_FACTOR = 1.482602218505602
 #: Smallest estimated noise std (m or rad), far below any instrument's: noise-free data
 #: reach it (and not the round-off of the residuals).
 SIGMA_FLOOR = 1e-10
@@ -47,16 +48,6 @@ def robust_cost(z: np.ndarray, loss: str) -> float:
     else:
         rho = np.log1p(s)
     return float(0.5 * ROBUST_SCALE**2 * np.sum(rho))
-
-
-@cache
-def psi_squared_mean(loss: str) -> float:
-    """E[ψ(z)²] for z ~ N(0, 1), ψ(z) = ρ'((z/c)²)·z the influence of a normalised residual:
-    the consistency factor of the robust noise estimate."""
-    z = np.linspace(-12.0, 12.0, 240_001)
-    w = robust_weights(z, loss)
-    pdf = np.exp(-0.5 * z**2) / math.sqrt(2.0 * math.pi)
-    return float(np.sum((w * z) ** 2 * pdf) * (z[1] - z[0]))
 
 
 @dataclass(frozen=True)
@@ -113,12 +104,14 @@ class GroupStats:
     def sum_of_squares(self, k: int, s: float, dy: np.ndarray) -> float:
         """Group k's sum of squared residuals, in the current std units, with its std
         multiplied by s: after the linearised step dy (least squares), or robustly at this
-        point, s² Σ ψ(z/s)² / E[ψ²] (Huber's proposal 2, for a robust loss)."""
+        point for a robust loss, n (MAD_FACTOR · median |z|)² (the median absolute residual
+        over its value for normal noise: gross outliers in up to half of the residuals do
+        not inflate it, and unlike Huber's proposal 2 under a redescending loss such as
+        cauchy it has no fixed point at zero)."""
         if not self.z:
             return self.c[k] + 2.0 * self.b[k] @ dy + dy @ self.A[k] @ dy
-        zk = self.z[k] / s
-        psi = robust_weights(zk, self.loss) * zk
-        return s**2 * float(psi @ psi) / psi_squared_mean(self.loss)
+        zk = self.z[k]
+        return len(zk) * (MAD_FACTOR * float(np.median(np.abs(zk)))) ** 2
 
 
 def variance_components(
