@@ -179,6 +179,10 @@ def judge_fit(calibration, train, chain=None) -> Verdict:
     mix-ups include another tip link of the URDF and name joint columns the file has
     beyond the tip."""
     nominal, model = calibration.nominal, calibration.model
+    flagged = _flagged(calibration, train)
+    outlier_lines = [int(line) for line in train.lines[flagged]]
+    if flagged.any():  # judged on the rest: a robust loss keeps outliers, and names them
+        train = train.select(~flagged)
     rows = calibration.deflected(train)
     cal_p, meas_p = _points(model, rows, calibration.targets)
     nom_p, _ = _points(nominal, train, calibration.nominal_targets)
@@ -204,6 +208,15 @@ def judge_fit(calibration, train, chain=None) -> Verdict:
             f"the {1000 * bound:.3g} mm that an instrument can give ({PLAUSIBLE_FRACTION:.0%} of "
             f"the {reach:.3g} m reach)"
         )
+    refinement = calibration.refinement
+    if refinement is not None and refinement.sigma_mm is not None:
+        figures["sigma_mm"] = refinement.sigma_mm
+        if refinement.sigma_mm / 1000.0 > bound:
+            residual_poor = True
+            findings.append(
+                f"the estimated noise std {refinement.sigma_mm:.4g} mm is above the "
+                f"{1000 * bound:.3g} mm an instrument can give"
+            )
     if np.median(cal_err) > np.median(nom_err) and rms > _noise_floor(calibration):
         residual_poor = True
         findings.append(
@@ -230,7 +243,6 @@ def judge_fit(calibration, train, chain=None) -> Verdict:
             f"({1000 * nominal_rms:.4g} mm) and {CHANGE_FRACTION:.0%} of the reach: it changed "
             "the robot rather than calibrating it"
         )
-    refinement = calibration.refinement
     if refinement is not None and not refinement.converged:
         findings.append(f"least squares did not converge ({refinement.message})")
     sigma = max(_noise_floor(calibration) / 2.0, MIN_NOISE_M)
@@ -250,7 +262,24 @@ def judge_fit(calibration, train, chain=None) -> Verdict:
     cause = None
     if residual_poor:
         cause = _likely_cause(calibration, train, chain, nominal_rms, figures)
+    if cause is None and flagged.any():
+        lines = ", ".join(str(line) for line in outlier_lines[:5])
+        cause = (
+            f"{int(flagged.sum())} train row(s) are outliers (file lines {lines}"
+            f"{', …' if flagged.sum() > 5 else ''}), which pull the fit: pass --drop-outliers"
+        )
     return Verdict(True, tuple(findings), cause, figures, moved)
+
+
+def _flagged(calibration, train) -> np.ndarray:
+    """(N,) bool: the train rows the fit flagged as outliers (none when it dropped rows, or
+    when they are half of the rows or more: then they are the data)."""
+    flagged = np.zeros(len(train.q), bool)
+    refinement = calibration.refinement
+    if refinement is None or calibration.dropped or not refinement.outliers:
+        return flagged
+    flagged[[o["row"] for o in refinement.outliers]] = True
+    return flagged if 2 * flagged.sum() < len(flagged) else np.zeros_like(flagged)
 
 
 def _noise_floor(calibration) -> float:
