@@ -316,3 +316,16 @@ def test_cli_wrong_tip_names_the_columns_beyond_it(tmp_path, capsys, puma):
     err = capsys.readouterr().err
     assert "columns for joint(s) joint_5, joint_6 beyond the tip link 'link_4'" in err
     assert not (tmp_path / "c.urdf").exists()
+
+
+@pytest.mark.parametrize("name", ["arm6_collision", "arm7", "mixed_chain", "stanford_arm"])
+def test_bundled_sample_data_are_not_refused(name):
+    """(puma560, scara and gantry: tests/test_cli.py.) A false refusal of good data is as
+    bad as a silent bad fit."""
+    from urdfcal.measurements import read_measurements
+
+    chain = load_chain(SAMPLES / f"{name}.urdf")
+    data, _ = read_measurements(SAMPLES / f"{name}.csv", chain.joints)
+    verdict = calibrate(chain, data.train).verdict
+    assert not verdict.poor and verdict.findings == ()
+    assert verdict.figures["train_rms_mm"] < 0.05 * verdict.figures["plausible_rms_mm"]
