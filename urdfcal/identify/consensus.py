@@ -20,6 +20,8 @@ from urdfcal.spatial import invert_transforms, rotvecs_from_rotations
 #: Random subsets tried (seeded): with 40 % outliers, a 3-row subset is clean with
 #: probability 0.216, so all 64 miss with probability 2e-7.
 SAMPLES = 64
+#: Above this many rows, the subsets are drawn from and scored on a seeded sample of rows.
+SCORE_ROWS = 2000
 #: Rows per subset: the fewest that fix a base from tip positions (3 points).
 SUBSET = 3
 #: A row is kept when its error under the best registration is at most this many times the
@@ -44,6 +46,8 @@ def consensus_rows(model: CpcModel, data, seed: int = 0) -> np.ndarray:
     if len(rows) < 2 * SUBSET:
         return np.ones(n, bool)
     reach = float(np.max(np.linalg.norm(joint1_T_tip[:, :3, 3], axis=1)))
+    if len(rows) > SCORE_ROWS:  # subsets are drawn and scored on a seeded sample of rows
+        rows = np.sort(rng.choice(rows, SCORE_ROWS, replace=False))
     best, best_score = None, np.inf
     for _ in range(SAMPLES):
         subset = rng.choice(rows, SUBSET, replace=False)
@@ -51,7 +55,7 @@ def consensus_rows(model: CpcModel, data, seed: int = 0) -> np.ndarray:
             base = _register(data, joint1_T_tip, subset)
         except np.linalg.LinAlgError:
             continue
-        errors = _errors(data, joint1_T_tip, base, reach)[rows]
+        errors = _errors(data, joint1_T_tip[rows], base, reach, rows)
         score = float(np.median(errors))
         if score < best_score:
             best, best_score = base, score
@@ -73,14 +77,18 @@ def _register(data, joint1_T_tip: np.ndarray, rows: np.ndarray) -> np.ndarray:
     return base_from_tip_points(data.points[rows, 0], joint1_T_tip[rows, :3, 3])
 
 
-def _errors(data, joint1_T_tip: np.ndarray, base: np.ndarray, reach: float) -> np.ndarray:
-    """(N,) m: each row's position error (plus reach × orientation error for poses) under
-    the base ``base``; NaN for an unseen point."""
+def _errors(
+    data, joint1_T_tip: np.ndarray, base: np.ndarray, reach: float, rows=slice(None)
+) -> np.ndarray:
+    """m: the position error (plus reach × orientation error for poses) under the base
+    ``base`` of the ``rows`` of ``data`` (``joint1_T_tip`` already of those rows); NaN for
+    an unseen point."""
     predicted = base @ joint1_T_tip
     if data.poses is None:
-        return np.linalg.norm(predicted[:, :3, 3] - data.points[:, 0], axis=1)
-    position = np.linalg.norm(predicted[:, :3, 3] - data.poses[:, :3, 3], axis=1)
-    R = np.einsum("nji,njk->nik", predicted[:, :3, :3], data.poses[:, :3, :3])
+        return np.linalg.norm(predicted[:, :3, 3] - data.points[rows, 0], axis=1)
+    measured = data.poses[rows]
+    position = np.linalg.norm(predicted[:, :3, 3] - measured[:, :3, 3], axis=1)
+    R = np.einsum("nji,njk->nik", predicted[:, :3, :3], measured[:, :3, :3])
     angle = np.linalg.norm(rotvecs_from_rotations(R), axis=1)
     return np.hypot(position, reach * angle)
 

@@ -17,6 +17,7 @@ Frames: positions are in the measurement (world) frame, m; angles rad.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 
@@ -34,6 +35,8 @@ MIN_MOTION_SNR = 10.0
 #: A joint whose values span less than this (rad or m) is constant: an exact rank defect,
 #: which the rank check reports.
 CONSTANT = 1e-9
+#: Above this many rows the excitation is measured on a seeded subset of them.
+EXCITATION_ROWS = 20000
 #: A calibrated train RMS position error above this fraction of the reach (largest distance
 #: of a measured point from joint 1's origin) comes from no instrument nor unmodelled effect
 #: of a robot (laser trackers give 0.01-0.1 mm, cameras and motion capture 0.1-1 mm,
@@ -134,6 +137,11 @@ def unseen_joints(
     an instrument gives (``plausible_m``, PLAUSIBLE_ANGLE_DEG): larger residuals are not
     noise, and must not hide a joint's motion."""
     q = np.asarray(data.q, dtype=float)
+    scale = 1.0
+    if len(q) > EXCITATION_ROWS:  # a seeded subset, its sum scaled to all rows
+        rows = np.sort(np.random.default_rng(0).choice(len(q), EXCITATION_ROWS, replace=False))
+        scale = math.sqrt(len(q) / EXCITATION_ROWS)
+        data, q = data.select(rows), q[rows]
     pose = data.poses is not None
     position_std = float(np.sqrt(np.mean(np.square(sigma[:-1] if pose else sigma[:1]))))
     position_std = min(position_std, plausible_m)
@@ -158,6 +166,7 @@ def unseen_joints(
         else:
             d = np.sum((moved - reference) ** 2, axis=2)[seen]
             snr = float(np.sqrt(np.sum(d))) / position_std
+        snr *= scale
         if snr < MIN_MOTION_SNR:
             unit = "m" if model.prismatic[i] else "rad"
             name = model.joint_names[i]
