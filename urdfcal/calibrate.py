@@ -270,7 +270,7 @@ def _without_outliers(chain: Chain, train, options: dict) -> tuple[Calibration, 
     for _ in range(DROP_ROUNDS):
         calibration = _calibrate_tracker(chain, train.select(keep), **single)
         seen.append(keep.tobytes())
-        value = row_outliers(calibration, train, threshold)
+        value = row_outliers(calibration, train)
         flagged = value > threshold
         if flagged.all() or flagged.sum() > len(flagged) - 2:
             raise IdentificationError("--drop-outliers would leave fewer than 2 train rows")

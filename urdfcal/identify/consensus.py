@@ -10,6 +10,7 @@ angles rad.
 from __future__ import annotations
 
 import numpy as np
+import scipy.special
 
 from urdfcal.cpc import CpcModel
 from urdfcal.identify.closed_form import base_by_svd
@@ -93,10 +94,11 @@ def _errors(
     return np.hypot(position, reach * angle)
 
 
-def row_outliers(calibration, data, threshold: float) -> np.ndarray:
+def row_outliers(calibration, data) -> np.ndarray:
     """(N,) the normalised residual sqrt(χ²/dof) of every row of ``data`` under a tracker
     :class:`~urdfcal.calibrate.Calibration`, with the noise stds its fit estimated (the
-    position std the RMS of a camera's three): rows above ``threshold`` are outliers."""
+    position std the RMS of a camera's three), on a robust scale (:func:`_robustly_scaled`):
+    rows above the outlier threshold are outliers."""
     refinement = calibration.refinement
     rows = calibration.deflected(data)
     model = calibration.model
@@ -106,10 +108,23 @@ def row_outliers(calibration, data, threshold: float) -> np.ndarray:
         dp = np.sum((tip[:, :3, 3] - data.poses[:, :3, 3]) ** 2, axis=1) / sigma_p**2
         R = np.einsum("nji,njk->nik", tip[:, :3, :3], data.poses[:, :3, :3])
         dr = np.sum(rotvecs_from_rotations(R) ** 2, axis=1) / np.radians(refinement.sigma_deg) ** 2
-        return np.sqrt((dp + dr) / 6.0)
+        return _robustly_scaled(dp + dr, np.full(len(dp), 6))
     targets = calibration.targets
     offsets = np.zeros((data.points.shape[1], 3)) if targets is None else targets
     d = np.sum((predicted_points(model, rows.q, offsets) - data.points) ** 2, axis=2)
     seen = np.isfinite(d)
     chi2 = np.where(seen, d, 0.0).sum(axis=1) / sigma_p**2
-    return np.sqrt(chi2 / np.maximum(3 * seen.sum(axis=1), 1))
+    return _robustly_scaled(chi2, 3 * seen.sum(axis=1))
+
+
+def _robustly_scaled(chi2: np.ndarray, dof: np.ndarray) -> np.ndarray:
+    """sqrt(χ²/dof) per row, divided by the median row's value over its expectation for
+    normal noise when that is below 1 (outliers in the fit inflated its stds), as
+    :func:`~urdfcal.identify.diagnostics.outlier_rows` does."""
+    value = np.sqrt(chi2 / np.maximum(dof, 1))
+    seen = dof > 0
+    if not seen.any():
+        return value
+    typical = np.sqrt(scipy.special.chdtri(dof[seen], 0.5) / dof[seen])
+    scale = float(np.median(value[seen] / typical))
+    return value / max(scale, 1e-12) if scale < 1.0 else value

@@ -16,6 +16,13 @@ LOSSES = ("linear", "huber", "soft_l1", "cauchy")
 ROBUST_SCALE = 2.0
 #: 1 / Φ⁻¹(3/4): the median absolute value of normal noise is 1/MAD_FACTOR stds.
 MAD_FACTOR = 1.482602218505602
+#: The robust noise estimate keeps the residuals within this many MAD-scales ...
+TRIM = 3.0
+#: ... whose mean square is this fraction of the variance for normal noise (a normal
+#: variable truncated at ±3: 1 − 6 φ(3) / (2 Φ(3) − 1)).
+TRIMMED_VARIANCE = 1.0 - 6.0 * math.exp(-4.5) / math.sqrt(2.0 * math.pi) / math.erf(
+    3.0 / math.sqrt(2.0)
+)
 #: Smallest estimated noise std (m or rad), far below any instrument's: noise-free data
 #: reach it (and not the round-off of the residuals).
 SIGMA_FLOOR = 1e-10
@@ -104,14 +111,18 @@ class GroupStats:
     def sum_of_squares(self, k: int, s: float, dy: np.ndarray) -> float:
         """Group k's sum of squared residuals, in the current std units, with its std
         multiplied by s: after the linearised step dy (least squares), or robustly at this
-        point for a robust loss, n (MAD_FACTOR · median |z|)² (the median absolute residual
-        over its value for normal noise: gross outliers in up to half of the residuals do
-        not inflate it, and unlike Huber's proposal 2 under a redescending loss such as
-        cauchy it has no fixed point at zero)."""
+        point for a robust loss: n times the mean square of the residuals within TRIM
+        MAD-scales (MAD_FACTOR · median |z|), over its value for normal noise
+        (TRIMMED_VARIANCE). Gross outliers in up to half of the residuals neither inflate
+        it nor, unlike Huber's proposal 2 under a redescending loss (cauchy), drive it to
+        zero; bounded noise (uniform) keeps its own std, all of it being inside."""
         if not self.z:
             return self.c[k] + 2.0 * self.b[k] @ dy + dy @ self.A[k] @ dy
-        zk = self.z[k]
-        return len(zk) * (MAD_FACTOR * float(np.median(np.abs(zk)))) ** 2
+        zk = np.abs(self.z[k])
+        inside = zk[zk <= TRIM * MAD_FACTOR * float(np.median(zk))]
+        if not len(inside):
+            return 0.0
+        return len(zk) * float(np.mean(inside**2)) / TRIMMED_VARIANCE
 
 
 def variance_components(
