@@ -206,19 +206,20 @@ def calibrate(
     )
     # the rank is checked below, after the excitation (which names the joint and its range)
     first = {**options, "allow_unidentifiable": True}
+    kept = train  # the rows fitted
     if drop_outliers and method != "closed-form":  # (which refuses --drop-outliers itself)
-        calibration, train = _without_outliers(chain, train, first)
+        calibration, kept = _without_outliers(chain, train, first)
     else:
         calibration = _calibrate_tracker(chain, train, **first)
     verdict = judge_fit(calibration, train, chain)
-    if verdict.cause is not None and not accept_poor_fit:  # a mix-up explains the residuals
+    if verdict.mixed_up and not accept_poor_fit:  # a mix-up explains the residuals
         raise PoorFitError(verdict.message())
     unseen = []
-    if calibration.refinement is not None and verdict.cause is None:  # no mix-up explains
+    if calibration.refinement is not None and not verdict.mixed_up:  # no mix-up explains
         # the residuals: judge the excitation on the data (not through the prior)
         unseen = unseen_joints(
             calibration.nominal,
-            train,
+            kept,
             calibration.targets,
             calibration.refinement.sigma,
             verdict.figures["plausible_rms_mm"] / 1000.0,
@@ -231,12 +232,12 @@ def calibrate(
             "--allow-unidentifiable to keep them nominal"
         )
     if unseen:  # held at the median: like a constant joint, its parameters stay nominal
-        q = train.q.copy()
+        q = kept.q.copy()
         index = [chain.names.index(u.name) for u in unseen]
         q[:, index] = np.median(q[:, index], axis=0)
         held = {**options, "drop_outliers": False}
         calibration = replace(
-            _calibrate_tracker(chain, replace(train, q=q), **held), dropped=calibration.dropped
+            _calibrate_tracker(chain, replace(kept, q=q), **held), dropped=calibration.dropped
         )
         calibration.selection["unseen_joints"] = [
             {

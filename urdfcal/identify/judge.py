@@ -89,7 +89,8 @@ class Verdict:
     """What the judge found. ``poor``: the fit cannot be this robot's (nothing is written
     unless accepted); ``findings``: one clause each; ``cause``: the mix-up that fits, if
     any; ``figures``: the numbers behind them (mm, deg; for the report); ``frame_moved_row``:
-    0-based train row where the measurement frame moved, or None."""
+    0-based train row where the measurement frame moved, or None; ``mixed_up``: the cause is
+    a mix-up of the data or of --tip."""
 
     poor: bool
     findings: tuple[str, ...] = ()
@@ -97,6 +98,7 @@ class Verdict:
     figures: dict = field(default_factory=dict)
     frame_moved_row: int | None = None
     accepted: bool = False
+    mixed_up: bool = False  # the cause is a mix-up of the data (or of --tip), not outliers
 
     def summary(self) -> str:
         """One line: what was found and the likely cause."""
@@ -184,14 +186,16 @@ def _measured_frames(model: CpcModel, q: np.ndarray, offsets: np.ndarray | None)
 
 def judge_fit(calibration, train, chain=None) -> Verdict:
     """Judge a tracker-row :class:`~urdfcal.calibrate.Calibration` on its ``train`` rows
-    (see the module docstring); ``chain`` (its :class:`~urdfcal.chain.Chain`) lets the
-    mix-ups include another tip link of the URDF and name joint columns the file has
-    beyond the tip."""
+    (see the module docstring), less those it dropped or flagged as outliers; ``chain``
+    (its :class:`~urdfcal.chain.Chain`) lets the mix-ups include another tip link of the
+    URDF and name joint columns the file has beyond the tip."""
     nominal, model = calibration.nominal, calibration.model
     flagged = _flagged(calibration, train)
     outlier_lines = [int(line) for line in train.lines[flagged]]
-    if flagged.any():  # judged on the rest: a robust loss keeps outliers, and names them
-        train = train.select(~flagged)
+    dropped = np.zeros(len(train.q), bool)
+    dropped[[o["row"] for o in calibration.dropped]] = True
+    judged = np.flatnonzero(~(flagged | dropped))  # a robust loss keeps outliers: not these
+    train = train.select(judged)
     rows = calibration.deflected(train)
     cal_p, meas_p = _points(model, rows, calibration.targets)
     nom_p, _ = _points(nominal, train, calibration.nominal_targets)
@@ -258,8 +262,8 @@ def judge_fit(calibration, train, chain=None) -> Verdict:
     step = frame_step(cal_p, meas_p, _row_index(train), sigma)
     moved = None
     if step is not None:
-        moved, fraction, turn, shift = step
-        line = int(train.lines[moved])
+        at, fraction, turn, shift = step
+        moved, line = int(judged[at]), int(train.lines[at])
         figures["frame_step"] = {"row": moved, "line": line, "fraction": fraction}
         findings.append(
             f"the measurement frame moved at row {moved + 1} (line {line}): a frame fitted "
@@ -270,14 +274,15 @@ def judge_fit(calibration, train, chain=None) -> Verdict:
         return Verdict(False, figures=figures)
     cause = None
     if residual_poor:
-        cause = _likely_cause(calibration, train, chain, nominal_rms, figures)
+        cause = _likely_cause(calibration, train, chain, figures)
+    mixed_up = cause is not None
     if cause is None and flagged.any():
         lines = ", ".join(str(line) for line in outlier_lines[:5])
         cause = (
             f"{int(flagged.sum())} train row(s) are outliers (file lines {lines}"
             f"{', …' if flagged.sum() > 5 else ''}), which pull the fit: pass --drop-outliers"
         )
-    return Verdict(True, tuple(findings), cause, figures, moved)
+    return Verdict(True, tuple(findings), cause, figures, moved, mixed_up=mixed_up)
 
 
 def _flagged(calibration, train) -> np.ndarray:
@@ -412,7 +417,7 @@ def _register(b: np.ndarray, a: np.ndarray) -> np.ndarray:
 # --- the usual mix-ups ----------------------------------------------------------------------
 
 
-def _likely_cause(calibration, train, chain, nominal_rms: float, figures: dict) -> str | None:
+def _likely_cause(calibration, train, chain, figures: dict) -> str | None:
     """The mix-up under which the nominal URDF (base fitted) fits the rows MIX_UP_GAIN times
     better than as given, or the joint columns the file has beyond the tip; else None."""
     template = calibration.nominal
