@@ -139,16 +139,20 @@ def test_the_same_rows_unmixed_pass(puma):
     assert _held_out_mm(cal, q_test, poses_test) < 0.2
 
 
-def test_a_moved_tracker_is_reported_at_its_row(puma):
-    """A tracker bumped by 2 deg / 20 mm after row 20 of 40."""
+@pytest.mark.parametrize("at", [20, 33])
+def test_a_moved_tracker_is_reported_at_its_row(puma, at):
+    """A tracker bumped by 2 deg / 20 mm after row 20 of 40, or after row 33 (the moved
+    rows are then outliers of the others' fit)."""
     train, *_ = _simulate(puma, 2, rows=40)
     bump = transforms_from(
         Rotation.from_rotvec(np.radians(2.0) * np.array([0, 0.6, 0.8])).as_matrix(), [0.02, 0, 0]
     )
     poses = train.poses.copy()
-    poses[20:] = bump @ poses[20:]
-    with pytest.raises(PoorFitError, match=r"the measurement frame moved at row 21 \(line 21\)"):
+    poses[at:] = bump @ poses[at:]
+    with pytest.raises(PoorFitError) as error:
         calibrate(puma, Measurements.of_rows(puma.joints, train.q, poses=poses))
+    assert f"the measurement frame moved at row {at + 1} (line {at + 1})" in str(error.value)
+    assert "outliers" not in str(error.value)
 
 
 def test_frame_step_finds_nothing_in_clean_residuals():

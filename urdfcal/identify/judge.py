@@ -194,7 +194,8 @@ def judge_fit(calibration, train, chain=None) -> Verdict:
     outlier_lines = [int(line) for line in train.lines[flagged]]
     dropped = np.zeros(len(train.q), bool)
     dropped[[o["row"] for o in calibration.dropped]] = True
-    judged = np.flatnonzero(~(flagged | dropped))  # a robust loss keeps outliers: not these
+    every = train  # the step over row order is sought on every row: a moved frame's rows
+    judged = np.flatnonzero(~(flagged | dropped))  # are outliers of the others' fit
     train = train.select(judged)
     rows = calibration.deflected(train)
     cal_p, meas_p = _points(model, rows, calibration.targets)
@@ -259,11 +260,13 @@ def judge_fit(calibration, train, chain=None) -> Verdict:
     if refinement is not None and not refinement.converged:
         findings.append(f"least squares did not converge ({refinement.message})")
     sigma = max(_noise_floor(calibration) / 2.0, MIN_NOISE_M)
-    step = frame_step(cal_p, meas_p, _row_index(train), sigma)
+    step = frame_step(
+        *_points(model, calibration.deflected(every), calibration.targets), _row_index(every), sigma
+    )
     moved = None
     if step is not None:
-        at, fraction, turn, shift = step
-        moved, line = int(judged[at]), int(train.lines[at])
+        moved, fraction, turn, shift = step
+        line = int(every.lines[moved])
         figures["frame_step"] = {"row": moved, "line": line, "fraction": fraction}
         findings.append(
             f"the measurement frame moved at row {moved + 1} (line {line}): a frame fitted "
@@ -276,7 +279,7 @@ def judge_fit(calibration, train, chain=None) -> Verdict:
     if residual_poor:
         cause = _likely_cause(calibration, train, chain, figures)
     mixed_up = cause is not None
-    if cause is None and flagged.any():
+    if cause is None and flagged.any() and step is None:  # (a moved frame's rows are flagged)
         lines = ", ".join(str(line) for line in outlier_lines[:5])
         cause = (
             f"{int(flagged.sum())} train row(s) are outliers (file lines {lines}"
