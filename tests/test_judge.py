@@ -333,3 +333,17 @@ def test_bundled_sample_data_are_not_refused(name):
     verdict = calibrate(chain, data.train).verdict
     assert not verdict.poor and verdict.findings == ()
     assert verdict.figures["train_rms_mm"] < 0.05 * verdict.figures["plausible_rms_mm"]
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_an_exact_nominal_urdf_is_not_refused(puma, seed):
+    """The nominal URDF is the truth: the calibrated and nominal errors are both noise, and
+    either may be the larger."""
+    rng = np.random.default_rng(seed)
+    truth = perturb_robot(puma, rng, offset_mm=0.0, angle_deg=0.0)
+    q = random_configs(puma, 30, rng)
+    poses = add_pose_noise(
+        CpcModel.from_chain(truth.chain, truth.world_T_base).fk(q), rng, 0.01, 0.05
+    )
+    verdict = calibrate(puma, Measurements.of_rows(puma.joints, q, poses=poses)).verdict
+    assert not verdict.poor, verdict.findings

@@ -231,7 +231,8 @@ def judge_fit(calibration, train, chain=None) -> Verdict:
                 f"the estimated noise std {refinement.sigma_mm:.4g} mm is above the "
                 f"{1000 * bound:.3g} mm an instrument can give"
             )
-    if np.median(cal_err) > np.median(nom_err) and rms > _noise_floor(calibration):
+    noise = _noise_std(calibration)
+    if np.median(cal_err) > np.median(nom_err) and rms > 2.0 * math.sqrt(3.0) * noise:
         residual_poor = True
         findings.append(
             f"the calibrated model fits the train rows worse than the nominal URDF (median "
@@ -259,7 +260,7 @@ def judge_fit(calibration, train, chain=None) -> Verdict:
         )
     if refinement is not None and not refinement.converged:
         findings.append(f"least squares did not converge ({refinement.message})")
-    sigma = max(_noise_floor(calibration) / 2.0, MIN_NOISE_M)
+    sigma = max(noise, MIN_NOISE_M)
     step = frame_step(
         *_points(model, calibration.deflected(every), calibration.targets), _row_index(every), sigma
     )
@@ -299,13 +300,12 @@ def _flagged(calibration, train) -> np.ndarray:
     return flagged if 2 * flagged.sum() < len(flagged) else np.zeros_like(flagged)
 
 
-def _noise_floor(calibration) -> float:
-    """The position noise std (m) of the fit, 0 when unknown: a calibration at the noise
-    cannot be told from the nominal URDF's by its median."""
+def _noise_std(calibration) -> float:
+    """The position noise std (m) of the fit (per coordinate), 0 when unknown."""
     refinement = calibration.refinement
     if refinement is None or refinement.sigma_mm is None:
         return 0.0
-    return 2.0 * refinement.sigma_mm / 1000.0
+    return refinement.sigma_mm / 1000.0
 
 
 def _points(model: CpcModel, data, targets) -> tuple[np.ndarray, np.ndarray]:
