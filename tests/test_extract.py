@@ -372,3 +372,474 @@ def test_bad_options_are_one_line_errors(tmp_path, capsys, small_bag):
     assert "--trim-s 0.3 must be at most a quarter of --still-s 1" in err
     err = _error(capsys, tmp_path, small_bag, "--point-topic", "a=/x", "--point-topic", "a=/y")
     assert "target id(s) a given twice" in err
+
+
+# --- the batch decoder, damaged and hostile recordings, skipped messages --------------------
+
+EXPECTED = Path(__file__).parent / "fixtures" / "extract"
+
+
+@pytest.mark.parametrize("storage", ["ros1", "sqlite3", "mcap"])
+def test_output_is_byte_identical_to_the_per_message_reader_before(tmp_path, storage):
+    """The CSVs in fixtures/extract were written by the reader before the batch decoder
+    (rosbags' deserialiser on every message); the new line of skipped messages aside, the
+    output is the same to the byte."""
+    from urdfcal import __version__
+
+    for kind in ("pose", "points", "tf"):
+        (tmp_path / kind).mkdir()
+        rec = _record(tmp_path / kind, storage, kind, plateaus=5, lag=0.35, drop=0.1, seed=7)
+        status, out = _extract_cli(tmp_path / kind, rec.bag, *_source(kind), "--lag", "0.35")
+        assert status == 0
+        text = out.read_text()
+        assert "# messages skipped: none\n" in text
+        text = text.replace("# messages skipped: none\n", "")
+        for value, placeholder in ((rec.bag, "<recording>"), (URDF, "<urdf>")):
+            text = text.replace(str(value), placeholder)
+        text = text.replace(__version__, "<version>")
+        assert text == (EXPECTED / f"{storage}_{kind}.csv").read_text()
+
+
+def _stamp(types, ns: int, ros1: bool, frame: str = ""):
+    time = types["builtin_interfaces/msg/Time"](sec=ns // 10**9, nanosec=ns % 10**9)
+    header = types["std_msgs/msg/Header"]
+    if ros1:
+        return header(seq=7, stamp=time, frame_id=frame)
+    return header(stamp=time, frame_id=frame)
+
+
+def _varied_messages(types, ros1: bool, rng) -> list[tuple[str, str, object]]:
+    """(topic, type, message) of every batch-decoded type, in layouts that vary: name lists
+    and frame ids changing, velocities and efforts present or not, two transforms in one tf
+    message, zero stamps (the record time is used), a position count unlike the names."""
+    out = []
+    point = types["geometry_msgs/msg/Point"]
+    quaternion = types["geometry_msgs/msg/Quaternion"]
+    vector = types["geometry_msgs/msg/Vector3"]
+    for k in range(60):
+        ns = 0 if k % 17 == 3 else 1_700_000_000_000_000_000 + k * 4_000_000
+        names = ["a", "bb", "c"] if k % 3 else ["a", "bb", "c", "gripper_finger"]
+        count = len(names) - (k % 29 == 5)
+        vel = rng.normal(size=len(names)) if k % 2 else np.zeros(0)
+        eff = rng.normal(size=len(names)) if k % 5 == 1 else np.zeros(0)
+        out.append(
+            (
+                "/joint_states",
+                "sensor_msgs/msg/JointState",
+                types["sensor_msgs/msg/JointState"](
+                    header=_stamp(types, ns, ros1, "base" * (k % 4)),
+                    name=names,
+                    position=rng.normal(size=count),
+                    velocity=vel,
+                    effort=eff,
+                ),
+            )
+        )
+        xyz, q = rng.normal(size=3), rng.normal(size=4)
+        p = point(x=xyz[0], y=xyz[1], z=xyz[2])
+        r = quaternion(x=q[0], y=q[1], z=q[2], w=q[3])
+        frame = "world" if k % 2 else "w"
+        pose = types["geometry_msgs/msg/Pose"](position=p, orientation=r)
+        transform = types["geometry_msgs/msg/Transform"](
+            translation=vector(x=xyz[0], y=xyz[1], z=xyz[2]), rotation=r
+        )
+        covariance = types["geometry_msgs/msg/PoseWithCovariance"](
+            pose=pose, covariance=rng.normal(size=36)
+        )
+        header = _stamp(types, ns, ros1, frame)
+        out += [
+            (
+                "/pose",
+                "geometry_msgs/msg/PoseStamped",
+                types["geometry_msgs/msg/PoseStamped"](header=header, pose=pose),
+            ),
+            (
+                "/point",
+                "geometry_msgs/msg/PointStamped",
+                types["geometry_msgs/msg/PointStamped"](header=header, point=p),
+            ),
+            (
+                "/covariance",
+                "geometry_msgs/msg/PoseWithCovarianceStamped",
+                types["geometry_msgs/msg/PoseWithCovarianceStamped"](
+                    header=header, pose=covariance
+                ),
+            ),
+        ]
+        stamped = types["geometry_msgs/msg/TransformStamped"]
+        transforms = [
+            stamped(header=header, child_frame_id=f"marker{k % 3}", transform=transform),
+            stamped(
+                header=_stamp(types, ns + 1, ros1, "mocap"), child_frame_id="m", transform=transform
+            ),
+        ][: 1 + k % 2]
+        out.append(
+            (
+                "/tf",
+                "tf2_msgs/msg/TFMessage",
+                types["tf2_msgs/msg/TFMessage"](transforms=transforms),
+            )
+        )
+        out.append(("/transform", "geometry_msgs/msg/TransformStamped", transforms[0]))
+        twist = types["geometry_msgs/msg/TwistWithCovariance"](
+            twist=types["geometry_msgs/msg/Twist"](
+                linear=vector(x=q[0], y=q[1], z=q[2]), angular=vector(x=q[3], y=0.5, z=1.5)
+            ),
+            covariance=rng.normal(size=36),
+        )
+        odometry = types["nav_msgs/msg/Odometry"](
+            header=header, child_frame_id="tip" * (k % 3), pose=covariance, twist=twist
+        )
+        out.append(("/odometry", "nav_msgs/msg/Odometry", odometry))
+    return out
+
+
+def _write_messages(path: Path, storage: str, build) -> Path:
+    """A bag of the messages ``build(types, ros1)`` gives as (topic, type, message), each
+    recorded 1 ns after the one before."""
+    from rosbags.rosbag1 import Writer as Writer1
+    from rosbags.rosbag2 import StoragePlugin
+    from rosbags.rosbag2 import Writer as Writer2
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    ros1 = storage == "ros1"
+    store = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
+    if ros1:
+        store.register(
+            get_types_from_msg(
+                "geometry_msgs/TransformStamped[] transforms", "tf2_msgs/msg/TFMessage"
+            )
+        )
+        writer = Writer1(path)
+    else:
+        plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+        writer = Writer2(path, version=9, storage_plugin=plugin)
+    serialise = store.serialize_ros1 if ros1 else store.serialize_cdr
+    with writer:
+        links = {}
+        for k, (topic, msgtype, message) in enumerate(build(store.types, ros1)):
+            if topic not in links:
+                links[topic] = writer.add_connection(topic, msgtype, typestore=store)
+            writer.write(links[topic], 1_700_000_000_000_000_000 + k, serialise(message, msgtype))
+    return path
+
+
+def _sample_rows(decoded) -> list[tuple]:
+    """(message index, stamp ns, frames, x, y, z, qx, qy, qz, qw) of every sample, in order."""
+    out = []
+    for s in decoded.samples:
+        for n, i in enumerate(s.index):
+            frames = s.frames[n] if s.frames else None
+            out.append((int(i), int(s.ns[n]), frames, *s.xyz[n], *s.xyzw[n]))
+    return sorted(out, key=lambda row: (row[0], row[1]))
+
+
+@pytest.mark.parametrize("storage", ["ros1", "sqlite3", "mcap"])
+def test_batch_decoder_matches_rosbags_deserialiser_message_by_message(tmp_path, storage):
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    from urdfcal.bagdecode import BatchDecoder, is_standard
+
+    rng = np.random.default_rng(0)
+    bag = _write_messages(
+        tmp_path / ("b.bag" if storage == "ros1" else "b"),
+        storage,
+        lambda types, ros1: _varied_messages(types, ros1, rng),
+    )
+    with AnyReader([bag], default_typestore=get_typestore(Stores.LATEST)) as reader:
+        ros1 = not reader.is2
+        for connection in reader.connections:
+            raws = [raw for _, _, raw in reader.messages(connections=[connection])]
+
+            def deserialise(raw, kind=connection.msgtype):
+                return reader.deserialize(raw, kind)
+
+            assert is_standard(reader.typestore, connection.msgtype, ros1)
+            batch = BatchDecoder(connection.msgtype, ros1, deserialise, True).decode(raws, 0)
+            each = BatchDecoder(connection.msgtype, ros1, deserialise, False).decode(raws, 0)
+            assert batch.deserialised == 0 and each.deserialised == len(raws)
+            assert batch.mismatched == each.mismatched
+            if connection.msgtype == "sensor_msgs/msg/JointState":
+                assert sum(batch.mismatched.values()) == 2  # messages 5 and 34
+                assert len(batch.joints) < len(raws) / 2 and len(each.joints) == len(raws) - 2
+                fast = {
+                    int(i): (j.names, j.ns[n], j.positions[n])
+                    for j in batch.joints
+                    for n, i in enumerate(j.index)
+                }
+                slow = {int(j.index[0]): (j.names, j.ns[0], j.positions[0]) for j in each.joints}
+                assert fast.keys() == slow.keys()
+                for i in slow:
+                    assert fast[i][:2] == slow[i][:2]
+                    assert np.array_equal(fast[i][2], slow[i][2])
+                continue
+
+            fast, slow = _sample_rows(batch), _sample_rows(each)
+            assert len(fast) == len(slow) >= len(raws)
+            # equal to the bit (NaN, for a point's quaternion, in the same places)
+            assert np.array_equal(
+                np.array([r[3:] for r in fast]), np.array([r[3:] for r in slow]), equal_nan=True
+            )
+            assert [r[:3] for r in fast] == [r[:3] for r in slow]
+
+
+def _plain(
+    tmp: Path, storage: str, *, compress: bool = False, plateaus: int = 8, edit=None
+) -> Path:
+    """A recording of ``plateaus`` stops measured by /p (PoseStamped); ``edit(t, q, poses)``
+    may change the samples before they are written."""
+    configs = random_configs(CHAIN, plateaus, np.random.default_rng(1))
+    t, q, _ = session(configs, hold_s=HOLD, move_s=MOVE, rate_hz=JOINT_HZ)
+    names = list(CHAIN.names)
+    poses = CHAIN.fk(q)
+    if edit is not None:
+        edit(t, q, poses)
+    recording = Recording(
+        t=t,
+        names=names,
+        positions=q,
+        topics=[Topic("/p", "geometry_msgs/msg/PoseStamped", t, poses)],
+    )
+    name = "r.bag" if storage == "ros1" else f"r_{storage}"
+    return write_bag(tmp / name, recording, storage, compress=compress)
+
+
+def _storage_file(bag: Path) -> Path:
+    return bag if bag.is_file() else next(f for f in bag.iterdir() if f.suffix in (".mcap", ".db3"))
+
+
+def _ros1_chunks(bag: Path) -> list[tuple[int, int]]:
+    """(record start, data start) of each chunk of a ROS 1 bag."""
+    from rosbags.rosbag1 import Reader
+
+    with Reader(bag) as reader:
+        return sorted((pos, chunk.datapos) for pos, chunk in reader.chunks.items())
+
+
+def _edit_bytes(path: Path, start: int, new: bytes) -> None:
+    data = bytearray(path.read_bytes())
+    data[start : start + len(new)] = new
+    path.write_bytes(bytes(data))
+
+
+def test_damaged_chunks_are_one_line_errors(tmp_path, capsys):
+    pose = ("--pose-topic", "/p")
+    bag = _plain(tmp_path, "ros1", plateaus=3)
+    (pos, datapos), *_ = _ros1_chunks(bag)
+    original = bag.read_bytes()
+    _edit_bytes(bag, pos, bytes(datapos - pos + 200))  # the chunk's record header zeroed
+    assert "cannot read" in _error(capsys, tmp_path, bag, *pose)
+    bag.write_bytes(original)
+    _edit_bytes(bag, datapos - 4, (2**31).to_bytes(4, "little"))  # its length set to 2^31
+    assert "cannot read the recording" in _error(capsys, tmp_path, bag, *pose)
+    for storage in ("ros1", "mcap"):  # lz4 and zstd chunks with bytes flipped
+        (tmp_path / storage).mkdir()
+        packed = _storage_file(_plain(tmp_path / storage, storage, compress=True, plateaus=3))
+        data = bytearray(packed.read_bytes())
+        for k in range(len(data) // 3, len(data) // 3 + 64, 4):
+            data[k] ^= 0xA5
+        packed.write_bytes(bytes(data))
+        err = _error(capsys, tmp_path, packed.parent if storage == "mcap" else packed, *pose)
+        assert "cannot read" in err or "damaged or ends early" in err
+
+
+def test_messages_missing_against_the_index_are_an_error_or_a_loud_warning(tmp_path, capsys):
+    bag = _plain(tmp_path, "mcap")
+    mcap = _storage_file(bag)
+    size = mcap.stat().st_size
+    _edit_bytes(mcap, size // 2, bytes(size // 20))  # 5 % zeroed: chunks lose messages
+    err = _error(capsys, tmp_path, bag, "--pose-topic", "/p")
+    assert "damaged or ends early" in err and "/joint_states 384 of 690, /p 384 of 690" in err
+    assert "--allow-partial" in err
+    status, out = _extract_cli(tmp_path, bag, "--pose-topic", "/p", "--allow-partial")
+    err = capsys.readouterr().err
+    assert status == 0 and "warning: PARTIAL RECORDING" in err and "384 of 690" in err
+    text = out.read_text()
+    assert "# PARTIAL RECORDING (--allow-partial): the recording is damaged" in text
+    assert "# plateaus: 4 found, 4 rows" in text
+
+
+def test_device_files_and_fifos_are_refused(tmp_path, capsys):
+    import os
+
+    device = tmp_path / "zero.bag"
+    device.symlink_to("/dev/zero")
+    assert "is not a regular file" in _error(capsys, tmp_path, device, "--pose-topic", "/p")
+    fifo = tmp_path / "pipe.bag"
+    os.mkfifo(fifo)
+    assert "is not a regular file" in _error(capsys, tmp_path, fifo, "--pose-topic", "/p")
+    folder = tmp_path / "ros2"
+    folder.mkdir()
+    (folder / "metadata.yaml").symlink_to("/dev/zero")
+    assert "is not a regular file" in _error(capsys, tmp_path, folder, "--pose-topic", "/p")
+    bag = _plain(tmp_path, "sqlite3", plateaus=2)
+    storage = _storage_file(bag)
+    storage.rename(bag / "data.bin")
+    os.mkfifo(storage)  # where metadata.yaml points
+    assert "is not a regular file" in _error(capsys, tmp_path, bag, "--pose-topic", "/p")
+
+
+def test_skipped_messages_are_counted_and_reported(tmp_path, capsys):
+    def spoil(t, q, poses):
+        q[70, 2] = np.nan  # in the first move (samples 60-89)
+        q[40:43, 0] = np.inf  # inside the first stop: its mean is of the other samples
+        poses[21, 0, 3] = np.nan
+
+    clean = _plain(tmp_path, "ros1", plateaus=3)
+    (tmp_path / "spoilt").mkdir()
+    spoilt = _plain(tmp_path / "spoilt", "ros1", plateaus=3, edit=spoil)
+    configs = random_configs(CHAIN, 3, np.random.default_rng(1))
+    poses = CHAIN.fk(session(configs, hold_s=HOLD, move_s=MOVE, rate_hz=JOINT_HZ)[1])
+    data = spoilt.read_bytes()
+    for k, value in ((75, 0.0), (80, np.nan)):  # a zero and a NaN quaternion, in the bytes
+        quaternion = np.array(Rotation.from_matrix(poses[k, :3, :3]).as_quat()).tobytes()
+        assert data.count(quaternion) == 1
+        data = data.replace(quaternion, np.full(4, value).tobytes())
+    spoilt.write_bytes(data)
+    source = Source(pose_topic="/p")
+    result = extract(CHAIN, spoilt, source)
+    assert result.skipped == {
+        "/joint_states: a chain joint not finite": 4,
+        "/p: position or quaternion not finite, or a zero quaternion": 3,
+    }
+    assert result.counts["messages_skipped"] == 7
+    assert np.abs(result.data.q - extract(CHAIN, clean, source).data.q).max() < 1e-3
+    status, out = _extract_cli(tmp_path, spoilt, "--pose-topic", "/p")
+    err = capsys.readouterr().err
+    assert status == 0 and "warning: 7 message(s) skipped: 4 (/joint_states: a chain" in err
+    assert (
+        "# messages skipped: 4 (/joint_states: a chain joint not finite), 3 (/p: "
+        in out.read_text()
+    )
+
+
+def test_progress_counts_against_the_total_of_the_index(small_bag):
+    calls = []
+    extract(CHAIN, small_bag, Source(pose_topic="/mocap/tool"), progress=lambda *a: calls.append(a))
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([small_bag]) as reader:
+        total = sum(reader.topics[t].msgcount for t in ("/joint_states", "/mocap/tool"))
+    assert calls[-1] == (total, total)
+
+
+def test_compressed_chunks_read_alike_and_inflate_to_their_declared_size_at_most(tmp_path, capsys):
+    source = Source(pose_topic="/p")
+    rows = extract(CHAIN, _plain(tmp_path, "ros1", plateaus=3), source).data.q
+    for storage in ("ros1", "mcap"):
+        (tmp_path / storage).mkdir()
+        packed = _plain(tmp_path / storage, storage, compress=True, plateaus=3)
+        assert np.array_equal(extract(CHAIN, packed, source).data.q, rows)
+    bag = tmp_path / "ros1" / "r.bag"
+    pos, _ = _ros1_chunks(bag)[0]
+    data = bag.read_bytes()
+    at = data.index(b"size=", pos) + 5
+    declared = int.from_bytes(data[at : at + 4], "little")
+    _edit_bytes(bag, at, (declared // 2).to_bytes(4, "little"))  # it inflates to twice that
+    err = _error(capsys, tmp_path, bag, "--pose-topic", "/p")
+    assert f"inflates to other than its declared {declared // 2} bytes" in err
+
+
+def test_joint_messages_of_another_publisher_or_the_wrong_length_are_counted(tmp_path):
+    configs = random_configs(CHAIN, 3, np.random.default_rng(1))
+    t, q, _ = session(configs, hold_s=HOLD, move_s=MOVE, rate_hz=JOINT_HZ)
+    poses = CHAIN.fk(q)
+
+    def build(types, ros1):
+        out = []
+        for k, (time, row, pose) in enumerate(zip(t, q, poses, strict=True)):
+            ns = 1_700_000_000_000_000_000 + int(round(time * 1e9))
+            names, positions = list(CHAIN.names), row
+            if k % 10 == 3:  # another publisher: the gripper alone
+                names, positions = ["gripper_joint"], row[:1]
+            elif k % 10 == 6:  # one position short
+                positions = row[:-1]
+            state = types["sensor_msgs/msg/JointState"](
+                header=_stamp(types, ns, ros1),
+                name=names,
+                position=positions,
+                velocity=np.zeros(0),
+                effort=np.zeros(0),
+            )
+            x, y, z, w = Rotation.from_matrix(pose[:3, :3]).as_quat()
+            body = types["geometry_msgs/msg/Pose"](
+                position=types["geometry_msgs/msg/Point"](x=pose[0, 3], y=pose[1, 3], z=pose[2, 3]),
+                orientation=types["geometry_msgs/msg/Quaternion"](x=x, y=y, z=z, w=w),
+            )
+            measured = types["geometry_msgs/msg/PoseStamped"](
+                header=_stamp(types, ns, ros1, "world"), pose=body
+            )
+            out += [
+                ("/joint_states", "sensor_msgs/msg/JointState", state),
+                ("/p", "geometry_msgs/msg/PoseStamped", measured),
+            ]
+        return out
+
+    bag = _write_messages(tmp_path / "j.bag", "ros1", build)
+    result = extract(CHAIN, bag, Source(pose_topic="/p"))
+    count = len(t) // 10 + (len(t) % 10 > 3), len(t) // 10 + (len(t) % 10 > 6)
+    assert result.skipped == {
+        "/joint_states: position count unlike the name count": count[1],
+        "/joint_states: not naming every chain joint": count[0],
+    }
+    assert np.abs(result.data.q - configs).max() < 1e-12
+
+
+def test_chunks_inflate_to_their_declared_size_plus_one_byte_at_most():
+    import bz2
+
+    import lz4.frame
+    from rosbags.rosbag2 import storage_mcap
+
+    from urdfcal.extract import _bounded_mcap_chunks, inflate_at_most
+
+    bomb = bytes(10**7)  # 10 MB of zeros, a few kB packed
+    try:
+        from compression import zstd
+    except ImportError:
+        from backports import zstd
+    packed = {
+        "lz4": lz4.frame.compress(bomb),
+        "bz2": bz2.compress(bomb),
+        "zstd": zstd.compress(bomb),
+    }
+    for kind, data in packed.items():
+        assert inflate_at_most(kind, 1001, data) == bytes(1001)
+    before = dict(storage_mcap.DECOMPRESSORS)
+    with _bounded_mcap_chunks():
+        with pytest.raises(Exception, match="expected 1000 bytes, got 1001"):
+            storage_mcap.decompress(packed["zstd"], "zstd", 1000, 0)
+    assert storage_mcap.DECOMPRESSORS == before
+
+
+def test_a_name_that_is_not_utf8_goes_to_rosbags_which_rejects_it():
+    from rosbags.highlevel import AnyReaderError
+    from rosbags.typesys import Stores, get_typestore
+
+    from urdfcal.bagdecode import BatchDecoder
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    kind = "sensor_msgs/msg/JointState"
+    message = store.types[kind](
+        header=_stamp(store.types, 5, False),
+        name=["j\u00e9"],
+        position=np.ones(1),
+        velocity=np.zeros(0),
+        effort=np.zeros(0),
+    )
+    good = bytes(store.serialize_cdr(message, kind))
+    bad = good.replace("é".encode(), b"\xff\xfe")
+
+    def deserialise(raw):
+        try:
+            return store.deserialize_cdr(raw, kind)
+        except Exception as err:
+            raise AnyReaderError(str(err)) from None
+
+    decoded = BatchDecoder(kind, False, deserialise, True).decode([good, good], 0)
+    assert decoded.deserialised == 0 and decoded.joints[0].names == ("j\u00e9",)
+    with pytest.raises(AnyReaderError):
+        BatchDecoder(kind, False, deserialise, True).decode([bad, good], 0)
+    decoded = BatchDecoder(kind, False, deserialise, True, skip_bad=True).decode([bad, good], 0)
+    assert decoded.undecodable == 1 and decoded.joints[0].index.tolist() == [1]

@@ -51,7 +51,7 @@ def _simulate(chain, seed: int, rows: int = 36, q=None, noise_mm=0.05, noise_deg
 
 
 def _held_out_mm(cal, q_test, poses_test) -> float:
-    d = cal.model.fk(cal.deflect(q_test))[:, :3, 3] - poses_test[:, :3, 3]
+    d = cal.model.fk(q_test)[:, :3, 3] - poses_test[:, :3, 3]
     return 1000.0 * float(np.sqrt(np.mean(np.sum(d**2, axis=1))))
 
 
@@ -305,7 +305,7 @@ def test_cli_refuses_with_one_line_and_writes_nothing(tmp_path, capsys, puma, ca
     assert expected in err[0]
     assert os.listdir(out) == []
     if case != "held":
-        assert main([*argv, "--accept-poor-fit", "--quiet"]) == 0
+        assert main([*argv, "--accept-poor-fit"]) == 0
         judgement = json.loads((out / "r.json").read_text())["judgement"]
         assert judgement["poor_fit"] and judgement["accepted_poor_fit"]
         assert "written with --accept-poor-fit" in capsys.readouterr().err

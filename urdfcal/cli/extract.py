@@ -4,19 +4,20 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
 
 from urdfcal import __version__
 from urdfcal.cli.common import (
     add_chain_options,
+    add_quiet_option,
     chain_from_args,
     file_name,
     fraction,
     non_negative,
     positive,
     positive_int,
+    print_warnings,
 )
-from urdfcal.extract import Source, Thresholds, extract, skipped_text
+from urdfcal.extract import Source, Thresholds, extract, messages_text, skipped_text
 from urdfcal.measurements import write_measurements
 from urdfcal.output import atomic_write_text, check_output_path
 from urdfcal.progress import Progress
@@ -117,7 +118,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="make a seeded random fraction F of the rows split=test",
     )
     parser.add_argument("--seed", type=int, default=0, help="seed for --test-fraction (default 0)")
-    parser.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    parser.add_argument(
+        "--allow-partial",
+        action="store_true",
+        help="use a damaged or truncated recording's readable messages (warns with the counts) "
+        "instead of stopping",
+    )
+    add_quiet_option(parser)
     parser.set_defaults(func=run)
 
 
@@ -146,12 +153,18 @@ def run(args: argparse.Namespace) -> int:
             split_every=args.split_every,
             test_fraction=args.test_fraction,
             seed=args.seed,
-            progress=progress.update,
+            progress=progress.advance,
+            allow_partial=args.allow_partial,
         )
     comments = [f"urdfcal {__version__} extract {args.urdf} {args.recording}", *result.comments]
     text = write_measurements(args.output, result.data, comments=comments)
     atomic_write_text(args.output, text, inputs=inputs, force=args.force)
     counts = result.counts
+    warnings = [f"PARTIAL RECORDING: {result.partial}"] if result.partial else []
+    if result.skipped:
+        total = sum(result.skipped.values())
+        warnings.append(f"{total} message(s) skipped: {messages_text(result.skipped)}")
+    print_warnings(warnings, args.quiet)  # the CSV's comments keep them under --quiet too
     if not args.quiet:
         print(
             f"wrote {args.output}: {counts['rows']} rows ({result.data.kind} data) from "
@@ -159,10 +172,7 @@ def run(args: argparse.Namespace) -> int:
         )
     if counts["rows"] < counts["plateaus"]:
         skipped = counts["plateaus"] - counts["rows"]
-        print(
-            f"urdfcal: warning: {skipped} plateau(s) skipped: {skipped_text(counts)}",
-            file=sys.stderr,
-        )
+        print_warnings([f"{skipped} plateau(s) skipped: {skipped_text(counts)}"], args.quiet)
     return 0
 
 

@@ -100,7 +100,7 @@ def row_outliers(calibration, data) -> np.ndarray:
     position std the RMS of a camera's three), on a robust scale (:func:`_robustly_scaled`):
     rows above the outlier threshold are outliers."""
     refinement = calibration.refinement
-    rows = calibration.deflected(data)
+    rows = data
     model = calibration.model
     sigma_p = refinement.sigma_mm / 1000.0
     if data.poses is not None:

@@ -197,7 +197,7 @@ def judge_fit(calibration, train, chain=None) -> Verdict:
     every = train  # the step over row order is sought on every row: a moved frame's rows
     judged = np.flatnonzero(~(flagged | dropped))  # are outliers of the others' fit
     train = train.select(judged)
-    rows = calibration.deflected(train)
+    rows = train
     cal_p, meas_p = _points(model, rows, calibration.targets)
     nom_p, _ = _points(nominal, train, calibration.nominal_targets)
     cal_err = np.linalg.norm(cal_p - meas_p, axis=1)
@@ -261,9 +261,7 @@ def judge_fit(calibration, train, chain=None) -> Verdict:
     if refinement is not None and not refinement.converged:
         findings.append(f"least squares did not converge ({refinement.message})")
     sigma = max(noise, MIN_NOISE_M)
-    step = frame_step(
-        *_points(model, calibration.deflected(every), calibration.targets), _row_index(every), sigma
-    )
+    step = frame_step(*_points(model, every, calibration.targets), _row_index(every), sigma)
     moved = None
     if step is not None:
         moved, fraction, turn, shift = step
