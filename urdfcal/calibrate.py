@@ -237,7 +237,6 @@ def calibrate(
         unseen = unseen_joints(
             calibration.nominal,
             kept,
-            calibration.targets,
             calibration.refinement.sigma,
             verdict.figures["plausible_rms_mm"] / 1000.0,
         )

@@ -125,60 +125,48 @@ class Verdict:
 
 
 def unseen_joints(
-    model: CpcModel,
-    data,
-    targets: np.ndarray | None,
-    sigma: tuple[float, ...],
-    plausible_m: float = np.inf,
+    model: CpcModel, data, sigma: tuple[float, ...], plausible_m: float = np.inf
 ) -> list[UnseenJoint]:
-    """The joints (not constant) whose motion over the rows of ``data`` (q (N, n)) moves the
-    measured frame by less than MIN_MOTION_SNR noise stds in all: each joint in turn is held at its
-    median and the displacement of the tip pose (or of the ``targets`` (K, 3), tip frame)
-    under ``model`` is divided by ``sigma`` (the position stds, m, then the orientation's,
-    rad, as :class:`~urdfcal.identify.least_squares.RefineResult.sigma`), each at most what
-    an instrument gives (``plausible_m``, PLAUSIBLE_ANGLE_DEG): larger residuals are not
-    noise, and must not hide a joint's motion."""
+    """The joints (not constant) whose motion over the rows of ``data`` (q (N, n)) moves
+    the tip frame by less than MIN_MOTION_SNR noise stds in all: each joint in turn is held
+    at its median, and the tip pose's displacement under ``model`` is divided by ``sigma``
+    (the position stds, m, then for pose rows the orientation's, rad, as
+    :class:`~urdfcal.identify.least_squares.RefineResult.sigma`), each at most what an
+    instrument gives (``plausible_m``, PLAUSIBLE_ANGLE_DEG): larger residuals are not noise
+    and must not hide a joint's motion. Position rows count the turn against the position
+    std over the reach, so that a joint is judged by its range, not by where the measured
+    point sits (a point on the last axis is the rank check's)."""
     q = np.asarray(data.q, dtype=float)
     scale = 1.0
     if len(q) > EXCITATION_ROWS:  # a seeded subset, its sum scaled to all rows
         rows = np.sort(np.random.default_rng(0).choice(len(q), EXCITATION_ROWS, replace=False))
         scale = math.sqrt(len(q) / EXCITATION_ROWS)
-        data, q = data.select(rows), q[rows]
+        q = q[rows]
     pose = data.poses is not None
     position_std = float(np.sqrt(np.mean(np.square(sigma[:-1] if pose else sigma[:1]))))
     position_std = min(position_std, plausible_m)
-    angle_std = min(float(sigma[-1]), np.radians(PLAUSIBLE_ANGLE_DEG)) if pose else None
-    seen = None if pose else np.all(np.isfinite(data.points), axis=2)
-    offsets = (
-        None if pose else (np.zeros((data.points.shape[1], 3)) if targets is None else targets)
-    )
-    reference = _measured_frames(model, q, offsets)
+    reference = model.fk(q)
+    if pose:
+        angle_std = min(float(sigma[-1]), np.radians(PLAUSIBLE_ANGLE_DEG))
+    else:
+        reach = np.max(np.linalg.norm(reference[:, :3, 3] - model.world_T_joint1[:3, 3], axis=1))
+        angle_std = position_std / max(float(reach), 1e-3)
     out = []
     for i in range(q.shape[1]):
         if np.ptp(q[:, i]) < CONSTANT:  # the rank check names it ("never moves")
             continue
         held = q.copy()
         held[:, i] = np.median(q[:, i])
-        moved = _measured_frames(model, held, offsets)
-        if pose:
-            dp = np.sum((moved[:, :3, 3] - reference[:, :3, 3]) ** 2) / position_std**2
-            R = np.einsum("nji,njk->nik", moved[:, :3, :3], reference[:, :3, :3])
-            dr = np.sum(np.linalg.norm(rotvecs_from_rotations(R), axis=1) ** 2) / angle_std**2
-            snr = float(np.sqrt(dp + dr))
-        else:
-            d = np.sum((moved - reference) ** 2, axis=2)[seen]
-            snr = float(np.sqrt(np.sum(d))) / position_std
-        snr *= scale
+        moved = model.fk(held)
+        dp = np.sum((moved[:, :3, 3] - reference[:, :3, 3]) ** 2) / position_std**2
+        R = np.einsum("nji,njk->nik", moved[:, :3, :3], reference[:, :3, :3])
+        dr = np.sum(np.linalg.norm(rotvecs_from_rotations(R), axis=1) ** 2) / angle_std**2
+        snr = scale * float(np.sqrt(dp + dr))
         if snr < MIN_MOTION_SNR:
             unit = "m" if model.prismatic[i] else "rad"
             name = model.joint_names[i]
             out.append(UnseenJoint(name, float(q[:, i].min()), float(q[:, i].max()), unit, snr))
     return out
-
-
-def _measured_frames(model: CpcModel, q: np.ndarray, offsets: np.ndarray | None) -> np.ndarray:
-    """world_T_tip (N, 4, 4), or the target points (N, K, 3) for ``offsets`` (K, 3)."""
-    return model.fk(q) if offsets is None else predicted_points(model, q, offsets)
 
 
 # --- the verdict --------------------------------------------------------------------------
