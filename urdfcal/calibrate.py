@@ -27,10 +27,12 @@ import numpy as np
 
 from urdfcal.chain import Chain, load_chain
 from urdfcal.cpc import CpcModel, hold_tip_frame
-from urdfcal.errors import IdentificationError, UrdfError
+from urdfcal.errors import IdentificationError, PoorFitError, UrdfError
 from urdfcal.frames import MEASURED_FRAMES
 from urdfcal.identify.closed_form import ClosedFormResult, base_by_svd, identify_closed_form
 from urdfcal.identify.compliance import MIN_TORQUE_NM, Compliance, gravity_model
+from urdfcal.identify.consensus import consensus_rows, row_outliers
+from urdfcal.identify.judge import Verdict, judge_fit, unseen_joints
 from urdfcal.identify.least_squares import LARGE_PROBLEM, RefineResult, refine
 from urdfcal.identify.parameters import blocks_for, candidate_names, zero_offset_name
 from urdfcal.identify.prior import Prior
@@ -51,6 +53,8 @@ MODELS = ("auto", "full", "offsets")
 #: neither a prior nor the offsets model (the compliance term is still screened).
 SELECTION_ROWS = 1000
 COMPLIANCE = ("auto", "on", "off")
+#: --drop-outliers: fits at most, each refitting the rows its predecessor did not flag.
+DROP_ROUNDS = 4
 #: Largest difference allowed between a written URDF (with world_T_base) and the model.
 EXPORT_TOLERANCE = 1e-9
 
@@ -96,6 +100,7 @@ class Calibration:
     selection: dict = field(default_factory=dict)  # what the model frees and why (report)
     compensation: Compensation | None = None  # the compliance term and its geometry
     dropped: tuple[dict, ...] = ()  # rows left out by drop_outliers (row, line, residual)
+    verdict: Verdict | None = None  # the judge's, for tracker rows
 
 
 def calibrate(
@@ -120,6 +125,7 @@ def calibrate(
     measured_frame: str = "tip",
     probe: np.ndarray | None = None,
     known_length: tuple[str, str, float] | None = None,
+    accept_poor_fit: bool = False,
 ) -> Calibration:
     """Identify the chain from the train rows (a :class:`~urdfcal.measurements.Measurements`).
 
@@ -135,7 +141,11 @@ def calibrate(
     ``measured_frame="estimate"``: the measured frame is an unknown frame fixed to the tip
     link (pose data only), fitted as the last link Vn, also where the tip link is the last
     joint's child. Contact data (plane / point): see :func:`_calibrate_contact`; ``probe``
-    (3,) tip frame, m, fixes the probe point, ``known_length`` (id, id, m) the scale."""
+    (3,) tip frame, m, fixes the probe point, ``known_length`` (id, id, m) the scale.
+    Tracker rows are then judged (:mod:`urdfcal.identify.judge`): a joint whose motion the
+    rows cannot see above the noise is an IdentificationError (with
+    ``allow_unidentifiable``, it is held at its median and its parameters stay nominal), and
+    a fit that cannot be this robot's a PoorFitError unless ``accept_poor_fit``."""
     for value, allowed, what in (
         (method, METHODS, "method"),
         (model, MODELS, "model"),
@@ -193,6 +203,130 @@ def calibrate(
             f"{train.path}: {'only 1 train row' if len(train.q) else 'no train rows'}; "
             "calibration needs at least 2 (check the split column and --holdout)"
         )
+    options = dict(
+        method=method,
+        group_tol=group_tol,
+        sigma_mm=sigma_mm,
+        sigma_deg=sigma_deg,
+        loss=loss,
+        outlier_threshold=outlier_threshold,
+        allow_unidentifiable=allow_unidentifiable,
+        model=model,
+        prior=prior,
+        free=free,
+        fix=fix,
+        compliance=compliance,
+        drop_outliers=drop_outliers,
+        progress=progress,
+        world_T_base=world_T_base,
+        measured_frame=measured_frame,
+    )
+    # the rank is checked below, after the excitation (which names the joint and its range)
+    first = {**options, "allow_unidentifiable": True}
+    kept = train  # the rows fitted
+    if drop_outliers and method != "closed-form":  # (which refuses --drop-outliers itself)
+        calibration, kept = _without_outliers(chain, train, first)
+    else:
+        calibration = _calibrate_tracker(chain, train, **first)
+    verdict = judge_fit(calibration, train, chain)
+    if verdict.mixed_up and not accept_poor_fit:  # a mix-up explains the residuals
+        raise PoorFitError(verdict.message())
+    unseen = []
+    if calibration.refinement is not None and not verdict.mixed_up:  # no mix-up explains
+        # the residuals: judge the excitation on the data (not through the prior)
+        unseen = unseen_joints(
+            calibration.nominal,
+            kept,
+            calibration.refinement.sigma,
+            verdict.figures["plausible_rms_mm"] / 1000.0,
+        )
+    if unseen and not allow_unidentifiable:
+        raise IdentificationError(
+            f"{'; '.join(u.text() for u in unseen)}: the data cannot determine "
+            f"{'its' if len(unseen) == 1 else 'their'} parameters; measure poses that move "
+            f"{'it' if len(unseen) == 1 else 'them'} (see `urdfcal plan`), or pass "
+            "--allow-unidentifiable to keep them nominal"
+        )
+    if unseen:  # held at the median: like a constant joint, its parameters stay nominal
+        q = kept.q.copy()
+        index = [chain.names.index(u.name) for u in unseen]
+        q[:, index] = np.median(q[:, index], axis=0)
+        held = {**options, "drop_outliers": False}
+        calibration = replace(
+            _calibrate_tracker(chain, replace(kept, q=q), **held), dropped=calibration.dropped
+        )
+        calibration.selection["unseen_joints"] = [
+            {
+                "joint": u.name,
+                "low": u.low,
+                "high": u.high,
+                "unit": u.unit,
+                "motion_in_noise_stds": u.snr,
+                "kept": "held at its median in the fit: its parameters stay nominal",
+            }
+            for u in unseen
+        ]
+        verdict = judge_fit(calibration, train, chain)
+    if calibration.refinement is not None:
+        _check_rank(calibration.refinement, allow_unidentifiable, calibration.selection, _MOVE)
+    if verdict.poor and not accept_poor_fit:
+        raise PoorFitError(verdict.message())
+    return replace(calibration, verdict=replace(verdict, accepted=verdict.poor))
+
+
+def _without_outliers(chain: Chain, train, options: dict) -> tuple[Calibration, object]:
+    """``--drop-outliers`` on tracker rows: from a robust start (the rows that agree with a
+    consensus registration of the nominal URDF, :func:`~urdfcal.identify.consensus.
+    consensus_rows`), fit, then flag every train row over the outlier threshold under that
+    fit and refit the others, until the flagged rows repeat (at most DROP_ROUNDS fits).
+    Returns the Calibration (``dropped`` lists the rows left out) and the kept rows."""
+    threshold = options["outlier_threshold"]
+    single = {**options, "drop_outliers": False}
+    keep = consensus_rows(CpcModel.from_chain(chain), train)
+    seen: list[bytes] = []
+    for _ in range(DROP_ROUNDS):
+        calibration = _calibrate_tracker(chain, train.select(keep), **single)
+        seen.append(keep.tobytes())
+        value = row_outliers(calibration, train)
+        flagged = value > threshold
+        if flagged.all() or flagged.sum() > len(flagged) - 2:
+            raise IdentificationError("--drop-outliers would leave fewer than 2 train rows")
+        if (~flagged).tobytes() in seen:
+            keep = ~flagged
+            if keep.tobytes() != seen[-1]:
+                calibration = _calibrate_tracker(chain, train.select(keep), **single)
+            break
+        keep = ~flagged
+    dropped = tuple(
+        {"row": int(r), "line": int(train.lines[r]), "normalised_residual": float(value[r])}
+        for r in np.flatnonzero(~keep)
+    )
+    return replace(calibration, dropped=dropped), train.select(keep)
+
+
+def _calibrate_tracker(
+    chain: Chain,
+    train,
+    *,
+    method: str,
+    group_tol: float,
+    sigma_mm,
+    sigma_deg,
+    loss: str,
+    outlier_threshold: float,
+    allow_unidentifiable: bool,
+    model: str,
+    prior: Prior | None,
+    free: tuple[str, ...],
+    fix: tuple[str, ...],
+    compliance: str,
+    drop_outliers: bool,
+    progress: Callable[[str], None] | None,
+    world_T_base: np.ndarray | None,
+    measured_frame: str,
+) -> Calibration:
+    """:func:`calibrate` of tracker rows (poses, tip positions, targets), before the judge."""
+    estimate = measured_frame == "estimate"
     template = CpcModel.from_chain(chain)
     if estimate:  # the measured frame is free: a link Vn like the others
         template = replace(template, tip_on_last_joint=False)
@@ -374,12 +508,7 @@ def calibrate(
     if drop_outliers and refinement.outliers:
         dropped = refinement.outliers
         train, refinement = _drop_rows(train, dropped, fit)
-    _check_rank(
-        refinement,
-        allow_unidentifiable,
-        selection,
-        "measure poses that move these joints (see `urdfcal plan`), ",
-    )
+    _check_rank(refinement, allow_unidentifiable, selection, _MOVE)
     model_, targets = refinement.model, refinement.targets
     if not pose:  # a plain x, y, z file measures the tip origin itself
         model_, targets = hold_tip_frame(model_, nominal, None if train.tip_point else targets)
@@ -504,6 +633,9 @@ def _calibrate_contact(
         selection=selection,
         dropped=dropped,
     )
+
+
+_MOVE = "measure poses that move these joints (see `urdfcal plan`), "
 
 
 def _check_rank(refinement, allow_unidentifiable: bool, selection: dict, advice: str) -> None:

@@ -188,6 +188,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "nominal values (listed in the report) instead of stopping",
     )
     parser.add_argument(
+        "--accept-poor-fit",
+        action="store_true",
+        help="write the URDF even when the fit cannot be this robot's (mixed-up data, a "
+        "moved tracker, no convergence); the report's judgement says so",
+    )
+    parser.add_argument(
         "--holdout",
         type=fraction,
         metavar="F",
@@ -353,6 +359,7 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
         loss=args.loss,
         outlier_threshold=args.outlier_threshold,
         allow_unidentifiable=args.allow_unidentifiable,
+        accept_poor_fit=args.accept_poor_fit,
         model=args.model,
         prior=_prior(args),
         free=tuple(args.free),
@@ -464,6 +471,8 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
                     scene=scene,
                 )
     progress.close()  # the summary below starts on a clean line
+    if calibration.verdict is not None and calibration.verdict.poor:
+        warnings.append(f"written with --accept-poor-fit: {calibration.verdict.summary()}")
     print_warnings(warnings, args.quiet)  # after success only: a failed run prints one line
     if not args.quiet:
         print(format_summary(report, angle_unit=args.angle_unit, length_unit=args.length_unit))
