@@ -208,3 +208,37 @@ def test_plan_twin_writes_what_the_cli_writes(tmp_path):
     assert planned.summary("a.csv")[0].startswith("wrote a.csv: 12 poses, D-optimal")
     with pytest.raises(urdfcal.UrdfcalError, match="--floor is for --avoid-collisions"):
         urdfcal.plan_poses(robot, urdfcal.PlanOptions(floor=0.0))
+
+
+@pytest.mark.parametrize(
+    ("command", "options", "elsewhere"),
+    [
+        # fit: reading options go to read_measurements, outputs to Calibrated.write
+        (
+            "fit",
+            urdfcal.FitOptions,
+            {"urdf", "data", "output", "report", "force", "plot", "overlay", "compensation"}
+            | {"angle_unit", "length_unit", "pose_of", "group_column", "quiet"},
+        ),
+        ("simulate", urdfcal.SimulateOptions, {"urdf", "output", "true_urdf", "true_cells"}),
+        ("plan", urdfcal.PlanOptions, {"urdf", "output", "check", "quiet", "force"}),
+    ],
+)
+def test_options_are_the_flags_twins(command, options, elsewhere):
+    """Every flag of the command is an options field of the same name and default, or
+    goes elsewhere in the API (the chain flags to load_robot, outputs to write)."""
+    import argparse
+    import dataclasses
+
+    from urdfcal.cli import build_parser
+
+    parser = build_parser(command)
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    actions = {a.dest: a for a in sub.choices[command]._actions if a.dest not in ("help", "func")}
+    chain = {"base", "tip", "package_dirs", "xacro_args", "xacro", "xacro_env", "force"}
+    fields = {f.name: f for f in dataclasses.fields(options)}
+    assert set(actions) - chain - elsewhere == set(fields)
+    for name, field in fields.items():
+        default = actions[name].default
+        default = tuple(default) if isinstance(default, list) else default
+        assert field.default == default, name

@@ -25,6 +25,7 @@ from urdfcal.errors import (
     IdentificationError,
     MeasurementError,
     OutputError,
+    PoorFitError,
     UrdfcalError,
     UrdfError,
 )
@@ -79,6 +80,7 @@ __all__ = [
     "Outputs",
     "PlanOptions",
     "PlannedPoses",
+    "PoorFitError",
     "PoseCheck",
     "SimulateOptions",
     "Simulation",

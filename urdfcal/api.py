@@ -244,6 +244,7 @@ class FitOptions:
     compliance: str = "auto"
     drop_outliers: bool = False
     allow_unidentifiable: bool = False
+    accept_poor_fit: bool = False
     holdout: float | None = None
     seed: int = 0
     overlay_format: str = "urdfcal"
@@ -308,7 +309,9 @@ class Calibrated:
     ``urdf_text``: the corrected URDF (bytes; only joint origins, and the last joint's axis
     when the tip link is its child, differ from the input), checked by forward kinematics
     against the identified model to 1e-9 m / rad; ``calibration``: the identified models;
-    ``warnings``: one-line warnings of reading and fitting.
+    ``warnings``: one-line warnings of reading and fitting; a fit judged poor
+    (``calibration.verdict``) raises :class:`~urdfcal.errors.PoorFitError` unless
+    ``accept_poor_fit``.
     """
 
     robot: Robot
@@ -324,6 +327,15 @@ class Calibrated:
     def urdf_text(self) -> bytes:
         """The corrected URDF."""
         return self._export.text
+
+    @property
+    def poor_fit_warning(self) -> str | None:
+        """The warning of a fit that cannot be this robot's, kept with ``accept_poor_fit``
+        (the last of :attr:`warnings`), or None."""
+        verdict = self.calibration.verdict
+        if verdict is None or not verdict.poor:
+            return None
+        return self.warnings[-1]
 
     @property
     def world_T_base(self) -> np.ndarray:
@@ -696,6 +708,7 @@ def fit(
         loss=options.loss,
         outlier_threshold=options.outlier_threshold,
         allow_unidentifiable=options.allow_unidentifiable,
+        accept_poor_fit=options.accept_poor_fit,
         model=options.model,
         prior=options.prior(),
         free=tuple(options.free),
@@ -741,7 +754,11 @@ def fit(
         "max_position_mm": position * 1000.0,
         "max_rotation_deg": float(np.degrees(rotation)),
     }
-    return Calibrated(robot, data, options, calibration, tuple(warnings), main, comp, report)
+    said = tuple(warnings)  # the report's; a poor fit's warning is not in it
+    verdict = calibration.verdict
+    if verdict is not None and verdict.poor:
+        said += (f"written with --accept-poor-fit: {verdict.summary()}",)
+    return Calibrated(robot, data, options, calibration, said, main, comp, report)
 
 
 def _in_chain_order(data: Measurements, robot: Robot) -> Measurements:

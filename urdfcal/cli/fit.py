@@ -178,6 +178,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "nominal values (listed in the report) instead of stopping",
     )
     parser.add_argument(
+        "--accept-poor-fit",
+        action="store_true",
+        help="write the URDF even when the fit cannot be this robot's (mixed-up data, a "
+        "moved tracker, no convergence); the report's judgement says so",
+    )
+    parser.add_argument(
         "--holdout",
         type=fraction,
         metavar="F",
@@ -273,6 +279,7 @@ def _options(args: argparse.Namespace) -> api.FitOptions:
         compliance=args.compliance,
         drop_outliers=args.drop_outliers,
         allow_unidentifiable=args.allow_unidentifiable,
+        accept_poor_fit=args.accept_poor_fit,
         holdout=args.holdout,
         seed=args.seed,
         overlay_format=args.overlay_format,
@@ -309,7 +316,9 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
         progress=progress.update,
     )
     progress.close()  # the summary below starts on a clean line
-    print_warnings([*cal.warnings, *written.warnings], args.quiet)  # after success only
+    poor = cal.poor_fit_warning  # said last, after the overlay's
+    warnings = [w for w in cal.warnings if w != poor] + list(written.warnings)
+    print_warnings(warnings + ([poor] if poor else []), args.quiet)  # after success only
     if not args.quiet:
         report = cal.report_for(output, args.compensation)
         print(format_summary(report, angle_unit=args.angle_unit, length_unit=args.length_unit))
