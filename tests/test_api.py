@@ -175,7 +175,7 @@ def test_docstring_examples(monkeypatch):
     ``cal`` of the PUMA 560 sample are given to them)."""
     import doctest
 
-    from urdfcal import api, checking, diffing, measurements, planning, simulating
+    from urdfcal import api, calibrated, checking, diffing, measurements, planning, simulating
 
     monkeypatch.chdir(ROOT)
     robot = urdfcal.load_robot("sample_robots/puma560.urdf")
@@ -183,7 +183,8 @@ def test_docstring_examples(monkeypatch):
     cal = urdfcal.fit(robot, data, urdfcal.FitOptions(model="full"))
     given = {"robot": robot, "data": data, "cal": cal}
     attempted = 0
-    for module in (urdfcal, api, checking, diffing, measurements, planning, simulating):
+    modules = (urdfcal, api, calibrated, checking, diffing, measurements, planning, simulating)
+    for module in modules:
         result = doctest.testmod(module, extraglobs=given, optionflags=doctest.ELLIPSIS)
         assert result.failed == 0, module.__name__
         attempted += result.attempted
