@@ -20,7 +20,6 @@ from lxml import etree
 
 from urdfcal.document import UrdfDocument, read_document
 from urdfcal.errors import UrdfError
-from urdfcal.spatial import axis_motions
 
 ACTUATED = {"revolute": "revolute", "continuous": "revolute", "prismatic": "prismatic"}
 #: Joint origins farther than this (m) are typos: no arm is 10 km long.
@@ -30,6 +29,8 @@ MAX_ANGLE = 1e6
 #: Joint limits beyond this (rad or m) overflow ranges (some URDFs write ±1e16 or ±3.4e38
 #: for "no limit": those are accepted).
 MAX_LIMIT = 1e300
+#: Rows per block of :meth:`Chain.fk`.
+FK_ROWS = 4096
 URDF_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
 
 
@@ -89,12 +90,43 @@ class Chain:
         return len(self.joints)
 
     def fk(self, q: np.ndarray) -> np.ndarray:
-        """base_T_tip (N, 4, 4) for joint values q (N, n), rad or m."""
+        """base_T_tip (N, 4, 4) for joint values q (N, n), rad or m, FK_ROWS rows at a
+        time with the rows last (see :func:`_rows_last_fk`)."""
         q = np.atleast_2d(np.asarray(q, dtype=float))
-        out = np.broadcast_to(np.eye(4), (q.shape[0], 4, 4))
-        for i, joint in enumerate(self.joints):
-            out = out @ joint.origin @ axis_motions(joint.axis, joint.prismatic, q[:, i])
-        return out @ self.tool
+        out = np.zeros((len(q), 4, 4))
+        out[:, 3, 3] = 1.0
+        for k in range(0, len(q), FK_ROWS):
+            R, t = _rows_last_fk(self.joints, self.tool, q[k : k + FK_ROWS].T)
+            out[k : k + FK_ROWS, :3, :3] = R.transpose(2, 0, 1)
+            out[k : k + FK_ROWS, :3, 3] = t.T
+        return out
+
+
+def _rows_last_fk(
+    joints: tuple[ChainJoint, ...], tool: np.ndarray, x: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """base_T_tip of joint values x (n, N) as R (3, 3, N) and t (3, N), every row's entry
+    side by side: each joint's origin, then its motion, a turn by Rodrigues' formula
+    (R·(I + sin x·K + (1 − cos x)·K²), K the axis's cross-product matrix) or a slide."""
+    # contiguous, not a broadcast identity: einsum's results keep their operands' layout
+    R = np.repeat(np.eye(3)[:, :, None], x.shape[1], axis=2)
+    t = np.zeros((3, x.shape[1]))
+    for i, joint in enumerate(joints):
+        origin = joint.origin
+        t = np.einsum("ajs,j->as", R, origin[:3, 3]) + t
+        R = np.einsum("ajs,jk->aks", R, origin[:3, :3])
+        if joint.prismatic:
+            t += np.einsum("ajs,j->as", R, joint.axis) * x[i]
+            continue
+        a, b, c = joint.axis
+        K = np.array([[0.0, -c, b], [c, 0.0, -a], [-b, a, 0.0]])
+        R = (
+            R
+            + np.einsum("ajs,jk->aks", R, K) * np.sin(x[i])
+            + np.einsum("ajs,jk->aks", R, K @ K) * (1.0 - np.cos(x[i]))
+        )
+    t = np.einsum("ajs,j->as", R, tool[:3, 3]) + t
+    return np.einsum("ajs,jk->aks", R, tool[:3, :3]), t
 
 
 def load_chain(

@@ -90,6 +90,28 @@ def fit_work(data, n_joints: int) -> int:
 
 
 @contextlib.contextmanager
+def one_thread() -> Iterator[None]:
+    """One BLAS thread inside the block, whatever the limit outside: for LAPACK's thin QR
+    updates (:func:`urdfcal.identify.identifiability.stacked_factor`), which run 3-8×
+    slower on 2 threads than on 1 while other processes keep the cores busy (measured on
+    the 2-core machine) and gain little from a second thread when they are idle."""
+    global _controller
+    if _controller is None:
+        import scipy.linalg  # noqa: F401  (its own BLAS, beside numpy's)
+        from threadpoolctl import ThreadpoolController
+
+        _controller = ThreadpoolController()
+    limiter = _controller.limit(limits=1, user_api="blas")
+    try:
+        yield
+    finally:
+        limiter.restore_original_limits()
+
+
+_controller: Any = None
+
+
+@contextlib.contextmanager
 def blas_threads(work: int = 0) -> Iterator[int]:
     """A :class:`BlasThreads` block for a problem of ``work`` residuals × parameters;
     yields the BLAS threads it allows."""

@@ -115,14 +115,17 @@ def find_pairs(q: np.ndarray, i: int, tol: float) -> tuple[np.ndarray, np.ndarra
     used while there are at most ``MAX_PAIRS`` in all; beyond that, a seeded random
     sample of that many, spread over the groups in proportion to their pair counts."""
     n_rows = q.shape[0]
-    if i == 0:
-        keys = np.zeros(n_rows, dtype=np.int64)
-    else:
+    order = np.arange(n_rows)
+    starts = np.zeros(1, dtype=np.int64)
+    if i > 0:  # sorted by the rounded held joints (stable: by row within a group)
         held = np.round(q[:, :i] / tol).astype(np.int64)
-        _, keys = np.unique(held, axis=0, return_inverse=True)
-        keys = keys.reshape(-1)
-    order = np.argsort(keys, kind="stable")
-    groups = [g for g in np.split(order, np.flatnonzero(np.diff(keys[order])) + 1) if len(g) > 1]
+        order = np.lexsort(held.T[::-1])
+        ordered = held[order]
+        changes = np.flatnonzero(np.any(ordered[1:] != ordered[:-1], axis=1)) + 1
+        starts = np.concatenate([starts, changes])
+    stops = np.append(starts[1:], n_rows)
+    several = stops - starts > 1
+    groups = [order[a:b] for a, b in zip(starts[several], stops[several], strict=True)]
     counts = np.array([len(g) * (len(g) - 1) // 2 for g in groups], dtype=np.int64)
     if not groups:
         return np.empty(0, dtype=int), np.empty(0, dtype=int)

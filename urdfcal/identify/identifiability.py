@@ -13,6 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import lapack
 
+from urdfcal.threads import one_thread
+
 #: Singular values below this fraction of the largest one count as zero.
 RANK_TOLERANCE = 1e-8
 #: A parameter whose unit move (in scaled units) has a larger share in the null space is
@@ -55,11 +57,12 @@ def stacked_factor(R: np.ndarray | None, rows: np.ndarray) -> np.ndarray:
     """The triangular factor (p, p) of a QR factorisation of ``[R; rows]`` (R (p, p) upper
     triangular, or None for ``rows`` (m, p) alone, then zero below row m), so that its
     Gram matrix is RᵀR + rowsᵀrows: LAPACK's triangular-pentagonal QR (tpqrt) updates R
-    without factoring it again."""
+    without factoring it again, on one BLAS thread (:func:`urdfcal.threads.one_thread`)."""
     p = rows.shape[1]
     top = np.zeros((p, p), order="F") if R is None else np.array(R, order="F")
     panel = max(1, min(QR_PANEL, p))
-    out, _, _, info = lapack.dtpqrt(0, panel, top, rows, overwrite_a=True)
+    with one_thread():
+        out, _, _, info = lapack.dtpqrt(0, panel, top, rows, overwrite_a=True)
     if info:
         raise ValueError(f"LAPACK dtpqrt: illegal argument {-info}")
     return np.triu(out)
