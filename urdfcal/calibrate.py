@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from urdfcal.chain import Chain, load_chain
-from urdfcal.cpc import CpcModel, hold_tip_frame
+from urdfcal.cpc import FK_ROWS, CpcModel, hold_tip_frame
 from urdfcal.errors import IdentificationError, UrdfError
 from urdfcal.frames import MEASURED_FRAMES
 from urdfcal.identify.closed_form import ClosedFormResult, base_by_svd, identify_closed_form
@@ -40,7 +40,7 @@ from urdfcal.identify.registration import (
 )
 from urdfcal.identify.selection import BIC_MARGIN, bic, evidence_prior, screen_bic
 from urdfcal.identify.tip_link import refine_tip_on_axis
-from urdfcal.spatial import invert_transforms, rotvecs_from_rotations
+from urdfcal.spatial import invert_transforms, rotation_angles
 
 METHODS = ("auto", "closed-form", "refine")
 MODELS = ("auto", "full", "offsets")
@@ -696,16 +696,20 @@ def verify_urdf(
     error m, max rotation error rad); raises RuntimeError (an internal error) when either
     exceeds EXPORT_TOLERANCE."""
     written = load_chain(path, base=chain.base, tip=chain.tip)
-    expected = model.fk(q)
     tool = np.eye(4) if tip_T_measured is None else tip_T_measured
-    got = world_T_base @ written.fk(q) @ tool
-    got_yourdfpy = world_T_base @ _yourdfpy_fk(written, q[: min(len(q), 8)]) @ tool
-    position = max(
-        float(np.max(np.abs(got[:, :3, 3] - expected[:, :3, 3]))),
-        float(np.max(np.abs(got_yourdfpy[:, :3, 3] - expected[: len(got_yourdfpy), :3, 3]))),
-    )
-    relative = np.einsum("nji,njk->nik", got[:, :3, :3], expected[:, :3, :3])
-    rotation = float(np.max(np.linalg.norm(rotvecs_from_rotations(relative), axis=1)))
+    position = rotation = np.float64(0.0)  # np.maximum: a NaN stays
+    for k in range(0, len(q), FK_ROWS):  # FK_ROWS rows at a time: no (N, 4, 4) arrays
+        expected = model.fk(q[k : k + FK_ROWS])
+        moved = np.einsum("njk,kl->njl", written.fk(q[k : k + FK_ROWS]), tool)
+        got = np.einsum("ij,njk->nik", world_T_base, moved)
+        if k == 0:  # and yourdfpy's own FK on the first rows
+            rows = min(len(q), 8)
+            mine = world_T_base @ _yourdfpy_fk(written, q[:rows]) @ tool
+            position = np.max(np.abs(mine[:, :3, 3] - expected[:rows, :3, 3]))
+        position = np.maximum(position, np.max(np.abs(got[:, :3, 3] - expected[:, :3, 3])))
+        relative = np.einsum("nji,njk->nik", got[:, :3, :3], expected[:, :3, :3])
+        rotation = np.maximum(rotation, np.max(rotation_angles(relative)))
+    position, rotation = float(position), float(rotation)
     if not (position <= EXPORT_TOLERANCE and rotation <= EXPORT_TOLERANCE):  # NaN fails too
         raise RuntimeError(  # a bug, not bad input: exit status 1
             f"internal check failed: the written URDF differs from the identified model by "

@@ -87,6 +87,9 @@ _MAX_LENGTH = 1e4
 CHUNK_ROWS = 16384
 #: Characters of the file's text split into lines at a time.
 TEXT_PIECE = 1 << 22
+#: ASCII characters that mark a piece of text as more than plain data lines (comments,
+#: quotes, line breaks of str.splitlines other than "\n" and "\r\n").
+_ODD = ("#", '"', "\x0b", "\x0c", "\x1c", "\x1d", "\x1e")
 
 
 def check_column_names(joint_names: Sequence[str], urdf: str) -> None:
@@ -496,11 +499,12 @@ def _read_joint_table(
     joint_names = tuple(joint.name for joint in joints)
     _check_commented_header(path, header, joint_names, before, delimiter)
     _check_header(path, header_line, header)
-    data = ((number, line) for number, line in content if line.strip(delimiter + " \t"))
-    chunks = iter(lambda: list(itertools.islice(data, CHUNK_ROWS)), [])
-    head = next(chunks, [])
+    chunks = _data_chunks(numbered, delimiter)
     minimum = 2 if measurements else 1
-    if len(head) < minimum:
+    head = list(itertools.islice(chunks, 1))
+    while sum(len(chunk[0]) for chunk in head) < minimum and (more := next(chunks, None)):
+        head.append(more)
+    if sum(len(chunk[0]) for chunk in head) < minimum:
         found = "no data rows" if not head else "only 1 data row"
         raise MeasurementError(
             f"{path}: {found} after the header; at least {minimum} "
@@ -508,7 +512,7 @@ def _read_joint_table(
         )
     _check_joint_columns(path, header, joint_names)
     cells, lines = _parse_columns(
-        path, itertools.chain([head], chunks), delimiter, header, set(text_columns)
+        path, itertools.chain(head, chunks), delimiter, header, set(text_columns)
     )
     q = np.empty((len(lines), len(joints)))
     for k, joint in enumerate(joints):
@@ -520,7 +524,10 @@ def _read_joint_table(
         bound = (_MAX_ANGLE, "rad") if revolute else (_MAX_LENGTH, "m")
         _check_magnitude(path, joint.name, q[:, k], lines, *bound)
     if "split" in cells:
-        split = np.array([cell.strip().lower() for cell in cells["split"]])
+        split = cells["split"]  # as written, as nearly always: no cell to strip or lower
+        split = np.array(
+            split if set(split) <= set(_SPLITS) else [c.strip().lower() for c in split]
+        )
         bad = ~np.isin(split, _SPLITS)
         if bad.any():
             k = int(np.argmax(bad))
@@ -795,25 +802,42 @@ def _measurement_columns(
 
 
 def _parse_rows(
-    path: str, data: list[tuple[int, str]], delimiter: str, width: int
+    path: str, numbers: list[int], texts: list[str], delimiter: str, width: int, plain: bool
 ) -> list[list[str]]:
-    """Split the data lines (line number, text) into cells, one row per line."""
-    reader = csv.reader((text for _, text in data), delimiter=delimiter, strict=True)
+    """Split the data lines (their line numbers and texts) into cells, one row per line;
+    ``plain`` lines (no quote: see :meth:`_NumberedLines._plain`) at the delimiter only."""
+    if plain:
+        rows = [text.split(delimiter) for text in texts]
+        return _checked_widths(path, numbers, texts, rows, delimiter, width)
+    reader = csv.reader(texts, delimiter=delimiter, strict=True)
     try:
         rows = list(reader)
     except csv.Error as error:
-        rows, problem = [], f"line {data[min(reader.line_num, len(data)) - 1][0]}: {error}"
+        rows, problem = [], f"line {numbers[min(reader.line_num, len(texts)) - 1]}: {error}"
     else:
         problem = "a quoted cell spans several lines"
-    if len(rows) != len(data):
-        line = next((n for n, text in data if text.count('"') % 2), None)
+    if len(rows) != len(texts):
+        line = next((n for n, text in zip(numbers, texts) if text.count('"') % 2), None)
         raise MeasurementError(
             f"{path}: line {line}: unclosed quote '\"'" if line else f"{path}: {problem}"
         )
+    return _checked_widths(path, numbers, texts, rows, delimiter, width)
+
+
+def _checked_widths(
+    path: str,
+    numbers: list[int],
+    texts: list[str],
+    rows: list[list[str]],
+    delimiter: str,
+    width: int,
+) -> list[list[str]]:
+    """``rows`` (the cells of the lines ``texts``), or an error naming the first line
+    without ``width`` cells."""
     widths = np.fromiter(map(len, rows), dtype=np.int64, count=len(rows))
     if np.any(widths != width):
         k = int(np.argmax(widths != width))
-        line, text = data[k]
+        line, text = numbers[k], texts[k]
         others = [d for d in _DELIMITERS if d != delimiter and len(text.split(d)) == width]
         if others:
             raise MeasurementError(
@@ -863,24 +887,50 @@ def _float_or_nan(cell: str) -> float:
 
 def _parse_columns(
     path: str,
-    chunks: Iterable[list[tuple[int, str]]],
+    chunks: Iterable[tuple[list[int], list[str], bool]],
     delimiter: str,
     header: list[str],
     text: set[str],
 ) -> tuple[dict[str, _Column | list[str]], list[int]]:
-    """The data lines (line number, text), given in chunks, split into columns: the
+    """The data lines (line numbers, texts, whether plain), in chunks, split into columns: the
     ``text`` columns (``split``, a group column) as their cells, every other one as a
     :class:`_Column`; and the line numbers."""
     columns: dict[str, _Column | list[str]] = {
         name: [] if name in text else _Column() for name in header
     }
     lines: list[int] = []
-    for chunk in chunks:
-        rows = _parse_rows(path, chunk, delimiter, len(header))
+    for numbers, texts, plain in chunks:
+        rows = _parse_rows(path, numbers, texts, delimiter, len(header), plain)
         for name, cells in zip(header, zip(*rows, strict=True), strict=True):
-            columns[name].extend(cells if name in text else list(cells))
-        lines.extend(number for number, _ in chunk)
+            columns[name].extend(cells)
+        lines.extend(numbers)
     return columns, lines
+
+
+def _data_chunks(
+    numbered: _NumberedLines, delimiter: str
+) -> Iterator[tuple[list[int], list[str], bool]]:
+    """(line numbers, texts, whether plain) of the data lines not yet taken from
+    ``numbered``, at most CHUNK_ROWS at a time: blank lines (also of delimiters only) and
+    comments left out."""
+    blank = delimiter + " \t"
+    for first, piece, plain in numbered.pieces(delimiter):
+        keep = (
+            range(len(piece))
+            if plain
+            else [
+                k
+                for k, line in enumerate(piece)
+                if line.strip(blank) and line.strip() and not line.lstrip().startswith("#")
+            ]
+        )
+        for i in range(0, len(keep), CHUNK_ROWS):
+            part = keep[i : i + CHUNK_ROWS]
+            if plain:
+                lines = piece[part.start : part.stop]
+                yield list(range(first + part.start, first + part.stop)), lines, True
+            else:
+                yield [first + k for k in part], [piece[k] for k in part], False
 
 
 class _NumberedLines:
@@ -892,19 +942,54 @@ class _NumberedLines:
         self._start = 0
         self._number = 0
         self._first: list[str] | None = []
+        self._text_piece = ""
+        self._piece: list[str] = []  # the lines of the current piece
+        self._next = 0  # the first of them not yet taken
+
+    def _load(self) -> bool:
+        """Split the next piece into lines; False at the end of the text."""
+        text = self._text
+        if self._start >= len(text):
+            return False
+        cut = text.find("\n", self._start + TEXT_PIECE)
+        stop = len(text) if cut < 0 else cut + 1
+        self._text_piece = text[self._start : stop]
+        self._piece, self._next = self._text_piece.splitlines(), 0
+        self._start = stop
+        return True
+
+    def _plain(self, delimiter: str) -> bool:
+        """Whether the current piece is ASCII with no comment, no blank line (nor one of
+        delimiters, spaces and tabs only), no quote, and no line break but "\n" or
+        "\r\n": then its lines are all data lines, to be split at the delimiter only."""
+        text, lines = self._text_piece, self._piece
+        if not text.isascii() or any(c in text for c in _ODD):
+            return False
+        if text.count("\r") != text.count("\r\n"):
+            return False
+        between = re.compile(rf"\n[ \t{re.escape(delimiter)}]*\r?\n")  # ASCII: no other space
+        ends = (lines[0], lines[-1])
+        blank = delimiter + " \t"
+        return between.search(text) is None and all(line.strip(blank) for line in ends)
 
     def __iter__(self) -> Iterator[tuple[int, str]]:
-        text = self._text
-        while self._start < len(text):
-            cut = text.find("\n", self._start + TEXT_PIECE)
-            stop = len(text) if cut < 0 else cut + 1
-            piece = text[self._start : stop].splitlines()
-            self._start = stop
-            for line in piece:
-                self._number += 1
-                if self._first is not None:
-                    self._first.append(line)
-                yield self._number, line
+        while self._next < len(self._piece) or self._load():
+            line = self._piece[self._next]
+            self._next += 1
+            self._number += 1
+            if self._first is not None:
+                self._first.append(line)
+            yield self._number, line
+
+    def pieces(self, delimiter: str) -> Iterator[tuple[int, list[str], bool]]:
+        """(number of the first, lines, whether all are data lines: see :meth:`_plain`) of
+        the lines not yet taken, a piece at a time (not remembered)."""
+        while self._next < len(self._piece) or self._load():
+            lines, first = self._piece[self._next :], self._number + 1
+            plain = self._plain(delimiter)
+            self._next = len(self._piece)
+            self._number += len(lines)
+            yield first, lines, plain
 
     def before(self, number: int) -> list[str]:
         """The lines before line ``number`` (read so far); stops remembering lines."""

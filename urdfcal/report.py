@@ -21,7 +21,7 @@ from urdfcal.identify.diagnostics import robust_loss_helps
 from urdfcal.residuals import (
     camera_errors,
     camera_summary,
-    orientation_errors,
+    pose_errors,
     position_errors,
     summary,
 )
@@ -33,9 +33,13 @@ def residual_summary(model, targets, data) -> dict | None:
     frame per axis and in all (:func:`~urdfcal.residuals.camera_summary`)."""
     if data is None or len(data.q) == 0:
         return None
+    if data.poses is not None:
+        position, orientation = pose_errors(model, data)  # one FK pass for both
+    else:
+        position, orientation = position_errors(model, data, targets), None
     out = {
-        "position_mm": summary(position_errors(model, data, targets), 1000.0),
-        "orientation_deg": summary(orientation_errors(model, data), np.degrees(1.0)),
+        "position_mm": summary(position, 1000.0),
+        "orientation_deg": summary(orientation, np.degrees(1.0)),
     }
     camera = camera_errors(model, data)
     if camera is not None:

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from urdfcal.cpc import CpcModel
-from urdfcal.spatial import rotvecs_from_rotations
+from urdfcal.cpc import FK_ROWS, CpcModel
+from urdfcal.spatial import rotation_angles
 
 
 def predicted_points(model: CpcModel, q: np.ndarray, targets: np.ndarray) -> np.ndarray:
@@ -28,7 +28,7 @@ def position_errors(model: CpcModel, data, targets: np.ndarray | None = None) ->
     if getattr(data, "contact_kind", None) is not None:
         return targets.distances(model, data)
     if data.poses is not None:
-        return np.linalg.norm(model.fk(data.q)[:, :3, 3] - data.poses[:, :3, 3], axis=1)
+        return pose_errors(model, data)[0]
     offsets = np.zeros((data.points.shape[1], 3)) if targets is None else targets
     diff = predicted_points(model, data.q, offsets) - data.points
     err = np.linalg.norm(diff, axis=2)
@@ -40,8 +40,21 @@ def orientation_errors(model: CpcModel, data) -> np.ndarray | None:
     for position data."""
     if data.poses is None:
         return None
-    R = np.einsum("nji,njk->nik", model.fk(data.q)[:, :3, :3], data.poses[:, :3, :3])
-    return np.linalg.norm(rotvecs_from_rotations(R), axis=1)
+    return pose_errors(model, data)[1]
+
+
+def pose_errors(model: CpcModel, data) -> tuple[np.ndarray, np.ndarray]:
+    """Tip position errors (N,) m and orientation errors (N,) rad of pose rows, from one
+    forward kinematics pass of FK_ROWS rows at a time (no (N, 4, 4) array)."""
+    N = len(data.q)
+    position, orientation = np.empty(N), np.empty(N)
+    for k in range(0, N, FK_ROWS):
+        rows = slice(k, k + FK_ROWS)
+        tip, measured = model.fk(data.q[rows]), data.poses[rows]
+        position[rows] = np.linalg.norm(tip[:, :3, 3] - measured[:, :3, 3], axis=1)
+        relative = np.einsum("nji,njk->nik", tip[:, :3, :3], measured[:, :3, :3])
+        orientation[rows] = rotation_angles(relative)
+    return position, orientation
 
 
 def camera_errors(model: CpcModel, data) -> np.ndarray | None:

@@ -49,6 +49,19 @@ def rotvecs_from_rotations(rotations: np.ndarray) -> np.ndarray:
     return flat.reshape(rotations.shape[:-2] + (3,))
 
 
+def rotation_angles(rotations: np.ndarray) -> np.ndarray:
+    """Rotation angles (...,), rad in [0, π], of rotation matrices (..., 3, 3):
+    atan2(‖axial part‖, trace − 1), from the antisymmetric part 2 sin θ·axis and the trace
+    1 + 2 cos θ, accurate to round-off at any angle (as the norm of
+    :func:`rotvecs_from_rotations`, without its conversion through quaternions)."""
+    R = np.asarray(rotations, dtype=float)
+    axial = np.stack(
+        [R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]]
+    )
+    trace = R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2]
+    return np.arctan2(np.sqrt(np.sum(axial**2, axis=0)), trace - 1.0)
+
+
 def axis_motions(axes: np.ndarray, prismatic: bool, q: np.ndarray) -> np.ndarray:
     """URDF joint motions (N, 4, 4): rotation about, or translation along, the unit
     ``axes`` (3,) by q (N,), rad or m."""

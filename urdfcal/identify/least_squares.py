@@ -151,7 +151,8 @@ class RefineResult:
             per_target = np.tile(R_tip.transpose(2, 1, 0) / n_targets, (n_targets, 1, 1))
             G = np.concatenate([G, per_target])
         cov = self.covariance[:size, :size]
-        var = np.einsum("pin,pq,qin->n", G, cov, G)
+        spread = (cov @ G.reshape(len(G), -1)).reshape(G.shape)  # one product, not einsum's
+        var = np.einsum("pin,pin->n", G, spread)
         return np.sqrt(np.maximum(var, 0.0))
 
 
