@@ -887,29 +887,34 @@ def _float_or_nan(cell: str) -> float:
 
 def _parse_columns(
     path: str,
-    chunks: Iterable[tuple[list[int], list[str], bool]],
+    chunks: Iterable[tuple[np.ndarray, list[str], bool]],
     delimiter: str,
     header: list[str],
     text: set[str],
-) -> tuple[dict[str, _Column | list[str]], list[int]]:
+) -> tuple[dict[str, _Column | list[str]], np.ndarray]:
     """The data lines (line numbers, texts, whether plain), in chunks, split into columns: the
     ``text`` columns (``split``, a group column) as their cells, every other one as a
-    :class:`_Column`; and the line numbers."""
+    :class:`_Column`; and the line numbers (N,). A text cell is kept as the first equal one
+    (text columns hold few values): no cell of a chunk outlives it but those, so that the
+    memory of the others goes back to the system."""
     columns: dict[str, _Column | list[str]] = {
         name: [] if name in text else _Column() for name in header
     }
-    lines: list[int] = []
+    seen: dict[str, str] = {}
+    lines: list[np.ndarray] = []
     for numbers, texts, plain in chunks:
         rows = _parse_rows(path, numbers, texts, delimiter, len(header), plain)
         for name, cells in zip(header, zip(*rows, strict=True), strict=True):
+            if name in text:
+                cells = [seen.setdefault(cell, cell) for cell in cells]
             columns[name].extend(cells)
-        lines.extend(numbers)
-    return columns, lines
+        lines.append(numbers)
+    return columns, np.concatenate(lines) if lines else np.empty(0, dtype=np.int64)
 
 
 def _data_chunks(
     numbered: _NumberedLines, delimiter: str
-) -> Iterator[tuple[list[int], list[str], bool]]:
+) -> Iterator[tuple[np.ndarray, list[str], bool]]:
     """(line numbers, texts, whether plain) of the data lines not yet taken from
     ``numbered``, at most CHUNK_ROWS at a time: blank lines (also of delimiters only) and
     comments left out."""
@@ -927,10 +932,11 @@ def _data_chunks(
         for i in range(0, len(keep), CHUNK_ROWS):
             part = keep[i : i + CHUNK_ROWS]
             if plain:
-                lines = piece[part.start : part.stop]
-                yield list(range(first + part.start, first + part.stop)), lines, True
+                numbers = np.arange(first + part.start, first + part.stop, dtype=np.int64)
+                yield numbers, piece[part.start : part.stop], True
             else:
-                yield [first + k for k in part], [piece[k] for k in part], False
+                numbers = first + np.array(part, dtype=np.int64)
+                yield numbers, [piece[k] for k in part], False
 
 
 class _NumberedLines:

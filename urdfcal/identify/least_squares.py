@@ -296,10 +296,8 @@ class _Fit:
         layout, z0, J0, basis, (N0, g0) = start
         start.clear()
         obs, sigma = self.obs, state.sigma
-        rescale = np.concatenate(
-            [np.full(g.stop - g.start, f) for g, f in zip(obs.groups(), factors, strict=True)]
-        )
-        z0 = z0 / rescale
+        for g, f in zip(obs.groups(), factors, strict=True):  # in place, as J0 below
+            z0[g] /= f
         if J0 is None:
             budget = max(max_nfev - state.nfev, 1)
             y, passes, done = normal_equations.gauss_newton(
@@ -311,7 +309,8 @@ class _Fit:
             state.model, state.targets = layout.apply(theta)
             state.compliance = layout.compliance_at(theta)
             return
-        J0 /= rescale[:, None]
+        for g, f in zip(obs.groups(), factors, strict=True):
+            J0[g] /= f
         cached = {"J": J0}
         del J0
 
