@@ -344,7 +344,10 @@ def row_residuals(
     """Errors of the predictions world_T_base · base_T_tip (N, 4, 4) against ``data`` (a
     :class:`~urdfcal.measurements.Measurements` with the same N rows). ``targets`` (K, 3)
     in the tip frame, m, for target data (default: every target at the tip origin)."""
-    world_T_tip = np.asarray(world_T_base, float) @ np.asarray(base_T_tip, float)
+    # einsum: a stacked (4, 4) @ (N, 4, 4) product runs one small BLAS call per row
+    world_T_tip = np.einsum(
+        "ij,njk->nik", np.asarray(world_T_base, float), np.asarray(base_T_tip, float)
+    )
     camera = None
     if data.poses is not None and getattr(data, "pose_of", "tip-in-world") == "world-in-tip":
         camera = camera_error_of(world_T_tip, data.poses)

@@ -50,6 +50,8 @@ from urdfcal.output import atomic_write_text, check_output_path
 SPLITS = ("all", "train", "test")
 #: urdfcal's own FK and pytorch-kinematics' may differ by rounding only (m).
 FK_AGREEMENT = 1e-9
+#: Rows per block of that comparison.
+CROSS_CHECK_ROWS = 65536
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -121,7 +123,7 @@ def run(args: argparse.Namespace) -> int:
     if report is not None and report.compliance:
         q = _deflect(chain, report, q)
     base_T_tip = torch_fk(chain.document, chain.base, chain.tip, q)
-    cross_check = float(np.max(np.abs(base_T_tip - chain.fk(q))))
+    cross_check = _largest_difference(base_T_tip, chain, q)
     if cross_check > FK_AGREEMENT:
         warnings.append(
             f"pytorch-kinematics and urdfcal's URDF reader disagree by {cross_check:.3g} m on "
@@ -265,6 +267,16 @@ def _deflect(chain, report, q: np.ndarray) -> np.ndarray:
     c, reference = np.array(list(report.compliance.values()), dtype=float).reshape(-1, 2).T
     term = Compliance(gravity_model(chain), joints, c, np.full(len(c), np.nan), reference)
     return term.deflect(q)
+
+
+def _largest_difference(base_T_tip: np.ndarray, chain, q: np.ndarray) -> float:
+    """The largest entry (m) of |base_T_tip − urdfcal's FK of q|, by blocks of
+    CROSS_CHECK_ROWS rows (no (N, 4, 4) temporaries)."""
+    largest = np.float64(0.0)  # np.maximum: a NaN stays
+    for k in range(0, len(q), CROSS_CHECK_ROWS):
+        rows = slice(k, k + CROSS_CHECK_ROWS)
+        largest = np.maximum(largest, np.max(np.abs(base_T_tip[rows] - chain.fk(q[rows]))))
+    return float(largest)
 
 
 def _chain_ends(args: argparse.Namespace, report) -> tuple[str | None, str | None]:
