@@ -17,7 +17,10 @@ peak resident memory). `--threads` times fits with 1 and 2
 BLAS threads instead, with the load average beside them. Numbers are for the machine it
 runs on; the README quotes a 2-core run.
 
-    python scripts/bench.py [--quick] [--repeats R] [--threads]
+    python scripts/bench.py [--quick] [--repeats R] [--threads] [--large]
+
+``--large`` runs only whole `fit` and `check` of 10^6 full poses simulated by
+`urdfcal simulate` (wall and CPU time, peak resident memory).
 """
 
 from __future__ import annotations
@@ -273,6 +276,32 @@ def million_rows(tmp: Path, env: dict, rows: int = 1_000_000) -> str:
     )
 
 
+def large_data(tmp: Path, rows: int = 1_000_000) -> list[str]:
+    """Whole `urdfcal fit` and `urdfcal check` of a CSV of ``rows`` full poses of the PUMA
+    560 written by `urdfcal simulate` (the paper's noise, 32 test poses), in subprocesses:
+    wall and CPU time and peak resident memory (issue 22: fit under 30 s and 1 GiB, check
+    under 20 s), with the load average beside them."""
+    env = _environment(tmp / "pycache")
+    urdf = ROOT / "sample_robots" / "puma560.urdf"
+    csv = tmp / "large.csv"
+    simulate = [sys.executable, "-m", "urdfcal", "simulate", str(urdf), "-o", str(csv)]
+    simulate += ["--random", str(rows), "--noise-deg", "0.05", "--noise-mm", "0.1", "--force"]
+    _run(simulate, env)
+    commands = {
+        "fit": _fit_command(urdf, csv, tmp / "large.urdf", "--report", str(tmp / "large.json")),
+        "check": [sys.executable, "-m", "urdfcal", "check", str(urdf), str(csv)],
+    }
+    out = []
+    for name, command in commands.items():
+        elapsed, cpu, peak = _run(command, env)
+        out.append(
+            f"`urdfcal {name}` of {rows} full poses ({csv.stat().st_size / 1e6:.0f} MB CSV): "
+            f"{elapsed:.1f} s ({cpu:.1f} s CPU), peak resident memory {peak:.2f} GiB "
+            f"(load average {os.getloadavg()[0]:.1f})"
+        )
+    return out
+
+
 def thread_cases(puma, rows_sweep: tuple[int, ...]) -> None:
     """Library fits with 1 and 2 BLAS threads, alternately, with the load average."""
     for n_rows in rows_sweep:
@@ -297,7 +326,14 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=7, help="runs per command case")
     parser.add_argument("--threads", action="store_true", help="time 1 against 2 BLAS threads")
     parser.add_argument("--library-only", action="store_true", help="skip the whole-command cases")
+    parser.add_argument(
+        "--large", action="store_true", help="only `fit` and `check` of 10^6 simulated poses"
+    )
     args = parser.parse_args()
+    if args.large:
+        for line in large_data(Path(tempfile.mkdtemp())):
+            print(line, flush=True)
+        return
     puma = load_chain(ROOT / "sample_robots" / "puma560.urdf", tip="tool0")
     if args.threads:
         thread_cases(

@@ -42,8 +42,9 @@ from urdfcal.errors import UrdfError
 
 __all__ = ["MAX_TORCH_LINKS", "TorchChain", "torch_chain", "torch_fk"]
 
-#: Rows per batched forward-kinematics call.
-BATCH_ROWS = 65536
+#: Rows per batched forward-kinematics call: small enough for the cache (8192 rows take
+#: 0.6x the CPU time of 65536 on the 2-core machine, 300 000 rows of the PUMA 560).
+BATCH_ROWS = 8192
 
 _SUPPORTED = ("revolute", "continuous", "prismatic", "fixed")
 #: Longest chain (joints, fixed ones included) handed to pytorch-kinematics: building its
@@ -67,7 +68,8 @@ class TorchChain:
     def fk(self, q: np.ndarray) -> np.ndarray:
         """base_T_tip (N, 4, 4), float64, m, for joint values q (N, n), rad or m, in
         ``joint_names`` order; one batched call per BATCH_ROWS rows (pytorch-kinematics
-        keeps several (N, 4, 4) tensors per joint)."""
+        keeps several (N, 4, 4) tensors per joint), on one torch thread (its small batched
+        products run 2x slower on 2 threads while other processes keep the cores busy)."""
         import torch
 
         q = np.asarray(q, dtype=np.float64)
@@ -80,13 +82,30 @@ class TorchChain:
         if len(q) == 0:
             return np.empty((0, 4, 4))
         out = np.empty((len(q), 4, 4))
-        with torch.no_grad(), _recursion_limit(len(self.serial.get_frame_names())):
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        with (
+            torch.no_grad(),
+            _recursion_limit(len(self.serial.get_frame_names())),
+            _restored_threads(threads),
+        ):
             tip = self.serial.get_frame_indices(self.tip)
             for start in range(0, len(q), BATCH_ROWS):
                 th = torch.as_tensor(q[start : start + BATCH_ROWS], dtype=torch.float64)
                 frames = self.serial.forward_kinematics(th, frame_indices=tip)
                 out[start : start + BATCH_ROWS] = frames[self.tip].get_matrix().detach().numpy()
         return out
+
+
+@contextlib.contextmanager
+def _restored_threads(threads: int) -> Iterator[None]:
+    """torch's intra-op threads set back to ``threads`` on leaving."""
+    import torch
+
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
 
 
 def torch_chain(source: str | Path | UrdfDocument, base: str, tip: str) -> TorchChain:
