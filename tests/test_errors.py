@@ -19,6 +19,7 @@ import pytest
 
 from tests.conftest import SAMPLES
 from urdfcal.cli import main
+from urdfcal.output import TemporaryOutput
 
 ROBOT = """<?xml version="1.0"?>
 <robot name="r3">
@@ -72,6 +73,19 @@ def _simulate(folder: Path, urdf: str, *extra: str) -> str:
     return out.read_text()
 
 
+def _held_poses(root: Path, joint: str, value: float, jitter: float = 0.0) -> Path:
+    """A joint-configuration CSV (for simulate --poses): seeded random configurations of
+    the test arm with ``joint`` held at ``value`` (plus N(0, ``jitter``) encoder noise)."""
+    rng = np.random.default_rng(5)
+    q = rng.uniform(-1.8, 1.8, (24, 3))
+    index = ["j1", "j2", "j3"].index(joint)
+    q[:, index] = value + jitter * rng.standard_normal(len(q))
+    path = root / f"held_{joint}.csv"
+    lines = "".join(",".join(repr(float(v)) for v in row) + "\n" for row in q)
+    path.write_text("j1,j2,j3\n" + lines)
+    return path
+
+
 @pytest.fixture(scope="module")
 def data(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
     """Valid simulated CSVs: the paper's protocol, random poses, the prismatic arm."""
@@ -80,6 +94,7 @@ def data(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
         "protocol": _simulate(root / "protocol", URDF),
         "random": _simulate(root / "random", URDF, "--random", "40"),
         "prismatic": _simulate(root / "prismatic", URDF_P),
+        "held": _simulate(root / "held", URDF, "--poses", str(_held_poses(root, "j3", 0.3))),
     }
 
 
@@ -185,15 +200,20 @@ URDF_CASES = {
     "empty file": ("", [], r"r\.urdf: is empty; expected a URDF"),
     "truncated": (URDF[:400], [], "not well-formed XML"),
     "not a robot": ("<sdf version='1.6'><model name='m'/></sdf>", [], "root element is <sdf>"),
+    "xacro in a .urdf": (
+        _sub('xyz="0.4 0 0"', 'xyz="${0.4} 0 0"'),
+        [],
+        r"r\.urdf: line \d+ uses xacro .* not named \*\.xacro; .*pass --xacro",
+    ),
     "xacro argument missing": (
         _sub('xyz="0.4 0 0"', 'xyz="$(arg length) 0 0"'),
-        [],
+        ["--xacro"],
         r"r\.urdf: xacro cannot expand it \(undefined argument length; pass --xacro-arg "
         "length:=VALUE",
     ),
     "xacro expression": (
         _sub('xyz="0.4 0 0"', 'xyz="${l} 0 0"'),
-        [],
+        ["--xacro"],
         r"r\.urdf: xacro cannot expand it \(.*name 'l' is not defined",
     ),
     "utf-16": (URDF.encode("utf-16"), [], "UTF-16 or UTF-32 text; save it as UTF-8"),
@@ -664,9 +684,20 @@ def test_undetermined_model(ws: Workspace, data: dict[str, str], name: str) -> N
 
 def test_allow_unidentifiable_proceeds(ws: Workspace, data: dict[str, str]) -> None:
     ws.write("r.urdf", URDF)
-    ws.write("d.csv", _hold("j3", lambda v, i: 0.3)(data))
+    ws.write("d.csv", data["held"])  # simulated with j3 held: the data are this robot's
     ws.succeeds([*FIT, "--method", "refine", "--allow-unidentifiable"])
     assert sorted(os.listdir(ws.out)) == ["o.urdf", "r.json"]
+
+
+def test_held_column_of_a_moving_joint_is_refused(ws: Workspace, data: dict[str, str]) -> None:
+    """A joint column overwritten with a constant while the joint moved: the rank is short,
+    and with --allow-unidentifiable the fit cannot be this robot's (nothing written)."""
+    ws.write("r.urdf", URDF)
+    ws.write("d.csv", _hold("j3", lambda v, i: 0.3)(data))
+    ws.fails(
+        [*FIT, "--method", "refine", "--allow-unidentifiable"],
+        r"cannot be this robot's: train RMS .* mm .*above the .* mm that an instrument can give",
+    )
 
 
 def test_holdout_leaving_no_train_rows(ws: Workspace, data: dict[str, str]) -> None:
@@ -854,17 +885,17 @@ def test_interrupted_while_writing(
 
     (fit_inputs.out / "o.urdf").write_text("old urdf")
     (fit_inputs.out / "r.json").write_text("old report")
-    real_write = Path.write_bytes
+    real_write = TemporaryOutput.write_bytes
     interrupted = []
 
-    def write_bytes(self: Path, content: bytes) -> int:
-        if (stage == "urdf") == self.name.startswith(".o.urdf"):
+    def write_bytes(self: TemporaryOutput, content: bytes) -> int:
+        if (stage == "urdf") == self.path.name.startswith(".o.urdf"):
             real_write(self, content[: len(content) // 2])
-            interrupted.append(self.name)
+            interrupted.append(self.path.name)
             raise error("disk full") if error is OSError else error()
         return real_write(self, content)
 
-    monkeypatch.setattr(Path, "write_bytes", write_bytes)
+    monkeypatch.setattr(TemporaryOutput, "write_bytes", write_bytes)
     before = fit_inputs.snapshot()
     rc, err, _ = fit_inputs.run([*FIT, "--force"])
     assert interrupted and interrupted[0].endswith(".tmp.urdf" if stage == "urdf" else ".tmp")
@@ -876,10 +907,14 @@ def test_interrupted_while_writing(
 def test_simulate_interrupted_while_writing_the_true_urdf(
     fit_inputs: Workspace, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    def write_bytes(self: Path, content: bytes) -> int:
-        raise KeyboardInterrupt
+    real_write = TemporaryOutput.write_bytes
 
-    monkeypatch.setattr(Path, "write_bytes", write_bytes)
+    def write_bytes(self: TemporaryOutput, content: bytes) -> int:
+        if self.path.name.startswith(".t.urdf"):  # the CSV is written, the true URDF not
+            raise KeyboardInterrupt
+        return real_write(self, content)
+
+    monkeypatch.setattr(TemporaryOutput, "write_bytes", write_bytes)
     rc, err, _ = fit_inputs.run(
         ["simulate", "IN/r.urdf", "-o", "OUT/s.csv", "--true-urdf", "OUT/t.urdf"]
     )
@@ -890,12 +925,12 @@ def test_simulate_interrupted_while_writing_the_true_urdf(
 def test_failed_report_leaves_nothing(
     fit_inputs: Workspace, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import urdfcal.cli.fit as fit
+    import urdfcal.output as output
 
     def bad_report(*args, **kwargs):
         raise TypeError("Object of type float32 is not JSON serializable")
 
-    monkeypatch.setattr(fit.json, "dumps", bad_report)
+    monkeypatch.setattr(output.json, "dumps", bad_report)
     fit_inputs.fails(FIT, "internal error: TypeError", status=1)
 
 

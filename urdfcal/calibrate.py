@@ -9,7 +9,10 @@ Models (how much the least squares frees; :mod:`urdfcal.identify.selection`): ``
 (the complete minimal set), ``offsets`` (encoder zero offsets, base and tool), ``auto``
 (the complete set, with a prior toward the nominal URDF when the evidence asks for one);
 and a compliance term when the gravity load of the URDF's links explains the data
-(``compliance="auto"``, by BIC) or when asked (``"on"``).
+(``compliance="auto"``, by BIC) or when asked (``"on"``). The compliance term never
+changes the calibrated model (the URDF that ``fit`` writes, the fit without the term): it
+and the geometry fitted jointly with it are a separate :class:`Compensation`, for a
+controller that applies the term.
 """
 
 from __future__ import annotations
@@ -24,10 +27,12 @@ import numpy as np
 
 from urdfcal.chain import Chain, load_chain
 from urdfcal.cpc import FK_ROWS, CpcModel, hold_tip_frame
-from urdfcal.errors import IdentificationError, UrdfError
+from urdfcal.errors import IdentificationError, PoorFitError, UrdfError
 from urdfcal.frames import MEASURED_FRAMES
 from urdfcal.identify.closed_form import ClosedFormResult, base_by_svd, identify_closed_form
 from urdfcal.identify.compliance import MIN_TORQUE_NM, Compliance, gravity_model
+from urdfcal.identify.consensus import consensus_rows, row_outliers
+from urdfcal.identify.judge import Verdict, judge_fit, unseen_joints
 from urdfcal.identify.least_squares import LARGE_PROBLEM, RefineResult, refine
 from urdfcal.identify.parameters import blocks_for, candidate_names, zero_offset_name
 from urdfcal.identify.prior import Prior
@@ -48,13 +53,39 @@ MODELS = ("auto", "full", "offsets")
 #: neither a prior nor the offsets model (the compliance term is still screened).
 SELECTION_ROWS = 1000
 COMPLIANCE = ("auto", "on", "off")
+#: --drop-outliers: fits at most, each refitting the rows its predecessor did not flag.
+DROP_ROUNDS = 4
 #: Largest difference allowed between a written URDF (with world_T_base) and the model.
 EXPORT_TOLERANCE = 1e-9
 
 
 @dataclass(frozen=True)
+class Compensation:
+    """A compliance term and the geometry fitted jointly with it (models map joint values to
+    world_T_tip, m, rad): ``model`` predicts the robot at the joint values
+    ``compliance.deflect(q)`` of the readings q, not at q itself. ``dropped``: rows its own
+    drop_outliers refit left out."""
+
+    model: CpcModel
+    targets: np.ndarray | None  # (K, 3) tip frame, m
+    compliance: Compliance
+    refinement: RefineResult
+    dropped: tuple[dict, ...] = ()
+
+    def deflect(self, q: np.ndarray) -> np.ndarray:
+        """The joint values (N, n), rad or m, that ``model`` sees at the readings q."""
+        return self.compliance.deflect(q)
+
+    def deflected(self, data):
+        """``data`` (Measurements or None) with the joint values ``model`` sees."""
+        return None if data is None else replace(data, q=self.compliance.deflect(data.q))
+
+
+@dataclass(frozen=True)
 class Calibration:
-    """Everything ``fit`` identified. Models map joint values to world_T_tip (m, rad)."""
+    """Everything ``fit`` identified. Models map joint values to world_T_tip (m, rad).
+    ``model`` is the purely geometric fit (the URDF ``fit`` writes); a compliance term, when
+    one is found, is in ``compensation`` with its own geometry."""
 
     nominal: CpcModel  # the URDF's own kinematics with the fitted base
     nominal_targets: np.ndarray | None  # (K, 3) tip frame, m, fitted with the nominal model
@@ -67,18 +98,9 @@ class Calibration:
     world_T_base: np.ndarray | None = None  # (4, 4) the known measurement frame, if given
     measured_frame: str = "tip"  # "estimate": the model's tip is a frame fixed to the tip link
     selection: dict = field(default_factory=dict)  # what the model frees and why (report)
-    compliance: Compliance | None = None  # joint compliance (not in the URDF)
+    compensation: Compensation | None = None  # the compliance term and its geometry
     dropped: tuple[dict, ...] = ()  # rows left out by drop_outliers (row, line, residual)
-
-    def deflect(self, q: np.ndarray) -> np.ndarray:
-        """The joint values (N, n) the calibrated geometric model sees (compliance applied)."""
-        return q if self.compliance is None else self.compliance.deflect(q)
-
-    def deflected(self, data):
-        """``data`` (Measurements or None) with the joint values the calibrated model sees."""
-        if data is None or self.compliance is None:
-            return data
-        return replace(data, q=self.compliance.deflect(data.q))
+    verdict: Verdict | None = None  # the judge's, for tracker rows
 
 
 def calibrate(
@@ -103,6 +125,7 @@ def calibrate(
     measured_frame: str = "tip",
     probe: np.ndarray | None = None,
     known_length: tuple[str, str, float] | None = None,
+    accept_poor_fit: bool = False,
 ) -> Calibration:
     """Identify the chain from the train rows (a :class:`~urdfcal.measurements.Measurements`).
 
@@ -118,7 +141,11 @@ def calibrate(
     ``measured_frame="estimate"``: the measured frame is an unknown frame fixed to the tip
     link (pose data only), fitted as the last link Vn, also where the tip link is the last
     joint's child. Contact data (plane / point): see :func:`_calibrate_contact`; ``probe``
-    (3,) tip frame, m, fixes the probe point, ``known_length`` (id, id, m) the scale."""
+    (3,) tip frame, m, fixes the probe point, ``known_length`` (id, id, m) the scale.
+    Tracker rows are then judged (:mod:`urdfcal.identify.judge`): a joint whose motion the
+    rows cannot see above the noise is an IdentificationError (with
+    ``allow_unidentifiable``, it is held at its median and its parameters stay nominal), and
+    a fit that cannot be this robot's a PoorFitError unless ``accept_poor_fit``."""
     for value, allowed, what in (
         (method, METHODS, "method"),
         (model, MODELS, "model"),
@@ -176,6 +203,130 @@ def calibrate(
             f"{train.path}: {'only 1 train row' if len(train.q) else 'no train rows'}; "
             "calibration needs at least 2 (check the split column and --holdout)"
         )
+    options = dict(
+        method=method,
+        group_tol=group_tol,
+        sigma_mm=sigma_mm,
+        sigma_deg=sigma_deg,
+        loss=loss,
+        outlier_threshold=outlier_threshold,
+        allow_unidentifiable=allow_unidentifiable,
+        model=model,
+        prior=prior,
+        free=free,
+        fix=fix,
+        compliance=compliance,
+        drop_outliers=drop_outliers,
+        progress=progress,
+        world_T_base=world_T_base,
+        measured_frame=measured_frame,
+    )
+    # the rank is checked below, after the excitation (which names the joint and its range)
+    first = {**options, "allow_unidentifiable": True}
+    kept = train  # the rows fitted
+    if drop_outliers and method != "closed-form":  # (which refuses --drop-outliers itself)
+        calibration, kept = _without_outliers(chain, train, first)
+    else:
+        calibration = _calibrate_tracker(chain, train, **first)
+    verdict = judge_fit(calibration, train, chain)
+    if verdict.mixed_up and not accept_poor_fit:  # a mix-up explains the residuals
+        raise PoorFitError(verdict.message())
+    unseen = []
+    if calibration.refinement is not None and not verdict.mixed_up:  # no mix-up explains
+        # the residuals: judge the excitation on the data (not through the prior)
+        unseen = unseen_joints(
+            calibration.nominal,
+            kept,
+            calibration.refinement.sigma,
+            verdict.figures["plausible_rms_mm"] / 1000.0,
+        )
+    if unseen and not allow_unidentifiable:
+        raise IdentificationError(
+            f"{'; '.join(u.text() for u in unseen)}: the data cannot determine "
+            f"{'its' if len(unseen) == 1 else 'their'} parameters; measure poses that move "
+            f"{'it' if len(unseen) == 1 else 'them'} (see `urdfcal plan`), or pass "
+            "--allow-unidentifiable to keep them nominal"
+        )
+    if unseen:  # held at the median: like a constant joint, its parameters stay nominal
+        q = kept.q.copy()
+        index = [chain.names.index(u.name) for u in unseen]
+        q[:, index] = np.median(q[:, index], axis=0)
+        held = {**options, "drop_outliers": False}
+        calibration = replace(
+            _calibrate_tracker(chain, replace(kept, q=q), **held), dropped=calibration.dropped
+        )
+        calibration.selection["unseen_joints"] = [
+            {
+                "joint": u.name,
+                "low": u.low,
+                "high": u.high,
+                "unit": u.unit,
+                "motion_in_noise_stds": u.snr,
+                "kept": "held at its median in the fit: its parameters stay nominal",
+            }
+            for u in unseen
+        ]
+        verdict = judge_fit(calibration, train, chain)
+    if calibration.refinement is not None:
+        _check_rank(calibration.refinement, allow_unidentifiable, calibration.selection, _MOVE)
+    if verdict.poor and not accept_poor_fit:
+        raise PoorFitError(verdict.message())
+    return replace(calibration, verdict=replace(verdict, accepted=verdict.poor))
+
+
+def _without_outliers(chain: Chain, train, options: dict) -> tuple[Calibration, object]:
+    """``--drop-outliers`` on tracker rows: from a robust start (the rows that agree with a
+    consensus registration of the nominal URDF, :func:`~urdfcal.identify.consensus.
+    consensus_rows`), fit, then flag every train row over the outlier threshold under that
+    fit and refit the others, until the flagged rows repeat (at most DROP_ROUNDS fits).
+    Returns the Calibration (``dropped`` lists the rows left out) and the kept rows."""
+    threshold = options["outlier_threshold"]
+    single = {**options, "drop_outliers": False}
+    keep = consensus_rows(CpcModel.from_chain(chain), train)
+    seen: list[bytes] = []
+    for _ in range(DROP_ROUNDS):
+        calibration = _calibrate_tracker(chain, train.select(keep), **single)
+        seen.append(keep.tobytes())
+        value = row_outliers(calibration, train)
+        flagged = value > threshold
+        if flagged.all() or flagged.sum() > len(flagged) - 2:
+            raise IdentificationError("--drop-outliers would leave fewer than 2 train rows")
+        if (~flagged).tobytes() in seen:
+            keep = ~flagged
+            if keep.tobytes() != seen[-1]:
+                calibration = _calibrate_tracker(chain, train.select(keep), **single)
+            break
+        keep = ~flagged
+    dropped = tuple(
+        {"row": int(r), "line": int(train.lines[r]), "normalised_residual": float(value[r])}
+        for r in np.flatnonzero(~keep)
+    )
+    return replace(calibration, dropped=dropped), train.select(keep)
+
+
+def _calibrate_tracker(
+    chain: Chain,
+    train,
+    *,
+    method: str,
+    group_tol: float,
+    sigma_mm,
+    sigma_deg,
+    loss: str,
+    outlier_threshold: float,
+    allow_unidentifiable: bool,
+    model: str,
+    prior: Prior | None,
+    free: tuple[str, ...],
+    fix: tuple[str, ...],
+    compliance: str,
+    drop_outliers: bool,
+    progress: Callable[[str], None] | None,
+    world_T_base: np.ndarray | None,
+    measured_frame: str,
+) -> Calibration:
+    """:func:`calibrate` of tracker rows (poses, tip positions, targets), before the judge."""
+    estimate = measured_frame == "estimate"
     template = CpcModel.from_chain(chain)
     if estimate:  # the measured frame is free: a link Vn like the others
         template = replace(template, tip_on_last_joint=False)
@@ -339,35 +490,25 @@ def calibrate(
                 selection["decision"] = (
                     "the BIC prefers encoder zero offsets, base and tool only to the complete set"
                 )
-    fitted_compliance = None
-    if compliance != "off":
-        refinement, fitted_compliance, note = _with_compliance(
-            chain, train, refinement, fit, config["names"], required=compliance == "on"
+    compensation = None
+    if compliance != "off":  # on the rows and from the geometric fit before any drop
+        compensation, note = _with_compliance(
+            chain,
+            train,
+            refinement,
+            fit,
+            config["names"],
+            required=compliance == "on",
+            drop_outliers=drop_outliers,
+            allow_unidentifiable=allow_unidentifiable,
+            hold=None if pose else nominal,
         )
         selection["compliance"] = note
     dropped: tuple[dict, ...] = ()
     if drop_outliers and refinement.outliers:
         dropped = refinement.outliers
-        keep = np.ones(len(train.q), bool)
-        keep[[o["row"] for o in dropped]] = False
-        if keep.sum() < 2:
-            raise IdentificationError("--drop-outliers would leave fewer than 2 train rows")
-        train = train.select(keep)
-        regressors = None if fitted_compliance is None else fitted_compliance.regressors(train.q)
-        joints = () if fitted_compliance is None else fitted_compliance.joints
-        refinement = fit(train, joints, regressors)
-        if fitted_compliance is not None:
-            fitted_compliance = replace(
-                fitted_compliance,
-                coefficients=refinement.compliance,
-                std=refinement.parameter_std[-len(joints) :],
-            )
-    _check_rank(
-        refinement,
-        allow_unidentifiable,
-        selection,
-        "measure poses that move these joints (see `urdfcal plan`), ",
-    )
+        train, refinement = _drop_rows(train, dropped, fit)
+    _check_rank(refinement, allow_unidentifiable, selection, _MOVE)
     model_, targets = refinement.model, refinement.targets
     if not pose:  # a plain x, y, z file measures the tip origin itself
         model_, targets = hold_tip_frame(model_, nominal, None if train.tip_point else targets)
@@ -385,7 +526,7 @@ def calibrate(
         refinement,
         **known,
         selection=selection,
-        compliance=fitted_compliance,
+        compensation=compensation,
         dropped=dropped,
     )
 
@@ -494,6 +635,9 @@ def _calibrate_contact(
     )
 
 
+_MOVE = "measure poses that move these joints (see `urdfcal plan`), "
+
+
 def _check_rank(refinement, allow_unidentifiable: bool, selection: dict, advice: str) -> None:
     """An IdentificationError naming the combinations the data leave undetermined (``advice``
     before the --allow-unidentifiable way out), unless allowed; the parameter counts go
@@ -565,18 +709,44 @@ def _sigmas(result: RefineResult) -> np.ndarray:
     return np.array(result.sigma)
 
 
-def _with_compliance(chain, train, geometric, fit, names, *, required: bool):
-    """The fit with a compliance term on the loaded joints when it is needed
-    (``required``) or when it lowers the BIC by more than BIC_MARGIN (judged after one
-    Gauss-Newton step from the geometric fit, :func:`~urdfcal.identify.selection.screen_bic`),
-    with the negative coefficients dropped one by one. Returns (refinement, Compliance or
-    None, report note)."""
+def _drop_rows(train, dropped, fit, term: Compliance | None = None):
+    """(train without the ``dropped`` rows, the refit on them: ``fit`` with the joints and
+    regressors of ``term``, when given)."""
+    keep = np.ones(len(train.q), bool)
+    keep[[o["row"] for o in dropped]] = False
+    if keep.sum() < 2:
+        raise IdentificationError("--drop-outliers would leave fewer than 2 train rows")
+    kept = train.select(keep)
+    if term is None:
+        return kept, fit(kept)
+    return kept, fit(kept, term.joints, term.regressors(kept.q))
+
+
+def _with_compliance(
+    chain,
+    train,
+    geometric,
+    fit,
+    names,
+    *,
+    required: bool,
+    drop_outliers: bool,
+    allow_unidentifiable: bool,
+    hold: CpcModel | None,
+) -> tuple[Compensation | None, dict]:
+    """The compensation (a compliance term on the loaded joints and the geometry fitted
+    jointly with it, from the geometric fit) when it is needed (``required``) or when it
+    lowers the BIC by more than BIC_MARGIN (judged after one Gauss-Newton step from the
+    geometric fit, :func:`~urdfcal.identify.selection.screen_bic`), with the negative
+    coefficients dropped one by one; ``drop_outliers`` refits it once without its own
+    outliers, ``hold`` (the nominal model, position data) gets the tip frame as for the
+    calibrated model. Returns (Compensation or None, report note)."""
     try:
         gravity = gravity_model(chain)
     except UrdfError as exc:
         if required:
             raise
-        return geometric, None, {"used": False, "reason": str(exc)}
+        return None, {"used": False, "reason": str(exc)}
     torques = gravity.torques(train.q)
     reference = torques.mean(axis=0)
     spread = np.sqrt(np.mean((torques - reference) ** 2, axis=0))
@@ -587,7 +757,7 @@ def _with_compliance(chain, train, geometric, fit, names, *, required: bool):
                 f"no joint's gravity load changes by more than {MIN_TORQUE_NM} N·m over the "
                 "train rows: --compliance on has nothing to fit"
             )
-        return geometric, None, {"used": False, "reason": "no joint carries a changing load"}
+        return None, {"used": False, "reason": "no joint carries a changing load"}
     note: dict = {
         "candidates": [chain.joints[i].name for i in joints],
         "torque_spread_nm": {j.name: float(s) for j, s in zip(chain.joints, spread)},
@@ -614,7 +784,7 @@ def _with_compliance(chain, train, geometric, fit, names, *, required: bool):
         note.update(
             joints=[], used=False, reason="the compliance term does not lower the BIC enough"
         )
-        return geometric, None, note
+        return None, note
     result = None
     while joints:
         result = fit(train, tuple(joints), torques[:, joints] - reference[joints])
@@ -625,7 +795,7 @@ def _with_compliance(chain, train, geometric, fit, names, *, required: bool):
         result = None
     if result is None:
         note.update(joints=[], used=False, reason="every compliance coefficient came out negative")
-        return geometric, None, note
+        return None, note
     k = len(joints)
     compliance = Compliance(
         gravity,
@@ -634,12 +804,31 @@ def _with_compliance(chain, train, geometric, fit, names, *, required: bool):
         result.parameter_std[-k:].copy(),
         reference[joints],
     )
+    dropped: tuple[dict, ...] = ()
+    if drop_outliers and result.outliers:
+        dropped = result.outliers
+        kept, result = _drop_rows(train, dropped, fit, compliance)
+        compliance = replace(
+            compliance, coefficients=result.compliance, std=result.parameter_std[-k:]
+        )
+    if result.rank < result.n_parameters and not allow_unidentifiable:
+        if required:
+            _check_rank(result, False, {}, "")  # raises, naming the combinations
+        note.update(
+            joints=[],
+            used=False,
+            reason="with the term, the data do not determine every parameter combination",
+        )
+        return None, note
+    model_, targets_ = result.model, result.targets
+    if hold is not None:  # position data: as for the calibrated model
+        model_, targets_ = hold_tip_frame(model_, hold, None if train.tip_point else targets_)
     note.update(
         joints=[chain.joints[i].name for i in joints],
         used=True,
         reason="required" if required else "lowers the BIC by more than the margin",
     )
-    return result, compliance, note
+    return Compensation(model_, targets_, compliance, result, dropped), note
 
 
 def _nominal_with_base(

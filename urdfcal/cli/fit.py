@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -16,25 +15,27 @@ from urdfcal.calibrate import COMPLIANCE, METHODS, MODELS, calibrate, verify_urd
 from urdfcal.cli.common import (
     add_chain_options,
     add_pose_of_option,
+    add_quiet_option,
     add_unit_options,
     chain_from_args,
     file_name,
     fraction,
     one_or_three,
     positive,
+    print_warnings,
 )
 from urdfcal.cpc import urdf_from_cpc
-from urdfcal.errors import MeasurementError, OutputError, UrdfError
+from urdfcal.errors import IdentificationError, MeasurementError, OutputError, UrdfError
 from urdfcal.export import edit_urdf
 from urdfcal.frames import IDENTITY, MEASURED_FRAMES, base_warnings, read_world_T_base
 from urdfcal.identify.prior import Prior
 from urdfcal.measurements import read_measurements
-from urdfcal.output import atomic_output, check_output_path
+from urdfcal.output import TemporaryOutput, atomic_output, check_output_path, strict_json
 from urdfcal.overlay import FORMATS as OVERLAY_FORMATS
 from urdfcal.overlay import overlay_yaml
 from urdfcal.progress import Progress
 from urdfcal.report import build_report, format_summary
-from urdfcal.residuals import orientation_errors, position_errors
+from urdfcal.residuals import camera_errors, orientation_errors, position_errors
 
 LOSSES = ("linear", "huber", "soft_l1", "cauchy")
 
@@ -157,8 +158,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--compliance",
         choices=COMPLIANCE,
         default="auto",
-        help="joint compliance under the links' gravity load (URDF inertials; not written to "
-        "the URDF): auto when the BIC asks for it, on, off (default auto)",
+        help="joint compliance under the links' gravity load (URDF inertials): auto when the "
+        "BIC asks for it, on, off (default auto); it never changes the -o URDF (see "
+        "--compensation)",
+    )
+    parser.add_argument(
+        "--compensation",
+        type=file_name,
+        metavar="PATH.yaml",
+        help="write the compliance term (coefficients, reference torques, gravity model, "
+        "provenance) to this YAML and the geometry fitted with it to a URDF beside it "
+        "(PATH with .urdf), for a controller that applies it (`urdfcal compensate`); an "
+        "error when no term is found",
     )
     parser.add_argument(
         "--drop-outliers",
@@ -175,6 +186,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="keep parameter combinations the data do not determine at their "
         "nominal values (listed in the report) instead of stopping",
+    )
+    parser.add_argument(
+        "--accept-poor-fit",
+        action="store_true",
+        help="write the URDF even when the fit cannot be this robot's (mixed-up data, a "
+        "moved tracker, no convergence); the report's judgement says so",
     )
     parser.add_argument(
         "--holdout",
@@ -200,7 +217,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         choices=OVERLAY_FORMATS,
         default="urdfcal",
         help="urdfcal (origins by joint name, world_T_base, provenance) or ur (Universal "
-        "Robots' calibration YAML, for ur_description) (default urdfcal)",
+        "Robots' calibration YAML, for ur_description's kinematics_params; the last joint's "
+        "zero and slide keep the tool joints nominal where the fit allows) (default urdfcal)",
     )
     parser.add_argument(
         "--probe",
@@ -217,7 +235,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "their mean normal; parallel faces) or points A and B, measured independently: fixes "
         "the scale, which contact data cannot see on an arm without prismatic joints",
     )
-    parser.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    add_quiet_option(parser)
     parser.set_defaults(func=run)
 
 
@@ -272,11 +290,20 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
         else Path.cwd() / f"{_stem(Path(args.urdf))}_calibrated.urdf"
     )
     real_output = check_output_path(output, inputs=inputs, force=args.force)
+    compensation_urdf = None
+    if args.compensation:
+        if args.compliance == "off":
+            raise IdentificationError(
+                "--compensation writes a compliance term: drop --compliance off (or --compensation)"
+            )
+        compensation_urdf = _compensation_urdf(args.compensation)
     others = {}
     for flag, path in (
         ("--report", args.report),
         ("--plot", args.plot),
         ("--overlay", args.overlay),
+        ("--compensation", args.compensation),
+        ("--compensation's URDF", compensation_urdf),
     ):
         if path:
             real = check_output_path(path, inputs=inputs, force=args.force)
@@ -332,6 +359,7 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
         loss=args.loss,
         outlier_threshold=args.outlier_threshold,
         allow_unidentifiable=args.allow_unidentifiable,
+        accept_poor_fit=args.accept_poor_fit,
         model=args.model,
         prior=_prior(args),
         free=tuple(args.free),
@@ -344,18 +372,18 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
         probe=args.probe,
         known_length=args.known_length,
     )
+    compensation = calibration.compensation
+    if args.compensation and compensation is None:
+        reason = calibration.selection.get("compliance", {}).get("reason", "")
+        raise IdentificationError(
+            f"--compensation {args.compensation}: no compliance term was found"
+            + (f" ({reason})" if reason else "")
+            + "; nothing to write: leave --compensation out, or pass --compliance on"
+        )
     progress.update(note="exporting")
-    exported = urdf_from_cpc(
-        calibration.model,
-        chain,
-        hold_last_link=train.poses is None,
-        world_T_base=known_base,
-        measured_frame=args.measured_frame == "estimate",
-    )
-    try:  # no comment is added: every byte off the edited origins stays the input's
-        text = edit_urdf(chain.document.data, origins=exported.origins, axes=exported.axes)
-    except UrdfError as err:
-        raise UrdfError(f"{args.urdf}: {err}") from None
+    exported, text = _export(calibration.model, chain, train, known_base, args)
+    if compensation is not None:
+        comp_exported, comp_text = _export(compensation.model, chain, train, known_base, args)
     report = build_report(
         chain=chain,
         calibration=calibration,
@@ -365,7 +393,14 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
         inputs={"urdf": str(args.urdf), "data": str(args.data), "output": str(output)},
         method=args.method,
         warnings=warnings,
+        compensation_base=None if compensation is None else comp_exported.world_T_base,
     )
+    if compensation is not None:
+        report["compensation"]["files"] = (
+            {"yaml": str(args.compensation), "urdf": str(compensation_urdf)}
+            if args.compensation
+            else None
+        )
     if known_base is not None:
         warnings += base_warnings(report["joints"][0], args.world_T_base)
     if "refinement" in report:
@@ -382,7 +417,12 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
     with atomic_output(output, inputs=inputs, force=args.force, suffix=".urdf") as tmp:
         _write(tmp, text, output)
         position, rotation = verify_urdf(
-            tmp, chain, exported.world_T_base, calibration.model, data.q, exported.tip_T_measured
+            tmp.path,
+            chain,
+            exported.world_T_base,
+            calibration.model,
+            data.q,
+            exported.tip_T_measured,
         )
         report["export_check"] = {
             "max_position_mm": position * 1000.0,
@@ -390,11 +430,24 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
         }
         with contextlib.ExitStack() as stack:  # the report and plot are renamed first
             if args.report:
-                report_text = (json.dumps(report, indent=2) + "\n").encode("utf-8")
+                report_text = strict_json(report).encode("utf-8")
                 report_tmp = stack.enter_context(
                     atomic_output(args.report, inputs=inputs, force=args.force)
                 )
                 _write(report_tmp, report_text, args.report)
+            if args.compensation:
+                _write_compensation(
+                    stack,
+                    args,
+                    inputs,
+                    chain,
+                    train,
+                    compensation,
+                    comp_exported,
+                    comp_text,
+                    compensation_urdf,
+                    data.q,
+                )
             if args.overlay:
                 overlay_tmp = stack.enter_context(
                     atomic_output(args.overlay, inputs=inputs, force=args.force)
@@ -408,7 +461,7 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
                     errors["test"] = _plot_errors(calibration, test)
                 scene = None
                 if str(args.plot).lower().endswith(".html") and data.contact_kind is None:
-                    scene = _scene(chain, tmp, calibration, exported, data)
+                    scene = _scene(chain, tmp.path, calibration, exported, data)
                 plot_fit(
                     args.plot,
                     report=report,
@@ -418,11 +471,16 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
                     scene=scene,
                 )
     progress.close()  # the summary below starts on a clean line
-    for warning in warnings:  # after success only: a failed run prints its one error line
-        print(f"urdfcal: warning: {warning}", file=sys.stderr)
+    if calibration.verdict is not None and calibration.verdict.poor:
+        warnings.append(f"written with --accept-poor-fit: {calibration.verdict.summary()}")
+    print_warnings(warnings, args.quiet)  # after success only: a failed run prints one line
     if not args.quiet:
-        print(format_summary(report))
-        written = [str(output)] + [p for p in (args.report, args.plot, args.overlay) if p]
+        print(format_summary(report, angle_unit=args.angle_unit, length_unit=args.length_unit))
+        written = [str(output)] + [
+            str(p)
+            for p in (args.report, args.plot, args.overlay, args.compensation, compensation_urdf)
+            if p
+        ]
         print(f"\nwrote {', '.join(written)}")
         if calibration.refinement is not None and not calibration.refinement.converged:
             print(
@@ -450,7 +508,8 @@ def _scene(chain, written: Path, calibration, exported, data) -> dict:
 
 def _plot_errors(calibration, data) -> dict:
     """Per-observation errors of the nominal and calibrated models for :func:`plot_fit`:
-    {"nominal" | "calibrated": {position_mm (M,), orientation_deg (N,) | None, lines (M,)}}."""
+    {"nominal" | "calibrated": {position_mm (M,), orientation_deg (N,) | None, lines (M,)}};
+    position_mm of camera rows (world-in-tip) is the marker's error in the camera frame."""
     if data.poses is not None or data.contact_kind is not None:
         lines = data.lines
     else:  # one entry per seen target, row-major like position_errors
@@ -459,15 +518,82 @@ def _plot_errors(calibration, data) -> dict:
     out = {}
     for which, model, targets, rows in (
         ("nominal", calibration.nominal, calibration.nominal_targets, data),
-        ("calibrated", calibration.model, calibration.targets, calibration.deflected(data)),
+        ("calibrated", calibration.model, calibration.targets, data),
     ):
         orientation = orientation_errors(model, rows)
+        camera = camera_errors(model, rows)  # camera rows: the marker in the camera frame
         out[which] = {
-            "position_mm": position_errors(model, rows, targets) * 1000.0,
+            "position_mm": 1000.0
+            * (
+                position_errors(model, rows, targets)
+                if camera is None
+                else np.linalg.norm(camera, axis=1)
+            ),
             "orientation_deg": None if orientation is None else np.degrees(orientation),
             "lines": lines,
         }
     return out
+
+
+def _export(model, chain, train, known_base, args):
+    """(UrdfOrigins, URDF bytes) of ``model``: the input URDF with the new origins and axes
+    (no comment is added: every byte off the edited origins stays the input's)."""
+    exported = urdf_from_cpc(
+        model,
+        chain,
+        hold_last_link=train.poses is None,
+        world_T_base=known_base,
+        measured_frame=args.measured_frame == "estimate",
+        hold_tool=args.overlay_format == "ur",  # the UR layout has no tool entries
+    )
+    try:
+        text = edit_urdf(chain.document.data, origins=exported.origins, axes=exported.axes)
+    except UrdfError as err:
+        raise UrdfError(f"{args.urdf}: {err}") from None
+    return exported, text
+
+
+def _compensation_urdf(path: str) -> Path:
+    """The compensated URDF's path: the YAML's, with ``.urdf`` for its suffix."""
+    yaml_path = Path(path)
+    if yaml_path.suffix.lower() == ".urdf":
+        raise OutputError(
+            f"--compensation {path}: give the YAML's path (e.g. comp.yaml); its URDF is "
+            "written beside it"
+        )
+    return yaml_path.with_suffix(".urdf")
+
+
+def _write_compensation(
+    stack, args, inputs, chain, train, compensation, exported, text, urdf_path, q
+) -> None:
+    """Write the compensated URDF (checked against its model on rows q like the -o URDF)
+    and the compensation YAML, each complete before the -o output is renamed into place."""
+    from urdfcal.compensation import compensation_yaml  # imports yaml: only when asked
+
+    urdf_tmp = stack.enter_context(
+        atomic_output(urdf_path, inputs=inputs, force=args.force, suffix=".urdf")
+    )
+    _write(urdf_tmp, text, urdf_path)
+    verify_urdf(
+        urdf_tmp.path, chain, exported.world_T_base, compensation.model, q, exported.tip_T_measured
+    )
+    targets = None
+    if compensation.targets is not None:
+        targets = dict(zip(train.target_ids, compensation.targets, strict=True))
+    yaml_text = compensation_yaml(
+        compensation.compliance,
+        chain,
+        urdf=urdf_path.name,
+        world_T_base=exported.world_T_base,
+        tip_T_measured=exported.tip_T_measured,
+        targets=targets,
+        inputs={"urdf": args.urdf, "data": args.data},
+    )
+    yaml_tmp = stack.enter_context(
+        atomic_output(args.compensation, inputs=inputs, force=args.force)
+    )
+    _write(yaml_tmp, yaml_text.encode("utf-8"), args.compensation)
 
 
 def _prior(args: argparse.Namespace) -> Prior | None:
@@ -489,7 +615,7 @@ def _stem(path: Path) -> str:
     return name
 
 
-def _write(tmp: Path, data: bytes, target) -> None:
+def _write(tmp: TemporaryOutput, data: bytes, target) -> None:
     try:
         tmp.write_bytes(data)
     except OSError as err:
