@@ -57,6 +57,8 @@ CHANGE_SAMPLES = 256
 #: than STEP_CHI2 squared noise stds (far beyond chance for the 6 parameters of a frame).
 STEP_FRACTION = 0.75
 STEP_CHI2 = 50.0
+#: Candidate rows of the step scored at a time (each takes about 300 bytes of moments).
+SPLIT_BLOCK = 65536
 #: No instrument resolves less than this (m) over a robot's reach: smaller residuals are
 #: round-off, whatever noise std a fit of noise-free data reports.
 MIN_NOISE_M = 1e-7
@@ -353,9 +355,11 @@ def frame_step(
     if not whole > 0.0:
         return None
     k = np.arange(least, n_rows - least + 1)
-    before = {name: v[k] for name, v in sums.items()}  # rows < k
-    after = {name: total[name] - before[name] for name in sums}
-    split = _registration_rss(before) + _registration_rss(after)
+    split = np.empty(len(k))
+    for i in range(0, len(k), SPLIT_BLOCK):  # by blocks of candidates: bounded memory
+        before = {name: v[k[i : i + SPLIT_BLOCK]] for name, v in sums.items()}  # rows < k
+        after = {name: total[name] - before[name] for name in sums}
+        split[i : i + SPLIT_BLOCK] = _registration_rss(before) + _registration_rss(after)
     fraction = 1.0 - split / whole
     best = int(np.argmax(fraction))
     if fraction[best] < STEP_FRACTION or whole - split[best] <= STEP_CHI2 * sigma**2:
