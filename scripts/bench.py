@@ -19,7 +19,10 @@ extract` instead (:func:`extract_cases`; also run at the end of a full run): on 
 it writes, beside rosbags' own loop that deserialises every message, in the same rounds.
 Numbers are for the machine it runs on; the README quotes a 2-core run.
 
-    python scripts/bench.py [--quick] [--repeats R] [--threads] [--extract]
+    python scripts/bench.py [--quick] [--repeats R] [--threads] [--extract] [--large]
+
+``--large`` runs only whole `fit` and `check` of 10^6 full poses simulated by
+`urdfcal simulate` (wall and CPU time, peak resident memory).
 """
 
 from __future__ import annotations
@@ -275,6 +278,32 @@ def million_rows(tmp: Path, env: dict, rows: int = 1_000_000) -> str:
     )
 
 
+def large_data(tmp: Path, rows: int = 1_000_000) -> list[str]:
+    """Whole `urdfcal fit` and `urdfcal check` of a CSV of ``rows`` full poses of the PUMA
+    560 written by `urdfcal simulate` (the paper's noise, 32 test poses), in subprocesses:
+    wall and CPU time and peak resident memory (issue 22: fit under 30 s and 1 GiB, check
+    under 20 s), with the load average beside them."""
+    env = _environment(tmp / "pycache")
+    urdf = ROOT / "sample_robots" / "puma560.urdf"
+    csv = tmp / "large.csv"
+    simulate = [sys.executable, "-m", "urdfcal", "simulate", str(urdf), "-o", str(csv)]
+    simulate += ["--random", str(rows), "--noise-deg", "0.05", "--noise-mm", "0.1", "--force"]
+    _run(simulate, env)
+    commands = {
+        "fit": _fit_command(urdf, csv, tmp / "large.urdf", "--report", str(tmp / "large.json")),
+        "check": [sys.executable, "-m", "urdfcal", "check", str(urdf), str(csv)],
+    }
+    out = []
+    for name, command in commands.items():
+        elapsed, cpu, peak = _run(command, env)
+        out.append(
+            f"`urdfcal {name}` of {rows} full poses ({csv.stat().st_size / 1e6:.0f} MB CSV): "
+            f"{elapsed:.1f} s ({cpu:.1f} s CPU), peak resident memory {peak:.2f} GiB "
+            f"(load average {os.getloadavg()[0]:.1f})"
+        )
+    return out
+
+
 def write_extract_recordings(tmp: Path) -> dict[str, Path]:
     """A 1000 s session of the PUMA 560: 200 stops of 3 s with 2 s moves, joint states at
     250 Hz and a tracker's PoseStamped at 100 Hz (349 300 messages), as a ROS 2 bag with
@@ -403,7 +432,15 @@ def main() -> None:
     parser.add_argument(
         "--extract", action="store_true", help="time only `extract` against rosbags' loop"
     )
+    parser.add_argument(
+        "--large", action="store_true", help="only `fit` and `check` of 10^6 simulated poses"
+    )
     args = parser.parse_args()
+    if args.large:
+        with tempfile.TemporaryDirectory() as folder:  # a 261 MB CSV
+            for line in large_data(Path(folder)):
+                print(line, flush=True)
+        return
     if args.extract:
         with tempfile.TemporaryDirectory() as folder:  # 130 MB of recordings
             for line in extract_cases(Path(folder), repeats=3):

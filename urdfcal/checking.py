@@ -44,11 +44,14 @@ from urdfcal.output import StrPath, atomic_write_text
 from urdfcal.ranges import format_excess, outside_train_ranges
 
 if TYPE_CHECKING:
+    from urdfcal.chain import Chain
     from urdfcal.compensation import CompensationFile
 
 SPLITS = ("all", "train", "test")
 #: urdfcal's own FK and pytorch-kinematics' may differ by rounding only (m).
 FK_AGREEMENT = 1e-9
+#: Rows per block of that comparison.
+CROSS_CHECK_ROWS = 65536
 
 
 @dataclass(frozen=True, eq=False)
@@ -208,7 +211,7 @@ def check(
             )
     assert chain.document is not None
     base_T_tip = torch_fk(chain.document, chain.base, chain.tip, q)
-    cross_check = float(np.max(np.abs(base_T_tip - chain.fk(q))))
+    cross_check = _largest_difference(base_T_tip, chain, q)
     if cross_check > FK_AGREEMENT:
         warnings.append(
             f"pytorch-kinematics and urdfcal's URDF reader disagree by {cross_check:.3g} m on "
@@ -403,3 +406,13 @@ def rows_csv(residuals: RowResiduals) -> str:
             cells += [repr(float(v * 1000.0)) for v in camera[k]]
         writer.writerow([int(residuals.lines[k]), str(residuals.split[k]), *cells])
     return out.getvalue()
+
+
+def _largest_difference(base_T_tip: np.ndarray, chain: Chain, q: np.ndarray) -> float:
+    """The largest entry (m) of |base_T_tip − urdfcal's FK of q|, by blocks of
+    CROSS_CHECK_ROWS rows (no (N, 4, 4) temporaries)."""
+    largest = np.float64(0.0)  # np.maximum: a NaN stays
+    for k in range(0, len(q), CROSS_CHECK_ROWS):
+        rows = slice(k, k + CROSS_CHECK_ROWS)
+        largest = np.maximum(largest, np.max(np.abs(base_T_tip[rows] - chain.fk(q[rows]))))
+    return float(largest)

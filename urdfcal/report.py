@@ -22,7 +22,7 @@ from urdfcal.ranges import format_prediction, format_ranges, predict_over_limits
 from urdfcal.residuals import (
     camera_errors,
     camera_summary,
-    orientation_errors,
+    pose_errors,
     position_errors,
     summary,
 )
@@ -34,9 +34,13 @@ def residual_summary(model, targets, data) -> dict | None:
     frame per axis and in all (:func:`~urdfcal.residuals.camera_summary`)."""
     if data is None or len(data.q) == 0:
         return None
+    if data.poses is not None:
+        position, orientation = pose_errors(model, data)  # one FK pass for both
+    else:
+        position, orientation = position_errors(model, data, targets), None
     out = {
-        "position_mm": summary(position_errors(model, data, targets), 1000.0),
-        "orientation_deg": summary(orientation_errors(model, data), np.degrees(1.0)),
+        "position_mm": summary(position, 1000.0),
+        "orientation_deg": summary(orientation, np.degrees(1.0)),
     }
     camera = camera_errors(model, data)
     if camera is not None:
