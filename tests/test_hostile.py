@@ -478,6 +478,7 @@ def test_force_onto_a_symlink_replaces_the_link(clean, tmp_path, capsys) -> None
 # --- 8. scale ----------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_show_on_100000_links(tmp_path, capsys) -> None:
     """The structure checks are linear (the duplicate-name and loop checks were quadratic):
     a 4R arm, a 20 000-link branch of fixed joints on its base (a deep tree for the loop

@@ -18,6 +18,7 @@ from functools import reduce
 from pathlib import Path
 
 import numpy as np
+import pytest
 import yourdfpy
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
@@ -212,6 +213,7 @@ def _rebuilt(chain, exported):
     return replace(chain, joints=joints, tool=tool, tool_origins=tool_origins)
 
 
+@pytest.mark.slow
 @CHAIN_SETTINGS
 @given(robot=robots(), seed=st.integers(0, 2**32 - 1))
 def test_random_chain_cpc_round_trip_is_exact(robot: RandomRobot, seed: int) -> None:
@@ -270,6 +272,7 @@ def _strip_edited(root: etree._Element, names: set[str], axes: set[str]) -> None
                 joint.remove(element)
 
 
+@pytest.mark.slow
 @CHAIN_SETTINGS
 @given(robot=robots(), seed=st.integers(0, 2**32 - 1))
 def test_random_chain_export_changes_only_origins_and_axes(robot: RandomRobot, seed: int) -> None:
@@ -434,6 +437,7 @@ def corruptions(draw, data: bytes) -> bytes:
     return data
 
 
+@pytest.mark.slow
 @CSV_SETTINGS
 @given(st.data())
 def test_corrupted_csv_never_gives_a_traceback_or_a_partial_output(data) -> None:
