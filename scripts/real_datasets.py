@@ -21,6 +21,7 @@ import numpy as np
 from urdfcal.calibrate import calibrate
 from urdfcal.chain import load_chain
 from urdfcal.measurements import read_measurements
+from urdfcal.ranges import predict_over_limits, train_ranges
 from urdfcal.residuals import predicted_points
 
 DATASETS = Path(__file__).resolve().parents[2] / "shared" / "datasets"
@@ -143,6 +144,7 @@ def tiago() -> None:
                     comp.deflect,
                 )
             )
+        _print_extrapolation(chain, d.train, default, label)
         for name, model, targets, deflect in rows:
             cells = [
                 rms_of_target(model, targets, d, 0, session == s, deflect) for s in TIAGO_SESSIONS
@@ -156,6 +158,18 @@ def tiago() -> None:
                 + " ".join(f"{v:>16.2f}" for v in cells)
                 + f" {np.nanmax(err) * 1000.0:>6.1f}"
             )
+
+
+def _print_extrapolation(chain, train, cal, label: str) -> None:
+    """What ``fit`` reports of where the train rows end (train rows only)."""
+    ranges = train_ranges(chain, train.q)
+    covered = ", ".join(f"{r.name} {100 * r.coverage:.0f} %" for r in ranges if r.coverage < 0.5)
+    p = predict_over_limits(cal.refinement.predicted_position_std, chain, train.q)
+    print(
+        f"  ({label}: joints with under half their range in the train rows: {covered}; the -o "
+        f"URDF's predicted RMS {p.train_rms_mm:.2f} mm at the train postures, "
+        f"{p.limits_rms_mm:.2f} mm over the joint limits, {p.ratio:.1f} times)"
+    )
 
 
 if __name__ == "__main__":

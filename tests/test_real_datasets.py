@@ -113,9 +113,13 @@ def test_tiago_compensation_beats_figaroh_full_params(tmp_path):
         rms = float(np.sqrt(np.mean(error[data.groups == session] ** 2)))
         assert rms < figaroh, session
     assert np.max(error[data.split == "test"]) < 11.3
-    r = json.loads(report.read_text())  # the -o URDF alone: finite, and scored from its files
+    # the -o URDF alone (what a planner loads) is the fit without the term: better than
+    # the geometry fitted jointly with the term, which it was before issue 17 (3.79 /
+    # 3.44 / 3.16 mm); FIGAROH's figures it does not reach (README, Real measured data)
+    r = json.loads(report.read_text())
     data, alone = _bl_errors_mm(out, csv, r["world_T_base"], r["targets"]["1"]["tip_xyz_m"])
-    assert np.all(np.isfinite(alone[data.split == "test"]))
+    for session, before in zip(TIAGO_SESSIONS, (3.79, 3.44, 3.16), strict=True):
+        assert np.sqrt(np.mean(alone[data.groups == session] ** 2)) < before, session
 
 
 def test_irb120_default_fit_not_worse(tmp_path):
