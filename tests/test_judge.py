@@ -267,6 +267,18 @@ def test_robust_loss_converges_with_a_robust_noise_estimate(puma):
     assert _held_out_mm(cal, q_test, poses_test) < 0.2
 
 
+def test_robust_loss_chooses_the_model_on_the_consensus_rows(puma):
+    """--loss cauchy with --model auto: the evidence and the BIC would see the outliers (a
+    strong prior, 8 mm held out); chosen on the rows that agree with a consensus
+    registration, the default fit is as good as the complete set under the same loss."""
+    train, _, q_test, poses_test = _simulate(puma, 8, rows=50)
+    dirty, _ = _contaminate(puma, train, 0.2, 8)
+    cal = calibrate(puma, dirty, loss="cauchy")
+    assert "consensus" in cal.selection["robust_choice"]
+    full = calibrate(puma, dirty, loss="cauchy", model="full")
+    assert _held_out_mm(cal, q_test, poses_test) < 1.2 * _held_out_mm(full, q_test, poses_test)
+
+
 # --- through the CLI -------------------------------------------------------------------
 
 

@@ -225,8 +225,11 @@ def calibrate(
     # the rank is checked below, after the excitation (which names the joint and its range)
     first = {**options, "allow_unidentifiable": True}
     kept = train  # the rows fitted
+    automatic = model == "auto" and prior is None and not free and not fix
     if drop_outliers and method != "closed-form":  # (which refuses --drop-outliers itself)
         calibration, kept = _without_outliers(chain, train, first)
+    elif loss != "linear" and automatic and method != "closed-form":
+        calibration = _robust_choice(chain, train, first)
     else:
         calibration = _calibrate_tracker(chain, train, **first)
     verdict = judge_fit(calibration, train, chain)
@@ -273,6 +276,42 @@ def calibrate(
     if verdict.poor and not accept_poor_fit:
         raise PoorFitError(verdict.message())
     return replace(calibration, verdict=replace(verdict, accepted=verdict.poor))
+
+
+def _robust_choice(chain: Chain, train, options: dict) -> Calibration:
+    """A robust loss with ``model="auto"``: the model (prior, offsets or complete set, and
+    the compliance term) is chosen on the rows that agree with a consensus registration
+    of the nominal URDF (:func:`~urdfcal.identify.consensus.consensus_rows`), since the
+    evidence and the BIC assume no gross outliers; then that model is fitted to every row
+    under the robust loss."""
+    keep = consensus_rows(CpcModel.from_chain(chain), train)
+    if keep.all():
+        return _calibrate_tracker(chain, train, **options)
+    chosen = _calibrate_tracker(chain, train.select(keep), **options)
+    entry = chosen.selection.get("prior")
+    prior = None
+    if entry is not None:
+        length, angle = entry["length_mm"], entry["angle_deg"]
+        prior = Prior(
+            length_m=None if length is None else length / 1000.0,
+            angle_rad=None if angle is None else float(np.radians(angle)),
+        )
+    picked = {
+        **options,
+        "model": chosen.selection.get("chosen_model", "full"),
+        "prior": prior,
+        "compliance": "off" if chosen.compensation is None else "on",
+    }
+    calibration = _calibrate_tracker(chain, train, **picked)
+    selection = {
+        **chosen.selection,
+        "robust_choice": (
+            f"--loss {options['loss']}: the model was chosen on the {int(keep.sum())} of "
+            f"{len(keep)} train rows that agree with a consensus registration of the nominal "
+            "URDF, then fitted to every row"
+        ),
+    }
+    return replace(calibration, selection=selection)
 
 
 def _without_outliers(chain: Chain, train, options: dict) -> tuple[Calibration, object]:
@@ -491,6 +530,7 @@ def _calibrate_tracker(
                 selection["decision"] = (
                     "the BIC prefers encoder zero offsets, base and tool only to the complete set"
                 )
+                selection["chosen_model"] = "offsets"
     compensation = None
     if compliance != "off":  # on the rows and from the geometric fit before any drop
         compensation, note = _with_compliance(
