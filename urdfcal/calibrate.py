@@ -158,52 +158,6 @@ def calibrate(
                 f"unknown {what} '{value}'; choose one of {', '.join(allowed)}"
             )
     estimate = measured_frame == "estimate"
-    if getattr(train, "contact_kind", None) is None and (
-        probe is not None or known_length is not None
-    ):
-        flag = "--probe" if probe is not None else "--known-length"
-        raise IdentificationError(
-            f"{flag} is for plane or point contact data; these are {train.kind} data"
-        )
-    if getattr(train, "contact_kind", None) is not None:
-        if estimate:
-            raise IdentificationError(
-                f"--measured-frame estimate needs full poses; these are {train.kind} contact "
-                "data, whose probe point is already free on the tip link (reported as "
-                "probe_xyz_m): leave the flag out"
-            )
-        return _calibrate_contact(
-            chain,
-            train,
-            method=method,
-            sigma_mm=sigma_mm,
-            sigma_deg=sigma_deg,
-            loss=loss,
-            outlier_threshold=outlier_threshold,
-            allow_unidentifiable=allow_unidentifiable,
-            model=model,
-            prior=prior,
-            free=free,
-            fix=fix,
-            compliance=compliance,
-            drop_outliers=drop_outliers,
-            progress=progress,
-            world_T_base=world_T_base,
-            probe=probe,
-            known_length=known_length,
-        )
-    if estimate and train.poses is None:
-        raise IdentificationError(
-            f"--measured-frame estimate needs full poses; these are {train.kind} data, whose "
-            "measured points are already free on the tip link (plain x, y, z: the tip origin "
-            "is moved onto the point; target columns x_<id>, y_<id>, z_<id> keep the tool "
-            "joints and report each offset): leave the flag out"
-        )
-    if len(train.q) < 2:
-        raise IdentificationError(
-            f"{train.path}: {'only 1 train row' if len(train.q) else 'no train rows'}; "
-            "calibration needs at least 2 (check the split column and --holdout)"
-        )
     options = dict(
         method=method,
         group_tol=group_tol,
@@ -222,6 +176,34 @@ def calibrate(
         world_T_base=world_T_base,
         measured_frame=measured_frame,
     )
+    if getattr(train, "contact_kind", None) is None and (
+        probe is not None or known_length is not None
+    ):
+        flag = "--probe" if probe is not None else "--known-length"
+        raise IdentificationError(
+            f"{flag} is for plane or point contact data; these are {train.kind} data"
+        )
+    if getattr(train, "contact_kind", None) is not None:
+        if estimate:
+            raise IdentificationError(
+                f"--measured-frame estimate needs full poses; these are {train.kind} contact "
+                "data, whose probe point is already free on the tip link (reported as "
+                "probe_xyz_m): leave the flag out"
+            )
+        contact = {k: v for k, v in options.items() if k not in ("group_tol", "measured_frame")}
+        return _calibrate_contact(chain, train, **contact, probe=probe, known_length=known_length)
+    if estimate and train.poses is None:
+        raise IdentificationError(
+            f"--measured-frame estimate needs full poses; these are {train.kind} data, whose "
+            "measured points are already free on the tip link (plain x, y, z: the tip origin "
+            "is moved onto the point; target columns x_<id>, y_<id>, z_<id> keep the tool "
+            "joints and report each offset): leave the flag out"
+        )
+    if len(train.q) < 2:
+        raise IdentificationError(
+            f"{train.path}: {'only 1 train row' if len(train.q) else 'no train rows'}; "
+            "calibration needs at least 2 (check the split column and --holdout)"
+        )
     # the rank is checked below, after the excitation (which names the joint and its range)
     first = {**options, "allow_unidentifiable": True}
     kept = train  # the rows fitted

@@ -11,12 +11,12 @@ import sys
 
 import numpy as np
 
-from urdfcal.api import read_measurements
 from urdfcal.cli.common import (
     add_chain_options,
     add_pose_of_option,
     add_unit_options,
     file_name,
+    measurements_from_args,
     robot_from_args,
 )
 from urdfcal.compare import RowResiduals, residual_summaries
@@ -87,14 +87,7 @@ def run(args: argparse.Namespace) -> int:
     inputs = [args.urdf, args.data, *reference.input_files()]
     if args.rows:
         check_output_path(args.rows, inputs=inputs, force=args.force)
-    data = read_measurements(
-        args.data,
-        robot,
-        angle_unit=args.angle_unit,
-        length_unit=args.length_unit,
-        group_column=args.group_column,
-        pose_of=args.pose_of,
-    )
+    data = measurements_from_args(args, robot)
     result = check(
         robot,
         data,

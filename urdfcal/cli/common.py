@@ -132,6 +132,21 @@ def robot_from_args(
     )
 
 
+def measurements_from_args(args: argparse.Namespace, robot: Robot):
+    """:func:`urdfcal.read_measurements` of ``args.data`` with the unit, group and pose
+    options that ``fit`` and ``check`` share."""
+    from urdfcal.api import read_measurements
+
+    return read_measurements(
+        args.data,
+        robot,
+        angle_unit=args.angle_unit,
+        length_unit=args.length_unit,
+        group_column=args.group_column,
+        pose_of=args.pose_of,
+    )
+
+
 def file_name(text: str) -> str:
     """An output or input file option: a non-empty path."""
     if not text:

@@ -17,6 +17,7 @@ from urdfcal.cli.common import (
     add_unit_options,
     file_name,
     fraction,
+    measurements_from_args,
     one_or_three,
     positive,
     print_warnings,
@@ -297,14 +298,7 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
     outputs = api.Outputs(output, args.report, args.plot, args.overlay, args.compensation)
     inputs = [args.urdf, args.data, *options.input_files()]
     outputs.check(inputs, force=args.force, compliance=options.compliance)
-    data = api.read_measurements(
-        args.data,
-        robot,
-        angle_unit=args.angle_unit,
-        length_unit=args.length_unit,
-        group_column=args.group_column,
-        pose_of=args.pose_of,
-    )
+    data = measurements_from_args(args, robot)
     cal = api.fit(robot, data, options, progress=progress.update)
     written = cal.write(
         output,
