@@ -437,6 +437,7 @@ sys.exit(main(sys.argv[1:]))
 """
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGHUP])
 def test_signal_while_writing_leaves_no_temporary(signum, clean, tmp_path) -> None:
     out = tmp_path / "big.csv"

@@ -188,6 +188,7 @@ def test_converges_from_the_nominal_urdf(name):
     assert np.max(np.linalg.norm(error, axis=1)) < 1e-9
 
 
+@pytest.mark.slow
 def test_many_rows_take_the_warm_start_and_reach_the_truth():
     chain = sample("puma560")
     true, start, q, q_test, rng = pose_case(chain, rows=2 * ls.WARM_START_ROWS + 1000)
