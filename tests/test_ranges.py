@@ -210,7 +210,7 @@ def test_fit_reports_ranges_and_check_warns(tmp_path, mixed, capsys):
     assert prediction["extrapolates"] and prediction["ratio"] > EXTRAPOLATION_FACTOR
     assert prediction["joint_limits_mm"]["configurations"] == 2000
     assert prediction["joint_limits_mm"]["rms"] > prediction["train_postures_mm"]["rms"]
-    assert "the fit extrapolates beyond the train ranges" in text
+    assert "the fit extrapolates beyond the train postures" in text
 
     check = ["check", str(out), str(wide), "--world-T-base", str(report), *units]
     assert main(check) == 0

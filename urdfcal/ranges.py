@@ -345,7 +345,8 @@ def format_prediction(entry: dict) -> list[str]:
         lines.append(
             f"  over the joint limits the error is predicted {ratio} that at the train "
             f"postures (more than {entry['factor']:g}): the fit extrapolates beyond the train "
-            "ranges above (postures over more of the joint ranges would narrow it)"
+            "postures (postures spread over more of the joint ranges, and of their "
+            "combinations, would narrow it)"
         )
     return lines
 
