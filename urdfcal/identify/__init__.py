@@ -1,0 +1,1 @@
+"""Identification: registration, model choice, closed form, least squares, contact, compliance, and the pipeline that runs them (calibrate)."""

@@ -1,0 +1,1 @@
+"""Measurement design: which joint configurations to measure, collision checks, contact poses."""

@@ -1,0 +1,1 @@
+"""The kinematic model: the CPC parametrisation and the frames around the chain (m, rad)."""
