@@ -3,7 +3,7 @@ peak memory), the whole command as a user runs it, BLAS threads, and 10^6 rows.
 
 Each library case simulates a perturbed "true" robot (2 mm / 0.5° per joint), random poses
 with the paper's level-2 noise (0.05°, 0.1 mm; positions 0.1 mm), and times
-`urdfcal.calibrate.calibrate(..., method="refine")` from the nominal URDF (random poses
+`urdfcal.identify.calibrate.calibrate(..., method="refine")` from the nominal URDF (random poses
 have no per-joint groups) with the BLAS threads the CLI would choose
 (:mod:`urdfcal.threads`), plus the closed form on the paper's protocol. Peak memory is the
 tracemalloc peak of the fit (numpy allocations included).
@@ -40,12 +40,12 @@ from pathlib import Path
 import numpy as np
 from threadpoolctl import threadpool_info, threadpool_limits
 
-from urdfcal.calibrate import calibrate
-from urdfcal.chain import load_chain
-from urdfcal.cpc import CpcModel
+from urdfcal.data.measurements import Measurements, write_measurements
+from urdfcal.identify.calibrate import calibrate
 from urdfcal.identify.closed_form import identify_closed_form
-from urdfcal.measurements import Measurements, write_measurements
-from urdfcal.simulate import (
+from urdfcal.model.cpc import CpcModel
+from urdfcal.robot.chain import load_chain
+from urdfcal.simulate.truth import (
     add_point_noise,
     add_pose_noise,
     perturb_robot,
@@ -312,7 +312,7 @@ def write_extract_recordings(tmp: Path) -> dict[str, Path]:
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
 
-    from urdfcal.recording import Recording, Topic, session, write_bag
+    from urdfcal.simulate.recording import Recording, Topic, session, write_bag
 
     chain = load_chain(ROOT / "sample_robots" / "puma560.urdf", tip="tool0")
     rng = np.random.default_rng(0)
@@ -363,11 +363,11 @@ def naive_loop(bag: Path) -> int:
 
 def extract_cases(tmp: Path, repeats: int) -> list[str]:
     """`urdfcal extract` on :func:`write_extract_recordings`' bags: the library call
-    (`urdfcal.extract.extract`, the bag opened, read, decoded and its plateaus averaged)
+    (`urdfcal.data.extract.extract`, the bag opened, read, decoded and its plateaus averaged)
     against :func:`naive_loop` in alternating rounds (medians of ``repeats``), then the whole
     command in a subprocess (its wall time and peak resident memory, measured by the
     kernel)."""
-    from urdfcal.extract import Source, extract
+    from urdfcal.data.extract import Source, extract
 
     start = time.perf_counter()
     bags = write_extract_recordings(tmp)

@@ -26,11 +26,11 @@ import numpy as np
 import yaml
 from lxml import etree
 
-from urdfcal.chain import load_chain
 from urdfcal.cli import main
-from urdfcal.measurements import read_configurations
-from urdfcal.recording import Recording, Topic, session, write_bag
-from urdfcal.simulate import TrueRobot, add_pose_noise, perturb_robot, random_configs
+from urdfcal.data.measurements import read_configurations
+from urdfcal.robot.chain import load_chain
+from urdfcal.simulate.recording import Recording, Topic, session, write_bag
+from urdfcal.simulate.truth import TrueRobot, add_pose_noise, perturb_robot, random_configs
 
 ROOT = Path(__file__).resolve().parents[1]
 URDF = "sample_robots/puma560.urdf"

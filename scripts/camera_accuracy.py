@@ -31,18 +31,18 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from urdfcal.calibrate import calibrate  # noqa: E402
-from urdfcal.camera import (  # noqa: E402
+from urdfcal.data.measurements import Measurements  # noqa: E402
+from urdfcal.identify.calibrate import calibrate  # noqa: E402
+from urdfcal.model.spatial import invert_transforms  # noqa: E402
+from urdfcal.robot.chain import load_chain  # noqa: E402
+from urdfcal.simulate.camera import (  # noqa: E402
     View,
     add_camera_noise,
     configurations_in_view,
     place_marker,
     random_mount,
 )
-from urdfcal.chain import load_chain  # noqa: E402
-from urdfcal.measurements import Measurements  # noqa: E402
-from urdfcal.simulate import add_pose_noise, perturb_robot, random_configs  # noqa: E402
-from urdfcal.spatial import invert_transforms  # noqa: E402
+from urdfcal.simulate.truth import add_pose_noise, perturb_robot, random_configs  # noqa: E402
 
 #: Camera noise: σ x, y, z (mm) in the camera frame, σ per rotation component (deg).
 CAMERA_MM = (0.1, 0.1, 1.0)

@@ -33,11 +33,11 @@ from pathlib import Path
 
 import numpy as np
 
-from urdfcal.cells import read_cells
-from urdfcal.chain import load_chain
 from urdfcal.cli import build_parser, main
-from urdfcal.contact_poses import probe_positions
-from urdfcal.simulate import random_configs
+from urdfcal.data.cells import read_cells
+from urdfcal.design.contact_poses import probe_positions
+from urdfcal.robot.chain import load_chain
+from urdfcal.simulate.truth import random_configs
 
 ROOT = Path(__file__).resolve().parents[1]
 TRACKER_MM, TRACKER_DEG = 0.05, 0.01

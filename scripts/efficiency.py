@@ -6,8 +6,8 @@ form's protocol), 32 random held-out poses. Printed: the mean held-out 3-D tip p
 error of
 
   (a) the closed form of Shih, Hung & Lin,
-  (b) the default ``fit`` (``urdfcal.calibrate.calibrate``: model selection, the closed form
-      refined by least squares with estimated noise stds),
+  (b) the default ``fit`` (``urdfcal.identify.calibrate.calibrate``: model selection, the
+      closed form refined by least squares with estimated noise stds),
   (c) the same refinement with fixed weights 0.1 mm / 0.01°,
   (d) the reference: a generic least-squares fit with 6 redundant parameters per transform
       (finite differences), started from the TRUE parameters and weighted with the TRUE
@@ -31,19 +31,19 @@ from scipy.spatial.transform import Rotation
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from urdfcal.calibrate import calibrate  # noqa: E402
-from urdfcal.chain import load_chain  # noqa: E402
-from urdfcal.cpc import CpcModel  # noqa: E402
+from urdfcal.data.measurements import Measurements  # noqa: E402
+from urdfcal.identify.calibrate import calibrate  # noqa: E402
 from urdfcal.identify.closed_form import identify_closed_form  # noqa: E402
 from urdfcal.identify.least_squares import refine  # noqa: E402
-from urdfcal.measurements import Measurements  # noqa: E402
-from urdfcal.simulate import (  # noqa: E402
+from urdfcal.model.cpc import CpcModel  # noqa: E402
+from urdfcal.model.spatial import rotvecs_from_rotations, transforms_from  # noqa: E402
+from urdfcal.robot.chain import load_chain  # noqa: E402
+from urdfcal.simulate.truth import (  # noqa: E402
     add_pose_noise,
     perturb_robot,
     protocol_configs,
     random_configs,
 )
-from urdfcal.spatial import rotvecs_from_rotations, transforms_from  # noqa: E402
 
 #: (θ deg, τ mm): the paper's three noise levels.
 LEVELS = ((0.01, 0.1), (0.05, 0.1), (0.05, 0.5))

@@ -27,12 +27,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from urdfcal.calibrate import calibrate  # noqa: E402
-from urdfcal.chain import Chain, load_chain  # noqa: E402
-from urdfcal.cpc import origin_changes, urdf_from_cpc  # noqa: E402
-from urdfcal.export import edit_urdf  # noqa: E402
-from urdfcal.measurements import Measurements  # noqa: E402
-from urdfcal.simulate import perturb_robot, protocol_configs, random_configs  # noqa: E402
+from urdfcal.data.measurements import Measurements  # noqa: E402
+from urdfcal.identify.calibrate import calibrate  # noqa: E402
+from urdfcal.model.cpc import origin_changes, urdf_from_cpc  # noqa: E402
+from urdfcal.robot.chain import Chain, load_chain  # noqa: E402
+from urdfcal.robot.export import edit_urdf  # noqa: E402
+from urdfcal.simulate.truth import perturb_robot, protocol_configs, random_configs  # noqa: E402
 
 SAMPLES = ROOT / "sample_robots"
 FIXTURES = ROOT / "tests" / "fixtures"

@@ -19,12 +19,12 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from urdfcal.calibrate import calibrate
-from urdfcal.chain import load_chain
-from urdfcal.measurements import Measurements
-from urdfcal.plan import plan_d_optimal, plan_per_joint
-from urdfcal.simulate import perturb_robot, random_configs
-from urdfcal.spatial import transforms_from
+from urdfcal.data.measurements import Measurements
+from urdfcal.design.plan import plan_d_optimal, plan_per_joint
+from urdfcal.identify.calibrate import calibrate
+from urdfcal.model.spatial import transforms_from
+from urdfcal.robot.chain import load_chain
+from urdfcal.simulate.truth import perturb_robot, random_configs
 
 ROOT = Path(__file__).resolve().parents[1]
 SIGMA_MM, SIGMA_DEG = 0.1, 0.05
@@ -56,7 +56,7 @@ def main() -> None:
     chain = load_chain(ROOT / "sample_robots" / f"{name}.urdf", tip="tool0")
     free = None
     if args.avoid_collisions:
-        from urdfcal.collision import Cell, load_collision_model
+        from urdfcal.design.collision import Cell, load_collision_model
 
         free = load_collision_model(chain, cell=Cell(floor=0.0)).free
     plans = {

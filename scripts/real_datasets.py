@@ -18,11 +18,11 @@ from pathlib import Path
 
 import numpy as np
 
-from urdfcal.calibrate import calibrate
-from urdfcal.chain import load_chain
-from urdfcal.measurements import read_measurements
-from urdfcal.ranges import predict_over_limits, train_ranges
-from urdfcal.residuals import predicted_points
+from urdfcal.data.measurements import read_measurements
+from urdfcal.identify.calibrate import calibrate
+from urdfcal.report.ranges import predict_over_limits, train_ranges
+from urdfcal.report.residuals import predicted_points
+from urdfcal.robot.chain import load_chain
 
 DATASETS = Path(__file__).resolve().parents[2] / "shared" / "datasets"
 TIAGO_PUBLISHED = {  # norm RMSE of BL (mm), figaroh-plus 825b454, tiago_48_schunk.urdf

@@ -16,10 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-from urdfcal.chain import load_chain
-from urdfcal.cpc import CpcModel
 from urdfcal.identify.closed_form import identify_closed_form
-from urdfcal.simulate import add_pose_noise, perturb_robot, protocol_configs, random_configs
+from urdfcal.model.cpc import CpcModel
+from urdfcal.robot.chain import load_chain
+from urdfcal.simulate.truth import add_pose_noise, perturb_robot, protocol_configs, random_configs
 
 ROOT = Path(__file__).resolve().parents[1]
 LEVELS = ((0.01, 0.1), (0.05, 0.1), (0.05, 0.5))  # (θ deg, τ mm)

@@ -27,7 +27,7 @@ def robot_ids() -> list[str]:
 @pytest.fixture(params=robot_ids())
 def robot(request):
     """(name, Chain) of each sample robot."""
-    from urdfcal.chain import load_chain
+    from urdfcal.robot.chain import load_chain
 
     path, base, tip = ROBOTS[request.param]
     return request.param, load_chain(path, base=base, tip=tip)

@@ -18,7 +18,7 @@ from urdfcal.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLES = ROOT / "sample_robots"
-INTERNALS = ("urdfcal.identify", "urdfcal.cpc", "urdfcal.export")
+INTERNALS = ("urdfcal.identify", "urdfcal.model.cpc", "urdfcal.robot.export")
 
 
 def _readme_example() -> str:
@@ -175,7 +175,8 @@ def test_docstring_examples(monkeypatch):
     ``cal`` of the PUMA 560 sample are given to them)."""
     import doctest
 
-    from urdfcal import api, calibrated, checking, diffing, measurements, planning, simulating
+    from urdfcal import api, calibrated, checking, diffing, planning, simulating
+    from urdfcal.data import measurements
 
     monkeypatch.chdir(ROOT)
     robot = urdfcal.load_robot("sample_robots/puma560.urdf")

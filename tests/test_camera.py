@@ -13,15 +13,15 @@ import numpy as np
 import pytest
 
 from tests.conftest import ROBOTS
-from urdfcal.chain import load_chain
 from urdfcal.cli import main
-from urdfcal.cpc import CpcModel
+from urdfcal.data.measurements import Measurements, read_measurements, write_measurements
 from urdfcal.identify.jacobian import Observations, evaluate
 from urdfcal.identify.parameters import Layout, blocks_for
-from urdfcal.measurements import Measurements, read_measurements, write_measurements
-from urdfcal.residuals import camera_error_of
-from urdfcal.simulate import perturb_robot, random_configs
-from urdfcal.spatial import invert_transforms
+from urdfcal.model.cpc import CpcModel
+from urdfcal.model.spatial import invert_transforms
+from urdfcal.report.residuals import camera_error_of
+from urdfcal.robot.chain import load_chain
+from urdfcal.simulate.truth import perturb_robot, random_configs
 
 CAMERA = ["--pose-of", "world-in-tip", "--measured-frame", "estimate"]
 
@@ -216,7 +216,9 @@ def test_camera_errors_are_one_line_exit_2(
     tmp_path: Path, capsys, monkeypatch: pytest.MonkeyPatch, argv, message
 ) -> None:
     monkeypatch.chdir(tmp_path)  # fit's default output folder
-    monkeypatch.setattr("urdfcal.camera.MAX_DRAWS", 40_000)  # a view nothing fills: fail fast
+    monkeypatch.setattr(
+        "urdfcal.simulate.camera.MAX_DRAWS", 40_000
+    )  # a view nothing fills: fail fast
     urdf = str(ROBOTS["puma560"][0])
     files = {"urdf": urdf, "out": str(tmp_path / "o.csv")}
     if any("{camera}" in a or "{tracker}" in a for a in argv):
@@ -256,10 +258,10 @@ def test_closed_form_runs_on_inverted_world_in_tip_poses(tmp_path: Path) -> None
 def test_camera_rows_take_the_blocked_path_alike(monkeypatch) -> None:
     """Large problems (blocks of rows, normal equations) give the whole-Jacobian result
     with the four camera noise groups (robust weights: each group's residuals kept)."""
-    from urdfcal.calibrate import _nominal_with_base
-    from urdfcal.camera import add_camera_noise
     from urdfcal.identify import least_squares as ls
     from urdfcal.identify import normal_equations as ne
+    from urdfcal.identify.calibrate import _nominal_with_base
+    from urdfcal.simulate.camera import add_camera_noise
 
     rng = np.random.default_rng(5)
     chain = load_chain(ROBOTS["puma560"][0])
@@ -286,10 +288,10 @@ def test_camera_rows_take_the_blocked_path_alike(monkeypatch) -> None:
 def test_exact_orientations_do_not_outweigh_the_camera_positions() -> None:
     """As for tracker poses, an estimated std is at least SIGMA_RATIO_FLOOR of the other
     kind's: exact orientations get 1e-3 (rad per m) of the largest camera axis std."""
-    from urdfcal.calibrate import _nominal_with_base
-    from urdfcal.camera import add_camera_noise
+    from urdfcal.identify.calibrate import _nominal_with_base
     from urdfcal.identify.least_squares import refine
     from urdfcal.identify.noise import SIGMA_RATIO_FLOOR
+    from urdfcal.simulate.camera import add_camera_noise
 
     rng = np.random.default_rng(2)
     chain = load_chain(ROBOTS["puma560"][0])

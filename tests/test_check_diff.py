@@ -1,4 +1,4 @@
-"""Tests of urdfcal check and urdfcal diff (urdfcal.compare and the two CLI modules)."""
+"""Tests of urdfcal check and urdfcal diff (urdfcal.report.compare and the two CLI modules)."""
 
 from __future__ import annotations
 
@@ -11,9 +11,14 @@ import numpy as np
 import pytest
 from conftest import FIXTURES, SAMPLES
 
-from urdfcal.chain import load_chain
 from urdfcal.cli import check, diff
-from urdfcal.compare import (
+from urdfcal.data.measurements import Measurements, read_measurements, write_measurements
+from urdfcal.errors import MeasurementError, OutputError, UrdfError
+from urdfcal.identify.closed_form import base_by_svd
+from urdfcal.identify.registration import base_and_targets_from_points, base_from_tip_points
+from urdfcal.model.cpc import CpcModel
+from urdfcal.model.spatial import rotations_from_rotvecs
+from urdfcal.report.compare import (
     ReportError,
     angle_between,
     origin_differences,
@@ -21,15 +26,10 @@ from urdfcal.compare import (
     rotation_angles,
     tip_difference,
 )
-from urdfcal.cpc import CpcModel
-from urdfcal.errors import MeasurementError, OutputError, UrdfError
-from urdfcal.export import edit_urdf
-from urdfcal.identify.closed_form import base_by_svd
-from urdfcal.identify.registration import base_and_targets_from_points, base_from_tip_points
-from urdfcal.measurements import Measurements, read_measurements, write_measurements
-from urdfcal.residuals import orientation_errors, position_errors, predicted_points, summary
-from urdfcal.simulate import add_point_noise, add_pose_noise, perturb_robot, random_configs
-from urdfcal.spatial import rotations_from_rotvecs
+from urdfcal.report.residuals import orientation_errors, position_errors, predicted_points, summary
+from urdfcal.robot.chain import load_chain
+from urdfcal.robot.export import edit_urdf
+from urdfcal.simulate.truth import add_point_noise, add_pose_noise, perturb_robot, random_configs
 
 PUMA = SAMPLES / "puma560.urdf"
 TARGETS = np.array([[0.05, -0.02, 0.03], [-0.04, 0.06, 0.01], [0.01, 0.02, 0.09]])

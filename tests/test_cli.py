@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from tests.conftest import ROBOTS, SAMPLES
-from urdfcal.chain import load_chain
 from urdfcal.cli import main
-from urdfcal.measurements import read_measurements
-from urdfcal.simulate import joint_ranges
+from urdfcal.data.measurements import read_measurements
+from urdfcal.robot.chain import load_chain
+from urdfcal.simulate.truth import joint_ranges
 
 
 def _true_world_T_base(csv: Path) -> np.ndarray:

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from urdfcal.cpc import CpcModel, joint_motions
 from urdfcal.errors import IdentificationError
 from urdfcal.identify.closed_form import (
     base_by_svd,
@@ -18,8 +17,9 @@ from urdfcal.identify.closed_form import (
     revolute_sign,
     revolute_translation,
 )
-from urdfcal.simulate import add_pose_noise, perturb_robot, protocol_configs, random_configs
-from urdfcal.spatial import invert_transforms, transforms_from
+from urdfcal.model.cpc import CpcModel, joint_motions
+from urdfcal.model.spatial import invert_transforms, transforms_from
+from urdfcal.simulate.truth import add_pose_noise, perturb_robot, protocol_configs, random_configs
 
 
 def rot_z(angles: np.ndarray) -> np.ndarray:
@@ -148,7 +148,7 @@ def test_closed_form_uses_no_nominal_values(robot):
 def test_noise_level_errors_are_in_the_papers_range():
     """The paper's level 2 (0.05°, 0.1 mm) on a 6R arm gives a few tenths of a mm."""
     from tests.conftest import SAMPLES
-    from urdfcal.chain import load_chain
+    from urdfcal.robot.chain import load_chain
 
     chain = load_chain(SAMPLES / "puma560.urdf", tip="tool0")
     errors = []

@@ -15,13 +15,13 @@ import trimesh
 import yourdfpy
 from conftest import FIXTURES, ROOT, SAMPLES
 
-from urdfcal.chain import load_chain
 from urdfcal.cli import main
-from urdfcal.collision import Cell, load_collision_model
+from urdfcal.data.measurements import read_configurations
+from urdfcal.design.collision import Cell, load_collision_model
+from urdfcal.design.plan import format_configurations, plan_d_optimal, plan_per_joint
 from urdfcal.errors import UrdfError
-from urdfcal.measurements import read_configurations
-from urdfcal.plan import format_configurations, plan_d_optimal, plan_per_joint
-from urdfcal.simulate import random_configs
+from urdfcal.robot.chain import load_chain
+from urdfcal.simulate.truth import random_configs
 
 ARM = SAMPLES / "arm6_collision.urdf"
 IIWA = FIXTURES / "kuka_iiwa_model.urdf"
@@ -331,6 +331,6 @@ def test_plan_without_collisions_loads_no_collision_model(tmp_path):
         "import sys\nfrom urdfcal.cli import main\n"
         f"args = ['plan', {str(ARM)!r}, '-o', {str(tmp_path / 'p.csv')!r}, '--per-joint', '2']\n"
         "assert main([*args, '--quiet']) == 0\n"
-        "assert 'urdfcal.collision' not in sys.modules, 'imported'\n"
+        "assert 'urdfcal.design.collision' not in sys.modules, 'imported'\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)

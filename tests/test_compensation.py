@@ -12,15 +12,15 @@ import pytest
 import yaml
 
 from tests.conftest import SAMPLES
-from urdfcal.calibrate import calibrate
-from urdfcal.chain import load_chain
 from urdfcal.cli import main
-from urdfcal.compensation import compensate, read_compensation
-from urdfcal.cpc import CpcModel
+from urdfcal.data.measurements import Measurements, read_configurations, write_measurements
 from urdfcal.errors import CompensationError
+from urdfcal.identify.calibrate import calibrate
 from urdfcal.identify.compliance import gravity_model
-from urdfcal.measurements import Measurements, read_configurations, write_measurements
-from urdfcal.simulate import perturb_robot, random_configs
+from urdfcal.model.cpc import CpcModel
+from urdfcal.robot.chain import load_chain
+from urdfcal.robot.compensation import compensate, read_compensation
+from urdfcal.simulate.truth import perturb_robot, random_configs
 
 C = np.deg2rad([0.0, 0.01, 0.02, 0.0, 0.0, 0.0])  # rad per N·m: joints 2 and 3 give
 

@@ -10,8 +10,8 @@ import pytest
 
 from tests.conftest import SAMPLES
 from tests.test_measurements import JOINTS, random_q, write
+from urdfcal.data.measurements import Measurements, read_measurements, write_measurements
 from urdfcal.errors import MeasurementError
-from urdfcal.measurements import Measurements, read_measurements, write_measurements
 
 # --- the CSV contract -------------------------------------------------------------------
 
@@ -84,8 +84,8 @@ def test_contact_csv_errors(tmp_path: Path, header: str, rows: list[str], messag
 
 
 def test_joint_named_plane_is_refused() -> None:
+    from urdfcal.data.measurements import check_column_names
     from urdfcal.errors import UrdfError
-    from urdfcal.measurements import check_column_names
 
     with pytest.raises(UrdfError, match="joint 'plane' has the name of a measurements CSV"):
         check_column_names(("j1", "plane"), "robot.urdf")
@@ -107,7 +107,7 @@ def plane_rows(model, chain, probe, normals, per_plane, rng, solve=(1, 2), noise
     (N, n), contact (N,), planes (K, 4)."""
     from scipy.optimize import brentq
 
-    from urdfcal.simulate import joint_ranges, random_configs
+    from urdfcal.simulate.truth import joint_ranges, random_configs
 
     lo, hi = joint_ranges(chain, 0.05)
     qs, contact, planes = [], [], []
@@ -147,7 +147,7 @@ def point_rows(model, chain, probe, count, per_point, rng, solve=(0, 1, 2)):
     every other row draws the other joints and solves the joints ``solve`` onto the point
     (Newton's method, kept when within the limits and exact to 1e-13 m). Returns q,
     contact, points (K, 3)."""
-    from urdfcal.simulate import joint_ranges, random_configs
+    from urdfcal.simulate.truth import joint_ranges, random_configs
 
     lo, hi = joint_ranges(chain, 0.02)
     solve = list(solve)
@@ -188,9 +188,9 @@ NORMALS = np.array([[0, 0, 1], [1, 0, 0], [0, 1, 0], [0.6, 0.6, 0.52915], [-0.7,
 def case(name: str, kind: str, seed: int = 1, rows: int = 12, parallel: bool = False):
     """(chain, true CpcModel, Measurements) of noise-free contact rows on a perturbed robot
     (5 planes, the last one parallel to the first when ``parallel``, or 4 points)."""
-    from urdfcal.chain import load_chain
-    from urdfcal.cpc import CpcModel
-    from urdfcal.simulate import perturb_robot
+    from urdfcal.model.cpc import CpcModel
+    from urdfcal.robot.chain import load_chain
+    from urdfcal.simulate.truth import perturb_robot
 
     chain = load_chain(SAMPLES / f"{name}.urdf", tip="tool0")
     rng = np.random.default_rng(seed)
@@ -213,7 +213,7 @@ def held_out_distances(model, probe, chain) -> np.ndarray:
     the base pose, which contact data cannot see."""
     from scipy.spatial.distance import pdist
 
-    from urdfcal.simulate import random_configs
+    from urdfcal.simulate.truth import random_configs
 
     q = random_configs(chain, 60, np.random.default_rng(99))
     return pdist(probe_points(model, q, probe))
@@ -226,8 +226,8 @@ def last_axis_radius(model, probe) -> float:
 
 @pytest.mark.parametrize(("name", "kind"), [("puma560", "plane"), ("puma560", "point")])
 def test_noise_free_contact_recovers_the_arm_up_to_scale(name: str, kind: str) -> None:
-    from urdfcal.cpc import CpcModel
     from urdfcal.identify.contact import refine_contact
+    from urdfcal.model.cpc import CpcModel
 
     chain, true, data, _ = case(name, kind)
     result = refine_contact(CpcModel.from_chain(chain), data)
@@ -251,8 +251,8 @@ def test_noise_free_contact_recovers_the_arm_up_to_scale(name: str, kind: str) -
     ],
 )
 def test_known_length_or_a_prismatic_joint_fix_the_scale(name: str, kind: str, known: bool) -> None:
-    from urdfcal.cpc import CpcModel
     from urdfcal.identify.contact import refine_contact
+    from urdfcal.model.cpc import CpcModel
 
     chain, true, data, geometry = case(name, kind, parallel=known)
     length = None
@@ -268,9 +268,9 @@ def test_known_length_or_a_prismatic_joint_fix_the_scale(name: str, kind: str, k
 
 
 def test_the_contact_jacobian_is_exact_away_from_zero() -> None:
-    from urdfcal.cpc import CpcModel
     from urdfcal.identify.contact import ContactGeometry, evaluate_contact, fit_geometry, layout_for
     from urdfcal.identify.jacobian import Observations
+    from urdfcal.model.cpc import CpcModel
 
     for kind in ("plane", "point"):
         chain, _, data, _ = case("puma560", kind, rows=6)
@@ -338,10 +338,10 @@ def test_design_jacobian_of_contacts_and_its_scale_direction() -> None:
 
 
 def test_noise_std_is_estimated_from_plane_rows() -> None:
-    from urdfcal.chain import load_chain
-    from urdfcal.cpc import CpcModel
     from urdfcal.identify.contact import refine_contact
-    from urdfcal.simulate import perturb_robot
+    from urdfcal.model.cpc import CpcModel
+    from urdfcal.robot.chain import load_chain
+    from urdfcal.simulate.truth import perturb_robot
 
     chain = load_chain(SAMPLES / "puma560.urdf", tip="tool0")
     rng = np.random.default_rng(5)
@@ -493,9 +493,9 @@ def test_contact_flags_on_other_data_and_prismatic_arms(tmp_path: Path) -> None:
         "0,0,0.1",
     )
     assert code == 2 and "--probe is for plane or point contact data; these are pose data" in err
-    from urdfcal.cpc import CpcModel
     from urdfcal.errors import IdentificationError
     from urdfcal.identify.contact import refine_contact
+    from urdfcal.model.cpc import CpcModel
 
     chain, _, data, _ = case("stanford_arm", "plane", rows=8)
     with pytest.raises(IdentificationError, match="prismatic joint, whose readings"):
@@ -505,9 +505,9 @@ def test_contact_flags_on_other_data_and_prismatic_arms(tmp_path: Path) -> None:
 
 
 def test_a_joint_that_never_moves_is_reported() -> None:
-    from urdfcal.chain import load_chain
-    from urdfcal.cpc import CpcModel
     from urdfcal.identify.contact import refine_contact
+    from urdfcal.model.cpc import CpcModel
+    from urdfcal.robot.chain import load_chain
 
     chain = load_chain(SAMPLES / "puma560.urdf", tip="tool0")
     normals = NORMALS / np.linalg.norm(NORMALS, axis=1)[:, None]

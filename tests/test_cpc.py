@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 import yourdfpy
 
-from urdfcal.chain import load_chain
-from urdfcal.cpc import CpcModel, cpc_rotation, rotation_from_z_to, urdf_from_cpc
-from urdfcal.simulate import perturb_robot, random_configs
+from urdfcal.model.cpc import CpcModel, cpc_rotation, rotation_from_z_to, urdf_from_cpc
+from urdfcal.robot.chain import load_chain
+from urdfcal.simulate.truth import perturb_robot, random_configs
 
 
 def test_cpc_rotation_takes_z_to_b_and_is_a_rotation():
@@ -147,7 +147,7 @@ def test_no_written_origin_turns_further_than_the_truths(robot, known_base):
     """The gauges minimise the largest turn first: the true robot's origins reproduce the
     same kinematics, so no written origin turns further from nominal than the truth's
     furthest-turned one (joint 1's counts when world_T_base is given, as it is written)."""
-    from urdfcal.cpc import origin_changes
+    from urdfcal.model.cpc import origin_changes
 
     _, chain = robot
     joints = chain.joints if known_base else chain.joints[1:]
@@ -169,7 +169,7 @@ def test_no_written_origin_turns_further_than_the_truths(robot, known_base):
 
 
 def test_fk_in_batches_gives_the_one_batch_result(robot, monkeypatch):
-    import urdfcal.cpc as module
+    import urdfcal.model.cpc as module
 
     _, chain = robot
     model = CpcModel.from_chain(chain)

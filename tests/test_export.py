@@ -1,4 +1,4 @@
-"""Tests of urdfcal.export: origin conversions, number text, and faithful URDF edits."""
+"""Tests of urdfcal.robot.export: origin conversions, number text, and faithful URDF edits."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ from lxml import etree
 from scipy.spatial.transform import Rotation
 
 from urdfcal.errors import OutputError, UrdfError
-from urdfcal.export import (
+from urdfcal.robot.export import (
     edit_urdf,
     format_vector,
     origin_from_transform,

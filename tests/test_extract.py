@@ -11,16 +11,16 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from tests.conftest import SAMPLES
-from urdfcal.calibrate import calibrate
-from urdfcal.chain import load_chain
 from urdfcal.cli import main
+from urdfcal.data.extract import Source, Thresholds, _window_range, extract, find_plateaus
+from urdfcal.data.measurements import Measurements, read_measurements, write_measurements
 from urdfcal.errors import RecordingError
-from urdfcal.extract import Source, Thresholds, _window_range, extract, find_plateaus
-from urdfcal.measurements import Measurements, read_measurements, write_measurements
-from urdfcal.recording import Recording, Topic, Transform, session, write_bag
-from urdfcal.residuals import position_errors
-from urdfcal.simulate import add_point_noise, add_pose_noise, perturb_robot, random_configs
-from urdfcal.spatial import transforms_from
+from urdfcal.identify.calibrate import calibrate
+from urdfcal.model.spatial import transforms_from
+from urdfcal.report.residuals import position_errors
+from urdfcal.robot.chain import load_chain
+from urdfcal.simulate.recording import Recording, Topic, Transform, session, write_bag
+from urdfcal.simulate.truth import add_point_noise, add_pose_noise, perturb_robot, random_configs
 
 URDF = SAMPLES / "puma560.urdf"
 CHAIN = load_chain(URDF, tip="tool0")
@@ -539,7 +539,7 @@ def test_batch_decoder_matches_rosbags_deserialiser_message_by_message(tmp_path,
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
-    from urdfcal.bagdecode import BatchDecoder, is_standard
+    from urdfcal.data.bagdecode import BatchDecoder, is_standard
 
     rng = np.random.default_rng(0)
     bag = _write_messages(
@@ -792,7 +792,7 @@ def test_chunks_inflate_to_their_declared_size_plus_one_byte_at_most():
     import lz4.frame
     from rosbags.rosbag2 import storage_mcap
 
-    from urdfcal.extract import _bounded_mcap_chunks, inflate_at_most
+    from urdfcal.data.extract import _bounded_mcap_chunks, inflate_at_most
 
     bomb = bytes(10**7)  # 10 MB of zeros, a few kB packed
     try:
@@ -817,7 +817,7 @@ def test_a_name_that_is_not_utf8_goes_to_rosbags_which_rejects_it():
     from rosbags.highlevel import AnyReaderError
     from rosbags.typesys import Stores, get_typestore
 
-    from urdfcal.bagdecode import BatchDecoder
+    from urdfcal.data.bagdecode import BatchDecoder
 
     store = get_typestore(Stores.ROS2_HUMBLE)
     kind = "sensor_msgs/msg/JointState"

@@ -13,14 +13,14 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from tests.conftest import ROBOTS, SAMPLES
-from urdfcal.chain import load_chain
 from urdfcal.cli import main
-from urdfcal.cpc import CpcModel, urdf_from_cpc
-from urdfcal.frames import read_world_T_base, turn_and_slide
-from urdfcal.measurements import read_measurements, write_measurements
-from urdfcal.report import joint_changes
-from urdfcal.simulate import perturb_robot
-from urdfcal.spatial import invert_transforms, transforms_from
+from urdfcal.data.measurements import read_measurements, write_measurements
+from urdfcal.model.cpc import CpcModel, urdf_from_cpc
+from urdfcal.model.frames import read_world_T_base, turn_and_slide
+from urdfcal.model.spatial import invert_transforms, transforms_from
+from urdfcal.report.report import joint_changes
+from urdfcal.robot.chain import load_chain
+from urdfcal.simulate.truth import perturb_robot
 
 #: A probe bolted to the tip link: 17 deg and 45 mm off it (tip_T_measured).
 PROBE = transforms_from(Rotation.from_rotvec([0.2, -0.15, 0.1]).as_matrix(), [0.03, -0.02, 0.03])

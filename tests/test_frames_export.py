@@ -14,14 +14,19 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from tests.conftest import FIXTURES, ROBOTS, SAMPLES
-from urdfcal.calibrate import calibrate
-from urdfcal.chain import load_chain
 from urdfcal.cli import main
-from urdfcal.cpc import CpcModel, origin_changes, urdf_from_cpc
+from urdfcal.data.measurements import Measurements, write_measurements
 from urdfcal.errors import UrdfError
-from urdfcal.export import edit_urdf, format_vector, origin_from_transform, transform_from_origin
-from urdfcal.measurements import Measurements, write_measurements
-from urdfcal.simulate import perturb_robot, protocol_configs, random_configs
+from urdfcal.identify.calibrate import calibrate
+from urdfcal.model.cpc import CpcModel, origin_changes, urdf_from_cpc
+from urdfcal.robot.chain import load_chain
+from urdfcal.robot.export import (
+    edit_urdf,
+    format_vector,
+    origin_from_transform,
+    transform_from_origin,
+)
+from urdfcal.simulate.truth import perturb_robot, protocol_configs, random_configs
 
 IIWA = FIXTURES / "kuka_iiwa_model.urdf"
 
@@ -110,7 +115,7 @@ def test_a_measured_frame_off_the_last_axis_is_refused_with_nothing_written(tmp_
 def test_noise_on_a_tip_link_frame_is_not_taken_for_an_offset():
     """With noise, an on-axis measured frame passes the chi-square test, and the fit keeps
     the tip origin exactly on the last axis."""
-    from urdfcal.simulate import add_pose_noise
+    from urdfcal.simulate.truth import add_pose_noise
 
     rng = np.random.default_rng(6)
     chain, truth_chain, W = _tilted_iiwa(rng)

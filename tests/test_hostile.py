@@ -20,13 +20,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from urdfcal import cells, compare, measurements
-from urdfcal import document as urdf_document
-from urdfcal.chain import load_chain
 from urdfcal.cli import main
+from urdfcal.data import cells, measurements
 from urdfcal.errors import OutputError, UrdfError
 from urdfcal.output import atomic_output, atomic_write_text
-from urdfcal.torch_fk import MAX_TORCH_LINKS, torch_chain
+from urdfcal.report.report import compare
+from urdfcal.robot import document as urdf_document
+from urdfcal.robot.chain import load_chain
+from urdfcal.robot.torch_fk import MAX_TORCH_LINKS, torch_chain
 
 ROOT = Path(__file__).resolve().parents[1]
 AXES = ("0 0 1", "0 1 0", "0 1 0", "0 0 1")
@@ -542,7 +543,7 @@ def test_urdf_from_piped_stdin(clean) -> None:
 
 OUT_OF_MEMORY = """
 import resource, sys
-from urdfcal.document import read_document
+from urdfcal.robot.document import read_document
 from urdfcal.errors import UrdfError
 vm = int(open("/proc/self/statm").read().split()[0]) * resource.getpagesize()
 resource.setrlimit(resource.RLIMIT_AS, (vm + 60 * 2**20, resource.RLIM_INFINITY))

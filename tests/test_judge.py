@@ -15,16 +15,16 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from tests.conftest import SAMPLES
-from urdfcal.calibrate import calibrate
-from urdfcal.chain import load_chain
 from urdfcal.cli import main
-from urdfcal.cpc import CpcModel
+from urdfcal.data.measurements import Measurements, write_measurements
 from urdfcal.errors import IdentificationError, PoorFitError
+from urdfcal.identify.calibrate import calibrate
 from urdfcal.identify.consensus import consensus_rows
 from urdfcal.identify.judge import frame_step
-from urdfcal.measurements import Measurements, write_measurements
-from urdfcal.simulate import add_pose_noise, perturb_robot, random_configs
-from urdfcal.spatial import invert_transforms, transforms_from
+from urdfcal.model.cpc import CpcModel
+from urdfcal.model.spatial import invert_transforms, transforms_from
+from urdfcal.robot.chain import load_chain
+from urdfcal.simulate.truth import add_pose_noise, perturb_robot, random_configs
 
 
 @pytest.fixture(scope="module")
@@ -338,7 +338,7 @@ def test_cli_wrong_tip_names_the_columns_beyond_it(tmp_path, capsys, puma):
 def test_bundled_sample_data_are_not_refused(name):
     """(puma560, scara and gantry: tests/test_cli.py.) A false refusal of good data is as
     bad as a silent bad fit."""
-    from urdfcal.measurements import read_measurements
+    from urdfcal.data.measurements import read_measurements
 
     chain = load_chain(SAMPLES / f"{name}.urdf")
     data, _ = read_measurements(SAMPLES / f"{name}.csv", chain.joints)

@@ -11,19 +11,18 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from urdfcal import calibrate as calibrate_module
-from urdfcal import chain as chain_module
-from urdfcal import measurements as measurements_module
-from urdfcal import residuals
-from urdfcal.calibrate import calibrate, verify_urdf
-from urdfcal.chain import load_chain
-from urdfcal.cpc import urdf_from_cpc
-from urdfcal.export import edit_urdf
+from urdfcal.data import measurements as measurements_module
+from urdfcal.data.measurements import Measurements, read_measurements, write_measurements
+from urdfcal.identify import calibrate as calibrate_module
+from urdfcal.identify.calibrate import calibrate, verify_urdf
 from urdfcal.identify.closed_form import find_pairs
-from urdfcal.measurements import Measurements, read_measurements, write_measurements
-from urdfcal.report import residual_summary
-from urdfcal.simulate import add_pose_noise, perturb_robot, random_configs
-from urdfcal.spatial import axis_motions, rotation_angles, rotvecs_from_rotations
+from urdfcal.model.cpc import urdf_from_cpc
+from urdfcal.model.spatial import axis_motions, rotation_angles, rotvecs_from_rotations
+from urdfcal.report.report import residual_summary, residuals
+from urdfcal.robot import chain as chain_module
+from urdfcal.robot.chain import load_chain
+from urdfcal.robot.export import edit_urdf
+from urdfcal.simulate.truth import add_pose_noise, perturb_robot, random_configs
 
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_robots"
 

@@ -9,16 +9,16 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from urdfcal.chain import load_chain
-from urdfcal.cpc import CpcModel
 from urdfcal.errors import IdentificationError
 from urdfcal.identify import jacobian, parameters
 from urdfcal.identify import least_squares as ls
 from urdfcal.identify.closed_form import identify_closed_form
 from urdfcal.identify.least_squares import refine
 from urdfcal.identify.registration import base_from_points
-from urdfcal.simulate import add_pose_noise, perturb_robot, protocol_configs, random_configs
-from urdfcal.spatial import rotvecs_from_rotations, transforms_from
+from urdfcal.model.cpc import CpcModel
+from urdfcal.model.spatial import rotvecs_from_rotations, transforms_from
+from urdfcal.robot.chain import load_chain
+from urdfcal.simulate.truth import add_pose_noise, perturb_robot, protocol_configs, random_configs
 
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_robots"
 
@@ -426,7 +426,7 @@ def test_an_outlier_is_listed_not_dropped(rrpr):
 
 
 def test_invariant_to_the_measurement_frame_and_units(rrpr, tmp_path):
-    from urdfcal.measurements import Measurements, read_measurements, write_measurements
+    from urdfcal.data.measurements import Measurements, read_measurements, write_measurements
 
     true, start, q, _, rng = pose_case(rrpr, rows=60)
     measured = add_pose_noise(true.fk(q), rng, 0.05, 0.2)

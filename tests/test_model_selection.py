@@ -11,16 +11,16 @@ import yourdfpy
 from scipy.spatial.transform import Rotation
 
 from tests.conftest import SAMPLES
-from urdfcal.calibrate import calibrate
-from urdfcal.chain import load_chain
 from urdfcal.cli import main
-from urdfcal.cpc import CpcModel
+from urdfcal.data.measurements import Measurements, write_measurements
 from urdfcal.errors import IdentificationError
+from urdfcal.identify.calibrate import calibrate
 from urdfcal.identify.compliance import gravity_model
 from urdfcal.identify.prior import Prior
-from urdfcal.measurements import Measurements, write_measurements
-from urdfcal.simulate import add_pose_noise, perturb_robot, random_configs
-from urdfcal.spatial import transforms_from
+from urdfcal.model.cpc import CpcModel
+from urdfcal.model.spatial import transforms_from
+from urdfcal.robot.chain import load_chain
+from urdfcal.simulate.truth import add_pose_noise, perturb_robot, random_configs
 
 
 @pytest.fixture(scope="module")

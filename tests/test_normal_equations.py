@@ -7,14 +7,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from urdfcal.calibrate import _nominal_with_base
-from urdfcal.chain import load_chain
-from urdfcal.cpc import CpcModel
+from urdfcal.data.measurements import Measurements
 from urdfcal.identify import least_squares as ls
 from urdfcal.identify import normal_equations as ne
+from urdfcal.identify.calibrate import _nominal_with_base
 from urdfcal.identify.jacobian import Observations
-from urdfcal.measurements import Measurements
-from urdfcal.simulate import add_point_noise, add_pose_noise, perturb_robot, random_configs
+from urdfcal.model.cpc import CpcModel
+from urdfcal.robot.chain import load_chain
+from urdfcal.simulate.truth import add_point_noise, add_pose_noise, perturb_robot, random_configs
 
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_robots"
 

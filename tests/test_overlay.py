@@ -14,13 +14,13 @@ import yaml
 from lxml import etree
 
 from tests.conftest import FIXTURES, SAMPLES
-from urdfcal.chain import load_chain
 from urdfcal.cli import main
 from urdfcal.errors import OverlayError
-from urdfcal.export import edit_urdf, format_vector, transform_from_origin
-from urdfcal.overlay import UR_ENTRIES, changed_joints, joint_attributes, ur_overlay
-from urdfcal.simulate import random_configs
-from urdfcal.spatial import rotvecs_from_rotations
+from urdfcal.model.spatial import rotvecs_from_rotations
+from urdfcal.robot.chain import load_chain
+from urdfcal.robot.export import edit_urdf, format_vector, transform_from_origin
+from urdfcal.robot.overlay import UR_ENTRIES, changed_joints, joint_attributes, ur_overlay
+from urdfcal.simulate.truth import random_configs
 
 XACRO_NS = "http://www.ros.org/wiki/xacro"
 #: config/ur5/default_kinematics.yaml of ur_description 2.4.5 (Universal_Robots_ROS2_Description)

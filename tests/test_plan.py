@@ -10,22 +10,22 @@ import pytest
 from conftest import SAMPLES
 from scipy.spatial.transform import Rotation
 
-from urdfcal.chain import load_chain
 from urdfcal.cli import main
-from urdfcal.cpc import CpcModel
-from urdfcal.errors import IdentificationError
-from urdfcal.identify.closed_form import identify_closed_form
-from urdfcal.identify.jacobian import design_jacobian
-from urdfcal.identify.least_squares import refine
-from urdfcal.measurements import read_configurations
-from urdfcal.plan import (
+from urdfcal.data.measurements import read_configurations
+from urdfcal.design.plan import (
     format_configurations,
     plan_d_optimal,
     plan_per_joint,
     select_d_optimal,
 )
-from urdfcal.simulate import joint_ranges, perturb_robot, protocol_configs, random_configs
-from urdfcal.spatial import transforms_from
+from urdfcal.errors import IdentificationError
+from urdfcal.identify.closed_form import identify_closed_form
+from urdfcal.identify.jacobian import design_jacobian
+from urdfcal.identify.least_squares import refine
+from urdfcal.model.cpc import CpcModel
+from urdfcal.model.spatial import transforms_from
+from urdfcal.robot.chain import load_chain
+from urdfcal.simulate.truth import joint_ranges, perturb_robot, protocol_configs, random_configs
 
 PUMA = SAMPLES / "puma560.urdf"
 STANFORD = SAMPLES / "stanford_arm.urdf"  # a prismatic joint, for the mm columns

@@ -9,19 +9,19 @@ import numpy as np
 import pytest
 
 from tests.conftest import SAMPLES
-from urdfcal.cells import format_cells, read_cells
-from urdfcal.chain import load_chain
 from urdfcal.cli import main
-from urdfcal.contact_poses import (
+from urdfcal.data.cells import format_cells, read_cells
+from urdfcal.data.measurements import read_measurements
+from urdfcal.design.contact_poses import (
     DEFAULT_PROBE,
     Plate,
     probe_positions,
     random_plates,
     random_points,
 )
+from urdfcal.design.plan import plan_contact
 from urdfcal.errors import CellError, IdentificationError
-from urdfcal.measurements import read_measurements
-from urdfcal.plan import plan_contact
+from urdfcal.robot.chain import load_chain
 
 
 @pytest.fixture(scope="module")

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from urdfcal.errors import OutputError
-from urdfcal.plots import _joint_stds, plot_fit
+from urdfcal.report.plots import _joint_stds, plot_fit
 
 JOINTS = ("j1", "j2", "j3")
 
@@ -213,7 +213,7 @@ def test_joint_stds_without_tool_joints() -> None:
 
 def test_matplotlib_only_when_drawing(tmp_path: Path) -> None:
     code = (
-        "import sys; import urdfcal.plots as p; assert 'matplotlib' not in sys.modules; "
+        "import sys; import urdfcal.report.plots as p; assert 'matplotlib' not in sys.modules; "
         "sys.path.insert(0, 'tests'); import test_plots as t; "
         f"p.plot_fit({str(tmp_path / 'a.png')!r}, report=t._report(), errors=t._errors()); "
         "assert 'matplotlib.pyplot' not in sys.modules"
@@ -234,10 +234,10 @@ def test_html_3d_view_is_self_contained_and_carries_the_fit(tmp_path: Path, kind
     and with the written URDF; nothing to fetch."""
     from conftest import SAMPLES
 
-    from urdfcal.chain import load_chain
     from urdfcal.cli import main
-    from urdfcal.measurements import read_measurements
-    from urdfcal.view3d import joint_points
+    from urdfcal.data.measurements import read_measurements
+    from urdfcal.report.view3d import joint_points
+    from urdfcal.robot.chain import load_chain
 
     urdf = SAMPLES / "puma560.urdf"
     data = SAMPLES / "puma560.csv"
@@ -283,7 +283,7 @@ def test_html_3d_view_is_self_contained_and_carries_the_fit(tmp_path: Path, kind
 
 
 def test_magnification_is_a_round_factor() -> None:
-    from urdfcal.view3d import magnification
+    from urdfcal.report.view3d import magnification
 
     r = np.tile([1e-4, 0.0, 0.0], (20, 1))  # 0.1 mm residuals in a 2 m scene
     assert magnification(r, 2.0) == 1000.0  # 0.06 · 2 m / 0.1 mm = 1200, rounded down
@@ -294,7 +294,7 @@ def test_magnification_is_a_round_factor() -> None:
 
 @pytest.mark.parametrize(("kind", "letters"), [("pose", "abcd"), ("targets", "abc")])
 def test_panels_are_lettered_once_each(kind: str, letters: str) -> None:
-    from urdfcal.plots import _check_errors, _figure
+    from urdfcal.report.plots import _check_errors, _figure
 
     fig = _figure(_report(kind), _check_errors(_errors(kind)))
     titles = [ax.get_title() for ax in fig.axes if ax.get_title()]
@@ -311,7 +311,7 @@ def test_panels_are_lettered_once_each(kind: str, letters: str) -> None:
     ],
 )
 def test_position_panels_say_what_the_errors_are(kind: str, pose_of, label: str) -> None:
-    from urdfcal.plots import _check_errors, _figure
+    from urdfcal.report.plots import _check_errors, _figure
 
     report = _report(kind if kind == "pose" else "position")
     report["data"].update(kind=kind, pose_of=pose_of)
@@ -329,12 +329,12 @@ def test_position_panels_say_what_the_errors_are(kind: str, pose_of, label: str)
 def test_the_camera_figure_plots_the_camera_frame_errors_the_report_quotes(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import urdfcal.plots
+    import urdfcal.report.plots
     from tests.conftest import SAMPLES
     from urdfcal.cli import main
 
     drawn = {}
-    monkeypatch.setattr(urdfcal.plots, "plot_fit", lambda path, **kw: drawn.update(kw))
+    monkeypatch.setattr(urdfcal.report.plots, "plot_fit", lambda path, **kw: drawn.update(kw))
     urdf, data, report = SAMPLES / "puma560.urdf", tmp_path / "d.csv", tmp_path / "r.json"
     sim = ["--kind", "camera", "--random", "40", "--test", "20", "--noise-mm", "0.1,0.1,1.0"]
     sim += ["--noise-deg", "0.05"]

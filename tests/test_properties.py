@@ -24,12 +24,12 @@ from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 from lxml import etree
 
-from urdfcal.chain import load_chain
 from urdfcal.cli import main
-from urdfcal.cpc import CpcModel, urdf_from_cpc
-from urdfcal.export import edit_urdf
 from urdfcal.identify.closed_form import identify_closed_form
-from urdfcal.simulate import perturb_robot, protocol_configs, random_configs
+from urdfcal.model.cpc import CpcModel, urdf_from_cpc
+from urdfcal.robot.chain import load_chain
+from urdfcal.robot.export import edit_urdf
+from urdfcal.simulate.truth import perturb_robot, protocol_configs, random_configs
 
 CHAIN_SETTINGS = settings(
     max_examples=int(os.environ.get("URDFCAL_CHAIN_EXAMPLES", 150)),

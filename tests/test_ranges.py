@@ -1,4 +1,4 @@
-"""Where the data end (urdfcal.ranges): train ranges against the URDF limits, the predicted
+"""Where the data end (urdfcal.report.ranges): train ranges against the URDF limits, the predicted
 accuracy over the joint limits, and `check`'s warning on rows outside the train ranges."""
 
 from __future__ import annotations
@@ -11,14 +11,13 @@ import numpy as np
 import pytest
 from conftest import SAMPLES
 
-from urdfcal.calibrate import calibrate
-from urdfcal.chain import load_chain
 from urdfcal.cli import main
-from urdfcal.cpc import CpcModel
+from urdfcal.data.measurements import Measurements, read_measurements
+from urdfcal.design.plan import predict_accuracy
 from urdfcal.errors import ReportError
-from urdfcal.measurements import Measurements, read_measurements
-from urdfcal.plan import predict_accuracy
-from urdfcal.ranges import (
+from urdfcal.identify.calibrate import calibrate
+from urdfcal.model.cpc import CpcModel
+from urdfcal.report.ranges import (
     EXTRAPOLATION_FACTOR,
     Prediction,
     format_prediction,
@@ -27,7 +26,8 @@ from urdfcal.ranges import (
     ranges_from_report,
     train_ranges,
 )
-from urdfcal.simulate import perturb_robot, random_configs
+from urdfcal.robot.chain import load_chain
+from urdfcal.simulate.truth import perturb_robot, random_configs
 
 MIXED = SAMPLES / "mixed_chain.urdf"  # j1 j2 revolute, j3 prismatic, j4 j5 revolute, j6 continuous
 

@@ -74,10 +74,10 @@ def _bl_errors_mm(urdf, csv, world_T_base, bl_offset):
     from base_footprint to wrist_ft_tool_link, mapped by world_T_base, at BL's offset."""
     import numpy as np
 
-    from urdfcal.chain import load_chain
-    from urdfcal.cpc import CpcModel
-    from urdfcal.measurements import read_measurements
-    from urdfcal.residuals import predicted_points
+    from urdfcal.data.measurements import read_measurements
+    from urdfcal.model.cpc import CpcModel
+    from urdfcal.report.residuals import predicted_points
+    from urdfcal.robot.chain import load_chain
 
     chain = load_chain(urdf, base="base_footprint", tip="wrist_ft_tool_link")
     data, _ = read_measurements(csv, chain.joints, group_column="session")
@@ -96,7 +96,7 @@ def test_tiago_compensation_beats_figaroh_full_params(tmp_path):
     files."""
     import numpy as np
 
-    from urdfcal.compensation import read_compensation
+    from urdfcal.robot.compensation import read_compensation
 
     folder = DATASETS / "tiago_mocap_figaroh"
     csv = folder / "measurements.csv"

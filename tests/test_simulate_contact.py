@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from tests.conftest import SAMPLES
-from urdfcal.cells import read_cells
-from urdfcal.chain import load_chain
 from urdfcal.cli import main
-from urdfcal.contact_poses import (
+from urdfcal.data.cells import read_cells
+from urdfcal.data.measurements import read_measurements
+from urdfcal.design.contact_poses import (
     DEFAULT_PROBE,
     Plate,
     normals_spread,
@@ -23,8 +23,8 @@ from urdfcal.contact_poses import (
     random_points,
 )
 from urdfcal.errors import IdentificationError
-from urdfcal.measurements import read_measurements
-from urdfcal.simulate import joint_ranges, random_configs
+from urdfcal.robot.chain import load_chain
+from urdfcal.simulate.truth import joint_ranges, random_configs
 
 
 @pytest.fixture(scope="module")

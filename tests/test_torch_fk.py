@@ -1,4 +1,4 @@
-"""Tests of urdfcal.torch_fk: pytorch-kinematics FK in float64 against urdfcal.chain."""
+"""Tests of urdfcal.robot.torch_fk: pytorch-kinematics FK in float64 against urdfcal.robot.chain."""
 
 from __future__ import annotations
 
@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from conftest import FIXTURES, ROBOTS, SAMPLES, robot_ids
 
-from urdfcal.chain import load_chain
 from urdfcal.errors import UrdfError
-from urdfcal.simulate import random_configs
-from urdfcal.torch_fk import torch_chain, torch_fk
+from urdfcal.robot.chain import load_chain
+from urdfcal.robot.torch_fk import torch_chain, torch_fk
+from urdfcal.simulate.truth import random_configs
 
 torch = pytest.importorskip("torch")
 
@@ -96,7 +96,7 @@ def test_floating_and_planar_joints_off_the_chain_are_dropped(tmp_path):
 
 
 def test_batches_give_the_one_call_result(monkeypatch):
-    import urdfcal.torch_fk as module
+    import urdfcal.robot.torch_fk as module
 
     chain = torch_chain(SAMPLES / "puma560.urdf", "base_link", "tool0")
     q = random_configs(

@@ -15,10 +15,10 @@ from pathlib import Path
 import pytest
 from conftest import ROOT, SAMPLES
 
-from urdfcal import xacro_sandbox
 from urdfcal.cli import main
-from urdfcal.document import read_document
 from urdfcal.errors import UrdfError
+from urdfcal.robot import xacro_sandbox
+from urdfcal.robot.document import read_document
 
 XACRO_NS = "http://www.ros.org/wiki/xacro"
 
@@ -218,7 +218,7 @@ def test_bombs_are_bounded(tmp_path, name, monkeypatch) -> None:
 def test_output_and_wall_clock_are_bounded(tmp_path, monkeypatch) -> None:
     """An expansion larger than the URDF size limit (here lowered to 4 kB) is refused; an
     expansion still running at the wall-clock limit (here 0.5 s) is stopped."""
-    from urdfcal import document
+    from urdfcal.robot import document
 
     many = (
         "".join(
@@ -270,8 +270,8 @@ def test_plan_avoids_macro_made_collision_geometry(tmp_path, capsys) -> None:
     from lxml import etree
     from test_collision import Independent
 
-    from urdfcal.chain import load_chain
-    from urdfcal.measurements import read_configurations
+    from urdfcal.data.measurements import read_configurations
+    from urdfcal.robot.chain import load_chain
 
     root = etree.parse(str(SAMPLES / "arm6_collision.urdf")).getroot()
     robot = etree.Element("robot", root.attrib, nsmap={"xacro": XACRO_NS})
@@ -401,7 +401,7 @@ def test_mesh_limits_are_checked_before_reading(tmp_path, capsys, robot_folder) 
     refused from their headers, fast; the proper mesh is read."""
     import zipfile
 
-    from urdfcal.collision import MAX_MESH_BYTES
+    from urdfcal.design.collision import MAX_MESH_BYTES
 
     with zipfile.ZipFile(robot_folder / "bomb.zip", "w", zipfile.ZIP_DEFLATED) as archive:
         archive.writestr("link.stl", b"\0" * (MAX_MESH_BYTES + 2**20))
@@ -455,7 +455,7 @@ def test_readme_whole_loop_step_5_runs_as_printed(tmp_path, monkeypatch, capsys)
 
     import numpy as np
 
-    from urdfcal.chain import load_chain
+    from urdfcal.robot.chain import load_chain
 
     spec = importlib.util.spec_from_file_location("loop", ROOT / "scripts" / "calibration_loop.py")
     loop = importlib.util.module_from_spec(spec)

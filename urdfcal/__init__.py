@@ -1,8 +1,8 @@
 """urdfcal: kinematic calibration of serial robot arms from a URDF.
 
-Layers, in one direction: :mod:`urdfcal.chain` (read the URDF) →
-:mod:`urdfcal.cpc` (the CPC model) → :mod:`urdfcal.identify` (closed form, least
-squares) → :mod:`urdfcal.export` (edit the URDF XML) → :mod:`urdfcal.api` (the public
+Layers, in one direction: :mod:`urdfcal.robot.chain` (read the URDF) →
+:mod:`urdfcal.model.cpc` (the CPC model) → :mod:`urdfcal.identify` (closed form, least
+squares) → :mod:`urdfcal.robot.export` (edit the URDF XML) → :mod:`urdfcal.api` (the public
 functions below, which return objects and bytes) → :mod:`urdfcal.cli` (parse, call,
 print). Only :meth:`Calibrated.write` and the ``write_*`` methods write files.
 
@@ -33,8 +33,8 @@ from urdfcal.errors import (
 __version__ = "0.1.0"
 
 #: Public name -> the module that defines it (imported on first access); ``extract``'s
-#: twin is ``extract_measurements`` (``urdfcal.extract`` is its module).
-_RENAMED = {"extract_measurements": ("urdfcal.extract", "extract")}
+#: twin is ``extract_measurements`` (``urdfcal.data.extract`` is its module).
+_RENAMED = {"extract_measurements": ("urdfcal.data.extract", "extract")}
 _LAZY = {
     "Calibrated": "urdfcal.api",
     "FitOptions": "urdfcal.api",
@@ -44,18 +44,18 @@ _LAZY = {
     "fit": "urdfcal.api",
     "load_robot": "urdfcal.api",
     "read_measurements": "urdfcal.api",
-    "Measurements": "urdfcal.measurements",
+    "Measurements": "urdfcal.data.measurements",
     "CheckResult": "urdfcal.checking",
     "Reference": "urdfcal.checking",
     "check": "urdfcal.checking",
     "read_reference": "urdfcal.checking",
     "diff_urdfs": "urdfcal.diffing",
-    "CompensationFile": "urdfcal.compensation",
-    "compensate_csv": "urdfcal.compensation",
-    "read_compensation": "urdfcal.compensation",
-    "plan_contact": "urdfcal.plan",
-    "plan_d_optimal": "urdfcal.plan",
-    "plan_per_joint": "urdfcal.plan",
+    "CompensationFile": "urdfcal.robot.compensation",
+    "compensate_csv": "urdfcal.robot.compensation",
+    "read_compensation": "urdfcal.robot.compensation",
+    "plan_contact": "urdfcal.design.plan",
+    "plan_d_optimal": "urdfcal.design.plan",
+    "plan_per_joint": "urdfcal.design.plan",
     "PlanOptions": "urdfcal.planning",
     "PlannedPoses": "urdfcal.planning",
     "PoseCheck": "urdfcal.planning",
@@ -64,8 +64,8 @@ _LAZY = {
     "SimulateOptions": "urdfcal.simulating",
     "Simulation": "urdfcal.simulating",
     "simulate_measurements": "urdfcal.simulating",
-    "Source": "urdfcal.extract",
-    "Thresholds": "urdfcal.extract",
+    "Source": "urdfcal.data.extract",
+    "Thresholds": "urdfcal.data.extract",
 }
 
 __all__ = [
@@ -121,13 +121,13 @@ if TYPE_CHECKING:
         read_measurements,
     )
     from urdfcal.checking import CheckResult, Reference, check, read_reference
-    from urdfcal.compensation import CompensationFile, compensate_csv, read_compensation
+    from urdfcal.data.extract import Source, Thresholds
+    from urdfcal.data.extract import extract as extract_measurements
+    from urdfcal.data.measurements import Measurements
+    from urdfcal.design.plan import plan_contact, plan_d_optimal, plan_per_joint
     from urdfcal.diffing import diff_urdfs
-    from urdfcal.extract import Source, Thresholds
-    from urdfcal.extract import extract as extract_measurements
-    from urdfcal.measurements import Measurements
-    from urdfcal.plan import plan_contact, plan_d_optimal, plan_per_joint
     from urdfcal.planning import PlannedPoses, PlanOptions, PoseCheck, check_poses, plan_poses
+    from urdfcal.robot.compensation import CompensationFile, compensate_csv, read_compensation
     from urdfcal.simulating import SimulateOptions, Simulation, simulate_measurements
 
 

@@ -24,7 +24,6 @@ from pathlib import Path
 import numpy as np
 
 from urdfcal import threads
-from urdfcal.calibrate import calibrate, verify_urdf
 from urdfcal.calibrated import (  # the result of fit, re-exported
     Calibrated,
     Outputs,
@@ -34,19 +33,29 @@ from urdfcal.calibrated import (  # the result of fit, re-exported
     compensation_urdf_path,
     default_output,
 )
-from urdfcal.chain import Chain, load_chain
-from urdfcal.cpc import CpcModel, urdf_from_cpc
-from urdfcal.document import UrdfDocument, parse_document, read_document
+from urdfcal.data.measurements import Measurements, check_column_names
+from urdfcal.data.measurements import read_measurements as _read_csv
 from urdfcal.errors import MeasurementError, UrdfError
-from urdfcal.export import edit_urdf
-from urdfcal.frames import IDENTITY, base_warnings, read_world_T_base
+from urdfcal.identify.calibrate import (  # the choices of --method, --model, --compliance
+    COMPLIANCE,
+    METHODS,
+    MODELS,
+    calibrate,
+    verify_urdf,
+)
 from urdfcal.identify.prior import Prior
-from urdfcal.measurements import Measurements, check_column_names
-from urdfcal.measurements import read_measurements as _read_csv
+from urdfcal.model.cpc import CpcModel, urdf_from_cpc
+from urdfcal.model.frames import IDENTITY, base_warnings, read_world_T_base
 from urdfcal.output import StrPath
-from urdfcal.report import build_report
+from urdfcal.report.report import build_report
+from urdfcal.robot.chain import Chain, load_chain
+from urdfcal.robot.document import UrdfDocument, parse_document, read_document
+from urdfcal.robot.export import edit_urdf
 
 __all__ = [
+    "COMPLIANCE",
+    "METHODS",
+    "MODELS",
     "Calibrated",
     "FitOptions",
     "Outputs",

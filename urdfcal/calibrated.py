@@ -18,11 +18,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from urdfcal.calibrate import Calibration, verify_urdf
-from urdfcal.chain import load_chain
-from urdfcal.cpc import CpcModel, UrdfOrigins
+from urdfcal.data.measurements import Measurements
 from urdfcal.errors import IdentificationError, OutputError, UrdfError
-from urdfcal.measurements import Measurements
+from urdfcal.identify.calibrate import Calibration, verify_urdf
+from urdfcal.model.cpc import CpcModel, UrdfOrigins
 from urdfcal.output import (
     StrPath,
     TemporaryOutput,
@@ -30,7 +29,8 @@ from urdfcal.output import (
     check_output_path,
     strict_json,
 )
-from urdfcal.residuals import camera_errors, orientation_errors, position_errors
+from urdfcal.report.residuals import camera_errors, orientation_errors, position_errors
+from urdfcal.robot.chain import load_chain
 
 if TYPE_CHECKING:
     from urdfcal.api import FitOptions, Robot
@@ -137,7 +137,7 @@ class Calibrated:
         return self._overlay(fmt, self.report_for(output))[0]
 
     def _overlay(self, fmt: str | None, report: dict) -> tuple[str, list[str]]:
-        from urdfcal.overlay import overlay_yaml
+        from urdfcal.robot.overlay import overlay_yaml
 
         fmt = self.options.overlay_format if fmt is None else fmt
         if fmt == "ur" and self.options.overlay_format != "ur":
@@ -156,7 +156,7 @@ class Calibrated:
         Traceback (most recent call last):
         urdfcal.errors.IdentificationError: --compensation comp.yaml: no compliance term...
         """
-        from urdfcal.compensation import compensation_yaml  # imports yaml: only when asked
+        from urdfcal.robot.compensation import compensation_yaml  # imports yaml: only when asked
 
         compensation = self.calibration.compensation
         exported = self._compensation
@@ -281,7 +281,7 @@ class Calibrated:
     ) -> None:
         """The figure of residuals and corrections (with a 3-D view of the chain of the
         URDF ``written``, for .html and non-contact data)."""
-        from urdfcal.plots import plot_fit
+        from urdfcal.report.plots import plot_fit
 
         calibration, data = self.calibration, self.data
         train, test = data.train, data.test
@@ -295,7 +295,7 @@ class Calibrated:
 
     def _scene(self, written: Path) -> dict:
         """The 3-D view's data: the chain of the URDF as given and as written to ``written``."""
-        from urdfcal.view3d import build_scene
+        from urdfcal.report.view3d import build_scene
 
         chain, calibration = self.robot.chain, self.calibration
         return build_scene(

@@ -1,6 +1,6 @@
 """``urdfcal.check``: how well a URDF predicts measurements, as a library call.
 
-The forward kinematics come from pytorch-kinematics (:mod:`urdfcal.torch_fk`), a reader
+The forward kinematics come from pytorch-kinematics (:mod:`urdfcal.robot.torch_fk`), a reader
 independent of the one ``fit`` uses, so a check can vouch for any URDF: a calibrated
 one, a hand-edited one, a vendor's. The base frame is fitted to the train rows, freeing
 what ``fit``'s nominal fit frees (the SVD fit for poses; for positions Kabsch then least
@@ -24,14 +24,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from urdfcal.api import Robot
-from urdfcal.compare import (
-    BaseReport,
-    ReportError,
-    RowResiduals,
-    read_base_report,
-    residual_summaries,
-    row_residuals,
-)
+from urdfcal.data.measurements import Measurements
 from urdfcal.errors import MeasurementError
 from urdfcal.identify.contact import ContactGeometry, fit_geometry
 from urdfcal.identify.registration import (
@@ -39,13 +32,20 @@ from urdfcal.identify.registration import (
     base_from_tip_points,
     base_from_tip_poses,
 )
-from urdfcal.measurements import Measurements
 from urdfcal.output import StrPath, atomic_write_text
-from urdfcal.ranges import format_excess, outside_train_ranges
+from urdfcal.report.compare import (
+    BaseReport,
+    ReportError,
+    RowResiduals,
+    read_base_report,
+    residual_summaries,
+    row_residuals,
+)
+from urdfcal.report.ranges import format_excess, outside_train_ranges
 
 if TYPE_CHECKING:
-    from urdfcal.chain import Chain
-    from urdfcal.compensation import CompensationFile
+    from urdfcal.robot.chain import Chain
+    from urdfcal.robot.compensation import CompensationFile
 
 SPLITS = ("all", "train", "test")
 #: urdfcal's own FK and pytorch-kinematics' may differ by rounding only (m).
@@ -104,7 +104,7 @@ def read_reference(report: StrPath | None = None, compensation: StrPath | None =
     True
     """
     if compensation is not None:
-        from urdfcal.compensation import read_compensation
+        from urdfcal.robot.compensation import read_compensation
 
         if report is not None:
             raise ReportError(
@@ -191,7 +191,7 @@ def check(
     >>> result.residuals.kind, result.summary()["position_mm"]["count"] == len(data.q)
     ('pose', True)
     """
-    from urdfcal.torch_fk import torch_fk  # imports torch (~2 s): only when checking
+    from urdfcal.robot.torch_fk import torch_fk  # imports torch (~2 s): only when checking
 
     reference = Reference() if reference is None else reference
     chain, report, compensation = robot.chain, reference.report, reference.compensation

@@ -8,8 +8,8 @@ from typing import Any
 
 import numpy as np
 
-from urdfcal.chain import load_chain
-from urdfcal.compare import (
+from urdfcal.output import StrPath
+from urdfcal.report.compare import (
     ORIGIN_TOLERANCE,
     JointDifference,
     JointOrigin,
@@ -17,10 +17,10 @@ from urdfcal.compare import (
     origin_differences,
     tip_difference,
 )
-from urdfcal.document import UrdfDocument
-from urdfcal.export import origin_from_transform
-from urdfcal.output import StrPath
-from urdfcal.simulate import random_configs
+from urdfcal.robot.chain import load_chain
+from urdfcal.robot.document import UrdfDocument
+from urdfcal.robot.export import origin_from_transform
+from urdfcal.simulate.truth import random_configs
 
 
 def diff_urdfs(
@@ -38,7 +38,7 @@ def diff_urdfs(
     base links' poses (m) in the frame of the tip difference, or null: the base link's
     frame), ``tip_difference`` ({position_mm, rotation_deg}: {mean, rms, max}) and
     ``joints`` (one entry per differing joint; see :func:`joint_entry`). ``a`` and ``b``:
-    URDF files or read documents (:func:`urdfcal.document.read_document`, e.g. xacro); the
+    URDF files or read documents (:func:`urdfcal.robot.document.read_document`, e.g. xacro); the
     samples are ``samples`` random configurations within a's limits (seeded by ``seed``).
 
     >>> diff_urdfs("sample_robots/puma560.urdf", "sample_robots/puma560.urdf")["joints"]

@@ -21,7 +21,8 @@ from urdfcal.errors import UrdfcalError
 StrPath = str | os.PathLike[str]
 
 #: Caps in bytes: a measurements CSV (about four million full-pose rows), a JSON report or
-#: ``--world-T-base`` file, a YAML file (cells). A URDF's is :data:`urdfcal.document.MAX_BYTES`.
+#: ``--world-T-base`` file, a YAML file (cells). A URDF's is
+#: :data:`urdfcal.robot.document.MAX_BYTES`.
 MAX_CSV_BYTES = 2**30
 MAX_JSON_BYTES = 64 * 2**20
 MAX_YAML_BYTES = 2**20

@@ -1,7 +1,8 @@
 """``urdfcal.plan_poses``: the joint configurations to measure, as a library call.
 
 The per-joint protocol of Shih, Hung & Lin, or a D-optimal selection from random
-candidates (:mod:`urdfcal.plan`), optionally free of collisions (:mod:`urdfcal.collision`);
+candidates (:mod:`urdfcal.design.plan`), optionally free of collisions
+(:mod:`urdfcal.design.collision`);
 for contact kinds, D-optimal rows that put the probe on the plates or points of a cell file.
 Joint values in rad or m; nothing is written unless :meth:`PlannedPoses.write` is called.
 
@@ -22,13 +23,13 @@ import numpy as np
 
 from urdfcal import __version__, threads
 from urdfcal.api import Robot
+from urdfcal.design.plan import Plan, format_configurations, plan_d_optimal, plan_per_joint
+from urdfcal.design.plan import _Progress as PlanProgress
 from urdfcal.errors import UrdfcalError
 from urdfcal.output import StrPath, atomic_write_text
-from urdfcal.plan import Plan, format_configurations, plan_d_optimal, plan_per_joint
-from urdfcal.plan import _Progress as PlanProgress
 
 if TYPE_CHECKING:
-    from urdfcal.collision import CollisionModel
+    from urdfcal.design.collision import CollisionModel
 
 KINDS = ("tracker", "plane", "point")
 
@@ -262,8 +263,8 @@ def _plan_contact(
     robot: Robot, o: PlanOptions, rng: np.random.Generator, progress: PlanProgress | None
 ) -> PlannedPoses:
     """D-optimal contact rows on the plates or points of ``o.cells``."""
-    from urdfcal.cells import read_cells
-    from urdfcal.plan import plan_contact
+    from urdfcal.data.cells import read_cells
+    from urdfcal.design.plan import plan_contact
 
     assert o.cells is not None
     chain = robot.chain
@@ -295,7 +296,7 @@ def _plan_contact(
 def collision_model(robot: Robot, options: PlanOptions) -> CollisionModel:
     """The collision model of the robot's URDF (meshes from its package folders) in the
     cell of ``options`` (clearance, floor, keep-out boxes)."""
-    from urdfcal.collision import Cell, load_collision_model
+    from urdfcal.design.collision import Cell, load_collision_model
 
     cell = Cell(
         clearance=options.clearance / 1000.0, floor=options.floor, keep_out=tuple(options.keep_out)
@@ -346,7 +347,7 @@ def check_poses(
     >>> check_poses(robot, "poses.csv").summary()[0]  # doctest: +SKIP
     'poses.csv: 0 of 42 rows collide'
     """
-    from urdfcal.measurements import read_configurations_with_lines
+    from urdfcal.data.measurements import read_configurations_with_lines
 
     o = PlanOptions() if options is None else options
     q, lines = read_configurations_with_lines(

@@ -1,6 +1,6 @@
 """``urdfcal.simulate_measurements``: synthetic measurements of a seeded random true robot.
 
-A true robot (perturbed joint origins, axis tilts and zero offsets; :mod:`urdfcal.simulate`)
+A true robot (perturbed joint origins, axis tilts and zero offsets; :mod:`urdfcal.simulate.truth`)
 is measured in a random measurement frame: by a tracker (tip poses, tip positions or K
 targets on the tip), by a camera on the tip that sees a fixed marker, or by a touch probe on
 plates or fixed points. Units: m, rad (options in mm and deg where their names say so).
@@ -24,18 +24,19 @@ import numpy as np
 
 from urdfcal import __version__
 from urdfcal.api import Robot
-from urdfcal.camera import (
+from urdfcal.data.measurements import Measurements, read_configurations, write_measurements
+from urdfcal.errors import MeasurementError, OutputError, UrdfcalError
+from urdfcal.model.spatial import invert_transforms
+from urdfcal.output import StrPath, atomic_output, check_output_path
+from urdfcal.robot.export import edit_urdf, write_urdf
+from urdfcal.simulate.camera import (
     View,
     add_camera_noise,
     configurations_in_view,
     place_marker,
     random_mount,
 )
-from urdfcal.errors import MeasurementError, OutputError, UrdfcalError
-from urdfcal.export import edit_urdf, write_urdf
-from urdfcal.measurements import Measurements, read_configurations, write_measurements
-from urdfcal.output import StrPath, atomic_output, check_output_path
-from urdfcal.simulate import (
+from urdfcal.simulate.truth import (
     TrueRobot,
     add_joint_noise,
     add_point_noise,
@@ -44,7 +45,6 @@ from urdfcal.simulate import (
     protocol_configs,
     random_configs,
 )
-from urdfcal.spatial import invert_transforms
 
 KINDS = ("tracker", "plane", "point", "camera")
 #: Options of the tracker and camera kinds only (None: not given).
@@ -414,8 +414,8 @@ def _camera(
 
 def _contact(robot: Robot, o: SimulateOptions) -> Simulation:
     """The plane and point kinds: a touch probe on plates, or on fixed points."""
-    from urdfcal.cells import format_cells
-    from urdfcal.contact_poses import (
+    from urdfcal.data.cells import format_cells
+    from urdfcal.design.contact_poses import (
         DEFAULT_PROBE,
         plane_contacts,
         point_contacts,

@@ -79,7 +79,7 @@ def allow(work: int) -> int | None:
 
 def fit_work(data, n_joints: int) -> int:
     """Residuals × parameters of a least-squares fit of measurements ``data`` (see
-    :class:`~urdfcal.measurements.Measurements`) on a chain of ``n_joints`` joints (4 per
+    :class:`~urdfcal.data.measurements.Measurements`) on a chain of ``n_joints`` joints (4 per
     joint, 6 for the base, 3 per target: an upper bound)."""
     if data.poses is not None:
         return 6 * len(data.q) * (4 * n_joints + 6)

@@ -19,8 +19,8 @@ from urdfcal.cli.common import (
     measurements_from_args,
     robot_from_args,
 )
-from urdfcal.compare import RowResiduals, residual_summaries
 from urdfcal.output import check_output_path
+from urdfcal.report.compare import RowResiduals, residual_summaries
 
 SPLITS = ("all", "train", "test")
 

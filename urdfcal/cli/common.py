@@ -9,10 +9,10 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from urdfcal.chain import Chain, load_chain
-from urdfcal.document import UrdfDocument, read_document, xacro_arg
-from urdfcal.measurements import POSE_OF, check_column_names
-from urdfcal.packages import package_dir, package_map
+from urdfcal.data.measurements import POSE_OF, check_column_names
+from urdfcal.robot.chain import Chain, load_chain
+from urdfcal.robot.document import UrdfDocument, read_document, xacro_arg
+from urdfcal.robot.packages import package_dir, package_map
 
 if TYPE_CHECKING:
     from urdfcal.api import Robot

@@ -6,8 +6,8 @@ import argparse
 import sys
 
 from urdfcal.cli.common import add_unit_options, file_name
-from urdfcal.compensation import DIRECTIONS, compensate_csv, read_compensation
 from urdfcal.output import atomic_write_text, check_output_path
+from urdfcal.robot.compensation import DIRECTIONS, compensate_csv, read_compensation
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

@@ -7,7 +7,7 @@ import argparse
 
 from urdfcal.cli.common import add_chain_options, document_from_args, file_name, positive_int
 from urdfcal.diffing import diff_urdfs
-from urdfcal.frames import IDENTITY, read_world_T_base
+from urdfcal.model.frames import IDENTITY, read_world_T_base
 from urdfcal.output import atomic_write_text, check_output_path, strict_json
 
 

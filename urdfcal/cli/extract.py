@@ -17,8 +17,8 @@ from urdfcal.cli.common import (
     positive_int,
     print_warnings,
 )
-from urdfcal.extract import Source, Thresholds, extract, messages_text, skipped_text
-from urdfcal.measurements import write_measurements
+from urdfcal.data.extract import Source, Thresholds, extract, messages_text, skipped_text
+from urdfcal.data.measurements import write_measurements
 from urdfcal.output import atomic_write_text, check_output_path
 from urdfcal.progress import Progress
 

@@ -9,7 +9,6 @@ from pathlib import Path
 import numpy as np
 
 from urdfcal import api
-from urdfcal.calibrate import COMPLIANCE, METHODS, MODELS
 from urdfcal.cli.common import (
     add_chain_options,
     add_pose_of_option,
@@ -23,10 +22,10 @@ from urdfcal.cli.common import (
     print_warnings,
     robot_from_args,
 )
-from urdfcal.frames import MEASURED_FRAMES
-from urdfcal.overlay import FORMATS as OVERLAY_FORMATS
+from urdfcal.model.frames import MEASURED_FRAMES
 from urdfcal.progress import Progress
-from urdfcal.report import format_summary
+from urdfcal.report.report import format_summary
+from urdfcal.robot.overlay import FORMATS as OVERLAY_FORMATS
 
 LOSSES = ("linear", "huber", "soft_l1", "cauchy")
 
@@ -54,7 +53,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     add_unit_options(parser)
     parser.add_argument(
         "--method",
-        choices=METHODS,
+        choices=api.METHODS,
         default="auto",
         help="closed-form, refine, or auto: closed form when the data allow it, "
         "then least squares (default auto)",
@@ -110,7 +109,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     parser.add_argument(
         "--model",
-        choices=MODELS,
+        choices=api.MODELS,
         default="auto",
         help="auto: the complete set, with a prior toward the nominal URDF when the evidence "
         "asks for one; full: the complete minimal set; offsets: encoder zero offsets, base and "
@@ -147,7 +146,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     parser.add_argument(
         "--compliance",
-        choices=COMPLIANCE,
+        choices=api.COMPLIANCE,
         default="auto",
         help="joint compliance under the links' gravity load (URDF inertials): auto when the "
         "BIC asks for it, on, off (default auto); it never changes the -o URDF (see "

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 import yaml
 
-from urdfcal.contact_poses import Plate
+from urdfcal.design.contact_poses import Plate
 from urdfcal.errors import CellError
 from urdfcal.inputs import MAX_YAML_BYTES, check_digits, read_input, shown
 

@@ -21,7 +21,7 @@ measurement are averaged over the plateau minus ``trim_s`` at each end; a measur
 t was taken at robot time t − ``lag_s``.
 
 Only the chosen topics are read, in one pass, their messages decoded in batches by
-:mod:`urdfcal.bagdecode`; what is kept is the samples (times, joint values, measurements),
+:mod:`urdfcal.data.bagdecode`; what is kept is the samples (times, joint values, measurements),
 not the messages. Messages that cannot be used (a joint not finite, a zero quaternion, ...)
 are skipped and counted; a recording that gives fewer messages than its index lists is an
 error unless ``allow_partial``.
@@ -40,11 +40,11 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from urdfcal.bagdecode import BatchDecoder, Joints, Samples, is_standard
-from urdfcal.chain import Chain
+from urdfcal.data.bagdecode import BatchDecoder, Joints, Samples, is_standard
+from urdfcal.data.measurements import Measurements
 from urdfcal.errors import RecordingError
-from urdfcal.measurements import Measurements
-from urdfcal.spatial import invert_transforms, transforms_from
+from urdfcal.model.spatial import invert_transforms, transforms_from
+from urdfcal.robot.chain import Chain
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
 POINT_TYPES = ("geometry_msgs/msg/PointStamped",)

@@ -57,7 +57,7 @@ from scipy.spatial.transform import Rotation
 
 from urdfcal.errors import MeasurementError, OutputError, UrdfError
 from urdfcal.inputs import MAX_CSV_BYTES, read_input, shown
-from urdfcal.spatial import invert_transforms
+from urdfcal.model.spatial import invert_transforms
 
 __all__ = [
     "POSE_OF",

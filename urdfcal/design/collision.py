@@ -6,7 +6,7 @@ at 0, or at the limit nearest to it) and expressed in the chain's base frame
 ``<collision>`` elements (of the chain's own document: for a xacro file, its expansion)
 become trimesh meshes: boxes exactly, cylinders and spheres as polyhedra that circumscribe
 them (so a pose found free is free for the exact shape too), mesh files (``package://``
-resolved by :mod:`urdfcal.packages` inside the package folder, else next to the URDF) read
+resolved by :mod:`urdfcal.robot.packages` inside the package folder, else next to the URDF) read
 within :data:`MAX_MESH_BYTES` and :data:`MAX_TRIANGLES` and scaled as the URDF says. A
 shape that spans no volume, or spans more than :data:`UNITS_FACTOR` times the robot's joint
 offsets (a mesh in mm), is an error. Pairs are checked by python-fcl through trimesh's
@@ -35,10 +35,10 @@ from pathlib import Path
 
 import numpy as np
 
-from urdfcal.chain import Chain
 from urdfcal.errors import UrdfError
-from urdfcal.packages import resolve_uri
-from urdfcal.spatial import axis_motions, invert_transforms
+from urdfcal.model.spatial import axis_motions, invert_transforms
+from urdfcal.robot.chain import Chain
+from urdfcal.robot.packages import resolve_uri
 
 #: Random configurations that decide the allowed pairs (seeded: the same every run).
 SAMPLES = 1000
@@ -313,8 +313,8 @@ def _sorted_pair(a: str, b: str) -> tuple[str, str]:
 def _robot(chain: Chain):
     """The yourdfpy robot of the chain's own document (read again only for a chain built
     without one)."""
-    from urdfcal.chain import load_yourdfpy
-    from urdfcal.document import read_document
+    from urdfcal.robot.chain import load_yourdfpy
+    from urdfcal.robot.document import read_document
 
     if chain.urdf is not None:
         return chain.urdf.robot
@@ -560,7 +560,7 @@ def _adjacent(robot, with_geometry: set[str]) -> set[tuple[str, str]]:
 def _allowed_pairs(model: CollisionModel, robot, samples: int) -> dict[tuple[str, str], str]:
     """MoveIt's default allowed pairs: adjacent, in contact at the default pose, in contact
     in every one of ``samples`` seeded random configurations within the limits."""
-    from urdfcal.simulate import random_configs
+    from urdfcal.simulate.truth import random_configs
 
     allowed = {pair: "adjacent" for pair in _adjacent(robot, {s.link for s in model.shapes})}
 

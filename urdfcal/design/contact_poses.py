@@ -30,10 +30,10 @@ from scipy import sparse
 from scipy.optimize import least_squares
 from scipy.optimize.elementwise import find_root
 
-from urdfcal.chain import Chain
 from urdfcal.errors import IdentificationError
-from urdfcal.simulate import joint_ranges, random_configs
-from urdfcal.spatial import axis_motions
+from urdfcal.model.spatial import axis_motions
+from urdfcal.robot.chain import Chain
+from urdfcal.simulate.truth import joint_ranges, random_configs
 
 __all__ = [
     "DEFAULT_PROBE",

@@ -5,7 +5,7 @@ Two kinds of plan, both within the joint limits less a margin (a fraction of eac
 - the per-joint protocol of Shih, Hung & Lin (1995), which the closed form needs: one
   block of poses per joint, joint 1's first; in block i the joints before i are held at
   one home configuration, joint i is spread over its range (large moves) and the joints
-  after it are random (:func:`urdfcal.simulate.protocol_configs`);
+  after it are random (:func:`urdfcal.simulate.truth.protocol_configs`);
 - a D-optimal pose set for the least-squares fit: from uniformly random candidates, the
   poses that maximise log det(JᵀJ), J the weighted Jacobian of the complete minimal
   parameter set (:func:`urdfcal.identify.least_squares.design_jacobian`) at the nominal
@@ -15,7 +15,7 @@ Two kinds of plan, both within the joint limits less a margin (a fraction of eac
   matrix determinant lemma.
 
 With a collision check (``free``: a function of configurations (N, n) giving (N,) bool,
-e.g. :meth:`urdfcal.collision.CollisionModel.free`), both plans draw only collision-free
+e.g. :meth:`urdfcal.design.collision.CollisionModel.free`), both plans draw only collision-free
 configurations: the D-optimal candidates and the prediction's random poses are drawn until
 enough are free; in the protocol, a colliding pose has its later (random) joints drawn
 again, up to RESAMPLE times, and is skipped if it still collides.
@@ -40,14 +40,14 @@ from typing import Protocol
 import numpy as np
 import scipy.linalg
 
-from urdfcal.chain import Chain
-from urdfcal.contact_poses import Plate, plane_contacts, point_contacts, spread_counts
-from urdfcal.cpc import CpcModel
+from urdfcal.design.contact_poses import Plate, plane_contacts, point_contacts, spread_counts
 from urdfcal.errors import IdentificationError
 from urdfcal.identify.contact import ROWS_PER_CONTACT, design_scale_constraint
 from urdfcal.identify.identifiability import analyse_jacobian, null_space_groups
 from urdfcal.identify.jacobian import design_jacobian
-from urdfcal.simulate import joint_ranges, protocol_configs, random_configs
+from urdfcal.model.cpc import CpcModel
+from urdfcal.robot.chain import Chain
+from urdfcal.simulate.truth import joint_ranges, protocol_configs, random_configs
 
 __all__ = [
     "Accuracy",
@@ -532,7 +532,7 @@ def _free_configs(
 def _free_protocol(
     chain: Chain, per_joint: int, rng: np.random.Generator, margin: float, free: Free
 ) -> tuple[np.ndarray, str]:
-    """The paper's protocol (:func:`urdfcal.simulate.protocol_configs`) with only free
+    """The paper's protocol (:func:`urdfcal.simulate.truth.protocol_configs`) with only free
     poses: a free home configuration; a colliding pose has its later joints drawn again
     (up to RESAMPLE times) and is skipped if it still collides. Returns the poses and a
     sentence saying what was changed. Raises IdentificationError when a joint keeps fewer
@@ -758,7 +758,7 @@ def plan_contact(
     (:func:`select_d_optimal`) from ``candidates`` configurations (default max(2000,
     20·count) for plates, max(500, 10·count) for points, spread evenly over them) that
     put the nominal ``probe`` (3,) (tip link frame, m) on the nominal plates or at the
-    points (:mod:`urdfcal.contact_poses`); base link frame. The information is that of
+    points (:mod:`urdfcal.design.contact_poses`); base link frame. The information is that of
     the contact fit (links, the probe, 3 parameters per plate or point; σ ``sigma_mm`` per
     residual: the distance to the plane, each coordinate from the point); the overall
     scale, which contact data of an arm without prismatic joints cannot see, is left out
@@ -874,7 +874,7 @@ def format_configurations(
     """CSV text of configurations q (N, n), rad or m: ``#`` comment lines, a header of the
     chain's joint names and one row per configuration, revolute (and continuous) joints in
     ``angle_unit`` (rad or deg), prismatic ones in ``length_unit`` (m or mm), floats at
-    ``repr`` precision; as :func:`urdfcal.measurements.read_configurations` reads it.
+    ``repr`` precision; as :func:`urdfcal.data.measurements.read_configurations` reads it.
     ``labels``: (column name, N strings), a last column (the plate or point of contact
     rows)."""
     if angle_unit not in ("rad", "deg") or length_unit not in ("m", "mm"):

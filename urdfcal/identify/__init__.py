@@ -1,1 +1,2 @@
-"""Identification: registration, model choice, closed form, least squares, contact, compliance, and the pipeline that runs them (calibrate)."""
+"""Identification: registration, model choice, closed form, least squares, contact,
+compliance, and the pipeline that runs them (:mod:`urdfcal.identify.calibrate`)."""

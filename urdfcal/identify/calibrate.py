@@ -25,11 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from urdfcal.chain import Chain, load_chain
-from urdfcal.cpc import FK_ROWS, CpcModel, hold_tip_frame
-from urdfcal.document import UrdfDocument
 from urdfcal.errors import IdentificationError, PoorFitError, UrdfError
-from urdfcal.frames import MEASURED_FRAMES
 from urdfcal.identify.closed_form import ClosedFormResult, base_by_svd, identify_closed_form
 from urdfcal.identify.compliance import MIN_TORQUE_NM, Compliance, gravity_model
 from urdfcal.identify.consensus import consensus_rows, row_outliers
@@ -46,7 +42,11 @@ from urdfcal.identify.registration import (
 )
 from urdfcal.identify.selection import BIC_MARGIN, bic, evidence_prior, screen_bic
 from urdfcal.identify.tip_link import refine_tip_on_axis
-from urdfcal.spatial import invert_transforms, rotation_angles
+from urdfcal.model.cpc import FK_ROWS, CpcModel, hold_tip_frame
+from urdfcal.model.frames import MEASURED_FRAMES
+from urdfcal.model.spatial import invert_transforms, rotation_angles
+from urdfcal.robot.chain import Chain, load_chain
+from urdfcal.robot.document import UrdfDocument
 
 METHODS = ("auto", "closed-form", "refine")
 MODELS = ("auto", "full", "offsets")
@@ -128,7 +128,7 @@ def calibrate(
     known_length: tuple[str, str, float] | None = None,
     accept_poor_fit: bool = False,
 ) -> Calibration:
-    """Identify the chain from the train rows (a :class:`~urdfcal.measurements.Measurements`).
+    """Identify the chain from the train rows (a :class:`~urdfcal.data.measurements.Measurements`).
 
     ``model`` ("auto", "full", "offsets"), ``prior`` (set by hand), ``free`` / ``fix``
     (parameter names added to or taken from the model's set) and ``compliance`` ("auto",

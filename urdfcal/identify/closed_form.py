@@ -17,9 +17,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from urdfcal.cpc import CpcModel, cpc_rotation, joint_motions
 from urdfcal.errors import IdentificationError
-from urdfcal.spatial import invert_transforms, rotvecs_from_rotations, transforms_from
+from urdfcal.model.cpc import CpcModel, cpc_rotation, joint_motions
+from urdfcal.model.spatial import invert_transforms, rotvecs_from_rotations, transforms_from
 
 #: Smallest joint motion a pair must have to be used: 1° (revolute), 1 mm (prismatic).
 MIN_MOTION_RAD = np.deg2rad(1.0)

@@ -8,7 +8,7 @@ link level, z up, as URDF convention has it). The torques are taken relative to 
 ``τ̄`` over the train rows, so that the geometric model (the URDF) holds the robot as loaded
 on average and the compliance term only the change of load from posture to posture. A URDF
 cannot hold the term: the term and the geometry fitted with it are a compensation
-(:mod:`urdfcal.compensation`), and ``fit``'s ``-o`` URDF is the fit without it. Prismatic
+(:mod:`urdfcal.robot.compensation`), and ``fit``'s ``-o`` URDF is the fit without it. Prismatic
 joints carry no compliance term.
 """
 
@@ -18,9 +18,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from urdfcal.chain import Chain
 from urdfcal.errors import CompensationError, UrdfError
-from urdfcal.spatial import axis_motions
+from urdfcal.model.spatial import axis_motions
+from urdfcal.robot.chain import Chain
 
 __all__ = [
     "COMMAND_TOLERANCE",
@@ -87,12 +87,12 @@ class GravityModel:
 
 def gravity_model(chain: Chain, urdf=None) -> GravityModel:
     """The :class:`GravityModel` of ``chain`` from a yourdfpy ``URDF`` of the same file
-    (default: the chain's own, as read by :func:`~urdfcal.chain.load_chain`). Raises
+    (default: the chain's own, as read by :func:`~urdfcal.robot.chain.load_chain`). Raises
     UrdfError when no link distal to the first joint has a mass."""
     urdf = chain.urdf if urdf is None else urdf
     if urdf is None:
-        from urdfcal.chain import load_yourdfpy
-        from urdfcal.document import read_document
+        from urdfcal.robot.chain import load_yourdfpy
+        from urdfcal.robot.document import read_document
 
         document = chain.document if chain.document is not None else read_document(chain.path)
         urdf = load_yourdfpy(document)

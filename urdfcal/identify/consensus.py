@@ -12,11 +12,11 @@ from __future__ import annotations
 import numpy as np
 import scipy.special
 
-from urdfcal.cpc import CpcModel
 from urdfcal.identify.closed_form import base_by_svd
 from urdfcal.identify.registration import base_from_tip_points
-from urdfcal.residuals import predicted_points
-from urdfcal.spatial import invert_transforms, rotvecs_from_rotations
+from urdfcal.model.cpc import CpcModel
+from urdfcal.model.spatial import invert_transforms, rotvecs_from_rotations
+from urdfcal.report.residuals import predicted_points
 
 #: Random subsets tried (seeded): with 40 % outliers, a 3-row subset is clean with
 #: probability 0.216, so all 64 miss with probability 2e-7.
@@ -96,7 +96,7 @@ def _errors(
 
 def row_outliers(calibration, data) -> np.ndarray:
     """(N,) the normalised residual sqrt(χ²/dof) of every row of ``data`` under a tracker
-    :class:`~urdfcal.calibrate.Calibration`, with the noise stds its fit estimated (the
+    :class:`~urdfcal.identify.calibrate.Calibration`, with the noise stds its fit estimated (the
     position std the RMS of a camera's three), on a robust scale (:func:`_robustly_scaled`):
     rows above the outlier threshold are outliers."""
     refinement = calibration.refinement

@@ -32,7 +32,6 @@ import numpy as np
 import scipy.linalg
 import scipy.optimize
 
-from urdfcal.cpc import CpcModel
 from urdfcal.errors import IdentificationError
 from urdfcal.identify.identifiability import (
     PARTICIPATION_TOLERANCE,
@@ -44,6 +43,7 @@ from urdfcal.identify.identifiability import (
 from urdfcal.identify.jacobian import Observations, moved_frames, point_derivatives
 from urdfcal.identify.noise import ROBUST_SCALE, GroupStats, robust_cost, variance_components
 from urdfcal.identify.parameters import Layout, blocks_for, target_basis
+from urdfcal.model.cpc import CpcModel
 
 __all__ = [
     "CONTACT_KINDS",

@@ -7,10 +7,10 @@ from __future__ import annotations
 import numpy as np
 import scipy.special
 
-from urdfcal.cpc import CpcModel
 from urdfcal.identify.identifiability import PARTICIPATION_TOLERANCE, Identifiability
 from urdfcal.identify.jacobian import Observations
 from urdfcal.identify.parameters import Layout
+from urdfcal.model.cpc import CpcModel
 
 #: A robust loss is suggested when the worst outlier exceeds the threshold by this factor,
 #: or when at least OUTLIER_SHARE of the rows (and at least OUTLIER_COUNT) are outliers:

@@ -18,7 +18,6 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from urdfcal.cpc import CpcModel
 from urdfcal.identify.parameters import (
     Layout,
     blocks_for,
@@ -27,6 +26,7 @@ from urdfcal.identify.parameters import (
     rotvecs,
     target_basis,
 )
+from urdfcal.model.cpc import CpcModel
 
 __all__ = [
     "Observations",

@@ -23,11 +23,11 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from urdfcal.cpc import CpcModel
 from urdfcal.identify.closed_form import base_by_svd
 from urdfcal.identify.registration import base_and_targets_from_points, base_from_tip_points
-from urdfcal.residuals import predicted_points
-from urdfcal.spatial import invert_transforms, rotvecs_from_rotations
+from urdfcal.model.cpc import CpcModel
+from urdfcal.model.spatial import invert_transforms, rotvecs_from_rotations
+from urdfcal.report.residuals import predicted_points
 
 #: A joint must move the measured frame by this many noise stds over all train rows
 #: (root of the sum of squares), or its axis has a std above 1/MIN_MOTION_SNR rad.
@@ -175,9 +175,9 @@ def unseen_joints(
 
 
 def judge_fit(calibration, train, chain=None) -> Verdict:
-    """Judge a tracker-row :class:`~urdfcal.calibrate.Calibration` on its ``train`` rows
+    """Judge a tracker-row :class:`~urdfcal.identify.calibrate.Calibration` on its ``train`` rows
     (see the module docstring), less those it dropped or flagged as outliers; ``chain``
-    (its :class:`~urdfcal.chain.Chain`) lets the mix-ups include another tip link of the
+    (its :class:`~urdfcal.robot.chain.Chain`) lets the mix-ups include another tip link of the
     URDF and name joint columns the file has beyond the tip."""
     nominal, model = calibration.nominal, calibration.model
     flagged = _flagged(calibration, train)
@@ -554,8 +554,8 @@ def _pose_mix_ups(train, model: CpcModel) -> Iterator[tuple[str, object, CpcMode
 
 def _tip_mix_ups(train, model: CpcModel, chain) -> Iterator[tuple[str, object, CpcModel]]:
     """Other tip links of the URDF with the same actuated joints (fixed joints apart)."""
-    from urdfcal.chain import load_chain
     from urdfcal.errors import UrdfcalError
+    from urdfcal.robot.chain import load_chain
 
     if chain.document is None:
         return

@@ -22,7 +22,6 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import scipy.optimize
 
-from urdfcal.cpc import CpcModel
 from urdfcal.errors import IdentificationError
 from urdfcal.identify import normal_equations
 from urdfcal.identify.diagnostics import hint_maker, outlier_rows, parameter_covariance
@@ -55,7 +54,8 @@ from urdfcal.identify.parameters import (
     target_basis,
 )
 from urdfcal.identify.prior import Prior
-from urdfcal.spatial import transforms_from
+from urdfcal.model.cpc import CpcModel
+from urdfcal.model.spatial import transforms_from
 
 __all__ = ["LOSSES", "RefineResult", "refine"]
 

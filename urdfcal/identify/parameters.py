@@ -23,8 +23,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from urdfcal.cpc import CpcModel
-from urdfcal.spatial import rotvecs_from_rotations, transforms_from
+from urdfcal.model.cpc import CpcModel
+from urdfcal.model.spatial import rotvecs_from_rotations, transforms_from
 
 #: Twist components, in the order of a twist vector (ω, v).
 DIRECTIONS = ("rot_x", "rot_y", "rot_z", "x", "y", "z")

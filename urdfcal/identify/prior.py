@@ -15,8 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from urdfcal.cpc import CpcModel
 from urdfcal.identify.parameters import Block
+from urdfcal.model.cpc import CpcModel
 
 __all__ = ["Prior", "prior_kinds"]
 

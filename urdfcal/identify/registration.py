@@ -10,17 +10,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from urdfcal.cpc import CpcModel
 from urdfcal.errors import IdentificationError
 from urdfcal.identify.closed_form import base_by_svd
 from urdfcal.identify.parameters import skew
-from urdfcal.residuals import predicted_points
-from urdfcal.spatial import (
+from urdfcal.model.cpc import CpcModel
+from urdfcal.model.spatial import (
     invert_transforms,
     rigid_fit,
     rotations_from_rotvecs,
     transforms_from,
 )
+from urdfcal.report.residuals import predicted_points
 
 __all__ = [
     "base_and_targets_from_points",

@@ -24,10 +24,10 @@ import scipy.linalg
 import scipy.optimize
 from scipy.linalg import lapack
 
-from urdfcal.cpc import CpcModel
 from urdfcal.identify.jacobian import Observations, evaluate
 from urdfcal.identify.parameters import Layout, blocks_for, fixed_tip_origin, target_basis
 from urdfcal.identify.prior import Prior, prior_kinds
+from urdfcal.model.cpc import CpcModel
 
 __all__ = ["BIC_MARGIN", "EvidencePrior", "bic", "evidence_prior", "screen_bic"]
 

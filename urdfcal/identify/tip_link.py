@@ -16,9 +16,9 @@ from dataclasses import replace
 
 import numpy as np
 
-from urdfcal.cpc import CpcModel
 from urdfcal.errors import IdentificationError
 from urdfcal.identify.least_squares import RefineResult, refine
+from urdfcal.model.cpc import CpcModel
 
 #: Probability below which an offset off the last axis is not noise (chi-square, 2 dof).
 SIGNIFICANCE = 1e-3

@@ -19,13 +19,13 @@ from dataclasses import dataclass, replace
 import numpy as np
 import scipy.optimize
 
-from urdfcal.chain import Chain
-from urdfcal.spatial import (
+from urdfcal.model.spatial import (
     invert_transforms,
     rot_x_pi,
     rotvecs_from_rotations,
     transforms_from,
 )
+from urdfcal.robot.chain import Chain
 
 #: Rows per batch of :meth:`CpcModel.fk`.
 FK_ROWS = 65536

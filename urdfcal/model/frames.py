@@ -15,9 +15,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from urdfcal.chain import Chain
 from urdfcal.errors import ReportError
-from urdfcal.spatial import transforms_from
+from urdfcal.model.spatial import transforms_from
+from urdfcal.robot.chain import Chain
 
 MEASURED_FRAMES = ("tip", "estimate")
 IDENTITY = "identity"
@@ -36,7 +36,7 @@ def read_world_T_base(text: str) -> np.ndarray:
     :class:`ReportError` (one line) when the file or its matrix is unusable."""
     if text == IDENTITY:
         return np.eye(4)
-    from urdfcal.compare import read_json, rigid_matrix  # the library of `check` and `diff`
+    from urdfcal.report.compare import read_json, rigid_matrix  # the library of `check` and `diff`
 
     value = read_json(text)
     if isinstance(value, dict):

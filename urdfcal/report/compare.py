@@ -14,11 +14,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from urdfcal.chain import Chain
 from urdfcal.errors import ReportError, UrdfError
 from urdfcal.inputs import MAX_JSON_BYTES, check_digits, read_input
-from urdfcal.ranges import JointRange, ranges_from_report
-from urdfcal.residuals import camera_error_of, camera_summary, summary
+from urdfcal.report.ranges import JointRange, ranges_from_report
+from urdfcal.report.residuals import camera_error_of, camera_summary, summary
+from urdfcal.robot.chain import Chain
 
 __all__ = [
     "BaseReport",
@@ -346,7 +346,7 @@ def row_residuals(
     data, world_T_base: np.ndarray, base_T_tip: np.ndarray, targets: np.ndarray | None = None
 ) -> RowResiduals:
     """Errors of the predictions world_T_base · base_T_tip (N, 4, 4) against ``data`` (a
-    :class:`~urdfcal.measurements.Measurements` with the same N rows). ``targets`` (K, 3)
+    :class:`~urdfcal.data.measurements.Measurements` with the same N rows). ``targets`` (K, 3)
     in the tip frame, m, for target data (default: every target at the tip origin)."""
     # einsum: a stacked (4, 4) @ (N, 4, 4) product runs one small BLAS call per row
     world_T_tip = np.einsum(
@@ -384,7 +384,7 @@ def residual_summaries(residuals: RowResiduals) -> dict:
     """``{"position_mm": {mean, rms, max, count} | None, "orientation_deg": ... | None}``
     over the rows (every seen target of target rows counts once), as in the fit report;
     target data add ``"targets_mm": {id: summary | None}``, camera rows ``"camera_mm"``
-    (:func:`~urdfcal.residuals.camera_summary`)."""
+    (:func:`~urdfcal.report.residuals.camera_summary`)."""
     position = residuals.position[np.isfinite(residuals.position)]
     out = {
         "position_mm": summary(position, 1000.0),

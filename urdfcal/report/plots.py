@@ -2,7 +2,7 @@
 
 :func:`plot_fit` writes one PNG, or a self-contained HTML page (the same figure embedded
 as a base64 PNG, the report's summary tables and, given a scene, the 3-D view of
-:mod:`urdfcal.view3d`). matplotlib is imported only when a
+:mod:`urdfcal.report.view3d`). matplotlib is imported only when a
 figure is drawn, and only its Agg canvas is used (no pyplot, no global backend change).
 """
 
@@ -37,10 +37,10 @@ def plot_fit(
     """Write the fit figure to `path` (PNG, or HTML if `path` ends in ``.html``); return
     the real path written.
 
-    `report` is the dict of :func:`urdfcal.report.build_report`; the figure uses its
+    `report` is the dict of :func:`urdfcal.report.report.build_report`; the figure uses its
     ``joints[*].change``, ``refinement.parameter_std`` and ``refinement.outliers`` when
     present, and the HTML page its summary tables. `errors` holds the per-point errors,
-    in mm and deg (not the m and rad of :mod:`urdfcal.residuals`)::
+    in mm and deg (not the m and rad of :mod:`urdfcal.report.residuals`)::
 
         {"train": {"nominal":    {"position_mm": (M,), "orientation_deg": (N,) or None,
                                   "lines": (M,)},
@@ -48,13 +48,13 @@ def plot_fit(
          "test":  {...same as "train"...}}          # optional: missing or None if no test rows
 
     ``position_mm``: one 3-D position error per observed point (as
-    :func:`~urdfcal.residuals.position_errors`, times 1000): M = N rows for pose and
+    :func:`~urdfcal.report.residuals.position_errors`, times 1000): M = N rows for pose and
     position data, one per seen target for target data. ``lines``: (M,) int, the file
     line number of each point's row. ``orientation_deg``: one angle per row (pose data
     only, where M = N and the rows are in the same order), else None. Nominal and
     calibrated of a split must have the same ``lines``.
 
-    ``scene`` (:func:`urdfcal.view3d.build_scene`) adds the 3-D view to an HTML page.
+    ``scene`` (:func:`urdfcal.report.view3d.build_scene`) adds the 3-D view to an HTML page.
 
     The file goes through :func:`urdfcal.output.atomic_output` (refused if it exists
     and not `force`, or if it is one of `inputs`; no partial file on error).
@@ -256,7 +256,7 @@ def _joint_stds(report: dict) -> dict[str, tuple[float, float]]:
     ``parameter_std``, NaN where it has none.
 
     The CPC parameters ``<joint i>.x/y, rot_x/rot_y`` perturb the link from joint frame i
-    to the next one, which :func:`urdfcal.cpc.urdf_from_cpc` writes into the origin of
+    to the next one, which :func:`urdfcal.model.cpc.urdf_from_cpc` writes into the origin of
     joint i+1 (the last link into the last tool joint; without tool joints the last two
     links both go into the last joint's origin). Joint 1's origin is kept (the base
     parameters go into ``world_T_base``). A joint's std is √(Σ σx² + σy²) over those
@@ -357,7 +357,7 @@ def _html_page(report: dict, png: bytes, scene: dict | None = None) -> str:
         f'<img alt="fit residuals and per-joint corrections" src="data:image/png;base64,{image}">',
     ]
     if scene is not None:
-        from urdfcal.view3d import scene_html
+        from urdfcal.report.view3d import scene_html
 
         parts.append(scene_html(scene))
     method = report.get("method") or {}

@@ -16,9 +16,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from urdfcal.chain import Chain
 from urdfcal.errors import ReportError
-from urdfcal.simulate import joint_ranges, random_configs
+from urdfcal.robot.chain import Chain
+from urdfcal.simulate.truth import joint_ranges, random_configs
 
 __all__ = [
     "EXTRAPOLATION_FACTOR",
@@ -278,7 +278,7 @@ def predict_over_limits(
     """The :class:`Prediction` of a fit whose predicted position std (m) at configurations
     (N, n), rad or m, is ``std_of`` (e.g. a RefineResult's ``predicted_position_std``), at
     the train postures ``q_train`` (N, n) and at ``configurations`` seeded uniform samples
-    within ``chain``'s joint limits (:func:`urdfcal.simulate.random_configs`, no margin)."""
+    within ``chain``'s joint limits (:func:`urdfcal.simulate.truth.random_configs`, no margin)."""
     q_limits = random_configs(chain, configurations, np.random.default_rng(seed), margin=0.0)
     stats = []
     for q in (q_train, q_limits):

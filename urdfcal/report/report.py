@@ -12,26 +12,31 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from urdfcal import __version__
-from urdfcal.calibrate import Calibration
-from urdfcal.chain import Chain
-from urdfcal.cpc import UrdfOrigins
-from urdfcal.export import origin_from_transform
-from urdfcal.frames import turn_and_slide
+from urdfcal.identify.calibrate import Calibration
 from urdfcal.identify.diagnostics import robust_loss_helps
-from urdfcal.ranges import format_prediction, format_ranges, predict_over_limits, train_ranges
-from urdfcal.residuals import (
+from urdfcal.model.cpc import UrdfOrigins
+from urdfcal.model.frames import turn_and_slide
+from urdfcal.report.ranges import (
+    format_prediction,
+    format_ranges,
+    predict_over_limits,
+    train_ranges,
+)
+from urdfcal.report.residuals import (
     camera_errors,
     camera_summary,
     pose_errors,
     position_errors,
     summary,
 )
+from urdfcal.robot.chain import Chain
+from urdfcal.robot.export import origin_from_transform
 
 
 def residual_summary(model, targets, data) -> dict | None:
     """Position (mm) and orientation (deg) error statistics of ``model`` on ``data``; for
     world-in-tip (camera) data also ``camera_mm``, the marker position error in the camera
-    frame per axis and in all (:func:`~urdfcal.residuals.camera_summary`)."""
+    frame per axis and in all (:func:`~urdfcal.report.residuals.camera_summary`)."""
     if data is None or len(data.q) == 0:
         return None
     if data.poses is not None:
@@ -343,7 +348,7 @@ def residual_breakdowns(cal: Calibration, test) -> dict:
 def frames_report(chain: Chain, cal: Calibration, exported: UrdfOrigins) -> dict:
     """Where world_T_base and the measured frame come from (``given`` / ``fitted``, ``tip``
     / ``estimate``) and, for a fitted world_T_base, the turn (deg) about and the slide (mm)
-    along joint 1's axis that it holds (:func:`urdfcal.frames.turn_and_slide`)."""
+    along joint 1's axis that it holds (:func:`urdfcal.model.frames.turn_and_slide`)."""
     out: dict = {
         "world_T_base": "fitted" if cal.world_T_base is None else "given",
         "measured_frame": cal.measured_frame,

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from urdfcal.cpc import FK_ROWS, CpcModel
-from urdfcal.spatial import rotation_angles
+from urdfcal.model.cpc import FK_ROWS, CpcModel
+from urdfcal.model.spatial import rotation_angles
 
 
 def predicted_points(model: CpcModel, q: np.ndarray, targets: np.ndarray) -> np.ndarray:

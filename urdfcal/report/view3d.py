@@ -18,11 +18,11 @@ import math
 
 import numpy as np
 
-from urdfcal.chain import Chain
-from urdfcal.cpc import CpcModel
+from urdfcal.model.cpc import CpcModel
+from urdfcal.model.spatial import axis_motions, invert_transforms
 from urdfcal.output import strict_json
-from urdfcal.residuals import predicted_points
-from urdfcal.spatial import axis_motions, invert_transforms
+from urdfcal.report.residuals import predicted_points
+from urdfcal.robot.chain import Chain
 
 #: Points drawn at most (rows evenly subsampled beyond), configurations a chain is shown at.
 MAX_POINTS = 5000
@@ -70,7 +70,7 @@ def build_scene(
     targets: np.ndarray | None,
 ) -> dict:
     """The data of the view (JSON-ready) for the rows of ``data`` (a
-    :class:`~urdfcal.measurements.Measurements`, train and test): ``chain`` and
+    :class:`~urdfcal.data.measurements.Measurements`, train and test): ``chain`` and
     ``nominal`` the URDF as given (with its fitted base), ``calibrated_chain`` the written
     URDF and ``world_T_base`` its base in the measurement frame, ``calibrated`` the
     identified model; ``targets`` (K, 3) on the tip link (None: the tip origin)."""

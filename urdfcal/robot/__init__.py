@@ -1,1 +1,2 @@
-"""Robot descriptions: read the URDF (document, chain, xacro, packages), its FK cross-check, and write the calibration back (export, overlay, compensation)."""
+"""Robot descriptions: read the URDF (document, chain, xacro, packages), its second FK
+opinion (torch_fk), and write the calibration back (export, overlay, compensation)."""

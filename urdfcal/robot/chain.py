@@ -18,8 +18,8 @@ from typing import Any
 import numpy as np
 from lxml import etree
 
-from urdfcal.document import UrdfDocument, read_document
 from urdfcal.errors import UrdfError
+from urdfcal.robot.document import UrdfDocument, read_document
 
 ACTUATED = {"revolute": "revolute", "continuous": "revolute", "prismatic": "prismatic"}
 #: Joint origins farther than this (m) are typos: no arm is 10 km long.
@@ -135,7 +135,7 @@ def load_chain(
     """Read the chain from ``base`` (default: the root link) to ``tip`` (default: the leaf
     link at the end of the path with the most actuated joints; an error lists the candidates
     when several tie). ``source``: a URDF file, or a document already read
-    (:func:`urdfcal.document.read_document`, e.g. an expanded xacro file)."""
+    (:func:`urdfcal.robot.document.read_document`, e.g. an expanded xacro file)."""
     document = source if isinstance(source, UrdfDocument) else read_document(source)
     path = document.path
     _check_structure(document.root, path)

@@ -27,12 +27,12 @@ import numpy as np
 import yaml
 
 from urdfcal import __version__
-from urdfcal.chain import Chain
-from urdfcal.compare import BaseReport
+from urdfcal.data.measurements import _detect_delimiter, _from_si, _read_joint_table, _read_text
 from urdfcal.errors import CompensationError, MeasurementError
 from urdfcal.identify.compliance import Compliance, GravityModel
 from urdfcal.inputs import read_input, require_file
-from urdfcal.measurements import _detect_delimiter, _from_si, _read_joint_table, _read_text
+from urdfcal.report.compare import BaseReport
+from urdfcal.robot.chain import Chain
 
 __all__ = [
     "DIRECTIONS",

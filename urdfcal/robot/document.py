@@ -2,7 +2,7 @@
 
 :func:`read_document` reads the file once (a regular file, a FIFO or ``/dev/stdin``: the
 bytes, never reopened by name), expands xacro (only a ``*.xacro`` file or with
-``--xacro``; in the sandbox of :mod:`urdfcal.xacro_sandbox`), refuses what would let two
+``--xacro``; in the sandbox of :mod:`urdfcal.robot.xacro_sandbox`), refuses what would let two
 readers see different robots (XML entities: urdfcal's checks, yourdfpy, pytorch-kinematics
 and the exporter must all read the same elements), bounds the size, and parses. The chain
 reader, yourdfpy, ``check``'s pytorch-kinematics path and ``fit``'s exporter all take
@@ -69,7 +69,7 @@ def read_document(
 ) -> UrdfDocument:
     """Read, expand (xacro) and parse a URDF. The file is expanded as xacro when its name
     ends in ``.xacro`` or ``xacro`` is set (``--xacro``), in the sandbox of
-    :mod:`urdfcal.xacro_sandbox`: ``packages`` {NAME: DIR} for ``$(find NAME)`` (and the
+    :mod:`urdfcal.robot.xacro_sandbox`: ``packages`` {NAME: DIR} for ``$(find NAME)`` (and the
     folders it may read), ``xacro_args`` {NAME: VALUE} for ``$(arg NAME)``, ``xacro_env``
     for ``$(env)``. Any other file that uses xacro (elements in its namespace, ``${...}``
     or ``$(...)`` in attributes) is an error, as is ``xacro_args`` for a file not expanded
@@ -79,7 +79,7 @@ def read_document(
     root = _parse(data, path)
     expand = xacro or path.suffix.lower() == ".xacro"
     if expand:
-        from urdfcal.xacro_sandbox import expand as expand_xacro
+        from urdfcal.robot.xacro_sandbox import expand as expand_xacro
 
         data = expand_xacro(data, path, dict(packages or {}), dict(xacro_args or {}), env=xacro_env)
         root = _parse(data, path, expanded=True)

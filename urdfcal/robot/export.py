@@ -20,10 +20,10 @@ import numpy as np
 from lxml import etree
 from scipy.spatial.transform import Rotation
 
-from urdfcal.document import MAX_BYTES, UrdfDocument
 from urdfcal.errors import UrdfError
 from urdfcal.inputs import read_input
 from urdfcal.output import atomic_write_bytes
+from urdfcal.robot.document import MAX_BYTES, UrdfDocument
 
 _NO_AXES: Mapping[str, np.ndarray] = MappingProxyType({})
 _TOLERANCE = 1e-15  # a new value this close to the old one keeps the original text

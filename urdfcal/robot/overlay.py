@@ -25,10 +25,10 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 from lxml import etree
 
-from urdfcal.chain import Chain
-from urdfcal.cpc import origin_changes
 from urdfcal.errors import OverlayError
-from urdfcal.export import format_vector, origin_from_transform, transform_from_origin
+from urdfcal.model.cpc import origin_changes
+from urdfcal.robot.chain import Chain
+from urdfcal.robot.export import format_vector, origin_from_transform, transform_from_origin
 
 FORMATS = ("urdfcal", "ur")
 #: UR calibration entries and the ur_description joint each one places.

@@ -1,7 +1,7 @@
 """Forward kinematics of a URDF's base→tip chain through pytorch-kinematics, in float64.
 
-An independent second opinion on :mod:`urdfcal.chain`: the URDF document (the one
-:func:`urdfcal.document.read_document` read, so both see the same elements) is walked with
+An independent second opinion on :mod:`urdfcal.robot.chain`: the URDF document (the one
+:func:`urdfcal.robot.document.read_document` read, so both see the same elements) is walked with
 lxml (not yourdfpy), the base→tip path is copied into a minimal URDF (only its links and the
 ``<parent>``, ``<child>``, ``<origin>``, ``<axis>`` and ``<limit>`` of its joints), that copy
 is parsed by pytorch-kinematics' own URDF parser, and its frames are built in float64 with
@@ -37,8 +37,8 @@ from typing import Any
 import numpy as np
 from lxml import etree
 
-from urdfcal.document import UrdfDocument, read_document
 from urdfcal.errors import UrdfError
+from urdfcal.robot.document import UrdfDocument, read_document
 
 __all__ = ["MAX_TORCH_LINKS", "TorchChain", "torch_chain", "torch_fk"]
 
@@ -126,7 +126,7 @@ def torch_chain(source: str | Path | UrdfDocument, base: str, tip: str) -> Torch
 def torch_fk(source: str | Path | UrdfDocument, base: str, tip: str, q: np.ndarray) -> np.ndarray:
     """base_T_tip (N, 4, 4), float64, m: FK of the URDF's chain ``base`` → ``tip`` through
     pytorch-kinematics for joint values q (N, n), rad or m, columns in chain order (the
-    actuated joints from base to tip, as :func:`urdfcal.chain.load_chain` orders them)."""
+    actuated joints from base to tip, as :func:`urdfcal.robot.chain.load_chain` orders them)."""
     return torch_chain(source, base, tip).fk(q)
 
 

@@ -3,7 +3,7 @@ output, reading only inside the allowed folders, evaluating only checked express
 
 :func:`expand` runs the ``xacro`` package in a fresh Python process (``python -I``) that
 first lowers its own limits (:data:`CPU_S` seconds of CPU, :data:`MEMORY_BYTES` of address
-space, output at most :data:`urdfcal.document.MAX_BYTES`); the parent also stops it after
+space, output at most :data:`urdfcal.robot.document.MAX_BYTES`); the parent also stops it after
 :data:`WALL_S` seconds. Inside, xacro's evaluation is replaced:
 
 - every ``${...}``, ``$(eval ...)`` and unit tag (``!degrees 90``) is parsed with
@@ -72,7 +72,7 @@ def expand(
     ``path`` (includes and relative ``load_yaml`` paths are relative to its folder):
     ``$(find NAME)`` is ``packages[NAME]``, ``$(arg NAME)`` is ``args[NAME]``; ``env``
     allows ``$(env)`` and ``$(optenv)``. Raises UrdfError with one line."""
-    from urdfcal.document import MAX_BYTES
+    from urdfcal.robot.document import MAX_BYTES
 
     request = {
         "data": base64.b64encode(data).decode("ascii"),
@@ -87,9 +87,9 @@ def expand(
     }
     code = (
         "import sys; sys.path.insert(0, sys.argv[1]); "
-        "from urdfcal.xacro_sandbox import _child; _child()"
+        "from urdfcal.robot.xacro_sandbox import _child; _child()"
     )
-    here = str(Path(__file__).resolve().parents[1])
+    here = str(Path(__file__).resolve().parents[2])
     with tempfile.TemporaryFile() as stdin, tempfile.TemporaryFile() as stdout:
         stdin.write(json.dumps(request).encode("utf-8"))
         stdin.seek(0)
@@ -241,7 +241,7 @@ def _expand_here(request: dict, path: Path, limit: int) -> bytes:
     import xacro
     from xacro import substitution_args
 
-    from urdfcal.document import MAX_BYTES
+    from urdfcal.robot.document import MAX_BYTES
 
     roots = [Path(root) for root in request["roots"]]
     packages: dict[str, str] = request["packages"]
@@ -284,7 +284,7 @@ def _expand_here(request: dict, path: Path, limit: int) -> bytes:
         """xacro.parse: an included file is read inside the roots, entities refused."""
         from xml.dom import minidom
 
-        from urdfcal.document import _parse
+        from urdfcal.robot.document import _parse
 
         if inp is None:
             if not confine(filename, "xacro:include").exists():  # optional includes skip it

@@ -18,7 +18,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from urdfcal.errors import UrdfcalError
-from urdfcal.spatial import invert_transforms, transforms_from
+from urdfcal.model.spatial import invert_transforms, transforms_from
 
 #: Configurations drawn at a time, and at most in all, when looking for views of the marker.
 DRAW_BATCH = 20_000

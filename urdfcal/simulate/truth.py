@@ -13,9 +13,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from urdfcal.chain import Chain, ChainJoint
 from urdfcal.errors import UrdfError
-from urdfcal.spatial import transforms_from
+from urdfcal.model.spatial import transforms_from
+from urdfcal.robot.chain import Chain, ChainJoint
 
 
 @dataclass(frozen=True)
