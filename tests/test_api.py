@@ -1,9 +1,8 @@
 """The public library API: the README's example run verbatim, its URDF byte-identical to
-`urdfcal fit`'s; arrays in; the CLI's import rule; quick `import urdfcal`."""
+`urdfcal fit`'s; arrays in; quick `import urdfcal` (the CLI's import rule: test_layout.py)."""
 
 from __future__ import annotations
 
-import ast
 import json
 import re
 import subprocess
@@ -18,7 +17,6 @@ from urdfcal.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLES = ROOT / "sample_robots"
-INTERNALS = ("urdfcal.identify", "urdfcal.model.cpc", "urdfcal.robot.export")
 
 
 def _readme_example() -> str:
@@ -103,24 +101,6 @@ def test_from_arrays_takes_a_dataframe():
     frame = pd.DataFrame({"b": [0.1, 0.2], "a": [0.3, 0.4], "note": ["x", "y"]})
     data = urdfcal.Measurements.from_arrays(frame, joint_names=["a", "b"], points=np.ones((2, 3)))
     np.testing.assert_array_equal(data.q, [[0.3, 0.1], [0.4, 0.2]])
-
-
-def test_cli_modules_call_the_api_not_the_internals():
-    """No CLI module imports anything from identify/, cpc or export: they call the API."""
-    offenders = []
-    paths = sorted((ROOT / "urdfcal" / "cli").glob("*.py"))
-    assert len(paths) >= 10
-    for path in paths:
-        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
-            names = []
-            if isinstance(node, ast.ImportFrom) and node.module:
-                names = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
-            elif isinstance(node, ast.Import):
-                names = [a.name for a in node.names]
-            for name in names:
-                if any(name == m or name.startswith(m + ".") for m in INTERNALS):
-                    offenders.append(f"{path.name}: {name}")
-    assert offenders == []
 
 
 def test_import_urdfcal_is_quick():

@@ -24,7 +24,7 @@ from urdfcal.cli import main
 from urdfcal.data import cells, measurements
 from urdfcal.errors import OutputError, UrdfError
 from urdfcal.output import atomic_output, atomic_write_text
-from urdfcal.report.report import compare
+from urdfcal.report import compare
 from urdfcal.robot import document as urdf_document
 from urdfcal.robot.chain import load_chain
 from urdfcal.robot.torch_fk import MAX_TORCH_LINKS, torch_chain

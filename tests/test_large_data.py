@@ -18,7 +18,8 @@ from urdfcal.identify.calibrate import calibrate, verify_urdf
 from urdfcal.identify.closed_form import find_pairs
 from urdfcal.model.cpc import urdf_from_cpc
 from urdfcal.model.spatial import axis_motions, rotation_angles, rotvecs_from_rotations
-from urdfcal.report.report import residual_summary, residuals
+from urdfcal.report import residuals
+from urdfcal.report.report import residual_summary
 from urdfcal.robot import chain as chain_module
 from urdfcal.robot.chain import load_chain
 from urdfcal.robot.export import edit_urdf

@@ -1,10 +1,18 @@
 """urdfcal: kinematic calibration of serial robot arms from a URDF.
 
-Layers, in one direction: :mod:`urdfcal.robot.chain` (read the URDF) →
-:mod:`urdfcal.model.cpc` (the CPC model) → :mod:`urdfcal.identify` (closed form, least
-squares) → :mod:`urdfcal.robot.export` (edit the URDF XML) → :mod:`urdfcal.api` (the public
-functions below, which return objects and bytes) → :mod:`urdfcal.cli` (parse, call,
-print). Only :meth:`Calibrated.write` and the ``write_*`` methods write files.
+The flow, by folder::
+
+    read       robot/ (URDF, xacro → chain)         data/ (CSV, bags → rows)
+                 │      or: design/ (poses to measure) → simulate/ (a true robot's rows)
+    identify   identify/ (register, choose the model, fit) on model/ (CPC, frames)
+                 │
+    write      robot/ (export, overlay, compensation)   report/ (report, plots, check, diff)
+
+Above the stages sit the public functions below (:mod:`urdfcal.api`, ``calibrated``,
+``checking``, ``diffing``, ``planning``, ``simulating``), which return objects and bytes,
+and above them :mod:`urdfcal.cli`, which parses, calls them and prints. Imports run one
+way, cli → API → stages, with no circles. Only :meth:`Calibrated.write` and the
+``write_*`` methods write files.
 
 >>> import urdfcal
 >>> robot = urdfcal.load_robot("sample_robots/puma560.urdf")
