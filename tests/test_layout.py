@@ -117,9 +117,8 @@ def test_the_graph_reads_import_time_imports_only():
     )
     modules = _modules()
     found = set().union(*(_targets(node, modules) for node in _import_time_nodes(tree.body)))
-    assert found == {"urdfcal", "urdfcal.robot", "urdfcal.robot.chain", "urdfcal.model"} | {
-        "urdfcal.model.cpc"
-    }
+    expected = {"urdfcal", "urdfcal.robot", "urdfcal.robot.chain", "urdfcal.model"}
+    assert found == expected | {"urdfcal.model.cpc"}
 
 
 def test_no_import_circles():
@@ -169,15 +168,17 @@ def test_cli_modules_call_the_api_not_the_internals():
 
 
 def test_imports_run_one_way():
-    """The stage folders import neither the API modules nor ``cli/``; the API modules do not
-    import ``cli/`` (only ``python -m urdfcal`` does)."""
+    """The stage folders import neither the API modules nor ``cli/``, and the API modules do
+    not import ``cli/`` (only ``python -m urdfcal`` does): not even inside a function."""
+    modules = _modules()
     api = tuple(f"urdfcal.{name}" for name in API_MODULES)
     offenders = []
-    for name, targets in _graph(_modules()).items():
+    for name, path in modules.items():
         if name.startswith("urdfcal.cli") or name == "urdfcal.__main__":
             continue
         in_stage = name.count(".") > 0 and name.split(".")[1] in STAGES
-        for target in targets:
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        for target in set().union(*(_targets(node, modules) for node in _all_imports(tree))):
             if target.startswith("urdfcal.cli") or (in_stage and target.startswith(api)):
                 offenders.append(f"{name} -> {target}")
     assert offenders == []
