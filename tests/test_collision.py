@@ -325,6 +325,7 @@ def test_real_meshes_missing_and_package_uris(tmp_path, capsys):
         load_collision_model(load_chain(broken, **IIWA_CHAIN))
 
 
+@pytest.mark.slow
 def test_plan_without_collisions_loads_no_collision_model(tmp_path):
     """(yourdfpy, which reads the chain, imports trimesh itself.)"""
     code = (

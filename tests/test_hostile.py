@@ -529,6 +529,7 @@ def test_urdf_from_a_fifo(clean, tmp_path, capsys) -> None:
     assert status == 0, err
 
 
+@pytest.mark.slow
 def test_urdf_from_piped_stdin(clean) -> None:
     result = subprocess.run(
         [sys.executable, "-m", "urdfcal", "show", "/dev/stdin"],

@@ -7,6 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_robots"
 #: Modules that `fit` without --plot must not import (their import costs 0.1-2 s).
 HEAVY = ("torch", "pytorch_kinematics", "matplotlib", "scipy.stats", "rosbags", "xacro", "yaml")
@@ -25,6 +27,7 @@ def _modules(code: str) -> set[str]:
     return set(json.loads(run.stdout.splitlines()[-1]))
 
 
+@pytest.mark.slow
 def test_fit_imports_no_heavy_module(tmp_path):
     args = [
         "fit",

@@ -211,6 +211,7 @@ def test_joint_stds_without_tool_joints() -> None:
     assert stds["j3"][1] == pytest.approx(math.hypot(0.006, 0.008, 0.006, 0.008))
 
 
+@pytest.mark.slow
 def test_matplotlib_only_when_drawing(tmp_path: Path) -> None:
     code = (
         "import sys; import urdfcal.report.plots as p; assert 'matplotlib' not in sys.modules; "
