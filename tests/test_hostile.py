@@ -318,6 +318,7 @@ def long_chain(n: int) -> str:
     return "\n".join([*parts, "</robot>"])
 
 
+@pytest.mark.slow
 def test_check_on_a_300_joint_chain(tmp_path, capsys) -> None:
     """pytorch-kinematics evaluates a 300-joint chain (its SerialChain would recurse too
     deep); noise-free data of the nominal robot are reproduced to rounding."""

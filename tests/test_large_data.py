@@ -25,6 +25,8 @@ from urdfcal.robot.chain import load_chain
 from urdfcal.robot.export import edit_urdf
 from urdfcal.simulate.truth import add_pose_noise, perturb_robot, random_configs
 
+pytestmark = pytest.mark.slow  # the large-data paths on forced small blocks
+
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_robots"
 
 

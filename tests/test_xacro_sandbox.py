@@ -197,6 +197,7 @@ BOMBS = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", BOMBS)
 def test_bombs_are_bounded(tmp_path, name, monkeypatch) -> None:
     """Each bomb stops with one line within the limits (the macro bomb with a CPU limit of
@@ -215,6 +216,7 @@ def test_bombs_are_bounded(tmp_path, name, monkeypatch) -> None:
     assert time.monotonic() - start < xacro_sandbox.WALL_S
 
 
+@pytest.mark.slow
 def test_output_and_wall_clock_are_bounded(tmp_path, monkeypatch) -> None:
     """An expansion larger than the URDF size limit (here lowered to 4 kB) is refused; an
     expansion still running at the wall-clock limit (here 0.5 s) is stopped."""
