@@ -20,7 +20,7 @@ import numpy as np
 
 from urdfcal.data.measurements import Measurements
 from urdfcal.errors import IdentificationError, OutputError, UrdfError
-from urdfcal.identify.calibrate import Calibration, verify_urdf
+from urdfcal.identify.calibrate import Calibration
 from urdfcal.model.cpc import CpcModel, UrdfOrigins
 from urdfcal.output import (
     StrPath,
@@ -200,7 +200,7 @@ class Calibrated:
         """Write the corrected URDF to ``path`` and, when given, the report JSON, the plot
         (.png, or .html with a 3-D view), the overlay YAML and the compensation YAML (with
         its URDF beside it), as ``urdfcal fit`` does: all paths checked first, each file
-        complete (and the URDF re-read and checked) before any is renamed into place; an
+        complete before any is renamed into place (the URDF bytes were checked by fit()); an
         existing file is an :class:`OutputError` unless ``force``. Returns the paths written
         and the overlay's warnings (also in the written report).
 
@@ -213,35 +213,29 @@ class Calibrated:
         inputs = self.input_files()
         outputs = Outputs(path, report, plot, overlay, compensation)
         outputs.check(inputs, force=force, compliance=self.options.compliance)
+        files = None  # without a term: the error, before any write
         if compensation is not None:
-            self.compensation_files(compensation)  # no term: the error, before any write
+            files = self.compensation_files(compensation)
         full = self.report_for(path, compensation)
         overlay_warnings: list[str] = []
         if overlay is not None:  # before anything is written: a layout that cannot hold it
             overlay_text, overlay_warnings = self._overlay(None, full)
             full["data"]["warnings"].extend(overlay_warnings)
         if progress is not None:
-            progress(1, "checking the written URDF")
-        model, exported = self.calibration.model, self._export.origins
-        # both files are complete before either is renamed into place: no run leaves one alone
+            progress(1, "writing")
+        # urdf_text was checked against the model by fit(), and goes to disk byte for byte
+        # through the descriptor that made the temporary file: no second check of the file.
+        # Every file is complete before any is renamed into place: no run leaves one alone
         with atomic_output(path, inputs=inputs, force=force, suffix=".urdf") as tmp:
             _write(tmp, self.urdf_text, path)
-            verify_urdf(
-                tmp.path,
-                self.robot.chain,
-                exported.world_T_base,
-                model,
-                self.data.q,
-                exported.tip_T_measured,
-            )
             with contextlib.ExitStack() as stack:  # the report and plot are renamed first
                 if report is not None:
                     report_tmp = stack.enter_context(
                         atomic_output(report, inputs=inputs, force=force)
                     )
                     _write(report_tmp, strict_json(full).encode("utf-8"), report)
-                if compensation is not None:
-                    self._write_compensation(stack, compensation, inputs, force)
+                if compensation is not None and files is not None:
+                    self._write_compensation(stack, compensation, files, inputs, force)
                 if overlay is not None:
                     overlay_tmp = stack.enter_context(
                         atomic_output(overlay, inputs=inputs, force=force)
@@ -252,27 +246,22 @@ class Calibrated:
         return Written(tuple(outputs.written()), tuple(overlay_warnings))
 
     def _write_compensation(
-        self, stack: contextlib.ExitStack, yaml_path: StrPath, inputs: list[str], force: bool
+        self,
+        stack: contextlib.ExitStack,
+        yaml_path: StrPath,
+        files: tuple[str, bytes],
+        inputs: list[str],
+        force: bool,
     ) -> None:
-        """Write the compensated URDF (checked against its model like the main URDF) and the
-        compensation YAML, each complete before the main URDF is renamed into place."""
-        compensation, exported = self.calibration.compensation, self._compensation
-        assert compensation is not None and exported is not None
-        yaml_text, urdf_text = self.compensation_files(yaml_path)
+        """Write ``files`` (:meth:`compensation_files`): the compensated URDF (checked
+        against its model by fit(), like the main URDF) and the compensation YAML, each
+        complete before the main URDF is renamed into place."""
+        yaml_text, urdf_text = files
         urdf_path = compensation_urdf_path(yaml_path)
         urdf_tmp = stack.enter_context(
             atomic_output(urdf_path, inputs=inputs, force=force, suffix=".urdf")
         )
-        _write(urdf_tmp, urdf_text, urdf_path)
-        origins = exported.origins
-        verify_urdf(
-            urdf_tmp.path,
-            self.robot.chain,
-            origins.world_T_base,
-            compensation.model,
-            self.data.q,
-            origins.tip_T_measured,
-        )
+        _write(urdf_tmp, urdf_text, urdf_path)  # its bytes were checked by fit()
         yaml_tmp = stack.enter_context(atomic_output(yaml_path, inputs=inputs, force=force))
         _write(yaml_tmp, yaml_text.encode("utf-8"), yaml_path)
 
