@@ -40,7 +40,8 @@ from pathlib import Path
 import numpy as np
 from threadpoolctl import threadpool_info, threadpool_limits
 
-from urdfcal.data.measurements import Measurements, write_measurements
+from urdfcal.data.measurements import Measurements
+from urdfcal.data.writer import write_measurements
 from urdfcal.identify.calibrate import calibrate
 from urdfcal.identify.closed_form import identify_closed_form
 from urdfcal.model.cpc import CpcModel

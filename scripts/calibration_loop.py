@@ -27,7 +27,7 @@ import yaml
 from lxml import etree
 
 from urdfcal.cli import main
-from urdfcal.data.measurements import read_configurations
+from urdfcal.data.joint_table import read_configurations
 from urdfcal.robot.chain import load_chain
 from urdfcal.simulate.recording import Recording, Topic, session, write_bag
 from urdfcal.simulate.truth import TrueRobot, add_pose_noise, perturb_robot, random_configs

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from urdfcal.data.measurements import read_measurements
+from urdfcal.data.reader import read_measurements
 from urdfcal.identify.calibrate import calibrate
 from urdfcal.report.ranges import predict_over_limits, train_ranges
 from urdfcal.report.residuals import predicted_points

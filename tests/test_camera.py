@@ -14,7 +14,9 @@ import pytest
 
 from tests.conftest import ROBOTS
 from urdfcal.cli import main
-from urdfcal.data.measurements import Measurements, read_measurements, write_measurements
+from urdfcal.data.measurements import Measurements
+from urdfcal.data.reader import read_measurements
+from urdfcal.data.writer import write_measurements
 from urdfcal.identify.jacobian import Observations, evaluate
 from urdfcal.identify.parameters import Layout, blocks_for
 from urdfcal.model.cpc import CpcModel

@@ -12,7 +12,9 @@ import pytest
 from conftest import FIXTURES, SAMPLES
 
 from urdfcal.cli import check, diff
-from urdfcal.data.measurements import Measurements, read_measurements, write_measurements
+from urdfcal.data.measurements import Measurements
+from urdfcal.data.reader import read_measurements
+from urdfcal.data.writer import write_measurements
 from urdfcal.errors import MeasurementError, OutputError, UrdfError
 from urdfcal.identify.closed_form import base_by_svd
 from urdfcal.identify.registration import base_and_targets_from_points, base_from_tip_points

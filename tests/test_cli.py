@@ -11,7 +11,7 @@ import pytest
 
 from tests.conftest import ROBOTS, SAMPLES
 from urdfcal.cli import main
-from urdfcal.data.measurements import read_measurements
+from urdfcal.data.reader import read_measurements
 from urdfcal.robot.chain import load_chain
 from urdfcal.simulate.truth import joint_ranges
 

@@ -16,7 +16,7 @@ import yourdfpy
 from conftest import FIXTURES, ROOT, SAMPLES
 
 from urdfcal.cli import main
-from urdfcal.data.measurements import read_configurations
+from urdfcal.data.joint_table import read_configurations
 from urdfcal.design.collision import Cell, load_collision_model
 from urdfcal.design.plan import format_configurations, plan_d_optimal, plan_per_joint
 from urdfcal.errors import UrdfError

@@ -13,7 +13,9 @@ import yaml
 
 from tests.conftest import SAMPLES
 from urdfcal.cli import main
-from urdfcal.data.measurements import Measurements, read_configurations, write_measurements
+from urdfcal.data.joint_table import read_configurations
+from urdfcal.data.measurements import Measurements
+from urdfcal.data.writer import write_measurements
 from urdfcal.errors import CompensationError
 from urdfcal.identify.calibrate import calibrate
 from urdfcal.identify.compliance import gravity_model

@@ -10,7 +10,9 @@ import pytest
 
 from tests.conftest import SAMPLES
 from tests.test_measurements import JOINTS, random_q, write
-from urdfcal.data.measurements import Measurements, read_measurements, write_measurements
+from urdfcal.data.measurements import Measurements
+from urdfcal.data.reader import read_measurements
+from urdfcal.data.writer import write_measurements
 from urdfcal.errors import MeasurementError
 
 # --- the CSV contract -------------------------------------------------------------------
@@ -84,7 +86,7 @@ def test_contact_csv_errors(tmp_path: Path, header: str, rows: list[str], messag
 
 
 def test_joint_named_plane_is_refused() -> None:
-    from urdfcal.data.measurements import check_column_names
+    from urdfcal.data.columns import check_column_names
     from urdfcal.errors import UrdfError
 
     with pytest.raises(UrdfError, match="joint 'plane' has the name of a measurements CSV"):

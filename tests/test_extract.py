@@ -13,7 +13,9 @@ from scipy.spatial.transform import Rotation
 from tests.conftest import SAMPLES
 from urdfcal.cli import main
 from urdfcal.data.extract import Source, Thresholds, _window_range, extract, find_plateaus
-from urdfcal.data.measurements import Measurements, read_measurements, write_measurements
+from urdfcal.data.measurements import Measurements
+from urdfcal.data.reader import read_measurements
+from urdfcal.data.writer import write_measurements
 from urdfcal.errors import RecordingError
 from urdfcal.identify.calibrate import calibrate
 from urdfcal.model.spatial import transforms_from

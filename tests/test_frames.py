@@ -14,7 +14,8 @@ from scipy.spatial.transform import Rotation
 
 from tests.conftest import ROBOTS, SAMPLES
 from urdfcal.cli import main
-from urdfcal.data.measurements import read_measurements, write_measurements
+from urdfcal.data.reader import read_measurements
+from urdfcal.data.writer import write_measurements
 from urdfcal.model.cpc import CpcModel, urdf_from_cpc
 from urdfcal.model.frames import read_world_T_base, turn_and_slide
 from urdfcal.model.spatial import invert_transforms, transforms_from

@@ -15,7 +15,8 @@ from scipy.spatial.transform import Rotation
 
 from tests.conftest import FIXTURES, ROBOTS, SAMPLES
 from urdfcal.cli import main
-from urdfcal.data.measurements import Measurements, write_measurements
+from urdfcal.data.measurements import Measurements
+from urdfcal.data.writer import write_measurements
 from urdfcal.errors import UrdfError
 from urdfcal.identify.calibrate import calibrate
 from urdfcal.model.cpc import CpcModel, origin_changes, urdf_from_cpc

@@ -16,7 +16,8 @@ from scipy.spatial.transform import Rotation
 
 from tests.conftest import SAMPLES
 from urdfcal.cli import main
-from urdfcal.data.measurements import Measurements, write_measurements
+from urdfcal.data.measurements import Measurements
+from urdfcal.data.writer import write_measurements
 from urdfcal.errors import IdentificationError, PoorFitError
 from urdfcal.identify.calibrate import calibrate
 from urdfcal.identify.consensus import consensus_rows
@@ -338,7 +339,7 @@ def test_cli_wrong_tip_names_the_columns_beyond_it(tmp_path, capsys, puma):
 def test_bundled_sample_data_are_not_refused(name):
     """(puma560, scara and gantry: tests/test_cli.py.) A false refusal of good data is as
     bad as a silent bad fit."""
-    from urdfcal.data.measurements import read_measurements
+    from urdfcal.data.reader import read_measurements
 
     chain = load_chain(SAMPLES / f"{name}.urdf")
     data, _ = read_measurements(SAMPLES / f"{name}.csv", chain.joints)

@@ -11,8 +11,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from urdfcal.data import measurements as measurements_module
-from urdfcal.data.measurements import Measurements, read_measurements, write_measurements
+from urdfcal.data import csv_text as measurements_module
+from urdfcal.data.measurements import Measurements
+from urdfcal.data.reader import read_measurements
+from urdfcal.data.writer import write_measurements
 from urdfcal.identify import calibrate as calibrate_module
 from urdfcal.identify.calibrate import calibrate, verify_urdf
 from urdfcal.identify.closed_form import find_pairs

@@ -426,7 +426,9 @@ def test_an_outlier_is_listed_not_dropped(rrpr):
 
 
 def test_invariant_to_the_measurement_frame_and_units(rrpr, tmp_path):
-    from urdfcal.data.measurements import Measurements, read_measurements, write_measurements
+    from urdfcal.data.measurements import Measurements
+    from urdfcal.data.reader import read_measurements
+    from urdfcal.data.writer import write_measurements
 
     true, start, q, _, rng = pose_case(rrpr, rows=60)
     measured = add_pose_noise(true.fk(q), rng, 0.05, 0.2)

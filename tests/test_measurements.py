@@ -11,7 +11,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from urdfcal.data.measurements import Measurements, read_measurements, write_measurements
+from urdfcal.data.measurements import Measurements
+from urdfcal.data.reader import read_measurements
+from urdfcal.data.writer import write_measurements
 from urdfcal.errors import MeasurementError, OutputError
 
 
@@ -477,7 +479,7 @@ def test_quaternion_far_from_unit(tmp_path: Path, quat: list[float], norm: str) 
 
 @pytest.mark.parametrize("kind", ["pose", "targets"])
 def test_chunked_reading_matches_one_chunk(tmp_path: Path, kind: str, monkeypatch) -> None:
-    import urdfcal.data.measurements as module
+    import urdfcal.data.csv_text as module
 
     text = write_measurements("d.csv", make(np.random.default_rng(4), kind, n_rows=23))
     text = "# a comment\r\n\r\n" + text.replace("\n", "\r\n").replace("\r\n", "\n# c\n", 5)
@@ -492,7 +494,7 @@ def test_chunked_reading_matches_one_chunk(tmp_path: Path, kind: str, monkeypatc
 
 def test_chunks_report_the_first_bad_cell_of_a_column(tmp_path: Path, monkeypatch) -> None:
     """Row order within a column, columns in reading order, as without chunks."""
-    import urdfcal.data.measurements as module
+    import urdfcal.data.csv_text as module
 
     monkeypatch.setattr(module, "CHUNK_ROWS", 2)
     rows = ["0.1,0.2,0.3,1,2,3"] * 7

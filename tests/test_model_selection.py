@@ -12,7 +12,8 @@ from scipy.spatial.transform import Rotation
 
 from tests.conftest import SAMPLES
 from urdfcal.cli import main
-from urdfcal.data.measurements import Measurements, write_measurements
+from urdfcal.data.measurements import Measurements
+from urdfcal.data.writer import write_measurements
 from urdfcal.errors import IdentificationError
 from urdfcal.identify.calibrate import calibrate
 from urdfcal.identify.compliance import gravity_model

@@ -11,7 +11,7 @@ from conftest import SAMPLES
 from scipy.spatial.transform import Rotation
 
 from urdfcal.cli import main
-from urdfcal.data.measurements import read_configurations
+from urdfcal.data.joint_table import read_configurations
 from urdfcal.design.plan import (
     format_configurations,
     plan_d_optimal,

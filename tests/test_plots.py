@@ -236,7 +236,7 @@ def test_html_3d_view_is_self_contained_and_carries_the_fit(tmp_path: Path, kind
     from conftest import SAMPLES
 
     from urdfcal.cli import main
-    from urdfcal.data.measurements import read_measurements
+    from urdfcal.data.reader import read_measurements
     from urdfcal.report.view3d import joint_points
     from urdfcal.robot.chain import load_chain
 

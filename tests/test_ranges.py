@@ -12,7 +12,8 @@ import pytest
 from conftest import SAMPLES
 
 from urdfcal.cli import main
-from urdfcal.data.measurements import Measurements, read_measurements
+from urdfcal.data.measurements import Measurements
+from urdfcal.data.reader import read_measurements
 from urdfcal.design.plan import predict_accuracy
 from urdfcal.errors import ReportError
 from urdfcal.identify.calibrate import calibrate

@@ -74,7 +74,7 @@ def _bl_errors_mm(urdf, csv, world_T_base, bl_offset):
     from base_footprint to wrist_ft_tool_link, mapped by world_T_base, at BL's offset."""
     import numpy as np
 
-    from urdfcal.data.measurements import read_measurements
+    from urdfcal.data.reader import read_measurements
     from urdfcal.model.cpc import CpcModel
     from urdfcal.report.residuals import predicted_points
     from urdfcal.robot.chain import load_chain

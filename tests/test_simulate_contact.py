@@ -10,7 +10,7 @@ import pytest
 from tests.conftest import SAMPLES
 from urdfcal.cli import main
 from urdfcal.data.cells import read_cells
-from urdfcal.data.measurements import read_measurements
+from urdfcal.data.reader import read_measurements
 from urdfcal.design.contact_poses import (
     DEFAULT_PROBE,
     Plate,

@@ -272,7 +272,7 @@ def test_plan_avoids_macro_made_collision_geometry(tmp_path, capsys) -> None:
     from lxml import etree
     from test_collision import Independent
 
-    from urdfcal.data.measurements import read_configurations
+    from urdfcal.data.joint_table import read_configurations
     from urdfcal.robot.chain import load_chain
 
     root = etree.parse(str(SAMPLES / "arm6_collision.urdf")).getroot()

@@ -33,8 +33,9 @@ from urdfcal.calibrated import (  # the result of fit, re-exported
     compensation_urdf_path,
     default_output,
 )
-from urdfcal.data.measurements import Measurements, check_column_names
-from urdfcal.data.measurements import read_measurements as _read_csv
+from urdfcal.data.columns import check_column_names
+from urdfcal.data.measurements import Measurements
+from urdfcal.data.reader import read_measurements as _read_csv
 from urdfcal.errors import MeasurementError, UrdfError
 from urdfcal.identify.calibrate import (  # the choices of --method, --model, --compliance
     COMPLIANCE,

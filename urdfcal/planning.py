@@ -347,7 +347,7 @@ def check_poses(
     >>> check_poses(robot, "poses.csv").summary()[0]  # doctest: +SKIP
     'poses.csv: 0 of 42 rows collide'
     """
-    from urdfcal.data.measurements import read_configurations_with_lines
+    from urdfcal.data.joint_table import read_configurations_with_lines
 
     o = PlanOptions() if options is None else options
     q, lines = read_configurations_with_lines(

@@ -24,7 +24,9 @@ import numpy as np
 
 from urdfcal import __version__
 from urdfcal.api import Robot
-from urdfcal.data.measurements import Measurements, read_configurations, write_measurements
+from urdfcal.data.joint_table import read_configurations
+from urdfcal.data.measurements import Measurements
+from urdfcal.data.writer import write_measurements
 from urdfcal.errors import MeasurementError, OutputError, UrdfcalError
 from urdfcal.model.spatial import invert_transforms
 from urdfcal.output import StrPath, atomic_output, check_output_path

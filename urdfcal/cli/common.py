@@ -9,7 +9,7 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from urdfcal.data.measurements import POSE_OF, check_column_names
+from urdfcal.data.columns import POSE_OF, check_column_names
 from urdfcal.robot.chain import Chain, load_chain
 from urdfcal.robot.document import UrdfDocument, read_document, xacro_arg
 from urdfcal.robot.packages import package_dir, package_map

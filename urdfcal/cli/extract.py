@@ -18,7 +18,7 @@ from urdfcal.cli.common import (
     print_warnings,
 )
 from urdfcal.data.extract import Source, Thresholds, extract, messages_text, skipped_text
-from urdfcal.data.measurements import write_measurements
+from urdfcal.data.writer import write_measurements
 from urdfcal.output import atomic_write_text, check_output_path
 from urdfcal.progress import Progress
 

@@ -27,7 +27,9 @@ import numpy as np
 import yaml
 
 from urdfcal import __version__
-from urdfcal.data.measurements import _detect_delimiter, _from_si, _read_joint_table, _read_text
+from urdfcal.data.csv_text import _detect_delimiter, _read_text
+from urdfcal.data.joint_table import _read_joint_table
+from urdfcal.data.units import _from_si
 from urdfcal.errors import CompensationError, MeasurementError
 from urdfcal.identify.compliance import Compliance, GravityModel
 from urdfcal.inputs import read_input, require_file
