@@ -368,7 +368,8 @@ def extract_cases(tmp: Path, repeats: int) -> list[str]:
     against :func:`naive_loop` in alternating rounds (medians of ``repeats``), then the whole
     command in a subprocess (its wall time and peak resident memory, measured by the
     kernel)."""
-    from urdfcal.data.extract import Source, extract
+    from urdfcal.data.extract import extract
+    from urdfcal.data.topics import Source
 
     start = time.perf_counter()
     bags = write_extract_recordings(tmp)

@@ -12,9 +12,11 @@ from scipy.spatial.transform import Rotation
 
 from tests.conftest import SAMPLES
 from urdfcal.cli import main
-from urdfcal.data.extract import Source, Thresholds, _window_range, extract, find_plateaus
+from urdfcal.data.extract import Thresholds, extract
 from urdfcal.data.measurements import Measurements
+from urdfcal.data.plateaus import _window_range, find_plateaus
 from urdfcal.data.reader import read_measurements
+from urdfcal.data.topics import Source
 from urdfcal.data.writer import write_measurements
 from urdfcal.errors import RecordingError
 from urdfcal.identify.calibrate import calibrate
@@ -794,7 +796,7 @@ def test_chunks_inflate_to_their_declared_size_plus_one_byte_at_most():
     import lz4.frame
     from rosbags.rosbag2 import storage_mcap
 
-    from urdfcal.data.extract import _bounded_mcap_chunks, inflate_at_most
+    from urdfcal.data.bag_files import _bounded_mcap_chunks, inflate_at_most
 
     bomb = bytes(10**7)  # 10 MB of zeros, a few kB packed
     try:

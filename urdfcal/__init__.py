@@ -72,7 +72,7 @@ _LAZY = {
     "SimulateOptions": "urdfcal.simulating",
     "Simulation": "urdfcal.simulating",
     "simulate_measurements": "urdfcal.simulating",
-    "Source": "urdfcal.data.extract",
+    "Source": "urdfcal.data.topics",
     "Thresholds": "urdfcal.data.extract",
 }
 
@@ -129,9 +129,10 @@ if TYPE_CHECKING:
         read_measurements,
     )
     from urdfcal.checking import CheckResult, Reference, check, read_reference
-    from urdfcal.data.extract import Source, Thresholds
+    from urdfcal.data.extract import Thresholds
     from urdfcal.data.extract import extract as extract_measurements
     from urdfcal.data.measurements import Measurements
+    from urdfcal.data.topics import Source
     from urdfcal.design.plan import plan_contact, plan_d_optimal, plan_per_joint
     from urdfcal.diffing import diff_urdfs
     from urdfcal.planning import PlannedPoses, PlanOptions, PoseCheck, check_poses, plan_poses

@@ -17,7 +17,8 @@ from urdfcal.cli.common import (
     positive_int,
     print_warnings,
 )
-from urdfcal.data.extract import Source, Thresholds, extract, messages_text, skipped_text
+from urdfcal.data.extract import Thresholds, extract, messages_text, skipped_text
+from urdfcal.data.topics import Source
 from urdfcal.data.writer import write_measurements
 from urdfcal.output import atomic_write_text, check_output_path
 from urdfcal.progress import Progress
