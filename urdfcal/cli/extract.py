@@ -32,6 +32,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "bag (sqlite3, MCAP) and write one row per plateau: the joints and the measurement "
         "averaged over it.",
     )
+    _add_inputs(parser)
+    _add_source(parser)
+    _add_thresholds(parser)
+    _add_split(parser)
+    add_quiet_option(parser)
+    parser.set_defaults(func=run)
+
+
+def _add_inputs(parser: argparse.ArgumentParser) -> None:
+    """The URDF, the recording, the output, the chain and the joints topic."""
     parser.add_argument("urdf", help="the robot's URDF (names the chain's joints)")
     parser.add_argument("recording", help="a ROS 1 .bag file or a ROS 2 bag folder")
     parser.add_argument(
@@ -45,6 +55,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         metavar="TOPIC",
         help="sensor_msgs/JointState topic (default /joint_states)",
     )
+
+
+def _add_source(parser: argparse.ArgumentParser) -> None:
+    """What measures the robot: a pose topic, point topics or a tf frame pair (one)."""
     source = parser.add_mutually_exclusive_group(required=True)
     source.add_argument(
         "--pose-topic",
@@ -65,6 +79,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         metavar="PARENT:CHILD",
         help="measured frame pair, looked up through /tf and /tf_static",
     )
+
+
+def _add_thresholds(parser: argparse.ArgumentParser) -> None:
+    """The plateau thresholds (rad, m, s, mm) and the measurement clock's lag (s)."""
     parser.add_argument(
         "--still-rad",
         type=positive,
@@ -108,6 +126,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="skip a plateau whose measured position moves more than MM from its mean "
         f"(default {Thresholds.still_mm})",
     )
+
+
+def _add_split(parser: argparse.ArgumentParser) -> None:
+    """The train/test split of the rows and --allow-partial."""
     split = parser.add_mutually_exclusive_group()
     split.add_argument(
         "--split-every", type=positive_int, metavar="K", help="make every K-th row split=test"
@@ -125,8 +147,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="use a damaged or truncated recording's readable messages (warns with the counts) "
         "instead of stopping",
     )
-    add_quiet_option(parser)
-    parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
