@@ -21,7 +21,8 @@ import numpy as np
 import pytest
 
 from urdfcal.cli import main
-from urdfcal.data import cells, measurements
+from urdfcal.data import cells
+from urdfcal.data import csv_text as measurements
 from urdfcal.errors import OutputError, UrdfError
 from urdfcal.output import atomic_output, atomic_write_text
 from urdfcal.report import compare

@@ -152,6 +152,7 @@ def load_chain(
     pending = np.eye(4)
     pending_names: list[str] = []
     pending_origins: list[np.ndarray] = []
+    chain = f"{base} -> {tip}"  # for messages
     for joint in path_joints:
         origin = np.eye(4) if joint.origin is None else np.asarray(joint.origin, dtype=float)
         if joint.type == "fixed":
@@ -159,62 +160,8 @@ def load_chain(
             pending_names.append(joint.name)
             pending_origins.append(origin)
             continue
-        if joint.type not in ACTUATED:
-            raise UrdfError(
-                f"{path.name}: joint '{joint.name}' on the chain {base} -> {tip} is {joint.type}; "
-                "only revolute, continuous, prismatic and fixed joints can be calibrated: "
-                "choose a chain without it (--base/--tip)"
-            )
-        if joint.mimic is not None:
-            raise UrdfError(
-                f"{path.name}: joint '{joint.name}' on the chain {base} -> {tip} mimics "
-                f"'{joint.mimic.joint}'; calibrate a chain without mimic joints "
-                "(choose --base/--tip)"
-            )
-        axis = np.array([1.0, 0.0, 0.0]) if joint.axis is None else np.asarray(joint.axis, float)
-        with np.errstate(over="ignore"):
-            norm = float(np.linalg.norm(axis))
-        if np.isinf(norm):
-            raise UrdfError(
-                f"{path.name}: joint '{joint.name}' has an <axis> too long to normalise; "
-                'give a unit vector, e.g. xyz="0 0 1"'
-            )
-        if not np.isfinite(norm) or norm < 1e-9:
-            raise UrdfError(
-                f"{path.name}: joint '{joint.name}' has a zero-length <axis> (xyz "
-                f'{" ".join(f"{v:g}" for v in axis)}); give its direction, e.g. xyz="0 0 1"'
-            )
-        if joint.type == "prismatic" and abs(norm - 1.0) > 1e-9:
-            # readers disagree on such an axis (yourdfpy moves q·axis, others q·axis/|axis|)
-            raise UrdfError(
-                f"{path.name}: prismatic joint '{joint.name}' has an <axis> of length "
-                f"{norm:.6g}; URDF readers disagree on its meaning: write the unit vector "
-                f'xyz="{" ".join(f"{v / norm:.9g}" for v in axis)}"'
-            )
-        limit = joint.limit
-        continuous = joint.type == "continuous"
-        lower = None if continuous or limit is None or limit.lower is None else float(limit.lower)
-        upper = None if continuous or limit is None or limit.upper is None else float(limit.upper)
-        if lower is not None and upper is not None and lower > upper:
-            raise UrdfError(
-                f"{path.name}: joint '{joint.name}' has <limit lower=\"{lower:g}\" "
-                f'upper="{upper:g}">, lower above upper: swap them'
-            )
         actuated.append(
-            ChainJoint(
-                name=joint.name,
-                type=ACTUATED[joint.type],
-                continuous=continuous,
-                axis=axis / norm,
-                parent_T_joint=origin,
-                prefix=pending,
-                fixed_before=tuple(pending_names),
-                fixed_origins=tuple(pending_origins),
-                parent=joint.parent,
-                child=joint.child,
-                lower=lower,
-                upper=upper,
-            )
+            _actuated(joint, origin, pending, pending_names, pending_origins, path, chain)
         )
         pending, pending_names, pending_origins = np.eye(4), [], []
     if not actuated:
@@ -231,6 +178,75 @@ def load_chain(
         tuple(pending_origins),
         document,
         urdf,
+    )
+
+
+def _actuated(
+    joint: Any,
+    origin: np.ndarray,
+    prefix: np.ndarray,
+    fixed_before: list[str],
+    fixed_origins: list[np.ndarray],
+    path: Path,
+    chain: str,
+) -> ChainJoint:
+    """The chain joint of an actuated yourdfpy ``joint`` (its ``origin`` (4, 4), m; after the
+    fixed joints ``fixed_before`` whose origins multiply to ``prefix``), its type, axis and
+    limits checked (``chain``: "base -> tip", for messages)."""
+    if joint.type not in ACTUATED:
+        raise UrdfError(
+            f"{path.name}: joint '{joint.name}' on the chain {chain} is {joint.type}; "
+            "only revolute, continuous, prismatic and fixed joints can be calibrated: "
+            "choose a chain without it (--base/--tip)"
+        )
+    if joint.mimic is not None:
+        raise UrdfError(
+            f"{path.name}: joint '{joint.name}' on the chain {chain} mimics "
+            f"'{joint.mimic.joint}'; calibrate a chain without mimic joints "
+            "(choose --base/--tip)"
+        )
+    axis = np.array([1.0, 0.0, 0.0]) if joint.axis is None else np.asarray(joint.axis, float)
+    with np.errstate(over="ignore"):
+        norm = float(np.linalg.norm(axis))
+    if np.isinf(norm):
+        raise UrdfError(
+            f"{path.name}: joint '{joint.name}' has an <axis> too long to normalise; "
+            'give a unit vector, e.g. xyz="0 0 1"'
+        )
+    if not np.isfinite(norm) or norm < 1e-9:
+        raise UrdfError(
+            f"{path.name}: joint '{joint.name}' has a zero-length <axis> (xyz "
+            f'{" ".join(f"{v:g}" for v in axis)}); give its direction, e.g. xyz="0 0 1"'
+        )
+    if joint.type == "prismatic" and abs(norm - 1.0) > 1e-9:
+        # readers disagree on such an axis (yourdfpy moves q·axis, others q·axis/|axis|)
+        raise UrdfError(
+            f"{path.name}: prismatic joint '{joint.name}' has an <axis> of length "
+            f"{norm:.6g}; URDF readers disagree on its meaning: write the unit vector "
+            f'xyz="{" ".join(f"{v / norm:.9g}" for v in axis)}"'
+        )
+    limit = joint.limit
+    continuous = joint.type == "continuous"
+    lower = None if continuous or limit is None or limit.lower is None else float(limit.lower)
+    upper = None if continuous or limit is None or limit.upper is None else float(limit.upper)
+    if lower is not None and upper is not None and lower > upper:
+        raise UrdfError(
+            f"{path.name}: joint '{joint.name}' has <limit lower=\"{lower:g}\" "
+            f'upper="{upper:g}">, lower above upper: swap them'
+        )
+    return ChainJoint(
+        name=joint.name,
+        type=ACTUATED[joint.type],
+        continuous=continuous,
+        axis=axis / norm,
+        parent_T_joint=origin,
+        prefix=prefix,
+        fixed_before=tuple(fixed_before),
+        fixed_origins=tuple(fixed_origins),
+        parent=joint.parent,
+        child=joint.child,
+        lower=lower,
+        upper=upper,
     )
 
 

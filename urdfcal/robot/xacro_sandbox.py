@@ -239,26 +239,71 @@ def _expand_here(request: dict, path: Path, limit: int) -> bytes:
     import io
 
     import xacro
-    from xacro import substitution_args
 
-    from urdfcal.robot.document import MAX_BYTES
+    sandbox = _Sandbox(request)
+    sandbox.install()
+    try:
+        xacro.init_stacks(str(path))
+        doc = sandbox.xacro_parse(io.BytesIO(base64.b64decode(request["data"])))
+        xacro.process_doc(doc, mappings=request["args"])
+        data = doc.toprettyxml(indent="  ", encoding="utf-8")
+    except Exception as exc:  # xacro raises its own and assorted Python errors
+        raise UrdfError(f"{path.name}: xacro cannot expand it ({_message(exc)})") from None
+    if len(data) > limit:
+        raise UrdfError(
+            f"{path.name}: xacro expansion is larger than {limit / 2**20:g} MB, the most "
+            "urdfcal reads (a macro that multiplies without end?)"
+        )
+    return data
 
-    roots = [Path(root) for root in request["roots"]]
-    packages: dict[str, str] = request["packages"]
 
-    def confine(filename: str, what: str) -> Path:
+class _Sandbox:
+    """The child's replacements for xacro's file reading (only regular files inside the
+    request's ``roots``), ``$(find)``, ``$(env)``/``$(optenv)``, ``load_yaml`` and
+    ``$(eval)``; :meth:`install` patches them into the ``xacro`` modules."""
+
+    def __init__(self, request: dict) -> None:
+        import xacro
+        from xacro import substitution_args
+
+        self.roots = [Path(root) for root in request["roots"]]
+        self.packages: dict[str, str] = request["packages"]
+        self.env = bool(request["env"])
+        self.xacro_parse = xacro.parse  # xacro's own, for the main document
+        self.env_value = substitution_args._eval_env if self.env else self.no_env
+        self.optenv_value = substitution_args._eval_optenv if self.env else self.no_env
+        self.loader = _yaml_loader()
+
+    def install(self) -> None:
+        """Patch xacro and its substitution_args to use this sandbox (the main document is
+        then parsed by :attr:`xacro_parse`, unchanged)."""
+        import xacro
+        from xacro import substitution_args
+
+        substitution_args._eval_find = self.find
+        substitution_args._eval = self.eval_substitution
+        if not self.env:
+            substitution_args._env = substitution_args._optenv = self.no_env
+        xacro.safe_eval = _safe_eval
+        xacro.parse = self.parse
+        xacro.load_yaml = self.load_yaml
+        symbols = xacro.create_global_symbols()  # picks up the load_yaml above
+        symbols.pop("python", None)
+        xacro._global_symbols = symbols
+
+    def confine(self, filename: str, what: str) -> Path:
         """``filename`` resolved (links followed), if inside the allowed folders."""
         real = Path(os.path.realpath(filename))
-        if not any(real.is_relative_to(root) for root in roots):
+        if not any(real.is_relative_to(root) for root in self.roots):
             raise _Refused(
                 f"{what}: {filename} is outside the xacro file's folder and the --package-dir "
                 "folders, the only places urdfcal's xacro reads"
             )
         return real
 
-    def read(filename: str, limit: int, what: str) -> bytes:
+    def read(self, filename: str, limit: int, what: str) -> bytes:
         """The bytes of a regular file inside the allowed folders, at most ``limit``."""
-        real = confine(filename, what)
+        real = self.confine(filename, what)
         if not real.exists():
             raise _Refused(f"{what}: {filename}: no such file")
         if not real.is_file():
@@ -269,51 +314,45 @@ def _expand_here(request: dict, path: Path, limit: int) -> bytes:
             raise _Refused(f"{what}: {filename} is larger than {limit // 2**20} MB")
         return data
 
-    def find(package: str) -> str:
-        if package not in packages:
+    def find(self, package: str) -> str:
+        if package not in self.packages:
             raise _Refused(
                 f"$(find {package}): package '{package}' is unknown; pass "
                 f"--package-dir {package}=DIR"
             )
-        return packages[package]
+        return self.packages[package]
 
+    @staticmethod
     def no_env(*_args, **_kwargs) -> str:
         raise _Refused("$(env ...) and $(optenv ...) are off; pass --xacro-env to read them")
 
-    def parse(inp, filename=None):
+    def parse(self, inp, filename=None):
         """xacro.parse: an included file is read inside the roots, entities refused."""
         from xml.dom import minidom
 
-        from urdfcal.robot.document import _parse
+        import xacro
+
+        from urdfcal.robot.document import MAX_BYTES, _parse
 
         if inp is None:
-            if not confine(filename, "xacro:include").exists():  # optional includes skip it
+            if not self.confine(filename, "xacro:include").exists():  # optional includes skip it
                 xacro.filestack.pop()
                 error = FileNotFoundError(2, "No such file or directory", filename)
                 raise xacro.XacroException(f"No such file or directory: {filename}", exc=error)
-            data = read(filename, MAX_BYTES, "xacro:include")
+            data = self.read(filename, MAX_BYTES, "xacro:include")
             try:
                 _parse(data, Path(filename))
             except UrdfError as exc:
                 raise _Refused(f"xacro:include: {exc}") from None
             return minidom.parseString(data)
-        return xacro_parse(inp, filename)
+        return self.xacro_parse(inp, filename)
 
-    class Loader(_yaml().SafeLoader):
-        """PyYAML's safe loader with xacro's unit tags, evaluated by the sandbox."""
+    def load_yaml(self, filename: str):
+        import xacro
 
-    for unit in xacro.ConstructUnits:
-
-        def construct(loader, node, factor=unit.value.conversion_constant):
-            value = loader.construct_scalar(node)
-            return float(_safe_eval(value, xacro._global_symbols)) * factor
-
-        Loader.add_constructor(unit.value.tag, construct)
-
-    def load_yaml(filename: str):
         filename = xacro.abs_filename_spec(filename)
-        text = read(filename, MAX_YAML_BYTES, f"load_yaml('{filename}')")
-        loader = Loader(text)
+        text = self.read(filename, MAX_YAML_BYTES, f"load_yaml('{filename}')")
+        loader = self.loader(text)
         xacro.filestack.append(filename)
         try:
             node = loader.get_single_node()
@@ -329,11 +368,13 @@ def _expand_here(request: dict, path: Path, limit: int) -> bytes:
             xacro.filestack.pop()
             xacro.all_includes.append(filename)
 
-    def eval_substitution(text: str, context: dict) -> str:
+    def eval_substitution(self, text: str, context: dict) -> str:
         """$(eval ...): checked like ${...}, with roslaunch's names."""
+        from xacro import substitution_args
+
         names = {k: v for k, v in substitution_args._eval_dict.items() if k != "__builtins__"}
         names.update(list=list, dict=dict, map=map, str=str, float=float, int=int)
-        names.update(find=find, env=env_value, optenv=optenv_value)
+        names.update(find=self.find, env=self.env_value, optenv=self.optenv_value)
         args = context.setdefault("arg", {})
         names["arg"] = lambda name: substitution_args.convert_value(
             substitution_args._eval_arg(name, args=args), "auto"
@@ -341,33 +382,23 @@ def _expand_here(request: dict, path: Path, limit: int) -> bytes:
         local = substitution_args._DictWrapper(args, names)
         return str(_safe_eval(text, {}, local))
 
-    xacro_parse = xacro.parse
-    env_value = substitution_args._eval_env if request["env"] else no_env
-    optenv_value = substitution_args._eval_optenv if request["env"] else no_env
-    substitution_args._eval_find = find
-    substitution_args._eval = eval_substitution
-    if not request["env"]:
-        substitution_args._env = substitution_args._optenv = no_env
-    xacro.safe_eval = _safe_eval
-    xacro.parse = parse
-    xacro.load_yaml = load_yaml
-    symbols = xacro.create_global_symbols()  # picks up the load_yaml above
-    symbols.pop("python", None)
-    xacro._global_symbols = symbols
 
-    try:
-        xacro.init_stacks(str(path))
-        doc = xacro_parse(io.BytesIO(base64.b64decode(request["data"])))
-        xacro.process_doc(doc, mappings=request["args"])
-        data = doc.toprettyxml(indent="  ", encoding="utf-8")
-    except Exception as exc:  # xacro raises its own and assorted Python errors
-        raise UrdfError(f"{path.name}: xacro cannot expand it ({_message(exc)})") from None
-    if len(data) > limit:
-        raise UrdfError(
-            f"{path.name}: xacro expansion is larger than {limit / 2**20:g} MB, the most "
-            "urdfcal reads (a macro that multiplies without end?)"
-        )
-    return data
+def _yaml_loader():
+    """PyYAML's safe loader with xacro's unit tags (``!degrees 90``), evaluated by the
+    sandbox."""
+    import xacro
+
+    class Loader(_yaml().SafeLoader):
+        """PyYAML's safe loader with xacro's unit tags, evaluated by the sandbox."""
+
+    for unit in xacro.ConstructUnits:
+
+        def construct(loader, node, factor=unit.value.conversion_constant):
+            value = loader.construct_scalar(node)
+            return float(_safe_eval(value, xacro._global_symbols)) * factor
+
+        Loader.add_constructor(unit.value.tag, construct)
+    return Loader
 
 
 def _yaml():
