@@ -9,6 +9,8 @@ from collections.abc import Sequence
 
 from urdfcal.errors import MeasurementError, UrdfError
 
+__all__ = ["POSE_OF", "check_column_names"]
+
 _POSITION = ("x", "y", "z")
 
 

@@ -33,6 +33,8 @@ from urdfcal.data.units import (
 )
 from urdfcal.errors import MeasurementError
 
+__all__ = ["read_configurations", "read_configurations_with_lines"]
+
 
 def read_configurations(
     path: str | os.PathLike[str],

@@ -1,5 +1,6 @@
-"""Units of the measurements CSV (rad or deg, m or mm) and the checks of read values: joint
-limits and implausibly large magnitudes (values in rad or m)."""
+"""Units of the measurements CSV (rad or deg, m or mm) and the checks of read values: the
+joints' limits (:class:`JointSpec`, what the readers need of a joint) and implausibly large
+magnitudes (values in rad or m)."""
 
 from __future__ import annotations
 
@@ -8,6 +9,8 @@ from typing import Protocol
 import numpy as np
 
 from urdfcal.errors import MeasurementError
+
+__all__ = ["JointSpec"]
 
 
 class JointSpec(Protocol):

@@ -17,6 +17,8 @@ from urdfcal.data.units import _REVOLUTE, _check_units, _from_si
 from urdfcal.errors import OutputError
 from urdfcal.model.spatial import invert_transforms
 
+__all__ = ["write_measurements"]
+
 
 def write_measurements(
     path: str | os.PathLike[str],
