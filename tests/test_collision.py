@@ -18,7 +18,8 @@ from conftest import FIXTURES, ROOT, SAMPLES
 from urdfcal.cli import main
 from urdfcal.data.measurements import read_configurations
 from urdfcal.design.collision import Cell, load_collision_model
-from urdfcal.design.plan import format_configurations, plan_d_optimal, plan_per_joint
+from urdfcal.design.configurations import format_configurations
+from urdfcal.design.plan import plan_d_optimal, plan_per_joint
 from urdfcal.errors import UrdfError
 from urdfcal.robot.chain import load_chain
 from urdfcal.simulate.truth import random_configs

@@ -12,12 +12,9 @@ from scipy.spatial.transform import Rotation
 
 from urdfcal.cli import main
 from urdfcal.data.measurements import read_configurations
-from urdfcal.design.plan import (
-    format_configurations,
-    plan_d_optimal,
-    plan_per_joint,
-    select_d_optimal,
-)
+from urdfcal.design.configurations import format_configurations
+from urdfcal.design.d_optimal import select_d_optimal
+from urdfcal.design.plan import plan_d_optimal, plan_per_joint
 from urdfcal.errors import IdentificationError
 from urdfcal.identify.closed_form import identify_closed_form
 from urdfcal.identify.jacobian import design_jacobian

@@ -13,7 +13,7 @@ from conftest import SAMPLES
 
 from urdfcal.cli import main
 from urdfcal.data.measurements import Measurements, read_measurements
-from urdfcal.design.plan import predict_accuracy
+from urdfcal.design.prediction import predict_accuracy
 from urdfcal.errors import ReportError
 from urdfcal.identify.calibrate import calibrate
 from urdfcal.model.cpc import CpcModel

@@ -23,8 +23,9 @@ import numpy as np
 
 from urdfcal import __version__, threads
 from urdfcal.api import Robot
-from urdfcal.design.plan import Plan, format_configurations, plan_d_optimal, plan_per_joint
-from urdfcal.design.plan import _Progress as PlanProgress
+from urdfcal.design.configurations import format_configurations
+from urdfcal.design.d_optimal import Progress as PlanProgress
+from urdfcal.design.plan import Plan, plan_d_optimal, plan_per_joint
 from urdfcal.errors import UrdfcalError
 from urdfcal.output import StrPath, atomic_write_text
 
