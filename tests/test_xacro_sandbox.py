@@ -403,7 +403,7 @@ def test_mesh_limits_are_checked_before_reading(tmp_path, capsys, robot_folder) 
     refused from their headers, fast; the proper mesh is read."""
     import zipfile
 
-    from urdfcal.design.collision import MAX_MESH_BYTES
+    from urdfcal.design.meshes import MAX_MESH_BYTES
 
     with zipfile.ZipFile(robot_folder / "bomb.zip", "w", zipfile.ZIP_DEFLATED) as archive:
         archive.writestr("link.stl", b"\0" * (MAX_MESH_BYTES + 2**20))
