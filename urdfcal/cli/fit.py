@@ -24,7 +24,7 @@ from urdfcal.cli.common import (
 )
 from urdfcal.model.frames import MEASURED_FRAMES
 from urdfcal.progress import Progress
-from urdfcal.report.report import format_summary
+from urdfcal.report.summary import format_summary
 from urdfcal.robot.overlay import FORMATS as OVERLAY_FORMATS
 
 LOSSES = ("linear", "huber", "soft_l1", "cauchy")

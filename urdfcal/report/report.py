@@ -1,4 +1,4 @@
-"""The ``fit`` report: a JSON-ready dict and a short text summary.
+"""The ``fit`` report: a JSON-ready dict (its text summary: :mod:`urdfcal.report.summary`).
 
 Matrices and offsets in the report are in metres and radians (URDF units); changes and
 residuals are in millimetres and degrees, as their keys say.
@@ -13,12 +13,9 @@ from scipy.spatial.transform import Rotation
 
 from urdfcal import __version__
 from urdfcal.identify.calibrate import Calibration
-from urdfcal.identify.diagnostics import robust_loss_helps
 from urdfcal.model.cpc import UrdfOrigins
 from urdfcal.model.frames import turn_and_slide
 from urdfcal.report.ranges import (
-    format_prediction,
-    format_ranges,
     predict_over_limits,
     train_ranges,
 )
@@ -120,7 +117,59 @@ def build_report(
     """The JSON report of a fit (see README, "Report"); ``compensation_base`` (4, 4): the
     world_T_base of the compensation's exported URDF, when there is one."""
     cal = calibration
-    report: dict = {
+    report = _report_head(chain, cal, exported, train, test, inputs, method, warnings)
+    if cal.compensation is not None:
+        report["compensation"] = compensation_report(cal, compensation_base)
+    breakdowns = residual_breakdowns(cal, test)
+    if breakdowns:
+        report["residuals"]["test_by"] = breakdowns
+    if cal.dropped:
+        report["dropped_rows"] = [dict(o) for o in cal.dropped]
+    if cal.verdict is not None:
+        report["judgement"] = cal.verdict.report()
+    if exported.tip_T_measured is not None:
+        report["tip_T_measured"] = exported.tip_T_measured.tolist()
+    contact = getattr(train, "contact_kind", None) is not None
+    if contact:
+        report.update(contact_report(cal, exported.world_T_base))
+    report["notes"] = _notes(chain, cal, exported, train, report["frames"], contact)
+    if cal.targets is not None and not contact:
+        report["targets"] = {
+            tid: {"tip_xyz_m": t.tolist(), "nominal_fit_tip_xyz_m": n.tolist()}
+            for tid, t, n in zip(train.target_ids, cal.targets, cal.nominal_targets)
+        }
+    if cal.closed_form is not None:
+        report["closed_form"] = [
+            {
+                "joint": f.name,
+                "pairs": f.pairs,
+                "max_motion": f.max_motion,
+                "rms_axis_residual": f.rms_axis_residual,
+            }
+            for f in cal.closed_form.joints
+        ]
+    if cal.refinement is not None:
+        report["refinement"] = refinement_report(cal.refinement, train, test)
+    report["joint_ranges"] = [r.as_dict() for r in train_ranges(chain, train.q)]
+    if cal.refinement is not None:  # the covariance comes from the least squares
+        predicted = predict_over_limits(cal.refinement.predicted_position_std, chain, train.q)
+        report["prediction"] = predicted.as_dict()  # of the written URDF (no compliance)
+    return report
+
+
+def _report_head(
+    chain: Chain,
+    cal: Calibration,
+    exported: UrdfOrigins,
+    train,
+    test,
+    inputs: dict,
+    method: str,
+    warnings: list[str],
+) -> dict:
+    """The report's first keys, in order: version, inputs, chain, data, method,
+    world_T_base (4, 4, m), frames, joints, residuals (mm, deg) and model."""
+    return {
         "urdfcal_version": __version__,
         "inputs": inputs,
         "chain": {"base": chain.base, "tip": chain.tip, "joints": chain.names},
@@ -156,22 +205,20 @@ def build_report(
         },
         "model": model_report(cal),
     }
-    if cal.compensation is not None:
-        report["compensation"] = compensation_report(cal, compensation_base)
-    breakdowns = residual_breakdowns(cal, test)
-    if breakdowns:
-        report["residuals"]["test_by"] = breakdowns
-    if cal.dropped:
-        report["dropped_rows"] = [dict(o) for o in cal.dropped]
-    if cal.verdict is not None:
-        report["judgement"] = cal.verdict.report()
-    if exported.tip_T_measured is not None:
-        report["tip_T_measured"] = exported.tip_T_measured.tolist()
-    contact = getattr(train, "contact_kind", None) is not None
-    notes = [contact_note(chain, cal) if contact else frames_note(chain, report["frames"])]
-    if contact:
-        report.update(contact_report(cal, exported.world_T_base))
-    elif train.poses is None:
+
+
+def _notes(
+    chain: Chain,
+    cal: Calibration,
+    exported: UrdfOrigins,
+    train,
+    frames: dict,
+    contact: bool,
+) -> list[str]:
+    """The report's notes: what the frames (or the contacts) leave to world_T_base, what
+    position data cannot show, and what a tip link without a tool offset means."""
+    notes = [contact_note(chain, cal) if contact else frames_note(chain, frames)]
+    if not contact and train.poses is None:
         notes.append(
             "tool orientation: not observable from position data; the tip frame keeps its "
             "nominal orientation relative to the last link"
@@ -188,29 +235,7 @@ def build_report(
                 f"the <axis> of {last} is rewritten: the measured {chain.tip} frame is tilted "
                 "to that joint's axis, and only the axis can hold the tilt"
             )
-    report["notes"] = notes
-    if cal.targets is not None and not contact:
-        report["targets"] = {
-            tid: {"tip_xyz_m": t.tolist(), "nominal_fit_tip_xyz_m": n.tolist()}
-            for tid, t, n in zip(train.target_ids, cal.targets, cal.nominal_targets)
-        }
-    if cal.closed_form is not None:
-        report["closed_form"] = [
-            {
-                "joint": f.name,
-                "pairs": f.pairs,
-                "max_motion": f.max_motion,
-                "rms_axis_residual": f.rms_axis_residual,
-            }
-            for f in cal.closed_form.joints
-        ]
-    if cal.refinement is not None:
-        report["refinement"] = refinement_report(cal.refinement, train, test)
-    report["joint_ranges"] = [r.as_dict() for r in train_ranges(chain, train.q)]
-    if cal.refinement is not None:  # the covariance comes from the least squares
-        predicted = predict_over_limits(cal.refinement.predicted_position_std, chain, train.q)
-        report["prediction"] = predicted.as_dict()  # of the written URDF (no compliance)
-    return report
+    return notes
 
 
 def contact_note(chain: Chain, cal: Calibration) -> str:
@@ -425,177 +450,3 @@ def refinement_report(result, train, test) -> dict:
                 "max": float(np.max(std)),
             }
     return out
-
-
-def _contact_lines(report: dict) -> str:
-    """The probe and the planes / points of a contact fit, with their stds, as text."""
-
-    def mm(values) -> str:
-        return " ".join("?" if v is None else f"{v * 1000:.4f}" for v in values)
-
-    tip = report["chain"]["tip"]
-    lines = [
-        f"probe (in {tip}): {mm(report['probe_xyz_m'])} mm, std {mm(report['probe_std_m'])} mm"
-    ]
-    for cid, plane in report.get("planes", {}).items():
-        std = plane["std"]
-        tilt = "?" if std["tilt_deg"] is None else f"{std['tilt_deg']:.4f}"
-        offset = "?" if std["offset_m"] is None else f"{std['offset_m'] * 1000:.4f}"
-        normal = " ".join(f"{v:+.6f}" for v in plane["normal"])
-        lines.append(
-            f"  plane {cid}: normal {normal}, offset {plane['offset_m'] * 1000:.4f} mm "
-            f"(std {tilt} deg, {offset} mm)"
-        )
-    for cid, point in report.get("points", {}).items():
-        lines.append(f"  point {cid}: {mm(point['xyz_m'])} mm (std {mm(point['std_m'])} mm)")
-    return "\n".join(lines)
-
-
-def format_summary(report: dict, *, angle_unit: str = "rad", length_unit: str = "m") -> str:
-    """A short human-readable summary: per-joint changes and before/after residuals, the
-    train ranges (joint values in ``angle_unit`` and ``length_unit``) and the predicted
-    accuracy."""
-    lines = [
-        f"method: {report['method']['path']} ({report['method']['reason']})",
-        "",
-        f"{'joint':<28} {'type':<10} {'Δ origin mm':>12} {'Δ rot deg':>10} {'axis tilt deg':>13}",
-    ]
-    kind = report["data"]["kind"]
-    for k, j in enumerate(report["joints"]):
-        c = j["change"]
-        if k == 0 and kind in ("plane", "point"):
-            lines.append(
-                f"{j['name']:<28} {j['type']:<10} kept nominal: not separable from where the "
-                f"{kind}s are (see the note below)"
-            )
-            continue
-        if c.get("in_world_T_base"):
-            lines.append(
-                f"{j['name']:<28} {j['type']:<10} in world_T_base: not separable from the "
-                "measurement frame (see the note below)"
-            )
-            continue
-        lines.append(
-            f"{j['name']:<28} {j['type']:<10} {c['translation_mm']:>12.3f} "
-            f"{c['rotation_deg']:>10.4f} {c['axis_deg']:>13.4f}"
-        )
-    lines += [
-        "",
-        f"{'residuals':<28} {'rows':>6} {'mean mm':>9} {'rms mm':>9} {'max mm':>9} "
-        f"{'mean deg':>9} {'max deg':>9}",
-    ]
-    compensated = "compensated" in report["residuals"]["train"]
-    labels = {
-        "nominal": "nominal",
-        "calibrated": "calibrated URDF alone" if compensated else "calibrated",
-        "compensated": "compensated URDF+term",
-    }
-
-    def row(label: str, entry: dict | None) -> None:
-        if entry is None or entry["position_mm"] is None:
-            return
-        p, o = entry["position_mm"], entry["orientation_deg"]
-        ori = f"{o['mean']:>9.4f} {o['max']:>9.4f}" if o else f"{'-':>9} {'-':>9}"
-        lines.append(
-            f"{label:<28} {p['count']:>6d} {p['mean']:>9.4f} {p['rms']:>9.4f} "
-            f"{p['max']:>9.4f} {ori}"
-        )
-        camera = entry.get("camera_mm")
-        if camera:
-            lines.append(
-                "  in the camera frame, rms x, y, z "
-                + ", ".join(f"{camera[a]['rms']:.4f}" for a in "xyz")
-                + f" mm; 3-D mean {camera['total']['mean']:.4f} mm"
-            )
-
-    for split in ("train", "test"):
-        for which, label in labels.items():
-            row(f"{split} {label}", report["residuals"][split].get(which))
-    by = report["residuals"].get("test_by", {})
-    if by:
-        lines.append("held-out, calibrated, by target / plane / point / group:")
-    for tid, entry in by.get("target", {}).items():
-        row(f"  target {tid}", entry)
-    for kind in ("plane", "point"):
-        for cid, entry in by.get(kind, {}).items():
-            row(f"  {kind} {cid}", entry)
-    for value, entry in by.get("group", {}).items():
-        row(f"  {value} nominal"[:28], entry["nominal"])
-        row(f"  {value} calibrated"[:28], entry["calibrated"])
-        if "compensated" in entry:
-            row(f"  {value} compensated"[:28], entry["compensated"])
-    model = report.get("model", {})
-    if model.get("decision"):
-        effective = model.get("effective_parameters")
-        count = (
-            f"; {model['parameters']} parameters, {effective:.1f} effective"
-            if effective is not None and "parameters" in model
-            else ""
-        )
-        lines += ["", f"model: {model['decision']}{count}"]
-    terms = report.get("compensation", {}).get("compliance_terms", {})
-    if terms:
-        lines.append(
-            "  compensation (not in the -o URDF: fit --compensation writes it with its own "
-            "URDF; urdfcal compensate applies it):"
-        )
-    for name, term in terms.items():
-        lines.append(
-            f"    compliance {name}: {term['deg_per_nm']:.4g} ± {term['std_deg_per_nm']:.2g} "
-            "deg/N·m"
-        )
-    if report.get("dropped_rows"):
-        rows = ", ".join(str(o["line"]) for o in report["dropped_rows"][:10])
-        lines.append(f"  dropped outliers (file lines): {rows}")
-    if report.get("joint_ranges"):
-        lines += [
-            "",
-            *format_ranges(report["joint_ranges"], angle_unit=angle_unit, length_unit=length_unit),
-        ]
-    if report.get("prediction"):
-        lines += format_prediction(report["prediction"])
-    if report.get("tip_T_measured") is not None:
-        xyz, rpy = origin_from_transform(np.array(report["tip_T_measured"]))
-        lines += [
-            "",
-            f"tip_T_measured (the measured frame in {report['chain']['tip']}): xyz "
-            f"{' '.join(f'{v:.6f}' for v in xyz)} m, rpy {' '.join(f'{v:.6f}' for v in rpy)} rad",
-        ]
-    if report.get("probe_xyz_m") is not None:
-        lines += ["", _contact_lines(report)]
-    if report.get("notes"):
-        lines += [""] + [f"note: {text}" for text in report["notes"]]
-    ref = report.get("refinement")
-    if ref:
-        lines.append("")
-        axes = ref.get("sigma_mm_camera")
-        sig = (
-            "σ camera x, y, z = " + ", ".join(f"{axes[a]:.4g}" for a in "xyz") + " mm"
-            if axes
-            else f"σ = {ref['sigma_mm']:.4g} mm"
-        ) + (f", {ref['sigma_deg']:.4g} deg" if ref.get("sigma_deg") is not None else "")
-        lines.append(
-            "least squares: "
-            f"{'converged' if ref['converged'] else 'NOT CONVERGED: ' + ref['message']}; "
-            f"{sig} ({'estimated' if ref['sigma_estimated'] else 'given'}); rank {ref['rank']}/"
-            f"{ref['parameters']}, condition {ref['condition']:.3g}"
-        )
-        for text in ref["unidentifiable"]:
-            lines.append(f"  not identifiable: {text}")
-        if ref["outliers"]:
-            rows = ", ".join(str(o["line"]) for o in ref["outliers"][:10])
-            more = "" if len(ref["outliers"]) <= 10 else f" and {len(ref['outliers']) - 10} more"
-            hint = robust_loss_helps(
-                [o["normalised_residual"] for o in ref["outliers"]],
-                ref.get("outlier_threshold", 3.0),
-                report["data"]["rows"]["train"],
-            )
-            lines.append(
-                f"  outliers (file lines): {rows}{more}; they are kept in the fit"
-                + (
-                    " (--loss huber limits their pull)"
-                    if hint and ref.get("loss") == "linear"
-                    else ""
-                )
-            )
-    return "\n".join(lines)
