@@ -18,11 +18,11 @@ from urdfcal.identify.closed_form import base_by_svd
 from urdfcal.identify.registration import base_and_targets_from_points, base_from_tip_points
 from urdfcal.model.cpc import CpcModel
 from urdfcal.model.spatial import rotations_from_rotvecs
+from urdfcal.report.base_report import read_base_report
 from urdfcal.report.compare import (
     ReportError,
     angle_between,
     origin_differences,
-    read_base_report,
     rotation_angles,
     tip_difference,
 )

@@ -33,14 +33,8 @@ from urdfcal.identify.registration import (
     base_from_tip_poses,
 )
 from urdfcal.output import StrPath, atomic_write_text
-from urdfcal.report.compare import (
-    BaseReport,
-    ReportError,
-    RowResiduals,
-    read_base_report,
-    residual_summaries,
-    row_residuals,
-)
+from urdfcal.report.base_report import BaseReport, read_base_report
+from urdfcal.report.compare import ReportError, RowResiduals, residual_summaries, row_residuals
 from urdfcal.report.ranges import format_excess, outside_train_ranges
 
 if TYPE_CHECKING:

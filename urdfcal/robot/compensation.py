@@ -31,7 +31,7 @@ from urdfcal.data.measurements import _detect_delimiter, _from_si, _read_joint_t
 from urdfcal.errors import CompensationError, MeasurementError
 from urdfcal.identify.compliance import Compliance, GravityModel
 from urdfcal.inputs import read_input, require_file
-from urdfcal.report.compare import BaseReport
+from urdfcal.report.base_report import BaseReport
 from urdfcal.robot.chain import Chain
 
 __all__ = [
