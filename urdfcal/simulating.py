@@ -414,15 +414,8 @@ def _camera(
 
 def _contact(robot: Robot, o: SimulateOptions) -> Simulation:
     """The plane and point kinds: a touch probe on plates, or on fixed points."""
-    from urdfcal.data.cells import format_cells
-    from urdfcal.design.contact_poses import (
-        DEFAULT_PROBE,
-        plane_contacts,
-        point_contacts,
-        random_plates,
-        random_points,
-        spread_counts,
-    )
+    from urdfcal.design.contact_poses import DEFAULT_PROBE
+    from urdfcal.simulate.contact import simulate_contacts
 
     chain = robot.chain
     plane = o.kind == "plane"
@@ -438,55 +431,25 @@ def _contact(robot: Robot, o: SimulateOptions) -> Simulation:
     rng = np.random.default_rng(o.seed)
     truth = perturb_robot(chain, rng, offset_mm=o.offset_mm, angle_deg=o.tilt_deg)
     probe = np.array(o.probe if o.probe is not None else DEFAULT_PROBE, dtype=float)
-    sigma_m = (o.sigma_mm or 0.0) / 1000.0
-    split_counts = [
-        (spread_counts(rows, count), "train"),
-        (spread_counts(o.test, count), "test"),
-    ]
-    comment = _truth_comment(o, robot)
-    if plane:
-        plates = random_plates(truth.chain, probe, count, rng, size=o.plate_size, margin=o.margin)
-        ids = tuple(plate.id for plate in plates)
-        pieces = [
-            (
-                plane_contacts(
-                    truth.chain, probe, plates, c, rng, margin=o.margin, sigma_m=sigma_m
-                ),
-                s,
-            )
-            for c, s in split_counts
-            if c.sum()
-        ]
-        cells = format_cells(plates=plates, probe=probe, comment=comment)
-    else:
-        points = random_points(truth.chain, probe, count, rng, margin=o.margin)
-        ids = tuple(f"P{k + 1}" for k in range(count))
-        pieces = [
-            (
-                point_contacts(
-                    truth.chain,
-                    probe,
-                    points,
-                    c,
-                    rng,
-                    margin=o.margin,
-                    sigma_m=sigma_m,
-                    ids=list(ids),
-                ),
-                s,
-            )
-            for c, s in split_counts
-            if c.sum()
-        ]
-        cells = format_cells(points=points, point_ids=ids, probe=probe, comment=comment)
-    q = np.concatenate([c.q for c, _ in pieces])
-    q = add_joint_noise(chain, q, rng, o.joint_noise_deg or 0.0, o.joint_noise_mm or 0.0)
+    session = simulate_contacts(
+        truth.chain,
+        o.kind,
+        probe,
+        count,
+        (rows, o.test),
+        rng,
+        plate_size=o.plate_size,
+        margin=o.margin,
+        sigma_m=(o.sigma_mm or 0.0) / 1000.0,
+        comment=_truth_comment(o, robot),
+    )
+    q = add_joint_noise(chain, session.q, rng, o.joint_noise_deg or 0.0, o.joint_noise_mm or 0.0)
     data = Measurements.of_rows(
         chain.joints,
         q,
-        split=np.concatenate([np.full(len(c.q), s) for c, s in pieces]),
-        contact=np.concatenate([c.contact for c, _ in pieces]),
-        contact_ids=ids,
+        split=session.split,
+        contact=session.contact,
+        contact_ids=session.ids,
         contact_kind=o.kind,
     )
     noise = (
@@ -505,9 +468,9 @@ def _contact(robot: Robot, o: SimulateOptions) -> Simulation:
         f"+ {o.test} test rows",
         noise,
         "true probe on the tip link (m): " + " ".join(repr(float(v)) for v in probe),
-        *_cell_comments(cells),
+        *_cell_comments(session.cells),
     ]
-    return Simulation(robot, o, truth, data, tuple(comments), cells)
+    return Simulation(robot, o, truth, data, tuple(comments), session.cells)
 
 
 def _truth_comment(o: SimulateOptions, robot: Robot) -> str:
