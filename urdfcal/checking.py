@@ -190,19 +190,7 @@ def check(
     reference = Reference() if reference is None else reference
     chain, report, compensation = robot.chain, reference.report, reference.compensation
     warnings = list(data.warnings)
-    q = data.q
-    if compensation is not None:
-        if data.contact_kind is not None:
-            raise ReportError(
-                f"{reference.compensation_path}: a compensation comes from a tracker fit; "
-                f"these are {data.kind} contact data"
-            )
-        q = compensation.compliance.deflect(q)
-        if not _same_file(robot.source, compensation.urdf):
-            warnings.append(
-                f"{robot.source} is not the URDF of {reference.compensation_path} "
-                f"({compensation.urdf.name}), whose geometry was fitted with the term"
-            )
+    q = data.q if compensation is None else _deflected(robot, data, reference, warnings)
     assert chain.document is not None
     base_T_tip = torch_fk(chain.document, chain.base, chain.tip, q)
     cross_check = _largest_difference(base_T_tip, chain, q)
@@ -241,15 +229,9 @@ def check(
         chosen = residuals.split == split
         if not chosen.any():
             raise MeasurementError(f"{data.path}: no {split} rows (see its split column)")
-        residuals = residuals.select(chosen)
+        residuals, checked = residuals.select(chosen), checked[chosen]
         groups = None if groups is None else groups[chosen]
-        checked = checked[chosen]
-    if report is not None and report.ranges:  # where the calibrated URDF extrapolates
-        outside, excess = outside_train_ranges(report.ranges, chain.names, checked)
-        if excess:
-            units = {"angle_unit": angle_unit, "length_unit": length_unit}
-            text = format_excess(excess, int(outside.sum()), len(checked), **units)
-            warnings.append(f"{text} (train ranges from {reference.report_path})")
+    warnings += _range_warnings(reference, chain.names, checked, angle_unit, length_unit)
     return CheckResult(
         robot,
         data,
@@ -263,6 +245,43 @@ def check(
         reference,
         tip_T_measured,
     )
+
+
+def _range_warnings(
+    reference: Reference, names: list[str], q: np.ndarray, angle_unit: str, length_unit: str
+) -> list[str]:
+    """Where the calibrated URDF extrapolates: a warning (a list of 0 or 1) on the scored
+    joint values ``q`` (N, n), rad or m, outside the report's train ranges."""
+    report = reference.report
+    if report is None or not report.ranges:
+        return []
+    outside, excess = outside_train_ranges(report.ranges, names, q)
+    if not excess:
+        return []
+    units = {"angle_unit": angle_unit, "length_unit": length_unit}
+    text = format_excess(excess, int(outside.sum()), len(q), **units)
+    return [f"{text} (train ranges from {reference.report_path})"]
+
+
+def _deflected(
+    robot: Robot, data: Measurements, reference: Reference, warnings: list[str]
+) -> np.ndarray:
+    """The joint values (N, n) of tracker ``data`` deflected by the reference's compliance
+    term (rad or m); a warning when ``robot`` is not the compensation's URDF. Contact data
+    are refused (ReportError): a compensation comes from a tracker fit."""
+    compensation = reference.compensation
+    assert compensation is not None
+    if data.contact_kind is not None:
+        raise ReportError(
+            f"{reference.compensation_path}: a compensation comes from a tracker fit; "
+            f"these are {data.kind} contact data"
+        )
+    if not _same_file(robot.source, compensation.urdf):
+        warnings.append(
+            f"{robot.source} is not the URDF of {reference.compensation_path} "
+            f"({compensation.urdf.name}), whose geometry was fitted with the term"
+        )
+    return compensation.compliance.deflect(data.q)
 
 
 def _contact_geometry(
