@@ -31,6 +31,7 @@ LOSSES = ("linear", "huber", "soft_l1", "cauchy")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
+    """The ``fit`` command and its flags (in the order of ``urdfcal fit --help``)."""
     parser = sub.add_parser(
         "fit",
         help="identify the kinematics from measurements and write a corrected URDF",
@@ -51,6 +52,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--force", action="store_true", help="overwrite existing outputs")
     add_chain_options(parser)
     add_unit_options(parser)
+    _add_frame_options(parser)
+    _add_noise_options(parser)
+    _add_model_options(parser)
+    _add_row_options(parser)
+    _add_output_options(parser)
+    _add_contact_options(parser)
+    add_quiet_option(parser)
+    parser.set_defaults(func=run)
+
+
+def _add_frame_options(parser: argparse.ArgumentParser) -> None:
+    """The method and the frames: --method, --world-T-base, --measured-frame, --pose-of."""
     parser.add_argument(
         "--method",
         choices=api.METHODS,
@@ -74,6 +87,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "joints keep their origins (pose data)",
     )
     add_pose_of_option(parser)
+
+
+def _add_noise_options(parser: argparse.ArgumentParser) -> None:
+    """Held readings and noise: --group-tol, --sigma-mm, --sigma-deg, --loss,
+    --outlier-threshold."""
     parser.add_argument(
         "--group-tol",
         type=positive,
@@ -107,6 +125,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         metavar="K",
         help="list rows whose normalised residual exceeds K (default 3)",
     )
+
+
+def _add_model_options(parser: argparse.ArgumentParser) -> None:
+    """The parameter set: --model, the priors, --free, --fix, --compliance, --compensation."""
     parser.add_argument(
         "--model",
         choices=api.MODELS,
@@ -161,6 +183,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "(PATH with .urdf), for a controller that applies it (`urdfcal compensate`); an "
         "error when no term is found",
     )
+
+
+def _add_row_options(parser: argparse.ArgumentParser) -> None:
+    """Which rows count: --drop-outliers, --group-column, the two overrides, --holdout, --seed."""
     parser.add_argument(
         "--drop-outliers",
         action="store_true",
@@ -190,6 +216,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="hold out a random fraction F of the train rows for validation",
     )
     parser.add_argument("--seed", type=int, default=0, help="seed for --holdout (default 0)")
+
+
+def _add_output_options(parser: argparse.ArgumentParser) -> None:
+    """More outputs: --plot, --overlay, --overlay-format."""
     parser.add_argument(
         "--plot",
         metavar="PATH",
@@ -210,6 +240,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "Robots' calibration YAML, for ur_description's kinematics_params; the last joint's "
         "zero and slide keep the tool joints nominal where the fit allows) (default urdfcal)",
     )
+
+
+def _add_contact_options(parser: argparse.ArgumentParser) -> None:
+    """Plane / point contact data: --probe, --known-length."""
     parser.add_argument(
         "--probe",
         type=_probe,
@@ -225,8 +259,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "their mean normal; parallel faces) or points A and B, measured independently: fixes "
         "the scale, which contact data cannot see on an arm without prismatic joints",
     )
-    add_quiet_option(parser)
-    parser.set_defaults(func=run)
 
 
 def _probe(text: str) -> np.ndarray:

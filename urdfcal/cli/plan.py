@@ -25,6 +25,7 @@ from urdfcal.progress import Progress
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
+    """The ``plan`` command and its flags (in the order of ``urdfcal plan --help``)."""
     parser = sub.add_parser(
         "plan",
         help="choose the joint configurations to measure, and predict the accuracy",
@@ -39,6 +40,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "-o", "--output", type=file_name, help="configurations CSV to write (not with --check)"
     )
     add_chain_options(parser)
+    _add_pose_options(parser)
+    _add_contact_options(parser)
+    _add_collision_options(parser)
+    parser.add_argument("--force", action="store_true", help="overwrite an existing output")
+    add_quiet_option(parser)
+    parser.set_defaults(func=run)
+
+
+def _add_pose_options(parser: argparse.ArgumentParser) -> None:
+    """The tracker plan: --per-joint or --random, candidates, margin, seed, noise, units."""
     poses = parser.add_mutually_exclusive_group()
     poses.add_argument(
         "--per-joint",
@@ -100,6 +111,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default="m",
         help="unit of the prismatic joint columns written (default m)",
     )
+
+
+def _add_contact_options(parser: argparse.ArgumentParser) -> None:
+    """The group of the plane and point contact kinds: --kind, --cells, --rows, --probe."""
     contact = parser.add_argument_group("plane and point contact (--kind plane|point)")
     contact.add_argument(
         "--kind",
@@ -129,6 +144,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="the nominal probe point on the tip link, m (default: the cell file's probe, "
         "else the tip link origin)",
     )
+
+
+def _add_collision_options(parser: argparse.ArgumentParser) -> None:
+    """The group of the collision check and its cell: --avoid-collisions, --check,
+    --clearance, --floor, --keep-out, --ignore-missing-meshes."""
     collisions = parser.add_argument_group("collisions")
     collisions.add_argument(
         "--avoid-collisions",
@@ -174,9 +194,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="check with the remaining geometry when a collision mesh file is missing "
         "(a warning names it) instead of stopping",
     )
-    parser.add_argument("--force", action="store_true", help="overwrite an existing output")
-    add_quiet_option(parser)
-    parser.set_defaults(func=run)
 
 
 def finite(text: str) -> float:

@@ -27,6 +27,7 @@ from urdfcal.simulating import (
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
+    """The ``simulate`` command and its flags (in the order of ``urdfcal simulate --help``)."""
     parser = sub.add_parser(
         "simulate",
         help="make synthetic measurements of a randomly perturbed robot",
@@ -43,6 +44,17 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--true-urdf", type=file_name, metavar="PATH", help="also write the true robot's URDF"
     )
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    _add_pose_options(parser)
+    _add_noise_options(parser)
+    _add_camera_options(parser)
+    _add_kind_options(parser)
+    _add_contact_options(parser)
+    parser.add_argument("--force", action="store_true", help="overwrite existing outputs")
+    parser.set_defaults(func=run)
+
+
+def _add_pose_options(parser: argparse.ArgumentParser) -> None:
+    """Where to measure: --per-joint, --random or --poses, and --test."""
     poses = parser.add_mutually_exclusive_group()
     poses.add_argument(
         "--per-joint",
@@ -65,6 +77,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         metavar="N",
         help="extra random held-out poses, split=test (default 32)",
     )
+
+
+def _add_noise_options(parser: argparse.ArgumentParser) -> None:
+    """The tracker's noise (--noise-deg, --noise-mm) and the true robot's errors
+    (--offset-mm, --tilt-deg)."""
     parser.add_argument(
         "--noise-deg",
         type=non_negative,
@@ -90,6 +107,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default=0.5,
         help="true robot: origin rotations (tilts, zero offsets) up to this (default 0.5)",
     )
+
+
+def _add_camera_options(parser: argparse.ArgumentParser) -> None:
+    """The group of the camera kind: its mount and its view."""
     camera = parser.add_argument_group("--kind camera")
     camera.add_argument(
         "--mount-mm",
@@ -115,6 +136,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     camera.add_argument(
         "--far-m", type=positive, default=1.0, help="farthest marker distance (default 1.0)"
     )
+
+
+def _add_kind_options(parser: argparse.ArgumentParser) -> None:
+    """What is measured: --position-only or --targets, --margin, --kind."""
     kind = parser.add_mutually_exclusive_group()
     kind.add_argument("--position-only", action="store_true", help="measure the tip origin only")
     kind.add_argument(
@@ -139,6 +164,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "fixed in the cell (the world frame), rows written as world-in-tip poses (fit "
         "--pose-of world-in-tip --measured-frame estimate)",
     )
+
+
+def _add_contact_options(parser: argparse.ArgumentParser) -> None:
+    """The group of the plane and point contact kinds: plates or points, rows, probe, noise."""
     contact = parser.add_argument_group("plane and point contact (--kind plane|point)")
     contact.add_argument(
         "--planes", type=positive_int, metavar="K", help="random plates in reach (default 4)"
@@ -190,8 +219,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         metavar="PATH",
         help="also write the true plates or points and probe (YAML, as plan --cells reads it)",
     )
-    parser.add_argument("--force", action="store_true", help="overwrite existing outputs")
-    parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
