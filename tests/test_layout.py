@@ -1,5 +1,6 @@
 """The package layout (issue 19): imports run one way, ``cli`` → ``api`` → the stage folders,
-with no circle among the modules' import-time (module-level) imports."""
+with no circle among the modules' import-time (module-level) imports; and the size rule: no
+module over 500 lines, no function (methods and nested functions too) over 80."""
 
 from __future__ import annotations
 
@@ -182,3 +183,141 @@ def test_imports_run_one_way():
             if target.startswith("urdfcal.cli") or (in_stage and target.startswith(api)):
                 offenders.append(f"{name} -> {target}")
     assert offenders == []
+
+
+# --- the size rule ---------------------------------------------------------------------------
+
+MAX_MODULE_LINES = 500
+MAX_FUNCTION_LINES = 80  # from the ``def`` line to the last, docstring included
+
+#: Today's offenders outside the refactor of design/, report/, simulating, checking and the
+#: fit / plan / simulate parsers, each with its current size as its ceiling (it may shrink,
+#: not grow). Their own refactors (r-data: data/, robot/chain.py, robot/xacro_sandbox.py,
+#: cli/extract.py; r-identify: identify/, api.py, model/cpc.py) bring them under the rule:
+#: remove an entry once its module or function obeys it (the stale-entry test says when).
+ALLOWED_MODULES: dict[str, int] = {
+    "data/extract.py": 992,
+    "data/measurements.py": 1309,
+    "identify/calibrate.py": 943,
+    "identify/contact.py": 753,
+    "identify/judge.py": 584,
+    "identify/least_squares.py": 625,
+    "model/cpc.py": 691,
+}
+ALLOWED_FUNCTIONS: dict[tuple[str, str], int] = {
+    ("api.py", "fit"): 104,
+    ("cli/extract.py", "add_parser"): 103,
+    ("data/extract.py", "extract"): 105,
+    ("data/extract.py", "_read_bag"): 111,
+    ("data/measurements.py", "read_measurements"): 136,
+    ("data/measurements.py", "Measurements.from_arrays"): 130,
+    ("identify/calibrate.py", "calibrate"): 154,
+    ("identify/calibrate.py", "_calibrate_tracker"): 226,
+    ("identify/calibrate.py", "_calibrate_contact"): 102,
+    ("identify/calibrate.py", "_with_compliance"): 107,
+    ("identify/contact.py", "_solve"): 92,
+    ("identify/contact.py", "refine_contact"): 166,
+    ("identify/jacobian.py", "design_jacobian"): 95,
+    ("identify/judge.py", "judge_fit"): 101,
+    ("identify/least_squares.py", "refine"): 145,
+    ("model/cpc.py", "urdf_from_cpc"): 88,
+    ("robot/chain.py", "load_chain"): 103,
+    ("robot/xacro_sandbox.py", "_expand_here"): 135,
+}
+
+_Defs = (ast.FunctionDef, ast.AsyncFunctionDef)
+
+
+def _functions(tree: ast.AST, prefix: str = "") -> list[tuple[str, int]]:
+    """(qualified name, lines) of every function under ``tree``: ``Class.method``,
+    ``outer.inner`` for nested ones; lines from the ``def`` to the last, docstring included."""
+    found = []
+    for node in ast.iter_child_nodes(tree):
+        name = f"{prefix}{getattr(node, 'name', '')}"
+        if isinstance(node, _Defs):
+            found.append((name, node.end_lineno - node.lineno + 1))
+        if isinstance(node, (*_Defs, ast.ClassDef)):
+            found += _functions(node, f"{name}.")
+        else:
+            found += _functions(node, prefix)
+    return found
+
+
+def size_offenders(
+    package: Path,
+    allowed_modules: dict[str, int] | None = None,
+    allowed_functions: dict[tuple[str, str], int] | None = None,
+) -> list[str]:
+    """Every module of ``package`` (a folder, searched recursively) over MAX_MODULE_LINES
+    lines and every function over MAX_FUNCTION_LINES, as ``path: N lines`` and
+    ``path:line name: N lines`` (paths relative to ``package``); an allowed one only when it
+    exceeds its ceiling (which the message then gives)."""
+    allowed_modules = allowed_modules or {}
+    allowed_functions = allowed_functions or {}
+    found = []
+    for path in sorted(package.rglob("*.py")):
+        relative = path.relative_to(package).as_posix()
+        text = path.read_text(encoding="utf-8")
+        lines, limit = len(text.splitlines()), allowed_modules.get(relative, MAX_MODULE_LINES)
+        if lines > limit:
+            found.append(f"{relative}: {lines} lines (at most {limit})")
+        for name, size in _functions(ast.parse(text)):
+            limit = allowed_functions.get((relative, name), MAX_FUNCTION_LINES)
+            if size > limit:
+                found.append(f"{relative} {name}: {size} lines (at most {limit})")
+    return found
+
+
+def test_no_module_or_function_is_over_the_size_rule():
+    assert size_offenders(PACKAGE, ALLOWED_MODULES, ALLOWED_FUNCTIONS) == []
+
+
+def test_the_allow_list_holds_only_todays_offenders():
+    """Each allowed module or function exists and is still over the rule: once it obeys,
+    its entry goes (so it cannot grow back)."""
+    over = set(size_offenders(PACKAGE))
+    stale = [m for m in ALLOWED_MODULES if not any(o.startswith(f"{m}: ") for o in over)]
+    stale += [
+        f"{m} {f}"
+        for m, f in ALLOWED_FUNCTIONS
+        if not any(o.startswith(f"{m} {f}: ") for o in over)
+    ]
+    assert stale == []
+
+
+def _write(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text, encoding="utf-8")
+
+
+def _function(name: str, lines: int, indent: str = "") -> str:
+    """A function of exactly ``lines`` lines (docstring included)."""
+    body = [f'{indent}    """Doc."""'] + [f"{indent}    x = {k}" for k in range(lines - 2)]
+    return "\n".join([f"{indent}def {name}():", *body]) + "\n"
+
+
+def test_the_size_check_names_every_new_offender(tmp_path):
+    package = tmp_path / "pkg"
+    _write(package / "small.py", _function("fits", 80) + "x = 0\n" * 420)  # 500 lines
+    _write(package / "big.py", "x = 0\n" * 501)
+    nested = _function("outer", 3)[:-1] + "\n" + _function("inner", 81, "    ")
+    method = "class Thing:\n" + _function("method", 81, "    ")
+    _write(package / "sub" / "deep.py", nested + method + _function("long", 81))
+    assert size_offenders(package) == [
+        "big.py: 501 lines (at most 500)",
+        "sub/deep.py outer: 84 lines (at most 80)",
+        "sub/deep.py outer.inner: 81 lines (at most 80)",
+        "sub/deep.py Thing.method: 81 lines (at most 80)",
+        "sub/deep.py long: 81 lines (at most 80)",
+    ]
+
+
+def test_an_allowed_offender_may_shrink_but_not_grow(tmp_path):
+    package = tmp_path / "pkg"
+    _write(package / "old.py", "x = 0\n" * 600 + _function("slow", 90))
+    assert size_offenders(package, {"old.py": 690}, {("old.py", "slow"): 90}) == []
+    assert size_offenders(package, {"old.py": 700}, {("old.py", "slow"): 100}) == []
+    assert size_offenders(package, {"old.py": 689}, {("old.py", "slow"): 89}) == [
+        "old.py: 690 lines (at most 689)",
+        "old.py slow: 90 lines (at most 89)",
+    ]
