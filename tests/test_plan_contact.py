@@ -12,6 +12,7 @@ from tests.conftest import SAMPLES
 from urdfcal.cli import main
 from urdfcal.data.cells import format_cells, read_cells
 from urdfcal.data.measurements import read_measurements
+from urdfcal.design.contact_plan import plan_contact
 from urdfcal.design.contact_poses import (
     DEFAULT_PROBE,
     Plate,
@@ -19,7 +20,6 @@ from urdfcal.design.contact_poses import (
     random_plates,
     random_points,
 )
-from urdfcal.design.plan import plan_contact
 from urdfcal.errors import CellError, IdentificationError
 from urdfcal.robot.chain import load_chain
 

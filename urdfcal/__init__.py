@@ -61,7 +61,7 @@ _LAZY = {
     "CompensationFile": "urdfcal.robot.compensation",
     "compensate_csv": "urdfcal.robot.compensation",
     "read_compensation": "urdfcal.robot.compensation",
-    "plan_contact": "urdfcal.design.plan",
+    "plan_contact": "urdfcal.design.contact_plan",
     "plan_d_optimal": "urdfcal.design.plan",
     "plan_per_joint": "urdfcal.design.plan",
     "PlanOptions": "urdfcal.planning",
@@ -132,7 +132,8 @@ if TYPE_CHECKING:
     from urdfcal.data.extract import Source, Thresholds
     from urdfcal.data.extract import extract as extract_measurements
     from urdfcal.data.measurements import Measurements
-    from urdfcal.design.plan import plan_contact, plan_d_optimal, plan_per_joint
+    from urdfcal.design.contact_plan import plan_contact
+    from urdfcal.design.plan import plan_d_optimal, plan_per_joint
     from urdfcal.diffing import diff_urdfs
     from urdfcal.planning import PlannedPoses, PlanOptions, PoseCheck, check_poses, plan_poses
     from urdfcal.robot.compensation import CompensationFile, compensate_csv, read_compensation

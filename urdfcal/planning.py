@@ -265,7 +265,7 @@ def _plan_contact(
 ) -> PlannedPoses:
     """D-optimal contact rows on the plates or points of ``o.cells``."""
     from urdfcal.data.cells import read_cells
-    from urdfcal.design.plan import plan_contact
+    from urdfcal.design.contact_plan import plan_contact
 
     assert o.cells is not None
     chain = robot.chain

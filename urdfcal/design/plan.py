@@ -12,7 +12,8 @@ range):
   Jacobian of the complete minimal parameter set
   (:func:`urdfcal.identify.jacobian.design_jacobian`) at the nominal model.
 
-Contact plans choose D-optimal rows that put the probe on the plates or points of a cell.
+Contact plans (:mod:`urdfcal.design.contact_plan`) choose D-optimal rows that put the probe
+on the plates or points of a cell.
 With a collision check (``free``), both tracker plans draw only collision-free
 configurations (:mod:`urdfcal.design.free_poses`). Each plan carries the accuracy that a
 least-squares fit from it would reach (:mod:`urdfcal.design.prediction`).
@@ -22,18 +23,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import partial
 
 import numpy as np
-import scipy.linalg
 
-from urdfcal.design.contact_poses import (
-    Contacts,
-    Plate,
-    plane_contacts,
-    point_contacts,
-    spread_counts,
-)
 from urdfcal.design.d_optimal import (
     EXCHANGE_PASSES,
     Progress,
@@ -44,21 +36,19 @@ from urdfcal.design.free_poses import Free, free_configs, free_protocol
 from urdfcal.design.prediction import (
     ACCURACY_POSES,
     Accuracy,
-    accuracy_from,
     few_residuals,
     identifiable,
     predict_accuracy,
     weighted_jacobian,
 )
 from urdfcal.errors import IdentificationError
-from urdfcal.identify.contact import ROWS_PER_CONTACT, design_scale_constraint
 from urdfcal.identify.identifiability import analyse_jacobian
 from urdfcal.identify.jacobian import design_jacobian
 from urdfcal.model.cpc import CpcModel
 from urdfcal.robot.chain import Chain
 from urdfcal.simulate.truth import joint_ranges, protocol_configs, random_configs
 
-__all__ = ["Plan", "plan_contact", "plan_d_optimal", "plan_per_joint"]
+__all__ = ["Plan", "check_plan_options", "plan_d_optimal", "plan_per_joint"]
 
 #: Below these joint motions (rad, m) the closed form's axis of that joint is poorly
 #: determined (the paper: larger motions give better conditioning).
@@ -110,7 +100,8 @@ class Plan:
         return len(self.parameter_names)
 
 
-def _check(margin: float, sigma_mm: float, sigma_deg: float) -> None:
+def check_plan_options(margin: float, sigma_mm: float, sigma_deg: float) -> None:
+    """ValueError unless ``margin`` is in [0, 0.5) and the noise stds (mm, deg) are positive."""
     if not 0.0 <= margin < 0.5:
         raise ValueError(f"margin {margin!r} is not in [0, 0.5)")
     for name, value in (("sigma_mm", sigma_mm), ("sigma_deg", sigma_deg)):
@@ -118,7 +109,19 @@ def _check(margin: float, sigma_mm: float, sigma_deg: float) -> None:
             raise ValueError(f"{name} must be a positive number, not {value!r}")
 
 
-def _summary(model, q, pose, sigma_mm, sigma_deg, rng, margin, chain, basis, advice, free=None):
+def _summary(
+    model: CpcModel,
+    q: np.ndarray,
+    pose: bool,
+    sigma_mm: float,
+    sigma_deg: float,
+    rng: np.random.Generator,
+    margin: float,
+    chain: Chain,
+    basis: np.ndarray | None,
+    advice: str,
+    free: Free | None = None,
+) -> tuple[float, int, float, Accuracy]:
     """(log det, rank, condition, accuracy) of the poses q; the accuracy over random
     configurations that ``free`` accepts."""
     J = weighted_jacobian(model, q, pose, sigma_mm, sigma_deg)
@@ -172,7 +175,7 @@ def plan_per_joint(
     accepts, when given (colliding poses redrawn or skipped). Raises IdentificationError
     below 2 poses per joint (the closed form pairs poses) or when the poses do not
     determine what configurations within the limits can."""
-    _check(margin, sigma_mm, sigma_deg)
+    check_plan_options(margin, sigma_mm, sigma_deg)
     if per_joint < 2:
         raise IdentificationError(
             f"{per_joint} pose per joint gives the closed form no pair of poses to compare: "
@@ -247,7 +250,7 @@ def plan_d_optimal(
     reach. Parameter combinations that no candidate
     determines are left out, with a warning. Raises IdentificationError when ``count``
     poses cannot determine the others (saying how many can)."""
-    _check(margin, sigma_mm, sigma_deg)
+    check_plan_options(margin, sigma_mm, sigma_deg)
     candidates = max(2000, 20 * count) if candidates is None else candidates
     if count > candidates:
         raise IdentificationError(
@@ -291,184 +294,3 @@ def plan_d_optimal(
         collisions=note,
         warnings=tuple(warnings),
     )
-
-
-def plan_contact(
-    chain: Chain,
-    kind: str,
-    count: int,
-    rng: np.random.Generator,
-    *,
-    probe: np.ndarray,
-    plates: tuple[Plate, ...] | list[Plate] = (),
-    points: np.ndarray | None = None,
-    point_ids: tuple[str, ...] | list[str] = (),
-    candidates: int | None = None,
-    margin: float = 0.05,
-    sigma_mm: float = 0.1,
-    passes: int = EXCHANGE_PASSES,
-    progress: Progress | None = None,
-) -> Plan:
-    """``count`` plane (``kind`` "plane": ``plates``) or fixed-point (``"point"``:
-    ``points`` (K, 3), m, named ``point_ids``) contact rows chosen D-optimally
-    (:func:`select_d_optimal`) from ``candidates`` configurations (default max(2000,
-    20·count) for plates, max(500, 10·count) for points, spread evenly over them) that
-    put the nominal ``probe`` (3,) (tip link frame, m) on the nominal plates or at the
-    points (:mod:`urdfcal.design.contact_poses`); base link frame. The information is that of
-    the contact fit (links, the probe, 3 parameters per plate or point; σ ``sigma_mm`` per
-    residual: the distance to the plane, each coordinate from the point); the overall
-    scale, which contact data of an arm without prismatic joints cannot see, is left out
-    with a note (planned in the gauge of fit's scale constraint). The accuracy is that of
-    the probe over random configurations, in the base frame with the scale held. Raises
-    IdentificationError naming a plate or point out of reach, or when ``count`` rows
-    cannot determine the parameters."""
-    _check(margin, sigma_mm, 1.0)
-    ids, geometry = _contact_geometry(kind, plates, points, point_ids)
-    pool, candidates = _contact_pool(
-        chain, kind, count, candidates, rng, probe, plates, ids, geometry, margin
-    )
-    model = CpcModel.from_chain(chain)
-
-    jacobian = partial(
-        design_jacobian, model, pose=False, sigma_mm=sigma_mm, contact_kind=kind, probe=probe
-    )
-    J, names = jacobian(pool.q, contact=pool.contact, **geometry)
-    basis, warning, notes = _contact_basis(model, J, names, kind, probe, geometry)
-    Jb = J if basis is None else J @ basis
-    r = ROWS_PER_CONTACT[kind]
-    blocks = Jb.reshape(len(pool.q), r, -1)
-    selection = select_d_optimal(blocks, count, passes=passes, progress=progress)
-    q, contact = pool.q[selection.indices], pool.contact[selection.indices]
-    Js = jacobian(q, contact=contact, **geometry)[0]
-    ident = analyse_jacobian(Js)
-    rank = Jb.shape[1]
-    Jsb = Js if basis is None else Js @ basis
-    whitened = analyse_jacobian(Jsb).whitened
-    robot = len(names) - 3 * len(ids)  # the links and the probe, the same in both layouts
-    accuracy = _probe_accuracy(
-        model, chain, rng, margin, sigma_mm, probe, names[:robot], basis, whitened @ whitened.T
-    )
-    warnings = [warning] if warning else []
-    warnings += few_residuals(count, r, rank, "rows", "")
-    random_rows = rng.choice(len(pool.q), count, replace=False)
-    return Plan(
-        q=q,
-        protocol="d-optimal",
-        pose=False,
-        parameter_names=names,
-        log_det=information_log_det(Jsb),
-        random_log_det=information_log_det(blocks[random_rows].reshape(count * r, -1)),
-        rank=rank,
-        condition=float(ident.singular_values[0] / ident.singular_values[rank - 1]),
-        accuracy=accuracy,
-        candidates=candidates,
-        exchanges=selection.exchanges,
-        passes=selection.passes,
-        warnings=tuple(warnings),
-        kind=kind,
-        contact=contact,
-        contact_ids=ids,
-        notes=tuple(notes),
-    )
-
-
-def _contact_geometry(
-    kind: str,
-    plates: tuple[Plate, ...] | list[Plate],
-    points: np.ndarray | None,
-    point_ids: tuple[str, ...] | list[str],
-) -> tuple[tuple[str, ...], dict[str, np.ndarray]]:
-    """The ids of the plates or points and design_jacobian's geometry keyword: ``planes``
-    (K, 4) (unit normal, offset m) or ``points`` (K, 3) m, base link frame."""
-    if kind == "plane":
-        ids = tuple(plate.id for plate in plates)
-        return ids, {"planes": np.array([[*plate.normal, plate.offset] for plate in plates])}
-    return tuple(point_ids), {"points": np.asarray(points, dtype=float).reshape(-1, 3)}
-
-
-def _contact_pool(
-    chain: Chain,
-    kind: str,
-    count: int,
-    candidates: int | None,
-    rng: np.random.Generator,
-    probe: np.ndarray,
-    plates: tuple[Plate, ...] | list[Plate],
-    ids: tuple[str, ...],
-    geometry: dict[str, np.ndarray],
-    margin: float,
-) -> tuple[Contacts, int]:
-    """``candidates`` (default max(2000, 20·count) for plates, max(500, 10·count) for points)
-    configurations spread evenly over the plates or points that put the nominal ``probe``
-    (3,) (tip link frame, m) on them (:mod:`urdfcal.design.contact_poses`), and their number.
-    Raises IdentificationError when there are fewer than ``count``."""
-    default = max(2000, 20 * count) if kind == "plane" else max(500, 10 * count)
-    candidates = default if candidates is None else candidates
-    if count > candidates:
-        raise IdentificationError(
-            f"{count} rows cannot be chosen from {candidates} candidates: give at least "
-            f"{count} candidates"
-        )
-    spread = spread_counts(candidates, len(ids))
-    if kind == "plane":
-        pool = plane_contacts(chain, probe, list(plates), spread, rng, margin=margin)
-    else:
-        pool = point_contacts(
-            chain, probe, geometry["points"], spread, rng, margin=margin, ids=list(ids)
-        )
-    return pool, candidates
-
-
-def _contact_basis(
-    model: CpcModel,
-    J: np.ndarray,
-    names: tuple[str, ...],
-    kind: str,
-    probe: np.ndarray,
-    geometry: dict[str, np.ndarray],
-) -> tuple[np.ndarray | None, str | None, list[str]]:
-    """(basis, warning) as :func:`urdfcal.design.prediction.identifiable` gives them for the
-    candidates' contact Jacobian J, and notes; when only the overall scale is unseen (no
-    prismatic joint), the basis is the gauge of fit's scale constraint, with a note."""
-    scale = design_scale_constraint(model, contact_kind=kind, probe=probe, **geometry)
-    basis, warning = identifiable(model, J, names, pose=False, tip_point=False)
-    if scale is None or basis is None or basis.shape[1] != len(names) - 1:
-        return basis, warning, []
-    note = (
-        f"{kind} contact cannot see the arm's overall scale (no prismatic joint): planned "
-        f"for the other {len(names) - 1} parameter combinations; fit keeps the scale at "
-        "nominal unless --known-length gives a measured distance"
-    )
-    return scipy.linalg.null_space(scale[None]), None, [note]
-
-
-def _probe_accuracy(
-    model: CpcModel,
-    chain: Chain,
-    rng: np.random.Generator,
-    margin: float,
-    sigma_mm: float,
-    probe: np.ndarray,
-    robot_names: tuple[str, ...],
-    basis: np.ndarray | None,
-    covariance: np.ndarray,
-) -> Accuracy:
-    """The accuracy of the ``probe`` (3,) (tip link frame, m) in the base frame over
-    ACCURACY_POSES random configurations, for the ``covariance`` of the robot parameters
-    ``robot_names`` (the links and the probe; along ``basis`` when given)."""
-    q_test = random_configs(chain, ACCURACY_POSES, rng, margin)
-    Jp, point_names = design_jacobian(
-        model,
-        q_test,
-        pose=False,
-        sigma_mm=sigma_mm,
-        contact_kind="point",
-        contact=np.zeros(len(q_test), dtype=int),
-        points=np.zeros((1, 3)),
-        probe=probe,
-    )
-    robot = len(robot_names)
-    assert point_names[:robot] == robot_names
-    G = Jp[:, :robot] if basis is None else Jp[:, :robot] @ basis[:robot]
-    G = G.reshape(len(q_test), 3, -1) * (sigma_mm / 1000.0)
-    return accuracy_from(G, covariance, sigma_mm, None)
