@@ -17,7 +17,7 @@ Then ``cal = urdfcal.fit(robot, data, urdfcal.FitOptions())`` (see :func:`fit`).
 from __future__ import annotations
 
 import os
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -36,15 +36,17 @@ from urdfcal.calibrated import (  # the result of fit, re-exported
 from urdfcal.data.measurements import Measurements, check_column_names
 from urdfcal.data.measurements import read_measurements as _read_csv
 from urdfcal.errors import MeasurementError, UrdfError
-from urdfcal.identify.calibrate import (  # the choices of --method, --model, --compliance
+from urdfcal.identify.calibrate import Calibration, calibrate
+from urdfcal.identify.prior import Prior
+from urdfcal.identify.settings import (  # the choices of --method, --model, --compliance
     COMPLIANCE,
     METHODS,
     MODELS,
-    calibrate,
-    verify_urdf,
+    FitSettings,
 )
-from urdfcal.identify.prior import Prior
+from urdfcal.identify.verify import verify_urdf
 from urdfcal.model.cpc import CpcModel, urdf_from_cpc
+from urdfcal.model.describe import chain_table
 from urdfcal.model.frames import IDENTITY, base_warnings, read_world_T_base
 from urdfcal.output import StrPath
 from urdfcal.report.report import build_report
@@ -119,43 +121,7 @@ class Robot:
         >>> robot.describe().splitlines()[0]
         'chain base_link -> tool0: 6 actuated joints (RRRRRR)'
         """
-        return _chain_table(self.chain, CpcModel.from_chain(self.chain))
-
-
-def _chain_table(chain: Chain, model: CpcModel) -> str:
-    """A readable table: per joint its type, sign, URDF axis, the next axis direction b seen
-    from its joint frame, and the offset t of the next frame (mm)."""
-    rows = [
-        f"chain {chain.base} -> {chain.tip}: {chain.n} actuated joints "
-        f"({''.join('P' if j.prismatic else 'R' for j in chain.joints)})",
-        "",
-        f"{'joint':<24} {'type':<10} {'sign':>4}  {'URDF axis':<27} {'b (next axis)':<27} "
-        f"{'t (mm)':<30} fixed joints folded in",
-    ]
-    next_names = list(model.joint_names[1:]) + [chain.tip]
-    for i, joint in enumerate(chain.joints):
-        V = model.links[i]
-        b = V[:3, 2]
-        t = V[:3, 3] * 1000.0
-        kind = "continuous" if joint.continuous else joint.type
-        rows.append(
-            f"{joint.name:<24} {kind:<10} {int(model.signs[i]):>+4d}  {_vector(joint.axis):<27} "
-            f"{_vector(b):<27} {_vector(t, 2):<30} {', '.join(joint.fixed_before) or '-'}"
-        )
-    rows.append(
-        f"{'(tool)':<24} {'fixed':<10} {'':>4}  {'':<27} {'':<27} {'':<30} "
-        f"{', '.join(chain.tool_joints) or '- (tip is the last joint child)'}"
-    )
-    rows += [
-        "",
-        "b: the z axis of the next joint frame (last row: the tip frame) in this joint's "
-        f"frame; t: the origin of that frame (mm). next frames: {', '.join(next_names)}",
-    ]
-    return "\n".join(rows)
-
-
-def _vector(v: np.ndarray, digits: int = 4) -> str:
-    return "(" + ", ".join(f"{x:+.{digits}f}" for x in v) + ")"
+        return chain_table(self.chain, CpcModel.from_chain(self.chain))
 
 
 def load_robot(
@@ -296,6 +262,45 @@ class FitOptions:
         given = self.world_T_base
         return [given] if isinstance(given, str) and given != IDENTITY else []
 
+    def validate(
+        self,
+        train: Measurements,
+        known_base: np.ndarray | None = None,
+        progress: Callable[[str], None] | None = None,
+    ) -> FitSettings:
+        """The identification settings of these options (``known_base``: :meth:`known_base`,
+        (4, 4) m; ``progress`` hears one-line notes), validated once against the train rows
+        ``train``: an :class:`IdentificationError` names the first bad combination.
+
+        >>> FitOptions(method="bogus").validate(data.train)
+        Traceback (most recent call last):
+        ...
+        urdfcal.errors.IdentificationError: unknown method 'bogus'; choose one of ...
+        """
+        settings = FitSettings(
+            method=self.method,
+            group_tol=self.group_tol,
+            sigma_mm=self.sigma_mm,
+            sigma_deg=self.sigma_deg,
+            loss=self.loss,
+            outlier_threshold=self.outlier_threshold,
+            allow_unidentifiable=self.allow_unidentifiable,
+            accept_poor_fit=self.accept_poor_fit,
+            model=self.model,
+            prior=self.prior(),
+            free=tuple(self.free),
+            fix=tuple(self.fix),
+            compliance=self.compliance,
+            drop_outliers=self.drop_outliers,
+            progress=progress,
+            world_T_base=known_base,
+            measured_frame=self.measured_frame,
+            probe=None if self.probe is None else np.asarray(self.probe, dtype=float),
+            known_length=self.known_length,
+        )
+        settings.validate(train)
+        return settings
+
     def prior(self) -> Prior | None:
         """The prior set by hand with ``prior_mm`` / ``prior_deg``, or None.
 
@@ -331,9 +336,41 @@ def fit(
     options = FitOptions() if options is None else options
     options.check(data.pose_of)
     step: ProgressFn = progress if progress is not None else (lambda n, note: None)
-    chain = robot.chain
     data = _in_chain_order(data, robot)
     known_base = options.known_base()
+    data, warnings = _prepared(data, options)
+    train, test = data.train, data.test
+    step(1, "identifying")
+    threads.allow(threads.fit_work(train, robot.chain.n))
+    settings = options.validate(train, known_base, lambda note: step(0, note))
+    calibration = calibrate(robot.chain, train, settings)
+    step(1, "exporting")
+    main = _export(calibration.model, robot, train, known_base, options)
+    compensation = calibration.compensation
+    comp = None
+    if compensation is not None:
+        comp = _export(compensation.model, robot, train, known_base, options)
+    report = _report(robot, data, train, test, options, calibration, main, comp, warnings)
+    if known_base is not None:
+        given = options.world_T_base if isinstance(options.world_T_base, str) else "(an array)"
+        warnings += base_warnings(report["joints"][0], given)
+    position, rotation = _verify(main, robot, data.q)
+    if comp is not None:
+        _verify(comp, robot, data.q)
+    report["export_check"] = {
+        "max_position_mm": position * 1000.0,
+        "max_rotation_deg": float(np.degrees(rotation)),
+    }
+    said = tuple(warnings)  # the report's; a poor fit's warning is not in it
+    verdict = calibration.verdict
+    if verdict is not None and verdict.poor:
+        said += (f"written with --accept-poor-fit: {verdict.summary()}",)
+    return Calibrated(robot, data, options, calibration, said, main, comp, report)
+
+
+def _prepared(data: Measurements, options: FitOptions) -> tuple[Measurements, list[str]]:
+    """``data`` with the held-out rows moved to the test split and the targets (or planes,
+    points) too few train rows see left out; and the warnings so far."""
     warnings = list(data.warnings)
     if options.holdout:
         data = _hold_out(data, options.holdout, options.seed)
@@ -351,40 +388,24 @@ def fit(
             f"target(s) {', '.join(dropped)} never seen in a train row: left out of the fit "
             "and of the residuals"
         )
-    train, test = data.train, data.test
-    step(1, "identifying")
-    threads.allow(threads.fit_work(train, chain.n))
-    calibration = calibrate(
-        chain,
-        train,
-        method=options.method,
-        group_tol=options.group_tol,
-        sigma_mm=options.sigma_mm,
-        sigma_deg=options.sigma_deg,
-        loss=options.loss,
-        outlier_threshold=options.outlier_threshold,
-        allow_unidentifiable=options.allow_unidentifiable,
-        accept_poor_fit=options.accept_poor_fit,
-        model=options.model,
-        prior=options.prior(),
-        free=tuple(options.free),
-        fix=tuple(options.fix),
-        compliance=options.compliance,
-        drop_outliers=options.drop_outliers,
-        progress=lambda note: step(0, note),
-        world_T_base=known_base,
-        measured_frame=options.measured_frame,
-        probe=None if options.probe is None else np.asarray(options.probe, dtype=float),
-        known_length=options.known_length,
-    )
-    step(1, "exporting")
-    main = _export(calibration.model, robot, train, known_base, options)
-    compensation = calibration.compensation
-    comp = None
-    if compensation is not None:
-        comp = _export(compensation.model, robot, train, known_base, options)
+    return data, warnings
+
+
+def _report(
+    robot: Robot,
+    data: Measurements,
+    train: Measurements,
+    test: Measurements,
+    options: FitOptions,
+    calibration: Calibration,
+    main: _Export,
+    comp: _Export | None,
+    warnings: list[str],
+) -> dict:
+    """The report (the dict ``--report`` writes) before the export check; ``warnings`` is
+    the report's own list, which later warnings still join."""
     report = build_report(
-        chain=chain,
+        chain=robot.chain,
         calibration=calibration,
         exported=main.origins,
         train=train,
@@ -394,27 +415,13 @@ def fit(
         warnings=warnings,
         compensation_base=None if comp is None else comp.origins.world_T_base,
     )
-    if compensation is not None:
+    if comp is not None:
         report["compensation"]["files"] = None
-    if known_base is not None:
-        given = options.world_T_base if isinstance(options.world_T_base, str) else "(an array)"
-        warnings += base_warnings(report["joints"][0], given)
     if "refinement" in report:
         report["refinement"].update(loss=options.loss, outlier_threshold=options.outlier_threshold)
     if options.holdout:
         report["data"]["holdout_lines"] = data.lines[data.split == "test"].tolist()
-    position, rotation = _verify(main, robot, data.q)
-    if comp is not None:
-        _verify(comp, robot, data.q)
-    report["export_check"] = {
-        "max_position_mm": position * 1000.0,
-        "max_rotation_deg": float(np.degrees(rotation)),
-    }
-    said = tuple(warnings)  # the report's; a poor fit's warning is not in it
-    verdict = calibration.verdict
-    if verdict is not None and verdict.poor:
-        said += (f"written with --accept-poor-fit: {verdict.summary()}",)
-    return Calibrated(robot, data, options, calibration, said, main, comp, report)
+    return report
 
 
 def _in_chain_order(data: Measurements, robot: Robot) -> Measurements:
