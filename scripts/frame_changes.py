@@ -29,7 +29,8 @@ sys.path.insert(0, str(ROOT))
 
 from urdfcal.data.measurements import Measurements  # noqa: E402
 from urdfcal.identify.calibrate import calibrate  # noqa: E402
-from urdfcal.model.cpc import origin_changes, urdf_from_cpc  # noqa: E402
+from urdfcal.model.cpc import urdf_from_cpc  # noqa: E402
+from urdfcal.model.gauge import origin_changes  # noqa: E402
 from urdfcal.robot.chain import Chain, load_chain  # noqa: E402
 from urdfcal.robot.export import edit_urdf  # noqa: E402
 from urdfcal.simulate.truth import perturb_robot, protocol_configs, random_configs  # noqa: E402

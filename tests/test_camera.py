@@ -288,9 +288,9 @@ def test_camera_rows_take_the_blocked_path_alike(monkeypatch) -> None:
 def test_exact_orientations_do_not_outweigh_the_camera_positions() -> None:
     """As for tracker poses, an estimated std is at least SIGMA_RATIO_FLOOR of the other
     kind's: exact orientations get 1e-3 (rad per m) of the largest camera axis std."""
-    from urdfcal.identify.register import nominal_with_base as _nominal_with_base
     from urdfcal.identify.least_squares import refine
     from urdfcal.identify.noise import SIGMA_RATIO_FLOOR
+    from urdfcal.identify.register import nominal_with_base as _nominal_with_base
     from urdfcal.simulate.camera import add_camera_noise
 
     rng = np.random.default_rng(2)

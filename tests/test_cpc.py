@@ -147,7 +147,7 @@ def test_no_written_origin_turns_further_than_the_truths(robot, known_base):
     """The gauges minimise the largest turn first: the true robot's origins reproduce the
     same kinematics, so no written origin turns further from nominal than the truth's
     furthest-turned one (joint 1's counts when world_T_base is given, as it is written)."""
-    from urdfcal.model.cpc import origin_changes
+    from urdfcal.model.gauge import origin_changes
 
     _, chain = robot
     joints = chain.joints if known_base else chain.joints[1:]

@@ -18,7 +18,8 @@ from urdfcal.cli import main
 from urdfcal.data.measurements import Measurements, write_measurements
 from urdfcal.errors import UrdfError
 from urdfcal.identify.calibrate import calibrate
-from urdfcal.model.cpc import CpcModel, origin_changes, urdf_from_cpc
+from urdfcal.model.cpc import CpcModel, urdf_from_cpc
+from urdfcal.model.gauge import origin_changes
 from urdfcal.robot.chain import load_chain
 from urdfcal.robot.export import (
     edit_urdf,

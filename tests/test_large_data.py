@@ -15,8 +15,8 @@ from urdfcal.data import measurements as measurements_module
 from urdfcal.data.measurements import Measurements, read_measurements, write_measurements
 from urdfcal.identify import verify as calibrate_module
 from urdfcal.identify.calibrate import calibrate
-from urdfcal.identify.verify import verify_urdf
 from urdfcal.identify.closed_form import find_pairs
+from urdfcal.identify.verify import verify_urdf
 from urdfcal.model.cpc import urdf_from_cpc
 from urdfcal.model.spatial import axis_motions, rotation_angles, rotvecs_from_rotations
 from urdfcal.report import residuals

@@ -10,8 +10,8 @@ import pytest
 from urdfcal.data.measurements import Measurements
 from urdfcal.identify import least_squares as ls
 from urdfcal.identify import normal_equations as ne
-from urdfcal.identify.register import nominal_with_base as _nominal_with_base
 from urdfcal.identify.jacobian import Observations
+from urdfcal.identify.register import nominal_with_base as _nominal_with_base
 from urdfcal.model.cpc import CpcModel
 from urdfcal.robot.chain import load_chain
 from urdfcal.simulate.truth import add_point_noise, add_pose_noise, perturb_robot, random_configs

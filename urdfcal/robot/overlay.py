@@ -26,7 +26,7 @@ import numpy as np
 from lxml import etree
 
 from urdfcal.errors import OverlayError
-from urdfcal.model.cpc import origin_changes
+from urdfcal.model.gauge import origin_changes
 from urdfcal.robot.chain import Chain
 from urdfcal.robot.export import format_vector, origin_from_transform, transform_from_origin
 
