@@ -226,7 +226,7 @@ def last_axis_radius(model, probe) -> float:
 
 @pytest.mark.parametrize(("name", "kind"), [("puma560", "plane"), ("puma560", "point")])
 def test_noise_free_contact_recovers_the_arm_up_to_scale(name: str, kind: str) -> None:
-    from urdfcal.identify.contact import refine_contact
+    from urdfcal.identify.contact_solver import refine_contact
     from urdfcal.model.cpc import CpcModel
 
     chain, true, data, _ = case(name, kind)
@@ -251,7 +251,7 @@ def test_noise_free_contact_recovers_the_arm_up_to_scale(name: str, kind: str) -
     ],
 )
 def test_known_length_or_a_prismatic_joint_fix_the_scale(name: str, kind: str, known: bool) -> None:
-    from urdfcal.identify.contact import refine_contact
+    from urdfcal.identify.contact_solver import refine_contact
     from urdfcal.model.cpc import CpcModel
 
     chain, true, data, geometry = case(name, kind, parallel=known)
@@ -338,7 +338,7 @@ def test_design_jacobian_of_contacts_and_its_scale_direction() -> None:
 
 
 def test_noise_std_is_estimated_from_plane_rows() -> None:
-    from urdfcal.identify.contact import refine_contact
+    from urdfcal.identify.contact_solver import refine_contact
     from urdfcal.model.cpc import CpcModel
     from urdfcal.robot.chain import load_chain
     from urdfcal.simulate.truth import perturb_robot
@@ -494,7 +494,7 @@ def test_contact_flags_on_other_data_and_prismatic_arms(tmp_path: Path) -> None:
     )
     assert code == 2 and "--probe is for plane or point contact data; these are pose data" in err
     from urdfcal.errors import IdentificationError
-    from urdfcal.identify.contact import refine_contact
+    from urdfcal.identify.contact_solver import refine_contact
     from urdfcal.model.cpc import CpcModel
 
     chain, _, data, _ = case("stanford_arm", "plane", rows=8)
@@ -505,7 +505,7 @@ def test_contact_flags_on_other_data_and_prismatic_arms(tmp_path: Path) -> None:
 
 
 def test_a_joint_that_never_moves_is_reported() -> None:
-    from urdfcal.identify.contact import refine_contact
+    from urdfcal.identify.contact_solver import refine_contact
     from urdfcal.model.cpc import CpcModel
     from urdfcal.robot.chain import load_chain
 

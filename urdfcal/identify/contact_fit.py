@@ -22,7 +22,7 @@ def calibrate_contact(chain: Chain, train, settings: FitSettings) -> Calibration
     (options validated). No model selection: the evidence prior, the offsets model and the
     compliance screening are written for tracker rows; ``model="auto"`` fits the complete
     set."""
-    from urdfcal.identify.contact import nominal_contact, refine_contact
+    from urdfcal.identify.contact_solver import nominal_contact, refine_contact
 
     kind, probe = train.contact_kind, settings.probe
     template = CpcModel.from_chain(chain)

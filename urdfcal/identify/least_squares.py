@@ -123,7 +123,7 @@ class RefineResult:
     sigma_mm_camera: tuple[float, float, float] | None = None  # camera rows: x, y, z (mm)
     _blocks: tuple[Block, ...] = field(default=(), repr=False)
     _point: np.ndarray = field(default_factory=lambda: np.zeros(3), repr=False)
-    contact: object | None = None  # contact data: a urdfcal.identify.contact.ContactFit
+    contact: object | None = None  # contact data: a urdfcal.identify.contact_solver.ContactFit
 
     def predicted_position_std(self, q: np.ndarray) -> np.ndarray:
         """(N,) m: std of the predicted 3-D position (sqrt of the trace of its covariance)
@@ -440,12 +440,12 @@ def refine(
     ``max_nfev``; beyond WARM_START_ROWS·2 rows a seeded subset is fitted first).
     ``progress`` is called with a one-line note at each round. Raises
     IdentificationError when there are fewer residuals than parameters. Contact data
-    (``data.contact_kind``) go to :func:`urdfcal.identify.contact.refine_contact`, with
+    (``data.contact_kind``) go to :func:`urdfcal.identify.contact_solver.refine_contact`, with
     ``targets`` as its fixed ``probe`` (3,) when given.
     """
     _check_options(loss, free, sigma_mm, sigma_deg, outlier_threshold)
     if getattr(data, "contact_kind", None) is not None:  # plane / point contact rows
-        from urdfcal.identify.contact import refine_contact
+        from urdfcal.identify.contact_solver import refine_contact
 
         if free != "all" or prior is not None or compliance is not None:
             raise ValueError("contact data fit the complete set only (no free, prior, compliance)")
