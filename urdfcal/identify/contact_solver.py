@@ -38,8 +38,8 @@ from urdfcal.identify.identifiability import (
     describe_groups,
     null_space_groups,
 )
-from urdfcal.identify.jacobian import Observations
 from urdfcal.identify.noise import ROBUST_SCALE, GroupStats, robust_cost, variance_components
+from urdfcal.identify.observations import Observations
 from urdfcal.model.cpc import CpcModel
 
 SIGMA_START = 1e-3

@@ -15,28 +15,20 @@ step is left. Large problems are solved by blocks of rows without the whole Jaco
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Collection
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.optimize
 
-from urdfcal.errors import IdentificationError
 from urdfcal.identify import normal_equations
-from urdfcal.identify.diagnostics import hint_maker, outlier_rows, parameter_covariance
 from urdfcal.identify.identifiability import (
     Identifiability,
     analyse_jacobian,
-    describe_groups,
-    null_space_groups,
 )
 from urdfcal.identify.jacobian import (
-    Observations,
     evaluate,
-    moved_frames,
     noise_group_names,
-    point_derivatives,
 )
 from urdfcal.identify.noise import (
     LOSSES,
@@ -46,7 +38,6 @@ from urdfcal.identify.noise import (
     variance_components,
 )
 from urdfcal.identify.parameters import (
-    Block,
     Layout,
     blocks_for,
     candidate_names,
@@ -54,15 +45,20 @@ from urdfcal.identify.parameters import (
     target_basis,
 )
 from urdfcal.identify.prior import Prior
+from urdfcal.identify.refine_result import RefineResult, result_of
+from urdfcal.identify.refine_setup import (
+    check_count,
+    check_options,
+    first_targets,
+    observations_of,
+    start_sigma,
+)
 from urdfcal.model.cpc import CpcModel
-from urdfcal.model.spatial import transforms_from
 
 __all__ = ["LOSSES", "RefineResult", "refine"]
 
 #: Noise stds (m, rad) are estimated until they change by less than this fraction.
 SIGMA_TOLERANCE = 1e-3
-#: Starting stds (m, rad) before estimation.
-SIGMA_START = 1e-3
 #: The fit has converged when the Gauss-Newton step left is below this, in std units.
 STEP_TOLERANCE = 1e-2
 #: Fit-and-reweight rounds at most.
@@ -72,90 +68,6 @@ WARM_START_ROWS = 2000
 #: Residuals × parameters above which the problem is solved by blocks of rows
 #: (normal equations, :mod:`urdfcal.identify.normal_equations`), not on its whole Jacobian.
 LARGE_PROBLEM = 2_000_000
-#: Configurations per batch of :meth:`RefineResult.predicted_position_std`.
-PREDICTION_ROWS = 4096
-
-
-@dataclass(frozen=True)
-class RefineResult:
-    """A refined model, what the data determine about it, and how the fit went.
-
-    ``targets`` (K, 3): the measured points in the tip frame, m (None for pose data; for a
-    plain tip position the tip frame is moved onto the point, so it is (0, 0, 0)).
-    ``parameter_names`` name the minimal set (twists of the base in joint frame 1 and of
-    each link in its joint frame, rad and m; see the module docstring), then each target
-    coordinate (``target_<id>.x``, or ``tip.x`` for a plain tip position).
-    ``parameter_std`` (same order; m or rad) is NaN where the data do not determine the
-    parameter. ``covariance`` (same order): ``(JᵀWJ)⁺`` with W the inverse noise variances
-    (given or estimated) at the solution, the unidentifiable directions left out.
-    ``rank`` of ``n_parameters`` (the minimal set; targets less their gauge moves) and
-    ``condition`` (of the column-scaled weighted Jacobian on the identifiable subspace), at
-    the solution. ``sigma_mm`` / ``sigma_deg``: the noise stds used, estimated when
-    ``sigma_estimated``; ``sigma_deg`` is None for position data. ``outliers``: rows whose
-    normalised residual sqrt(χ²/dof) exceeds the threshold. ``cost``: half the sum of the
-    (robust) squared normalised residuals; ``iterations``: Jacobian evaluations. ``sigma``:
-    the std of each noise group (m, then rad), and for camera rows ``sigma_mm_camera`` the
-    camera's x, y, z position stds (mm; ``sigma_mm`` is then their RMS).
-    """
-
-    model: CpcModel
-    targets: np.ndarray | None
-    parameter_names: tuple[str, ...]
-    parameter_std: np.ndarray
-    sigma_mm: float | None
-    sigma_deg: float | None
-    sigma_estimated: bool
-    rank: int
-    n_parameters: int
-    condition: float
-    unidentifiable: tuple[str, ...]
-    outliers: tuple[dict, ...]
-    converged: bool
-    message: str
-    iterations: int
-    cost: float
-    covariance: np.ndarray
-    compliance: np.ndarray = field(default_factory=lambda: np.zeros(0))  # rad/(N·m)
-    residual_ss: tuple[float, ...] = ()  # per noise group: Σ residual² (m², then rad²)
-    residual_counts: tuple[int, ...] = ()
-    effective_parameters: float = 0.0  # trace of the hat matrix (below the rank with a prior)
-    sigma: tuple[float, ...] = ()  # per noise group (m, then rad)
-    sigma_mm_camera: tuple[float, float, float] | None = None  # camera rows: x, y, z (mm)
-    _blocks: tuple[Block, ...] = field(default=(), repr=False)
-    _point: np.ndarray = field(default_factory=lambda: np.zeros(3), repr=False)
-    contact: object | None = None  # contact data: a urdfcal.identify.contact_solver.ContactFit
-
-    def predicted_position_std(self, q: np.ndarray) -> np.ndarray:
-        """(N,) m: std of the predicted 3-D position (sqrt of the trace of its covariance)
-        of the tip (pose data) or of the mean target, at configurations q (N, n) rad or m.
-        Directions the data do not determine and the compliance coefficients count as
-        known."""
-        q = np.atleast_2d(np.asarray(q, dtype=float))
-        if len(q) > PREDICTION_ROWS:  # in batches: the derivatives take (P, 3, N) floats
-            return np.concatenate(
-                [
-                    self.predicted_position_std(q[i : i + PREDICTION_ROWS])
-                    for i in range(0, len(q), PREDICTION_ROWS)
-                ]
-            )
-        layout = Layout(self.model, self._blocks, None, None)
-        R, t, R_tip, t_tip = moved_frames(self.model, q)
-        p = R_tip @ self._point + t_tip
-        maps = layout.twist_maps(np.zeros(layout.size))
-        G, _ = point_derivatives(layout.blocks, maps, self.model.world_T_joint1, R, t, None, p)
-        size = len(self.covariance) - len(self.compliance)
-        if self.contact is not None:  # the probe point: links, then probe x, y, z
-            size = layout.n_xi + 3
-        n_targets = (size - layout.n_xi) // 3
-        if n_targets:
-            per_target = np.tile(R_tip.transpose(2, 1, 0) / n_targets, (n_targets, 1, 1))
-            G = np.concatenate([G, per_target])
-        cov = self.covariance[:size, :size]
-        spread = (cov @ G.reshape(len(G), -1)).reshape(G.shape)  # one product, not einsum's
-        var = np.einsum("pin,pin->n", G, spread)
-        return np.sqrt(np.maximum(var, 0.0))
-
-
 # --- the fit ----------------------------------------------------------------------------
 
 
@@ -213,7 +125,7 @@ class _Fit:
     ):
         self.obs, self.blocks, self.estimate, self.compliant = obs, blocks, estimate, compliant
         self.group_names, self.loss = group_names, loss
-        self.fixed_tip, self.remove_gauge = fixed_tip, remove_gauge
+        self.fixed_tip, self.remove_gauge, self.precision = fixed_tip, remove_gauge, precision
         # the prior: sqrt of the precisions of the ξ that carry one, and which those are
         self.prior_rows = None if precision is None else np.flatnonzero(precision > 0)
         self.prior_root = None if precision is None else np.sqrt(precision[self.prior_rows])
@@ -388,22 +300,6 @@ def _data_loss(loss: str, n_data: int):
     return rho
 
 
-def _check_options(loss: str, free, sigma_mm, sigma_deg, outlier_threshold) -> None:
-    if loss not in LOSSES:
-        raise ValueError(f"loss {loss!r} is not one of: {', '.join(LOSSES)}")
-    if isinstance(free, str) and free not in ("all", "base"):
-        raise ValueError(f"free {free!r} is not 'all', 'base' or a collection of names")
-    if sigma_mm is not None and np.ndim(sigma_mm) == 1 and len(sigma_mm) == 3:
-        values = [("sigma_mm", float(v)) for v in sigma_mm]
-    else:
-        values = [("sigma_mm", sigma_mm)]
-    for name, value in (*values, ("sigma_deg", sigma_deg)):
-        if value is not None and not (np.isscalar(value) and np.isfinite(value) and value > 0):
-            raise ValueError(f"{name} must be a positive number (or 3 of them), not {value!r}")
-    if not outlier_threshold > 0:
-        raise ValueError("outlier_threshold must be positive")
-
-
 def refine(
     model: CpcModel,
     data,
@@ -443,64 +339,27 @@ def refine(
     (``data.contact_kind``) go to :func:`urdfcal.identify.contact_solver.refine_contact`, with
     ``targets`` as its fixed ``probe`` (3,) when given.
     """
-    _check_options(loss, free, sigma_mm, sigma_deg, outlier_threshold)
+    check_options(loss, free, sigma_mm, sigma_deg, outlier_threshold)
     if getattr(data, "contact_kind", None) is not None:  # plane / point contact rows
-        from urdfcal.identify.contact_solver import refine_contact
-
         if free != "all" or prior is not None or compliance is not None:
             raise ValueError("contact data fit the complete set only (no free, prior, compliance)")
-        return refine_contact(
-            model,
-            data,
-            probe=targets,
-            sigma_mm=sigma_mm,
-            loss=loss,
-            outlier_threshold=outlier_threshold,
-            max_iterations=max_iterations,
-            progress=progress,
+        return _refine_contact(
+            model, data, targets, sigma_mm, loss, outlier_threshold, max_iterations, progress
         )
-    obs = Observations.from_data(data)
-    compliant: tuple[int, ...] = ()
-    if compliance is not None:
-        compliant = tuple(int(j) for j in compliance[0])
-        obs = replace(obs, torques=np.asarray(compliance[1], dtype=float).reshape(len(obs.q), -1))
-    if obs.q.shape[1] != model.n:
-        raise ValueError(f"q has {obs.q.shape[1]} columns for {model.n} joints")
+    obs, compliant = observations_of(data, model, compliance)
     pose = obs.pose
     tip_point = bool(getattr(data, "tip_point", False)) and not pose
     # the nominal URDF's tip origin is the measured point: a base-only fit keeps it there
     fixed_tip = tip_point and (free == "base" or fixed_tip_origin(model))
-    if pose:
-        start_targets = None
-    elif targets is not None and not fixed_tip:
-        start_targets = np.array(targets, dtype=float).reshape(obs.n_targets, 3)
-    else:
-        start_targets = np.zeros((obs.n_targets, 3))
+    start_targets = first_targets(obs, targets, fixed_tip)
     group_names = noise_group_names(obs)
-    axes = sigma_mm is not None and np.ndim(sigma_mm) == 1
-    if axes and not obs.camera:
-        raise ValueError("three sigma_mm values (x, y, z) need camera (world-in-tip) rows")
-    if obs.camera:
-        given = [*(sigma_mm if axes else [sigma_mm] * 3), sigma_deg]
-    else:
-        given = [sigma_mm, sigma_deg] if pose else [sigma_mm]
-    sigma = np.array(
-        [
-            SIGMA_START
-            if g is None
-            else (g / 1000.0 if "position" in name else float(np.deg2rad(g)))
-            for name, g in zip(group_names, given, strict=True)
-        ]
-    )
-    estimate = [g is None for g in given]
+    sigma, estimate = start_sigma(obs, group_names, sigma_mm, sigma_deg)
     if not isinstance(free, str):
         unknown = sorted(set(free) - set(candidate_names(model, pose)))
         if unknown:
             raise ValueError(f"unknown parameter names: {', '.join(unknown)}")
     blocks = blocks_for(model, pose, free)
-    precision = None
-    if prior is not None and prior.active:
-        precision = prior.precisions(blocks, model)
+    precision = prior.precisions(blocks, model) if prior is not None and prior.active else None
     remove_gauge = (isinstance(free, str) and free == "all") or model.n == 1
     fit = _Fit(
         obs, blocks, estimate, group_names, loss, fixed_tip, remove_gauge, precision, compliant
@@ -513,113 +372,65 @@ def refine(
         deviation=np.zeros(n_xi),
         compliance=np.zeros(len(compliant)),
     )
-    size = fit.layout(state).size
-    if obs.n_residuals < size:
-        per_row = 6 if pose else 3
-        more = math.ceil((size - obs.n_residuals) / per_row)
-        raise IdentificationError(
-            f"{obs.n_residuals} residuals for {size} parameters: measure at least {more} more "
-            f"{'pose' if pose else 'point'}{'s' if more > 1 else ''}"
-        )
-
+    check_count(obs, fit.layout(state).size)
     if len(obs.q) > 2 * WARM_START_ROWS:
-        rows = np.sort(np.random.default_rng(0).choice(len(obs.q), WARM_START_ROWS, replace=False))
-        warm = _Fit(
-            obs.select(rows),
-            blocks,
-            estimate,
-            group_names,
-            loss,
-            fixed_tip,
-            fit.remove_gauge,
-            precision,
-            compliant,
-        )
-        state, _ = warm.run(state, max_iterations, progress)
-        state = _State(
-            state.model,
-            state.targets,
-            state.sigma,
-            state.iterations,
-            state.nfev,
-            deviation=state.deviation,
-            compliance=state.compliance,
-        )
+        state = _warm_start(fit, state, max_iterations, progress)
     state, final = fit.run(state, max_iterations, progress)
-    return _result(
+    return result_of(
         final, state, obs, data, pose, tip_point, fixed_tip, estimate, loss, outlier_threshold
     )
 
 
-def _result(a, state, obs, data, pose, tip_point, fixed_tip, estimate, loss, threshold):
-    """The RefineResult of the final analysis ``a`` (a plain tip point is moved into Vn)."""
-    layout = a.layout
-    names = [name for b in layout.blocks for name in b.names]
-    if tip_point:
-        names += [] if fixed_tip else [f"tip.{c}" for c in "xyz"]
-    elif not pose:
-        ids = tuple(getattr(data, "target_ids", ()) or ())
-        if len(ids) != obs.n_targets:
-            ids = tuple(str(k + 1) for k in range(obs.n_targets))
-        names += [f"target_{i}.{c}" for i in ids for c in "xyz"]
-    names += [f"{layout.model.joint_names[j]}.compliance" for j in layout.compliant]
-    names = tuple(names)
-    covariance, std, null = parameter_covariance(
-        a.layout, a.ident, a.information, obs, state.sigma, fixed_tip
-    )
-    data_ident = a.ident if a.data_ident is None else a.data_ident
-    if a.data_ident is not None:  # a prior determines everything: report what the data do not
-        null = parameter_covariance(
-            a.layout, data_ident, np.eye(data_ident.rank), obs, state.sigma, fixed_tip
-        )[2]
-    unidentifiable = describe_groups(
-        null_space_groups(null, names), hint_maker(layout.model, obs, pose, fixed_tip)
-    )
-    model, targets = layout.model, layout.targets
-    point = np.zeros(3)
-    if tip_point:
-        if not fixed_tip:
-            links = model.links.copy()
-            links[-1] = links[-1] @ transforms_from(np.eye(3), targets[0])
-            model = replace(model, links=links)
-        targets = np.zeros((1, 3))
-    elif not pose:
-        point = targets.mean(axis=0)
-    position = 1000.0 * state.sigma[:3] if obs.camera else 1000.0 * state.sigma[:1]
-    return RefineResult(
-        model=model,
-        targets=targets,
-        parameter_names=names,
-        parameter_std=std,
-        sigma_mm=float(np.sqrt(np.mean(position**2))),
-        sigma_deg=float(np.rad2deg(state.sigma[-1])) if pose else None,
-        sigma_estimated=any(estimate),
-        rank=data_ident.rank,
-        n_parameters=layout.size,
-        condition=data_ident.condition,
-        unidentifiable=unidentifiable,
-        outliers=outlier_rows(a.z, obs, getattr(data, "lines", None), threshold),
-        converged=state.converged,
-        message=state.message,
-        iterations=state.iterations,
-        cost=robust_cost(a.z, loss),
-        covariance=covariance,
-        compliance=np.array(state.compliance, dtype=float),
-        residual_ss=tuple(
-            float(np.sum((a.z[g] * s) ** 2)) for g, s in zip(obs.groups(), state.sigma, strict=True)
-        ),
-        residual_counts=tuple(g.stop - g.start for g in obs.groups()),
-        effective_parameters=_effective_parameters(a),
-        sigma=tuple(float(v) for v in state.sigma),
-        sigma_mm_camera=tuple(float(v) for v in position) if obs.camera else None,
-        _blocks=layout.blocks,
-        _point=point,
+def _refine_contact(
+    model: CpcModel,
+    data,
+    probe: np.ndarray | None,
+    sigma_mm,
+    loss: str,
+    outlier_threshold: float,
+    max_iterations: int,
+    progress: Callable[[str], None] | None,
+) -> RefineResult:
+    """:func:`refine` of contact rows: :func:`urdfcal.identify.contact_solver.refine_contact`
+    with ``probe`` (3,) tip frame, m, fixed when given."""
+    from urdfcal.identify.contact_solver import refine_contact
+
+    return refine_contact(
+        model,
+        data,
+        probe=probe,
+        sigma_mm=sigma_mm,
+        loss=loss,
+        outlier_threshold=outlier_threshold,
+        max_iterations=max_iterations,
+        progress=progress,
     )
 
 
-def _effective_parameters(a: _Analysis) -> float:
-    """tr((JᵀJ + JpᵀJp)⁻¹ JᵀJ): the parameters the data (not the prior) determine."""
-    if a.prior_J is None:
-        return float(a.ident.rank)
-    data = a.J.T @ a.J
-    return float(np.trace(np.linalg.solve(a.information, data)))
+def _warm_start(
+    fit: _Fit, state: _State, max_iterations: int, progress: Callable[[str], None] | None
+) -> _State:
+    """The state after a fit of WARM_START_ROWS seeded rows (the solver's count kept)."""
+    obs = fit.obs
+    rows = np.sort(np.random.default_rng(0).choice(len(obs.q), WARM_START_ROWS, replace=False))
+    warm = _Fit(
+        obs.select(rows),
+        fit.blocks,
+        fit.estimate,
+        fit.group_names,
+        fit.loss,
+        fit.fixed_tip,
+        fit.remove_gauge,
+        fit.precision,
+        fit.compliant,
+    )
+    state, _ = warm.run(state, max_iterations, progress)
+    return _State(
+        state.model,
+        state.targets,
+        state.sigma,
+        state.iterations,
+        state.nfev,
+        deviation=state.deviation,
+        compliance=state.compliance,
+    )
