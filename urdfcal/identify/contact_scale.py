@@ -82,7 +82,7 @@ def scale_model(
 
 def scale_constraint(layout: ContactLayout, known: KnownLength | None = None) -> np.ndarray:
     """(size,) ∇F at θ = 0: F the spread of joint frame origins over
-    :func:`gauge_configurations` (:func:`_spread`) or the known length, the scale
+    :func:`gauge_configurations` (:func:`spread`) or the known length, the scale
     functional that the fit holds (a step Δθ with ∇F·Δθ = 0 keeps the scale to first
     order). Without prismatic joints the Jacobian's scale direction has ∇F·s ≠ 0, so
     ``J · null_space(∇Fᵀ)`` has that direction removed."""
