@@ -113,7 +113,9 @@ def run_stages(chain: Chain, train, settings: FitSettings) -> Calibration:
     return _judged(chain, train, kept, calibration, settings)
 
 
-def _judged(chain: Chain, train, kept, calibration: Calibration, settings: FitSettings):
+def _judged(
+    chain: Chain, train, kept, calibration: Calibration, settings: FitSettings
+) -> Calibration:
     """The judge's stage (:mod:`urdfcal.identify.judge`) on tracker rows: a mix-up or a poor
     fit is a PoorFitError unless accepted; a joint the ``kept`` rows cannot see is an
     IdentificationError, or (allowed) held at its median in a refit; then the rank check."""

@@ -19,7 +19,9 @@ from urdfcal.robot.chain import Chain
 DROP_ROUNDS = 4
 
 
-def drop_rows(train, dropped, fit, term: Compliance | None = None):
+def drop_rows(
+    train, dropped: tuple[dict, ...], fit: Callable, term: Compliance | None = None
+) -> tuple[object, object]:
     """(train without the ``dropped`` rows, the refit on them: ``fit`` with the joints and
     regressors of ``term``, when given)."""
     keep = np.ones(len(train.q), bool)

@@ -41,7 +41,9 @@ class Fitter:
     names: str | tuple[str, ...]
     prior: Prior | None
 
-    def __call__(self, rows, joints=(), regressors=None) -> RefineResult:
+    def __call__(
+        self, rows, joints: tuple[int, ...] = (), regressors: np.ndarray | None = None
+    ) -> RefineResult:
         start, s = self.start, self.settings
         on_axis = start.tip_on_last_joint and self.pose and not start.prismatic[-1]
         fitter: Callable[..., RefineResult] = refine
