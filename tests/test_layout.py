@@ -190,30 +190,14 @@ def test_imports_run_one_way():
 MAX_MODULE_LINES = 500
 MAX_FUNCTION_LINES = 80  # from the ``def`` line to the last, docstring included
 
-#: Today's offenders outside the refactor of design/, report/, simulating, checking and the
-#: fit / plan / simulate parsers, each with its current size as its ceiling (it may shrink,
-#: not grow). Their own refactors (r-data: data/, robot/chain.py, robot/xacro_sandbox.py,
-#: cli/extract.py; r-identify: identify/, api.py, model/cpc.py) bring them under the rule:
-#: remove an entry once its module or function obeys it (the stale-entry test says when).
+#: Offenders still being split (issue 22's work on the judge), each with its current size as
+#: its ceiling (it may shrink, not grow): remove an entry once it obeys the rule (the
+#: stale-entry test says when).
 ALLOWED_MODULES: dict[str, int] = {
-    "identify/calibrate.py": 943,
-    "identify/contact.py": 753,
     "identify/judge.py": 584,
-    "identify/least_squares.py": 625,
-    "model/cpc.py": 691,
 }
 ALLOWED_FUNCTIONS: dict[tuple[str, str], int] = {
-    ("api.py", "fit"): 104,
-    ("identify/calibrate.py", "calibrate"): 154,
-    ("identify/calibrate.py", "_calibrate_tracker"): 226,
-    ("identify/calibrate.py", "_calibrate_contact"): 102,
-    ("identify/calibrate.py", "_with_compliance"): 107,
-    ("identify/contact.py", "_solve"): 92,
-    ("identify/contact.py", "refine_contact"): 166,
-    ("identify/jacobian.py", "design_jacobian"): 95,
     ("identify/judge.py", "judge_fit"): 101,
-    ("identify/least_squares.py", "refine"): 145,
-    ("model/cpc.py", "urdf_from_cpc"): 88,
 }
 
 _Defs = (ast.FunctionDef, ast.AsyncFunctionDef)
