@@ -796,7 +796,7 @@ def test_chunks_inflate_to_their_declared_size_plus_one_byte_at_most():
     import lz4.frame
     from rosbags.rosbag2 import storage_mcap
 
-    from urdfcal.data.bag_files import _bounded_mcap_chunks, inflate_at_most
+    from urdfcal.data.bag_files import bounded_mcap_chunks, inflate_at_most
 
     bomb = bytes(10**7)  # 10 MB of zeros, a few kB packed
     try:
@@ -811,7 +811,7 @@ def test_chunks_inflate_to_their_declared_size_plus_one_byte_at_most():
     for kind, data in packed.items():
         assert inflate_at_most(kind, 1001, data) == bytes(1001)
     before = dict(storage_mcap.DECOMPRESSORS)
-    with _bounded_mcap_chunks():
+    with bounded_mcap_chunks():
         with pytest.raises(Exception, match="expected 1000 bytes, got 1001"):
             storage_mcap.decompress(packed["zstd"], "zstd", 1000, 0)
     assert storage_mcap.DECOMPRESSORS == before

@@ -26,10 +26,10 @@ import numpy as np
 from urdfcal import threads
 from urdfcal.calibrated import (  # the result of fit, re-exported
     Calibrated,
+    Export,
     Outputs,
     ProgressFn,
     Written,
-    _Export,
     compensation_urdf_path,
     default_output,
 )
@@ -399,8 +399,8 @@ def _report(
     test: Measurements,
     options: FitOptions,
     calibration: Calibration,
-    main: _Export,
-    comp: _Export | None,
+    main: Export,
+    comp: Export | None,
     warnings: list[str],
 ) -> dict:
     """The report (the dict ``--report`` writes) before the export check; ``warnings`` is
@@ -446,7 +446,7 @@ def _export(
     train: Measurements,
     known_base: np.ndarray | None,
     options: FitOptions,
-) -> _Export:
+) -> Export:
     """``model`` written into the input URDF: the new origins and axes (no comment is added:
     every byte off the edited origins stays the input's)."""
     chain = robot.chain
@@ -462,10 +462,10 @@ def _export(
         text = edit_urdf(robot.urdf_bytes, origins=origins.origins, axes=origins.axes)
     except UrdfError as err:
         raise UrdfError(f"{robot.source}: {err}") from None
-    return _Export(model, origins, text)
+    return Export(model, origins, text)
 
 
-def _verify(exported: _Export, robot: Robot, q: np.ndarray) -> tuple[float, float]:
+def _verify(exported: Export, robot: Robot, q: np.ndarray) -> tuple[float, float]:
     """:func:`verify_urdf` on the URDF bytes, parsed as a reader of the file would."""
     document: UrdfDocument = parse_document(exported.text, robot.chain.path)
     origins = exported.origins

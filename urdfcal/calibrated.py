@@ -40,7 +40,7 @@ ProgressFn = Callable[[int, str], None]
 
 
 @dataclass(frozen=True, eq=False)
-class _Export:
+class Export:
     """A model written into the URDF: its origins (world_T_base, tip_T_measured) and bytes."""
 
     model: CpcModel
@@ -65,8 +65,8 @@ class Calibrated:
     options: FitOptions
     calibration: Calibration
     warnings: tuple[str, ...]
-    _export: _Export = field(repr=False)
-    _compensation: _Export | None = field(repr=False)
+    _export: Export = field(repr=False)
+    _compensation: Export | None = field(repr=False)
     _report: dict = field(repr=False)
 
     @property

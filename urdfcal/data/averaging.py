@@ -9,8 +9,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from urdfcal.data.plateaus import _segment_mean
-from urdfcal.data.tf_tree import _tf_series
+from urdfcal.data.plateaus import segment_mean
+from urdfcal.data.tf_tree import tf_series
 from urdfcal.data.topics import Series, Source
 from urdfcal.model.spatial import transforms_from
 
@@ -26,7 +26,7 @@ class _Measured:
     usable: np.ndarray
 
 
-def _measure(name, source: Source, streams, windows: np.ndarray, still: float) -> _Measured:
+def measure_plateaus(name, source: Source, streams, windows: np.ndarray, still: float) -> _Measured:
     """Average the measurement over ``windows`` (P, 2), measurement clock, s."""
     if source.point_topics:
         columns = [
@@ -37,7 +37,7 @@ def _measure(name, source: Source, streams, windows: np.ndarray, still: float) -
         steady = np.stack([c[2] for c in columns], axis=1)
         points[~(seen & steady)] = np.nan
         return _Measured(None, points, ~seen.any(axis=1), (seen & steady).any(axis=1))
-    series = streams[source.pose_topic] if source.pose_topic else _tf_series(name, source, streams)
+    series = streams[source.pose_topic] if source.pose_topic else tf_series(name, source, streams)
     poses, seen, steady = _average(series, windows, still)
     return _Measured(poses, None, ~seen, seen & steady)
 
@@ -57,7 +57,7 @@ def _average(series: Series, windows: np.ndarray, still: float):
         return mean, seen, steady
     a, b = a[seen], b[seen]
     positions = series.values[:, :3, 3] if pose else series.values
-    centre = _segment_mean(positions, a, b)
+    centre = segment_mean(positions, a, b)
     counts = b - a
     rows = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
     rows += np.repeat(a, counts)

@@ -19,7 +19,7 @@ CHUNK_LIMIT = 256 * 2**20
 METADATA_LIMIT = 16 * 2**20
 
 
-def _bag_path(path: Path) -> Path:
+def bag_path(path: Path) -> Path:
     """The path AnyReader opens: a .bag file, or the ROS 2 bag folder (also when given one of
     its storage files or its metadata.yaml)."""
     if path.is_file() and path.suffix in (".db3", ".mcap", ".yaml"):
@@ -34,7 +34,7 @@ def _bag_path(path: Path) -> Path:
     return path
 
 
-def _check_files(name: str, bag: Path) -> None:
+def check_files(name: str, bag: Path) -> None:
     """Refuse device files, FIFOs and sockets (read until memory runs out, or forever) and an
     oversized metadata.yaml, before rosbags opens anything."""
     files = [bag]
@@ -54,7 +54,7 @@ def _check_files(name: str, bag: Path) -> None:
             )
 
 
-def _check_index(name: str, reader) -> None:
+def check_index(name: str, reader) -> None:
     """Every chunk the index lists lies inside its file and declares at most
     :data:`CHUNK_LIMIT` bytes uncompressed (so no chunk is read past the file's end or
     inflated without bound)."""
@@ -97,7 +97,9 @@ def _check_ros1_chunks(name: str, reader) -> None:
                 header = Header.read(bio, RecordType.CHUNK)
                 declared, compression = header.get_uint32("size"), header.get_string("compression")
             except ReaderError as err:
-                raise RecordingError(f"{name}: the chunk at byte {pos}: {_one_line(err)}") from None
+                raise RecordingError(
+                    f"{name}: the chunk at byte {pos}: {one_line_error(err)}"
+                ) from None
             if declared > CHUNK_LIMIT:
                 raise RecordingError(
                     f"{name}: the chunk at byte {pos} claims {declared} bytes uncompressed, over "
@@ -135,7 +137,7 @@ def inflate_at_most(compression: str, limit: int, data: bytes) -> bytes:
 
 
 @contextlib.contextmanager
-def _bounded_mcap_chunks():
+def bounded_mcap_chunks():
     """While open: rosbags inflates an MCAP chunk to one byte beyond the size its index
     declares at most (then reports the mismatch), not without bound."""
     from rosbags.rosbag2 import storage_mcap
@@ -155,5 +157,5 @@ def _mcap_inflate(compression: str, data: bytes, size: int) -> bytes:
     return inflate_at_most(compression, size + 1, data)
 
 
-def _one_line(err: BaseException) -> str:
+def one_line_error(err: BaseException) -> str:
     return " ".join(str(err).split()) or type(err).__name__

@@ -12,14 +12,14 @@ from pathlib import Path
 import numpy as np
 
 from urdfcal.data.bag_files import (
-    _bag_path,
-    _bounded_mcap_chunks,
-    _check_files,
-    _check_index,
-    _one_line,
+    bag_path,
+    bounded_mcap_chunks,
+    check_files,
+    check_index,
+    one_line_error,
 )
 from urdfcal.data.bagdecode import BatchDecoder, Joints, Samples, is_standard
-from urdfcal.data.streams import _joint_series, _to_series, _valid
+from urdfcal.data.streams import joint_series, to_series, valid_samples
 from urdfcal.data.topics import JOINT_STATE, POINT_TYPES, POSE_TYPES, TF_TOPICS, TF_TYPE, Source
 from urdfcal.errors import RecordingError
 from urdfcal.robot.chain import Chain
@@ -29,7 +29,7 @@ BATCH = 8192
 
 
 @dataclass
-class _Read:
+class RecordingRead:
     """What one pass over the recording gave: joint samples (t, q) for the chain, the
     measurement streams ({topic: Series}; tf topics as lists of Samples), the storage, the
     topics read ({topic: (type, count in the index)}), the messages skipped by reason, and
@@ -42,7 +42,7 @@ class _Read:
     partial: str
 
 
-class _Sink:
+class Sink:
     """One connection's messages waiting to be decoded in a batch, and what was decoded."""
 
     def __init__(self, topic: str, decoder: BatchDecoder) -> None:
@@ -64,7 +64,7 @@ class _Sink:
             decoded = self.decoder.decode(self.raws, 0)
         except Exception as err:  # noqa: BLE001 - rosbags' deserialiser on untrusted bytes
             raise RecordingError(
-                f"cannot decode a {self.topic} message ({_one_line(err)})"
+                f"cannot decode a {self.topic} message ({one_line_error(err)})"
             ) from None
         records = np.array(self.records, dtype=np.int64)
         order = np.array(self.order, dtype=np.int64)
@@ -81,35 +81,35 @@ class _Sink:
         self.raws, self.records, self.order = [], [], []
 
 
-def _read(
+def read_recording(
     path: Path, chain: Chain, source: Source, joints_topic: str, progress, allow_partial: bool
-) -> _Read:
+) -> RecordingRead:
     """One pass over the recording, decoding only the wanted topics in batches (MCAP chunks
     inflated to their declared size at most)."""
-    with _bounded_mcap_chunks():
+    with bounded_mcap_chunks():
         return _read_bag(path, chain, source, joints_topic, progress, allow_partial)
 
 
 def _read_bag(
     path: Path, chain: Chain, source: Source, joints_topic: str, progress, allow_partial: bool
-) -> _Read:
+) -> RecordingRead:
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
     name = os.fspath(path)
-    bag = _bag_path(path)
+    bag = bag_path(path)
     wanted = _wanted(source, joints_topic)
-    _check_files(name, bag)
+    check_files(name, bag)
     try:
         reader = AnyReader([bag], default_typestore=get_typestore(Stores.LATEST))
         reader.open()
     except Exception as err:  # noqa: BLE001 - any failure of rosbags on untrusted bytes
         raise RecordingError(
-            f"{name}: cannot read the recording ({_one_line(err)}); expected a ROS 1 .bag file "
-            "or a ROS 2 bag folder with its metadata.yaml"
+            f"{name}: cannot read the recording ({one_line_error(err)}); expected a ROS 1 .bag "
+            "file or a ROS 2 bag folder with its metadata.yaml"
         ) from None
     try:
-        _check_index(name, reader)
+        check_index(name, reader)
         topics = reader.topics
         _check_topics(name, topics, wanted, source)
         connections = [c for c in reader.connections if c.topic in wanted]
@@ -125,7 +125,7 @@ def _read_bag(
         files = {f.suffix for f in bag.iterdir()}
         storage = "ROS 2 bag, " + ("MCAP" if ".mcap" in files else "sqlite3") + " storage"
     streams, skipped = _streams(name, chain, source, joints_topic, wanted, sinks)
-    return _Read(streams, storage, kinds, skipped, partial)
+    return RecordingRead(streams, storage, kinds, skipped, partial)
 
 
 def _wanted(source: Source, joints_topic: str) -> dict[str, tuple[str, ...]]:
@@ -159,11 +159,11 @@ def _check_topics(name: str, topics, wanted: dict[str, tuple[str, ...]], source:
             wanted[topic] = (TF_TYPE,)
 
 
-def _sinks(reader, connections, allow_partial: bool) -> dict[int, _Sink]:
+def _sinks(reader, connections, allow_partial: bool) -> dict[int, Sink]:
     """A sink per connection id, decoding its message type."""
     ros1 = not reader.is2
     return {
-        c.id: _Sink(
+        c.id: Sink(
             c.topic,
             BatchDecoder(
                 c.msgtype,
@@ -178,7 +178,7 @@ def _sinks(reader, connections, allow_partial: bool) -> dict[int, _Sink]:
 
 
 def _pass(
-    name: str, reader, connections, sinks: dict[int, _Sink], total: int, progress, allow: bool
+    name: str, reader, connections, sinks: dict[int, Sink], total: int, progress, allow: bool
 ) -> str:
     """Read the connections' messages into the sinks, decoding them in batches of
     :data:`BATCH`; "" or, with ``allow`` (partial), why reading stopped early."""
@@ -202,9 +202,9 @@ def _pass(
         if not allow:
             raise RecordingError(
                 f"{name}: cannot read the messages after {done} of {total} "
-                f"({_one_line(err)}); --allow-partial uses the messages read before"
+                f"({one_line_error(err)}); --allow-partial uses the messages read before"
             ) from None
-        stopped = f"reading stopped after {done} messages ({_one_line(err)})"
+        stopped = f"reading stopped after {done} messages ({one_line_error(err)})"
     try:
         for sink in sinks.values():
             sink.flush(t0 or 0)
@@ -216,7 +216,7 @@ def _pass(
 
 
 def _streams(
-    name: str, chain: Chain, source: Source, joints_topic: str, wanted, sinks: dict[int, _Sink]
+    name: str, chain: Chain, source: Source, joints_topic: str, wanted, sinks: dict[int, Sink]
 ) -> tuple[dict, dict[str, int]]:
     """The streams by topic ({topic: Series}, the joints as (t, q), tf topics as Samples)
     and the messages skipped by reason."""
@@ -227,14 +227,16 @@ def _streams(
         if sum(s.undecodable for s in mine):
             skipped[f"{topic}: undecodable (--allow-partial)"] = sum(s.undecodable for s in mine)
         if topic == joints_topic:
-            streams[topic] = _joint_series(name, chain, topic, mine, skipped)
+            streams[topic] = joint_series(name, chain, topic, mine, skipped)
         elif topic in TF_TOPICS:
-            streams[topic] = _valid([x for s in mine for x in s.samples], topic, True, skipped)
+            streams[topic] = valid_samples(
+                [x for s in mine for x in s.samples], topic, True, skipped
+            )
         else:
-            samples = _valid(
+            samples = valid_samples(
                 [x for s in mine for x in s.samples], topic, _is_pose(source, topic), skipped
             )
-            streams[topic] = _to_series(samples, _is_pose(source, topic))
+            streams[topic] = to_series(samples, _is_pose(source, topic))
     return streams, skipped
 
 

@@ -11,20 +11,20 @@ from urdfcal.errors import MeasurementError, UrdfError
 
 __all__ = ["POSE_OF", "check_column_names"]
 
-_POSITION = ("x", "y", "z")
+POSITION = ("x", "y", "z")
 
 
-_QUATERNION = ("qx", "qy", "qz", "qw")
+QUATERNION = ("qx", "qy", "qz", "qw")
 
 
 _TARGET = re.compile(r"([xyz])_(.+)")
 
 
-_SPLITS = ("train", "test")
+ROW_SPLITS = ("train", "test")
 
 
 #: Contact columns and the fewest rows an id needs (a plane has 3 parameters, a point 3).
-_CONTACT = {"plane": 3, "point": 2}
+CONTACT = {"plane": 3, "point": 2}
 
 
 #: What the pose columns hold: the measured frame in the world (tracker), or the world
@@ -36,7 +36,7 @@ def check_column_names(joint_names: Sequence[str], urdf: str) -> None:
     """Raise :class:`UrdfError` if a joint has the name of a column the CSV contract
     reserves (``x``, ``qw``, ``split``, ``x_<id>``...): its column would be read as the
     measurement (or the split), and a written file would hold the two under one name."""
-    reserved = {*_POSITION, *_QUATERNION, "split", *_CONTACT}
+    reserved = {*POSITION, *QUATERNION, "split", *CONTACT}
     for name in joint_names:
         if name in reserved or _TARGET.fullmatch(name):
             raise UrdfError(
@@ -46,7 +46,7 @@ def check_column_names(joint_names: Sequence[str], urdf: str) -> None:
             )
 
 
-def _check_commented_header(
+def check_commented_header(
     path: str, header: list[str], joint_names: tuple[str, ...], before: list[str], delimiter: str
 ) -> None:
     """Error if the header has no joint column but a comment in ``before`` (the lines before
@@ -61,7 +61,7 @@ def _check_commented_header(
             )
 
 
-def _check_joint_columns(path: str, header: list[str], joint_names: tuple[str, ...]) -> None:
+def check_joint_columns(path: str, header: list[str], joint_names: tuple[str, ...]) -> None:
     """Error listing the joints without a column, with close names present in the header."""
     missing = [name for name in joint_names if name not in header]
     if not missing:
@@ -79,18 +79,18 @@ def _check_joint_columns(path: str, header: list[str], joint_names: tuple[str, .
     )
 
 
-def _measurement_columns(
+def measurement_columns(
     path: str, header: list[str], joint_names: tuple[str, ...]
 ) -> dict[str, tuple[str, str, str]]:
     """Target id -> its (x, y, z) column names; ``{"tip": ("x", "y", "z")}`` for plain x, y, z
     (with or without a quaternion)."""
     free = [name for name in header if name not in joint_names]
-    plain = [name for name in _POSITION if name in free]
-    quaternion = [name for name in _QUATERNION if name in free]
+    plain = [name for name in POSITION if name in free]
+    quaternion = [name for name in QUATERNION if name in free]
     axes: dict[str, dict[str, str]] = {}
     for name in free:
         match = _TARGET.fullmatch(name)
-        if match and name not in _POSITION:
+        if match and name not in POSITION:
             axes.setdefault(match[2], {})[match[1]] = name
     if axes and (plain or quaternion):
         raise MeasurementError(
@@ -113,13 +113,13 @@ def _measurement_columns(
             f"but the header has {', '.join(plain) or 'none of them'}"
         )
     if 0 < len(quaternion) < 4:
-        lacking = [name for name in _QUATERNION if name not in quaternion]
+        lacking = [name for name in QUATERNION if name not in quaternion]
         raise MeasurementError(
             f"{path}: partial quaternion: no column(s) {', '.join(lacking)}; "
             "a pose needs qx, qy, qz, qw (scalar last)"
         )
     if 0 < len(plain) < 3:
-        lacking = [name for name in _POSITION if name not in plain]
+        lacking = [name for name in POSITION if name not in plain]
         raise MeasurementError(
             f"{path}: partial position: no column(s) {', '.join(lacking)}; a position needs x, y, z"
         )
@@ -129,15 +129,15 @@ def _measurement_columns(
             "x, y, z, qx, qy, qz, qw (pose), x_<id>, y_<id>, z_<id> per target, or a plane "
             "or point column (contact)"
         )
-    return {"tip": _POSITION}
+    return {"tip": POSITION}
 
 
-def _contact_column(
+def contact_column(
     path: str, header: list[str], joint_names: tuple[str, ...], group_column: str | None
 ) -> str | None:
     """``"plane"`` or ``"point"`` when the header has that contact column, else None; an
     error when it has both, or one with position, quaternion or target columns."""
-    found = [name for name in _CONTACT if name in header and name != group_column]
+    found = [name for name in CONTACT if name in header and name != group_column]
     if not found:
         return None
     if len(found) > 1:
@@ -149,7 +149,7 @@ def _contact_column(
         name
         for name in header
         if name not in joint_names
-        and (name in _POSITION or name in _QUATERNION or _TARGET.fullmatch(name))
+        and (name in POSITION or name in QUATERNION or _TARGET.fullmatch(name))
     ]
     if measured:
         raise MeasurementError(

@@ -30,7 +30,7 @@ TEXT_PIECE = 1 << 22
 _ODD = ("#", '"', "\x0b", "\x0c", "\x1c", "\x1d", "\x1e")
 
 
-def _read_text(path: str) -> str:
+def read_text(path: str) -> str:
     """The file's text (UTF-8, BOM removed); a regular file of at most MAX_CSV_BYTES."""
     try:
         raw = read_input(path, limit=MAX_CSV_BYTES, what="a CSV file", error=MeasurementError)
@@ -60,7 +60,7 @@ def _read_text(path: str) -> str:
     return text
 
 
-def _detect_delimiter(path: str, line: int, header: str, warnings: list[str]) -> str:
+def detect_delimiter(path: str, line: int, header: str, warnings: list[str]) -> str:
     found = [d for d in (",", ";") if d in header]
     if len(found) > 1:
         raise MeasurementError(
@@ -72,7 +72,7 @@ def _detect_delimiter(path: str, line: int, header: str, warnings: list[str]) ->
     return delimiter
 
 
-def _check_header(path: str, line: int, header: list[str]) -> None:
+def check_header(path: str, line: int, header: list[str]) -> None:
     if len(header) == 1:
         raise MeasurementError(
             f"{path}: line {line}: the header has a single column {header[0]!r}; "
@@ -98,7 +98,7 @@ def _parse_rows(
     path: str, numbers: list[int], texts: list[str], delimiter: str, width: int, plain: bool
 ) -> list[list[str]]:
     """Split the data lines (their line numbers and texts) into cells, one row per line;
-    ``plain`` lines (no quote: see :meth:`_NumberedLines._plain`) at the delimiter only."""
+    ``plain`` lines (no quote: see :meth:`NumberedLines._plain`) at the delimiter only."""
     if plain:
         rows = [text.split(delimiter) for text in texts]
         return _checked_widths(path, numbers, texts, rows, delimiter, width)
@@ -143,7 +143,7 @@ def _checked_widths(
     return rows
 
 
-class _Column:
+class Column:
     """One column's cells as floats, read chunk by chunk (so that a large file never holds
     all its cells as text): NaN where a cell is not a finite number, and of those cells the
     row indices of the empty ones and the first other one with its text."""
@@ -178,20 +178,20 @@ def _float_or_nan(cell: str) -> float:
         return math.nan
 
 
-def _parse_columns(
+def parse_columns(
     path: str,
     chunks: Iterable[tuple[np.ndarray, list[str], bool]],
     delimiter: str,
     header: list[str],
     text: set[str],
-) -> tuple[dict[str, _Column | list[str]], np.ndarray]:
+) -> tuple[dict[str, Column | list[str]], np.ndarray]:
     """The data lines (line numbers, texts, whether plain), in chunks, split into columns: the
     ``text`` columns (``split``, a group column) as their cells, every other one as a
-    :class:`_Column`; and the line numbers (N,). A text cell is kept as the first equal one
+    :class:`Column`; and the line numbers (N,). A text cell is kept as the first equal one
     (text columns hold few values): no cell of a chunk outlives it but those, so that the
     memory of the others goes back to the system."""
-    columns: dict[str, _Column | list[str]] = {
-        name: [] if name in text else _Column() for name in header
+    columns: dict[str, Column | list[str]] = {
+        name: [] if name in text else Column() for name in header
     }
     seen: dict[str, str] = {}
     lines: list[np.ndarray] = []
@@ -205,8 +205,8 @@ def _parse_columns(
     return columns, np.concatenate(lines) if lines else np.empty(0, dtype=np.int64)
 
 
-def _data_chunks(
-    numbered: _NumberedLines, delimiter: str
+def data_chunks(
+    numbered: NumberedLines, delimiter: str
 ) -> Iterator[tuple[np.ndarray, list[str], bool]]:
     """(line numbers, texts, whether plain) of the data lines not yet taken from
     ``numbered``, at most CHUNK_ROWS at a time: blank lines (also of delimiters only) and
@@ -232,7 +232,7 @@ def _data_chunks(
                 yield numbers, [piece[k] for k in part], False
 
 
-class _NumberedLines:
+class NumberedLines:
     """(1-based number, line) of ``text.splitlines()``, split piece by piece (pieces end at
     a newline, where splitlines always ends a line), remembering the first lines."""
 
@@ -296,8 +296,8 @@ class _NumberedLines:
         return first[: number - 1]
 
 
-def _numbers(
-    path: str, column: str, cells: _Column, lines: list[int], *, allow_empty: bool = False
+def parse_numbers(
+    path: str, column: str, cells: Column, lines: list[int], *, allow_empty: bool = False
 ) -> np.ndarray:
     """(N,) finite floats of one column; NaN for empty cells when ``allow_empty``. The error
     names the first cell in row order that is not a finite number (nor allowed empty)."""

@@ -36,15 +36,15 @@ from pathlib import Path
 
 import numpy as np
 
-from urdfcal.data.averaging import _measure
-from urdfcal.data.bag_reader import _Read, _read
+from urdfcal.data.averaging import measure_plateaus
+from urdfcal.data.bag_reader import RecordingRead, read_recording
 from urdfcal.data.measurements import Measurements
 from urdfcal.data.plateaus import (
-    _no_plateau,
-    _segment_max,
-    _segment_mean,
-    _segment_min,
     find_plateaus,
+    no_plateau,
+    segment_max,
+    segment_mean,
+    segment_min,
 )
 from urdfcal.data.topics import Source
 from urdfcal.errors import RecordingError
@@ -104,13 +104,15 @@ def extract(
         )
     name = os.fspath(recording)
     _check_source(source)
-    read = _read(Path(recording), chain, source, joints_topic, progress, allow_partial)
+    read = read_recording(Path(recording), chain, source, joints_topic, progress, allow_partial)
     t, q = read.streams.pop(joints_topic)
     windows, q_mean, drifting, plateaus = _plateau_rows(name, chain, t, q, th)
     counts = {"plateaus": plateaus, "joints_drifting": int(drifting.sum())}
     counts["messages_skipped"] = sum(read.skipped.values())
 
-    measured = _measure(name, source, read.streams, windows + th.lag_s, th.still_mm / 1000.0)
+    measured = measure_plateaus(
+        name, source, read.streams, windows + th.lag_s, th.still_mm / 1000.0
+    )
     keep = ~drifting & measured.usable
     counts["no_measurement"] = int((~drifting & measured.missing).sum())
     counts["measurement_moving"] = int((~drifting & ~measured.missing & ~measured.usable).sum())
@@ -172,13 +174,13 @@ def _plateau_rows(
     tol = np.array([th.still_m if j.prismatic else th.still_rad for j in chain.joints])
     runs = find_plateaus(t, q, tol, th.still_s)
     if not len(runs):
-        raise RecordingError(f"{name}: {_no_plateau(chain, t, q, tol, th)}")
+        raise RecordingError(f"{name}: {no_plateau(chain, t, q, tol, th)}")
     a = np.searchsorted(t, t[runs[:, 0]] + th.trim_s, side="left")
     b = np.searchsorted(t, t[runs[:, 1]] - th.trim_s, side="right")
-    spans = _segment_max(q, a, b) - _segment_min(q, a, b)
+    spans = segment_max(q, a, b) - segment_min(q, a, b)
     drifting = np.any(spans > tol, axis=1)
     windows = np.stack([t[runs[:, 0]] + th.trim_s, t[runs[:, 1]] - th.trim_s], axis=1)
-    q_mean = _segment_mean(q, a, b)
+    q_mean = segment_mean(q, a, b)
     continuous = np.array([j.continuous for j in chain.joints])
     q_mean[:, continuous] = np.angle(np.exp(1j * q_mean[:, continuous]))
     return windows, q_mean, drifting, len(runs)
@@ -190,7 +192,7 @@ def _comments(
     source: Source,
     joints_topic: str,
     th: Thresholds,
-    read: _Read,
+    read: RecordingRead,
     counts: dict[str, int],
     windows: np.ndarray,
 ) -> list[str]:

@@ -11,25 +11,25 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from urdfcal.data.columns import _SPLITS, _check_commented_header, _check_joint_columns
+from urdfcal.data.columns import ROW_SPLITS, check_commented_header, check_joint_columns
 from urdfcal.data.csv_text import (
-    _check_header,
-    _data_chunks,
-    _detect_delimiter,
-    _NumberedLines,
-    _numbers,
-    _parse_columns,
-    _read_text,
+    NumberedLines,
+    check_header,
+    data_chunks,
+    detect_delimiter,
+    parse_columns,
+    parse_numbers,
+    read_text,
 )
 from urdfcal.data.units import (
-    _MAX_ANGLE,
-    _MAX_LENGTH,
-    _REVOLUTE,
+    MAX_READING_ANGLE,
+    MAX_READING_LENGTH,
+    REVOLUTE,
     JointSpec,
-    _check_limits,
-    _check_magnitude,
-    _check_units,
-    _to_si,
+    check_limits,
+    check_magnitude,
+    check_units,
+    to_si,
 )
 from urdfcal.errors import MeasurementError
 
@@ -47,7 +47,7 @@ def read_configurations(
     ``urdfcal plan`` writes); other columns are ignored, the same checks as for
     measurements apply to the joint columns."""
     path = os.fspath(path)
-    return _read_joint_table(path, joints, angle_unit, length_unit, measurements=False)[3]
+    return read_joint_table(path, joints, angle_unit, length_unit, measurements=False)[3]
 
 
 def read_configurations_with_lines(
@@ -59,18 +59,18 @@ def read_configurations_with_lines(
 ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`read_configurations` and the file line number (N,) of each row."""
     path = os.fspath(path)
-    table = _read_joint_table(path, joints, angle_unit, length_unit, measurements=False)
+    table = read_joint_table(path, joints, angle_unit, length_unit, measurements=False)
     return table[3], np.asarray(table[2], dtype=np.int64)
 
 
-def _read_joint_table(
+def read_joint_table(
     path, joints, angle_unit, length_unit, *, measurements: bool, text_columns=("split",)
 ):
     """(header, cells by column, line numbers, q (N, n) SI, split (N,), warnings) of a CSV."""
-    _check_units(angle_unit, length_unit)
+    check_units(angle_unit, length_unit)
     warnings: list[str] = []
     # the lines are taken a chunk at a time: a list of all lines takes GBs for a large file
-    numbered = _NumberedLines(_read_text(path))
+    numbered = NumberedLines(read_text(path))
     content = (
         (n, line) for n, line in numbered if line.strip() and not line.lstrip().startswith("#")
     )
@@ -83,15 +83,15 @@ def _read_joint_table(
             raise MeasurementError(f"{path}: the file has no header row after its 'sep=' line")
     header_line, header_text = first
     before = numbered.before(header_line)  # every line before the header
-    delimiter = _detect_delimiter(path, header_line, header_text, warnings)
+    delimiter = detect_delimiter(path, header_line, header_text, warnings)
     try:
         header = [name.strip() for name in next(csv.reader([header_text], delimiter=delimiter))]
     except csv.Error as error:  # e.g. a field over csv's limit of 131 072 characters
         raise MeasurementError(f"{path}: line {header_line}: {error}") from None
     joint_names = tuple(joint.name for joint in joints)
-    _check_commented_header(path, header, joint_names, before, delimiter)
-    _check_header(path, header_line, header)
-    chunks = _data_chunks(numbered, delimiter)
+    check_commented_header(path, header, joint_names, before, delimiter)
+    check_header(path, header_line, header)
+    chunks = data_chunks(numbered, delimiter)
     minimum = 2 if measurements else 1
     head = list(itertools.islice(chunks, 1))
     while sum(len(chunk[0]) for chunk in head) < minimum and (more := next(chunks, None)):
@@ -102,25 +102,25 @@ def _read_joint_table(
             f"{path}: {found} after the header; at least {minimum} "
             f"{'are' if minimum > 1 else 'is'} needed"
         )
-    _check_joint_columns(path, header, joint_names)
-    cells, lines = _parse_columns(
+    check_joint_columns(path, header, joint_names)
+    cells, lines = parse_columns(
         path, itertools.chain(head, chunks), delimiter, header, set(text_columns)
     )
     q = np.empty((len(lines), len(joints)))
     for k, joint in enumerate(joints):
-        revolute = joint.type in _REVOLUTE
+        revolute = joint.type in REVOLUTE
         unit = angle_unit if revolute else length_unit
-        values = _numbers(path, joint.name, cells[joint.name], lines)
-        q[:, k] = _to_si(values, unit)
-        _check_limits(path, joint, q[:, k], lines, unit, revolute, warnings)
-        bound = (_MAX_ANGLE, "rad") if revolute else (_MAX_LENGTH, "m")
-        _check_magnitude(path, joint.name, q[:, k], lines, *bound)
+        values = parse_numbers(path, joint.name, cells[joint.name], lines)
+        q[:, k] = to_si(values, unit)
+        check_limits(path, joint, q[:, k], lines, unit, revolute, warnings)
+        bound = (MAX_READING_ANGLE, "rad") if revolute else (MAX_READING_LENGTH, "m")
+        check_magnitude(path, joint.name, q[:, k], lines, *bound)
     if "split" in cells:
         split = cells["split"]  # as written, as nearly always: no cell to strip or lower
         split = np.array(
-            split if set(split) <= set(_SPLITS) else [c.strip().lower() for c in split]
+            split if set(split) <= set(ROW_SPLITS) else [c.strip().lower() for c in split]
         )
-        bad = ~np.isin(split, _SPLITS)
+        bad = ~np.isin(split, ROW_SPLITS)
         if bad.any():
             k = int(np.argmax(bad))
             raise MeasurementError(

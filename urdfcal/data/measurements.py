@@ -10,9 +10,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import ArrayLike
 
-from urdfcal.data.columns import _CONTACT, POSE_OF
-from urdfcal.data.row_kinds import _contact_array, _point_array, _pose_array
-from urdfcal.data.units import _MAX_ANGLE, JointSpec, _check_array
+from urdfcal.data.columns import CONTACT, POSE_OF
+from urdfcal.data.row_kinds import contact_array, point_array, pose_array
+from urdfcal.data.units import MAX_READING_ANGLE, JointSpec, check_array
 from urdfcal.errors import MeasurementError
 
 __all__ = ["Measurements"]
@@ -108,7 +108,7 @@ class Measurements:
         ``poses`` are world_T_measured also when ``pose_of`` is ``"world-in-tip"``.
         Contact rows: ``contact_kind`` ("plane" | "point"), ``contact`` (N,) int indices into
         ``contact_ids``, no poses or points."""
-        if contact_kind is not None and contact_kind not in _CONTACT:
+        if contact_kind is not None and contact_kind not in CONTACT:
             raise ValueError(f"contact_kind must be 'plane' or 'point', not {contact_kind!r}")
         return cls(
             joint_names=tuple(j.name for j in joints),
@@ -178,7 +178,7 @@ class Measurements:
         if planes is not None or contact_points is not None:
             kind = "plane" if planes is not None else "point"
             ids = planes if planes is not None else contact_points
-            contact, contact_ids = _contact_array(name, kind, given, ids, common["lines"])
+            contact, contact_ids = contact_array(name, kind, given, ids, common["lines"])
             return cls(
                 **common,
                 poses=None,
@@ -190,7 +190,7 @@ class Measurements:
                 contact_ids=contact_ids,
             )
         if poses is not None:
-            poses_ = _pose_array(name, poses, rows, pose_of)
+            poses_ = pose_array(name, poses, rows, pose_of)
             return cls(
                 **common,
                 poses=poses_,
@@ -201,7 +201,7 @@ class Measurements:
             )
         if pose_of == "world-in-tip":
             raise MeasurementError(f"{name}: pose_of world-in-tip needs poses")
-        points_, ids_ = _point_array(name, points, target_ids, rows)
+        points_, ids_ = point_array(name, points, target_ids, rows)
         return cls(
             **common, poses=None, points=points_, target_ids=ids_, tip_point=ids_ == ("tip",)
         )
@@ -225,7 +225,7 @@ class Measurements:
 
     def _trained_contacts(self) -> tuple[Measurements, tuple[str, ...]]:
         counts = np.bincount(self.contact[self.split == "train"], minlength=len(self.contact_ids))
-        keep = counts >= _CONTACT[self.contact_kind]
+        keep = counts >= CONTACT[self.contact_kind]
         if keep.all():
             return self, ()
         dropped = tuple(c for c, k in zip(self.contact_ids, keep, strict=True) if not k)
@@ -246,7 +246,7 @@ def _joint_array(name: str, q: ArrayLike, names: tuple[str, ...]) -> np.ndarray:
     q = np.array(q, dtype=float, ndmin=2)
     if q.ndim != 2 or q.shape[1] != len(names) or not len(q):
         raise MeasurementError(f"{name}: q must be (N, {len(names)}) with N >= 1, got {q.shape}")
-    _check_array(name, "q", q, _MAX_ANGLE)
+    check_array(name, "q", q, MAX_READING_ANGLE)
     return q
 
 

@@ -66,7 +66,7 @@ def _window_range(q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return out
 
 
-def _no_plateau(chain: Chain, t: np.ndarray, q: np.ndarray, tol: np.ndarray, th) -> str:
+def no_plateau(chain: Chain, t: np.ndarray, q: np.ndarray, tol: np.ndarray, th) -> str:
     """Why no plateau was found: the largest joint motion in the quietest window."""
     start, end, valid = _windows(t, th.still_s)
     flags = f"--still-rad {th.still_rad:g} / --still-m {th.still_m:g}"
@@ -98,18 +98,18 @@ def _segment_bounds(values: np.ndarray, a: np.ndarray, b: np.ndarray):
     return padded, np.stack([a, b], axis=1).reshape(-1)
 
 
-def _segment_mean(values: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def segment_mean(values: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Mean of rows [a_k, b_k) of ``values`` per k (every range non-empty, increasing)."""
     padded, idx = _segment_bounds(values, a, b)
     counts = (b - a).reshape((-1,) + (1,) * (values.ndim - 1))
     return np.add.reduceat(padded, idx, axis=0)[::2] / counts
 
 
-def _segment_max(values: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def segment_max(values: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     padded, idx = _segment_bounds(values, a, b)
     return np.maximum.reduceat(padded, idx, axis=0)[::2]
 
 
-def _segment_min(values: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def segment_min(values: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     padded, idx = _segment_bounds(values, a, b)
     return np.minimum.reduceat(padded, idx, axis=0)[::2]

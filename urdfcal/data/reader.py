@@ -45,16 +45,16 @@ from collections.abc import Sequence
 import numpy as np
 
 from urdfcal.data.columns import (
-    _CONTACT,
-    _POSITION,
-    _QUATERNION,
+    CONTACT,
     POSE_OF,
-    _contact_column,
-    _measurement_columns,
+    POSITION,
+    QUATERNION,
+    contact_column,
+    measurement_columns,
 )
-from urdfcal.data.joint_table import _read_joint_table
+from urdfcal.data.joint_table import read_joint_table
 from urdfcal.data.measurements import Measurements
-from urdfcal.data.row_kinds import _contact_ids, _target_points, _tip_poses
+from urdfcal.data.row_kinds import read_contact_ids, target_points, tip_poses
 from urdfcal.data.units import JointSpec
 from urdfcal.errors import MeasurementError
 from urdfcal.model.spatial import invert_transforms
@@ -81,10 +81,10 @@ def read_measurements(
     the first problem.
     """
     path = os.fspath(path)
-    text_columns = ("split", *_CONTACT) + (() if group_column is None else (group_column,))
+    text_columns = ("split", *CONTACT) + (() if group_column is None else (group_column,))
     if pose_of not in POSE_OF:
         raise ValueError(f"pose_of {pose_of!r} is not one of {', '.join(POSE_OF)}")
-    table = _read_joint_table(
+    table = read_joint_table(
         path, joints, angle_unit, length_unit, measurements=True, text_columns=text_columns
     )
     header, cells, lines, q, split, warnings = table
@@ -103,11 +103,11 @@ def read_measurements(
     )
     if contact_kind is not None:
         return _contact_rows(path, common, contact_kind, cells[contact_kind], pose_of), warnings
-    tip_point = targets == {"tip": _POSITION}
-    points = _target_points(path, targets, cells, lines, length_unit, warnings)
+    tip_point = targets == {"tip": POSITION}
+    points = target_points(path, targets, cells, lines, length_unit, warnings)
     poses = None
     if "qw" in cells:
-        poses = _tip_poses(path, cells, points[:, 0], lines, warnings)
+        poses = tip_poses(path, cells, points[:, 0], lines, warnings)
         points = None
         if pose_of == "world-in-tip":  # measured_T_world -> world_T_measured
             poses = invert_transforms(poses)
@@ -137,14 +137,14 @@ def _header_kind(
 ) -> tuple[str | None, dict[str, tuple[str, str, str]], tuple[str, ...]]:
     """What the header's columns measure: the contact kind (or None), the target id -> its
     (x, y, z) columns (empty for contact), and the ignored columns (warned about)."""
-    contact_kind = _contact_column(path, header, joint_names, group_column)
+    contact_kind = contact_column(path, header, joint_names, group_column)
     if contact_kind is not None:
         targets = {}
         measured = {contact_kind}
     else:
-        targets = _measurement_columns(path, header, joint_names)
+        targets = measurement_columns(path, header, joint_names)
         measured = {name for columns in targets.values() for name in columns}
-        measured |= set(_QUATERNION) & set(header)  # all four or none (checked above)
+        measured |= set(QUATERNION) & set(header)  # all four or none (checked above)
     reserved = measured | {"split"} | ({group_column} if group_column else set())
     if group_column is not None and group_column not in header:
         raise MeasurementError(
@@ -173,7 +173,7 @@ def _contact_rows(
             f"marker seen from the camera); these are {kind} contact rows: leave "
             "the flag out"
         )
-    contact, contact_ids = _contact_ids(path, kind, cells, common["lines"])
+    contact, contact_ids = read_contact_ids(path, kind, cells, common["lines"])
     return Measurements(
         **common,
         poses=None,

@@ -9,14 +9,14 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.spatial.transform import Rotation
 
-from urdfcal.data.columns import _CONTACT, _POSITION, _QUATERNION
-from urdfcal.data.csv_text import _Column, _numbers
-from urdfcal.data.units import _MAX_LENGTH, _check_array, _check_magnitude, _to_si
+from urdfcal.data.columns import CONTACT, POSITION, QUATERNION
+from urdfcal.data.csv_text import Column, parse_numbers
+from urdfcal.data.units import MAX_READING_LENGTH, check_array, check_magnitude, to_si
 from urdfcal.errors import MeasurementError
 from urdfcal.model.spatial import invert_transforms
 
 
-def _contact_ids(
+def read_contact_ids(
     path: str, kind: str, cells: list[str], lines: list[int]
 ) -> tuple[np.ndarray, tuple[str, ...]]:
     """(N,) int indices into the ids (in order of first appearance) of a contact column;
@@ -34,7 +34,7 @@ def _contact_ids(
     order = np.argsort(first)  # ids in order of first appearance
     rank = np.empty_like(order)
     rank[order] = np.arange(len(order))
-    minimum = _CONTACT[kind]
+    minimum = CONTACT[kind]
     few = [k for k in order if counts[k] < minimum]
     if few:
         shown = ", ".join(f"{str(unique[k])!r} ({counts[k]})" for k in few)
@@ -100,23 +100,23 @@ def _rotations(
     return Rotation.from_quat(quaternions).as_matrix()
 
 
-def _contact_array(
+def contact_array(
     name: str, kind: str, what: str, ids: ArrayLike, lines: np.ndarray
 ) -> tuple[np.ndarray, tuple[str, ...]]:
-    """:func:`_contact_ids` of (N,) given ids (``what``: the argument's name, for messages)."""
+    """:func:`read_contact_ids` of (N,) given ids (``what``: the argument's name, for messages)."""
     ids = np.asarray(ids).astype(str)
     if ids.shape != (len(lines),):
         raise MeasurementError(f"{name}: {what} must be ({len(lines)},), got {ids.shape}")
-    return _contact_ids(name, kind, ids.tolist(), list(lines))
+    return read_contact_ids(name, kind, ids.tolist(), list(lines))
 
 
-def _pose_array(name: str, poses: ArrayLike, rows: int, pose_of: str) -> np.ndarray:
+def pose_array(name: str, poses: ArrayLike, rows: int, pose_of: str) -> np.ndarray:
     """(N, 4, 4) world_T_measured (m) of given poses, checked rigid; inverted when
     ``pose_of`` is ``"world-in-tip"`` (they hold measured_T_world)."""
     poses_ = np.array(poses, dtype=float)
     if poses_.shape != (rows, 4, 4):
         raise MeasurementError(f"{name}: poses must be ({rows}, 4, 4), got {poses_.shape}")
-    _check_array(name, "poses", poses_, _MAX_LENGTH)
+    check_array(name, "poses", poses_, MAX_READING_LENGTH)
     rotations = poses_[:, :3, :3]
     error = np.abs(np.einsum("nji,njk->nik", rotations, rotations) - np.eye(3)).max()
     bottom = np.abs(poses_[:, 3] - [0.0, 0.0, 0.0, 1.0]).max()
@@ -127,7 +127,7 @@ def _pose_array(name: str, poses: ArrayLike, rows: int, pose_of: str) -> np.ndar
     return poses_
 
 
-def _point_array(
+def point_array(
     name: str, points: ArrayLike, target_ids: Sequence[str] | None, rows: int
 ) -> tuple[np.ndarray, tuple[str, ...]]:
     """(N, K, 3) positions (m, the measurement frame; NaN: not seen) of given (N, 3) tip or
@@ -148,32 +148,32 @@ def _point_array(
     seen = np.isfinite(points_).all(axis=-1)
     if (tip and not seen.all()) or not seen.any(axis=1).all():
         raise MeasurementError(f"{name}: every row needs a finite point")
-    _check_array(name, "points", points_[seen], _MAX_LENGTH)
+    check_array(name, "points", points_[seen], MAX_READING_LENGTH)
     return points_, ids
 
 
-def _target_points(
+def target_points(
     path: str,
     targets: dict[str, tuple[str, str, str]],
-    cells: dict[str, _Column | list[str]],
+    cells: dict[str, Column | list[str]],
     lines: list[int],
     length_unit: str,
     warnings: list[str],
 ) -> np.ndarray:
     """(N, K, 3) positions (m, the measurement frame) of the ``targets``' x, y, z columns;
     NaN where a target was not seen (empty cells allowed unless plain tip x, y, z)."""
-    allow_empty = targets != {"tip": _POSITION}
+    allow_empty = targets != {"tip": POSITION}
     points = np.stack(
         [
             np.stack(
-                [_numbers(path, c, cells[c], lines, allow_empty=allow_empty) for c in columns],
+                [parse_numbers(path, c, cells[c], lines, allow_empty=allow_empty) for c in columns],
                 axis=-1,
             )
             for columns in targets.values()
         ],
         axis=1,
     )
-    points = _to_si(points, length_unit)
+    points = to_si(points, length_unit)
     if allow_empty:
         _check_targets(path, targets, points, lines, warnings)
     if length_unit == "m":
@@ -185,20 +185,20 @@ def _target_points(
             )
     for columns, values in zip(targets.values(), np.moveaxis(points, 1, 0), strict=True):
         for column, v in zip(columns, values.T, strict=True):
-            _check_magnitude(path, column, v, lines, _MAX_LENGTH, "m")
+            check_magnitude(path, column, v, lines, MAX_READING_LENGTH, "m")
     return points
 
 
-def _tip_poses(
+def tip_poses(
     path: str,
-    cells: dict[str, _Column | list[str]],
+    cells: dict[str, Column | list[str]],
     positions: np.ndarray,
     lines: list[int],
     warnings: list[str],
 ) -> np.ndarray:
     """(N, 4, 4) poses of the quaternion columns (x, y, z, w, checked near unit) and the
     (N, 3) ``positions`` (m), as the file's columns hold them."""
-    quaternions = np.stack([_numbers(path, c, cells[c], lines) for c in _QUATERNION], axis=-1)
+    quaternions = np.stack([parse_numbers(path, c, cells[c], lines) for c in QUATERNION], axis=-1)
     poses = np.tile(np.eye(4), (len(lines), 1, 1))
     poses[:, :3, :3] = _rotations(path, quaternions, lines, warnings)
     poses[:, :3, 3] = positions

@@ -16,7 +16,7 @@ from urdfcal.model.spatial import transforms_from
 from urdfcal.robot.chain import Chain
 
 if TYPE_CHECKING:
-    from urdfcal.data.bag_reader import _Sink
+    from urdfcal.data.bag_reader import Sink
 
 
 def _concat(samples: list[Samples]) -> Samples:
@@ -36,7 +36,7 @@ def _concat(samples: list[Samples]) -> Samples:
     )
 
 
-def _valid(parts: list[Samples], topic: str, pose: bool, skipped: dict[str, int]) -> Samples:
+def valid_samples(parts: list[Samples], topic: str, pose: bool, skipped: dict[str, int]) -> Samples:
     """The samples in arrival order without those whose position (and, for a pose, quaternion)
     is not finite or whose quaternion is zero; those are counted in ``skipped``."""
     samples = _concat(parts)
@@ -63,7 +63,7 @@ def _valid(parts: list[Samples], topic: str, pose: bool, skipped: dict[str, int]
     return samples
 
 
-def _to_series(samples: Samples, pose: bool) -> Series:
+def to_series(samples: Samples, pose: bool) -> Series:
     """Series of a measurement topic, sorted by time (stable: arrival order within a time):
     transforms for the pose topic, points otherwise (a pose topic read as a point: its
     position)."""
@@ -74,8 +74,8 @@ def _to_series(samples: Samples, pose: bool) -> Series:
     return Series(samples.ns[order], poses[order])
 
 
-def _joint_series(
-    name: str, chain: Chain, topic: str, sinks: list[_Sink], skipped: dict[str, int]
+def joint_series(
+    name: str, chain: Chain, topic: str, sinks: list[Sink], skipped: dict[str, int]
 ) -> tuple[np.ndarray, np.ndarray]:
     """Times (N,) sorted and chain joint values (N, n) from JointState samples; messages
     that lack a chain joint (another publisher's joints), carry a position count unlike their

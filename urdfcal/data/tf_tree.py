@@ -12,7 +12,7 @@ from urdfcal.errors import RecordingError
 from urdfcal.model.spatial import invert_transforms, transforms_from
 
 
-def _tf_series(name: str, source: Source, streams) -> Series:
+def tf_series(name: str, source: Source, streams) -> Series:
     """parent_T_child at the stamps of the busiest moving transform on the path between the
     two frames (the other moving transforms taken at their latest sample before)."""
     assert source.tf is not None

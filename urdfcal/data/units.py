@@ -31,7 +31,7 @@ class JointSpec(Protocol):
     def upper(self) -> float | None: ...
 
 
-_REVOLUTE = ("revolute", "continuous")
+REVOLUTE = ("revolute", "continuous")
 
 
 _ANGLE_UNITS = ("rad", "deg")
@@ -41,13 +41,13 @@ _LENGTH_UNITS = ("m", "mm")
 
 
 #: Readings beyond these (rad, m) are typos or overflows, whatever the joint limits.
-_MAX_ANGLE = 1e6
+MAX_READING_ANGLE = 1e6
 
 
-_MAX_LENGTH = 1e4
+MAX_READING_LENGTH = 1e4
 
 
-def _check_units(angle_unit: str, length_unit: str) -> None:
+def check_units(angle_unit: str, length_unit: str) -> None:
     if angle_unit not in _ANGLE_UNITS:
         raise MeasurementError(
             f"angle unit {angle_unit!r} is not one of: {', '.join(_ANGLE_UNITS)}"
@@ -58,7 +58,7 @@ def _check_units(angle_unit: str, length_unit: str) -> None:
         )
 
 
-def _to_si(values: np.ndarray, unit: str) -> np.ndarray:
+def to_si(values: np.ndarray, unit: str) -> np.ndarray:
     """Values in ``unit`` ("rad", "deg", "m", "mm") converted to rad or m."""
     if unit == "deg":
         return np.radians(values)
@@ -67,22 +67,22 @@ def _to_si(values: np.ndarray, unit: str) -> np.ndarray:
     return values
 
 
-def _from_si(values: np.ndarray, unit: str) -> np.ndarray:
+def from_si(values: np.ndarray, unit: str) -> np.ndarray:
     """rad or m converted to ``unit``, choosing among neighbouring floats one that reads back
-    exactly through :func:`_to_si` when there is one."""
+    exactly through :func:`to_si` when there is one."""
     if unit in ("rad", "m"):
         return values
     best = np.degrees(values) if unit == "deg" else values * 1000.0
-    exact = _to_si(best, unit) == values
+    exact = to_si(best, unit) == values
     for step in (np.inf, -np.inf):
         candidate = np.nextafter(best, step)
-        hit = ~exact & (_to_si(candidate, unit) == values)
+        hit = ~exact & (to_si(candidate, unit) == values)
         best = np.where(hit, candidate, best)
         exact |= hit
     return best
 
 
-def _check_array(name: str, what: str, values: np.ndarray, limit: float) -> None:
+def check_array(name: str, what: str, values: np.ndarray, limit: float) -> None:
     """A MeasurementError unless every value is finite and within ``limit``."""
     if not np.all(np.isfinite(values)):
         raise MeasurementError(f"{name}: {what} holds a NaN or infinite value")
@@ -90,7 +90,7 @@ def _check_array(name: str, what: str, values: np.ndarray, limit: float) -> None
         raise MeasurementError(f"{name}: {what} holds a value over {limit:g} (not SI units?)")
 
 
-def _check_magnitude(
+def check_magnitude(
     path: str, column: str, values: np.ndarray, lines: list[int], bound: float, unit: str
 ) -> None:
     """Error if a value (rad or m; NaN for an empty cell) exceeds ``bound`` in magnitude."""
@@ -103,7 +103,7 @@ def _check_magnitude(
         )
 
 
-def _check_limits(
+def check_limits(
     path: str,
     joint: JointSpec,
     values: np.ndarray,
@@ -120,7 +120,7 @@ def _check_limits(
     span = upper - lower if np.isfinite(upper - lower) else 0.0
     margin = max(0.1 * span, 0.05 if revolute else 0.005)
     excess = np.maximum(lower - values, values - upper)
-    shown = _from_si(np.array([lower, upper]), unit)
+    shown = from_si(np.array([lower, upper]), unit)
     limits = f"[{shown[0]:.6g}, {shown[1]:.6g}] {unit}"
     far = excess > margin
     if far.any():
@@ -132,7 +132,7 @@ def _check_limits(
             hint = "; looks like degrees: pass --angle-unit deg"
         elif not revolute and unit == "m" and largest > 20 * bound:
             hint = "; looks like millimetres: pass --length-unit mm"
-        value = _from_si(values[k : k + 1], unit)[0]
+        value = from_si(values[k : k + 1], unit)[0]
         if lower == upper:
             raise MeasurementError(
                 f"{path}: line {lines[k]}: joint {joint.name!r} has no range (its <limit> has "
@@ -145,7 +145,7 @@ def _check_limits(
         )
     outside = excess > 0
     if outside.any():
-        by = _from_si(np.array([np.max(excess)]), unit)[0]
+        by = from_si(np.array([np.max(excess)]), unit)[0]
         warnings.append(
             f"{path}: joint {joint.name!r} is slightly outside its limits {limits} on "
             f"{np.count_nonzero(outside)} row(s) (by up to {by:.3g} {unit}, first at line "

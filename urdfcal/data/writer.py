@@ -11,9 +11,9 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from urdfcal.data.columns import _POSITION, _QUATERNION
+from urdfcal.data.columns import POSITION, QUATERNION
 from urdfcal.data.measurements import Measurements
-from urdfcal.data.units import _REVOLUTE, _check_units, _from_si
+from urdfcal.data.units import REVOLUTE, check_units, from_si
 from urdfcal.errors import OutputError
 from urdfcal.model.spatial import invert_transforms
 
@@ -39,7 +39,7 @@ def write_measurements(
     ``m.pose_of == "world-in-tip"`` data are written as measured_T_world.
     """
     path = os.fspath(path)
-    _check_units(angle_unit, length_unit)
+    check_units(angle_unit, length_unit)
     types = m.joint_types
     if len(types) != len(m.joint_names):
         if (angle_unit, length_unit) != ("rad", "m"):
@@ -47,8 +47,8 @@ def write_measurements(
         types = ("revolute",) * len(m.joint_names)  # in rad and m the type does not matter
     columns: dict[str, list[object]] = {}
     for k, (name, kind) in enumerate(zip(m.joint_names, types, strict=True)):
-        unit = angle_unit if kind in _REVOLUTE else length_unit
-        columns[name] = _cells(_from_si(m.q[:, k], unit))
+        unit = angle_unit if kind in REVOLUTE else length_unit
+        columns[name] = _cells(from_si(m.q[:, k], unit))
     if m.contact_kind is not None:
         ids = np.asarray(m.contact_ids, dtype=object)
         positions, names = np.zeros((len(m.q), 0)), ()
@@ -57,14 +57,14 @@ def write_measurements(
         poses = invert_transforms(m.poses) if m.pose_of == "world-in-tip" else m.poses
         positions = poses[:, :3, 3]
         quaternions = Rotation.from_matrix(poses[:, :3, :3]).as_quat(canonical=True)
-        names = _POSITION
+        names = POSITION
     else:
         positions = m.points.reshape(len(m.q), -1)
-        names = _POSITION if m.tip_point else tuple(f"{a}_{i}" for i in m.target_ids for a in "xyz")
+        names = POSITION if m.tip_point else tuple(f"{a}_{i}" for i in m.target_ids for a in "xyz")
     for j, name in enumerate(names):
-        columns[name] = _cells(_from_si(positions[:, j], length_unit))
+        columns[name] = _cells(from_si(positions[:, j], length_unit))
     if m.poses is not None:
-        for j, name in enumerate(_QUATERNION):
+        for j, name in enumerate(QUATERNION):
             columns[name] = _cells(quaternions[:, j])
     columns["split"] = [str(s) for s in m.split]
     for name, values in (extra_columns or {}).items():

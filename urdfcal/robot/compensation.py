@@ -27,9 +27,9 @@ import numpy as np
 import yaml
 
 from urdfcal import __version__
-from urdfcal.data.csv_text import _detect_delimiter, _read_text
-from urdfcal.data.joint_table import _read_joint_table
-from urdfcal.data.units import _from_si
+from urdfcal.data.csv_text import detect_delimiter, read_text
+from urdfcal.data.joint_table import read_joint_table
+from urdfcal.data.units import from_si
 from urdfcal.errors import CompensationError, MeasurementError
 from urdfcal.identify.compliance import Compliance, GravityModel
 from urdfcal.inputs import read_input, require_file
@@ -438,7 +438,7 @@ def compensate_csv(
     CompensationError when the file lacks the compensation's joint columns."""
     name = os.fspath(path)
     try:
-        header, _, lines, q, _, warnings = _read_joint_table(
+        header, _, lines, q, _, warnings = read_joint_table(
             name, compensation.joints, angle_unit, length_unit, measurements=False
         )
     except MeasurementError as exc:
@@ -449,16 +449,16 @@ def compensate_csv(
             f"joints {', '.join(compensation.names)})"
         ) from None
     new = compensate(compensation.compliance, q, direction)
-    text = _read_text(name)  # without its BOM, if it has one: that is written back
+    text = read_text(name)  # without its BOM, if it has one: that is written back
     bom = "\ufeff" if Path(name).read_bytes()[:3] == b"\xef\xbb\xbf" else ""
     rows = text.splitlines(keepends=True)
-    delimiter = _detect_delimiter(name, lines[0], _header_text(rows, header), [])
+    delimiter = detect_delimiter(name, lines[0], _header_text(rows, header), [])
     columns = {header.index(compensation.names[j]): j for j in compensation.compliance.joints}
     units = {
         j: angle_unit if compensation.joints[j].type == "revolute" else length_unit
         for j in columns.values()
     }
-    cells = {j: [repr(float(v)) for v in _from_si(new[:, j], units[j])] for j in columns.values()}
+    cells = {j: [repr(float(v)) for v in from_si(new[:, j], units[j])] for j in columns.values()}
     for k, number in enumerate(lines):
         row = rows[number - 1]
         body = row.rstrip("\r\n")

@@ -76,13 +76,13 @@ def read_document(
     (with ``strict``). Raises :class:`UrdfError` with one line."""
     path = Path(path)
     data = _read_bytes(path)
-    root = _parse(data, path)
+    root = parse_xml(data, path)
     expand = xacro or path.suffix.lower() == ".xacro"
     if expand:
         from urdfcal.robot.xacro_sandbox import expand as expand_xacro
 
         data = expand_xacro(data, path, dict(packages or {}), dict(xacro_args or {}), env=xacro_env)
-        root = _parse(data, path, expanded=True)
+        root = parse_xml(data, path, expanded=True)
     else:
         line = _xacro_line(data, root)
         if line is not None:
@@ -126,12 +126,12 @@ def parse_document(data: bytes, path: str | os.PathLike[str]) -> UrdfDocument:
     """A URDF held in memory (e.g. one urdfcal wrote), parsed as :func:`read_document`
     parses a file named ``path`` that is not xacro."""
     path = Path(path)
-    root = _parse(data, path)
+    root = parse_xml(data, path)
     _check_root(root, path)
     return UrdfDocument(path, data, root, False)
 
 
-def _parse(data: bytes, path: Path, *, expanded: bool = False) -> etree._Element:
+def parse_xml(data: bytes, path: Path, *, expanded: bool = False) -> etree._Element:
     """The root element of ``data``, counting elements as they are built (at most
     :data:`MAX_ELEMENTS`); entity declarations and references are refused."""
     source = f"{path.name} (expanded by xacro)" if expanded else path.name

@@ -332,7 +332,7 @@ class _Sandbox:
 
         import xacro
 
-        from urdfcal.robot.document import MAX_BYTES, _parse
+        from urdfcal.robot.document import MAX_BYTES, parse_xml
 
         if inp is None:
             if not self.confine(filename, "xacro:include").exists():  # optional includes skip it
@@ -341,7 +341,7 @@ class _Sandbox:
                 raise xacro.XacroException(f"No such file or directory: {filename}", exc=error)
             data = self.read(filename, MAX_BYTES, "xacro:include")
             try:
-                _parse(data, Path(filename))
+                parse_xml(data, Path(filename))
             except UrdfError as exc:
                 raise _Refused(f"xacro:include: {exc}") from None
             return minidom.parseString(data)
