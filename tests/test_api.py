@@ -156,7 +156,9 @@ def test_docstring_examples(monkeypatch):
     import doctest
 
     from urdfcal import api, calibrated, checking, diffing, planning, simulating
-    from urdfcal.data import measurements
+    from urdfcal.data import extract, measurements
+    from urdfcal.design import contact_plan, plan
+    from urdfcal.robot import apply_compensation, compensation
 
     monkeypatch.chdir(ROOT)
     robot = urdfcal.load_robot("sample_robots/puma560.urdf")
@@ -165,11 +167,12 @@ def test_docstring_examples(monkeypatch):
     given = {"robot": robot, "data": data, "cal": cal}
     attempted = 0
     modules = (urdfcal, api, calibrated, checking, diffing, measurements, planning, simulating)
+    modules += (extract, plan, contact_plan, compensation, apply_compensation)
     for module in modules:
         result = doctest.testmod(module, extraglobs=given, optionflags=doctest.ELLIPSIS)
         assert result.failed == 0, module.__name__
         attempted += result.attempted
-    assert attempted >= 40
+    assert attempted >= 48
 
 
 def test_plan_twin_writes_what_the_cli_writes(tmp_path):

@@ -20,8 +20,9 @@ from urdfcal.errors import CompensationError
 from urdfcal.identify.calibrate import calibrate
 from urdfcal.identify.compliance import gravity_model
 from urdfcal.model.cpc import CpcModel
+from urdfcal.robot.apply_compensation import compensate
 from urdfcal.robot.chain import load_chain
-from urdfcal.robot.compensation import compensate, read_compensation
+from urdfcal.robot.compensation import read_compensation
 from urdfcal.simulate.truth import perturb_robot, random_configs
 
 C = np.deg2rad([0.0, 0.01, 0.02, 0.0, 0.0, 0.0])  # rad per N·m: joints 2 and 3 give

@@ -59,7 +59,7 @@ _LAZY = {
     "read_reference": "urdfcal.checking",
     "diff_urdfs": "urdfcal.diffing",
     "CompensationFile": "urdfcal.robot.compensation",
-    "compensate_csv": "urdfcal.robot.compensation",
+    "compensate_csv": "urdfcal.robot.apply_compensation",
     "read_compensation": "urdfcal.robot.compensation",
     "plan_contact": "urdfcal.design.contact_plan",
     "plan_d_optimal": "urdfcal.design.plan",
@@ -137,7 +137,8 @@ if TYPE_CHECKING:
     from urdfcal.design.plan import plan_d_optimal, plan_per_joint
     from urdfcal.diffing import diff_urdfs
     from urdfcal.planning import PlannedPoses, PlanOptions, PoseCheck, check_poses, plan_poses
-    from urdfcal.robot.compensation import CompensationFile, compensate_csv, read_compensation
+    from urdfcal.robot.apply_compensation import compensate_csv
+    from urdfcal.robot.compensation import CompensationFile, read_compensation
     from urdfcal.simulating import SimulateOptions, Simulation, simulate_measurements
 
 

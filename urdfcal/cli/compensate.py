@@ -7,7 +7,8 @@ import sys
 
 from urdfcal.cli.common import add_unit_options, file_name
 from urdfcal.output import atomic_write_text, check_output_path
-from urdfcal.robot.compensation import DIRECTIONS, compensate_csv, read_compensation
+from urdfcal.robot.apply_compensation import compensate_csv
+from urdfcal.robot.compensation import DIRECTIONS, read_compensation
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

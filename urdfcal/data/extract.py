@@ -96,7 +96,12 @@ def extract(
     missing topic or frame, a wrong message type, a chain joint the messages never carry,
     fewer than two usable plateaus, or a recording that gives fewer messages than its index
     lists (with ``allow_partial``: the rows from what was read, and ``partial`` says so).
-    ``progress`` receives the messages read so far and the total the index lists."""
+    ``progress`` receives the messages read so far and the total the index lists.
+
+    >>> extract(robot.chain, "missing.mcap", Source(pose_topic="/tracker/tool"))
+    Traceback (most recent call last):
+    urdfcal.errors.RecordingError: missing.mcap: no such file or folder
+    """
     th = thresholds
     if not th.trim_s <= th.still_s / 4:  # then every averaging window holds a sample
         raise RecordingError(

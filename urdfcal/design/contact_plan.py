@@ -1,6 +1,15 @@
 """Contact plans (``urdfcal plan --kind plane|point``): D-optimal rows that put the nominal
 probe on the nominal plates or at the fixed points of a cell (base link frame, m), with the
 accuracy of the probe that a contact fit from them would reach.
+
+>>> from urdfcal.design.contact_poses import DEFAULT_PROBE, random_plates
+>>> plates = random_plates(robot.chain, DEFAULT_PROBE, 4, np.random.default_rng(0))
+>>> plan = plan_contact(
+...     robot.chain, "plane", 40, np.random.default_rng(0), probe=DEFAULT_PROBE,
+...     plates=plates, candidates=200,
+... )
+>>> plan.q.shape, plan.kind, plan.contact_ids
+((40, 6), 'plane', ('A', 'B', 'C', 'D'))
 """
 
 from __future__ import annotations

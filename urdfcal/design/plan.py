@@ -174,7 +174,12 @@ def plan_per_joint(
     the accuracy that a least-squares fit from it would reach; only poses that ``free``
     accepts, when given (colliding poses redrawn or skipped). Raises IdentificationError
     below 2 poses per joint (the closed form pairs poses) or when the poses do not
-    determine what configurations within the limits can."""
+    determine what configurations within the limits can.
+
+    >>> plan = plan_per_joint(robot.chain, 3, np.random.default_rng(0))
+    >>> plan.q.shape, plan.protocol, plan.rank == len(plan.parameter_names)
+    ((18, 6), 'per-joint', True)
+    """
     check_plan_options(margin, sigma_mm, sigma_deg)
     if per_joint < 2:
         raise IdentificationError(
@@ -249,7 +254,12 @@ def plan_d_optimal(
     ``free`` accepts, when given), with the accuracy a least-squares fit from them would
     reach. Parameter combinations that no candidate
     determines are left out, with a warning. Raises IdentificationError when ``count``
-    poses cannot determine the others (saying how many can)."""
+    poses cannot determine the others (saying how many can).
+
+    >>> plan = plan_d_optimal(robot.chain, 30, np.random.default_rng(0), candidates=200)
+    >>> plan.q.shape, plan.protocol
+    ((30, 6), 'd-optimal')
+    """
     check_plan_options(margin, sigma_mm, sigma_deg)
     candidates = max(2000, 20 * count) if candidates is None else candidates
     if count > candidates:

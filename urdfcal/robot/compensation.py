@@ -19,7 +19,6 @@ from __future__ import annotations
 import datetime
 import hashlib
 import os
-import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,10 +26,7 @@ import numpy as np
 import yaml
 
 from urdfcal import __version__
-from urdfcal.data.csv_text import detect_delimiter, read_text
-from urdfcal.data.joint_table import read_joint_table
-from urdfcal.data.units import from_si
-from urdfcal.errors import CompensationError, MeasurementError
+from urdfcal.errors import CompensationError
 from urdfcal.identify.compliance import Compliance, GravityModel
 from urdfcal.inputs import read_input, require_file
 from urdfcal.report.base_report import BaseReport
@@ -40,8 +36,6 @@ __all__ = [
     "DIRECTIONS",
     "FORMAT",
     "CompensationFile",
-    "compensate",
-    "compensate_csv",
     "compensation_yaml",
     "read_compensation",
 ]
@@ -116,19 +110,6 @@ class CompensationFile:
             self.names,
             self.tip_T_measured,
         )
-
-
-def compensate(compliance: Compliance, q: np.ndarray, direction: str) -> np.ndarray:
-    """Joint values (N, n), rad or m, of rows q (N, n) in ``direction``:
-    ``reading-to-true`` q + c·(τ(q) − τ̄), ``plan-to-command`` its inverse
-    (:meth:`~urdfcal.identify.compliance.Compliance.command`)."""
-    if direction == "reading-to-true":
-        return compliance.deflect(q)
-    if direction == "plan-to-command":
-        return compliance.command(q)
-    raise CompensationError(
-        f"unknown direction '{direction}'; choose one of {', '.join(DIRECTIONS)}"
-    )
 
 
 def sha256_of(path: str | os.PathLike[str]) -> str:
@@ -223,7 +204,12 @@ def compensation_yaml(
 
 def read_compensation(path: str | os.PathLike[str]) -> CompensationFile:
     """Read and check a compensation file (yaml.safe_load, at most MAX_BYTES). Raises
-    CompensationError with one line naming the file and the entry."""
+    CompensationError with one line naming the file and the entry.
+
+    >>> read_compensation("missing.yaml")
+    Traceback (most recent call last):
+    urdfcal.errors.CompensationError: missing.yaml: no such file (write one with ...)
+    """
     name = os.fspath(path)
     try:
         raw = read_input(name, limit=MAX_BYTES, what="a compensation YAML", error=CompensationError)
@@ -421,78 +407,3 @@ def _compliance(name: str, entry: dict, gravity: GravityModel) -> Compliance:
         raise CompensationError(f"{name}: 'compliance' must list its joints base to tip")
     c, reference, std = np.array(values).T
     return Compliance(gravity, tuple(joints), c, std, reference)
-
-
-def compensate_csv(
-    path: str | os.PathLike[str],
-    compensation: CompensationFile,
-    direction: str,
-    *,
-    angle_unit: str = "rad",
-    length_unit: str = "m",
-) -> tuple[str, int, list[str]]:
-    """The text of the CSV at ``path`` (the measurements CSV, or any CSV with a column per
-    joint of ``compensation``) with the compliant joints' cells rewritten in ``direction``
-    (in the file's units: ``angle_unit`` for revolute joints, full float precision), every
-    other byte as it was; the number of rows; and the reader's warnings. Raises
-    CompensationError when the file lacks the compensation's joint columns."""
-    name = os.fspath(path)
-    try:
-        header, _, lines, q, _, warnings = read_joint_table(
-            name, compensation.joints, angle_unit, length_unit, measurements=False
-        )
-    except MeasurementError as exc:
-        if "missing joint column" not in str(exc):
-            raise
-        raise CompensationError(
-            f"{exc} ({compensation.path} is the compensation of robot '{compensation.robot}', "
-            f"joints {', '.join(compensation.names)})"
-        ) from None
-    new = compensate(compensation.compliance, q, direction)
-    text = read_text(name)  # without its BOM, if it has one: that is written back
-    bom = "\ufeff" if Path(name).read_bytes()[:3] == b"\xef\xbb\xbf" else ""
-    rows = text.splitlines(keepends=True)
-    delimiter = detect_delimiter(name, lines[0], _header_text(rows, header), [])
-    columns = {header.index(compensation.names[j]): j for j in compensation.compliance.joints}
-    units = {
-        j: angle_unit if compensation.joints[j].type == "revolute" else length_unit
-        for j in columns.values()
-    }
-    cells = {j: [repr(float(v)) for v in from_si(new[:, j], units[j])] for j in columns.values()}
-    for k, number in enumerate(lines):
-        row = rows[number - 1]
-        body = row.rstrip("\r\n")
-        raw = _split_raw(body, delimiter)
-        if len(raw) != len(header):
-            raise MeasurementError(f"{name}: line {number}: cannot split its cells")
-        for column, j in columns.items():
-            raw[column] = cells[j][k]
-        rows[number - 1] = delimiter.join(raw) + row[len(body) :]
-    return bom + "".join(rows), len(lines), warnings
-
-
-def _header_text(rows: list[str], header: list[str]) -> str:
-    """The header line's text (the first content line naming the header's columns)."""
-    for row in rows:
-        stripped = row.strip()
-        if (
-            stripped
-            and not stripped.startswith("#")
-            and not re.fullmatch(r'"?sep=[,;\t]"?[,;\t]*', stripped, re.IGNORECASE)
-        ):
-            return row
-    return ",".join(header)
-
-
-def _split_raw(line: str, delimiter: str) -> list[str]:
-    """The cells of one CSV line as written (quotes and spaces kept), split at the
-    delimiters outside quotes."""
-    cells, start, quoted = [], 0, False
-    for k, char in enumerate(line):
-        if char == '"':
-            quoted = not quoted
-        elif char == delimiter and not quoted:
-            cells.append(line[start:k])
-            start = k + 1
-    cells.append(line[start:])
-    return cells
