@@ -49,3 +49,7 @@ class CellError(UrdfcalError):
 
 class CompensationError(UrdfcalError):
     """A compensation file (``fit --compensation``) cannot be used, or cannot be applied."""
+
+
+class ImageError(UrdfcalError):
+    """A board spec, a folder of camera images or its joints CSV cannot be used."""
