@@ -17,6 +17,7 @@ from urdfcal.cli.common import (
     positive_int,
     print_warnings,
 )
+from urdfcal.cli.extract_images import add_image_options, run_images, uses_images
 from urdfcal.data.extract import Source, Thresholds, extract, messages_text, skipped_text
 from urdfcal.data.measurements import write_measurements
 from urdfcal.output import atomic_write_text, check_output_path
@@ -26,13 +27,17 @@ from urdfcal.progress import Progress
 def add_parser(sub: argparse._SubParsersAction) -> None:
     parser = sub.add_parser(
         "extract",
-        help="make a measurements CSV from a ROS 1 or ROS 2 recording",
+        help="make a measurements CSV from a ROS 1 or ROS 2 recording or camera images",
         description="Find the static plateaus of the chain's joints in a ROS 1 bag or ROS 2 "
         "bag (sqlite3, MCAP) and write one row per plateau: the joints and the measurement "
-        "averaged over it.",
+        "averaged over it. With --board: the board corners seen in a folder of images "
+        "(--joints) or a bag's --image-topic, one row per corner.",
     )
     parser.add_argument("urdf", help="the robot's URDF (names the chain's joints)")
-    parser.add_argument("recording", help="a ROS 1 .bag file or a ROS 2 bag folder")
+    parser.add_argument(
+        "recording",
+        help="a ROS 1 .bag file or a ROS 2 bag folder, or a folder of images (with --joints)",
+    )
     parser.add_argument(
         "-o", "--output", type=file_name, required=True, help="measurements CSV to write"
     )
@@ -44,7 +49,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         metavar="TOPIC",
         help="sensor_msgs/JointState topic (default /joint_states)",
     )
-    source = parser.add_mutually_exclusive_group(required=True)
+    source = parser.add_mutually_exclusive_group()
     source.add_argument(
         "--pose-topic",
         metavar="TOPIC",
@@ -124,11 +129,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="use a damaged or truncated recording's readable messages (warns with the counts) "
         "instead of stopping",
     )
+    add_image_options(parser, source)
     add_quiet_option(parser)
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    if uses_images(args):
+        return run_images(args)
     chain = chain_from_args(args)
     inputs = [args.urdf, args.recording]
     check_output_path(args.output, inputs=inputs, force=args.force)

@@ -54,14 +54,18 @@ class Board:
     marker_id: int = 0
 
     def object_points(self) -> np.ndarray:
-        """(N, 3) every corner in the board frame, m; row i is corner id i."""
-        if self.kind == "checkerboard":
-            cx, cy = self.counts
-            rows, cols = np.divmod(np.arange(cx * cy), cx)
-            return np.stack([cols, rows, 0 * rows], axis=1) * self.square_m
-        if self.kind == "charuco":
-            return np.asarray(self.cv_board().getChessboardCorners(), dtype=float).reshape(-1, 3)
-        return np.asarray(self.cv_board().getObjPoints(), dtype=float).reshape(-1, 3)
+        """(N, 3) every corner in the board frame, m (float64, as OpenCV's boards place
+        them); row i is corner id i."""
+        nx, ny = self.counts
+        if self.kind in ("checkerboard", "charuco"):
+            first = 0 if self.kind == "checkerboard" else 1  # ChArUco: inner corners only
+            rows, cols = np.divmod(np.arange((nx - first) * (ny - first)), nx - first)
+            return np.stack([cols + first, rows + first, 0 * rows], axis=1) * self.square_m
+        step, side = self.marker_m + self.sep_m, self.marker_m
+        rows, cols = np.divmod(np.arange(nx * ny), nx)
+        corner = np.array([[0.0, 0.0], [side, 0.0], [side, side], [0.0, side]])
+        xy = np.stack([cols, rows], axis=1)[:, None, :] * step + corner[None]
+        return np.concatenate([xy.reshape(-1, 2), np.zeros((4 * nx * ny, 1))], axis=1)
 
     def cv_board(self):
         """The OpenCV board (``cv2.aruco.CharucoBoard`` or ``GridBoard``; none for a
@@ -143,7 +147,8 @@ def parse_board(spec: str) -> Board:
         if sum(counts) % 2 == 0:
             raise ImageError(
                 f"board spec {spec!r}: a checkerboard needs one even and one odd inner-corner "
-                f"count (e.g. 9x6), so that its orientation can be told; got {counts[0]}x{counts[1]}"
+                f"count (e.g. 9x6), so that its orientation can be told; got "
+                f"{counts[0]}x{counts[1]}"
             )
         return Board(spec, kind, counts, square_m=_length(spec, "square_m", fields[1]))
     first, second = (
@@ -154,7 +159,8 @@ def parse_board(spec: str) -> Board:
     if kind == "charuco":
         if second >= first:
             raise ImageError(
-                f"board spec {spec!r}: the marker ({second:g} m) must be smaller than the square ({first:g} m)"
+                f"board spec {spec!r}: the marker ({second:g} m) must be smaller than the "
+                f"square ({first:g} m)"
             )
         _fits(spec, words, counts[0] * counts[1] // 2, f"a {counts[0]}x{counts[1]} ChArUco board")
         return Board(spec, kind, counts, square_m=first, marker_m=second, dictionary=fields[3])

@@ -64,6 +64,19 @@ class Transform:
 
 
 @dataclass(frozen=True)
+class Images:
+    """Camera images for one topic: ``t`` (M,) s and ``images`` M uint8 arrays (height,
+    width) grey or (height, width, 3) BGR; ``encoding`` mono8, bgr8 or rgb8 for
+    ``sensor_msgs/msg/Image``, png or jpeg for ``sensor_msgs/msg/CompressedImage``."""
+
+    name: str
+    t: np.ndarray
+    images: Sequence[np.ndarray]
+    encoding: str = "mono8"
+    frame_id: str = "camera"
+
+
+@dataclass(frozen=True)
 class Recording:
     """What a bag holds: JointState samples (``names`` of the ``positions`` columns, which
     may include joints outside the chain) and measurement topics and tf edges."""
@@ -75,6 +88,7 @@ class Recording:
     transforms: Sequence[Transform] = ()
     joints_topic: str = "/joint_states"
     extra: dict[str, str] = field(default_factory=dict)  # topic -> msgtype, no messages
+    images: Sequence[Images] = ()
 
 
 def write_bag(
@@ -134,6 +148,14 @@ def write_bag(
             for t, pose in zip(times, poses, strict=True):
                 message = messages.tf(t, edge.parent, edge.child, pose)
                 outbox.append((_ns(t), link, serialize(message, message.__msgtype__)))
+        for topic in recording.images:
+            msgtype = (
+                f"sensor_msgs/msg/{'Compressed' if topic.encoding in ('png', 'jpeg') else ''}Image"
+            )
+            link = connection(topic.name, msgtype)
+            for t, image in zip(topic.t, topic.images, strict=True):
+                message = messages.image(t, image, topic.encoding, topic.frame_id)
+                outbox.append((_ns(t), link, serialize(message, msgtype)))
         for topic, msgtype in recording.extra.items():
             connection(topic, msgtype)
         for stamp, link, raw in sorted(outbox, key=lambda item: item[0]):
@@ -195,6 +217,28 @@ class _Messages:
             header=self.header(t, parent), child_frame_id=child, transform=self.transform(T)
         )
         return self.types["tf2_msgs/msg/TFMessage"](transforms=[stamped])
+
+    def image(self, t: float, image: np.ndarray, encoding: str, frame_id: str):
+        """An Image (mono8, bgr8, rgb8) or CompressedImage (png, jpeg) message."""
+        header = self.header(t, frame_id)
+        if encoding in ("png", "jpeg"):
+            import cv2
+
+            data = cv2.imencode(f".{encoding}", image)[1].ravel()
+            kind = self.types["sensor_msgs/msg/CompressedImage"]
+            return kind(header=header, format=encoding, data=data)
+        pixels = image[..., ::-1] if encoding == "rgb8" else image
+        h, w = image.shape[:2]
+        step = w * (1 if image.ndim == 2 else image.shape[2])
+        return self.types["sensor_msgs/msg/Image"](
+            header=header,
+            height=h,
+            width=w,
+            encoding=encoding,
+            is_bigendian=0,
+            step=step,
+            data=np.ascontiguousarray(pixels).ravel(),
+        )
 
     def measurement(self, msgtype: str, t: float, value: np.ndarray, frame_id: str):
         header = self.header(t, frame_id)

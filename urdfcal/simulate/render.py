@@ -21,7 +21,7 @@ from urdfcal.data.cv import cv2
 
 #: Picture resolution (px per m) and its white margin (px) used for rendering.
 PX_PER_M = 5000.0
-MARGIN_PX = 400
+MARGIN_PX = 8
 
 
 @dataclass(frozen=True)
@@ -70,20 +70,28 @@ def render(
     supersample: int = 3,
 ) -> np.ndarray:
     """The grey image (height, width) uint8 the camera takes of the board (module
-    docstring); the background beyond the picture's margin is white."""
+    docstring); the background is white."""
     cv = cv2()
-    picture = board.picture(PX_PER_M, MARGIN_PX)
-    map_x, map_y = _board_map(board, camera_T_board, camera, supersample)
-    fine = cv.remap(
-        picture.astype(np.float32),
-        map_x,
-        map_y,
-        cv.INTER_LINEAR,
-        borderMode=cv.BORDER_CONSTANT,
-        borderValue=255.0,
-    )
     w, h = camera.size
-    image = fine.reshape(h, supersample, w, supersample).mean(axis=(1, 3))
+    image = np.full((h, w), 255.0)
+    rays = _Rays(camera)
+    box = rays.board_box(board, camera_T_board)
+    if box is not None:
+        (c0, r0), (c1, r1) = box
+        offsets = (np.arange(supersample) + 0.5) / supersample - 0.5
+        u = (np.arange(c0, c1)[:, None] + offsets).ravel()
+        v = (np.arange(r0, r1)[:, None] + offsets).ravel()
+        map_x, map_y = _board_map(board, camera_T_board, *rays.at(u, v))
+        fine = cv.remap(
+            board.picture(PX_PER_M, MARGIN_PX).astype(np.float32),
+            map_x,
+            map_y,
+            cv.INTER_LINEAR,
+            borderMode=cv.BORDER_CONSTANT,
+            borderValue=255.0,
+        )
+        shape = (r1 - r0, supersample, c1 - c0, supersample)
+        image[r0:r1, c0:c1] = fine.reshape(shape).mean(axis=(1, 3))
     if look.blur_px > 0:
         image = cv.GaussianBlur(image, (0, 0), look.blur_px)
     image = look.gain * image + look.offset
@@ -92,16 +100,9 @@ def render(
     return np.clip(np.round(image), 0, 255).astype(np.uint8)
 
 
-def _board_map(
-    board: Board, camera_T_board: np.ndarray, camera: Camera, supersample: int
-) -> tuple[np.ndarray, np.ndarray]:
-    """For every sample of the fine output grid, its position in the board's picture
-    (float32 maps for ``cv2.remap``; far outside where the ray misses the board plane)."""
-    w, h = camera.size
-    offsets = (np.arange(supersample) + 0.5) / supersample - 0.5
-    u = (np.arange(w)[:, None] + offsets).ravel()
-    v = (np.arange(h)[:, None] + offsets).ravel()
-    x, y = _rays(camera, u, v)
+def _to_board(camera_T_board: np.ndarray, x: np.ndarray, y: np.ndarray):
+    """Where the rays (x, y, 1) (camera frame) meet the board plane: board x, y (m) and
+    whether they do (in front of the camera)."""
     R, t = camera_T_board[:3, :3], camera_T_board[:3, 3]
     normal = R[:, 2]
     along = x * normal[0] + y * normal[1] + normal[2]
@@ -109,11 +110,19 @@ def _board_map(
         depth = (normal @ t) / along
     hit = np.isfinite(depth) & (depth > 0)
     depth = np.where(hit, depth, 0.0)
+    # board = R^T (depth * ray - t)
+    bx, by = (depth * (R[0, a] * x + R[1, a] * y + R[2, a]) - R[:, a] @ t for a in (0, 1))
+    return bx, by, hit
+
+
+def _board_map(board: Board, camera_T_board: np.ndarray, x: np.ndarray, y: np.ndarray):
+    """Positions in the board's picture (float32 maps for ``cv2.remap``, far outside where
+    a ray misses the board plane) of the rays (x, y, 1)."""
+    bx, by, hit = _to_board(camera_T_board, x, y)
     x0, y0, _, _ = board.extent()
     maps = []
-    for axis, origin in ((0, x0), (1, y0)):  # board = R^T (depth * ray - t)
-        along_axis = depth * (R[0, axis] * x + R[1, axis] * y + R[2, axis]) - R[:, axis] @ t
-        pixel = (along_axis - origin) * PX_PER_M + MARGIN_PX - 0.5
+    for value, origin in ((bx, x0), (by, y0)):
+        pixel = (value - origin) * PX_PER_M + MARGIN_PX - 0.5
         maps.append(np.where(hit, pixel, -1e6).astype(np.float32))
     return maps[0], maps[1]
 
@@ -123,19 +132,42 @@ def _board_map(
 RAY_STEP_PX = 4
 
 
-def _rays(camera: Camera, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Normalised coordinates x/z, y/z (len(v), len(u)) of the pixel grid ``u`` x ``v``."""
-    from scipy.interpolate import RectBivariateSpline
+class _Rays:
+    """The camera's rays: undistorted on a coarse pixel grid, splined in between."""
 
-    w, h = camera.size
-    step = RAY_STEP_PX
-    gu = np.arange(-2 * step, w + 3 * step, step, dtype=float)
-    gv = np.arange(-2 * step, h + 3 * step, step, dtype=float)
-    grid = np.stack(np.meshgrid(gu, gv), axis=-1).reshape(-1, 1, 2)
-    rays = undistort(grid, camera).reshape(len(gv), len(gu), 2)
-    x = RectBivariateSpline(gv, gu, rays[..., 0])(v, u)
-    y = RectBivariateSpline(gv, gu, rays[..., 1])(v, u)
-    return x, y
+    def __init__(self, camera: Camera) -> None:
+        from scipy.interpolate import RectBivariateSpline
+
+        w, h = camera.size
+        step = RAY_STEP_PX
+        self.gu = np.arange(-2 * step, w + 3 * step, step, dtype=float)
+        self.gv = np.arange(-2 * step, h + 3 * step, step, dtype=float)
+        grid = np.stack(np.meshgrid(self.gu, self.gv), axis=-1).reshape(-1, 1, 2)
+        rays = undistort(grid, camera).reshape(len(self.gv), len(self.gu), 2)
+        self.x, self.y = rays[..., 0], rays[..., 1]
+        self._splines = [RectBivariateSpline(self.gv, self.gu, r) for r in (self.x, self.y)]
+        self.size = camera.size
+
+    def at(self, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """x/z, y/z (len(v), len(u)) of the pixel grid ``u`` x ``v``."""
+        return self._splines[0](v, u), self._splines[1](v, u)
+
+    def board_box(self, board: Board, camera_T_board: np.ndarray):
+        """((c0, r0), (c1, r1)): the output pixels that may see the board's picture (a
+        grid step around it), or None."""
+        bx, by, hit = _to_board(camera_T_board, self.x, self.y)
+        x0, y0, x1, y1 = board.extent()
+        pad = (MARGIN_PX + 1) / PX_PER_M
+        inside = hit & (bx >= x0 - pad) & (bx <= x1 + pad) & (by >= y0 - pad) & (by <= y1 + pad)
+        if not inside.any():
+            return None
+        rows, cols = np.nonzero(inside)
+        w, h = self.size
+        c0 = int(np.clip(self.gu[max(cols.min() - 1, 0)], 0, w))
+        c1 = int(np.clip(self.gu[min(cols.max() + 1, len(self.gu) - 1)], 0, w))
+        r0 = int(np.clip(self.gv[max(rows.min() - 1, 0)], 0, h))
+        r1 = int(np.clip(self.gv[min(rows.max() + 1, len(self.gv) - 1)], 0, h))
+        return ((c0, r0), (c1, r1)) if c1 > c0 and r1 > r0 else None
 
 
 def undistort(pixels: np.ndarray, camera: Camera) -> np.ndarray:

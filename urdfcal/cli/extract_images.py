@@ -1,0 +1,106 @@
+"""``urdfcal extract robot.urdf IMAGES_DIR --joints joints.csv --board SPEC -o corners.csv``
+and ``urdfcal extract robot.urdf BAG --image-topic TOPIC --board SPEC -o corners.csv``:
+board corners in camera images (the options ``extract`` adds, and their run)."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+
+from urdfcal import __version__
+from urdfcal.cli.common import chain_from_args, fraction, non_negative, print_warnings
+from urdfcal.data.detect import Limits
+from urdfcal.data.extract import Thresholds
+from urdfcal.data.images import extract_corners, rejected_text
+from urdfcal.errors import ImageError
+from urdfcal.output import atomic_write_text, check_output_path
+from urdfcal.progress import Progress
+
+
+def add_image_options(parser: argparse.ArgumentParser, source) -> None:
+    """``--board``, ``--joints``, ``--image-topic`` (in the measurement ``source`` group),
+    ``--min-fraction`` and ``--min-sharpness``."""
+    source.add_argument(
+        "--image-topic",
+        metavar="TOPIC",
+        help="camera images in the bag (sensor_msgs/Image or CompressedImage), with --board",
+    )
+    parser.add_argument(
+        "--board",
+        metavar="SPEC",
+        help="the calibration board seen in the images: charuco:7x5:0.04:0.03:DICT_5X5_100, "
+        "checkerboard:9x6:0.03, arucogrid:4x3:0.05:0.01:DICT_4X4_50 or aruco:ID:0.1:DICT",
+    )
+    parser.add_argument(
+        "--joints",
+        metavar="CSV",
+        help="for a folder of images: the joints CSV (an image column of file names and one "
+        "column per chain joint)",
+    )
+    parser.add_argument(
+        "--min-fraction",
+        type=fraction,
+        default=Limits.min_fraction,
+        metavar="F",
+        help="reject an image where less than F of the board's corners (grid: markers) are "
+        f"found (default {Limits.min_fraction})",
+    )
+    parser.add_argument(
+        "--min-sharpness",
+        type=non_negative,
+        default=Limits.min_sharpness,
+        metavar="V",
+        help="reject an image whose variance of the Laplacian over the board is below V "
+        f"(grey levels², default {Limits.min_sharpness:g}; 0 keeps every image)",
+    )
+
+
+def uses_images(args: argparse.Namespace) -> bool:
+    """Whether the command line asks for board corners (any of the image options)."""
+    return bool(args.board or args.joints or args.image_topic)
+
+
+def run_images(args: argparse.Namespace) -> int:
+    """Detect the board in the folder's or bag's images and write the corners CSV."""
+    if not args.board:
+        raise ImageError("--joints and --image-topic need --board SPEC (the board in the images)")
+    if args.pose_topic or args.point_topic or args.tf:
+        raise ImageError("--board reads board corners: leave out --pose-topic, --point-topic, --tf")
+    chain = chain_from_args(args)
+    inputs = [args.urdf, args.recording, *([args.joints] if args.joints else [])]
+    check_output_path(args.output, inputs=inputs, force=args.force)
+    thresholds = Thresholds(
+        still_rad=args.still_rad,
+        still_m=args.still_m,
+        still_s=args.still_s,
+        trim_s=args.trim_s,
+        lag_s=args.lag,
+    )
+    with Progress(f"reading {args.recording}", quiet=args.quiet) as progress:
+        result = extract_corners(
+            chain,
+            args.recording,
+            args.board,
+            joints_csv=args.joints,
+            image_topic=args.image_topic,
+            joints_topic=args.joints_topic,
+            limits=Limits(min_fraction=args.min_fraction, min_sharpness=args.min_sharpness),
+            thresholds=thresholds,
+            split_every=args.split_every,
+            test_fraction=args.test_fraction,
+            seed=args.seed,
+            progress=progress.advance,
+        )
+    comments = [f"urdfcal {__version__} extract {args.urdf} {args.recording}", *result.comments]
+    result = dataclasses.replace(result, comments=comments)
+    atomic_write_text(args.output, result.csv_text(), inputs=inputs, force=args.force)
+    counts = result.counts
+    if not args.quiet:
+        print(
+            f"wrote {args.output}: {len(result.corners.corner)} corners from "
+            f"{counts['accepted']} of {counts['images']} images (board {result.corners.board.spec})"
+        )
+    if counts["accepted"] < counts["images"]:
+        rejected = counts["images"] - counts["accepted"]
+        print_warnings([f"{rejected} image(s) rejected: {rejected_text(counts)}"], args.quiet)
+    return 0
