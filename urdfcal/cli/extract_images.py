@@ -50,8 +50,9 @@ def add_image_options(parser: argparse.ArgumentParser, source) -> None:
         type=non_negative,
         default=Limits.min_sharpness,
         metavar="V",
-        help="reject an image whose variance of the Laplacian over the board is below V "
-        f"(grey levels², default {Limits.min_sharpness:g}; 0 keeps every image)",
+        help="reject an image whose sharpness over the board (the variance of the Laplacian "
+        "less the noise's share, over the grey levels' variance) is below V (default "
+        f"{Limits.min_sharpness:g}, about 1.5 px of blur; 0 keeps every image)",
     )
 
 

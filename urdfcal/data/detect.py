@@ -11,8 +11,9 @@
 
 An image is rejected, and counted by reason, when no board is found, when fewer than
 ``min_fraction`` of the board's corners (ArUco grid: markers) are found ("partial"), or
-when the variance of the Laplacian of the grey image over the detected corners' bounding
-box is below ``min_sharpness`` (grey levels², "blurred"). Pixels follow OpenCV: x right,
+when the sharpness over the detected corners' bounding box is below ``min_sharpness``
+("blurred"): the variance of the Laplacian less the noise's share, over the variance of
+the grey levels (:func:`sharpness`). Pixels follow OpenCV: x right,
 y down, the centre of the top-left pixel at (0, 0).
 """
 
@@ -32,18 +33,18 @@ REASONS = (NOT_FOUND, PARTIAL, BLURRED)
 @dataclass(frozen=True)
 class Limits:
     """Rejection thresholds: the least fraction of the board's corners (ArUco grid: its
-    markers) found, and the least variance of the Laplacian over the board (grey levels²;
-    0 accepts any sharpness)."""
+    markers) found, and the least :func:`sharpness` over the board (0 accepts any; the
+    default rejects a Gaussian blur of about 1.5 px or more, sharp boards give 0.2 - 1.5)."""
 
     min_fraction: float = 0.5
-    min_sharpness: float = 100.0
+    min_sharpness: float = 0.06
 
 
 @dataclass(frozen=True)
 class Detection:
     """One image's corners: ``ids`` (N,) board corner ids, increasing; ``uv`` (N, 2) pixels;
-    ``reason`` "" when accepted, else one of :data:`REASONS`; ``sharpness`` the variance of
-    the Laplacian over the corners' bounding box (nan when no board was found)."""
+    ``reason`` "" when accepted, else one of :data:`REASONS`; ``sharpness`` over the
+    corners' bounding box (:func:`sharpness`; nan when no board was found)."""
 
     ids: np.ndarray
     uv: np.ndarray
@@ -81,13 +82,13 @@ class Detector:
         ids, uv, fraction = found
         order = np.argsort(ids)
         ids, uv = ids[order], uv[order]
-        sharpness = laplacian_variance(image, uv)
+        sharp = sharpness(image, uv)
         reason = ""
         if fraction < self.limits.min_fraction:
             reason = PARTIAL
-        elif sharpness < self.limits.min_sharpness:
+        elif sharp < self.limits.min_sharpness:
             reason = BLURRED
-        return Detection(ids, uv, reason, sharpness)
+        return Detection(ids, uv, reason, sharp)
 
     def _detect_charuco(self, image: np.ndarray):
         corners, ids, _, _ = self._charuco.detectBoard(image)
@@ -159,12 +160,24 @@ def _grey_at(image: np.ndarray, uv: np.ndarray) -> float:
     return float(image[r - 1 : r + 2, c - 1 : c + 2].mean())
 
 
-def laplacian_variance(image: np.ndarray, uv: np.ndarray) -> float:
-    """Variance of the Laplacian (3 x 3 aperture) of ``image`` over the bounding box of the
-    points ``uv`` (N, 2), grey levels²."""
+#: Immerkær's noise kernel (its squared coefficients sum to 36) and the Laplacian's (20).
+_NOISE_KERNEL = np.array([[1.0, -2.0, 1.0], [-2.0, 4.0, -2.0], [1.0, -2.0, 1.0]])
+_LAPLACIAN_GAIN = 20.0
+
+
+def sharpness(image: np.ndarray, uv: np.ndarray) -> float:
+    """Sharpness of ``image`` over the bounding box of the points ``uv`` (N, 2): the
+    variance of its Laplacian (3 x 3 aperture) less the part the pixel noise explains,
+    over the variance of its grey levels (dimensionless: a gain or offset of the lighting
+    leaves it unchanged; it falls as the cube of the blur's width). The noise is estimated
+    from the median of Immerkær's kernel over the box (robust to the board's edges)."""
     cv = cv2()
     h, w = image.shape[:2]
     lo = np.clip(np.floor(uv.min(axis=0)).astype(int), 0, [w - 1, h - 1])
     hi = np.clip(np.ceil(uv.max(axis=0)).astype(int) + 1, lo + 1, [w, h])
-    region = image[lo[1] : hi[1], lo[0] : hi[0]]
-    return float(cv.Laplacian(region, cv.CV_64F).var())
+    region = image[lo[1] : hi[1], lo[0] : hi[0]].astype(float)
+    if min(region.shape) < 3:
+        return 0.0
+    noise = np.median(np.abs(cv.filter2D(region, -1, _NOISE_KERNEL)[1:-1, 1:-1])) / (0.6745 * 6)
+    laplacian = cv.Laplacian(region, cv.CV_64F)[1:-1, 1:-1].var() - _LAPLACIAN_GAIN * noise**2
+    return float(max(laplacian, 0.0) / max(region.var(), 1.0))
