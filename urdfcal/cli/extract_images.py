@@ -52,7 +52,7 @@ def add_image_options(parser: argparse.ArgumentParser, source) -> None:
         metavar="V",
         help="reject an image whose sharpness over the board (the variance of the Laplacian "
         "less the noise's share, over the grey levels' variance) is below V (default "
-        f"{Limits.min_sharpness:g}, about 1.5 px of blur; 0 keeps every image)",
+        f"{Limits.min_sharpness:g}, about 2 px of blur; 0 keeps every image)",
     )
 
 

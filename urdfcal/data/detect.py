@@ -34,7 +34,7 @@ REASONS = (NOT_FOUND, PARTIAL, BLURRED)
 class Limits:
     """Rejection thresholds: the least fraction of the board's corners (ArUco grid: its
     markers) found, and the least :func:`sharpness` over the board (0 accepts any; the
-    default rejects a Gaussian blur of about 1.5 px or more, sharp boards give 0.2 - 1.5)."""
+    default rejects a Gaussian blur of about 2 px or more, sharp boards give 0.2 - 1.5)."""
 
     min_fraction: float = 0.5
     min_sharpness: float = 0.06
