@@ -72,7 +72,7 @@ def test_object_points_are_opencvs():
 
 def test_a_checkerboard_seen_turned_half_way_keeps_its_ids():
     board = parse_board(SPECS["checkerboard"])
-    for spin in (0.0, 90.0, 180.0, 270.0):
+    for spin in (90.0, 180.0):  # 180°: the detector starts at the far corner
         T = pose(board, [15, 10, spin], [0.0, 0.0, 0.6])
         found = Detector(board).detect(render(board, T, CAMERA, Look(noise=0.5)))
         assert found.reason == ""

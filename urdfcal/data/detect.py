@@ -2,7 +2,7 @@
 
 - ChArUco: ``cv2.aruco.CharucoDetector`` (markers, then the chessboard corners between
   them, refined to sub-pixel by OpenCV);
-- checkerboard: ``cv2.findChessboardCornersSB`` (exhaustive, accuracy flags), then
+- checkerboard: ``cv2.findChessboardCornersSB`` (normalised image), then
   ``cv2.cornerSubPix``, ordered to the board's ids (a front view keeps the board's
   handedness; the black square at the origin's outer corner fixes the 180° turn);
 - ArUco grid and single marker: ``cv2.aruco.ArucoDetector`` with sub-pixel corner
@@ -117,7 +117,7 @@ class Detector:
     def _detect_checkerboard(self, image: np.ndarray):
         cv = cv2()
         pattern = self.board.counts
-        flags = cv.CALIB_CB_EXHAUSTIVE | cv.CALIB_CB_ACCURACY | cv.CALIB_CB_NORMALIZE_IMAGE
+        flags = cv.CALIB_CB_NORMALIZE_IMAGE
         ok, corners = cv.findChessboardCornersSB(image, pattern, flags=flags)
         if not ok or corners is None:
             return None

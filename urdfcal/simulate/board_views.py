@@ -13,9 +13,10 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from urdfcal.data.boards import Board
+from urdfcal.data.cv import cv2
 from urdfcal.model.spatial import invert_transforms, transforms_from
 from urdfcal.robot.chain import Chain
-from urdfcal.simulate.render import Camera, project_corners
+from urdfcal.simulate.render import Camera, undistort
 
 
 def board_ahead(world_T_camera: np.ndarray, board: Board, distance_m: float) -> np.ndarray:
@@ -50,19 +51,38 @@ def whole_board_in_view(
     margin_px: float = 10.0,
     max_tilt_deg: float = 50.0,
 ) -> np.ndarray:
-    """(N,) bool: every corner of the board projects at least ``margin_px`` inside the image,
-    the board is in front of the camera and its face is turned at most ``max_tilt_deg``
-    from the line of sight to its origin."""
+    """(N,) bool: the whole printed board (its corners and outline) lies at least
+    ``margin_px`` inside the image, in front of the camera, its face turned at most
+    ``max_tilt_deg`` from the line of sight to its origin. The check is made on the rays
+    (inside the undistorted image outline), not on projected pixels: beyond the image a
+    distortion polynomial folds back, and a point far outside would project inside."""
+    cv = cv2()
     w, h = camera.size
+    edge = np.linspace(0.0, 1.0, 33)
+    inset = np.array([margin_px, margin_px])
+    far = np.array([w - 1.0, h - 1.0]) - inset
+    outline = np.concatenate(
+        [
+            np.stack([inset[0] + edge * (far[0] - inset[0]), np.full(33, inset[1])], axis=1),
+            np.stack([np.full(33, far[0]), inset[1] + edge * (far[1] - inset[1])], axis=1),
+            np.stack([far[0] - edge * (far[0] - inset[0]), np.full(33, far[1])], axis=1),
+            np.stack([np.full(33, inset[0]), far[1] - edge * (far[1] - inset[1])], axis=1),
+        ]
+    )
+    polygon = undistort(outline[:, None, :], camera).astype(np.float32)
+    x0, y0, x1, y1 = board.extent()
+    corners = np.array([[x0, y0, 0.0], [x1, y0, 0.0], [x1, y1, 0.0], [x0, y1, 0.0]])
+    points = np.concatenate([board.object_points(), corners])
     seen = np.zeros(len(camera_T_board), dtype=bool)
     for k, T in enumerate(camera_T_board):
-        points = board.object_points() @ T[:3, :3].T + T[:3, 3]
+        p = points @ T[:3, :3].T + T[:3, 3]
         sight = T[:3, 3] / np.linalg.norm(T[:3, 3])
-        if points[:, 2].min() <= 0.05 or sight @ T[:3, 2] < np.cos(np.radians(max_tilt_deg)):
+        if p[:, 2].min() <= 0.05 or sight @ T[:3, 2] < np.cos(np.radians(max_tilt_deg)):
             continue
-        uv = project_corners(board, T, camera)
-        inside = (uv >= margin_px) & (uv <= np.array([w - 1, h - 1]) - margin_px)
-        seen[k] = bool(inside.all())
+        rays = p[:, :2] / p[:, 2:]
+        seen[k] = all(
+            cv.pointPolygonTest(polygon, (float(x), float(y)), False) > 0 for x, y in rays
+        )
     return seen
 
 

@@ -1,0 +1,277 @@
+"""``urdfcal extract`` from camera images (issue 21): a folder of rendered images with a
+joints CSV, and the same images in an MCAP bag beside /joint_states plateaus, give the
+same corners CSV rows; rejected images are counted; bad inputs are one-line errors."""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import io
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from urdfcal.cli import main
+from urdfcal.data.boards import parse_board
+from urdfcal.data.images import extract_corners
+from urdfcal.errors import ImageError
+from urdfcal.model.spatial import transforms_from
+from urdfcal.robot.chain import load_chain
+from urdfcal.simulate import board_views
+from urdfcal.simulate.recording import Images, Recording, session, write_bag
+from urdfcal.simulate.render import Camera, Look, project_corners, render
+
+PUMA = Path(__file__).resolve().parents[1] / "sample_robots" / "puma560.urdf"
+SPEC = "charuco:7x5:0.04:0.03:DICT_5X5_100"
+CAMERA = Camera(
+    np.array([[600.0, 0.0, 319.5], [0.0, 600.0, 239.5], [0.0, 0.0, 1.0]]),
+    np.array([-0.1, 0.02, 0.0005, -0.0005, 0.0]),
+    (640, 480),
+)
+VIEWS = 5
+
+
+class Scene:
+    """An eye-in-hand PUMA 560: VIEWS configurations that see the whole board, their images
+    (names img_0.png ...), then one blurred image and one that misses the board."""
+
+    def __init__(self) -> None:
+        rng = np.random.default_rng(3)
+        self.chain = load_chain(PUMA, tip="tool0")
+        self.board = parse_board(SPEC)
+        self.tip_T_camera = transforms_from(np.eye(3), [0.0, 0.05, 0.03]) @ board_views.random_turn(
+            rng, 5.0
+        )
+        q0 = np.array([0.3, 1.2, -1.6, 0.4, 0.8, 0.2])
+        world_T_camera = self.chain.fk(q0[None])[0] @ self.tip_T_camera
+        self.world_T_board = board_views.board_ahead(world_T_camera, self.board, 0.5)
+        draws = q0 + rng.uniform(-0.15, 0.15, (60, 6))
+        T = board_views.camera_T_board_eye_in_hand(
+            self.chain, draws, self.tip_T_camera, self.world_T_board
+        )
+        seen = board_views.whole_board_in_view(self.board, T, CAMERA)
+        self.q = np.concatenate([draws[seen][: VIEWS + 1], q0[None] + 1.0])
+        self.camera_T_board = np.concatenate([T[seen][: VIEWS + 1], T[:1] @ _far_away()])
+        looks = [Look(noise=1.0)] * VIEWS + [Look(blur_px=2.0, noise=0.5), Look(noise=1.0)]
+        self.images = [
+            render(self.board, T, CAMERA, look, rng=np.random.default_rng(k))
+            for k, (T, look) in enumerate(zip(self.camera_T_board, looks, strict=True))
+        ]
+        self.names = [f"img_{k}.png" for k in range(len(self.images))]
+
+    def write_folder(self, folder: Path, joints: Path, count: int | None = None) -> None:
+        folder.mkdir()
+        count = len(self.images) if count is None else count
+        for name, image in zip(self.names[:count], self.images[:count], strict=True):
+            cv2.imwrite(str(folder / name), image)
+        with joints.open("w", newline="") as f:
+            writer = csv.writer(f)
+            writer.writerow(["image", *self.chain.names])
+            for name, q in zip(self.names[:count], self.q[:count], strict=True):
+                writer.writerow([name, *q.tolist()])
+
+
+def _far_away() -> np.ndarray:
+    return transforms_from(np.eye(3), [5.0, 0.0, 0.0])  # the board beside the view
+
+
+@pytest.fixture(scope="module")
+def scene() -> Scene:
+    return Scene()
+
+
+def run(*argv) -> tuple[int, str, str]:
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main([str(a) for a in argv])
+    return code, out.getvalue(), err.getvalue()
+
+
+def read_corners(path: Path) -> tuple[list[str], list[dict[str, str]]]:
+    lines = path.read_text().splitlines()
+    comments = [line for line in lines if line.startswith("#")]
+    rows = list(csv.DictReader(line for line in lines if not line.startswith("#")))
+    return comments, rows
+
+
+def test_a_folder_of_images_gives_the_corners_csv(scene, tmp_path):
+    folder, joints, out = tmp_path / "images", tmp_path / "joints.csv", tmp_path / "corners.csv"
+    scene.write_folder(folder, joints)
+    code, stdout, stderr = run(
+        "extract", PUMA, folder, "--joints", joints, "--board", SPEC, "-o", out, "--tip", "tool0"
+    )
+    assert code == 0, stderr
+    assert f"from {VIEWS} of {VIEWS + 2} images" in stdout
+    assert "2 image(s) rejected: 1 no board found, 0 partial, 1 blurred, 0 unreadable" in stderr
+    comments, rows = read_corners(out)
+    assert comments[:2] == [f"# board: {SPEC}", "# image_size: 640,480"]
+    assert any(
+        "rejected images: img_5.png (blurred), img_6.png (no board found)" in c for c in comments
+    )
+    header = out.read_text().splitlines()[len(comments)].split(",")
+    assert header == [
+        "image",
+        *scene.chain.names,
+        "corner",
+        "u",
+        "v",
+        "board_x",
+        "board_y",
+        "board_z",
+        "split",
+    ]
+    points = scene.board.object_points()
+    for k in range(VIEWS):
+        mine = [r for r in rows if r["image"] == scene.names[k]]
+        assert len(mine) >= 20  # of 24 corners
+        ids = np.array([int(r["corner"]) for r in mine])
+        uv = np.array([[float(r["u"]), float(r["v"])] for r in mine])
+        truth = project_corners(scene.board, scene.camera_T_board[k], CAMERA)[ids]
+        assert np.abs(uv - truth).max() < 0.3
+        board_xyz = np.array(
+            [[float(r[c]) for c in ("board_x", "board_y", "board_z")] for r in mine]
+        )
+        assert np.array_equal(board_xyz, points[ids])
+        for r in mine:  # the joints as given, to the last digit
+            assert [float(r[j]) for j in scene.chain.names] == scene.q[k].tolist()
+            assert r["split"] == "train"
+    assert {r["image"] for r in rows} == set(scene.names[:VIEWS])
+
+
+def test_the_library_twin_splits_by_image(scene, tmp_path):
+    folder, joints = tmp_path / "images", tmp_path / "joints.csv"
+    scene.write_folder(folder, joints)
+    result = extract_corners(scene.chain, folder, SPEC, joints_csv=joints, split_every=2)
+    corners = result.corners
+    assert corners.images == tuple(scene.names[:VIEWS])
+    assert corners.split == ("train", "test", "train", "test", "train")
+    assert result.counts == {
+        "images": 7,
+        "accepted": 5,
+        "no board found": 1,
+        "partial": 0,
+        "blurred": 1,
+        "unreadable": 0,
+    }
+    assert result.rejected == {"img_5.png": "blurred", "img_6.png": "no board found"}
+
+
+def one_line_error(argv, capsys) -> str:
+    code, _, stderr = run(*argv)
+    assert code == 2
+    lines = stderr.strip().splitlines()
+    assert len(lines) == 1, stderr
+    return lines[0]
+
+
+def test_one_line_errors(scene, tmp_path, capsys):
+    folder, joints, out = tmp_path / "images", tmp_path / "joints.csv", tmp_path / "corners.csv"
+    scene.write_folder(folder, joints, count=3)
+    base = ["extract", PUMA, folder, "--joints", joints, "-o", out]
+
+    def error(*extra, board=SPEC) -> str:
+        return one_line_error([*base, *(["--board", board] if board else []), *extra], capsys)
+
+    assert "unknown kind 'chess'" in error(board="chess:9x6:0.03")
+    assert "--joints and --image-topic need --board SPEC" in error(board="")
+    cv2.imwrite(str(folder / "extra.png"), scene.images[0])
+    assert "no joint row for 1 image(s)" in error() and "extra.png" in error()
+    (folder / "extra.png").unlink()
+    (folder / "img_2.png").unlink()
+    assert "1 image(s) of" in error() and "not in the folder: img_2.png" in error()
+    cv2.imwrite(str(folder / "img_2.png"), scene.images[2][:240])
+    assert "image img_2.png is 640x240 pixels, the images before it 640x480" in error()
+    cv2.imwrite(str(folder / "img_2.png"), scene.images[2])
+    text = joints.read_text()
+    joints.write_text(text.replace("joint_3", "joint_three"))
+    assert "no column(s) joint_3" in error()
+    lines = text.splitlines()
+    joints.write_text("\n".join([lines[0], lines[1].replace(lines[1].split(",")[2], "abc")]))
+    assert "line 2, column joint_2: 'abc' is not a finite number" in error()
+    split = [lines[0] + ",split", *(line + ",test" for line in lines[1:])]
+    joints.write_text("\n".join(split) + "\n")
+    assert "has a split column: leave out --split-every" in error("--split-every", "2")
+    split[2] = split[2].replace(",test", ",held")
+    joints.write_text("\n".join(split) + "\n")
+    assert "line 3, column split: 'held' is not train or test" in error()
+    assert not out.exists()
+
+
+def test_no_detection_at_all_is_an_error(scene, tmp_path, capsys):
+    folder, joints, out = tmp_path / "images", tmp_path / "joints.csv", tmp_path / "corners.csv"
+    folder.mkdir()
+    cv2.imwrite(str(folder / "empty.png"), scene.images[-1])
+    joints.write_text("image," + ",".join(scene.chain.names) + "\nempty.png" + ",0" * 6 + "\n")
+    line = one_line_error(
+        ["extract", PUMA, folder, "--joints", joints, "--board", SPEC, "-o", out], capsys
+    )
+    assert "no image of 1 gave an accepted detection of board" in line
+    assert "1 no board found" in line and not out.exists()
+
+
+def bag_of(scene: Scene, path: Path, encoding: str) -> Path:
+    """An MCAP bag: the robot holds each of the scene's configurations for 1.5 s (joint
+    states at 50 Hz), the camera takes an image 0.5 s into each hold and one while moving."""
+    t, q, holds = session(scene.q, hold_s=1.5, move_s=0.6, rate_hz=50.0)
+    stamps = list(holds[:, 0] + 0.5) + [holds[1, 1] + 0.3]  # the last: during a move
+    images = [*scene.images, scene.images[0]]
+    if encoding in ("bgr8", "rgb8"):
+        images = [cv2.cvtColor(image, cv2.COLOR_GRAY2BGR) for image in images]
+    order = np.argsort(stamps)
+    topic = Images(
+        "/camera/image_raw", np.array(stamps)[order], [images[i] for i in order], encoding=encoding
+    )
+    recording = Recording(t=t, names=scene.chain.names, positions=q, images=[topic])
+    return write_bag(path, recording, "mcap")
+
+
+@pytest.mark.parametrize("encoding", ["mono8", "rgb8", "png"])
+def test_a_bag_gives_the_rows_of_the_folder(scene, tmp_path, encoding):
+    folder, joints = tmp_path / "images", tmp_path / "joints.csv"
+    scene.write_folder(folder, joints)
+    bag = bag_of(scene, tmp_path / "session", encoding)
+    out_bag, out_folder = tmp_path / "bag.csv", tmp_path / "folder.csv"
+    code, _, stderr = run(
+        "extract", PUMA, bag, "--image-topic", "/camera/image_raw", "--board", SPEC, "-o", out_bag
+    )
+    assert code == 0, stderr
+    assert (
+        run("extract", PUMA, folder, "--joints", joints, "--board", SPEC, "-o", out_folder)[0] == 0
+    )
+    comments, from_bag = read_corners(out_bag)
+    _, from_folder = read_corners(out_folder)
+    assert any(
+        "plateaus: 7 found, 0 with drifting joints, 0 without an image" in c for c in comments
+    )
+    assert len(from_bag) == len(from_folder) > 0
+    names = {}
+    for a, b in zip(from_bag, from_folder, strict=True):
+        names.setdefault(a["image"], b["image"])
+        assert names[a["image"]] == b["image"]
+        for column in ("corner", "u", "v", "board_x", "board_y", "board_z", "split"):
+            assert a[column] == b[column]
+        assert np.allclose(
+            [float(a[j]) for j in scene.chain.names],
+            [float(b[j]) for j in scene.chain.names],
+            rtol=0,
+            atol=1e-12,
+        )
+    assert all(name.startswith("/camera/image_raw@") for name in names)
+
+
+def test_bag_errors(scene, tmp_path, capsys):
+    bag = bag_of(scene, tmp_path / "session", "mono8")
+    out = tmp_path / "c.csv"
+    line = one_line_error(
+        ["extract", PUMA, bag, "--image-topic", "/camera/nothing", "--board", SPEC, "-o", out],
+        capsys,
+    )
+    assert "no topic /camera/nothing; the recording has:" in line
+    line = one_line_error(
+        ["extract", PUMA, bag, "--image-topic", "/joint_states", "--board", SPEC, "-o", out], capsys
+    )
+    assert "given for the joints and the images" in line
+    with pytest.raises(ImageError, match="exactly one"):
+        extract_corners(scene.chain, bag, SPEC)
