@@ -4,13 +4,17 @@ blurred and partial views rejected with their reason, one-line errors for bad sp
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
+
+pytest.importorskip("cv2")  # the camera extra: pip install urdfcal[camera]
 from scipy.spatial.transform import Rotation
 
 from urdfcal.data.boards import parse_board
 from urdfcal.data.detect import BLURRED, NOT_FOUND, PARTIAL, Detector, Limits, sharpness
-from urdfcal.errors import ImageError
+from urdfcal.errors import ImageError, UrdfcalError
 from urdfcal.model.spatial import transforms_from
 from urdfcal.simulate.render import Camera, Look, project_corners, render
 
@@ -99,6 +103,7 @@ def test_sharpness_ignores_lighting_and_noise():
         for look in (Look(noise=0.5), Look(gain=0.4, offset=30, noise=0.5), Look(noise=3.0))
     ]
     assert max(values) / min(values) < 1.15, values
+    assert min(values) > 0.2
     blurred = sharpness(render(board, T, CAMERA, Look(blur_px=2.0, noise=3.0)), uv)
     assert blurred < Limits.min_sharpness < min(values)
 
@@ -160,3 +165,18 @@ def test_bad_board_specs_are_one_line_errors(spec, words):
         parse_board(spec)
     message = str(err.value)
     assert words in message and "\n" not in message and message.startswith(f"board spec {spec!r}")
+
+
+def test_without_opencv_the_error_says_what_to_install(monkeypatch, tmp_path, capsys):
+    from urdfcal.cli import main
+
+    monkeypatch.setitem(__import__("sys").modules, "cv2", None)  # `import cv2` fails
+    with pytest.raises(UrdfcalError, match=r"install urdfcal\[camera\]"):
+        parse_board(SPECS["charuco"])
+    folder = tmp_path / "images"
+    folder.mkdir()
+    puma = Path(__file__).resolve().parents[1] / "sample_robots" / "puma560.urdf"
+    argv = ["extract", str(puma), str(folder), "--joints", "j.csv", "--board", SPECS["charuco"]]
+    assert main([*argv, "-o", str(tmp_path / "c.csv")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "install urdfcal[camera]" in err[0]

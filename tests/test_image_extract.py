@@ -13,6 +13,8 @@ import cv2
 import numpy as np
 import pytest
 
+pytest.importorskip("cv2")  # the camera extra: pip install urdfcal[camera]
+
 from urdfcal.cli import main
 from urdfcal.data.boards import parse_board
 from urdfcal.data.images import extract_corners
@@ -211,11 +213,12 @@ def test_no_detection_at_all_is_an_error(scene, tmp_path, capsys):
     assert "1 no board found" in line and not out.exists()
 
 
-def bag_of(scene: Scene, path: Path, encoding: str) -> Path:
+def bag_of(scene: Scene, path: Path, encoding: str, lag_s: float = 0.0) -> Path:
     """An MCAP bag: the robot holds each of the scene's configurations for 1.5 s (joint
-    states at 50 Hz), the camera takes an image 0.5 s into each hold and one while moving."""
+    states at 50 Hz), the camera takes an image 0.5 s into each hold and one while moving;
+    its clock runs ``lag_s`` ahead."""
     t, q, holds = session(scene.q, hold_s=1.5, move_s=0.6, rate_hz=50.0)
-    stamps = list(holds[:, 0] + 0.5) + [holds[1, 1] + 0.3]  # the last: during a move
+    stamps = list(holds[:, 0] + 0.5 + lag_s) + [holds[1, 1] + 0.3 + lag_s]  # last: moving
     images = [*scene.images, scene.images[0]]
     if encoding in ("bgr8", "rgb8"):
         images = [cv2.cvtColor(image, cv2.COLOR_GRAY2BGR) for image in images]
@@ -275,3 +278,54 @@ def test_bag_errors(scene, tmp_path, capsys):
     assert "given for the joints and the images" in line
     with pytest.raises(ImageError, match="exactly one"):
         extract_corners(scene.chain, bag, SPEC)
+
+
+def test_the_camera_clock_lag(scene, tmp_path):
+    bag = bag_of(scene, tmp_path / "session", "mono8", lag_s=1.2)  # stamps past the holds
+    out = tmp_path / "c.csv"
+    argv = ["extract", PUMA, bag, "--image-topic", "/camera/image_raw", "--board", SPEC]
+    assert run(*argv, "-o", out)[0] == 0  # only the image taken while moving lands in a hold
+    assert any("6 without an image" in c for c in read_corners(out)[0])
+    code, _, stderr = run(*argv, "--lag", "1.2", "-o", out, "--force")
+    assert code == 0, stderr
+    comments, rows = read_corners(out)
+    assert any("0 without an image" in c for c in comments)
+    assert len({r["image"] for r in rows}) == VIEWS
+
+
+def test_unreadable_images_are_counted_and_a_missing_folder_is_an_error(scene, tmp_path):
+    folder, joints = tmp_path / "images", tmp_path / "joints.csv"
+    scene.write_folder(folder, joints, count=2)
+    (folder / "img_1.png").write_bytes(b"\x89PNG not an image")
+    result = extract_corners(scene.chain, folder, SPEC, joints_csv=joints)
+    assert result.rejected == {"img_1.png": "unreadable"} and result.counts["unreadable"] == 1
+    with pytest.raises(ImageError, match="not a folder of images"):
+        extract_corners(scene.chain, tmp_path / "nothing", SPEC, joints_csv=joints)
+
+
+@pytest.mark.parametrize("encoding", ["mono8", "mono16", "bgr8", "rgb8", "bgra8", "rgba8"])
+def test_raw_image_encodings_become_the_same_grey(scene, encoding):
+    from types import SimpleNamespace
+
+    from urdfcal.data.image_bag import grey_image
+
+    grey = scene.images[0]
+    h, w = grey.shape
+    if encoding == "mono16":
+        pixels = (grey.astype(">u2") * 257).view(np.uint8).reshape(h, 2 * w)
+    elif encoding == "mono8":
+        pixels = grey
+    else:
+        pixels = np.repeat(grey[:, :, None], len(encoding) - 1, axis=2)  # bgr8: 3, bgra8: 4
+    rows = np.pad(pixels.reshape(h, -1), ((0, 0), (0, 6)))  # a step with padding
+    message = SimpleNamespace(
+        encoding=encoding,
+        height=h,
+        width=w,
+        step=rows.shape[1],
+        is_bigendian=1,
+        data=rows.ravel(),
+    )
+    assert np.array_equal(grey_image(message), grey)
+    message.encoding = "yuv422"
+    assert grey_image(message) is None

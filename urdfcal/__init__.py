@@ -74,14 +74,20 @@ _LAZY = {
     "simulate_measurements": "urdfcal.simulating",
     "Source": "urdfcal.data.extract",
     "Thresholds": "urdfcal.data.extract",
+    "extract_corners": "urdfcal.data.images",
+    "CornerExtraction": "urdfcal.data.images",
+    "Limits": "urdfcal.data.detect",
+    "parse_board": "urdfcal.data.boards",
 }
 
 __all__ = [
     "Calibrated",
     "CheckResult",
     "CompensationFile",
+    "CornerExtraction",
     "FitOptions",
     "IdentificationError",
+    "Limits",
     "MeasurementError",
     "Measurements",
     "OutputError",
@@ -104,9 +110,11 @@ __all__ = [
     "check_poses",
     "compensate_csv",
     "diff_urdfs",
+    "extract_corners",
     "extract_measurements",
     "fit",
     "load_robot",
+    "parse_board",
     "plan_contact",
     "plan_d_optimal",
     "plan_per_joint",
@@ -129,7 +137,10 @@ if TYPE_CHECKING:
         read_measurements,
     )
     from urdfcal.checking import CheckResult, Reference, check, read_reference
+    from urdfcal.data.boards import parse_board
+    from urdfcal.data.detect import Limits
     from urdfcal.data.extract import Source, Thresholds
+    from urdfcal.data.images import CornerExtraction, extract_corners
     from urdfcal.data.extract import extract as extract_measurements
     from urdfcal.data.measurements import Measurements
     from urdfcal.design.plan import plan_contact, plan_d_optimal, plan_per_joint
