@@ -329,3 +329,39 @@ def test_raw_image_encodings_become_the_same_grey(scene, encoding):
     assert np.array_equal(grey_image(message), grey)
     message.encoding = "yuv422"
     assert grey_image(message) is None
+
+
+def test_pnp_on_the_detected_corners_gives_the_true_board_pose(scene):
+    """The board frame and corner ids are OpenCV's: solvePnP on the CSV's corners recovers
+    the camera_T_board the images were rendered from."""
+    from urdfcal.data.detect import Detector
+
+    detector = Detector(scene.board)
+    points = scene.board.object_points()
+    for k in range(VIEWS):
+        found = detector.detect(scene.images[k])
+        ok, rvec, tvec = cv2.solvePnP(points[found.ids], found.uv, CAMERA.matrix, CAMERA.distortion)
+        truth = scene.camera_T_board[k]
+        assert ok and np.linalg.norm(tvec.ravel() - truth[:3, 3]) < 1e-3  # m
+        turn = cv2.Rodrigues(rvec)[0].T @ truth[:3, :3]
+        assert np.degrees(np.arccos(np.clip((np.trace(turn) - 1) / 2, -1, 1))) < 0.1
+
+
+def test_eye_to_hand_views(scene):
+    rng = np.random.default_rng(5)
+    tip_T_board = transforms_from(np.eye(3), [0.0, 0.0, 0.05])
+    q0 = np.array([0.3, 1.2, -1.6, 0.4, 0.8, 0.2])
+    world_T_board = scene.chain.fk(q0[None])[0] @ tip_T_board
+    camera_T_board0 = board_views.board_ahead(np.eye(4), scene.board, 0.6)
+    world_T_camera = world_T_board @ np.linalg.inv(camera_T_board0)
+    q = np.concatenate([q0[None], q0 + rng.uniform(-0.1, 0.1, (30, 6))])
+    T = board_views.camera_T_board_eye_to_hand(scene.chain, q, world_T_camera, tip_T_board)
+    assert np.allclose(T[0], camera_T_board0, atol=1e-12)
+    seen = board_views.whole_board_in_view(scene.board, T, CAMERA)
+    assert seen[0] and 0 < seen.sum() < len(q)
+    from urdfcal.data.detect import Detector
+
+    k = int(np.flatnonzero(seen)[1])
+    found = Detector(scene.board).detect(render(scene.board, T[k], CAMERA, Look(noise=1.0)))
+    assert found.reason == ""
+    assert np.abs(found.uv - project_corners(scene.board, T[k], CAMERA)[found.ids]).max() < 0.3

@@ -10,10 +10,10 @@ chain's base. Lengths in metres.
 from __future__ import annotations
 
 import numpy as np
+from matplotlib.path import Path as MplPath
 from scipy.spatial.transform import Rotation
 
 from urdfcal.data.boards import Board
-from urdfcal.data.cv import cv2
 from urdfcal.model.spatial import invert_transforms, transforms_from
 from urdfcal.robot.chain import Chain
 from urdfcal.simulate.render import Camera, undistort
@@ -56,7 +56,6 @@ def whole_board_in_view(
     ``max_tilt_deg`` from the line of sight to its origin. The check is made on the rays
     (inside the undistorted image outline), not on projected pixels: beyond the image a
     distortion polynomial folds back, and a point far outside would project inside."""
-    cv = cv2()
     w, h = camera.size
     edge = np.linspace(0.0, 1.0, 33)
     inset = np.array([margin_px, margin_px])
@@ -69,21 +68,18 @@ def whole_board_in_view(
             np.stack([np.full(33, inset[0]), far[1] - edge * (far[1] - inset[1])], axis=1),
         ]
     )
-    polygon = undistort(outline[:, None, :], camera).astype(np.float32)
+    polygon = MplPath(undistort(outline[:, None, :], camera))
     x0, y0, x1, y1 = board.extent()
     corners = np.array([[x0, y0, 0.0], [x1, y0, 0.0], [x1, y1, 0.0], [x0, y1, 0.0]])
     points = np.concatenate([board.object_points(), corners])
-    seen = np.zeros(len(camera_T_board), dtype=bool)
-    for k, T in enumerate(camera_T_board):
-        p = points @ T[:3, :3].T + T[:3, 3]
-        sight = T[:3, 3] / np.linalg.norm(T[:3, 3])
-        if p[:, 2].min() <= 0.05 or sight @ T[:3, 2] < np.cos(np.radians(max_tilt_deg)):
-            continue
-        rays = p[:, :2] / p[:, 2:]
-        seen[k] = all(
-            cv.pointPolygonTest(polygon, (float(x), float(y)), False) > 0 for x, y in rays
-        )
-    return seen
+    R, t = camera_T_board[:, :3, :3], camera_T_board[:, :3, 3]
+    p = np.einsum("nij,pj->npi", R, points) + t[:, None, :]  # (N, P, 3), camera frame
+    sight = t / np.linalg.norm(t, axis=1, keepdims=True)
+    facing = np.einsum("ni,ni->n", sight, R[:, :, 2]) >= np.cos(np.radians(max_tilt_deg))
+    ahead = p[..., 2].min(axis=1) > 0.05
+    rays = p[..., :2] / np.where(p[..., 2:] > 0, p[..., 2:], 1.0)
+    inside = polygon.contains_points(rays.reshape(-1, 2)).reshape(rays.shape[:2])
+    return facing & ahead & inside.all(axis=1)
 
 
 def random_turn(rng: np.random.Generator, angle_deg: float) -> np.ndarray:
