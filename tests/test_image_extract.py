@@ -293,12 +293,30 @@ def test_the_camera_clock_lag(scene, tmp_path):
     assert len({r["image"] for r in rows}) == VIEWS
 
 
+def _png_declaring(width: int, height: int) -> bytes:
+    """A PNG whose header declares width x height grey pixels, with almost no data."""
+    import struct
+    import zlib
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        crc = zlib.crc32(kind + data) & 0xFFFFFFFF
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", crc)
+
+    header = struct.pack(">IIBBBBB", width, height, 8, 0, 0, 0, 0)
+    data = zlib.compress(b"\x00" * (width + 1) * 4)
+    return (
+        b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header) + chunk(b"IDAT", data) + chunk(b"IEND", b"")
+    )
+
+
 def test_unreadable_images_are_counted_and_a_missing_folder_is_an_error(scene, tmp_path):
     folder, joints = tmp_path / "images", tmp_path / "joints.csv"
-    scene.write_folder(folder, joints, count=2)
+    scene.write_folder(folder, joints, count=3)
     (folder / "img_1.png").write_bytes(b"\x89PNG not an image")
+    (folder / "img_2.png").write_bytes(_png_declaring(30000, 30000))  # 900 Mpx in 100 bytes
     result = extract_corners(scene.chain, folder, SPEC, joints_csv=joints)
-    assert result.rejected == {"img_1.png": "unreadable"} and result.counts["unreadable"] == 1
+    assert result.rejected == {"img_1.png": "unreadable", "img_2.png": "unreadable"}
+    assert result.counts["unreadable"] == 2
     with pytest.raises(ImageError, match="not a folder of images"):
         extract_corners(scene.chain, tmp_path / "nothing", SPEC, joints_csv=joints)
 

@@ -140,8 +140,8 @@ if TYPE_CHECKING:
     from urdfcal.data.boards import parse_board
     from urdfcal.data.detect import Limits
     from urdfcal.data.extract import Source, Thresholds
-    from urdfcal.data.images import CornerExtraction, extract_corners
     from urdfcal.data.extract import extract as extract_measurements
+    from urdfcal.data.images import CornerExtraction, extract_corners
     from urdfcal.data.measurements import Measurements
     from urdfcal.design.plan import plan_contact, plan_d_optimal, plan_per_joint
     from urdfcal.diffing import diff_urdfs

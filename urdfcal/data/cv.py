@@ -2,13 +2,20 @@
 
 from __future__ import annotations
 
+import os
 from types import ModuleType
 
 from urdfcal.errors import UrdfcalError
 
+#: The largest image OpenCV decodes (pixels; its own default is 2**30): a small file that
+#: declares a huge image is refused before any allocation.
+MAX_IMAGE_PIXELS = 2**26
+
 
 def cv2() -> ModuleType:
     """The ``cv2`` module; a one-line :class:`UrdfcalError` when OpenCV is not installed."""
+    # read by OpenCV on its first decode (a user's own setting is kept)
+    os.environ.setdefault("OPENCV_IO_MAX_IMAGE_PIXELS", str(MAX_IMAGE_PIXELS))
     try:
         import cv2 as module
     except ImportError:

@@ -24,16 +24,15 @@ import numpy as np
 
 from urdfcal.data.boards import Board, parse_board
 from urdfcal.data.corners import CORNER_COLUMNS, Corners
-from urdfcal.data.cv import cv2
+from urdfcal.data.cv import MAX_IMAGE_PIXELS, cv2
 from urdfcal.data.detect import REASONS, Detection, Detector, Limits
 from urdfcal.data.extract import Thresholds, _split
 from urdfcal.errors import ImageError
 from urdfcal.robot.chain import Chain
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".ppm", ".webp")
-#: Largest image file read, bytes; largest decoded image, pixels.
+#: Largest image file read, bytes (the largest decoded image: :data:`cv.MAX_IMAGE_PIXELS`).
 MAX_IMAGE_BYTES = 64 * 2**20
-MAX_IMAGE_PIXELS = 64 * 2**20
 UNREADABLE = "unreadable"
 
 
