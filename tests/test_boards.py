@@ -180,3 +180,29 @@ def test_without_opencv_the_error_says_what_to_install(monkeypatch, tmp_path, ca
     assert main([*argv, "-o", str(tmp_path / "c.csv")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "install urdfcal[camera]" in err[0]
+
+
+def test_a_yaml_board_file_is_its_spec_string(tmp_path):
+    path = tmp_path / "board.yaml"
+    path.write_text(
+        "kind: charuco\nsquares: [7, 5]\nsquare_m: 0.04\nmarker_m: 0.03\ndictionary: DICT_5X5_100\n"
+    )
+    board = parse_board(str(path))
+    assert board == parse_board(SPECS["charuco"])
+    path.write_text("kind: aruco\nid: 7\nmarker_m: 0.12\ndictionary: DICT_APRILTAG_36h11\n")
+    assert parse_board(str(path)).spec == SPECS["aruco"]
+    for text, words in [
+        (
+            "kind: charuco\nsquares: [7, 5]\n",
+            "a charuco board needs square_m, marker_m, dictionary",
+        ),
+        ("kind: hexboard\n", "'kind' must be one of charuco"),
+        ("[unclosed", "not YAML"),
+        ("kind: checkerboard\ncorners: [8, 6]\nsquare_m: 0.03\n", "one even and one odd"),
+    ]:
+        path.write_text(text)
+        with pytest.raises(ImageError, match="board") as err:
+            parse_board(str(path))
+        assert words in str(err.value) and "\n" not in str(err.value)
+    with pytest.raises(ImageError, match="cannot read it"):
+        parse_board(str(tmp_path / "missing.yaml"))

@@ -29,7 +29,8 @@ def add_image_options(parser: argparse.ArgumentParser, source) -> None:
         "--board",
         metavar="SPEC",
         help="the calibration board seen in the images: charuco:7x5:0.04:0.03:DICT_5X5_100, "
-        "checkerboard:9x6:0.03, arucogrid:4x3:0.05:0.01:DICT_4X4_50 or aruco:ID:0.1:DICT",
+        "checkerboard:9x6:0.03, arucogrid:4x3:0.05:0.01:DICT_4X4_50, aruco:ID:0.1:DICT, or a "
+        "board YAML file",
     )
     parser.add_argument(
         "--joints",

@@ -25,6 +25,7 @@ import numpy as np
 
 from urdfcal.data.cv import cv2
 from urdfcal.errors import ImageError
+from urdfcal.inputs import MAX_YAML_BYTES, read_input
 
 KINDS = {
     "charuco": "charuco:<squaresX>x<squaresY>:<square_m>:<marker_m>:<DICT>",
@@ -115,9 +116,22 @@ class Board:
         return image
 
 
+#: The keys of a YAML board file, per kind, in spec-string order.
+YAML_KEYS = {
+    "charuco": ("squares", "square_m", "marker_m", "dictionary"),
+    "checkerboard": ("corners", "square_m"),
+    "arucogrid": ("markers", "marker_m", "sep_m", "dictionary"),
+    "aruco": ("id", "marker_m", "dictionary"),
+}
+
+
 def parse_board(spec: str) -> Board:
-    """The board of a spec string (module docstring); a one-line :class:`ImageError`
-    naming the spec and the expected form otherwise."""
+    """The board of a spec string (module docstring) or of a small YAML file naming the
+    same fields (``kind: charuco``, ``squares: [7, 5]``, ``square_m``, ``marker_m``,
+    ``dictionary``; see :data:`YAML_KEYS`); a one-line :class:`ImageError` naming the spec
+    and the expected form otherwise."""
+    if spec.strip().lower().endswith((".yaml", ".yml")):
+        spec = spec_from_yaml(spec.strip())
     kind, _, rest = spec.strip().partition(":")
     if kind not in KINDS:
         raise ImageError(
@@ -166,6 +180,33 @@ def parse_board(spec: str) -> Board:
         return Board(spec, kind, counts, square_m=first, marker_m=second, dictionary=fields[3])
     _fits(spec, words, counts[0] * counts[1], f"a {counts[0]}x{counts[1]} grid")
     return Board(spec, kind, counts, marker_m=first, sep_m=second, dictionary=fields[3])
+
+
+def spec_from_yaml(path: str) -> str:
+    """The spec string of a YAML board file (:data:`YAML_KEYS`)."""
+    import yaml
+
+    try:
+        text = read_input(path, limit=MAX_YAML_BYTES, what="a board YAML file", error=ImageError)
+    except OSError as err:
+        raise ImageError(f"board file {path}: cannot read it ({err.strerror})") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        raise ImageError(f"board file {path}: not YAML ({' '.join(str(err).split())})") from None
+    kind = data.get("kind") if isinstance(data, dict) else None
+    if kind not in YAML_KEYS:
+        raise ImageError(f"board file {path}: 'kind' must be one of {', '.join(YAML_KEYS)}")
+    missing = [key for key in YAML_KEYS[kind] if key not in data]
+    if missing:
+        raise ImageError(f"board file {path}: a {kind} board needs {', '.join(missing)}")
+    fields = []
+    for key in YAML_KEYS[kind]:
+        value = data[key]
+        if isinstance(value, list) and len(value) == 2:
+            value = f"{value[0]}x{value[1]}"
+        fields.append(str(value))
+    return ":".join([kind, *fields])
 
 
 def fields_name(kind: str, index: int) -> str:

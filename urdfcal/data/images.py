@@ -28,6 +28,7 @@ from urdfcal.data.cv import MAX_IMAGE_PIXELS, cv2
 from urdfcal.data.detect import REASONS, Detection, Detector, Limits
 from urdfcal.data.extract import Thresholds, _split
 from urdfcal.errors import ImageError
+from urdfcal.inputs import MAX_CSV_BYTES, read_input
 from urdfcal.robot.chain import Chain
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".ppm", ".webp")
@@ -259,9 +260,11 @@ def image_files(folder: Path) -> dict[str, Path]:
 def read_image(path: Path) -> np.ndarray | None:
     """The image at ``path`` as grey uint8 (height, width), or None when it cannot be
     decoded or is larger than :data:`MAX_IMAGE_BYTES` / :data:`MAX_IMAGE_PIXELS`."""
-    if path.stat().st_size > MAX_IMAGE_BYTES:
+    try:
+        data = read_input(path, limit=MAX_IMAGE_BYTES, what="an image", error=ImageError)
+    except (OSError, ImageError):
         return None
-    return decode_image(path.read_bytes())
+    return decode_image(data)
 
 
 def decode_image(data: bytes) -> np.ndarray | None:
@@ -281,9 +284,12 @@ def read_joints_csv(path: Path, chain: Chain) -> dict[str, tuple[np.ndarray, str
     """{image name: (joints (n,) rad/m in chain order, split or "")} from the joints CSV,
     in file order; :class:`ImageError` (naming the line and column) otherwise."""
     try:
-        text = path.read_text(encoding="utf-8-sig")
-    except (OSError, UnicodeDecodeError) as err:
-        raise ImageError(f"{path}: cannot read the joints CSV ({err})") from None
+        data = read_input(path, limit=MAX_CSV_BYTES, what="a joints CSV", error=ImageError)
+        text = data.decode("utf-8-sig")
+    except OSError as err:
+        raise ImageError(f"{path}: cannot read the joints CSV ({err.strerror})") from None
+    except UnicodeDecodeError as err:
+        raise ImageError(f"{path}: not UTF-8 text (byte {err.start})") from None
     lines = [(k + 1, line) for k, line in enumerate(text.splitlines())]
     lines = [(k, line) for k, line in lines if line.strip() and not line.lstrip().startswith("#")]
     if not lines:
