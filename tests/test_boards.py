@@ -29,11 +29,11 @@ SPECS = {
     "arucogrid": "arucogrid:4x3:0.05:0.01:DICT_4X4_50",
     "aruco": "aruco:7:0.12:DICT_APRILTAG_36h11",
 }
-#: Largest and RMS corner error (px) allowed at low noise: chessboard corners are saddle
-#: points, ArUco corners the outer corners of a black square (cornerSubPix is biased there
-#: by about 0.25 px).
-TOLERANCE = {"charuco": 0.2, "checkerboard": 0.2, "arucogrid": 0.5, "aruco": 0.45}
-RMS = {"charuco": 0.1, "checkerboard": 0.1, "arucogrid": 0.3, "aruco": 0.3}
+#: Largest and RMS corner error (px) allowed at low noise, every kind (ChArUco and
+#: checkerboard corners by cornerSubPix at the saddle points, ArUco corners from the
+#: marker's fitted edges).
+TOLERANCE = {"charuco": 0.2, "checkerboard": 0.2, "arucogrid": 0.2, "aruco": 0.2}
+RMS = {"charuco": 0.1, "checkerboard": 0.1, "arucogrid": 0.1, "aruco": 0.1}
 
 
 def pose(board, euler_deg, centre_at, shift=(0.0, 0.0)) -> np.ndarray:
@@ -120,7 +120,7 @@ def test_partial_views_are_rejected_with_their_reason(kind):
     if kind != "checkerboard":
         assert 0 < len(found.ids) < 0.5 * len(board.object_points())
         truth = project_corners(board, T, CAMERA)[found.ids]
-        assert np.abs(found.uv - truth).max() < TOLERANCE[kind]
+        assert np.abs(found.uv - truth).max() < 0.3  # at the image's edge, where k1 bends most
 
 
 def test_an_image_without_the_board_finds_nothing():

@@ -5,9 +5,10 @@
 - checkerboard: ``cv2.findChessboardCornersSB`` (normalised image), then
   ``cv2.cornerSubPix``, ordered to the board's ids (a front view keeps the board's
   handedness; the black square at the origin's outer corner fixes the 180° turn);
-- ArUco grid and single marker: ``cv2.aruco.ArucoDetector`` with sub-pixel corner
-  refinement (and ``refineDetectedMarkers`` for a grid); markers of other ids, or seen
-  twice, are ignored.
+- ArUco grid and single marker: ``cv2.aruco.ArucoDetector`` (and
+  ``refineDetectedMarkers`` for a grid), each marker's corners then refined from its four
+  fitted edges (:mod:`urdfcal.data.marker_edges`); markers of other ids, or seen twice,
+  are ignored.
 
 An image is rejected, and counted by reason, when no board is found, when fewer than
 ``min_fraction`` of the board's corners (ArUco grid: markers) are found ("partial"), or
@@ -25,6 +26,7 @@ import numpy as np
 
 from urdfcal.data.boards import Board
 from urdfcal.data.cv import cv2
+from urdfcal.data.marker_edges import refine_marker
 
 NOT_FOUND, PARTIAL, BLURRED = "no board found", "partial", "blurred"
 REASONS = (NOT_FOUND, PARTIAL, BLURRED)
@@ -111,7 +113,9 @@ class Detector:
         keep = [i for i, marker in enumerate(ids) if marker in once and marker in self._ids]
         position = {int(marker): i for i, marker in enumerate(self._ids)}
         corner_ids = [4 * position[int(ids[i])] + k for i in keep for k in range(4)]
-        uv = np.asarray([corners[i] for i in keep], dtype=float).reshape(-1, 2)
+        bits = self._cv_board.getDictionary().markerSize
+        quads = [np.asarray(corners[i], dtype=float).reshape(4, 2) for i in keep]
+        uv = np.asarray([refine_marker(image, quad, bits) for quad in quads]).reshape(-1, 2)
         return np.asarray(corner_ids, dtype=int), uv, len(keep) / len(self._ids)
 
     def _detect_checkerboard(self, image: np.ndarray):
