@@ -213,7 +213,9 @@ def test_no_detection_at_all_is_an_error(scene, tmp_path, capsys):
     assert "1 no board found" in line and not out.exists()
 
 
-def bag_of(scene: Scene, path: Path, encoding: str, lag_s: float = 0.0) -> Path:
+def bag_of(
+    scene: Scene, path: Path, encoding: str, lag_s: float = 0.0, storage: str = "mcap"
+) -> Path:
     """An MCAP bag: the robot holds each of the scene's configurations for 1.5 s (joint
     states at 50 Hz), the camera takes an image 0.5 s into each hold and one while moving;
     its clock runs ``lag_s`` ahead."""
@@ -227,14 +229,21 @@ def bag_of(scene: Scene, path: Path, encoding: str, lag_s: float = 0.0) -> Path:
         "/camera/image_raw", np.array(stamps)[order], [images[i] for i in order], encoding=encoding
     )
     recording = Recording(t=t, names=scene.chain.names, positions=q, images=[topic])
-    return write_bag(path, recording, "mcap")
+    return write_bag(path, recording, storage)
 
 
-@pytest.mark.parametrize("encoding", ["mono8", "rgb8", "png"])
-def test_a_bag_gives_the_rows_of_the_folder(scene, tmp_path, encoding):
+@pytest.mark.parametrize(
+    "storage, encoding", [("mcap", "mono8"), ("mcap", "rgb8"), ("mcap", "png"), ("ros1", "bgr8")]
+)
+def test_a_bag_gives_the_rows_of_the_folder(scene, tmp_path, storage, encoding):
     folder, joints = tmp_path / "images", tmp_path / "joints.csv"
     scene.write_folder(folder, joints)
-    bag = bag_of(scene, tmp_path / "session", encoding)
+    bag = bag_of(
+        scene,
+        tmp_path / ("session.bag" if storage == "ros1" else "session"),
+        encoding,
+        storage=storage,
+    )
     out_bag, out_folder = tmp_path / "bag.csv", tmp_path / "folder.csv"
     code, _, stderr = run(
         "extract", PUMA, bag, "--image-topic", "/camera/image_raw", "--board", SPEC, "-o", out_bag
