@@ -178,6 +178,8 @@ def test_one_line_errors(scene, tmp_path, capsys):
 
     assert "unknown kind 'chess'" in error(board="chess:9x6:0.03")
     assert "--joints and --image-topic need --board SPEC" in error(board="")
+    nothing = one_line_error(["extract", PUMA, folder, "-o", out], capsys)
+    assert "give what measures the robot: --pose-topic, --point-topic or --tf, or" in nothing
     cv2.imwrite(str(folder / "extra.png"), scene.images[0])
     assert "no joint row for 1 image(s)" in error() and "extra.png" in error()
     (folder / "extra.png").unlink()

@@ -58,16 +58,26 @@ def add_image_options(parser: argparse.ArgumentParser, source) -> None:
 
 
 def uses_images(args: argparse.Namespace) -> bool:
-    """Whether the command line asks for board corners (any of the image options)."""
-    return bool(args.board or args.joints or args.image_topic)
+    """Whether the command line asks for board corners (any of the image options), or for
+    no measurement at all (then :func:`run_images` says what to give)."""
+    measured = args.pose_topic or args.point_topic or args.tf
+    return bool(args.board or args.joints or args.image_topic or not measured)
 
 
 def run_images(args: argparse.Namespace) -> int:
     """Detect the board in the folder's or bag's images and write the corners CSV."""
     if not args.board:
-        raise ImageError("--joints and --image-topic need --board SPEC (the board in the images)")
-    if args.pose_topic or args.point_topic or args.tf:
-        raise ImageError("--board reads board corners: leave out --pose-topic, --point-topic, --tf")
+        if args.joints or args.image_topic:
+            raise ImageError("--joints and --image-topic need --board SPEC (the board seen)")
+        raise ImageError(
+            "give what measures the robot: --pose-topic, --point-topic or --tf, or --board "
+            "SPEC with --joints CSV (a folder of images) or --image-topic (a bag)"
+        )
+    if args.pose_topic or args.point_topic or args.tf or args.allow_partial:
+        raise ImageError(
+            "--board reads board corners: leave out --pose-topic, --point-topic, --tf and "
+            "--allow-partial"
+        )
     chain = chain_from_args(args)
     inputs = [args.urdf, args.recording, *([args.joints] if args.joints else [])]
     check_output_path(args.output, inputs=inputs, force=args.force)
