@@ -394,3 +394,25 @@ def test_eye_to_hand_views(scene):
     found = Detector(scene.board).detect(render(scene.board, T[k], CAMERA, Look(noise=1.0)))
     assert found.reason == ""
     assert np.abs(found.uv - project_corners(scene.board, T[k], CAMERA)[found.ids]).max() < 0.3
+
+
+def test_the_camera_images_script(tmp_path):
+    """scripts/camera_images.py writes a session that extract reads, folder and bag alike."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "camera_images.py"
+    spec = importlib.util.spec_from_file_location("camera_images", path)
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    out = tmp_path / "session"
+    with contextlib.redirect_stdout(io.StringIO()):
+        assert script.main(["--out", str(out), "--views", "3", "--bag"]) == 0
+    argv = ["extract", PUMA, "--board", SPEC]
+    assert run(*argv, out / "images", "--joints", out / "joints.csv", "-o", out / "a.csv")[0] == 0
+    assert (
+        run(*argv, out / "session", "--image-topic", "/camera/image_raw", "-o", out / "b.csv")[0]
+        == 0
+    )
+    (_, a), (_, b) = read_corners(out / "a.csv"), read_corners(out / "b.csv")
+    assert len(a) == len(b) == 3 * 24
+    assert [r["u"] for r in a] == [r["u"] for r in b]
