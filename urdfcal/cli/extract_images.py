@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+from typing import Any
 
 from urdfcal import __version__
 from urdfcal.cli.common import chain_from_args, fraction, non_negative, print_warnings
@@ -17,7 +18,7 @@ from urdfcal.output import atomic_write_text, check_output_path
 from urdfcal.progress import Progress
 
 
-def add_image_options(parser: argparse.ArgumentParser, source) -> None:
+def add_image_options(parser: argparse.ArgumentParser, source: Any) -> None:
     """``--board``, ``--joints``, ``--image-topic`` (in the measurement ``source`` group),
     ``--min-fraction`` and ``--min-sharpness``."""
     source.add_argument(

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -68,7 +69,7 @@ class Board:
         xy = np.stack([cols, rows], axis=1)[:, None, :] * step + corner[None]
         return np.concatenate([xy.reshape(-1, 2), np.zeros((4 * nx * ny, 1))], axis=1)
 
-    def cv_board(self):
+    def cv_board(self) -> Any:
         """The OpenCV board (``cv2.aruco.CharucoBoard`` or ``GridBoard``; none for a
         checkerboard)."""
         aruco = cv2().aruco
@@ -246,7 +247,7 @@ def _length(spec: str, what: str, text: str) -> float:
     return value
 
 
-def _dictionary(spec: str, name: str):
+def _dictionary(spec: str, name: str) -> Any:
     aruco = cv2().aruco
     if not name.startswith("DICT_") or not hasattr(aruco, name):
         raise ImageError(
@@ -256,7 +257,7 @@ def _dictionary(spec: str, name: str):
     return aruco.getPredefinedDictionary(getattr(aruco, name))
 
 
-def _fits(spec: str, words, needed: int, what: str) -> None:
+def _fits(spec: str, words: Any, needed: int, what: str) -> None:
     size = int(words.bytesList.shape[0])
     if needed > size:
         raise ImageError(

@@ -30,6 +30,8 @@ from urdfcal.data.marker_edges import refine_marker
 
 NOT_FOUND, PARTIAL, BLURRED = "no board found", "partial", "blurred"
 REASONS = (NOT_FOUND, PARTIAL, BLURRED)
+#: What a detector finds: corner ids (N,), pixels (N, 2), the fraction of the board found.
+Found = tuple[np.ndarray, np.ndarray, float]
 
 
 @dataclass(frozen=True)
@@ -92,14 +94,14 @@ class Detector:
             reason = BLURRED
         return Detection(ids, uv, reason, sharp)
 
-    def _detect_charuco(self, image: np.ndarray):
+    def _detect_charuco(self, image: np.ndarray) -> Found | None:
         corners, ids, _, _ = self._charuco.detectBoard(image)
         if ids is None or corners is None:
             return None
         ids = np.asarray(ids, dtype=int).ravel()
         return ids, np.asarray(corners, dtype=float).reshape(-1, 2), len(ids) / self.total
 
-    def _detect_markers(self, image: np.ndarray):
+    def _detect_markers(self, image: np.ndarray) -> Found | None:
         corners, ids, rejected = self._aruco.detectMarkers(image)
         if self.board.kind == "arucogrid" and ids is not None:
             corners, ids, _, _ = self._aruco.refineDetectedMarkers(
@@ -118,7 +120,7 @@ class Detector:
         uv = np.asarray([refine_marker(image, quad, bits) for quad in quads]).reshape(-1, 2)
         return np.asarray(corner_ids, dtype=int), uv, len(keep) / len(self._ids)
 
-    def _detect_checkerboard(self, image: np.ndarray):
+    def _detect_checkerboard(self, image: np.ndarray) -> Found | None:
         cv = cv2()
         pattern = self.board.counts
         flags = cv.CALIB_CB_NORMALIZE_IMAGE

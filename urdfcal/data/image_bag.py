@@ -13,7 +13,9 @@ the joint states first, then the images, decoded one at a time (only the chosen 
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -38,7 +40,13 @@ from urdfcal.data.extract import (
     _Sink,
     find_plateaus,
 )
-from urdfcal.data.images import MAX_IMAGE_PIXELS, Collector, CornerExtraction, decode_image
+from urdfcal.data.images import (
+    MAX_IMAGE_PIXELS,
+    Collector,
+    CornerExtraction,
+    Splitting,
+    decode_image,
+)
 from urdfcal.errors import RecordingError
 from urdfcal.robot.chain import Chain
 
@@ -55,8 +63,8 @@ def extract_bag(
     joints_topic: str,
     limits: Limits,
     th: Thresholds,
-    splitting: tuple,
-    progress,
+    splitting: Splitting,
+    progress: Callable[[int, int], None] | None,
 ) -> CornerExtraction:
     """The corners of the plateaus' images (module docstring); :class:`RecordingError` for
     an unreadable bag, a missing topic or a wrong type, no plateau, no accepted image."""
@@ -111,7 +119,7 @@ class _Plateaus:
         self.windows, self.q, self.drifting = windows, q, drifting
 
 
-def _joints(name: str, reader, chain: Chain, topic: str):
+def _joints(name: str, reader: Any, chain: Chain, topic: str) -> tuple[int, np.ndarray, np.ndarray]:
     """t0 (ns, the first joint message's record time), times (N,) s from t0 and joint
     values (N, n) of ``topic``."""
     connections = [c for c in reader.connections if c.topic == topic]
@@ -150,11 +158,11 @@ def _joints(name: str, reader, chain: Chain, topic: str):
     return t0 or 0, t, q
 
 
-def _deserialiser(reader, msgtype: str):
+def _deserialiser(reader: Any, msgtype: str) -> Callable[[bytes], Any]:
     return lambda raw: reader.deserialize(raw, msgtype)
 
 
-def _plateaus(name: str, chain: Chain, t: np.ndarray, q: np.ndarray, th: Thresholds):
+def _plateaus(name: str, chain: Chain, t: np.ndarray, q: np.ndarray, th: Thresholds) -> _Plateaus:
     """The plateaus of the joint samples, trimmed, without those whose joints drift."""
     tol = np.array([th.still_m if j.prismatic else th.still_rad for j in chain.joints])
     runs = find_plateaus(t, q, tol, th.still_s)
@@ -171,7 +179,16 @@ def _plateaus(name: str, chain: Chain, t: np.ndarray, q: np.ndarray, th: Thresho
     return _Plateaus(windows[keep], q_mean[keep], int(drifting.sum()))
 
 
-def _images(name, reader, topic, t0, plateaus: _Plateaus, lag_s, collector, progress) -> int:
+def _images(
+    name: str,
+    reader: Any,
+    topic: str,
+    t0: int,
+    plateaus: _Plateaus,
+    lag_s: float,
+    collector: Collector,
+    progress: Callable[[int, int], None] | None,
+) -> int:
     """Feed ``collector`` the first image of each plateau window; the number of plateaus
     that got one."""
     connections = [c for c in reader.connections if c.topic == topic]
@@ -200,7 +217,7 @@ def _images(name, reader, topic, t0, plateaus: _Plateaus, lag_s, collector, prog
     return len(taken)
 
 
-def grey_image(message) -> np.ndarray | None:
+def grey_image(message: Any) -> np.ndarray | None:
     """The grey uint8 image (height, width) of an Image or CompressedImage message, or
     None when its encoding is not read or its sizes disagree with its data."""
     if hasattr(message, "format"):  # CompressedImage

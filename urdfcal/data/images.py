@@ -35,6 +35,8 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".pp
 #: Largest image file read, bytes (the largest decoded image: :data:`cv.MAX_IMAGE_PIXELS`).
 MAX_IMAGE_BYTES = 64 * 2**20
 UNREADABLE = "unreadable"
+#: (split_every, test_fraction, seed), as ``extract`` takes them.
+Splitting = tuple[int | None, float | None, int]
 
 
 @dataclass(frozen=True)
@@ -145,12 +147,15 @@ class Collector:
         self.detections.append(found)
 
     def counts(self) -> dict[str, int]:
+        """{"images", "accepted", reason: count}."""
         counts = {"images": self.read, "accepted": len(self.names)}
         for reason in (*REASONS, UNREADABLE):
             counts[reason] = sum(1 for why in self.rejected.values() if why == reason)
         return counts
 
-    def result(self, chain: Chain, source: str, comments: list[str], splitting) -> CornerExtraction:
+    def result(
+        self, chain: Chain, source: str, comments: list[str], splitting: Splitting
+    ) -> CornerExtraction:
         """The extraction; :attr:`error` when no image was accepted."""
         counts = self.counts()
         if not self.names:
@@ -190,7 +195,8 @@ def rejected_text(counts: dict[str, int]) -> str:
     return ", ".join(f"{counts[why]} {why}" for why in (*REASONS, UNREADABLE))
 
 
-def _image_split(given: list[str], splitting, error: type[Exception]) -> list[str]:
+def _image_split(given: list[str], splitting: Splitting, error: type[Exception]) -> list[str]:
+    """The images' splits: the joints CSV's, else every K-th or a seeded fraction test."""
     every, fraction, seed = splitting
     if any(given):
         if every or fraction:
@@ -207,9 +213,10 @@ def _extract_folder(
     joints_csv: Path,
     board: Board,
     limits: Limits,
-    splitting,
-    progress,
+    splitting: Splitting,
+    progress: Callable[[int, int], None] | None,
 ) -> CornerExtraction:
+    """The corners of the folder's images with the joints CSV's rows."""
     if not folder.is_dir():
         raise ImageError(f"{folder}: not a folder of images (a bag needs --image-topic)")
     files = image_files(folder)
@@ -324,7 +331,16 @@ def _columns(path: Path, header: list[str], chain: Chain) -> dict[str, int]:
     return {name: header.index(name) for name in ("image", *chain.names, "split") if name in header}
 
 
-def _joint_row(path, line, cells, header, where, chain, rows):
+def _joint_row(
+    path: Path,
+    line: int,
+    cells: list[str],
+    header: list[str],
+    where: dict[str, int],
+    chain: Chain,
+    rows: dict[str, tuple[np.ndarray, str]],
+) -> dict[str, tuple[np.ndarray, str]]:
+    """One joints-CSV row as {image name: (joints, split)}."""
     if len(cells) != len(header):
         raise ImageError(f"{path}: line {line}: {len(cells)} cells, the header has {len(header)}")
     name = cells[where["image"]].strip()

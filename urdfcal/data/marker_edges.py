@@ -40,7 +40,12 @@ def refine_marker(image: np.ndarray, quad: np.ndarray, bits: int) -> np.ndarray:
     return refined
 
 
-def _edge(grey: np.ndarray, a: np.ndarray, b: np.ndarray, half: float, side: float):
+Line = tuple[np.ndarray, np.ndarray]  # (point, direction), px
+
+
+def _edge(
+    grey: np.ndarray, a: np.ndarray, b: np.ndarray, half: float, side: float
+) -> tuple[Line, Line] | None:
     """The edge from corner ``a`` to ``b`` as its tangent lines (point, direction) at both
     ends: a quadratic offset from the chord (lens distortion bends the sides) fitted to the
     edge's crossings; None when too few are found."""
@@ -87,7 +92,7 @@ def _crossings(profiles: np.ndarray, s: np.ndarray) -> np.ndarray:
     return np.where(good, crossing, np.nan)
 
 
-def _intersection(first, second) -> np.ndarray | None:
+def _intersection(first: Line, second: Line) -> np.ndarray | None:
     """The point where two (point, direction) lines meet, or None if nearly parallel."""
     (p, d), (q, e) = first, second
     d, e = d / np.linalg.norm(d), e / np.linalg.norm(e)

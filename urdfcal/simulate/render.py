@@ -100,7 +100,9 @@ def render(
     return np.clip(np.round(image), 0, 255).astype(np.uint8)
 
 
-def _to_board(camera_T_board: np.ndarray, x: np.ndarray, y: np.ndarray):
+def _to_board(
+    camera_T_board: np.ndarray, x: np.ndarray, y: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Where the rays (x, y, 1) (camera frame) meet the board plane: board x, y (m) and
     whether they do (in front of the camera)."""
     R, t = camera_T_board[:3, :3], camera_T_board[:3, 3]
@@ -115,7 +117,9 @@ def _to_board(camera_T_board: np.ndarray, x: np.ndarray, y: np.ndarray):
     return bx, by, hit
 
 
-def _board_map(board: Board, camera_T_board: np.ndarray, x: np.ndarray, y: np.ndarray):
+def _board_map(
+    board: Board, camera_T_board: np.ndarray, x: np.ndarray, y: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Positions in the board's picture (float32 maps for ``cv2.remap``, far outside where
     a ray misses the board plane) of the rays (x, y, 1)."""
     bx, by, hit = _to_board(camera_T_board, x, y)
@@ -152,7 +156,9 @@ class _Rays:
         """x/z, y/z (len(v), len(u)) of the pixel grid ``u`` x ``v``."""
         return self._splines[0](v, u), self._splines[1](v, u)
 
-    def board_box(self, board: Board, camera_T_board: np.ndarray):
+    def board_box(
+        self, board: Board, camera_T_board: np.ndarray
+    ) -> tuple[tuple[int, int], tuple[int, int]] | None:
         """((c0, r0), (c1, r1)): the output pixels that may see the board's picture (a
         grid step around it), or None."""
         bx, by, hit = _to_board(camera_T_board, self.x, self.y)
