@@ -70,7 +70,8 @@ def render(
     supersample: int = 3,
 ) -> np.ndarray:
     """The grey image (height, width) uint8 the camera takes of the board (module
-    docstring); the background is white."""
+    docstring); the background is white. ``rng`` draws the noise (default: seeded 0);
+    ``supersample`` samples per output pixel along each axis."""
     cv = cv2()
     w, h = camera.size
     image = np.full((h, w), 255.0)
