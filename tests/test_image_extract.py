@@ -356,6 +356,10 @@ def test_raw_image_encodings_become_the_same_grey(scene, encoding):
         data=rows.ravel(),
     )
     assert np.array_equal(grey_image(message), grey)
+    message.data = rows.ravel()[:-1]  # shorter than height x step
+    assert grey_image(message) is None
+    message.data, message.step = rows.ravel(), w - 1  # a step shorter than a row
+    assert grey_image(message) is None
     message.encoding = "yuv422"
     assert grey_image(message) is None
 
