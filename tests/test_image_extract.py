@@ -420,3 +420,25 @@ def test_the_camera_images_script(tmp_path):
     (_, a), (_, b) = read_corners(out / "a.csv"), read_corners(out / "b.csv")
     assert len(a) == len(b) == 3 * 24
     assert [r["u"] for r in a] == [r["u"] for r in b]
+
+
+def test_exact_corners_agree_with_the_detected_ones(scene, tmp_path):
+    """board_views.exact_corners (no image, for noise-free fits) writes the same table the
+    detector finds in the rendered images, up to the detection error."""
+    exact = board_views.exact_corners(
+        scene.board,
+        CAMERA,
+        scene.camera_T_board[:VIEWS],
+        scene.q[:VIEWS],
+        scene.chain.names,
+        names=scene.names[:VIEWS],
+    )
+    folder, joints = tmp_path / "images", tmp_path / "joints.csv"
+    scene.write_folder(folder, joints)
+    found = extract_corners(scene.chain, folder, SPEC, joints_csv=joints).corners
+    assert exact.images == found.images and np.array_equal(exact.q, found.q)
+    assert len(exact.corner) == VIEWS * 24  # the whole board is in view
+    key = {(i, c): k for k, (i, c) in enumerate(zip(exact.image, exact.corner, strict=True))}
+    match = [key[(i, c)] for i, c in zip(found.image, found.corner, strict=True)]
+    assert np.abs(found.uv - exact.uv[match]).max() < 0.3
+    assert exact.csv_text().splitlines()[:2] == [f"# board: {SPEC}", "# image_size: 640,480"]

@@ -9,14 +9,19 @@ chain's base. Lengths in metres.
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
+
 import numpy as np
 from matplotlib.path import Path as MplPath
 from scipy.spatial.transform import Rotation
 
 from urdfcal.data.boards import Board
+from urdfcal.data.corners import Corners
+from urdfcal.data.detect import Detection
 from urdfcal.model.spatial import invert_transforms, transforms_from
 from urdfcal.robot.chain import Chain
-from urdfcal.simulate.render import Camera, undistort
+from urdfcal.simulate.render import Camera, project_corners, undistort
 
 
 def board_ahead(world_T_camera: np.ndarray, board: Board, distance_m: float) -> np.ndarray:
@@ -56,19 +61,7 @@ def whole_board_in_view(
     ``max_tilt_deg`` from the line of sight to its origin. The check is made on the rays
     (inside the undistorted image outline), not on projected pixels: beyond the image a
     distortion polynomial folds back, and a point far outside would project inside."""
-    w, h = camera.size
-    edge = np.linspace(0.0, 1.0, 33)
-    inset = np.array([margin_px, margin_px])
-    far = np.array([w - 1.0, h - 1.0]) - inset
-    outline = np.concatenate(
-        [
-            np.stack([inset[0] + edge * (far[0] - inset[0]), np.full(33, inset[1])], axis=1),
-            np.stack([np.full(33, far[0]), inset[1] + edge * (far[1] - inset[1])], axis=1),
-            np.stack([far[0] - edge * (far[0] - inset[0]), np.full(33, far[1])], axis=1),
-            np.stack([np.full(33, inset[0]), far[1] - edge * (far[1] - inset[1])], axis=1),
-        ]
-    )
-    polygon = MplPath(undistort(outline[:, None, :], camera))
+    polygon = image_outline(camera, margin_px)
     x0, y0, x1, y1 = board.extent()
     corners = np.array([[x0, y0, 0.0], [x1, y0, 0.0], [x1, y1, 0.0], [x0, y1, 0.0]])
     points = np.concatenate([board.object_points(), corners])
@@ -77,9 +70,31 @@ def whole_board_in_view(
     sight = t / np.linalg.norm(t, axis=1, keepdims=True)
     facing = np.einsum("ni,ni->n", sight, R[:, :, 2]) >= np.cos(np.radians(max_tilt_deg))
     ahead = p[..., 2].min(axis=1) > 0.05
-    rays = p[..., :2] / np.where(p[..., 2:] > 0, p[..., 2:], 1.0)
-    inside = polygon.contains_points(rays.reshape(-1, 2)).reshape(rays.shape[:2])
-    return facing & ahead & inside.all(axis=1)
+    return facing & ahead & _inside(polygon, p).all(axis=1)
+
+
+def image_outline(camera: Camera, margin_px: float) -> MplPath:
+    """The image's outline, ``margin_px`` inside its edge pixels, as normalised image
+    coordinates (x/z, y/z): the rays that land inside the image."""
+    w, h = camera.size
+    edge = np.linspace(0.0, 1.0, 33)
+    lo, hi = np.array([margin_px, margin_px]), np.array([w - 1.0, h - 1.0]) - margin_px
+    sides = [
+        np.stack([lo[0] + edge * (hi[0] - lo[0]), np.full(33, lo[1])], axis=1),
+        np.stack([np.full(33, hi[0]), lo[1] + edge * (hi[1] - lo[1])], axis=1),
+        np.stack([hi[0] - edge * (hi[0] - lo[0]), np.full(33, hi[1])], axis=1),
+        np.stack([np.full(33, lo[0]), hi[1] - edge * (hi[1] - lo[1])], axis=1),
+    ]
+    return MplPath(undistort(np.concatenate(sides)[:, None, :], camera))
+
+
+def _inside(polygon: MplPath, points: np.ndarray) -> np.ndarray:
+    """(..., ) bool: points (..., 3) in the camera frame, in front of it, whose rays fall
+    inside ``polygon`` (:func:`image_outline`)."""
+    z = points[..., 2:]
+    rays = points[..., :2] / np.where(z > 0, z, 1.0)
+    inside = polygon.contains_points(rays.reshape(-1, 2)).reshape(rays.shape[:-1])
+    return inside & (z[..., 0] > 0)
 
 
 def random_turn(rng: np.random.Generator, angle_deg: float) -> np.ndarray:
@@ -87,3 +102,28 @@ def random_turn(rng: np.random.Generator, angle_deg: float) -> np.ndarray:
     axis = rng.normal(size=3)
     rotvec = np.radians(angle_deg) * axis / np.linalg.norm(axis)
     return transforms_from(Rotation.from_rotvec(rotvec).as_matrix(), np.zeros(3))
+
+
+def exact_corners(
+    board: Board,
+    camera: Camera,
+    camera_T_board: np.ndarray,
+    q: np.ndarray,
+    joint_names: Sequence[str],
+    *,
+    names: Sequence[str] | None = None,
+    split: Sequence[str] | None = None,
+) -> Corners:
+    """The corners table of views ``camera_T_board`` (N, 4, 4) at joints ``q`` (N, n), with
+    every corner that projects inside the image exactly where the camera model puts it (no
+    image, no detection): noise-free data for a fit. ``names`` default to view_000, ...;
+    ``split`` to train."""
+    polygon = image_outline(camera, 0.0)
+    detections = []
+    for T in camera_T_board:
+        ids = np.flatnonzero(_inside(polygon, board.object_points() @ T[:3, :3].T + T[:3, 3]))
+        detections.append(Detection(ids, project_corners(board, T, camera)[ids], "", math.nan))
+    names = names or [f"view_{k:03d}" for k in range(len(q))]
+    return Corners.of_detections(
+        board, camera.size, joint_names, names, q, split or ["train"] * len(q), detections
+    )
