@@ -11,11 +11,14 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from urdfcal.data import measurements as measurements_module
-from urdfcal.data.measurements import Measurements, read_measurements, write_measurements
-from urdfcal.identify import calibrate as calibrate_module
-from urdfcal.identify.calibrate import calibrate, verify_urdf
+from urdfcal.data import csv_text as measurements_module
+from urdfcal.data.measurements import Measurements
+from urdfcal.data.reader import read_measurements
+from urdfcal.data.writer import write_measurements
+from urdfcal.identify import verify as calibrate_module
+from urdfcal.identify.calibrate import calibrate
 from urdfcal.identify.closed_form import find_pairs
+from urdfcal.identify.verify import verify_urdf
 from urdfcal.model.cpc import urdf_from_cpc
 from urdfcal.model.spatial import axis_motions, rotation_angles, rotvecs_from_rotations
 from urdfcal.report import residuals

@@ -61,7 +61,7 @@ _LAZY = {
     "CompensationFile": "urdfcal.robot.compensation",
     "compensate_csv": "urdfcal.robot.compensation",
     "read_compensation": "urdfcal.robot.compensation",
-    "plan_contact": "urdfcal.design.plan",
+    "plan_contact": "urdfcal.design.contact_plan",
     "plan_d_optimal": "urdfcal.design.plan",
     "plan_per_joint": "urdfcal.design.plan",
     "PlanOptions": "urdfcal.planning",
@@ -72,7 +72,7 @@ _LAZY = {
     "SimulateOptions": "urdfcal.simulating",
     "Simulation": "urdfcal.simulating",
     "simulate_measurements": "urdfcal.simulating",
-    "Source": "urdfcal.data.extract",
+    "Source": "urdfcal.data.topics",
     "Thresholds": "urdfcal.data.extract",
     "extract_corners": "urdfcal.data.images",
     "CornerExtraction": "urdfcal.data.images",
@@ -139,11 +139,13 @@ if TYPE_CHECKING:
     from urdfcal.checking import CheckResult, Reference, check, read_reference
     from urdfcal.data.boards import parse_board
     from urdfcal.data.detect import Limits
-    from urdfcal.data.extract import Source, Thresholds
+    from urdfcal.data.extract import Thresholds
     from urdfcal.data.extract import extract as extract_measurements
     from urdfcal.data.images import CornerExtraction, extract_corners
     from urdfcal.data.measurements import Measurements
-    from urdfcal.design.plan import plan_contact, plan_d_optimal, plan_per_joint
+    from urdfcal.data.topics import Source
+    from urdfcal.design.contact_plan import plan_contact
+    from urdfcal.design.plan import plan_d_optimal, plan_per_joint
     from urdfcal.diffing import diff_urdfs
     from urdfcal.planning import PlannedPoses, PlanOptions, PoseCheck, check_poses, plan_poses
     from urdfcal.robot.compensation import CompensationFile, compensate_csv, read_compensation

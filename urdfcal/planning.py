@@ -23,8 +23,9 @@ import numpy as np
 
 from urdfcal import __version__, threads
 from urdfcal.api import Robot
-from urdfcal.design.plan import Plan, format_configurations, plan_d_optimal, plan_per_joint
-from urdfcal.design.plan import _Progress as PlanProgress
+from urdfcal.design.configurations import format_configurations
+from urdfcal.design.d_optimal import Progress as PlanProgress
+from urdfcal.design.plan import Plan, plan_d_optimal, plan_per_joint
 from urdfcal.errors import UrdfcalError
 from urdfcal.output import StrPath, atomic_write_text
 
@@ -264,7 +265,7 @@ def _plan_contact(
 ) -> PlannedPoses:
     """D-optimal contact rows on the plates or points of ``o.cells``."""
     from urdfcal.data.cells import read_cells
-    from urdfcal.design.plan import plan_contact
+    from urdfcal.design.contact_plan import plan_contact
 
     assert o.cells is not None
     chain = robot.chain
@@ -347,7 +348,7 @@ def check_poses(
     >>> check_poses(robot, "poses.csv").summary()[0]  # doctest: +SKIP
     'poses.csv: 0 of 42 rows collide'
     """
-    from urdfcal.data.measurements import read_configurations_with_lines
+    from urdfcal.data.joint_table import read_configurations_with_lines
 
     o = PlanOptions() if options is None else options
     q, lines = read_configurations_with_lines(

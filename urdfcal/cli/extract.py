@@ -18,8 +18,9 @@ from urdfcal.cli.common import (
     print_warnings,
 )
 from urdfcal.cli.extract_images import add_image_options, run_images, uses_images
-from urdfcal.data.extract import Source, Thresholds, extract, messages_text, skipped_text
-from urdfcal.data.measurements import write_measurements
+from urdfcal.data.extract import Thresholds, extract, messages_text, skipped_text
+from urdfcal.data.topics import Source
+from urdfcal.data.writer import write_measurements
 from urdfcal.output import atomic_write_text, check_output_path
 from urdfcal.progress import Progress
 
@@ -33,6 +34,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "averaged over it. With --board: the board corners seen in a folder of images "
         "(--joints) or a bag's --image-topic, one row per corner.",
     )
+    _add_inputs(parser)
+    _add_source(parser)
+    _add_thresholds(parser)
+    _add_split(parser)
+    add_quiet_option(parser)
+    parser.set_defaults(func=run)
+
+
+def _add_inputs(parser: argparse.ArgumentParser) -> None:
+    """The URDF, the recording, the output, the chain and the joints topic."""
     parser.add_argument("urdf", help="the robot's URDF (names the chain's joints)")
     parser.add_argument(
         "recording",
@@ -49,6 +60,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         metavar="TOPIC",
         help="sensor_msgs/JointState topic (default /joint_states)",
     )
+
+
+def _add_source(parser: argparse.ArgumentParser) -> None:
+    """What measures the robot: a pose topic, point topics or a tf frame pair (one), or a
+    board seen in camera images (:mod:`urdfcal.cli.extract_images`)."""
     source = parser.add_mutually_exclusive_group()
     source.add_argument(
         "--pose-topic",
@@ -69,6 +85,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         metavar="PARENT:CHILD",
         help="measured frame pair, looked up through /tf and /tf_static",
     )
+    add_image_options(parser, source)
+
+
+def _add_thresholds(parser: argparse.ArgumentParser) -> None:
+    """The plateau thresholds (rad, m, s, mm) and the measurement clock's lag (s)."""
     parser.add_argument(
         "--still-rad",
         type=positive,
@@ -112,6 +133,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="skip a plateau whose measured position moves more than MM from its mean "
         f"(default {Thresholds.still_mm})",
     )
+
+
+def _add_split(parser: argparse.ArgumentParser) -> None:
+    """The train/test split of the rows and --allow-partial."""
     split = parser.add_mutually_exclusive_group()
     split.add_argument(
         "--split-every", type=positive_int, metavar="K", help="make every K-th row split=test"
@@ -129,9 +154,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="use a damaged or truncated recording's readable messages (warns with the counts) "
         "instead of stopping",
     )
-    add_image_options(parser, source)
-    add_quiet_option(parser)
-    parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -19,27 +19,19 @@ from typing import Any
 
 import numpy as np
 
+from urdfcal.data.bag_files import (
+    bag_path,
+    bounded_mcap_chunks,
+    check_files,
+    check_index,
+    one_line_error,
+)
+from urdfcal.data.bag_reader import Sink, check_topic
 from urdfcal.data.bagdecode import BatchDecoder, is_standard
 from urdfcal.data.boards import Board
 from urdfcal.data.cv import cv2
 from urdfcal.data.detect import Limits
-from urdfcal.data.extract import (
-    JOINT_STATE,
-    Thresholds,
-    _bag_path,
-    _bounded_mcap_chunks,
-    _check_files,
-    _check_index,
-    _check_topic,
-    _joint_series,
-    _no_plateau,
-    _one_line,
-    _segment_max,
-    _segment_mean,
-    _segment_min,
-    _Sink,
-    find_plateaus,
-)
+from urdfcal.data.extract import Thresholds
 from urdfcal.data.images import (
     MAX_IMAGE_PIXELS,
     Collector,
@@ -47,6 +39,9 @@ from urdfcal.data.images import (
     Splitting,
     decode_image,
 )
+from urdfcal.data.plateaus import find_plateaus, no_plateau, segment_max, segment_mean, segment_min
+from urdfcal.data.streams import joint_series
+from urdfcal.data.topics import JOINT_STATE
 from urdfcal.errors import RecordingError
 from urdfcal.robot.chain import Chain
 
@@ -74,21 +69,21 @@ def extract_bag(
     if joints_topic == image_topic:
         raise RecordingError(f"topic {image_topic} given for the joints and the images")
     name = os.fspath(recording)
-    bag = _bag_path(Path(recording))
-    _check_files(name, bag)
-    with _bounded_mcap_chunks():
+    bag = bag_path(Path(recording))
+    check_files(name, bag)
+    with bounded_mcap_chunks():
         try:
             reader = AnyReader([bag], default_typestore=get_typestore(Stores.LATEST))
             reader.open()
         except Exception as err:  # noqa: BLE001 - any failure of rosbags on untrusted bytes
             raise RecordingError(
-                f"{name}: cannot read the recording ({_one_line(err)}); expected a ROS 1 .bag "
+                f"{name}: cannot read the recording ({one_line_error(err)}); expected a ROS 1 .bag "
                 "file or a ROS 2 bag folder with its metadata.yaml"
             ) from None
         try:
-            _check_index(name, reader)
-            _check_topic(name, reader.topics, joints_topic, (JOINT_STATE,))
-            _check_topic(name, reader.topics, image_topic, IMAGE_TYPES)
+            check_index(name, reader)
+            check_topic(name, reader.topics, joints_topic, (JOINT_STATE,))
+            check_topic(name, reader.topics, image_topic, IMAGE_TYPES)
             counts = {
                 t: (reader.topics[t].msgtype, reader.topics[t].msgcount)
                 for t in (joints_topic, image_topic)
@@ -125,7 +120,7 @@ def _joints(name: str, reader: Any, chain: Chain, topic: str) -> tuple[int, np.n
     connections = [c for c in reader.connections if c.topic == topic]
     ros1 = not reader.is2
     sinks = [
-        _Sink(
+        Sink(
             topic,
             BatchDecoder(
                 c.msgtype,
@@ -152,9 +147,9 @@ def _joints(name: str, reader: Any, chain: Chain, topic: str) -> tuple[int, np.n
         raise RecordingError(f"{name}: {err}") from None
     except Exception as err:  # noqa: BLE001 - any failure of rosbags on untrusted bytes
         raise RecordingError(
-            f"{name}: cannot read the {topic} messages after {done} ({_one_line(err)})"
+            f"{name}: cannot read the {topic} messages after {done} ({one_line_error(err)})"
         ) from None
-    t, q = _joint_series(name, chain, topic, sinks, {})
+    t, q = joint_series(name, chain, topic, sinks, {})
     return t0 or 0, t, q
 
 
@@ -167,12 +162,12 @@ def _plateaus(name: str, chain: Chain, t: np.ndarray, q: np.ndarray, th: Thresho
     tol = np.array([th.still_m if j.prismatic else th.still_rad for j in chain.joints])
     runs = find_plateaus(t, q, tol, th.still_s)
     if not len(runs):
-        raise RecordingError(f"{name}: {_no_plateau(chain, t, q, tol, th)}")
+        raise RecordingError(f"{name}: {no_plateau(chain, t, q, tol, th)}")
     a = np.searchsorted(t, t[runs[:, 0]] + th.trim_s, side="left")
     b = np.searchsorted(t, t[runs[:, 1]] - th.trim_s, side="right")
-    drifting = np.any(_segment_max(q, a, b) - _segment_min(q, a, b) > tol, axis=1)
+    drifting = np.any(segment_max(q, a, b) - segment_min(q, a, b) > tol, axis=1)
     windows = np.stack([t[runs[:, 0]] + th.trim_s, t[runs[:, 1]] - th.trim_s], axis=1)
-    q_mean = _segment_mean(q, a, b)
+    q_mean = segment_mean(q, a, b)
     continuous = np.array([j.continuous for j in chain.joints])
     q_mean[:, continuous] = np.angle(np.exp(1j * q_mean[:, continuous]))
     keep = ~drifting
@@ -212,7 +207,8 @@ def _images(
         raise
     except Exception as err:  # noqa: BLE001 - any failure of rosbags on untrusted bytes
         raise RecordingError(
-            f"{name}: cannot read the {topic} messages after {done} of {total} ({_one_line(err)})"
+            f"{name}: cannot read the {topic} messages after {done} of {total} "
+            f"({one_line_error(err)})"
         ) from None
     return len(taken)
 

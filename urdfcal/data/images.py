@@ -26,7 +26,7 @@ from urdfcal.data.boards import Board, parse_board
 from urdfcal.data.corners import CORNER_COLUMNS, Corners
 from urdfcal.data.cv import MAX_IMAGE_PIXELS, cv2
 from urdfcal.data.detect import REASONS, Detection, Detector, Limits
-from urdfcal.data.extract import Thresholds, _split
+from urdfcal.data.extract import Thresholds, split_rows
 from urdfcal.errors import ImageError
 from urdfcal.inputs import MAX_CSV_BYTES, read_input
 from urdfcal.robot.chain import Chain
@@ -204,7 +204,7 @@ def _image_split(given: list[str], splitting: Splitting, error: type[Exception])
                 "the joints CSV has a split column: leave out --split-every and --test-fraction"
             )
         return given
-    return list(_split(len(given), every, fraction, seed))
+    return list(split_rows(len(given), every, fraction, seed))
 
 
 def _extract_folder(
