@@ -6,7 +6,7 @@ The joints CSV (UTF-8, comma-separated, ``#`` comments) has an ``image`` column 
 names in the folder) and one column per chain joint (rad, m); an optional ``split`` column
 (train/test) is copied to the image's rows. Images are read as grey (``cv2.imdecode``);
 every image must have a joint row and every joint row an image. The result is a
-:class:`~urdfcal.data.corners.Corners` table of the accepted images' corners
+:class:`~urdfcal.data.corner_table.Corners` table of the accepted images' corners
 (:mod:`urdfcal.data.detect` rejects and counts the others).
 """
 
@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from urdfcal.data.boards import Board, parse_board
-from urdfcal.data.corners import CORNER_COLUMNS, Corners
+from urdfcal.data.corner_table import CORNER_COLUMNS, Corners
 from urdfcal.data.cv import MAX_IMAGE_PIXELS, cv2
 from urdfcal.data.detect import REASONS, Detection, Detector, Limits
 from urdfcal.data.extract import Thresholds, split_rows

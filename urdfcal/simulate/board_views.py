@@ -17,7 +17,7 @@ from matplotlib.path import Path as MplPath
 from scipy.spatial.transform import Rotation
 
 from urdfcal.data.boards import Board
-from urdfcal.data.corners import Corners
+from urdfcal.data.corner_table import Corners
 from urdfcal.data.detect import Detection
 from urdfcal.model.spatial import invert_transforms, transforms_from
 from urdfcal.robot.chain import Chain
