@@ -17,6 +17,7 @@ from urdfcal.cli.common import (
     positive_int,
     print_warnings,
 )
+from urdfcal.cli.extract_images import add_image_options, run_images, uses_images
 from urdfcal.data.extract import Thresholds, extract, messages_text, skipped_text
 from urdfcal.data.topics import Source
 from urdfcal.data.writer import write_measurements
@@ -27,10 +28,11 @@ from urdfcal.progress import Progress
 def add_parser(sub: argparse._SubParsersAction) -> None:
     parser = sub.add_parser(
         "extract",
-        help="make a measurements CSV from a ROS 1 or ROS 2 recording",
+        help="make a measurements CSV from a ROS 1 or ROS 2 recording or camera images",
         description="Find the static plateaus of the chain's joints in a ROS 1 bag or ROS 2 "
         "bag (sqlite3, MCAP) and write one row per plateau: the joints and the measurement "
-        "averaged over it.",
+        "averaged over it. With --board: the board corners seen in a folder of images "
+        "(--joints) or a bag's --image-topic, one row per corner.",
     )
     _add_inputs(parser)
     _add_source(parser)
@@ -43,7 +45,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def _add_inputs(parser: argparse.ArgumentParser) -> None:
     """The URDF, the recording, the output, the chain and the joints topic."""
     parser.add_argument("urdf", help="the robot's URDF (names the chain's joints)")
-    parser.add_argument("recording", help="a ROS 1 .bag file or a ROS 2 bag folder")
+    parser.add_argument(
+        "recording",
+        help="a ROS 1 .bag file or a ROS 2 bag folder, or a folder of images (with --joints)",
+    )
     parser.add_argument(
         "-o", "--output", type=file_name, required=True, help="measurements CSV to write"
     )
@@ -58,8 +63,9 @@ def _add_inputs(parser: argparse.ArgumentParser) -> None:
 
 
 def _add_source(parser: argparse.ArgumentParser) -> None:
-    """What measures the robot: a pose topic, point topics or a tf frame pair (one)."""
-    source = parser.add_mutually_exclusive_group(required=True)
+    """What measures the robot: a pose topic, point topics or a tf frame pair (one), or a
+    board seen in camera images (:mod:`urdfcal.cli.extract_images`)."""
+    source = parser.add_mutually_exclusive_group()
     source.add_argument(
         "--pose-topic",
         metavar="TOPIC",
@@ -79,6 +85,7 @@ def _add_source(parser: argparse.ArgumentParser) -> None:
         metavar="PARENT:CHILD",
         help="measured frame pair, looked up through /tf and /tf_static",
     )
+    add_image_options(parser, source)
 
 
 def _add_thresholds(parser: argparse.ArgumentParser) -> None:
@@ -150,6 +157,8 @@ def _add_split(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if uses_images(args):
+        return run_images(args)
     chain = chain_from_args(args)
     inputs = [args.urdf, args.recording]
     check_output_path(args.output, inputs=inputs, force=args.force)

@@ -146,7 +146,7 @@ def _check_topics(name: str, topics, wanted: dict[str, tuple[str, ...]], source:
     """Every wanted topic present with an accepted type; for ``source.tf`` the tf topics
     present join ``wanted``."""
     for topic, types in wanted.items():
-        _check_topic(name, topics, topic, types)
+        check_topic(name, topics, topic, types)
     if source.tf is not None:
         present = [topic for topic in TF_TOPICS if topic in topics]
         if not present:
@@ -155,7 +155,7 @@ def _check_topics(name: str, topics, wanted: dict[str, tuple[str, ...]], source:
                 f"{_listing(topics)}"
             )
         for topic in present:
-            _check_topic(name, topics, topic, (TF_TYPE,))
+            check_topic(name, topics, topic, (TF_TYPE,))
             wanted[topic] = (TF_TYPE,)
 
 
@@ -278,7 +278,7 @@ def _listing(topics) -> str:
     return ", ".join(f"{t} ({info.msgtype})" for t, info in sorted(topics.items())) or "no topics"
 
 
-def _check_topic(name: str, topics, topic: str, types: Sequence[str]) -> None:
+def check_topic(name: str, topics, topic: str, types: Sequence[str]) -> None:
     if topic not in topics:
         raise RecordingError(f"{name}: no topic {topic}; the recording has: {_listing(topics)}")
     found = topics[topic].msgtype

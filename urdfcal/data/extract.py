@@ -129,7 +129,7 @@ def extract(
             f"{messages_text(read.skipped)}); a fit needs at least 2: check the measurement "
             "source, --lag and --still-mm"
         )
-    split = _split(counts["rows"], split_every, test_fraction, seed)
+    split = split_rows(counts["rows"], split_every, test_fraction, seed)
     poses = measured.poses[keep] if measured.poses is not None else None
     points = measured.points[keep] if measured.points is not None else None
     target_ids = tuple(i for i, _ in source.point_topics) or ("tip",)
@@ -236,7 +236,7 @@ def messages_text(skipped: dict[str, int]) -> str:
     return ", ".join(f"{count} ({why})" for why, count in skipped.items()) or "none"
 
 
-def _split(rows: int, every: int | None, fraction: float | None, seed: int) -> np.ndarray:
+def split_rows(rows: int, every: int | None, fraction: float | None, seed: int) -> np.ndarray:
     """(rows,) "train" / "test": every ``every``-th row test, or a seeded random fraction."""
     split = np.full(rows, "train")
     if every:
