@@ -1,0 +1,231 @@
+"""Least squares over a tree of chains (:mod:`urdfcal.identify.tree_layout`): every tip's
+rows in one weighted fit, the shared joints fitted once.
+
+The start is the nominal URDF with world_T_base registered in closed form on all tips'
+rows (the SVD fit of tip poses, Kabsch for tip positions). The stds of the noise groups
+(position, m; orientation, rad) are the instrument's, the same for every tip: given, or
+estimated by variance components (:func:`urdfcal.identify.noise.variance_components`)
+between fits, as a single chain's refinement does. Rank and the unobservable
+combinations come from :mod:`urdfcal.identify.identifiability`; the covariance is
+``(JᵀJ)⁻¹`` of the whitened Jacobian at the solution.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from urdfcal.errors import IdentificationError
+from urdfcal.identify.identifiability import analyse_jacobian, describe_groups, null_space_groups
+from urdfcal.identify.jacobian import Observations, noise_group_names
+from urdfcal.identify.noise import GroupStats, variance_components
+from urdfcal.identify.parameters import rotvecs
+from urdfcal.identify.registration import base_from_tip_points, base_from_tip_poses
+from urdfcal.identify.tree_layout import TreeLayout, tree_models
+from urdfcal.model.cpc import CpcModel
+from urdfcal.robot.tree import Tree
+from urdfcal.threads import one_thread
+
+#: Starting stds (m, rad) of estimated noise groups; the stds are re-estimated until they
+#: change by less than SIGMA_TOLERANCE, in at most MAX_ROUNDS fits.
+SIGMA_START = 1e-3
+SIGMA_TOLERANCE = 1e-3
+MAX_ROUNDS = 12
+#: A fit ends after a step that lowers the squared normalised residuals by less than
+#: COST_TOLERANCE of them, or moves them by less than STEP_TOLERANCE (std units, relative to
+#: their norm above 1), or after MAX_REJECTED rejected steps in a row; MAX_STEPS at most.
+COST_TOLERANCE = 1e-12
+STEP_TOLERANCE = 1e-10
+MAX_REJECTED = 8
+MAX_STEPS = 200
+
+
+@dataclass(frozen=True)
+class TreeFit:
+    """The fitted tree: ``models[k]`` is chain k's CPC model (world = the measurement
+    frame), ``world_T_base`` (4, 4) the registered start's base pose; ``names`` (P,) the
+    parameters, ``theta`` their values (rad, m) relative to the registered nominal model,
+    ``std`` (P,) and ``covariance`` (P, P) with the stds ``sigma`` (m, then rad)
+    (``sigma_estimated``); ``residuals[k]`` (N_k, 3 or 6): chain k's rows, model minus
+    measurement (m, then rad); ``rank``, ``condition`` of the column-scaled Jacobian."""
+
+    tips: tuple[str, ...]
+    models: tuple[CpcModel, ...]
+    world_T_base: np.ndarray
+    names: tuple[str, ...]
+    theta: np.ndarray
+    std: np.ndarray
+    covariance: np.ndarray
+    sigma: tuple[float, ...]
+    sigma_estimated: bool
+    residuals: tuple[np.ndarray, ...]
+    rank: int
+    condition: float
+    rounds: int
+    converged: bool
+
+
+def register_base(tree: Tree, data: list) -> np.ndarray:
+    """world_T_base (4, 4) that puts the nominal tips onto all tips' measured rows in
+    closed form: the SVD fit of poses, Kabsch for positions (``data[k]``: chain k's rows,
+    ``q`` (N_k, n_k), ``poses`` (N_k, 4, 4) or ``points`` (N_k, 1, 3), m)."""
+    base_T_tip = np.concatenate(
+        [chain.fk(d.q) for chain, d in zip(tree.chains, data, strict=True)]
+    )
+    if data[0].poses is not None:
+        return base_from_tip_poses(np.concatenate([d.poses for d in data]), base_T_tip)
+    points = np.concatenate([d.points[:, 0] for d in data])
+    seen = np.all(np.isfinite(points), axis=1)
+    return base_from_tip_points(points[seen], base_T_tip[seen, :3, 3])
+
+
+def fit_tree(
+    tree: Tree,
+    data: list,
+    *,
+    world_T_base: np.ndarray | None = None,
+    sigma_mm: float | None = None,
+    sigma_deg: float | None = None,
+) -> TreeFit:
+    """Fit every joint of the tree to ``data[k]``, chain k's rows (pose or plain tip
+    position :class:`~urdfcal.data.measurements.Measurements`, q in chain k's joint order).
+    A known ``world_T_base`` (4, 4) is the start's; otherwise it is registered. Raises
+    :class:`IdentificationError` naming the combinations the data cannot tell apart."""
+    pose = data[0].poses is not None
+    base = register_base(tree, data) if world_T_base is None else world_T_base
+    layout = TreeLayout.of(tree, tree_models(tree, base), pose)
+    observations = [Observations.from_data(d) for d in data]
+    names = noise_group_names(observations[0])
+    given = [sigma_mm, sigma_deg] if pose else [sigma_mm]
+    estimate = [g is None for g in given]
+    sigma = np.array(
+        [
+            SIGMA_START if g is None else (g / 1000.0 if k == 0 else float(np.deg2rad(g)))
+            for k, g in enumerate(given)
+        ]
+    )
+    count = sum(obs.n_residuals for obs in observations)
+    if count < layout.size:
+        raise IdentificationError(
+            f"{count} residuals for {layout.size} parameters: measure more rows of every tip"
+        )
+    with one_thread():
+        return _fit(tree, layout, observations, data, sigma, estimate, names, base)
+
+
+def _fit(tree, layout, observations, data, sigma, estimate, names, base) -> TreeFit:
+    """:func:`fit_tree` from the registered start: fit, re-estimate the stds, repeat."""
+    theta = np.zeros(layout.size)
+    _check_rank(tree, layout, observations, theta, sigma, data)
+    groups = layout.groups(observations)
+    converged, rounds = False, 0
+    while rounds < MAX_ROUNDS:
+        rounds += 1
+        theta = _solve(layout, observations, theta, sigma)
+        if not any(estimate):
+            converged = True
+            break
+        z, J = layout.evaluate(observations, theta, sigma)
+        factors = variance_components(GroupStats.of(J, z, groups, "linear"), estimate, sigma, names)
+        sigma = sigma * factors
+        if np.max(np.abs(factors - 1.0)) < SIGMA_TOLERANCE:
+            converged = True
+            break
+    return _result(tree, layout, observations, theta, sigma, base, any(estimate), rounds, converged)
+
+
+def _solve(
+    layout: TreeLayout, observations: list[Observations], theta: np.ndarray, sigma: np.ndarray
+) -> np.ndarray:
+    """θ minimising the squared normalised residuals from θ: Levenberg-Marquardt on the
+    normal equations (the column-scaled damping of Moré), to machine precision."""
+    damping, rejected = 1e-3, 0
+    z, J = layout.evaluate(observations, theta, sigma)
+    cost = float(z @ z)
+    for _ in range(MAX_STEPS):
+        N, g = J.T @ J, J.T @ z
+        scale = np.maximum(np.diag(N), 1e-300)
+        step = -np.linalg.solve(N + damping * np.diag(scale), g)
+        z_new = layout.evaluate(observations, theta + step, sigma, jacobian=False)
+        new_cost = float(z_new @ z_new)
+        if new_cost > cost:
+            damping, rejected = damping * 10.0, rejected + 1
+            if rejected > MAX_REJECTED:
+                break
+            continue
+        theta, rejected = theta + step, 0
+        done = new_cost >= cost * (1.0 - COST_TOLERANCE) or float(
+            np.sqrt(step @ N @ step)
+        ) < STEP_TOLERANCE * (1.0 + np.sqrt(cost))
+        cost = new_cost
+        if done:
+            break
+        z, J = layout.evaluate(observations, theta, sigma)
+        damping = max(damping / 10.0, 1e-12)
+    return theta
+
+
+def _check_rank(tree, layout, observations, theta, sigma, data) -> None:
+    """Raise IdentificationError naming the parameter combinations that the rows cannot
+    determine (with the joints that never move)."""
+    _, J = layout.evaluate(observations, theta, sigma)
+    ident = analyse_jacobian(J)
+    if ident.rank == layout.size:
+        return
+    groups = null_space_groups(ident.null, layout.names)
+    still = _still_joints(tree, data)
+
+    def hint(names: list[str]) -> str:
+        owners = {name.rsplit(".", 1)[0].split("@")[0] for name in names}
+        near = sorted(owners & still)
+        if near:
+            return f"{', '.join(near)} never move(s) in these rows: measure poses that move it"
+        return "measure poses that move these joints over wider ranges and in more combinations"
+
+    sentences = describe_groups(groups, hint)
+    raise IdentificationError(
+        f"the rows cannot identify {layout.size - ident.rank} combination(s) of the tree's "
+        f"parameters: {' | '.join(sentences)}"
+    )
+
+
+def _still_joints(tree: Tree, data: list) -> set[str]:
+    """The joints (and their links' names) that never move in the rows that see them."""
+    moving: dict[str, bool] = {}
+    for chain, d in zip(tree.chains, data, strict=True):
+        for i, name in enumerate(chain.names):
+            moving[name] = moving.get(name, False) or bool(np.ptp(d.q[:, i]) > 1e-9)
+    return {name for name, moves in moving.items() if not moves}
+
+
+def _result(tree, layout, observations, theta, sigma, base, estimated, rounds, converged):
+    """The TreeFit at θ: covariance from the whitened Jacobian, residuals per chain."""
+    _, J = layout.evaluate(observations, theta, sigma)
+    ident = analyse_jacobian(J)
+    covariance = ident.whitened @ ident.whitened.T
+    models = layout.models(theta)
+    residuals = []
+    for model, obs in zip(models, observations, strict=True):
+        T = model.fk(obs.q)
+        if obs.pose:
+            e = rotvecs(T[:, :3, :3] @ obs.rotation_t)
+            residuals.append(np.hstack([T[:, :3, 3] - obs.position, e]))
+        else:
+            residuals.append(T[obs.row, :3, 3] - obs.points)
+    return TreeFit(
+        tips=tree.tips,
+        models=tuple(models),
+        world_T_base=base,
+        names=layout.names,
+        theta=theta,
+        std=np.sqrt(np.diag(covariance)),
+        covariance=covariance,
+        sigma=tuple(float(s) for s in sigma),
+        sigma_estimated=estimated,
+        residuals=tuple(residuals),
+        rank=ident.rank,
+        condition=ident.condition,
+        rounds=rounds,
+        converged=converged,
+    )

@@ -1,0 +1,115 @@
+"""Several tips of one URDF tree: a shared trunk and one branch per tip.
+
+A tree of tips ``t_1 … t_K`` below one ``base`` is read as K serial chains base → t_k
+(:func:`urdfcal.robot.chain.load_chain`). Their first ``trunk`` actuated joints are the
+same joints (the trunk, e.g. a torso under two arms); the rest of chain k is its branch.
+The branch starts at the trunk's split link: the child link of the trunk's last actuated
+joint (the base link when no actuated joint is shared). Fixed joints between the split
+link and a branch's first actuated joint stay part of that branch's first joint origin.
+Lengths in metres, angles in radians.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from urdfcal.errors import UrdfError
+from urdfcal.robot.chain import Chain, ChainJoint, load_chain
+from urdfcal.robot.document import UrdfDocument, read_document
+
+
+@dataclass(frozen=True)
+class Tree:
+    """The chains base → tip of several tips that share their first ``trunk`` joints.
+
+    ``chains[k]`` runs from ``base`` to ``tips[k]``; ``joints`` are the actuated joints of
+    all chains, each once, in the order trunk, then branch by branch (the CSV columns)."""
+
+    base: str
+    tips: tuple[str, ...]
+    chains: tuple[Chain, ...]
+    trunk: int
+    document: UrdfDocument
+
+    @property
+    def joints(self) -> tuple[ChainJoint, ...]:
+        out = list(self.chains[0].joints[: self.trunk])
+        for chain in self.chains:
+            out += chain.joints[self.trunk :]
+        return tuple(out)
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return tuple(joint.name for joint in self.joints)
+
+    @property
+    def split_link(self) -> str:
+        """The link where the branches part: the last trunk joint's child, or the base."""
+        return self.chains[0].joints[self.trunk - 1].child if self.trunk else self.base
+
+    def columns(self, k: int) -> np.ndarray:
+        """(n_k,) indices into :attr:`joints` of chain k's joints, in chain order."""
+        names = self.joint_names
+        return np.array([names.index(name) for name in self.chains[k].names], dtype=int)
+
+    def trunk_chain(self) -> Chain | None:
+        """The chain base → split link (the trunk's joints), None without a trunk."""
+        if not self.trunk:
+            return None
+        return load_chain(self.document, base=self.base, tip=self.split_link)
+
+    def branch_chain(self, k: int) -> Chain:
+        """The chain split link → tip k (branch k's own joints)."""
+        return load_chain(self.document, base=self.split_link, tip=self.tips[k])
+
+
+def load_tree(
+    source: str | UrdfDocument, base: str | None, tips: tuple[str, ...] | list[str]
+) -> Tree:
+    """Read the chains from ``base`` (default: the root link) to each of ``tips`` (two or
+    more distinct links). Raises :class:`UrdfError` when a tip repeats, lies on the path to
+    another tip, or adds no actuated joint of its own below the joints the tips share."""
+    document = source if isinstance(source, UrdfDocument) else read_document(source)
+    tips = tuple(tips)
+    name = document.path.name
+    if len(tips) < 2:
+        raise ValueError("a tree needs two or more tips")
+    repeated = sorted({tip for tip in tips if tips.count(tip) > 1})
+    if repeated:
+        raise UrdfError(f"{name}: --tip {repeated[0]} is given twice; name each tip once")
+    chains = tuple(load_chain(document, base=base, tip=tip) for tip in tips)
+    for a in chains:
+        for b in chains:
+            links = {j.child for j in b.joints} | set(b.tool_joints)
+            if a is not b and (a.tip in links or a.tip in _fixed_links(b)):
+                raise UrdfError(
+                    f"{name}: tip '{a.tip}' lies on the chain to tip '{b.tip}'; give tips on "
+                    "separate branches (or fit that chain alone)"
+                )
+    trunk = _shared_joints(chains)
+    for chain in chains:
+        if chain.n == trunk:
+            raise UrdfError(
+                f"{name}: tip '{chain.tip}' adds no actuated joint below the joints the tips "
+                f"share ({', '.join(chain.names)}); give tips on separate branches"
+            )
+    return Tree(chains[0].base, tips, chains, trunk, document)
+
+
+def _fixed_links(chain: Chain) -> set[str]:
+    """The links reached by the fixed joints of ``chain`` (as seen from its URDF)."""
+    joints = {j.name: j for j in chain.urdf.robot.joints}
+    names = [*(n for j in chain.joints for n in j.fixed_before), *chain.tool_joints]
+    return {joints[n].child for n in names if n in joints}
+
+
+def _shared_joints(chains: tuple[Chain, ...]) -> int:
+    """How many leading actuated joints all chains share."""
+    count = 0
+    for joints in zip(*(chain.joints for chain in chains)):
+        if any(j.name != joints[0].name for j in joints):
+            break
+        count += 1
+    return count

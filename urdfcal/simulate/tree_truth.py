@@ -1,0 +1,66 @@
+"""A seeded "true" tree of chains (:mod:`urdfcal.robot.tree`) and its measured rows.
+
+Every actuated joint origin of every chain and each chain's last tool joint origin are
+perturbed as :func:`urdfcal.simulate.truth.perturb_robot` does for one chain (the shared
+trunk's once); the true robot is the input URDF with those origins, in a random
+measurement frame. Rows are split between the tips in turn.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from urdfcal.robot.document import parse_document
+from urdfcal.robot.export import edit_urdf
+from urdfcal.robot.tree import Tree
+from urdfcal.simulate.truth import perturb_robot, random_configs
+
+
+@dataclass(frozen=True)
+class TrueTree:
+    """The true tree (its chains read from ``text``, the true URDF bytes), its new own
+    origins by joint name and ``world_T_base`` (4, 4), m."""
+
+    tree: Tree
+    text: bytes
+    origins: dict[str, np.ndarray]
+    world_T_base: np.ndarray
+
+    def world_T_tip(self, k: int, q: np.ndarray) -> np.ndarray:
+        """(N, 4, 4) tip k's true pose in the measurement frame at q (N, n_k)."""
+        return self.world_T_base @ self.tree.chains[k].fk(q)
+
+
+def perturb_tree(
+    tree: Tree, rng: np.random.Generator, *, offset_mm: float = 2.0, angle_deg: float = 0.5
+) -> TrueTree:
+    """A random true tree: each chain perturbed by :func:`perturb_robot` (a joint on
+    several chains keeps the first chain's perturbation), in one random world_T_base."""
+    origins: dict[str, np.ndarray] = {}
+    world_T_base = None
+    for chain in tree.chains:
+        truth = perturb_robot(chain, rng, offset_mm=offset_mm, angle_deg=angle_deg)
+        for name, origin in truth.origins.items():
+            origins.setdefault(name, origin)
+        world_T_base = truth.world_T_base if world_T_base is None else world_T_base
+    text = edit_urdf(tree.document.data, origins=origins)
+    document = parse_document(text, tree.document.path)
+    from urdfcal.robot.tree import load_tree
+
+    true_tree = replace(load_tree(document, tree.base, tree.tips), document=document)
+    return TrueTree(true_tree, text, origins, world_T_base)
+
+
+def tree_configs(
+    tree: Tree, count: int, rng: np.random.Generator, margin: float = 0.05
+) -> tuple[np.ndarray, np.ndarray]:
+    """``count`` random configurations (count, joints) of all the tree's joints (its
+    :attr:`Tree.joints` order) inside the limits, and the tip index (count,) of each row:
+    the tips in turn."""
+    chains = tree.chains
+    q = np.zeros((count, len(tree.joints)))
+    for k, chain in enumerate(chains):
+        q[:, tree.columns(k)] = random_configs(chain, count, rng, margin)
+    return q, np.arange(count) % len(chains)
