@@ -18,6 +18,7 @@ from urdfcal.cli.common import (
     file_name,
     measurements_from_args,
     robot_from_args,
+    several_tips,
 )
 from urdfcal.output import check_output_path
 from urdfcal.report.compare import RowResiduals, residual_summaries
@@ -78,6 +79,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if several_tips(args):  # --tip given more than once: a tree (cli/trees.py)
+        from urdfcal.cli.trees import run_check
+
+        return run_check(args)
     from urdfcal.checking import check, pose_text, read_reference
 
     reference = read_reference(args.report, args.compensation)

@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from urdfcal.data.measurements import POSE_OF, check_column_names
+from urdfcal.errors import UrdfError
 from urdfcal.robot.chain import Chain, load_chain
 from urdfcal.robot.document import UrdfDocument, read_document, xacro_arg
 from urdfcal.robot.packages import package_dir, package_map
@@ -21,8 +22,13 @@ if TYPE_CHECKING:
 def add_chain_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--base", metavar="LINK", help="base link (default: the URDF's root link)")
     parser.add_argument(
-        "--tip", metavar="LINK", help="tip link (default: the end of the longest chain)"
+        "--tip",
+        metavar="LINK",
+        action=_TipAction,
+        help="tip link (default: the end of the longest chain); fit, simulate and check take "
+        "it more than once (several tips in one fit, README: Several tips)",
     )
+    parser.set_defaults(tips=[])
     parser.add_argument(
         "--package-dir",
         dest="package_dirs",
@@ -52,6 +58,28 @@ def add_chain_options(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="let the xacro read environment variables ($(env NAME), $(optenv NAME))",
     )
+
+
+class _TipAction(argparse.Action):
+    """``--tip LINK``, repeatable: ``tip`` is the first link given, ``tips`` every one."""
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        tips = [*getattr(namespace, "tips", []), values]
+        namespace.tips = tips
+        if len(tips) == 1:
+            setattr(namespace, self.dest, values)
+
+
+def several_tips(args: argparse.Namespace) -> bool:
+    """Whether ``--tip`` was given more than once."""
+    return len(getattr(args, "tips", [])) > 1
+
+
+def _one_tip(args: argparse.Namespace) -> None:
+    if several_tips(args):
+        raise UrdfError(
+            f"--tip is given {len(args.tips)} times; only fit, simulate and check take several"
+        )
 
 
 def add_quiet_option(parser: argparse.ArgumentParser) -> None:
@@ -102,6 +130,7 @@ def document_from_args(
 def chain_from_args(args: argparse.Namespace, *, csv: bool = False) -> Chain:
     """The chain of ``args.urdf`` (``--base``, ``--tip``); ``csv``: also refuse joint names
     that a measurements CSV reserves for its own columns."""
+    _one_tip(args)
     chain = load_chain(document_from_args(args), base=args.base, tip=args.tip)
     if csv:
         check_column_names(chain.names, chain.path.name)
@@ -120,6 +149,7 @@ def robot_from_args(
     that a measurements CSV reserves)."""
     from urdfcal.api import load_robot
 
+    _one_tip(args)
     return load_robot(
         args.urdf,
         base=args.base if base is None else base,

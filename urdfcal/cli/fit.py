@@ -21,6 +21,7 @@ from urdfcal.cli.common import (
     positive,
     print_warnings,
     robot_from_args,
+    several_tips,
 )
 from urdfcal.model.frames import MEASURED_FRAMES
 from urdfcal.progress import Progress
@@ -256,6 +257,10 @@ def _known_length(text: str) -> tuple[str, str, float]:
 
 
 def run(args: argparse.Namespace) -> int:
+    if several_tips(args):  # --tip given more than once: a tree (cli/trees.py)
+        from urdfcal.cli.trees import run_fit
+
+        return run_fit(args)
     with Progress("fit", total=4, quiet=args.quiet) as progress:
         return _run(args, progress)
 

@@ -15,6 +15,7 @@ from urdfcal.cli.common import (
     positive,
     positive_int,
     robot_from_args,
+    several_tips,
     xyz_m,
 )
 from urdfcal.simulating import (
@@ -195,6 +196,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if several_tips(args):  # --tip given more than once: a tree (cli/trees.py)
+        from urdfcal.cli.trees import run_simulate
+
+        return run_simulate(args)
     options = SimulateOptions(**{name: getattr(args, name) for name in option_names()})
     options.checked(true_cells=args.true_cells is not None)  # its errors before the URDF's
     robot = robot_from_args(args)

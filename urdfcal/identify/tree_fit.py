@@ -70,9 +70,7 @@ def register_base(tree: Tree, data: list) -> np.ndarray:
     """world_T_base (4, 4) that puts the nominal tips onto all tips' measured rows in
     closed form: the SVD fit of poses, Kabsch for positions (``data[k]``: chain k's rows,
     ``q`` (N_k, n_k), ``poses`` (N_k, 4, 4) or ``points`` (N_k, 1, 3), m)."""
-    base_T_tip = np.concatenate(
-        [chain.fk(d.q) for chain, d in zip(tree.chains, data, strict=True)]
-    )
+    base_T_tip = np.concatenate([chain.fk(d.q) for chain, d in zip(tree.chains, data, strict=True)])
     if data[0].poses is not None:
         return base_from_tip_poses(np.concatenate([d.poses for d in data]), base_T_tip)
     points = np.concatenate([d.points[:, 0] for d in data])

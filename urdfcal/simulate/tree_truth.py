@@ -14,7 +14,7 @@ import numpy as np
 
 from urdfcal.robot.document import parse_document
 from urdfcal.robot.export import edit_urdf
-from urdfcal.robot.tree import Tree
+from urdfcal.robot.tree import Tree, load_tree
 from urdfcal.simulate.truth import perturb_robot, random_configs
 
 
@@ -47,8 +47,6 @@ def perturb_tree(
         world_T_base = truth.world_T_base if world_T_base is None else world_T_base
     text = edit_urdf(tree.document.data, origins=origins)
     document = parse_document(text, tree.document.path)
-    from urdfcal.robot.tree import load_tree
-
     true_tree = replace(load_tree(document, tree.base, tree.tips), document=document)
     return TrueTree(true_tree, text, origins, world_T_base)
 

@@ -1,0 +1,228 @@
+"""``fit``, ``simulate`` and ``check`` with ``--tip`` given more than once (a tree of tips).
+
+Parses nothing of its own: the subcommands' parsers hand over their arguments when
+``args.tips`` holds two or more links. Options that a tree fit does not take are refused
+with one line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import numpy as np
+
+from urdfcal.errors import MeasurementError, ReportError
+from urdfcal.robot.packages import package_map
+
+#: fit options (dest, default) a tree fit does not take.
+_FIT_UNSUPPORTED = (
+    ("method", "auto"),
+    ("measured_frame", "tip"),
+    ("model", "auto"),
+    ("prior_mm", None),
+    ("prior_deg", None),
+    ("free", []),
+    ("fix", []),
+    ("compliance", "auto"),
+    ("drop_outliers", False),
+    ("holdout", None),
+    ("probe", None),
+    ("known_length", None),
+    ("plot", None),
+    ("compensation", None),
+    ("pose_of", "tip-in-world"),
+    ("group_column", None),
+    ("loss", "linear"),
+    ("overlay_format", "urdfcal"),
+    ("allow_unidentifiable", False),
+    ("accept_poor_fit", False),
+    ("outlier_threshold", 3.0),
+)
+#: simulate options (dest, default) of other kinds, which a tree does not take.
+_SIMULATE_UNSUPPORTED = (
+    ("kind", "tracker"),
+    ("per_joint", None),
+    ("poses", None),
+    ("targets", None),
+    ("true_cells", None),
+)
+
+
+def _tree(args: argparse.Namespace):
+    """The tree of ``args.tips`` below ``--base`` of ``args.urdf``."""
+    from urdfcal.trees import load_tree_robot
+
+    return load_tree_robot(
+        args.urdf,
+        args.base,
+        args.tips,
+        xacro=args.xacro,
+        package_dirs=package_map(args.package_dirs),
+        xacro_args=dict(args.xacro_args),
+        xacro_env=args.xacro_env,
+    )
+
+
+def _refuse(args: argparse.Namespace, unsupported) -> None:
+    """One line for the first option given that a tree does not take."""
+    for dest, default in unsupported:
+        if getattr(args, dest, default) not in (default, None, []):
+            flag = "--" + dest.replace("_", "-")
+            raise MeasurementError(f"{flag} is not available with several --tip links")
+
+
+def _known_base(given: str | None) -> np.ndarray | None:
+    """``--world-T-base`` as a (4, 4) array (m), or None."""
+    if given is None:
+        return None
+    from urdfcal.model.frames import read_world_T_base
+
+    return read_world_T_base(given)
+
+
+def run_fit(args: argparse.Namespace) -> int:
+    """``urdfcal fit URDF DATA --tip A --tip B ...``."""
+    from urdfcal import api
+    from urdfcal.trees import fit_tree, read_tree_measurements
+
+    _refuse(args, _FIT_UNSUPPORTED)
+    tree = _tree(args)
+    known = _known_base(args.world_T_base)
+    output = args.output if args.output is not None else api.default_output(args.urdf)
+    inputs = [args.urdf, args.data] + ([args.world_T_base] if known is not None else [])
+    from urdfcal.output import check_output_path
+
+    for target in (output, args.report, args.overlay):
+        if target is not None:
+            check_output_path(target, inputs=inputs, force=args.force)
+    measured = read_tree_measurements(
+        args.data, tree, angle_unit=args.angle_unit, length_unit=args.length_unit
+    )
+    sigma_mm = args.sigma_mm if not isinstance(args.sigma_mm, tuple) else None
+    cal = fit_tree(
+        tree,
+        measured,
+        world_T_base=known,
+        sigma_mm=sigma_mm,
+        sigma_deg=args.sigma_deg,
+        source=args.urdf,
+    )
+    written = cal.write(
+        output, report=args.report, overlay=args.overlay, force=args.force, inputs=inputs[1:]
+    )
+    if not args.quiet:
+        for warning in cal.warnings:
+            print(f"urdfcal: warning: {warning}", file=sys.stderr)
+        print(format_tree_summary(cal.report))
+        print(f"\nwrote {', '.join(written)}")
+    return 0
+
+
+def format_tree_summary(report: dict) -> str:
+    """The per-tip lines of a tree fit's report."""
+    tree = report["tree"]
+    shared = ", ".join(tree["shared_joints"]) or "none"
+    sigma = report["sigma"]
+    lines = [
+        f"tree below {tree['base']}: tips {', '.join(tree['tips'])}; shared joints "
+        f"(fitted once): {shared}",
+        f"parameters: {report['parameters']['count']} (rank {report['parameters']['rank']}); "
+        f"noise std {sigma['position_mm']:.4g} mm"
+        + (f", {sigma['orientation_deg']:.4g} deg" if "orientation_deg" in sigma else "")
+        + (" (estimated)" if sigma["estimated"] else ""),
+    ]
+    for tip, entry in report["tips"].items():
+        for split in ("train", "test"):
+            lines.append(f"  {tip} {split}: {_summary_text(entry[split])}")
+        lines.append(f"  {tip}: {len(entry['corrections'])} joint origins corrected")
+    return "\n".join(lines)
+
+
+def _summary_text(summary: dict) -> str:
+    """One split's residuals of one tip, in a line."""
+    if not summary["rows"]:
+        return "no rows"
+    text = (
+        f"{summary['rows']} rows, position RMS {summary['position_rms_mm']:.4g} mm "
+        f"(max {summary['position_max_mm']:.4g})"
+    )
+    if "rotation_rms_deg" in summary:
+        text += (
+            f", rotation RMS {summary['rotation_rms_deg']:.4g} deg "
+            f"(max {summary['rotation_max_deg']:.4g})"
+        )
+    return text
+
+
+def run_simulate(args: argparse.Namespace) -> int:
+    """``urdfcal simulate URDF -o DATA --tip A --tip B ...``."""
+    from urdfcal.output import atomic_write_bytes, atomic_write_text, check_output_path
+    from urdfcal.tree_simulating import simulate_tree
+
+    _refuse(args, _SIMULATE_UNSUPPORTED)
+    tree = _tree(args)
+    for target in (args.output, args.true_urdf):
+        if target is not None:
+            check_output_path(target, inputs=[args.urdf], force=args.force)
+    noise_mm = args.noise_mm if args.noise_mm is not None else 0.1
+    if isinstance(noise_mm, tuple):
+        raise MeasurementError("--noise-mm takes one value with several --tip links")
+    simulation = simulate_tree(
+        tree,
+        rows=args.random or 60,
+        test=max(args.test, 0),
+        seed=args.seed,
+        noise_mm=float(noise_mm),
+        noise_deg=args.noise_deg if args.noise_deg is not None else 0.05,
+        position_only=args.position_only,
+        offset_mm=args.offset_mm,
+        tilt_deg=args.tilt_deg,
+    )
+    atomic_write_text(
+        args.output, simulation.csv_text(args.output), inputs=[args.urdf], force=args.force
+    )
+    print(
+        f"wrote {args.output} ({args.random or 60} train + {args.test} test rows, "
+        f"split between {', '.join(tree.tips)})"
+    )
+    if args.true_urdf:
+        atomic_write_bytes(
+            args.true_urdf, simulation.true_urdf(), inputs=[args.urdf], force=args.force
+        )
+        print(f"wrote {args.true_urdf} (the true robot)")
+    return 0
+
+
+def run_check(args: argparse.Namespace) -> int:
+    """``urdfcal check URDF DATA --tip A --tip B ...``: residuals per tip."""
+    from urdfcal.tree_simulating import check_tree
+    from urdfcal.trees import read_tree_measurements
+
+    _refuse(args, (("rows", None), ("compensation", None), ("group_column", None)))
+    tree = _tree(args)
+    measured = read_tree_measurements(
+        args.data, tree, angle_unit=args.angle_unit, length_unit=args.length_unit
+    )
+    known = _report_base(args.report) if args.report else None
+    result = check_tree(tree, measured, known)
+    how = "fitted to the train rows of all tips" if result["registered"] else "from the report"
+    print(f"check {args.urdf} (tips {', '.join(tree.tips)}; world_T_base {how})")
+    for tip, entry in result["tips"].items():
+        for split in ("train", "test"):
+            if args.split in ("all", split):
+                print(f"  {tip} {split}: {_summary_text(entry[split])}")
+    return 0
+
+
+def _report_base(path: str) -> np.ndarray:
+    """world_T_base (4, 4) of a tree fit's ``--report`` JSON."""
+    try:
+        with open(path, encoding="utf-8") as handle:
+            base = np.asarray(json.load(handle)["world_T_base"], dtype=float)
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        raise ReportError(f"{path}: no world_T_base to read ({err})") from None
+    if base.shape != (4, 4) or not np.all(np.isfinite(base)):
+        raise ReportError(f"{path}: world_T_base is not a 4x4 matrix of numbers")
+    return base

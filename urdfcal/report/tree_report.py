@@ -1,0 +1,148 @@
+"""The report and the overlay of a fit of several tips (:mod:`urdfcal.trees`).
+
+Per tip: its rows' residuals (train and test: RMS and largest, mm and deg), the corrections
+of the joints on its chain (shift mm, turn deg of each new ``<origin>`` from nominal) and
+the fitted parameters it owns with their stds (mm, deg). The shared joints appear under
+every tip and once under ``joints``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from urdfcal.identify.tree_export import TreeExport
+from urdfcal.identify.tree_fit import TreeFit
+from urdfcal.model.cpc import origin_changes
+from urdfcal.robot.export import format_vector, origin_from_transform
+from urdfcal.robot.overlay import changed_joints, overlay_text
+from urdfcal.robot.tree import Tree
+
+
+def residual_summary(model, data) -> dict:
+    """RMS and largest 3-D position error (mm) and rotation error (deg) of ``data``'s rows
+    predicted by ``model`` (world frame)."""
+    if not len(data.q):
+        return {"rows": 0}
+    T = model.fk(data.q)
+    if data.poses is not None:
+        position = T[:, :3, 3] - data.poses[:, :3, 3]
+        relative = np.swapaxes(data.poses[:, :3, :3], 1, 2) @ T[:, :3, :3]
+        angle = np.degrees(
+            np.arccos(np.clip((np.trace(relative, axis1=1, axis2=2) - 1) / 2, -1, 1))
+        )
+    else:
+        position, angle = T[:, :3, 3] - data.points[:, 0], None
+    error = np.linalg.norm(position, axis=1) * 1000.0
+    out = {
+        "rows": int(len(data.q)),
+        "position_rms_mm": float(np.sqrt(np.mean(error**2))),
+        "position_max_mm": float(np.max(error)),
+    }
+    if angle is not None:
+        out["rotation_rms_deg"] = float(np.sqrt(np.mean(angle**2)))
+        out["rotation_max_deg"] = float(np.max(angle))
+    return out
+
+
+def _corrections(tree: Tree, export: TreeExport) -> dict[str, dict]:
+    """Every rewritten joint: its new origin (xyz m, rpy rad) and its shift (mm) and turn
+    (deg) from the nominal one."""
+    nominal = {}
+    for chain in tree.chains:
+        for joint in chain.joints:
+            nominal[joint.name] = joint.parent_T_joint
+        for name, origin in zip(chain.tool_joints, chain.tool_origins, strict=True):
+            nominal[name] = origin
+    out = {}
+    for name, origin in export.origins.items():
+        shift, turn = origin_changes(nominal[name], origin)
+        xyz, rpy = origin_from_transform(origin)
+        out[name] = {
+            "xyz": format_vector(xyz),
+            "rpy": format_vector(rpy),
+            "shift_mm": float(shift[0] * 1000.0),
+            "turn_deg": float(np.degrees(turn[0])),
+        }
+        if name in export.axes:
+            out[name]["axis"] = format_vector(export.axes[name])
+    return out
+
+
+def _parameters(fit: TreeFit, names: list[str]) -> dict[str, dict]:
+    """The named parameters' values and stds (mm for lengths, deg for angles)."""
+    out = {}
+    for name in names:
+        i = fit.names.index(name)
+        angle = name.rsplit(".", 1)[-1].startswith("rot_")
+        factor = np.degrees(1.0) if angle else 1000.0
+        unit = "deg" if angle else "mm"
+        out[name] = {
+            f"value_{unit}": float(fit.theta[i] * factor),
+            f"std_{unit}": float(fit.std[i] * factor),
+        }
+    return out
+
+
+def tree_report(tree: Tree, fit: TreeFit, export: TreeExport, train, test, source: str) -> dict:
+    """The JSON-ready report of a tree fit (see the module docstring)."""
+    corrections = _corrections(tree, export)
+    tips = {}
+    for k, (tip, chain, model) in enumerate(zip(tree.tips, tree.chains, fit.models, strict=True)):
+        joints = [*chain.names, *chain.tool_joints]
+        owned = [n for n in fit.names if _owner(n, tree, k)]
+        tips[tip] = {
+            "joints": list(chain.names),
+            "train": residual_summary(model, train[k]),
+            "test": residual_summary(model, test[k]),
+            "corrections": {name: corrections[name] for name in joints if name in corrections},
+            "parameters": _parameters(fit, owned),
+            "export_check": {
+                "max_position_mm": export.check[tip][0] * 1000.0,
+                "max_rotation_deg": float(np.degrees(export.check[tip][1])),
+            },
+        }
+    sigma = {"position_mm": fit.sigma[0] * 1000.0, "estimated": fit.sigma_estimated}
+    if len(fit.sigma) > 1:
+        sigma["orientation_deg"] = float(np.degrees(fit.sigma[1]))
+    return {
+        "inputs": {"urdf": source, "data": None, "output": None},
+        "tree": {
+            "base": tree.base,
+            "tips": list(tree.tips),
+            "shared_joints": list(tree.chains[0].names[: tree.trunk]),
+            "split_link": tree.split_link,
+        },
+        "world_T_base": export.world_T_base.tolist(),
+        "sigma": sigma,
+        "parameters": {"count": len(fit.names), "rank": fit.rank, "condition": fit.condition},
+        "converged": fit.converged,
+        "tips": tips,
+        "joints": corrections,
+    }
+
+
+def _owner(name: str, tree: Tree, k: int) -> bool:
+    """Whether parameter ``name`` moves chain k (the shared ones move every chain)."""
+    owner = name.rsplit(".", 1)[0]
+    if owner == tree.tips[k]:
+        return True
+    if "@" in owner:
+        return owner.split("@", 1)[1] == tree.tips[k]
+    return owner == "base" or owner in tree.chains[k].names
+
+
+def tree_overlay(tree: Tree, export: TreeExport, source: str) -> str:
+    """The ``urdfcal`` overlay YAML (:mod:`urdfcal.robot.overlay`) of every joint the fit
+    changed on any chain, and world_T_base."""
+    joints: dict[str, dict[str, str]] = {}
+    for chain in tree.chains:
+        for name, entry in changed_joints(tree.document.data, export.text, chain).items():
+            joints.setdefault(name, entry)
+    xyz, rpy = origin_from_transform(export.world_T_base)
+    overlay = {
+        "urdfcal_overlay": 1,
+        "provenance": {"source": source, "tips": list(tree.tips)},
+        "world_T_base": {"xyz": format_vector(xyz), "rpy": format_vector(rpy)},
+        "joints": joints,
+    }
+    return overlay_text(overlay, [f"urdfcal calibration of {', '.join(tree.tips)}"])

@@ -1,0 +1,120 @@
+"""``simulate`` and ``check`` for several tips (``--tip A --tip B``): the library side.
+
+:func:`simulate_tree` measures a seeded true tree (:mod:`urdfcal.simulate.tree_truth`):
+random configurations of all joints, the rows split between the tips in turn, the tracker
+noise of ``simulate`` (U[±θ] on the Z-Y-Z Euler angles, U[±τ] per position coordinate).
+:func:`check_tree` scores a URDF on such rows, tip by tip, in the measurement frame given
+(``world_T_base``) or registered in closed form on all tips' rows at once.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from urdfcal import __version__
+from urdfcal.data.measurements import Measurements, write_measurements
+from urdfcal.identify.tree_fit import register_base
+from urdfcal.output import StrPath
+from urdfcal.report.tree_report import residual_summary
+from urdfcal.robot.document import parse_document
+from urdfcal.robot.tree import Tree, load_tree
+from urdfcal.simulate.tree_truth import TrueTree, perturb_tree, tree_configs
+from urdfcal.simulate.truth import add_point_noise, add_pose_noise
+from urdfcal.trees import TIP_COLUMN, TreeData
+
+
+@dataclass(frozen=True)
+class TreeSimulation:
+    """Simulated rows of every tip (``measured``), the truth and the CSV's comments."""
+
+    tree: Tree
+    truth: TrueTree
+    measured: TreeData
+    comments: tuple[str, ...]
+
+    def csv_text(self, name: StrPath = "<simulated>") -> str:
+        """The measurements CSV: every joint's column, the measurement, split, tip."""
+        tips = np.asarray(self.tree.tips, dtype=object)[self.measured.tip].astype(str)
+        return write_measurements(
+            name, self.measured.data, comments=self.comments, extra_columns={TIP_COLUMN: tips}
+        )
+
+    def true_urdf(self) -> bytes:
+        """The true robot's URDF: the input's bytes with the true joint origins."""
+        return self.truth.text
+
+
+def simulate_tree(
+    tree: Tree,
+    *,
+    rows: int = 60,
+    test: int = 32,
+    seed: int = 0,
+    noise_mm: float = 0.1,
+    noise_deg: float = 0.05,
+    position_only: bool = False,
+    offset_mm: float = 2.0,
+    tilt_deg: float = 0.5,
+) -> TreeSimulation:
+    """``rows`` train and ``test`` test rows of random configurations, split between the
+    tips in turn, of a true tree drawn with ``seed`` (offsets U[±offset_mm], tilts up to
+    ``tilt_deg``), with the tracker's noise; full poses unless ``position_only``."""
+    rng = np.random.default_rng(seed)
+    truth = perturb_tree(tree, rng, offset_mm=offset_mm, angle_deg=tilt_deg)
+    q, tip = tree_configs(tree, rows + test, rng)
+    poses = np.zeros((len(q), 4, 4))
+    for k in range(len(tree.tips)):
+        poses[tip == k] = truth.world_T_tip(k, q[tip == k][:, tree.columns(k)])
+    split = np.array(["train"] * rows + ["test"] * test)
+    if position_only:
+        points = add_point_noise(poses[:, None, :3, 3], rng, noise_mm)
+        data = Measurements.of_rows(tree.joints, q, points=points, split=split)
+    else:
+        data = Measurements.of_rows(
+            tree.joints, q, poses=add_pose_noise(poses, rng, noise_deg, noise_mm), split=split
+        )
+    comments = (
+        f"urdfcal {__version__} simulate {Path(tree.document.path).name} (tips "
+        f"{', '.join(tree.tips)} below {tree.base}), seed {seed}: {rows} random poses split "
+        f"between the tips, {test} test poses",
+        f"noise: U[±{noise_deg}] deg on Z-Y-Z Euler angles, U[±{noise_mm}] mm per axis",
+        "true world_T_base (row-major): "
+        + " ".join(repr(float(v)) for v in truth.world_T_base.reshape(-1)),
+    )
+    return TreeSimulation(tree, truth, TreeData(data, tip), comments)
+
+
+def check_tree(tree: Tree, measured: TreeData, world_T_base: np.ndarray | None = None) -> dict:
+    """Per tip, the residuals of its train and test rows predicted by the tree's URDF:
+    ``{"world_T_base", "registered", "tips": {tip: {"train": summary, "test": summary}}}``
+    (mm, deg); the base is registered on all tips' train rows unless given."""
+    count = len(tree.tips)
+    train = [measured.of_tip(tree, k) for k in range(count)]
+    base = register_base(tree, train) if world_T_base is None else world_T_base
+    tips = {}
+    for k, (tip, chain) in enumerate(zip(tree.tips, tree.chains, strict=True)):
+        placed = _Placed(chain, base)
+        tips[tip] = {
+            split: residual_summary(placed, measured.of_tip(tree, k, split))
+            for split in ("train", "test")
+        }
+    return {"world_T_base": base.tolist(), "registered": world_T_base is None, "tips": tips}
+
+
+@dataclass(frozen=True)
+class _Placed:
+    """A chain placed in the measurement frame: ``fk`` is world_T_tip (N, 4, 4)."""
+
+    chain: object
+    world_T_base: np.ndarray
+
+    def fk(self, q: np.ndarray) -> np.ndarray:
+        return self.world_T_base @ self.chain.fk(q)
+
+
+def reload_tree(text: bytes, tree: Tree) -> Tree:
+    """The same tips in other URDF bytes (e.g. a calibrated or true URDF)."""
+    return load_tree(parse_document(text, tree.document.path), tree.base, tree.tips)
