@@ -35,6 +35,7 @@ from urdfcal.calibrated import (  # the result of fit, re-exported
 )
 from urdfcal.data.measurements import Measurements, check_column_names
 from urdfcal.data.measurements import read_measurements as _read_csv
+from urdfcal.data.tree_data import TreeData, read_tree_measurements  # several tips, re-exported
 from urdfcal.errors import MeasurementError, UrdfError
 from urdfcal.identify.calibrate import (  # the choices of --method, --model, --compliance
     COMPLIANCE,
@@ -44,13 +45,16 @@ from urdfcal.identify.calibrate import (  # the choices of --method, --model, --
     verify_urdf,
 )
 from urdfcal.identify.prior import Prior
+from urdfcal.identify.tree_calibrated import TreeCalibrated, fit_tree, load_tree_robot
 from urdfcal.model.cpc import CpcModel, urdf_from_cpc
 from urdfcal.model.frames import IDENTITY, base_warnings, read_world_T_base
 from urdfcal.output import StrPath
 from urdfcal.report.report import build_report
+from urdfcal.report.tree_report import check_tree
 from urdfcal.robot.chain import Chain, load_chain
 from urdfcal.robot.document import UrdfDocument, parse_document, read_document
 from urdfcal.robot.export import edit_urdf
+from urdfcal.simulate.tree_simulation import TreeSimulation, simulate_tree
 
 __all__ = [
     "COMPLIANCE",
@@ -60,12 +64,20 @@ __all__ = [
     "FitOptions",
     "Outputs",
     "Robot",
+    "TreeCalibrated",
+    "TreeData",
+    "TreeSimulation",
     "Written",
     "compensation_urdf_path",
     "default_output",
+    "check_tree",
     "fit",
+    "fit_tree",
     "load_robot",
+    "load_tree_robot",
     "read_measurements",
+    "read_tree_measurements",
+    "simulate_tree",
 ]
 
 

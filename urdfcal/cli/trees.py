@@ -52,7 +52,7 @@ _SIMULATE_UNSUPPORTED = (
 
 def _tree(args: argparse.Namespace):
     """The tree of ``args.tips`` below ``--base`` of ``args.urdf``."""
-    from urdfcal.trees import load_tree_robot
+    from urdfcal.api import load_tree_robot
 
     return load_tree_robot(
         args.urdf,
@@ -85,7 +85,7 @@ def _known_base(given: str | None) -> np.ndarray | None:
 def run_fit(args: argparse.Namespace) -> int:
     """``urdfcal fit URDF DATA --tip A --tip B ...``."""
     from urdfcal import api
-    from urdfcal.trees import fit_tree, read_tree_measurements
+    from urdfcal.api import fit_tree, read_tree_measurements
 
     _refuse(args, _FIT_UNSUPPORTED)
     tree = _tree(args)
@@ -158,8 +158,8 @@ def _summary_text(summary: dict) -> str:
 
 def run_simulate(args: argparse.Namespace) -> int:
     """``urdfcal simulate URDF -o DATA --tip A --tip B ...``."""
+    from urdfcal.api import simulate_tree
     from urdfcal.output import atomic_write_bytes, atomic_write_text, check_output_path
-    from urdfcal.tree_simulating import simulate_tree
 
     _refuse(args, _SIMULATE_UNSUPPORTED)
     tree = _tree(args)
@@ -197,8 +197,7 @@ def run_simulate(args: argparse.Namespace) -> int:
 
 def run_check(args: argparse.Namespace) -> int:
     """``urdfcal check URDF DATA --tip A --tip B ...``: residuals per tip."""
-    from urdfcal.tree_simulating import check_tree
-    from urdfcal.trees import read_tree_measurements
+    from urdfcal.api import check_tree, read_tree_measurements
 
     _refuse(args, (("rows", None), ("compensation", None), ("group_column", None)))
     tree = _tree(args)

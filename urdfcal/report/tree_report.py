@@ -1,17 +1,22 @@
-"""The report and the overlay of a fit of several tips (:mod:`urdfcal.trees`).
+"""The report and the overlay of a fit of several tips (:mod:`urdfcal.identify.tree_calibrated`).
 
 Per tip: its rows' residuals (train and test: RMS and largest, mm and deg), the corrections
 of the joints on its chain (shift mm, turn deg of each new ``<origin>`` from nominal) and
 the fitted parameters it owns with their stds (mm, deg). The shared joints appear under
-every tip and once under ``joints``.
+every tip and once under ``joints``. :func:`check_tree` scores any URDF of the tree on
+such rows, tip by tip, in the measurement frame given (``world_T_base``) or registered in
+closed form on all tips' train rows at once.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
+from urdfcal.data.tree_data import TreeData
 from urdfcal.identify.tree_export import TreeExport
-from urdfcal.identify.tree_fit import TreeFit
+from urdfcal.identify.tree_fit import TreeFit, register_base
 from urdfcal.model.cpc import origin_changes
 from urdfcal.robot.export import format_vector, origin_from_transform
 from urdfcal.robot.overlay import changed_joints, overlay_text
@@ -146,3 +151,31 @@ def tree_overlay(tree: Tree, export: TreeExport, source: str) -> str:
         "joints": joints,
     }
     return overlay_text(overlay, [f"urdfcal calibration of {', '.join(tree.tips)}"])
+
+
+def check_tree(tree: Tree, measured: TreeData, world_T_base: np.ndarray | None = None) -> dict:
+    """Per tip, the residuals of its train and test rows predicted by the tree's URDF:
+    ``{"world_T_base", "registered", "tips": {tip: {"train": summary, "test": summary}}}``
+    (mm, deg); the base is registered on all tips' train rows unless given."""
+    count = len(tree.tips)
+    train = [measured.of_tip(tree, k) for k in range(count)]
+    base = register_base(tree, train) if world_T_base is None else world_T_base
+    tips = {}
+    for k, (tip, chain) in enumerate(zip(tree.tips, tree.chains, strict=True)):
+        placed = _Placed(chain, base)
+        tips[tip] = {
+            split: residual_summary(placed, measured.of_tip(tree, k, split))
+            for split in ("train", "test")
+        }
+    return {"world_T_base": base.tolist(), "registered": world_T_base is None, "tips": tips}
+
+
+@dataclass(frozen=True)
+class _Placed:
+    """A chain placed in the measurement frame: ``fk`` is world_T_tip (N, 4, 4)."""
+
+    chain: object
+    world_T_base: np.ndarray
+
+    def fk(self, q: np.ndarray) -> np.ndarray:
+        return self.world_T_base @ self.chain.fk(q)

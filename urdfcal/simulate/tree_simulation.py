@@ -1,10 +1,8 @@
-"""``simulate`` and ``check`` for several tips (``--tip A --tip B``): the library side.
+"""``simulate`` for several tips (``--tip A --tip B``).
 
 :func:`simulate_tree` measures a seeded true tree (:mod:`urdfcal.simulate.tree_truth`):
 random configurations of all joints, the rows split between the tips in turn, the tracker
 noise of ``simulate`` (U[±θ] on the Z-Y-Z Euler angles, U[±τ] per position coordinate).
-:func:`check_tree` scores a URDF on such rows, tip by tip, in the measurement frame given
-(``world_T_base``) or registered in closed form on all tips' rows at once.
 """
 
 from __future__ import annotations
@@ -16,14 +14,12 @@ import numpy as np
 
 from urdfcal import __version__
 from urdfcal.data.measurements import Measurements, write_measurements
-from urdfcal.identify.tree_fit import register_base
+from urdfcal.data.tree_data import TIP_COLUMN, TreeData
 from urdfcal.output import StrPath
-from urdfcal.report.tree_report import residual_summary
 from urdfcal.robot.document import parse_document
 from urdfcal.robot.tree import Tree, load_tree
 from urdfcal.simulate.tree_truth import TrueTree, perturb_tree, tree_configs
 from urdfcal.simulate.truth import add_point_noise, add_pose_noise
-from urdfcal.trees import TIP_COLUMN, TreeData
 
 
 @dataclass(frozen=True)
@@ -85,34 +81,6 @@ def simulate_tree(
         + " ".join(repr(float(v)) for v in truth.world_T_base.reshape(-1)),
     )
     return TreeSimulation(tree, truth, TreeData(data, tip), comments)
-
-
-def check_tree(tree: Tree, measured: TreeData, world_T_base: np.ndarray | None = None) -> dict:
-    """Per tip, the residuals of its train and test rows predicted by the tree's URDF:
-    ``{"world_T_base", "registered", "tips": {tip: {"train": summary, "test": summary}}}``
-    (mm, deg); the base is registered on all tips' train rows unless given."""
-    count = len(tree.tips)
-    train = [measured.of_tip(tree, k) for k in range(count)]
-    base = register_base(tree, train) if world_T_base is None else world_T_base
-    tips = {}
-    for k, (tip, chain) in enumerate(zip(tree.tips, tree.chains, strict=True)):
-        placed = _Placed(chain, base)
-        tips[tip] = {
-            split: residual_summary(placed, measured.of_tip(tree, k, split))
-            for split in ("train", "test")
-        }
-    return {"world_T_base": base.tolist(), "registered": world_T_base is None, "tips": tips}
-
-
-@dataclass(frozen=True)
-class _Placed:
-    """A chain placed in the measurement frame: ``fk`` is world_T_tip (N, 4, 4)."""
-
-    chain: object
-    world_T_base: np.ndarray
-
-    def fk(self, q: np.ndarray) -> np.ndarray:
-        return self.world_T_base @ self.chain.fk(q)
 
 
 def reload_tree(text: bytes, tree: Tree) -> Tree:

@@ -1,8 +1,7 @@
-"""Several tips in one fit (``urdfcal fit --tip A --tip B``): the library side.
+"""Several tips in one fit (``urdfcal fit --tip A --tip B``): the fit, its URDF, report
+and overlay, as :func:`urdfcal.api.fit` makes them for one chain.
 
-The measurements CSV of a tree has one column per actuated joint of every chain (every row
-gives all of them), the measurement columns of a single chain (full poses or the plain
-``x, y, z`` of the tip), and a ``tip`` column naming the tip link that row measures.
+The rows are read by :func:`urdfcal.data.tree_data.read_tree_measurements`.
 :func:`fit_tree` fits every tip's train rows at once (:mod:`urdfcal.identify.tree_fit`):
 the joints the tips share once, each branch's own. Frames and units as in
 :mod:`urdfcal.api`: rad or m for joints, m for poses; world is the measurement frame.
@@ -12,14 +11,14 @@ from __future__ import annotations
 
 import os
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from urdfcal.data.measurements import Measurements, check_column_names
-from urdfcal.data.measurements import read_measurements as _read_csv
-from urdfcal.errors import MeasurementError, UrdfError
+from urdfcal.data.measurements import check_column_names
+from urdfcal.data.tree_data import TIP_COLUMN, TreeData
+from urdfcal.errors import UrdfError
 from urdfcal.identify.tree_export import TreeExport, export_tree
 from urdfcal.identify.tree_fit import TreeFit
 from urdfcal.identify.tree_fit import fit_tree as _fit_tree
@@ -28,10 +27,7 @@ from urdfcal.report.tree_report import tree_overlay, tree_report
 from urdfcal.robot.document import read_document
 from urdfcal.robot.tree import Tree, load_tree
 
-__all__ = ["TIP_COLUMN", "TreeCalibrated", "TreeData", "fit_tree", "load_tree_robot"]
-
-#: The column naming the tip link each row measures.
-TIP_COLUMN = "tip"
+__all__ = ["TreeCalibrated", "fit_tree", "load_tree_robot"]
 
 
 def load_tree_robot(
@@ -54,63 +50,6 @@ def load_tree_robot(
     names = tree.joint_names
     check_column_names([*names, TIP_COLUMN], document.path.name)
     return tree
-
-
-@dataclass(frozen=True)
-class TreeData:
-    """A tree's measured rows: ``data`` over all its joints (:attr:`Tree.joints` order)
-    and ``tip`` (N,) the index of the tip each row measures."""
-
-    data: Measurements
-    tip: np.ndarray
-
-    def of_tip(self, tree: Tree, k: int, split: str | None = "train") -> Measurements:
-        """Tip k's rows (of ``split``; all for None), q in chain k's joint order."""
-        mask = self.tip == k
-        if split is not None:
-            mask &= self.data.split == split
-        rows = self.data.select(mask)
-        chain = tree.chains[k]
-        return replace(
-            rows,
-            q=rows.q[:, tree.columns(k)],
-            joint_names=tuple(chain.names),
-            joint_types=tuple(j.type for j in chain.joints),
-            groups=None,
-        )
-
-
-def read_tree_measurements(
-    path: StrPath, tree: Tree, *, angle_unit: str = "rad", length_unit: str = "m"
-) -> TreeData:
-    """Read a tree's measurements CSV (see the module docstring); its warnings are in
-    ``.data.warnings``. Raises :class:`MeasurementError` (a row naming another tip, a
-    tip without train rows, targets or contact columns)."""
-    data, warnings = _read_csv(
-        path, tree.joints, angle_unit=angle_unit, length_unit=length_unit, group_column=TIP_COLUMN
-    )
-    if data.kind not in ("pose", "position"):
-        raise MeasurementError(
-            f"{os.fspath(path)}: several tips fit full poses or the x, y, z of each tip, not "
-            f"{data.kind} columns"
-        )
-    names = np.asarray(data.groups)
-    unknown = [(line, name) for line, name in zip(data.lines, names) if name not in tree.tips]
-    if unknown:
-        line, name = unknown[0]
-        raise MeasurementError(
-            f"{os.fspath(path)}: line {line}: tip '{name}' is not one of the --tip links "
-            f"({', '.join(tree.tips)})"
-        )
-    tip = np.array([tree.tips.index(name) for name in names], dtype=int)
-    for k, name in enumerate(tree.tips):
-        if not np.any((tip == k) & (data.split == "train")):
-            own = ", ".join(tree.chains[k].names[tree.trunk :])
-            raise MeasurementError(
-                f"{os.fspath(path)}: no train row measures tip '{name}': its joints ({own}) "
-                f"cannot be identified; measure it, or leave --tip {name} out"
-            )
-    return TreeData(replace(data, warnings=tuple(warnings)), tip)
 
 
 @dataclass(frozen=True)

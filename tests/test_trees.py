@@ -1,0 +1,202 @@
+"""Several tips in one fit (issue 20, item 2): two arms on a shared torso, one tracker."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.conftest import FIXTURES
+from urdfcal.api import (
+    TreeData,
+    check_tree,
+    fit_tree,
+    read_tree_measurements,
+    simulate_tree,
+)
+from urdfcal.cli import main
+from urdfcal.data.measurements import Measurements
+from urdfcal.errors import IdentificationError, MeasurementError, UrdfError
+from urdfcal.robot.tree import load_tree
+from urdfcal.simulate.tree_simulation import reload_tree
+
+URDF = FIXTURES / "dual_arm.urdf"
+TIPS = ("left_tool", "right_tool")
+
+
+def _largest_error(tree, cal, truth, rng) -> tuple[float, float]:
+    """Largest position (m) and rotation-matrix entry error of the written URDF's FK,
+    placed by its world_T_base, against the truth, over random configurations of both
+    chains."""
+    written = reload_tree(cal.export.text, tree)
+    position = rotation = 0.0
+    for k, chain in enumerate(tree.chains):
+        q = rng.uniform(-1.0, 1.0, size=(50, chain.n)) * 0.9
+        q[:, 0] = rng.uniform(0.0, 0.4, 50)  # the lift's stroke
+        got = cal.export.world_T_base @ written.chains[k].fk(q)
+        want = truth.world_T_tip(k, q)
+        position = max(position, float(np.max(np.abs(got[:, :3, 3] - want[:, :3, 3]))))
+        rotation = max(rotation, float(np.max(np.abs(got[:, :3, :3] - want[:, :3, :3]))))
+    return position, rotation
+
+
+@pytest.mark.parametrize("position_only", [False, True])
+def test_noise_free_tree_is_recovered_through_both_chains(position_only):
+    tree = load_tree(str(URDF), None, TIPS)
+    sim = simulate_tree(
+        tree, rows=70, test=10, seed=3, noise_mm=0.0, noise_deg=0.0, position_only=position_only
+    )
+    cal = fit_tree(tree, sim.measured)
+    position, rotation = _largest_error(tree, cal, sim.truth, np.random.default_rng(0))
+    assert position < 1e-9
+    if not position_only:
+        assert rotation < 1e-9
+    # the torso is fitted once: its parameters appear once, shared by both tips
+    names = cal.fit.names
+    assert sum(n.startswith("torso_lift.") for n in names) == 2  # prismatic: two tilts
+    assert [n for n in names if n.startswith("torso_yaw@")] and len(set(names)) == len(names)
+    pose_count = 6 + 2 + (4 + 5 * 4) + (6 + 5 * 4)
+    assert cal.fit.rank == len(names) == (pose_count if not position_only else len(names))
+    report = cal.report
+    assert report["tree"]["shared_joints"] == ["torso_lift", "torso_yaw"]
+    for tip in TIPS:
+        entry = report["tips"][tip]
+        assert entry["train"]["position_rms_mm"] < 1e-6
+        assert "torso_yaw" in entry["corrections"] and entry["parameters"]
+        assert entry["export_check"]["max_position_mm"] < 1e-6
+
+
+def test_without_a_shared_joint_each_arm_has_its_own_base():
+    tree = load_tree(str(URDF), "chest_link", TIPS)
+    assert tree.trunk == 0 and tree.split_link == "chest_link"
+    sim = simulate_tree(tree, rows=60, test=0, seed=1, noise_mm=0.0, noise_deg=0.0)
+    cal = fit_tree(tree, sim.measured)
+    assert {"base@left_tool.x", "base@right_tool.x"} <= set(cal.fit.names)
+    written = reload_tree(cal.export.text, tree)
+    rng = np.random.default_rng(2)
+    for k, chain in enumerate(tree.chains):
+        q = rng.uniform(-1.0, 1.0, size=(30, chain.n))
+        got = cal.export.world_T_base @ written.chains[k].fk(q)
+        assert np.max(np.abs(got - sim.truth.world_T_tip(k, q))) < 1e-9
+
+
+def test_known_base_calibrates_the_first_joint():
+    tree = load_tree(str(URDF), None, TIPS)
+    sim = simulate_tree(tree, rows=60, test=0, seed=2, noise_mm=0.0, noise_deg=0.0)
+    base = sim.truth.world_T_base
+    cal = fit_tree(tree, sim.measured, world_T_base=base)
+    assert np.array_equal(cal.export.world_T_base, base)
+    assert "torso_lift" in cal.export.origins
+    written = reload_tree(cal.export.text, tree)
+    q = sim.measured.of_tip(tree, 0).q
+    got = base @ written.chains[0].fk(q)
+    assert np.max(np.abs(got - sim.truth.world_T_tip(0, q))) < 1e-9
+
+
+def test_check_scores_each_tip_and_the_truth_fits_to_the_noise():
+    tree = load_tree(str(URDF), None, TIPS)
+    sim = simulate_tree(tree, rows=40, test=8, seed=4, noise_mm=0.0, noise_deg=0.0)
+    truth = reload_tree(sim.true_urdf(), tree)
+    result = check_tree(truth, sim.measured)
+    for tip in TIPS:
+        assert result["tips"][tip]["train"]["rows"] == 20
+        assert result["tips"][tip]["test"]["rows"] == 4
+        assert result["tips"][tip]["test"]["position_max_mm"] < 1e-6
+    nominal = check_tree(tree, sim.measured)
+    assert all(nominal["tips"][t]["train"]["position_rms_mm"] > 0.1 for t in TIPS)
+
+
+def _write(tmp_path: Path, *args: str) -> Path:
+    data = tmp_path / "d.csv"
+    argv = ["simulate", str(URDF), "-o", str(data), "--tip", TIPS[0], "--tip", TIPS[1]]
+    assert main([*argv, *args]) == 0
+    return data
+
+
+def test_cli_simulate_fit_check(tmp_path, capsys):
+    data = _write(
+        tmp_path, "--random", "60", "--test", "8", "--true-urdf", str(tmp_path / "t.urdf")
+    )
+    text = data.read_text()
+    assert text.splitlines()[3].endswith(",split,tip")
+    before = URDF.read_bytes()
+    out, report, overlay = tmp_path / "c.urdf", tmp_path / "r.json", tmp_path / "o.yaml"
+    argv = ["fit", str(URDF), str(data), "--tip", TIPS[0], "--tip", TIPS[1], "-o", str(out)]
+    assert main([*argv, "--report", str(report), "--overlay", str(overlay)]) == 0
+    assert URDF.read_bytes() == before
+    printed = capsys.readouterr().out
+    assert "shared joints (fitted once): torso_lift, torso_yaw" in printed
+    # byte-preserving: only <origin> lines change
+    changed = [
+        line for a, line in zip(before.splitlines(), out.read_bytes().splitlines()) if a != line
+    ]
+    assert changed and all(b"<origin" in line for line in changed)
+    assert len(before.splitlines()) == len(out.read_bytes().splitlines())
+    document = json.loads(report.read_text())
+    assert set(document["tips"]) == set(TIPS)
+    yaml_text = overlay.read_text()
+    for joint in ("torso_yaw", "left_j3", "right_j3", "left_tool_joint", "right_tool_joint"):
+        assert f"  {joint}:" in yaml_text
+    capsys.readouterr()
+    assert main(["check", str(out), str(data), "--tip", TIPS[0], "--tip", TIPS[1]]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert any(line.startswith("  right_tool test: 4 rows") for line in lines)
+
+
+def test_a_tip_never_measured_is_named(tmp_path, capsys):
+    data = _write(tmp_path, "--random", "40", "--test", "0")
+    lines = data.read_text().splitlines()
+    kept = [line for line in lines if not line.endswith(",right_tool")]
+    data.write_text("\n".join(kept) + "\n")
+    argv = ["fit", str(URDF), str(data), "--tip", TIPS[0], "--tip", TIPS[1], "-o"]
+    assert main([*argv, str(tmp_path / "c.urdf")]) == 2
+    err = capsys.readouterr().err
+    assert "no train row measures tip 'right_tool'" in err and "right_j1" in err
+    assert len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "c.urdf").exists()
+
+
+def test_a_joint_that_never_moves_is_named():
+    tree = load_tree(str(URDF), None, TIPS)
+    sim = simulate_tree(tree, rows=60, test=0, seed=5, noise_mm=0.0, noise_deg=0.0)
+    data = sim.measured.data
+    column = tree.joint_names.index("right_j1")
+    q = data.q.copy()
+    q[:, column] = 0.3
+    frozen = TreeData(
+        Measurements.of_rows(tree.joints, q, poses=data.poses, split=data.split), sim.measured.tip
+    )
+    with pytest.raises(IdentificationError, match="right_j1 never move"):
+        fit_tree(tree, frozen)
+
+
+def test_rows_of_another_tip_and_bad_trees_are_refused(tmp_path):
+    data = _write(tmp_path, "--random", "20", "--test", "0")
+    data.write_text(data.read_text().replace(",right_tool\n", ",right_toool\n", 1))
+    tree = load_tree(str(URDF), None, TIPS)
+    with pytest.raises(MeasurementError, match="tip 'right_toool' is not one of"):
+        read_tree_measurements(data, tree)
+    with pytest.raises(UrdfError, match="lies on the chain"):
+        load_tree(str(URDF), None, ("left_tool", "left_link3"))
+    with pytest.raises(UrdfError, match="given twice"):
+        load_tree(str(URDF), None, ("left_tool", "left_tool"))
+
+
+def test_several_tips_are_refused_where_not_supported(tmp_path, capsys):
+    data = _write(tmp_path, "--random", "20", "--test", "0")
+    tips = ["--tip", TIPS[0], "--tip", TIPS[1]]
+    assert main(["fit", str(URDF), str(data), *tips, "--free", "left_j1.x"]) == 2
+    assert "--free is not available with several --tip" in capsys.readouterr().err
+    assert main(["plan", str(URDF), *tips, "-o", str(tmp_path / "p.csv")]) == 2
+    assert "only fit, simulate and check take several" in capsys.readouterr().err
+
+
+def test_the_ready_measurement_file_fits():
+    tree = load_tree(str(URDF), None, TIPS)
+    measured = read_tree_measurements(FIXTURES / "dual_arm.csv", tree)
+    cal = fit_tree(tree, measured)
+    for tip in TIPS:
+        assert cal.report["tips"][tip]["test"]["position_rms_mm"] < 0.2
+    assert 0.03 < cal.report["sigma"]["position_mm"] < 0.09  # U[±0.1 mm]: std 0.058

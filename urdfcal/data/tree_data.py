@@ -1,0 +1,80 @@
+"""The measurements CSV of several tips (``--tip A --tip B``).
+
+The file has one column per actuated joint of every chain of the tree (every row gives all
+of them), the measurement columns of a single chain (full poses, or the plain ``x, y, z`` of
+the tip, in the measurement frame), and a ``tip`` column naming the tip link the row
+measures. Units as :func:`urdfcal.data.measurements.read_measurements` reads them.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from urdfcal.data.measurements import Measurements
+from urdfcal.data.measurements import read_measurements as _read_csv
+from urdfcal.errors import MeasurementError
+from urdfcal.output import StrPath
+from urdfcal.robot.tree import Tree
+
+#: The column naming the tip link each row measures.
+TIP_COLUMN = "tip"
+
+
+@dataclass(frozen=True)
+class TreeData:
+    """A tree's measured rows: ``data`` over all its joints (:attr:`Tree.joints` order)
+    and ``tip`` (N,) the index of the tip each row measures."""
+
+    data: Measurements
+    tip: np.ndarray
+
+    def of_tip(self, tree: Tree, k: int, split: str | None = "train") -> Measurements:
+        """Tip k's rows (of ``split``; all for None), q in chain k's joint order."""
+        mask = self.tip == k
+        if split is not None:
+            mask &= self.data.split == split
+        rows = self.data.select(mask)
+        chain = tree.chains[k]
+        return replace(
+            rows,
+            q=rows.q[:, tree.columns(k)],
+            joint_names=tuple(chain.names),
+            joint_types=tuple(j.type for j in chain.joints),
+            groups=None,
+        )
+
+
+def read_tree_measurements(
+    path: StrPath, tree: Tree, *, angle_unit: str = "rad", length_unit: str = "m"
+) -> TreeData:
+    """Read a tree's measurements CSV (see the module docstring); its warnings are in
+    ``.data.warnings``. Raises :class:`MeasurementError` (a row naming another tip, a
+    tip without train rows, targets or contact columns)."""
+    data, warnings = _read_csv(
+        path, tree.joints, angle_unit=angle_unit, length_unit=length_unit, group_column=TIP_COLUMN
+    )
+    if data.kind not in ("pose", "position"):
+        raise MeasurementError(
+            f"{os.fspath(path)}: several tips fit full poses or the x, y, z of each tip, not "
+            f"{data.kind} columns"
+        )
+    names = np.asarray(data.groups)
+    unknown = [(line, name) for line, name in zip(data.lines, names) if name not in tree.tips]
+    if unknown:
+        line, name = unknown[0]
+        raise MeasurementError(
+            f"{os.fspath(path)}: line {line}: tip '{name}' is not one of the --tip links "
+            f"({', '.join(tree.tips)})"
+        )
+    tip = np.array([tree.tips.index(name) for name in names], dtype=int)
+    for k, name in enumerate(tree.tips):
+        if not np.any((tip == k) & (data.split == "train")):
+            own = ", ".join(tree.chains[k].names[tree.trunk :])
+            raise MeasurementError(
+                f"{os.fspath(path)}: no train row measures tip '{name}': its joints ({own}) "
+                f"cannot be identified; measure it, or leave --tip {name} out"
+            )
+    return TreeData(replace(data, warnings=tuple(warnings)), tip)
