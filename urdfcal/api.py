@@ -16,6 +16,7 @@ Then ``cal = urdfcal.fit(robot, data, urdfcal.FitOptions())`` (see :func:`fit`).
 
 from __future__ import annotations
 
+import importlib
 import os
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field, replace
@@ -35,7 +36,6 @@ from urdfcal.calibrated import (  # the result of fit, re-exported
 )
 from urdfcal.data.measurements import Measurements, check_column_names
 from urdfcal.data.measurements import read_measurements as _read_csv
-from urdfcal.data.tree_data import TreeData, read_tree_measurements  # several tips, re-exported
 from urdfcal.errors import MeasurementError, UrdfError
 from urdfcal.identify.calibrate import (  # the choices of --method, --model, --compliance
     COMPLIANCE,
@@ -45,16 +45,26 @@ from urdfcal.identify.calibrate import (  # the choices of --method, --model, --
     verify_urdf,
 )
 from urdfcal.identify.prior import Prior
-from urdfcal.identify.tree_calibrated import TreeCalibrated, fit_tree, load_tree_robot
 from urdfcal.model.cpc import CpcModel, urdf_from_cpc
 from urdfcal.model.frames import IDENTITY, base_warnings, read_world_T_base
 from urdfcal.output import StrPath
 from urdfcal.report.report import build_report
-from urdfcal.report.tree_report import check_tree
 from urdfcal.robot.chain import Chain, load_chain
 from urdfcal.robot.document import UrdfDocument, parse_document, read_document
 from urdfcal.robot.export import edit_urdf
-from urdfcal.simulate.tree_simulation import TreeSimulation, simulate_tree
+
+#: Several tips in one fit (README: Several tips in one fit): each name's module, imported
+#: on first use (a single chain's fit never loads them).
+_TREE_API = {
+    "TreeData": "urdfcal.data.tree_data",
+    "read_tree_measurements": "urdfcal.data.tree_data",
+    "TreeCalibrated": "urdfcal.identify.tree_calibrated",
+    "fit_tree": "urdfcal.identify.tree_calibrated",
+    "load_tree_robot": "urdfcal.identify.tree_calibrated",
+    "check_tree": "urdfcal.report.tree_report",
+    "TreeSimulation": "urdfcal.simulate.tree_simulation",
+    "simulate_tree": "urdfcal.simulate.tree_simulation",
+}
 
 __all__ = [
     "COMPLIANCE",
@@ -64,21 +74,21 @@ __all__ = [
     "FitOptions",
     "Outputs",
     "Robot",
-    "TreeCalibrated",
-    "TreeData",
-    "TreeSimulation",
     "Written",
     "compensation_urdf_path",
     "default_output",
-    "check_tree",
     "fit",
-    "fit_tree",
     "load_robot",
-    "load_tree_robot",
     "read_measurements",
-    "read_tree_measurements",
-    "simulate_tree",
 ]
+
+
+def __getattr__(name: str):
+    """The tree API's names (:data:`_TREE_API`), imported when first asked for."""
+    module = _TREE_API.get(name)
+    if module is None:
+        raise AttributeError(f"module 'urdfcal.api' has no attribute {name!r}")
+    return getattr(importlib.import_module(module), name)
 
 
 @dataclass(frozen=True, eq=False)

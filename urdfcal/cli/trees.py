@@ -100,7 +100,9 @@ def run_fit(args: argparse.Namespace) -> int:
     measured = read_tree_measurements(
         args.data, tree, angle_unit=args.angle_unit, length_unit=args.length_unit
     )
-    sigma_mm = args.sigma_mm if not isinstance(args.sigma_mm, tuple) else None
+    if isinstance(args.sigma_mm, tuple):
+        raise MeasurementError("--sigma-mm takes one value (the tracker's) with several --tip")
+    sigma_mm = args.sigma_mm
     cal = fit_tree(
         tree,
         measured,
