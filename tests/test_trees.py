@@ -17,7 +17,7 @@ from urdfcal.api import (
     simulate_tree,
 )
 from urdfcal.cli import main
-from urdfcal.data.measurements import Measurements
+from urdfcal.data.measurements import Measurements, write_measurements
 from urdfcal.errors import IdentificationError, MeasurementError, UrdfError
 from urdfcal.robot.tree import load_tree
 from urdfcal.simulate.tree_simulation import reload_tree
@@ -68,12 +68,17 @@ def test_noise_free_tree_is_recovered_through_both_chains(position_only):
         assert entry["export_check"]["max_position_mm"] < 1e-6
 
 
-def test_without_a_shared_joint_each_arm_has_its_own_base():
-    tree = load_tree(str(URDF), "chest_link", TIPS)
-    assert tree.trunk == 0 and tree.split_link == "chest_link"
+@pytest.mark.parametrize(("base", "shared"), [("chest_link", 0), ("torso_lift_link", 1)])
+def test_a_revolute_trunk_or_none(base, shared):
+    tree = load_tree(str(URDF), base, TIPS)
+    assert tree.trunk == shared
     sim = simulate_tree(tree, rows=60, test=0, seed=1, noise_mm=0.0, noise_deg=0.0)
     cal = fit_tree(tree, sim.measured)
-    assert {"base@left_tool.x", "base@right_tool.x"} <= set(cal.fit.names)
+    if not shared:  # each arm has its own base
+        assert {"base@left_tool.x", "base@right_tool.x"} <= set(cal.fit.names)
+    else:  # the second arm's mount on the yaw is free in all six directions
+        assert "torso_yaw@right_tool.rot_z" in cal.fit.names
+        assert "torso_yaw@left_tool.rot_z" not in cal.fit.names
     written = reload_tree(cal.export.text, tree)
     rng = np.random.default_rng(2)
     for k, chain in enumerate(tree.chains):
@@ -170,6 +175,35 @@ def test_a_joint_that_never_moves_is_named():
     )
     with pytest.raises(IdentificationError, match="right_j1 never move"):
         fit_tree(tree, frozen)
+
+
+def test_a_tip_point_on_the_last_axis_is_named():
+    tree = load_tree(str(URDF), None, ("left_link5", "right_link5"))
+    sim = simulate_tree(tree, rows=60, test=0, seed=5, noise_mm=0.0, position_only=True)
+    with pytest.raises(IdentificationError, match="lies on its last joint's axis"):
+        fit_tree(tree, sim.measured)
+
+
+def test_cli_known_base_identity(tmp_path):
+    tree = load_tree(str(URDF), None, TIPS)
+    sim = simulate_tree(tree, rows=50, test=0, seed=6, noise_mm=0.0, noise_deg=0.0)
+    data = sim.measured.data
+    base_frame = np.linalg.inv(sim.truth.world_T_base) @ data.poses  # rows in base coordinates
+    moved = TreeData(
+        Measurements.of_rows(tree.joints, data.q, poses=base_frame, split=data.split),
+        sim.measured.tip,
+    )
+    csv = tmp_path / "d.csv"
+    tips = np.asarray(TIPS)[moved.tip]
+    csv.write_text(write_measurements(csv, moved.data, extra_columns={"tip": tips}))
+    out = tmp_path / "c.urdf"
+    argv = ["fit", str(URDF), str(csv), "--tip", TIPS[0], "--tip", TIPS[1], "-o", str(out)]
+    assert main([*argv, "--world-T-base", "identity", "--quiet"]) == 0
+    written = reload_tree(out.read_bytes(), tree)
+    q = sim.measured.of_tip(tree, 1).q
+    got = written.chains[1].fk(q)  # no world_T_base: joint 1's origin holds it
+    want = np.linalg.inv(sim.truth.world_T_base) @ sim.truth.world_T_tip(1, q)
+    assert np.max(np.abs(got - want)) < 1e-9
 
 
 def test_rows_of_another_tip_and_bad_trees_are_refused(tmp_path):

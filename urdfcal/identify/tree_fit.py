@@ -173,12 +173,20 @@ def _check_rank(tree, layout, observations, theta, sigma, data) -> None:
         return
     groups = null_space_groups(ident.null, layout.names)
     still = _still_joints(tree, data)
+    before = {c.names[i]: c.names[i - 1] for c in tree.chains for i in range(1, c.n)}
+    on_axis = [c.tip for c in tree.chains if not c.tool_joints and not c.joints[-1].prismatic]
+    position = data[0].poses is None
 
     def hint(names: list[str]) -> str:
         owners = {name.rsplit(".", 1)[0].split("@")[0] for name in names}
-        near = sorted(owners & still)
+        near = sorted(j for j in still if j in owners or before.get(j) in owners)
         if near:
             return f"{', '.join(near)} never move(s) in these rows: measure poses that move it"
+        if position and on_axis:
+            return (
+                f"the measured point of {', '.join(on_axis)} lies on its last joint's axis, "
+                "which therefore cannot be seen: measure full poses or a point off that axis"
+            )
         return "measure poses that move these joints over wider ranges and in more combinations"
 
     sentences = describe_groups(groups, hint)
