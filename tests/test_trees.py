@@ -234,3 +234,18 @@ def test_the_ready_measurement_file_fits():
     for tip in TIPS:
         assert cal.report["tips"][tip]["test"]["position_rms_mm"] < 0.2
     assert 0.03 < cal.report["sigma"]["position_mm"] < 0.09  # U[±0.1 mm]: std 0.058
+
+
+def test_an_outlier_row_is_listed_under_its_tip():
+    tree = load_tree(str(URDF), None, TIPS)
+    sim = simulate_tree(tree, rows=60, test=0, seed=8)
+    data = sim.measured.data
+    poses = data.poses.copy()
+    row = int(np.flatnonzero(sim.measured.tip == 1)[3])
+    poses[row, :3, 3] += 0.005  # 5 mm off, against 0.1 mm noise
+    bad = TreeData(
+        Measurements.of_rows(tree.joints, data.q, poses=poses, split=data.split), sim.measured.tip
+    )
+    report = fit_tree(tree, bad).report
+    assert [o["line"] for o in report["tips"]["right_tool"]["outliers"]] == [data.lines[row]]
+    assert report["tips"]["left_tool"]["outliers"] == []

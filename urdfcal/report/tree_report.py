@@ -73,6 +73,20 @@ def _corrections(tree: Tree, export: TreeExport) -> dict[str, dict]:
     return out
 
 
+#: Train rows whose normalised residual sqrt(χ²/dof) exceeds this are listed per tip.
+OUTLIER_THRESHOLD = 3.0
+
+
+def _outliers(fit: TreeFit, k: int, lines: np.ndarray) -> list[dict]:
+    """Tip k's train rows (their file ``lines``) whose residual, in noise stds, has
+    sqrt(χ²/dof) above OUTLIER_THRESHOLD: listed, never dropped."""
+    residuals = fit.residuals[k]
+    scale = np.repeat(np.asarray(fit.sigma), 3)[: residuals.shape[1]]
+    normalised = np.sqrt(np.mean((residuals / scale) ** 2, axis=1))
+    rows = np.flatnonzero(normalised > OUTLIER_THRESHOLD)
+    return [{"line": int(lines[r]), "normalised": float(normalised[r])} for r in rows]
+
+
 def _parameters(fit: TreeFit, names: list[str]) -> dict[str, dict]:
     """The named parameters' values and stds (mm for lengths, deg for angles)."""
     out = {}
@@ -101,6 +115,7 @@ def tree_report(tree: Tree, fit: TreeFit, export: TreeExport, train, test, sourc
             "test": residual_summary(model, test[k]),
             "corrections": {name: corrections[name] for name in joints if name in corrections},
             "parameters": _parameters(fit, owned),
+            "outliers": _outliers(fit, k, train[k].lines),
             "export_check": {
                 "max_position_mm": export.check[tip][0] * 1000.0,
                 "max_rotation_deg": float(np.degrees(export.check[tip][1])),
