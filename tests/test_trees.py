@@ -212,6 +212,9 @@ def test_rows_of_another_tip_and_bad_trees_are_refused(tmp_path):
     tree = load_tree(str(URDF), None, TIPS)
     with pytest.raises(MeasurementError, match="tip 'right_toool' is not one of"):
         read_tree_measurements(data, tree)
+    data.write_text(data.read_text().replace(",tip\n", ",tool\n", 1))
+    with pytest.raises(MeasurementError, match="no 'tip' column; with several --tip"):
+        read_tree_measurements(data, tree)
     with pytest.raises(UrdfError, match="lies on the chain"):
         load_tree(str(URDF), None, ("left_tool", "left_link3"))
     with pytest.raises(UrdfError, match="given twice"):
@@ -249,3 +252,17 @@ def test_an_outlier_row_is_listed_under_its_tip():
     report = fit_tree(tree, bad).report
     assert [o["line"] for o in report["tips"]["right_tool"]["outliers"]] == [data.lines[row]]
     assert report["tips"]["left_tool"]["outliers"] == []
+
+
+@pytest.mark.slow
+def test_with_noise_the_tree_fit_is_within_5_percent_of_the_reference():
+    """scripts/tree_efficiency.py on three seeds of its middle noise level."""
+    import importlib.util
+
+    path = URDF.parents[2] / "scripts" / "tree_efficiency.py"
+    spec = importlib.util.spec_from_file_location("tree_efficiency", path)
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    script.LEVELS = ((0.05, 0.1),)
+    (row,) = script.run(3)
+    assert row[-1] < 1.05, row

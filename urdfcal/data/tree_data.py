@@ -53,9 +53,21 @@ def read_tree_measurements(
     """Read a tree's measurements CSV (see the module docstring); its warnings are in
     ``.data.warnings``. Raises :class:`MeasurementError` (a row naming another tip, a
     tip without train rows, targets or contact columns)."""
-    data, warnings = _read_csv(
-        path, tree.joints, angle_unit=angle_unit, length_unit=length_unit, group_column=TIP_COLUMN
-    )
+    try:
+        data, warnings = _read_csv(
+            path,
+            tree.joints,
+            angle_unit=angle_unit,
+            length_unit=length_unit,
+            group_column=TIP_COLUMN,
+        )
+    except MeasurementError as err:
+        if "for --group-column" not in str(err):
+            raise
+        raise MeasurementError(
+            f"{os.fspath(path)}: no '{TIP_COLUMN}' column; with several --tip links each row "
+            f"names the tip link it measures in a '{TIP_COLUMN}' column"
+        ) from None
     if data.kind not in ("pose", "position"):
         raise MeasurementError(
             f"{os.fspath(path)}: several tips fit full poses or the x, y, z of each tip, not "

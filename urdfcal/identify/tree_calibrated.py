@@ -36,19 +36,27 @@ def load_tree_robot(
     tips: Iterable[str],
     *,
     xacro: bool = False,
-    package_dirs: Mapping[str, StrPath] = (),  # type: ignore[assignment]
-    xacro_args: Mapping[str, str] = (),  # type: ignore[assignment]
+    package_dirs: Mapping[str, StrPath] | None = None,
+    xacro_args: Mapping[str, str] | None = None,
     xacro_env: bool = False,
 ) -> Tree:
     """The tree of ``tips`` below ``base`` (default: the root link) of a URDF (or xacro,
     as :func:`urdfcal.load_robot` reads it). Raises :class:`UrdfError`."""
-    packages = {name: Path(folder) for name, folder in dict(package_dirs).items()}
+    packages = {name: Path(folder) for name, folder in (package_dirs or {}).items()}
     document = read_document(
-        Path(path), packages=packages, xacro_args=dict(xacro_args), xacro=xacro, xacro_env=xacro_env
+        Path(path),
+        packages=packages,
+        xacro_args=dict(xacro_args or {}),
+        xacro=xacro,
+        xacro_env=xacro_env,
     )
     tree = load_tree(document, base, tuple(tips))
-    names = tree.joint_names
-    check_column_names([*names, TIP_COLUMN], document.path.name)
+    check_column_names(tree.joint_names, document.path.name)
+    if TIP_COLUMN in tree.joint_names:
+        raise UrdfError(
+            f"{document.path.name}: joint '{TIP_COLUMN}' has the name of the measurements "
+            "CSV's tip column; rename it to fit several tips"
+        )
     return tree
 
 
