@@ -19,6 +19,7 @@ from urdfcal.api import (
 from urdfcal.cli import main
 from urdfcal.data.measurements import Measurements, write_measurements
 from urdfcal.errors import IdentificationError, MeasurementError, UrdfError
+from urdfcal.identify.prior import Prior
 from urdfcal.robot.tree import load_tree
 from urdfcal.simulate.tree_simulation import reload_tree
 
@@ -148,6 +149,10 @@ def test_cli_simulate_fit_check(tmp_path, capsys):
     assert main(["check", str(out), str(data), "--tip", TIPS[0], "--tip", TIPS[1]]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert any(line.startswith("  right_tool test: 4 rows") for line in lines)
+    argv = ["check", str(out), str(data), "--tip", TIPS[0], "--tip", TIPS[1]]
+    assert main([*argv, "--world-T-base", str(report), "--split", "test"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert "world_T_base from the report" in lines[0] and len(lines) == 3
 
 
 def test_a_tip_never_measured_is_named(tmp_path, capsys):
@@ -163,18 +168,27 @@ def test_a_tip_never_measured_is_named(tmp_path, capsys):
     assert not (tmp_path / "c.urdf").exists()
 
 
-def test_a_joint_that_never_moves_is_named():
+def test_a_joint_that_never_moves_is_named_and_a_prior_holds_it():
     tree = load_tree(str(URDF), None, TIPS)
     sim = simulate_tree(tree, rows=60, test=0, seed=5, noise_mm=0.0, noise_deg=0.0)
-    data = sim.measured.data
-    column = tree.joint_names.index("right_j1")
-    q = data.q.copy()
-    q[:, column] = 0.3
+    data, right = sim.measured.data, sim.measured.tip == 1
+    q, poses = data.q.copy(), data.poses.copy()
+    q[:, tree.joint_names.index("right_j1")] = 0.3
+    poses[right] = sim.truth.world_T_tip(1, q[right][:, tree.columns(1)])
     frozen = TreeData(
-        Measurements.of_rows(tree.joints, q, poses=data.poses, split=data.split), sim.measured.tip
+        Measurements.of_rows(tree.joints, q, poses=poses, split=data.split), sim.measured.tip
     )
     with pytest.raises(IdentificationError, match="right_j1 never move"):
         fit_tree(tree, frozen)
+    angle = np.deg2rad(0.5)
+    prior = Prior(length_m=0.002, angle_rad=angle, zero_rad=angle)
+    cal = fit_tree(tree, frozen, sigma_mm=0.01, sigma_deg=0.001, prior=prior)
+    assert cal.fit.rank == len(cal.fit.names)
+    assert cal.report["prior"] == {"length_mm": 2.0, "angle_deg": 0.5}
+    assert cal.report["tips"]["right_tool"]["train"]["position_rms_mm"] < 1e-3
+    std = dict(zip(cal.fit.names, cal.fit.std, strict=True))
+    assert 0.2 * angle < std["right_j1.rot_x"] <= angle  # held by the prior, not the rows
+    assert std["left_j1.rot_x"] < 0.01 * angle  # the left arm's rows determine it
 
 
 def test_a_tip_point_on_the_last_axis_is_named():

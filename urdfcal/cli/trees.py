@@ -21,8 +21,6 @@ _FIT_UNSUPPORTED = (
     ("method", "auto"),
     ("measured_frame", "tip"),
     ("model", "auto"),
-    ("prior_mm", None),
-    ("prior_deg", None),
     ("free", []),
     ("fix", []),
     ("compliance", "auto"),
@@ -109,6 +107,7 @@ def run_fit(args: argparse.Namespace) -> int:
         world_T_base=known,
         sigma_mm=sigma_mm,
         sigma_deg=args.sigma_deg,
+        prior=api.FitOptions(prior_mm=args.prior_mm, prior_deg=args.prior_deg).prior(),
         source=args.urdf,
     )
     written = cal.write(

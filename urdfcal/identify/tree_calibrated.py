@@ -19,6 +19,7 @@ import numpy as np
 from urdfcal.data.measurements import check_column_names
 from urdfcal.data.tree_data import TIP_COLUMN, TreeData
 from urdfcal.errors import UrdfError
+from urdfcal.identify.prior import Prior
 from urdfcal.identify.tree_export import TreeExport, export_tree
 from urdfcal.identify.tree_fit import TreeFit
 from urdfcal.identify.tree_fit import fit_tree as _fit_tree
@@ -114,12 +115,15 @@ def fit_tree(
     world_T_base: np.ndarray | None = None,
     sigma_mm: float | None = None,
     sigma_deg: float | None = None,
+    prior: Prior | None = None,
     source: str = "",
 ) -> TreeCalibrated:
     """Fit every tip's train rows in one least squares, write the corrected URDF bytes
     (checked by FK on every chain at all rows) and the report; nothing is written to disk.
     A known ``world_T_base`` (4, 4; "identity" data) is kept and joint 1's origin is then
-    calibrated. Raises :class:`IdentificationError` naming what the rows cannot tell apart.
+    calibrated; ``prior``: a Gaussian prior on the link parameters (``--prior-mm``,
+    ``--prior-deg``). Raises :class:`IdentificationError` naming what the rows cannot tell
+    apart.
     """
     train = [measured.of_tip(tree, k) for k in range(len(tree.tips))]
     warnings = list(measured.data.warnings)
@@ -127,7 +131,9 @@ def fit_tree(
     if sigma_deg is not None and not pose:
         warnings.append("--sigma-deg is not used: position data have no orientation")
         sigma_deg = None
-    fit = _fit_tree(tree, train, world_T_base=world_T_base, sigma_mm=sigma_mm, sigma_deg=sigma_deg)
+    fit = _fit_tree(
+        tree, train, world_T_base=world_T_base, sigma_mm=sigma_mm, sigma_deg=sigma_deg, prior=prior
+    )
     every = [measured.of_tip(tree, k, None) for k in range(len(tree.tips))]
     export = export_tree(
         tree, fit.models, [d.q for d in every], pose=pose, world_T_base=world_T_base
@@ -136,6 +142,14 @@ def fit_tree(
     report = tree_report(tree, fit, export, train, test, source or str(tree.document.path))
     report["inputs"]["data"] = measured.data.path
     report["data"] = {"warnings": list(warnings)}
+    report["prior"] = None
+    if prior is not None and prior.active:
+        report["prior"] = {"length_mm": _scaled(prior.length_m, 1000.0)}
+        report["prior"]["angle_deg"] = _scaled(prior.angle_rad, float(np.degrees(1.0)))
     return TreeCalibrated(
         tree, source or str(tree.document.path), fit, export, report, tuple(warnings)
     )
+
+
+def _scaled(value: float | None, factor: float) -> float | None:
+    return None if value is None else float(value * factor)

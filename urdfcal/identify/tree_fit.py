@@ -5,9 +5,11 @@ The start is the nominal URDF with world_T_base registered in closed form on all
 rows (the SVD fit of tip poses, Kabsch for tip positions). The stds of the noise groups
 (position, m; orientation, rad) are the instrument's, the same for every tip: given, or
 estimated by variance components (:func:`urdfcal.identify.noise.variance_components`)
-between fits, as a single chain's refinement does. Rank and the unobservable
-combinations come from :mod:`urdfcal.identify.identifiability`; the covariance is
-``(JᵀJ)⁻¹`` of the whitened Jacobian at the solution.
+between fits, as a single chain's refinement does. A :class:`~urdfcal.identify.prior.Prior`
+(``--prior-mm``, ``--prior-deg``) adds its rows ``θ / std`` for the link parameters (the
+base has none), as a single chain's MAP fit does. Rank and the unobservable combinations
+come from :mod:`urdfcal.identify.identifiability`; the covariance is ``(JᵀJ)⁻¹`` of the
+whitened Jacobian (with the prior's rows) at the solution.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from urdfcal.identify.identifiability import analyse_jacobian, describe_groups, 
 from urdfcal.identify.jacobian import Observations, noise_group_names
 from urdfcal.identify.noise import GroupStats, variance_components
 from urdfcal.identify.parameters import rotvecs
+from urdfcal.identify.prior import Prior
 from urdfcal.identify.registration import base_from_tip_points, base_from_tip_poses
 from urdfcal.identify.tree_layout import TreeLayout, tree_models
 from urdfcal.model.cpc import CpcModel
@@ -85,10 +88,12 @@ def fit_tree(
     world_T_base: np.ndarray | None = None,
     sigma_mm: float | None = None,
     sigma_deg: float | None = None,
+    prior: Prior | None = None,
 ) -> TreeFit:
     """Fit every joint of the tree to ``data[k]``, chain k's rows (pose or plain tip
     position :class:`~urdfcal.data.measurements.Measurements`, q in chain k's joint order).
-    A known ``world_T_base`` (4, 4) is the start's; otherwise it is registered. Raises
+    A known ``world_T_base`` (4, 4) is the start's; otherwise it is registered; ``prior``:
+    a Gaussian prior on the link parameters' departures from nominal. Raises
     :class:`IdentificationError` naming the combinations the data cannot tell apart."""
     pose = data[0].poses is not None
     base = register_base(tree, data) if world_T_base is None else world_T_base
@@ -108,44 +113,71 @@ def fit_tree(
         raise IdentificationError(
             f"{count} residuals for {layout.size} parameters: measure more rows of every tip"
         )
+    root = None if prior is None or not prior.active else layout.prior_root(prior)
+    problem = _Problem(layout, observations, root)
     with one_thread():
-        return _fit(tree, layout, observations, data, sigma, estimate, names, base)
+        return _fit(tree, problem, data, sigma, estimate, names, base)
 
 
-def _fit(tree, layout, observations, data, sigma, estimate, names, base) -> TreeFit:
+@dataclass(frozen=True)
+class _Problem:
+    """The stacked rows of all tips and, with a prior, its rows: ``root`` (P,) holds
+    1/std of each parameter's prior (0: none)."""
+
+    layout: TreeLayout
+    observations: list[Observations]
+    root: np.ndarray | None
+
+    def prior_rows(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The prior's residuals root·θ and Jacobian diag(root), on its parameters."""
+        rows = np.flatnonzero(self.root) if self.root is not None else np.zeros(0, int)
+        Jp = np.zeros((len(rows), self.layout.size))
+        Jp[np.arange(len(rows)), rows] = self.root[rows] if len(rows) else 0.0
+        return (self.root[rows] * theta[rows] if len(rows) else np.zeros(0)), Jp
+
+    def evaluate(self, theta: np.ndarray, sigma: np.ndarray, jacobian: bool = True):
+        """Normalised residuals of the rows, then the prior's, (and their Jacobian)."""
+        zp, Jp = self.prior_rows(theta)
+        out = self.layout.evaluate(self.observations, theta, sigma, jacobian=jacobian)
+        if not jacobian:
+            return np.concatenate([out, zp])
+        return np.concatenate([out[0], zp]), np.vstack([out[1], Jp])
+
+
+def _fit(tree, problem: _Problem, data, sigma, estimate, names, base) -> TreeFit:
     """:func:`fit_tree` from the registered start: fit, re-estimate the stds, repeat."""
+    layout, observations = problem.layout, problem.observations
     theta = np.zeros(layout.size)
-    _check_rank(tree, layout, observations, theta, sigma, data)
+    _check_rank(tree, problem, theta, sigma, data)
     groups = layout.groups(observations)
     converged, rounds = False, 0
     while rounds < MAX_ROUNDS:
         rounds += 1
-        theta = _solve(layout, observations, theta, sigma)
+        theta = _solve(problem, theta, sigma)
         if not any(estimate):
             converged = True
             break
         z, J = layout.evaluate(observations, theta, sigma)
-        factors = variance_components(GroupStats.of(J, z, groups, "linear"), estimate, sigma, names)
+        stats = GroupStats.of(J, z, groups, "linear", prior=problem.prior_rows(theta)[::-1])
+        factors = variance_components(stats, estimate, sigma, names)
         sigma = sigma * factors
         if np.max(np.abs(factors - 1.0)) < SIGMA_TOLERANCE:
             converged = True
             break
-    return _result(tree, layout, observations, theta, sigma, base, any(estimate), rounds, converged)
+    return _result(tree, problem, theta, sigma, base, any(estimate), rounds, converged)
 
 
-def _solve(
-    layout: TreeLayout, observations: list[Observations], theta: np.ndarray, sigma: np.ndarray
-) -> np.ndarray:
+def _solve(problem: _Problem, theta: np.ndarray, sigma: np.ndarray) -> np.ndarray:
     """θ minimising the squared normalised residuals from θ: Levenberg-Marquardt on the
     normal equations (the column-scaled damping of Moré), to machine precision."""
     damping, rejected = 1e-3, 0
-    z, J = layout.evaluate(observations, theta, sigma)
+    z, J = problem.evaluate(theta, sigma)
     cost = float(z @ z)
     for _ in range(MAX_STEPS):
         N, g = J.T @ J, J.T @ z
         scale = np.maximum(np.diag(N), 1e-300)
         step = -np.linalg.solve(N + damping * np.diag(scale), g)
-        z_new = layout.evaluate(observations, theta + step, sigma, jacobian=False)
+        z_new = problem.evaluate(theta + step, sigma, jacobian=False)
         new_cost = float(z_new @ z_new)
         if new_cost > cost:
             damping, rejected = damping * 10.0, rejected + 1
@@ -159,15 +191,16 @@ def _solve(
         cost = new_cost
         if done:
             break
-        z, J = layout.evaluate(observations, theta, sigma)
+        z, J = problem.evaluate(theta, sigma)
         damping = max(damping / 10.0, 1e-12)
     return theta
 
 
-def _check_rank(tree, layout, observations, theta, sigma, data) -> None:
-    """Raise IdentificationError naming the parameter combinations that the rows cannot
-    determine (with the joints that never move)."""
-    _, J = layout.evaluate(observations, theta, sigma)
+def _check_rank(tree, problem: _Problem, theta, sigma, data) -> None:
+    """Raise IdentificationError naming the parameter combinations that the rows (and the
+    prior) cannot determine (with the joints that never move)."""
+    layout = problem.layout
+    _, J = problem.evaluate(theta, sigma)
     ident = analyse_jacobian(J)
     if ident.rank == layout.size:
         return
@@ -205,9 +238,10 @@ def _still_joints(tree: Tree, data: list) -> set[str]:
     return {name for name, moves in moving.items() if not moves}
 
 
-def _result(tree, layout, observations, theta, sigma, base, estimated, rounds, converged):
+def _result(tree, problem: _Problem, theta, sigma, base, estimated, rounds, converged):
     """The TreeFit at θ: covariance from the whitened Jacobian, residuals per chain."""
-    _, J = layout.evaluate(observations, theta, sigma)
+    layout, observations = problem.layout, problem.observations
+    _, J = problem.evaluate(theta, sigma)
     ident = analyse_jacobian(J)
     covariance = ident.whitened @ ident.whitened.T
     models = layout.models(theta)

@@ -29,6 +29,7 @@ from urdfcal.identify.parameters import (
     fixed_tip_origin,
     target_basis,
 )
+from urdfcal.identify.prior import Prior
 from urdfcal.model.cpc import CpcModel
 from urdfcal.robot.tree import Tree
 
@@ -119,6 +120,14 @@ class TreeLayout:
             layouts.append(layout)
             columns.append(np.array([names.index(name) for name in own], dtype=int))
         return cls(tree.tips, tuple(layouts), tuple(columns), tuple(names))
+
+    def prior_root(self, prior: Prior) -> np.ndarray:
+        """(P,) 1/std of the prior on each parameter (0: none; the bases, the tip points)."""
+        root = np.zeros(self.size)
+        for layout, cols in zip(self.layouts, self.columns, strict=True):
+            precision = prior.precisions(layout.blocks, layout.model)
+            root[cols[: layout.n_xi]] = np.sqrt(precision)
+        return root
 
     def models(self, theta: np.ndarray) -> list[CpcModel]:
         """Every chain's model at θ, a plain tip point moved into its tool link Vn."""
