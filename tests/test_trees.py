@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 from pathlib import Path
 
@@ -27,6 +28,12 @@ URDF = FIXTURES / "dual_arm.urdf"
 TIPS = ("left_tool", "right_tool")
 
 
+@functools.cache
+def _tree(base: str | None = None):
+    """The two-arm tree below ``base``, read once (a Tree is immutable)."""
+    return load_tree(str(URDF), base, TIPS)
+
+
 def _largest_error(tree, cal, truth, rng) -> tuple[float, float]:
     """Largest position (m) and rotation-matrix entry error of the written URDF's FK,
     placed by its world_T_base, against the truth, over random configurations of both
@@ -45,7 +52,7 @@ def _largest_error(tree, cal, truth, rng) -> tuple[float, float]:
 
 @pytest.mark.parametrize("position_only", [False, True])
 def test_noise_free_tree_is_recovered_through_both_chains(position_only):
-    tree = load_tree(str(URDF), None, TIPS)
+    tree = _tree()
     sim = simulate_tree(
         tree, rows=70, test=10, seed=3, noise_mm=0.0, noise_deg=0.0, position_only=position_only
     )
@@ -71,7 +78,7 @@ def test_noise_free_tree_is_recovered_through_both_chains(position_only):
 
 @pytest.mark.parametrize(("base", "shared"), [("chest_link", 0), ("torso_lift_link", 1)])
 def test_a_revolute_trunk_or_none(base, shared):
-    tree = load_tree(str(URDF), base, TIPS)
+    tree = _tree(base)
     assert tree.trunk == shared
     sim = simulate_tree(tree, rows=60, test=0, seed=1, noise_mm=0.0, noise_deg=0.0)
     cal = fit_tree(tree, sim.measured)
@@ -89,7 +96,7 @@ def test_a_revolute_trunk_or_none(base, shared):
 
 
 def test_known_base_calibrates_the_first_joint():
-    tree = load_tree(str(URDF), None, TIPS)
+    tree = _tree()
     sim = simulate_tree(tree, rows=60, test=0, seed=2, noise_mm=0.0, noise_deg=0.0)
     base = sim.truth.world_T_base
     cal = fit_tree(tree, sim.measured, world_T_base=base)
@@ -102,7 +109,7 @@ def test_known_base_calibrates_the_first_joint():
 
 
 def test_check_scores_each_tip_and_the_truth_fits_to_the_noise():
-    tree = load_tree(str(URDF), None, TIPS)
+    tree = _tree()
     sim = simulate_tree(tree, rows=40, test=8, seed=4, noise_mm=0.0, noise_deg=0.0)
     truth = reload_tree(sim.true_urdf(), tree)
     result = check_tree(truth, sim.measured)
@@ -169,7 +176,7 @@ def test_a_tip_never_measured_is_named(tmp_path, capsys):
 
 
 def test_a_joint_that_never_moves_is_named_and_a_prior_holds_it():
-    tree = load_tree(str(URDF), None, TIPS)
+    tree = _tree()
     sim = simulate_tree(tree, rows=60, test=0, seed=5, noise_mm=0.0, noise_deg=0.0)
     data, right = sim.measured.data, sim.measured.tip == 1
     q, poses = data.q.copy(), data.poses.copy()
@@ -199,7 +206,7 @@ def test_a_tip_point_on_the_last_axis_is_named():
 
 
 def test_cli_known_base_identity(tmp_path):
-    tree = load_tree(str(URDF), None, TIPS)
+    tree = _tree()
     sim = simulate_tree(tree, rows=50, test=0, seed=6, noise_mm=0.0, noise_deg=0.0)
     data = sim.measured.data
     base_frame = np.linalg.inv(sim.truth.world_T_base) @ data.poses  # rows in base coordinates
@@ -223,7 +230,7 @@ def test_cli_known_base_identity(tmp_path):
 def test_rows_of_another_tip_and_bad_trees_are_refused(tmp_path):
     data = _write(tmp_path, "--random", "20", "--test", "0")
     data.write_text(data.read_text().replace(",right_tool\n", ",right_toool\n", 1))
-    tree = load_tree(str(URDF), None, TIPS)
+    tree = _tree()
     with pytest.raises(MeasurementError, match="tip 'right_toool' is not one of"):
         read_tree_measurements(data, tree)
     data.write_text(data.read_text().replace(",tip\n", ",tool\n", 1))
@@ -245,7 +252,7 @@ def test_several_tips_are_refused_where_not_supported(tmp_path, capsys):
 
 
 def test_the_ready_measurement_file_fits():
-    tree = load_tree(str(URDF), None, TIPS)
+    tree = _tree()
     measured = read_tree_measurements(FIXTURES / "dual_arm.csv", tree)
     cal = fit_tree(tree, measured)
     for tip in TIPS:
@@ -254,7 +261,7 @@ def test_the_ready_measurement_file_fits():
 
 
 def test_an_outlier_row_is_listed_under_its_tip():
-    tree = load_tree(str(URDF), None, TIPS)
+    tree = _tree()
     sim = simulate_tree(tree, rows=60, test=0, seed=8)
     data = sim.measured.data
     poses = data.poses.copy()
