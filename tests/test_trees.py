@@ -287,3 +287,15 @@ def test_with_noise_the_tree_fit_is_within_5_percent_of_the_reference():
     script.LEVELS = ((0.05, 0.1),)
     (row,) = script.run(3)
     assert row[-1] < 1.05, row
+
+
+def test_outputs_are_checked_before_anything_is_written(tmp_path, capsys):
+    data = _write(tmp_path, "--random", "40", "--test", "0")
+    out = tmp_path / "c.urdf"
+    argv = ["fit", str(URDF), str(data), "--tip", TIPS[0], "--tip", TIPS[1], "-o", str(out)]
+    assert main([*argv, "--report", str(out)]) == 2
+    assert "same path" in capsys.readouterr().err and not out.exists()
+    (tmp_path / "r.json").write_text("keep")
+    assert main([*argv, "--report", str(tmp_path / "r.json")]) == 2
+    assert "exists" in capsys.readouterr().err and not out.exists()
+    assert (tmp_path / "r.json").read_text() == "keep"
