@@ -299,3 +299,19 @@ def test_outputs_are_checked_before_anything_is_written(tmp_path, capsys):
     assert main([*argv, "--report", str(tmp_path / "r.json")]) == 2
     assert "exists" in capsys.readouterr().err and not out.exists()
     assert (tmp_path / "r.json").read_text() == "keep"
+
+
+def test_units_of_the_written_csv_round_trip(tmp_path):
+    units = ["--angle-unit", "deg", "--length-unit", "mm"]
+    data = _write(tmp_path, "--random", "50", "--test", "0", "--noise-mm", "0", "--noise-deg", "0")
+    deg = tmp_path / "deg.csv"
+    argv = ["simulate", str(URDF), "-o", str(deg), "--tip", TIPS[0], "--tip", TIPS[1]]
+    noise = ["--noise-mm", "0", "--noise-deg", "0"]
+    assert main([*argv, "--random", "50", "--test", "0", *noise, *units]) == 0
+    assert "# units: revolute joints in deg" in deg.read_text()
+    tree = _tree()
+    plain = read_tree_measurements(data, tree)
+    read = read_tree_measurements(deg, tree, angle_unit="deg", length_unit="mm")
+    assert np.max(np.abs(read.data.q - plain.data.q)) < 1e-12
+    assert np.max(np.abs(read.data.poses - plain.data.poses)) < 1e-12
+    assert main([*argv, "--force", "--mount-mm", "50"]) == 2

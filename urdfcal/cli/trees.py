@@ -45,6 +45,19 @@ _SIMULATE_UNSUPPORTED = (
     ("poses", None),
     ("targets", None),
     ("true_cells", None),
+    ("mount_mm", 80.0),
+    ("mount_deg", 20.0),
+    ("fov_deg", 30.0),
+    ("near_m", 0.2),
+    ("far_m", 1.0),
+    ("planes", None),
+    ("points", None),
+    ("rows", None),
+    ("probe", None),
+    ("plate_size", None),
+    ("sigma_mm", None),
+    ("joint_noise_deg", None),
+    ("joint_noise_mm", None),
 )
 
 
@@ -180,10 +193,12 @@ def run_simulate(args: argparse.Namespace) -> int:
         position_only=args.position_only,
         offset_mm=args.offset_mm,
         tilt_deg=args.tilt_deg,
+        margin=args.margin,
     )
-    atomic_write_text(
-        args.output, simulation.csv_text(args.output), inputs=[args.urdf], force=args.force
+    text = simulation.csv_text(
+        args.output, angle_unit=args.angle_unit, length_unit=args.length_unit
     )
+    atomic_write_text(args.output, text, inputs=[args.urdf], force=args.force)
     print(
         f"wrote {args.output} ({args.random or 60} train + {args.test} test rows, "
         f"split between {', '.join(tree.tips)})"

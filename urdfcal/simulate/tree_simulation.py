@@ -31,11 +31,25 @@ class TreeSimulation:
     measured: TreeData
     comments: tuple[str, ...]
 
-    def csv_text(self, name: StrPath = "<simulated>") -> str:
-        """The measurements CSV: every joint's column, the measurement, split, tip."""
+    def csv_text(
+        self, name: StrPath = "<simulated>", *, angle_unit: str = "rad", length_unit: str = "m"
+    ) -> str:
+        """The measurements CSV: every joint's column, the measurement, split, tip (revolute
+        joints in ``angle_unit``, prismatic joints and positions in ``length_unit``)."""
         tips = np.asarray(self.tree.tips, dtype=object)[self.measured.tip].astype(str)
+        comments = list(self.comments)
+        if (angle_unit, length_unit) != ("rad", "m"):
+            comments.append(
+                f"units: revolute joints in {angle_unit}, prismatic joints and positions in "
+                f"{length_unit} (fit --angle-unit {angle_unit} --length-unit {length_unit})"
+            )
         return write_measurements(
-            name, self.measured.data, comments=self.comments, extra_columns={TIP_COLUMN: tips}
+            name,
+            self.measured.data,
+            comments=comments,
+            angle_unit=angle_unit,
+            length_unit=length_unit,
+            extra_columns={TIP_COLUMN: tips},
         )
 
     def true_urdf(self) -> bytes:
@@ -54,13 +68,15 @@ def simulate_tree(
     position_only: bool = False,
     offset_mm: float = 2.0,
     tilt_deg: float = 0.5,
+    margin: float = 0.05,
 ) -> TreeSimulation:
     """``rows`` train and ``test`` test rows of random configurations, split between the
     tips in turn, of a true tree drawn with ``seed`` (offsets U[±offset_mm], tilts up to
-    ``tilt_deg``), with the tracker's noise; full poses unless ``position_only``."""
+    ``tilt_deg``) inside the joint limits less ``margin`` (a fraction of each range), with
+    the tracker's noise; full poses unless ``position_only``."""
     rng = np.random.default_rng(seed)
     truth = perturb_tree(tree, rng, offset_mm=offset_mm, angle_deg=tilt_deg)
-    q, tip = tree_configs(tree, rows + test, rng)
+    q, tip = tree_configs(tree, rows + test, rng, margin)
     poses = np.zeros((len(q), 4, 4))
     for k in range(len(tree.tips)):
         poses[tip == k] = truth.world_T_tip(k, q[tip == k][:, tree.columns(k)])
