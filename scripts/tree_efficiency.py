@@ -31,7 +31,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from scripts.efficiency import LEVELS, with_twists  # noqa: E402
-from urdfcal.api import fit_tree, simulate_tree  # noqa: E402
+from urdfcal import fit_tree, simulate_tree  # noqa: E402
 from urdfcal.identify.tree_layout import tree_models  # noqa: E402
 from urdfcal.model.spatial import rotvecs_from_rotations  # noqa: E402
 from urdfcal.robot.tree import load_tree  # noqa: E402

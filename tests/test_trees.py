@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from tests.conftest import FIXTURES
-from urdfcal.api import (
+from urdfcal import (
     TreeData,
     check_tree,
     fit_tree,
@@ -18,7 +18,8 @@ from urdfcal.api import (
     simulate_tree,
 )
 from urdfcal.cli import main
-from urdfcal.data.measurements import Measurements, write_measurements
+from urdfcal.data.measurements import Measurements
+from urdfcal.data.writer import write_measurements
 from urdfcal.errors import IdentificationError, MeasurementError, UrdfError
 from urdfcal.identify.prior import Prior
 from urdfcal.robot.tree import load_tree

@@ -61,7 +61,7 @@ _LAZY = {
     "CompensationFile": "urdfcal.robot.compensation",
     "compensate_csv": "urdfcal.robot.compensation",
     "read_compensation": "urdfcal.robot.compensation",
-    "plan_contact": "urdfcal.design.plan",
+    "plan_contact": "urdfcal.design.contact_plan",
     "plan_d_optimal": "urdfcal.design.plan",
     "plan_per_joint": "urdfcal.design.plan",
     "PlanOptions": "urdfcal.planning",
@@ -72,8 +72,17 @@ _LAZY = {
     "SimulateOptions": "urdfcal.simulating",
     "Simulation": "urdfcal.simulating",
     "simulate_measurements": "urdfcal.simulating",
-    "Source": "urdfcal.data.extract",
+    "Source": "urdfcal.data.topics",
     "Thresholds": "urdfcal.data.extract",
+    # several tips in one fit (README: Several tips in one fit)
+    "TreeData": "urdfcal.data.tree_data",
+    "read_tree_measurements": "urdfcal.data.tree_data",
+    "TreeCalibrated": "urdfcal.identify.tree_calibrated",
+    "fit_tree": "urdfcal.identify.tree_calibrated",
+    "load_tree_robot": "urdfcal.identify.tree_calibrated",
+    "check_tree": "urdfcal.report.tree_report",
+    "TreeSimulation": "urdfcal.simulate.tree_simulation",
+    "simulate_tree": "urdfcal.simulate.tree_simulation",
 }
 
 __all__ = [
@@ -94,6 +103,9 @@ __all__ = [
     "Simulation",
     "Source",
     "Thresholds",
+    "TreeCalibrated",
+    "TreeData",
+    "TreeSimulation",
     "Reference",
     "Robot",
     "UrdfError",
@@ -102,11 +114,14 @@ __all__ = [
     "__version__",
     "check",
     "check_poses",
+    "check_tree",
     "compensate_csv",
     "diff_urdfs",
     "extract_measurements",
     "fit",
+    "fit_tree",
     "load_robot",
+    "load_tree_robot",
     "plan_contact",
     "plan_d_optimal",
     "plan_per_joint",
@@ -114,7 +129,9 @@ __all__ = [
     "read_compensation",
     "read_measurements",
     "read_reference",
+    "read_tree_measurements",
     "simulate_measurements",
+    "simulate_tree",
 ]
 
 if TYPE_CHECKING:
@@ -129,13 +146,19 @@ if TYPE_CHECKING:
         read_measurements,
     )
     from urdfcal.checking import CheckResult, Reference, check, read_reference
-    from urdfcal.data.extract import Source, Thresholds
+    from urdfcal.data.extract import Thresholds
     from urdfcal.data.extract import extract as extract_measurements
     from urdfcal.data.measurements import Measurements
-    from urdfcal.design.plan import plan_contact, plan_d_optimal, plan_per_joint
+    from urdfcal.data.topics import Source
+    from urdfcal.data.tree_data import TreeData, read_tree_measurements
+    from urdfcal.design.contact_plan import plan_contact
+    from urdfcal.design.plan import plan_d_optimal, plan_per_joint
     from urdfcal.diffing import diff_urdfs
+    from urdfcal.identify.tree_calibrated import TreeCalibrated, fit_tree, load_tree_robot
     from urdfcal.planning import PlannedPoses, PlanOptions, PoseCheck, check_poses, plan_poses
+    from urdfcal.report.tree_report import check_tree
     from urdfcal.robot.compensation import CompensationFile, compensate_csv, read_compensation
+    from urdfcal.simulate.tree_simulation import TreeSimulation, simulate_tree
     from urdfcal.simulating import SimulateOptions, Simulation, simulate_measurements
 
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from urdfcal.data.measurements import Measurements
-from urdfcal.data.measurements import read_measurements as _read_csv
+from urdfcal.data.reader import read_measurements as _read_csv
 from urdfcal.errors import MeasurementError
 from urdfcal.output import StrPath
 from urdfcal.robot.tree import Tree

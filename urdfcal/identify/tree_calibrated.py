@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from urdfcal.data.measurements import check_column_names
+from urdfcal.data.columns import check_column_names
 from urdfcal.data.tree_data import TIP_COLUMN, TreeData
 from urdfcal.errors import UrdfError
 from urdfcal.identify.prior import Prior

@@ -16,7 +16,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from urdfcal.identify.calibrate import verify_urdf
+from urdfcal.identify.verify import verify_urdf
 from urdfcal.model.cpc import CpcModel, UrdfOrigins, urdf_from_cpc
 from urdfcal.model.spatial import invert_transforms
 from urdfcal.robot.document import parse_document

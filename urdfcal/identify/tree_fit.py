@@ -20,8 +20,9 @@ import numpy as np
 
 from urdfcal.errors import IdentificationError
 from urdfcal.identify.identifiability import analyse_jacobian, describe_groups, null_space_groups
-from urdfcal.identify.jacobian import Observations, noise_group_names
+from urdfcal.identify.jacobian import noise_group_names
 from urdfcal.identify.noise import GroupStats, variance_components
+from urdfcal.identify.observations import Observations
 from urdfcal.identify.parameters import rotvecs
 from urdfcal.identify.prior import Prior
 from urdfcal.identify.registration import base_from_tip_points, base_from_tip_poses

@@ -21,7 +21,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from urdfcal.identify.jacobian import Observations, evaluate
+from urdfcal.identify.jacobian import evaluate
+from urdfcal.identify.observations import Observations
 from urdfcal.identify.parameters import (
     Block,
     Layout,

@@ -17,7 +17,7 @@ import numpy as np
 from urdfcal.data.tree_data import TreeData
 from urdfcal.identify.tree_export import TreeExport
 from urdfcal.identify.tree_fit import TreeFit, register_base
-from urdfcal.model.cpc import origin_changes
+from urdfcal.model.gauge import origin_changes
 from urdfcal.robot.export import format_vector, origin_from_transform
 from urdfcal.robot.overlay import changed_joints, overlay_text
 from urdfcal.robot.tree import Tree

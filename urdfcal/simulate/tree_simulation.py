@@ -13,8 +13,9 @@ from pathlib import Path
 import numpy as np
 
 from urdfcal import __version__
-from urdfcal.data.measurements import Measurements, write_measurements
+from urdfcal.data.measurements import Measurements
 from urdfcal.data.tree_data import TIP_COLUMN, TreeData
+from urdfcal.data.writer import write_measurements
 from urdfcal.output import StrPath
 from urdfcal.robot.document import parse_document
 from urdfcal.robot.tree import Tree, load_tree
