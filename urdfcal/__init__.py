@@ -78,6 +78,15 @@ _LAZY = {
     "CornerExtraction": "urdfcal.data.images",
     "Limits": "urdfcal.data.detect",
     "parse_board": "urdfcal.data.boards",
+    # several tips in one fit (README: Several tips in one fit)
+    "TreeData": "urdfcal.data.tree_data",
+    "read_tree_measurements": "urdfcal.data.tree_data",
+    "TreeCalibrated": "urdfcal.identify.tree_calibrated",
+    "fit_tree": "urdfcal.identify.tree_calibrated",
+    "load_tree_robot": "urdfcal.identify.tree_calibrated",
+    "check_tree": "urdfcal.report.tree_report",
+    "TreeSimulation": "urdfcal.simulate.tree_simulation",
+    "simulate_tree": "urdfcal.simulate.tree_simulation",
 }
 
 __all__ = [
@@ -100,6 +109,9 @@ __all__ = [
     "Simulation",
     "Source",
     "Thresholds",
+    "TreeCalibrated",
+    "TreeData",
+    "TreeSimulation",
     "Reference",
     "Robot",
     "UrdfError",
@@ -108,12 +120,15 @@ __all__ = [
     "__version__",
     "check",
     "check_poses",
+    "check_tree",
     "compensate_csv",
     "diff_urdfs",
     "extract_corners",
     "extract_measurements",
     "fit",
+    "fit_tree",
     "load_robot",
+    "load_tree_robot",
     "parse_board",
     "plan_contact",
     "plan_d_optimal",
@@ -122,7 +137,9 @@ __all__ = [
     "read_compensation",
     "read_measurements",
     "read_reference",
+    "read_tree_measurements",
     "simulate_measurements",
+    "simulate_tree",
 ]
 
 if TYPE_CHECKING:
@@ -144,12 +161,16 @@ if TYPE_CHECKING:
     from urdfcal.data.images import CornerExtraction, extract_corners
     from urdfcal.data.measurements import Measurements
     from urdfcal.data.topics import Source
+    from urdfcal.data.tree_data import TreeData, read_tree_measurements
     from urdfcal.design.contact_plan import plan_contact
     from urdfcal.design.plan import plan_d_optimal, plan_per_joint
     from urdfcal.diffing import diff_urdfs
+    from urdfcal.identify.tree_calibrated import TreeCalibrated, fit_tree, load_tree_robot
     from urdfcal.planning import PlannedPoses, PlanOptions, PoseCheck, check_poses, plan_poses
+    from urdfcal.report.tree_report import check_tree
     from urdfcal.robot.apply_compensation import compensate_csv
     from urdfcal.robot.compensation import CompensationFile, read_compensation
+    from urdfcal.simulate.tree_simulation import TreeSimulation, simulate_tree
     from urdfcal.simulating import SimulateOptions, Simulation, simulate_measurements
 
 

@@ -1,0 +1,155 @@
+"""Several tips in one fit (``urdfcal fit --tip A --tip B``): the fit, its URDF, report
+and overlay, as :func:`urdfcal.api.fit` makes them for one chain.
+
+The rows are read by :func:`urdfcal.data.tree_data.read_tree_measurements`.
+:func:`fit_tree` fits every tip's train rows at once (:mod:`urdfcal.identify.tree_fit`):
+the joints the tips share once, each branch's own. Frames and units as in
+:mod:`urdfcal.api`: rad or m for joints, m for poses; world is the measurement frame.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from urdfcal.data.columns import check_column_names
+from urdfcal.data.tree_data import TIP_COLUMN, TreeData
+from urdfcal.errors import UrdfError
+from urdfcal.identify.prior import Prior
+from urdfcal.identify.tree_export import TreeExport, export_tree
+from urdfcal.identify.tree_fit import TreeFit
+from urdfcal.identify.tree_fit import fit_tree as _fit_tree
+from urdfcal.output import StrPath, atomic_write_bytes, atomic_write_text, check_output_path
+from urdfcal.report.tree_report import tree_overlay, tree_report
+from urdfcal.robot.document import read_document
+from urdfcal.robot.tree import Tree, load_tree
+
+__all__ = ["TreeCalibrated", "fit_tree", "load_tree_robot"]
+
+
+def load_tree_robot(
+    path: StrPath,
+    base: str | None,
+    tips: Iterable[str],
+    *,
+    xacro: bool = False,
+    package_dirs: Mapping[str, StrPath] | None = None,
+    xacro_args: Mapping[str, str] | None = None,
+    xacro_env: bool = False,
+) -> Tree:
+    """The tree of ``tips`` below ``base`` (default: the root link) of a URDF (or xacro,
+    as :func:`urdfcal.load_robot` reads it). Raises :class:`UrdfError`."""
+    packages = {name: Path(folder) for name, folder in (package_dirs or {}).items()}
+    document = read_document(
+        Path(path),
+        packages=packages,
+        xacro_args=dict(xacro_args or {}),
+        xacro=xacro,
+        xacro_env=xacro_env,
+    )
+    tree = load_tree(document, base, tuple(tips))
+    check_column_names(tree.joint_names, document.path.name)
+    if TIP_COLUMN in tree.joint_names:
+        raise UrdfError(
+            f"{document.path.name}: joint '{TIP_COLUMN}' has the name of the measurements "
+            "CSV's tip column; rename it to fit several tips"
+        )
+    return tree
+
+
+@dataclass(frozen=True)
+class TreeCalibrated:
+    """The result of :func:`fit_tree`: the fit, the calibrated URDF (``export.text``,
+    checked by FK on every chain), the report (a JSON-ready dict) and the overlay."""
+
+    tree: Tree
+    source: str
+    fit: TreeFit
+    export: TreeExport
+    report: dict
+    warnings: tuple[str, ...]
+
+    def overlay(self) -> str:
+        """The ``urdfcal`` overlay YAML of every joint the fit changed, on every chain."""
+        return tree_overlay(self.tree, self.export, self.source)
+
+    def write(
+        self,
+        output: StrPath,
+        *,
+        report: StrPath | None = None,
+        overlay: StrPath | None = None,
+        force: bool = False,
+        inputs: Iterable[StrPath] = (),
+    ) -> list[str]:
+        """Write the calibrated URDF (and the JSON report, the overlay YAML) atomically,
+        after every output path is checked; returns the paths written."""
+        from urdfcal.output import strict_json
+
+        sources = [self.source, *inputs]
+        targets = [p for p in (output, report, overlay) if p is not None]
+        for target in targets:
+            check_output_path(target, inputs=sources, force=force)
+        if len({os.path.realpath(os.fspath(t)) for t in targets}) < len(targets):
+            raise UrdfError("two outputs have the same path: give each its own")
+        texts = {}
+        if report is not None:
+            document = dict(self.report, inputs={**self.report["inputs"], "output": str(output)})
+            texts[report] = strict_json(document) + "\n"
+        if overlay is not None:
+            texts[overlay] = self.overlay()
+        atomic_write_bytes(output, self.export.text, inputs=sources, force=force)
+        for target, text in texts.items():
+            atomic_write_text(target, text, inputs=sources, force=force)
+        return [os.fspath(t) for t in targets]
+
+
+def fit_tree(
+    tree: Tree,
+    measured: TreeData,
+    *,
+    world_T_base: np.ndarray | None = None,
+    sigma_mm: float | None = None,
+    sigma_deg: float | None = None,
+    prior: Prior | None = None,
+    source: str = "",
+) -> TreeCalibrated:
+    """Fit every tip's train rows in one least squares, write the corrected URDF bytes
+    (checked by FK on every chain at all rows) and the report; nothing is written to disk.
+    A known ``world_T_base`` (4, 4; "identity" data) is kept and joint 1's origin is then
+    calibrated; ``prior``: a Gaussian prior on the link parameters (``--prior-mm``,
+    ``--prior-deg``). Raises :class:`IdentificationError` naming what the rows cannot tell
+    apart.
+    """
+    train = [measured.of_tip(tree, k) for k in range(len(tree.tips))]
+    warnings = list(measured.data.warnings)
+    pose = measured.data.poses is not None
+    if sigma_deg is not None and not pose:
+        warnings.append("--sigma-deg is not used: position data have no orientation")
+        sigma_deg = None
+    fit = _fit_tree(
+        tree, train, world_T_base=world_T_base, sigma_mm=sigma_mm, sigma_deg=sigma_deg, prior=prior
+    )
+    every = [measured.of_tip(tree, k, None) for k in range(len(tree.tips))]
+    export = export_tree(
+        tree, fit.models, [d.q for d in every], pose=pose, world_T_base=world_T_base
+    )
+    test = [measured.of_tip(tree, k, "test") for k in range(len(tree.tips))]
+    report = tree_report(tree, fit, export, train, test, source or str(tree.document.path))
+    report["inputs"]["data"] = measured.data.path
+    report["data"] = {"warnings": list(warnings)}
+    report["prior"] = None
+    if prior is not None and prior.active:
+        report["prior"] = {"length_mm": _scaled(prior.length_m, 1000.0)}
+        report["prior"]["angle_deg"] = _scaled(prior.angle_rad, float(np.degrees(1.0)))
+    return TreeCalibrated(
+        tree, source or str(tree.document.path), fit, export, report, tuple(warnings)
+    )
+
+
+def _scaled(value: float | None, factor: float) -> float | None:
+    return None if value is None else float(value * factor)
