@@ -424,13 +424,18 @@ def read_measurements(
     the first problem.
     """
     path = os.fspath(path)
-    text_columns = ("split", *_CONTACT) + (() if group_column is None else (group_column,))
+    text_columns = ("split", "image", *_CONTACT)  # image: of a corners CSV
+    text_columns += () if group_column is None else (group_column,)
     if pose_of not in POSE_OF:
         raise ValueError(f"pose_of {pose_of!r} is not one of {', '.join(POSE_OF)}")
     table = _read_joint_table(
         path, joints, angle_unit, length_unit, measurements=True, text_columns=text_columns
     )
     header, cells, lines, q, split, warnings = table
+    if "u" in header and "v" in header:  # board corners in pixels: urdfcal.data.corners
+        from urdfcal.data.corners import corners_from_table
+
+        return corners_from_table(path, table, joints), warnings
     joint_names = tuple(joint.name for joint in joints)
     n_rows = len(lines)
     contact_kind = _contact_column(path, header, joint_names, group_column)
