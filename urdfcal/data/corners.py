@@ -111,7 +111,7 @@ def corners_from_table(path: str, table, joints) -> PixelMeasurements:
             f"{path}: line {lines[k]}, column 'corner': {corner[k]:g} is not a corner id (a "
             "non-negative integer)"
         )
-    images, image, first = np.unique(names, return_inverse=True, return_index=True)
+    images, first, image = np.unique(names, return_index=True, return_inverse=True)
     order = np.argsort(first)  # images in file order
     rank = np.empty_like(order)
     rank[order] = np.arange(len(order))

@@ -21,7 +21,7 @@ from urdfcal.errors import MeasurementError
 
 _GRID = r"([1-9][0-9]*)x([1-9][0-9]*)"
 _LENGTH = r"([0-9]*\.?[0-9]+(?:[eE][-+]?[0-9]+)?)"
-_DICT = r"(DICT_[A-Z0-9_x]+)"
+_DICT = r"(DICT_[A-Za-z0-9_]+)"
 _SPECS = {
     "charuco": re.compile(rf"charuco:{_GRID}:{_LENGTH}:{_LENGTH}:{_DICT}"),
     "checkerboard": re.compile(rf"checkerboard:{_GRID}:{_LENGTH}"),
