@@ -67,7 +67,9 @@ def test_noise_free_corners_recover_the_truth(camera_on, fit_intrinsics):
     scale = np.maximum(np.abs(DEFAULT_INTRINSICS.values), 1.0)
     error = np.abs(fit.calibrated.intrinsics.values - DEFAULT_INTRINSICS.values) / scale
     assert np.max(error) < 1e-9
-    assert image_rms(fit.calibrated.model, fit.calibrated.intrinsics, data.test, camera_on)[1] < 1e-9
+    assert (
+        image_rms(fit.calibrated.model, fit.calibrated.intrinsics, data.test, camera_on)[1] < 1e-9
+    )
     # the nominal kinematics cannot reach the corners: the kinematic errors show
     assert fit.nominal.sigma_px > 0.3
 

@@ -14,6 +14,7 @@ from urdfcal.model.pinhole import CameraIntrinsics, project
 
 cv2 = pytest.importorskip("cv2")
 
+SIZE = "image_width: 640\nimage_height: 480\n"
 VALUES = np.array([612.5, 598.25, 330.1, 241.7, -0.21, 0.13, 0.0021, -0.0013, -0.04])
 
 
@@ -87,11 +88,11 @@ def test_opencv_filestorage_yaml_is_read(tmp_path):
         ("a: [\n", "not a YAML intrinsics file"),
         ("!!python/object/apply:os.system ['true']\n", "not a YAML intrinsics file"),
         (
-            "image_width: 640\nimage_height: 480\ncamera_matrix: {data: [1, 0, 1, 0, 1, 1, 0, 0]}\n",
+            SIZE + "camera_matrix: {data: [1, 0, 1, 0, 1, 1, 0, 0]}\n",
             "must hold 9 finite numbers",
         ),
         (
-            "image_width: 640\nimage_height: 480\ncamera_matrix: {data: [1, 0, 1, 0, 1, 1, 0, 0, 1]}\n"
+            SIZE + "camera_matrix: {data: [1, 0, 1, 0, 1, 1, 0, 0, 1]}\n"
             "distortion_model: equidistant\ndistortion_coefficients: {data: [0, 0, 0, 0]}\n",
             "distortion_model 'equidistant' is not supported",
         ),
@@ -129,7 +130,10 @@ def test_board_corners_match_opencv():
 
 # --- the corners CSV -------------------------------------------------------------------
 
-HEADER = "# board: checkerboard:3x2:0.05\n# image_size: 640,480\nimage,j1,j2,corner,u,v,board_x,board_y,board_z,split\n"
+HEADER = (
+    "# board: checkerboard:3x2:0.05\n# image_size: 640,480\n"
+    "image,j1,j2,corner,u,v,board_x,board_y,board_z,split\n"
+)
 
 
 class _Joint:

@@ -96,7 +96,9 @@ def fit_pixels(
     free = tuple(range(len(INTRINSIC_NAMES))) if fit_intrinsics else ()
     last = start.joint_names[-1]
     mount = tuple(f"{last}.{d}" for d in DIRECTIONS)
-    layout = PixelLayout(Layout(start, blocks_for(start, True, mount), None, None), intrinsics.values, free)
+    layout = PixelLayout(
+        Layout(start, blocks_for(start, True, mount), None, None), intrinsics.values, free
+    )
     nominal = _solve(layout, corners, camera_on, data.image_size, allow_unidentifiable)
     layout = PixelLayout(
         Layout(nominal.model, blocks_for(nominal.model, True), None, None),
