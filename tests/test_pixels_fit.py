@@ -1,5 +1,5 @@
-"""The pixel fit (issue 21): exact recovery from noise-free corners, the analytic Jacobian,
-and held-out reprojection at the noise level."""
+"""The pixel fit (issue 21): exact recovery from noise-free corners and the analytic
+Jacobian (held-out reprojection at the noise level: tests/test_pixels_api.py)."""
 
 from __future__ import annotations
 
@@ -47,11 +47,12 @@ def _true_measured(truth, frames, q: np.ndarray) -> np.ndarray:
     return invert_transforms(frames.fixed) @ truth.chain.fk(q) @ frames.mount
 
 
-@pytest.mark.parametrize(
-    "camera_on, fit_intrinsics", [("tip", False), ("world", False), ("tip", True), ("world", True)]
-)
-def test_noise_free_corners_recover_the_truth(camera_on, fit_intrinsics):
-    chain, truth, frames, data = _simulation(camera_on, 0.0)
+@pytest.mark.parametrize("camera_on", ["tip", "world"])
+def test_noise_free_corners_recover_the_truth(camera_on):
+    """With the intrinsics fitted from calibrateCamera's start (given intrinsics: the API
+    tests)."""
+    fit_intrinsics = True
+    chain, truth, frames, data = _simulation(camera_on, 0.0, images=16, test=4)
     fit = fit_pixels(
         CpcModel.from_chain(chain),
         data.train,
@@ -99,12 +100,3 @@ def test_jacobian_matches_central_differences(camera_on):
         numeric[:, k] = (plus - minus) / 2e-6
     assert np.max(np.abs(J)) > 1.0
     assert np.max(np.abs(numeric - J)) < 1e-5 * np.max(np.abs(J))
-
-
-def test_held_out_reprojection_is_at_the_noise():
-    noise = 0.3
-    chain, _, _, data = _simulation("tip", noise, images=30, test=10, seed=3)
-    fit = fit_pixels(CpcModel.from_chain(chain), data.train, intrinsics=DEFAULT_INTRINSICS)
-    _, held_out = image_rms(fit.calibrated.model, fit.calibrated.intrinsics, data.test, "tip")
-    assert held_out < 1.2 * noise
-    assert abs(fit.calibrated.sigma_px / noise - 1.0) < 0.1
