@@ -22,6 +22,7 @@ from urdfcal.cli.common import (
     print_warnings,
     robot_from_args,
 )
+from urdfcal.cli.pixels import add_fit_options, check_not_pixels, run_fit
 from urdfcal.model.frames import MEASURED_FRAMES
 from urdfcal.progress import Progress
 from urdfcal.report.report import format_summary
@@ -225,6 +226,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "their mean normal; parallel faces) or points A and B, measured independently: fixes "
         "the scale, which contact data cannot see on an arm without prismatic joints",
     )
+    add_fit_options(parser)  # a corners CSV: urdfcal.cli.pixels
     add_quiet_option(parser)
     parser.set_defaults(func=run)
 
@@ -298,6 +300,9 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
     inputs = [args.urdf, args.data, *options.input_files()]
     outputs.check(inputs, force=args.force, compliance=options.compliance)
     data = measurements_from_args(args, robot)
+    if data.kind == "pixels":
+        return run_fit(args, robot, data, output, progress)
+    check_not_pixels(args, data.kind)
     cal = api.fit(robot, data, options, progress=progress.update)
     written = cal.write(
         output,

@@ -17,6 +17,7 @@ from urdfcal.cli.common import (
     robot_from_args,
     xyz_m,
 )
+from urdfcal.cli.pixels import add_simulate_options, check_not_pixel_kind, run_simulate
 from urdfcal.simulating import (
     KINDS,
     SimulateOptions,
@@ -131,14 +132,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     parser.add_argument(
         "--kind",
-        choices=KINDS,
+        choices=(*KINDS, "pixels"),
         default="tracker",
         help="tracker: the tip measured by a tracker (full poses, --position-only or "
         "--targets; default); plane: a touch probe on the tip link touching plates; point: "
         "the probe brought onto fixed points; camera: a camera on the tip sees a marker "
         "fixed in the cell (the world frame), rows written as world-in-tip poses (fit "
-        "--pose-of world-in-tip --measured-frame estimate)",
+        "--pose-of world-in-tip --measured-frame estimate); pixels: board corners in "
+        "pixels, a corners CSV (below)",
     )
+    add_simulate_options(parser)  # --kind pixels: urdfcal.cli.pixels
     contact = parser.add_argument_group("plane and point contact (--kind plane|point)")
     contact.add_argument(
         "--planes", type=positive_int, metavar="K", help="random plates in reach (default 4)"
@@ -195,6 +198,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.kind == "pixels":
+        return run_simulate(args, robot_from_args(args))
+    check_not_pixel_kind(args)
     options = SimulateOptions(**{name: getattr(args, name) for name in option_names()})
     options.checked(true_cells=args.true_cells is not None)  # its errors before the URDF's
     robot = robot_from_args(args)

@@ -17,9 +17,9 @@ from __future__ import annotations
 
 import os
 import re
+from functools import cache
 
 import numpy as np
-import yaml
 
 from urdfcal.errors import MeasurementError
 from urdfcal.inputs import MAX_YAML_BYTES, read_input
@@ -34,11 +34,17 @@ _MATRIX_KEYS = ("camera_matrix", "cameraMatrix", "K")
 _DISTORTION_KEYS = ("distortion_coefficients", "dist_coeffs", "distCoeffs", "D")
 
 
-class _Loader(yaml.SafeLoader):
-    """The safe loader, reading OpenCV's ``!!opencv-matrix`` as a plain mapping."""
+@cache
+def _loader():
+    """PyYAML's safe loader, reading OpenCV's ``!!opencv-matrix`` as a plain mapping (yaml
+    is imported only when a file is read: ``fit`` on other data never pays for it)."""
+    import yaml
 
+    class Loader(yaml.SafeLoader):
+        pass
 
-_Loader.add_constructor(_OPENCV_TAG, lambda loader, node: loader.construct_mapping(node, True))
+    Loader.add_constructor(_OPENCV_TAG, lambda loader, node: loader.construct_mapping(node, True))
+    return Loader
 
 
 def read_intrinsics(path: str | os.PathLike[str]) -> CameraIntrinsics:
@@ -53,9 +59,11 @@ def read_intrinsics(path: str | os.PathLike[str]) -> CameraIntrinsics:
         raise MeasurementError(f"{name}: is a directory, expected an intrinsics YAML") from None
     except OSError as error:
         raise MeasurementError(f"{name}: cannot read the file ({error.strerror})") from None
+    import yaml
+
     try:
         text = raw.decode("utf-8-sig")
-        document = yaml.load(_HEADER.sub("", text, count=1), Loader=_Loader)  # noqa: S506
+        document = yaml.load(_HEADER.sub("", text, count=1), Loader=_loader())  # noqa: S506
     except (UnicodeDecodeError, yaml.YAMLError) as error:
         first = str(error).splitlines()[0] if str(error) else type(error).__name__
         raise MeasurementError(f"{name}: not a YAML intrinsics file ({first})") from None
