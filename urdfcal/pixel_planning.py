@@ -91,7 +91,9 @@ class PlannedViews:
             f"board is in view, {o.view.near_m:g} to {o.view.far_m:g} m deep, at most "
             f"{o.view.oblique_deg:g} deg oblique",
             f"log det of the information of {p.parameters} parameters: {p.log_det:.2f} "
-            f"({p.random_log_det:.2f} for as many random views)",
+            f"({p.random_log_det:.2f} for as many random views: their stds are "
+            f"{np.exp((p.log_det - p.random_log_det) / (2 * p.parameters)):.2f} times these, "
+            "geometric mean)",
         ]
 
     def csv_text(self) -> str:

@@ -11,6 +11,14 @@ from urdfcal.output import check_output_path
 from urdfcal.pixel_calibration import PixelOptions, fit_pixel_data, format_pixel_summary
 
 CAMERA_ON = ("tip", "world")
+#: ``plan --kind pixels``' own flags and their defaults.
+PLAN_DEFAULTS = {
+    "board": "charuco:7x5:0.04:0.03:DICT_5X5_100",
+    "camera_on": "tip",
+    "near_m": 0.3,
+    "far_m": 0.9,
+    "oblique_deg": 45.0,
+}
 #: ``simulate --kind pixels``' own flags and their defaults.
 SIMULATE_DEFAULTS = {
     "board": "charuco:7x5:0.04:0.03:DICT_5X5_100",
@@ -196,10 +204,7 @@ def add_plan_options(parser: argparse.ArgumentParser) -> None:
         "fit report holds them",
     )
     group.add_argument(
-        "--board",
-        default="charuco:7x5:0.04:0.03:DICT_5X5_100",
-        metavar="SPEC",
-        help="the board (default charuco:7x5:0.04:0.03:DICT_5X5_100)",
+        "--board", metavar="SPEC", help=f"the board (default {PLAN_DEFAULTS['board']})"
     )
     group.add_argument(
         "--intrinsics",
@@ -208,21 +213,27 @@ def add_plan_options(parser: argparse.ArgumentParser) -> None:
         help="CameraInfo or OpenCV YAML (default 640x480, fx = fy = 600 px; then the views "
         "are chosen for fitting the intrinsics too)",
     )
-    group.add_argument("--camera-on", choices=CAMERA_ON, default="tip", help="default tip")
-    group.add_argument(
-        "--near-m", type=positive, default=0.3, help="nearest board depth (default 0.3)"
-    )
-    group.add_argument(
-        "--far-m", type=positive, default=0.9, help="farthest board depth (default 0.9)"
-    )
-    group.add_argument(
-        "--oblique-deg", type=positive, default=45.0, help="largest board tilt (default 45)"
-    )
+    group.add_argument("--camera-on", choices=CAMERA_ON, help="where the camera is (default tip)")
+    group.add_argument("--near-m", type=positive, help="nearest board depth, m (default 0.3)")
+    group.add_argument("--far-m", type=positive, help="farthest board depth, m (default 0.9)")
+    group.add_argument("--oblique-deg", type=positive, help="largest board tilt (default 45)")
+
+
+def check_not_pixel_plan(args: argparse.Namespace) -> None:
+    """Error when a ``plan --kind pixels`` flag is given for another kind."""
+    for name in (*PLAN_DEFAULTS, "frames", "intrinsics"):
+        if getattr(args, name) is not None:
+            flag = "--" + name.replace("_", "-")
+            raise MeasurementError(f"{flag} is for --kind pixels; this is --kind {args.kind}")
 
 
 def run_plan(args: argparse.Namespace, robot) -> int:
     """``plan --kind pixels``: choose and write the views."""
     from urdfcal.pixel_planning import BoardView, PixelPlanOptions, plan_pixel_views
+
+    for name, default in PLAN_DEFAULTS.items():
+        if getattr(args, name) is None:
+            setattr(args, name, default)
 
     if args.frames is None:
         raise MeasurementError("--kind pixels needs --frames FILE (the mount and the board pose)")

@@ -18,6 +18,7 @@ from urdfcal.cli.common import (
     robot_from_args,
     xyz_m,
 )
+from urdfcal.cli.pixels import add_plan_options, check_not_pixel_plan, run_plan
 from urdfcal.errors import UrdfcalError
 from urdfcal.output import check_output_path
 from urdfcal.planning import KINDS, PlanOptions, check_poses, plan_poses
@@ -103,10 +104,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     contact = parser.add_argument_group("plane and point contact (--kind plane|point)")
     contact.add_argument(
         "--kind",
-        choices=KINDS,
+        choices=(*KINDS, "pixels"),
         default="tracker",
         help="tracker: poses or positions of the tip (default); plane: a probe on the tip "
-        "link touching the plates of --cells; point: the probe on its fixed points",
+        "link touching the plates of --cells; point: the probe on its fixed points; pixels: "
+        "views of a board from a camera (below)",
     )
     contact.add_argument(
         "--cells",
@@ -176,6 +178,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--force", action="store_true", help="overwrite an existing output")
     add_quiet_option(parser)
+    add_plan_options(parser)  # --kind pixels: urdfcal.cli.pixels
     parser.set_defaults(func=run)
 
 
@@ -226,6 +229,9 @@ def _options(args: argparse.Namespace) -> PlanOptions:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.kind == "pixels":
+        return run_plan(args, robot_from_args(args))
+    check_not_pixel_plan(args)
     options = _options(args).checked(check=args.check is not None)
     if args.check is not None:
         if args.output is not None:
