@@ -12,6 +12,7 @@ PACKAGE = ROOT / "urdfcal"
 #: the URDF export.
 INTERNALS = ("urdfcal.identify", "urdfcal.model.cpc", "urdfcal.robot.export")
 API_MODULES = ("api", "calibrated", "checking", "diffing", "planning", "simulating")
+API_MODULES += ("pixel_calibration", "pixel_planning", "pixel_simulation")  # issue 21
 STAGES = ("robot", "model", "data", "identify", "design", "simulate", "report", "cli")
 
 
@@ -141,6 +142,9 @@ def test_the_package_root_holds_no_stage_module():
         "errors",
         "inputs",
         "output",
+        "pixel_calibration",
+        "pixel_planning",
+        "pixel_simulation",
         "planning",
         "progress",
         "simulating",

@@ -93,6 +93,15 @@ def measured_poses(camera_T_board: np.ndarray, camera_on: str) -> np.ndarray:
     return invert_transforms(camera_T_board) if camera_on == "tip" else camera_T_board
 
 
+def start_misfit(model: CpcModel, q: np.ndarray, camera_T_board: np.ndarray, camera_on: str):
+    """RMS distance (m) between the board's origin in the camera frame as ``model`` (a
+    :func:`start_model`) predicts it at q (k, n) and as PnP measured it."""
+    predicted = model.fk(q)
+    camera_T_board_model = predicted if camera_on == "world" else invert_transforms(predicted)
+    error = camera_T_board_model[:, :3, 3] - camera_T_board[:, :3, 3]
+    return float(np.sqrt(np.mean(np.sum(error * error, axis=1))))
+
+
 def start_model(
     template: CpcModel, q: np.ndarray, camera_T_board: np.ndarray, camera_on: str
 ) -> CpcModel:

@@ -25,7 +25,12 @@ from urdfcal.errors import IdentificationError
 from urdfcal.identify.identifiability import analyse_jacobian
 from urdfcal.identify.parameters import DIRECTIONS, Layout, blocks_for
 from urdfcal.identify.pixel_residuals import CAMERA_ON, Corners, PixelLayout, evaluate
-from urdfcal.identify.pixel_start import board_poses, calibrate_camera, start_model
+from urdfcal.identify.pixel_start import (
+    board_poses,
+    calibrate_camera,
+    start_misfit,
+    start_model,
+)
 from urdfcal.model.cpc import CpcModel
 from urdfcal.model.pinhole import INTRINSIC_NAMES, CameraIntrinsics
 
@@ -34,6 +39,10 @@ __all__ = ["PixelFit", "PixelPass", "fit_pixels", "image_rms"]
 #: Tolerances of scipy's least squares (relative): noise-free corners converge to round-off.
 TOLERANCE = 1e-15
 MAX_EVALUATIONS = 200
+#: A start whose board poses misfit this many times those of the other camera placement,
+#: and by more than WRONG_PLACEMENT_M (m RMS), means a wrong --camera-on.
+WRONG_PLACEMENT = 10.0
+WRONG_PLACEMENT_M = 0.01
 
 
 @dataclass(frozen=True)
@@ -92,7 +101,7 @@ def fit_pixels(
         intrinsics, fit_intrinsics = calibrate_camera(Corners.of(data), data.image_size), True
     corners = Corners.of(data)
     images, camera_T_board = board_poses(corners, intrinsics)
-    start = start_model(template, corners.q[images], camera_T_board, camera_on)
+    start = _checked_start(template, corners.q[images], camera_T_board, camera_on)
     free = tuple(range(len(INTRINSIC_NAMES))) if fit_intrinsics else ()
     last = start.joint_names[-1]
     mount = tuple(f"{last}.{d}" for d in DIRECTIONS)
@@ -107,6 +116,26 @@ def fit_pixels(
     )
     calibrated = _solve(layout, corners, camera_on, data.image_size, allow_unidentifiable)
     return PixelFit(calibrated, nominal, camera_on, intrinsics, fit_intrinsics)
+
+
+def _checked_start(
+    template: CpcModel, q: np.ndarray, camera_T_board: np.ndarray, camera_on: str
+) -> CpcModel:
+    """:func:`start_model`, or an IdentificationError when the board poses fit the other
+    camera placement far better (a wrong ``--camera-on``)."""
+    start = start_model(template, q, camera_T_board, camera_on)
+    other = "world" if camera_on == "tip" else "tip"
+    misfit = start_misfit(start, q, camera_T_board, camera_on)
+    other_misfit = start_misfit(
+        start_model(template, q, camera_T_board, other), q, camera_T_board, other
+    )
+    if misfit > WRONG_PLACEMENT * other_misfit and misfit > WRONG_PLACEMENT_M:
+        raise IdentificationError(
+            f"the board poses fit --camera-on {other} far better than --camera-on {camera_on} "
+            f"({other_misfit * 1000:.3g} against {misfit * 1000:.3g} mm RMS): check --camera-on "
+            "(tip: the camera on the tip link; world: the camera fixed, the board on the tip)"
+        )
+    return start
 
 
 def _names(layout: PixelLayout) -> tuple[str, ...]:
