@@ -86,3 +86,12 @@ def test_other_kinds_refuse_pixel_flags(tmp_path, capsys):
     assert main(bad) == 2
     assert "board spec 'hex:3' is not one of" in capsys.readouterr().err
     assert not (tmp_path / "y.csv").exists()
+
+
+def test_check_refuses_corners(corners, tmp_path, capsys):
+    out, report = tmp_path / "c.urdf", tmp_path / "r.json"
+    fit = ["fit", URDF, str(corners / "corners.csv"), "-o", str(out), "--report", str(report)]
+    assert main([*fit, "--quiet", "--intrinsics", str(corners / "true.yaml")]) == 0
+    args = ["check", str(out), str(corners / "corners.csv"), "--world-T-base", str(report)]
+    assert main(args) == 2
+    assert "check does not score corners CSVs" in capsys.readouterr().err

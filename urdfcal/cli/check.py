@@ -19,6 +19,7 @@ from urdfcal.cli.common import (
     measurements_from_args,
     robot_from_args,
 )
+from urdfcal.errors import MeasurementError
 from urdfcal.output import check_output_path
 from urdfcal.report.compare import RowResiduals, residual_summaries
 
@@ -88,6 +89,11 @@ def run(args: argparse.Namespace) -> int:
     if args.rows:
         check_output_path(args.rows, inputs=inputs, force=args.force)
     data = measurements_from_args(args, robot)
+    if data.kind == "pixels":
+        raise MeasurementError(
+            f"{args.data}: check does not score corners CSVs (pixels) yet; the report of `fit` "
+            "on it holds the held-out reprojection per image"
+        )
     result = check(
         robot,
         data,

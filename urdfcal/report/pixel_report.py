@@ -106,6 +106,8 @@ def pixel_report(
         },
         "intrinsics": _intrinsics(fit),
         "frames": _frames(fit, origins),
+        "world_T_base": origins.world_T_base.tolist(),  # as in the reports of other kinds
+        "tip_T_measured": origins.tip_T_measured.tolist(),
         "joints": joint_changes(chain, origins, base_known=False),
         "reprojection": {
             stage: {
