@@ -33,6 +33,7 @@ from urdfcal.identify.pixel_start import (
 )
 from urdfcal.model.cpc import CpcModel
 from urdfcal.model.pinhole import INTRINSIC_NAMES, CameraIntrinsics
+from urdfcal.threads import one_thread
 
 __all__ = ["PixelFit", "PixelPass", "fit_pixels", "image_rms"]
 
@@ -171,16 +172,17 @@ def _solve(
     def jac(y):
         return evaluate(layout, corners, basis @ y, camera_on)[1] @ basis
 
-    solution = scipy.optimize.least_squares(
-        fun,
-        np.zeros(basis.shape[1]),
-        jac=jac,
-        method="lm",
-        xtol=TOLERANCE,
-        ftol=TOLERANCE,
-        gtol=TOLERANCE,
-        max_nfev=MAX_EVALUATIONS,
-    )
+    with one_thread():  # small products: a second BLAS thread only waits on busy cores
+        solution = scipy.optimize.least_squares(
+            fun,
+            np.zeros(basis.shape[1]),
+            jac=jac,
+            method="lm",
+            xtol=TOLERANCE,
+            ftol=TOLERANCE,
+            gtol=TOLERANCE,
+            max_nfev=MAX_EVALUATIONS,
+        )
     moved = layout.moved(basis @ solution.x)
     z, J = evaluate(moved, corners, np.zeros(layout.size), camera_on)
     dof = max(len(z) - analysis.rank, 1)
