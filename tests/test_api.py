@@ -192,6 +192,13 @@ def test_plan_twin_writes_what_the_cli_writes(tmp_path):
         urdfcal.plan_poses(robot, urdfcal.PlanOptions(floor=0.0))
 
 
+#: The pixel kind's flags: urdfcal.PixelOptions (and PixelCalibrated.write),
+#: PixelSimulationOptions, PixelPlanOptions (tests/test_pixels_cli.py runs them).
+PIXEL_FIT = {"camera_on", "intrinsics", "fit_intrinsics", "camera_info_out"}
+PIXEL_SIMULATE = {"board", "noise_px", "camera_on", "oblique_deg", "true_camera_info"}
+PIXEL_PLAN = {"frames", "board", "intrinsics", "camera_on", "near_m", "far_m", "oblique_deg"}
+
+
 @pytest.mark.parametrize(
     ("command", "options", "elsewhere"),
     [
@@ -200,10 +207,15 @@ def test_plan_twin_writes_what_the_cli_writes(tmp_path):
             "fit",
             urdfcal.FitOptions,
             {"urdf", "data", "output", "report", "force", "plot", "overlay", "compensation"}
-            | {"angle_unit", "length_unit", "pose_of", "group_column", "quiet"},
+            | {"angle_unit", "length_unit", "pose_of", "group_column", "quiet"}
+            | PIXEL_FIT,
         ),
-        ("simulate", urdfcal.SimulateOptions, {"urdf", "output", "true_urdf", "true_cells"}),
-        ("plan", urdfcal.PlanOptions, {"urdf", "output", "check", "quiet", "force"}),
+        (
+            "simulate",
+            urdfcal.SimulateOptions,
+            {"urdf", "output", "true_urdf", "true_cells"} | PIXEL_SIMULATE,
+        ),
+        ("plan", urdfcal.PlanOptions, {"urdf", "output", "check", "quiet", "force"} | PIXEL_PLAN),
     ],
 )
 def test_options_are_the_flags_twins(command, options, elsewhere):

@@ -74,6 +74,17 @@ _LAZY = {
     "simulate_measurements": "urdfcal.simulating",
     "Source": "urdfcal.data.extract",
     "Thresholds": "urdfcal.data.extract",
+    # the pixel kind (board corners in camera images)
+    "CameraIntrinsics": "urdfcal.model.pinhole",
+    "PixelCalibrated": "urdfcal.pixel_calibration",
+    "PixelMeasurements": "urdfcal.data.corners",
+    "PixelOptions": "urdfcal.pixel_calibration",
+    "PixelPlanOptions": "urdfcal.pixel_planning",
+    "PixelSimulationOptions": "urdfcal.pixel_simulation",
+    "fit_pixel_data": "urdfcal.pixel_calibration",
+    "plan_pixel_views": "urdfcal.pixel_planning",
+    "read_intrinsics": "urdfcal.data.intrinsics",
+    "simulate_pixel_data": "urdfcal.pixel_simulation",
 }
 
 __all__ = [
@@ -115,6 +126,17 @@ __all__ = [
     "read_measurements",
     "read_reference",
     "simulate_measurements",
+    # the pixel kind
+    "CameraIntrinsics",
+    "PixelCalibrated",
+    "PixelMeasurements",
+    "PixelOptions",
+    "PixelPlanOptions",
+    "PixelSimulationOptions",
+    "fit_pixel_data",
+    "plan_pixel_views",
+    "read_intrinsics",
+    "simulate_pixel_data",
 ]
 
 if TYPE_CHECKING:
@@ -129,11 +151,17 @@ if TYPE_CHECKING:
         read_measurements,
     )
     from urdfcal.checking import CheckResult, Reference, check, read_reference
+    from urdfcal.data.corners import PixelMeasurements
     from urdfcal.data.extract import Source, Thresholds
     from urdfcal.data.extract import extract as extract_measurements
+    from urdfcal.data.intrinsics import read_intrinsics
     from urdfcal.data.measurements import Measurements
     from urdfcal.design.plan import plan_contact, plan_d_optimal, plan_per_joint
     from urdfcal.diffing import diff_urdfs
+    from urdfcal.model.pinhole import CameraIntrinsics
+    from urdfcal.pixel_calibration import PixelCalibrated, PixelOptions, fit_pixel_data
+    from urdfcal.pixel_planning import PixelPlanOptions, plan_pixel_views
+    from urdfcal.pixel_simulation import PixelSimulationOptions, simulate_pixel_data
     from urdfcal.planning import PlannedPoses, PlanOptions, PoseCheck, check_poses, plan_poses
     from urdfcal.robot.compensation import CompensationFile, compensate_csv, read_compensation
     from urdfcal.simulating import SimulateOptions, Simulation, simulate_measurements
