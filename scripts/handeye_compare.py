@@ -187,7 +187,18 @@ def main(argv: list[str] | None = None) -> int:
         values = np.array([run[name] for run in runs])
         cells = [f"{m:.3f} ± {s:.3f}" for m, s in zip(values.mean(0), values.std(0), strict=True)]
         print(f"| {name} | " + " | ".join(cells) + " |")
+    ratios = np.array([per_seed_ratios(run) for run in runs])
+    print(
+        "\nurdfcal over the best OpenCV method of the same seed, per column, min-max over "
+        "seeds: " + ", ".join(f"{a:.2f}-{b:.2f}" for a, b in zip(ratios.min(0), ratios.max(0)))
+    )
     return 0
+
+
+def per_seed_ratios(scores: dict) -> np.ndarray:
+    """urdfcal's errors over the smallest of OpenCV's seven, per column, for one seed."""
+    opencv = np.array([scores[name] for name in (*HAND_EYE, *ROBOT_WORLD)])
+    return np.array(scores["urdfcal"]) / opencv.min(axis=0)
 
 
 if __name__ == "__main__":

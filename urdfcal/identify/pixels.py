@@ -40,6 +40,8 @@ __all__ = ["PixelFit", "PixelPass", "fit_pixels", "image_rms"]
 #: Tolerances of scipy's least squares (relative): noise-free corners converge to round-off.
 TOLERANCE = 1e-15
 MAX_EVALUATIONS = 200
+#: Train corners a fit takes at most (the Jacobian, 2 rows of ~40 floats each, in memory).
+MAX_CORNERS = 200_000
 #: A start whose board poses misfit this many times those of the other camera placement,
 #: and by more than WRONG_PLACEMENT_M (m RMS), means a wrong --camera-on.
 WRONG_PLACEMENT = 10.0
@@ -98,6 +100,11 @@ def fit_pixels(
     cv2.calibrateCamera on the same corners."""
     if camera_on not in CAMERA_ON:
         raise IdentificationError(f"unknown --camera-on {camera_on!r}; choose tip or world")
+    if len(data.image) > MAX_CORNERS:
+        raise IdentificationError(
+            f"{len(data.image)} train corners: a pixel fit takes at most {MAX_CORNERS} (its "
+            "Jacobian is held in memory); a few dozen images determine the parameters"
+        )
     if intrinsics is None:
         intrinsics, fit_intrinsics = calibrate_camera(Corners.of(data), data.image_size), True
     corners = Corners.of(data)
