@@ -187,3 +187,15 @@ def test_corners_csv_needs_its_image_size(tmp_path):
     text = HEADER.replace("# image_size: 640,480\n", "") + "a.png,0,0,0,1,1,0,0,0,train\n" * 2
     with pytest.raises(MeasurementError, match="no '# image_size"):
         _read(tmp_path, text.replace("0,0,0,1,1", "0,0,1,1,1", 1))
+
+
+def test_corners_csv_refuses_other_kinds_options(tmp_path):
+    from urdfcal.data.measurements import read_measurements
+
+    path = tmp_path / "corners.csv"
+    path.write_text(HEADER + "a.png,0,0,0,1,1,0,0,0,train\na.png,0,0,1,1,1,0,0,0,train\n")
+    joints = [_Joint("j1"), _Joint("j2")]
+    with pytest.raises(MeasurementError, match="--pose-of is not for a corners CSV"):
+        read_measurements(path, joints, pose_of="world-in-tip")
+    with pytest.raises(MeasurementError, match="--group-column is not for a corners CSV"):
+        read_measurements(path, joints, group_column="image")

@@ -89,10 +89,16 @@ class PixelMeasurements:
         return self.select(self.split == "test")
 
 
-def corners_from_table(path: str, table, joints) -> PixelMeasurements:
+def corners_from_table(
+    path: str, table, joints, pose_of: str = "tip-in-world", group_column: str | None = None
+) -> PixelMeasurements:
     """The corners of a table (header, cells, lines, q, split, warnings) parsed by the
-    measurements reader from the file ``path``, for the chain's ``joints``."""
+    measurements reader from the file ``path``, for the chain's ``joints``; ``pose_of`` and
+    ``group_column`` (options of other kinds) must be left at their defaults."""
     header, cells, lines, q, split, warnings = table
+    if pose_of != "tip-in-world" or group_column is not None:
+        flag = "--pose-of" if pose_of != "tip-in-world" else "--group-column"
+        raise MeasurementError(f"{path}: {flag} is not for a corners CSV (pixels): leave it out")
     missing = [c for c in CORNER_COLUMNS if c not in header]
     if missing:
         raise MeasurementError(

@@ -435,7 +435,7 @@ def read_measurements(
     if "u" in header and "v" in header:  # board corners in pixels: urdfcal.data.corners
         from urdfcal.data.corners import corners_from_table
 
-        return corners_from_table(path, table, joints), warnings
+        return corners_from_table(path, table, joints, pose_of, group_column), warnings
     joint_names = tuple(joint.name for joint in joints)
     n_rows = len(lines)
     contact_kind = _contact_column(path, header, joint_names, group_column)
