@@ -113,3 +113,14 @@ def test_bad_options_and_inputs(robot, tmp_path):
     with pytest.raises(OutputError, match="exists"):
         cal.write(tmp_path / "new.urdf", report=tmp_path / "exists.urdf")
     assert not (tmp_path / "new.urdf").exists()  # nothing written
+
+
+def test_scara_with_its_parallel_axes_and_prismatic_joint(tmp_path):
+    """All axes parallel: the nominal pass's base and mount share a slide (kept at its
+    start); the complete set is determined and recovers the truth."""
+    robot = urdfcal.load_robot(ROBOTS / "scara.urdf")
+    options = PixelSimulationOptions(images=12, test=4, noise_px=0.0, offset_mm=1.0)
+    sim = simulate_pixel_data(robot, options)
+    cal = fit_pixel_data(robot, sim.data, PixelOptions(intrinsics=sim.frames.intrinsics))
+    assert cal.fit.calibrated.rank == cal.fit.calibrated.size == 20
+    assert cal.report["reprojection"]["calibrated"]["test"]["rms_px"] < 1e-9

@@ -116,7 +116,9 @@ def fit_pixels(
     layout = PixelLayout(
         Layout(start, blocks_for(start, True, mount), None, None), intrinsics.values, free
     )
-    nominal = _solve(layout, corners, camera_on, data.image_size, allow_unidentifiable)
+    # the base and the whole mount may share a direction (a slide along parallel first and
+    # last axes, as on a SCARA): the nominal pass keeps such a direction at its start
+    nominal = _solve(layout, corners, camera_on, data.image_size, True)
     layout = PixelLayout(
         Layout(nominal.model, blocks_for(nominal.model, True), None, None),
         nominal.intrinsics.values,
