@@ -30,6 +30,8 @@ _SIZE = re.compile(r"#\s*image_size\s*:\s*([0-9]+)\s*[,x ]\s*([0-9]+)\s*$")
 _BOARD = re.compile(r"#\s*board\s*:\s*(\S+)\s*$")
 #: Bytes of the file searched for the comment lines before the header.
 HEAD_BYTES = 1 << 16
+#: The largest corner id accepted.
+MAX_CORNER_ID = 1 << 30
 #: The largest image side accepted (pixels).
 MAX_SIDE = 1 << 16
 
@@ -111,11 +113,12 @@ def corners_from_table(
         raise MeasurementError(f"{path}: line {lines[empty[0]]}, column 'image' is empty")
     numbers = {c: _column(path, c, cells[c], lines) for c in CORNER_COLUMNS[1:]}
     corner = numbers["corner"]
-    if np.any(corner != np.round(corner)) or np.any(corner < 0):
-        k = int(np.argmax((corner != np.round(corner)) | (corner < 0)))
+    bad = (corner != np.round(corner)) | (corner < 0) | (corner > MAX_CORNER_ID)
+    if bad.any():
+        k = int(np.argmax(bad))
         raise MeasurementError(
-            f"{path}: line {lines[k]}, column 'corner': {corner[k]:g} is not a corner id (a "
-            "non-negative integer)"
+            f"{path}: line {lines[k]}, column 'corner': {corner[k]:g} is not a corner id (an "
+            f"integer from 0 to {MAX_CORNER_ID})"
         )
     images, first, image = np.unique(names, return_index=True, return_inverse=True)
     order = np.argsort(first)  # images in file order
