@@ -40,7 +40,8 @@ from pathlib import Path
 import numpy as np
 from threadpoolctl import threadpool_info, threadpool_limits
 
-from urdfcal.data.measurements import Measurements, write_measurements
+from urdfcal.data.measurements import Measurements
+from urdfcal.data.writer import write_measurements
 from urdfcal.identify.calibrate import calibrate
 from urdfcal.identify.closed_form import identify_closed_form
 from urdfcal.model.cpc import CpcModel
@@ -367,7 +368,8 @@ def extract_cases(tmp: Path, repeats: int) -> list[str]:
     against :func:`naive_loop` in alternating rounds (medians of ``repeats``), then the whole
     command in a subprocess (its wall time and peak resident memory, measured by the
     kernel)."""
-    from urdfcal.data.extract import Source, extract
+    from urdfcal.data.extract import extract
+    from urdfcal.data.topics import Source
 
     start = time.perf_counter()
     bags = write_extract_recordings(tmp)

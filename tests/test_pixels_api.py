@@ -124,3 +124,9 @@ def test_scara_with_its_parallel_axes_and_prismatic_joint(tmp_path):
     cal = fit_pixel_data(robot, sim.data, PixelOptions(intrinsics=sim.frames.intrinsics))
     assert cal.fit.calibrated.rank == cal.fit.calibrated.size == 20
     assert cal.report["reprojection"]["calibrated"]["test"]["rms_px"] < 1e-9
+
+
+def test_urdfcal_fit_points_to_the_pixel_fit(robot, tmp_path):
+    _, data, _ = _written(robot, tmp_path, "tip")
+    with pytest.raises(MeasurementError, match="fitted by urdfcal.fit_pixel_data"):
+        urdfcal.fit(robot, data)

@@ -142,7 +142,7 @@ class _Joint:
 
 
 def _read(tmp_path, text: str):
-    from urdfcal.data.measurements import read_measurements
+    from urdfcal.data.reader import read_measurements
 
     path = tmp_path / "corners.csv"
     path.write_text(text)
@@ -190,7 +190,7 @@ def test_corners_csv_needs_its_image_size(tmp_path):
 
 
 def test_corners_csv_refuses_other_kinds_options(tmp_path):
-    from urdfcal.data.measurements import read_measurements
+    from urdfcal.data.reader import read_measurements
 
     path = tmp_path / "corners.csv"
     path.write_text(HEADER + "a.png,0,0,0,1,1,0,0,0,train\na.png,0,0,1,1,1,0,0,0,train\n")
@@ -199,3 +199,12 @@ def test_corners_csv_refuses_other_kinds_options(tmp_path):
         read_measurements(path, joints, pose_of="world-in-tip")
     with pytest.raises(MeasurementError, match="--group-column is not for a corners CSV"):
         read_measurements(path, joints, group_column="image")
+
+
+@pytest.mark.parametrize("name", ["u", "image", "corner", "board_z"])
+def test_corner_columns_are_reserved_joint_names(name):
+    from urdfcal.data.columns import check_column_names
+    from urdfcal.errors import UrdfError
+
+    with pytest.raises(UrdfError, match=f"joint '{name}' has the name of a measurements CSV"):
+        check_column_names(["j1", name], "arm.urdf")

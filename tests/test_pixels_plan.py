@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import urdfcal
-from urdfcal.data.measurements import read_configurations
+from urdfcal.data.joint_table import read_configurations
 from urdfcal.errors import ReportError
 from urdfcal.model.board import parse_board
 from urdfcal.pixel_planning import PixelPlanOptions, plan_pixel_views

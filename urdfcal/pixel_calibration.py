@@ -23,9 +23,9 @@ from urdfcal.api import Robot
 from urdfcal.data.corners import PixelMeasurements
 from urdfcal.data.intrinsics import camera_info_yaml, check_resolution, read_intrinsics
 from urdfcal.errors import MeasurementError, OutputError, UrdfError
-from urdfcal.identify.calibrate import verify_urdf
 from urdfcal.identify.pixel_residuals import CAMERA_ON
 from urdfcal.identify.pixels import PixelFit, fit_pixels
+from urdfcal.identify.verify import verify_urdf
 from urdfcal.model.cpc import CpcModel, UrdfOrigins, urdf_from_cpc
 from urdfcal.model.pinhole import CameraIntrinsics
 from urdfcal.output import StrPath, atomic_output, check_output_path, strict_json

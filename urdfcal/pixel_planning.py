@@ -19,8 +19,8 @@ import numpy as np
 from urdfcal import __version__
 from urdfcal.api import Robot
 from urdfcal.data.intrinsics import read_intrinsics
+from urdfcal.design.configurations import format_configurations
 from urdfcal.design.pixel_plan import ViewPlan, plan_views
-from urdfcal.design.plan import format_configurations
 from urdfcal.errors import MeasurementError, ReportError
 from urdfcal.identify.pixel_residuals import CAMERA_ON
 from urdfcal.model.board import parse_board

@@ -7,7 +7,7 @@ The format (README "The measurements CSV"): comment lines ``# board: <SPEC>`` an
 x right, y down, the centre of the top-left pixel at (0, 0)), ``board_x``, ``board_y``,
 ``board_z`` (the corner in the board frame, m) and an optional ``split`` (by image). All
 rows of one image hold the same joint values and split. The ``u``, ``v`` columns mark the
-kind: :func:`urdfcal.data.measurements.read_measurements` hands such a table here.
+kind: :func:`urdfcal.data.reader.read_measurements` hands such a table here.
 """
 
 from __future__ import annotations
@@ -19,13 +19,14 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from urdfcal.data.columns import CORNERS
 from urdfcal.errors import MeasurementError
 from urdfcal.inputs import MAX_CSV_BYTES, read_input
 
 __all__ = ["CORNER_COLUMNS", "PixelMeasurements", "corners_from_table", "corners_csv"]
 
 #: The columns of a corners CSV besides the joints (``split`` optional).
-CORNER_COLUMNS = ("image", "corner", "u", "v", "board_x", "board_y", "board_z")
+CORNER_COLUMNS = CORNERS
 _SIZE = re.compile(r"#\s*image_size\s*:\s*([0-9]+)\s*[,x ]\s*([0-9]+)\s*$")
 _BOARD = re.compile(r"#\s*board\s*:\s*(\S+)\s*$")
 #: Bytes of the file searched for the comment lines before the header.
