@@ -87,6 +87,17 @@ _LAZY = {
     "check_tree": "urdfcal.report.tree_report",
     "TreeSimulation": "urdfcal.simulate.tree_simulation",
     "simulate_tree": "urdfcal.simulate.tree_simulation",
+    # the pixel kind (board corners in camera images)
+    "CameraIntrinsics": "urdfcal.model.pinhole",
+    "PixelCalibrated": "urdfcal.pixel_calibration",
+    "PixelMeasurements": "urdfcal.data.corners",
+    "PixelOptions": "urdfcal.pixel_calibration",
+    "PixelPlanOptions": "urdfcal.pixel_planning",
+    "PixelSimulationOptions": "urdfcal.pixel_simulation",
+    "fit_pixel_data": "urdfcal.pixel_calibration",
+    "plan_pixel_views": "urdfcal.pixel_planning",
+    "read_intrinsics": "urdfcal.data.intrinsics",
+    "simulate_pixel_data": "urdfcal.pixel_simulation",
 }
 
 __all__ = [
@@ -140,6 +151,17 @@ __all__ = [
     "read_tree_measurements",
     "simulate_measurements",
     "simulate_tree",
+    # the pixel kind
+    "CameraIntrinsics",
+    "PixelCalibrated",
+    "PixelMeasurements",
+    "PixelOptions",
+    "PixelPlanOptions",
+    "PixelSimulationOptions",
+    "fit_pixel_data",
+    "plan_pixel_views",
+    "read_intrinsics",
+    "simulate_pixel_data",
 ]
 
 if TYPE_CHECKING:
@@ -155,10 +177,12 @@ if TYPE_CHECKING:
     )
     from urdfcal.checking import CheckResult, Reference, check, read_reference
     from urdfcal.data.boards import parse_board
+    from urdfcal.data.corners import PixelMeasurements
     from urdfcal.data.detect import Limits
     from urdfcal.data.extract import Thresholds
     from urdfcal.data.extract import extract as extract_measurements
     from urdfcal.data.images import CornerExtraction, extract_corners
+    from urdfcal.data.intrinsics import read_intrinsics
     from urdfcal.data.measurements import Measurements
     from urdfcal.data.topics import Source
     from urdfcal.data.tree_data import TreeData, read_tree_measurements
@@ -166,6 +190,10 @@ if TYPE_CHECKING:
     from urdfcal.design.plan import plan_d_optimal, plan_per_joint
     from urdfcal.diffing import diff_urdfs
     from urdfcal.identify.tree_calibrated import TreeCalibrated, fit_tree, load_tree_robot
+    from urdfcal.model.pinhole import CameraIntrinsics
+    from urdfcal.pixel_calibration import PixelCalibrated, PixelOptions, fit_pixel_data
+    from urdfcal.pixel_planning import PixelPlanOptions, plan_pixel_views
+    from urdfcal.pixel_simulation import PixelSimulationOptions, simulate_pixel_data
     from urdfcal.planning import PlannedPoses, PlanOptions, PoseCheck, check_poses, plan_poses
     from urdfcal.report.tree_report import check_tree
     from urdfcal.robot.apply_compensation import compensate_csv

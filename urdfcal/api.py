@@ -335,6 +335,11 @@ def fit(
     'closed-form+refine'
     """
     options = FitOptions() if options is None else options
+    if getattr(data, "kind", None) == "pixels":
+        raise MeasurementError(
+            f"{data.path}: a corners CSV (pixels) is fitted by urdfcal.fit_pixel_data(robot, "
+            "data, urdfcal.PixelOptions(...))"
+        )
     options.check(data.pose_of)
     step: ProgressFn = progress if progress is not None else (lambda n, note: None)
     data = _in_chain_order(data, robot)

@@ -23,6 +23,7 @@ from urdfcal.cli.common import (
     robot_from_args,
     several_tips,
 )
+from urdfcal.cli.pixels import add_fit_options, check_not_pixels, run_fit
 from urdfcal.model.frames import MEASURED_FRAMES
 from urdfcal.progress import Progress
 from urdfcal.report.summary import format_summary
@@ -59,6 +60,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     _add_row_options(parser)
     _add_output_options(parser)
     _add_contact_options(parser)
+    add_fit_options(parser)  # a corners CSV: urdfcal.cli.pixels
     add_quiet_option(parser)
     parser.set_defaults(func=run)
 
@@ -335,6 +337,9 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
     inputs = [args.urdf, args.data, *options.input_files()]
     outputs.check(inputs, force=args.force, compliance=options.compliance)
     data = measurements_from_args(args, robot)
+    if data.kind == "pixels":
+        return run_fit(args, robot, data, output, progress)
+    check_not_pixels(args, data.kind)
     cal = api.fit(robot, data, options, progress=progress.update)
     written = cal.write(
         output,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from urdfcal.cli import pixels
 from urdfcal.cli.common import (
     add_chain_options,
     add_unit_options,
@@ -18,6 +19,7 @@ from urdfcal.cli.common import (
     several_tips,
     xyz_m,
 )
+from urdfcal.cli.pixels import add_simulate_options, check_not_pixel_kind
 from urdfcal.simulating import (
     KINDS,
     SimulateOptions,
@@ -50,6 +52,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     _add_camera_options(parser)
     _add_kind_options(parser)
     _add_contact_options(parser)
+    add_simulate_options(parser)  # --kind pixels: urdfcal.cli.pixels
     parser.add_argument("--force", action="store_true", help="overwrite existing outputs")
     parser.set_defaults(func=run)
 
@@ -157,13 +160,14 @@ def _add_kind_options(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--kind",
-        choices=KINDS,
+        choices=(*KINDS, "pixels"),
         default="tracker",
         help="tracker: the tip measured by a tracker (full poses, --position-only or "
         "--targets; default); plane: a touch probe on the tip link touching plates; point: "
         "the probe brought onto fixed points; camera: a camera on the tip sees a marker "
         "fixed in the cell (the world frame), rows written as world-in-tip poses (fit "
-        "--pose-of world-in-tip --measured-frame estimate)",
+        "--pose-of world-in-tip --measured-frame estimate); pixels: board corners in "
+        "pixels, a corners CSV (below)",
     )
 
 
@@ -227,6 +231,9 @@ def run(args: argparse.Namespace) -> int:
         from urdfcal.cli.trees import run_simulate
 
         return run_simulate(args)
+    if args.kind == "pixels":
+        return pixels.run_simulate(args, robot_from_args(args))
+    check_not_pixel_kind(args)
     options = SimulateOptions(**{name: getattr(args, name) for name in option_names()})
     options.checked(true_cells=args.true_cells is not None)  # its errors before the URDF's
     robot = robot_from_args(args)

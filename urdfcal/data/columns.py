@@ -9,7 +9,7 @@ from collections.abc import Sequence
 
 from urdfcal.errors import MeasurementError, UrdfError
 
-__all__ = ["POSE_OF", "check_column_names"]
+__all__ = ["CORNERS", "POSE_OF", "check_column_names"]
 
 POSITION = ("x", "y", "z")
 
@@ -32,17 +32,22 @@ CONTACT = {"plane": 3, "point": 2}
 POSE_OF = ("tip-in-world", "world-in-tip")
 
 
+#: The columns of a corners CSV besides the joints (:mod:`urdfcal.data.corners`).
+CORNERS = ("image", "corner", "u", "v", "board_x", "board_y", "board_z")
+
+
 def check_column_names(joint_names: Sequence[str], urdf: str) -> None:
     """Raise :class:`UrdfError` if a joint has the name of a column the CSV contract
     reserves (``x``, ``qw``, ``split``, ``x_<id>``...): its column would be read as the
     measurement (or the split), and a written file would hold the two under one name."""
-    reserved = {*POSITION, *QUATERNION, "split", *CONTACT}
+    reserved = {*POSITION, *QUATERNION, "split", *CONTACT, *CORNERS}
     for name in joint_names:
         if name in reserved or _TARGET.fullmatch(name):
             raise UrdfError(
                 f"{urdf}: joint {name!r} has the name of a measurements CSV column (x, y, z, "
-                "qx, qy, qz, qw, split, plane, point and x_<id>, y_<id>, z_<id> are reserved); "
-                "rename the joint in the URDF"
+                "qx, qy, qz, qw, split, plane, point, x_<id>, y_<id>, z_<id> and a corners "
+                "CSV's image, corner, u, v, board_x, board_y, board_z are reserved); rename the "
+                "joint in the URDF"
             )
 
 
