@@ -51,6 +51,8 @@ from urdfcal.report.report import build_report
 from urdfcal.robot.chain import Chain, load_chain
 from urdfcal.robot.document import UrdfDocument, parse_document, read_document
 from urdfcal.robot.export import edit_urdf
+from urdfcal.robot.export_path import path_origins
+from urdfcal.robot.path import PathChain
 
 __all__ = [
     "COMPLIANCE",
@@ -450,6 +452,8 @@ def _export(
         measured_frame=options.measured_frame == "estimate",
         hold_tool=options.overlay_format == "ur",  # the UR layout has no tool entries
     )
+    if isinstance(chain, PathChain):  # the composite Oi back onto both paths' joints
+        origins = path_origins(chain, origins)
     try:
         text = edit_urdf(robot.urdf_bytes, origins=origins.origins, axes=origins.axes)
     except UrdfError as err:

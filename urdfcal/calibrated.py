@@ -30,7 +30,6 @@ from urdfcal.output import (
     strict_json,
 )
 from urdfcal.report.residuals import camera_errors, orientation_errors, position_errors
-from urdfcal.robot.chain import load_chain
 
 if TYPE_CHECKING:
     from urdfcal.api import FitOptions, Robot
@@ -289,7 +288,7 @@ class Calibrated:
         chain, calibration = self.robot.chain, self.calibration
         return build_scene(
             chain=chain,
-            calibrated_chain=load_chain(written, base=chain.base, tip=chain.tip),
+            calibrated_chain=chain.reread(written),
             nominal=calibration.nominal,
             calibrated=calibration.model,
             world_T_base=self._export.origins.world_T_base,

@@ -45,7 +45,7 @@ from urdfcal.identify.tip_link import refine_tip_on_axis
 from urdfcal.model.cpc import FK_ROWS, CpcModel, hold_tip_frame
 from urdfcal.model.frames import MEASURED_FRAMES
 from urdfcal.model.spatial import invert_transforms, rotation_angles
-from urdfcal.robot.chain import Chain, load_chain
+from urdfcal.robot.chain import Chain
 from urdfcal.robot.document import UrdfDocument
 
 METHODS = ("auto", "closed-form", "refine")
@@ -907,7 +907,7 @@ def verify_urdf(
     world_T_base · base_T_tip (· tip_T_measured, when given) with the model on rows q
     (N, n). Returns (max position error m, max rotation error rad); raises RuntimeError
     (an internal error) when either exceeds EXPORT_TOLERANCE."""
-    written = load_chain(path, base=chain.base, tip=chain.tip)
+    written = chain.reread(path)
     tool = np.eye(4) if tip_T_measured is None else tip_T_measured
     position = rotation = np.float64(0.0)  # np.maximum: a NaN stays
     for k in range(0, len(q), FK_ROWS):  # FK_ROWS rows at a time: no (N, 4, 4) arrays

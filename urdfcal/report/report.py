@@ -67,14 +67,7 @@ def joint_changes(chain: Chain, exported: UrdfOrigins, *, base_known: bool = Tru
     its error (joint 1, unless ``base_known``: a given world_T_base, or contact data, which
     have none)."""
     rows = []
-    entries = [
-        (j.name, "continuous" if j.continuous else j.type, j.parent_T_joint, j.axis)
-        for j in chain.joints
-    ]
-    entries += [
-        (name, "fixed", origin, None) for name, origin in zip(chain.tool_joints, chain.tool_origins)
-    ]
-    for k, (name, kind, origin, axis) in enumerate(entries):
+    for k, (name, kind, origin, axis) in enumerate(chain.origin_entries()):
         new = exported.origins.get(name, origin)
         new_axis = exported.axes.get(name, axis)
         delta = np.linalg.inv(origin) @ new

@@ -89,6 +89,22 @@ class Chain:
     def n(self) -> int:
         return len(self.joints)
 
+    def reread(self, source: str | Path | UrdfDocument) -> Chain:
+        """The same chain (base, tip) read from another URDF (a written one)."""
+        return load_chain(source, base=self.base, tip=self.tip)
+
+    def origin_entries(self) -> list[tuple[str, str, np.ndarray, np.ndarray | None]]:
+        """Per joint whose origin a calibration writes (actuated, then the fixed tool
+        joints): (name, type, own nominal ``<origin>`` (4, 4), unit ``<axis>`` or None)."""
+        entries = [
+            (j.name, "continuous" if j.continuous else j.type, j.parent_T_joint, j.axis)
+            for j in self.joints
+        ]
+        return entries + [
+            (name, "fixed", origin, None)
+            for name, origin in zip(self.tool_joints, self.tool_origins)
+        ]
+
     def fk(self, q: np.ndarray) -> np.ndarray:
         """base_T_tip (N, 4, 4) for joint values q (N, n), rad or m, FK_ROWS rows at a
         time with the rows last (see :func:`_rows_last_fk`)."""

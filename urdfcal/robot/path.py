@@ -73,6 +73,21 @@ class PathChain(Chain):
         """The same path read from another URDF (a written one)."""
         return load_path(source, self.observer, self.tip)
 
+    def origin_entries(self) -> list[tuple[str, str, np.ndarray, np.ndarray | None]]:
+        """Per URDF joint on the path (observer to tip order): (name, type, own nominal
+        ``<origin>`` (4, 4), its URDF unit ``<axis>`` or None for a fixed joint)."""
+        moving = {j.name: j for j in self.joints}
+        out = []
+        for element in (e for group in self.groups for e in group):
+            joint = moving.get(element.joint)
+            if joint is None:
+                out.append((element.joint, "fixed", element.origin, None))
+                continue
+            kind = "continuous" if joint.continuous else joint.type
+            axis = -joint.axis if joint.name in self.reversed else joint.axis
+            out.append((joint.name, kind, element.origin, axis))
+        return out
+
 
 def load_path(source: str | Path | UrdfDocument, observer: str, tip: str) -> PathChain:
     """The composite chain from ``observer`` to ``tip`` (both links of the URDF, the tip
@@ -101,9 +116,9 @@ def load_path(source: str | Path | UrdfDocument, observer: str, tip: str) -> Pat
         )
     ancestor = up[shared - 1].child if shared else root_up
     up_path, down_path = up[shared:], down[shared:]
-    actuated = {
-        j.name: j for j in _actuated(document, ancestor, observer, up_path)
-    } | {j.name: j for j in _actuated(document, ancestor, tip, down_path)}
+    actuated = {j.name: j for j in _actuated(document, ancestor, observer, up_path)} | {
+        j.name: j for j in _actuated(document, ancestor, tip, down_path)
+    }
     elements: list[tuple[Element, ChainJoint | None]] = []
     for joint in reversed(up_path):  # observer up to the ancestor: motion, then inv(origin)
         if joint.name in actuated:
@@ -149,9 +164,7 @@ def _assemble(document, links, elements, crossed, above, urdf) -> PathChain:
         pending = []
     groups.append(tuple(pending))
     if not joints:
-        raise UrdfError(
-            f"{document.path.name}: no actuated joint between '{observer}' and '{tip}'"
-        )
+        raise UrdfError(f"{document.path.name}: no actuated joint between '{observer}' and '{tip}'")
     return PathChain(
         path=document.path,
         base=observer,

@@ -1,0 +1,124 @@
+"""An observer link watching a tip link on another chain of the tree (issue 20).
+
+``--observer LINK`` (a head camera) with ``--tip LINK`` (a target on the gripper): the
+rows are ``observer_T_tip`` (pose data, m) or points in the observer link's frame, and
+the joint columns are every actuated joint on both paths. The chain runs from the
+observer up to the common ancestor and down to the tip (:mod:`urdfcal.robot.path`) and
+is fitted as one serial chain; the written URDF carries both paths' joints
+(:mod:`urdfcal.robot.export_path`: the gauge at the ancestor and which origin takes each
+change). ``measured_frame="tip"`` (default): the measurements are in the observer link's
+own frame and of the tip link's own frame, so the fixed joints to both are calibrated;
+``"estimate"``: the sensor's mount on the observer link and (pose data) the measured
+frame on the tip link are fitted and reported instead (``world_T_base``: the observer
+link in the sensor frame; ``tip_T_measured``).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable, Mapping
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from urdfcal.api import Calibrated, FitOptions, ProgressFn, Robot
+from urdfcal.api import fit as fit_chain
+from urdfcal.data.measurements import Measurements, check_column_names
+from urdfcal.errors import MeasurementError, UrdfError
+from urdfcal.output import StrPath
+from urdfcal.robot.document import read_document
+from urdfcal.robot.path import PathChain, load_path
+
+__all__ = ["fit_observer", "load_observer_robot", "observer_notes", "observer_options"]
+
+
+def load_observer_robot(
+    path: StrPath,
+    observer: str,
+    tip: str | None,
+    *,
+    xacro: bool = False,
+    package_dirs: Mapping[str, StrPath] | Iterable[tuple[str, StrPath]] = (),
+    xacro_args: Mapping[str, str] | Iterable[tuple[str, str]] = (),
+    xacro_env: bool = False,
+    csv: bool = True,
+) -> Robot:
+    """The chain from ``observer`` to ``tip`` of a URDF (or xacro, as :func:`load_robot`
+    reads it). Raises :class:`UrdfError`."""
+    if tip is None:
+        raise UrdfError("--observer needs --tip: the link the observer sees (the target's)")
+    pairs = dict(package_dirs.items() if isinstance(package_dirs, Mapping) else package_dirs)
+    packages = {name: Path(folder) for name, folder in pairs.items()}
+    arguments = dict(xacro_args.items() if isinstance(xacro_args, Mapping) else xacro_args)
+    document = read_document(
+        Path(path), packages=packages, xacro_args=arguments, xacro=xacro, xacro_env=xacro_env
+    )
+    chain = load_path(document, observer, tip)
+    if csv:
+        check_column_names(chain.names, chain.path.name)
+    return Robot(chain, os.fspath(path), default_tip=False, packages=packages)
+
+
+def observer_options(options: FitOptions, data: Measurements | None = None) -> FitOptions:
+    """``options`` for the composite chain: the measurement frame is the observer link's
+    (a known ``world_T_base`` = identity) unless ``measured_frame="estimate"`` frees the
+    sensor mount (and, for pose data, the measured frame on the tip)."""
+    if options.world_T_base is not None:
+        raise MeasurementError(
+            "--world-T-base is for a world observer; with --observer the measurements are in "
+            "the observer link's frame (pass --measured-frame estimate for an unknown mount)"
+        )
+    if options.measured_frame != "estimate":
+        return replace(options, world_T_base=np.eye(4))
+    if data is not None and data.poses is None:  # points: the targets are free already
+        return replace(options, measured_frame="tip")
+    return options
+
+
+def observer_notes(chain: PathChain) -> list[str]:
+    """What the composite chain leaves alone (joints above the common ancestor)."""
+    if not chain.above:
+        return []
+    return [
+        f"joint(s) {', '.join(chain.above)} above '{chain.ancestor}', the link that "
+        f"'{chain.observer}' and '{chain.tip}' share, do not change what is measured: left "
+        "alone (nominal in the written URDF)"
+    ]
+
+
+def fit_observer(
+    robot: Robot,
+    data: Measurements,
+    options: FitOptions | None = None,
+    *,
+    progress: ProgressFn | None = None,
+) -> Calibrated:
+    """:func:`urdfcal.fit` of observer rows on the composite chain of ``robot``
+    (:func:`load_observer_robot`); the report gains an ``observer`` entry. Raises as
+    :func:`urdfcal.fit` does."""
+    chain = robot.chain
+    if not isinstance(chain, PathChain):
+        raise UrdfError("fit_observer needs a robot read by load_observer_robot")
+    options = observer_options(FitOptions() if options is None else options, data)
+    calibrated = fit_chain(robot, data, options, progress=progress)
+    notes = tuple(observer_notes(chain))
+    calibrated._report["observer"] = observer_report(chain)
+    return replace(calibrated, warnings=notes + calibrated.warnings)
+
+
+def observer_report(chain: PathChain) -> dict:
+    """The report's ``observer`` entry: the path, and the gauge at the common ancestor."""
+    first_down = next((j.name for j in chain.joints if j.name not in chain.reversed), None)
+    return {
+        "observer": chain.observer,
+        "tip": chain.tip,
+        "common_ancestor": chain.ancestor,
+        "reversed_joints": list(chain.reversed),
+        "left_alone": list(chain.above),
+        "gauge": (
+            f"at '{chain.ancestor}': {first_down or 'the tip side'} keeps its nominal origin, "
+            "the observer side's first joint below the ancestor (or the observer's mount) "
+            "takes the change"
+        ),
+    }
