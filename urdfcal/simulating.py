@@ -29,6 +29,7 @@ from urdfcal.errors import MeasurementError, OutputError, UrdfcalError
 from urdfcal.model.spatial import invert_transforms
 from urdfcal.output import StrPath, atomic_output, check_output_path
 from urdfcal.robot.export import edit_urdf, write_urdf
+from urdfcal.robot.path import PathChain
 from urdfcal.simulate.camera import (
     View,
     add_camera_noise,
@@ -36,6 +37,7 @@ from urdfcal.simulate.camera import (
     place_marker,
     random_mount,
 )
+from urdfcal.simulate.path_truth import perturb_path
 from urdfcal.simulate.truth import (
     TrueRobot,
     add_joint_noise,
@@ -307,7 +309,13 @@ def simulate_measurements(robot: Robot, options: SimulateOptions | None = None) 
         return _contact(robot, o)
     chain = robot.chain
     rng = np.random.default_rng(o.seed)
-    truth = perturb_robot(chain, rng, offset_mm=o.offset_mm, angle_deg=o.tilt_deg)
+    perturb = perturb_path if isinstance(chain, PathChain) else perturb_robot
+    truth = perturb(chain, rng, offset_mm=o.offset_mm, angle_deg=o.tilt_deg)
+    if o.kind == "camera" and isinstance(chain, PathChain):
+        raise MeasurementError(
+            "--kind camera puts a camera on the tip; with --observer the observer is the "
+            "camera: use --kind tracker (rows observer_T_tip)"
+        )
     if o.kind == "camera":
         return _camera(robot, o, truth, rng)
     if o.poses:

@@ -13,6 +13,7 @@ import numpy as np
 
 from urdfcal.cli.common import (
     add_chain_options,
+    add_observer_option,
     add_pose_of_option,
     add_unit_options,
     file_name,
@@ -37,6 +38,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("urdf", help="the URDF to check (any: nominal, calibrated, edited)")
     parser.add_argument("data", help="measurements CSV (the format `fit` reads)")
     add_chain_options(parser)
+    add_observer_option(parser)
     add_unit_options(parser)
     parser.add_argument(
         "--world-T-base",

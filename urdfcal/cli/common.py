@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from urdfcal.data.measurements import POSE_OF, check_column_names
+from urdfcal.errors import UrdfError
 from urdfcal.robot.chain import Chain, load_chain
 from urdfcal.robot.document import UrdfDocument, read_document, xacro_arg
 from urdfcal.robot.packages import package_dir, package_map
@@ -51,6 +52,15 @@ def add_chain_options(parser: argparse.ArgumentParser) -> None:
         "--xacro-env",
         action="store_true",
         help="let the xacro read environment variables ($(env NAME), $(optenv NAME))",
+    )
+
+
+def add_observer_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--observer",
+        metavar="LINK",
+        help="the link whose frame the measurements are in (a head camera), on another chain "
+        "of the tree than --tip (default: the world, a fixed instrument)",
     )
 
 
@@ -120,6 +130,21 @@ def robot_from_args(
     that a measurements CSV reserves)."""
     from urdfcal.api import load_robot
 
+    if getattr(args, "observer", None) is not None:
+        from urdfcal.observing import load_observer_robot
+
+        if args.base is not None:
+            raise UrdfError("--base is for a world observer; with --observer pass --tip only")
+        return load_observer_robot(
+            args.urdf,
+            args.observer,
+            args.tip if tip is None else tip,
+            xacro=args.xacro,
+            package_dirs=package_map(args.package_dirs),
+            xacro_args=dict(args.xacro_args),
+            xacro_env=args.xacro_env,
+            csv=csv,
+        )
     return load_robot(
         args.urdf,
         base=args.base if base is None else base,

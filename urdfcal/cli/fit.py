@@ -11,6 +11,7 @@ import numpy as np
 from urdfcal import api
 from urdfcal.cli.common import (
     add_chain_options,
+    add_observer_option,
     add_pose_of_option,
     add_quiet_option,
     add_unit_options,
@@ -23,6 +24,7 @@ from urdfcal.cli.common import (
     robot_from_args,
 )
 from urdfcal.model.frames import MEASURED_FRAMES
+from urdfcal.observing import fit_observer
 from urdfcal.progress import Progress
 from urdfcal.report.report import format_summary
 from urdfcal.robot.overlay import FORMATS as OVERLAY_FORMATS
@@ -50,6 +52,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--report", type=file_name, metavar="PATH", help="write a JSON report")
     parser.add_argument("--force", action="store_true", help="overwrite existing outputs")
     add_chain_options(parser)
+    add_observer_option(parser)
     add_unit_options(parser)
     parser.add_argument(
         "--method",
@@ -298,7 +301,8 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
     inputs = [args.urdf, args.data, *options.input_files()]
     outputs.check(inputs, force=args.force, compliance=options.compliance)
     data = measurements_from_args(args, robot)
-    cal = api.fit(robot, data, options, progress=progress.update)
+    fit = api.fit if args.observer is None else fit_observer
+    cal = fit(robot, data, options, progress=progress.update)
     written = cal.write(
         output,
         report=args.report,

@@ -6,6 +6,7 @@ import argparse
 
 from urdfcal.cli.common import (
     add_chain_options,
+    add_observer_option,
     add_unit_options,
     file_name,
     fraction,
@@ -38,6 +39,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "-o", "--output", type=file_name, required=True, help="measurements CSV to write"
     )
     add_chain_options(parser)
+    add_observer_option(parser)
     add_unit_options(parser, " of the --poses FILE and of the written CSV")
     parser.add_argument(
         "--true-urdf", type=file_name, metavar="PATH", help="also write the true robot's URDF"

@@ -1,0 +1,108 @@
+"""Issue 20: an observer link (a head camera) watching a tip link on another chain."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yourdfpy
+
+import urdfcal
+from urdfcal.cli import main
+from urdfcal.errors import IdentificationError, UrdfError
+from urdfcal.observing import fit_observer, load_observer_robot
+from urdfcal.robot.path import load_path
+from urdfcal.simulating import SimulateOptions, simulate_measurements
+
+ROOT = Path(__file__).resolve().parents[1]
+URDF = ROOT / "sample_robots" / "mobile_manipulator.urdf"
+CAMERA, TARGET = "head_camera_optical_frame", "target_link"
+
+
+def _yourdfpy_path(text: bytes, names, q: np.ndarray, frm: str, to: str) -> np.ndarray:
+    """frm_T_to (N, 4, 4) by yourdfpy's own scene graph, row by row."""
+    import io
+
+    urdf = yourdfpy.URDF.load(io.BytesIO(text), load_meshes=False)
+    out = np.empty((len(q), 4, 4))
+    for k, row in enumerate(q):
+        urdf.update_cfg(dict(zip(names, row, strict=True)))
+        out[k] = urdf.get_transform(to, frm)
+    return out
+
+
+@pytest.mark.parametrize(("observer", "tip"), [(CAMERA, TARGET), (TARGET, CAMERA)])
+def test_path_fk_is_yourdfpys(observer: str, tip: str) -> None:
+    chain = load_path(URDF, observer, tip)
+    assert chain.ancestor == "torso_lift_link" and chain.above == ("torso_lift_joint",)
+    q = np.random.default_rng(0).uniform(-1, 1, (6, chain.n))
+    expected = _yourdfpy_path(URDF.read_bytes(), chain.names, q, observer, tip)
+    assert np.max(np.abs(chain.fk(q) - expected)) < 1e-14
+    assert len(chain.reversed) == (2 if observer == CAMERA else 7)
+
+
+def test_path_errors() -> None:
+    with pytest.raises(UrdfError, match="no link named 'nope' for --observer"):
+        load_path(URDF, "nope", TARGET)
+    with pytest.raises(UrdfError, match="same link"):
+        load_path(URDF, TARGET, TARGET)
+    with pytest.raises(UrdfError, match="needs --tip"):
+        load_observer_robot(URDF, CAMERA, None)
+
+
+@pytest.fixture(scope="module")
+def robot() -> urdfcal.Robot:
+    return load_observer_robot(URDF, CAMERA, TARGET)
+
+
+@pytest.mark.parametrize("measured_frame", ["tip", "estimate"])
+def test_noise_free_recovery_through_both_chains(robot, measured_frame: str) -> None:
+    """Head chain, camera mount and target all free: the written URDF's FK (yourdfpy, from
+    the camera frame through the head and the arm to the target) is the truth's."""
+    sim = simulate_measurements(robot, SimulateOptions(random=30, test=0, seed=3))
+    cal = fit_observer(robot, sim.data, urdfcal.FitOptions(measured_frame=measured_frame))
+    q = np.random.default_rng(1).uniform(-1, 1, (8, robot.chain.n))
+    truth = _yourdfpy_path(sim.true_urdf(), robot.joint_names, q, CAMERA, TARGET)
+    written = _yourdfpy_path(cal.urdf_text, robot.joint_names, q, CAMERA, TARGET)
+    if measured_frame == "estimate":  # the sensor frame's pose, and the measured frame's
+        written = cal.world_T_base @ written @ np.array(cal.report["tip_T_measured"])
+    assert np.max(np.abs(written[:, :3, 3] - truth[:, :3, 3])) < 1e-9
+    assert np.max(np.abs(written[:, :3, :3] - truth[:, :3, :3])) < 1e-9
+    assert cal.report["observer"]["left_alone"] == ["torso_lift_joint"]
+    assert any("torso_lift_joint" in w and "left alone" in w for w in cal.warnings)
+    before, after = URDF.read_bytes().splitlines(), cal.urdf_text.splitlines()
+    changed = [b for a, b in zip(before, after, strict=True) if a != b]
+    assert changed and all(line.strip().startswith(b"<origin") for line in changed)
+    torso = before.index(b'  <joint name="torso_lift_joint" type="prismatic">')
+    assert after[torso : torso + 8] == before[torso : torso + 8]  # above the ancestor
+
+
+def test_head_never_moving_names_the_combinations(robot) -> None:
+    sim = simulate_measurements(robot, SimulateOptions(random=30, test=0, seed=4))
+    q = sim.data.q.copy()
+    q[:, :2] = [0.3, -0.2]  # head_tilt_joint, head_pan_joint held
+    data = replace(sim.data, q=q, poses=sim.truth.chain.fk(q))
+    with pytest.raises(IdentificationError, match="head_tilt_joint, head_pan_joint never move"):
+        fit_observer(robot, data)
+
+
+def test_cli_simulate_fit_and_bad_input(tmp_path: Path, capsys) -> None:
+    csv, out = tmp_path / "mm.csv", tmp_path / "mm_cal.urdf"
+    chain = ["--observer", CAMERA, "--tip", TARGET]
+    simulate = ["simulate", str(URDF), *chain, "-o", str(csv), "--random", "30", "--test", "5"]
+    assert main(simulate) == 0
+    assert main(["fit", str(URDF), str(csv), *chain, "-o", str(out), "--quiet"]) == 0
+    assert out.read_bytes() != URDF.read_bytes()
+    capsys.readouterr()
+    for bad, message in (
+        (["--observer", CAMERA, "--tip", TARGET, "--base", "base_link"], "--base is for"),
+        (["--observer", "nope", "--tip", TARGET], "no link named 'nope'"),
+        (["--observer", CAMERA], "--observer needs --tip"),
+        ([*chain, "--world-T-base", "identity"], "--world-T-base is for a world observer"),
+    ):
+        assert main(["fit", str(URDF), str(csv), *bad, "-o", str(tmp_path / "x.urdf")]) == 2
+        err = capsys.readouterr().err
+        assert message in err and "Traceback" not in err, err
+        assert not (tmp_path / "x.urdf").exists()
