@@ -37,7 +37,11 @@ from urdfcal.simulate.truth import perturb_robot, protocol_configs, random_confi
 SAMPLES = ROOT / "sample_robots"
 FIXTURES = ROOT / "tests" / "fixtures"
 ROBOTS = {
-    **{p.stem: (p, None, "tool0") for p in sorted(SAMPLES.glob("*.urdf"))},
+    **{
+        p.stem: (p, None, "tool0")
+        for p in sorted(SAMPLES.glob("*.urdf"))
+        if p.stem != "mobile_manipulator"  # two chains: tests/test_observer.py
+    },
     "ur5": (FIXTURES / "ur5_robot.urdf", "base_link", "tool0"),
     "panda": (FIXTURES / "panda.urdf", "panda_link0", "panda_hand_tcp"),
     "iiwa": (FIXTURES / "kuka_iiwa_model.urdf", "lbr_iiwa_link_0", "lbr_iiwa_link_7"),

@@ -4,7 +4,9 @@ Every sample robot gets ``<name>.csv``: the paper's protocol (7 poses per joint)
 held-out random poses, and the paper's level-2 noise (0.05° on the tool's Z-Y-Z Euler
 angles, 0.1 mm on its position), seed 0. ``arm7_targets.csv`` holds laser-tracker style
 data instead: 3 reflectors on the tool, 200 random poses, 0.05 mm noise.
-``arm6_collision.csv`` measures only poses free of collisions: the protocol planned by
+``mobile_manipulator.csv`` holds head-camera rows (``--observer head_camera_optical_frame
+--tip target_link``: the target on the gripper in the camera's optical frame), 120 random
+poses, 30 held out, the same noise. ``arm6_collision.csv`` measures only poses free of collisions: the protocol planned by
 ``urdfcal plan --avoid-collisions --floor 0`` (seed 0), no held-out rows (simulate's random
 ones are not checked for collisions).
 
@@ -24,7 +26,7 @@ SAMPLES = Path(__file__).resolve().parents[1] / "sample_robots"
 
 def make() -> None:
     for urdf in sorted(SAMPLES.glob("*.urdf")):
-        if urdf.stem == "arm6_collision":
+        if urdf.stem in ("arm6_collision", "mobile_manipulator"):
             continue
         args = [
             "simulate",
@@ -75,6 +77,11 @@ def make() -> None:
         args = ["simulate", str(collision), "-o", str(collision.with_suffix(".csv")), "--poses"]
         args += [poses, "--seed", "0", "--test", "0", "--noise-deg", "0.05", "--noise-mm", "0.1"]
         assert main([*args, "--force"]) == 0
+    mobile = SAMPLES / "mobile_manipulator.urdf"
+    args = ["simulate", str(mobile), "-o", str(mobile.with_suffix(".csv")), "--observer"]
+    args += ["head_camera_optical_frame", "--tip", "target_link", "--seed", "0", "--random"]
+    args += ["120", "--test", "30", "--noise-deg", "0.05", "--noise-mm", "0.1", "--force"]
+    assert main(args) == 0
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -82,7 +89,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
         description="Regenerate the measurement files in sample_robots/ with `urdfcal "
         "simulate` (seeded: the same bytes each run): <name>.csv for every sample robot, "
-        "arm7_targets.csv and arm6_collision.csv. Overwrites them; takes no options.",
+        "arm7_targets.csv, arm6_collision.csv and mobile_manipulator.csv (observer rows). Overwrites them; takes no options.",
     )
     return parser.parse_args(argv)
 

@@ -208,7 +208,8 @@ def test_plan_twin_writes_what_the_cli_writes(tmp_path):
 )
 def test_options_are_the_flags_twins(command, options, elsewhere):
     """Every flag of the command is an options field of the same name and default, or
-    goes elsewhere in the API (the chain flags to load_robot, outputs to write)."""
+    goes elsewhere in the API (the chain flags to load_robot or, --observer,
+    load_observer_robot; outputs to write)."""
     import argparse
     import dataclasses
 
@@ -218,6 +219,7 @@ def test_options_are_the_flags_twins(command, options, elsewhere):
     sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
     actions = {a.dest: a for a in sub.choices[command]._actions if a.dest not in ("help", "func")}
     chain = {"base", "tip", "package_dirs", "xacro_args", "xacro", "xacro_env", "force"}
+    chain |= {"observer"} if command in ("fit", "simulate") else set()
     fields = {f.name: f for f in dataclasses.fields(options)}
     assert set(actions) - chain - elsewhere == set(fields)
     for name, field in fields.items():

@@ -140,6 +140,7 @@ def test_the_package_root_holds_no_stage_module():
         "diffing",
         "errors",
         "inputs",
+        "observing",
         "output",
         "planning",
         "progress",
