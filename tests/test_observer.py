@@ -106,3 +106,15 @@ def test_cli_simulate_fit_and_bad_input(tmp_path: Path, capsys) -> None:
         err = capsys.readouterr().err
         assert message in err and "Traceback" not in err, err
         assert not (tmp_path / "x.urdf").exists()
+
+
+def test_check_scores_through_both_chains(robot) -> None:
+    """check --observer: pytorch-kinematics' FK through both paths, in the observer frame."""
+    from urdfcal.checking import check
+    from urdfcal.robot.document import parse_document
+
+    sim = simulate_measurements(robot, SimulateOptions(random=12, test=0, seed=5))
+    true_robot = replace(robot, chain=robot.chain.reread(parse_document(sim.true_urdf(), URDF)))
+    exact = check(true_robot, sim.data).summary()["position_mm"]
+    nominal = check(robot, sim.data).summary()["position_mm"]
+    assert exact["max"] < 1e-9 and nominal["rms"] > 1.0

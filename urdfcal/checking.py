@@ -42,6 +42,7 @@ from urdfcal.report.compare import (
     row_residuals,
 )
 from urdfcal.report.ranges import format_excess, outside_train_ranges
+from urdfcal.robot.path import PathChain
 
 if TYPE_CHECKING:
     from urdfcal.robot.chain import Chain
@@ -192,6 +193,7 @@ def check(
     ('pose', True)
     """
     from urdfcal.robot.torch_fk import torch_fk  # imports torch (~2 s): only when checking
+    from urdfcal.robot.torch_path import torch_path_fk
 
     reference = Reference() if reference is None else reference
     chain, report, compensation = robot.chain, reference.report, reference.compensation
@@ -210,7 +212,10 @@ def check(
                 f"({compensation.urdf.name}), whose geometry was fitted with the term"
             )
     assert chain.document is not None
-    base_T_tip = torch_fk(chain.document, chain.base, chain.tip, q)
+    if isinstance(chain, PathChain):  # observer_T_tip, through both paths
+        base_T_tip = torch_path_fk(chain, q)
+    else:
+        base_T_tip = torch_fk(chain.document, chain.base, chain.tip, q)
     cross_check = _largest_difference(base_T_tip, chain, q)
     if cross_check > FK_AGREEMENT:
         warnings.append(
@@ -232,6 +237,8 @@ def check(
             tip_T_measured = report.tip_T_measured
             base_T_tip = base_T_tip @ report.tip_T_measured
             source += f" (with its tip_T_measured: {pose_text(report.tip_T_measured)})"
+    elif isinstance(chain, PathChain) and data.poses is not None:
+        world_T_base, source = np.eye(4), "the observer link's frame (--observer)"
     else:
         data, dropped = data.trained_targets()
         if dropped:

@@ -1,0 +1,27 @@
+"""pytorch-kinematics' forward kinematics of an observer-to-tip chain
+(:mod:`urdfcal.robot.path`), for ``urdfcal check --observer``: an FK independent of
+urdfcal's own reader, through both paths from their common ancestor."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from urdfcal.model.spatial import invert_transforms
+from urdfcal.robot.path import PathChain
+from urdfcal.robot.torch_fk import torch_chain
+
+
+def torch_path_fk(chain: PathChain, q: np.ndarray) -> np.ndarray:
+    """observer_T_tip (N, 4, 4), m, for joint values q (N, n) in ``chain.names`` order
+    (rad or m): ``inv(ancestor_T_observer) · ancestor_T_tip``, each by pytorch-kinematics."""
+    assert chain.document is not None
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    ends = []
+    for link in (chain.observer, chain.tip):
+        if link == chain.ancestor:
+            ends.append(np.broadcast_to(np.eye(4), (len(q), 4, 4)))
+            continue
+        side = torch_chain(chain.document, chain.ancestor, link)
+        columns = [chain.names.index(name) for name in side.joint_names]
+        ends.append(side.fk(q[:, columns]))
+    return invert_transforms(ends[0]) @ ends[1]
