@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from dataclasses import replace
 from pathlib import Path
 
@@ -118,3 +119,25 @@ def test_check_scores_through_both_chains(robot) -> None:
     exact = check(true_robot, sim.data).summary()["position_mm"]
     nominal = check(robot, sim.data).summary()["position_mm"]
     assert exact["max"] < 1e-9 and nominal["rms"] > 1.0
+
+
+def test_camera_axes_noise_free(tmp_path: Path, capsys) -> None:
+    """simulate --kind camera --observer: rows in view of the head camera; a fit with a std
+    per camera axis (the chain read from the target to the camera) is exact in the URDF."""
+    csv, out, true = tmp_path / "cam.csv", tmp_path / "cam.urdf", tmp_path / "true.urdf"
+    chain = ["--observer", CAMERA, "--tip", TARGET]
+    simulate = ["simulate", str(URDF), *chain, "-o", str(csv), "--kind", "camera"]
+    simulate += ["--random", "30", "--test", "0", "--far-m", "1.5", "--true-urdf", str(true)]
+    assert main(simulate) == 0
+    fit = ["fit", str(URDF), str(csv), *chain, "-o", str(out), "--report", str(tmp_path / "r")]
+    assert main([*fit, "--sigma-mm", "0.1,0.1,0.5", "--quiet"]) == 0
+    names = load_path(URDF, CAMERA, TARGET).names
+    q = np.random.default_rng(2).uniform(-1, 1, (6, len(names)))
+    truth = _yourdfpy_path(true.read_bytes(), names, q, CAMERA, TARGET)
+    written = _yourdfpy_path(out.read_bytes(), names, q, CAMERA, TARGET)
+    assert np.max(np.abs(written - truth)) < 1e-9
+    report = json.loads((tmp_path / "r").read_text())
+    assert report["observer"]["observer"] == CAMERA and report["observer"]["tip"] == TARGET
+    assert report["chain"]["base"] == TARGET  # read from the target to the camera
+    assert main([*fit, "--pose-of", "world-in-tip", "--force"]) == 2
+    assert "leave --pose-of out" in capsys.readouterr().err

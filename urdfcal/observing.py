@@ -30,7 +30,13 @@ from urdfcal.output import StrPath
 from urdfcal.robot.document import read_document
 from urdfcal.robot.path import PathChain, load_path
 
-__all__ = ["fit_observer", "load_observer_robot", "observer_notes", "observer_options"]
+__all__ = [
+    "fit_observer",
+    "load_observer_robot",
+    "observer_notes",
+    "observer_options",
+    "observer_pose_of",
+]
 
 
 def load_observer_robot(
@@ -43,9 +49,12 @@ def load_observer_robot(
     xacro_args: Mapping[str, str] | Iterable[tuple[str, str]] = (),
     xacro_env: bool = False,
     csv: bool = True,
+    camera: bool = False,
 ) -> Robot:
     """The chain from ``observer`` to ``tip`` of a URDF (or xacro, as :func:`load_robot`
-    reads it). Raises :class:`UrdfError`."""
+    reads it). ``camera``: the chain from ``tip`` to ``observer`` instead, for rows read as
+    a camera's (``pose_of="world-in-tip"``: the observer is the camera on that chain's tip,
+    the target its world), whose noise has a std per camera axis. Raises :class:`UrdfError`."""
     if tip is None:
         raise UrdfError("--observer needs --tip: the link the observer sees (the target's)")
     pairs = dict(package_dirs.items() if isinstance(package_dirs, Mapping) else package_dirs)
@@ -54,10 +63,22 @@ def load_observer_robot(
     document = read_document(
         Path(path), packages=packages, xacro_args=arguments, xacro=xacro, xacro_env=xacro_env
     )
-    chain = load_path(document, observer, tip)
+    chain = load_path(document, tip, observer) if camera else load_path(document, observer, tip)
     if csv:
         check_column_names(chain.names, chain.path.name)
     return Robot(chain, os.fspath(path), default_tip=False, packages=packages)
+
+
+def observer_pose_of(pose_of: str, sigma_mm: float | tuple | None) -> str:
+    """How observer rows (``observer_T_tip``) are read: as a camera's (``"world-in-tip"``
+    on the chain from the tip to the observer) when ``sigma_mm`` has a std per camera axis
+    (x, y, z of the observer frame), otherwise as they are (``"tip-in-world"``)."""
+    if pose_of != "tip-in-world":
+        raise MeasurementError(
+            "with --observer the pose columns are observer_T_tip (the tip in the observer "
+            "frame): leave --pose-of out (three --sigma-mm values give a std per camera axis)"
+        )
+    return "world-in-tip" if isinstance(sigma_mm, tuple) else "tip-in-world"
 
 
 def observer_options(options: FitOptions, data: Measurements | None = None) -> FitOptions:
@@ -103,22 +124,25 @@ def fit_observer(
     options = observer_options(FitOptions() if options is None else options, data)
     calibrated = fit_chain(robot, data, options, progress=progress)
     notes = tuple(observer_notes(chain))
-    calibrated._report["observer"] = observer_report(chain)
+    calibrated._report["observer"] = observer_report(chain, camera=data.pose_of == "world-in-tip")
     return replace(calibrated, warnings=notes + calibrated.warnings)
 
 
-def observer_report(chain: PathChain) -> dict:
-    """The report's ``observer`` entry: the path, and the gauge at the common ancestor."""
+def observer_report(chain: PathChain, *, camera: bool = False) -> dict:
+    """The report's ``observer`` entry: the path, and the gauge at the common ancestor
+    (``camera``: the chain runs from the tip to the observer, see
+    :func:`load_observer_robot`)."""
     first_down = next((j.name for j in chain.joints if j.name not in chain.reversed), None)
     return {
-        "observer": chain.observer,
-        "tip": chain.tip,
+        "observer": chain.tip if camera else chain.observer,
+        "tip": chain.observer if camera else chain.tip,
+        "chain": f"{chain.base} -> {chain.ancestor} -> {chain.tip}",
         "common_ancestor": chain.ancestor,
         "reversed_joints": list(chain.reversed),
         "left_alone": list(chain.above),
         "gauge": (
-            f"at '{chain.ancestor}': {first_down or 'the tip side'} keeps its nominal origin, "
-            "the observer side's first joint below the ancestor (or the observer's mount) "
+            f"at '{chain.ancestor}': {first_down or 'the far side'} keeps its nominal origin, "
+            f"the first joint below the ancestor towards '{chain.base}' (or its fixed mount) "
             "takes the change"
         ),
     }

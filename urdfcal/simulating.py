@@ -37,7 +37,7 @@ from urdfcal.simulate.camera import (
     place_marker,
     random_mount,
 )
-from urdfcal.simulate.path_truth import perturb_path
+from urdfcal.simulate.path_truth import observer_camera_rows, perturb_path
 from urdfcal.simulate.truth import (
     TrueRobot,
     add_joint_noise,
@@ -311,11 +311,8 @@ def simulate_measurements(robot: Robot, options: SimulateOptions | None = None) 
     rng = np.random.default_rng(o.seed)
     perturb = perturb_path if isinstance(chain, PathChain) else perturb_robot
     truth = perturb(chain, rng, offset_mm=o.offset_mm, angle_deg=o.tilt_deg)
-    if o.kind == "camera" and isinstance(chain, PathChain):
-        raise MeasurementError(
-            "--kind camera puts a camera on the tip; with --observer the observer is the "
-            "camera: use --kind tracker (rows observer_T_tip)"
-        )
+    if o.kind == "camera" and isinstance(chain, PathChain):  # the observer is the camera
+        return _observer_camera(robot, o, truth, rng)
     if o.kind == "camera":
         return _camera(robot, o, truth, rng)
     if o.poses:
@@ -366,6 +363,24 @@ def simulate_measurements(robot: Robot, options: SimulateOptions | None = None) 
         chain.joints, q, poses=poses, points=points, target_ids=target_ids, split=split
     )
     return Simulation(robot, o, truth, data, tuple(comments))
+
+
+def _observer_camera(
+    robot: Robot, o: SimulateOptions, truth: TrueRobot, rng: np.random.Generator
+) -> Simulation:
+    """The camera kind with --observer: the observer link is the camera, the tip its target."""
+    assert o.noise_mm is not None and o.noise_deg is not None
+    data, comments = observer_camera_rows(
+        truth,
+        rng,
+        view=View(fov_deg=o.fov_deg, near_m=o.near_m, far_m=o.far_m),
+        counts=(o.random or 42, o.test),
+        margin=o.margin,
+        sigma_mm=o.noise_mm if isinstance(o.noise_mm, tuple) else (o.noise_mm,) * 3,
+        sigma_deg=o.noise_deg,
+    )
+    head = f"urdfcal {__version__} simulate {Path(robot.source).name}, seed {o.seed}"
+    return Simulation(robot, o, truth, data, (head, *comments))
 
 
 def _camera(

@@ -144,6 +144,7 @@ def robot_from_args(
             xacro_args=dict(args.xacro_args),
             xacro_env=args.xacro_env,
             csv=csv,
+            camera=getattr(args, "pose_of", None) == "world-in-tip",
         )
     return load_robot(
         args.urdf,

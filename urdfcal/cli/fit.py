@@ -24,7 +24,7 @@ from urdfcal.cli.common import (
     robot_from_args,
 )
 from urdfcal.model.frames import MEASURED_FRAMES
-from urdfcal.observing import fit_observer
+from urdfcal.observing import fit_observer, observer_pose_of
 from urdfcal.progress import Progress
 from urdfcal.report.report import format_summary
 from urdfcal.robot.overlay import FORMATS as OVERLAY_FORMATS
@@ -293,6 +293,8 @@ def _options(args: argparse.Namespace) -> api.FitOptions:
 
 def _run(args: argparse.Namespace, progress: Progress) -> int:
     options = _options(args)
+    if args.observer is not None:  # camera axes: read the rows as the camera's (its chain)
+        args.pose_of = observer_pose_of(args.pose_of, options.sigma_mm)
     options.check(args.pose_of)
     robot = robot_from_args(args)
     options.known_base()  # a bad --world-T-base file: its error before the outputs' checks

@@ -11,11 +11,13 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from urdfcal.model.spatial import transforms_from
+from urdfcal.data.measurements import Measurements
+from urdfcal.model.spatial import invert_transforms, transforms_from
 from urdfcal.robot.document import parse_document
 from urdfcal.robot.export import edit_urdf
 from urdfcal.robot.path import PathChain, load_path
-from urdfcal.simulate.truth import TrueRobot
+from urdfcal.simulate.camera import View, add_camera_noise, configurations_in_view
+from urdfcal.simulate.truth import TrueRobot, random_configs
 
 
 def perturb_path(
@@ -36,3 +38,44 @@ def perturb_path(
     text = edit_urdf(chain.document.data, origins=origins)
     truth = load_path(parse_document(text, chain.path), chain.observer, chain.tip)
     return TrueRobot(truth, origins, np.eye(4))
+
+
+def observer_camera_rows(
+    truth: TrueRobot,
+    rng: np.random.Generator,
+    *,
+    view: View,
+    counts: tuple[int, int],
+    margin: float,
+    sigma_mm: tuple[float, float, float],
+    sigma_deg: float,
+) -> tuple[Measurements, list[str]]:
+    """Rows of a camera that is the observer link (its optical axis +z) seeing the tip
+    link's frame (a target facing it): random configurations within the joint limits where
+    the target is in ``view``, ``counts`` (train, test) of them; ``observer_T_tip`` (m)
+    with Gaussian noise in the camera frame (``sigma_mm`` per axis x, y, z, ``sigma_deg``).
+    Returns the data and the CSV's comment lines."""
+    chain = truth.chain
+    assert isinstance(chain, PathChain)
+    q = configurations_in_view(
+        lambda k: random_configs(chain, k, rng, margin),
+        lambda q: invert_transforms(chain.fk(q)),  # the camera seen from the target
+        np.eye(4),
+        sum(counts),
+        view,
+    )
+    noisy = add_camera_noise(chain.fk(q), rng, sigma_mm, sigma_deg)
+    split = np.array(["train"] * counts[0] + ["test"] * counts[1])
+    data = Measurements.of_rows(chain.joints, q, poses=noisy, split=split)
+    comments = [
+        f"the observer {chain.observer} is a camera seeing {chain.tip} (rows observer_T_tip); "
+        f"{counts[0]} random poses in view, {counts[1]} test poses",
+        f"view: within {view.fov_deg:g} deg of the optical axis (+z), {view.near_m:g} to "
+        f"{view.far_m:g} m, the target's +z facing the camera within {view.facing_deg:g} deg",
+        "noise: Gaussian in the camera frame, std x, y, z "
+        + ", ".join(f"{v:g}" for v in sigma_mm)
+        + f" mm, {sigma_deg:g} deg per rotation component (fit --sigma-mm "
+        + ",".join(f"{v:g}" for v in sigma_mm)
+        + ")",
+    ]
+    return data, comments
