@@ -219,7 +219,7 @@ def test_options_are_the_flags_twins(command, options, elsewhere):
     sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
     actions = {a.dest: a for a in sub.choices[command]._actions if a.dest not in ("help", "func")}
     chain = {"base", "tip", "package_dirs", "xacro_args", "xacro", "xacro_env", "force"}
-    chain |= {"observer"} if command in ("fit", "simulate") else set()
+    chain |= {"observer"}
     fields = {f.name: f for f in dataclasses.fields(options)}
     assert set(actions) - chain - elsewhere == set(fields)
     for name, field in fields.items():

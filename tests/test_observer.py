@@ -141,3 +141,35 @@ def test_camera_axes_noise_free(tmp_path: Path, capsys) -> None:
     assert report["chain"]["base"] == TARGET  # read from the target to the camera
     assert main([*fit, "--pose-of", "world-in-tip", "--force"]) == 2
     assert "leave --pose-of out" in capsys.readouterr().err
+
+
+def test_plan_keeps_the_target_in_view(robot) -> None:
+    """plan --observer --fov-deg --range-m (--avoid-collisions): every planned pose has the
+    target in the stated view, checked here with yourdfpy's FK and plain trigonometry."""
+    from urdfcal.planning import PlanOptions, plan_poses
+
+    options = PlanOptions(
+        random=10,
+        candidates=150,
+        fov_deg=(70.0, 50.0),
+        range_m=(0.3, 1.5),
+        facing_deg=60.0,
+        avoid_collisions=True,
+    )
+    planned = plan_poses(robot, options)
+    q = planned.plan.q
+    T = _yourdfpy_path(URDF.read_bytes(), robot.joint_names, q, CAMERA, TARGET)
+    x, y, z = T[:, :3, 3].T
+    assert np.all(z > 0)
+    assert np.all(np.degrees(np.abs(np.arctan2(x, z))) <= 35.0 + 1e-9)
+    assert np.all(np.degrees(np.abs(np.arctan2(y, z))) <= 25.0 + 1e-9)
+    distance = np.linalg.norm(T[:, :3, 3], axis=1)
+    assert np.all((distance >= 0.3) & (distance <= 1.5))
+    to_camera = -T[:, :3, 3] / distance[:, None]
+    facing = np.degrees(np.arccos(np.clip(np.einsum("ni,ni->n", T[:, :3, 2], to_camera), -1, 1)))
+    assert np.all(facing <= 60.0 + 1e-9)
+    assert "in view of head_camera_optical_frame" in planned.csv_text()
+    free = planned.collision
+    assert free is not None and all(not hits for hits in free.collisions(q))
+    with pytest.raises(urdfcal.UrdfcalError, match="go together"):
+        plan_poses(robot, PlanOptions(random=10, fov_deg=(50.0, 40.0)))

@@ -25,8 +25,10 @@ from urdfcal import __version__, threads
 from urdfcal.api import Robot
 from urdfcal.design.plan import Plan, format_configurations, plan_d_optimal, plan_per_joint
 from urdfcal.design.plan import _Progress as PlanProgress
+from urdfcal.design.view import in_view, observer_view
 from urdfcal.errors import UrdfcalError
 from urdfcal.output import StrPath, atomic_write_text
+from urdfcal.robot.path import PathChain, root_link
 
 if TYPE_CHECKING:
     from urdfcal.design.collision import CollisionModel
@@ -65,6 +67,9 @@ class PlanOptions:
     floor: float | None = None
     keep_out: tuple[tuple[float, ...], ...] = ()
     ignore_missing_meshes: bool = False
+    fov_deg: tuple[float, float] | None = None
+    range_m: tuple[float, float] | None = None
+    facing_deg: float = 60.0
 
     def checked(self, *, check: bool = False) -> PlanOptions:
         """These options with the tracker defaults filled in; an error (one line) for an
@@ -230,6 +235,9 @@ def plan_poses(
     assert o.sigma_deg is not None and o.per_joint is not None
     collision = collision_model(robot, o) if o.avoid_collisions else None
     free = None if collision is None else collision.free
+    view = observer_view(chain, o.fov_deg, o.range_m, o.facing_deg)
+    if view is not None:  # the target in the observer's view (and free of collisions)
+        free = in_view(chain.fk, view, free)
     if o.random is not None:
         pool = o.candidates or max(2000, 20 * o.random)  # plan_d_optimal's default
         threads.allow(pool * (6 if pose else 3) * (4 * chain.n + 6))
@@ -298,11 +306,14 @@ def collision_model(robot: Robot, options: PlanOptions) -> CollisionModel:
     cell of ``options`` (clearance, floor, keep-out boxes)."""
     from urdfcal.design.collision import Cell, load_collision_model
 
+    chain = robot.chain
+    if isinstance(chain, PathChain):  # the cell (floor, keep-out boxes) in the root's frame
+        chain = replace(chain, base=root_link(chain))
     cell = Cell(
         clearance=options.clearance / 1000.0, floor=options.floor, keep_out=tuple(options.keep_out)
     )
     return load_collision_model(
-        robot.chain,
+        chain,
         cell=cell,
         packages=dict(robot.packages),
         ignore_missing_meshes=options.ignore_missing_meshes,
@@ -439,6 +450,13 @@ def _comments(
     ]
     if collision is not None:
         lines[-1:-1] = [_cell(collision), plan.collisions]
+    if o.fov_deg is not None and o.range_m is not None:
+        lines.insert(
+            3,
+            f"every pose (and every pose of the prediction) has {chain.tip} in view of "
+            f"{chain.base}: field of view {o.fov_deg[0]:g} x {o.fov_deg[1]:g} deg about its +z, "
+            f"{o.range_m[0]:g} to {o.range_m[1]:g} m, facing it within {o.facing_deg:g} deg",
+        )
     if plan.protocol == "per-joint":
         lines.insert(
             2,

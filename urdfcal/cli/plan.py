@@ -8,6 +8,7 @@ import numpy as np
 
 from urdfcal.cli.common import (
     add_chain_options,
+    add_observer_option,
     add_quiet_option,
     file_name,
     fraction,
@@ -39,6 +40,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "-o", "--output", type=file_name, help="configurations CSV to write (not with --check)"
     )
     add_chain_options(parser)
+    add_observer_option(parser)
     poses = parser.add_mutually_exclusive_group()
     poses.add_argument(
         "--per-joint",
@@ -129,6 +131,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="the nominal probe point on the tip link, m (default: the cell file's probe, "
         "else the tip link origin)",
     )
+    add_view_options(parser)
     collisions = parser.add_argument_group("collisions")
     collisions.add_argument(
         "--avoid-collisions",
@@ -179,6 +182,40 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
+def add_view_options(parser: argparse.ArgumentParser) -> None:
+    """--fov-deg, --range-m, --facing-deg: where the --observer sees the target."""
+    view = parser.add_argument_group("observer view (with --observer)")
+    view.add_argument(
+        "--fov-deg",
+        type=pair,
+        metavar="H,V",
+        help="plan only configurations whose target (the --tip link origin) is inside the "
+        "observer frame's field of view about its +z: H horizontal (x), V vertical (y), deg",
+    )
+    view.add_argument(
+        "--range-m",
+        type=pair,
+        metavar="MIN,MAX",
+        help="with --fov-deg: the target's distance from the observer origin, m",
+    )
+    view.add_argument(
+        "--facing-deg",
+        type=positive,
+        default=60.0,
+        help="with --fov-deg: the largest angle between the target's +z and the direction "
+        "to the observer (default 60)",
+    )
+
+
+def pair(text: str) -> tuple[float, float]:
+    """``A,B`` (argparse type): two finite numbers."""
+    parts = text.split(",")
+    if len(parts) != 2:
+        raise argparse.ArgumentTypeError(f"{text!r} is not two numbers separated by a comma")
+    first, second = (finite(part.strip()) for part in parts)
+    return first, second
+
+
 def finite(text: str) -> float:
     """A finite number (argparse type)."""
     try:
@@ -222,6 +259,9 @@ def _options(args: argparse.Namespace) -> PlanOptions:
         floor=args.floor,
         keep_out=tuple(args.keep_out),
         ignore_missing_meshes=args.ignore_missing_meshes,
+        fov_deg=args.fov_deg,
+        range_m=args.range_m,
+        facing_deg=args.facing_deg,
     )
 
 

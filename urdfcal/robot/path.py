@@ -240,3 +240,10 @@ def _product(elements: list[Element] | tuple[Element, ...]) -> np.ndarray:
     for element in elements:
         out = out @ element.transform
     return out
+
+
+def root_link(chain: Chain) -> str:
+    """The root link of the URDF tree the chain was read from."""
+    assert chain.urdf is not None
+    children = {joint.child for joint in chain.urdf.robot.joints}
+    return next(link.name for link in chain.urdf.robot.links if link.name not in children)
