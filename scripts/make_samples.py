@@ -6,9 +6,9 @@ angles, 0.1 mm on its position), seed 0. ``arm7_targets.csv`` holds laser-tracke
 data instead: 3 reflectors on the tool, 200 random poses, 0.05 mm noise.
 ``mobile_manipulator.csv`` holds head-camera rows (``--observer head_camera_optical_frame
 --tip target_link``: the target on the gripper in the camera's optical frame), 120 random
-poses, 30 held out, the same noise. ``arm6_collision.csv`` measures only poses free of collisions: the protocol planned by
-``urdfcal plan --avoid-collisions --floor 0`` (seed 0), no held-out rows (simulate's random
-ones are not checked for collisions).
+poses, 30 held out, the same noise. ``arm6_collision.csv`` measures only poses free of
+collisions: the protocol planned by ``urdfcal plan --avoid-collisions --floor 0`` (seed 0),
+no held-out rows (simulate's random ones are not checked for collisions).
 
     python scripts/make_samples.py          # overwrites the sample CSVs
 """
@@ -89,7 +89,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
         description="Regenerate the measurement files in sample_robots/ with `urdfcal "
         "simulate` (seeded: the same bytes each run): <name>.csv for every sample robot, "
-        "arm7_targets.csv, arm6_collision.csv and mobile_manipulator.csv (observer rows). Overwrites them; takes no options.",
+        "arm7_targets.csv, arm6_collision.csv and mobile_manipulator.csv (observer rows). "
+        "Overwrites them; takes no options.",
     )
     return parser.parse_args(argv)
 
