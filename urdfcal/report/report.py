@@ -358,8 +358,9 @@ def frames_note(chain: Chain, frames: dict) -> str:
     """Plain words on what the written URDF holds of the base and of the measured frame."""
     first = chain.joints[0].name
     if frames["world_T_base"] == "given":
+        written = chain.origin_entries()[0][0]  # joint 1's (an observer's: its mount joint)
         text = (
-            f"world_T_base was given: {first}'s origin is calibrated and written, so the URDF "
+            f"world_T_base was given: {written}'s origin is calibrated and written, so the URDF "
             f"alone places the tip relative to the physical {chain.base}"
         )
     else:
