@@ -94,8 +94,16 @@ def test_cli_simulate_fit_and_bad_input(tmp_path: Path, capsys) -> None:
     chain = ["--observer", CAMERA, "--tip", TARGET]
     simulate = ["simulate", str(URDF), *chain, "-o", str(csv), "--random", "30", "--test", "5"]
     assert main(simulate) == 0
-    assert main(["fit", str(URDF), str(csv), *chain, "-o", str(out), "--quiet"]) == 0
-    assert out.read_bytes() != URDF.read_bytes()
+    overlay = tmp_path / "overlay.yaml"
+    fit = ["fit", str(URDF), str(csv), *chain, "-o", str(out), "--overlay", str(overlay)]
+    assert main([*fit, "--quiet"]) == 0
+    import yaml
+
+    joints = set(yaml.safe_load(overlay.read_text())["joints"])
+    assert "head_camera_optical_joint" in joints and "head_pan_joint" in joints
+    written = yourdfpy.URDF.load(str(out), load_meshes=False).robot.joints
+    nominal = {j.name: j.origin for j in yourdfpy.URDF.load(str(URDF)).robot.joints}
+    assert joints == {j.name for j in written if not np.array_equal(j.origin, nominal[j.name])}
     capsys.readouterr()
     for bad, message in (
         (["--observer", CAMERA, "--tip", TARGET, "--base", "base_link"], "--base is for"),

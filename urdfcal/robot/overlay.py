@@ -73,8 +73,8 @@ def joint_attributes(urdf: bytes, names: Sequence[str]) -> dict[str, dict[str, s
 
 def chain_joint_names(chain: Chain) -> list[str]:
     """The chain's joints whose origins a fit may change: actuated, then the fixed tool
-    joints."""
-    return [*chain.names, *chain.tool_joints]
+    joints (an observer's chain: every joint on both paths, observer to tip)."""
+    return [name for name, *_ in chain.origin_entries()]
 
 
 def changed_joints(source: bytes, calibrated: bytes, chain: Chain) -> dict[str, dict[str, str]]:
