@@ -84,7 +84,14 @@ def observer_pose_of(pose_of: str, sigma_mm: float | tuple | None) -> str:
 def observer_options(options: FitOptions, data: Measurements | None = None) -> FitOptions:
     """``options`` for the composite chain: the measurement frame is the observer link's
     (a known ``world_T_base`` = identity) unless ``measured_frame="estimate"`` frees the
-    sensor mount (and, for pose data, the measured frame on the tip)."""
+    sensor mount (and, for pose data, the measured frame on the tip). No compliance term:
+    its gravity torques need a level base link, and the chain's base is the observer."""
+    if options.compliance == "on":
+        raise MeasurementError(
+            "--compliance on computes gravity torques in a level base link; with --observer "
+            "the chain starts at the observer link: leave it out"
+        )
+    options = replace(options, compliance="off")
     if options.world_T_base is not None:
         raise MeasurementError(
             "--world-T-base is for a world observer; with --observer the measurements are in "

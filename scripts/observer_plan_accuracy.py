@@ -1,0 +1,74 @@
+"""Predicted against achieved accuracy of `urdfcal plan --observer` on the mobile
+manipulator sample: the head camera watching the target on the gripper.
+
+A D-optimal plan (`--random 40`) of configurations whose target is in the camera's view
+(`--fov-deg 60,45 --range-m 0.3,1.2`, facing it within 60°): the predicted mean 3-D target
+error in the camera frame after calibration (σ = 0.1 mm per coordinate, 0.05° per
+orientation component), then, over seeds, a perturbed true robot
+(:func:`urdfcal.simulate.path_truth.perturb_path`) measured at the planned poses with
+Gaussian noise of those stds, calibrated by `urdfcal.fit_observer`, and its mean error
+against the truth on 1000 random configurations with the target in view (as the plan's
+prediction draws them).
+
+    python scripts/observer_plan_accuracy.py [--seeds 10]
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from urdfcal.data.measurements import Measurements
+from urdfcal.design.view import FieldOfView, in_view
+from urdfcal.model.spatial import transforms_from
+from urdfcal.observing import fit_observer, load_observer_robot
+from urdfcal.planning import PlanOptions, plan_poses
+from urdfcal.simulate.path_truth import perturb_path
+from urdfcal.simulate.truth import random_configs
+
+ROOT = Path(__file__).resolve().parents[1]
+URDF = ROOT / "sample_robots" / "mobile_manipulator.urdf"
+SIGMA_MM, SIGMA_DEG = 0.1, 0.05
+FOV, RANGE = (60.0, 45.0), (0.3, 1.2)
+
+
+def achieved(robot, q: np.ndarray, seed: int, seen) -> float:
+    """Mean 3-D target error (mm) in the camera frame of a fit from rows at q."""
+    rng = np.random.default_rng(1000 + seed)
+    truth = perturb_path(robot.chain, rng)
+    tip = truth.chain.fk(q)
+    turn = Rotation.from_rotvec(rng.normal(0.0, np.deg2rad(SIGMA_DEG), (len(q), 3)))
+    noisy = transforms_from(
+        (turn * Rotation.from_matrix(tip[:, :3, :3])).as_matrix(),
+        tip[:, :3, 3] + rng.normal(0.0, SIGMA_MM / 1000.0, (len(q), 3)),
+    )
+    data = Measurements.of_rows(robot.chain.joints, q, poses=noisy, path="<plan>")
+    model = fit_observer(robot, data).calibration.model
+    q_test = random_configs(robot.chain, 150_000, rng)
+    q_test = q_test[seen(q_test)][:1000]
+    expected = truth.chain.fk(q_test)[:, :3, 3]
+    return float(np.mean(np.linalg.norm(model.fk(q_test)[:, :3, 3] - expected, axis=1)) * 1000)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=10)
+    args = parser.parse_args()
+    robot = load_observer_robot(URDF, "head_camera_optical_frame", "target_link")
+    options = PlanOptions(random=40, fov_deg=FOV, range_m=RANGE, sigma_mm=SIGMA_MM)
+    plan = plan_poses(robot, options).plan
+    seen = in_view(robot.chain.fk, FieldOfView(FOV, RANGE))
+    errors = [achieved(robot, plan.q, seed, seen) for seed in range(args.seeds)]
+    print(f"σ = {SIGMA_MM} mm / {SIGMA_DEG}°, {args.seeds} seeds: mean 3-D error (mm)")
+    print(f"{'plan':<26} {'poses':>5} {'predicted':>10} {'achieved':>16}")
+    print(
+        f"{'--random 40 (D-optimal)':<26} {len(plan.q):>5} {plan.accuracy.mean_mm:>10.3f} "
+        f"{np.mean(errors):>9.3f} ± {np.std(errors):.3f}"
+    )
+
+
+if __name__ == "__main__":
+    main()
