@@ -181,3 +181,11 @@ def test_plan_keeps_the_target_in_view(robot) -> None:
     assert free is not None and all(not hits for hits in free.collisions(q))
     with pytest.raises(urdfcal.UrdfcalError, match="go together"):
         plan_poses(robot, PlanOptions(random=10, fov_deg=(50.0, 40.0)))
+
+
+def test_an_observer_on_a_joint_axis_needs_an_estimated_frame() -> None:
+    """The head's tilt link is the tilt joint's own child: its frame cannot hold a camera."""
+    on_axis = load_observer_robot(URDF, "head_tilt_link", TARGET)
+    sim = simulate_measurements(on_axis, SimulateOptions(random=30, test=0, seed=6))
+    with pytest.raises(UrdfError, match="child of joint 'head_tilt_joint'"):
+        fit_observer(on_axis, sim.data)

@@ -129,6 +129,12 @@ def fit_observer(
     if not isinstance(chain, PathChain):
         raise UrdfError("fit_observer needs a robot read by load_observer_robot")
     options = observer_options(FitOptions() if options is None else options, data)
+    if options.world_T_base is not None and not chain.groups[0]:
+        raise UrdfError(
+            f"'{chain.base}' is the child of joint '{chain.joints[0].name}', so its frame is "
+            "that joint's and cannot hold a calibrated sensor frame: measure in a link fixed "
+            "below it (an optical frame) or pass --measured-frame estimate"
+        )
     calibrated = fit_chain(robot, data, options, progress=progress)
     notes = tuple(observer_notes(chain))
     calibrated._report["observer"] = observer_report(chain, camera=data.pose_of == "world-in-tip")

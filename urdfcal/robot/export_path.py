@@ -59,15 +59,12 @@ def _absorb(
 ) -> dict[str, np.ndarray]:
     """The one element of ``group`` that takes the group's new product ``new`` (4, 4):
     {its joint: its new own origin}."""
-    if not group:
-        nominal = np.eye(4)
-        if np.max(np.abs(new - nominal)) <= _HELD:
+    if not group:  # the chain's base is a joint's child (fit_observer refuses a known one)
+        if np.max(np.abs(new - np.eye(4))) <= _HELD:
             return {}
         raise UrdfError(
-            f"the observer link '{chain.observer}' is the child of joint '{where}', so its "
-            "frame lies at that joint's frame and a calibrated camera frame cannot be written; "
-            "measure in a link fixed below it (e.g. an optical frame) or pass "
-            "--measured-frame estimate"
+            f"'{chain.base}' is the child of joint '{where}': its calibrated frame cannot be "
+            "written; pass --measured-frame estimate"
         )
     inverted = [k for k, e in enumerate(group) if e.inverse]
     k = inverted[0] if inverted else len(group) - 1
