@@ -152,6 +152,7 @@ def observer_report(chain: PathChain, *, camera: bool = False) -> dict:
         "chain": f"{chain.base} -> {chain.ancestor} -> {chain.tip}",
         "common_ancestor": chain.ancestor,
         "reversed_joints": list(chain.reversed),
+        "joints": [name for name, *_ in chain.origin_entries()],
         "left_alone": list(chain.above),
         "gauge": (
             f"at '{chain.ancestor}': {first_down or 'the far side'} keeps its nominal origin, "
