@@ -115,6 +115,16 @@ def test_cli_simulate_fit_and_bad_input(tmp_path: Path, capsys) -> None:
         err = capsys.readouterr().err
         assert message in err and "Traceback" not in err, err
         assert not (tmp_path / "x.urdf").exists()
+    view = ["--fov-deg", "60,45", "--range-m", "0.3,1.2", "--random", "10"]
+    for bad, message in (
+        (view, "are for --observer"),
+        ([*chain, "--fov-deg", "200,45", "--range-m", "0.3,1.2", "--random", "10"], "between 0"),
+        ([*chain, "--fov-deg", "60", "--range-m", "0.3,1.2"], "not two numbers"),
+    ):
+        assert main(["plan", str(URDF), "-o", str(tmp_path / "p.csv"), *bad]) == 2
+        err = capsys.readouterr().err
+        assert message in err and "Traceback" not in err, err
+        assert not (tmp_path / "p.csv").exists()
 
 
 def test_check_scores_through_both_chains(robot) -> None:
