@@ -10,7 +10,9 @@ import pytest
 
 from tests.conftest import SAMPLES
 from tests.test_measurements import JOINTS, random_q, write
-from urdfcal.data.measurements import Measurements, read_measurements, write_measurements
+from urdfcal.data.measurements import Measurements
+from urdfcal.data.reader import read_measurements
+from urdfcal.data.writer import write_measurements
 from urdfcal.errors import MeasurementError
 
 # --- the CSV contract -------------------------------------------------------------------
@@ -84,7 +86,7 @@ def test_contact_csv_errors(tmp_path: Path, header: str, rows: list[str], messag
 
 
 def test_joint_named_plane_is_refused() -> None:
-    from urdfcal.data.measurements import check_column_names
+    from urdfcal.data.columns import check_column_names
     from urdfcal.errors import UrdfError
 
     with pytest.raises(UrdfError, match="joint 'plane' has the name of a measurements CSV"):
@@ -226,7 +228,7 @@ def last_axis_radius(model, probe) -> float:
 
 @pytest.mark.parametrize(("name", "kind"), [("puma560", "plane"), ("puma560", "point")])
 def test_noise_free_contact_recovers_the_arm_up_to_scale(name: str, kind: str) -> None:
-    from urdfcal.identify.contact import refine_contact
+    from urdfcal.identify.contact_solver import refine_contact
     from urdfcal.model.cpc import CpcModel
 
     chain, true, data, _ = case(name, kind)
@@ -251,7 +253,7 @@ def test_noise_free_contact_recovers_the_arm_up_to_scale(name: str, kind: str) -
     ],
 )
 def test_known_length_or_a_prismatic_joint_fix_the_scale(name: str, kind: str, known: bool) -> None:
-    from urdfcal.identify.contact import refine_contact
+    from urdfcal.identify.contact_solver import refine_contact
     from urdfcal.model.cpc import CpcModel
 
     chain, true, data, geometry = case(name, kind, parallel=known)
@@ -338,7 +340,7 @@ def test_design_jacobian_of_contacts_and_its_scale_direction() -> None:
 
 
 def test_noise_std_is_estimated_from_plane_rows() -> None:
-    from urdfcal.identify.contact import refine_contact
+    from urdfcal.identify.contact_solver import refine_contact
     from urdfcal.model.cpc import CpcModel
     from urdfcal.robot.chain import load_chain
     from urdfcal.simulate.truth import perturb_robot
@@ -494,7 +496,7 @@ def test_contact_flags_on_other_data_and_prismatic_arms(tmp_path: Path) -> None:
     )
     assert code == 2 and "--probe is for plane or point contact data; these are pose data" in err
     from urdfcal.errors import IdentificationError
-    from urdfcal.identify.contact import refine_contact
+    from urdfcal.identify.contact_solver import refine_contact
     from urdfcal.model.cpc import CpcModel
 
     chain, _, data, _ = case("stanford_arm", "plane", rows=8)
@@ -505,7 +507,7 @@ def test_contact_flags_on_other_data_and_prismatic_arms(tmp_path: Path) -> None:
 
 
 def test_a_joint_that_never_moves_is_reported() -> None:
-    from urdfcal.identify.contact import refine_contact
+    from urdfcal.identify.contact_solver import refine_contact
     from urdfcal.model.cpc import CpcModel
     from urdfcal.robot.chain import load_chain
 

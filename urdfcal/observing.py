@@ -24,7 +24,8 @@ import numpy as np
 
 from urdfcal.api import Calibrated, FitOptions, ProgressFn, Robot
 from urdfcal.api import fit as fit_chain
-from urdfcal.data.measurements import Measurements, check_column_names
+from urdfcal.data.columns import check_column_names
+from urdfcal.data.measurements import Measurements
 from urdfcal.errors import MeasurementError, UrdfError
 from urdfcal.output import StrPath
 from urdfcal.robot.document import read_document

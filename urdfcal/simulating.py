@@ -24,12 +24,13 @@ import numpy as np
 
 from urdfcal import __version__
 from urdfcal.api import Robot
-from urdfcal.data.measurements import Measurements, read_configurations, write_measurements
+from urdfcal.data.joint_table import read_configurations
+from urdfcal.data.measurements import Measurements
+from urdfcal.data.writer import write_measurements
 from urdfcal.errors import MeasurementError, OutputError, UrdfcalError
 from urdfcal.model.spatial import invert_transforms
 from urdfcal.output import StrPath, atomic_output, check_output_path
 from urdfcal.robot.export import edit_urdf, write_urdf
-from urdfcal.robot.path import PathChain
 from urdfcal.simulate.camera import (
     View,
     add_camera_noise,
@@ -37,7 +38,7 @@ from urdfcal.simulate.camera import (
     place_marker,
     random_mount,
 )
-from urdfcal.simulate.path_truth import observer_camera_rows, perturb_path
+from urdfcal.simulate.path_truth import PathChain, observer_camera, perturb_path
 from urdfcal.simulate.truth import (
     TrueRobot,
     add_joint_noise,
@@ -312,7 +313,7 @@ def simulate_measurements(robot: Robot, options: SimulateOptions | None = None) 
     perturb = perturb_path if isinstance(chain, PathChain) else perturb_robot
     truth = perturb(chain, rng, offset_mm=o.offset_mm, angle_deg=o.tilt_deg)
     if o.kind == "camera" and isinstance(chain, PathChain):  # the observer is the camera
-        return _observer_camera(robot, o, truth, rng)
+        return Simulation(robot, o, truth, *observer_camera(truth, rng, o, robot.source))
     if o.kind == "camera":
         return _camera(robot, o, truth, rng)
     if o.poses:
@@ -363,24 +364,6 @@ def simulate_measurements(robot: Robot, options: SimulateOptions | None = None) 
         chain.joints, q, poses=poses, points=points, target_ids=target_ids, split=split
     )
     return Simulation(robot, o, truth, data, tuple(comments))
-
-
-def _observer_camera(
-    robot: Robot, o: SimulateOptions, truth: TrueRobot, rng: np.random.Generator
-) -> Simulation:
-    """The camera kind with --observer: the observer link is the camera, the tip its target."""
-    assert o.noise_mm is not None and o.noise_deg is not None
-    data, comments = observer_camera_rows(
-        truth,
-        rng,
-        view=View(fov_deg=o.fov_deg, near_m=o.near_m, far_m=o.far_m),
-        counts=(o.random or 42, o.test),
-        margin=o.margin,
-        sigma_mm=o.noise_mm if isinstance(o.noise_mm, tuple) else (o.noise_mm,) * 3,
-        sigma_deg=o.noise_deg,
-    )
-    head = f"urdfcal {__version__} simulate {Path(robot.source).name}, seed {o.seed}"
-    return Simulation(robot, o, truth, data, (head, *comments))
 
 
 def _camera(
@@ -437,15 +420,8 @@ def _camera(
 
 def _contact(robot: Robot, o: SimulateOptions) -> Simulation:
     """The plane and point kinds: a touch probe on plates, or on fixed points."""
-    from urdfcal.data.cells import format_cells
-    from urdfcal.design.contact_poses import (
-        DEFAULT_PROBE,
-        plane_contacts,
-        point_contacts,
-        random_plates,
-        random_points,
-        spread_counts,
-    )
+    from urdfcal.design.contact_poses import DEFAULT_PROBE
+    from urdfcal.simulate.contact import simulate_contacts
 
     chain = robot.chain
     plane = o.kind == "plane"
@@ -461,55 +437,25 @@ def _contact(robot: Robot, o: SimulateOptions) -> Simulation:
     rng = np.random.default_rng(o.seed)
     truth = perturb_robot(chain, rng, offset_mm=o.offset_mm, angle_deg=o.tilt_deg)
     probe = np.array(o.probe if o.probe is not None else DEFAULT_PROBE, dtype=float)
-    sigma_m = (o.sigma_mm or 0.0) / 1000.0
-    split_counts = [
-        (spread_counts(rows, count), "train"),
-        (spread_counts(o.test, count), "test"),
-    ]
-    comment = _truth_comment(o, robot)
-    if plane:
-        plates = random_plates(truth.chain, probe, count, rng, size=o.plate_size, margin=o.margin)
-        ids = tuple(plate.id for plate in plates)
-        pieces = [
-            (
-                plane_contacts(
-                    truth.chain, probe, plates, c, rng, margin=o.margin, sigma_m=sigma_m
-                ),
-                s,
-            )
-            for c, s in split_counts
-            if c.sum()
-        ]
-        cells = format_cells(plates=plates, probe=probe, comment=comment)
-    else:
-        points = random_points(truth.chain, probe, count, rng, margin=o.margin)
-        ids = tuple(f"P{k + 1}" for k in range(count))
-        pieces = [
-            (
-                point_contacts(
-                    truth.chain,
-                    probe,
-                    points,
-                    c,
-                    rng,
-                    margin=o.margin,
-                    sigma_m=sigma_m,
-                    ids=list(ids),
-                ),
-                s,
-            )
-            for c, s in split_counts
-            if c.sum()
-        ]
-        cells = format_cells(points=points, point_ids=ids, probe=probe, comment=comment)
-    q = np.concatenate([c.q for c, _ in pieces])
-    q = add_joint_noise(chain, q, rng, o.joint_noise_deg or 0.0, o.joint_noise_mm or 0.0)
+    session = simulate_contacts(
+        truth.chain,
+        o.kind,
+        probe,
+        count,
+        (rows, o.test),
+        rng,
+        plate_size=o.plate_size,
+        margin=o.margin,
+        sigma_m=(o.sigma_mm or 0.0) / 1000.0,
+        comment=_truth_comment(o, robot),
+    )
+    q = add_joint_noise(chain, session.q, rng, o.joint_noise_deg or 0.0, o.joint_noise_mm or 0.0)
     data = Measurements.of_rows(
         chain.joints,
         q,
-        split=np.concatenate([np.full(len(c.q), s) for c, s in pieces]),
-        contact=np.concatenate([c.contact for c, _ in pieces]),
-        contact_ids=ids,
+        split=session.split,
+        contact=session.contact,
+        contact_ids=session.ids,
         contact_kind=o.kind,
     )
     noise = (
@@ -528,9 +474,9 @@ def _contact(robot: Robot, o: SimulateOptions) -> Simulation:
         f"+ {o.test} test rows",
         noise,
         "true probe on the tip link (m): " + " ".join(repr(float(v)) for v in probe),
-        *_cell_comments(cells),
+        *_cell_comments(session.cells),
     ]
-    return Simulation(robot, o, truth, data, tuple(comments), cells)
+    return Simulation(robot, o, truth, data, tuple(comments), session.cells)
 
 
 def _truth_comment(o: SimulateOptions, robot: Robot) -> str:

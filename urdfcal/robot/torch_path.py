@@ -7,8 +7,18 @@ from __future__ import annotations
 import numpy as np
 
 from urdfcal.model.spatial import invert_transforms
+from urdfcal.robot.chain import Chain
 from urdfcal.robot.path import PathChain
-from urdfcal.robot.torch_fk import torch_chain
+from urdfcal.robot.torch_fk import torch_chain, torch_fk
+
+
+def torch_chain_fk(chain: Chain, q: np.ndarray) -> np.ndarray:
+    """base_T_tip (N, 4, 4), m, of ``chain`` (an observer's: observer_T_tip, see
+    :func:`torch_path_fk`) by pytorch-kinematics at joint values q (N, n), rad or m."""
+    if isinstance(chain, PathChain):
+        return torch_path_fk(chain, q)
+    assert chain.document is not None
+    return torch_fk(chain.document, chain.base, chain.tip, q)
 
 
 def torch_path_fk(chain: PathChain, q: np.ndarray) -> np.ndarray:

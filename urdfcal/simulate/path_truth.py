@@ -8,9 +8,13 @@ ancestor keep theirs. The measurement frame is the observer link's (world_T_base
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Any
+
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from urdfcal import __version__
 from urdfcal.data.measurements import Measurements
 from urdfcal.model.spatial import invert_transforms, transforms_from
 from urdfcal.robot.document import parse_document
@@ -38,6 +42,27 @@ def perturb_path(
     text = edit_urdf(chain.document.data, origins=origins)
     truth = load_path(parse_document(text, chain.path), chain.observer, chain.tip)
     return TrueRobot(truth, origins, np.eye(4))
+
+
+def observer_camera(
+    truth: TrueRobot, rng: np.random.Generator, options: Any, source: str
+) -> tuple[Measurements, tuple[str, ...]]:
+    """:func:`observer_camera_rows` of ``urdfcal simulate --kind camera --observer``:
+    ``options`` a checked :class:`urdfcal.SimulateOptions` (its view, counts, margin and
+    noise), ``source`` the URDF's path (the CSV's first comment)."""
+    o = options
+    sigma_mm = o.noise_mm if isinstance(o.noise_mm, tuple) else (o.noise_mm,) * 3
+    data, comments = observer_camera_rows(
+        truth,
+        rng,
+        view=View(fov_deg=o.fov_deg, near_m=o.near_m, far_m=o.far_m),
+        counts=(o.random or 42, o.test),
+        margin=o.margin,
+        sigma_mm=sigma_mm,
+        sigma_deg=o.noise_deg,
+    )
+    head = f"urdfcal {__version__} simulate {Path(source).name}, seed {o.seed}"
+    return data, (head, *comments)
 
 
 def observer_camera_rows(
