@@ -223,7 +223,8 @@ PIXEL_PLAN = {"frames", "board", "intrinsics", "camera_on", "near_m", "far_m", "
 )
 def test_options_are_the_flags_twins(command, options, elsewhere):
     """Every flag of the command is an options field of the same name and default, or
-    goes elsewhere in the API (the chain flags to load_robot, outputs to write)."""
+    goes elsewhere in the API (the chain flags to load_robot or, --observer,
+    load_observer_robot; outputs to write)."""
     import argparse
     import dataclasses
 
@@ -233,6 +234,7 @@ def test_options_are_the_flags_twins(command, options, elsewhere):
     sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
     actions = {a.dest: a for a in sub.choices[command]._actions if a.dest not in ("help", "func")}
     chain = {"base", "tip", "package_dirs", "xacro_args", "xacro", "xacro_env", "force"}
+    chain |= {"observer"}
     fields = {f.name: f for f in dataclasses.fields(options)}
     assert set(actions) - chain - elsewhere == set(fields)
     for name, field in fields.items():

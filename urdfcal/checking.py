@@ -36,6 +36,7 @@ from urdfcal.output import StrPath, atomic_write_text
 from urdfcal.report.base_report import BaseReport, read_base_report
 from urdfcal.report.compare import ReportError, RowResiduals, residual_summaries, row_residuals
 from urdfcal.report.ranges import format_excess, outside_train_ranges
+from urdfcal.robot.path import PathChain
 
 if TYPE_CHECKING:
     from urdfcal.robot.chain import Chain
@@ -185,14 +186,13 @@ def check(
     >>> result.residuals.kind, result.summary()["position_mm"]["count"] == len(data.q)
     ('pose', True)
     """
-    from urdfcal.robot.torch_fk import torch_fk  # imports torch (~2 s): only when checking
+    from urdfcal.robot.torch_path import torch_chain_fk  # imports torch (~2 s): when checking
 
     reference = Reference() if reference is None else reference
     chain, report, compensation = robot.chain, reference.report, reference.compensation
     warnings = list(data.warnings)
     q = data.q if compensation is None else _deflected(robot, data, reference, warnings)
-    assert chain.document is not None
-    base_T_tip = torch_fk(chain.document, chain.base, chain.tip, q)
+    base_T_tip = torch_chain_fk(chain, q)
     cross_check = _largest_difference(base_T_tip, chain, q)
     if cross_check > FK_AGREEMENT:
         warnings.append(
@@ -214,6 +214,8 @@ def check(
             tip_T_measured = report.tip_T_measured
             base_T_tip = base_T_tip @ report.tip_T_measured
             source += f" (with its tip_T_measured: {pose_text(report.tip_T_measured)})"
+    elif isinstance(chain, PathChain) and data.poses is not None:
+        world_T_base, source = np.eye(4), "the observer link's frame (--observer)"
     else:
         data, dropped = data.trained_targets()
         if dropped:

@@ -82,6 +82,15 @@ def _one_tip(args: argparse.Namespace) -> None:
         )
 
 
+def add_observer_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--observer",
+        metavar="LINK",
+        help="the link whose frame the measurements are in (a head camera), on another chain "
+        "of the tree than --tip (default: the world, a fixed instrument)",
+    )
+
+
 def add_quiet_option(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--quiet", action="store_true", help="print nothing but errors (no summary, no warnings)"
@@ -150,6 +159,22 @@ def robot_from_args(
     from urdfcal.api import load_robot
 
     _one_tip(args)
+    if getattr(args, "observer", None) is not None:
+        from urdfcal.observing import load_observer_robot
+
+        if args.base is not None:
+            raise UrdfError("--base is for a world observer; with --observer pass --tip only")
+        return load_observer_robot(
+            args.urdf,
+            args.observer,
+            args.tip if tip is None else tip,
+            xacro=args.xacro,
+            package_dirs=package_map(args.package_dirs),
+            xacro_args=dict(args.xacro_args),
+            xacro_env=args.xacro_env,
+            csv=csv,
+            camera=getattr(args, "pose_of", None) == "world-in-tip",
+        )
     return load_robot(
         args.urdf,
         base=args.base if base is None else base,

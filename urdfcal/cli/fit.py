@@ -11,6 +11,7 @@ import numpy as np
 from urdfcal import api
 from urdfcal.cli.common import (
     add_chain_options,
+    add_observer_option,
     add_pose_of_option,
     add_quiet_option,
     add_unit_options,
@@ -25,6 +26,7 @@ from urdfcal.cli.common import (
 )
 from urdfcal.cli.pixels import add_fit_options, check_not_pixels, run_fit
 from urdfcal.model.frames import MEASURED_FRAMES
+from urdfcal.observing import fit_observer, observer_pose_of
 from urdfcal.progress import Progress
 from urdfcal.report.summary import format_summary
 from urdfcal.robot.overlay import FORMATS as OVERLAY_FORMATS
@@ -53,6 +55,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--report", type=file_name, metavar="PATH", help="write a JSON report")
     parser.add_argument("--force", action="store_true", help="overwrite existing outputs")
     add_chain_options(parser)
+    add_observer_option(parser)
     add_unit_options(parser)
     _add_frame_options(parser)
     _add_noise_options(parser)
@@ -329,6 +332,8 @@ def _options(args: argparse.Namespace) -> api.FitOptions:
 
 def _run(args: argparse.Namespace, progress: Progress) -> int:
     options = _options(args)
+    if args.observer is not None:  # camera axes: read the rows as the camera's (its chain)
+        args.pose_of = observer_pose_of(args.pose_of, options.sigma_mm)
     options.check(args.pose_of)
     robot = robot_from_args(args)
     options.known_base()  # a bad --world-T-base file: its error before the outputs' checks
@@ -340,7 +345,8 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
     if data.kind == "pixels":
         return run_fit(args, robot, data, output, progress)
     check_not_pixels(args, data.kind)
-    cal = api.fit(robot, data, options, progress=progress.update)
+    fit = api.fit if args.observer is None else fit_observer
+    cal = fit(robot, data, options, progress=progress.update)
     written = cal.write(
         output,
         report=args.report,

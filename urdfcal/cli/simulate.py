@@ -7,6 +7,7 @@ import argparse
 from urdfcal.cli import pixels
 from urdfcal.cli.common import (
     add_chain_options,
+    add_observer_option,
     add_unit_options,
     file_name,
     fraction,
@@ -42,6 +43,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "-o", "--output", type=file_name, required=True, help="measurements CSV to write"
     )
     add_chain_options(parser)
+    add_observer_option(parser)
     add_unit_options(parser, " of the --poses FILE and of the written CSV")
     parser.add_argument(
         "--true-urdf", type=file_name, metavar="PATH", help="also write the true robot's URDF"

@@ -37,6 +37,7 @@ _FIT_UNSUPPORTED = (
     ("allow_unidentifiable", False),
     ("accept_poor_fit", False),
     ("outlier_threshold", 3.0),
+    ("observer", None),
 )
 #: simulate options (dest, default) of other kinds, which a tree does not take.
 _SIMULATE_UNSUPPORTED = (
@@ -58,6 +59,7 @@ _SIMULATE_UNSUPPORTED = (
     ("sigma_mm", None),
     ("joint_noise_deg", None),
     ("joint_noise_mm", None),
+    ("observer", None),
 )
 
 
@@ -214,7 +216,9 @@ def run_check(args: argparse.Namespace) -> int:
     """``urdfcal check URDF DATA --tip A --tip B ...``: residuals per tip."""
     from urdfcal import check_tree, read_tree_measurements
 
-    _refuse(args, (("rows", None), ("compensation", None), ("group_column", None)))
+    _refuse(
+        args, (("rows", None), ("compensation", None), ("group_column", None), ("observer", None))
+    )
     tree = _tree(args)
     measured = read_tree_measurements(
         args.data, tree, angle_unit=args.angle_unit, length_unit=args.length_unit

@@ -8,7 +8,7 @@ import numpy as np
 
 from urdfcal.model.cpc import FK_ROWS, CpcModel
 from urdfcal.model.spatial import rotation_angles
-from urdfcal.robot.chain import Chain, load_chain
+from urdfcal.robot.chain import Chain
 from urdfcal.robot.document import UrdfDocument
 
 #: Largest difference allowed between a written URDF (with world_T_base) and the model.
@@ -27,7 +27,7 @@ def verify_urdf(
     world_T_base · base_T_tip (· tip_T_measured, when given) with the model on rows q
     (N, n). Returns (max position error m, max rotation error rad); raises RuntimeError
     (an internal error) when either exceeds EXPORT_TOLERANCE."""
-    written = load_chain(path, base=chain.base, tip=chain.tip)
+    written = chain.reread(path)  # an observer's chain: the same path, both chains
     tool = np.eye(4) if tip_T_measured is None else tip_T_measured
     position = rotation = np.float64(0.0)  # np.maximum: a NaN stays
     for k in range(0, len(q), FK_ROWS):  # FK_ROWS rows at a time: no (N, 4, 4) arrays

@@ -64,14 +64,7 @@ def joint_changes(chain: Chain, exported: UrdfOrigins, *, base_known: bool = Tru
     its error (joint 1, unless ``base_known``: a given world_T_base, or contact data, which
     have none)."""
     rows = []
-    entries = [
-        (j.name, "continuous" if j.continuous else j.type, j.parent_T_joint, j.axis)
-        for j in chain.joints
-    ]
-    entries += [
-        (name, "fixed", origin, None) for name, origin in zip(chain.tool_joints, chain.tool_origins)
-    ]
-    for k, (name, kind, origin, axis) in enumerate(entries):
+    for k, (name, kind, origin, axis) in enumerate(chain.origin_entries()):
         new = exported.origins.get(name, origin)
         new_axis = exported.axes.get(name, axis)
         delta = np.linalg.inv(origin) @ new
@@ -390,8 +383,9 @@ def frames_note(chain: Chain, frames: dict) -> str:
     """Plain words on what the written URDF holds of the base and of the measured frame."""
     first = chain.joints[0].name
     if frames["world_T_base"] == "given":
+        written = chain.origin_entries()[0][0]  # joint 1's (an observer's: its mount joint)
         text = (
-            f"world_T_base was given: {first}'s origin is calibrated and written, so the URDF "
+            f"world_T_base was given: {written}'s origin is calibrated and written, so the URDF "
             f"alone places the tip relative to the physical {chain.base}"
         )
     else:

@@ -1,0 +1,201 @@
+"""Issue 20: an observer link (a head camera) watching a tip link on another chain."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yourdfpy
+
+import urdfcal
+from urdfcal.cli import main
+from urdfcal.errors import IdentificationError, UrdfError
+from urdfcal.observing import fit_observer, load_observer_robot
+from urdfcal.robot.path import load_path
+from urdfcal.simulating import SimulateOptions, simulate_measurements
+
+ROOT = Path(__file__).resolve().parents[1]
+URDF = ROOT / "sample_robots" / "mobile_manipulator.urdf"
+CAMERA, TARGET = "head_camera_optical_frame", "target_link"
+
+
+def _yourdfpy_path(text: bytes, names, q: np.ndarray, frm: str, to: str) -> np.ndarray:
+    """frm_T_to (N, 4, 4) by yourdfpy's own scene graph, row by row."""
+    import io
+
+    urdf = yourdfpy.URDF.load(io.BytesIO(text), load_meshes=False)
+    out = np.empty((len(q), 4, 4))
+    for k, row in enumerate(q):
+        urdf.update_cfg(dict(zip(names, row, strict=True)))
+        out[k] = urdf.get_transform(to, frm)
+    return out
+
+
+@pytest.mark.parametrize(("observer", "tip"), [(CAMERA, TARGET), (TARGET, CAMERA)])
+def test_path_fk_is_yourdfpys(observer: str, tip: str) -> None:
+    chain = load_path(URDF, observer, tip)
+    assert chain.ancestor == "torso_lift_link" and chain.above == ("torso_lift_joint",)
+    q = np.random.default_rng(0).uniform(-1, 1, (6, chain.n))
+    expected = _yourdfpy_path(URDF.read_bytes(), chain.names, q, observer, tip)
+    assert np.max(np.abs(chain.fk(q) - expected)) < 1e-14
+    assert len(chain.reversed) == (2 if observer == CAMERA else 7)
+
+
+def test_path_errors() -> None:
+    with pytest.raises(UrdfError, match="no link named 'nope' for --observer"):
+        load_path(URDF, "nope", TARGET)
+    with pytest.raises(UrdfError, match="same link"):
+        load_path(URDF, TARGET, TARGET)
+    with pytest.raises(UrdfError, match="needs --tip"):
+        load_observer_robot(URDF, CAMERA, None)
+
+
+@pytest.fixture(scope="module")
+def robot() -> urdfcal.Robot:
+    return load_observer_robot(URDF, CAMERA, TARGET)
+
+
+@pytest.mark.parametrize("measured_frame", ["tip", "estimate"])
+def test_noise_free_recovery_through_both_chains(robot, measured_frame: str) -> None:
+    """Head chain, camera mount and target all free: the written URDF's FK (yourdfpy, from
+    the camera frame through the head and the arm to the target) is the truth's."""
+    sim = simulate_measurements(robot, SimulateOptions(random=30, test=0, seed=3))
+    cal = fit_observer(robot, sim.data, urdfcal.FitOptions(measured_frame=measured_frame))
+    q = np.random.default_rng(1).uniform(-1, 1, (8, robot.chain.n))
+    truth = _yourdfpy_path(sim.true_urdf(), robot.joint_names, q, CAMERA, TARGET)
+    written = _yourdfpy_path(cal.urdf_text, robot.joint_names, q, CAMERA, TARGET)
+    if measured_frame == "estimate":  # the sensor frame's pose, and the measured frame's
+        written = cal.world_T_base @ written @ np.array(cal.report["tip_T_measured"])
+    assert np.max(np.abs(written[:, :3, 3] - truth[:, :3, 3])) < 1e-9
+    assert np.max(np.abs(written[:, :3, :3] - truth[:, :3, :3])) < 1e-9
+    assert cal.report["observer"]["left_alone"] == ["torso_lift_joint"]
+    assert any("torso_lift_joint" in w and "left alone" in w for w in cal.warnings)
+    before, after = URDF.read_bytes().splitlines(), cal.urdf_text.splitlines()
+    changed = [b for a, b in zip(before, after, strict=True) if a != b]
+    assert changed and all(line.strip().startswith(b"<origin") for line in changed)
+    torso = before.index(b'  <joint name="torso_lift_joint" type="prismatic">')
+    assert after[torso : torso + 8] == before[torso : torso + 8]  # above the ancestor
+
+
+def test_head_never_moving_names_the_combinations(robot) -> None:
+    sim = simulate_measurements(robot, SimulateOptions(random=30, test=0, seed=4))
+    q = sim.data.q.copy()
+    q[:, :2] = [0.3, -0.2]  # head_tilt_joint, head_pan_joint held
+    data = replace(sim.data, q=q, poses=sim.truth.chain.fk(q))
+    with pytest.raises(IdentificationError, match="head_tilt_joint, head_pan_joint never move"):
+        fit_observer(robot, data)
+
+
+def test_cli_simulate_fit_and_bad_input(tmp_path: Path, capsys) -> None:
+    csv, out = tmp_path / "mm.csv", tmp_path / "mm_cal.urdf"
+    chain = ["--observer", CAMERA, "--tip", TARGET]
+    simulate = ["simulate", str(URDF), *chain, "-o", str(csv), "--random", "30", "--test", "5"]
+    assert main(simulate) == 0
+    overlay = tmp_path / "overlay.yaml"
+    fit = ["fit", str(URDF), str(csv), *chain, "-o", str(out), "--overlay", str(overlay)]
+    assert main([*fit, "--quiet"]) == 0
+    import yaml
+
+    joints = set(yaml.safe_load(overlay.read_text())["joints"])
+    assert "head_camera_optical_joint" in joints and "head_pan_joint" in joints
+    written = yourdfpy.URDF.load(str(out), load_meshes=False).robot.joints
+    nominal = {j.name: j.origin for j in yourdfpy.URDF.load(str(URDF)).robot.joints}
+    assert joints == {j.name for j in written if not np.array_equal(j.origin, nominal[j.name])}
+    capsys.readouterr()
+    for bad, message in (
+        (["--observer", CAMERA, "--tip", TARGET, "--base", "base_link"], "--base is for"),
+        (["--observer", "nope", "--tip", TARGET], "no link named 'nope'"),
+        (["--observer", CAMERA], "--observer needs --tip"),
+        ([*chain, "--world-T-base", "identity"], "--world-T-base is for a world observer"),
+    ):
+        assert main(["fit", str(URDF), str(csv), *bad, "-o", str(tmp_path / "x.urdf")]) == 2
+        err = capsys.readouterr().err
+        assert message in err and "Traceback" not in err, err
+        assert not (tmp_path / "x.urdf").exists()
+    view = ["--fov-deg", "60,45", "--range-m", "0.3,1.2", "--random", "10"]
+    for bad, message in (
+        (view, "are for --observer"),
+        ([*chain, "--fov-deg", "200,45", "--range-m", "0.3,1.2", "--random", "10"], "between 0"),
+        ([*chain, "--fov-deg", "60", "--range-m", "0.3,1.2"], "not two numbers"),
+    ):
+        assert main(["plan", str(URDF), "-o", str(tmp_path / "p.csv"), *bad]) == 2
+        err = capsys.readouterr().err
+        assert message in err and "Traceback" not in err, err
+        assert not (tmp_path / "p.csv").exists()
+
+
+def test_check_scores_through_both_chains(robot) -> None:
+    """check --observer: pytorch-kinematics' FK through both paths, in the observer frame."""
+    from urdfcal.checking import check
+    from urdfcal.robot.document import parse_document
+
+    sim = simulate_measurements(robot, SimulateOptions(random=12, test=0, seed=5))
+    true_robot = replace(robot, chain=robot.chain.reread(parse_document(sim.true_urdf(), URDF)))
+    exact = check(true_robot, sim.data).summary()["position_mm"]
+    nominal = check(robot, sim.data).summary()["position_mm"]
+    assert exact["max"] < 1e-9 and nominal["rms"] > 1.0
+
+
+def test_camera_axes_noise_free(tmp_path: Path, capsys) -> None:
+    """simulate --kind camera --observer: rows in view of the head camera; a fit with a std
+    per camera axis (the chain read from the target to the camera) is exact in the URDF."""
+    csv, out, true = tmp_path / "cam.csv", tmp_path / "cam.urdf", tmp_path / "true.urdf"
+    chain = ["--observer", CAMERA, "--tip", TARGET]
+    simulate = ["simulate", str(URDF), *chain, "-o", str(csv), "--kind", "camera"]
+    simulate += ["--random", "30", "--test", "0", "--far-m", "1.5", "--true-urdf", str(true)]
+    assert main(simulate) == 0
+    fit = ["fit", str(URDF), str(csv), *chain, "-o", str(out), "--report", str(tmp_path / "r")]
+    assert main([*fit, "--sigma-mm", "0.1,0.1,0.5", "--quiet"]) == 0
+    names = load_path(URDF, CAMERA, TARGET).names
+    q = np.random.default_rng(2).uniform(-1, 1, (6, len(names)))
+    truth = _yourdfpy_path(true.read_bytes(), names, q, CAMERA, TARGET)
+    written = _yourdfpy_path(out.read_bytes(), names, q, CAMERA, TARGET)
+    assert np.max(np.abs(written - truth)) < 1e-9
+    report = json.loads((tmp_path / "r").read_text())
+    assert report["observer"]["observer"] == CAMERA and report["observer"]["tip"] == TARGET
+    assert report["chain"]["base"] == TARGET  # read from the target to the camera
+    assert main([*fit, "--pose-of", "world-in-tip", "--force"]) == 2
+    assert "leave --pose-of out" in capsys.readouterr().err
+
+
+def test_plan_keeps_the_target_in_view(robot) -> None:
+    """plan --observer --fov-deg --range-m (--avoid-collisions): every planned pose has the
+    target in the stated view, checked here with yourdfpy's FK and plain trigonometry."""
+    from urdfcal.planning import PlanOptions, plan_poses
+
+    options = PlanOptions(
+        random=10,
+        candidates=150,
+        fov_deg=(70.0, 50.0),
+        range_m=(0.3, 1.5),
+        facing_deg=60.0,
+        avoid_collisions=True,
+    )
+    planned = plan_poses(robot, options)
+    q = planned.plan.q
+    T = _yourdfpy_path(URDF.read_bytes(), robot.joint_names, q, CAMERA, TARGET)
+    x, y, z = T[:, :3, 3].T
+    assert np.all(z > 0)
+    assert np.all(np.degrees(np.abs(np.arctan2(x, z))) <= 35.0 + 1e-9)
+    assert np.all(np.degrees(np.abs(np.arctan2(y, z))) <= 25.0 + 1e-9)
+    distance = np.linalg.norm(T[:, :3, 3], axis=1)
+    assert np.all((distance >= 0.3) & (distance <= 1.5))
+    to_camera = -T[:, :3, 3] / distance[:, None]
+    facing = np.degrees(np.arccos(np.clip(np.einsum("ni,ni->n", T[:, :3, 2], to_camera), -1, 1)))
+    assert np.all(facing <= 60.0 + 1e-9)
+    assert "in view of head_camera_optical_frame" in planned.csv_text()
+    free = planned.collision
+    assert free is not None and all(not hits for hits in free.collisions(q))
+    with pytest.raises(urdfcal.UrdfcalError, match="go together"):
+        plan_poses(robot, PlanOptions(random=10, fov_deg=(50.0, 40.0)))
+
+
+def test_an_observer_on_a_joint_axis_needs_an_estimated_frame() -> None:
+    """The head's tilt link is the tilt joint's own child: its frame cannot hold a camera."""
+    on_axis = load_observer_robot(URDF, "head_tilt_link", TARGET)
+    sim = simulate_measurements(on_axis, SimulateOptions(random=30, test=0, seed=6))
+    with pytest.raises(UrdfError, match="child of joint 'head_tilt_joint'"):
+        fit_observer(on_axis, sim.data)
