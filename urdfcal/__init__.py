@@ -58,6 +58,8 @@ _LAZY = {
     "check": "urdfcal.checking",
     "read_reference": "urdfcal.checking",
     "diff_urdfs": "urdfcal.diffing",
+    "fit_observer": "urdfcal.observing",
+    "load_observer_robot": "urdfcal.observing",
     "CompensationFile": "urdfcal.robot.compensation",
     "compensate_csv": "urdfcal.robot.apply_compensation",
     "read_compensation": "urdfcal.robot.compensation",
@@ -137,7 +139,9 @@ __all__ = [
     "extract_corners",
     "extract_measurements",
     "fit",
+    "fit_observer",
     "fit_tree",
+    "load_observer_robot",
     "load_robot",
     "load_tree_robot",
     "parse_board",
@@ -191,6 +195,7 @@ if TYPE_CHECKING:
     from urdfcal.diffing import diff_urdfs
     from urdfcal.identify.tree_calibrated import TreeCalibrated, fit_tree, load_tree_robot
     from urdfcal.model.pinhole import CameraIntrinsics
+    from urdfcal.observing import fit_observer, load_observer_robot
     from urdfcal.pixel_calibration import PixelCalibrated, PixelOptions, fit_pixel_data
     from urdfcal.pixel_planning import PixelPlanOptions, plan_pixel_views
     from urdfcal.pixel_simulation import PixelSimulationOptions, simulate_pixel_data
