@@ -17,6 +17,9 @@ from urdfcal.identify.register import Registered
 from urdfcal.identify.selection import evidence_prior
 from urdfcal.identify.settings import FitSettings
 from urdfcal.model.cpc import CpcModel
+from urdfcal.report.ranges import LIMIT_CONFIGURATIONS, LIMIT_SEED
+from urdfcal.robot.chain import Chain
+from urdfcal.simulate.truth import random_configs
 
 #: Above this many train rows the data determine the complete set: ``model="auto"`` tries
 #: neither a prior nor the offsets model (the compliance term is still screened).
@@ -29,17 +32,22 @@ class ModelChoice:
     link parameter names; ``prior``: toward the nominal URDF, or None; ``automatic``:
     whether the BIC may still swap the prior or the offsets model (stage 3);
     ``compliance``: "auto", "on" or "off" (off above LARGE_PROBLEM); ``selection``: the
-    report's entry, which the later stages add to."""
+    report's entry, which the later stages add to; ``bic_prior``: whether the BIC may drop
+    the prior (not when it is kept for the joint limits: the BIC sees the train rows only)."""
 
     names: str | tuple[str, ...]
     prior: Prior | None
     automatic: bool
     compliance: str
     selection: dict
+    bic_prior: bool = True
 
 
-def choose_model(registered: Registered, train, settings: FitSettings) -> ModelChoice:
-    """The model for the tracker rows ``train`` from the registered start ``registered``."""
+def choose_model(
+    registered: Registered, train, settings: FitSettings, chain: Chain | None = None
+) -> ModelChoice:
+    """The model for the tracker rows ``train`` from the registered start ``registered``
+    (``chain``: its joint limits, for the predicted error over them)."""
     guess, pose = registered.guess, train.poses is not None
     names, selection = free_set(guess, pose, settings.model, settings.free, settings.fix)
     prior, compliance = settings.prior, settings.compliance
@@ -61,9 +69,10 @@ def choose_model(registered: Registered, train, settings: FitSettings) -> ModelC
             "used": False,
             "reason": f"not tried above {LARGE_PROBLEM:,} residuals × parameters",
         }
+    bic_prior = True
     if automatic:
         settings.note("choosing the model (evidence)")
-        prior = _evidence(registered, train, selection)
+        prior, bic_prior = _evidence(registered, train, selection, chain)
     elif prior is not None:
         selection["decision"] = "prior set by hand"
     if prior is not None:
@@ -71,28 +80,45 @@ def choose_model(registered: Registered, train, settings: FitSettings) -> ModelC
             "length_mm": None if prior.length_m is None else 1000.0 * prior.length_m,
             "angle_deg": None if prior.angle_rad is None else float(np.degrees(prior.angle_rad)),
         }
-    return ModelChoice(names, prior, automatic, compliance, selection)
+    return ModelChoice(names, prior, automatic, compliance, selection, bic_prior)
 
 
-def _evidence(registered: Registered, train, selection: dict) -> Prior | None:
-    """The evidence-optimal prior (None: the data determine every link parameter); its
-    figures go into ``selection``."""
-    chosen = evidence_prior(registered.guess, train, registered.guess_targets)
+def _evidence(
+    registered: Registered, train, selection: dict, chain: Chain | None
+) -> tuple[Prior | None, bool]:
+    """The evidence-optimal prior (None: the data determine every link parameter) and
+    whether the BIC may still drop it; its figures go into ``selection``."""
+    limits = None
+    if chain is not None:
+        rng = np.random.default_rng(LIMIT_SEED)
+        limits = random_configs(chain, LIMIT_CONFIGURATIONS, rng, margin=0.0)
+    chosen = evidence_prior(registered.guess, train, registered.guess_targets, limits)
     prior = chosen.prior
+    if limits is not None:
+        selection["predicted_limits_mm"] = {
+            "prior": chosen.limits_prior_mm,
+            "complete": chosen.limits_plain_mm,
+        }
+    decision = (
+        "the data determine every link parameter: complete set, no prior"
+        if prior is None
+        else "few data for the complete set: a prior toward the nominal URDF with the "
+        "evidence-optimal strengths"
+    )
+    if chosen.for_limits:
+        decision = (
+            "the evidence prior lowers the predicted error over the joint limits: a prior "
+            "toward the nominal URDF with the evidence-optimal strengths"
+        )
     selection.update(
         criterion="evidence (marginal likelihood of the linearised problem)",
         log_evidence=float(chosen.log_evidence),
         prior_std_mm=1000.0 * chosen.stds.get("length", float("nan")),
         prior_std_deg=float(np.degrees(chosen.stds.get("angle", float("nan")))),
         mean_shrinkage=chosen.shrinkage,
-        decision=(
-            "the data determine every link parameter: complete set, no prior"
-            if prior is None
-            else "few data for the complete set: a prior toward the nominal URDF with the "
-            "evidence-optimal strengths"
-        ),
+        decision=decision,
     )
-    return prior
+    return prior, not chosen.for_limits
 
 
 def _plentiful(model: CpcModel, train) -> bool:

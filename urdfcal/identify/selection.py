@@ -6,7 +6,12 @@ train rows alone.
   :mod:`urdfcal.identify.prior`) maximise the marginal likelihood (evidence) of the data,
   the base and the targets under a flat prior (MacKay 1992). When the data determine the
   link parameters so well that the best prior shrinks them by less than
-  ``NEGLIGIBLE_SHRINKAGE`` on average, the complete minimal set is fitted without prior.
+  ``NEGLIGIBLE_SHRINKAGE`` on average, the complete minimal set is fitted without prior,
+  unless the prior lowers the predicted error over the joint limits (the posterior
+  covariance against the complete set's, propagated to configurations drawn within the
+  limits) by more than ``LIMITS_GAIN``: a parameter the train rows see only through a
+  narrow range can matter far outside it, where a few poorly determined directions weigh
+  little in the mean shrinkage.
 - **Compliance by BIC.** Joints whose gravity load changes by more than
   :data:`~urdfcal.identify.compliance.MIN_TORQUE_NM` over the train rows get a compliance
   term when it lowers the Bayesian information criterion of the fit by more than
@@ -29,10 +34,21 @@ from urdfcal.identify.parameters import Layout, blocks_for, fixed_tip_origin, ta
 from urdfcal.identify.prior import Prior, prior_kinds
 from urdfcal.model.cpc import CpcModel
 
-__all__ = ["BIC_MARGIN", "EvidencePrior", "bic", "evidence_prior", "screen_bic"]
+__all__ = [
+    "BIC_MARGIN",
+    "LIMITS_GAIN",
+    "NEGLIGIBLE_SHRINKAGE",
+    "EvidencePrior",
+    "bic",
+    "evidence_prior",
+    "screen_bic",
+]
 
-#: Mean shrinkage of the link parameters below which the prior is dropped (fraction).
+#: Mean shrinkage of the link parameters below which the prior is dropped (fraction)...
 NEGLIGIBLE_SHRINKAGE = 0.1
+#: ... unless it lowers the predicted RMS error over the joint limits by more than this
+#: fraction.
+LIMITS_GAIN = 0.05
 #: A compliance term must lower the BIC by more than this.
 BIC_MARGIN = 10.0
 #: Bounds of the noise and prior stds searched, as factors of the starting values.
@@ -42,8 +58,11 @@ SEARCH_DECADES = 6.0
 @dataclass(frozen=True)
 class EvidencePrior:
     """The evidence-optimal prior: ``prior`` (None when negligible), the log evidence at the
-    optimum, the mean ``shrinkage`` of the link parameters, and ``effective`` (the number of
-    link parameters the data determine, of ``n_link``)."""
+    optimum, the mean ``shrinkage`` of the link parameters, ``effective`` (the number of
+    link parameters the data determine, of ``n_link``), and the predicted RMS 3-D position
+    error over the joint limits (mm) with the prior (``limits_prior_mm``, the posterior's) and
+    without (``limits_plain_mm``, the complete set's), NaN when no configurations were
+    given."""
 
     prior: Prior | None
     stds: dict[str, float]
@@ -51,68 +70,150 @@ class EvidencePrior:
     shrinkage: float
     effective: float
     n_link: int
+    limits_prior_mm: float = math.nan
+    limits_plain_mm: float = math.nan
+
+    @property
+    def for_limits(self) -> bool:
+        """Whether the prior is kept for the joint limits alone (its mean shrinkage is
+        negligible, but it lowers the predicted error over the limits by over LIMITS_GAIN)."""
+        return self.prior is not None and self.shrinkage < NEGLIGIBLE_SHRINKAGE
 
 
-def evidence_prior(model: CpcModel, data, targets: np.ndarray | None) -> EvidencePrior:
-    """Prior strengths for the complete minimal set at ``model`` (with its base fitted to
-    ``data``; ``targets`` (K, 3) the nominal target offsets for point data), by maximising
-    the evidence of the problem linearised there."""
-    sigma0 = np.full(len(Observations.from_data(data).groups()), 1e-3)
-    obs, layout, z, J = _linearised(model, data, targets, "all", sigma0)
-    kinds = prior_kinds(layout.blocks, model) + [None] * (layout.size - layout.n_xi)
-    names = sorted({k for k in kinds if k is not None})
-    columns = {k: np.array([c == k for c in kinds]) for k in names}
-    prior_cols = np.array([k is not None for k in kinds])
-    groups = obs.groups()
-    y = -z
-    P = J.shape[1]
-    # parameter units: 1 mm and 1 mrad start; J is per m / rad, so the prior starts at 1e-3
-    start = np.concatenate([np.zeros(len(groups)), np.full(len(names), math.log(1e-3))])
+@dataclass(frozen=True)
+class _Evidence:
+    """The linearised problem of :func:`evidence_prior`: its Gram matrices per noise group
+    (of the Jacobian whitened by 1 mm / 1 mrad), the prior's kinds and columns."""
 
-    grams = [(J[g].T @ J[g], J[g].T @ y[g], float(y[g] @ y[g])) for g in groups]
-    n = np.array([g.stop - g.start for g in groups])
-    jitter = 1e-12 * np.eye(P)
+    grams: list[tuple[np.ndarray, np.ndarray, float]]
+    n: np.ndarray
+    names: list[str]
+    columns: dict[str, np.ndarray]
+    prior_cols: np.ndarray
 
-    def solve(params):
-        s2 = np.exp(2.0 * params[: len(groups)])
+    def solve(self, params: np.ndarray):
+        """(−2 log evidence, x, L, λ, d) at ``params`` (log noise scales per group, then log
+        prior stds per kind): the MAP step x, the Cholesky factor L of the posterior
+        precision A = JwᵀJw + Λ scaled by d to a unit diagonal."""
+        k = len(self.grams)
+        s2 = np.exp(2.0 * params[:k])
+        P = self.grams[0][0].shape[0]
         lam = np.zeros(P)
-        for k, name in enumerate(names):
-            lam[columns[name]] = math.exp(-2.0 * params[len(groups) + k])
-        JJ = sum(A / v for (A, _, _), v in zip(grams, s2))  # JwᵀJw of the whitened problem
-        Jy = sum(b / v for (_, b, _), v in zip(grams, s2))
-        # A = JwᵀJw + Λ, scaled to unit diagonal for a stable Cholesky factor
+        for j, name in enumerate(self.names):
+            lam[self.columns[name]] = math.exp(-2.0 * params[k + j])
+        JJ = sum(A / v for (A, _, _), v in zip(self.grams, s2))  # JwᵀJw, whitened problem
+        Jy = sum(b / v for (_, b, _), v in zip(self.grams, s2))
         d = np.sqrt(np.diag(JJ) + lam)
         d[d == 0.0] = 1.0
         A = (JJ + np.diag(lam)) / np.outer(d, d)
         try:
-            L = np.linalg.cholesky(A + jitter)
+            L = np.linalg.cholesky(A + 1e-12 * np.eye(P))
         except np.linalg.LinAlgError:
             return 1e300, None, None, lam, d
         x = lapack.dpotrs(L, Jy / d, lower=True)[0] / d  # scipy's cho_solve, without its checks
-        rr = sum((c - 2.0 * x @ b + x @ A_g @ x) / v for (A_g, b, c), v in zip(grams, s2))
+        rr = sum((c - 2.0 * x @ b + x @ A_g @ x) / v for (A_g, b, c), v in zip(self.grams, s2))
         logdet = 2.0 * float(np.sum(np.log(np.diag(L)))) + 2.0 * float(np.sum(np.log(d)))
         value = (
             float(rr + x @ (lam * x))
             + logdet
-            + float(np.sum(n * np.log(s2)))
-            - float(np.sum(np.log(lam[prior_cols])))
+            + float(np.sum(self.n * np.log(s2)))
+            - float(np.sum(np.log(lam[self.prior_cols])))
         )
         return value, x, L, lam, d
 
+    def information(self, params: np.ndarray) -> np.ndarray:
+        """JᵀWJ of the data (per m², rad²) with the noise scales of ``params``."""
+        s2 = np.exp(2.0 * params[: len(self.grams)])
+        return sum(A / v for (A, _, _), v in zip(self.grams, s2))
+
+
+#: The noise std (m, rad) the evidence's Jacobian is whitened with (its start).
+SIGMA0 = 1e-3
+
+
+def evidence_prior(
+    model: CpcModel, data, targets: np.ndarray | None, q_limits: np.ndarray | None = None
+) -> EvidencePrior:
+    """Prior strengths for the complete minimal set at ``model`` (with its base fitted to
+    ``data``; ``targets`` (K, 3) the nominal target offsets for point data), by maximising
+    the evidence of the problem linearised there; with ``q_limits`` (M, n) configurations
+    within the joint limits (rad, m), the predicted error there with and without it."""
+    sigma0 = np.full(len(Observations.from_data(data).groups()), SIGMA0)
+    obs, layout, z, J = _linearised(model, data, targets, "all", sigma0)
+    kinds = prior_kinds(layout.blocks, model) + [None] * (layout.size - layout.n_xi)
+    names = sorted({k for k in kinds if k is not None})
+    groups = obs.groups()
+    y = -z
+    problem = _Evidence(
+        [(J[g].T @ J[g], J[g].T @ y[g], float(y[g] @ y[g])) for g in groups],
+        np.array([g.stop - g.start for g in groups]),
+        names,
+        {k: np.array([c == k for c in kinds]) for k in names},
+        np.array([k is not None for k in kinds]),
+    )
+    # parameter units: 1 mm and 1 mrad start; J is per m / rad, so the prior starts at 1e-3
+    start = np.concatenate([np.zeros(len(groups)), np.full(len(names), math.log(1e-3))])
     width = SEARCH_DECADES * math.log(10.0)
     bounds = [(v - width, v + width) for v in start]
-    found = scipy.optimize.minimize(lambda p: solve(p)[0], start, method="L-BFGS-B", bounds=bounds)
-    value, _, L, lam, d = solve(found.x)
-    inverse = scipy.linalg.cho_solve((L, True), np.eye(P)) / np.outer(d, d)
-    shrink = lam * np.diag(inverse)  # per parameter, 0 (free) to 1 (prior only)
+    found = scipy.optimize.minimize(
+        lambda p: problem.solve(p)[0], start, method="L-BFGS-B", bounds=bounds
+    )
+    value, _, L, lam, d = problem.solve(found.x)
+    posterior = scipy.linalg.cho_solve((L, True), np.eye(len(lam))) / np.outer(d, d)
+    shrink = lam * np.diag(posterior)  # per parameter, 0 (free) to 1 (prior only)
+    prior_cols = problem.prior_cols
     n_link = int(prior_cols.sum())
     effective = float(n_link - shrink[prior_cols].sum())
     stds = {name: math.exp(found.x[len(groups) + k]) for k, name in enumerate(names)}
     mean_shrinkage = float(shrink[prior_cols].mean()) if n_link else 0.0
+    limits = (math.nan, math.nan)
+    if q_limits is not None:
+        plain = _pseudo_inverse(problem.information(found.x))
+        limits = _limits_rms_mm(layout, obs, q_limits, (posterior, plain))
     prior = None
-    if mean_shrinkage >= NEGLIGIBLE_SHRINKAGE:
+    if mean_shrinkage >= NEGLIGIBLE_SHRINKAGE or limits[0] < (1.0 - LIMITS_GAIN) * limits[1]:
         prior = Prior(length_m=stds.get("length"), angle_rad=stds.get("angle"))
-    return EvidencePrior(prior, stds, -0.5 * value, mean_shrinkage, effective, n_link)
+    return EvidencePrior(
+        prior, stds, -0.5 * value, mean_shrinkage, effective, n_link, *limits
+    )
+
+
+def _pseudo_inverse(information: np.ndarray) -> np.ndarray:
+    """The covariance (JᵀWJ)⁺ of the unregularised fit, scaled to a unit diagonal for
+    stability (undetermined directions left out)."""
+    d = np.sqrt(np.diag(information))
+    d[d == 0.0] = 1.0
+    return np.linalg.pinv(information / np.outer(d, d), rcond=1e-10, hermitian=True) / np.outer(
+        d, d
+    )
+
+
+def _limits_rms_mm(layout: Layout, obs: Observations, q: np.ndarray, covariances) -> tuple:
+    """The predicted RMS 3-D position error (mm) of the tip (pose rows) or of every target
+    (point rows) at configurations ``q`` (M, n), for each parameter covariance of
+    ``covariances`` (in the layout's parameters, m and rad)."""
+    G = _position_jacobian(layout, obs, q)
+    out = []
+    for cov in covariances:
+        var = np.einsum("ij,jk,ik->i", G, cov, G, optimize=True)
+        out.append(1000.0 * math.sqrt(max(float(var.sum()) / (len(G) / 3), 0.0)))
+    return tuple(out)
+
+
+def _position_jacobian(layout: Layout, obs: Observations, q: np.ndarray) -> np.ndarray:
+    """(3·M·K, size) derivatives (m per parameter) of the world positions of the tip (pose
+    rows: K = 1) or of the K targets at configurations ``q`` (M, n)."""
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    M = len(q)
+    if obs.pose:
+        eye = np.broadcast_to(np.eye(3), (M, 3, 3))
+        pseudo = Observations(q, np.zeros((M, 3)), eye, None, None, None, 0)
+    else:
+        K = obs.n_targets
+        row, target = np.repeat(np.arange(M), K), np.tile(np.arange(K), M)
+        pseudo = Observations(q, None, None, row, target, np.zeros((M * K, 3)), K)
+    _, J = evaluate(layout, pseudo, np.zeros(layout.size), np.ones(len(pseudo.groups())))
+    return np.asarray(J)[pseudo.groups()[0]]
 
 
 def bic(result, parameters: float | None = None) -> float:

@@ -79,7 +79,7 @@ class Identified:
 def calibrate_tracker(chain: Chain, train, settings: FitSettings) -> Calibration:
     """The stages on tracker rows ``train`` (options validated), before the judge."""
     registered = register_nominal(chain, train, settings)
-    choice = choose_model(registered, train, settings)
+    choice = choose_model(registered, train, settings, chain)
     found = identify(chain, train, settings, registered, choice)
     known = dict(world_T_base=settings.world_T_base, measured_frame=settings.measured_frame)
     nominal, nominal_targets = registered.nominal, registered.nominal_targets
@@ -160,7 +160,7 @@ def identify(
         choice.prior,
     )
     refinement = fitter(train)
-    if choice.automatic and choice.prior is not None:  # the prior must also win by BIC
+    if choice.automatic and choice.prior is not None and choice.bic_prior:  # and by BIC
         fitter, refinement = _prior_by_bic(fitter, refinement, train, choice.selection)
     if choice.automatic:  # the offsets model instead, if the BIC prefers it
         offsets = _offsets_by_bic(fitter, refinement, train, registered, choice.selection)
