@@ -145,7 +145,7 @@ def _choice(entry: dict) -> str:
     limits = entry.get("predicted_limits_mm", {})
     kept = "prior" if "prior" in entry else "complete"
     return (
-        f"{kept:<8} shrinkage {entry.get("mean_shrinkage", float("nan")):.3f}, predicted "
+        f"{kept:<8} shrinkage {entry.get('mean_shrinkage', float('nan')):.3f}, predicted "
         f"{limits.get('prior', float('nan')):.3f} / {limits.get('complete', float('nan')):.3f}"
     )
 
