@@ -189,29 +189,28 @@ def _pseudo_inverse(information: np.ndarray) -> np.ndarray:
 
 
 def _limits_rms_mm(layout: Layout, obs: Observations, q: np.ndarray, covariances) -> tuple:
-    """The predicted RMS 3-D position error (mm) of the tip (pose rows) or of every target
-    (point rows) at configurations ``q`` (M, n), for each parameter covariance of
-    ``covariances`` (in the layout's parameters, m and rad)."""
+    """The predicted RMS 3-D position error (mm) of the tip (pose rows) or of the targets
+    (point rows; each configuration one target, in turn) at configurations ``q`` (M, n),
+    for each parameter covariance of ``covariances`` (in the layout's parameters, m, rad)."""
     G = _position_jacobian(layout, obs, q)
-    out = []
-    for cov in covariances:
-        var = np.einsum("ij,jk,ik->i", G, cov, G, optimize=True)
-        out.append(1000.0 * math.sqrt(max(float(var.sum()) / (len(G) / 3), 0.0)))
-    return tuple(out)
+    gram = G.T @ G  # Σ of the position variances = tr(cov GᵀG)
+    points = len(G) / 3
+    return tuple(
+        1000.0 * math.sqrt(max(float(np.sum(cov * gram)) / points, 0.0)) for cov in covariances
+    )
 
 
 def _position_jacobian(layout: Layout, obs: Observations, q: np.ndarray) -> np.ndarray:
-    """(3·M·K, size) derivatives (m per parameter) of the world positions of the tip (pose
-    rows: K = 1) or of the K targets at configurations ``q`` (M, n)."""
+    """(3·M, size) derivatives (m per parameter) of the world position of the tip (pose rows)
+    or of target m mod K (point rows, K targets) at configurations ``q`` (M, n)."""
     q = np.atleast_2d(np.asarray(q, dtype=float))
     M = len(q)
     if obs.pose:
         eye = np.broadcast_to(np.eye(3), (M, 3, 3))
         pseudo = Observations(q, np.zeros((M, 3)), eye, None, None, None, 0)
-    else:
-        K = obs.n_targets
-        row, target = np.repeat(np.arange(M), K), np.tile(np.arange(K), M)
-        pseudo = Observations(q, None, None, row, target, np.zeros((M * K, 3)), K)
+    else:  # one target per configuration, in turn: the mean over targets, M points only
+        row, target = np.arange(M), np.arange(M) % obs.n_targets
+        pseudo = Observations(q, None, None, row, target, np.zeros((M, 3)), obs.n_targets)
     _, J = evaluate(layout, pseudo, np.zeros(layout.size), np.ones(len(pseudo.groups())))
     return np.asarray(J)[pseudo.groups()[0]]
 
