@@ -13,7 +13,7 @@ U[±τ] per coordinate), then fitted by each candidate model:
              the link parameters is 10 % or more (``LIMITS_GAIN`` patched to 1), then the
              BIC's check,
   auto       the default ``fit`` (``--model auto --compliance auto``): also the prior when
-             it lowers the predicted error over the joint limits by more than 5 %,
+             it lowers the predicted error over the joint limits by more than 10 %,
   evidence   the evidence-optimal prior always kept (MAP), whatever its shrinkage.
 
 Scored on 2000 seeded configurations drawn uniformly within the URDF limits (and, for
@@ -147,6 +147,7 @@ def _choice(entry: dict) -> str:
     return (
         f"{kept:<8} shrinkage {entry.get('mean_shrinkage', float('nan')):.3f}, predicted "
         f"{limits.get('prior', float('nan')):.3f} / {limits.get('complete', float('nan')):.3f}"
+        f", unbiased {limits.get('prior_unbiased', float('nan')):.3f}"
     )
 
 

@@ -98,6 +98,7 @@ def _evidence(
         selection["predicted_limits_mm"] = {
             "prior": chosen.limits_prior_mm,
             "complete": chosen.limits_plain_mm,
+            "prior_unbiased": chosen.limits_unbiased_mm,
         }
     decision = (
         "the data determine every link parameter: complete set, no prior"

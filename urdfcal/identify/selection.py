@@ -48,7 +48,7 @@ __all__ = [
 NEGLIGIBLE_SHRINKAGE = 0.1
 #: ... unless it lowers the predicted RMS error over the joint limits by more than this
 #: fraction.
-LIMITS_GAIN = 0.05
+LIMITS_GAIN = 0.10
 #: A compliance term must lower the BIC by more than this.
 BIC_MARGIN = 10.0
 #: Bounds of the noise and prior stds searched, as factors of the starting values.
@@ -61,8 +61,8 @@ class EvidencePrior:
     optimum, the mean ``shrinkage`` of the link parameters, ``effective`` (the number of
     link parameters the data determine, of ``n_link``), and the predicted RMS 3-D position
     error over the joint limits (mm) with the prior (``limits_prior_mm``, the posterior's) and
-    without (``limits_plain_mm``, the complete set's), NaN when no configurations were
-    given."""
+    without (``limits_plain_mm``, the complete set's), and the prior's unbiased estimate
+    that assumes no prior (``limits_unbiased_mm``); NaN when no configurations were given."""
 
     prior: Prior | None
     stds: dict[str, float]
@@ -72,6 +72,7 @@ class EvidencePrior:
     n_link: int
     limits_prior_mm: float = math.nan
     limits_plain_mm: float = math.nan
+    limits_unbiased_mm: float = math.nan
 
     @property
     def for_limits(self) -> bool:
@@ -121,6 +122,11 @@ class _Evidence:
         )
         return value, x, L, lam, d
 
+    def score(self, params: np.ndarray) -> np.ndarray:
+        """JᵀWy of the data (per m, rad) with the noise scales of ``params``."""
+        s2 = np.exp(2.0 * params[: len(self.grams)])
+        return sum(b / v for (_, b, _), v in zip(self.grams, s2))
+
     def information(self, params: np.ndarray) -> np.ndarray:
         """JᵀWJ of the data (per m², rad²) with the noise scales of ``params``."""
         s2 = np.exp(2.0 * params[: len(self.grams)])
@@ -166,10 +172,10 @@ def evidence_prior(
     effective = float(n_link - shrink[prior_cols].sum())
     stds = {name: math.exp(found.x[len(groups) + k]) for k, name in enumerate(names)}
     mean_shrinkage = float(shrink[prior_cols].mean()) if n_link else 0.0
-    limits = (math.nan, math.nan)
+    limits = (math.nan, math.nan, math.nan)
     if q_limits is not None:
-        plain = _pseudo_inverse(problem.information(found.x))
-        limits = _limits_rms_mm(layout, obs, q_limits, (posterior, plain))
+        G = _position_jacobian(layout, obs, q_limits)
+        limits = _limits_risks(problem, found.x, lam, posterior, G)
     prior = None
     if mean_shrinkage >= NEGLIGIBLE_SHRINKAGE or limits[0] < (1.0 - LIMITS_GAIN) * limits[1]:
         prior = Prior(length_m=stds.get("length"), angle_rad=stds.get("angle"))
@@ -188,16 +194,27 @@ def _pseudo_inverse(information: np.ndarray) -> np.ndarray:
     )
 
 
-def _limits_rms_mm(layout: Layout, obs: Observations, q: np.ndarray, covariances) -> tuple:
-    """The predicted RMS 3-D position error (mm) of the tip (pose rows) or of the targets
-    (point rows; each configuration one target, in turn) at configurations ``q`` (M, n),
-    for each parameter covariance of ``covariances`` (in the layout's parameters, m, rad)."""
-    G = _position_jacobian(layout, obs, q)
-    gram = G.T @ G  # Σ of the position variances = tr(cov GᵀG)
-    points = len(G) / 3
-    return tuple(
-        1000.0 * math.sqrt(max(float(np.sum(cov * gram)) / points, 0.0)) for cov in covariances
+def _limits_risks(problem: _Evidence, params, lam, posterior, G: np.ndarray) -> tuple:
+    """The predicted RMS 3-D position errors (mm) over the points of ``G`` (3·M, size; m
+    per parameter, :func:`_position_jacobian`) of the linearised problem: with the prior
+    (the posterior covariance ``posterior``, under the prior's belief), of the complete set
+    (its covariance, for any truth), and the prior's unbiased (SURE-type) estimate, which
+    assumes no prior: its bias ‖G A⁻¹Λ x₀‖², less the part of it that is noise, plus its
+    variance, with x₀ the complete set's step and A the posterior precision."""
+    information = problem.information(params)
+    plain = _pseudo_inverse(information)
+    gram = G.T @ G  # Σ over the points of a covariance's position variance = tr(cov GᵀG)
+    shrink = posterior * lam  # A⁻¹Λ: the MAP step is x₀ − A⁻¹Λx₀
+    bias = shrink @ (plain @ problem.score(params))
+    risks = (
+        np.sum(posterior * gram),
+        np.sum(plain * gram),
+        bias @ gram @ bias
+        - np.sum((shrink @ plain @ shrink.T) * gram)
+        + np.sum((posterior @ information @ posterior) * gram),
     )
+    points = len(G) / 3
+    return tuple(1000.0 * math.sqrt(max(float(r), 0.0) / points) for r in risks)
 
 
 def _position_jacobian(layout: Layout, obs: Observations, q: np.ndarray) -> np.ndarray:
