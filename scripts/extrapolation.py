@@ -3,10 +3,12 @@ over the whole range.
 
 For each robot, data kind and seed: a seeded perturbed "true" robot
 (:func:`urdfcal.simulate.truth.perturb_robot`: 2 mm / 0.5° on every joint origin), train
-postures drawn uniformly in the middle half of each joint's range (``--part middle``) or in
-its lower half (``--part low``), measured with uniform noise (``pose``: U[±τ] per
+postures drawn uniformly in the middle half of each joint's range (``--part middle``), in
+its lower half (``--part low``), in all of it (``full``), or in all of it but the last two
+joints in the middle fifth of theirs (``wrist``), measured with uniform noise (``pose``: U[±τ] per
 coordinate and U[±θ] per Z-Y-Z angle of the tool; ``points``: three targets on the tool,
-U[±τ] per coordinate), then fitted by each candidate model:
+U[±τ] per coordinate; τ = 0.1 mm, θ = 0.01° for poses, τ = 0.5 mm for points, times
+``--noise-scale``), then fitted by each candidate model:
 
   full       the complete minimal set (``--model full``),
   shrinkage  the rule before this one: the evidence prior only when its mean shrinkage of
@@ -21,8 +23,9 @@ comparison, at the train postures): the RMS of the 3-D position error of the tip
 data) or of every target (point data) against the true robot, mm. Nothing is tuned on the
 held-out configurations.
 
-    python scripts/extrapolation.py [--seeds 4] [--robots puma560 arm7] [--kinds pose points]
-        [--rows 30] [--part middle|low|full]
+    python scripts/extrapolation.py [--seeds 5] [--robots puma560 arm7 ur5]
+        [--kinds pose points] [--rows 30] [--noise-scale 1] [--part middle|low|full|wrist]
+        [--candidates full shrinkage auto evidence]
 """
 
 from __future__ import annotations
@@ -40,10 +43,10 @@ sys.path.insert(0, str(ROOT))
 
 from urdfcal.data.measurements import Measurements  # noqa: E402
 from urdfcal.errors import UrdfcalError  # noqa: E402
+from urdfcal.identify import selection  # noqa: E402
 from urdfcal.identify.calibrate import calibrate  # noqa: E402
 from urdfcal.identify.prior import Prior  # noqa: E402
 from urdfcal.identify.register import register_nominal  # noqa: E402
-from urdfcal.identify import selection  # noqa: E402
 from urdfcal.identify.selection import evidence_prior  # noqa: E402
 from urdfcal.identify.settings import FitSettings  # noqa: E402
 from urdfcal.model.cpc import CpcModel  # noqa: E402
@@ -162,6 +165,26 @@ def rms_error(problem: Problem, calibration, q: np.ndarray) -> float:
     return 1000.0 * float(np.sqrt(np.mean(np.sum(e**2, axis=-1))))
 
 
+def seed_row(args, robot: str, kind: str, seed: int) -> tuple[list[float], str]:
+    """Each candidate's RMS error over the limits and at the train postures (mm), and
+    auto's choice, for one seed."""
+    problem = simulate(robot, kind, args.rows, args.part, seed, args.noise_scale)
+    rng = np.random.default_rng(10_000 + seed)
+    limits = random_configs(problem.chain, HELD_OUT, rng, margin=0.0)
+    row, choice = [], ""
+    for candidate in args.candidates:
+        try:
+            cal = fit(problem, candidate)
+        except UrdfcalError as exc:
+            row += [np.nan, np.nan]
+            choice = f"{candidate}: {exc}"[:60]
+            continue
+        row += [rms_error(problem, cal, limits), rms_error(problem, cal, problem.q_train)]
+        if candidate == "auto":
+            choice = _choice(cal.selection)
+    return row, choice
+
+
 def run(args) -> None:
     """Print one line per robot, kind and seed, then the means per robot and kind."""
     header = f"{'robot':<15}{'kind':<7}{'seed':>4}  " + "  ".join(
@@ -172,21 +195,7 @@ def run(args) -> None:
         for kind in args.kinds:
             table = []
             for seed in range(args.seeds):
-                problem = simulate(robot, kind, args.rows, args.part, seed, args.noise_scale)
-                limits = random_configs(
-                    problem.chain, HELD_OUT, np.random.default_rng(10_000 + seed), margin=0.0
-                )
-                row, choice = [], ""
-                for candidate in args.candidates:
-                    try:
-                        cal = fit(problem, candidate)
-                    except UrdfcalError as exc:
-                        row += [np.nan, np.nan]
-                        choice = f"{candidate}: {exc}"[:60]
-                        continue
-                    row += [rms_error(problem, cal, limits), rms_error(problem, cal, problem.q_train)]
-                    if candidate == "auto":
-                        choice = _choice(cal.selection)
+                row, choice = seed_row(args, robot, kind, seed)
                 table.append(row)
                 cells = "  ".join(f"{a:>13.3f}{b:>7.3f}" for a, b in zip(row[::2], row[1::2]))
                 print(f"{robot:<15}{kind:<7}{seed:>4}  {cells}  {choice}", flush=True)
@@ -197,8 +206,10 @@ def run(args) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", type=int, default=4)
-    parser.add_argument("--robots", nargs="+", default=["puma560", "arm7"], choices=ROBOTS)
+    parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument(
+        "--robots", nargs="+", default=["puma560", "arm7", "ur5"], choices=list(ROBOTS)
+    )
     parser.add_argument("--kinds", nargs="+", default=["pose", "points"], choices=NOISE)
     parser.add_argument("--rows", type=int, default=30)
     parser.add_argument("--noise-scale", type=float, default=1.0, help="noise factor")

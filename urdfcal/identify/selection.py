@@ -179,9 +179,7 @@ def evidence_prior(
     prior = None
     if mean_shrinkage >= NEGLIGIBLE_SHRINKAGE or limits[0] < (1.0 - LIMITS_GAIN) * limits[1]:
         prior = Prior(length_m=stds.get("length"), angle_rad=stds.get("angle"))
-    return EvidencePrior(
-        prior, stds, -0.5 * value, mean_shrinkage, effective, n_link, *limits
-    )
+    return EvidencePrior(prior, stds, -0.5 * value, mean_shrinkage, effective, n_link, *limits)
 
 
 def _pseudo_inverse(information: np.ndarray) -> np.ndarray:
