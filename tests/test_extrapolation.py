@@ -39,8 +39,8 @@ def test_half_the_range_few_rows_the_prior_beats_the_complete_set(study):
     its error over the joint limits is clearly below the complete set's."""
     problem = study.simulate("puma560", "points", 15, "middle", 2, noise_scale=2.0)
     limits = _limits(problem, 2)
-    auto = calibrate(problem.chain, problem.train)
-    full = calibrate(problem.chain, problem.train, model="full")
+    auto = calibrate(problem.chain, problem.train, compliance="off")  # the same -o model
+    full = calibrate(problem.chain, problem.train, model="full", compliance="off")
     assert "prior" in auto.selection
     auto_rms, full_rms = (study.rms_error(problem, c, limits) for c in (auto, full))
     assert auto_rms < 0.85 * full_rms, (auto_rms, full_rms)
@@ -52,8 +52,8 @@ def test_a_narrow_wrist_keeps_the_prior_for_the_joint_limits(study):
     error over the limits by more than LIMITS_GAIN, and so the true one."""
     problem = study.simulate("arm7", "points", 30, "wrist", 1)
     limits = _limits(problem, 1)
-    auto = calibrate(problem.chain, problem.train)
-    full = calibrate(problem.chain, problem.train, model="full")
+    auto = calibrate(problem.chain, problem.train, compliance="off")  # the same -o model
+    full = calibrate(problem.chain, problem.train, model="full", compliance="off")
     selection = auto.selection
     assert selection["mean_shrinkage"] < NEGLIGIBLE_SHRINKAGE and "prior" in selection
     predicted = selection["predicted_limits_mm"]
@@ -68,7 +68,7 @@ def test_a_narrow_wrist_keeps_the_prior_for_the_joint_limits(study):
 def test_data_over_the_whole_ranges_free_everything(study):
     """30 pose rows over the whole ranges: no gain over the limits, the complete set."""
     problem = study.simulate("puma560", "pose", 30, "full", 0)
-    auto = calibrate(problem.chain, problem.train)
+    auto = calibrate(problem.chain, problem.train, compliance="off")  # the same -o model
     selection = auto.selection
     assert "prior" not in selection
     predicted = selection["predicted_limits_mm"]
