@@ -26,6 +26,7 @@ held-out configurations.
     python scripts/extrapolation.py [--seeds 5] [--robots puma560 arm7 ur5]
         [--kinds pose points] [--rows 30] [--noise-scale 1] [--part middle|low|full|wrist]
         [--candidates full shrinkage auto evidence]
+    python scripts/extrapolation.py --real [../shared/datasets]   # train rows only
 """
 
 from __future__ import annotations
@@ -204,6 +205,30 @@ def run(args) -> None:
             print(f"{robot:<15}{kind:<7}{'mean':>4}  {cells}", flush=True)
 
 
+#: The real datasets' URDF, base and tip (``--real``): their train rows only.
+REAL = {
+    "irb120_wu2015": ("irb120.urdf", "base_link", "tool0"),
+    "tiago_mocap_figaroh": ("tiago_no_hand.urdf", "base_footprint", "wrist_ft_tool_link"),
+}
+
+
+def real_choices(folder: Path) -> None:
+    """The default fit's model choice on each real dataset's train rows (no held-out row is
+    read into the fit or printed): the decision, the mean shrinkage, the predicted RMS
+    error over the joint limits with and without the evidence prior."""
+    from urdfcal.data.reader import read_measurements
+
+    for name, (urdf, base, tip) in REAL.items():
+        if not (folder / name).is_dir():
+            print(f"{name}: not found under {folder}")
+            continue
+        chain = load_chain(folder / name / urdf, base=base, tip=tip)
+        data, _ = read_measurements(folder / name / "measurements.csv", chain.joints)
+        entry = calibrate(chain, data.train, compliance="off").selection
+        print(f"{name} ({len(data.train.q)} train rows): {_choice(entry)}")
+        print(f"  {entry['decision']}")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=5)
@@ -215,8 +240,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--noise-scale", type=float, default=1.0, help="noise factor")
     parser.add_argument("--part", default="middle", choices=("middle", "low", "full", "wrist"))
     parser.add_argument("--candidates", nargs="+", default=list(CANDIDATES), choices=CANDIDATES)
+    parser.add_argument(
+        "--real",
+        type=Path,
+        nargs="?",
+        const=ROOT.parent / "shared" / "datasets",
+        help="instead: the default fit's choice on the real datasets' train rows (folder, "
+        "default ../shared/datasets)",
+    )
     args = parser.parse_args(argv)
     start = time.time()
+    if args.real is not None:
+        real_choices(args.real)
+        return 0
     print(
         f"train: {args.rows} postures in the {args.part} of each range; held out: {HELD_OUT} "
         "configurations within the limits; RMS 3-D error, mm"
