@@ -161,7 +161,6 @@ def identify_closed_form(
     links = np.empty((n, 4, 4))
     signs = np.ones(n)
     tail = np.broadcast_to(np.eye(4), (q.shape[0], 4, 4)).copy()  # K(q) for the current joint
-    tip_inv = invert_transforms(world_T_tip)
     fits: list[JointFit] = []
     for i in range(n - 1, -1, -1):
         if template.tip_on_last_joint and i == n - 1:
@@ -170,9 +169,7 @@ def identify_closed_form(
             links[i], signs[i] = template.links[i], template.signs[i]
             fits.append(JointFit(names[i], 0, 0.0, 0.0))
         else:
-            links[i], signs[i], fit = _identify_joint(
-                template, i, q, tail, tip_inv, world_T_tip, group_tol
-            )
+            links[i], signs[i], fit = _identify_joint(template, i, q, tail, world_T_tip, group_tol)
             fits.append(fit)
         motion_i = joint_motions(q[:, i : i + 1], signs[i : i + 1], template.prismatic[i : i + 1])
         tail = motion_i[:, 0] @ links[i] @ tail
@@ -188,10 +185,11 @@ def identify_closed_form(
 
 
 def _identify_joint(
-    template: CpcModel, i: int, q, tail, tip_inv, world_T_tip, group_tol: float
+    template: CpcModel, i: int, q, tail, world_T_tip, group_tol: float
 ) -> tuple[np.ndarray, float, JointFit]:
     """Vi (4, 4), si and what was used, from the pairs of rows that hold joints 0 … i−1;
-    ``tail`` (N, 4, 4) is K(q) of the joints after i."""
+    ``tail`` (N, 4, 4) is K(q) of the joints after i (only the paired rows' poses are
+    inverted)."""
     names = template.joint_names
     prismatic = bool(template.prismatic[i])
     a, b = find_pairs(q, i, group_tol)
@@ -202,7 +200,7 @@ def _identify_joint(
     if not usable.any():
         raise IdentificationError(_no_pair_message(names, i, prismatic, len(a), dq))
     a, b, dq = a[usable], b[usable], dq[usable]
-    A = tail[a] @ tip_inv[a] @ world_T_tip[b] @ invert_transforms(tail[b])
+    A = tail[a] @ invert_transforms(world_T_tip[a]) @ world_T_tip[b] @ invert_transforms(tail[b])
     RA, tA = A[:, :3, :3], A[:, :3, 3]
     t = np.zeros(3)
     if prismatic:

@@ -6,6 +6,10 @@ reduced as they come, so memory grows with the rows only through the residual ve
   triangular factor R of each noise group's Jacobian by QR of ``[R; J_block]``, block after
   block: ``RᵀR = JᵀJ`` without forming JᵀJ, so the rank analysis keeps the precision of a
   QR of the full Jacobian.
+- Each pass over the blocks runs on one BLAS thread (:func:`urdfcal.threads.one_thread`):
+  their products are tall and thin, and two threads run them up to 40× slower while other
+  processes keep the cores busy (measured on the 2-core machine at load average 13: 1.7 s
+  on one thread, 66-82 s on two, for the normal equations of 10⁶ poses).
 - The solver is Gauss-Newton (iteratively re-weighted for a robust loss) in the whitened
   coordinates of that analysis, where ``JᵀJ`` is close to the identity: the normal
   equations ``Σ J_bᵀ W J_b dy = −Σ J_bᵀ W z_b`` are well conditioned, and a step that
@@ -23,6 +27,7 @@ from urdfcal.identify.identifiability import Identifiability, analyse_factor, st
 from urdfcal.identify.jacobian import Observations, evaluate
 from urdfcal.identify.noise import GroupStats, robust_cost, robust_weights
 from urdfcal.identify.parameters import Layout
+from urdfcal.threads import one_thread
 
 #: Data rows per block: a pose block's Jacobian of ~40 parameters is about 8 MB.
 BLOCK_ROWS = 4096
@@ -102,18 +107,19 @@ def analyse(layout: Layout, obs: Observations, sigma: np.ndarray, loss: str) -> 
     Rw: list[np.ndarray | None] = [None] * G  # with the robust weights, for the stats
     b = [np.zeros(layout.size) for _ in range(G)]
     c = [0.0] * G
-    for where, part in row_blocks(obs):
-        zb, Jb = evaluate(layout, part, theta, sigma)
-        z[:, :, where] = zb.reshape(C, 3, -1)
-        w = robust_weights(zb, loss)
-        for k, g in enumerate(part.groups()):
-            Jg, zg = Jb[g], zb[g]
-            R[k] = stacked_factor(R[k], Jg)
-            wg = np.ones(len(zg)) if w is None else w[g]
-            if w is not None:
-                Rw[k] = stacked_factor(Rw[k], Jg * np.sqrt(wg)[:, None])
-            b[k] += Jg.T @ (wg * zg)
-            c[k] += float(np.sum(wg * zg**2))
+    with one_thread():
+        for where, part in row_blocks(obs):
+            zb, Jb = evaluate(layout, part, theta, sigma)
+            z[:, :, where] = zb.reshape(C, 3, -1)
+            w = robust_weights(zb, loss)
+            for k, g in enumerate(part.groups()):
+                Jg, zg = Jb[g], zb[g]
+                R[k] = stacked_factor(R[k], Jg)
+                wg = np.ones(len(zg)) if w is None else w[g]
+                if w is not None:
+                    Rw[k] = stacked_factor(Rw[k], Jg * np.sqrt(wg)[:, None])
+                b[k] += Jg.T @ (wg * zg)
+                c[k] += float(np.sum(wg * zg**2))
     Rw = R if loss == "linear" else Rw
     ident = analyse_factor(np.linalg.qr(np.concatenate(R), mode="r"))
     V = ident.whitened
@@ -131,13 +137,14 @@ def _normal_equations(layout, obs, theta, sigma, basis, loss):
     """(robust cost, JᵀWJ, JᵀWz) in the coordinates of ``basis`` at θ, over all blocks."""
     r = basis.shape[1]
     N, g, cost = np.zeros((r, r)), np.zeros(r), 0.0
-    for _, part in row_blocks(obs):
-        zb, Jb = evaluate(layout, part, theta, sigma, basis)
-        w = robust_weights(zb, loss)
-        WJ = Jb if w is None else Jb * w[:, None]
-        N += WJ.T @ Jb
-        g += WJ.T @ zb
-        cost += robust_cost(zb, loss)
+    with one_thread():
+        for _, part in row_blocks(obs):
+            zb, Jb = evaluate(layout, part, theta, sigma, basis)
+            w = robust_weights(zb, loss)
+            WJ = Jb if w is None else Jb * w[:, None]
+            N += WJ.T @ Jb
+            g += WJ.T @ zb
+            cost += robust_cost(zb, loss)
     return cost, N, g
 
 
