@@ -2,7 +2,9 @@
 
 The forward kinematics come from pytorch-kinematics (:mod:`urdfcal.robot.torch_fk`), a reader
 independent of the one ``fit`` uses, so a check can vouch for any URDF: a calibrated
-one, a hand-edited one, a vendor's. The base frame is fitted to the train rows, freeing
+one, a hand-edited one, a vendor's (beyond 65 536 rows, pytorch-kinematics checks a seeded
+sample of them and urdfcal's own FK gives every row: :func:`~urdfcal.robot.torch_fk.
+second_opinion`). The base frame is fitted to the train rows, freeing
 what ``fit``'s nominal fit frees (the SVD fit for poses; for positions Kabsch then least
 squares with the target offsets, or the measured point of plain x, y, z data, in the tip
 frame), or taken from a fit report (which also gives the target offsets). So a check of
@@ -44,14 +46,9 @@ from urdfcal.report.compare import (
 from urdfcal.report.ranges import format_excess, outside_train_ranges
 
 if TYPE_CHECKING:
-    from urdfcal.robot.chain import Chain
     from urdfcal.robot.compensation import CompensationFile
 
 SPLITS = ("all", "train", "test")
-#: urdfcal's own FK and pytorch-kinematics' may differ by rounding only (m).
-FK_AGREEMENT = 1e-9
-#: Rows per block of that comparison.
-CROSS_CHECK_ROWS = 65536
 
 
 @dataclass(frozen=True, eq=False)
@@ -125,8 +122,11 @@ class CheckResult:
     camera frame for world-in-tip data); ``world_T_base`` (4, 4) m and ``targets`` (K, 3)
     m in the tip frame, as fitted or read; ``source``: where they came from (for contact
     data: the probe and planes / points); ``fk_difference``: max |pytorch-kinematics −
-    urdfcal FK| (m); ``groups``: the rows' group-column values; ``checked_q``: the joint
-    values of the checked rows; ``warnings``: one line each.
+    urdfcal FK| (m), over every row or, when ``sampled_rows`` is set (data beyond
+    :data:`~urdfcal.robot.torch_fk.SECOND_OPINION_ROWS` rows), over a seeded sample of that
+    many, the residuals then coming from urdfcal's FK; ``groups``: the rows' group-column
+    values; ``checked_q``: the joint values of the checked rows; ``warnings``: one line
+    each.
     """
 
     robot: Robot
@@ -140,6 +140,7 @@ class CheckResult:
     warnings: tuple[str, ...]
     reference: Reference
     tip_T_measured: np.ndarray | None = None
+    sampled_rows: int | None = None  # FK by urdfcal's reader, pytorch-kinematics' on so many
 
     def summary(self) -> dict[str, Any]:
         """Count, mean, RMS and max of the position (mm) and orientation (deg) errors (per
@@ -191,7 +192,7 @@ def check(
     >>> result.residuals.kind, result.summary()["position_mm"]["count"] == len(data.q)
     ('pose', True)
     """
-    from urdfcal.robot.torch_fk import torch_fk  # imports torch (~2 s): only when checking
+    from urdfcal.robot.torch_fk import FK_AGREEMENT, second_opinion  # imports torch (~2 s)
 
     reference = Reference() if reference is None else reference
     chain, report, compensation = robot.chain, reference.report, reference.compensation
@@ -210,8 +211,8 @@ def check(
                 f"({compensation.urdf.name}), whose geometry was fitted with the term"
             )
     assert chain.document is not None
-    base_T_tip = torch_fk(chain.document, chain.base, chain.tip, q)
-    cross_check = _largest_difference(base_T_tip, chain, q)
+    opinion = second_opinion(chain, q)
+    base_T_tip, cross_check = opinion.base_T_tip, opinion.difference
     if cross_check > FK_AGREEMENT:
         warnings.append(
             f"pytorch-kinematics and urdfcal's URDF reader disagree by {cross_check:.3g} m on "
@@ -268,6 +269,7 @@ def check(
         tuple(warnings),
         reference,
         tip_T_measured,
+        opinion.rows if not opinion.by_torch else None,
     )
 
 
@@ -406,13 +408,3 @@ def rows_csv(residuals: RowResiduals) -> str:
             cells += [repr(float(v * 1000.0)) for v in camera[k]]
         writer.writerow([int(residuals.lines[k]), str(residuals.split[k]), *cells])
     return out.getvalue()
-
-
-def _largest_difference(base_T_tip: np.ndarray, chain: Chain, q: np.ndarray) -> float:
-    """The largest entry (m) of |base_T_tip − urdfcal's FK of q|, by blocks of
-    CROSS_CHECK_ROWS rows (no (N, 4, 4) temporaries)."""
-    largest = np.float64(0.0)  # np.maximum: a NaN stays
-    for k in range(0, len(q), CROSS_CHECK_ROWS):
-        rows = slice(k, k + CROSS_CHECK_ROWS)
-        largest = np.maximum(largest, np.max(np.abs(base_T_tip[rows] - chain.fk(q[rows]))))
-    return float(largest)

@@ -98,8 +98,7 @@ def run(args: argparse.Namespace) -> int:
     )
     chain = robot.chain
     header = (
-        f"check {args.urdf} ({chain.base} -> {chain.tip}, {chain.n} joints; FK by "
-        f"pytorch-kinematics, max difference to urdfcal's own FK {result.fk_difference:.2g} m) "
+        f"check {args.urdf} ({chain.base} -> {chain.tip}, {chain.n} joints; {_fk_source(result)}) "
         f"against {args.data} ({result.data.kind} data"
         + (", world-in-tip: errors in the camera frame" if args.pose_of == "world-in-tip" else "")
         + ")"
@@ -141,6 +140,19 @@ def run(args: argparse.Namespace) -> int:
     for warning in result.warnings:  # after success only: a failed run prints its one error line
         print(f"urdfcal: warning: {warning}", file=sys.stderr)
     return 0
+
+
+def _fk_source(result) -> str:
+    """Whose forward kinematics the residuals use, and how far the two readers differ."""
+    if result.sampled_rows is None:
+        return (
+            "FK by pytorch-kinematics, max difference to urdfcal's own FK "
+            f"{result.fk_difference:.2g} m"
+        )
+    return (
+        f"FK by urdfcal's own reader, max difference to pytorch-kinematics' FK "
+        f"{result.fk_difference:.2g} m on {result.sampled_rows} seeded rows"
+    )
 
 
 def format_table(residuals: RowResiduals) -> str:

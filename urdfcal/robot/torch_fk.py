@@ -23,6 +23,12 @@ mimic, floating or planar joint on the chain is a :class:`~urdfcal.errors.UrdfEr
 (off the chain, they are dropped with the rest of the tree).
 
 torch is imported inside the functions, so importing this module is cheap.
+
+:func:`second_opinion` is ``check``'s use of it: pytorch-kinematics computes every row up
+to :data:`SECOND_OPINION_ROWS` rows; beyond, a seeded sample of that many rows (each
+joint's smallest and largest value among them) checks urdfcal's own FK, which then gives
+every row (a reader that sees another robot differs on almost every configuration, so the
+sample finds it; torch's FK costs about 6 µs a row, five times urdfcal's).
 """
 
 from __future__ import annotations
@@ -40,7 +46,14 @@ from lxml import etree
 from urdfcal.errors import UrdfError
 from urdfcal.robot.document import UrdfDocument, read_document
 
-__all__ = ["MAX_TORCH_LINKS", "TorchChain", "torch_chain", "torch_fk"]
+__all__ = [
+    "MAX_TORCH_LINKS",
+    "SecondOpinion",
+    "TorchChain",
+    "second_opinion",
+    "torch_chain",
+    "torch_fk",
+]
 
 #: Rows per batched forward-kinematics call: small enough for the cache (8192 rows take
 #: 0.6x the CPU time of 65536 on the 2-core machine, 300 000 rows of the PUMA 560).
@@ -50,6 +63,11 @@ _SUPPORTED = ("revolute", "continuous", "prismatic", "fixed")
 #: Longest chain (joints, fixed ones included) handed to pytorch-kinematics: building its
 #: ``Chain`` costs time quadratic in the links (about 3 s for 300 on the 2-core machine).
 MAX_TORCH_LINKS = 500
+#: Rows whose FK pytorch-kinematics computes in a second opinion at most (a seeded sample
+#: beyond); and the rows per block of its comparison with urdfcal's FK.
+SECOND_OPINION_ROWS = 65536
+#: urdfcal's own FK and pytorch-kinematics' may differ by rounding only (m).
+FK_AGREEMENT = 1e-9
 
 
 @dataclass(frozen=True)
@@ -128,6 +146,54 @@ def torch_fk(source: str | Path | UrdfDocument, base: str, tip: str, q: np.ndarr
     pytorch-kinematics for joint values q (N, n), rad or m, columns in chain order (the
     actuated joints from base to tip, as :func:`urdfcal.robot.chain.load_chain` orders them)."""
     return torch_chain(source, base, tip).fk(q)
+
+
+@dataclass(frozen=True)
+class SecondOpinion:
+    """base_T_tip (N, 4, 4) of every row, m; ``difference``: the largest entry (m) of
+    |pytorch-kinematics − urdfcal's FK| over the ``rows`` rows pytorch-kinematics computed
+    (all of them, or a seeded sample); ``by_torch``: whether base_T_tip is
+    pytorch-kinematics' (every row computed, or the two disagree beyond FK_AGREEMENT) or
+    urdfcal's."""
+
+    base_T_tip: np.ndarray
+    difference: float
+    rows: int
+    by_torch: bool
+
+
+def second_opinion(chain: Any, q: np.ndarray, seed: int = 0) -> SecondOpinion:
+    """The FK of ``chain`` (a :class:`~urdfcal.robot.chain.Chain` read from a document) at
+    joint values q (N, n), rad or m, with pytorch-kinematics' opinion: on every row up to
+    SECOND_OPINION_ROWS rows, else on a ``seed``-ed sample of that many (each joint's
+    extreme rows among them) beside urdfcal's FK of every row; all rows by
+    pytorch-kinematics when the two disagree beyond FK_AGREEMENT."""
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    fk = torch_chain(chain.document, chain.base, chain.tip).fk
+    if len(q) <= SECOND_OPINION_ROWS:
+        base_T_tip = fk(q)
+        return SecondOpinion(base_T_tip, _largest_difference(base_T_tip, chain, q), len(q), True)
+    extremes = np.unique(np.concatenate([np.argmin(q, axis=0), np.argmax(q, axis=0)]))
+    others = np.setdiff1d(np.arange(len(q)), extremes, assume_unique=True)
+    drawn = np.random.default_rng(seed).choice(
+        others, SECOND_OPINION_ROWS - len(extremes), replace=False
+    )
+    rows = np.sort(np.concatenate([extremes, drawn]))
+    base_T_tip = chain.fk(q)
+    difference = float(np.max(np.abs(fk(q[rows]) - base_T_tip[rows])))  # NaN stays NaN
+    if difference > FK_AGREEMENT:
+        return SecondOpinion(fk(q), difference, len(rows), True)
+    return SecondOpinion(base_T_tip, difference, len(rows), False)
+
+
+def _largest_difference(base_T_tip: np.ndarray, chain: Any, q: np.ndarray) -> float:
+    """The largest entry (m) of |base_T_tip − urdfcal's FK of q|, by blocks of
+    SECOND_OPINION_ROWS rows (no (N, 4, 4) temporaries)."""
+    largest = np.float64(0.0)  # np.maximum: a NaN stays
+    for k in range(0, len(q), SECOND_OPINION_ROWS):
+        rows = slice(k, k + SECOND_OPINION_ROWS)
+        largest = np.maximum(largest, np.max(np.abs(base_T_tip[rows] - chain.fk(q[rows]))))
+    return float(largest)
 
 
 # --- reading and pruning the URDF --------------------------------------------------------
