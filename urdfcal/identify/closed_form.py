@@ -119,6 +119,8 @@ def find_pairs(q: np.ndarray, i: int, tol: float) -> tuple[np.ndarray, np.ndarra
     starts = np.zeros(1, dtype=np.int64)
     if i > 0:  # sorted by the rounded held joints (stable: by row within a group)
         held = np.round(q[:, :i] / tol).astype(np.int64)
+        if not _repeats(held):  # no two rows alike: no group (without the slower lexsort)
+            return np.empty(0, dtype=int), np.empty(0, dtype=int)
         order = np.lexsort(held.T[::-1])
         ordered = held[order]
         changes = np.flatnonzero(np.any(ordered[1:] != ordered[:-1], axis=1)) + 1
@@ -143,6 +145,16 @@ def find_pairs(q: np.ndarray, i: int, tol: float) -> tuple[np.ndarray, np.ndarra
         a_list.append(group[ia])
         b_list.append(group[ib])
     return np.concatenate(a_list), np.concatenate(b_list)
+
+
+def _repeats(held: np.ndarray) -> bool:
+    """Whether two rows of ``held`` (N, i) int64 may be equal: equal rows have equal 64-bit
+    hashes, so no repeated hash means no repeated row."""
+    h = np.zeros(len(held), dtype=np.uint64)
+    for column in held.T:
+        h = h * np.uint64(0x9E3779B97F4A7C15) + column.view(np.uint64)  # wraps modulo 2⁶⁴
+    h.sort()
+    return bool(np.any(h[1:] == h[:-1]))
 
 
 def identify_closed_form(
