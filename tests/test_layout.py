@@ -190,15 +190,10 @@ def test_imports_run_one_way():
 MAX_MODULE_LINES = 500
 MAX_FUNCTION_LINES = 80  # from the ``def`` line to the last, docstring included
 
-#: Offenders still being split (issue 22's work on the judge), each with its current size as
-#: its ceiling (it may shrink, not grow): remove an entry once it obeys the rule (the
-#: stale-entry test says when).
-ALLOWED_MODULES: dict[str, int] = {
-    "identify/judge.py": 584,
-}
-ALLOWED_FUNCTIONS: dict[tuple[str, str], int] = {
-    ("identify/judge.py", "judge_fit"): 101,
-}
+#: Offenders still being split, each with its current size as its ceiling (it may shrink,
+#: not grow): remove an entry once it obeys the rule (the stale-entry test says when).
+ALLOWED_MODULES: dict[str, int] = {}
+ALLOWED_FUNCTIONS: dict[tuple[str, str], int] = {}
 
 _Defs = (ast.FunctionDef, ast.AsyncFunctionDef)
 
