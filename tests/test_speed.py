@@ -188,3 +188,47 @@ def test_noise_free_data_through_the_blocked_path_and_the_judge(puma, monkeypatc
     assert np.max(np.abs(error[:, :3, 3])) < 1e-12  # m
     assert np.max(np.abs(error[:, :3, :3])) < 1e-12
     assert calibration.verdict.figures["train_rms_mm"] < 1e-9
+
+
+_CELLS = ["0_1", " 0.5", "+1e-3", ".5", "1.", "-0.0", "\t0.2", "1E-1", "0.1", "0"]
+
+
+@pytest.mark.parametrize("bad", [None, "", "abc", "nan", "inf", "1e400", "1__0"])
+def test_reader_fast_cells_match_the_cell_by_cell_reading(puma, tmp_path, monkeypatch, bad):
+    """Plain pieces are split at once and converted by fastnumbers: the same numbers as
+    float() of each cell, the same error for an empty, non-numeric or non-finite cell."""
+    from urdfcal.data import csv_text
+    from urdfcal.data.reader import read_measurements
+
+    rng = np.random.default_rng(3)
+    lines = [",".join(puma.names + ["x", "y", "z", "split"])]
+    for k in range(300):
+        cells = [repr(float(v)) for v in rng.uniform(-1.0, 1.0, puma.n + 3)]
+        cells[k % (puma.n + 3)] = _CELLS[k % len(_CELLS)]
+        lines.append(",".join(cells + ["train" if k % 7 else "test"]))
+    if bad is not None:
+        lines[200] = lines[200].replace(lines[200].split(",")[2], bad, 1)
+    path = tmp_path / "d.csv"
+    path.write_text("\n".join(lines) + "\n")
+    monkeypatch.setattr(csv_text, "CHUNK_ROWS", 64)
+
+    def read():
+        try:
+            return read_measurements(path, puma.joints)[0]
+        except Exception as error:  # noqa: BLE001 (the message is compared)
+            return f"{type(error).__name__}: {error}"
+
+    calls = []
+    extend = csv_text._extend_plain
+    monkeypatch.setattr(csv_text, "_extend_plain", lambda *a: calls.append(1) or extend(*a))
+    fast = read()
+    assert len(calls) >= (4 if bad is None else 1)  # the fast path read the chunks
+    monkeypatch.setattr(csv_text, "_plain_cells", lambda *args: None)
+    slow = read()
+    if isinstance(slow, str):
+        assert fast == slow and bad is not None
+        return
+    assert bad is None
+    for field in ("q", "points", "lines", "split"):
+        assert np.array_equal(getattr(fast, field), getattr(slow, field)), field
+    assert np.signbit(fast.q).tolist() == np.signbit(slow.q).tolist()

@@ -8,7 +8,9 @@ import math
 import re
 from collections import Counter
 from collections.abc import Iterable, Iterator
+from operator import methodcaller
 
+import fastnumbers
 import numpy as np
 
 from urdfcal.errors import MeasurementError
@@ -155,8 +157,8 @@ class _Column:
         self.invalid: tuple[int, str] | None = None
 
     def extend(self, cells: list[str]) -> None:
-        try:
-            values = np.fromiter(map(float, cells), dtype=float, count=len(cells))
+        try:  # Python's float() of each cell, in C (fastnumbers; tests/test_speed.py)
+            values = fastnumbers.try_array(cells, dtype=np.float64, allow_underscores=True)
         except ValueError:  # an empty or non-numeric cell: convert one by one
             values = np.array([_float_or_nan(c) for c in cells])
         for k in np.flatnonzero(~np.isfinite(values)):
@@ -166,6 +168,11 @@ class _Column:
                 self.invalid = (self.rows + int(k), cells[k])
         self._parts.append(values)
         self.rows += len(cells)
+
+    def extend_finite(self, values: np.ndarray) -> None:
+        """Append cells already converted, every one a finite number."""
+        self._parts.append(np.array(values))
+        self.rows += len(values)
 
     def values(self) -> np.ndarray:
         return np.concatenate(self._parts) if self._parts else np.empty(0)
@@ -196,13 +203,49 @@ def _parse_columns(
     seen: dict[str, str] = {}
     lines: list[np.ndarray] = []
     for numbers, texts, plain in chunks:
-        rows = _parse_rows(path, numbers, texts, delimiter, len(header), plain)
-        for name, cells in zip(header, zip(*rows, strict=True), strict=True):
-            if name in text:
-                cells = [seen.setdefault(cell, cell) for cell in cells]
-            columns[name].extend(cells)
+        cells = _plain_cells(texts, delimiter, len(header)) if plain else None
+        if cells is not None:
+            _extend_plain(columns, header, text, seen, cells)
+        else:
+            rows = _parse_rows(path, numbers, texts, delimiter, len(header), plain)
+            for name, column in zip(header, zip(*rows, strict=True), strict=True):
+                if name in text:
+                    column = [seen.setdefault(cell, cell) for cell in column]
+                columns[name].extend(column)
         lines.append(numbers)
     return columns, np.concatenate(lines) if lines else np.empty(0, dtype=np.int64)
+
+
+def _plain_cells(texts: list[str], delimiter: str, width: int) -> list[str] | None:
+    """The cells of plain lines (see :meth:`_NumberedLines._plain`), row after row, from one
+    split of the joined lines: what splitting each line at the delimiter gives when every
+    line has ``width`` cells; else None (the lines are then split one by one, which names
+    the first line of another width)."""
+    counts = np.fromiter(map(methodcaller("count", delimiter), texts), np.int64, len(texts))
+    if len(texts) == 0 or np.any(counts != width - 1):
+        return None
+    return delimiter.join(texts).split(delimiter)
+
+
+def _extend_plain(
+    columns: dict, header: list[str], text: set[str], seen: dict[str, str], cells: list[str]
+) -> None:
+    """:func:`_parse_columns` of one chunk's ``cells`` (row after row): every cell's float()
+    at once (NaN where it has none); a column of finite numbers is taken as it is, any other
+    one converted again, cell by cell, by :meth:`_Column.extend` (its empty and invalid
+    cells)."""
+    width = len(header)
+    values = fastnumbers.try_array(
+        cells, dtype=np.float64, allow_underscores=True, on_fail=np.nan
+    ).reshape(-1, width)
+    finite = np.isfinite(values).all(axis=0)
+    for j, name in enumerate(header):
+        if name in text:
+            columns[name].extend([seen.setdefault(c, c) for c in cells[j::width]])
+        elif finite[j]:
+            columns[name].extend_finite(values[:, j])
+        else:
+            columns[name].extend(cells[j::width])
 
 
 def _data_chunks(
