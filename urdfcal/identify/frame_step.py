@@ -32,8 +32,10 @@ STEP_CHI2 = 50.0
 SPLIT_BLOCK = 65536
 #: Rows between the grid splits whose scores bound those between them.
 GRID_ROWS = 256
-#: The round-off margin of a bound, in units of ε·√M·Σ(|a|²+|b|²) over the M points (a
-#: sum's rounding errors grow as √M; ×64 leaves a wide margin over them).
+#: The round-off of the sums of squares, in units of ε·√M·Σ(|a|²+|b|²) over the M points
+#: (a sum's rounding errors grow as √M; ×64 leaves a wide margin over them): the margin of
+#: a bound, and the least gain of a split (residuals of noise-free data are round-off, and
+#: so is any split of them: 1e-10 m² for 400 poses of a 1 m arm, 4e-5 m² for 10⁶).
 ROUND_OFF = 64.0
 #: Moments per row: count, Σa (3), Σb (3), Σ a bᵀ (9), Σ |a|² + |b|².
 _WIDTH = 17
@@ -51,8 +53,9 @@ def frame_step(
     keeping at least a tenth of the rows, and 5) for which separate rigid registrations of
     the ``measured`` points (M, 3) onto the ``predicted`` ones before and after k remove at
     least STEP_FRACTION of the sum of squares that one registration leaves (and more than
-    STEP_CHI2 · ``sigma``², the position noise std, m); with that fraction, the turn (rad)
-    and shift (m) between the two frames. None: no such row. ``row`` (M,): each point's
+    STEP_CHI2 · ``sigma``², the position noise std, m, and than the round-off of those sums,
+    ROUND_OFF · ε·√M·Σ(|a|²+|b|²)); with that fraction, the turn (rad) and shift (m) between
+    the two frames. None: no such row. ``row`` (M,): each point's
     row, non-decreasing. ``prune=False`` scores every split (the reference the bounds are
     tested against; see the module docstring)."""
     n_rows = int(row[-1]) + 1 if len(row) else 0
@@ -63,8 +66,9 @@ def frame_step(
     whole = float(_registration_rss(moments.total[None])[0])
     if not whole > 0.0:
         return None
-    cap = min(1.0 - STEP_FRACTION, 1.0 - STEP_CHI2 * sigma**2 / whole) * whole
-    if cap < 0.0:  # whole ≤ STEP_CHI2 σ²: no split can remove more than that
+    least_gain = max(STEP_CHI2 * sigma**2, moments.margin)  # a gain within round-off is none
+    cap = min((1.0 - STEP_FRACTION) * whole, whole - least_gain)
+    if cap < 0.0:  # whole ≤ the least gain: no split can remove more than that
         return None
     runs = moments.runs(least, n_rows - least, cap + 1e-9 * whole if prune else None)
     best = (-np.inf, -1, np.inf)  # (fraction, k, split)
@@ -75,7 +79,7 @@ def frame_step(
         if fraction[i] > best[0]:  # runs come in row order: the first best is kept
             best = (float(fraction[i]), int(k[i]), float(split[i]))
     fraction, at, split = best
-    if at < 0 or fraction < STEP_FRACTION or whole - split <= STEP_CHI2 * sigma**2:
+    if at < 0 or fraction < STEP_FRACTION or whole - split <= least_gain:
         return None
     return (at, fraction, *_turn_and_shift(predicted, measured, row, at))
 
