@@ -17,7 +17,7 @@ from urdfcal.identify.registration import (
     tool_from_poses,
 )
 from urdfcal.identify.settings import FitSettings
-from urdfcal.model.cpc import CpcModel
+from urdfcal.model.cpc import FK_ROWS, CpcModel
 from urdfcal.model.spatial import invert_transforms
 from urdfcal.robot.chain import Chain
 
@@ -60,18 +60,28 @@ def nominal_with_base(
     the base, as along the common axis of a planar arm, stays at the tip origin). A known
     ``world_T_base`` is used as it is (only target offsets are fitted); ``estimate`` fits
     the measured frame on the tip link too (pose data)."""
+    if train.poses is not None and world_T_base is None and not estimate:
+        joint1_T_tip = _joint1_T_tip(template, train.q)
+        return replace(template, world_T_joint1=base_by_svd(train.poses, joint1_T_tip)), None
     base_T_tip = template.fk(train.q)  # the template's world is the base link
     if world_T_base is not None or estimate:
         return _nominal_in_known_frames(template, train, base_T_tip, world_T_base, estimate)
-    if train.poses is not None:
-        joint1_T_tip = invert_transforms(template.world_T_joint1) @ base_T_tip
-        return replace(template, world_T_joint1=base_by_svd(train.poses, joint1_T_tip)), None
     if train.tip_point:
         seen = np.all(np.isfinite(train.points[:, 0]), axis=1)
         base = base_from_tip_points(train.points[seen, 0], base_T_tip[seen, :3, 3])
         return replace(template, world_T_joint1=base @ template.world_T_joint1), None
     world_T_base, targets = base_and_targets_from_points(train.points, base_T_tip)
     return replace(template, world_T_joint1=world_T_base @ template.world_T_joint1), targets
+
+
+def _joint1_T_tip(template: CpcModel, q: np.ndarray) -> np.ndarray:
+    """joint1_T_tip (N, 4, 4) of the template at q (N, n), FK_ROWS rows at a time (no second
+    (N, 4, 4) array of base_T_tip)."""
+    joint1_T_base = invert_transforms(template.world_T_joint1)
+    out = np.empty((len(q), 4, 4))
+    for k in range(0, len(q), FK_ROWS):
+        out[k : k + FK_ROWS] = joint1_T_base @ template.fk(q[k : k + FK_ROWS])
+    return out
 
 
 def _nominal_in_known_frames(

@@ -148,13 +148,29 @@ def build_report(
             }
             for f in cal.closed_form.joints
         ]
+    std_of = None if cal.refinement is None else _once_on(cal.refinement, train.q)
     if cal.refinement is not None:
-        report["refinement"] = refinement_report(cal.refinement, train, test)
+        report["refinement"] = refinement_report(cal.refinement, train, test, std_of)
     report["joint_ranges"] = [r.as_dict() for r in train_ranges(chain, train.q)]
-    if cal.refinement is not None:  # the covariance comes from the least squares
-        predicted = predict_over_limits(cal.refinement.predicted_position_std, chain, train.q)
+    if std_of is not None:  # the covariance comes from the least squares
+        predicted = predict_over_limits(std_of, chain, train.q)
         report["prediction"] = predicted.as_dict()  # of the written URDF (no compliance)
     return report
+
+
+def _once_on(result, q_train: np.ndarray):
+    """``result.predicted_position_std``, computed once for the train rows ``q_train`` (the
+    refinement entry and the prediction both take it: a pass over every row each)."""
+    memo: list[np.ndarray] = []
+
+    def std_of(q: np.ndarray) -> np.ndarray:
+        if q is not q_train:
+            return result.predicted_position_std(q)
+        if not memo:
+            memo.append(result.predicted_position_std(q))
+        return memo[0]
+
+    return std_of
 
 
 def _report_head(
@@ -415,8 +431,10 @@ def frames_note(chain: Chain, frames: dict) -> str:
     return text
 
 
-def refinement_report(result, train, test) -> dict:
-    """Weights, identifiability, uncertainty and outliers of a least-squares fit."""
+def refinement_report(result, train, test, std_of=None) -> dict:
+    """Weights, identifiability, uncertainty and outliers of a least-squares fit; ``std_of``:
+    the predicted position std (m) at configurations (default the result's own)."""
+    std_of = result.predicted_position_std if std_of is None else std_of
     stds = {}
     for name, std in zip(result.parameter_names, result.parameter_std):
         angular = ".rot_" in name
@@ -444,7 +462,7 @@ def refinement_report(result, train, test) -> dict:
     }
     for label, data in (("train", train), ("test", test)):
         if data is not None and len(data.q):
-            std = result.predicted_position_std(data.q) * 1000.0
+            std = std_of(data.q) * 1000.0
             out[f"predicted_position_std_mm_{label}"] = {
                 "mean": float(np.mean(std)),
                 "max": float(np.max(std)),
