@@ -71,6 +71,10 @@ class Verdict:
     frame_moved_row: int | None = None
     accepted: bool = False
     mixed_up: bool = False  # the cause is a mix-up of the data (or of --tip), not outliers
+    #: pose rows: {"rows": the train rows, "calibrated" / "nominal": (the model, position
+    #: errors (N,) m, orientation errors (N,) rad)}, the per-row errors the judge computed
+    #: (the report's train residuals take them instead of another FK pass each)
+    errors: dict = field(default_factory=dict, repr=False, compare=False)
 
     def summary(self) -> str:
         """One line: what was found and the likely cause."""
@@ -130,8 +134,12 @@ def judge_fit(calibration, train, chain=None) -> Verdict:
             f"separately before and after it removes {fraction:.0%} of the residuals (it turns "
             f"{np.degrees(turn):.3g} deg and shifts {1000 * shift:.3g} mm)"
         )
+    errors = {}
+    if train.poses is not None:
+        errors = {"rows": train, "calibrated": (calibration.model, cal.distance, cal.angle)}
+        errors["nominal"] = (calibration.nominal, nom.distance, nom.angle)
     if not findings:
-        return Verdict(False, figures=figures)
+        return Verdict(False, figures=figures, errors=errors)
     cause = None
     if residual_poor:
         cause = likely_cause(calibration, train.select(np.flatnonzero(judged)), chain, figures)
@@ -142,7 +150,7 @@ def judge_fit(calibration, train, chain=None) -> Verdict:
             f"{int(flagged.sum())} train row(s) are outliers (file lines {lines}"
             f"{', …' if flagged.sum() > 5 else ''}), which pull the fit: pass --drop-outliers"
         )
-    return Verdict(True, tuple(findings), cause, figures, moved, mixed_up=mixed_up)
+    return Verdict(True, tuple(findings), cause, figures, moved, mixed_up=mixed_up, errors=errors)
 
 
 def _residuals(

@@ -30,13 +30,16 @@ from urdfcal.robot.chain import Chain
 from urdfcal.robot.export import origin_from_transform
 
 
-def residual_summary(model, targets, data) -> dict | None:
+def residual_summary(model, targets, data, errors=None) -> dict | None:
     """Position (mm) and orientation (deg) error statistics of ``model`` on ``data``; for
     world-in-tip (camera) data also ``camera_mm``, the marker position error in the camera
-    frame per axis and in all (:func:`~urdfcal.report.residuals.camera_summary`)."""
+    frame per axis and in all (:func:`~urdfcal.report.residuals.camera_summary`).
+    ``errors``: the per-row (position, orientation) errors (m, rad) of pose rows, if known."""
     if data is None or len(data.q) == 0:
         return None
-    if data.poses is not None:
+    if errors is not None:
+        position, orientation = errors
+    elif data.poses is not None:
         position, orientation = pose_errors(model, data)  # one FK pass for both
     else:
         position, orientation = position_errors(model, data, targets), None
@@ -158,6 +161,21 @@ def build_report(
     return report
 
 
+def _judged(cal: Calibration, rows, which: str) -> tuple | None:
+    """The judge's per-row errors (position m, orientation rad) of the ``which`` model
+    ("calibrated" or "nominal") on ``rows``, when it computed them for these very rows and
+    model (:attr:`~urdfcal.identify.judge.Verdict.errors`); else None."""
+    errors = {} if cal.verdict is None else cal.verdict.errors
+    if errors.get("rows") is not rows or rows is None:
+        return None
+    model, position, orientation = errors[which]
+    return (
+        (position, orientation)
+        if model is (cal.model if which == "calibrated" else cal.nominal)
+        else None
+    )
+
+
 def _once_on(result, q_train: np.ndarray):
     """``result.predicted_position_std``, computed once for the train rows ``q_train`` (the
     refinement entry and the prediction both take it: a pass over every row each)."""
@@ -211,8 +229,12 @@ def _report_head(
         ),
         "residuals": {
             split: {
-                "nominal": residual_summary(cal.nominal, cal.nominal_targets, rows),
-                "calibrated": residual_summary(cal.model, cal.targets, rows),
+                "nominal": residual_summary(
+                    cal.nominal, cal.nominal_targets, rows, _judged(cal, rows, "nominal")
+                ),
+                "calibrated": residual_summary(
+                    cal.model, cal.targets, rows, _judged(cal, rows, "calibrated")
+                ),
                 **(
                     {"compensated": _compensated(cal, rows)} if cal.compensation is not None else {}
                 ),
