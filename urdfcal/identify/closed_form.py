@@ -172,7 +172,7 @@ def identify_closed_form(
     names = template.joint_names
     links = np.empty((n, 4, 4))
     signs = np.ones(n)
-    tail = np.broadcast_to(np.eye(4), (q.shape[0], 4, 4)).copy()  # K(q) for the current joint
+    tail = np.broadcast_to(np.eye(4), (q.shape[0], 4, 4))  # K(q) for the current joint
     fits: list[JointFit] = []
     for i in range(n - 1, -1, -1):
         if template.tip_on_last_joint and i == n - 1:
