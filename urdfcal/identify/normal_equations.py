@@ -35,14 +35,6 @@ BLOCK_ROWS = 4096
 #: round-off of the gradient, ~1e-10 for 10^5 rows), or stops shrinking below ROUND_OFF_STEP.
 STEP_TOLERANCE = 1e-8
 ROUND_OFF_STEP = 1e-6
-#: A step below HANDOFF_STEP is taken without a pass of its own when the steps shrink fast
-#: enough that the one after it would be below HANDOFF_NEXT (its size times the last
-#: ratio of step sizes): the caller's next linearisation there (the analysis of
-#: :func:`analyse`, which the fit needs at its solution anyway) checks it, and the step it
-#: leaves is far below the noise (3e-9 standard deviations on 10⁶ poses of the PUMA 560,
-#: whose steps go 119, 2e-3, 3e-9): one pass over the rows fewer.
-HANDOFF_STEP = 1e-2
-HANDOFF_NEXT = 1e-7
 #: A step that raises the cost is halved at most this many times.
 MAX_HALVINGS = 30
 #: A cost this much (relative) above the previous one is round-off, not an increase.
@@ -169,21 +161,18 @@ def gauss_newton(
     JᵀWz) there, if known (else one more pass).
 
     Returns (y, passes over the data with derivatives, whether the step fell below
-    STEP_TOLERANCE, or to round-off, or was handed off (HANDOFF_STEP), within
-    ``max_passes``)."""
+    STEP_TOLERANCE, or to round-off, within ``max_passes``)."""
     y = np.zeros(basis.shape[1])
     passes = 0
     if start is None:
         start = _normal_equations(layout, obs, basis @ y, sigma, basis, loss)
         passes = 1
     cost, N, g = start
-    previous, taken = np.inf, np.inf
+    previous = np.inf
     while passes < max_passes:
         step = -np.linalg.lstsq(N, g, rcond=None)[0]
         size = float(np.linalg.norm(step))
         if size < STEP_TOLERANCE or (size < ROUND_OFF_STEP and size >= previous):
-            return y + step, passes, True
-        if size < HANDOFF_STEP and size * size / taken < HANDOFF_NEXT:
             return y + step, passes, True
         previous = size
         for _ in range(MAX_HALVINGS):
@@ -198,6 +187,5 @@ def gauss_newton(
         else:
             return y, passes, True  # no descent left: at the optimum to round-off
         y = y + step
-        taken = float(np.linalg.norm(step))
         cost, N, g = trial
     return y, passes, False
