@@ -296,11 +296,13 @@ def large_data(tmp: Path, rows: int = 1_000_000) -> list[str]:
     }
     out = []
     for name, command in commands.items():
+        load = os.getloadavg()[0]
         elapsed, cpu, peak = _run(command, env)
         out.append(
             f"`urdfcal {name}` of {rows} full poses ({csv.stat().st_size / 1e6:.0f} MB CSV): "
             f"{elapsed:.1f} s ({cpu:.1f} s CPU), peak resident memory {peak:.2f} GiB "
-            f"(load average {os.getloadavg()[0]:.1f})"
+            f"(load average {load:.1f} before, {os.getloadavg()[0]:.1f} after; on a shared "
+            "machine the CPU time says more than the wall time)"
         )
     return out
 
