@@ -119,6 +119,8 @@ def find_pairs(q: np.ndarray, i: int, tol: float) -> tuple[np.ndarray, np.ndarra
     starts = np.zeros(1, dtype=np.int64)
     if i > 0:  # sorted by the rounded held joints (stable: by row within a group)
         held = np.round(q[:, :i] / tol).astype(np.int64)
+        if not _repeats(held):  # no two rows alike: no group (without the slower lexsort)
+            return np.empty(0, dtype=int), np.empty(0, dtype=int)
         order = np.lexsort(held.T[::-1])
         ordered = held[order]
         changes = np.flatnonzero(np.any(ordered[1:] != ordered[:-1], axis=1)) + 1
@@ -145,6 +147,16 @@ def find_pairs(q: np.ndarray, i: int, tol: float) -> tuple[np.ndarray, np.ndarra
     return np.concatenate(a_list), np.concatenate(b_list)
 
 
+def _repeats(held: np.ndarray) -> bool:
+    """Whether two rows of ``held`` (N, i) int64 may be equal: equal rows have equal 64-bit
+    hashes, so no repeated hash means no repeated row."""
+    h = np.zeros(len(held), dtype=np.uint64)
+    for column in held.T:
+        h = h * np.uint64(0x9E3779B97F4A7C15) + column.view(np.uint64)  # wraps modulo 2⁶⁴
+    h.sort()
+    return bool(np.any(h[1:] == h[:-1]))
+
+
 def identify_closed_form(
     template: CpcModel, q: np.ndarray, world_T_tip: np.ndarray, *, group_tol: float = 1e-5
 ) -> ClosedFormResult:
@@ -160,8 +172,7 @@ def identify_closed_form(
     names = template.joint_names
     links = np.empty((n, 4, 4))
     signs = np.ones(n)
-    tail = np.broadcast_to(np.eye(4), (q.shape[0], 4, 4)).copy()  # K(q) for the current joint
-    tip_inv = invert_transforms(world_T_tip)
+    tail = np.broadcast_to(np.eye(4), (q.shape[0], 4, 4))  # K(q) for the current joint
     fits: list[JointFit] = []
     for i in range(n - 1, -1, -1):
         if template.tip_on_last_joint and i == n - 1:
@@ -170,9 +181,7 @@ def identify_closed_form(
             links[i], signs[i] = template.links[i], template.signs[i]
             fits.append(JointFit(names[i], 0, 0.0, 0.0))
         else:
-            links[i], signs[i], fit = _identify_joint(
-                template, i, q, tail, tip_inv, world_T_tip, group_tol
-            )
+            links[i], signs[i], fit = _identify_joint(template, i, q, tail, world_T_tip, group_tol)
             fits.append(fit)
         motion_i = joint_motions(q[:, i : i + 1], signs[i : i + 1], template.prismatic[i : i + 1])
         tail = motion_i[:, 0] @ links[i] @ tail
@@ -188,10 +197,11 @@ def identify_closed_form(
 
 
 def _identify_joint(
-    template: CpcModel, i: int, q, tail, tip_inv, world_T_tip, group_tol: float
+    template: CpcModel, i: int, q, tail, world_T_tip, group_tol: float
 ) -> tuple[np.ndarray, float, JointFit]:
     """Vi (4, 4), si and what was used, from the pairs of rows that hold joints 0 … i−1;
-    ``tail`` (N, 4, 4) is K(q) of the joints after i."""
+    ``tail`` (N, 4, 4) is K(q) of the joints after i (only the paired rows' poses are
+    inverted)."""
     names = template.joint_names
     prismatic = bool(template.prismatic[i])
     a, b = find_pairs(q, i, group_tol)
@@ -202,7 +212,7 @@ def _identify_joint(
     if not usable.any():
         raise IdentificationError(_no_pair_message(names, i, prismatic, len(a), dq))
     a, b, dq = a[usable], b[usable], dq[usable]
-    A = tail[a] @ tip_inv[a] @ world_T_tip[b] @ invert_transforms(tail[b])
+    A = tail[a] @ invert_transforms(world_T_tip[a]) @ world_T_tip[b] @ invert_transforms(tail[b])
     RA, tA = A[:, :3, :3], A[:, :3, 3]
     t = np.zeros(3)
     if prismatic:

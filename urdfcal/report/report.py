@@ -30,13 +30,16 @@ from urdfcal.robot.chain import Chain
 from urdfcal.robot.export import origin_from_transform
 
 
-def residual_summary(model, targets, data) -> dict | None:
+def residual_summary(model, targets, data, errors=None) -> dict | None:
     """Position (mm) and orientation (deg) error statistics of ``model`` on ``data``; for
     world-in-tip (camera) data also ``camera_mm``, the marker position error in the camera
-    frame per axis and in all (:func:`~urdfcal.report.residuals.camera_summary`)."""
+    frame per axis and in all (:func:`~urdfcal.report.residuals.camera_summary`).
+    ``errors``: the per-row (position, orientation) errors (m, rad) of pose rows, if known."""
     if data is None or len(data.q) == 0:
         return None
-    if data.poses is not None:
+    if errors is not None:
+        position, orientation = errors
+    elif data.poses is not None:
         position, orientation = pose_errors(model, data)  # one FK pass for both
     else:
         position, orientation = position_errors(model, data, targets), None
@@ -141,13 +144,44 @@ def build_report(
             }
             for f in cal.closed_form.joints
         ]
+    std_of = None if cal.refinement is None else _once_on(cal.refinement, train.q)
     if cal.refinement is not None:
-        report["refinement"] = refinement_report(cal.refinement, train, test)
+        report["refinement"] = refinement_report(cal.refinement, train, test, std_of)
     report["joint_ranges"] = [r.as_dict() for r in train_ranges(chain, train.q)]
-    if cal.refinement is not None:  # the covariance comes from the least squares
-        predicted = predict_over_limits(cal.refinement.predicted_position_std, chain, train.q)
+    if std_of is not None:  # the covariance comes from the least squares
+        predicted = predict_over_limits(std_of, chain, train.q)
         report["prediction"] = predicted.as_dict()  # of the written URDF (no compliance)
     return report
+
+
+def _judged(cal: Calibration, rows, which: str) -> tuple | None:
+    """The judge's per-row errors (position m, orientation rad) of the ``which`` model
+    ("calibrated" or "nominal") on ``rows``, when it computed them for these very rows and
+    model (:attr:`~urdfcal.identify.judge.Verdict.errors`); else None."""
+    errors = {} if cal.verdict is None else cal.verdict.errors
+    if errors.get("rows") is not rows or rows is None:
+        return None
+    model, position, orientation = errors[which]
+    return (
+        (position, orientation)
+        if model is (cal.model if which == "calibrated" else cal.nominal)
+        else None
+    )
+
+
+def _once_on(result, q_train: np.ndarray):
+    """``result.predicted_position_std``, computed once for the train rows ``q_train`` (the
+    refinement entry and the prediction both take it: a pass over every row each)."""
+    memo: list[np.ndarray] = []
+
+    def std_of(q: np.ndarray) -> np.ndarray:
+        if q is not q_train:
+            return result.predicted_position_std(q)
+        if not memo:
+            memo.append(result.predicted_position_std(q))
+        return memo[0]
+
+    return std_of
 
 
 def _report_head(
@@ -188,8 +222,12 @@ def _report_head(
         ),
         "residuals": {
             split: {
-                "nominal": residual_summary(cal.nominal, cal.nominal_targets, rows),
-                "calibrated": residual_summary(cal.model, cal.targets, rows),
+                "nominal": residual_summary(
+                    cal.nominal, cal.nominal_targets, rows, _judged(cal, rows, "nominal")
+                ),
+                "calibrated": residual_summary(
+                    cal.model, cal.targets, rows, _judged(cal, rows, "calibrated")
+                ),
                 **(
                     {"compensated": _compensated(cal, rows)} if cal.compensation is not None else {}
                 ),
@@ -409,8 +447,10 @@ def frames_note(chain: Chain, frames: dict) -> str:
     return text
 
 
-def refinement_report(result, train, test) -> dict:
-    """Weights, identifiability, uncertainty and outliers of a least-squares fit."""
+def refinement_report(result, train, test, std_of=None) -> dict:
+    """Weights, identifiability, uncertainty and outliers of a least-squares fit; ``std_of``:
+    the predicted position std (m) at configurations (default the result's own)."""
+    std_of = result.predicted_position_std if std_of is None else std_of
     stds = {}
     for name, std in zip(result.parameter_names, result.parameter_std):
         angular = ".rot_" in name
@@ -438,7 +478,7 @@ def refinement_report(result, train, test) -> dict:
     }
     for label, data in (("train", train), ("test", test)):
         if data is not None and len(data.q):
-            std = result.predicted_position_std(data.q) * 1000.0
+            std = std_of(data.q) * 1000.0
             out[f"predicted_position_std_mm_{label}"] = {
                 "mean": float(np.mean(std)),
                 "max": float(np.max(std)),
