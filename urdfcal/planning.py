@@ -235,7 +235,7 @@ def plan_poses(
     pose = not o.position_only
     assert o.sigma_deg is not None and o.per_joint is not None
     collision = collision_model(robot, o) if o.avoid_collisions else None
-    free = None if collision is None else collision.free
+    free: Callable[[np.ndarray], np.ndarray] | None = None if collision is None else collision.free
     view = observer_view(chain, o.fov_deg, o.range_m, o.facing_deg)
     if view is not None:  # the target in the observer's view (and free of collisions)
         free = in_view(chain.fk, view, free)

@@ -38,7 +38,7 @@ from urdfcal.simulate.camera import (
     place_marker,
     random_mount,
 )
-from urdfcal.simulate.path_truth import PathChain, observer_camera, perturb_path
+from urdfcal.simulate.path_truth import PathChain, observer_camera, perturb_chain
 from urdfcal.simulate.truth import (
     TrueRobot,
     add_joint_noise,
@@ -310,8 +310,7 @@ def simulate_measurements(robot: Robot, options: SimulateOptions | None = None) 
         return _contact(robot, o)
     chain = robot.chain
     rng = np.random.default_rng(o.seed)
-    perturb = perturb_path if isinstance(chain, PathChain) else perturb_robot
-    truth = perturb(chain, rng, offset_mm=o.offset_mm, angle_deg=o.tilt_deg)
+    truth = perturb_chain(chain, rng, offset_mm=o.offset_mm, angle_deg=o.tilt_deg)
     if o.kind == "camera" and isinstance(chain, PathChain):  # the observer is the camera
         return Simulation(robot, o, truth, *observer_camera(truth, rng, o, robot.source))
     if o.kind == "camera":

@@ -17,11 +17,22 @@ from scipy.spatial.transform import Rotation
 from urdfcal import __version__
 from urdfcal.data.measurements import Measurements
 from urdfcal.model.spatial import invert_transforms, transforms_from
+from urdfcal.robot.chain import Chain
 from urdfcal.robot.document import parse_document
 from urdfcal.robot.export import edit_urdf
 from urdfcal.robot.path import PathChain, load_path
 from urdfcal.simulate.camera import View, add_camera_noise, configurations_in_view
-from urdfcal.simulate.truth import TrueRobot, random_configs
+from urdfcal.simulate.truth import TrueRobot, perturb_robot, random_configs
+
+
+def perturb_chain(
+    chain: Chain, rng: np.random.Generator, *, offset_mm: float = 2.0, angle_deg: float = 0.5
+) -> TrueRobot:
+    """:func:`perturb_path` for an observer's chain, else
+    :func:`~urdfcal.simulate.truth.perturb_robot`."""
+    if isinstance(chain, PathChain):
+        return perturb_path(chain, rng, offset_mm=offset_mm, angle_deg=angle_deg)
+    return perturb_robot(chain, rng, offset_mm=offset_mm, angle_deg=angle_deg)
 
 
 def perturb_path(
