@@ -12,7 +12,7 @@ import pytest
 pytest.importorskip("cv2")  # the camera extra: pip install urdfcal[camera]
 from scipy.spatial.transform import Rotation
 
-from urdfcal.data.boards import parse_board
+from urdfcal.data.boards import cv_board, parse_board
 from urdfcal.data.detect import BLURRED, NOT_FOUND, PARTIAL, Detector, Limits, sharpness
 from urdfcal.errors import ImageError, UrdfcalError
 from urdfcal.model.spatial import transforms_from
@@ -65,12 +65,16 @@ def test_every_board_kind_is_found_within_a_fraction_of_a_pixel(kind):
 def test_object_points_are_opencvs():
     for kind, spec in SPECS.items():
         board = parse_board(spec)
-        ours = board.object_points()
+        ours = board.points
         if kind == "checkerboard":
             assert ours[[0, 1, 9]].tolist() == [[0, 0, 0], [0.03, 0, 0], [0, 0.03, 0]]
             continue
-        cv_board = board.cv_board()
-        theirs = cv_board.getChessboardCorners() if kind == "charuco" else cv_board.getObjPoints()
+        theirs_board = cv_board(board)
+        theirs = (
+            theirs_board.getChessboardCorners()
+            if kind == "charuco"
+            else theirs_board.getObjPoints()
+        )
         assert np.allclose(ours, np.asarray(theirs).reshape(-1, 3), atol=1e-7)  # theirs: float32
 
 
@@ -118,7 +122,7 @@ def test_partial_views_are_rejected_with_their_reason(kind):
     # a checkerboard is found whole or not at all
     assert found.reason == (NOT_FOUND if kind == "checkerboard" else PARTIAL)
     if kind != "checkerboard":
-        assert 0 < len(found.ids) < 0.5 * len(board.object_points())
+        assert 0 < len(found.ids) < 0.5 * len(board.points)
         truth = project_corners(board, T, CAMERA)[found.ids]
         assert np.abs(found.uv - truth).max() < 0.3  # at the image's edge, where k1 bends most
 

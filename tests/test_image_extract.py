@@ -124,7 +124,7 @@ def test_a_folder_of_images_gives_the_corners_csv(scene, tmp_path):
         "board_z",
         "split",
     ]
-    points = scene.board.object_points()
+    points = scene.board.points
     for k in range(VIEWS):
         mine = [r for r in rows if r["image"] == scene.names[k]]
         assert len(mine) >= 20  # of 24 corners
@@ -370,7 +370,7 @@ def test_pnp_on_the_detected_corners_gives_the_true_board_pose(scene):
     from urdfcal.data.detect import Detector
 
     detector = Detector(scene.board)
-    points = scene.board.object_points()
+    points = scene.board.points
     for k in range(VIEWS):
         found = detector.detect(scene.images[k])
         ok, rvec, tvec = cv2.solvePnP(points[found.ids], found.uv, CAMERA.matrix, CAMERA.distortion)

@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from urdfcal.data.boards import Board
 from urdfcal.data.detect import Detection
+from urdfcal.model.board import Board
 
 CORNER_COLUMNS = ("corner", "u", "v", "board_x", "board_y", "board_z")
 
@@ -75,7 +75,7 @@ class Corners:
             out.write(f"# {' '.join(line.splitlines())}\n")
         writer = csv.writer(out, lineterminator="\n")
         writer.writerow(["image", *self.joint_names, *CORNER_COLUMNS, "split"])
-        points = self.board.object_points()[self.corner]
+        points = self.board.points[self.corner]
         q = self.q[self.image].tolist()
         for k in range(len(self.corner)):
             i = self.image[k]

@@ -24,9 +24,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from urdfcal.data.boards import Board
+from urdfcal.data.boards import cv_board
 from urdfcal.data.cv import cv2
 from urdfcal.data.marker_edges import refine_marker
+from urdfcal.model.board import Board
 
 NOT_FOUND, PARTIAL, BLURRED = "no board found", "partial", "blurred"
 REASONS = (NOT_FOUND, PARTIAL, BLURRED)
@@ -61,10 +62,10 @@ class Detector:
 
     def __init__(self, board: Board, limits: Limits = Limits()) -> None:
         cv = cv2()
-        self.board, self.limits, self.total = board, limits, len(board.object_points())
+        self.board, self.limits, self.total = board, limits, len(board.points)
         if board.kind == "checkerboard":
             return
-        self._cv_board = board.cv_board()
+        self._cv_board = cv_board(board)
         params = cv.aruco.DetectorParameters()
         params.cornerRefinementMethod = cv.aruco.CORNER_REFINE_SUBPIX
         if board.kind == "charuco":
@@ -149,7 +150,7 @@ def checkerboard_order(image: np.ndarray, uv: np.ndarray, board: Board) -> np.nd
     if a[0] * b[1] - a[1] * b[0] < 0:  # board x, y map to image x, y turned, not mirrored
         grid = grid[:, ::-1]
     cv = cv2()
-    homography, _ = cv.findHomography(board.object_points()[:, :2], grid.reshape(-1, 2))
+    homography, _ = cv.findHomography(board.points[:, :2], grid.reshape(-1, 2))
     s = board.square_m
     probes = np.array([[[-s / 2, -s / 2], [s / 2, -s / 2]]])
     at = cv.perspectiveTransform(probes, homography).reshape(2, 2)

@@ -28,7 +28,6 @@ from urdfcal.data.bag_files import (
 )
 from urdfcal.data.bag_reader import Sink, check_topic
 from urdfcal.data.bagdecode import BatchDecoder, is_standard
-from urdfcal.data.boards import Board
 from urdfcal.data.cv import cv2
 from urdfcal.data.detect import Limits
 from urdfcal.data.extract import Thresholds
@@ -43,6 +42,7 @@ from urdfcal.data.plateaus import find_plateaus, no_plateau, segment_max, segmen
 from urdfcal.data.streams import joint_series
 from urdfcal.data.topics import JOINT_STATE
 from urdfcal.errors import RecordingError
+from urdfcal.model.board import Board
 from urdfcal.robot.chain import Chain
 
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")

@@ -22,13 +22,14 @@ from pathlib import Path
 
 import numpy as np
 
-from urdfcal.data.boards import Board, parse_board
+from urdfcal.data.boards import parse_board
 from urdfcal.data.corner_table import CORNER_COLUMNS, Corners
 from urdfcal.data.cv import MAX_IMAGE_PIXELS, cv2
 from urdfcal.data.detect import REASONS, Detection, Detector, Limits
 from urdfcal.data.extract import Thresholds, split_rows
 from urdfcal.errors import ImageError
 from urdfcal.inputs import MAX_CSV_BYTES, read_input
+from urdfcal.model.board import Board
 from urdfcal.robot.chain import Chain
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".ppm", ".webp")

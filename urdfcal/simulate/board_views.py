@@ -16,9 +16,9 @@ import numpy as np
 from matplotlib.path import Path as MplPath
 from scipy.spatial.transform import Rotation
 
-from urdfcal.data.boards import Board
 from urdfcal.data.corner_table import Corners
 from urdfcal.data.detect import Detection
+from urdfcal.model.board import Board
 from urdfcal.model.spatial import invert_transforms, transforms_from
 from urdfcal.robot.chain import Chain
 from urdfcal.simulate.render import Camera, project_corners, undistort
@@ -64,7 +64,7 @@ def whole_board_in_view(
     polygon = image_outline(camera, margin_px)
     x0, y0, x1, y1 = board.extent()
     corners = np.array([[x0, y0, 0.0], [x1, y0, 0.0], [x1, y1, 0.0], [x0, y1, 0.0]])
-    points = np.concatenate([board.object_points(), corners])
+    points = np.concatenate([board.points, corners])
     R, t = camera_T_board[:, :3, :3], camera_T_board[:, :3, 3]
     p = np.einsum("nij,pj->npi", R, points) + t[:, None, :]  # (N, P, 3), camera frame
     sight = t / np.linalg.norm(t, axis=1, keepdims=True)
@@ -121,7 +121,7 @@ def exact_corners(
     polygon = image_outline(camera, 0.0)
     detections = []
     for T in camera_T_board:
-        ids = np.flatnonzero(_inside(polygon, board.object_points() @ T[:3, :3].T + T[:3, 3]))
+        ids = np.flatnonzero(_inside(polygon, board.points @ T[:3, :3].T + T[:3, 3]))
         detections.append(Detection(ids, project_corners(board, T, camera)[ids], "", math.nan))
     names = names or [f"view_{k:03d}" for k in range(len(q))]
     return Corners.of_detections(

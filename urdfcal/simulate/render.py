@@ -1,6 +1,6 @@
 """Rendered camera images of a calibration board, for tests and scripts.
 
-The board's picture (:meth:`urdfcal.data.boards.Board.picture`) is seen by a pinhole camera
+The board's picture (:func:`urdfcal.data.boards.picture`) is seen by a pinhole camera
 with OpenCV's radial-tangential distortion: every output pixel is undistorted to a ray, the
 ray meets the board plane, and the board point is looked up in the picture (``cv2.remap``,
 bilinear), on a grid ``supersample`` times finer than the output, then averaged down to
@@ -16,8 +16,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from urdfcal.data.boards import Board
+from urdfcal.data.boards import picture
 from urdfcal.data.cv import cv2
+from urdfcal.model.board import Board
 
 #: Picture resolution (px per m) and its white margin (px) used for rendering.
 PX_PER_M = 5000.0
@@ -51,7 +52,7 @@ def project_corners(board: Board, camera_T_board: np.ndarray, camera: Camera) ->
     cv = cv2()
     rvec = cv.Rodrigues(np.asarray(camera_T_board[:3, :3], dtype=float))[0]
     uv, _ = cv.projectPoints(
-        board.object_points(),
+        board.points,
         rvec,
         camera_T_board[:3, 3].astype(float),
         camera.matrix,
@@ -84,7 +85,7 @@ def render(
         v = (np.arange(r0, r1)[:, None] + offsets).ravel()
         map_x, map_y = _board_map(board, camera_T_board, *rays.at(u, v))
         fine = cv.remap(
-            board.picture(PX_PER_M, MARGIN_PX).astype(np.float32),
+            picture(board, PX_PER_M, MARGIN_PX).astype(np.float32),
             map_x,
             map_y,
             cv.INTER_LINEAR,
