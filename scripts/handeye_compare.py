@@ -7,6 +7,14 @@ the tip, and a ChArUco board (7x5 squares of 40 mm) fixed in the cell. The true 
 corners are projected in ``--images`` train and ``--test`` held-out configurations where
 the whole board is in view, 0.3 to 0.9 m deep, at most 45° oblique, with Gaussian noise
 ``--noise-px`` per pixel coordinate (``simulate --kind pixels``; no images rendered).
+With ``--images-rendered``, the corners are instead DETECTED in rendered images
+(:mod:`urdfcal.simulate.render`: the true camera pose and intrinsics with distortion, a
+mild blur of U[0.2, 0.7] px, lighting gain U[0.7, 1] and offset U[0, 20] grey levels,
+Gaussian noise of ``--grey-noise`` grey levels), written to a folder with a joints CSV and
+read back through ``urdfcal extract IMAGES_DIR --joints joints.csv --board SPEC``'s own
+code (:func:`urdfcal.extract_corners`, then the corners CSV and the measurements reader);
+the rendering noise is the RMS, per pixel coordinate, of the detected minus the true
+projected corners, and the held-out reprojection is also printed over it.
 
 The intrinsics of every method are cv2.calibrateCamera's on the train corners; then
 
@@ -27,13 +35,15 @@ cannot be told from the mount by any camera data, so the first truth is out of r
 every method); the camera pose error in the board frame at the held-out configurations
 (mm, deg: what the mount, the board pose and the kinematics together predict, free of the
 choice of frames); and the held-out reprojection RMS per pixel coordinate (px). Run:
-``python scripts/handeye_compare.py [--seeds 5] [--images 30] [--test 20] [--noise-px 0.3]``.
+``python scripts/handeye_compare.py [--seeds 5] [--images 30] [--test 20] [--noise-px 0.3]
+[--images-rendered [--grey-noise 2]]``.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+import tempfile
 from dataclasses import replace
 from pathlib import Path
 
@@ -45,6 +55,8 @@ sys.path.insert(0, str(ROOT))
 
 import cv2  # noqa: E402
 
+from urdfcal.data.images import extract_corners  # noqa: E402
+from urdfcal.data.reader import read_measurements  # noqa: E402
 from urdfcal.identify.pixel_residuals import Corners, camera_points  # noqa: E402
 from urdfcal.identify.pixel_start import board_poses, calibrate_camera  # noqa: E402
 from urdfcal.identify.pixels import fit_pixels  # noqa: E402
@@ -53,7 +65,13 @@ from urdfcal.model.cpc import CpcModel, urdf_from_cpc  # noqa: E402
 from urdfcal.model.pinhole import project  # noqa: E402
 from urdfcal.model.spatial import invert_transforms, transforms_from  # noqa: E402
 from urdfcal.robot.chain import load_chain  # noqa: E402
-from urdfcal.simulate.pixels import corner_measurements, simulate_corners  # noqa: E402
+from urdfcal.simulate.pixels import (  # noqa: E402
+    DEFAULT_INTRINSICS,
+    camera_T_board_of,
+    corner_measurements,
+    simulate_corners,
+)
+from urdfcal.simulate.render import Camera, Look, project_corners, render  # noqa: E402
 from urdfcal.simulate.truth import perturb_robot, random_configs  # noqa: E402
 
 BOARD = "charuco:7x5:0.04:0.03:DICT_5X5_100"
@@ -127,8 +145,42 @@ def _scores(mount, truths, board_T_camera, true_board_T_camera, intrinsics, test
     return [float(v) for v in mounts] + [pose_mm.mean(), pose_deg.mean(), rms]
 
 
-def one_seed(chain, seed: int, images: int, test: int, noise_px: float) -> dict[str, list]:
-    """{method: scores} of one simulated robot, camera and board."""
+def rendered_corners(chain, true_fk, q, frames, board, test: int, grey_noise: float, rng):
+    """The corners detected in images rendered at configurations ``q`` (the last ``test``
+    held out), through the folder path of ``urdfcal extract``, and the rendering noise
+    (RMS of detected minus true projected corners, px per coordinate)."""
+    v = DEFAULT_INTRINSICS.values
+    camera = Camera(
+        np.array([[v[0], 0.0, v[2]], [0.0, v[1], v[3]], [0.0, 0.0, 1.0]]), v[4:], (640, 480)
+    )
+    camera_T_board = camera_T_board_of(true_fk(q), frames.mount, frames.fixed, "tip")
+    split = ["train"] * (len(q) - test) + ["test"] * test
+    with tempfile.TemporaryDirectory() as folder:
+        root = Path(folder)
+        (root / "images").mkdir()
+        lines = [",".join(["image", *(j.name for j in chain.joints), "split"])]
+        for k, T in enumerate(camera_T_board):
+            look = Look(
+                rng.uniform(0.2, 0.7), rng.uniform(0.7, 1.0), rng.uniform(0, 20), grey_noise
+            )
+            cv2.imwrite(
+                str(root / "images" / f"img_{k:03d}.png"), render(board, T, camera, look, rng=rng)
+            )
+            lines.append(",".join([f"img_{k:03d}.png", *map(repr, q[k].tolist()), split[k]]))
+        (root / "joints.csv").write_text("\n".join(lines) + "\n")
+        found = extract_corners(chain, root / "images", board, joints_csv=root / "joints.csv")
+        (root / "corners.csv").write_text(found.csv_text())
+        data, _ = read_measurements(root / "corners.csv", chain.joints)
+    index = np.array([int(name[4:7]) for name in data.images])[data.image]
+    truth = np.stack([project_corners(board, T, camera) for T in camera_T_board])
+    error = data.uv - truth[index, data.corner]
+    return data, float(np.sqrt(np.mean(error * error)))
+
+
+def one_seed(chain, seed: int, images: int, test: int, noise_px: float, grey_noise: float | None):
+    """({method: scores}, the rendering noise in px) of one simulated robot, camera and
+    board; with ``grey_noise``, the corners are detected in rendered images and the
+    scores end with the held-out reprojection over the rendering noise."""
     rng = np.random.default_rng(seed)
     truth = perturb_robot(chain, rng, offset_mm=1.0, angle_deg=0.1)
     board = parse_board(BOARD)
@@ -136,7 +188,13 @@ def one_seed(chain, seed: int, images: int, test: int, noise_px: float) -> dict[
         truth.chain.fk, lambda k: random_configs(chain, k, rng), rng, board=board,
         images=images + test, noise_px=noise_px,
     )  # fmt: skip
-    data = corner_measurements(chain.joints, q, image, corner, uv, board, (640, 480), test)
+    noise = 0.0
+    if grey_noise is None:
+        data = corner_measurements(chain.joints, q, image, corner, uv, board, (640, 480), test)
+    else:
+        data, noise = rendered_corners(
+            chain, truth.chain.fk, q, frames, board, test, grey_noise, rng
+        )
     train, held_out = data.train, data.test
     true_board_T_camera = invert_transforms(frames.fixed) @ truth.chain.fk(held_out.q)
     true_board_T_camera = true_board_T_camera @ frames.mount
@@ -161,7 +219,9 @@ def one_seed(chain, seed: int, images: int, test: int, noise_px: float) -> dict[
             result.intrinsics.values,
             held_out,
         )
-    return scores
+    if grey_noise is not None:
+        scores = {name: [*values, values[-1] / noise] for name, values in scores.items()}
+    return scores, noise
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -171,18 +231,31 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--test", type=int, default=20)
     parser.add_argument("--noise-px", type=float, default=0.3)
     parser.add_argument("--robot", default="puma560")
+    parser.add_argument("--images-rendered", action="store_true", help="detect in images")
+    parser.add_argument("--grey-noise", type=float, default=2.0, help="grey levels (default 2)")
     args = parser.parse_args(argv)
     chain = load_chain(ROOT / "sample_robots" / f"{args.robot}.urdf")
-    runs = [one_seed(chain, s, args.images, args.test, args.noise_px) for s in range(args.seeds)]
+    grey = args.grey_noise if args.images_rendered else None
+    seeds = [
+        one_seed(chain, s, args.images, args.test, args.noise_px, grey) for s in range(args.seeds)
+    ]
+    runs, noises = [run for run, _ in seeds], np.array([noise for _, noise in seeds])
+    what = f"noise {args.noise_px:g} px (projected corners)"
+    if grey is not None:
+        what = (
+            f"corners detected in images rendered with {grey:g} grey levels of noise: rendering "
+            f"noise {noises.mean():.3f} ± {noises.std():.3f} px"
+        )
     print(
-        f"{args.robot}, {args.images} train + {args.test} held-out images, noise "
-        f"{args.noise_px:g} px, {args.seeds} seeds (mean ± std)\n"
+        f"{args.robot}, {args.images} train + {args.test} held-out images, {what}, "
+        f"{args.seeds} seeds (mean ± std)\n"
     )
+    extra = " held-out reprojection / noise |" if grey is not None else ""
     print(
         "| method | mount (mm) | mount (deg) | mount, URDF frames (mm) | mount, URDF frames "
-        "(deg) | held-out camera pose (mm) | (deg) | held-out reprojection (px) |"
+        "(deg) | held-out camera pose (mm) | (deg) | held-out reprojection (px) |" + extra
     )
-    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---|" + "---:|" * (len(runs[0]["urdfcal"])))
     for name in runs[0]:
         values = np.array([run[name] for run in runs])
         cells = [f"{m:.3f} ± {s:.3f}" for m, s in zip(values.mean(0), values.std(0), strict=True)]
