@@ -84,14 +84,19 @@ def test_other_kinds_refuse_pixel_flags(tmp_path, capsys):
     assert "--board is for --kind pixels" in capsys.readouterr().err
     bad = ["simulate", URDF, "-o", str(tmp_path / "y.csv"), "--kind", "pixels", "--board", "hex:3"]
     assert main(bad) == 2
-    assert "board spec 'hex:3' is not one of" in capsys.readouterr().err
+    assert "board spec 'hex:3': unknown kind 'hex'; expected one of" in capsys.readouterr().err
     assert not (tmp_path / "y.csv").exists()
 
 
-def test_check_refuses_corners(corners, tmp_path, capsys):
+def test_check_scores_corners(corners, tmp_path, capsys):
     out, report = tmp_path / "c.urdf", tmp_path / "r.json"
     fit = ["fit", URDF, str(corners / "corners.csv"), "-o", str(out), "--report", str(report)]
     assert main([*fit, "--quiet", "--intrinsics", str(corners / "true.yaml")]) == 0
+    capsys.readouterr()
     args = ["check", str(out), str(corners / "corners.csv"), "--world-T-base", str(report)]
-    assert main(args) == 2
-    assert "check does not score corners CSVs" in capsys.readouterr().err
+    assert main(args) == 0
+    lines = capsys.readouterr().out.splitlines()
+    (held_out,) = [line.split() for line in lines if line.startswith("  test ")]
+    assert float(held_out[1]) < 1e-8 and held_out[3:5] == ["4", "images,"]  # noise-free
+    assert main([*args[:3], "--world-T-base", str(corners / "true.yaml")]) == 2
+    assert "true.yaml: not JSON" in capsys.readouterr().err

@@ -1,7 +1,8 @@
 """From camera images to a calibrated camera mount, through the commands the README shows
 (issue 21): rendered images of an eye-in-hand PUMA 560 -> ``urdfcal extract IMAGES_DIR
 --joints joints.csv --board SPEC`` -> ``urdfcal fit corners.csv --camera-on tip
---intrinsics camera.yaml``; the report's mount matches the rendered one."""
+--intrinsics camera.yaml``; the report's mount matches the rendered one, and ``urdfcal
+check`` with the report reproduces the fit's reprojection."""
 
 from __future__ import annotations
 
@@ -17,11 +18,13 @@ cv2 = pytest.importorskip("cv2")  # the camera extra: pip install urdfcal[camera
 
 from scipy.spatial.transform import Rotation  # noqa: E402
 
+from urdfcal import load_robot, read_measurements  # noqa: E402
 from urdfcal.cli import main  # noqa: E402
 from urdfcal.data.boards import parse_board  # noqa: E402
 from urdfcal.data.intrinsics import camera_info_yaml  # noqa: E402
 from urdfcal.model.pinhole import CameraIntrinsics  # noqa: E402
 from urdfcal.model.spatial import transforms_from  # noqa: E402
+from urdfcal.pixel_calibration import check_pixel_data  # noqa: E402
 from urdfcal.robot.chain import load_chain  # noqa: E402
 from urdfcal.simulate import board_views  # noqa: E402
 from urdfcal.simulate.render import Camera, Look, render  # noqa: E402
@@ -94,3 +97,29 @@ def test_rendered_images_extract_and_fit_recover_the_camera_mount(tmp_path):
     assert error_mm < MOUNT_MM and np.degrees(turn) < MOUNT_DEG, (error_mm, np.degrees(turn))
     held_out = fitted["reprojection"]["calibrated"]["test"]
     assert len(held_out["per_image"]) == TEST and held_out["rms_px"] < HELD_OUT_PX
+    check_scores_the_fit(tmp_path, corners, report, fitted)
+
+
+def check_scores_the_fit(folder: Path, corners: Path, report: Path, fitted: dict) -> None:
+    """``check`` of the calibrated URDF with the fit's report gives the fit's reprojection
+    (per split and per image); bad uses are one-line errors."""
+    robot = load_robot(folder / "cal.urdf", tip="tool0")
+    result = check_pixel_data(robot, read_measurements(corners, robot), report)
+    summary = result.summary()
+    for split in ("train", "test"):
+        theirs = fitted["reprojection"]["calibrated"][split]
+        assert summary[split]["rms_px"] == pytest.approx(theirs["rms_px"], rel=1e-9, abs=1e-12)
+        mine = result.per_image[np.asarray(result.data.split) == split]
+        assert mine == pytest.approx([i["rms_px"] for i in theirs["per_image"]], rel=1e-9)
+    assert summary["all"]["images"] == VIEWS and summary["test"]["images"] == TEST
+    argv = ["check", folder / "cal.urdf", corners, "--tip", "tool0"]
+    code, out, err = run(*argv, "--world-T-base", report, "--split", "test")
+    assert code == 0, err
+    assert f"test  {summary['test']['rms_px']:.4g} over {TEST} images" in out
+    assert out.count("(test, ") == TEST and "(train, " not in out
+    code, _, err = run(*argv)
+    assert code == 2 and "needs --world-T-base REPORT" in err and len(err.splitlines()) == 1
+    other = folder / "other.json"
+    other.write_text(json.dumps({**fitted, "kind": "pose"}))
+    code, _, err = run(*argv, "--world-T-base", other)
+    assert code == 2 and "not the report of `urdfcal fit` on a corners CSV" in err

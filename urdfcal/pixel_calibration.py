@@ -29,11 +29,18 @@ from urdfcal.identify.verify import verify_urdf
 from urdfcal.model.cpc import CpcModel, UrdfOrigins, urdf_from_cpc
 from urdfcal.model.pinhole import CameraIntrinsics
 from urdfcal.output import StrPath, atomic_output, check_output_path, strict_json
+from urdfcal.report.pixel_check import PixelCheck, pixel_check, read_pixel_reference
 from urdfcal.report.pixel_report import format_pixel_summary, pixel_report
 from urdfcal.robot.document import parse_document
 from urdfcal.robot.export import edit_urdf
 
-__all__ = ["PixelCalibrated", "PixelOptions", "fit_pixel_data", "format_pixel_summary"]
+__all__ = [
+    "PixelCalibrated",
+    "PixelOptions",
+    "check_pixel_data",
+    "fit_pixel_data",
+    "format_pixel_summary",
+]
 
 
 @dataclass(frozen=True)
@@ -184,3 +191,17 @@ def _in_chain_order(data: PixelMeasurements, robot: Robot) -> PixelMeasurements:
         )
     order = [data.joint_names.index(name) for name in names]
     return replace(data, q=data.q[:, order], joint_names=names)
+
+
+def check_pixel_data(robot: Robot, data: PixelMeasurements, report: StrPath) -> PixelCheck:
+    """The reprojection (px per coordinate, per image and per split) of the corners ``data``
+    by ``robot``'s URDF (pytorch-kinematics FK, as ``check``) with the mount, fixed frame
+    and intrinsics of the pixel fit ``report``. Raises ReportError or MeasurementError."""
+    from urdfcal.robot.torch_fk import torch_fk  # imports torch: only when checking
+
+    reference = read_pixel_reference(os.fspath(report))
+    check_resolution(reference.intrinsics, data.image_size, data.path)
+    chain = robot.chain
+    assert chain.document is not None
+    base_T_tip = torch_fk(chain.document, chain.base, chain.tip, np.asarray(data.q, float))
+    return pixel_check(base_T_tip, data, reference)

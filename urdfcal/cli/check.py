@@ -20,7 +20,6 @@ from urdfcal.cli.common import (
     robot_from_args,
     several_tips,
 )
-from urdfcal.errors import MeasurementError
 from urdfcal.output import check_output_path
 from urdfcal.report.compare import RowResiduals, residual_summaries
 
@@ -95,10 +94,9 @@ def run(args: argparse.Namespace) -> int:
         check_output_path(args.rows, inputs=inputs, force=args.force)
     data = measurements_from_args(args, robot)
     if data.kind == "pixels":
-        raise MeasurementError(
-            f"{args.data}: check does not score corners CSVs (pixels) yet; the report of `fit` "
-            "on it holds the held-out reprojection per image"
-        )
+        from urdfcal.cli.pixels import run_check
+
+        return run_check(args, robot, data)
     result = check(
         robot,
         data,

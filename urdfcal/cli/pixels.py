@@ -8,7 +8,12 @@ import argparse
 from urdfcal.cli.common import file_name, non_negative, positive, print_warnings
 from urdfcal.errors import MeasurementError
 from urdfcal.output import check_output_path
-from urdfcal.pixel_calibration import PixelOptions, fit_pixel_data, format_pixel_summary
+from urdfcal.pixel_calibration import (
+    PixelOptions,
+    check_pixel_data,
+    fit_pixel_data,
+    format_pixel_summary,
+)
 
 CAMERA_ON = ("tip", "world")
 #: ``plan --kind pixels``' own flags and their defaults.
@@ -258,4 +263,34 @@ def run_plan(args: argparse.Namespace, robot) -> int:
     if not args.quiet:
         print("\n".join(planned.comments()[1:]))
         print(f"wrote {args.output}: {len(planned.plan.q)} views")
+    return 0
+
+
+def run_check(args: argparse.Namespace, robot, data) -> int:
+    """``urdfcal check`` on a corners CSV: the reprojection with a pixel fit's report."""
+    for flag, given in (
+        ("--rows", args.rows),
+        ("--compensation", args.compensation),
+        ("--group-column", args.group_column),
+    ):
+        if given:
+            raise MeasurementError(f"{flag} is not for a corners CSV (pixel data): leave it out")
+    if args.report is None:
+        raise MeasurementError(
+            f"{args.data}: checking corners needs --world-T-base REPORT, the report of `urdfcal "
+            "fit` on corners (its mount, fixed frame and intrinsics)"
+        )
+    if args.split != "all":
+        if not (data.split == args.split).any():
+            raise MeasurementError(f"{args.data}: no {args.split} images (see its split column)")
+        data = data.select(data.split == args.split)
+    result = check_pixel_data(robot, data, args.report)
+    chain = robot.chain
+    print(
+        f"check {args.urdf} ({chain.base} -> {chain.tip}, {chain.n} joints; FK by "
+        f"pytorch-kinematics) against {args.data} (corners, camera on the "
+        f"{result.reference.camera_on}; mount, fixed frame and intrinsics from {args.report})"
+    )
+    print(result.text())
+    print_warnings(data.warnings, False)
     return 0

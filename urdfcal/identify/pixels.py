@@ -219,11 +219,19 @@ def image_rms(
     """(per image (M,), overall) RMS reprojection error per pixel coordinate, px, of the
     corners ``data`` under ``model`` and ``intrinsics`` (NaN for an image with a corner
     behind the camera)."""
+    return frames_rms(model.fk(np.asarray(data.q, float)), intrinsics, data, camera_on)
+
+
+def frames_rms(
+    world_T_measured: np.ndarray, intrinsics: CameraIntrinsics, data, camera_on: str
+) -> tuple[np.ndarray, float]:
+    """:func:`image_rms` for the measured frames (M, 4, 4) of the images, m, in the world
+    (the board frame for ``camera_on="tip"``, the camera frame for ``"world"``)."""
     from urdfcal.identify.pixel_residuals import camera_points
     from urdfcal.model.pinhole import project
 
     corners = Corners.of(data)
-    P = camera_points(model.fk(corners.q), corners, camera_on)
+    P = camera_points(world_T_measured, corners, camera_on)
     e = project(P, intrinsics.values).uv - corners.uv
     squares = np.bincount(corners.image, (e * e).sum(axis=1), minlength=len(corners.q))
     counts = np.bincount(corners.image, minlength=len(corners.q))
