@@ -5,10 +5,11 @@ its tip; a ChArUco board is fixed in front of it. The script writes
     OUT/images/img_000.png ...   640 x 480 grey images (distortion, blur, noise, lighting)
     OUT/joints.csv               the joint readings per image (image, joint_1 ... joint_6)
     OUT/truth.yaml               the truth: tip_T_camera, base_T_board, the intrinsics
+    OUT/camera.yaml              the true intrinsics as a ROS CameraInfo YAML (--intrinsics)
     OUT/session/                 with --bag: the same images in an MCAP bag beside
                                  /joint_states plateaus (1.5 s holds at 100 Hz)
 
-and prints the extract commands. Nothing is shipped: the images are rendered here.
+and prints the extract, fit and check commands. Nothing is shipped: the images are rendered here.
 
     python scripts/camera_images.py [--out build/camera_images] [--views 20] [--bag]
 """
@@ -24,6 +25,8 @@ import numpy as np
 import yaml
 
 from urdfcal.data.boards import parse_board
+from urdfcal.data.intrinsics import camera_info_yaml
+from urdfcal.model.pinhole import CameraIntrinsics
 from urdfcal.model.spatial import transforms_from
 from urdfcal.robot.chain import load_chain
 from urdfcal.simulate import board_views
@@ -83,10 +86,18 @@ def main(argv: list[str] | None = None) -> int:
         "distortion": CAMERA.distortion.tolist(),
     }
     (args.out / "truth.yaml").write_text(yaml.safe_dump(truth, sort_keys=False))
+    K, d = CAMERA.matrix, CAMERA.distortion
+    values = np.array([K[0, 0], K[1, 1], K[0, 2], K[1, 2], *d])
+    (args.out / "camera.yaml").write_text(camera_info_yaml(CameraIntrinsics(*CAMERA.size, values)))
     print(f"wrote {len(images)} images to {args.out / 'images'}; try")
+    urdf, out = URDF.relative_to(ROOT), args.out
     print(
-        f"  urdfcal extract {URDF.relative_to(ROOT)} {args.out / 'images'} --joints "
-        f"{args.out / 'joints.csv'} --board {args.board} -o {args.out / 'corners.csv'}"
+        f"  urdfcal extract {urdf} {out / 'images'} --joints {out / 'joints.csv'} --board "
+        f"{args.board} --split-every 5 -o {out / 'corners.csv'}\n"
+        f"  urdfcal fit {urdf} {out / 'corners.csv'} --camera-on tip --intrinsics "
+        f"{out / 'camera.yaml'} -o {out / 'cal.urdf'} --report {out / 'report.json'}\n"
+        f"  urdfcal check {out / 'cal.urdf'} {out / 'corners.csv'} --world-T-base "
+        f"{out / 'report.json'}"
     )
     if args.bag:
         t, positions, holds = session(q, hold_s=1.5, move_s=1.0, rate_hz=100.0)

@@ -36,7 +36,7 @@ every method); the camera pose error in the board frame at the held-out configur
 (mm, deg: what the mount, the board pose and the kinematics together predict, free of the
 choice of frames); and the held-out reprojection RMS per pixel coordinate (px). Run:
 ``python scripts/handeye_compare.py [--seeds 5] [--images 30] [--test 20] [--noise-px 0.3]
-[--images-rendered [--grey-noise 2]]``.
+[--images-rendered [--grey-noise 5]]``.
 """
 
 from __future__ import annotations
@@ -232,7 +232,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--noise-px", type=float, default=0.3)
     parser.add_argument("--robot", default="puma560")
     parser.add_argument("--images-rendered", action="store_true", help="detect in images")
-    parser.add_argument("--grey-noise", type=float, default=2.0, help="grey levels (default 2)")
+    parser.add_argument("--grey-noise", type=float, default=5.0, help="grey levels (default 5)")
     args = parser.parse_args(argv)
     chain = load_chain(ROOT / "sample_robots" / f"{args.robot}.urdf")
     grey = args.grey_noise if args.images_rendered else None
