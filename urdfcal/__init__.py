@@ -94,6 +94,7 @@ _LAZY = {
     "PixelOptions": "urdfcal.pixel_calibration",
     "PixelPlanOptions": "urdfcal.pixel_planning",
     "PixelSimulationOptions": "urdfcal.pixel_simulation",
+    "check_pixel_data": "urdfcal.pixel_calibration",
     "fit_pixel_data": "urdfcal.pixel_calibration",
     "plan_pixel_views": "urdfcal.pixel_planning",
     "read_intrinsics": "urdfcal.data.intrinsics",
@@ -158,6 +159,7 @@ __all__ = [
     "PixelOptions",
     "PixelPlanOptions",
     "PixelSimulationOptions",
+    "check_pixel_data",
     "fit_pixel_data",
     "plan_pixel_views",
     "read_intrinsics",
@@ -191,7 +193,12 @@ if TYPE_CHECKING:
     from urdfcal.diffing import diff_urdfs
     from urdfcal.identify.tree_calibrated import TreeCalibrated, fit_tree, load_tree_robot
     from urdfcal.model.pinhole import CameraIntrinsics
-    from urdfcal.pixel_calibration import PixelCalibrated, PixelOptions, fit_pixel_data
+    from urdfcal.pixel_calibration import (
+        PixelCalibrated,
+        PixelOptions,
+        check_pixel_data,
+        fit_pixel_data,
+    )
     from urdfcal.pixel_planning import PixelPlanOptions, plan_pixel_views
     from urdfcal.pixel_simulation import PixelSimulationOptions, simulate_pixel_data
     from urdfcal.planning import PlannedPoses, PlanOptions, PoseCheck, check_poses, plan_poses
