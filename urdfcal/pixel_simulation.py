@@ -88,9 +88,7 @@ class PixelSimulation:
 
     def csv_text(self) -> str:
         """The corners CSV, the comments after its board and image size lines."""
-        text = corners_csv(self.data)
-        head, rest = text.split("\n", 2)[:2], text.split("\n", 2)[2]
-        return "\n".join(head) + "\n" + "".join(f"# {c}\n" for c in self.comments) + rest
+        return corners_csv(self.data, self.comments)
 
     def write(
         self,

@@ -1,26 +1,18 @@
-"""Board-corner observations (the pixel kind of measurements) and their CSV text.
-
-The corners CSV starts with ``# board: <SPEC>`` and ``# image_size: <W>,<H>`` lines (other
-``#`` comments follow), then a header and one row per observed corner: ``image`` (the file
-name, or ``<topic>@<stamp_ns>`` for a bag), one column per chain joint (rad, m), ``corner``
-(the board's corner id), ``u``, ``v`` (pixels: x right, y down, the centre of the top-left
-pixel at (0, 0)), ``board_x``, ``board_y``, ``board_z`` (the corner in the board frame, m)
-and ``split`` (train/test, the same for all rows of an image).
+"""Board corners found by extraction (the pixel kind of measurements): per accepted image
+its joints and split, per corner its image, id and pixels; written as the corners CSV of
+:mod:`urdfcal.data.corners` (its format, and its one writer :func:`corners_csv`).
 """
 
 from __future__ import annotations
 
-import csv
-import io
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
+from urdfcal.data.corners import PixelMeasurements, corners_csv
 from urdfcal.data.detect import Detection
 from urdfcal.model.board import Board
-
-CORNER_COLUMNS = ("corner", "u", "v", "board_x", "board_y", "board_z")
 
 
 @dataclass(frozen=True)
@@ -65,28 +57,24 @@ class Corners:
             uv=np.concatenate([d.uv for d in detections] or [np.zeros((0, 2))]),
         )
 
+    def measurements(self) -> PixelMeasurements:
+        """The table as the fit reads it (board points from the board's geometry)."""
+        return PixelMeasurements(
+            joint_names=self.joint_names,
+            q=self.q,
+            images=self.images,
+            split=np.array(self.split),
+            lines=np.arange(len(self.images), dtype=np.int64),
+            image=self.image,
+            corner=self.corner,
+            uv=self.uv,
+            board_points=self.board.points[self.corner],
+            image_size=self.image_size,
+            board=self.board.spec,
+            path="<extracted>",
+        )
+
     def csv_text(self, comments: Sequence[str] = ()) -> str:
-        """The corners CSV (module docstring); ``comments`` follow the board and image size
-        lines. Floats with ``repr`` precision."""
-        out = io.StringIO()
-        out.write(f"# board: {self.board.spec}\n")
-        out.write(f"# image_size: {self.image_size[0]},{self.image_size[1]}\n")
-        for line in comments:
-            out.write(f"# {' '.join(line.splitlines())}\n")
-        writer = csv.writer(out, lineterminator="\n")
-        writer.writerow(["image", *self.joint_names, *CORNER_COLUMNS, "split"])
-        points = self.board.points[self.corner]
-        q = self.q[self.image].tolist()
-        for k in range(len(self.corner)):
-            i = self.image[k]
-            writer.writerow(
-                [
-                    self.images[i],
-                    *q[k],
-                    int(self.corner[k]),
-                    *self.uv[k].tolist(),
-                    *points[k].tolist(),
-                    self.split[i],
-                ]
-            )
-        return out.getvalue()
+        """The corners CSV (:func:`urdfcal.data.corners.corners_csv`); ``comments`` follow
+        the board and image size lines."""
+        return corners_csv(self.measurements(), comments)

@@ -15,6 +15,7 @@ from __future__ import annotations
 import csv
 import io
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -216,14 +217,17 @@ def _comments(path: str, head: list[str]) -> tuple[str | None, tuple[int, int]]:
     return board, size
 
 
-def corners_csv(data: PixelMeasurements) -> str:
+def corners_csv(data: PixelMeasurements, comments: Sequence[str] = ()) -> str:
     """The corners CSV text of ``data`` (joint values in rad / m; 17 significant digits, so
-    that reading it back gives the same numbers)."""
+    that reading it back gives the same numbers); ``comments`` (one ``#`` line each) follow
+    the board and image size lines."""
     out = io.StringIO()
     rows = csv.writer(out, lineterminator="\n")
     if data.board is not None:
         out.write(f"# board: {data.board}\n")
     out.write(f"# image_size: {data.image_size[0]},{data.image_size[1]}\n")
+    for line in comments:
+        out.write(f"# {' '.join(line.splitlines())}\n")
     rows.writerow(("image", *data.joint_names, *CORNER_COLUMNS[1:], "split"))
     for s in range(len(data.image)):
         k = data.image[s]

@@ -23,7 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from urdfcal.data.boards import parse_board
-from urdfcal.data.corner_table import CORNER_COLUMNS, Corners
+from urdfcal.data.columns import CORNERS
+from urdfcal.data.corner_table import Corners
 from urdfcal.data.cv import MAX_IMAGE_PIXELS, cv2
 from urdfcal.data.detect import REASONS, Detection, Detector, Limits
 from urdfcal.data.extract import Thresholds, split_rows
@@ -320,7 +321,7 @@ def _columns(path: Path, header: list[str], chain: Chain) -> dict[str, int]:
     twice = sorted({name for name in header if header.count(name) > 1})
     if twice:
         raise ImageError(f"{path}: column(s) {', '.join(twice)} appear twice")
-    reserved = [j for j in chain.names if j in ("image", "split", *CORNER_COLUMNS)]
+    reserved = [j for j in chain.names if j in ("split", *CORNERS)]
     if reserved:
         raise ImageError(f"{path}: chain joint {reserved[0]!r} has a reserved column name")
     missing = [name for name in ("image", *chain.names) if name not in header]
