@@ -1,4 +1,5 @@
-"""Shared fixtures: the bundled sample robots and the real-robot URDF fixtures."""
+"""Shared fixtures: the bundled sample robots and the real-robot URDF fixtures; one BLAS
+thread for the whole session."""
 
 from __future__ import annotations
 
@@ -18,6 +19,19 @@ ROBOTS = {
     "panda": (FIXTURES / "panda.urdf", "panda_link0", "panda_hand_tcp"),
     "iiwa": (FIXTURES / "kuka_iiwa_model.urdf", "lbr_iiwa_link_0", "lbr_iiwa_link_7"),
 }
+
+
+@pytest.fixture(scope="session", autouse=True)
+def one_blas_thread():
+    """One BLAS thread in every test, as every command run has (urdfcal.threads): the
+    suite runs on as many workers as cores, and a second BLAS thread per worker only spins
+    against the other worker (it made the library-level fits 2-8x dearer in CPU time).
+    tests/test_threads.py sets its own limits inside."""
+    import scipy.linalg  # noqa: F401  (its own BLAS, beside numpy's)
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(1, user_api="blas"):
+        yield
 
 
 def robot_ids() -> list[str]:
