@@ -45,3 +45,33 @@ def robot(request):
 
     path, base, tip = ROBOTS[request.param]
     return request.param, load_chain(path, base=base, tip=tip)
+
+
+_DRAWN: list[bytes] = []
+
+
+@pytest.fixture
+def draw_once(monkeypatch):
+    """matplotlib's Figure.savefig draws the session's first figure for real and writes
+    those PNG bytes for every later one: for tests of what surrounds the drawing (files,
+    refusals, write errors, the HTML page, the 3-D view), not of the figure itself, which
+    tests/test_plots.py draws for real for each kind of data. Returns the bytes written."""
+    import io
+
+    from matplotlib.figure import Figure
+
+    real = Figure.savefig
+
+    def savefig(self, fname, *args, **kwargs):
+        assert kwargs.get("format", "png") == "png"
+        if not _DRAWN:
+            buffer = io.BytesIO()
+            real(self, buffer, *args, **kwargs)
+            _DRAWN.append(buffer.getvalue())
+        if hasattr(fname, "write"):
+            fname.write(_DRAWN[0])
+        else:
+            Path(fname).write_bytes(_DRAWN[0])
+
+    monkeypatch.setattr(Figure, "savefig", savefig)
+    return _DRAWN

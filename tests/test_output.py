@@ -256,7 +256,7 @@ def test_write_goes_through_the_creating_descriptor(tmp_path: Path) -> None:
 
 
 def test_fit_plot_through_a_swapped_symlink_writes_nothing(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys, draw_once
 ) -> None:
     plot = "fit.html"
     urdf, data = SAMPLES / "puma560.urdf", tmp_path / "data.csv"
@@ -308,7 +308,7 @@ FITS = {  # simulate options, fit options: pose, targets, plane contact and came
 
 
 @pytest.mark.parametrize("case", FITS)
-def test_fit_reports_are_strict_json(case: str, tmp_path: Path, capsys) -> None:
+def test_fit_reports_are_strict_json(case: str, tmp_path: Path, capsys, draw_once) -> None:
     simulate, fit = FITS[case]
     urdf, data, report = SAMPLES / "puma560.urdf", tmp_path / "data.csv", tmp_path / "r.json"
     assert main(["simulate", str(urdf), "-o", str(data), *simulate]) == 0

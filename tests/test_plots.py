@@ -115,20 +115,30 @@ def test_png_without_refinement(tmp_path: Path) -> None:
 
 
 def test_test_split_may_be_none_or_empty(tmp_path: Path) -> None:
+    """A test split of None is drawn; an empty one is left out as None is (plot_fit draws
+    from the report and these checked splits only, so the figure is the same)."""
+    from urdfcal.report.plots import _check_errors
+
     errors = _errors(test=False)
     empty = {"position_mm": [], "orientation_deg": [], "lines": []}
-    for i, test in enumerate((None, {"nominal": empty, "calibrated": empty})):
-        plot_fit(tmp_path / f"{i}.png", report=_report(test=False), errors={**errors, "test": test})
-        assert _is_png((tmp_path / f"{i}.png").read_bytes())
+    plot_fit(tmp_path / "0.png", report=_report(test=False), errors={**errors, "test": None})
+    assert _is_png((tmp_path / "0.png").read_bytes())
+    checked = _check_errors({**errors, "test": {"nominal": empty, "calibrated": empty}})
+    assert list(checked) == ["train"]
+    expected = _check_errors(errors)["train"]
+    for which, entry in checked["train"].items():
+        for key, value in entry.items():
+            assert np.array_equal(value, expected[which][key])
 
 
-def test_html_is_self_contained(tmp_path: Path) -> None:
+def test_html_is_self_contained(tmp_path: Path, draw_once) -> None:
     out = tmp_path / "fit.html"
     plot_fit(out, report=_report(), errors=_errors())
     page = out.read_text(encoding="utf-8")
     assert page.startswith("<!DOCTYPE html>")
     match = re.search(r'src="data:image/png;base64,([A-Za-z0-9+/=]+)"', page)
-    assert match and _is_png(base64.b64decode(match.group(1)))
+    assert match and base64.b64decode(match.group(1)) == draw_once[0]
+    assert _is_png(draw_once[0])
     assert "<h2>Residuals</h2>" in page and "<h2>Per-joint changes</h2>" in page
     assert "tool_joint" in page and "train" in page and "calibrated" in page
     assert "arm &lt;1&gt;.csv" in page and "<always>" not in page  # escaped
@@ -136,14 +146,14 @@ def test_html_is_self_contained(tmp_path: Path) -> None:
     assert "http" not in page.replace("<!DOCTYPE html>", "")  # nothing fetched
 
 
-def test_refuses_to_overwrite_without_force(tmp_path: Path) -> None:
+def test_refuses_to_overwrite_without_force(tmp_path: Path, draw_once) -> None:
     out = tmp_path / "fit.png"
     out.write_bytes(b"old")
     with pytest.raises(OutputError, match=r"fit\.png exists: pass --force"):
         plot_fit(out, report=_report(), errors=_errors())
     assert out.read_bytes() == b"old"
     plot_fit(out, report=_report(), errors=_errors(), force=True)
-    assert _is_png(out.read_bytes())
+    assert out.read_bytes() == draw_once[0] and _is_png(draw_once[0])
 
 
 def test_refuses_an_input(tmp_path: Path) -> None:
@@ -169,7 +179,9 @@ def test_no_temporary_file_left_on_error(
     assert list(tmp_path.iterdir()) == []
 
 
-def test_write_error_is_an_output_error(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_write_error_is_an_output_error(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, draw_once
+) -> None:
     from urdfcal.output import TemporaryOutput
 
     def full(self, *args, **kwargs):
@@ -230,7 +242,9 @@ def _scene_of(page: str) -> dict:
 
 
 @pytest.mark.parametrize("kind", ["pose", "targets"])
-def test_html_3d_view_is_self_contained_and_carries_the_fit(tmp_path: Path, kind) -> None:
+def test_html_3d_view_is_self_contained_and_carries_the_fit(
+    tmp_path: Path, kind, draw_once
+) -> None:
     """fit --plot out.html: chains, points and residual vectors that agree with each other
     and with the written URDF; nothing to fetch."""
     from conftest import SAMPLES
