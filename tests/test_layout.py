@@ -5,6 +5,7 @@ module over 500 lines, no function (methods and nested functions too) over 80.""
 from __future__ import annotations
 
 import ast
+import functools
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -23,6 +24,14 @@ def _module_name(path: Path) -> str:
 
 def _modules() -> dict[str, Path]:
     return {_module_name(path): path for path in sorted(PACKAGE.rglob("*.py"))}
+
+
+@functools.lru_cache(maxsize=None)
+def _parsed(path: Path) -> tuple[str, ast.Module]:
+    """(text, syntax tree) of a module, read and parsed once per session (the trees are
+    only read, never changed)."""
+    text = path.read_text(encoding="utf-8")
+    return text, ast.parse(text)
 
 
 def _is_type_checking(test: ast.expr) -> bool:
@@ -73,7 +82,7 @@ def _targets(node: ast.Import | ast.ImportFrom, modules: dict[str, Path]) -> set
 def _graph(modules: dict[str, Path]) -> dict[str, set[str]]:
     graph = {}
     for name, path in modules.items():
-        tree = ast.parse(path.read_text(encoding="utf-8"))
+        tree = _parsed(path)[1]
         graph[name] = set().union(
             *(_targets(node, modules) for node in _import_time_nodes(tree.body))
         ) - {name}
@@ -156,7 +165,7 @@ def test_cli_modules_call_the_api_not_the_internals():
     paths = sorted((PACKAGE / "cli").glob("*.py"))
     assert len(paths) >= 10
     for path in paths:
-        for node in _all_imports(ast.parse(path.read_text(encoding="utf-8"))):
+        for node in _all_imports(_parsed(path)[1]):
             names = []
             if isinstance(node, ast.ImportFrom) and node.module:
                 names = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
@@ -178,7 +187,7 @@ def test_imports_run_one_way():
         if name.startswith("urdfcal.cli") or name == "urdfcal.__main__":
             continue
         in_stage = name.count(".") > 0 and name.split(".")[1] in STAGES
-        tree = ast.parse(path.read_text(encoding="utf-8"))
+        tree = _parsed(path)[1]
         for target in set().union(*(_targets(node, modules) for node in _all_imports(tree))):
             if target.startswith("urdfcal.cli") or (in_stage and target.startswith(api)):
                 offenders.append(f"{name} -> {target}")
@@ -232,11 +241,11 @@ def size_offenders(
     found = []
     for path in sorted(package.rglob("*.py")):
         relative = path.relative_to(package).as_posix()
-        text = path.read_text(encoding="utf-8")
+        text, tree = _parsed(path)
         lines, limit = len(text.splitlines()), allowed_modules.get(relative, MAX_MODULE_LINES)
         if lines > limit:
             found.append(f"{relative}: {lines} lines (at most {limit})")
-        for name, size in _functions(ast.parse(text)):
+        for name, size in _functions(tree):
             limit = allowed_functions.get((relative, name), MAX_FUNCTION_LINES)
             if size > limit:
                 found.append(f"{relative} {name}: {size} lines (at most {limit})")
