@@ -258,25 +258,30 @@ def test_forty_percent_gross_outliers_are_dropped(puma):
         calibrate(puma, dirty)
 
 
-def test_robust_loss_converges_with_a_robust_noise_estimate(puma):
+@pytest.fixture(scope="module")
+def cauchy_full(puma):
+    """(rows with 20 % gross outliers, held-out q, held-out poses, their --loss cauchy
+    --model full fit): fitted once for the tests below."""
     train, _, q_test, poses_test = _simulate(puma, 8, rows=50)
     dirty, _ = _contaminate(puma, train, 0.2, 8)
-    cal = calibrate(puma, dirty, loss="cauchy", model="full")
+    return dirty, q_test, poses_test, calibrate(puma, dirty, loss="cauchy", model="full")
+
+
+def test_robust_loss_converges_with_a_robust_noise_estimate(cauchy_full):
+    _, q_test, poses_test, cal = cauchy_full
     assert cal.refinement.converged, cal.refinement.message
     # U[±0.05 mm] per axis: std 0.029 mm; the outliers do not inflate it
     assert 0.015 < cal.refinement.sigma_mm < 0.06
     assert _held_out_mm(cal, q_test, poses_test) < 0.2
 
 
-def test_robust_loss_chooses_the_model_on_the_consensus_rows(puma):
+def test_robust_loss_chooses_the_model_on_the_consensus_rows(puma, cauchy_full):
     """--loss cauchy with --model auto: the evidence and the BIC would see the outliers (a
     strong prior, 8 mm held out); chosen on the rows that agree with a consensus
     registration, the default fit is as good as the complete set under the same loss."""
-    train, _, q_test, poses_test = _simulate(puma, 8, rows=50)
-    dirty, _ = _contaminate(puma, train, 0.2, 8)
+    dirty, q_test, poses_test, full = cauchy_full
     cal = calibrate(puma, dirty, loss="cauchy")
     assert "consensus" in cal.selection["robust_choice"]
-    full = calibrate(puma, dirty, loss="cauchy", model="full")
     assert _held_out_mm(cal, q_test, poses_test) < 1.2 * _held_out_mm(full, q_test, poses_test)
 
 
