@@ -43,7 +43,13 @@ def _data(kind: str, rows: int):
 
 
 @pytest.mark.parametrize(
-    ("kind", "loss", "rows"), [("pose", "linear", 1200), ("targets", "huber", 600)]
+    ("kind", "loss", "rows"),
+    [
+        ("pose", "linear", 280),
+        ("targets", "huber", 210),
+        pytest.param("pose", "linear", 1200, marks=pytest.mark.slow),
+        pytest.param("targets", "huber", 600, marks=pytest.mark.slow),
+    ],
 )
 def test_blocked_path_matches_the_whole_jacobian(kind, loss, rows, monkeypatch):
     """Same optimum, noise stds, covariance and rank from both paths (7 row blocks)."""
