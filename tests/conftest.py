@@ -47,31 +47,42 @@ def robot(request):
     return request.param, load_chain(path, base=base, tip=tip)
 
 
-_DRAWN: list[bytes] = []
+_PNG: list[bytes] = []
+
+
+def _a_real_png() -> bytes:
+    """A real PNG of over 20 kB, drawn once per session by matplotlib's Agg canvas from a
+    small noise image (cheap: no axes, no layout)."""
+    if not _PNG:
+        import io
+
+        import numpy as np
+        from matplotlib.figure import Figure
+
+        figure = Figure(figsize=(2, 2), dpi=100)
+        figure.figimage(np.random.default_rng(0).random((200, 200, 3)))
+        buffer = io.BytesIO()
+        figure.savefig(buffer, format="png")
+        _PNG.append(buffer.getvalue())
+    return _PNG[0]
 
 
 @pytest.fixture
 def draw_once(monkeypatch):
-    """matplotlib's Figure.savefig draws the session's first figure for real and writes
-    those PNG bytes for every later one: for tests of what surrounds the drawing (files,
-    refusals, write errors, the HTML page, the 3-D view), not of the figure itself, which
+    """matplotlib's Figure.savefig writes one fixed real PNG (:func:`_a_real_png`) instead
+    of drawing the figure: for tests of what surrounds the drawing (files, refusals, write
+    errors, the HTML page, the 3-D view), not of the figure itself, which
     tests/test_plots.py draws for real for each kind of data. Returns the bytes written."""
-    import io
-
     from matplotlib.figure import Figure
 
-    real = Figure.savefig
+    png = _a_real_png()
 
     def savefig(self, fname, *args, **kwargs):
         assert kwargs.get("format", "png") == "png"
-        if not _DRAWN:
-            buffer = io.BytesIO()
-            real(self, buffer, *args, **kwargs)
-            _DRAWN.append(buffer.getvalue())
         if hasattr(fname, "write"):
-            fname.write(_DRAWN[0])
+            fname.write(png)
         else:
-            Path(fname).write_bytes(_DRAWN[0])
+            Path(fname).write_bytes(png)
 
     monkeypatch.setattr(Figure, "savefig", savefig)
-    return _DRAWN
+    return png

@@ -137,8 +137,8 @@ def test_html_is_self_contained(tmp_path: Path, draw_once) -> None:
     page = out.read_text(encoding="utf-8")
     assert page.startswith("<!DOCTYPE html>")
     match = re.search(r'src="data:image/png;base64,([A-Za-z0-9+/=]+)"', page)
-    assert match and base64.b64decode(match.group(1)) == draw_once[0]
-    assert _is_png(draw_once[0])
+    assert match and base64.b64decode(match.group(1)) == draw_once
+    assert _is_png(draw_once)
     assert "<h2>Residuals</h2>" in page and "<h2>Per-joint changes</h2>" in page
     assert "tool_joint" in page and "train" in page and "calibrated" in page
     assert "arm &lt;1&gt;.csv" in page and "<always>" not in page  # escaped
@@ -153,7 +153,7 @@ def test_refuses_to_overwrite_without_force(tmp_path: Path, draw_once) -> None:
         plot_fit(out, report=_report(), errors=_errors())
     assert out.read_bytes() == b"old"
     plot_fit(out, report=_report(), errors=_errors(), force=True)
-    assert out.read_bytes() == draw_once[0] and _is_png(draw_once[0])
+    assert out.read_bytes() == draw_once and _is_png(draw_once)
 
 
 def test_refuses_an_input(tmp_path: Path) -> None:
