@@ -353,7 +353,9 @@ def test_bundled_sample_data_are_not_refused(name):
     assert verdict.figures["train_rms_mm"] < 0.05 * verdict.figures["plausible_rms_mm"]
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize(
+    "seed", [0, pytest.param(1, marks=pytest.mark.slow), pytest.param(2, marks=pytest.mark.slow)]
+)
 def test_an_exact_nominal_urdf_is_not_refused(puma, seed):
     """The nominal URDF is the truth: the calibrated and nominal errors are both noise, and
     either may be the larger."""

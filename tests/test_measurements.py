@@ -173,12 +173,13 @@ def test_no_split_column_means_all_train(tmp_path: Path) -> None:
     assert len(m.test.q) == 0
 
 
-def test_reading_100k_rows(tmp_path: Path) -> None:
-    # speed is measured by scripts/bench.py, not here
+@pytest.mark.parametrize("rows", [2_000, pytest.param(100_000, marks=pytest.mark.slow)])
+def test_reading_many_rows(tmp_path: Path, rows: int) -> None:
+    # speed is measured by scripts/bench.py, not here; 100 000 rows under -m slow
     row = "0.1,0.2,-0.3,0.5,-0.25,0.75,0.0,0.6,0.0,0.8,test\n"
-    path = write(tmp_path, "j1,j2,j3,x,y,z,qx,qy,qz,qw,split\n" + row * 100_000)
+    path = write(tmp_path, "j1,j2,j3,x,y,z,qx,qy,qz,qw,split\n" + row * rows)
     m, _ = read_measurements(path, JOINTS)
-    assert m.poses.shape == (100_000, 4, 4)
+    assert m.poses.shape == (rows, 4, 4)
     np.testing.assert_array_equal(m.q[-1], [0.1, 0.2, -0.3])
 
 
