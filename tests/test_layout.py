@@ -26,7 +26,7 @@ def _modules() -> dict[str, Path]:
     return {_module_name(path): path for path in sorted(PACKAGE.rglob("*.py"))}
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _parsed(path: Path) -> tuple[str, ast.Module]:
     """(text, syntax tree) of a module, read and parsed once per session (the trees are
     only read, never changed)."""
