@@ -242,11 +242,12 @@ def _scene_of(page: str) -> dict:
 
 
 @pytest.mark.parametrize("kind", ["pose", "targets"])
-def test_html_3d_view_is_self_contained_and_carries_the_fit(
-    tmp_path: Path, kind, draw_once
-) -> None:
+def test_html_3d_view_is_self_contained_and_carries_the_fit(tmp_path: Path, kind, request) -> None:
     """fit --plot out.html: chains, points and residual vectors that agree with each other
-    and with the written URDF; nothing to fetch."""
+    and with the written URDF; nothing to fetch. The pose fit's figure is drawn for real
+    (the one real fit figure of the default suite); the targets fit's is not."""
+    if kind == "targets":
+        request.getfixturevalue("draw_once")
     from conftest import SAMPLES
 
     from urdfcal.cli import main
