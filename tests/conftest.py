@@ -1,4 +1,5 @@
-"""Shared fixtures: the bundled sample robots and the real-robot URDF fixtures."""
+"""Shared fixtures: the bundled sample robots and the real-robot URDF fixtures; one BLAS
+thread for the whole session."""
 
 from __future__ import annotations
 
@@ -27,6 +28,19 @@ ROBOTS = {
 }
 
 
+@pytest.fixture(scope="session", autouse=True)
+def one_blas_thread():
+    """One BLAS thread in every test, as every command run has (urdfcal.threads): the
+    suite runs on as many workers as cores, and a second BLAS thread per worker only spins
+    against the other worker (it made the library-level fits 2-8x dearer in CPU time).
+    tests/test_threads.py sets its own limits inside."""
+    import scipy.linalg  # noqa: F401  (its own BLAS, beside numpy's)
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(1, user_api="blas"):
+        yield
+
+
 def robot_ids() -> list[str]:
     return sorted(ROBOTS)
 
@@ -38,3 +52,44 @@ def robot(request):
 
     path, base, tip = ROBOTS[request.param]
     return request.param, load_chain(path, base=base, tip=tip)
+
+
+_PNG: list[bytes] = []
+
+
+def _a_real_png() -> bytes:
+    """A real PNG of over 20 kB, drawn once per session by matplotlib's Agg canvas from a
+    small noise image (cheap: no axes, no layout)."""
+    if not _PNG:
+        import io
+
+        import numpy as np
+        from matplotlib.figure import Figure
+
+        figure = Figure(figsize=(2, 2), dpi=100)
+        figure.figimage(np.random.default_rng(0).random((200, 200, 3)))
+        buffer = io.BytesIO()
+        figure.savefig(buffer, format="png")
+        _PNG.append(buffer.getvalue())
+    return _PNG[0]
+
+
+@pytest.fixture
+def draw_once(monkeypatch):
+    """matplotlib's Figure.savefig writes one fixed real PNG (:func:`_a_real_png`) instead
+    of drawing the figure: for tests of what surrounds the drawing (files, refusals, write
+    errors, the HTML page, the 3-D view), not of the figure itself, which
+    tests/test_plots.py draws for real for each kind of data. Returns the bytes written."""
+    from matplotlib.figure import Figure
+
+    png = _a_real_png()
+
+    def savefig(self, fname, *args, **kwargs):
+        assert kwargs.get("format", "png") == "png"
+        if hasattr(fname, "write"):
+            fname.write(png)
+        else:
+            Path(fname).write_bytes(png)
+
+    monkeypatch.setattr(Figure, "savefig", savefig)
+    return png
