@@ -26,7 +26,8 @@ from urdfcal.api import Robot
 from urdfcal.design.configurations import format_configurations
 from urdfcal.design.d_optimal import Progress as PlanProgress
 from urdfcal.design.plan import Plan, plan_d_optimal, plan_per_joint
-from urdfcal.design.view import in_view, observer_view
+from urdfcal.design.aim import observer_sampler
+from urdfcal.design.view import observer_view
 from urdfcal.errors import UrdfcalError
 from urdfcal.output import StrPath, atomic_write_text
 from urdfcal.robot.path import PathChain, root_link
@@ -206,6 +207,8 @@ class PlannedPoses:
         ]
         if self.collision is not None:
             lines += [_cell(self.collision), plan.collisions]
+        elif plan.collisions:  # in view of an observer
+            lines.append(plan.collisions)
         return lines
 
     def write(self, path: StrPath, force: bool = False) -> None:
@@ -237,8 +240,9 @@ def plan_poses(
     collision = collision_model(robot, o) if o.avoid_collisions else None
     free = None if collision is None else collision.free
     view = observer_view(chain, o.fov_deg, o.range_m, o.facing_deg)
-    if view is not None:  # the target in the observer's view (and free of collisions)
-        free = in_view(chain.fk, view, free)
+    if view is not None:  # aimed at the target, kept in the observer's view (and free)
+        assert isinstance(chain, PathChain)
+        free = observer_sampler(chain, view, free)
     if o.random is not None:
         pool = o.candidates or max(2000, 20 * o.random)  # plan_d_optimal's default
         threads.allow(pool * (6 if pose else 3) * (4 * chain.n + 6))
@@ -451,6 +455,8 @@ def _comments(
     ]
     if collision is not None:
         lines[-1:-1] = [_cell(collision), plan.collisions]
+    elif plan.collisions:  # in view of an observer
+        lines.insert(-1, plan.collisions)
     if o.fov_deg is not None and o.range_m is not None:
         lines.insert(
             3,

@@ -32,7 +32,7 @@ from urdfcal.design.d_optimal import (
     information_log_det,
     select_d_optimal,
 )
-from urdfcal.design.free_poses import Free, free_configs, free_protocol
+from urdfcal.design.free_poses import Free, free_configs, free_protocol, sampler
 from urdfcal.design.prediction import (
     ACCURACY_POSES,
     Accuracy,
@@ -72,7 +72,7 @@ class Plan:
     weighted Jacobian on those (σ as in ``accuracy``; parameters in rad and m);
     ``random_log_det``: the same for as many random candidates (d-optimal only).
     ``condition`` as ``fit`` reports it (column-scaled Jacobian). ``collisions``: how the
-    poses were kept free of collisions ("" without a check). ``warnings``: one-line
+    poses were kept free of collisions or in view ("" without a check). ``warnings``: one-line
     remarks for the user."""
 
     q: np.ndarray
@@ -269,12 +269,7 @@ def plan_d_optimal(
         )
     model = CpcModel.from_chain(chain)
     pool, drawn = free_configs(chain, candidates, rng, margin, free)
-    note = (
-        f"collision-free: the {candidates} candidates are the free ones of {drawn} random "
-        f"configurations ({100.0 * candidates / drawn:.0f} %)"
-        if free is not None
-        else ""
-    )
+    note = sampler(free).note(candidates, drawn) if free is not None else ""
     J, names = design_jacobian(model, pool, pose=pose, sigma_mm=sigma_mm, sigma_deg=sigma_deg)
     basis, warning = identifiable(model, J, names, pose)
     if basis is not None:
