@@ -161,6 +161,21 @@ def test_camera_axes_noise_free(tmp_path: Path, capsys) -> None:
     assert "leave --pose-of out" in capsys.readouterr().err
 
 
+def _assert_in_view(robot, q: np.ndarray, half_deg, range_m, facing_deg: float) -> None:
+    """Every target pose at q (yourdfpy's FK, camera frame) inside the half angles (x, y),
+    the distance range and the facing angle, by plain trigonometry."""
+    T = _yourdfpy_path(URDF.read_bytes(), robot.joint_names, q, CAMERA, TARGET)
+    x, y, z = T[:, :3, 3].T
+    assert np.all(z > 0)
+    assert np.all(np.degrees(np.abs(np.arctan2(x, z))) <= half_deg[0] + 1e-9)
+    assert np.all(np.degrees(np.abs(np.arctan2(y, z))) <= half_deg[1] + 1e-9)
+    distance = np.linalg.norm(T[:, :3, 3], axis=1)
+    assert np.all((distance >= range_m[0]) & (distance <= range_m[1]))
+    to_camera = -T[:, :3, 3] / distance[:, None]
+    facing = np.degrees(np.arccos(np.clip(np.einsum("ni,ni->n", T[:, :3, 2], to_camera), -1, 1)))
+    assert np.all(facing <= facing_deg + 1e-9)
+
+
 def test_plan_keeps_the_target_in_view(robot) -> None:
     """plan --observer --fov-deg --range-m (--avoid-collisions): every planned pose has the
     target in the stated view, checked here with yourdfpy's FK and plain trigonometry."""
@@ -176,16 +191,7 @@ def test_plan_keeps_the_target_in_view(robot) -> None:
     )
     planned = plan_poses(robot, options)
     q = planned.plan.q
-    T = _yourdfpy_path(URDF.read_bytes(), robot.joint_names, q, CAMERA, TARGET)
-    x, y, z = T[:, :3, 3].T
-    assert np.all(z > 0)
-    assert np.all(np.degrees(np.abs(np.arctan2(x, z))) <= 35.0 + 1e-9)
-    assert np.all(np.degrees(np.abs(np.arctan2(y, z))) <= 25.0 + 1e-9)
-    distance = np.linalg.norm(T[:, :3, 3], axis=1)
-    assert np.all((distance >= 0.3) & (distance <= 1.5))
-    to_camera = -T[:, :3, 3] / distance[:, None]
-    facing = np.degrees(np.arccos(np.clip(np.einsum("ni,ni->n", T[:, :3, 2], to_camera), -1, 1)))
-    assert np.all(facing <= 60.0 + 1e-9)
+    _assert_in_view(robot, q, (35.0, 25.0), (0.3, 1.5), 60.0)
     assert "in view of head_camera_optical_frame" in planned.csv_text()
     free = planned.collision
     assert free is not None and all(not hits for hits in free.collisions(q))
@@ -199,3 +205,26 @@ def test_an_observer_on_a_joint_axis_needs_an_estimated_frame() -> None:
     sim = simulate_measurements(on_axis, SimulateOptions(random=30, test=0, seed=6))
     with pytest.raises(UrdfError, match="child of joint 'head_tilt_joint'"):
         fit_observer(on_axis, sim.data)
+
+
+def test_plan_aims_the_head_at_the_target(robot) -> None:
+    """A narrow view (20 x 15 deg) that fewer than 1 % of random configurations meet: the
+    candidates aim the head's pan and tilt at the target, so the plan has its poses in
+    view (checked with yourdfpy), and too far a range says so, not 'free of collisions'."""
+    from urdfcal.design.aim import aimed_configs
+    from urdfcal.design.view import FieldOfView
+    from urdfcal.planning import PlanOptions, plan_poses
+    from urdfcal.simulate.truth import random_configs
+
+    view = FieldOfView((20.0, 15.0), (0.3, 1.5))
+    chain, rng = robot.chain, np.random.default_rng(7)
+    random_yield = view.sees(chain.fk(random_configs(chain, 3000, rng))).mean()
+    aimed_yield = view.sees(chain.fk(aimed_configs(chain, view, 3000, rng, 0.05))).mean()
+    assert random_yield < 0.01 < 0.05 < aimed_yield
+    options = PlanOptions(random=10, candidates=120, fov_deg=view.fov_deg, range_m=view.range_m)
+    planned = plan_poses(robot, options)
+    _assert_in_view(robot, planned.plan.q, (10.0, 7.5), (0.3, 1.5), 60.0)
+    assert "with head_tilt_joint, head_pan_joint aimed at target_link" in planned.csv_text()
+    with pytest.raises(IdentificationError, match="in view of head_camera_optical_frame") as err:
+        plan_poses(robot, replace(options, range_m=(3.0, 4.0)))
+    assert "free of collisions" not in str(err.value)
