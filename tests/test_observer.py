@@ -228,3 +228,33 @@ def test_plan_aims_the_head_at_the_target(robot) -> None:
     with pytest.raises(IdentificationError, match="in view of head_camera_optical_frame") as err:
         plan_poses(robot, replace(options, range_m=(3.0, 4.0)))
     assert "free of collisions" not in str(err.value)
+
+
+def test_a_target_never_seen_is_named(tmp_path: Path, capsys) -> None:
+    """Of several x_<id> targets, one the head camera never sees in a train row: one line
+    naming it, exit 2 and no output; --allow-unidentifiable leaves it out, as one chain does."""
+    import csv
+
+    data, out = tmp_path / "targets.csv", tmp_path / "out.urdf"
+    chain = ["--observer", CAMERA, "--tip", TARGET]
+    simulate = ["simulate", str(URDF), *chain, "-o", str(data), "--random", "30", "--test", "4"]
+    assert main([*simulate, "--targets", "3", "--seed", "8"]) == 0
+    lines = data.read_text().splitlines()
+    comments = [line for line in lines if line.startswith("#")]
+    rows = list(csv.DictReader(line for line in lines if not line.startswith("#")))
+    for row in rows:
+        if row["split"] == "train":
+            row.update(x_2="", y_2="", z_2="")
+    with data.open("w", newline="") as f:
+        f.write("".join(line + "\n" for line in comments))
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    capsys.readouterr()
+    assert main(["fit", str(URDF), str(data), *chain, "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "target(s) 2 never seen by 'head_camera_optical_frame'" in err, err
+    assert len(err.strip().splitlines()) == 1 and not out.exists()
+    fit = ["fit", str(URDF), str(data), *chain, "-o", str(out), "--allow-unidentifiable"]
+    assert main(fit) == 0
+    assert "target(s) 2 never seen in a train row: left out" in capsys.readouterr().err

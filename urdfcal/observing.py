@@ -23,15 +23,17 @@ from pathlib import Path
 import numpy as np
 
 from urdfcal.api import Calibrated, FitOptions, ProgressFn, Robot
+from urdfcal.api import _hold_out
 from urdfcal.api import fit as fit_chain
 from urdfcal.data.columns import check_column_names
 from urdfcal.data.measurements import Measurements
-from urdfcal.errors import MeasurementError, UrdfError
+from urdfcal.errors import IdentificationError, MeasurementError, UrdfError
 from urdfcal.output import StrPath
 from urdfcal.robot.document import read_document
 from urdfcal.robot.path import PathChain, load_path
 
 __all__ = [
+    "check_targets_seen",
     "fit_observer",
     "load_observer_robot",
     "observer_notes",
@@ -136,10 +138,26 @@ def fit_observer(
             "that joint's and cannot hold a calibrated sensor frame: measure in a link fixed "
             "below it (an optical frame) or pass --measured-frame estimate"
         )
+    if not options.allow_unidentifiable:
+        check_targets_seen(chain, data, options)
     calibrated = fit_chain(robot, data, options, progress=progress)
     notes = tuple(observer_notes(chain))
     calibrated._report["observer"] = observer_report(chain, camera=data.pose_of == "world-in-tip")
     return replace(calibrated, warnings=notes + calibrated.warnings)
+
+
+def check_targets_seen(chain: PathChain, data: Measurements, options: FitOptions) -> None:
+    """IdentificationError (one line) naming the ``x_<id>`` targets that no train row sees
+    (after ``options.holdout``): the observer never saw them, so nothing determines where
+    they sit on the tip link (a single chain leaves them out with a warning instead)."""
+    held = _hold_out(data, options.holdout, options.seed) if options.holdout else data
+    _, never = held.trained_targets()
+    if never:
+        raise IdentificationError(
+            f"{data.path}: target(s) {', '.join(never)} never seen by '{chain.observer}' in a "
+            f"train row, so their place on '{chain.tip}' cannot be identified: drop their "
+            "columns, measure them, or pass --allow-unidentifiable to leave them out"
+        )
 
 
 def observer_report(chain: PathChain, *, camera: bool = False) -> dict:
