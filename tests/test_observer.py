@@ -72,6 +72,16 @@ def test_noise_free_recovery_through_both_chains(robot, measured_frame: str) -> 
     assert np.max(np.abs(written[:, :3, 3] - truth[:, :3, 3])) < 1e-9
     assert np.max(np.abs(written[:, :3, :3] - truth[:, :3, :3])) < 1e-9
     assert cal.report["observer"]["left_alone"] == ["torso_lift_joint"]
+    note = cal.report["notes"][0]  # in the observer's words, not a single chain's
+    assert "--world-T-base" not in note and "base link" not in note and "joint 1" not in note
+    if measured_frame == "estimate":
+        assert "sensor frame is fitted as world_T_base (head_camera_optical_frame in it)" in note
+        towards = "the first joint from head_camera_optical_frame towards the common ancestor"
+        assert f"head_tilt_joint, {towards} torso_lift_link" in note
+        assert "leave --measured-frame estimate out" in note
+        assert "fixed joints from wrist_roll_joint to target_link (gripper_joint, " in note
+    else:
+        assert "ends (head_camera_optical_joint, target_joint) are calibrated" in note
     assert any("torso_lift_joint" in w and "left alone" in w for w in cal.warnings)
     before, after = URDF.read_bytes().splitlines(), cal.urdf_text.splitlines()
     changed = [b for a, b in zip(before, after, strict=True) if a != b]
@@ -157,6 +167,10 @@ def test_camera_axes_noise_free(tmp_path: Path, capsys) -> None:
     report = json.loads((tmp_path / "r").read_text())
     assert report["observer"]["observer"] == CAMERA and report["observer"]["tip"] == TARGET
     assert report["chain"]["base"] == TARGET  # read from the target to the camera
+    assert report["notes"][0].startswith(
+        "the rows are in head_camera_optical_frame's own frame and of target_link's: the "
+        "origins at both ends (target_joint, head_camera_optical_joint) are calibrated"
+    )
     assert main([*fit, "--pose-of", "world-in-tip", "--force"]) == 2
     assert "leave --pose-of out" in capsys.readouterr().err
 

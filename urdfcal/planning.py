@@ -23,10 +23,10 @@ import numpy as np
 
 from urdfcal import __version__, threads
 from urdfcal.api import Robot
+from urdfcal.design.aim import observer_sampler
 from urdfcal.design.configurations import format_configurations
 from urdfcal.design.d_optimal import Progress as PlanProgress
 from urdfcal.design.plan import Plan, plan_d_optimal, plan_per_joint
-from urdfcal.design.aim import observer_sampler
 from urdfcal.design.view import observer_view
 from urdfcal.errors import UrdfcalError
 from urdfcal.output import StrPath, atomic_write_text

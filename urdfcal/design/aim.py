@@ -98,7 +98,9 @@ def observer_sampler(chain: PathChain, view: FieldOfView, free: Free | None = No
     )
     if free is not None:
         kept += " and free of collisions"
-        advice += "; check the floor, keep-out boxes and clearance (plan --check shows what collides)"
+        advice += (
+            "; check the floor, keep-out boxes and clearance (plan --check shows what collides)"
+        )
     return Sampler(
         accept=in_view(chain.fk, view, free),
         draw=lambda c, n, rng, margin: aimed_configs(chain, view, n, rng, margin),

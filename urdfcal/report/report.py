@@ -15,6 +15,7 @@ from urdfcal import __version__
 from urdfcal.identify.calibrate import Calibration
 from urdfcal.model.cpc import UrdfOrigins
 from urdfcal.model.frames import turn_and_slide
+from urdfcal.report.observer_notes import observer_frames_note
 from urdfcal.report.ranges import (
     predict_over_limits,
     train_ranges,
@@ -28,6 +29,7 @@ from urdfcal.report.residuals import (
 )
 from urdfcal.robot.chain import Chain
 from urdfcal.robot.export import origin_from_transform
+from urdfcal.robot.path import PathChain
 
 
 def residual_summary(model, targets, data) -> dict | None:
@@ -210,7 +212,13 @@ def _notes(
 ) -> list[str]:
     """The report's notes: what the frames (or the contacts) leave to world_T_base, what
     position data cannot show, and what a tip link without a tool offset means."""
-    notes = [contact_note(chain, cal) if contact else frames_note(chain, frames)]
+    if contact:
+        notes = [contact_note(chain, cal)]
+    elif isinstance(chain, PathChain):  # an observer's: its own words
+        camera = getattr(train, "pose_of", "") == "world-in-tip"
+        notes = [observer_frames_note(chain, frames, camera=camera)]
+    else:
+        notes = [frames_note(chain, frames)]
     if not contact and train.poses is None:
         notes.append(
             "tool orientation: not observable from position data; the tip frame keeps its "
