@@ -272,3 +272,17 @@ def test_a_target_never_seen_is_named(tmp_path: Path, capsys) -> None:
     fit = ["fit", str(URDF), str(data), *chain, "-o", str(out), "--allow-unidentifiable"]
     assert main(fit) == 0
     assert "target(s) 2 never seen in a train row: left out" in capsys.readouterr().err
+
+
+def test_rows_in_another_frame_are_warned_of_in_the_observers_words(robot) -> None:
+    """Rows measured 0.3 m off the camera's frame: the camera's mount joint takes it, and
+    the warning says to check the observer's frame (not --world-T-base, refused here)."""
+    sim = simulate_measurements(robot, SimulateOptions(random=30, test=0, seed=9))
+    shifted = np.eye(4)
+    shifted[:3, 3] = [0.3, 0.0, 0.0]
+    data = replace(sim.data, poses=shifted @ sim.data.poses)
+    cal = fit_observer(robot, data)
+    said = [w for w in cal.warnings if "head_camera_optical_joint's origin moves" in w]
+    assert len(said) == 1 and "in head_camera_optical_frame's own frame" in said[0]
+    assert not any("--world-T-base" in w for w in (*cal.warnings, *cal.report["data"]["warnings"]))
+    assert said[0] in cal.report["data"]["warnings"]

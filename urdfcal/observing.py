@@ -27,6 +27,7 @@ from urdfcal.api import fit as fit_chain
 from urdfcal.data.columns import check_column_names
 from urdfcal.data.measurements import Measurements
 from urdfcal.errors import IdentificationError, MeasurementError, UrdfError
+from urdfcal.model.frames import base_warnings
 from urdfcal.output import StrPath
 from urdfcal.robot.document import read_document
 from urdfcal.robot.path import PathChain, load_path
@@ -141,8 +142,30 @@ def fit_observer(
         check_targets_seen(chain, data, options)
     calibrated = fit_chain(robot, data, options, progress=progress)
     notes = tuple(observer_notes(chain))
-    calibrated._report["observer"] = observer_report(chain, camera=data.pose_of == "world-in-tip")
+    camera = data.pose_of == "world-in-tip"
+    calibrated._report["observer"] = observer_report(chain, camera=camera)
+    calibrated = _reworded(calibrated, chain.tip if camera else chain.observer)
     return replace(calibrated, warnings=notes + calibrated.warnings)
+
+
+def _reworded(calibrated: Calibrated, observer: str) -> Calibrated:
+    """``calibrated`` with the single chain's warning on a far-moved first origin (which
+    names ``--world-T-base``, refused with --observer) in the observer's words."""
+    report = calibrated._report
+    first = report["joints"][0]
+    said = base_warnings(first, "(an array)")
+    if not said:
+        return calibrated
+    change = first["change"]
+    words = (
+        f"{first['name']}'s origin moves {change['translation_mm']:.1f} mm and turns "
+        f"{change['rotation_deg']:.2f} deg from nominal: check that the rows are in "
+        f"{observer}'s own frame, or pass --measured-frame estimate (the fit itself is exact)"
+    )
+    report["data"]["warnings"][:] = [words if w in said else w for w in report["data"]["warnings"]]
+    return replace(
+        calibrated, warnings=tuple(words if w in said else w for w in calibrated.warnings)
+    )
 
 
 def check_targets_seen(chain: PathChain, data: Measurements, options: FitOptions) -> None:
