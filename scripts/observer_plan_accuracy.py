@@ -7,8 +7,9 @@ error in the camera frame after calibration (σ = 0.1 mm per coordinate, 0.05° 
 orientation component), then, over seeds, a perturbed true robot
 (:func:`urdfcal.simulate.path_truth.perturb_path`) measured at the planned poses with
 Gaussian noise of those stds, calibrated by `urdfcal.fit_observer`, and its mean error
-against the truth on 1000 random configurations with the target in view (as the plan's
-prediction draws them).
+against the truth on 1000 configurations with the target in view, drawn as the plan's
+prediction draws them (the head aimed at the target, :mod:`urdfcal.design.aim`). Also the
+share of configurations in view: uniformly random ones against aimed ones.
 
     python scripts/observer_plan_accuracy.py [--seeds 10]
 """
@@ -22,7 +23,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from urdfcal.data.measurements import Measurements
-from urdfcal.design.view import FieldOfView, in_view
+from urdfcal.design.aim import aimed_configs, observer_sampler
+from urdfcal.design.free_poses import free_configs
+from urdfcal.design.view import FieldOfView
 from urdfcal.model.spatial import transforms_from
 from urdfcal.observing import fit_observer, load_observer_robot
 from urdfcal.planning import PlanOptions, plan_poses
@@ -35,7 +38,7 @@ SIGMA_MM, SIGMA_DEG = 0.1, 0.05
 FOV, RANGE = (60.0, 45.0), (0.3, 1.2)
 
 
-def achieved(robot, q: np.ndarray, seed: int, seen) -> float:
+def achieved(robot, q: np.ndarray, seed: int, sampler) -> float:
     """Mean 3-D target error (mm) in the camera frame of a fit from rows at q."""
     rng = np.random.default_rng(1000 + seed)
     truth = perturb_path(robot.chain, rng)
@@ -47,8 +50,7 @@ def achieved(robot, q: np.ndarray, seed: int, seen) -> float:
     )
     data = Measurements.of_rows(robot.chain.joints, q, poses=noisy, path="<plan>")
     model = fit_observer(robot, data).calibration.model
-    q_test = random_configs(robot.chain, 150_000, rng)
-    q_test = q_test[seen(q_test)][:1000]
+    q_test = free_configs(robot.chain, 1000, rng, 0.05, sampler)[0]
     expected = truth.chain.fk(q_test)[:, :3, 3]
     return float(np.mean(np.linalg.norm(model.fk(q_test)[:, :3, 3] - expected, axis=1)) * 1000)
 
@@ -60,8 +62,13 @@ def main() -> None:
     robot = load_observer_robot(URDF, "head_camera_optical_frame", "target_link")
     options = PlanOptions(random=40, fov_deg=FOV, range_m=RANGE, sigma_mm=SIGMA_MM)
     plan = plan_poses(robot, options).plan
-    seen = in_view(robot.chain.fk, FieldOfView(FOV, RANGE))
-    errors = [achieved(robot, plan.q, seed, seen) for seed in range(args.seeds)]
+    view = FieldOfView(FOV, RANGE)
+    sampler = observer_sampler(robot.chain, view)
+    errors = [achieved(robot, plan.q, seed, sampler) for seed in range(args.seeds)]
+    rng = np.random.default_rng(0)
+    uniform = view.sees(robot.chain.fk(random_configs(robot.chain, 20_000, rng))).mean()
+    aimed = view.sees(robot.chain.fk(aimed_configs(robot.chain, view, 20_000, rng, 0.05))).mean()
+    print(f"in view: {100 * uniform:.1f} % of random configurations, {100 * aimed:.1f} % aimed")
     print(f"σ = {SIGMA_MM} mm / {SIGMA_DEG}°, {args.seeds} seeds: mean 3-D error (mm)")
     print(f"{'plan':<26} {'poses':>5} {'predicted':>10} {'achieved':>16}")
     print(
