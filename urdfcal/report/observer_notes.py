@@ -10,7 +10,7 @@ the rows are in (the sensor's, or the measured target frame) against that link, 
 
 from __future__ import annotations
 
-from urdfcal.robot.path import PathChain
+from urdfcal.robot.path import Element, PathChain
 
 __all__ = ["observer_frames_note"]
 
@@ -22,7 +22,7 @@ def _roles(chain: PathChain, camera: bool) -> tuple[str, str, str, str]:
     return chain.base, chain.tip, "the sensor frame", "the target's measured frame"
 
 
-def _fixed_names(elements) -> str:
+def _fixed_names(elements: tuple[Element, ...]) -> str:
     """The fixed joints of a group of path elements, by name (or 'none')."""
     return ", ".join(e.joint for e in elements) or "none"
 
