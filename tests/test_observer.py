@@ -72,6 +72,16 @@ def test_noise_free_recovery_through_both_chains(robot, measured_frame: str) -> 
     assert np.max(np.abs(written[:, :3, 3] - truth[:, :3, 3])) < 1e-9
     assert np.max(np.abs(written[:, :3, :3] - truth[:, :3, :3])) < 1e-9
     assert cal.report["observer"]["left_alone"] == ["torso_lift_joint"]
+    note = cal.report["notes"][0]  # in the observer's words, not a single chain's
+    assert "--world-T-base" not in note and "base link" not in note and "joint 1" not in note
+    if measured_frame == "estimate":
+        assert "sensor frame is fitted as world_T_base (head_camera_optical_frame in it)" in note
+        towards = "the first joint from head_camera_optical_frame towards the common ancestor"
+        assert f"head_tilt_joint, {towards} torso_lift_link" in note
+        assert "leave --measured-frame estimate out" in note
+        assert "fixed joints from wrist_roll_joint to target_link (gripper_joint, " in note
+    else:
+        assert "ends (head_camera_optical_joint, target_joint) are calibrated" in note
     assert any("torso_lift_joint" in w and "left alone" in w for w in cal.warnings)
     before, after = URDF.read_bytes().splitlines(), cal.urdf_text.splitlines()
     changed = [b for a, b in zip(before, after, strict=True) if a != b]
@@ -157,8 +167,27 @@ def test_camera_axes_noise_free(tmp_path: Path, capsys) -> None:
     report = json.loads((tmp_path / "r").read_text())
     assert report["observer"]["observer"] == CAMERA and report["observer"]["tip"] == TARGET
     assert report["chain"]["base"] == TARGET  # read from the target to the camera
+    assert report["notes"][0].startswith(
+        "the rows are in head_camera_optical_frame's own frame and of target_link's: the "
+        "origins at both ends (target_joint, head_camera_optical_joint) are calibrated"
+    )
     assert main([*fit, "--pose-of", "world-in-tip", "--force"]) == 2
     assert "leave --pose-of out" in capsys.readouterr().err
+
+
+def _assert_in_view(robot, q: np.ndarray, half_deg, range_m, facing_deg: float) -> None:
+    """Every target pose at q (yourdfpy's FK, camera frame) inside the half angles (x, y),
+    the distance range and the facing angle, by plain trigonometry."""
+    T = _yourdfpy_path(URDF.read_bytes(), robot.joint_names, q, CAMERA, TARGET)
+    x, y, z = T[:, :3, 3].T
+    assert np.all(z > 0)
+    assert np.all(np.degrees(np.abs(np.arctan2(x, z))) <= half_deg[0] + 1e-9)
+    assert np.all(np.degrees(np.abs(np.arctan2(y, z))) <= half_deg[1] + 1e-9)
+    distance = np.linalg.norm(T[:, :3, 3], axis=1)
+    assert np.all((distance >= range_m[0]) & (distance <= range_m[1]))
+    to_camera = -T[:, :3, 3] / distance[:, None]
+    facing = np.degrees(np.arccos(np.clip(np.einsum("ni,ni->n", T[:, :3, 2], to_camera), -1, 1)))
+    assert np.all(facing <= facing_deg + 1e-9)
 
 
 def test_plan_keeps_the_target_in_view(robot) -> None:
@@ -176,16 +205,7 @@ def test_plan_keeps_the_target_in_view(robot) -> None:
     )
     planned = plan_poses(robot, options)
     q = planned.plan.q
-    T = _yourdfpy_path(URDF.read_bytes(), robot.joint_names, q, CAMERA, TARGET)
-    x, y, z = T[:, :3, 3].T
-    assert np.all(z > 0)
-    assert np.all(np.degrees(np.abs(np.arctan2(x, z))) <= 35.0 + 1e-9)
-    assert np.all(np.degrees(np.abs(np.arctan2(y, z))) <= 25.0 + 1e-9)
-    distance = np.linalg.norm(T[:, :3, 3], axis=1)
-    assert np.all((distance >= 0.3) & (distance <= 1.5))
-    to_camera = -T[:, :3, 3] / distance[:, None]
-    facing = np.degrees(np.arccos(np.clip(np.einsum("ni,ni->n", T[:, :3, 2], to_camera), -1, 1)))
-    assert np.all(facing <= 60.0 + 1e-9)
+    _assert_in_view(robot, q, (35.0, 25.0), (0.3, 1.5), 60.0)
     assert "in view of head_camera_optical_frame" in planned.csv_text()
     free = planned.collision
     assert free is not None and all(not hits for hits in free.collisions(q))
@@ -199,3 +219,70 @@ def test_an_observer_on_a_joint_axis_needs_an_estimated_frame() -> None:
     sim = simulate_measurements(on_axis, SimulateOptions(random=30, test=0, seed=6))
     with pytest.raises(UrdfError, match="child of joint 'head_tilt_joint'"):
         fit_observer(on_axis, sim.data)
+
+
+def test_plan_aims_the_head_at_the_target(robot) -> None:
+    """A narrow view (20 x 15 deg) that fewer than 1 % of random configurations meet: the
+    candidates aim the head's pan and tilt at the target, so the plan has its poses in
+    view (checked with yourdfpy), and too far a range says so, not 'free of collisions'."""
+    from urdfcal.design.aim import aimed_configs
+    from urdfcal.design.view import FieldOfView
+    from urdfcal.planning import PlanOptions, plan_poses
+    from urdfcal.simulate.truth import random_configs
+
+    view = FieldOfView((20.0, 15.0), (0.3, 1.5))
+    chain, rng = robot.chain, np.random.default_rng(7)
+    random_yield = view.sees(chain.fk(random_configs(chain, 3000, rng))).mean()
+    aimed_yield = view.sees(chain.fk(aimed_configs(chain, view, 3000, rng, 0.05))).mean()
+    assert random_yield < 0.01 < 0.05 < aimed_yield
+    options = PlanOptions(random=10, candidates=120, fov_deg=view.fov_deg, range_m=view.range_m)
+    planned = plan_poses(robot, options)
+    _assert_in_view(robot, planned.plan.q, (10.0, 7.5), (0.3, 1.5), 60.0)
+    assert "with head_tilt_joint, head_pan_joint aimed at target_link" in planned.csv_text()
+    with pytest.raises(IdentificationError, match="in view of head_camera_optical_frame") as err:
+        plan_poses(robot, replace(options, range_m=(3.0, 4.0)))
+    assert "free of collisions" not in str(err.value)
+
+
+def test_a_target_never_seen_is_named(tmp_path: Path, capsys) -> None:
+    """Of several x_<id> targets, one the head camera never sees in a train row: one line
+    naming it, exit 2 and no output; --allow-unidentifiable leaves it out, as one chain does."""
+    import csv
+
+    data, out = tmp_path / "targets.csv", tmp_path / "out.urdf"
+    chain = ["--observer", CAMERA, "--tip", TARGET]
+    simulate = ["simulate", str(URDF), *chain, "-o", str(data), "--random", "30", "--test", "4"]
+    assert main([*simulate, "--targets", "3", "--seed", "8"]) == 0
+    lines = data.read_text().splitlines()
+    comments = [line for line in lines if line.startswith("#")]
+    rows = list(csv.DictReader(line for line in lines if not line.startswith("#")))
+    for row in rows:
+        if row["split"] == "train":
+            row.update(x_2="", y_2="", z_2="")
+    with data.open("w", newline="") as f:
+        f.write("".join(line + "\n" for line in comments))
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    capsys.readouterr()
+    assert main(["fit", str(URDF), str(data), *chain, "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "target(s) 2 never seen by 'head_camera_optical_frame'" in err, err
+    assert len(err.strip().splitlines()) == 1 and not out.exists()
+    fit = ["fit", str(URDF), str(data), *chain, "-o", str(out), "--allow-unidentifiable"]
+    assert main(fit) == 0
+    assert "target(s) 2 never seen in a train row: left out" in capsys.readouterr().err
+
+
+def test_rows_in_another_frame_are_warned_of_in_the_observers_words(robot) -> None:
+    """Rows measured 0.3 m off the camera's frame: the camera's mount joint takes it, and
+    the warning says to check the observer's frame (not --world-T-base, refused here)."""
+    sim = simulate_measurements(robot, SimulateOptions(random=30, test=0, seed=9))
+    shifted = np.eye(4)
+    shifted[:3, 3] = [0.3, 0.0, 0.0]
+    data = replace(sim.data, poses=shifted @ sim.data.poses)
+    cal = fit_observer(robot, data)
+    said = [w for w in cal.warnings if "head_camera_optical_joint's origin moves" in w]
+    assert len(said) == 1 and "in head_camera_optical_frame's own frame" in said[0]
+    assert not any("--world-T-base" in w for w in (*cal.warnings, *cal.report["data"]["warnings"]))
+    assert said[0] in cal.report["data"]["warnings"]
