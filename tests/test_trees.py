@@ -24,6 +24,7 @@ from urdfcal.errors import IdentificationError, MeasurementError, UrdfError
 from urdfcal.identify.prior import Prior
 from urdfcal.robot.tree import load_tree
 from urdfcal.simulate.tree_simulation import reload_tree
+from urdfcal.simulate.truth import random_configs
 
 URDF = FIXTURES / "dual_arm.urdf"
 TIPS = ("left_tool", "right_tool")
@@ -316,3 +317,43 @@ def test_units_of_the_written_csv_round_trip(tmp_path):
     assert np.max(np.abs(read.data.q - plain.data.q)) < 1e-12
     assert np.max(np.abs(read.data.poses - plain.data.poses)) < 1e-12
     assert main([*argv, "--force", "--mount-mm", "50"]) == 2
+
+
+def _held_out_mm(cal, sim, seed: int = 9) -> float:
+    """Mean held-out 3-D tip position error (mm) over both tips, in the measurement frame,
+    at 100 random configurations of each chain."""
+    rng, errors = np.random.default_rng(seed), []
+    for k, (model, chain) in enumerate(zip(cal.fit.models, _tree().chains, strict=True)):
+        q = random_configs(chain, 100, rng)
+        errors.append(
+            np.linalg.norm(model.fk(q)[:, :3, 3] - sim.truth.world_T_tip(k, q)[:, :3, 3], axis=1)
+        )
+    return float(np.mean(np.concatenate(errors)) * 1000.0)
+
+
+def test_model_auto_chooses_the_evidence_prior_on_few_noisy_points():
+    """40 positions with 1.5 mm noise, split between the tips: the evidence of the stacked
+    problem asks for a prior (as a single chain's would), which generalises better than the
+    complete set; plentiful noise-free rows drop it (the noise-free tests above)."""
+    tree = _tree()
+    sim = simulate_tree(
+        tree, rows=40, test=0, seed=1, noise_mm=1.5, position_only=True, offset_mm=0.5, tilt_deg=0.1
+    )
+    auto, full = fit_tree(tree, sim.measured), fit_tree(tree, sim.measured, model="full")
+    selection = auto.report["selection"]
+    assert selection["model"] == "auto" and selection["mean_shrinkage"] >= 0.1
+    assert selection["decision"].startswith("few data for the complete set")
+    assert auto.report["prior"] == selection["prior"] and selection["prior"]["length_mm"] > 0
+    assert auto.fit.prior is not None and full.fit.prior is None
+    assert full.report["selection"] == {"model": "full", "decision": "the complete minimal set"}
+    assert _held_out_mm(auto, sim) < 0.8 * _held_out_mm(full, sim)
+    with pytest.raises(IdentificationError, match="--model offsets is not available"):
+        fit_tree(tree, sim.measured, model="offsets")
+
+
+def test_model_auto_drops_the_prior_with_plentiful_rows():
+    tree = _tree()
+    sim = simulate_tree(tree, rows=70, test=0, seed=3)
+    selection = fit_tree(tree, sim.measured).report["selection"]
+    assert selection["decision"].startswith("the data determine every link parameter")
+    assert selection["mean_shrinkage"] < 0.1 and "prior" not in selection

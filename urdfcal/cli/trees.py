@@ -20,7 +20,6 @@ from urdfcal.robot.packages import package_map
 _FIT_UNSUPPORTED = (
     ("method", "auto"),
     ("measured_frame", "tip"),
-    ("model", "auto"),
     ("free", []),
     ("fix", []),
     ("compliance", "auto"),
@@ -120,6 +119,7 @@ def run_fit(args: argparse.Namespace) -> int:
         sigma_mm=sigma_mm,
         sigma_deg=args.sigma_deg,
         prior=api.FitOptions(prior_mm=args.prior_mm, prior_deg=args.prior_deg).prior(),
+        model=args.model,
         source=args.urdf,
     )
     written = cal.write(

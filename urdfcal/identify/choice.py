@@ -14,7 +14,7 @@ from urdfcal.identify.least_squares import LARGE_PROBLEM
 from urdfcal.identify.parameters import blocks_for, candidate_names, zero_offset_name
 from urdfcal.identify.prior import Prior
 from urdfcal.identify.register import Registered
-from urdfcal.identify.selection import evidence_prior
+from urdfcal.identify.selection import EvidencePrior, evidence_prior
 from urdfcal.identify.settings import FitSettings
 from urdfcal.model.cpc import CpcModel
 
@@ -78,8 +78,14 @@ def _evidence(registered: Registered, train, selection: dict) -> Prior | None:
     """The evidence-optimal prior (None: the data determine every link parameter); its
     figures go into ``selection``."""
     chosen = evidence_prior(registered.guess, train, registered.guess_targets)
+    selection.update(evidence_entry(chosen))
+    return chosen.prior
+
+
+def evidence_entry(chosen: EvidencePrior) -> dict:
+    """The report's selection figures of the evidence-optimal prior ``chosen``."""
     prior = chosen.prior
-    selection.update(
+    return dict(
         criterion="evidence (marginal likelihood of the linearised problem)",
         log_evidence=float(chosen.log_evidence),
         prior_std_mm=1000.0 * chosen.stds.get("length", float("nan")),
@@ -92,7 +98,6 @@ def _evidence(registered: Registered, train, selection: dict) -> Prior | None:
             "evidence-optimal strengths"
         ),
     )
-    return prior
 
 
 def _plentiful(model: CpcModel, train) -> bool:

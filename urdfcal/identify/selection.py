@@ -29,7 +29,7 @@ from urdfcal.identify.parameters import Layout, blocks_for, fixed_tip_origin, ta
 from urdfcal.identify.prior import Prior, prior_kinds
 from urdfcal.model.cpc import CpcModel
 
-__all__ = ["BIC_MARGIN", "EvidencePrior", "bic", "evidence_prior", "screen_bic"]
+__all__ = ["BIC_MARGIN", "EvidencePrior", "bic", "evidence_of", "evidence_prior", "screen_bic"]
 
 #: Mean shrinkage of the link parameters below which the prior is dropped (fraction).
 NEGLIGIBLE_SHRINKAGE = 0.1
@@ -60,10 +60,18 @@ def evidence_prior(model: CpcModel, data, targets: np.ndarray | None) -> Evidenc
     sigma0 = np.full(len(Observations.from_data(data).groups()), 1e-3)
     obs, layout, z, J = _linearised(model, data, targets, "all", sigma0)
     kinds = prior_kinds(layout.blocks, model) + [None] * (layout.size - layout.n_xi)
+    return evidence_of(z, J, obs.groups(), kinds)
+
+
+def evidence_of(
+    z: np.ndarray, J: np.ndarray, groups: list[slice], kinds: list[str | None]
+) -> EvidencePrior:
+    """:func:`evidence_prior` of any linearised problem: residuals ``z`` (m,) and Jacobian
+    ``J`` (m, P) whitened by 1e-3 (m, rad) per noise group (``groups``, slices of z) at
+    the start, ``kinds[p]`` the prior kind of parameter p (None: no prior, e.g. the base)."""
     names = sorted({k for k in kinds if k is not None})
     columns = {k: np.array([c == k for c in kinds]) for k in names}
     prior_cols = np.array([k is not None for k in kinds])
-    groups = obs.groups()
     y = -z
     P = J.shape[1]
     # parameter units: 1 mm and 1 mrad start; J is per m / rad, so the prior starts at 1e-3

@@ -116,14 +116,16 @@ def fit_tree(
     sigma_mm: float | None = None,
     sigma_deg: float | None = None,
     prior: Prior | None = None,
+    model: str = "auto",
     source: str = "",
 ) -> TreeCalibrated:
     """Fit every tip's train rows in one least squares, write the corrected URDF bytes
     (checked by FK on every chain at all rows) and the report; nothing is written to disk.
     A known ``world_T_base`` (4, 4; "identity" data) is kept and joint 1's origin is then
     calibrated; ``prior``: a Gaussian prior on the link parameters (``--prior-mm``,
-    ``--prior-deg``). Raises :class:`IdentificationError` naming what the rows cannot tell
-    apart.
+    ``--prior-deg``); ``model``: "auto" (the evidence's prior when the rows ask for one)
+    or "full" (``--model``). Raises :class:`IdentificationError` naming what the rows
+    cannot tell apart.
     """
     train = [measured.of_tip(tree, k) for k in range(len(tree.tips))]
     warnings = list(measured.data.warnings)
@@ -132,7 +134,13 @@ def fit_tree(
         warnings.append("--sigma-deg is not used: position data have no orientation")
         sigma_deg = None
     fit = _fit_tree(
-        tree, train, world_T_base=world_T_base, sigma_mm=sigma_mm, sigma_deg=sigma_deg, prior=prior
+        tree,
+        train,
+        world_T_base=world_T_base,
+        sigma_mm=sigma_mm,
+        sigma_deg=sigma_deg,
+        prior=prior,
+        model=model,
     )
     every = [measured.of_tip(tree, k, None) for k in range(len(tree.tips))]
     export = export_tree(
@@ -142,14 +150,8 @@ def fit_tree(
     report = tree_report(tree, fit, export, train, test, source or str(tree.document.path))
     report["inputs"]["data"] = measured.data.path
     report["data"] = {"warnings": list(warnings)}
-    report["prior"] = None
-    if prior is not None and prior.active:
-        report["prior"] = {"length_mm": _scaled(prior.length_m, 1000.0)}
-        report["prior"]["angle_deg"] = _scaled(prior.angle_rad, float(np.degrees(1.0)))
+    report["selection"] = fit.selection
+    report["prior"] = fit.selection.get("prior")
     return TreeCalibrated(
         tree, source or str(tree.document.path), fit, export, report, tuple(warnings)
     )
-
-
-def _scaled(value: float | None, factor: float) -> float | None:
-    return None if value is None else float(value * factor)

@@ -14,7 +14,7 @@ whitened Jacobian (with the prior's rows) at the solution.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -27,6 +27,7 @@ from urdfcal.identify.parameters import rotvecs
 from urdfcal.identify.prior import Prior
 from urdfcal.identify.registration import base_from_tip_points, base_from_tip_poses
 from urdfcal.identify.tree_layout import TreeLayout, tree_models
+from urdfcal.identify.tree_selection import TREE_MODELS, choose_tree_prior
 from urdfcal.model.cpc import CpcModel
 from urdfcal.robot.tree import Tree
 from urdfcal.threads import one_thread
@@ -52,7 +53,9 @@ class TreeFit:
     parameters, ``theta`` their values (rad, m) relative to the registered nominal model,
     ``std`` (P,) and ``covariance`` (P, P) with the stds ``sigma`` (m, then rad)
     (``sigma_estimated``); ``residuals[k]`` (N_k, 3 or 6): chain k's rows, model minus
-    measurement (m, then rad); ``rank``, ``condition`` of the column-scaled Jacobian."""
+    measurement (m, then rad); ``rank``, ``condition`` of the column-scaled Jacobian;
+    ``selection``: the model chosen (the report's entry, :mod:`~urdfcal.identify
+    .tree_selection`) and ``prior`` the prior fitted with (None: none)."""
 
     tips: tuple[str, ...]
     models: tuple[CpcModel, ...]
@@ -68,6 +71,8 @@ class TreeFit:
     condition: float
     rounds: int
     converged: bool
+    selection: dict = field(default_factory=dict)
+    prior: Prior | None = None
 
 
 def register_base(tree: Tree, data: list) -> np.ndarray:
@@ -90,12 +95,20 @@ def fit_tree(
     sigma_mm: float | None = None,
     sigma_deg: float | None = None,
     prior: Prior | None = None,
+    model: str = "auto",
 ) -> TreeFit:
     """Fit every joint of the tree to ``data[k]``, chain k's rows (pose or plain tip
     position :class:`~urdfcal.data.measurements.Measurements`, q in chain k's joint order).
     A known ``world_T_base`` (4, 4) is the start's; otherwise it is registered; ``prior``:
-    a Gaussian prior on the link parameters' departures from nominal. Raises
-    :class:`IdentificationError` naming the combinations the data cannot tell apart."""
+    a Gaussian prior on the link parameters' departures from nominal; ``model``: "auto"
+    (without ``prior``, the evidence's prior or none) or "full" (the complete set). Raises
+    :class:`IdentificationError` naming the combinations the rows cannot tell apart (the
+    rows alone, unless a prior is given by hand)."""
+    if model not in TREE_MODELS:
+        raise IdentificationError(
+            f"--model {model} is not available with several --tip links; "
+            f"use one of {', '.join(TREE_MODELS)}"
+        )
     pose = data[0].poses is not None
     base = register_base(tree, data) if world_T_base is None else world_T_base
     layout = TreeLayout.of(tree, tree_models(tree, base), pose)
@@ -114,10 +127,14 @@ def fit_tree(
         raise IdentificationError(
             f"{count} residuals for {layout.size} parameters: measure more rows of every tip"
         )
-    root = None if prior is None or not prior.active else layout.prior_root(prior)
-    problem = _Problem(layout, observations, root)
     with one_thread():
-        return _fit(tree, problem, data, sigma, estimate, names, base)
+        if prior is None or not prior.active:  # the rows alone must determine the tree
+            _check_rank(tree, _Problem(layout, observations, None), sigma, data)
+        prior, selection = choose_tree_prior(layout, observations, model, prior)
+        root = None if prior is None else layout.prior_root(prior)
+        problem = _Problem(layout, observations, root)
+        fit = _fit(tree, problem, data, sigma, estimate, names, base)
+    return replace(fit, selection=selection, prior=prior)
 
 
 @dataclass(frozen=True)
@@ -149,7 +166,8 @@ def _fit(tree, problem: _Problem, data, sigma, estimate, names, base) -> TreeFit
     """:func:`fit_tree` from the registered start: fit, re-estimate the stds, repeat."""
     layout, observations = problem.layout, problem.observations
     theta = np.zeros(layout.size)
-    _check_rank(tree, problem, theta, sigma, data)
+    if problem.root is not None:
+        _check_rank(tree, problem, sigma, data)
     groups = layout.groups(observations)
     converged, rounds = False, 0
     while rounds < MAX_ROUNDS:
@@ -197,11 +215,11 @@ def _solve(problem: _Problem, theta: np.ndarray, sigma: np.ndarray) -> np.ndarra
     return theta
 
 
-def _check_rank(tree, problem: _Problem, theta, sigma, data) -> None:
+def _check_rank(tree, problem: _Problem, sigma, data) -> None:
     """Raise IdentificationError naming the parameter combinations that the rows (and the
-    prior) cannot determine (with the joints that never move)."""
+    prior) cannot determine at the start (with the joints that never move)."""
     layout = problem.layout
-    _, J = problem.evaluate(theta, sigma)
+    _, J = problem.evaluate(np.zeros(layout.size), sigma)
     ident = analyse_jacobian(J)
     if ident.rank == layout.size:
         return
