@@ -357,3 +357,46 @@ def test_model_auto_drops_the_prior_with_plentiful_rows():
     selection = fit_tree(tree, sim.measured).report["selection"]
     assert selection["decision"].startswith("the data determine every link parameter")
     assert selection["mean_shrinkage"] < 0.1 and "prior" not in selection
+
+
+def _blank_other_branches(text: str, tree) -> str:
+    """The CSV ``text`` with every row's cells of the other branches' own joints emptied."""
+    lines = text.splitlines()
+    start = next(i for i, line in enumerate(lines) if not line.startswith("#"))
+    header = lines[start].split(",")
+    out = lines[: start + 1]
+    for line in lines[start + 1 :]:
+        cells = line.split(",")
+        k = TIPS.index(cells[header.index("tip")])
+        for j, chain in enumerate(tree.chains):
+            for name in chain.names[tree.trunk :] if j != k else ():
+                cells[header.index(name)] = ""
+        out.append(",".join(cells))
+    return "\n".join(out) + "\n"
+
+
+def test_rows_may_leave_the_other_branches_joints_blank(tmp_path):
+    tree = _tree()
+    sim = simulate_tree(tree, rows=60, test=4, seed=3, noise_mm=0.0, noise_deg=0.0)
+    full, blank = tmp_path / "full.csv", tmp_path / "blank.csv"
+    full.write_text(sim.csv_text(full))
+    blank.write_text(_blank_other_branches(full.read_text(), tree))
+    assert ",,,,," in blank.read_text()
+    read = read_tree_measurements(blank, tree)
+    assert np.isnan(read.data.q).sum() == 64 * 5
+    for k in range(2):
+        assert np.array_equal(read.of_tip(tree, k, None).q, sim.measured.of_tip(tree, k, None).q)
+    cal = fit_tree(tree, read)
+    assert cal.export.text == fit_tree(tree, read_tree_measurements(full, tree)).export.text
+    position, rotation = _largest_error(tree, cal, sim.truth, np.random.default_rng(0))
+    assert position < 1e-9 and rotation < 1e-9
+    lines = blank.read_text().splitlines()
+    row = next(i for i, line in enumerate(lines) if line.endswith(",left_tool"))
+    for joint in ("left_j2", "torso_yaw"):  # its own branch's, the shared trunk's
+        cells = lines[row].split(",")
+        cells[lines[3].split(",").index(joint)] = ""
+        broken = tmp_path / f"{joint}.csv"
+        broken.write_text("\n".join([*lines[:row], ",".join(cells), *lines[row + 1 :]]) + "\n")
+        message = f"line {row + 1}, column '{joint}' is empty"  # (the trunk's: never optional)
+        with pytest.raises(MeasurementError, match=message):
+            read_tree_measurements(broken, tree)

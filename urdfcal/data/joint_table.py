@@ -64,9 +64,17 @@ def read_configurations_with_lines(
 
 
 def read_joint_table(
-    path, joints, angle_unit, length_unit, *, measurements: bool, text_columns=("split",)
+    path,
+    joints,
+    angle_unit,
+    length_unit,
+    *,
+    measurements: bool,
+    text_columns=("split",),
+    optional: frozenset[str] = frozenset(),
 ):
-    """(header, cells by column, line numbers, q (N, n) SI, split (N,), warnings) of a CSV."""
+    """(header, cells by column, line numbers, q (N, n) SI, split (N,), warnings) of a CSV;
+    empty cells of the ``optional`` joints are NaN (any other empty joint cell is an error)."""
     check_units(angle_unit, length_unit)
     warnings: list[str] = []
     # the lines are taken a chunk at a time: a list of all lines takes GBs for a large file
@@ -110,7 +118,9 @@ def read_joint_table(
     for k, joint in enumerate(joints):
         revolute = joint.type in REVOLUTE
         unit = angle_unit if revolute else length_unit
-        values = parse_numbers(path, joint.name, cells[joint.name], lines)
+        values = parse_numbers(
+            path, joint.name, cells[joint.name], lines, allow_empty=joint.name in optional
+        )
         q[:, k] = to_si(values, unit)
         check_limits(path, joint, q[:, k], lines, unit, revolute, warnings)
         bound = (MAX_READING_ANGLE, "rad") if revolute else (MAX_READING_LENGTH, "m")

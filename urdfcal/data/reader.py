@@ -70,12 +70,14 @@ def read_measurements(
     length_unit: str = "m",
     group_column: str | None = None,
     pose_of: str = "tip-in-world",
+    optional_joints: frozenset[str] = frozenset(),
 ) -> tuple[Measurements, list[str]]:
     """Read and validate a measurements CSV (format: see the module docstring).
 
     ``joints`` are the chain's actuated joints in chain order; ``group_column`` names a
     column whose values group the rows for per-group residuals; ``pose_of`` (one of
-    :data:`POSE_OF`) says what the pose columns hold (world-in-tip poses are inverted).
+    :data:`POSE_OF`) says what the pose columns hold (world-in-tip poses are inverted);
+    empty cells of the ``optional_joints`` are NaN in q (several tips: another chain's own).
     Returns the data in SI units and one-line warnings for the CLI to print. Raises
     :class:`MeasurementError` with a one-line message naming the file, line and column of
     the first problem.
@@ -86,7 +88,13 @@ def read_measurements(
     if pose_of not in POSE_OF:
         raise ValueError(f"pose_of {pose_of!r} is not one of {', '.join(POSE_OF)}")
     table = read_joint_table(
-        path, joints, angle_unit, length_unit, measurements=True, text_columns=text_columns
+        path,
+        joints,
+        angle_unit,
+        length_unit,
+        measurements=True,
+        text_columns=text_columns,
+        optional=optional_joints,
     )
     header, cells, lines, q, split, warnings = table
     if "u" in header and "v" in header:  # board corners in pixels: urdfcal.data.corners

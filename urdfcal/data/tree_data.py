@@ -1,9 +1,11 @@
 """The measurements CSV of several tips (``--tip A --tip B``).
 
-The file has one column per actuated joint of every chain of the tree (every row gives all
-of them), the measurement columns of a single chain (full poses, or the plain ``x, y, z`` of
-the tip, in the measurement frame), and a ``tip`` column naming the tip link the row
-measures. Units as :func:`urdfcal.data.measurements.read_measurements` reads them.
+The file has one column per actuated joint of every chain of the tree, the measurement
+columns of a single chain (full poses, or the plain ``x, y, z`` of the tip, in the
+measurement frame), and a ``tip`` column naming the tip link the row measures. A row gives
+the joints of its tip's chain (the shared trunk's and its branch's own); the cells of the
+other branches' own joints may be empty (NaN in ``q``). Units as
+:func:`urdfcal.data.measurements.read_measurements` reads them.
 """
 
 from __future__ import annotations
@@ -60,6 +62,7 @@ def read_tree_measurements(
             angle_unit=angle_unit,
             length_unit=length_unit,
             group_column=TIP_COLUMN,
+            optional_joints=frozenset(tree.joint_names[tree.trunk :]),
         )
     except MeasurementError as err:
         if "for --group-column" not in str(err):
@@ -82,6 +85,7 @@ def read_tree_measurements(
             f"({', '.join(tree.tips)})"
         )
     tip = np.array([tree.tips.index(name) for name in names], dtype=int)
+    _check_own_joints(os.fspath(path), tree, data, tip)
     for k, name in enumerate(tree.tips):
         if not np.any((tip == k) & (data.split == "train")):
             own = ", ".join(tree.chains[k].names[tree.trunk :])
@@ -90,3 +94,18 @@ def read_tree_measurements(
                 f"cannot be identified; measure it, or leave --tip {name} out"
             )
     return TreeData(replace(data, warnings=tuple(warnings)), tip)
+
+
+def _check_own_joints(path: str, tree: Tree, data: Measurements, tip: np.ndarray) -> None:
+    """Raise MeasurementError at the first row that leaves a joint of its tip's chain
+    empty (the other branches' own joints may be)."""
+    for k, name in enumerate(tree.tips):
+        columns = tree.columns(k)
+        blank = (tip == k)[:, None] & np.isnan(data.q[:, columns])
+        if blank.any():
+            row, column = np.argwhere(blank)[0]
+            joint = tree.joint_names[columns[column]]
+            raise MeasurementError(
+                f"{path}: line {data.lines[row]}, column {joint!r} is empty; a row of tip "
+                f"'{name}' gives every joint of its chain ({', '.join(tree.chains[k].names)})"
+            )

@@ -112,7 +112,8 @@ def check_limits(
     revolute: bool,
     warnings: list[str],
 ) -> None:
-    """Error if ``values`` (rad or m) leave the joint limits by far, warn if slightly."""
+    """Error if ``values`` (rad or m; NaN for an empty cell) leave the joint limits by far,
+    warn if slightly."""
     lower = -np.inf if joint.lower is None else joint.lower
     upper = np.inf if joint.upper is None else joint.upper
     if np.isinf(lower) and np.isinf(upper):
@@ -125,7 +126,7 @@ def check_limits(
     far = excess > margin
     if far.any():
         k = int(np.argmax(far))
-        largest = np.max(np.abs(values))
+        largest = np.nanmax(np.abs(values))
         bound = max(abs(b) for b in (lower, upper) if np.isfinite(b))
         hint = ""
         if revolute and unit == "rad" and 2 * np.pi < largest <= 400:
@@ -145,7 +146,7 @@ def check_limits(
         )
     outside = excess > 0
     if outside.any():
-        by = from_si(np.array([np.max(excess)]), unit)[0]
+        by = from_si(np.array([np.nanmax(excess)]), unit)[0]
         warnings.append(
             f"{path}: joint {joint.name!r} is slightly outside its limits {limits} on "
             f"{np.count_nonzero(outside)} row(s) (by up to {by:.3g} {unit}, first at line "
