@@ -247,8 +247,12 @@ def test_rows_of_another_tip_and_bad_trees_are_refused(tmp_path):
 def test_several_tips_are_refused_where_not_supported(tmp_path, capsys):
     data = _write(tmp_path, "--random", "20", "--test", "0")
     tips = ["--tip", TIPS[0], "--tip", TIPS[1]]
-    assert main(["fit", str(URDF), str(data), *tips, "--free", "left_j1.x"]) == 2
-    assert "--free is not available with several --tip" in capsys.readouterr().err
+    assert main(["fit", str(URDF), str(data), *tips, "--compliance", "on"]) == 2
+    assert "--compliance is not available with several --tip" in capsys.readouterr().err
+    assert main(["fit", str(URDF), str(data), *tips, "--fix", "left_j1.q"]) == 2
+    assert "unknown parameter 'left_j1.q' for --free/--fix" in capsys.readouterr().err
+    assert main(["fit", str(URDF), str(data), *tips, "--model", "offsets"]) == 2
+    assert "--model offsets is not available with several --tip" in capsys.readouterr().err
     assert main(["plan", str(URDF), *tips, "-o", str(tmp_path / "p.csv")]) == 2
     assert "only fit, simulate and check take several" in capsys.readouterr().err
 
@@ -400,3 +404,23 @@ def test_rows_may_leave_the_other_branches_joints_blank(tmp_path):
         message = f"line {row + 1}, column '{joint}' is empty"  # (the trunk's: never optional)
         with pytest.raises(MeasurementError, match=message):
             read_tree_measurements(broken, tree)
+
+
+def test_free_and_fix_by_tree_name():
+    """--fix holds a parameter nominal (the truth moved it: residuals remain); freeing one
+    of a pair the rows confuse and fixing the other recovers the same FK exactly."""
+    tree = _tree()
+    sim = simulate_tree(tree, rows=60, test=0, seed=3, noise_mm=0.0, noise_deg=0.0)
+    fixed = fit_tree(tree, sim.measured, fix=("left_j3.x", "torso_yaw@right_tool.rot_z"))
+    assert len(fixed.fit.names) == 56 and "left_j3.x" not in fixed.fit.names
+    assert fixed.report["selection"]["fix"] == ["left_j3.x", "torso_yaw@right_tool.rot_z"]
+    assert "mean_shrinkage" not in fixed.report["selection"]  # no evidence: set by hand
+    assert fixed.report["tips"]["left_tool"]["train"]["position_rms_mm"] > 0.1
+    with pytest.raises(IdentificationError, match=r"left_j1\.y, left_j3\.z: only one"):
+        fit_tree(tree, sim.measured, free=("left_j3.z",))
+    swapped = fit_tree(tree, sim.measured, free=("left_j3.z",), fix=("left_j1.y",))
+    assert "left_j3.z" in swapped.fit.names and "left_j1.y" not in swapped.fit.names
+    position, rotation = _largest_error(tree, swapped, sim.truth, np.random.default_rng(0))
+    assert position < 1e-9 and rotation < 1e-9
+    with pytest.raises(IdentificationError, match="did you mean left_j3.z"):
+        fit_tree(tree, sim.measured, fix=("left_j3.zz",))

@@ -20,8 +20,6 @@ from urdfcal.robot.packages import package_map
 _FIT_UNSUPPORTED = (
     ("method", "auto"),
     ("measured_frame", "tip"),
-    ("free", []),
-    ("fix", []),
     ("compliance", "auto"),
     ("drop_outliers", False),
     ("holdout", None),
@@ -120,6 +118,8 @@ def run_fit(args: argparse.Namespace) -> int:
         sigma_deg=args.sigma_deg,
         prior=api.FitOptions(prior_mm=args.prior_mm, prior_deg=args.prior_deg).prior(),
         model=args.model,
+        free=tuple(args.free),
+        fix=tuple(args.fix),
         source=args.urdf,
     )
     written = cal.write(

@@ -117,6 +117,8 @@ def fit_tree(
     sigma_deg: float | None = None,
     prior: Prior | None = None,
     model: str = "auto",
+    free: tuple[str, ...] = (),
+    fix: tuple[str, ...] = (),
     source: str = "",
 ) -> TreeCalibrated:
     """Fit every tip's train rows in one least squares, write the corrected URDF bytes
@@ -124,7 +126,8 @@ def fit_tree(
     A known ``world_T_base`` (4, 4; "identity" data) is kept and joint 1's origin is then
     calibrated; ``prior``: a Gaussian prior on the link parameters (``--prior-mm``,
     ``--prior-deg``); ``model``: "auto" (the evidence's prior when the rows ask for one)
-    or "full" (``--model``). Raises :class:`IdentificationError` naming what the rows
+    or "full" (``--model``); ``free``/``fix``: parameter names (the report's) freed or held
+    nominal (``--free``/``--fix``). Raises :class:`IdentificationError` naming what the rows
     cannot tell apart.
     """
     train = [measured.of_tip(tree, k) for k in range(len(tree.tips))]
@@ -141,6 +144,8 @@ def fit_tree(
         sigma_deg=sigma_deg,
         prior=prior,
         model=model,
+        free=tuple(free),
+        fix=tuple(fix),
     )
     every = [measured.of_tip(tree, k, None) for k in range(len(tree.tips))]
     export = export_tree(

@@ -96,12 +96,15 @@ def fit_tree(
     sigma_deg: float | None = None,
     prior: Prior | None = None,
     model: str = "auto",
+    free: tuple[str, ...] = (),
+    fix: tuple[str, ...] = (),
 ) -> TreeFit:
     """Fit every joint of the tree to ``data[k]``, chain k's rows (pose or plain tip
     position :class:`~urdfcal.data.measurements.Measurements`, q in chain k's joint order).
     A known ``world_T_base`` (4, 4) is the start's; otherwise it is registered; ``prior``:
     a Gaussian prior on the link parameters' departures from nominal; ``model``: "auto"
-    (without ``prior``, the evidence's prior or none) or "full" (the complete set). Raises
+    (without ``prior``, the evidence's prior or none) or "full" (the complete set);
+    ``free``/``fix``: tree parameter names freed or held nominal (then no evidence). Raises
     :class:`IdentificationError` naming the combinations the rows cannot tell apart (the
     rows alone, unless a prior is given by hand)."""
     if model not in TREE_MODELS:
@@ -111,7 +114,7 @@ def fit_tree(
         )
     pose = data[0].poses is not None
     base = register_base(tree, data) if world_T_base is None else world_T_base
-    layout = TreeLayout.of(tree, tree_models(tree, base), pose)
+    layout = TreeLayout.of(tree, tree_models(tree, base), pose, frozenset(free), frozenset(fix))
     observations = [Observations.from_data(d) for d in data]
     names = noise_group_names(observations[0])
     given = [sigma_mm, sigma_deg] if pose else [sigma_mm]
@@ -130,7 +133,7 @@ def fit_tree(
     with one_thread():
         if prior is None or not prior.active:  # the rows alone must determine the tree
             _check_rank(tree, _Problem(layout, observations, None), sigma, data)
-        prior, selection = choose_tree_prior(layout, observations, model, prior)
+        prior, selection = choose_tree_prior(layout, observations, model, prior, (free, fix))
         root = None if prior is None else layout.prior_root(prior)
         problem = _Problem(layout, observations, root)
         fit = _fit(tree, problem, data, sigma, estimate, names, base)

@@ -31,6 +31,7 @@ from urdfcal.identify.parameters import (
     target_basis,
 )
 from urdfcal.identify.prior import Prior
+from urdfcal.identify.tree_free import check_names, edit_blocks, known_names
 from urdfcal.model.cpc import CpcModel
 from urdfcal.robot.tree import Tree
 
@@ -63,11 +64,19 @@ def tree_models(tree: Tree, world_T_base: np.ndarray | None = None) -> list[CpcM
     return out
 
 
-def tree_blocks(tree: Tree, model: CpcModel, k: int, pose: bool) -> tuple[Block, ...]:
+def tree_blocks(
+    tree: Tree,
+    model: CpcModel,
+    k: int,
+    pose: bool,
+    free: frozenset[str] = frozenset(),
+    fix: frozenset[str] = frozenset(),
+) -> tuple[Block, ...]:
     """Chain k's parameter blocks, named once over the tree: the base and trunk links
     keep their single-chain names; branch k's mount Vm (named ``<trunk joint m>@<tip>``)
     is free in all six directions after the first branch; without a trunk the base is
-    ``base@<tip>``."""
+    ``base@<tip>``. ``free``/``fix``: tree names freed or held (:mod:`~urdfcal.identify
+    .tree_free`)."""
     m, tip = tree.trunk, tree.tips[k]
     out = []
     for block in blocks_for(model, pose, "all"):
@@ -77,6 +86,8 @@ def tree_blocks(tree: Tree, model: CpcModel, k: int, pose: bool) -> tuple[Block,
             directions = block.directions if k == 0 else tuple(range(6))
             block = replace(block, name=f"{block.name}@{tip}", directions=directions)
         out.append(block)
+    if free or fix:
+        return edit_blocks(tuple(out), model, pose, m, tip, free, fix)
     return tuple(out)
 
 
@@ -105,13 +116,27 @@ class TreeLayout:
         return len(self.names)
 
     @classmethod
-    def of(cls, tree: Tree, models: list[CpcModel], pose: bool) -> TreeLayout:
+    def of(
+        cls,
+        tree: Tree,
+        models: list[CpcModel],
+        pose: bool,
+        free: frozenset[str] = frozenset(),
+        fix: frozenset[str] = frozenset(),
+    ) -> TreeLayout:
         """The layout around ``models`` (:func:`tree_models`, possibly registered) for
-        full poses (``pose``) or plain tip positions."""
+        full poses (``pose``) or plain tip positions, with the ``free`` names freed and the
+        ``fix`` names held nominal (an unknown name: IdentificationError)."""
+        if free or fix:
+            known = set()
+            for k, model in enumerate(models):
+                blocks = tree_blocks(tree, model, k, pose)
+                known |= known_names(blocks, model, pose, tree.trunk, tree.tips[k])
+            check_names(known, free, fix)
         names: list[str] = []
         layouts, columns = [], []
         for k, model in enumerate(models):
-            blocks = tree_blocks(tree, model, k, pose)
+            blocks = tree_blocks(tree, model, k, pose, free, fix)
             layout = _chain_layout(model, blocks, not pose)
             own = [name for block in blocks for name in block.names]
             own += [f"{tree.tips[k]}.free_{i + 1}" for i in range(layout.n_target_moves)]

@@ -40,14 +40,23 @@ def tree_kinds(layout: TreeLayout) -> list[str | None]:
 
 
 def choose_tree_prior(
-    layout: TreeLayout, observations: list[Observations], model: str, prior: Prior | None
+    layout: TreeLayout,
+    observations: list[Observations],
+    model: str,
+    prior: Prior | None,
+    by_hand: tuple[tuple[str, ...], tuple[str, ...]] = ((), ()),
 ) -> tuple[Prior | None, dict]:
     """The prior of a tree fit and the report's ``selection`` entry: ``prior`` when one is
-    given, none for ``model="full"``, else the evidence's (see the module docstring)."""
+    given, none for ``model="full"`` or names freed / fixed ``by_hand`` (--free, --fix),
+    else the evidence's (see the module docstring)."""
     entry: dict = {"model": model, "decision": "the complete minimal set"}
+    free, fix = by_hand
+    if free or fix:
+        entry.update(free=list(free), fix=list(fix))
+        entry["decision"] += f", with {len(free)} parameter(s) freed and {len(fix)} fixed by hand"
     if prior is not None and prior.active:
         entry["decision"] = "prior set by hand"
-    elif model == "auto":
+    elif model == "auto" and not (free or fix):
         rows = sum(len(obs.q) for obs in observations)
         residuals = sum(obs.n_residuals for obs in observations)
         if rows > SELECTION_ROWS or residuals * layout.size > LARGE_PROBLEM:
