@@ -424,3 +424,29 @@ def test_free_and_fix_by_tree_name():
     assert position < 1e-9 and rotation < 1e-9
     with pytest.raises(IdentificationError, match="did you mean left_j3.z"):
         fit_tree(tree, sim.measured, fix=("left_j3.zz",))
+
+
+def test_holdout_moves_a_fraction_of_each_tips_train_rows(tmp_path):
+    tree = _tree()
+    sim = simulate_tree(tree, rows=60, test=4, seed=3, noise_mm=0.0, noise_deg=0.0)
+    cal = fit_tree(tree, sim.measured, holdout=0.2, seed=1)
+    for tip in TIPS:  # 30 train rows per tip: 6 held out, with the 2 test rows
+        assert cal.report["tips"][tip]["train"]["rows"] == 24
+        assert cal.report["tips"][tip]["test"]["rows"] == 8
+        assert cal.report["tips"][tip]["test"]["position_max_mm"] < 1e-6
+    lines = cal.report["data"]["holdout_lines"]
+    assert len(lines) == 16 and lines == sorted(lines)
+    again = fit_tree(tree, sim.measured, holdout=0.2, seed=1).report["data"]["holdout_lines"]
+    assert (
+        again
+        == lines
+        != fit_tree(tree, sim.measured, holdout=0.2, seed=2).report["data"]["holdout_lines"]
+    )
+    with pytest.raises(MeasurementError, match="leaves tip 'left_tool' no train row"):
+        fit_tree(tree, sim.measured, holdout=0.99)
+    data = _write(tmp_path, "--random", "40", "--test", "0")
+    argv = ["fit", str(URDF), str(data), "--tip", TIPS[0], "--tip", TIPS[1], "--quiet"]
+    report = tmp_path / "r.json"
+    out = ["-o", str(tmp_path / "c.urdf"), "--report", str(report)]
+    assert main([*argv, *out, "--holdout", "0.25", "--seed", "3"]) == 0
+    assert len(json.loads(report.read_text())["data"]["holdout_lines"]) == 10

@@ -34,6 +34,7 @@ from urdfcal.calibrated import (  # the result of fit, re-exported
     default_output,
 )
 from urdfcal.data.columns import check_column_names
+from urdfcal.data.holdout import hold_out_split
 from urdfcal.data.measurements import Measurements
 from urdfcal.data.reader import read_measurements as _read_csv
 from urdfcal.errors import MeasurementError, UrdfError
@@ -481,9 +482,4 @@ def _verify(exported: Export, robot: Robot, q: np.ndarray) -> tuple[float, float
 
 def _hold_out(data: Measurements, fraction: float, seed: int) -> Measurements:
     """Move a seeded random fraction of the train rows to the test split."""
-    train_rows = np.flatnonzero(data.split == "train")
-    count = int(round(fraction * len(train_rows)))
-    chosen = np.random.default_rng(seed).choice(train_rows, size=count, replace=False)
-    split = data.split.copy()
-    split[chosen] = "test"
-    return replace(data, split=split)
+    return replace(data, split=hold_out_split(data.split, fraction, np.random.default_rng(seed)))

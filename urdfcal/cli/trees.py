@@ -22,7 +22,6 @@ _FIT_UNSUPPORTED = (
     ("measured_frame", "tip"),
     ("compliance", "auto"),
     ("drop_outliers", False),
-    ("holdout", None),
     ("probe", None),
     ("known_length", None),
     ("plot", None),
@@ -120,6 +119,8 @@ def run_fit(args: argparse.Namespace) -> int:
         model=args.model,
         free=tuple(args.free),
         fix=tuple(args.fix),
+        holdout=args.holdout,
+        seed=args.seed,
         source=args.urdf,
     )
     written = cal.write(

@@ -15,6 +15,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from urdfcal.data.holdout import hold_out_split
 from urdfcal.data.measurements import Measurements
 from urdfcal.data.reader import read_measurements as _read_csv
 from urdfcal.errors import MeasurementError
@@ -32,6 +33,20 @@ class TreeData:
 
     data: Measurements
     tip: np.ndarray
+
+    def held_out(self, tree: Tree, fraction: float, seed: int) -> TreeData:
+        """The rows with a seeded random ``fraction`` of each tip's train rows moved to the
+        test split (``--holdout``), tip by tip; every tip keeps a train row or
+        :class:`MeasurementError`."""
+        rng, split = np.random.default_rng(seed), self.data.split.copy()
+        for k, name in enumerate(tree.tips):
+            rows = np.flatnonzero(self.tip == k)
+            split[rows] = hold_out_split(split[rows], fraction, rng)
+            if not np.any(split[rows] == "train"):
+                raise MeasurementError(
+                    f"--holdout {fraction:g} leaves tip '{name}' no train row: hold out less"
+                )
+        return TreeData(replace(self.data, split=split), self.tip)
 
     def of_tip(self, tree: Tree, k: int, split: str | None = "train") -> Measurements:
         """Tip k's rows (of ``split``; all for None), q in chain k's joint order."""

@@ -119,6 +119,8 @@ def fit_tree(
     model: str = "auto",
     free: tuple[str, ...] = (),
     fix: tuple[str, ...] = (),
+    holdout: float | None = None,
+    seed: int = 0,
     source: str = "",
 ) -> TreeCalibrated:
     """Fit every tip's train rows in one least squares, write the corrected URDF bytes
@@ -127,9 +129,12 @@ def fit_tree(
     calibrated; ``prior``: a Gaussian prior on the link parameters (``--prior-mm``,
     ``--prior-deg``); ``model``: "auto" (the evidence's prior when the rows ask for one)
     or "full" (``--model``); ``free``/``fix``: parameter names (the report's) freed or held
-    nominal (``--free``/``--fix``). Raises :class:`IdentificationError` naming what the rows
-    cannot tell apart.
+    nominal (``--free``/``--fix``); ``holdout``: a fraction of each tip's train rows moved to
+    the test split with ``seed`` (``--holdout``, ``--seed``). Raises
+    :class:`IdentificationError` naming what the rows cannot tell apart.
     """
+    if holdout:
+        measured = measured.held_out(tree, holdout, seed)
     train = [measured.of_tip(tree, k) for k in range(len(tree.tips))]
     warnings = list(measured.data.warnings)
     pose = measured.data.poses is not None
@@ -155,6 +160,9 @@ def fit_tree(
     report = tree_report(tree, fit, export, train, test, source or str(tree.document.path))
     report["inputs"]["data"] = measured.data.path
     report["data"] = {"warnings": list(warnings)}
+    if holdout:
+        data = measured.data
+        report["data"]["holdout_lines"] = data.lines[data.split == "test"].tolist()
     report["selection"] = fit.selection
     report["prior"] = fit.selection.get("prior")
     return TreeCalibrated(

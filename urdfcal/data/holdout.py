@@ -1,0 +1,16 @@
+"""``--holdout F``: a seeded random fraction of the train rows moved to the test split."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def hold_out_split(split: np.ndarray, fraction: float, rng: np.random.Generator) -> np.ndarray:
+    """A copy of ``split`` (N,) ("train"/"test") with round(fraction · train rows) of its
+    train rows, drawn by ``rng`` without replacement, marked "test"."""
+    train_rows = np.flatnonzero(split == "train")
+    count = int(round(fraction * len(train_rows)))
+    chosen = rng.choice(train_rows, size=count, replace=False)
+    out = split.copy()
+    out[chosen] = "test"
+    return out
