@@ -450,3 +450,66 @@ def test_holdout_moves_a_fraction_of_each_tips_train_rows(tmp_path):
     out = ["-o", str(tmp_path / "c.urdf"), "--report", str(report)]
     assert main([*argv, *out, "--holdout", "0.25", "--seed", "3"]) == 0
     assert len(json.loads(report.read_text())["data"]["holdout_lines"]) == 10
+
+
+def _target_rows(tree, sim, local: dict[str, np.ndarray]) -> TreeData:
+    """The poses of ``sim`` turned into target rows: tip k's targets ``local[tip]`` (K, 3;
+    tip frame, m) in columns of their own, the other tips' cells empty, one target of the
+    first row of each tip unseen."""
+    data, tip = sim.measured.data, sim.measured.tip
+    ids = [f"{t}{i}" for t in TIPS for i in range(len(local[t]))]
+    points = np.full((len(tip), len(ids), 3), np.nan)
+    start = 0
+    for k, name in enumerate(TIPS):
+        rows = tip == k
+        world = data.poses[rows][:, None, :3, :3] @ local[name][None, :, :, None]
+        block = world[..., 0] + data.poses[rows][:, None, :3, 3]
+        block[0, 0] = np.nan
+        points[rows, start : start + len(local[name])] = block
+        start += len(local[name])
+    rows = Measurements.of_rows(
+        tree.joints, data.q, points=points, target_ids=tuple(ids), split=data.split
+    )
+    return TreeData(rows, tip)
+
+
+def test_targets_on_each_tip_are_identified(tmp_path):
+    tree = _tree()
+    sim = simulate_tree(tree, rows=60, test=4, seed=3, noise_mm=0.0, noise_deg=0.0)
+    local = {
+        "left_tool": np.array([[0.05, 0.0, 0.02], [-0.03, 0.04, 0.01]]),
+        "right_tool": np.array([[0.0, 0.06, 0.03], [0.04, -0.02, 0.0], [0.0, 0.0, 0.08]]),
+    }
+    measured = _target_rows(tree, sim, local)
+    csv = tmp_path / "targets.csv"
+    tips = np.asarray(TIPS)[measured.tip]
+    csv.write_text(write_measurements(csv, measured.data, extra_columns={"tip": tips}))
+    read = read_tree_measurements(csv, tree)
+    assert read.of_tip(tree, 1).target_ids == ("right_tool0", "right_tool1", "right_tool2")
+    cal = fit_tree(tree, read)
+    written = reload_tree(cal.export.text, tree)
+    rng = np.random.default_rng(4)
+    for k, (tip, chain) in enumerate(zip(TIPS, tree.chains, strict=True)):
+        q = random_configs(chain, 30, rng)
+        got = cal.export.world_T_base @ written.chains[k].fk(q)
+        want = sim.truth.world_T_tip(k, q)
+        for fitted, true in zip(cal.fit.targets[k], local[tip], strict=True):
+            error = (
+                got[:, :3, :3] @ fitted + got[:, :3, 3] - (want[:, :3, :3] @ true + want[:, :3, 3])
+            )
+            assert np.max(np.abs(error)) < 1e-9
+        entry = cal.report["tips"][tip]
+        assert entry["test"]["rows"] == 2 and entry["test"]["position_max_mm"] < 1e-6
+        assert len(entry["targets"]) == len(local[tip])
+    result = check_tree(reload_tree(sim.true_urdf(), tree), read)
+    assert all(result["tips"][t]["train"]["position_max_mm"] < 1e-6 for t in TIPS)
+    text = csv.read_text().splitlines()
+    start = next(i for i, line in enumerate(text) if not line.startswith("#"))
+    header = text[start].split(",")
+    row = next(i for i, line in enumerate(text) if line.endswith(",right_tool") and i > start + 2)
+    cells = text[row].split(",")
+    for axis in "xyz":
+        cells[header.index(f"{axis}_left_tool0")] = "0.1"
+    csv.write_text("\n".join([*text[:row], ",".join(cells), *text[row + 1 :]]) + "\n")
+    with pytest.raises(MeasurementError, match="target 'left_tool0' is seen in rows of tips"):
+        read_tree_measurements(csv, tree)

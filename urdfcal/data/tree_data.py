@@ -48,12 +48,22 @@ class TreeData:
                 )
         return TreeData(replace(self.data, split=split), self.tip)
 
+    def targets_of(self, k: int) -> np.ndarray:
+        """(K,) bool: the targets (``x_<id>`` columns) that tip k's train rows see."""
+        train = self.data.points[(self.tip == k) & (self.data.split == "train")]
+        return np.isfinite(train).all(axis=-1).any(axis=0)
+
     def of_tip(self, tree: Tree, k: int, split: str | None = "train") -> Measurements:
-        """Tip k's rows (of ``split``; all for None), q in chain k's joint order."""
+        """Tip k's rows (of ``split``; all for None), q in chain k's joint order; target
+        data keep the targets tip k's train rows see."""
         mask = self.tip == k
         if split is not None:
             mask &= self.data.split == split
         rows = self.data.select(mask)
+        if rows.kind == "targets":
+            seen = self.targets_of(k)
+            ids = tuple(t for t, keep in zip(rows.target_ids, seen, strict=True) if keep)
+            rows = replace(rows, points=rows.points[:, seen], target_ids=ids)
         chain = tree.chains[k]
         return replace(
             rows,
@@ -86,10 +96,10 @@ def read_tree_measurements(
             f"{os.fspath(path)}: no '{TIP_COLUMN}' column; with several --tip links each row "
             f"names the tip link it measures in a '{TIP_COLUMN}' column"
         ) from None
-    if data.kind not in ("pose", "position"):
+    if data.kind not in ("pose", "position", "targets"):
         raise MeasurementError(
-            f"{os.fspath(path)}: several tips fit full poses or the x, y, z of each tip, not "
-            f"{data.kind} columns"
+            f"{os.fspath(path)}: several tips fit full poses, the x, y, z of each tip or "
+            f"targets (x_<id>, ...), not {data.kind} columns"
         )
     names = np.asarray(data.groups)
     unknown = [(line, name) for line, name in zip(data.lines, names) if name not in tree.tips]
@@ -101,6 +111,8 @@ def read_tree_measurements(
         )
     tip = np.array([tree.tips.index(name) for name in names], dtype=int)
     _check_own_joints(os.fspath(path), tree, data, tip)
+    if data.kind == "targets":
+        _check_targets(os.fspath(path), tree, TreeData(data, tip))
     for k, name in enumerate(tree.tips):
         if not np.any((tip == k) & (data.split == "train")):
             own = ", ".join(tree.chains[k].names[tree.trunk :])
@@ -124,3 +136,17 @@ def _check_own_joints(path: str, tree: Tree, data: Measurements, tip: np.ndarray
                 f"{path}: line {data.lines[row]}, column {joint!r} is empty; a row of tip "
                 f"'{name}' gives every joint of its chain ({', '.join(tree.chains[k].names)})"
             )
+
+
+def _check_targets(path: str, tree: Tree, measured: TreeData) -> None:
+    """Raise MeasurementError for a target that the train rows of two tips see (a target
+    sits on one tip link); a target no train row sees is left out (as for one chain)."""
+    seen = np.array([measured.targets_of(k) for k in range(len(tree.tips))])
+    shared = np.flatnonzero(seen.sum(axis=0) > 1)
+    if len(shared):
+        target = measured.data.target_ids[shared[0]]
+        tips = [name for name, row in zip(tree.tips, seen[:, shared[0]], strict=True) if row]
+        raise MeasurementError(
+            f"{path}: target '{target}' is seen in rows of tips {', '.join(tips)}; a target "
+            "sits on one tip link: give each tip's targets their own ids"
+        )

@@ -25,7 +25,12 @@ from urdfcal.identify.noise import GroupStats, variance_components
 from urdfcal.identify.observations import Observations
 from urdfcal.identify.parameters import rotvecs
 from urdfcal.identify.prior import Prior
-from urdfcal.identify.registration import base_from_tip_points, base_from_tip_poses
+from urdfcal.identify.registration import (
+    base_and_targets_from_points,
+    base_from_tip_points,
+    base_from_tip_poses,
+    targets_for_base,
+)
 from urdfcal.identify.tree_layout import TreeLayout, tree_models
 from urdfcal.identify.tree_selection import TREE_MODELS, choose_tree_prior
 from urdfcal.model.cpc import CpcModel
@@ -55,7 +60,9 @@ class TreeFit:
     (``sigma_estimated``); ``residuals[k]`` (N_k, 3 or 6): chain k's rows, model minus
     measurement (m, then rad); ``rank``, ``condition`` of the column-scaled Jacobian;
     ``selection``: the model chosen (the report's entry, :mod:`~urdfcal.identify
-    .tree_selection`) and ``prior`` the prior fitted with (None: none)."""
+    .tree_selection`) and ``prior`` the prior fitted with (None: none); ``targets[k]``
+    (K_k, 3) tip k's targets in its tip frame (m; None unless target data), whose rows'
+    residuals are (N_k, 3 K_k), NaN where a target is not seen."""
 
     tips: tuple[str, ...]
     models: tuple[CpcModel, ...]
@@ -73,18 +80,47 @@ class TreeFit:
     converged: bool
     selection: dict = field(default_factory=dict)
     prior: Prior | None = None
+    targets: tuple[np.ndarray | None, ...] = ()
 
 
 def register_base(tree: Tree, data: list) -> np.ndarray:
     """world_T_base (4, 4) that puts the nominal tips onto all tips' measured rows in
-    closed form: the SVD fit of poses, Kabsch for positions (``data[k]``: chain k's rows,
-    ``q`` (N_k, n_k), ``poses`` (N_k, 4, 4) or ``points`` (N_k, 1, 3), m)."""
-    base_T_tip = np.concatenate([chain.fk(d.q) for chain, d in zip(tree.chains, data, strict=True)])
+    closed form (:func:`register_tree`)."""
+    return register_tree(tree, data)[0]
+
+
+def register_tree(
+    tree: Tree, data: list, world_T_base: np.ndarray | None = None
+) -> tuple[np.ndarray, list[np.ndarray | None]]:
+    """world_T_base (4, 4) and each tip's target offsets ((K_k, 3) in its tip frame, m;
+    None unless target data) that put the nominal tips onto all tips' measured rows: the
+    SVD fit of poses, Kabsch for plain tip positions, the single chain's base-and-targets
+    fit for targets, on the rows of every tip at once (``data[k]``: chain k's rows, ``q``
+    (N_k, n_k), ``poses`` (N_k, 4, 4) or ``points`` (N_k, K_k, 3), m, NaN: not seen). A
+    known ``world_T_base`` is kept (the targets are then fitted for it)."""
+    chains = tree.chains
+    none: list[np.ndarray | None] = [None] * len(data)
+    if world_T_base is not None:
+        if data[0].poses is not None or data[0].tip_point:
+            return world_T_base, none
+        fitted = [targets_for_base(world_T_base, d.points, c.fk(d.q)) for c, d in zip(chains, data)]
+        return world_T_base, fitted
+    base_T_tip = np.concatenate([chain.fk(d.q) for chain, d in zip(chains, data, strict=True)])
     if data[0].poses is not None:
-        return base_from_tip_poses(np.concatenate([d.poses for d in data]), base_T_tip)
-    points = np.concatenate([d.points[:, 0] for d in data])
-    seen = np.all(np.isfinite(points), axis=1)
-    return base_from_tip_points(points[seen], base_T_tip[seen, :3, 3])
+        return base_from_tip_poses(np.concatenate([d.poses for d in data]), base_T_tip), none
+    if data[0].tip_point:
+        points = np.concatenate([d.points[:, 0] for d in data])
+        seen = np.all(np.isfinite(points), axis=1)
+        return base_from_tip_points(points[seen], base_T_tip[seen, :3, 3]), none
+    sizes = [d.points.shape[1] for d in data]
+    ends = np.cumsum([0, *sizes])
+    points = np.full((len(base_T_tip), ends[-1], 3), np.nan)  # each tip's targets, block-wise
+    row = 0
+    for d, start, end in zip(data, ends[:-1], ends[1:], strict=True):
+        points[row : row + len(d.q), start:end] = d.points
+        row += len(d.q)
+    base, targets = base_and_targets_from_points(points, base_T_tip)
+    return base, [targets[a:b] for a, b in zip(ends[:-1], ends[1:], strict=True)]
 
 
 def fit_tree(
@@ -113,8 +149,9 @@ def fit_tree(
             f"use one of {', '.join(TREE_MODELS)}"
         )
     pose = data[0].poses is not None
-    base = register_base(tree, data) if world_T_base is None else world_T_base
-    layout = TreeLayout.of(tree, tree_models(tree, base), pose, frozenset(free), frozenset(fix))
+    base, targets = register_tree(tree, data, world_T_base)
+    models = tree_models(tree, base)
+    layout = TreeLayout.of(tree, models, pose, frozenset(free), frozenset(fix), targets)
     observations = [Observations.from_data(d) for d in data]
     names = noise_group_names(observations[0])
     given = [sigma_mm, sigma_deg] if pose else [sigma_mm]
@@ -266,15 +303,20 @@ def _result(tree, problem: _Problem, theta, sigma, base, estimated, rounds, conv
     _, J = problem.evaluate(theta, sigma)
     ident = analyse_jacobian(J)
     covariance = ident.whitened @ ident.whitened.T
-    models = layout.models(theta)
+    models, targets = layout.models(theta), layout.targets(theta)
     residuals = []
-    for model, obs in zip(models, observations, strict=True):
+    for model, obs, local in zip(models, observations, targets, strict=True):
         T = model.fk(obs.q)
         if obs.pose:
             e = rotvecs(T[:, :3, :3] @ obs.rotation_t)
             residuals.append(np.hstack([T[:, :3, 3] - obs.position, e]))
-        else:
+        elif local is None:
             residuals.append(T[obs.row, :3, 3] - obs.points)
+        else:  # (N_k, 3 K_k), NaN where a target is not seen
+            rows = np.full((len(obs.q), len(local), 3), np.nan)
+            at = np.einsum("sij,sj->si", T[obs.row, :3, :3], local[obs.target])
+            rows[obs.row, obs.target] = at + T[obs.row, :3, 3] - obs.points
+            residuals.append(rows.reshape(len(obs.q), -1))
     return TreeFit(
         tips=tree.tips,
         models=tuple(models),
@@ -290,4 +332,5 @@ def _result(tree, problem: _Problem, theta, sigma, base, estimated, rounds, conv
         condition=ident.condition,
         rounds=rounds,
         converged=converged,
+        targets=tuple(targets),
     )

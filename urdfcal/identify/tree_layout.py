@@ -91,11 +91,16 @@ def tree_blocks(
     return tuple(out)
 
 
-def _chain_layout(model: CpcModel, blocks: tuple[Block, ...], tip_point: bool) -> Layout:
-    """A single chain's Layout: full poses, or the plain tip position (free, less the
-    last joint's gauge moves, unless it must stay on the last revolute axis)."""
-    if not tip_point:
+def _chain_layout(
+    model: CpcModel, blocks: tuple[Block, ...], pose: bool, targets: np.ndarray | None
+) -> Layout:
+    """A single chain's Layout: full poses, the plain tip position (free, less the last
+    joint's gauge moves, unless it must stay on the last revolute axis), or the targets
+    ``targets`` (K, 3; tip frame, m) free less those gauge moves."""
+    if pose:
         return Layout(model, blocks, None, None)
+    if targets is not None:
+        return Layout(model, blocks, targets, target_basis(model, targets, True))
     local = np.zeros((1, 3))
     basis = np.zeros((3, 0)) if fixed_tip_origin(model) else target_basis(model, local, True)
     return Layout(model, blocks, local, basis)
@@ -104,12 +109,14 @@ def _chain_layout(model: CpcModel, blocks: tuple[Block, ...], tip_point: bool) -
 @dataclass(frozen=True)
 class TreeLayout:
     """The tree's parameter vector θ: chain k's own parameter vector is ``θ[columns[k]]``
-    (its :class:`Layout`'s order); ``names`` (P,) name θ's entries, ``tips`` the chains."""
+    (its :class:`Layout`'s order); ``names`` (P,) name θ's entries, ``tips`` the chains;
+    ``plain``: the points are the plain tip positions (moved into Vn by :meth:`models`)."""
 
     tips: tuple[str, ...]
     layouts: tuple[Layout, ...]
     columns: tuple[np.ndarray, ...]
     names: tuple[str, ...]
+    plain: bool = False
 
     @property
     def size(self) -> int:
@@ -123,10 +130,13 @@ class TreeLayout:
         pose: bool,
         free: frozenset[str] = frozenset(),
         fix: frozenset[str] = frozenset(),
+        targets: list[np.ndarray | None] | None = None,
     ) -> TreeLayout:
         """The layout around ``models`` (:func:`tree_models`, possibly registered) for
-        full poses (``pose``) or plain tip positions, with the ``free`` names freed and the
-        ``fix`` names held nominal (an unknown name: IdentificationError)."""
+        full poses (``pose``), plain tip positions or each tip's ``targets`` (K_k, 3), with
+        the ``free`` names freed and the ``fix`` names held nominal (an unknown name:
+        IdentificationError)."""
+        targets = targets or [None] * len(models)
         if free or fix:
             known = set()
             for k, model in enumerate(models):
@@ -137,7 +147,7 @@ class TreeLayout:
         layouts, columns = [], []
         for k, model in enumerate(models):
             blocks = tree_blocks(tree, model, k, pose, free, fix)
-            layout = _chain_layout(model, blocks, not pose)
+            layout = _chain_layout(model, blocks, pose, targets[k])
             own = [name for block in blocks for name in block.names]
             own += [f"{tree.tips[k]}.free_{i + 1}" for i in range(layout.n_target_moves)]
             for name in own:
@@ -145,7 +155,8 @@ class TreeLayout:
                     names.append(name)
             layouts.append(layout)
             columns.append(np.array([names.index(name) for name in own], dtype=int))
-        return cls(tree.tips, tuple(layouts), tuple(columns), tuple(names))
+        plain = not pose and targets[0] is None
+        return cls(tree.tips, tuple(layouts), tuple(columns), tuple(names), plain)
 
     def prior_root(self, prior: Prior) -> np.ndarray:
         """(P,) 1/std of the prior on each parameter (0: none; the bases, the tip points)."""
@@ -155,12 +166,20 @@ class TreeLayout:
             root[cols[: layout.n_xi]] = np.sqrt(precision)
         return root
 
+    def targets(self, theta: np.ndarray) -> list[np.ndarray | None]:
+        """Every tip's targets (K_k, 3; tip frame, m) at θ, None without targets."""
+        out = []
+        for layout, cols in zip(self.layouts, self.columns, strict=True):
+            plain = layout.targets is None or self.plain
+            out.append(None if plain else layout.apply(theta[cols])[1])
+        return out
+
     def models(self, theta: np.ndarray) -> list[CpcModel]:
         """Every chain's model at θ, a plain tip point moved into its tool link Vn."""
         out = []
         for layout, cols in zip(self.layouts, self.columns, strict=True):
             model, targets = layout.apply(theta[cols])
-            if targets is not None and layout.n_target_moves:
+            if targets is not None and layout.n_target_moves and self.plain:
                 links = model.links.copy()
                 links[-1][:3, 3] += links[-1][:3, :3] @ targets[0]
                 model = replace(model, links=links)

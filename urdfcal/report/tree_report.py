@@ -5,7 +5,7 @@ of the joints on its chain (shift mm, turn deg of each new ``<origin>`` from nom
 the fitted parameters it owns with their stds (mm, deg). The shared joints appear under
 every tip and once under ``joints``. :func:`check_tree` scores any URDF of the tree on
 such rows, tip by tip, in the measurement frame given (``world_T_base``) or registered in
-closed form on all tips' train rows at once.
+closed form on all tips' train rows at once (with each tip's targets for target data).
 """
 
 from __future__ import annotations
@@ -16,20 +16,25 @@ import numpy as np
 
 from urdfcal.data.tree_data import TreeData
 from urdfcal.identify.tree_export import TreeExport
-from urdfcal.identify.tree_fit import TreeFit, register_base
+from urdfcal.identify.tree_fit import TreeFit, register_tree
 from urdfcal.model.gauge import origin_changes
 from urdfcal.robot.export import format_vector, origin_from_transform
 from urdfcal.robot.overlay import changed_joints, overlay_text
 from urdfcal.robot.tree import Tree
 
 
-def residual_summary(model, data) -> dict:
+def residual_summary(model, data, targets: np.ndarray | None = None) -> dict:
     """RMS and largest 3-D position error (mm) and rotation error (deg) of ``data``'s rows
-    predicted by ``model`` (world frame)."""
+    predicted by ``model`` (world frame); for target data, of every seen target at
+    ``targets`` (K, 3; tip frame, m)."""
     if not len(data.q):
         return {"rows": 0}
     T = model.fk(data.q)
-    if data.poses is not None:
+    if targets is not None:
+        rows, ks = np.nonzero(np.isfinite(data.points).all(axis=-1))
+        at = np.einsum("sij,sj->si", T[rows, :3, :3], targets[ks]) + T[rows, :3, 3]
+        position, angle = at - data.points[rows, ks], None
+    elif data.poses is not None:
         position = T[:, :3, 3] - data.poses[:, :3, 3]
         relative = np.swapaxes(data.poses[:, :3, :3], 1, 2) @ T[:, :3, :3]
         angle = np.degrees(
@@ -82,7 +87,9 @@ def _outliers(fit: TreeFit, k: int, lines: np.ndarray) -> list[dict]:
     sqrt(χ²/dof) above OUTLIER_THRESHOLD: listed, never dropped."""
     residuals = fit.residuals[k]
     scale = np.repeat(np.asarray(fit.sigma), 3)[: residuals.shape[1]]
-    normalised = np.sqrt(np.mean((residuals / scale) ** 2, axis=1))
+    if residuals.shape[1] > len(scale):  # targets: (N, 3 K), one position std
+        scale = np.full(residuals.shape[1], fit.sigma[0])
+    normalised = np.sqrt(np.nanmean((residuals / scale) ** 2, axis=1))
     rows = np.flatnonzero(normalised > OUTLIER_THRESHOLD)
     return [{"line": int(lines[r]), "normalised": float(normalised[r])} for r in rows]
 
@@ -109,10 +116,11 @@ def tree_report(tree: Tree, fit: TreeFit, export: TreeExport, train, test, sourc
     for k, (tip, chain, model) in enumerate(zip(tree.tips, tree.chains, fit.models, strict=True)):
         joints = [*chain.names, *chain.tool_joints]
         owned = [n for n in fit.names if _owner(n, tree, k)]
+        targets = fit.targets[k] if fit.targets else None
         tips[tip] = {
             "joints": list(chain.names),
-            "train": residual_summary(model, train[k]),
-            "test": residual_summary(model, test[k]),
+            "train": residual_summary(model, train[k], targets),
+            "test": residual_summary(model, test[k], targets),
             "corrections": {name: corrections[name] for name in joints if name in corrections},
             "parameters": _parameters(fit, owned),
             "outliers": _outliers(fit, k, train[k].lines),
@@ -121,6 +129,9 @@ def tree_report(tree: Tree, fit: TreeFit, export: TreeExport, train, test, sourc
                 "max_rotation_deg": float(np.degrees(export.check[tip][1])),
             },
         }
+        if targets is not None:  # in the tip link's frame, mm
+            ids = train[k].target_ids
+            tips[tip]["targets"] = {i: format_vector(t * 1000.0) for i, t in zip(ids, targets)}
     sigma = {"position_mm": fit.sigma[0] * 1000.0, "estimated": fit.sigma_estimated}
     if len(fit.sigma) > 1:
         sigma["orientation_deg"] = float(np.degrees(fit.sigma[1]))
@@ -174,12 +185,12 @@ def check_tree(tree: Tree, measured: TreeData, world_T_base: np.ndarray | None =
     (mm, deg); the base is registered on all tips' train rows unless given."""
     count = len(tree.tips)
     train = [measured.of_tip(tree, k) for k in range(count)]
-    base = register_base(tree, train) if world_T_base is None else world_T_base
+    base, targets = register_tree(tree, train, world_T_base)
     tips = {}
     for k, (tip, chain) in enumerate(zip(tree.tips, tree.chains, strict=True)):
         placed = _Placed(chain, base)
         tips[tip] = {
-            split: residual_summary(placed, measured.of_tip(tree, k, split))
+            split: residual_summary(placed, measured.of_tip(tree, k, split), targets[k])
             for split in ("train", "test")
         }
     return {"world_T_base": base.tolist(), "registered": world_T_base is None, "tips": tips}
