@@ -513,3 +513,44 @@ def test_targets_on_each_tip_are_identified(tmp_path):
     csv.write_text("\n".join([*text[:row], ",".join(cells), *text[row + 1 :]]) + "\n")
     with pytest.raises(MeasurementError, match="target 'left_tool0' is seen in rows of tips"):
         read_tree_measurements(csv, tree)
+
+
+def test_plan_splits_d_optimal_rows_between_the_tips_and_predicts_the_accuracy():
+    """40 D-optimal rows over the tree (200 candidates per tip): a fit from them, with the
+    planned noise, reaches each tip's predicted RMS error within 20 % (4 seeded truths,
+    300 held-out configurations per tip)."""
+    from urdfcal.design.tree_plan import plan_tree
+    from urdfcal.simulate.tree_truth import perturb_tree
+    from urdfcal.simulate.truth import add_pose_noise
+
+    tree, noise_mm, noise_deg = _tree(), 0.1, 0.05
+    plan = plan_tree(
+        tree,
+        40,
+        np.random.default_rng(0),
+        candidates=200,
+        sigma_mm=noise_mm / np.sqrt(3),  # U[±a] has std a/√3
+        sigma_deg=noise_deg / np.sqrt(3),
+    )
+    assert np.all(np.bincount(plan.tip) >= 10)  # both tips measured
+    for k in range(2):  # each row gives its own chain's joints, the other branch's blank
+        own = plan.q[plan.tip == k][:, tree.columns(k)]
+        assert np.all(np.isfinite(own)) and np.isnan(plan.q[plan.tip == k]).sum() == 5 * len(own)
+    squares: dict[str, list[float]] = {tip: [] for tip in TIPS}
+    for seed in range(4):
+        rng = np.random.default_rng(100 + seed)
+        truth = perturb_tree(tree, rng)
+        poses = np.zeros((len(plan.q), 4, 4))
+        for k in range(2):
+            rows = plan.tip == k
+            poses[rows] = truth.world_T_tip(k, plan.q[rows][:, tree.columns(k)])
+        noisy = add_pose_noise(poses, rng, noise_deg, noise_mm)
+        rows = TreeData(Measurements.of_rows(tree.joints, plan.q, poses=noisy), plan.tip)
+        cal = fit_tree(tree, rows)
+        for k, (tip, chain) in enumerate(zip(TIPS, tree.chains, strict=True)):
+            q = random_configs(chain, 300, rng)
+            got, want = cal.fit.models[k].fk(q), truth.world_T_tip(k, q)
+            squares[tip] += list(np.sum((got[:, :3, 3] - want[:, :3, 3]) ** 2, axis=1))
+    for tip in TIPS:
+        reached = np.sqrt(np.mean(squares[tip])) * 1000.0
+        assert abs(reached / plan.accuracy[tip].rms_mm - 1.0) < 0.2, (tip, reached)

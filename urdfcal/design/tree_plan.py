@@ -1,0 +1,109 @@
+"""``plan`` for several tips: D-optimal rows over a tree of chains
+(:mod:`urdfcal.identify.tree_layout`), each row measuring one tip.
+
+The candidates are random configurations of every tip's chain (``candidates`` per tip,
+inside the joint limits less ``margin``); each candidate's block is its weighted
+Jacobian rows (full poses or the plain tip position) in the tree's parameters at the
+nominal tree. :func:`urdfcal.design.d_optimal.select_d_optimal` picks ``count`` of them
+over all tips at once, so the D-optimal choice splits the rows between the tips. The
+predicted accuracy per tip is :func:`urdfcal.design.prediction.accuracy_from` of the
+parameter covariance (JᵀJ)⁻¹ of the chosen rows, at ACCURACY_POSES random configurations
+of that tip's chain. Lengths in m (reported in mm), angles in rad.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from urdfcal.data.measurements import Measurements
+from urdfcal.design.d_optimal import information_log_det, select_d_optimal
+from urdfcal.design.prediction import ACCURACY_POSES, Accuracy, accuracy_from
+from urdfcal.errors import IdentificationError
+from urdfcal.identify.identifiability import analyse_jacobian
+from urdfcal.identify.jacobian import evaluate
+from urdfcal.identify.observations import Observations
+from urdfcal.identify.tree_layout import TreeLayout, tree_models
+from urdfcal.robot.tree import Tree
+from urdfcal.simulate.truth import random_configs
+
+
+@dataclass(frozen=True)
+class TreePlan:
+    """The planned rows: ``q`` (count, joints) over :attr:`Tree.joints` (NaN for the other
+    branches' own joints), ``tip`` (count,) the tip each row measures, the predicted
+    ``accuracy`` per tip link, and the chosen rows' ``log_det`` of JᵀJ (weighted)."""
+
+    tree: Tree
+    q: np.ndarray
+    tip: np.ndarray
+    accuracy: dict[str, Accuracy]
+    log_det: float
+
+    def measurements(self) -> Measurements:
+        """The rows as a measurements table without measurements (joints only)."""
+        return Measurements.of_rows(self.tree.joints, self.q)
+
+
+def _blocks(
+    tree: Tree, layout: TreeLayout, models, k: int, q: np.ndarray, pose: bool, sigma
+) -> np.ndarray:
+    """(N, r, P): the weighted Jacobian rows of tip k at configurations ``q`` (N, n_k) in
+    the tree's parameters, row by row (r = 6 for poses, 3 for tip positions)."""
+    T, joints = models[k].fk(q), tree.chains[k].joints
+    if pose:
+        data = Measurements.of_rows(joints, q, poses=T)
+    else:
+        data = Measurements.of_rows(joints, q, points=T[:, None, :3, 3])
+    obs = Observations.from_data(data)
+    cols = layout.columns[k]
+    _, Jk = evaluate(layout.layouts[k], obs, np.zeros(len(cols)), sigma)
+    J = np.zeros((len(Jk), layout.size))
+    J[:, cols] = Jk
+    order = np.argsort(obs.residual_rows(), kind="stable")
+    return J[order].reshape(len(q), -1, layout.size)
+
+
+def plan_tree(
+    tree: Tree,
+    count: int,
+    rng: np.random.Generator,
+    *,
+    candidates: int = 1000,
+    margin: float = 0.05,
+    pose: bool = True,
+    sigma_mm: float = 0.1,
+    sigma_deg: float = 0.05,
+) -> TreePlan:
+    """``count`` rows chosen D-optimally from ``candidates`` random configurations per tip
+    (see the module docstring), with each tip's predicted accuracy after a fit from them
+    (noise stds ``sigma_mm`` per position coordinate, ``sigma_deg`` per orientation
+    component for full poses). Raises IdentificationError when ``count`` rows cannot
+    determine the tree's parameters."""
+    models = tree_models(tree)
+    layout = TreeLayout.of(tree, models, pose)
+    sigma = np.array([sigma_mm / 1000.0, np.deg2rad(sigma_deg)][: 2 if pose else 1])
+    pools = [random_configs(chain, candidates, rng, margin) for chain in tree.chains]
+    blocks = np.concatenate(
+        [_blocks(tree, layout, models, k, pool, pose, sigma) for k, pool in enumerate(pools)]
+    )
+    chosen = select_d_optimal(blocks, count).indices
+    J = blocks[chosen].reshape(-1, layout.size)
+    ident = analyse_jacobian(J)
+    if ident.rank < layout.size:
+        raise IdentificationError(
+            f"{count} rows leave {layout.size - ident.rank} of the tree's {layout.size} "
+            "parameters' combinations undetermined: plan more rows"
+        )
+    covariance = ident.whitened @ ident.whitened.T
+    tip = np.array(chosen) // candidates
+    q = np.full((count, len(tree.joints)), np.nan)
+    accuracy = {}
+    for k, (name, chain) in enumerate(zip(tree.tips, tree.chains, strict=True)):
+        mine = tip == k
+        q[np.ix_(mine, tree.columns(k))] = pools[k][np.array(chosen)[mine] % candidates]
+        q_test = random_configs(chain, ACCURACY_POSES, rng, margin)
+        G = _blocks(tree, layout, models, k, q_test, pose, sigma)[:, :3] * (sigma_mm / 1000.0)
+        accuracy[name] = accuracy_from(G, covariance, sigma_mm, sigma_deg if pose else None)
+    return TreePlan(tree, q, tip, accuracy, information_log_det(J))
