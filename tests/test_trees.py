@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from tests.conftest import FIXTURES
 from urdfcal import (
@@ -253,8 +254,38 @@ def test_several_tips_are_refused_where_not_supported(tmp_path, capsys):
     assert "unknown parameter 'left_j1.q' for --free/--fix" in capsys.readouterr().err
     assert main(["fit", str(URDF), str(data), *tips, "--model", "offsets"]) == 2
     assert "--model offsets is not available with several --tip" in capsys.readouterr().err
-    assert main(["plan", str(URDF), *tips, "-o", str(tmp_path / "p.csv")]) == 2
-    assert "only fit, simulate and check take several" in capsys.readouterr().err
+    assert main(["plan", str(URDF), *tips, "-o", str(tmp_path / "p.csv"), "--per-joint", "3"]) == 2
+    assert "--per-joint is not available with several --tip" in capsys.readouterr().err
+    assert not (tmp_path / "p.csv").exists()
+
+
+def test_cli_plan_writes_rows_of_each_tip(tmp_path, capsys):
+    tips, out = ["--tip", TIPS[0], "--tip", TIPS[1]], tmp_path / "p.csv"
+    argv = ["plan", str(URDF), *tips, "-o", str(out), "--random", "30", "--candidates", "150"]
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    assert f"  {TIPS[0]}: " in printed and "predicted after calibration" in printed
+    lines = [line for line in out.read_text().splitlines() if not line.startswith("#")]
+    assert lines[0].endswith(",tip") and len(lines) == 31
+    assert {line.rsplit(",", 1)[1] for line in lines[1:]} == set(TIPS)
+    # measured (the joints as planned, the other branch blank), the file reads as tree rows
+    tree = _tree()
+    sim = simulate_tree(tree, rows=2, test=0, seed=1)  # only its truth is used
+    header, rows = lines[0].split(","), [line.split(",") for line in lines[1:]]
+    measured = []
+    for cells in rows:
+        k = TIPS.index(cells[-1])
+        q = np.array([float(cells[header.index(n)]) for n in tree.chains[k].names])
+        pose = sim.truth.world_T_tip(k, q[None])[0]
+        xyzw = Rotation.from_matrix(pose[:3, :3]).as_quat()
+        measured.append(
+            ",".join([*cells[:-1], *(repr(float(v)) for v in [*pose[:3, 3], *xyzw]), cells[-1]])
+        )
+    data = tmp_path / "m.csv"
+    data.write_text(",".join([*header[:-1], "x", "y", "z", "qx", "qy", "qz", "qw", "tip"]) + "\n")
+    data.write_text(data.read_text() + "\n".join(measured) + "\n")
+    cal = fit_tree(tree, read_tree_measurements(data, tree))
+    assert all(cal.report["tips"][t]["train"]["position_max_mm"] < 1e-6 for t in TIPS)
 
 
 def test_the_ready_measurement_file_fits():

@@ -16,6 +16,7 @@ from urdfcal.cli.common import (
     positive_int,
     print_warnings,
     robot_from_args,
+    several_tips,
     xyz_m,
 )
 from urdfcal.cli.pixels import add_plan_options, check_not_pixel_plan, run_plan
@@ -246,6 +247,10 @@ def _options(args: argparse.Namespace) -> PlanOptions:
 
 
 def run(args: argparse.Namespace) -> int:
+    if several_tips(args):  # --tip given more than once: a tree (cli/trees.py)
+        from urdfcal.cli.trees import run_plan as run_tree_plan
+
+        return run_tree_plan(args)
     if args.kind == "pixels":
         return run_plan(args, robot_from_args(args))
     check_not_pixel_plan(args)

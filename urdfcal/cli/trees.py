@@ -1,4 +1,5 @@
-"""``fit``, ``simulate`` and ``check`` with ``--tip`` given more than once (a tree of tips).
+"""``fit``, ``simulate``, ``check`` and ``plan`` with ``--tip`` given more than once (a tree
+of tips).
 
 Parses nothing of its own: the subcommands' parsers hand over their arguments when
 ``args.tips`` holds two or more links. Options that a tree fit does not take are refused
@@ -241,3 +242,54 @@ def _report_base(path: str) -> np.ndarray:
     if base.shape != (4, 4) or not np.all(np.isfinite(base)):
         raise ReportError(f"{path}: world_T_base is not a 4x4 matrix of numbers")
     return base
+
+
+#: plan options (dest, default) a tree plan does not take.
+_PLAN_UNSUPPORTED = (
+    ("kind", "tracker"),
+    ("per_joint", None),
+    ("cells", None),
+    ("rows", None),
+    ("probe", None),
+    ("avoid_collisions", False),
+    ("check", None),
+    ("angle_unit", "rad"),
+    ("length_unit", "m"),
+)
+
+
+def run_plan(args: argparse.Namespace) -> int:
+    """``urdfcal plan URDF -o ROWS.csv --tip A --tip B [--random N]``: D-optimal rows over
+    the tree, the predicted accuracy per tip."""
+    from urdfcal import plan_tree
+    from urdfcal.output import atomic_write_text, check_output_path
+
+    _refuse(args, _PLAN_UNSUPPORTED)
+    if args.output is None:
+        raise MeasurementError("give -o ROWS.csv, the configurations file to write")
+    tree = _tree(args)
+    check_output_path(args.output, inputs=[args.urdf], force=args.force)
+    count = args.random or 40
+    plan = plan_tree(
+        tree,
+        count,
+        np.random.default_rng(args.seed),
+        candidates=args.candidates or 1000,
+        margin=args.margin,
+        pose=not args.position_only,
+        sigma_mm=args.sigma_mm,
+        sigma_deg=args.sigma_deg or 0.05,
+    )
+    lines = [
+        f"{name}: {int(np.sum(plan.tip == k))} rows, {plan.accuracy[name].describe(ascii=True)}"
+        for k, name in enumerate(tree.tips)
+    ]
+    head = f"urdfcal plan: {count} D-optimal rows over the tips {', '.join(tree.tips)}"
+    atomic_write_text(
+        args.output, plan.csv_text((head, *lines)), inputs=[args.urdf], force=args.force
+    )
+    if not args.quiet:
+        print(f"wrote {args.output} ({count} rows)")
+        for line in lines:
+            print(f"  {line}")
+    return 0

@@ -13,11 +13,15 @@ of that tip's chain. Lengths in m (reported in mm), angles in rad.
 
 from __future__ import annotations
 
+import csv
+import io
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from urdfcal.data.measurements import Measurements
+from urdfcal.data.tree_data import TIP_COLUMN
 from urdfcal.design.d_optimal import information_log_det, select_d_optimal
 from urdfcal.design.prediction import ACCURACY_POSES, Accuracy, accuracy_from
 from urdfcal.errors import IdentificationError
@@ -41,9 +45,18 @@ class TreePlan:
     accuracy: dict[str, Accuracy]
     log_det: float
 
-    def measurements(self) -> Measurements:
-        """The rows as a measurements table without measurements (joints only)."""
-        return Measurements.of_rows(self.tree.joints, self.q)
+    def csv_text(self, comments: tuple[str, ...] = ()) -> str:
+        """The configurations CSV (rad, m): ``#`` comments, a header of every joint of the
+        tree and ``tip``, one row per planned row, the other branches' joints empty (as
+        :func:`urdfcal.data.tree_data.read_tree_measurements` reads them once measured)."""
+        out = io.StringIO()
+        out.writelines(f"# {line}\n" for line in comments)
+        writer = csv.writer(out, lineterminator="\n")
+        writer.writerow([*self.tree.joint_names, TIP_COLUMN])
+        for row, k in zip(self.q.tolist(), self.tip, strict=True):
+            cells = ["" if math.isnan(v) else repr(v) for v in row]
+            writer.writerow([*cells, self.tree.tips[k]])
+        return out.getvalue()
 
 
 def _blocks(
