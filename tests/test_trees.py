@@ -144,6 +144,7 @@ def test_cli_simulate_fit_check(tmp_path, capsys):
     assert URDF.read_bytes() == before
     printed = capsys.readouterr().out
     assert "shared joints (fitted once): torso_lift, torso_yaw" in printed
+    assert "model: the data determine every link parameter" in printed
     # byte-preserving: only <origin> lines change
     changed = [
         line for a, line in zip(before.splitlines(), out.read_bytes().splitlines()) if a != line

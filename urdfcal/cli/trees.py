@@ -147,6 +147,7 @@ def format_tree_summary(report: dict) -> str:
         f"noise std {sigma['position_mm']:.4g} mm"
         + (f", {sigma['orientation_deg']:.4g} deg" if "orientation_deg" in sigma else "")
         + (" (estimated)" if sigma["estimated"] else ""),
+        f"model: {report['selection']['decision']}",
     ]
     for tip, entry in report["tips"].items():
         for split in ("train", "test"):
