@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from tests.conftest import FIXTURES
 from urdfcal import (
@@ -24,6 +25,7 @@ from urdfcal.errors import IdentificationError, MeasurementError, UrdfError
 from urdfcal.identify.prior import Prior
 from urdfcal.robot.tree import load_tree
 from urdfcal.simulate.tree_simulation import reload_tree
+from urdfcal.simulate.truth import random_configs
 
 URDF = FIXTURES / "dual_arm.urdf"
 TIPS = ("left_tool", "right_tool")
@@ -142,6 +144,7 @@ def test_cli_simulate_fit_check(tmp_path, capsys):
     assert URDF.read_bytes() == before
     printed = capsys.readouterr().out
     assert "shared joints (fitted once): torso_lift, torso_yaw" in printed
+    assert "model: the data determine every link parameter" in printed
     # byte-preserving: only <origin> lines change
     changed = [
         line for a, line in zip(before.splitlines(), out.read_bytes().splitlines()) if a != line
@@ -246,10 +249,44 @@ def test_rows_of_another_tip_and_bad_trees_are_refused(tmp_path):
 def test_several_tips_are_refused_where_not_supported(tmp_path, capsys):
     data = _write(tmp_path, "--random", "20", "--test", "0")
     tips = ["--tip", TIPS[0], "--tip", TIPS[1]]
-    assert main(["fit", str(URDF), str(data), *tips, "--free", "left_j1.x"]) == 2
-    assert "--free is not available with several --tip" in capsys.readouterr().err
-    assert main(["plan", str(URDF), *tips, "-o", str(tmp_path / "p.csv")]) == 2
-    assert "only fit, simulate and check take several" in capsys.readouterr().err
+    assert main(["fit", str(URDF), str(data), *tips, "--compliance", "on"]) == 2
+    assert "--compliance is not available with several --tip" in capsys.readouterr().err
+    assert main(["fit", str(URDF), str(data), *tips, "--fix", "left_j1.q"]) == 2
+    assert "unknown parameter 'left_j1.q' for --free/--fix" in capsys.readouterr().err
+    assert main(["fit", str(URDF), str(data), *tips, "--model", "offsets"]) == 2
+    assert "--model offsets is not available with several --tip" in capsys.readouterr().err
+    assert main(["plan", str(URDF), *tips, "-o", str(tmp_path / "p.csv"), "--per-joint", "3"]) == 2
+    assert "--per-joint is not available with several --tip" in capsys.readouterr().err
+    assert not (tmp_path / "p.csv").exists()
+
+
+def test_cli_plan_writes_rows_of_each_tip(tmp_path, capsys):
+    tips, out = ["--tip", TIPS[0], "--tip", TIPS[1]], tmp_path / "p.csv"
+    argv = ["plan", str(URDF), *tips, "-o", str(out), "--random", "30", "--candidates", "150"]
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    assert f"  {TIPS[0]}: " in printed and "predicted after calibration" in printed
+    lines = [line for line in out.read_text().splitlines() if not line.startswith("#")]
+    assert lines[0].endswith(",tip") and len(lines) == 31
+    assert {line.rsplit(",", 1)[1] for line in lines[1:]} == set(TIPS)
+    # measured (the joints as planned, the other branch blank), the file reads as tree rows
+    tree = _tree()
+    sim = simulate_tree(tree, rows=2, test=0, seed=1)  # only its truth is used
+    header, rows = lines[0].split(","), [line.split(",") for line in lines[1:]]
+    measured = []
+    for cells in rows:
+        k = TIPS.index(cells[-1])
+        q = np.array([float(cells[header.index(n)]) for n in tree.chains[k].names])
+        pose = sim.truth.world_T_tip(k, q[None])[0]
+        xyzw = Rotation.from_matrix(pose[:3, :3]).as_quat()
+        measured.append(
+            ",".join([*cells[:-1], *(repr(float(v)) for v in [*pose[:3, 3], *xyzw]), cells[-1]])
+        )
+    data = tmp_path / "m.csv"
+    data.write_text(",".join([*header[:-1], "x", "y", "z", "qx", "qy", "qz", "qw", "tip"]) + "\n")
+    data.write_text(data.read_text() + "\n".join(measured) + "\n")
+    cal = fit_tree(tree, read_tree_measurements(data, tree))
+    assert all(cal.report["tips"][t]["train"]["position_max_mm"] < 1e-6 for t in TIPS)
 
 
 def test_the_ready_measurement_file_fits():
@@ -316,3 +353,236 @@ def test_units_of_the_written_csv_round_trip(tmp_path):
     assert np.max(np.abs(read.data.q - plain.data.q)) < 1e-12
     assert np.max(np.abs(read.data.poses - plain.data.poses)) < 1e-12
     assert main([*argv, "--force", "--mount-mm", "50"]) == 2
+
+
+def _held_out_mm(cal, sim, seed: int = 9) -> float:
+    """Mean held-out 3-D tip position error (mm) over both tips, in the measurement frame,
+    at 100 random configurations of each chain."""
+    rng, errors = np.random.default_rng(seed), []
+    for k, (model, chain) in enumerate(zip(cal.fit.models, _tree().chains, strict=True)):
+        q = random_configs(chain, 100, rng)
+        errors.append(
+            np.linalg.norm(model.fk(q)[:, :3, 3] - sim.truth.world_T_tip(k, q)[:, :3, 3], axis=1)
+        )
+    return float(np.mean(np.concatenate(errors)) * 1000.0)
+
+
+def test_model_auto_chooses_the_evidence_prior_on_few_noisy_points():
+    """40 positions with 1.5 mm noise, split between the tips: the evidence of the stacked
+    problem asks for a prior (as a single chain's would), which generalises better than the
+    complete set; plentiful noise-free rows drop it (the noise-free tests above)."""
+    tree = _tree()
+    sim = simulate_tree(
+        tree, rows=40, test=0, seed=1, noise_mm=1.5, position_only=True, offset_mm=0.5, tilt_deg=0.1
+    )
+    auto, full = fit_tree(tree, sim.measured), fit_tree(tree, sim.measured, model="full")
+    selection = auto.report["selection"]
+    assert selection["model"] == "auto" and selection["mean_shrinkage"] >= 0.1
+    assert selection["decision"].startswith("few data for the complete set")
+    assert auto.report["prior"] == selection["prior"] and selection["prior"]["length_mm"] > 0
+    assert auto.fit.prior is not None and full.fit.prior is None
+    assert full.report["selection"] == {"model": "full", "decision": "the complete minimal set"}
+    assert _held_out_mm(auto, sim) < 0.8 * _held_out_mm(full, sim)
+    with pytest.raises(IdentificationError, match="--model offsets is not available"):
+        fit_tree(tree, sim.measured, model="offsets")
+
+
+def test_model_auto_drops_the_prior_with_plentiful_rows():
+    tree = _tree()
+    sim = simulate_tree(tree, rows=70, test=0, seed=3)
+    selection = fit_tree(tree, sim.measured).report["selection"]
+    assert selection["decision"].startswith("the data determine every link parameter")
+    assert selection["mean_shrinkage"] < 0.1 and "prior" not in selection
+
+
+def _blank_other_branches(text: str, tree) -> str:
+    """The CSV ``text`` with every row's cells of the other branches' own joints emptied."""
+    lines = text.splitlines()
+    start = next(i for i, line in enumerate(lines) if not line.startswith("#"))
+    header = lines[start].split(",")
+    out = lines[: start + 1]
+    for line in lines[start + 1 :]:
+        cells = line.split(",")
+        k = TIPS.index(cells[header.index("tip")])
+        for j, chain in enumerate(tree.chains):
+            for name in chain.names[tree.trunk :] if j != k else ():
+                cells[header.index(name)] = ""
+        out.append(",".join(cells))
+    return "\n".join(out) + "\n"
+
+
+def test_rows_may_leave_the_other_branches_joints_blank(tmp_path):
+    tree = _tree()
+    sim = simulate_tree(tree, rows=60, test=4, seed=3, noise_mm=0.0, noise_deg=0.0)
+    full, blank = tmp_path / "full.csv", tmp_path / "blank.csv"
+    full.write_text(sim.csv_text(full))
+    blank.write_text(_blank_other_branches(full.read_text(), tree))
+    assert ",,,,," in blank.read_text()
+    read = read_tree_measurements(blank, tree)
+    assert np.isnan(read.data.q).sum() == 64 * 5
+    for k in range(2):
+        assert np.array_equal(read.of_tip(tree, k, None).q, sim.measured.of_tip(tree, k, None).q)
+    cal = fit_tree(tree, read)
+    assert cal.export.text == fit_tree(tree, read_tree_measurements(full, tree)).export.text
+    position, rotation = _largest_error(tree, cal, sim.truth, np.random.default_rng(0))
+    assert position < 1e-9 and rotation < 1e-9
+    lines = blank.read_text().splitlines()
+    row = next(i for i, line in enumerate(lines) if line.endswith(",left_tool"))
+    for joint in ("left_j2", "torso_yaw"):  # its own branch's, the shared trunk's
+        cells = lines[row].split(",")
+        cells[lines[3].split(",").index(joint)] = ""
+        broken = tmp_path / f"{joint}.csv"
+        broken.write_text("\n".join([*lines[:row], ",".join(cells), *lines[row + 1 :]]) + "\n")
+        message = f"line {row + 1}, column '{joint}' is empty"  # (the trunk's: never optional)
+        with pytest.raises(MeasurementError, match=message):
+            read_tree_measurements(broken, tree)
+
+
+def test_free_and_fix_by_tree_name():
+    """--fix holds a parameter nominal (the truth moved it: residuals remain); freeing one
+    of a pair the rows confuse and fixing the other recovers the same FK exactly."""
+    tree = _tree()
+    sim = simulate_tree(tree, rows=60, test=0, seed=3, noise_mm=0.0, noise_deg=0.0)
+    fixed = fit_tree(tree, sim.measured, fix=("left_j3.x", "torso_yaw@right_tool.rot_z"))
+    assert len(fixed.fit.names) == 56 and "left_j3.x" not in fixed.fit.names
+    assert fixed.report["selection"]["fix"] == ["left_j3.x", "torso_yaw@right_tool.rot_z"]
+    assert "mean_shrinkage" not in fixed.report["selection"]  # no evidence: set by hand
+    assert fixed.report["tips"]["left_tool"]["train"]["position_rms_mm"] > 0.1
+    with pytest.raises(IdentificationError, match=r"left_j1\.y, left_j3\.z: only one"):
+        fit_tree(tree, sim.measured, free=("left_j3.z",))
+    swapped = fit_tree(tree, sim.measured, free=("left_j3.z",), fix=("left_j1.y",))
+    assert "left_j3.z" in swapped.fit.names and "left_j1.y" not in swapped.fit.names
+    position, rotation = _largest_error(tree, swapped, sim.truth, np.random.default_rng(0))
+    assert position < 1e-9 and rotation < 1e-9
+    with pytest.raises(IdentificationError, match="did you mean left_j3.z"):
+        fit_tree(tree, sim.measured, fix=("left_j3.zz",))
+
+
+def test_holdout_moves_a_fraction_of_each_tips_train_rows(tmp_path):
+    tree = _tree()
+    sim = simulate_tree(tree, rows=60, test=4, seed=3, noise_mm=0.0, noise_deg=0.0)
+    cal = fit_tree(tree, sim.measured, holdout=0.2, seed=1)
+    for tip in TIPS:  # 30 train rows per tip: 6 held out, with the 2 test rows
+        assert cal.report["tips"][tip]["train"]["rows"] == 24
+        assert cal.report["tips"][tip]["test"]["rows"] == 8
+        assert cal.report["tips"][tip]["test"]["position_max_mm"] < 1e-6
+    lines = cal.report["data"]["holdout_lines"]
+    assert len(lines) == 16 and lines == sorted(lines)
+    again = fit_tree(tree, sim.measured, holdout=0.2, seed=1).report["data"]["holdout_lines"]
+    assert (
+        again
+        == lines
+        != fit_tree(tree, sim.measured, holdout=0.2, seed=2).report["data"]["holdout_lines"]
+    )
+    with pytest.raises(MeasurementError, match="leaves tip 'left_tool' no train row"):
+        fit_tree(tree, sim.measured, holdout=0.99)
+    data = _write(tmp_path, "--random", "40", "--test", "0")
+    argv = ["fit", str(URDF), str(data), "--tip", TIPS[0], "--tip", TIPS[1], "--quiet"]
+    report = tmp_path / "r.json"
+    out = ["-o", str(tmp_path / "c.urdf"), "--report", str(report)]
+    assert main([*argv, *out, "--holdout", "0.25", "--seed", "3"]) == 0
+    assert len(json.loads(report.read_text())["data"]["holdout_lines"]) == 10
+
+
+def _target_rows(tree, sim, local: dict[str, np.ndarray]) -> TreeData:
+    """The poses of ``sim`` turned into target rows: tip k's targets ``local[tip]`` (K, 3;
+    tip frame, m) in columns of their own, the other tips' cells empty, one target of the
+    first row of each tip unseen."""
+    data, tip = sim.measured.data, sim.measured.tip
+    ids = [f"{t}{i}" for t in TIPS for i in range(len(local[t]))]
+    points = np.full((len(tip), len(ids), 3), np.nan)
+    start = 0
+    for k, name in enumerate(TIPS):
+        rows = tip == k
+        world = data.poses[rows][:, None, :3, :3] @ local[name][None, :, :, None]
+        block = world[..., 0] + data.poses[rows][:, None, :3, 3]
+        block[0, 0] = np.nan
+        points[rows, start : start + len(local[name])] = block
+        start += len(local[name])
+    rows = Measurements.of_rows(
+        tree.joints, data.q, points=points, target_ids=tuple(ids), split=data.split
+    )
+    return TreeData(rows, tip)
+
+
+def test_targets_on_each_tip_are_identified(tmp_path):
+    tree = _tree()
+    sim = simulate_tree(tree, rows=60, test=4, seed=3, noise_mm=0.0, noise_deg=0.0)
+    local = {
+        "left_tool": np.array([[0.05, 0.0, 0.02], [-0.03, 0.04, 0.01]]),
+        "right_tool": np.array([[0.0, 0.06, 0.03], [0.04, -0.02, 0.0], [0.0, 0.0, 0.08]]),
+    }
+    measured = _target_rows(tree, sim, local)
+    csv = tmp_path / "targets.csv"
+    tips = np.asarray(TIPS)[measured.tip]
+    csv.write_text(write_measurements(csv, measured.data, extra_columns={"tip": tips}))
+    read = read_tree_measurements(csv, tree)
+    assert read.of_tip(tree, 1).target_ids == ("right_tool0", "right_tool1", "right_tool2")
+    cal = fit_tree(tree, read)
+    written = reload_tree(cal.export.text, tree)
+    rng = np.random.default_rng(4)
+    for k, (tip, chain) in enumerate(zip(TIPS, tree.chains, strict=True)):
+        q = random_configs(chain, 30, rng)
+        got = cal.export.world_T_base @ written.chains[k].fk(q)
+        want = sim.truth.world_T_tip(k, q)
+        for fitted, true in zip(cal.fit.targets[k], local[tip], strict=True):
+            error = (
+                got[:, :3, :3] @ fitted + got[:, :3, 3] - (want[:, :3, :3] @ true + want[:, :3, 3])
+            )
+            assert np.max(np.abs(error)) < 1e-9
+        entry = cal.report["tips"][tip]
+        assert entry["test"]["rows"] == 2 and entry["test"]["position_max_mm"] < 1e-6
+        assert len(entry["targets"]) == len(local[tip])
+    result = check_tree(reload_tree(sim.true_urdf(), tree), read)
+    assert all(result["tips"][t]["train"]["position_max_mm"] < 1e-6 for t in TIPS)
+    text = csv.read_text().splitlines()
+    start = next(i for i, line in enumerate(text) if not line.startswith("#"))
+    header = text[start].split(",")
+    row = next(i for i, line in enumerate(text) if line.endswith(",right_tool") and i > start + 2)
+    cells = text[row].split(",")
+    for axis in "xyz":
+        cells[header.index(f"{axis}_left_tool0")] = "0.1"
+    csv.write_text("\n".join([*text[:row], ",".join(cells), *text[row + 1 :]]) + "\n")
+    with pytest.raises(MeasurementError, match="target 'left_tool0' is seen in rows of tips"):
+        read_tree_measurements(csv, tree)
+
+
+def test_plan_splits_d_optimal_rows_between_the_tips_and_predicts_the_accuracy():
+    """40 D-optimal rows over the tree (200 candidates per tip): a fit from them, with the
+    planned noise, reaches each tip's predicted RMS error within 20 % (4 seeded truths,
+    300 held-out configurations per tip)."""
+    from urdfcal.design.tree_plan import plan_tree
+    from urdfcal.simulate.tree_truth import perturb_tree
+    from urdfcal.simulate.truth import add_pose_noise
+
+    tree, noise_mm, noise_deg = _tree(), 0.1, 0.05
+    plan = plan_tree(
+        tree,
+        40,
+        np.random.default_rng(0),
+        candidates=200,
+        sigma_mm=noise_mm / np.sqrt(3),  # U[±a] has std a/√3
+        sigma_deg=noise_deg / np.sqrt(3),
+    )
+    assert np.all(np.bincount(plan.tip) >= 10)  # both tips measured
+    for k in range(2):  # each row gives its own chain's joints, the other branch's blank
+        own = plan.q[plan.tip == k][:, tree.columns(k)]
+        assert np.all(np.isfinite(own)) and np.isnan(plan.q[plan.tip == k]).sum() == 5 * len(own)
+    squares: dict[str, list[float]] = {tip: [] for tip in TIPS}
+    for seed in range(4):
+        rng = np.random.default_rng(100 + seed)
+        truth = perturb_tree(tree, rng)
+        poses = np.zeros((len(plan.q), 4, 4))
+        for k in range(2):
+            rows = plan.tip == k
+            poses[rows] = truth.world_T_tip(k, plan.q[rows][:, tree.columns(k)])
+        noisy = add_pose_noise(poses, rng, noise_deg, noise_mm)
+        rows = TreeData(Measurements.of_rows(tree.joints, plan.q, poses=noisy), plan.tip)
+        cal = fit_tree(tree, rows)
+        for k, (tip, chain) in enumerate(zip(TIPS, tree.chains, strict=True)):
+            q = random_configs(chain, 300, rng)
+            got, want = cal.fit.models[k].fk(q), truth.world_T_tip(k, q)
+            squares[tip] += list(np.sum((got[:, :3, 3] - want[:, :3, 3]) ** 2, axis=1))
+    for tip in TIPS:
+        reached = np.sqrt(np.mean(squares[tip])) * 1000.0
+        assert abs(reached / plan.accuracy[tip].rms_mm - 1.0) < 0.2, (tip, reached)

@@ -14,7 +14,7 @@ from urdfcal.identify.least_squares import LARGE_PROBLEM
 from urdfcal.identify.parameters import blocks_for, candidate_names, zero_offset_name
 from urdfcal.identify.prior import Prior
 from urdfcal.identify.register import Registered
-from urdfcal.identify.selection import evidence_prior
+from urdfcal.identify.selection import EvidencePrior, evidence_prior
 from urdfcal.identify.settings import FitSettings
 from urdfcal.model.cpc import CpcModel
 from urdfcal.report.ranges import LIMIT_CONFIGURATIONS, LIMIT_SEED
@@ -93,13 +93,19 @@ def _evidence(
         rng = np.random.default_rng(LIMIT_SEED)
         limits = random_configs(chain, LIMIT_CONFIGURATIONS, rng, margin=0.0)
     chosen = evidence_prior(registered.guess, train, registered.guess_targets, limits)
-    prior = chosen.prior
     if limits is not None:
         selection["predicted_limits_mm"] = {
             "prior": chosen.limits_prior_mm,
             "complete": chosen.limits_plain_mm,
             "prior_unbiased": chosen.limits_unbiased_mm,
         }
+    selection.update(evidence_entry(chosen))
+    return chosen.prior, not chosen.for_limits
+
+
+def evidence_entry(chosen: EvidencePrior) -> dict:
+    """The report's selection figures of the evidence-optimal prior ``chosen``."""
+    prior = chosen.prior
     decision = (
         "the data determine every link parameter: complete set, no prior"
         if prior is None
@@ -111,7 +117,7 @@ def _evidence(
             "the evidence prior lowers the predicted error over the joint limits: a prior "
             "toward the nominal URDF with the evidence-optimal strengths"
         )
-    selection.update(
+    return dict(
         criterion="evidence (marginal likelihood of the linearised problem)",
         log_evidence=float(chosen.log_evidence),
         prior_std_mm=1000.0 * chosen.stds.get("length", float("nan")),
@@ -119,7 +125,6 @@ def _evidence(
         mean_shrinkage=chosen.shrinkage,
         decision=decision,
     )
-    return prior, not chosen.for_limits
 
 
 def _plentiful(model: CpcModel, train) -> bool:

@@ -40,6 +40,7 @@ __all__ = [
     "NEGLIGIBLE_SHRINKAGE",
     "EvidencePrior",
     "bic",
+    "evidence_of",
     "evidence_prior",
     "screen_bic",
 ]
@@ -147,8 +148,23 @@ def evidence_prior(
     sigma0 = np.full(len(Observations.from_data(data).groups()), SIGMA0)
     obs, layout, z, J = _linearised(model, data, targets, "all", sigma0)
     kinds = prior_kinds(layout.blocks, model) + [None] * (layout.size - layout.n_xi)
+    G = None if q_limits is None else _position_jacobian(layout, obs, q_limits)
+    return evidence_of(z, J, obs.groups(), kinds, G)
+
+
+def evidence_of(
+    z: np.ndarray,
+    J: np.ndarray,
+    groups: list[slice],
+    kinds: list[str | None],
+    G: np.ndarray | None = None,
+) -> EvidencePrior:
+    """:func:`evidence_prior` of any linearised problem: residuals ``z`` (m,) and Jacobian
+    ``J`` (m, P) whitened by SIGMA0 (m, rad) per noise group (``groups``, slices of z) at
+    the start, ``kinds[p]`` the prior kind of parameter p (None: no prior, e.g. the base);
+    ``G`` (3·M, P), m per parameter: positions over the joint limits, for the predicted
+    error there (:func:`_position_jacobian`)."""
     names = sorted({k for k in kinds if k is not None})
-    groups = obs.groups()
     y = -z
     problem = _Evidence(
         [(J[g].T @ J[g], J[g].T @ y[g], float(y[g] @ y[g])) for g in groups],
@@ -173,8 +189,7 @@ def evidence_prior(
     stds = {name: math.exp(found.x[len(groups) + k]) for k, name in enumerate(names)}
     mean_shrinkage = float(shrink[prior_cols].mean()) if n_link else 0.0
     limits = (math.nan, math.nan, math.nan)
-    if q_limits is not None:
-        G = _position_jacobian(layout, obs, q_limits)
+    if G is not None:
         limits = _limits_risks(problem, found.x, lam, posterior, G)
     prior = None
     if mean_shrinkage >= NEGLIGIBLE_SHRINKAGE or limits[0] < (1.0 - LIMITS_GAIN) * limits[1]:

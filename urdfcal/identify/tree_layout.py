@@ -31,6 +31,7 @@ from urdfcal.identify.parameters import (
     target_basis,
 )
 from urdfcal.identify.prior import Prior
+from urdfcal.identify.tree_free import check_names, edit_blocks, known_names
 from urdfcal.model.cpc import CpcModel
 from urdfcal.robot.tree import Tree
 
@@ -63,11 +64,19 @@ def tree_models(tree: Tree, world_T_base: np.ndarray | None = None) -> list[CpcM
     return out
 
 
-def tree_blocks(tree: Tree, model: CpcModel, k: int, pose: bool) -> tuple[Block, ...]:
+def tree_blocks(
+    tree: Tree,
+    model: CpcModel,
+    k: int,
+    pose: bool,
+    free: frozenset[str] = frozenset(),
+    fix: frozenset[str] = frozenset(),
+) -> tuple[Block, ...]:
     """Chain k's parameter blocks, named once over the tree: the base and trunk links
     keep their single-chain names; branch k's mount Vm (named ``<trunk joint m>@<tip>``)
     is free in all six directions after the first branch; without a trunk the base is
-    ``base@<tip>``."""
+    ``base@<tip>``. ``free``/``fix``: tree names freed or held (:mod:`~urdfcal.identify
+    .tree_free`)."""
     m, tip = tree.trunk, tree.tips[k]
     out = []
     for block in blocks_for(model, pose, "all"):
@@ -77,14 +86,21 @@ def tree_blocks(tree: Tree, model: CpcModel, k: int, pose: bool) -> tuple[Block,
             directions = block.directions if k == 0 else tuple(range(6))
             block = replace(block, name=f"{block.name}@{tip}", directions=directions)
         out.append(block)
+    if free or fix:
+        return edit_blocks(tuple(out), model, pose, m, tip, free, fix)
     return tuple(out)
 
 
-def _chain_layout(model: CpcModel, blocks: tuple[Block, ...], tip_point: bool) -> Layout:
-    """A single chain's Layout: full poses, or the plain tip position (free, less the
-    last joint's gauge moves, unless it must stay on the last revolute axis)."""
-    if not tip_point:
+def _chain_layout(
+    model: CpcModel, blocks: tuple[Block, ...], pose: bool, targets: np.ndarray | None
+) -> Layout:
+    """A single chain's Layout: full poses, the plain tip position (free, less the last
+    joint's gauge moves, unless it must stay on the last revolute axis), or the targets
+    ``targets`` (K, 3; tip frame, m) free less those gauge moves."""
+    if pose:
         return Layout(model, blocks, None, None)
+    if targets is not None:
+        return Layout(model, blocks, targets, target_basis(model, targets, True))
     local = np.zeros((1, 3))
     basis = np.zeros((3, 0)) if fixed_tip_origin(model) else target_basis(model, local, True)
     return Layout(model, blocks, local, basis)
@@ -93,26 +109,45 @@ def _chain_layout(model: CpcModel, blocks: tuple[Block, ...], tip_point: bool) -
 @dataclass(frozen=True)
 class TreeLayout:
     """The tree's parameter vector θ: chain k's own parameter vector is ``θ[columns[k]]``
-    (its :class:`Layout`'s order); ``names`` (P,) name θ's entries, ``tips`` the chains."""
+    (its :class:`Layout`'s order); ``names`` (P,) name θ's entries, ``tips`` the chains;
+    ``plain``: the points are the plain tip positions (moved into Vn by :meth:`models`)."""
 
     tips: tuple[str, ...]
     layouts: tuple[Layout, ...]
     columns: tuple[np.ndarray, ...]
     names: tuple[str, ...]
+    plain: bool = False
 
     @property
     def size(self) -> int:
         return len(self.names)
 
     @classmethod
-    def of(cls, tree: Tree, models: list[CpcModel], pose: bool) -> TreeLayout:
+    def of(
+        cls,
+        tree: Tree,
+        models: list[CpcModel],
+        pose: bool,
+        free: frozenset[str] = frozenset(),
+        fix: frozenset[str] = frozenset(),
+        targets: list[np.ndarray | None] | None = None,
+    ) -> TreeLayout:
         """The layout around ``models`` (:func:`tree_models`, possibly registered) for
-        full poses (``pose``) or plain tip positions."""
+        full poses (``pose``), plain tip positions or each tip's ``targets`` (K_k, 3), with
+        the ``free`` names freed and the ``fix`` names held nominal (an unknown name:
+        IdentificationError)."""
+        targets = targets or [None] * len(models)
+        if free or fix:
+            known = set()
+            for k, model in enumerate(models):
+                blocks = tree_blocks(tree, model, k, pose)
+                known |= known_names(blocks, model, pose, tree.trunk, tree.tips[k])
+            check_names(known, free, fix)
         names: list[str] = []
         layouts, columns = [], []
         for k, model in enumerate(models):
-            blocks = tree_blocks(tree, model, k, pose)
-            layout = _chain_layout(model, blocks, not pose)
+            blocks = tree_blocks(tree, model, k, pose, free, fix)
+            layout = _chain_layout(model, blocks, pose, targets[k])
             own = [name for block in blocks for name in block.names]
             own += [f"{tree.tips[k]}.free_{i + 1}" for i in range(layout.n_target_moves)]
             for name in own:
@@ -120,7 +155,8 @@ class TreeLayout:
                     names.append(name)
             layouts.append(layout)
             columns.append(np.array([names.index(name) for name in own], dtype=int))
-        return cls(tree.tips, tuple(layouts), tuple(columns), tuple(names))
+        plain = not pose and targets[0] is None
+        return cls(tree.tips, tuple(layouts), tuple(columns), tuple(names), plain)
 
     def prior_root(self, prior: Prior) -> np.ndarray:
         """(P,) 1/std of the prior on each parameter (0: none; the bases, the tip points)."""
@@ -130,12 +166,20 @@ class TreeLayout:
             root[cols[: layout.n_xi]] = np.sqrt(precision)
         return root
 
+    def targets(self, theta: np.ndarray) -> list[np.ndarray | None]:
+        """Every tip's targets (K_k, 3; tip frame, m) at θ, None without targets."""
+        out = []
+        for layout, cols in zip(self.layouts, self.columns, strict=True):
+            plain = layout.targets is None or self.plain
+            out.append(None if plain else layout.apply(theta[cols])[1])
+        return out
+
     def models(self, theta: np.ndarray) -> list[CpcModel]:
         """Every chain's model at θ, a plain tip point moved into its tool link Vn."""
         out = []
         for layout, cols in zip(self.layouts, self.columns, strict=True):
             model, targets = layout.apply(theta[cols])
-            if targets is not None and layout.n_target_moves:
+            if targets is not None and layout.n_target_moves and self.plain:
                 links = model.links.copy()
                 links[-1][:3, 3] += links[-1][:3, :3] @ targets[0]
                 model = replace(model, links=links)
