@@ -435,17 +435,25 @@ def _report(
 
 def _in_chain_order(data: Measurements, robot: Robot) -> Measurements:
     """``data`` with its q columns in the robot's joint order; an error if the joints differ."""
-    names = robot.joint_names
-    if data.joint_names == names:
+    order = chain_order(data.joint_names, robot, data.path)
+    if order is None:
         return data
-    if sorted(data.joint_names) != sorted(names):
+    types = tuple(j.type for j in robot.chain.joints)
+    return replace(data, q=data.q[:, order], joint_names=robot.joint_names, joint_types=types)
+
+
+def chain_order(joint_names: tuple[str, ...], robot: Robot, path: str) -> list[int] | None:
+    """The columns of data with ``joint_names`` (read from ``path``) in the robot's joint
+    order (None: already in it). Raises MeasurementError when the joints differ."""
+    names = robot.joint_names
+    if tuple(joint_names) == tuple(names):
+        return None
+    if sorted(joint_names) != sorted(names):
         raise MeasurementError(
-            f"{data.path}: the data's joints ({', '.join(data.joint_names)}) are not the "
+            f"{path}: the data's joints ({', '.join(joint_names)}) are not the "
             f"chain's ({', '.join(names)})"
         )
-    order = [data.joint_names.index(name) for name in names]
-    types = tuple(j.type for j in robot.chain.joints)
-    return replace(data, q=data.q[:, order], joint_names=names, joint_types=types)
+    return [joint_names.index(name) for name in names]
 
 
 def _export(

@@ -19,7 +19,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from urdfcal.api import Robot
+from urdfcal.api import Robot, chain_order
 from urdfcal.data.corners import PixelMeasurements
 from urdfcal.data.intrinsics import camera_info_yaml, check_resolution, read_intrinsics
 from urdfcal.errors import MeasurementError, OutputError, UrdfError
@@ -181,16 +181,10 @@ def fit_pixel_data(
 
 def _in_chain_order(data: PixelMeasurements, robot: Robot) -> PixelMeasurements:
     """``data`` with its q columns in the robot's joint order."""
-    names = robot.joint_names
-    if data.joint_names == names:
+    order = chain_order(data.joint_names, robot, data.path)
+    if order is None:
         return data
-    if sorted(data.joint_names) != sorted(names):
-        raise MeasurementError(
-            f"{data.path}: the data's joints ({', '.join(data.joint_names)}) are not the "
-            f"chain's ({', '.join(names)})"
-        )
-    order = [data.joint_names.index(name) for name in names]
-    return replace(data, q=data.q[:, order], joint_names=names)
+    return replace(data, q=data.q[:, order], joint_names=robot.joint_names)
 
 
 def check_pixel_data(robot: Robot, data: PixelMeasurements, report: StrPath) -> PixelCheck:

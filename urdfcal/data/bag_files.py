@@ -54,6 +54,23 @@ def check_files(name: str, bag: Path) -> None:
             )
 
 
+def open_reader(name: str, bag: Path):
+    """rosbags' AnyReader of ``bag`` (checked by :func:`check_files`), opened; a one-line
+    RecordingError when rosbags cannot open it."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    try:
+        reader = AnyReader([bag], default_typestore=get_typestore(Stores.LATEST))
+        reader.open()
+    except Exception as err:  # noqa: BLE001 - any failure of rosbags on untrusted bytes
+        raise RecordingError(
+            f"{name}: cannot read the recording ({one_line_error(err)}); expected a ROS 1 .bag "
+            "file or a ROS 2 bag folder with its metadata.yaml"
+        ) from None
+    return reader
+
+
 def check_index(name: str, reader) -> None:
     """Every chunk the index lists lies inside its file and declares at most
     :data:`CHUNK_LIMIT` bytes uncompressed (so no chunk is read past the file's end or

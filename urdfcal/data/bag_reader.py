@@ -17,6 +17,7 @@ from urdfcal.data.bag_files import (
     check_files,
     check_index,
     one_line_error,
+    open_reader,
 )
 from urdfcal.data.bagdecode import BatchDecoder, Joints, Samples, is_standard
 from urdfcal.data.streams import joint_series, to_series, valid_samples
@@ -93,21 +94,11 @@ def read_recording(
 def _read_bag(
     path: Path, chain: Chain, source: Source, joints_topic: str, progress, allow_partial: bool
 ) -> RecordingRead:
-    from rosbags.highlevel import AnyReader
-    from rosbags.typesys import Stores, get_typestore
-
     name = os.fspath(path)
     bag = bag_path(path)
     wanted = _wanted(source, joints_topic)
     check_files(name, bag)
-    try:
-        reader = AnyReader([bag], default_typestore=get_typestore(Stores.LATEST))
-        reader.open()
-    except Exception as err:  # noqa: BLE001 - any failure of rosbags on untrusted bytes
-        raise RecordingError(
-            f"{name}: cannot read the recording ({one_line_error(err)}); expected a ROS 1 .bag "
-            "file or a ROS 2 bag folder with its metadata.yaml"
-        ) from None
+    reader = open_reader(name, bag)
     try:
         check_index(name, reader)
         topics = reader.topics

@@ -25,6 +25,7 @@ from urdfcal.data.bag_files import (
     check_files,
     check_index,
     one_line_error,
+    open_reader,
 )
 from urdfcal.data.bag_reader import Sink, check_topic
 from urdfcal.data.bagdecode import BatchDecoder, is_standard
@@ -63,23 +64,13 @@ def extract_bag(
 ) -> CornerExtraction:
     """The corners of the plateaus' images (module docstring); :class:`RecordingError` for
     an unreadable bag, a missing topic or a wrong type, no plateau, no accepted image."""
-    from rosbags.highlevel import AnyReader
-    from rosbags.typesys import Stores, get_typestore
-
     if joints_topic == image_topic:
         raise RecordingError(f"topic {image_topic} given for the joints and the images")
     name = os.fspath(recording)
     bag = bag_path(Path(recording))
     check_files(name, bag)
     with bounded_mcap_chunks():
-        try:
-            reader = AnyReader([bag], default_typestore=get_typestore(Stores.LATEST))
-            reader.open()
-        except Exception as err:  # noqa: BLE001 - any failure of rosbags on untrusted bytes
-            raise RecordingError(
-                f"{name}: cannot read the recording ({one_line_error(err)}); expected a ROS 1 .bag "
-                "file or a ROS 2 bag folder with its metadata.yaml"
-            ) from None
+        reader = open_reader(name, bag)
         try:
             check_index(name, reader)
             check_topic(name, reader.topics, joints_topic, (JOINT_STATE,))
