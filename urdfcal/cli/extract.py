@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 
 from urdfcal import __version__
@@ -17,7 +18,12 @@ from urdfcal.cli.common import (
     positive_int,
     print_warnings,
 )
-from urdfcal.cli.extract_images import add_image_options, run_images, uses_images
+from urdfcal.cli.extract_images import (
+    add_image_options,
+    plateau_thresholds,
+    run_images,
+    uses_images,
+)
 from urdfcal.data.extract import Thresholds, extract, messages_text, skipped_text
 from urdfcal.data.topics import Source
 from urdfcal.data.writer import write_measurements
@@ -165,14 +171,7 @@ def run(args: argparse.Namespace) -> int:
     source = Source(
         pose_topic=args.pose_topic, point_topics=tuple(args.point_topic or ()), tf=args.tf
     )
-    thresholds = Thresholds(
-        still_rad=args.still_rad,
-        still_m=args.still_m,
-        still_s=args.still_s,
-        trim_s=args.trim_s,
-        lag_s=args.lag,
-        still_mm=args.still_mm,
-    )
+    thresholds = dataclasses.replace(plateau_thresholds(args), still_mm=args.still_mm)
     with Progress(f"reading {args.recording}", quiet=args.quiet) as progress:
         result = extract(
             chain,

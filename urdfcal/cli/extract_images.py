@@ -65,6 +65,18 @@ def uses_images(args: argparse.Namespace) -> bool:
     return bool(args.board or args.joints or args.image_topic or not measured)
 
 
+def plateau_thresholds(args: argparse.Namespace) -> Thresholds:
+    """The plateau options of ``extract`` (``--still-rad``, ``--still-m``, ``--still-s``,
+    ``--trim-s``, ``--lag``); the measurement's own steadiness keeps its default."""
+    return Thresholds(
+        still_rad=args.still_rad,
+        still_m=args.still_m,
+        still_s=args.still_s,
+        trim_s=args.trim_s,
+        lag_s=args.lag,
+    )
+
+
 def run_images(args: argparse.Namespace) -> int:
     """Detect the board in the folder's or bag's images and write the corners CSV."""
     if not args.board:
@@ -82,13 +94,7 @@ def run_images(args: argparse.Namespace) -> int:
     chain = chain_from_args(args)
     inputs = [args.urdf, args.recording, *([args.joints] if args.joints else [])]
     check_output_path(args.output, inputs=inputs, force=args.force)
-    thresholds = Thresholds(
-        still_rad=args.still_rad,
-        still_m=args.still_m,
-        still_s=args.still_s,
-        trim_s=args.trim_s,
-        lag_s=args.lag,
-    )
+    thresholds = plateau_thresholds(args)
     with Progress(f"reading {args.recording}", quiet=args.quiet) as progress:
         result = extract_corners(
             chain,
