@@ -111,7 +111,7 @@ def extract(
     _check_source(source)
     read = read_recording(Path(recording), chain, source, joints_topic, progress, allow_partial)
     t, q = read.streams.pop(joints_topic)
-    windows, q_mean, drifting, plateaus = _plateau_rows(name, chain, t, q, th)
+    windows, q_mean, drifting, plateaus = plateau_rows(name, chain, t, q, th)
     counts = {"plateaus": plateaus, "joints_drifting": int(drifting.sum())}
     counts["messages_skipped"] = sum(read.skipped.values())
 
@@ -169,7 +169,7 @@ def _check_source(source: Source) -> None:
         raise RecordingError(f"--point-topic: target id(s) {', '.join(twice)} given twice")
 
 
-def _plateau_rows(
+def plateau_rows(
     name: str, chain: Chain, t: np.ndarray, q: np.ndarray, th: Thresholds
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """Per plateau of the joint samples (``t`` (N,) s, ``q`` (N, n) rad or m): its averaging

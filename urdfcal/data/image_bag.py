@@ -31,7 +31,7 @@ from urdfcal.data.bag_reader import Sink, check_topic
 from urdfcal.data.bagdecode import BatchDecoder, is_standard
 from urdfcal.data.cv import cv2
 from urdfcal.data.detect import Limits
-from urdfcal.data.extract import Thresholds
+from urdfcal.data.extract import Thresholds, plateau_rows
 from urdfcal.data.images import (
     MAX_IMAGE_PIXELS,
     Collector,
@@ -39,7 +39,6 @@ from urdfcal.data.images import (
     Splitting,
     decode_image,
 )
-from urdfcal.data.plateaus import find_plateaus, no_plateau, segment_max, segment_mean, segment_min
 from urdfcal.data.streams import joint_series
 from urdfcal.data.topics import JOINT_STATE
 from urdfcal.errors import RecordingError
@@ -149,18 +148,9 @@ def _deserialiser(reader: Any, msgtype: str) -> Callable[[bytes], Any]:
 
 
 def _plateaus(name: str, chain: Chain, t: np.ndarray, q: np.ndarray, th: Thresholds) -> _Plateaus:
-    """The plateaus of the joint samples, trimmed, without those whose joints drift."""
-    tol = np.array([th.still_m if j.prismatic else th.still_rad for j in chain.joints])
-    runs = find_plateaus(t, q, tol, th.still_s)
-    if not len(runs):
-        raise RecordingError(f"{name}: {no_plateau(chain, t, q, tol, th)}")
-    a = np.searchsorted(t, t[runs[:, 0]] + th.trim_s, side="left")
-    b = np.searchsorted(t, t[runs[:, 1]] - th.trim_s, side="right")
-    drifting = np.any(segment_max(q, a, b) - segment_min(q, a, b) > tol, axis=1)
-    windows = np.stack([t[runs[:, 0]] + th.trim_s, t[runs[:, 1]] - th.trim_s], axis=1)
-    q_mean = segment_mean(q, a, b)
-    continuous = np.array([j.continuous for j in chain.joints])
-    q_mean[:, continuous] = np.angle(np.exp(1j * q_mean[:, continuous]))
+    """The plateaus of the joint samples (:func:`~urdfcal.data.extract.plateau_rows`),
+    trimmed, without those whose joints drift."""
+    windows, q_mean, drifting, _ = plateau_rows(name, chain, t, q, th)
     keep = ~drifting
     return _Plateaus(windows[keep], q_mean[keep], int(drifting.sum()))
 
