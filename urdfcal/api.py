@@ -34,7 +34,7 @@ from urdfcal.calibrated import (  # the result of fit, re-exported
     default_output,
 )
 from urdfcal.data.columns import check_column_names
-from urdfcal.data.holdout import hold_out_split
+from urdfcal.data.holdout import hold_out
 from urdfcal.data.measurements import Measurements
 from urdfcal.data.reader import read_measurements as _read_csv
 from urdfcal.errors import MeasurementError, UrdfError
@@ -382,7 +382,7 @@ def _prepared(data: Measurements, options: FitOptions) -> tuple[Measurements, li
     points) too few train rows see left out; and the warnings so far."""
     warnings = list(data.warnings)
     if options.holdout:
-        data = _hold_out(data, options.holdout, options.seed)
+        data = hold_out(data, options.holdout, options.seed)
     if options.sigma_deg is not None and data.poses is None:
         kind = "contact" if data.contact_kind is not None else "position"
         warnings.append(f"--sigma-deg is not used: {kind} data have no orientation")
@@ -490,8 +490,3 @@ def _verify(exported: Export, robot: Robot, q: np.ndarray) -> tuple[float, float
     return verify_urdf(
         document, robot.chain, origins.world_T_base, exported.model, q, origins.tip_T_measured
     )
-
-
-def _hold_out(data: Measurements, fraction: float, seed: int) -> Measurements:
-    """Move a seeded random fraction of the train rows to the test split."""
-    return replace(data, split=hold_out_split(data.split, fraction, np.random.default_rng(seed)))

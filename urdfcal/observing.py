@@ -22,9 +22,10 @@ from pathlib import Path
 
 import numpy as np
 
-from urdfcal.api import Calibrated, FitOptions, ProgressFn, Robot, _hold_out
+from urdfcal.api import Calibrated, FitOptions, ProgressFn, Robot
 from urdfcal.api import fit as fit_chain
 from urdfcal.data.columns import check_column_names
+from urdfcal.data.holdout import hold_out
 from urdfcal.data.measurements import Measurements
 from urdfcal.errors import IdentificationError, MeasurementError, UrdfError
 from urdfcal.model.frames import base_warnings
@@ -172,7 +173,7 @@ def check_targets_seen(chain: PathChain, data: Measurements, options: FitOptions
     """IdentificationError (one line) naming the ``x_<id>`` targets that no train row sees
     (after ``options.holdout``): the observer never saw them, so nothing determines where
     they sit on the tip link (a single chain leaves them out with a warning instead)."""
-    held = _hold_out(data, options.holdout, options.seed) if options.holdout else data
+    held = hold_out(data, options.holdout, options.seed) if options.holdout else data
     _, never = held.trained_targets()
     if never:
         raise IdentificationError(

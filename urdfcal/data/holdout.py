@@ -2,7 +2,13 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+from typing import TYPE_CHECKING
+
 import numpy as np
+
+if TYPE_CHECKING:
+    from urdfcal.data.measurements import Measurements
 
 
 def hold_out_split(split: np.ndarray, fraction: float, rng: np.random.Generator) -> np.ndarray:
@@ -14,3 +20,9 @@ def hold_out_split(split: np.ndarray, fraction: float, rng: np.random.Generator)
     out = split.copy()
     out[chosen] = "test"
     return out
+
+
+def hold_out(data: Measurements, fraction: float, seed: int) -> Measurements:
+    """``data`` with a ``seed``-ed random ``fraction`` of its train rows moved to the test
+    split (:func:`hold_out_split`)."""
+    return replace(data, split=hold_out_split(data.split, fraction, np.random.default_rng(seed)))
