@@ -32,8 +32,6 @@ _FIT_UNSUPPORTED = (
     ("loss", "linear"),
     ("overlay_format", "urdfcal"),
     ("allow_unidentifiable", False),
-    ("accept_poor_fit", False),
-    ("outlier_threshold", 3.0),
     ("observer", None),
 )
 #: simulate options (dest, default) of other kinds, which a tree does not take.
@@ -125,6 +123,8 @@ def run_fit(args: argparse.Namespace) -> int:
         holdout=args.holdout,
         seed=args.seed,
         source=args.urdf,
+        accept_poor_fit=args.accept_poor_fit,
+        outlier_threshold=args.outlier_threshold,
     )
     written = cal.write(
         output, report=args.report, overlay=args.overlay, force=args.force, inputs=inputs[1:]

@@ -34,6 +34,7 @@ import numpy as np
 from urdfcal.errors import IdentificationError, PoorFitError
 from urdfcal.identify.consensus import consensus_rows
 from urdfcal.identify.contact_fit import calibrate_contact
+from urdfcal.identify.excitation import unseen_message
 from urdfcal.identify.judge import Verdict, judge_fit, unseen_joints
 from urdfcal.identify.outliers import without_outliers
 from urdfcal.identify.prior import Prior
@@ -132,12 +133,7 @@ def _judged(
             verdict.figures["plausible_rms_mm"] / 1000.0,
         )
     if unseen and not settings.allow_unidentifiable:
-        raise IdentificationError(
-            f"{'; '.join(u.text() for u in unseen)}: the data cannot determine "
-            f"{'its' if len(unseen) == 1 else 'their'} parameters; measure poses that move "
-            f"{'it' if len(unseen) == 1 else 'them'} (see `urdfcal plan`), or pass "
-            "--allow-unidentifiable to keep them nominal"
-        )
+        raise IdentificationError(unseen_message(unseen))
     if unseen:
         calibration, verdict = _hold_unseen(chain, train, kept, calibration, unseen, settings)
     if calibration.refinement is not None:

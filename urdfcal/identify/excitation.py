@@ -90,3 +90,14 @@ def unseen_joints(
             name = model.joint_names[i]
             out.append(UnseenJoint(name, float(q[:, i].min()), float(q[:, i].max()), unit, snr))
     return out
+
+
+def unseen_message(unseen: list[UnseenJoint]) -> str:
+    """The error line of joints whose motion the rows cannot see (with the way out)."""
+    one = len(unseen) == 1
+    return (
+        f"{'; '.join(u.text() for u in unseen)}: the data cannot determine "
+        f"{'its' if one else 'their'} parameters; measure poses that move "
+        f"{'it' if one else 'them'} (see `urdfcal plan`), or pass "
+        "--allow-unidentifiable to keep them nominal"
+    )

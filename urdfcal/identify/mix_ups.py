@@ -28,11 +28,11 @@ def likely_cause(calibration, train, chain, figures: dict) -> str | None:
     """The mix-up under which the nominal URDF (base fitted) fits the rows MIX_UP_GAIN times
     better than as given, or the joint columns the file has beyond the tip; else None."""
     template = calibration.nominal
-    given = _nominal_fit(template, train)
+    given = nominal_fit(template, train)
     best = None
     for text, candidate, model in mix_ups(train, template, chain):
         try:
-            errors = _nominal_fit(model, candidate)
+            errors = nominal_fit(model, candidate)
         except (ValueError, np.linalg.LinAlgError):
             continue
         gains = [g / max(e, 1e-12) for g, e in zip(given, errors) if g is not None]
@@ -51,7 +51,7 @@ def likely_cause(calibration, train, chain, figures: dict) -> str | None:
     return None
 
 
-def _nominal_fit(model: CpcModel, data) -> tuple[float, float | None]:
+def nominal_fit(model: CpcModel, data) -> tuple[float, float | None]:
     """RMS position error (m) and orientation error (rad, None for positions) of ``model``
     with only its base (and targets) fitted to ``data``."""
     base_T_tip = invert_transforms(model.world_T_joint1) @ model.fk(data.q)
