@@ -24,6 +24,12 @@ def sim():
     return simulate_tree(_tree(), rows=60, test=0, seed=5)
 
 
+@pytest.fixture(scope="module")
+def exact():
+    """60 noise-free poses of both tips."""
+    return simulate_tree(_tree(), rows=60, test=0, seed=5, noise_mm=0.0, noise_deg=0.0)
+
+
 def _rows(sim, q: np.ndarray, poses: np.ndarray) -> TreeData:
     data = sim.measured.data
     rows = Measurements.of_rows(_tree().joints, q, poses=poses, split=data.split)
@@ -100,10 +106,42 @@ def test_clean_and_ready_rows_pass_the_judge(sim):
         assert not any("accept-poor-fit" in w for w in cal.warnings)
 
 
-def test_a_joint_the_rows_barely_move_is_named(sim):
+def _still(sim, value: float | np.ndarray) -> TreeData:
+    """Noise-free-shaped rows of ``sim`` with right_j1 at ``value`` (the poses follow)."""
     tree, data, right = _tree(), sim.measured.data, sim.measured.tip == 1
     q, poses = data.q.copy(), data.poses.copy()
-    q[:, tree.joint_names.index("right_j1")] = 0.3 + 1e-4 * np.sin(np.arange(len(q)))
+    q[:, tree.joint_names.index("right_j1")] = value
     poses[right] = sim.truth.world_T_tip(1, q[right][:, tree.columns(1)])
+    return _rows(sim, q, poses)
+
+
+def test_allow_unidentifiable_keeps_a_still_joint_nominal(exact, tmp_path, capsys):
+    tree = _tree()
+    frozen = _still(exact, 0.3)
+    with pytest.raises(IdentificationError, match="right_j1 never move"):
+        fit_tree(tree, frozen)
+    cal = fit_tree(tree, frozen, allow_unidentifiable=True)
+    assert cal.fit.rank == len(cal.fit.names) - 4
+    (text,) = cal.report["parameters"]["unidentifiable"]
+    assert "right_j1.rot_x" in text and "right_j1 never move(s)" in text
+    assert cal.warnings == (f"not identifiable, kept nominal: {text}",)
+    for tip in TIPS:  # noise-free rows: the kept combinations cost nothing on them
+        assert cal.report["tips"][tip]["train"]["position_rms_mm"] < 1e-9
+        assert not cal.report["tips"][tip]["judgement"]["poor_fit"]
+    data, out = _csv(tmp_path, frozen), tmp_path / "c.urdf"
+    assert main(_fit_argv(data, out, "--allow-unidentifiable", "--sigma-mm", "0.01")) == 0
+    assert "warning: not identifiable, kept nominal: " in capsys.readouterr().err
+    assert out.exists()
+
+
+def test_an_unseen_joint_is_named_or_held_at_its_median(sim):
+    tree = _tree()
+    wiggle = _still(sim, 0.3 + 1e-4 * np.sin(np.arange(len(sim.measured.data.q))))
     with pytest.raises(IdentificationError, match=r"joint 'right_j1' moves only 0.0002 rad"):
-        fit_tree(tree, _rows(sim, q, poses))
+        fit_tree(tree, wiggle)
+    cal = fit_tree(tree, wiggle, allow_unidentifiable=True)
+    (held,) = cal.report["selection"]["unseen_joints"]
+    assert held["joint"] == "right_j1" and held["motion_in_noise_stds"] < 10
+    assert any(w.startswith("joint 'right_j1' moves only") for w in cal.warnings)
+    assert cal.fit.rank == len(cal.fit.names) - 4  # held constant: as a still joint
+    assert cal.report["tips"]["right_tool"]["train"]["position_rms_mm"] < 0.2

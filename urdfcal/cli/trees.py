@@ -31,7 +31,6 @@ _FIT_UNSUPPORTED = (
     ("group_column", None),
     ("loss", "linear"),
     ("overlay_format", "urdfcal"),
-    ("allow_unidentifiable", False),
     ("observer", None),
 )
 #: simulate options (dest, default) of other kinds, which a tree does not take.
@@ -124,6 +123,7 @@ def run_fit(args: argparse.Namespace) -> int:
         seed=args.seed,
         source=args.urdf,
         accept_poor_fit=args.accept_poor_fit,
+        allow_unidentifiable=args.allow_unidentifiable,
         outlier_threshold=args.outlier_threshold,
     )
     written = cal.write(

@@ -157,17 +157,7 @@ def _hold_unseen(
     calibration = replace(
         calibrate_tracker(chain, replace(kept, q=q), held), dropped=calibration.dropped
     )
-    calibration.selection["unseen_joints"] = [
-        {
-            "joint": u.name,
-            "low": u.low,
-            "high": u.high,
-            "unit": u.unit,
-            "motion_in_noise_stds": u.snr,
-            "kept": "held at its median in the fit: its parameters stay nominal",
-        }
-        for u in unseen
-    ]
+    calibration.selection["unseen_joints"] = [u.held() for u in unseen]
     return calibration, judge_fit(calibration, train, chain)
 
 

@@ -46,6 +46,17 @@ class UnseenJoint:
             f"{self.snr:.3g} noise stds of motion in all, below {MIN_MOTION_SNR:g}"
         )
 
+    def held(self) -> dict:
+        """The report's entry of the joint held at its median (``--allow-unidentifiable``)."""
+        return {
+            "joint": self.name,
+            "low": self.low,
+            "high": self.high,
+            "unit": self.unit,
+            "motion_in_noise_stds": self.snr,
+            "kept": "held at its median in the fit: its parameters stay nominal",
+        }
+
 
 def unseen_joints(
     model: CpcModel, data, sigma: tuple[float, ...], plausible_m: float = np.inf

@@ -18,13 +18,11 @@ import numpy as np
 
 from urdfcal.data.columns import check_column_names
 from urdfcal.data.tree_data import TIP_COLUMN, TreeData
-from urdfcal.errors import IdentificationError, PoorFitError, UrdfError
-from urdfcal.identify.excitation import unseen_message
+from urdfcal.errors import UrdfError
 from urdfcal.identify.prior import Prior
 from urdfcal.identify.tree_export import TreeExport, export_tree
 from urdfcal.identify.tree_fit import TreeFit
-from urdfcal.identify.tree_fit import fit_tree as _fit_tree
-from urdfcal.identify.tree_judge import TreeVerdict, judge_tree
+from urdfcal.identify.tree_stages import TreeSettings, run_tree_stages
 from urdfcal.output import StrPath, atomic_write_bytes, atomic_write_text, check_output_path
 from urdfcal.report.tree_report import tree_overlay, tree_report
 from urdfcal.robot.document import read_document
@@ -125,6 +123,7 @@ def fit_tree(
     seed: int = 0,
     source: str = "",
     accept_poor_fit: bool = False,
+    allow_unidentifiable: bool = False,
     outlier_threshold: float = 3.0,
 ) -> TreeCalibrated:
     """Fit every tip's train rows in one least squares, write the corrected URDF bytes
@@ -135,12 +134,13 @@ def fit_tree(
     or "full" (``--model``); ``free``/``fix``: parameter names (the report's) freed or held
     nominal (``--free``/``--fix``); ``holdout``: a fraction of each tip's train rows moved to
     the test split with ``seed`` (``--holdout``, ``--seed``). Each tip is then judged as
-    one chain is (:mod:`urdfcal.identify.tree_judge`): a joint no tip's rows see is an
+    one chain is (:mod:`urdfcal.identify.tree_stages`): a joint no tip's rows see is an
     :class:`IdentificationError`, a tip whose fit cannot be this robot's a
     :class:`PoorFitError` naming it unless ``accept_poor_fit`` (then a warning, and its
     report's ``judgement`` says so); rows over ``outlier_threshold`` noise stds are each
     tip's outliers. Raises :class:`IdentificationError` naming what the rows cannot tell
-    apart.
+    apart, unless ``allow_unidentifiable``: those combinations then stay nominal, a joint
+    no tip's rows see is held at its median, and the warnings name them.
     """
     if holdout:
         measured = measured.held_out(tree, holdout, seed)
@@ -150,9 +150,7 @@ def fit_tree(
     if sigma_deg is not None and not pose:
         warnings.append("--sigma-deg is not used: position data have no orientation")
         sigma_deg = None
-    fit = _fit_tree(
-        tree,
-        train,
+    settings = TreeSettings(
         world_T_base=world_T_base,
         sigma_mm=sigma_mm,
         sigma_deg=sigma_deg,
@@ -160,8 +158,11 @@ def fit_tree(
         model=model,
         free=tuple(free),
         fix=tuple(fix),
+        accept_poor_fit=accept_poor_fit,
+        allow_unidentifiable=allow_unidentifiable,
+        outlier_threshold=outlier_threshold,
     )
-    verdict = _judged(tree, fit, train, world_T_base, accept_poor_fit, outlier_threshold)
+    fit, verdict = run_tree_stages(tree, train, settings)
     every = [measured.of_tip(tree, k, None) for k in range(len(tree.tips))]
     export = export_tree(
         tree, fit.models, [d.q for d in every], pose=pose, world_T_base=world_T_base
@@ -176,24 +177,13 @@ def fit_tree(
         report["data"]["holdout_lines"] = data.lines[data.split == "test"].tolist()
     report["selection"] = fit.selection
     report["prior"] = fit.selection.get("prior")
+    report["parameters"]["unidentifiable"] = list(fit.unidentifiable)
+    warnings += [f"not identifiable, kept nominal: {text}" for text in fit.unidentifiable]
+    warnings += [
+        f"{u.text()}: held at its median, its parameters kept nominal" for u in verdict.unseen
+    ]
     for tip, judged in zip(tree.tips, verdict.verdicts, strict=True):
         report["tips"][tip]["judgement"] = judged.report()
     if verdict.poor:  # (the report's judgement says so; not among its warnings)
         warnings.append(f"written with --accept-poor-fit: {verdict.summary()}")
     return TreeCalibrated(tree, source, fit, export, report, tuple(warnings))
-
-
-def _judged(
-    tree: Tree, fit: TreeFit, train: list, world_T_base, accept: bool, threshold: float
-) -> TreeVerdict:
-    """The judge's verdict on every tip (:func:`~urdfcal.identify.tree_judge.judge_tree`):
-    a mix-up or a poor fit is a PoorFitError unless ``accept``; a joint no tip's rows see
-    an IdentificationError."""
-    verdict = judge_tree(tree, fit, train, world_T_base, threshold)
-    if verdict.mixed_up and not accept:  # a mix-up explains the residuals
-        raise PoorFitError(verdict.message())
-    if verdict.unseen:
-        raise IdentificationError(unseen_message(list(verdict.unseen)))
-    if verdict.poor and not accept:
-        raise PoorFitError(verdict.message())
-    return verdict.accepted()

@@ -81,6 +81,7 @@ class TreeFit:
     selection: dict = field(default_factory=dict)
     prior: Prior | None = None
     targets: tuple[np.ndarray | None, ...] = ()
+    unidentifiable: tuple[str, ...] = ()  # the combinations kept nominal (allowed)
 
 
 def register_base(tree: Tree, data: list) -> np.ndarray:
@@ -134,6 +135,7 @@ def fit_tree(
     model: str = "auto",
     free: tuple[str, ...] = (),
     fix: tuple[str, ...] = (),
+    allow_unidentifiable: bool = False,
 ) -> TreeFit:
     """Fit every joint of the tree to ``data[k]``, chain k's rows (pose or plain tip
     position :class:`~urdfcal.data.measurements.Measurements`, q in chain k's joint order).
@@ -142,7 +144,9 @@ def fit_tree(
     (without ``prior``, the evidence's prior or none) or "full" (the complete set);
     ``free``/``fix``: tree parameter names freed or held nominal (then no evidence). Raises
     :class:`IdentificationError` naming the combinations the rows cannot tell apart (the
-    rows alone, unless a prior is given by hand)."""
+    rows alone, unless a prior is given by hand), unless ``allow_unidentifiable``: then the
+    least squares steps within the combinations the start's rows determine, the others
+    keep their nominal values and ``unidentifiable`` names them."""
     if model not in TREE_MODELS:
         raise IdentificationError(
             f"--model {model} is not available with several --tip links; "
@@ -167,13 +171,14 @@ def fit_tree(
         raise IdentificationError(
             f"{count} residuals for {layout.size} parameters: measure more rows of every tip"
         )
+    allow = allow_unidentifiable
     with one_thread():
         if prior is None or not prior.active:  # the rows alone must determine the tree
-            _check_rank(tree, _Problem(layout, observations, None), sigma, data)
+            _check_rank(tree, _Problem(layout, observations, None), sigma, data, allow)
         prior, selection = choose_tree_prior(layout, observations, model, prior, (free, fix))
         root = None if prior is None else layout.prior_root(prior)
         problem = _Problem(layout, observations, root)
-        fit = _fit(tree, problem, data, sigma, estimate, names, base)
+        fit = _fit(tree, problem, data, sigma, estimate, names, base, allow)
     return replace(fit, selection=selection, prior=prior)
 
 
@@ -202,40 +207,51 @@ class _Problem:
         return np.concatenate([out[0], zp]), np.vstack([out[1], Jp])
 
 
-def _fit(tree, problem: _Problem, data, sigma, estimate, names, base) -> TreeFit:
-    """:func:`fit_tree` from the registered start: fit, re-estimate the stds, repeat."""
+def _fit(tree, problem: _Problem, data, sigma, estimate, names, base, allow) -> TreeFit:
+    """:func:`fit_tree` from the registered start: fit, re-estimate the stds, repeat (with
+    ``allow``, within the combinations the start determines)."""
     layout, observations = problem.layout, problem.observations
     theta = np.zeros(layout.size)
-    if problem.root is not None:
-        _check_rank(tree, problem, sigma, data)
+    unidentifiable, basis = [], None
+    if problem.root is not None or allow:  # (the rows alone are checked before the prior)
+        unidentifiable, basis = _check_rank(tree, problem, sigma, data, allow)
     groups = layout.groups(observations)
     converged, rounds = False, 0
     while rounds < MAX_ROUNDS:
         rounds += 1
-        theta = _solve(problem, theta, sigma)
+        theta = _solve(problem, theta, sigma, basis)
         if not any(estimate):
             converged = True
             break
         z, J = layout.evaluate(observations, theta, sigma)
-        stats = GroupStats.of(J, z, groups, "linear", prior=problem.prior_rows(theta)[::-1])
+        Jp, zp = problem.prior_rows(theta)[::-1]
+        if basis is not None:  # the fit's degrees of freedom: the combinations it steps in
+            J, Jp = J @ basis, Jp @ basis
+        stats = GroupStats.of(J, z, groups, "linear", prior=(Jp, zp))
         factors = variance_components(stats, estimate, sigma, names)
         sigma = sigma * factors
         if np.max(np.abs(factors - 1.0)) < SIGMA_TOLERANCE:
             converged = True
             break
-    return _result(tree, problem, theta, sigma, base, any(estimate), rounds, converged)
+    fit = _result(tree, problem, theta, sigma, base, any(estimate), rounds, converged)
+    return replace(fit, unidentifiable=tuple(unidentifiable))
 
 
-def _solve(problem: _Problem, theta: np.ndarray, sigma: np.ndarray) -> np.ndarray:
+def _solve(
+    problem: _Problem, theta: np.ndarray, sigma: np.ndarray, basis: np.ndarray | None = None
+) -> np.ndarray:
     """θ minimising the squared normalised residuals from θ: Levenberg-Marquardt on the
-    normal equations (the column-scaled damping of Moré), to machine precision."""
+    normal equations (the column-scaled damping of Moré), to machine precision; steps
+    within the columns of ``basis`` (P, r) when given."""
     damping, rejected = 1e-3, 0
     z, J = problem.evaluate(theta, sigma)
     cost = float(z @ z)
     for _ in range(MAX_STEPS):
-        N, g = J.T @ J, J.T @ z
+        Jb = J if basis is None else J @ basis
+        N, g = Jb.T @ Jb, Jb.T @ z
         scale = np.maximum(np.diag(N), 1e-300)
-        step = -np.linalg.solve(N + damping * np.diag(scale), g)
+        reduced = -np.linalg.solve(N + damping * np.diag(scale), g)
+        step = reduced if basis is None else basis @ reduced
         z_new = problem.evaluate(theta + step, sigma, jacobian=False)
         new_cost = float(z_new @ z_new)
         if new_cost > cost:
@@ -245,7 +261,7 @@ def _solve(problem: _Problem, theta: np.ndarray, sigma: np.ndarray) -> np.ndarra
             continue
         theta, rejected = theta + step, 0
         done = new_cost >= cost * (1.0 - COST_TOLERANCE) or float(
-            np.sqrt(step @ N @ step)
+            np.sqrt(reduced @ N @ reduced)
         ) < STEP_TOLERANCE * (1.0 + np.sqrt(cost))
         cost = new_cost
         if done:
@@ -255,14 +271,18 @@ def _solve(problem: _Problem, theta: np.ndarray, sigma: np.ndarray) -> np.ndarra
     return theta
 
 
-def _check_rank(tree, problem: _Problem, sigma, data) -> None:
+def _check_rank(
+    tree, problem: _Problem, sigma, data, allow: bool = False
+) -> tuple[list[str], np.ndarray | None]:
     """Raise IdentificationError naming the parameter combinations that the rows (and the
-    prior) cannot determine at the start (with the joints that never move)."""
+    prior) cannot determine at the start (with the joints that never move); with
+    ``allow``, return those sentences and a basis (P, rank) of the combinations they
+    determine (([], None) when they determine all)."""
     layout = problem.layout
     _, J = problem.evaluate(np.zeros(layout.size), sigma)
     ident = analyse_jacobian(J)
     if ident.rank == layout.size:
-        return
+        return [], None
     groups = null_space_groups(ident.null, layout.names)
     still = _still_joints(tree, data)
     before = {c.names[i]: c.names[i - 1] for c in tree.chains for i in range(1, c.n)}
@@ -282,6 +302,8 @@ def _check_rank(tree, problem: _Problem, sigma, data) -> None:
         return "measure poses that move these joints over wider ranges and in more combinations"
 
     sentences = describe_groups(groups, hint)
+    if allow:
+        return sentences, ident.whitened
     raise IdentificationError(
         f"the rows cannot identify {layout.size - ident.rank} combination(s) of the tree's "
         f"parameters: {' | '.join(sentences)}"
