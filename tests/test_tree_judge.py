@@ -145,3 +145,50 @@ def test_an_unseen_joint_is_named_or_held_at_its_median(sim):
     assert any(w.startswith("joint 'right_j1' moves only") for w in cal.warnings)
     assert cal.fit.rank == len(cal.fit.names) - 4  # held constant: as a still joint
     assert cal.report["tips"]["right_tool"]["train"]["position_rms_mm"] < 0.2
+
+
+@pytest.fixture(scope="module")
+def gross(sim):
+    """``sim``'s rows with 8 of them 3 cm off (seeded), and those 8 rows."""
+    data, rng = sim.measured.data, np.random.default_rng(0)
+    rows = rng.choice(len(data.q), 8, replace=False)
+    poses = data.poses.copy()
+    poses[rows, :3, 3] += rng.normal(0.0, 0.03, (8, 3))
+    return _rows(sim, data.q, poses), rows
+
+
+def _model_error_mm(sim, cal) -> float:
+    """Largest distance (mm) between the fitted and the true tips at the train rows."""
+    tree, worst = _tree(), 0.0
+    for k in range(2):
+        q = sim.measured.of_tip(tree, k).q
+        d = cal.fit.models[k].fk(q)[:, :3, 3] - sim.truth.world_T_tip(k, q)[:, :3, 3]
+        worst = max(worst, float(np.max(np.linalg.norm(d, axis=1))))
+    return 1000.0 * worst
+
+
+def test_a_robust_loss_resists_gross_outliers(sim, gross):
+    tree, (rows, _) = _tree(), gross
+    with pytest.raises(PoorFitError, match=r"train row\(s\) are outliers .* --drop-outliers"):
+        fit_tree(tree, rows)
+    linear = fit_tree(tree, rows, outlier_threshold=1e6, accept_poor_fit=True)
+    assert all(entry["outliers"] == [] for entry in linear.report["tips"].values())
+    assert _model_error_mm(sim, linear) > 5.0
+    robust = fit_tree(tree, rows, loss="soft_l1")
+    assert _model_error_mm(sim, robust) < 0.5
+    assert robust.report["loss"] == "soft_l1"
+    assert robust.report["selection"]["robust_choice"].startswith("--loss soft_l1: the model")
+    assert robust.report["sigma"]["position_mm"] < 0.1  # 0.1 mm per axis uniform: 0.058
+
+
+def test_drop_outliers_drops_each_tips_bad_rows(sim, gross, tmp_path):
+    (rows, bad), report = gross, tmp_path / "r.json"
+    data = _csv(tmp_path, rows)
+    read = read_tree_measurements(data, _tree())
+    lines = [sorted(int(read.data.lines[r]) for r in bad if read.tip[r] == k) for k in (0, 1)]
+    argv = _fit_argv(data, tmp_path / "c.urdf", "--report", str(report))
+    assert main([*argv, "--drop-outliers", "--quiet"]) == 0
+    tips = json.loads(report.read_text())["tips"]
+    assert [[o["line"] for o in tips[tip]["dropped_rows"]] for tip in TIPS] == lines
+    assert all(tips[tip]["train"]["rows"] == 30 - len(lines[k]) for k, tip in enumerate(TIPS))
+    assert all(tips[tip]["train"]["position_rms_mm"] < 0.2 for tip in TIPS)

@@ -22,14 +22,12 @@ _FIT_UNSUPPORTED = (
     ("method", "auto"),
     ("measured_frame", "tip"),
     ("compliance", "auto"),
-    ("drop_outliers", False),
     ("probe", None),
     ("known_length", None),
     ("plot", None),
     ("compensation", None),
     ("pose_of", "tip-in-world"),
     ("group_column", None),
-    ("loss", "linear"),
     ("overlay_format", "urdfcal"),
     ("observer", None),
 )
@@ -125,6 +123,8 @@ def run_fit(args: argparse.Namespace) -> int:
         accept_poor_fit=args.accept_poor_fit,
         allow_unidentifiable=args.allow_unidentifiable,
         outlier_threshold=args.outlier_threshold,
+        loss=args.loss,
+        drop_outliers=args.drop_outliers,
     )
     written = cal.write(
         output, report=args.report, overlay=args.overlay, force=args.force, inputs=inputs[1:]

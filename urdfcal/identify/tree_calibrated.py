@@ -22,7 +22,7 @@ from urdfcal.errors import UrdfError
 from urdfcal.identify.prior import Prior
 from urdfcal.identify.tree_export import TreeExport, export_tree
 from urdfcal.identify.tree_fit import TreeFit
-from urdfcal.identify.tree_stages import TreeSettings, run_tree_stages
+from urdfcal.identify.tree_stages import TreeSettings, TreeStages, run_tree_stages
 from urdfcal.output import StrPath, atomic_write_bytes, atomic_write_text, check_output_path
 from urdfcal.report.tree_report import tree_overlay, tree_report
 from urdfcal.robot.document import read_document
@@ -125,6 +125,8 @@ def fit_tree(
     accept_poor_fit: bool = False,
     allow_unidentifiable: bool = False,
     outlier_threshold: float = 3.0,
+    loss: str = "linear",
+    drop_outliers: bool = False,
 ) -> TreeCalibrated:
     """Fit every tip's train rows in one least squares, write the corrected URDF bytes
     (checked by FK on every chain at all rows) and the report; nothing is written to disk.
@@ -140,7 +142,9 @@ def fit_tree(
     report's ``judgement`` says so); rows over ``outlier_threshold`` noise stds are each
     tip's outliers. Raises :class:`IdentificationError` naming what the rows cannot tell
     apart, unless ``allow_unidentifiable``: those combinations then stay nominal, a joint
-    no tip's rows see is held at its median, and the warnings name them.
+    no tip's rows see is held at its median, and the warnings name them. ``loss``: a
+    robust loss (``--loss``); ``drop_outliers``: refit without the rows over the threshold
+    (``--drop-outliers``; the report's ``tips.<tip>.dropped_rows``), as for one chain.
     """
     if holdout:
         measured = measured.held_out(tree, holdout, seed)
@@ -161,15 +165,18 @@ def fit_tree(
         accept_poor_fit=accept_poor_fit,
         allow_unidentifiable=allow_unidentifiable,
         outlier_threshold=outlier_threshold,
+        loss=loss,
+        drop_outliers=drop_outliers,
     )
-    fit, verdict = run_tree_stages(tree, train, settings)
+    stages = run_tree_stages(tree, train, settings)
+    fit = stages.fit
     every = [measured.of_tip(tree, k, None) for k in range(len(tree.tips))]
     export = export_tree(
         tree, fit.models, [d.q for d in every], pose=pose, world_T_base=world_T_base
     )
     test = [measured.of_tip(tree, k, "test") for k in range(len(tree.tips))]
     source = source or str(tree.document.path)
-    report = tree_report(tree, fit, export, train, test, source, outlier_threshold)
+    report = tree_report(tree, fit, export, stages.kept, test, source, outlier_threshold)
     report["inputs"]["data"] = measured.data.path
     report["data"] = {"warnings": list(warnings)}
     if holdout:
@@ -177,13 +184,24 @@ def fit_tree(
         report["data"]["holdout_lines"] = data.lines[data.split == "test"].tolist()
     report["selection"] = fit.selection
     report["prior"] = fit.selection.get("prior")
+    warnings += _judged(tree, stages, report)
+    return TreeCalibrated(tree, source, fit, export, report, tuple(warnings))
+
+
+def _judged(tree: Tree, stages: TreeStages, report: dict) -> list[str]:
+    """The report's entries of the judge and of the rows (``report``, in place): what the
+    rows cannot determine, the loss, each tip's judgement and dropped rows; returns the
+    warnings (the combinations kept nominal, the joints held, a poor fit accepted)."""
+    fit, verdict = stages.fit, stages.verdict
     report["parameters"]["unidentifiable"] = list(fit.unidentifiable)
-    warnings += [f"not identifiable, kept nominal: {text}" for text in fit.unidentifiable]
+    report["loss"] = fit.loss
+    for tip, judged, dropped in zip(tree.tips, verdict.verdicts, stages.dropped, strict=True):
+        report["tips"][tip]["judgement"] = judged.report()
+        report["tips"][tip]["dropped_rows"] = [dict(o) for o in dropped]
+    warnings = [f"not identifiable, kept nominal: {text}" for text in fit.unidentifiable]
     warnings += [
         f"{u.text()}: held at its median, its parameters kept nominal" for u in verdict.unseen
     ]
-    for tip, judged in zip(tree.tips, verdict.verdicts, strict=True):
-        report["tips"][tip]["judgement"] = judged.report()
     if verdict.poor:  # (the report's judgement says so; not among its warnings)
         warnings.append(f"written with --accept-poor-fit: {verdict.summary()}")
-    return TreeCalibrated(tree, source, fit, export, report, tuple(warnings))
+    return warnings

@@ -21,7 +21,13 @@ import numpy as np
 from urdfcal.errors import IdentificationError
 from urdfcal.identify.identifiability import analyse_jacobian, describe_groups, null_space_groups
 from urdfcal.identify.jacobian import noise_group_names
-from urdfcal.identify.noise import GroupStats, variance_components
+from urdfcal.identify.noise import (
+    LOSSES,
+    GroupStats,
+    robust_cost,
+    robust_weights,
+    variance_components,
+)
 from urdfcal.identify.observations import Observations
 from urdfcal.identify.parameters import rotvecs
 from urdfcal.identify.prior import Prior
@@ -82,6 +88,7 @@ class TreeFit:
     prior: Prior | None = None
     targets: tuple[np.ndarray | None, ...] = ()
     unidentifiable: tuple[str, ...] = ()  # the combinations kept nominal (allowed)
+    loss: str = "linear"
 
 
 def register_base(tree: Tree, data: list) -> np.ndarray:
@@ -136,6 +143,7 @@ def fit_tree(
     free: tuple[str, ...] = (),
     fix: tuple[str, ...] = (),
     allow_unidentifiable: bool = False,
+    loss: str = "linear",
 ) -> TreeFit:
     """Fit every joint of the tree to ``data[k]``, chain k's rows (pose or plain tip
     position :class:`~urdfcal.data.measurements.Measurements`, q in chain k's joint order).
@@ -146,12 +154,16 @@ def fit_tree(
     :class:`IdentificationError` naming the combinations the rows cannot tell apart (the
     rows alone, unless a prior is given by hand), unless ``allow_unidentifiable``: then the
     least squares steps within the combinations the start's rows determine, the others
-    keep their nominal values and ``unidentifiable`` names them."""
+    keep their nominal values and ``unidentifiable`` names them. ``loss``: one of LOSSES
+    (scale ROBUST_SCALE noise stds) on the rows' normalised residuals, as for one chain
+    (the prior's rows stay squared)."""
     if model not in TREE_MODELS:
         raise IdentificationError(
             f"--model {model} is not available with several --tip links; "
             f"use one of {', '.join(TREE_MODELS)}"
         )
+    if loss not in LOSSES:
+        raise IdentificationError(f"--loss {loss} is not one of {', '.join(LOSSES)}")
     pose = data[0].poses is not None
     base, targets = register_tree(tree, data, world_T_base)
     models = tree_models(tree, base)
@@ -177,19 +189,41 @@ def fit_tree(
             _check_rank(tree, _Problem(layout, observations, None), sigma, data, allow)
         prior, selection = choose_tree_prior(layout, observations, model, prior, (free, fix))
         root = None if prior is None else layout.prior_root(prior)
-        problem = _Problem(layout, observations, root)
+        problem = _Problem(layout, observations, root, loss)
         fit = _fit(tree, problem, data, sigma, estimate, names, base, allow)
-    return replace(fit, selection=selection, prior=prior)
+    return replace(fit, selection=selection, prior=prior, loss=loss)
 
 
 @dataclass(frozen=True)
 class _Problem:
     """The stacked rows of all tips and, with a prior, its rows: ``root`` (P,) holds
-    1/std of each parameter's prior (0: none)."""
+    1/std of each parameter's prior (0: none); ``loss`` on the rows (not the prior's)."""
 
     layout: TreeLayout
     observations: list[Observations]
     root: np.ndarray | None
+    loss: str = "linear"
+
+    def cost(self, z: np.ndarray) -> float:
+        """The squared normalised residuals ``z`` (rows, then the prior's), under the loss
+        on the rows: Σ c² ρ((z/c)²) (the plain Σ z² when linear)."""
+        if self.loss == "linear":
+            return float(z @ z)
+        n = len(z) - self._prior_count
+        return 2.0 * robust_cost(z[:n], self.loss) + float(z[n:] @ z[n:])
+
+    def normal(self, z: np.ndarray, J: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The Gauss-Newton normal matrix and gradient of :meth:`cost` at ``z`` (Jacobian
+        ``J``), the rows weighted by the loss's IRLS weights (none when linear)."""
+        weights = robust_weights(z[: len(z) - self._prior_count], self.loss)
+        if weights is None:
+            return J.T @ J, J.T @ z
+        weighted = J * np.concatenate([weights, np.ones(self._prior_count)])[:, None]
+        return J.T @ weighted, weighted.T @ z
+
+    @property
+    def _prior_count(self) -> int:
+        return 0 if self.root is None else int(np.count_nonzero(self.root))
 
     def prior_rows(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The prior's residuals root·θ and Jacobian diag(root), on its parameters."""
@@ -227,7 +261,7 @@ def _fit(tree, problem: _Problem, data, sigma, estimate, names, base, allow) -> 
         Jp, zp = problem.prior_rows(theta)[::-1]
         if basis is not None:  # the fit's degrees of freedom: the combinations it steps in
             J, Jp = J @ basis, Jp @ basis
-        stats = GroupStats.of(J, z, groups, "linear", prior=(Jp, zp))
+        stats = GroupStats.of(J, z, groups, problem.loss, prior=(Jp, zp))
         factors = variance_components(stats, estimate, sigma, names)
         sigma = sigma * factors
         if np.max(np.abs(factors - 1.0)) < SIGMA_TOLERANCE:
@@ -245,15 +279,14 @@ def _solve(
     within the columns of ``basis`` (P, r) when given."""
     damping, rejected = 1e-3, 0
     z, J = problem.evaluate(theta, sigma)
-    cost = float(z @ z)
+    cost = problem.cost(z)
     for _ in range(MAX_STEPS):
-        Jb = J if basis is None else J @ basis
-        N, g = Jb.T @ Jb, Jb.T @ z
+        N, g = problem.normal(z, J if basis is None else J @ basis)
         scale = np.maximum(np.diag(N), 1e-300)
         reduced = -np.linalg.solve(N + damping * np.diag(scale), g)
         step = reduced if basis is None else basis @ reduced
         z_new = problem.evaluate(theta + step, sigma, jacobian=False)
-        new_cost = float(z_new @ z_new)
+        new_cost = problem.cost(z_new)
         if new_cost > cost:
             damping, rejected = damping * 10.0, rejected + 1
             if rejected > MAX_REJECTED:

@@ -110,10 +110,11 @@ def tip_calibration(
     train,
     world_T_base: np.ndarray | None = None,
     threshold: float = 3.0,
+    dropped: tuple[dict, ...] = (),
 ) -> TipCalibration:
     """Tip k of ``fit`` on its train rows ``train`` (q in chain k's order) as a single
     chain's calibration (see the module docstring); rows whose normalised residual exceeds
-    ``threshold`` noise stds are its outliers."""
+    ``threshold`` noise stds are its outliers; ``dropped``: its rows the fit left out."""
     try:
         nominal, nominal_targets = nominal_with_base(
             CpcModel.from_chain(tree.chains[k]), train, world_T_base
@@ -131,7 +132,9 @@ def tip_calibration(
         message=f"the noise stds did not settle in {fit.rounds} fits",
     )
     targets = fit.targets[k] if fit.targets else None
-    calibration = TipCalibration(nominal, nominal_targets, fit.models[k], targets, refinement)
+    calibration = TipCalibration(
+        nominal, nominal_targets, fit.models[k], targets, refinement, tuple(dropped)
+    )
     value = row_outliers(calibration, train)
     outliers = tuple(
         {"row": int(r), "line": int(train.lines[r]), "normalised_residual": float(value[r])}
@@ -146,12 +149,17 @@ def judge_tree(
     train: list,
     world_T_base: np.ndarray | None = None,
     threshold: float = 3.0,
+    dropped: list | None = None,
+    kept: list | None = None,
 ) -> TreeVerdict:
-    """Judge every tip of ``fit`` on its train rows ``train[k]`` (see the module
-    docstring). The joints are judged for excitation only when no mix-up explains a tip's
-    residuals (as for one chain)."""
+    """Judge every tip of ``fit`` on its train rows ``train[k]`` less its ``dropped[k]``
+    rows (see the module docstring). The joints are judged for excitation, on the ``kept``
+    rows fitted (default ``train``), only when no mix-up explains a tip's residuals (as for
+    one chain)."""
+    dropped = dropped or [()] * len(train)
     calibrations = [
-        tip_calibration(tree, fit, k, rows, world_T_base, threshold) for k, rows in enumerate(train)
+        tip_calibration(tree, fit, k, rows, world_T_base, threshold, dropped[k])
+        for k, rows in enumerate(train)
     ]
     verdicts = tuple(
         _placed_elsewhere(tree, k, rows, judge_fit(cal, rows, tree.chains[k]))
@@ -160,7 +168,8 @@ def judge_tree(
     verdict = TreeVerdict(tree.tips, verdicts)
     if verdict.mixed_up:
         return verdict
-    return replace(verdict, unseen=tuple(_unseen(tree, calibrations, train, verdicts)))
+    unseen = _unseen(tree, calibrations, kept or train, verdicts)
+    return replace(verdict, unseen=tuple(unseen))
 
 
 def _placed_elsewhere(tree: Tree, k: int, rows, verdict: Verdict) -> Verdict:
