@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from tests.conftest import FIXTURES
 from tests.test_trees import TIPS, URDF, _tree
@@ -169,7 +170,10 @@ def _model_error_mm(sim, cal) -> float:
 
 def test_a_robust_loss_resists_gross_outliers(sim, gross):
     tree, (rows, _) = _tree(), gross
-    with pytest.raises(PoorFitError, match=r"train row\(s\) are outliers .* --drop-outliers"):
+    with pytest.raises(
+        PoorFitError,
+        match=r"tip 'left_tool'.*cause: 1 train row\(s\) are outliers .* --drop-outliers",
+    ):
         fit_tree(tree, rows)
     linear = fit_tree(tree, rows, outlier_threshold=1e6, accept_poor_fit=True)
     assert all(entry["outliers"] == [] for entry in linear.report["tips"].values())
@@ -192,3 +196,30 @@ def test_drop_outliers_drops_each_tips_bad_rows(sim, gross, tmp_path):
     assert [[o["line"] for o in tips[tip]["dropped_rows"]] for tip in TIPS] == lines
     assert all(tips[tip]["train"]["rows"] == 30 - len(lines[k]) for k, tip in enumerate(TIPS))
     assert all(tips[tip]["train"]["position_rms_mm"] < 0.2 for tip in TIPS)
+
+
+def test_measured_frame_estimate_fits_a_frame_per_tip(exact, tmp_path, capsys):
+    tree, data, rng = _tree(), exact.measured.data, np.random.default_rng(2)
+    poses = data.poses.copy()
+    for k in range(2):  # each tip measures its own frame, up to 0.3 rad and 50 mm off
+        tool = np.eye(4)
+        tool[:3, :3] = Rotation.from_rotvec(rng.normal(0.0, 0.3, 3)).as_matrix()
+        tool[:3, 3] = rng.normal(0.0, 0.05, 3)
+        poses[exact.measured.tip == k] = poses[exact.measured.tip == k] @ tool
+    data_csv, out = _csv(tmp_path, _rows(exact, data.q, poses)), tmp_path / "c.urdf"
+    report = tmp_path / "r.json"
+    assert main(_fit_argv(data_csv, out, "--quiet")) == 2  # the tip frames: refused
+    assert "the fit cannot be this robot's" in capsys.readouterr().err
+    argv = _fit_argv(data_csv, out, "--measured-frame", "estimate", "--report", str(report))
+    assert main([*argv, "--sigma-mm", "0.01", "--sigma-deg", "0.001", "--quiet"]) == 0
+    tips = json.loads(report.read_text())["tips"]
+    assert all(np.shape(tips[tip]["tip_T_measured"]) == (4, 4) for tip in TIPS)
+    capsys.readouterr()
+    check = ["check", str(out), str(data_csv), "--tip", TIPS[0], "--tip", TIPS[1]]
+    assert main([*check, "--world-T-base", str(report)]) == 0
+    lines = [line for line in capsys.readouterr().out.splitlines() if " train: " in line]
+    assert len(lines) == 2  # through the written URDF and each tip's tip_T_measured
+    assert all(float(line.split("position RMS ")[1].split()[0]) < 1e-9 for line in lines)
+    position = simulate_tree(tree, rows=20, test=0, seed=1, position_only=True)
+    with pytest.raises(IdentificationError, match="--measured-frame estimate needs full poses"):
+        fit_tree(tree, position.measured, measured_frame="estimate")

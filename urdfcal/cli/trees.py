@@ -20,7 +20,6 @@ from urdfcal.robot.packages import package_map
 #: fit options (dest, default) a tree fit does not take.
 _FIT_UNSUPPORTED = (
     ("method", "auto"),
-    ("measured_frame", "tip"),
     ("compliance", "auto"),
     ("probe", None),
     ("known_length", None),
@@ -125,6 +124,7 @@ def run_fit(args: argparse.Namespace) -> int:
         outlier_threshold=args.outlier_threshold,
         loss=args.loss,
         drop_outliers=args.drop_outliers,
+        measured_frame=args.measured_frame,
     )
     written = cal.write(
         output, report=args.report, overlay=args.overlay, force=args.force, inputs=inputs[1:]
@@ -226,8 +226,8 @@ def run_check(args: argparse.Namespace) -> int:
     measured = read_tree_measurements(
         args.data, tree, angle_unit=args.angle_unit, length_unit=args.length_unit
     )
-    known = _report_base(args.report) if args.report else None
-    result = check_tree(tree, measured, known)
+    known, tools = _report_base(args.report) if args.report else (None, None)
+    result = check_tree(tree, measured, known, tools)
     how = "fitted to the train rows of all tips" if result["registered"] else "from the report"
     print(f"check {args.urdf} (tips {', '.join(tree.tips)}; world_T_base {how})")
     for tip, entry in result["tips"].items():
@@ -237,16 +237,28 @@ def run_check(args: argparse.Namespace) -> int:
     return 0
 
 
-def _report_base(path: str) -> np.ndarray:
-    """world_T_base (4, 4) of a tree fit's ``--report`` JSON."""
+def _report_base(path: str) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """world_T_base (4, 4) of a tree fit's ``--report`` JSON and each tip's estimated
+    ``tip_T_measured`` (4, 4) it holds (``--measured-frame estimate``)."""
     try:
         with open(path, encoding="utf-8") as handle:
-            base = np.asarray(json.load(handle)["world_T_base"], dtype=float)
-    except (OSError, ValueError, KeyError, TypeError) as err:
+            report = json.load(handle)
+        base = np.asarray(report["world_T_base"], dtype=float)
+        tips = report.get("tips", {})
+        tools = {
+            tip: np.asarray(entry["tip_T_measured"], dtype=float)
+            for tip, entry in tips.items()
+            if isinstance(entry, dict) and entry.get("tip_T_measured") is not None
+        }
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as err:
         raise ReportError(f"{path}: no world_T_base to read ({err})") from None
-    if base.shape != (4, 4) or not np.all(np.isfinite(base)):
-        raise ReportError(f"{path}: world_T_base is not a 4x4 matrix of numbers")
-    return base
+    for name, frame in (
+        ("world_T_base", base),
+        *((f"{t}'s tip_T_measured", X) for t, X in tools.items()),
+    ):
+        if frame.shape != (4, 4) or not np.all(np.isfinite(frame)):
+            raise ReportError(f"{path}: {name} is not a 4x4 matrix of numbers")
+    return base, tools
 
 
 #: plan options (dest, default) a tree plan does not take.

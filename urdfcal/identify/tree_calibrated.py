@@ -127,6 +127,7 @@ def fit_tree(
     outlier_threshold: float = 3.0,
     loss: str = "linear",
     drop_outliers: bool = False,
+    measured_frame: str = "tip",
 ) -> TreeCalibrated:
     """Fit every tip's train rows in one least squares, write the corrected URDF bytes
     (checked by FK on every chain at all rows) and the report; nothing is written to disk.
@@ -145,7 +146,12 @@ def fit_tree(
     no tip's rows see is held at its median, and the warnings name them. ``loss``: a
     robust loss (``--loss``); ``drop_outliers``: refit without the rows over the threshold
     (``--drop-outliers``; the report's ``tips.<tip>.dropped_rows``), as for one chain.
+    ``measured_frame="estimate"``: each tip's measured frame is a frame fixed to its tip
+    link, fitted (full poses) and reported as its ``tip_T_measured``; the tool joints keep
+    their XML.
     """
+    if measured_frame not in ("tip", "estimate"):
+        raise UrdfError(f"--measured-frame {measured_frame} is not 'tip' or 'estimate'")
     if holdout:
         measured = measured.held_out(tree, holdout, seed)
     train = [measured.of_tip(tree, k) for k in range(len(tree.tips))]
@@ -167,16 +173,36 @@ def fit_tree(
         outlier_threshold=outlier_threshold,
         loss=loss,
         drop_outliers=drop_outliers,
+        estimate=measured_frame == "estimate",
     )
     stages = run_tree_stages(tree, train, settings)
-    fit = stages.fit
+    return _calibrated(tree, measured, stages, settings, source, holdout, warnings)
+
+
+def _calibrated(
+    tree: Tree,
+    measured: TreeData,
+    stages: TreeStages,
+    settings: TreeSettings,
+    source: str,
+    holdout: float | None,
+    warnings: list[str],
+) -> TreeCalibrated:
+    """The URDF bytes and the report of the fit ``stages`` found (see :func:`fit_tree`)."""
+    fit, pose = stages.fit, measured.data.poses is not None
     every = [measured.of_tip(tree, k, None) for k in range(len(tree.tips))]
     export = export_tree(
-        tree, fit.models, [d.q for d in every], pose=pose, world_T_base=world_T_base
+        tree,
+        fit.models,
+        [d.q for d in every],
+        pose=pose,
+        world_T_base=settings.world_T_base,
+        estimate=settings.estimate,
     )
     test = [measured.of_tip(tree, k, "test") for k in range(len(tree.tips))]
     source = source or str(tree.document.path)
-    report = tree_report(tree, fit, export, stages.kept, test, source, outlier_threshold)
+    threshold = settings.outlier_threshold
+    report = tree_report(tree, fit, export, stages.kept, test, source, threshold)
     report["inputs"]["data"] = measured.data.path
     report["data"] = {"warnings": list(warnings)}
     if holdout:
@@ -184,7 +210,7 @@ def fit_tree(
         report["data"]["holdout_lines"] = data.lines[data.split == "test"].tolist()
     report["selection"] = fit.selection
     report["prior"] = fit.selection.get("prior")
-    warnings += _judged(tree, stages, report)
+    warnings = warnings + _judged(tree, stages, report)
     return TreeCalibrated(tree, source, fit, export, report, tuple(warnings))
 
 

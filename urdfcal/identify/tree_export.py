@@ -12,7 +12,7 @@ against its model (:func:`urdfcal.identify.calibrate.verify_urdf`).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -28,23 +28,32 @@ from urdfcal.robot.tree import Tree
 class TreeExport:
     """The written URDF ``text`` (bytes), every new joint ``origins`` (4, 4) and ``axes``
     (3,) by joint name, ``world_T_base`` (4, 4), the measurement frame's pose of the base
-    link, and the FK check per tip (max position error m, max rotation error rad)."""
+    link, the FK check per tip (max position error m, max rotation error rad) and, for an
+    estimated measured frame, each tip's ``tip_T_measured`` (4, 4), m."""
 
     text: bytes
     origins: dict[str, np.ndarray]
     axes: dict[str, np.ndarray]
     world_T_base: np.ndarray
     check: dict[str, tuple[float, float]]
+    tip_T_measured: dict[str, np.ndarray] = field(default_factory=dict)
 
 
 def tree_origins(
-    tree: Tree, models: tuple[CpcModel, ...], *, pose: bool, world_T_base: np.ndarray | None
+    tree: Tree,
+    models: tuple[CpcModel, ...],
+    *,
+    pose: bool,
+    world_T_base: np.ndarray | None,
+    tools: dict[str, np.ndarray] | None = None,
 ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], np.ndarray]:
     """New origins and axes of every calibrated joint of the tree, and world_T_base: the
     given one (joint 1's origin then is calibrated), else the one the trunk (or the first
-    chain) absorbs."""
+    chain) absorbs. ``tools`` (given: the models' tips are estimated measured frames)
+    receives each tip's tip_T_measured; the tool joints then keep their origins."""
     origins: dict[str, np.ndarray] = {}
     axes: dict[str, np.ndarray] = {}
+    estimate = tools is not None
     m = tree.trunk
     branch_base = world_T_base
     if m:
@@ -56,8 +65,12 @@ def tree_origins(
         chain = tree.branch_chain(k) if m else tree.chains[k]
         if m:
             model = _branch_model(model, m, nominal_last)
-        written = urdf_from_cpc(model, chain, hold_last_link=not pose, world_T_base=branch_base)
+        written = urdf_from_cpc(
+            model, chain, hold_last_link=not pose, world_T_base=branch_base, measured_frame=estimate
+        )
         _collect(written, origins, axes)
+        if tools is not None:
+            tools[tree.tips[k]] = written.tip_T_measured
         if not m and branch_base is None:
             world_T_base = branch_base = written.world_T_base
     return origins, axes, world_T_base
@@ -97,14 +110,20 @@ def export_tree(
     *,
     pose: bool,
     world_T_base: np.ndarray | None = None,
+    estimate: bool = False,
 ) -> TreeExport:
     """The input URDF with every calibrated joint of the tree rewritten (every other byte
-    kept), checked by FK on every chain at its rows ``q[k]`` (N_k, n_k)."""
-    origins, axes, base = tree_origins(tree, models, pose=pose, world_T_base=world_T_base)
+    kept), checked by FK on every chain at its rows ``q[k]`` (N_k, n_k) (through each tip's
+    tip_T_measured when ``estimate``: the models' tips are estimated measured frames)."""
+    tools: dict[str, np.ndarray] | None = {} if estimate else None
+    origins, axes, base = tree_origins(
+        tree, models, pose=pose, world_T_base=world_T_base, tools=tools
+    )
     text = edit_urdf(tree.document.data, origins=origins, axes=axes)
     document = parse_document(text, tree.document.path)
+    tools = tools or {}
     check = {
-        tip: verify_urdf(document, chain, base, model, rows)
+        tip: verify_urdf(document, chain, base, model, rows, tools.get(tip))
         for tip, chain, model, rows in zip(tree.tips, tree.chains, models, q, strict=True)
     }
-    return TreeExport(text, origins, axes, base, check)
+    return TreeExport(text, origins, axes, base, check, tools)

@@ -33,9 +33,11 @@ from urdfcal.identify.parameters import rotvecs
 from urdfcal.identify.prior import Prior
 from urdfcal.identify.registration import (
     base_and_targets_from_points,
+    base_and_tool_from_poses,
     base_from_tip_points,
     base_from_tip_poses,
     targets_for_base,
+    tool_from_poses,
 )
 from urdfcal.identify.tree_layout import TreeLayout, tree_models
 from urdfcal.identify.tree_selection import TREE_MODELS, choose_tree_prior
@@ -55,6 +57,9 @@ COST_TOLERANCE = 1e-12
 STEP_TOLERANCE = 1e-10
 MAX_REJECTED = 8
 MAX_STEPS = 200
+#: Alternations of the shared base and the tips' measured frames in the start of
+#: ``estimate`` (each lowers the misfit; the least squares finishes).
+MEASURED_ROUNDS = 5
 
 
 @dataclass(frozen=True)
@@ -131,6 +136,32 @@ def register_tree(
     return base, [targets[a:b] for a, b in zip(ends[:-1], ends[1:], strict=True)]
 
 
+def measured_frames(
+    tree: Tree, data: list, world_T_base: np.ndarray | None = None
+) -> tuple[np.ndarray, list[np.ndarray]]:
+    """world_T_base (4, 4) and each tip's tip_T_measured (4, 4), m, that put the nominal
+    tips' measured frames onto all tips' pose rows: each tip's frame from its own rows
+    (the single chain's base-and-tool fit), then the base on all tips' rows and each
+    frame for it, alternately, MEASURED_ROUNDS times. A known ``world_T_base`` is kept."""
+    fk = [chain.fk(d.q) for chain, d in zip(tree.chains, data, strict=True)]
+    tools = [base_and_tool_from_poses(d.poses, T)[1] for d, T in zip(data, fk, strict=True)]
+    base = world_T_base
+    for _ in range(MEASURED_ROUNDS):
+        if world_T_base is None:
+            measured = np.concatenate([T @ X for T, X in zip(fk, tools, strict=True)])
+            base = base_from_tip_poses(np.concatenate([d.poses for d in data]), measured)
+        tools = [tool_from_poses(d.poses, base @ T) for d, T in zip(data, fk, strict=True)]
+    return base, tools
+
+
+def _with_tool(model: CpcModel, tip_T_measured: np.ndarray) -> CpcModel:
+    """``model`` whose tip is the measured frame ``tip_T_measured`` (4, 4) on its tip link,
+    a free last link Vn."""
+    links = model.links.copy()
+    links[-1] = links[-1] @ tip_T_measured
+    return replace(model, links=links, tip_on_last_joint=False)
+
+
 def fit_tree(
     tree: Tree,
     data: list,
@@ -144,6 +175,7 @@ def fit_tree(
     fix: tuple[str, ...] = (),
     allow_unidentifiable: bool = False,
     loss: str = "linear",
+    estimate: bool = False,
 ) -> TreeFit:
     """Fit every joint of the tree to ``data[k]``, chain k's rows (pose or plain tip
     position :class:`~urdfcal.data.measurements.Measurements`, q in chain k's joint order).
@@ -156,7 +188,9 @@ def fit_tree(
     least squares steps within the combinations the start's rows determine, the others
     keep their nominal values and ``unidentifiable`` names them. ``loss``: one of LOSSES
     (scale ROBUST_SCALE noise stds) on the rows' normalised residuals, as for one chain
-    (the prior's rows stay squared)."""
+    (the prior's rows stay squared). ``estimate``: each tip's measured frame is an unknown
+    frame fixed to its tip link (full poses only), fitted as its last link Vn (the start's
+    from :func:`measured_frames`), as ``--measured-frame estimate`` for one chain."""
     if model not in TREE_MODELS:
         raise IdentificationError(
             f"--model {model} is not available with several --tip links; "
@@ -165,8 +199,18 @@ def fit_tree(
     if loss not in LOSSES:
         raise IdentificationError(f"--loss {loss} is not one of {', '.join(LOSSES)}")
     pose = data[0].poses is not None
-    base, targets = register_tree(tree, data, world_T_base)
-    models = tree_models(tree, base)
+    if estimate and not pose:
+        raise IdentificationError(
+            "--measured-frame estimate needs full poses; these are position data, whose "
+            "measured points are free already"
+        )
+    if estimate:
+        base, tools = measured_frames(tree, data, world_T_base)
+        models = [_with_tool(m, X) for m, X in zip(tree_models(tree, base), tools, strict=True)]
+        targets: list[np.ndarray | None] = [None] * len(data)
+    else:
+        base, targets = register_tree(tree, data, world_T_base)
+        models = tree_models(tree, base)
     layout = TreeLayout.of(tree, models, pose, frozenset(free), frozenset(fix), targets)
     observations = [Observations.from_data(d) for d in data]
     names = noise_group_names(observations[0])

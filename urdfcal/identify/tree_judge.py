@@ -111,14 +111,17 @@ def tip_calibration(
     world_T_base: np.ndarray | None = None,
     threshold: float = 3.0,
     dropped: tuple[dict, ...] = (),
+    estimate: bool = False,
 ) -> TipCalibration:
     """Tip k of ``fit`` on its train rows ``train`` (q in chain k's order) as a single
     chain's calibration (see the module docstring); rows whose normalised residual exceeds
-    ``threshold`` noise stds are its outliers; ``dropped``: its rows the fit left out."""
+    ``threshold`` noise stds are its outliers; ``dropped``: its rows the fit left out;
+    ``estimate``: its nominal chain's measured frame is fitted too, as the fit's is."""
+    template = CpcModel.from_chain(tree.chains[k])
+    if estimate:  # the measured frame is free: a link Vn like the others
+        template = replace(template, tip_on_last_joint=False)
     try:
-        nominal, nominal_targets = nominal_with_base(
-            CpcModel.from_chain(tree.chains[k]), train, world_T_base
-        )
+        nominal, nominal_targets = nominal_with_base(template, train, world_T_base, estimate)
     except (ValueError, np.linalg.LinAlgError):  # too few rows of its own: the tree's base
         nominal = tree_models(tree, fit.world_T_base)[k]
         nominal_targets = fit.targets[k] if fit.targets else None
@@ -150,6 +153,8 @@ def judge_tree(
     world_T_base: np.ndarray | None = None,
     threshold: float = 3.0,
     dropped: list | None = None,
+    estimate: bool = False,
+    *,
     kept: list | None = None,
 ) -> TreeVerdict:
     """Judge every tip of ``fit`` on its train rows ``train[k]`` less its ``dropped[k]``
@@ -158,7 +163,7 @@ def judge_tree(
     one chain)."""
     dropped = dropped or [()] * len(train)
     calibrations = [
-        tip_calibration(tree, fit, k, rows, world_T_base, threshold, dropped[k])
+        tip_calibration(tree, fit, k, rows, world_T_base, threshold, dropped[k], estimate)
         for k, rows in enumerate(train)
     ]
     verdicts = tuple(

@@ -48,6 +48,7 @@ def without_outliers(
     fit_rows: Callable[[list], TreeFit],
     threshold: float,
     world_T_base: np.ndarray | None = None,
+    estimate: bool = False,
 ) -> tuple[TreeFit, list, list[tuple[dict, ...]]]:
     """``--drop-outliers`` on every tip's ``train`` rows (see the module docstring):
     ``fit_rows`` fits a list of tip rows. Returns the fit, each tip's kept rows and its
@@ -57,7 +58,7 @@ def without_outliers(
     for _ in range(DROP_ROUNDS):
         fit = fit_rows(_select(train, keep))
         seen.append(b"".join(mask.tobytes() for mask in keep))
-        flagged = _flagged(tree, fit, train, threshold, world_T_base)
+        flagged = _flagged(tree, fit, train, threshold, world_T_base, estimate)
         unflagged = [~mask for mask, _ in flagged]
         key = b"".join(mask.tobytes() for mask in unflagged)
         if key in seen:
@@ -74,13 +75,14 @@ def without_outliers(
 
 
 def _flagged(
-    tree: Tree, fit: TreeFit, train: list, threshold: float, world_T_base
+    tree: Tree, fit: TreeFit, train: list, threshold: float, world_T_base, estimate: bool
 ) -> list[tuple[np.ndarray, tuple[dict, ...]]]:
     """Per tip: its train rows over ``threshold`` under ``fit`` ((N_k,) bool, and their
     entries); an IdentificationError when fewer than 2 of a tip's rows would be left."""
     out = []
     for k, rows in enumerate(train):
-        outliers = tip_calibration(tree, fit, k, rows, world_T_base, threshold).refinement.outliers
+        judged = tip_calibration(tree, fit, k, rows, world_T_base, threshold, (), estimate)
+        outliers = judged.refinement.outliers
         mask = np.zeros(len(rows.q), bool)
         mask[[o["row"] for o in outliers]] = True
         if mask.sum() > len(mask) - 2:

@@ -29,8 +29,8 @@ class TreeSettings:
     ``world_T_base`` (4, 4) m, known; ``sigma_mm`` / ``sigma_deg`` the instrument's stds
     (None: estimated); ``prior``, ``model``, ``free`` / ``fix`` and ``loss`` as
     :func:`~urdfcal.identify.tree_fit.fit_tree` takes them; ``accept_poor_fit``,
-    ``allow_unidentifiable``, ``outlier_threshold`` (noise stds) and ``drop_outliers`` as
-    for one chain."""
+    ``allow_unidentifiable``, ``outlier_threshold`` (noise stds), ``drop_outliers`` and
+    ``estimate`` (``--measured-frame estimate``) as for one chain."""
 
     world_T_base: np.ndarray | None = None
     sigma_mm: float | None = None
@@ -44,6 +44,7 @@ class TreeSettings:
     outlier_threshold: float = 3.0
     loss: str = "linear"
     drop_outliers: bool = False
+    estimate: bool = False  # --measured-frame estimate
 
     def fit(self, tree: Tree, train: list, **given) -> TreeFit:
         """The least squares of :func:`~urdfcal.identify.tree_fit.fit_tree` on ``train``
@@ -60,6 +61,7 @@ class TreeSettings:
             fix=tuple(self.fix),
             allow_unidentifiable=self.allow_unidentifiable,
             loss=self.loss,
+            estimate=self.estimate,
         )
 
     @property
@@ -87,15 +89,15 @@ def run_tree_stages(tree: Tree, train: list, settings: TreeSettings) -> TreeStag
     tip's rows see an IdentificationError, or with ``allow_unidentifiable`` held at its
     median in a refit (its parameters stay nominal; ``fit.selection["unseen_joints"]``)."""
     fit, kept, dropped = _fitted(tree, train, settings)
-    judged = (settings.world_T_base, settings.outlier_threshold, dropped)
-    verdict = judge_tree(tree, fit, train, *judged, kept)
+    judged = (settings.world_T_base, settings.outlier_threshold, dropped, settings.estimate)
+    verdict = judge_tree(tree, fit, train, *judged, kept=kept)
     if verdict.mixed_up and not settings.accept_poor_fit:  # a mix-up explains the residuals
         raise PoorFitError(verdict.message())
     if verdict.unseen and not settings.allow_unidentifiable:
         raise IdentificationError(unseen_message(list(verdict.unseen)))
     if verdict.unseen:
         fit = _hold_unseen(tree, kept, verdict.unseen, settings)
-        verdict = replace(judge_tree(tree, fit, train, *judged, kept), unseen=verdict.unseen)
+        verdict = replace(judge_tree(tree, fit, train, *judged, kept=kept), unseen=verdict.unseen)
     if verdict.poor and not settings.accept_poor_fit:
         raise PoorFitError(verdict.message())
     return TreeStages(fit, verdict.accepted(), kept, dropped)
@@ -109,7 +111,8 @@ def _fitted(tree: Tree, train: list, settings: TreeSettings) -> tuple[TreeFit, l
 
     if settings.drop_outliers:
         threshold = settings.outlier_threshold
-        return without_outliers(tree, train, fit_rows, threshold, settings.world_T_base)
+        known = (settings.world_T_base, settings.estimate)
+        return without_outliers(tree, train, fit_rows, threshold, *known)
     none: list[tuple[dict, ...]] = [() for _ in train]
     if settings.loss != "linear" and settings.default_model:
         return robust_choice(tree, train, fit_rows, settings.loss), train, none

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from urdfcal.data.tree_data import TreeData
+from urdfcal.identify.registration import base_from_tip_poses
 from urdfcal.identify.tree_export import TreeExport
 from urdfcal.identify.tree_fit import TreeFit, register_tree
 from urdfcal.model.gauge import origin_changes
@@ -141,6 +142,8 @@ def tree_report(
                 "max_rotation_deg": float(np.degrees(export.check[tip][1])),
             },
         }
+        if tip in export.tip_T_measured:  # the estimated measured frame on the tip link, m
+            tips[tip]["tip_T_measured"] = export.tip_T_measured[tip].tolist()
         if targets is not None:  # in the tip link's frame, mm
             ids = train[k].target_ids
             tips[tip]["targets"] = {i: format_vector(t * 1000.0) for i, t in zip(ids, targets)}
@@ -191,16 +194,34 @@ def tree_overlay(tree: Tree, export: TreeExport, source: str) -> str:
     return overlay_text(overlay, [f"urdfcal calibration of {', '.join(tree.tips)}"])
 
 
-def check_tree(tree: Tree, measured: TreeData, world_T_base: np.ndarray | None = None) -> dict:
+def check_tree(
+    tree: Tree,
+    measured: TreeData,
+    world_T_base: np.ndarray | None = None,
+    tip_T_measured: dict[str, np.ndarray] | None = None,
+) -> dict:
     """Per tip, the residuals of its train and test rows predicted by the tree's URDF:
     ``{"world_T_base", "registered", "tips": {tip: {"train": summary, "test": summary}}}``
-    (mm, deg); the base is registered on all tips' train rows unless given."""
+    (mm, deg); the base is registered on all tips' train rows unless given. Pose rows of a
+    tip in ``tip_T_measured`` (4, 4), m, measure that frame on its tip link (a fit's
+    ``--measured-frame estimate``)."""
     count = len(tree.tips)
     train = [measured.of_tip(tree, k) for k in range(count)]
-    base, targets = register_tree(tree, train, world_T_base)
+    tools = [
+        np.eye(4) if tip not in (tip_T_measured or {}) else tip_T_measured[tip] for tip in tree.tips
+    ]
+    if tip_T_measured and measured.data.poses is not None:
+        base = world_T_base
+        if base is None:  # the SVD fit of the measured frames' poses on all tips' rows
+            frames = [c.fk(d.q) @ X for c, d, X in zip(tree.chains, train, tools, strict=True)]
+            poses = np.concatenate([d.poses for d in train])
+            base = base_from_tip_poses(poses, np.concatenate(frames))
+        targets: list = [None] * count
+    else:
+        base, targets = register_tree(tree, train, world_T_base)
     tips = {}
     for k, (tip, chain) in enumerate(zip(tree.tips, tree.chains, strict=True)):
-        placed = _Placed(chain, base)
+        placed = _Placed(chain, base, tools[k])
         tips[tip] = {
             split: residual_summary(placed, measured.of_tip(tree, k, split), targets[k])
             for split in ("train", "test")
@@ -214,6 +235,7 @@ class _Placed:
 
     chain: object
     world_T_base: np.ndarray
+    tool: np.ndarray  # (4, 4) the measured frame on the tip link
 
     def fk(self, q: np.ndarray) -> np.ndarray:
-        return self.world_T_base @ self.chain.fk(q)
+        return self.world_T_base @ self.chain.fk(q) @ self.tool
