@@ -223,3 +223,16 @@ def test_measured_frame_estimate_fits_a_frame_per_tip(exact, tmp_path, capsys):
     position = simulate_tree(tree, rows=20, test=0, seed=1, position_only=True)
     with pytest.raises(IdentificationError, match="--measured-frame estimate needs full poses"):
         fit_tree(tree, position.measured, measured_frame="estimate")
+
+
+def test_plot_draws_every_tips_errors(sim, tmp_path):
+    data, out, page = _csv(tmp_path, sim.measured), tmp_path / "c.urdf", tmp_path / "p.html"
+    page.write_text("kept")
+    assert main(_fit_argv(data, out, "--plot", str(page), "--quiet")) == 2  # exists: refused
+    assert page.read_text() == "kept" and not out.exists()
+    assert main(_fit_argv(data, out, "--plot", str(page), "--quiet", "--force")) == 0
+    text = page.read_text()
+    assert '<img alt="residuals per tip" src="data:image/png;base64,iVBORw0KGgo' in text
+    for tip in TIPS:
+        assert f"<h2>{tip}</h2><ul><li>train: 30 rows, position RMS " in text
+    assert out.exists()

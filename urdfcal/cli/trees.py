@@ -23,7 +23,6 @@ _FIT_UNSUPPORTED = (
     ("compliance", "auto"),
     ("probe", None),
     ("known_length", None),
-    ("plot", None),
     ("compensation", None),
     ("pose_of", "tip-in-world"),
     ("group_column", None),
@@ -97,7 +96,7 @@ def run_fit(args: argparse.Namespace) -> int:
     inputs = [args.urdf, args.data] + ([args.world_T_base] if known is not None else [])
     from urdfcal.output import check_output_path
 
-    for target in (output, args.report, args.overlay):
+    for target in (output, args.report, args.overlay, args.plot):
         if target is not None:
             check_output_path(target, inputs=inputs, force=args.force)
     measured = read_tree_measurements(
@@ -127,7 +126,12 @@ def run_fit(args: argparse.Namespace) -> int:
         measured_frame=args.measured_frame,
     )
     written = cal.write(
-        output, report=args.report, overlay=args.overlay, force=args.force, inputs=inputs[1:]
+        output,
+        report=args.report,
+        overlay=args.overlay,
+        plot=args.plot,
+        force=args.force,
+        inputs=inputs[1:],
     )
     if not args.quiet:
         for warning in cal.warnings:

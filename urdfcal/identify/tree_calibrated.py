@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +21,7 @@ from urdfcal.data.tree_data import TIP_COLUMN, TreeData
 from urdfcal.errors import UrdfError
 from urdfcal.identify.prior import Prior
 from urdfcal.identify.tree_export import TreeExport, export_tree
-from urdfcal.identify.tree_fit import TreeFit
+from urdfcal.identify.tree_fit import TreeFit, start_models
 from urdfcal.identify.tree_stages import TreeSettings, TreeStages, run_tree_stages
 from urdfcal.output import StrPath, atomic_write_bytes, atomic_write_text, check_output_path
 from urdfcal.report.tree_report import tree_overlay, tree_report
@@ -72,6 +72,35 @@ class TreeCalibrated:
     export: TreeExport
     report: dict
     warnings: tuple[str, ...]
+    #: per tip, its rows fitted ("train") and held out ("test"); the start's options
+    rows: tuple[dict, ...] = field(default=(), repr=False)
+    settings: TreeSettings = field(default_factory=TreeSettings, repr=False)
+
+    def plot(self, path: StrPath, *, inputs: Iterable[StrPath] = (), force: bool = False) -> Path:
+        """Write the figure of every tip's errors before (the registered nominal tree, the
+        fit's start) and after calibration, per row (PNG, or HTML for ``.html``;
+        :mod:`urdfcal.report.tree_plots`); returns the real path written."""
+        from urdfcal.report.tree_plots import plot_tree_fit, tip_errors
+
+        train = [rows["train"] for rows in self.rows]
+        known, estimate = self.settings.world_T_base, self.settings.estimate
+        _, nominal, nominal_targets = start_models(self.tree, train, known, estimate)
+        errors, summary = {}, {}
+        for k, tip in enumerate(self.tree.tips):
+            targets = {
+                "nominal": nominal_targets[k],
+                "calibrated": self.fit.targets[k] if self.fit.targets else None,
+            }
+            errors[tip] = tip_errors(nominal[k], self.fit.models[k], self.rows[k], targets)
+            summary[tip] = [
+                _summary_line(s, self.report["tips"][tip][s]) for s in ("train", "test")
+            ]
+        names = ", ".join(Path(str(self.report["inputs"][key])).name for key in ("urdf", "data"))
+        title = f"urdfcal fit: {names} (tips {', '.join(self.tree.tips)})"
+        sources = [self.source, *inputs]
+        return plot_tree_fit(
+            path, errors=errors, title=title, summary=summary, inputs=sources, force=force
+        )
 
     def overlay(self) -> str:
         """The ``urdfcal`` overlay YAML of every joint the fit changed, on every chain."""
@@ -83,15 +112,17 @@ class TreeCalibrated:
         *,
         report: StrPath | None = None,
         overlay: StrPath | None = None,
+        plot: StrPath | None = None,
         force: bool = False,
         inputs: Iterable[StrPath] = (),
     ) -> list[str]:
-        """Write the calibrated URDF (and the JSON report, the overlay YAML) atomically,
-        after every output path is checked; returns the paths written."""
+        """Write the calibrated URDF (and the JSON report, the overlay YAML, the figure)
+        atomically, after every output path is checked (the figure first: a figure that
+        cannot be drawn leaves nothing written); returns the paths written."""
         from urdfcal.output import strict_json
 
         sources = [self.source, *inputs]
-        targets = [p for p in (output, report, overlay) if p is not None]
+        targets = [p for p in (output, report, overlay, plot) if p is not None]
         for target in targets:
             check_output_path(target, inputs=sources, force=force)
         if len({os.path.realpath(os.fspath(t)) for t in targets}) < len(targets):
@@ -102,6 +133,8 @@ class TreeCalibrated:
             texts[report] = strict_json(document) + "\n"
         if overlay is not None:
             texts[overlay] = self.overlay()
+        if plot is not None:
+            self.plot(plot, inputs=inputs, force=force)
         atomic_write_bytes(output, self.export.text, inputs=sources, force=force)
         for target, text in texts.items():
             atomic_write_text(target, text, inputs=sources, force=force)
@@ -211,7 +244,10 @@ def _calibrated(
     report["selection"] = fit.selection
     report["prior"] = fit.selection.get("prior")
     warnings = warnings + _judged(tree, stages, report)
-    return TreeCalibrated(tree, source, fit, export, report, tuple(warnings))
+    rows = tuple(
+        {"train": kept, "test": held} for kept, held in zip(stages.kept, test, strict=True)
+    )
+    return TreeCalibrated(tree, source, fit, export, report, tuple(warnings), rows, settings)
 
 
 def _judged(tree: Tree, stages: TreeStages, report: dict) -> list[str]:
@@ -231,3 +267,13 @@ def _judged(tree: Tree, stages: TreeStages, report: dict) -> list[str]:
     if verdict.poor:  # (the report's judgement says so; not among its warnings)
         warnings.append(f"written with --accept-poor-fit: {verdict.summary()}")
     return warnings
+
+
+def _summary_line(split: str, summary: dict) -> str:
+    """One split's residuals of one tip (the report's entry), in a line."""
+    if not summary["rows"]:
+        return f"{split}: no rows"
+    text = f"{split}: {summary['rows']} rows, position RMS {summary['position_rms_mm']:.4g} mm"
+    if "rotation_rms_deg" in summary:
+        text += f", rotation RMS {summary['rotation_rms_deg']:.4g} deg"
+    return text

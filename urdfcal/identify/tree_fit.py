@@ -154,6 +154,21 @@ def measured_frames(
     return base, tools
 
 
+def start_models(
+    tree: Tree, data: list, world_T_base: np.ndarray | None = None, estimate: bool = False
+) -> tuple[np.ndarray, list[CpcModel], list[np.ndarray | None]]:
+    """The start of :func:`fit_tree`, the nominal tree registered on every tip's rows
+    ``data``: world_T_base (4, 4), each chain's CPC model (world = the measurement frame;
+    with ``estimate``, its tip the measured frame of :func:`measured_frames`) and each
+    tip's target offsets ((K_k, 3) tip frame, m; None unless target data)."""
+    if not estimate:
+        base, targets = register_tree(tree, data, world_T_base)
+        return base, tree_models(tree, base), targets
+    base, tools = measured_frames(tree, data, world_T_base)
+    models = [_with_tool(m, X) for m, X in zip(tree_models(tree, base), tools, strict=True)]
+    return base, models, [None] * len(data)
+
+
 def _with_tool(model: CpcModel, tip_T_measured: np.ndarray) -> CpcModel:
     """``model`` whose tip is the measured frame ``tip_T_measured`` (4, 4) on its tip link,
     a free last link Vn."""
@@ -204,13 +219,7 @@ def fit_tree(
             "--measured-frame estimate needs full poses; these are position data, whose "
             "measured points are free already"
         )
-    if estimate:
-        base, tools = measured_frames(tree, data, world_T_base)
-        models = [_with_tool(m, X) for m, X in zip(tree_models(tree, base), tools, strict=True)]
-        targets: list[np.ndarray | None] = [None] * len(data)
-    else:
-        base, targets = register_tree(tree, data, world_T_base)
-        models = tree_models(tree, base)
+    base, models, targets = start_models(tree, data, world_T_base, estimate)
     layout = TreeLayout.of(tree, models, pose, frozenset(free), frozenset(fix), targets)
     observations = [Observations.from_data(d) for d in data]
     names = noise_group_names(observations[0])
