@@ -209,7 +209,7 @@ def test_measured_frame_estimate_fits_a_frame_per_tip(exact, tmp_path, capsys):
     data_csv, out = _csv(tmp_path, _rows(exact, data.q, poses)), tmp_path / "c.urdf"
     report = tmp_path / "r.json"
     assert main(_fit_argv(data_csv, out, "--quiet")) == 2  # the tip frames: refused
-    assert "the fit cannot be this robot's" in capsys.readouterr().err
+    assert "off the tip link: --measured-frame estimate)" in capsys.readouterr().err
     argv = _fit_argv(data_csv, out, "--measured-frame", "estimate", "--report", str(report))
     assert main([*argv, "--sigma-mm", "0.01", "--sigma-deg", "0.001", "--quiet"]) == 0
     tips = json.loads(report.read_text())["tips"]

@@ -16,8 +16,10 @@ A tree adds one finding: each branch's mount is free in all six directions, so a
 place an arm anywhere and leave small residuals on rows that are another arm's. A tip whose
 nominal chain misses its rows by more than CHANGE_FRACTION of the reach with its base
 fitted to them alone, and whose fit moves the tip by as much, was placed elsewhere rather
-than calibrated; the likely cause, when the nominal chain of another tip (same joint count)
-fits the rows MIX_UP_GAIN times better, is that the rows measure that tip. Frames: the
+than calibrated (one chain would write such a change into its tip: a measured frame that
+far off the tip link is ``--measured-frame estimate``'s); the likely cause, when the
+nominal chain of another tip (same joint count) fits the rows MIX_UP_GAIN times better, is
+that the rows measure that tip. Frames: the
 measurement (world) frame, m; angles rad.
 """
 
@@ -189,7 +191,8 @@ def _placed_elsewhere(tree: Tree, k: int, rows, verdict: Verdict) -> Verdict:
         f"the nominal URDF misses the rows by {nominal:.4g} mm RMS with its base fitted to "
         f"them alone, over {CHANGE_FRACTION:.0%} of the reach ({bound:.4g} mm), and the fit "
         f"moves the tip by {change:.4g} mm RMS: it placed the branch elsewhere rather than "
-        "calibrating it"
+        "calibrating it (rows of another tip or robot, or a measured frame off the tip link: "
+        "--measured-frame estimate)"
     )
     other = _other_tip(tree, k, rows)
     return replace(
