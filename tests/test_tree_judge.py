@@ -119,13 +119,16 @@ def _still(sim, value: float | np.ndarray) -> TreeData:
 def test_allow_unidentifiable_keeps_a_still_joint_nominal(exact, tmp_path, capsys):
     tree = _tree()
     frozen = _still(exact, 0.3)
-    with pytest.raises(IdentificationError, match="right_j1 never move"):
+    with pytest.raises(IdentificationError, match="right_j1 never move.*--allow-unidentifiable"):
         fit_tree(tree, frozen)
     cal = fit_tree(tree, frozen, allow_unidentifiable=True)
     assert cal.fit.rank == len(cal.fit.names) - 4
     (text,) = cal.report["parameters"]["unidentifiable"]
     assert "right_j1.rot_x" in text and "right_j1 never move(s)" in text
     assert cal.warnings == (f"not identifiable, kept nominal: {text}",)
+    assert cal.report["selection"]["decision"].endswith(
+        "; 4 combination(s) kept nominal (--allow-unidentifiable)"
+    )
     for tip in TIPS:  # noise-free rows: the kept combinations cost nothing on them
         assert cal.report["tips"][tip]["train"]["position_rms_mm"] < 1e-9
         assert not cal.report["tips"][tip]["judgement"]["poor_fit"]

@@ -244,6 +244,9 @@ def fit_tree(
         root = None if prior is None else layout.prior_root(prior)
         problem = _Problem(layout, observations, root, loss)
         fit = _fit(tree, problem, data, sigma, estimate, names, base, allow)
+    if fit.unidentifiable:  # what the decision leaves at nominal
+        kept = len(fit.names) - fit.rank
+        selection["decision"] += f"; {kept} combination(s) kept nominal (--allow-unidentifiable)"
     return replace(fit, selection=selection, prior=prior, loss=loss)
 
 
@@ -392,7 +395,8 @@ def _check_rank(
         return sentences, ident.whitened
     raise IdentificationError(
         f"the rows cannot identify {layout.size - ident.rank} combination(s) of the tree's "
-        f"parameters: {' | '.join(sentences)}"
+        f"parameters: {' | '.join(sentences)}; or pass --allow-unidentifiable to keep them "
+        "nominal"
     )
 
 
