@@ -34,10 +34,9 @@ def one_blas_thread():
     suite runs on as many workers as cores, and a second BLAS thread per worker only spins
     against the other worker (it made the library-level fits 2-8x dearer in CPU time).
     tests/test_threads.py sets its own limits inside."""
-    import scipy.linalg  # noqa: F401  (its own BLAS, beside numpy's)
-    from threadpoolctl import threadpool_limits
+    from urdfcal.threads import BlasThreads
 
-    with threadpool_limits(1, user_api="blas"):
+    with BlasThreads():  # the CLI's own, nested in it, reuse its library scan
         yield
 
 
@@ -78,8 +77,9 @@ def _a_real_png() -> bytes:
 def draw_once(monkeypatch):
     """matplotlib's Figure.savefig writes one fixed real PNG (:func:`_a_real_png`) instead
     of drawing the figure: for tests of what surrounds the drawing (files, refusals, write
-    errors, the HTML page, the 3-D view), not of the figure itself, which
-    tests/test_plots.py draws for real for each kind of data. Returns the bytes written."""
+    errors, the HTML page, the 3-D view, a variant's figure built but not rasterised), not
+    of the figure itself, which tests/test_plots.py draws for real for pose and target data.
+    Returns the bytes written."""
     from matplotlib.figure import Figure
 
     png = _a_real_png()

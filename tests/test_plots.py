@@ -97,10 +97,19 @@ def _is_png(data: bytes) -> bool:
 
 
 @pytest.mark.parametrize(
-    ("kind", "test"),
-    [("pose", True), ("targets", True), ("position", False), ("pose", False)],
+    ("kind", "test", "real"),
+    [
+        ("pose", True, True),
+        ("targets", True, True),
+        ("position", False, False),
+        ("pose", False, False),
+    ],
 )
-def test_writes_a_png(tmp_path: Path, kind: str, test: bool) -> None:
+def test_writes_a_png(tmp_path: Path, kind: str, test: bool, real: bool, request) -> None:
+    """Every kind builds its figure; two are drawn for real (the others' rasterising is
+    :func:`conftest.draw_once`'s, as it is for every figure after these)."""
+    if not real:
+        request.getfixturevalue("draw_once")
     out = tmp_path / "fit.png"
     written = plot_fit(out, report=_report(kind, test=test), errors=_errors(kind, test=test))
     assert written == out.resolve()
@@ -108,13 +117,13 @@ def test_writes_a_png(tmp_path: Path, kind: str, test: bool) -> None:
     assert sorted(p.name for p in tmp_path.iterdir()) == ["fit.png"]
 
 
-def test_png_without_refinement(tmp_path: Path) -> None:
+def test_png_without_refinement(tmp_path: Path, draw_once) -> None:
     out = tmp_path / "fit.png"
     plot_fit(out, report=_report(refine=False), errors=_errors())
     assert _is_png(out.read_bytes())
 
 
-def test_test_split_may_be_none_or_empty(tmp_path: Path) -> None:
+def test_test_split_may_be_none_or_empty(tmp_path: Path, draw_once) -> None:
     """A test split of None is drawn; an empty one is left out as None is (plot_fit draws
     from the report and these checked splits only, so the figure is the same)."""
     from urdfcal.report.plots import _check_errors

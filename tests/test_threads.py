@@ -14,13 +14,14 @@ def _blas_threads() -> list[int]:
     return [lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"]
 
 
-def test_a_run_is_single_threaded_and_restores_the_setting():
+def test_a_run_is_single_threaded_and_restores_the_setting(monkeypatch):
     with threadpool_limits(2, user_api="blas"):
         with threads.BlasThreads():
             assert set(_blas_threads()) == {1}
             assert threads.allow(1000) == 1  # small: stays at one thread
             assert set(_blas_threads()) == {1}
         assert set(_blas_threads()) == {2}
+    monkeypatch.setattr(threads, "_active", [])  # outside the suite's own block (conftest)
     assert threads.allow(10**12) is None  # no run active: nothing to change
 
 

@@ -35,8 +35,8 @@ def threads_for(work: int) -> int:
 
 
 class BlasThreads(contextlib.AbstractContextManager):
-    """One BLAS thread inside the block (for the libraries loaded at entry; scipy.linalg's
-    is loaded first); :func:`allow` raises the limit for a large problem; the libraries'
+    """One BLAS thread inside the block (for the libraries loaded at entry, or at the
+    outermost block's entry when nested; scipy.linalg's is loaded first); :func:`allow` raises the limit for a large problem; the libraries'
     own settings come back on exit."""
 
     def __init__(self) -> None:
@@ -47,7 +47,8 @@ class BlasThreads(contextlib.AbstractContextManager):
         import scipy.linalg  # noqa: F401  (its own BLAS, beside numpy's)
         from threadpoolctl import ThreadpoolController
 
-        self._controller = ThreadpoolController()
+        # nested inside another (a command run from a caller's block): its libraries
+        self._controller = _active[-1]._controller if _active else ThreadpoolController()
         self._limit(1)
         _active.append(self)
         return self

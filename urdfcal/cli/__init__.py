@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
 import logging
 import os
 import signal
@@ -42,9 +43,11 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"urdfcal: error: {message} (see `{self.prog} --help`)\n")
 
 
+@functools.lru_cache(maxsize=None)
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     """The parser; with ``command``, only that subcommand's module is imported (the others
-    get bare parsers: a run imports only what its command uses)."""
+    get bare parsers: a run imports only what its command uses). Built once per process
+    and command (parsing leaves it as it was)."""
     import importlib
 
     parser = _Parser(prog="urdfcal", description="Kinematic calibration of robot arms from a URDF.")

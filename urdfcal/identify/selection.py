@@ -123,6 +123,27 @@ class _Evidence:
         )
         return value, x, L, lam, d
 
+    def value_and_gradient(self, params: np.ndarray) -> tuple[float, np.ndarray]:
+        """(−2 log evidence, its gradient) at ``params``. x minimises the data and prior
+        terms, so their derivatives are the partial ones at fixed x; with Σ = A⁻¹, a noise
+        scale's (s² = e^{2p}) is 2n − 2(r + tr(Σ Aᵍ))/s², r its group's squared residuals,
+        and a prior std's (λ = e^{−2p} on its columns) Σᵢ 2 − 2λ(xᵢ² + Σᵢᵢ)."""
+        value, x, L, lam, d = self.solve(params)
+        gradient = np.zeros_like(params)
+        if L is None:
+            return value, gradient
+        k = len(self.grams)
+        s2 = np.exp(2.0 * params[:k])
+        cov = scipy.linalg.cho_solve((L, True), np.eye(len(lam))) / np.outer(d, d)
+        for g, ((A_g, b, c), v) in enumerate(zip(self.grams, s2)):
+            r = c - 2.0 * x @ b + x @ A_g @ x
+            gradient[g] = 2.0 * self.n[g] - 2.0 * (r + float(np.sum(cov * A_g))) / v
+        for j, name in enumerate(self.names):
+            cols = self.columns[name]
+            terms = lam[cols] * (x[cols] ** 2 + np.diag(cov)[cols])
+            gradient[k + j] = float(np.sum(2.0 - 2.0 * terms))
+        return value, gradient
+
     def score(self, params: np.ndarray) -> np.ndarray:
         """JᵀWy of the data (per m, rad) with the noise scales of ``params``."""
         s2 = np.exp(2.0 * params[: len(self.grams)])
@@ -178,7 +199,7 @@ def evidence_of(
     width = SEARCH_DECADES * math.log(10.0)
     bounds = [(v - width, v + width) for v in start]
     found = scipy.optimize.minimize(
-        lambda p: problem.solve(p)[0], start, method="L-BFGS-B", bounds=bounds
+        problem.value_and_gradient, start, jac=True, method="L-BFGS-B", bounds=bounds
     )
     value, _, L, lam, d = problem.solve(found.x)
     posterior = scipy.linalg.cho_solve((L, True), np.eye(len(lam))) / np.outer(d, d)
