@@ -36,8 +36,8 @@ def threads_for(work: int) -> int:
 
 class BlasThreads(contextlib.AbstractContextManager):
     """One BLAS thread inside the block (for the libraries loaded at entry, or at the
-    outermost block's entry when nested; scipy.linalg's is loaded first); :func:`allow` raises the limit for a large problem; the libraries'
-    own settings come back on exit."""
+    outermost block's entry when nested; scipy.linalg's is loaded first); :func:`allow`
+    raises the limit for a large problem; the libraries' own settings come back on exit."""
 
     def __init__(self) -> None:
         self._controller: Any = None

@@ -43,7 +43,7 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"urdfcal: error: {message} (see `{self.prog} --help`)\n")
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     """The parser; with ``command``, only that subcommand's module is imported (the others
     get bare parsers: a run imports only what its command uses). Built once per process
