@@ -24,10 +24,10 @@ demo: $(STAMP)
 		--plot build/puma560_fit.png --force
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -n 2 -m 'not slow'
+	$(BIN)/python -m pytest -q -n 2 --dist worksteal -m 'not slow'
 
 test-slow: $(STAMP)
-	$(BIN)/python -m pytest -q -n 2 -m slow
+	$(BIN)/python -m pytest -q -n 2 --dist worksteal -m slow
 
 clean:
 	rm -rf $(VENV) build

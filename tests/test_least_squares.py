@@ -381,6 +381,16 @@ def test_noise_stds_are_estimated(rrpr):
     assert half.sigma_deg == pytest.approx(0.02, rel=0.1)
 
 
+def test_parameter_stds_are_the_covariance_diagonal(rrpr):
+    true, start, q, _, rng = pose_case(rrpr, rows=40)
+    result = refine(start, Data(q, poses=add_pose_noise(true.fk(q), rng, 0.01, 0.1)))
+    std = result.parameter_std
+    assert std.shape == (result.n_parameters,) and np.all(np.isfinite(std)) and np.all(std > 0)
+    np.testing.assert_allclose(np.sqrt(np.diag(result.covariance)), std)
+    assert np.all(result.predicted_position_std(q) > 0)
+
+
+@pytest.mark.slow
 def test_covariance_predicts_the_held_out_error(rrpr):
     """Monte Carlo: the mean squared held-out error matches the predicted variance."""
     rng = np.random.default_rng(11)

@@ -547,27 +547,41 @@ def test_targets_on_each_tip_are_identified(tmp_path):
         read_tree_measurements(csv, tree)
 
 
-def test_plan_splits_d_optimal_rows_between_the_tips_and_predicts_the_accuracy():
-    """40 D-optimal rows over the tree (200 candidates per tip): a fit from them, with the
-    planned noise, reaches each tip's predicted RMS error within 20 % (4 seeded truths,
-    300 held-out configurations per tip)."""
-    from urdfcal.design.tree_plan import plan_tree
-    from urdfcal.simulate.tree_truth import perturb_tree
-    from urdfcal.simulate.truth import add_pose_noise
+NOISE_MM, NOISE_DEG = 0.1, 0.05
 
-    tree, noise_mm, noise_deg = _tree(), 0.1, 0.05
-    plan = plan_tree(
-        tree,
+
+@functools.cache
+def _planned():
+    """40 D-optimal rows over the tree (200 candidates per tip) for U[±0.1 mm], U[±0.05°]."""
+    from urdfcal.design.tree_plan import plan_tree
+
+    return plan_tree(
+        _tree(),
         40,
         np.random.default_rng(0),
         candidates=200,
-        sigma_mm=noise_mm / np.sqrt(3),  # U[±a] has std a/√3
-        sigma_deg=noise_deg / np.sqrt(3),
+        sigma_mm=NOISE_MM / np.sqrt(3),  # U[±a] has std a/√3
+        sigma_deg=NOISE_DEG / np.sqrt(3),
     )
+
+
+def test_plan_splits_d_optimal_rows_between_the_tips():
+    tree, plan = _tree(), _planned()
     assert np.all(np.bincount(plan.tip) >= 10)  # both tips measured
     for k in range(2):  # each row gives its own chain's joints, the other branch's blank
         own = plan.q[plan.tip == k][:, tree.columns(k)]
         assert np.all(np.isfinite(own)) and np.isnan(plan.q[plan.tip == k]).sum() == 5 * len(own)
+    assert all(0.0 < plan.accuracy[tip].rms_mm < 1.0 for tip in TIPS)
+
+
+@pytest.mark.slow
+def test_a_fit_from_the_planned_rows_reaches_the_predicted_accuracy():
+    """A fit from the planned rows, with the planned noise, reaches each tip's predicted
+    RMS error within 20 % (4 seeded truths, 300 held-out configurations per tip)."""
+    from urdfcal.simulate.tree_truth import perturb_tree
+    from urdfcal.simulate.truth import add_pose_noise
+
+    tree, plan, noise_mm, noise_deg = _tree(), _planned(), NOISE_MM, NOISE_DEG
     squares: dict[str, list[float]] = {tip: [] for tip in TIPS}
     for seed in range(4):
         rng = np.random.default_rng(100 + seed)
