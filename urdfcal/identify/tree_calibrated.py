@@ -24,8 +24,14 @@ from urdfcal.identify.tree_export import TreeExport, export_tree
 from urdfcal.identify.tree_fit import TreeFit
 from urdfcal.identify.tree_fit import fit_tree as _fit_tree
 from urdfcal.output import StrPath, atomic_write_bytes, atomic_write_text, check_output_path
+from urdfcal.report.observer_tree_report import (
+    observer_frame,
+    observer_tree_entry,
+    observer_tree_notes,
+)
 from urdfcal.report.tree_report import tree_overlay, tree_report
 from urdfcal.robot.document import read_document
+from urdfcal.robot.observer_tree import ObserverTree, load_observer_tree
 from urdfcal.robot.tree import Tree, load_tree
 
 __all__ = ["TreeCalibrated", "fit_tree", "load_tree_robot"]
@@ -40,9 +46,19 @@ def load_tree_robot(
     package_dirs: Mapping[str, StrPath] | None = None,
     xacro_args: Mapping[str, str] | None = None,
     xacro_env: bool = False,
+    observer: str | None = None,
 ) -> Tree:
     """The tree of ``tips`` below ``base`` (default: the root link) of a URDF (or xacro,
-    as :func:`urdfcal.load_robot` reads it). Raises :class:`UrdfError`."""
+    as :func:`urdfcal.load_robot` reads it); with ``observer`` (a link, ``--observer``),
+    the paths from the observer to each tip instead, the rows in its frame
+    (:class:`~urdfcal.robot.observer_tree.ObserverTree`). Raises :class:`UrdfError`.
+
+    >>> import urdfcal
+    >>> tree = urdfcal.load_tree_robot("tests/fixtures/dual_arm_head.urdf", None,
+    ...     ["left_target", "right_target"], observer="head_camera_optical_frame")
+    >>> tree.joint_names[:3]  # shared by both paths, fitted once
+    ('head_tilt_joint', 'head_pan_joint', 'torso_yaw')
+    """
     packages = {name: Path(folder) for name, folder in (package_dirs or {}).items()}
     document = read_document(
         Path(path),
@@ -51,7 +67,12 @@ def load_tree_robot(
         xacro=xacro,
         xacro_env=xacro_env,
     )
-    tree = load_tree(document, base, tuple(tips))
+    if observer is not None and base is not None:
+        raise UrdfError("--base is not used with --observer: the paths start at the observer")
+    if observer is None:
+        tree = load_tree(document, base, tuple(tips))
+    else:
+        tree = load_observer_tree(document, observer, tuple(tips))
     check_column_names(tree.joint_names, document.path.name)
     if TIP_COLUMN in tree.joint_names:
         raise UrdfError(
@@ -133,6 +154,7 @@ def fit_tree(
     the test split with ``seed`` (``--holdout``, ``--seed``). Raises
     :class:`IdentificationError` naming what the rows cannot tell apart.
     """
+    world_T_base = observer_frame(tree, world_T_base)
     if holdout:
         measured = measured.held_out(tree, holdout, seed)
     train = [measured.of_tip(tree, k) for k in range(len(tree.tips))]
@@ -165,6 +187,9 @@ def fit_tree(
         report["data"]["holdout_lines"] = data.lines[data.split == "test"].tolist()
     report["selection"] = fit.selection
     report["prior"] = fit.selection.get("prior")
+    if isinstance(tree, ObserverTree):
+        report["observer"] = observer_tree_entry(tree)
+        warnings[:0] = observer_tree_notes(tree)
     return TreeCalibrated(
         tree, source or str(tree.document.path), fit, export, report, tuple(warnings)
     )

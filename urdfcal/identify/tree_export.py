@@ -16,11 +16,13 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from urdfcal.identify.tree_path_export import path_tree_origins
 from urdfcal.identify.verify import verify_urdf
 from urdfcal.model.cpc import CpcModel, UrdfOrigins, urdf_from_cpc
 from urdfcal.model.spatial import invert_transforms
 from urdfcal.robot.document import parse_document
 from urdfcal.robot.export import edit_urdf
+from urdfcal.robot.observer_tree import ObserverTree
 from urdfcal.robot.tree import Tree
 
 
@@ -100,7 +102,11 @@ def export_tree(
 ) -> TreeExport:
     """The input URDF with every calibrated joint of the tree rewritten (every other byte
     kept), checked by FK on every chain at its rows ``q[k]`` (N_k, n_k)."""
-    origins, axes, base = tree_origins(tree, models, pose=pose, world_T_base=world_T_base)
+    if isinstance(tree, ObserverTree):  # the measurement frame is the observer link's
+        base = np.eye(4)
+        origins, axes = path_tree_origins(tree, models, pose=pose)
+    else:
+        origins, axes, base = tree_origins(tree, models, pose=pose, world_T_base=world_T_base)
     text = edit_urdf(tree.document.data, origins=origins, axes=axes)
     document = parse_document(text, tree.document.path)
     check = {

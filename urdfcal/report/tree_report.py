@@ -20,6 +20,7 @@ from urdfcal.identify.tree_fit import TreeFit, register_tree
 from urdfcal.model.gauge import origin_changes
 from urdfcal.robot.export import format_vector, origin_from_transform
 from urdfcal.robot.overlay import changed_joints, overlay_text
+from urdfcal.robot.path import PathChain
 from urdfcal.robot.tree import Tree
 
 
@@ -59,6 +60,9 @@ def _corrections(tree: Tree, export: TreeExport) -> dict[str, dict]:
     (deg) from the nominal one."""
     nominal = {}
     for chain in tree.chains:
+        if isinstance(chain, PathChain):  # an observer's path: every joint's own origin
+            nominal.update({name: origin for name, _, origin, _ in chain.origin_entries()})
+            continue
         for joint in chain.joints:
             nominal[joint.name] = joint.parent_T_joint
         for name, origin in zip(chain.tool_joints, chain.tool_origins, strict=True):

@@ -22,6 +22,7 @@ link at q = 0 (m, rad).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import replace
 
 import numpy as np
@@ -36,29 +37,40 @@ from urdfcal.robot.path import Element, PathChain
 _HELD = 1e-12
 
 
-def path_origins(chain: PathChain, exported: UrdfOrigins) -> UrdfOrigins:
+def path_origins(
+    chain: PathChain, exported: UrdfOrigins, fixed: Mapping[str, np.ndarray] | None = None
+) -> UrdfOrigins:
     """``exported`` (the composite chain's new ``Oi`` by joint name, the tool's under its
-    last element's name) as new own ``<origin>``s and ``<axis>``es of the URDF joints."""
+    last element's name) as new own ``<origin>``s and ``<axis>``es of the URDF joints.
+    ``fixed``: joints whose own ``<origin>`` (4, 4) is already decided (written by another
+    chain of an observer tree): they keep it, and another element of their group takes
+    the change."""
+    fixed = fixed or {}
     origins: dict[str, np.ndarray] = {}
     for joint, group in zip(chain.joints, chain.groups, strict=False):
         if joint.name in exported.origins:
-            origins.update(_absorb(group, exported.origins[joint.name], chain, joint.name))
+            new = exported.origins[joint.name]
+            origins.update(_absorb(group, new, chain, joint.name, fixed))
     tool_group = chain.groups[-1]
     if tool_group and chain.tool_joints[-1] in exported.origins:
         product = np.eye(4)
         for element in tool_group[:-1]:
             product = product @ element.transform
         new = product @ exported.origins[chain.tool_joints[-1]]
-        origins.update(_absorb(tool_group, new, chain, chain.tip))
+        origins.update(_absorb(tool_group, new, chain, chain.tip, fixed))
     axes = {name: -axis if name in chain.reversed else axis for name, axis in exported.axes.items()}
     return replace(exported, origins=origins, axes=axes)
 
 
 def _absorb(
-    group: tuple[Element, ...], new: np.ndarray, chain: PathChain, where: str
+    group: tuple[Element, ...],
+    new: np.ndarray,
+    chain: PathChain,
+    where: str,
+    fixed: Mapping[str, np.ndarray],
 ) -> dict[str, np.ndarray]:
-    """The one element of ``group`` that takes the group's new product ``new`` (4, 4):
-    {its joint: its new own origin}."""
+    """The one element of ``group`` (not in ``fixed``) that takes the group's new product
+    ``new`` (4, 4): {its joint: its new own origin}."""
     if not group:  # the chain's base is a joint's child (fit_observer refuses a known one)
         if np.max(np.abs(new - np.eye(4))) <= _HELD:
             return {}
@@ -66,12 +78,26 @@ def _absorb(
             f"'{chain.base}' is the child of joint '{where}': its calibrated frame cannot be "
             "written; pass --measured-frame estimate"
         )
-    inverted = [k for k, e in enumerate(group) if e.inverse]
-    k = inverted[0] if inverted else len(group) - 1
+    free = [k for k, e in enumerate(group) if e.joint not in fixed]
+    if not free:
+        raise UrdfError(
+            f"every origin before '{where}' on the path from '{chain.base}' is shared with "
+            "another tip's path: its calibrated frame cannot be written"
+        )
+    inverted = [k for k in free if group[k].inverse]
+    k = inverted[0] if inverted else free[-1]
     left, right = np.eye(4), np.eye(4)
     for element in group[:k]:
-        left = left @ element.transform
+        left = left @ _transform(element, fixed)
     for element in group[k + 1 :]:
-        right = right @ element.transform
+        right = right @ _transform(element, fixed)
     own = invert_transforms(left) @ new @ invert_transforms(right)
     return {group[k].joint: invert_transforms(own) if group[k].inverse else own}
+
+
+def _transform(element: Element, fixed: Mapping[str, np.ndarray]) -> np.ndarray:
+    """What ``element`` contributes to its group's product, at its ``fixed`` origin."""
+    if element.joint not in fixed:
+        return element.transform
+    own = fixed[element.joint]
+    return invert_transforms(own) if element.inverse else own

@@ -12,6 +12,7 @@ Lengths in metres, angles in radians.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -64,6 +65,10 @@ class Tree:
         """The chain split link → tip k (branch k's own joints)."""
         return load_chain(self.document, base=self.split_link, tip=self.tips[k])
 
+    def reread(self, source: str | Path | UrdfDocument) -> Tree:
+        """The same base and tips read from another URDF (a written or true one)."""
+        return load_tree(source, self.base, self.tips)
+
 
 def load_tree(
     source: str | UrdfDocument, base: str | None, tips: tuple[str, ...] | list[str]
@@ -88,7 +93,7 @@ def load_tree(
                     f"{name}: tip '{a.tip}' lies on the chain to tip '{b.tip}'; give tips on "
                     "separate branches (or fit that chain alone)"
                 )
-    trunk = _shared_joints(chains)
+    trunk = shared_joints(chains)
     for chain in chains:
         if chain.n == trunk:
             raise UrdfError(
@@ -105,7 +110,7 @@ def _fixed_links(chain: Chain) -> set[str]:
     return {joints[n].child for n in names if n in joints}
 
 
-def _shared_joints(chains: tuple[Chain, ...]) -> int:
+def shared_joints(chains: tuple[Chain, ...]) -> int:
     """How many leading actuated joints all chains share."""
     count = 0
     for joints in zip(*(chain.joints for chain in chains)):

@@ -18,7 +18,8 @@ from urdfcal.data.tree_data import TIP_COLUMN, TreeData
 from urdfcal.data.writer import write_measurements
 from urdfcal.output import StrPath
 from urdfcal.robot.document import parse_document
-from urdfcal.robot.tree import Tree, load_tree
+from urdfcal.robot.observer_tree import ObserverTree
+from urdfcal.robot.tree import Tree
 from urdfcal.simulate.tree_truth import TrueTree, perturb_tree, tree_configs
 from urdfcal.simulate.truth import add_point_noise, add_pose_noise
 
@@ -91,7 +92,7 @@ def simulate_tree(
         )
     comments = (
         f"urdfcal {__version__} simulate {Path(tree.document.path).name} (tips "
-        f"{', '.join(tree.tips)} below {tree.base}), seed {seed}: {rows} random poses split "
+        f"{', '.join(tree.tips)} {_where(tree)}), seed {seed}: {rows} random poses split "
         f"between the tips, {test} test poses",
         f"noise: U[±{noise_deg}] deg on Z-Y-Z Euler angles, U[±{noise_mm}] mm per axis",
         "true world_T_base (row-major): "
@@ -102,4 +103,11 @@ def simulate_tree(
 
 def reload_tree(text: bytes, tree: Tree) -> Tree:
     """The same tips in other URDF bytes (e.g. a calibrated or true URDF)."""
-    return load_tree(parse_document(text, tree.document.path), tree.base, tree.tips)
+    return tree.reread(parse_document(text, tree.document.path))
+
+
+def _where(tree: Tree) -> str:
+    """Where the tips are measured from, in the CSV's first comment."""
+    if isinstance(tree, ObserverTree):
+        return f"seen by {tree.observer}, rows in its frame"
+    return f"below {tree.base}"

@@ -14,8 +14,9 @@ import numpy as np
 
 from urdfcal.robot.document import parse_document
 from urdfcal.robot.export import edit_urdf
-from urdfcal.robot.tree import Tree, load_tree
-from urdfcal.simulate.truth import perturb_robot, random_configs
+from urdfcal.robot.tree import Tree
+from urdfcal.simulate.path_truth import perturb_chain
+from urdfcal.simulate.truth import random_configs
 
 
 @dataclass(frozen=True)
@@ -37,17 +38,19 @@ def perturb_tree(
     tree: Tree, rng: np.random.Generator, *, offset_mm: float = 2.0, angle_deg: float = 0.5
 ) -> TrueTree:
     """A random true tree: each chain perturbed by :func:`perturb_robot` (a joint on
-    several chains keeps the first chain's perturbation), in one random world_T_base."""
+    several chains keeps the first chain's perturbation), in one random world_T_base;
+    an observer tree's paths by :func:`~urdfcal.simulate.path_truth.perturb_path` (every
+    origin on them, world_T_base = I: the observer's frame)."""
     origins: dict[str, np.ndarray] = {}
     world_T_base = None
     for chain in tree.chains:
-        truth = perturb_robot(chain, rng, offset_mm=offset_mm, angle_deg=angle_deg)
+        truth = perturb_chain(chain, rng, offset_mm=offset_mm, angle_deg=angle_deg)
         for name, origin in truth.origins.items():
             origins.setdefault(name, origin)
         world_T_base = truth.world_T_base if world_T_base is None else world_T_base
     text = edit_urdf(tree.document.data, origins=origins)
     document = parse_document(text, tree.document.path)
-    true_tree = replace(load_tree(document, tree.base, tree.tips), document=document)
+    true_tree = replace(tree.reread(document), document=document)
     return TrueTree(true_tree, text, origins, world_T_base)
 
 

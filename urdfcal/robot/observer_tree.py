@@ -1,0 +1,109 @@
+"""One observer link watching several tip links (issue 20): both grippers seen by one head
+camera, ``--observer LINK --tip A --tip B``.
+
+Chain k is the composite chain observer → common ancestor → tip k of
+:mod:`urdfcal.robot.path` (a :class:`~urdfcal.robot.path.PathChain`: the observer's
+joints crossed child to parent, with negated axes). The chains start with the same
+joints (the observer's reversed head joints, and the actuated joints below the common
+ancestor that the tips share, e.g. a torso yaw under two arms): those are the tree's
+trunk (:class:`~urdfcal.robot.tree.Tree`), fitted once; the rest of chain k is its
+branch. The measurements are in the observer link's own frame. Joints above every
+common ancestor do not change what is measured and are left alone. Lengths in metres,
+angles in radians.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from urdfcal.errors import UrdfError
+from urdfcal.robot.document import UrdfDocument, read_document
+from urdfcal.robot.path import PathChain, load_path
+from urdfcal.robot.tree import Tree, shared_joints
+
+
+@dataclass(frozen=True)
+class ObserverTree(Tree):
+    """A :class:`Tree` whose ``base`` is the observer link and whose ``chains`` are the
+    composite :class:`PathChain` s observer → tip k."""
+
+    @property
+    def observer(self) -> str:
+        """The observer link: the frame of the measurements."""
+        return self.base
+
+    @property
+    def paths(self) -> tuple[PathChain, ...]:
+        """The composite chains, observer → tip k."""
+        return self.chains  # type: ignore[return-value]
+
+    @property
+    def above(self) -> tuple[str, ...]:
+        """The actuated joints above every common ancestor (left alone), root first."""
+        out: list[str] = []
+        for chain in self.paths:
+            out += [name for name in chain.above if name not in out]
+        moving = set(self.joint_names)
+        return tuple(name for name in out if name not in moving)
+
+    @property
+    def split_link(self) -> str:
+        """The link where the branches part: the last trunk joint's child (its parent for
+        a joint crossed child to parent), or the observer."""
+        return self.chains[0].joints[self.trunk - 1].child if self.trunk else self.base
+
+    def reread(self, source: str | Path | UrdfDocument) -> ObserverTree:
+        """The same observer and tips read from another URDF (a written one)."""
+        return load_observer_tree(source, self.observer, self.tips)
+
+    def trunk_chain(self):
+        raise NotImplementedError("an observer tree is written by its paths")
+
+    def branch_chain(self, k: int):
+        raise NotImplementedError("an observer tree is written by its paths")
+
+
+def load_observer_tree(
+    source: str | Path | UrdfDocument, observer: str, tips: tuple[str, ...] | list[str]
+) -> ObserverTree:
+    """The composite chains from ``observer`` to each of ``tips`` (two or more distinct
+    links, none of them the observer). Raises :class:`UrdfError` with one line when a tip
+    repeats, lies on the path to another tip or to the observer, or adds no actuated joint
+    of its own below the joints the paths share."""
+    document = source if isinstance(source, UrdfDocument) else read_document(source)
+    tips = tuple(tips)
+    name = document.path.name
+    if len(tips) < 2:
+        raise ValueError("an observer tree needs two or more tips")
+    repeated = sorted({tip for tip in tips if tips.count(tip) > 1})
+    if repeated:
+        raise UrdfError(f"{name}: --tip {repeated[0]} is given twice; name each tip once")
+    chains = tuple(load_path(document, observer, tip) for tip in tips)
+    for a in chains:
+        for b in chains:
+            if a is not b and a.tip in _path_links(b):
+                raise UrdfError(
+                    f"{name}: tip '{a.tip}' lies on the path from '{observer}' to tip "
+                    f"'{b.tip}'; give tips on separate branches (or fit that path alone)"
+                )
+    trunk = shared_joints(chains)
+    for chain in chains:
+        if chain.n == trunk:
+            raise UrdfError(
+                f"{name}: tip '{chain.tip}' adds no actuated joint below the joints the "
+                f"paths from '{observer}' share ({', '.join(chain.names)}); give tips on "
+                "separate branches"
+            )
+    return ObserverTree(observer, tips, chains, trunk, document)
+
+
+def _path_links(chain: PathChain) -> set[str]:
+    """Every link on ``chain``'s path but its tip (the observer and the ancestor too)."""
+    assert chain.urdf is not None
+    joints = {j.name: j for j in chain.urdf.robot.joints}
+    out = {chain.base, chain.ancestor}
+    for element in (e for group in chain.groups for e in group):
+        joint = joints[element.joint]
+        out |= {joint.parent, joint.child}
+    return out - {chain.tip}
