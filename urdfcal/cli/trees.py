@@ -34,7 +34,6 @@ _FIT_UNSUPPORTED = (
     ("allow_unidentifiable", False),
     ("accept_poor_fit", False),
     ("outlier_threshold", 3.0),
-    ("observer", None),
 )
 #: simulate options (dest, default) of other kinds, which a tree does not take.
 _SIMULATE_UNSUPPORTED = (
@@ -56,7 +55,6 @@ _SIMULATE_UNSUPPORTED = (
     ("sigma_mm", None),
     ("joint_noise_deg", None),
     ("joint_noise_mm", None),
-    ("observer", None),
 )
 
 
@@ -72,6 +70,7 @@ def _tree(args: argparse.Namespace):
         package_dirs=package_map(args.package_dirs),
         xacro_args=dict(args.xacro_args),
         xacro_env=args.xacro_env,
+        observer=getattr(args, "observer", None),
     )
 
 
@@ -110,6 +109,11 @@ def run_fit(args: argparse.Namespace) -> int:
         args.data, tree, angle_unit=args.angle_unit, length_unit=args.length_unit
     )
     if isinstance(args.sigma_mm, tuple):
+        if args.observer is not None:
+            raise MeasurementError(
+                "--sigma-mm X,Y,Z (a std per camera axis) is not available with --observer and "
+                "several --tip: give one value (the same std on every axis)"
+            )
         raise MeasurementError("--sigma-mm takes one value (the tracker's) with several --tip")
     sigma_mm = args.sigma_mm
     cal = fit_tree(
@@ -142,8 +146,9 @@ def format_tree_summary(report: dict) -> str:
     tree = report["tree"]
     shared = ", ".join(tree["shared_joints"]) or "none"
     sigma = report["sigma"]
+    where = f"seen by {tree['base']}" if "observer" in report else f"below {tree['base']}"
     lines = [
-        f"tree below {tree['base']}: tips {', '.join(tree['tips'])}; shared joints "
+        f"tree {where}: tips {', '.join(tree['tips'])}; shared joints "
         f"(fitted once): {shared}",
         f"parameters: {report['parameters']['count']} (rank {report['parameters']['rank']}); "
         f"noise std {sigma['position_mm']:.4g} mm"
@@ -219,16 +224,16 @@ def run_check(args: argparse.Namespace) -> int:
     """``urdfcal check URDF DATA --tip A --tip B ...``: residuals per tip."""
     from urdfcal import check_tree, read_tree_measurements
 
-    _refuse(
-        args, (("rows", None), ("compensation", None), ("group_column", None), ("observer", None))
-    )
+    _refuse(args, (("rows", None), ("compensation", None), ("group_column", None)))
     tree = _tree(args)
     measured = read_tree_measurements(
         args.data, tree, angle_unit=args.angle_unit, length_unit=args.length_unit
     )
-    known = _report_base(args.report) if args.report else None
+    known = _report_base(args.report) if args.report and args.observer is None else None
     result = check_tree(tree, measured, known)
     how = "fitted to the train rows of all tips" if result["registered"] else "from the report"
+    if args.observer is not None:
+        how = f"the frame of {args.observer}"
     print(f"check {args.urdf} (tips {', '.join(tree.tips)}; world_T_base {how})")
     for tip, entry in result["tips"].items():
         for split in ("train", "test"):
@@ -284,6 +289,9 @@ def run_plan(args: argparse.Namespace) -> int:
         pose=not args.position_only,
         sigma_mm=args.sigma_mm,
         sigma_deg=args.sigma_deg or 0.05,
+        fov_deg=args.fov_deg,
+        range_m=args.range_m,
+        facing_deg=args.facing_deg if args.facing_deg is not None else 60.0,
     )
     lines = [
         f"{name}: {int(np.sum(plan.tip == k))} rows, {plan.accuracy[name].describe(ascii=True)}"
@@ -298,3 +306,4 @@ def run_plan(args: argparse.Namespace) -> int:
         for line in lines:
             print(f"  {line}")
     return 0
+

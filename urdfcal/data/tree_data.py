@@ -20,6 +20,7 @@ from urdfcal.data.measurements import Measurements
 from urdfcal.data.reader import read_measurements as _read_csv
 from urdfcal.errors import MeasurementError
 from urdfcal.output import StrPath
+from urdfcal.robot.observer_tree import ObserverTree
 from urdfcal.robot.tree import Tree
 
 #: The column naming the tip link each row measures.
@@ -140,8 +141,16 @@ def _check_own_joints(path: str, tree: Tree, data: Measurements, tip: np.ndarray
 
 def _check_targets(path: str, tree: Tree, measured: TreeData) -> None:
     """Raise MeasurementError for a target that the train rows of two tips see (a target
-    sits on one tip link); a target no train row sees is left out (as for one chain)."""
+    sits on one tip link); a target no train row sees is left out (as for one chain), or
+    an error with an observer (as ``--observer`` with one tip)."""
     seen = np.array([measured.targets_of(k) for k in range(len(tree.tips))])
+    never = [t for t, row in zip(measured.data.target_ids, seen.T, strict=True) if not row.any()]
+    if never and isinstance(tree, ObserverTree):
+        raise MeasurementError(
+            f"{path}: target(s) {', '.join(never)} never seen by '{tree.observer}' in a train "
+            "row, so their place on a tip link cannot be identified: drop their columns or "
+            "measure them"
+        )
     shared = np.flatnonzero(seen.sum(axis=0) > 1)
     if len(shared):
         target = measured.data.target_ids[shared[0]]

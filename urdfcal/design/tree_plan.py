@@ -22,15 +22,18 @@ import numpy as np
 
 from urdfcal.data.measurements import Measurements
 from urdfcal.data.tree_data import TIP_COLUMN
+from urdfcal.design.aim import observer_sampler
 from urdfcal.design.d_optimal import information_log_det, select_d_optimal
+from urdfcal.design.free_poses import Sampler, free_configs
 from urdfcal.design.prediction import ACCURACY_POSES, Accuracy, accuracy_from
+from urdfcal.design.view import FieldOfView, observer_view
 from urdfcal.errors import IdentificationError
 from urdfcal.identify.identifiability import analyse_jacobian
 from urdfcal.identify.jacobian import evaluate
 from urdfcal.identify.observations import Observations
 from urdfcal.identify.tree_layout import TreeLayout, tree_models
+from urdfcal.robot.path import PathChain
 from urdfcal.robot.tree import Tree
-from urdfcal.simulate.truth import random_configs
 
 
 @dataclass(frozen=True)
@@ -78,6 +81,14 @@ def _blocks(
     return J[order].reshape(len(q), -1, layout.size)
 
 
+def _sampler(chain, view: FieldOfView | None) -> Sampler | None:
+    """How chain k's candidates are drawn: aimed and in ``view``, or uniformly (None)."""
+    if view is None:
+        return None
+    assert isinstance(chain, PathChain)  # observer_view refuses any other
+    return observer_sampler(chain, view)
+
+
 def plan_tree(
     tree: Tree,
     count: int,
@@ -88,16 +99,29 @@ def plan_tree(
     pose: bool = True,
     sigma_mm: float = 0.1,
     sigma_deg: float = 0.05,
+    fov_deg: tuple[float, float] | None = None,
+    range_m: tuple[float, float] | None = None,
+    facing_deg: float = 60.0,
 ) -> TreePlan:
     """``count`` rows chosen D-optimally from ``candidates`` random configurations per tip
     (see the module docstring), with each tip's predicted accuracy after a fit from them
     (noise stds ``sigma_mm`` per position coordinate, ``sigma_deg`` per orientation
     component for full poses). Raises IdentificationError when ``count`` rows cannot
-    determine the tree's parameters."""
+    determine the tree's parameters. ``fov_deg`` (H, V), ``range_m`` (min, max) and
+    ``facing_deg`` (an observer tree, ``plan --observer --fov-deg --range-m``): every
+    candidate, and every configuration the accuracy is predicted at, has its observer
+    aimed at its tip and the tip in that view about the observer's +z
+    (:func:`urdfcal.design.aim.observer_sampler`); IdentificationError when under 1 % of
+    them are."""
     models = tree_models(tree)
     layout = TreeLayout.of(tree, models, pose)
     sigma = np.array([sigma_mm / 1000.0, np.deg2rad(sigma_deg)][: 2 if pose else 1])
-    pools = [random_configs(chain, candidates, rng, margin) for chain in tree.chains]
+    view = observer_view(tree.chains[0], fov_deg, range_m, facing_deg)
+    samplers = [_sampler(chain, view) for chain in tree.chains]
+    pools = [
+        free_configs(chain, candidates, rng, margin, free)[0]
+        for chain, free in zip(tree.chains, samplers, strict=True)
+    ]
     blocks = np.concatenate(
         [_blocks(tree, layout, models, k, pool, pose, sigma) for k, pool in enumerate(pools)]
     )
@@ -116,7 +140,7 @@ def plan_tree(
     for k, (name, chain) in enumerate(zip(tree.tips, tree.chains, strict=True)):
         mine = tip == k
         q[np.ix_(mine, tree.columns(k))] = pools[k][np.array(chosen)[mine] % candidates]
-        q_test = random_configs(chain, ACCURACY_POSES, rng, margin)
+        q_test = free_configs(chain, ACCURACY_POSES, rng, margin, samplers[k])[0]
         G = _blocks(tree, layout, models, k, q_test, pose, sigma)[:, :3] * (sigma_mm / 1000.0)
         accuracy[name] = accuracy_from(G, covariance, sigma_mm, sigma_deg if pose else None)
     return TreePlan(tree, q, tip, accuracy, information_log_det(J))
