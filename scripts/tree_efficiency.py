@@ -15,6 +15,13 @@ error over both tips of
       std a/√3),
 
 and the ratio (b)/(d). Run: ``python scripts/tree_efficiency.py [--seeds 10]``.
+
+``--layout observer``: the same robot with a pan/tilt head on the lift
+(``tests/fixtures/dual_arm_head.urdf``) whose camera (``head_camera_optical_frame``, the
+measurement frame) sees a target on each tool (``urdfcal fit --observer
+head_camera_optical_frame --tip left_target --tip right_target``): every origin on both
+observer → tip paths perturbed, the head's reversed joints and the torso yaw shared; the
+errors are the targets' in the camera frame.
 """
 
 from __future__ import annotations
@@ -34,11 +41,16 @@ from scripts.efficiency import LEVELS, with_twists  # noqa: E402
 from urdfcal import fit_tree, simulate_tree  # noqa: E402
 from urdfcal.identify.tree_layout import tree_models  # noqa: E402
 from urdfcal.model.spatial import rotvecs_from_rotations  # noqa: E402
+from urdfcal.robot.observer_tree import load_observer_tree  # noqa: E402
 from urdfcal.robot.tree import load_tree  # noqa: E402
 from urdfcal.simulate.truth import random_configs  # noqa: E402
 
 URDF = ROOT / "tests" / "fixtures" / "dual_arm.urdf"
 TIPS = ("left_tool", "right_tool")
+#: --layout observer: the head camera watching a target on each tool.
+OBSERVER_URDF = ROOT / "tests" / "fixtures" / "dual_arm_head.urdf"
+OBSERVER = "head_camera_optical_frame"
+OBSERVER_TIPS = ("left_target", "right_target")
 ROWS = 80
 HELD_OUT = 32
 
@@ -83,8 +95,15 @@ def held_out_error(models, true_models, tests) -> float:
     return float(np.mean(np.concatenate(errors)))
 
 
-def run(seeds: int) -> list[tuple]:
-    tree = load_tree(str(URDF), None, TIPS)
+def load(layout: str):
+    """The tree of ``--layout``: two arms below the root, or seen by the head camera."""
+    if layout == "observer":
+        return load_observer_tree(str(OBSERVER_URDF), OBSERVER, OBSERVER_TIPS)
+    return load_tree(str(URDF), None, TIPS)
+
+
+def run(seeds: int, layout: str = "dual_arm") -> list[tuple]:
+    tree = load(layout)
     rows = []
     for theta, tau in LEVELS:
         errors = []
@@ -92,7 +111,7 @@ def run(seeds: int) -> list[tuple]:
             sim = simulate_tree(tree, rows=ROWS, test=0, seed=seed, noise_mm=tau, noise_deg=theta)
             truth = sim.truth
             true_models = tree_models(truth.tree, truth.world_T_base)
-            train = [sim.measured.of_tip(tree, k) for k in range(len(TIPS))]
+            train = [sim.measured.of_tip(tree, k) for k in range(len(tree.tips))]
             rng = np.random.default_rng(1000 + seed)
             tests = [random_configs(chain, HELD_OUT, rng) for chain in tree.chains]
             fitted = fit_tree(tree, sim.measured).fit.models
@@ -108,14 +127,17 @@ def run(seeds: int) -> list[tuple]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=10, help="seeds per level (default 10)")
+    parser.add_argument("--layout", choices=("dual_arm", "observer"), default="dual_arm")
     args = parser.parse_args(argv)
     start = time.time()
+    tree = load(args.layout)
+    where = f" seen by {tree.base}" if args.layout == "observer" else ""
     print(
-        f"dual_arm ({', '.join(TIPS)}): mean held-out 3-D position error (mm), {ROWS} poses "
+        f"{tree.document.path.stem} ({', '.join(tree.tips)}{where}): mean held-out 3-D position error (mm), {ROWS} poses "
         f"split between the tips, {HELD_OUT} held-out poses per tip, {args.seeds} seeds"
     )
     print("{:>6} {:>5} {:>11} {:>9} {:>6}".format("θ deg", "τ mm", "(b) tree", "(d) ref", "b/d"))
-    for row in run(args.seeds):
+    for row in run(args.seeds, args.layout):
         print("{:>6.2f} {:>5.1f} {:>11.4f} {:>9.4f} {:>6.3f}".format(*row))
     print(f"({time.time() - start:.0f} s)")
     return 0

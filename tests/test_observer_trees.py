@@ -161,19 +161,23 @@ def test_tip_without_rows_and_unseen_target_are_errors(tree, noise_free, tmp_pat
         urdfcal.read_tree_measurements(path, tree)
 
 
-def test_cli_fit_check_and_refusals(tree, noise_free, tmp_path, capsys):
-    sim, _ = noise_free
-    data = tmp_path / "d.csv"
-    data.write_text(sim.csv_text(data))
+def test_cli_fit_check_and_refusals(tmp_path, capsys):
+    data = "tests/fixtures/dual_arm_head.csv"  # the ready file (60 + 20 rows, noisy)
     argv = ["--observer", OBSERVER, "--tip", TIPS[0], "--tip", TIPS[1]]
     out = tmp_path / "cal.urdf"
-    assert main(["fit", URDF, str(data), *argv, "-o", str(out), "--model", "full"]) == 0
-    assert "seen by head_camera_optical_frame" in capsys.readouterr().out
-    assert main(["check", str(out), str(data), *argv]) == 0
+    report = tmp_path / "r.json"
+    fit = ["fit", URDF, data, *argv, "-o", str(out), "--report", str(report), "--model", "full"]
+    assert main(fit) == 0
+    printed = capsys.readouterr().out
+    assert "seen by head_camera_optical_frame" in printed and "test: 10 rows" in printed
+    written = __import__("json").loads(report.read_text())
+    for tip in TIPS:  # 0.1 mm uniform noise: the held-out targets within a few tenths
+        assert written["tips"][tip]["test"]["position_rms_mm"] < 0.3
+    assert main(["check", str(out), data, *argv]) == 0
     assert "frame of head_camera_optical_frame" in capsys.readouterr().out
     for extra in (["--sigma-mm", "0.1,0.1,0.3"], ["--base", "base_link"]):
         bad = tmp_path / "bad.urdf"
-        assert main(["fit", URDF, str(data), *argv, "-o", str(bad), *extra]) == 2
+        assert main(["fit", URDF, data, *argv, "-o", str(bad), *extra]) == 2
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and not bad.exists()
 

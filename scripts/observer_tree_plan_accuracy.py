@@ -1,0 +1,92 @@
+"""Predicted against achieved accuracy of `urdfcal plan --observer` with several `--tip`:
+the head camera of `tests/fixtures/dual_arm_head.urdf` watching the target on each tool.
+
+A D-optimal plan (`--random 40`) over both tips of configurations whose target is in the
+camera's view (`--fov-deg 60,45 --range-m 0.3,1.5 --facing-deg 80`; each candidate's head
+aimed at its target, :mod:`urdfcal.design.aim`): the predicted mean 3-D target error per
+tip in the camera frame after calibration (σ = 0.1 mm per coordinate, 0.05° per
+orientation component); then, over seeds, a perturbed true tree
+(:func:`urdfcal.simulate.tree_truth.perturb_tree`: every origin on both paths) measured at
+the planned rows with Gaussian noise of those stds, calibrated by `urdfcal.fit_tree`, and
+its mean error against the truth on 1000 in-view configurations per tip drawn as the
+prediction draws them.
+
+    python scripts/observer_tree_plan_accuracy.py [--seeds 10]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from urdfcal import fit_tree, load_tree_robot, plan_tree  # noqa: E402
+from urdfcal.data.measurements import Measurements  # noqa: E402
+from urdfcal.data.tree_data import TreeData  # noqa: E402
+from urdfcal.design.aim import observer_sampler  # noqa: E402
+from urdfcal.design.free_poses import free_configs  # noqa: E402
+from urdfcal.design.view import FieldOfView  # noqa: E402
+from urdfcal.model.spatial import transforms_from  # noqa: E402
+from urdfcal.simulate.tree_truth import perturb_tree  # noqa: E402
+
+URDF = ROOT / "tests" / "fixtures" / "dual_arm_head.urdf"
+OBSERVER, TIPS = "head_camera_optical_frame", ("left_target", "right_target")
+SIGMA_MM, SIGMA_DEG = 0.1, 0.05
+FOV, RANGE, FACING = (60.0, 45.0), (0.3, 1.5), 80.0
+
+
+def achieved(tree, plan, seed: int, tests: list[np.ndarray]) -> list[float]:
+    """Per tip, the mean 3-D target error (mm) in the camera frame of a fit from the
+    planned rows measured on a true tree drawn with ``seed``."""
+    rng = np.random.default_rng(1000 + seed)
+    truth = perturb_tree(tree, rng)
+    poses = np.zeros((len(plan.q), 4, 4))
+    for k in range(len(TIPS)):
+        rows = plan.tip == k
+        poses[rows] = truth.world_T_tip(k, plan.q[rows][:, tree.columns(k)])
+    turn = Rotation.from_rotvec(rng.normal(0.0, np.deg2rad(SIGMA_DEG), (len(poses), 3)))
+    noisy = transforms_from(
+        (turn * Rotation.from_matrix(poses[:, :3, :3])).as_matrix(),
+        poses[:, :3, 3] + rng.normal(0.0, SIGMA_MM / 1000.0, (len(poses), 3)),
+    )
+    data = Measurements.of_rows(tree.joints, plan.q, poses=noisy, path="<plan>")
+    models = fit_tree(tree, TreeData(data, plan.tip)).fit.models
+    out = []
+    for k, q in enumerate(tests):
+        expected = truth.world_T_tip(k, q)[:, :3, 3]
+        out.append(float(np.mean(np.linalg.norm(models[k].fk(q)[:, :3, 3] - expected, axis=1))))
+    return [1000.0 * e for e in out]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=10)
+    args = parser.parse_args()
+    tree = load_tree_robot(URDF, None, TIPS, observer=OBSERVER)
+    rng = np.random.default_rng(0)
+    plan = plan_tree(
+        tree, 40, rng, sigma_mm=SIGMA_MM, sigma_deg=SIGMA_DEG, fov_deg=FOV, range_m=RANGE,
+        facing_deg=FACING,
+    )
+    view = FieldOfView(FOV, RANGE, FACING)
+    tests = [free_configs(c, 1000, rng, 0.05, observer_sampler(c, view))[0] for c in tree.paths]
+    errors = np.array([achieved(tree, plan, seed, tests) for seed in range(args.seeds)])
+    print(f"σ = {SIGMA_MM} mm / {SIGMA_DEG}°, {args.seeds} seeds: mean 3-D target error (mm)")
+    print(f"{'tip':<14} {'rows':>5} {'predicted':>10} {'achieved':>16} {'ratio':>6}")
+    for k, tip in enumerate(TIPS):
+        predicted = plan.accuracy[tip].mean_mm
+        mean = errors[:, k].mean()
+        print(
+            f"{tip:<14} {int(np.sum(plan.tip == k)):>5} {predicted:>10.3f} "
+            f"{mean:>9.3f} ± {errors[:, k].std():.3f} {mean / predicted:>6.2f}"
+        )
+
+
+if __name__ == "__main__":
+    main()
