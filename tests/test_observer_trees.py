@@ -85,6 +85,18 @@ def test_untouched_joints_keep_their_bytes(noise_free):
     assert cal.report["tips"]["left_target"]["export_check"]["max_position_mm"] < 1e-6
 
 
+def test_noise_free_positions_recovered(tree):
+    sim = urdfcal.simulate_tree(
+        tree, rows=48, test=0, seed=2, noise_mm=0.0, noise_deg=0.0, position_only=True
+    )
+    cal = urdfcal.fit_tree(tree, sim.measured, sigma_mm=0.1, model="full")
+    q, _ = tree_configs(tree, 6, np.random.default_rng(1))
+    for k in range(2):
+        mine = np.where(np.isin(np.arange(len(tree.joint_names)), tree.columns(k)), q, np.nan)
+        got = _observer_T_tip(cal.export.text, tree, mine, k)[:, :3, 3]
+        assert np.max(np.abs(got - _observer_T_tip(sim.truth.text, tree, mine, k)[:, :3, 3])) < 1e-9
+
+
 def _target_rows(tree, sim, targets):
     """Target rows of the true tree: each tip's targets (tip frame, m) in the observer frame,
     the other tip's cells empty."""
