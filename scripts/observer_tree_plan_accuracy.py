@@ -71,7 +71,13 @@ def main() -> None:
     tree = load_tree_robot(URDF, None, TIPS, observer=OBSERVER)
     rng = np.random.default_rng(0)
     plan = plan_tree(
-        tree, 40, rng, sigma_mm=SIGMA_MM, sigma_deg=SIGMA_DEG, fov_deg=FOV, range_m=RANGE,
+        tree,
+        40,
+        rng,
+        sigma_mm=SIGMA_MM,
+        sigma_deg=SIGMA_DEG,
+        fov_deg=FOV,
+        range_m=RANGE,
         facing_deg=FACING,
     )
     view = FieldOfView(FOV, RANGE, FACING)

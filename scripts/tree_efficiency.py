@@ -133,7 +133,8 @@ def main(argv: list[str] | None = None) -> int:
     tree = load(args.layout)
     where = f" seen by {tree.base}" if args.layout == "observer" else ""
     print(
-        f"{tree.document.path.stem} ({', '.join(tree.tips)}{where}): mean held-out 3-D position error (mm), {ROWS} poses "
+        f"{tree.document.path.stem} ({', '.join(tree.tips)}{where}): mean held-out 3-D "
+        f"position error (mm), {ROWS} poses "
         f"split between the tips, {HELD_OUT} held-out poses per tip, {args.seeds} seeds"
     )
     print("{:>6} {:>5} {:>11} {:>9} {:>6}".format("θ deg", "τ mm", "(b) tree", "(d) ref", "b/d"))

@@ -4,6 +4,8 @@ URDF (yourdfpy), the shared head fitted once, the errors, and ``plan`` in view."
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import yourdfpy
@@ -197,7 +199,12 @@ def test_cli_fit_check_and_refusals(tmp_path, capsys):
 def test_plan_rows_in_view(tree):
     fov, distance, facing = (60.0, 45.0), (0.3, 1.5), 80.0
     plan = urdfcal.plan_tree(
-        tree, 30, np.random.default_rng(2), candidates=120, fov_deg=fov, range_m=distance,
+        tree,
+        30,
+        np.random.default_rng(2),
+        candidates=120,
+        fov_deg=fov,
+        range_m=distance,
         facing_deg=facing,
     )
     text = open(URDF, "rb").read()
@@ -212,3 +219,18 @@ def test_plan_rows_in_view(tree):
         assert np.all((d >= distance[0]) & (d <= distance[1]))
         cos = -np.einsum("ni,ni->n", T[:, :3, 2], p) / d
         assert np.all(np.degrees(np.arccos(np.clip(cos, -1, 1))) <= facing)
+
+
+def test_overlay_carries_every_changed_joint_and_docstring_runs(noise_free, monkeypatch):
+    import doctest
+
+    import yaml
+
+    from urdfcal.identify import tree_calibrated
+
+    _, cal = noise_free
+    joints = yaml.safe_load(cal.overlay())["joints"]
+    assert set(joints) == set(cal.export.origins)
+    monkeypatch.chdir(Path(__file__).resolve().parents[1])
+    result = doctest.testmod(tree_calibrated, optionflags=doctest.ELLIPSIS)
+    assert result.failed == 0 and result.attempted >= 3

@@ -148,8 +148,7 @@ def format_tree_summary(report: dict) -> str:
     sigma = report["sigma"]
     where = f"seen by {tree['base']}" if "observer" in report else f"below {tree['base']}"
     lines = [
-        f"tree {where}: tips {', '.join(tree['tips'])}; shared joints "
-        f"(fitted once): {shared}",
+        f"tree {where}: tips {', '.join(tree['tips'])}; shared joints (fitted once): {shared}",
         f"parameters: {report['parameters']['count']} (rank {report['parameters']['rank']}); "
         f"noise std {sigma['position_mm']:.4g} mm"
         + (f", {sigma['orientation_deg']:.4g} deg" if "orientation_deg" in sigma else "")
@@ -306,4 +305,3 @@ def run_plan(args: argparse.Namespace) -> int:
         for line in lines:
             print(f"  {line}")
     return 0
-

@@ -32,6 +32,7 @@ from urdfcal.identify.identifiability import analyse_jacobian
 from urdfcal.identify.jacobian import evaluate
 from urdfcal.identify.observations import Observations
 from urdfcal.identify.tree_layout import TreeLayout, tree_models
+from urdfcal.robot.chain import Chain
 from urdfcal.robot.path import PathChain
 from urdfcal.robot.tree import Tree
 
@@ -81,7 +82,7 @@ def _blocks(
     return J[order].reshape(len(q), -1, layout.size)
 
 
-def _sampler(chain, view: FieldOfView | None) -> Sampler | None:
+def _sampler(chain: Chain, view: FieldOfView | None) -> Sampler | None:
     """How chain k's candidates are drawn: aimed and in ``view``, or uniformly (None)."""
     if view is None:
         return None

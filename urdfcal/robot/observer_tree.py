@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NoReturn
 
 from urdfcal.errors import UrdfError
 from urdfcal.robot.document import UrdfDocument, read_document
@@ -57,10 +58,12 @@ class ObserverTree(Tree):
         """The same observer and tips read from another URDF (a written one)."""
         return load_observer_tree(source, self.observer, self.tips)
 
-    def trunk_chain(self):
+    def trunk_chain(self) -> NoReturn:
+        """No chain from a base to the split link: the paths start at the observer."""
         raise NotImplementedError("an observer tree is written by its paths")
 
-    def branch_chain(self, k: int):
+    def branch_chain(self, k: int) -> NoReturn:
+        """No chain from the split link: the paths are written whole (tree_path_export)."""
         raise NotImplementedError("an observer tree is written by its paths")
 
 
