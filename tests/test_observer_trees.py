@@ -234,3 +234,27 @@ def test_overlay_carries_every_changed_joint_and_docstring_runs(noise_free, monk
     monkeypatch.chdir(Path(__file__).resolve().parents[1])
     result = doctest.testmod(tree_calibrated, optionflags=doctest.ELLIPSIS)
     assert result.failed == 0 and result.attempted >= 3
+
+
+def test_observer_without_shared_joints_and_observer_on_a_joint():
+    """An observer on the chest (no joint shared by the paths: each arm's base is its own)
+    is recovered; an observer that is a moving joint's child cannot hold a sensor frame."""
+    tree = urdfcal.load_tree_robot(URDF, None, TIPS, observer="chest_link")
+    assert tree.trunk == 0
+    sim = urdfcal.simulate_tree(tree, rows=40, test=0, seed=2, noise_mm=0.0, noise_deg=0.0)
+    cal = urdfcal.fit_tree(tree, sim.measured, sigma_mm=0.1, sigma_deg=0.05, model="full")
+    written, truth = tree.reread(urdfcal_document(cal.export.text)), sim.truth.tree
+    q, _ = tree_configs(tree, 20, np.random.default_rng(1))
+    for k in range(2):
+        qk = q[:, tree.columns(k)]
+        assert np.max(np.abs(written.chains[k].fk(qk) - truth.chains[k].fk(qk))) < 1e-9
+    head = urdfcal.load_tree_robot(URDF, None, TIPS, observer="head_tilt_link")
+    sim = urdfcal.simulate_tree(head, rows=8, test=0, seed=2)
+    with pytest.raises(urdfcal.UrdfError, match="child of joint 'head_tilt_joint'"):
+        urdfcal.fit_tree(head, sim.measured, sigma_mm=0.1, sigma_deg=0.05)
+
+
+def urdfcal_document(text: bytes):
+    from urdfcal.robot.document import parse_document
+
+    return parse_document(text, Path(URDF))

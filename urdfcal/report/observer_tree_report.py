@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from urdfcal.errors import MeasurementError
+from urdfcal.errors import MeasurementError, UrdfError
 from urdfcal.robot.observer_tree import ObserverTree
 from urdfcal.robot.tree import Tree
 
@@ -14,9 +14,18 @@ from urdfcal.robot.tree import Tree
 def observer_frame(tree: Tree, world_T_base: np.ndarray | None) -> np.ndarray | None:
     """The measurement frame's pose of the chains' base: the identity for an observer
     tree (the rows are in the observer link's own frame), ``world_T_base`` otherwise.
-    MeasurementError when one is given with an observer."""
+    MeasurementError when one is given with an observer; UrdfError when the observer is
+    an actuated joint's child (its frame is that joint's: no fixed joint holds the
+    calibrated sensor frame)."""
     if not isinstance(tree, ObserverTree):
         return world_T_base
+    first = tree.paths[0]
+    if not first.groups[0]:
+        raise UrdfError(
+            f"'{tree.observer}' is the child of joint '{first.joints[0].name}', so its frame "
+            "is that joint's and cannot hold a calibrated sensor frame: measure in a link "
+            "fixed below it (an optical frame)"
+        )
     if world_T_base is not None:
         raise MeasurementError(
             "--world-T-base is for a world observer; with --observer the measurements are in "
