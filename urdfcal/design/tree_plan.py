@@ -8,7 +8,9 @@ nominal tree. :func:`urdfcal.design.d_optimal.select_d_optimal` picks ``count`` 
 over all tips at once, so the D-optimal choice splits the rows between the tips. The
 predicted accuracy per tip is :func:`urdfcal.design.prediction.accuracy_from` of the
 parameter covariance (JᵀJ)⁻¹ of the chosen rows, at ACCURACY_POSES random configurations
-of that tip's chain. Lengths in m (reported in mm), angles in rad.
+of that tip's chain. For an observer tree with a field of view (``plan --observer
+--fov-deg --range-m``), the candidates and those configurations are aimed and in view
+(:mod:`urdfcal.design.aim`). Lengths in m (reported in mm), angles in rad.
 """
 
 from __future__ import annotations

@@ -152,7 +152,9 @@ def fit_tree(
     or "full" (``--model``); ``free``/``fix``: parameter names (the report's) freed or held
     nominal (``--free``/``--fix``); ``holdout``: a fraction of each tip's train rows moved to
     the test split with ``seed`` (``--holdout``, ``--seed``). Raises
-    :class:`IdentificationError` naming what the rows cannot tell apart.
+    :class:`IdentificationError` naming what the rows cannot tell apart. An observer tree
+    (:func:`load_tree_robot` with ``observer``) is fitted in the observer link's frame
+    (no ``world_T_base``) and its report gains an ``observer`` entry.
     """
     world_T_base = observer_frame(tree, world_T_base)
     if holdout:
