@@ -188,7 +188,11 @@ def test_cli_fit_check_and_refusals(tmp_path, capsys):
     for tip in TIPS:  # 0.1 mm uniform noise: the held-out targets within a few tenths
         assert written["tips"][tip]["test"]["position_rms_mm"] < 0.3
     assert main(["check", str(out), data, *argv]) == 0
-    assert "frame of head_camera_optical_frame" in capsys.readouterr().out
+    checked = capsys.readouterr().out
+    assert "frame of head_camera_optical_frame" in checked
+    for tip in TIPS:  # the written URDF in the camera frame, nothing registered: the fit's
+        rms = written["tips"][tip]["train"]["position_rms_mm"]
+        assert f"{tip} train: 30 rows, position RMS {rms:.4g} mm" in checked
     for extra in (["--sigma-mm", "0.1,0.1,0.3"], ["--base", "base_link"]):
         bad = tmp_path / "bad.urdf"
         assert main(["fit", URDF, data, *argv, "-o", str(bad), *extra]) == 2

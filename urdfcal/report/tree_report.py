@@ -19,6 +19,7 @@ from urdfcal.identify.tree_export import TreeExport
 from urdfcal.identify.tree_fit import TreeFit, register_tree
 from urdfcal.model.gauge import origin_changes
 from urdfcal.robot.export import format_vector, origin_from_transform
+from urdfcal.robot.observer_tree import ObserverTree
 from urdfcal.robot.overlay import changed_joints, overlay_text
 from urdfcal.robot.path import PathChain
 from urdfcal.robot.tree import Tree
@@ -186,7 +187,10 @@ def tree_overlay(tree: Tree, export: TreeExport, source: str) -> str:
 def check_tree(tree: Tree, measured: TreeData, world_T_base: np.ndarray | None = None) -> dict:
     """Per tip, the residuals of its train and test rows predicted by the tree's URDF:
     ``{"world_T_base", "registered", "tips": {tip: {"train": summary, "test": summary}}}``
-    (mm, deg); the base is registered on all tips' train rows unless given."""
+    (mm, deg); the base is registered on all tips' train rows unless given (an observer
+    tree's rows are in the observer link's frame: the identity)."""
+    if world_T_base is None and isinstance(tree, ObserverTree):
+        world_T_base = np.eye(4)
     count = len(tree.tips)
     train = [measured.of_tip(tree, k) for k in range(count)]
     base, targets = register_tree(tree, train, world_T_base)
