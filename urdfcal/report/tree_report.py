@@ -20,7 +20,9 @@ from urdfcal.identify.tree_export import TreeExport
 from urdfcal.identify.tree_fit import TreeFit, register_tree
 from urdfcal.model.gauge import origin_changes
 from urdfcal.robot.export import format_vector, origin_from_transform
+from urdfcal.robot.observer_tree import ObserverTree
 from urdfcal.robot.overlay import changed_joints, overlay_text
+from urdfcal.robot.path import PathChain
 from urdfcal.robot.tree import Tree
 
 
@@ -60,6 +62,9 @@ def _corrections(tree: Tree, export: TreeExport) -> dict[str, dict]:
     (deg) from the nominal one."""
     nominal = {}
     for chain in tree.chains:
+        if isinstance(chain, PathChain):  # an observer's path: every joint's own origin
+            nominal.update({name: origin for name, _, origin, _ in chain.origin_entries()})
+            continue
         for joint in chain.joints:
             nominal[joint.name] = joint.parent_T_joint
         for name, origin in zip(chain.tool_joints, chain.tool_origins, strict=True):
@@ -202,9 +207,12 @@ def check_tree(
 ) -> dict:
     """Per tip, the residuals of its train and test rows predicted by the tree's URDF:
     ``{"world_T_base", "registered", "tips": {tip: {"train": summary, "test": summary}}}``
-    (mm, deg); the base is registered on all tips' train rows unless given. Pose rows of a
-    tip in ``tip_T_measured`` (4, 4), m, measure that frame on its tip link (a fit's
+    (mm, deg); the base is registered on all tips' train rows unless given (an observer
+    tree's rows are in the observer link's frame: the identity). Pose rows of a tip in
+    ``tip_T_measured`` (4, 4), m, measure that frame on its tip link (a fit's
     ``--measured-frame estimate``)."""
+    if world_T_base is None and isinstance(tree, ObserverTree):
+        world_T_base = np.eye(4)
     count = len(tree.tips)
     train = [measured.of_tip(tree, k) for k in range(count)]
     tools = [
