@@ -257,8 +257,7 @@ def _calibrated(
     )
     test = [measured.of_tip(tree, k, "test") for k in range(len(tree.tips))]
     source = source or str(tree.document.path)
-    threshold = settings.outlier_threshold
-    report = tree_report(tree, fit, export, stages.kept, test, source, threshold)
+    report = tree_report(tree, fit, export, stages.kept, test, source)
     report["inputs"]["data"] = measured.data.path
     report["data"] = {"warnings": list(warnings)}
     if holdout:
@@ -278,14 +277,21 @@ def _calibrated(
 
 def _judged(tree: Tree, stages: TreeStages, report: dict) -> list[str]:
     """The report's entries of the judge and of the rows (``report``, in place): what the
-    rows cannot determine, the loss, each tip's judgement and dropped rows; returns the
+    rows cannot determine, the loss, each tip's outliers (the judge's, less the rows
+    dropped), judgement and dropped rows; returns the
     warnings (the combinations kept nominal, the joints held, a poor fit accepted)."""
     fit, verdict = stages.fit, stages.verdict
     report["parameters"]["unidentifiable"] = list(fit.unidentifiable)
     report["loss"] = fit.loss
-    for tip, judged, dropped in zip(tree.tips, verdict.verdicts, stages.dropped, strict=True):
-        report["tips"][tip]["judgement"] = judged.report()
-        report["tips"][tip]["dropped_rows"] = [dict(o) for o in dropped]
+    for k, tip in enumerate(tree.tips):
+        left_out = {o["row"] for o in stages.dropped[k]}
+        report["tips"][tip]["outliers"] = [
+            {"line": o["line"], "normalised": o["normalised_residual"]}
+            for o in verdict.outliers[k]
+            if o["row"] not in left_out
+        ]
+        report["tips"][tip]["judgement"] = verdict.verdicts[k].report()
+        report["tips"][tip]["dropped_rows"] = [dict(o) for o in stages.dropped[k]]
     warnings = [f"not identifiable, kept nominal: {text}" for text in fit.unidentifiable]
     warnings += [
         f"{u.text()}: held at its median, its parameters kept nominal" for u in verdict.unseen

@@ -74,12 +74,14 @@ class TipCalibration:
 
 @dataclass(frozen=True)
 class TreeVerdict:
-    """The judge's verdict on every tip (``verdicts[k]`` of ``tips[k]``) and the joints no
-    tip's rows see (``unseen``)."""
+    """The judge's verdict on every tip (``verdicts[k]`` of ``tips[k]``), the joints no
+    tip's rows see (``unseen``) and each tip's train rows over the outlier threshold
+    (``outliers[k]``: ``row``, ``line``, ``normalised_residual``)."""
 
     tips: tuple[str, ...]
     verdicts: tuple[Verdict, ...]
     unseen: tuple[UnseenJoint, ...] = ()
+    outliers: tuple[tuple[dict, ...], ...] = ()
 
     @property
     def poor(self) -> bool:
@@ -172,7 +174,8 @@ def judge_tree(
         _placed_elsewhere(tree, k, rows, judge_fit(cal, rows, tree.chains[k]))
         for k, (cal, rows) in enumerate(zip(calibrations, train, strict=True))
     )
-    verdict = TreeVerdict(tree.tips, verdicts)
+    outliers = tuple(cal.refinement.outliers for cal in calibrations)
+    verdict = TreeVerdict(tree.tips, verdicts, outliers=outliers)
     if verdict.mixed_up:
         return verdict
     unseen = _unseen(tree, calibrations, kept or train, verdicts)

@@ -84,25 +84,6 @@ def _corrections(tree: Tree, export: TreeExport) -> dict[str, dict]:
     return out
 
 
-#: Train rows whose normalised residual sqrt(χ²/dof) exceeds this are listed per tip
-#: (``--outlier-threshold``'s default).
-OUTLIER_THRESHOLD = 3.0
-
-
-def _outliers(
-    fit: TreeFit, k: int, lines: np.ndarray, threshold: float = OUTLIER_THRESHOLD
-) -> list[dict]:
-    """Tip k's train rows (their file ``lines``) whose residual, in noise stds, has
-    sqrt(χ²/dof) above ``threshold``: listed."""
-    residuals = fit.residuals[k]
-    scale = np.repeat(np.asarray(fit.sigma), 3)[: residuals.shape[1]]
-    if residuals.shape[1] > len(scale):  # targets: (N, 3 K), one position std
-        scale = np.full(residuals.shape[1], fit.sigma[0])
-    normalised = np.sqrt(np.nanmean((residuals / scale) ** 2, axis=1))
-    rows = np.flatnonzero(normalised > threshold)
-    return [{"line": int(lines[r]), "normalised": float(normalised[r])} for r in rows]
-
-
 def _parameters(fit: TreeFit, names: list[str]) -> dict[str, dict]:
     """The named parameters' values and stds (mm for lengths, deg for angles)."""
     out = {}
@@ -125,10 +106,8 @@ def tree_report(
     train,
     test,
     source: str,
-    threshold: float = OUTLIER_THRESHOLD,
 ) -> dict:
-    """The JSON-ready report of a tree fit (see the module docstring); ``threshold``: the
-    outliers' (noise stds)."""
+    """The JSON-ready report of a tree fit (see the module docstring)."""
     corrections = _corrections(tree, export)
     tips = {}
     for k, (tip, chain, model) in enumerate(zip(tree.tips, tree.chains, fit.models, strict=True)):
@@ -141,7 +120,6 @@ def tree_report(
             "test": residual_summary(model, test[k], targets),
             "corrections": {name: corrections[name] for name in joints if name in corrections},
             "parameters": _parameters(fit, owned),
-            "outliers": _outliers(fit, k, train[k].lines, threshold),
             "export_check": {
                 "max_position_mm": export.check[tip][0] * 1000.0,
                 "max_rotation_deg": float(np.degrees(export.check[tip][1])),
