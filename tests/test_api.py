@@ -17,6 +17,7 @@ from urdfcal.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLES = ROOT / "sample_robots"
+FIXTURES = ROOT / "tests" / "fixtures"
 
 
 def _readme_example() -> str:
@@ -112,7 +113,7 @@ def test_import_urdfcal_is_quick():
     )
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert run.stdout.strip() == "[]"
-    assert urdfcal.fit.__module__ == "urdfcal.api"
+    assert urdfcal.fit.__module__ == "urdfcal.fitting"
     with pytest.raises(AttributeError, match="no attribute 'nope'"):
         urdfcal.nope  # noqa: B018
 
@@ -155,7 +156,7 @@ def test_docstring_examples(monkeypatch):
     ``cal`` of the PUMA 560 sample are given to them)."""
     import doctest
 
-    from urdfcal import api, calibrated, checking, diffing, planning, simulating
+    from urdfcal import api, calibrated, checking, diffing, fitting, planning, simulating
     from urdfcal.data import extract, measurements
     from urdfcal.design import contact_plan, plan
     from urdfcal.robot import apply_compensation, compensation
@@ -164,9 +165,11 @@ def test_docstring_examples(monkeypatch):
     robot = urdfcal.load_robot("sample_robots/puma560.urdf")
     data = urdfcal.read_measurements("sample_robots/puma560.csv", robot)
     cal = urdfcal.fit(robot, data, urdfcal.FitOptions(model="full"))
-    given = {"robot": robot, "data": data, "cal": cal}
+    given = {name: getattr(urdfcal, name) for name in urdfcal.__all__}
+    given |= {"robot": robot, "data": data, "cal": cal}
     attempted = 0
-    modules = (urdfcal, api, calibrated, checking, diffing, measurements, planning, simulating)
+    modules = (urdfcal, api, fitting, calibrated, checking, diffing, measurements, planning)
+    modules += (simulating,)
     modules += (extract, plan, contact_plan, compensation, apply_compensation)
     for module in modules:
         result = doctest.testmod(module, extraglobs=given, optionflags=doctest.ELLIPSIS)
@@ -241,3 +244,33 @@ def test_options_are_the_flags_twins(command, options, elsewhere):
         default = actions[name].default
         default = tuple(default) if isinstance(default, list) else default
         assert field.default == default, name
+
+
+def test_one_fit_for_every_layout(tmp_path):
+    """urdfcal.fit takes what load_tree_robot / load_observer_robot / load_robot and the
+    readers give: the same bytes as the CLI for a tree and an observer; one line for a
+    mismatch (issue 20)."""
+    tips = ["--tip", "left_tool", "--tip", "right_tool"]
+    tree = urdfcal.load_tree_robot(FIXTURES / "dual_arm.urdf", None, ["left_tool", "right_tool"])
+    rows = urdfcal.read_tree_measurements(FIXTURES / "dual_arm.csv", tree)
+    cal = urdfcal.fit(tree, rows, urdfcal.FitOptions(model="full"))
+    assert isinstance(cal, urdfcal.TreeCalibrated)
+    out = tmp_path / "tree.urdf"
+    argv = ["fit", str(FIXTURES / "dual_arm.urdf"), str(FIXTURES / "dual_arm.csv"), *tips]
+    assert main([*argv, "-o", str(out), "--model", "full", "--quiet"]) == 0
+    assert cal.export.text == out.read_bytes()
+    with pytest.raises(urdfcal.MeasurementError, match="FitOptions.compliance is not available"):
+        urdfcal.fit(tree, rows, urdfcal.FitOptions(compliance="on"))
+    robot = urdfcal.load_robot(SAMPLES / "puma560.urdf")
+    with pytest.raises(urdfcal.MeasurementError, match="fitted on urdfcal.load_tree_robot"):
+        urdfcal.fit(robot, rows)
+    data = urdfcal.read_measurements(SAMPLES / "puma560.csv", robot)
+    with pytest.raises(urdfcal.MeasurementError, match="PixelOptions are for a corners CSV"):
+        urdfcal.fit(robot, data, urdfcal.PixelOptions())
+    sample = SAMPLES / "mobile_manipulator"
+    link = ("head_camera_optical_frame", "target_link")
+    observer = urdfcal.load_observer_robot(sample.with_suffix(".urdf"), *link)
+    seen = urdfcal.read_measurements(sample.with_suffix(".csv"), observer)
+    fitted = urdfcal.fit(observer, seen)
+    assert fitted.urdf_text == urdfcal.fit_observer(observer, seen).urdf_text
+    assert "observer" in fitted.report

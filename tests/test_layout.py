@@ -150,6 +150,7 @@ def test_the_package_root_holds_no_stage_module():
         "checking",
         "diffing",
         "errors",
+        "fitting",
         "inputs",
         "observing",
         "output",

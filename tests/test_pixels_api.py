@@ -126,7 +126,12 @@ def test_scara_with_its_parallel_axes_and_prismatic_joint(tmp_path):
     assert cal.report["reprojection"]["calibrated"]["test"]["rms_px"] < 1e-9
 
 
-def test_urdfcal_fit_points_to_the_pixel_fit(robot, tmp_path):
-    _, data, _ = _written(robot, tmp_path, "tip")
+def test_urdfcal_fit_fits_pixels_and_fit_chain_points_to_it(robot, tmp_path):
+    _, data, info = _written(robot, tmp_path, "tip", images=8)
+    options = PixelOptions(camera_on="tip", intrinsics=str(info))
+    cal = urdfcal.fit(robot, data, options)
+    assert cal.urdf_text == fit_pixel_data(robot, data, options).urdf_text
+    with pytest.raises(MeasurementError, match="fitted with urdfcal.PixelOptions"):
+        urdfcal.fit(robot, data, urdfcal.FitOptions())
     with pytest.raises(MeasurementError, match="fitted by urdfcal.fit_pixel_data"):
-        urdfcal.fit(robot, data)
+        urdfcal.api.fit_chain(robot, data)

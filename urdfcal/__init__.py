@@ -8,8 +8,9 @@ The flow, by folder::
                  │
     write      robot/ (export, overlay, compensation)   report/ (report, plots, check, diff)
 
-Above the stages sit the public functions below (:mod:`urdfcal.api`, ``calibrated``,
-``checking``, ``diffing``, ``planning``, ``simulating``), which return objects and bytes,
+Above the stages sit the public functions below (:mod:`urdfcal.api`, ``fitting`` (the one
+:func:`fit` of every layout), ``calibrated``, ``checking``, ``diffing``, ``planning``,
+``simulating``), which return objects and bytes,
 and above them :mod:`urdfcal.cli`, which parses, calls them and prints. Imports run one
 way, cli → API → stages, with no circles. Only :meth:`Calibrated.write` and the
 ``write_*`` methods write files.
@@ -49,7 +50,7 @@ _LAZY = {
     "Outputs": "urdfcal.api",
     "Robot": "urdfcal.api",
     "Written": "urdfcal.api",
-    "fit": "urdfcal.api",
+    "fit": "urdfcal.fitting",
     "load_robot": "urdfcal.api",
     "read_measurements": "urdfcal.api",
     "Measurements": "urdfcal.data.measurements",
@@ -181,7 +182,6 @@ if TYPE_CHECKING:
         Outputs,
         Robot,
         Written,
-        fit,
         load_robot,
         read_measurements,
     )
@@ -199,6 +199,7 @@ if TYPE_CHECKING:
     from urdfcal.design.contact_plan import plan_contact
     from urdfcal.design.plan import plan_d_optimal, plan_per_joint
     from urdfcal.diffing import diff_urdfs
+    from urdfcal.fitting import fit
     from urdfcal.identify.tree_calibrated import TreeCalibrated, fit_tree, load_tree_robot
     from urdfcal.model.pinhole import CameraIntrinsics
     from urdfcal.observing import fit_observer, load_observer_robot

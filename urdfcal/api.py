@@ -69,7 +69,7 @@ __all__ = [
     "Written",
     "compensation_urdf_path",
     "default_output",
-    "fit",
+    "fit_chain",
     "load_robot",
     "read_measurements",
 ]
@@ -320,20 +320,22 @@ class FitOptions:
         )
 
 
-def fit(
+def fit_chain(
     robot: Robot,
     data: Measurements,
     options: FitOptions | None = None,
     *,
     progress: ProgressFn | None = None,
 ) -> Calibrated:
-    """Identify ``robot`` from the train rows of ``data`` and build the corrected URDF
-    (checked by forward kinematics) and its report; nothing is written.
+    """:func:`urdfcal.fit` of one chain (:func:`load_robot`, or the composite chain of
+    :func:`urdfcal.load_observer_robot`): identify ``robot`` from the train rows of
+    ``data`` and build the corrected URDF (checked by forward kinematics) and its report;
+    nothing is written.
 
     Raises :class:`MeasurementError`, :class:`IdentificationError` or :class:`UrdfError`
     with one line; ``progress`` (steps, note) hears of the stages.
 
-    >>> cal = fit(robot, data, FitOptions(model="full"))
+    >>> cal = fit_chain(robot, data, FitOptions(model="full"))
     >>> cal.report["method"]["path"]
     'closed-form+refine'
     """

@@ -22,8 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from urdfcal.api import Calibrated, FitOptions, ProgressFn, Robot
-from urdfcal.api import fit as fit_chain
+from urdfcal.api import Calibrated, FitOptions, ProgressFn, Robot, fit_chain
 from urdfcal.data.columns import check_column_names
 from urdfcal.data.holdout import hold_out
 from urdfcal.data.measurements import Measurements

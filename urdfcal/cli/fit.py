@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from urdfcal import api
+from urdfcal import api, fitting
 from urdfcal.cli.common import (
     add_chain_options,
     add_observer_option,
@@ -26,7 +26,7 @@ from urdfcal.cli.common import (
 )
 from urdfcal.cli.pixels import add_fit_options, check_not_pixels, run_fit
 from urdfcal.model.frames import MEASURED_FRAMES
-from urdfcal.observing import fit_observer, observer_pose_of
+from urdfcal.observing import observer_pose_of
 from urdfcal.progress import Progress
 from urdfcal.report.summary import format_summary
 from urdfcal.robot.overlay import FORMATS as OVERLAY_FORMATS
@@ -345,8 +345,7 @@ def _run(args: argparse.Namespace, progress: Progress) -> int:
     if data.kind == "pixels":
         return run_fit(args, robot, data, output, progress)
     check_not_pixels(args, data.kind)
-    fit = api.fit if args.observer is None else fit_observer
-    cal = fit(robot, data, options, progress=progress.update)
+    cal = fitting.fit(robot, data, options, progress=progress.update)
     written = cal.write(
         output,
         report=args.report,

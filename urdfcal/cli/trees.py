@@ -86,7 +86,7 @@ def _known_base(given: str | None) -> np.ndarray | None:
 
 def run_fit(args: argparse.Namespace) -> int:
     """``urdfcal fit URDF DATA --tip A --tip B ...``."""
-    from urdfcal import api, fit_tree, read_tree_measurements
+    from urdfcal import api, fitting, read_tree_measurements
 
     _refuse(args, _FIT_UNSUPPORTED)
     tree = _tree(args)
@@ -108,20 +108,17 @@ def run_fit(args: argparse.Namespace) -> int:
                 "several --tip: give one value (the same std on every axis)"
             )
         raise MeasurementError("--sigma-mm takes one value (the tracker's) with several --tip")
-    sigma_mm = args.sigma_mm
-    cal = fit_tree(
-        tree,
-        measured,
+    options = api.FitOptions(
         world_T_base=known,
-        sigma_mm=sigma_mm,
+        sigma_mm=args.sigma_mm,
         sigma_deg=args.sigma_deg,
-        prior=api.FitOptions(prior_mm=args.prior_mm, prior_deg=args.prior_deg).prior(),
+        prior_mm=args.prior_mm,
+        prior_deg=args.prior_deg,
         model=args.model,
         free=tuple(args.free),
         fix=tuple(args.fix),
         holdout=args.holdout,
         seed=args.seed,
-        source=args.urdf,
         accept_poor_fit=args.accept_poor_fit,
         allow_unidentifiable=args.allow_unidentifiable,
         outlier_threshold=args.outlier_threshold,
@@ -129,6 +126,7 @@ def run_fit(args: argparse.Namespace) -> int:
         drop_outliers=args.drop_outliers,
         measured_frame=args.measured_frame,
     )
+    cal = fitting.fit_tree_options(tree, measured, options, source=args.urdf)
     written = cal.write(
         output,
         report=args.report,

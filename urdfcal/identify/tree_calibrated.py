@@ -1,5 +1,5 @@
 """Several tips in one fit (``urdfcal fit --tip A --tip B``): the fit, its URDF, report
-and overlay, as :func:`urdfcal.api.fit` makes them for one chain.
+and overlay, as :func:`urdfcal.api.fit_chain` makes them for one chain.
 
 The rows are read by :func:`urdfcal.data.tree_data.read_tree_measurements`.
 :func:`fit_tree` fits every tip's train rows at once (:mod:`urdfcal.identify.tree_fit`):
