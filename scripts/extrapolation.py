@@ -29,8 +29,8 @@ fitted by each candidate model:
 
 Scored on 2000 seeded configurations drawn uniformly within the URDF limits (and, for
 comparison, at the train postures): the RMS of the 3-D position error of the tip (pose
-data) or of every target (point data) against the true robot (with its model error), mm. Nothing is tuned on the
-held-out configurations.
+data) or of every target (point data) against the true robot (with its model error),
+mm. Nothing is tuned on the held-out configurations.
 
     python scripts/extrapolation.py [--seeds 5] [--robots puma560 arm7 ur5]
         [--kinds pose points] [--rows 30] [--noise-scale 1] [--part middle|low|full|wrist]
@@ -84,9 +84,7 @@ ROBOTS = {
 #: kind -> (τ mm, θ deg): noise half-widths.
 NOISE = {"pose": (0.1, 0.01), "points": (0.5, 0.0)}
 #: Three targets on the tool (tip frame, m), as a tracked marker body carries them.
-TARGETS = np.array(
-    [[0.05, 0.0, 0.02], [-0.03, 0.04, 0.02], [0.0, -0.05, 0.06], [0.04, 0.05, 0.05]]
-)
+TARGETS = np.array([[0.05, 0.0, 0.02], [-0.03, 0.04, 0.02], [0.0, -0.05, 0.06], [0.04, 0.05, 0.05]])
 HELD_OUT = 2000
 CANDIDATES = ("full", "shrinkage", "limits", "auto", "evidence")
 #: The fits' options: the model error is not a compliance term here, and fits carrying it
@@ -121,12 +119,16 @@ def model_error(
     if kind == "none":
         return None
     if kind == "sine":
-        a, phi = size * np.sqrt(2.0) * rng.choice([-1.0, 1.0], chain.n), rng.uniform(0, 6.3, chain.n)
+        a, phi = (
+            size * np.sqrt(2.0) * rng.choice([-1.0, 1.0], chain.n),
+            rng.uniform(0, 6.3, chain.n),
+        )
         return lambda q: a * np.sin(q + phi)
     gravity = gravity_model(chain)
     spread = gravity.torques(random_configs(chain, 500, np.random.default_rng(1), margin=0.0))
     c = size / np.maximum(spread.std(axis=0), 1e-9)
     return lambda q: c * gravity.torques(q)
+
 
 def train_configs(chain: Chain, count: int, rng: np.random.Generator, part: str) -> np.ndarray:
     """``count`` configurations (count, n) uniform in part of each joint's range: the middle

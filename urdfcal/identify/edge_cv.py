@@ -77,7 +77,10 @@ def edge_folds(q: np.ndarray, fraction: float = EDGE_FRACTION) -> list[np.ndarra
     folds: list[np.ndarray] = []
     seen: set[bytes] = set()
     for j in np.flatnonzero(width > 0):
-        for mask in (q[:, j] <= lo[j] + fraction * width[j], q[:, j] >= hi[j] - fraction * width[j]):
+        for mask in (
+            q[:, j] <= lo[j] + fraction * width[j],
+            q[:, j] >= hi[j] - fraction * width[j],
+        ):
             key = np.packbits(mask).tobytes()
             if MIN_FOLD_ROWS <= mask.sum() <= (1.0 - MIN_KEPT) * len(q) and key not in seen:
                 seen.add(key)
