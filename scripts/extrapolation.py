@@ -289,7 +289,8 @@ REAL = {
 def real_choices(folder: Path) -> None:
     """The default fit's model choice on each real dataset's train rows (no held-out row is
     read into the fit or printed): the decision, the mean shrinkage, the predicted RMS
-    error over the joint limits with and without the evidence prior."""
+    error over the joint limits with and without the evidence prior, and the range-edge
+    cross-validation's scores (mm, train rows) at the default edge fraction and others."""
     from urdfcal.data.reader import read_measurements
 
     for name, (urdf, base, tip) in REAL.items():
@@ -301,6 +302,19 @@ def real_choices(folder: Path) -> None:
         entry = calibrate(chain, data.train, compliance="off").selection
         print(f"{name} ({len(data.train.q)} train rows): {_choice(entry)}")
         print(f"  {entry['decision']}")
+        registered = register_nominal(chain, data.train, FitSettings())
+        saved = edge_cv.EDGE_FRACTION
+        for fraction in (0.1, 0.15, 0.2, 0.3):
+            edge_cv.EDGE_FRACTION = fraction
+            try:
+                edge = edge_cv.edge_choice(registered.guess, data.train, registered.guess_targets)
+            finally:
+                edge_cv.EDGE_FRACTION = saved
+            if edge is None:
+                print(f"  edge fraction {fraction:g}: fewer than two folds")
+                continue
+            scores = ", ".join(f"{k} {v:.2f}" for k, v in edge.scores_mm.items())
+            print(f"  edge fraction {fraction:g}, {edge.folds} folds: {scores} -> {edge.chosen}")
 
 
 def main(argv: list[str] | None = None) -> int:

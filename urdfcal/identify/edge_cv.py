@@ -185,7 +185,7 @@ def edge_choice(
     """The edge-CV's choice among the complete set, ``evidence`` (the evidence-optimal
     prior) and the scaled priors for ``data`` at ``model``; None when there are no two folds
     or for camera rows."""
-    folds = edge_folds(data.q)
+    folds = edge_folds(data.q, EDGE_FRACTION)
     built = None if len(folds) < 2 else edge_problem(model, data, targets)
     if built is None:
         return None
