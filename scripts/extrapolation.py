@@ -36,6 +36,7 @@ mm. Nothing is tuned on the held-out configurations.
         [--kinds pose points] [--rows 30] [--noise-scale 1] [--part middle|low|full|wrist]
         [--candidates full shrinkage limits auto evidence] [--targets 3|4]
         [--model-error none|gravity|sine] [--error-mrad 3] [--perturb 1]
+        [--edge-fraction 0.2]
     python scripts/extrapolation.py --real [../shared/datasets]   # train rows only
 """
 
@@ -333,6 +334,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--error-mrad", type=float, default=3.0)
     parser.add_argument("--perturb", type=float, default=1.0, help="true robot's error factor")
     parser.add_argument(
+        "--edge-fraction",
+        type=float,
+        default=edge_cv.EDGE_FRACTION,
+        help="the outer fraction of each train range an edge fold holds out",
+    )
+    parser.add_argument(
         "--real",
         type=Path,
         nargs="?",
@@ -341,6 +348,7 @@ def main(argv: list[str] | None = None) -> int:
         "default ../shared/datasets)",
     )
     args = parser.parse_args(argv)
+    edge_cv.EDGE_FRACTION = args.edge_fraction
     start = time.time()
     if args.real is not None:
         real_choices(args.real)
