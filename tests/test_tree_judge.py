@@ -250,3 +250,15 @@ def test_measured_frame_estimate_is_refused_with_an_observer():
     rows = read_tree_measurements(FIXTURES / "dual_arm_head.csv", tree)
     with pytest.raises(UrdfError, match="--measured-frame estimate is not available with --obs"):
         fit_tree(tree, rows, measured_frame="estimate")
+
+
+def test_a_fit_that_does_not_settle_is_refused(sim, monkeypatch):
+    """Levenberg-Marquardt stopped by its step limit is not converged: the judge says so."""
+    from urdfcal.identify import tree_fit
+
+    monkeypatch.setattr(tree_fit, "MAX_STEPS", 1)
+    with pytest.raises(PoorFitError, match="Levenberg-Marquardt did not settle in 1 steps"):
+        fit_tree(_tree(), sim.measured, model="full")
+    cal = fit_tree(_tree(), sim.measured, model="full", accept_poor_fit=True)
+    assert cal.fit.stalled and not cal.fit.converged
+    assert not cal.report["converged"]

@@ -89,6 +89,7 @@ class TreeFit:
     condition: float
     rounds: int
     converged: bool
+    stalled: bool = False  # a Levenberg-Marquardt run took MAX_STEPS steps without settling
     selection: dict = field(default_factory=dict)
     prior: Prior | None = None
     targets: tuple[np.ndarray | None, ...] = ()
@@ -306,10 +307,11 @@ def _fit(tree, problem: _Problem, data, sigma, estimate, names, base, allow) -> 
     if problem.root is not None or allow:  # (the rows alone are checked before the prior)
         unidentifiable, basis = _check_rank(tree, problem, sigma, data, allow)
     groups = layout.groups(observations)
-    converged, rounds = False, 0
+    converged, stalled, rounds = False, False, 0
     while rounds < MAX_ROUNDS:
         rounds += 1
-        theta = _solve(problem, theta, sigma, basis)
+        theta, settled = _solve(problem, theta, sigma, basis)
+        stalled = stalled or not settled
         if not any(estimate):
             converged = True
             break
@@ -324,18 +326,21 @@ def _fit(tree, problem: _Problem, data, sigma, estimate, names, base, allow) -> 
             converged = True
             break
     fit = _result(tree, problem, theta, sigma, base, any(estimate), rounds, converged)
+    fit = replace(fit, converged=converged and not stalled, stalled=stalled)
     return replace(fit, unidentifiable=tuple(unidentifiable))
 
 
 def _solve(
     problem: _Problem, theta: np.ndarray, sigma: np.ndarray, basis: np.ndarray | None = None
-) -> np.ndarray:
+) -> tuple[np.ndarray, bool]:
     """θ minimising the squared normalised residuals from θ: Levenberg-Marquardt on the
     normal equations (the column-scaled damping of Moré), to machine precision; steps
-    within the columns of ``basis`` (P, r) when given."""
+    within the columns of ``basis`` (P, r) when given. Also whether it settled (False:
+    MAX_STEPS steps still lowered the cost)."""
     damping, rejected = 1e-3, 0
     z, J = problem.evaluate(theta, sigma)
     cost = problem.cost(z)
+    settled = False
     for _ in range(MAX_STEPS):
         N, g = problem.normal(z, J if basis is None else J @ basis)
         scale = np.maximum(np.diag(N), 1e-300)
@@ -345,7 +350,8 @@ def _solve(
         new_cost = problem.cost(z_new)
         if new_cost > cost:
             damping, rejected = damping * 10.0, rejected + 1
-            if rejected > MAX_REJECTED:
+            if rejected > MAX_REJECTED:  # no step lowers the cost: at the minimum
+                settled = True
                 break
             continue
         theta, rejected = theta + step, 0
@@ -354,10 +360,11 @@ def _solve(
         ) < STEP_TOLERANCE * (1.0 + np.sqrt(cost))
         cost = new_cost
         if done:
+            settled = True
             break
         z, J = problem.evaluate(theta, sigma)
         damping = max(damping / 10.0, 1e-12)
-    return theta
+    return theta, settled
 
 
 def _check_rank(

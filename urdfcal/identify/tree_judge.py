@@ -30,6 +30,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from urdfcal.identify import tree_fit
 from urdfcal.identify.consensus import row_outliers
 from urdfcal.identify.excitation import CONSTANT, MIN_MOTION_SNR, UnseenJoint, unseen_joints
 from urdfcal.identify.judge import CHANGE_FRACTION, Verdict, judge_fit
@@ -136,7 +137,11 @@ def tip_calibration(
         sigma_mm=1000.0 * sigma[0],
         sigma_deg=float(np.degrees(sigma[-1])) if pose else None,
         converged=fit.converged,
-        message=f"the noise stds did not settle in {fit.rounds} fits",
+        message=(
+            f"Levenberg-Marquardt did not settle in {tree_fit.MAX_STEPS} steps"
+            if fit.stalled
+            else f"the noise stds did not settle in {fit.rounds} fits"
+        ),
     )
     targets = fit.targets[k] if fit.targets else None
     calibration = TipCalibration(
