@@ -35,7 +35,6 @@ from urdfcal.model.cpc import CpcModel
 __all__ = [
     "EDGE_FRACTION",
     "EDGE_GAIN",
-    "EDGE_ROWS",
     "MIN_FOLD_ROWS",
     "PRIOR_SCALES",
     "Candidate",
@@ -57,10 +56,6 @@ EDGE_GAIN = 0.2
 PRIOR_SCALES = (0.1, 0.3, 1.0)
 UNIT_LENGTH_M = 5e-3
 UNIT_ANGLE_RAD = math.radians(1.0)
-#: Above this many rows the folds are made of a seeded random subset of this many (the
-#: scores' cost grows with the rows, their meaning does not).
-EDGE_ROWS = 300
-EDGE_SEED = 0
 
 
 @dataclass(frozen=True)
@@ -195,13 +190,8 @@ def edge_choice(
     model: CpcModel, data, targets: np.ndarray | None, evidence: Prior | None = None
 ) -> EdgeChoice | None:
     """The edge-CV's choice among the complete set, ``evidence`` (the evidence-optimal
-    prior) and the scaled priors for ``data`` (a seeded subset of EDGE_ROWS rows when it has
-    more) at ``model``; None when there are no two folds or for camera rows."""
-    if len(data.q) > EDGE_ROWS:
-        rng = np.random.default_rng(EDGE_SEED)
-        keep = np.zeros(len(data.q), dtype=bool)
-        keep[rng.choice(len(data.q), EDGE_ROWS, replace=False)] = True
-        data = data.select(keep)
+    prior) and the scaled priors for ``data`` at ``model``; None when there are no two folds
+    or for camera rows."""
     folds = edge_folds(data.q, EDGE_FRACTION)
     built = None if len(folds) < 2 else edge_problem(model, data, targets)
     if built is None:
