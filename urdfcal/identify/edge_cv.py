@@ -25,7 +25,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 from urdfcal.identify.observations import Observations
 from urdfcal.identify.prior import Prior, prior_kinds
@@ -101,33 +100,27 @@ class EdgeProblem:
     rows: np.ndarray
     position: np.ndarray
 
-    def step(self, gram: np.ndarray, rhs: np.ndarray, candidate: Candidate) -> np.ndarray:
-        """The candidate's least-squares step (P,) from the kept residuals' normal equations
-        ``gram`` = JᵀJ (P, P) and ``rhs`` = −Jᵀz (P,)."""
+    def step(self, keep: np.ndarray, candidate: Candidate) -> np.ndarray:
+        """The candidate's least-squares step (P,) on the residuals ``keep`` (bool (m,))."""
         free = ~candidate.fixed
-        A = gram[np.ix_(free, free)] + np.diag(candidate.precision[free])
+        J = self.J[keep][:, free]
+        A = J.T @ J + np.diag(candidate.precision[free])
+        b = -J.T @ self.z[keep]
         x = np.zeros(self.J.shape[1])
-        try:  # positive definite unless the kept rows leave a direction undetermined
-            x[free] = scipy.linalg.cho_solve(scipy.linalg.cho_factor(A), rhs[free])
-        except np.linalg.LinAlgError:
-            x[free] = np.linalg.lstsq(A, rhs[free], rcond=1e-12)[0]
+        x[free] = np.linalg.lstsq(A, b, rcond=1e-12)[0]
         return x
 
-    def scores(self, folds: list[np.ndarray], candidates: list[Candidate]) -> list[float]:
-        """Each candidate's RMS 3-D position error (m) of the held-out rows over every fold
-        (bool (N,) rows held out). A fold's normal equations are the whole problem's less
-        its held-out residuals'."""
-        gram, rhs = self.J.T @ self.J, -self.J.T @ self.z
-        errors: list[list[np.ndarray]] = [[] for _ in candidates]
-        for fold in folds:
-            out = fold[self.rows]
-            J_out, test = self.J[out], (out & self.position)[out]
-            kept_gram, kept_rhs = gram - J_out.T @ J_out, rhs + J_out.T @ self.z[out]
-            z_test, J_test, s_test = self.z[out][test], J_out[test], self.scale[out][test]
-            for k, candidate in enumerate(candidates):
-                x = self.step(kept_gram, kept_rhs, candidate)
-                errors[k].append((z_test + J_test @ x) * s_test)
-        return [float(np.sqrt(3.0 * np.mean(np.concatenate(e) ** 2))) for e in errors]
+    def fold_errors(self, fold: np.ndarray, candidate: Candidate) -> np.ndarray:
+        """The held-out position residuals (m) of the fold (bool (N,) rows held out)."""
+        out = fold[self.rows]
+        x = self.step(~out, candidate)
+        test = out & self.position
+        return (self.z[test] + self.J[test] @ x) * self.scale[test]
+
+    def score(self, folds: list[np.ndarray], candidate: Candidate) -> float:
+        """The RMS 3-D position error (m) of the held-out rows over every fold."""
+        errors = np.concatenate([self.fold_errors(f, candidate) for f in folds])
+        return float(np.sqrt(3.0 * np.mean(errors**2)))
 
 
 @dataclass(frozen=True)
@@ -198,8 +191,7 @@ def edge_choice(
         return None
     problem, kinds = built
     priors = _candidates(kinds, evidence)
-    found = problem.scores(folds, [_candidate(kinds, p) for p in priors.values()])
-    scores = {name: 1000.0 * value for name, value in zip(priors, found, strict=True)}
+    scores = {n: 1000.0 * problem.score(folds, _candidate(kinds, p)) for n, p in priors.items()}
     best = min(scores, key=lambda n: scores[n])
     if not scores[best] < (1.0 - EDGE_GAIN) * scores["complete"]:
         best = "complete"
