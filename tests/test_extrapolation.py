@@ -14,7 +14,6 @@ import numpy as np
 import pytest
 
 from urdfcal.identify.calibrate import calibrate
-from urdfcal.identify.edge_cv import EDGE_FRACTION, EDGE_GAIN, MIN_FOLD_ROWS, edge_folds
 from urdfcal.identify.selection import LIMITS_GAIN, NEGLIGIBLE_SHRINKAGE
 from urdfcal.simulate.truth import random_configs
 
@@ -75,37 +74,3 @@ def test_data_over_the_whole_ranges_free_everything(study):
     predicted = selection["predicted_limits_mm"]
     assert math.isclose(predicted["prior"], predicted["complete"], rel_tol=LIMITS_GAIN)
     assert auto.refinement.effective_parameters == auto.refinement.n_parameters
-    edge = selection["edge_cv"]  # the range-edge cross-validation keeps the complete set
-    assert edge["chosen"] == "complete" and edge["folds"] >= 2
-
-
-def test_model_error_through_half_the_ranges_the_edge_cv_keeps_a_prior(study):
-    """15 postures in the middle half of every range, a gravity deflection the CPC model
-    lacks (6 mrad), a true robot near its URDF: the complete set absorbs the model error
-    into parameters it sees through half the ranges; the edge cross-validation sees it and
-    keeps a prior toward the nominal, whose error over the whole limits is far lower."""
-    problem = study.simulate(
-        "puma560", "points", 15, "middle", 5, error=("gravity", 6.0), perturb=0.2, targets=4
-    )
-    limits = _limits(problem, 5)
-    auto = calibrate(problem.chain, problem.train, **study.OPTIONS)  # the same -o model
-    full = calibrate(problem.chain, problem.train, model="full", **study.OPTIONS)
-    selection = auto.selection
-    edge = selection["edge_cv"]
-    assert edge["chosen"] != "complete" and "prior" in selection
-    assert edge["rms_mm"][edge["chosen"]] < (1.0 - EDGE_GAIN) * edge["rms_mm"]["complete"]
-    assert "range-edge cross-validation" in selection["decision"]
-    auto_rms, full_rms = (study.rms_error(problem, c, limits) for c in (auto, full))
-    assert auto_rms < 0.8 * full_rms, (auto_rms, full_rms)
-
-
-def test_edge_folds_hold_out_the_outer_part_of_each_joint_range():
-    """One fold per joint and side: the rows in the outer EDGE_FRACTION of the train range;
-    too small, too large and repeated folds are left out."""
-    q = np.column_stack([np.linspace(0.0, 1.0, 20), np.zeros(20), np.r_[np.zeros(19), 1.0]])
-    folds = edge_folds(q)
-    assert len(folds) == 2  # joint 2 never moves, joint 3's edges hold 19 rows or 1 row
-    low, high = folds
-    assert np.array_equal(np.flatnonzero(low), np.flatnonzero(q[:, 0] <= EDGE_FRACTION))
-    assert np.array_equal(np.flatnonzero(high), np.flatnonzero(q[:, 0] >= 1 - EDGE_FRACTION))
-    assert edge_folds(q[: 2 * MIN_FOLD_ROWS]) == []

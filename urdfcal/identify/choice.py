@@ -10,7 +10,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from urdfcal.errors import IdentificationError
-from urdfcal.identify.edge_cv import EdgeChoice, edge_choice
 from urdfcal.identify.least_squares import LARGE_PROBLEM
 from urdfcal.identify.parameters import blocks_for, candidate_names, zero_offset_name
 from urdfcal.identify.prior import Prior
@@ -88,9 +87,7 @@ def _evidence(
     registered: Registered, train, selection: dict, chain: Chain | None
 ) -> tuple[Prior | None, bool]:
     """The evidence-optimal prior (None: the data determine every link parameter) and
-    whether the BIC may still drop it (not when it is kept for the joint limits or by the
-    range-edge cross-validation, :mod:`urdfcal.identify.edge_cv`: the BIC sees the train
-    rows only); its figures go into ``selection``."""
+    whether the BIC may still drop it; its figures go into ``selection``."""
     limits = None
     if chain is not None:
         rng = np.random.default_rng(LIMIT_SEED)
@@ -103,24 +100,7 @@ def _evidence(
             "prior_unbiased": chosen.limits_unbiased_mm,
         }
     selection.update(evidence_entry(chosen))
-    stds = chosen.stds
-    evidence = Prior(length_m=stds.get("length"), angle_rad=stds.get("angle"))
-    edge = edge_choice(registered.guess, train, registered.guess_targets, evidence)
-    if edge is None:
-        return chosen.prior, not chosen.for_limits
-    selection["edge_cv"] = edge_entry(edge)
-    if edge.prior is None:
-        return chosen.prior, not chosen.for_limits
-    selection["decision"] = (
-        f"the {edge.chosen} prior extrapolates better to the edges of the train ranges "
-        "(range-edge cross-validation): a prior toward the nominal URDF"
-    )
-    return edge.prior, False
-
-
-def edge_entry(edge: EdgeChoice) -> dict:
-    """The report's figures of the range-edge cross-validation ``edge``."""
-    return dict(chosen=edge.chosen, folds=edge.folds, rms_mm=dict(edge.scores_mm))
+    return chosen.prior, not chosen.for_limits
 
 
 def evidence_entry(chosen: EvidencePrior) -> dict:

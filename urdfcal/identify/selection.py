@@ -42,7 +42,6 @@ __all__ = [
     "bic",
     "evidence_of",
     "evidence_prior",
-    "linearised",
     "screen_bic",
 ]
 
@@ -168,7 +167,7 @@ def evidence_prior(
     the evidence of the problem linearised there; with ``q_limits`` (M, n) configurations
     within the joint limits (rad, m), the predicted error there with and without it."""
     sigma0 = np.full(len(Observations.from_data(data).groups()), SIGMA0)
-    obs, layout, z, J = linearised(model, data, targets, "all", sigma0)
+    obs, layout, z, J = _linearised(model, data, targets, "all", sigma0)
     kinds = prior_kinds(layout.blocks, model) + [None] * (layout.size - layout.n_xi)
     G = None if q_limits is None else _position_jacobian(layout, obs, q_limits)
     return evidence_of(z, J, obs.groups(), kinds, G)
@@ -290,7 +289,7 @@ def screen_bic(
     compliance coefficients of that step: a cheap stand-in for a full fit when comparing
     models near their optimum (one Jacobian, two residual evaluations). The layout follows
     :func:`~urdfcal.identify.least_squares.refine`'s."""
-    obs, layout, z, J = linearised(model, data, targets, free, sigma, compliance)
+    obs, layout, z, J = _linearised(model, data, targets, free, sigma, compliance)
     joints = layout.compliant
     step, _, rank, _ = np.linalg.lstsq(J, -z, rcond=None)
     z = evaluate(layout, obs, step, sigma, jacobian=False)
@@ -301,7 +300,7 @@ def screen_bic(
     return value, step[layout.size - len(joints) :]
 
 
-def linearised(model: CpcModel, data, targets, free, sigma, compliance=None):
+def _linearised(model: CpcModel, data, targets, free, sigma, compliance=None):
     """(observations, layout, z, J) of ``data`` at ``model`` for the parameters ``free``
     (and a compliance term: joints, regressors (N, k)), laid out as
     :func:`~urdfcal.identify.least_squares.refine` lays them out: point targets free less
