@@ -256,3 +256,35 @@ def test_cli_prior_free_and_fix(tmp_path, puma):
     assert "joint_3.x_mm" not in r["refinement"]["parameter_std"]
     assert "joint_4.rot_z_deg" in r["refinement"]["parameter_std"]
     assert main([*argv[:-1], "joint_4.rot_q", "--force"]) == 2
+
+
+def test_the_evidence_gradient_is_exact():
+    """The log evidence's gradient (what L-BFGS-B steps on) against central differences, on
+    a random linearised problem of two noise groups and two prior kinds; it vanishes at
+    the optimum found."""
+    import math
+
+    import scipy.optimize
+
+    from urdfcal.identify import selection
+
+    rng = np.random.default_rng(1)
+    J = rng.normal(size=(120, 14))
+    z = 0.3 * rng.normal(size=120) + J @ (0.01 * rng.normal(size=14))
+    groups, kinds = [slice(0, 80), slice(80, 120)], ["length"] * 5 + ["angle"] * 6 + [None] * 3
+    names = ["angle", "length"]
+    problem = selection._Evidence(
+        [(J[g].T @ J[g], -J[g].T @ z[g], float(z[g] @ z[g])) for g in groups],
+        np.array([80, 40]),
+        names,
+        {k: np.array([c == k for c in kinds]) for k in names},
+        np.array([k is not None for k in kinds]),
+    )
+    params = np.array([0.1, -0.3, math.log(0.5), math.log(2.0)])
+    _, gradient = problem.value_and_gradient(params)
+    step = 1e-6 * np.eye(4)
+    central = [(problem.solve(params + h)[0] - problem.solve(params - h)[0]) / 2e-6 for h in step]
+    np.testing.assert_allclose(gradient, central, rtol=1e-6, atol=1e-6)
+    found = scipy.optimize.minimize(problem.value_and_gradient, params, jac=True, method="L-BFGS-B")
+    gradient = problem.value_and_gradient(found.x)[1]  # against its terms, about 2n each
+    assert found.success and np.max(np.abs(gradient)) < 1e-4 * 2 * problem.n.sum()
