@@ -206,7 +206,7 @@ class PlannedPoses:
             plan.accuracy.describe(note=_note(plan)),
         ]
         if self.collision is not None:
-            lines += [_cell(self.collision), plan.collisions]
+            lines += [describe_cell(self.collision), plan.collisions]
         elif plan.collisions:  # in view of an observer
             lines.append(plan.collisions)
         return lines
@@ -345,7 +345,7 @@ class PoseCheck:
         bad = self.colliding
         return [
             f"{self.path}: {len(bad)} of {len(self.lines)} rows collide",
-            _cell(self.collision),
+            describe_cell(self.collision),
             *(f"line {line}: {'; '.join(what)}" for line, what in bad),
         ]
 
@@ -420,7 +420,7 @@ def _note(plan: Plan) -> str:
     return "for the least-squares fit" if plan.protocol == "per-joint" else ""
 
 
-def _cell(model: CollisionModel) -> str:
+def describe_cell(model: CollisionModel) -> str:
     """The collision check in one line: allowed pairs and the cell."""
     counts: dict[str, int] = {}
     for reason in model.allowed.values():
@@ -454,7 +454,7 @@ def _comments(
         f"columns: {units}",
     ]
     if collision is not None:
-        lines[-1:-1] = [_cell(collision), plan.collisions]
+        lines[-1:-1] = [describe_cell(collision), plan.collisions]
     elif plan.collisions:  # in view of an observer
         lines.insert(-1, plan.collisions)
     if o.fov_deg is not None and o.range_m is not None:

@@ -276,24 +276,71 @@ _PLAN_UNSUPPORTED = (
     ("cells", None),
     ("rows", None),
     ("probe", None),
-    ("avoid_collisions", False),
-    ("check", None),
     ("angle_unit", "rad"),
     ("length_unit", "m"),
 )
 
 
+def _collision(args: argparse.Namespace, tree):
+    """The collision model of ``plan --avoid-collisions`` or ``--check`` (every joint of
+    the tree moves it; the cell of --clearance, --floor, --keep-out), else None; the
+    collision options without either are refused as for one chain."""
+    from urdfcal.design.collision import Cell
+    from urdfcal.design.tree_collision import load_tree_collision_model
+    from urdfcal.planning import PlanOptions
+
+    PlanOptions(
+        avoid_collisions=args.avoid_collisions,
+        clearance=args.clearance,
+        floor=args.floor,
+        keep_out=tuple(args.keep_out),
+        ignore_missing_meshes=args.ignore_missing_meshes,
+    ).checked(check=args.check is not None)
+    if not (args.avoid_collisions or args.check is not None):
+        return None
+    cell = Cell(clearance=args.clearance / 1000.0, floor=args.floor, keep_out=tuple(args.keep_out))
+    return load_tree_collision_model(
+        tree,
+        cell=cell,
+        packages=dict(package_map(args.package_dirs)),
+        ignore_missing_meshes=args.ignore_missing_meshes,
+    )
+
+
+def _run_check(args: argparse.Namespace, tree, collision) -> int:
+    """``plan --check ROWS.csv --tip A --tip B``: which rows collide, with every joint of
+    the tree at the row's values."""
+    from urdfcal.design.tree_collision import check_tree_rows
+    from urdfcal.planning import PoseCheck
+
+    if args.output is not None:
+        raise MeasurementError("--check writes nothing: drop -o (or drop --check to plan)")
+    lines, hits = check_tree_rows(tree, args.check, collision)
+    if not args.quiet:
+        for line in PoseCheck(args.check, lines, hits, collision).summary():
+            print(line)
+    for warning in collision.warnings if not args.quiet else ():
+        print(f"urdfcal: warning: {warning}", file=sys.stderr)
+    return 0
+
+
 def run_plan(args: argparse.Namespace) -> int:
     """``urdfcal plan URDF -o ROWS.csv --tip A --tip B [--random N]``: D-optimal rows over
-    the tree, the predicted accuracy per tip."""
+    the tree, the predicted accuracy per tip (``--avoid-collisions``: free of collisions,
+    every joint given; ``--check ROWS.csv``: which rows collide)."""
     from urdfcal import plan_tree
     from urdfcal.output import atomic_write_text, check_output_path
+    from urdfcal.planning import describe_cell
 
     _refuse(args, _PLAN_UNSUPPORTED)
-    if args.output is None:
+    if args.check is None and args.output is None:
         raise MeasurementError("give -o ROWS.csv, the configurations file to write")
     tree = _tree(args)
-    check_output_path(args.output, inputs=[args.urdf], force=args.force)
+    if args.output is not None:
+        check_output_path(args.output, inputs=[args.urdf], force=args.force)
+    collision = _collision(args, tree)
+    if args.check is not None:
+        return _run_check(args, tree, collision)
     count = args.random or 40
     plan = plan_tree(
         tree,
@@ -307,11 +354,14 @@ def run_plan(args: argparse.Namespace) -> int:
         fov_deg=args.fov_deg,
         range_m=args.range_m,
         facing_deg=args.facing_deg if args.facing_deg is not None else 60.0,
+        collision=collision,
     )
     lines = [
         f"{name}: {int(np.sum(plan.tip == k))} rows, {plan.accuracy[name].describe(ascii=True)}"
         for k, name in enumerate(tree.tips)
     ]
+    if collision is not None:
+        lines += [describe_cell(collision), *plan.notes]
     head = f"urdfcal plan: {count} D-optimal rows over the tips {', '.join(tree.tips)}"
     atomic_write_text(
         args.output, plan.csv_text((head, *lines)), inputs=[args.urdf], force=args.force
@@ -320,4 +370,6 @@ def run_plan(args: argparse.Namespace) -> int:
         print(f"wrote {args.output} ({count} rows)")
         for line in lines:
             print(f"  {line}")
+    for warning in collision.warnings if collision is not None and not args.quiet else ():
+        print(f"urdfcal: warning: {warning}", file=sys.stderr)
     return 0

@@ -1,7 +1,9 @@
-"""Collisions of a URDF robot moving with its chain, and of the cell around it.
+"""Collisions of a URDF robot moving with its chain (or a tree's joints), and of the cell
+around it.
 
-The robot is every link of the URDF, posed by the chain's joint values (the other joints
-at 0, or at the limit nearest to it) and expressed in the chain's base frame
+The robot is every link of the URDF, posed by the chain's joint values (or a
+:class:`JointSet`'s: every actuated joint of a tree of tips; the other joints at 0, or at
+the limit nearest to it) and expressed in the chain's base frame
 (``base_T_link`` maps link coordinates to base coordinates, metres). Each link's
 ``<collision>`` elements (of the chain's own document: for a xacro file, its expansion)
 become trimesh meshes (:mod:`urdfcal.design.meshes`). A shape that spans no volume, or
@@ -27,13 +29,15 @@ from __future__ import annotations
 import itertools
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from urdfcal.design.meshes import geometry_mesh
 from urdfcal.errors import UrdfError
 from urdfcal.model.spatial import axis_motions, invert_transforms
-from urdfcal.robot.chain import Chain
+from urdfcal.robot.chain import Chain, ChainJoint
+from urdfcal.robot.document import UrdfDocument
 
 #: Random configurations that decide the allowed pairs (seeded: the same every run).
 SAMPLES = 1000
@@ -42,6 +46,27 @@ TOUCH = 1e-9
 #: A link's collision geometry spanning more than this many times the sum of all joint
 #: offsets is in the wrong units (a mesh in mm is 1000 times too large).
 UNITS_FACTOR = 10.0
+
+
+@dataclass(frozen=True)
+class JointSet:
+    """The joints that move the robot when they are not one chain's (a tree of tips):
+    ``joints`` in the configurations' column order, the cell in the frame of link ``base``;
+    ``path``, ``document`` and ``urdf`` (its yourdfpy URDF) as a :class:`Chain`'s."""
+
+    path: Path
+    base: str
+    joints: tuple[ChainJoint, ...]
+    document: UrdfDocument | None = field(default=None, repr=False)
+    urdf: Any = field(default=None, repr=False)
+
+    @property
+    def names(self) -> list[str]:
+        return [j.name for j in self.joints]
+
+    @property
+    def n(self) -> int:
+        return len(self.joints)
 
 
 @dataclass(frozen=True)
@@ -75,7 +100,7 @@ class CollisionModel:
     (``adjacent``, ``default``, ``always``); ``on_floor`` the links exempt from the floor;
     ``warnings`` one-line remarks (meshes left out)."""
 
-    chain: Chain
+    chain: Chain | JointSet
     cell: Cell
     shapes: list[_Shape]
     allowed: dict[tuple[str, str], str] = field(default_factory=dict)
@@ -218,7 +243,7 @@ class CollisionModel:
 
 
 def load_collision_model(
-    chain: Chain,
+    chain: Chain | JointSet,
     *,
     cell: Cell = Cell(),
     packages: dict[str, Path] | None = None,
@@ -297,7 +322,7 @@ def _sorted_pair(a: str, b: str) -> tuple[str, str]:
     return (a, b) if a <= b else (b, a)
 
 
-def _robot(chain: Chain):
+def _robot(chain: Chain | JointSet):
     """The yourdfpy robot of the chain's own document (read again only for a chain built
     without one)."""
     from urdfcal.robot.chain import load_yourdfpy

@@ -10,7 +10,10 @@ predicted accuracy per tip is :func:`urdfcal.design.prediction.accuracy_from` of
 parameter covariance (JᵀJ)⁻¹ of the chosen rows, at ACCURACY_POSES random configurations
 of that tip's chain. For an observer tree with a field of view (``plan --observer
 --fov-deg --range-m``), the candidates and those configurations are aimed and in view
-(:mod:`urdfcal.design.aim`). Lengths in m (reported in mm), angles in rad.
+(:mod:`urdfcal.design.aim`). With a collision model (``plan --avoid-collisions``) every
+candidate is a configuration of the whole tree, free of collisions
+(:mod:`urdfcal.design.tree_collision`), and the rows carry every joint. Lengths in m
+(reported in mm), angles in rad.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ import csv
 import io
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -34,22 +38,28 @@ from urdfcal.identify.identifiability import analyse_jacobian
 from urdfcal.identify.jacobian import evaluate
 from urdfcal.identify.observations import Observations
 from urdfcal.identify.tree_layout import TreeLayout, tree_models
-from urdfcal.robot.chain import Chain
 from urdfcal.robot.path import PathChain
 from urdfcal.robot.tree import Tree
+
+if TYPE_CHECKING:
+    from urdfcal.design.collision import CollisionModel
 
 
 @dataclass(frozen=True)
 class TreePlan:
     """The planned rows: ``q`` (count, joints) over :attr:`Tree.joints` (NaN for the other
-    branches' own joints), ``tip`` (count,) the tip each row measures, the predicted
-    ``accuracy`` per tip link, and the chosen rows' ``log_det`` of JᵀJ (weighted)."""
+    branches' own joints, unless checked for collisions: then every joint is given),
+    ``tip`` (count,) the tip each row measures, the predicted ``accuracy`` per tip link, the
+    chosen rows' ``log_det`` of JᵀJ (weighted), the ``collision`` model the rows were
+    checked with (None: not checked) and per tip a note on its candidates (``notes``)."""
 
     tree: Tree
     q: np.ndarray
     tip: np.ndarray
     accuracy: dict[str, Accuracy]
     log_det: float
+    collision: CollisionModel | None = None
+    notes: tuple[str, ...] = ()
 
     def csv_text(self, comments: tuple[str, ...] = ()) -> str:
         """The configurations CSV (rad, m): ``#`` comments, a header of every joint of the
@@ -84,12 +94,40 @@ def _blocks(
     return J[order].reshape(len(q), -1, layout.size)
 
 
-def _sampler(chain: Chain, view: FieldOfView | None) -> Sampler | None:
-    """How chain k's candidates are drawn: aimed and in ``view``, or uniformly (None)."""
+def _sampler(
+    tree: Tree, k: int, view: FieldOfView | None, collision: CollisionModel | None
+) -> Sampler | None:
+    """How tip k's candidates are drawn: whole-tree configurations free of ``collision``
+    (and in ``view``), else chain k's aimed and in ``view``, or uniformly (None)."""
+    if collision is not None:
+        from urdfcal.design.tree_collision import tree_sampler
+
+        return tree_sampler(tree, k, collision, view)
     if view is None:
         return None
+    chain = tree.chains[k]
     assert isinstance(chain, PathChain)  # observer_view refuses any other
     return observer_sampler(chain, view)
+
+
+def _configs(
+    tree: Tree,
+    k: int,
+    count: int,
+    rng: np.random.Generator,
+    margin: float,
+    sampler: Sampler | None,
+    whole: bool,
+) -> tuple[np.ndarray, int]:
+    """``count`` configurations (count, joints) over :attr:`Tree.joints` for tip k, and how
+    many were drawn: drawn whole (``whole``, a collision check) or chain k's with the other
+    branches' joints NaN."""
+    q, drawn = free_configs(tree.chains[k], count, rng, margin, sampler)
+    if whole:
+        return q, drawn
+    out = np.full((count, len(tree.joints)), np.nan)
+    out[:, tree.columns(k)] = q
+    return out, drawn
 
 
 def plan_tree(
@@ -105,6 +143,7 @@ def plan_tree(
     fov_deg: tuple[float, float] | None = None,
     range_m: tuple[float, float] | None = None,
     facing_deg: float = 60.0,
+    collision: CollisionModel | None = None,
 ) -> TreePlan:
     """``count`` rows chosen D-optimally from ``candidates`` random configurations per tip
     (see the module docstring), with each tip's predicted accuracy after a fit from them
@@ -115,20 +154,22 @@ def plan_tree(
     candidate, and every configuration the accuracy is predicted at, has its observer
     aimed at its tip and the tip in that view about the observer's +z
     (:func:`urdfcal.design.aim.observer_sampler`); IdentificationError when under 1 % of
-    them are."""
+    them are. ``collision`` (a model moved by every joint of the tree,
+    :func:`urdfcal.design.tree_collision.load_tree_collision_model`): the candidates and
+    those configurations are whole-tree configurations it finds free, and every row gives
+    every joint."""
     models = tree_models(tree)
     layout = TreeLayout.of(tree, models, pose)
     sigma = np.array([sigma_mm / 1000.0, np.deg2rad(sigma_deg)][: 2 if pose else 1])
     view = observer_view(tree.chains[0], fov_deg, range_m, facing_deg)
-    samplers = [_sampler(chain, view) for chain in tree.chains]
-    pools = [
-        free_configs(chain, candidates, rng, margin, free)[0]
-        for chain, free in zip(tree.chains, samplers, strict=True)
-    ]
+    whole = collision is not None
+    samplers = [_sampler(tree, k, view, collision) for k in range(len(tree.chains))]
+    drawn = [_configs(tree, k, candidates, rng, margin, s, whole) for k, s in enumerate(samplers)]
+    pools = [q[:, tree.columns(k)] for k, (q, _) in enumerate(drawn)]
     blocks = np.concatenate(
         [_blocks(tree, layout, models, k, pool, pose, sigma) for k, pool in enumerate(pools)]
     )
-    chosen = select_d_optimal(blocks, count).indices
+    chosen = np.array(select_d_optimal(blocks, count).indices)
     J = blocks[chosen].reshape(-1, layout.size)
     ident = analyse_jacobian(J)
     if ident.rank < layout.size:
@@ -137,13 +178,20 @@ def plan_tree(
             "parameters' combinations undetermined: plan more rows"
         )
     covariance = ident.whitened @ ident.whitened.T
-    tip = np.array(chosen) // candidates
-    q = np.full((count, len(tree.joints)), np.nan)
+    tip = chosen // candidates
+    q = np.empty((count, len(tree.joints)))
+    for k, (pool, _) in enumerate(drawn):
+        q[tip == k] = pool[chosen[tip == k] % candidates]
     accuracy = {}
-    for k, (name, chain) in enumerate(zip(tree.tips, tree.chains, strict=True)):
-        mine = tip == k
-        q[np.ix_(mine, tree.columns(k))] = pools[k][np.array(chosen)[mine] % candidates]
-        q_test = free_configs(chain, ACCURACY_POSES, rng, margin, samplers[k])[0]
-        G = _blocks(tree, layout, models, k, q_test, pose, sigma)[:, :3] * (sigma_mm / 1000.0)
-        accuracy[name] = accuracy_from(G, covariance, sigma_mm, sigma_deg if pose else None)
-    return TreePlan(tree, q, tip, accuracy, information_log_det(J))
+    for k, name in enumerate(tree.tips):
+        q_test = _configs(tree, k, ACCURACY_POSES, rng, margin, samplers[k], whole)[0]
+        G = _blocks(tree, layout, models, k, q_test[:, tree.columns(k)], pose, sigma)
+        accuracy[name] = accuracy_from(
+            G[:, :3] * (sigma_mm / 1000.0), covariance, sigma_mm, sigma_deg if pose else None
+        )
+    notes = tuple(
+        f"{name}: {s.note(candidates, n)}"
+        for name, s, (_, n) in zip(tree.tips, samplers, drawn, strict=True)
+        if whole and s is not None
+    )
+    return TreePlan(tree, q, tip, accuracy, information_log_det(J), collision, notes)
