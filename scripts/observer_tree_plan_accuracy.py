@@ -9,9 +9,12 @@ orientation component); then, over seeds, a perturbed true tree
 (:func:`urdfcal.simulate.tree_truth.perturb_tree`: every origin on both paths) measured at
 the planned rows with Gaussian noise of those stds, calibrated by `urdfcal.fit_tree`, and
 its mean error against the truth on 1000 in-view configurations per tip drawn as the
-prediction draws them.
+prediction draws them. With ``--avoid-collisions``: the same on
+`tests/fixtures/dual_arm_head_collision.urdf` standing on the floor z = 0, every row and
+test configuration a whole-robot configuration free of collisions (both arms, the head;
+:mod:`urdfcal.design.tree_collision`), the rows fitted with every joint filled in.
 
-    python scripts/observer_tree_plan_accuracy.py [--seeds 10]
+    python scripts/observer_tree_plan_accuracy.py [--seeds 10] [--avoid-collisions]
 """
 
 from __future__ import annotations
@@ -30,12 +33,15 @@ from urdfcal import fit_tree, load_tree_robot, plan_tree  # noqa: E402
 from urdfcal.data.measurements import Measurements  # noqa: E402
 from urdfcal.data.tree_data import TreeData  # noqa: E402
 from urdfcal.design.aim import observer_sampler  # noqa: E402
+from urdfcal.design.collision import Cell  # noqa: E402
 from urdfcal.design.free_poses import free_configs  # noqa: E402
+from urdfcal.design.tree_collision import load_tree_collision_model, tree_sampler  # noqa: E402
 from urdfcal.design.view import FieldOfView  # noqa: E402
 from urdfcal.model.spatial import transforms_from  # noqa: E402
 from urdfcal.simulate.tree_truth import perturb_tree  # noqa: E402
 
 URDF = ROOT / "tests" / "fixtures" / "dual_arm_head.urdf"
+COLLISION_URDF = ROOT / "tests" / "fixtures" / "dual_arm_head_collision.urdf"
 OBSERVER, TIPS = "head_camera_optical_frame", ("left_target", "right_target")
 SIGMA_MM, SIGMA_DEG = 0.1, 0.05
 FOV, RANGE, FACING = (60.0, 45.0), (0.3, 1.5), 80.0
@@ -67,8 +73,13 @@ def achieved(tree, plan, seed: int, tests: list[np.ndarray]) -> list[float]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=10)
+    parser.add_argument("--avoid-collisions", action="store_true")
     args = parser.parse_args()
-    tree = load_tree_robot(URDF, None, TIPS, observer=OBSERVER)
+    urdf = COLLISION_URDF if args.avoid_collisions else URDF
+    tree = load_tree_robot(urdf, None, TIPS, observer=OBSERVER)
+    collision = None
+    if args.avoid_collisions:
+        collision = load_tree_collision_model(tree, cell=Cell(floor=0.0))
     rng = np.random.default_rng(0)
     plan = plan_tree(
         tree,
@@ -79,9 +90,18 @@ def main() -> None:
         fov_deg=FOV,
         range_m=RANGE,
         facing_deg=FACING,
+        collision=collision,
     )
     view = FieldOfView(FOV, RANGE, FACING)
-    tests = [free_configs(c, 1000, rng, 0.05, observer_sampler(c, view))[0] for c in tree.paths]
+    if collision is None:
+        tests = [free_configs(c, 1000, rng, 0.05, observer_sampler(c, view))[0] for c in tree.paths]
+    else:
+        tests = [
+            free_configs(c, 1000, rng, 0.05, tree_sampler(tree, k, collision, view))[0][
+                :, tree.columns(k)
+            ]
+            for k, c in enumerate(tree.paths)
+        ]
     errors = np.array([achieved(tree, plan, seed, tests) for seed in range(args.seeds)])
     print(f"σ = {SIGMA_MM} mm / {SIGMA_DEG}°, {args.seeds} seeds: mean 3-D target error (mm)")
     print(f"{'tip':<14} {'rows':>5} {'predicted':>10} {'achieved':>16} {'ratio':>6}")

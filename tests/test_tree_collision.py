@@ -206,3 +206,71 @@ def test_without_collisions_the_plan_is_unchanged():
     for k in range(2):
         own = np.setdiff1d(np.arange(len(tree.joints)), tree.columns(k))
         assert np.all(np.isnan(plan.q[plan.tip == k][:, own]))
+
+
+def _fit_from(tree, plan, truth, rng, noise_mm: float, noise_deg: float, **options):
+    """A tree fit from the planned rows (every joint given) measured on ``truth``."""
+    from urdfcal.data.measurements import Measurements
+    from urdfcal.data.tree_data import TreeData
+    from urdfcal.simulate.truth import add_pose_noise
+
+    poses = np.zeros((len(plan.q), 4, 4))
+    for k in range(len(tree.tips)):
+        rows = plan.tip == k
+        poses[rows] = truth.world_T_tip(k, plan.q[rows][:, tree.columns(k)])
+    if noise_mm:
+        poses = add_pose_noise(poses, rng, noise_deg, noise_mm)
+    data = Measurements.of_rows(tree.joints, plan.q, poses=poses)
+    return urdfcal.fit_tree(tree, TreeData(data, plan.tip), **options)
+
+
+def test_a_fit_from_free_rows_recovers_noise_free_data(arms):
+    """The planned rows, every joint filled in, fit as the tree's rows do: noise-free
+    measurements give back the true tree to 1e-9 m through both chains."""
+    from urdfcal.simulate.tree_truth import perturb_tree
+
+    tree, model, _ = arms
+    plan = urdfcal.plan_tree(tree, 40, np.random.default_rng(4), candidates=100, collision=model)
+    rng = np.random.default_rng(7)
+    truth = perturb_tree(tree, rng)
+    cal = _fit_from(tree, plan, truth, rng, 0.0, 0.0, sigma_mm=0.1, sigma_deg=0.05, model="full")
+    for k, chain in enumerate(tree.chains):
+        q = random_configs(chain, 50, rng)
+        error = cal.fit.models[k].fk(q)[:, :3, 3] - truth.world_T_tip(k, q)[:, :3, 3]
+        assert np.max(np.abs(error)) < 1e-9
+
+
+@pytest.mark.slow
+def test_a_fit_from_free_rows_reaches_the_predicted_accuracy(arms, monkeypatch):
+    """With the planned noise (U[±a], std a/√3), a fit from 40 collision-free rows reaches
+    each tip's predicted RMS error within 20 % (4 seeded truths, 300 free configurations
+    per tip)."""
+    from urdfcal.design.free_poses import free_configs
+    from urdfcal.design.tree_collision import tree_sampler
+    from urdfcal.simulate.tree_truth import perturb_tree
+
+    monkeypatch.setattr("urdfcal.design.tree_plan.ACCURACY_POSES", 1000)
+    tree, model, _ = arms
+    a_mm, a_deg = 0.1, 0.05
+    plan = urdfcal.plan_tree(
+        tree,
+        40,
+        np.random.default_rng(0),
+        candidates=300,
+        sigma_mm=a_mm / np.sqrt(3),
+        sigma_deg=a_deg / np.sqrt(3),
+        collision=model,
+    )
+    squares: dict[str, list[float]] = {tip: [] for tip in ARM_TIPS}
+    for seed in range(4):
+        rng = np.random.default_rng(100 + seed)
+        truth = perturb_tree(tree, rng)
+        cal = _fit_from(tree, plan, truth, rng, a_mm, a_deg)
+        for k, tip in enumerate(ARM_TIPS):
+            sampler = tree_sampler(tree, k, model, None)
+            q = free_configs(tree.chains[k], 300, rng, 0.05, sampler)[0][:, tree.columns(k)]
+            got, want = cal.fit.models[k].fk(q), truth.world_T_tip(k, q)
+            squares[tip] += list(np.sum((got[:, :3, 3] - want[:, :3, 3]) ** 2, axis=1))
+    for tip in ARM_TIPS:
+        reached = np.sqrt(np.mean(squares[tip])) * 1000.0
+        assert abs(reached / plan.accuracy[tip].rms_mm - 1.0) < 0.2, (tip, reached)
