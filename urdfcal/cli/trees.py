@@ -11,11 +11,16 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from urdfcal.errors import MeasurementError, ReportError
 from urdfcal.robot.packages import package_map
+
+if TYPE_CHECKING:
+    from urdfcal.design.collision import CollisionModel
+    from urdfcal.robot.tree import Tree
 
 #: fit options (dest, default) a tree fit does not take.
 _FIT_UNSUPPORTED = (
@@ -281,7 +286,7 @@ _PLAN_UNSUPPORTED = (
 )
 
 
-def _collision(args: argparse.Namespace, tree):
+def _collision(args: argparse.Namespace, tree: Tree) -> CollisionModel | None:
     """The collision model of ``plan --avoid-collisions`` or ``--check`` (every joint of
     the tree moves it; the cell of --clearance, --floor, --keep-out), else None; the
     collision options without either are refused as for one chain."""
@@ -307,7 +312,7 @@ def _collision(args: argparse.Namespace, tree):
     )
 
 
-def _run_check(args: argparse.Namespace, tree, collision) -> int:
+def _run_check(args: argparse.Namespace, tree: Tree, collision: CollisionModel) -> int:
     """``plan --check ROWS.csv --tip A --tip B``: which rows collide, with every joint of
     the tree at the row's values."""
     from urdfcal.design.tree_collision import check_tree_rows
@@ -340,6 +345,7 @@ def run_plan(args: argparse.Namespace) -> int:
         check_output_path(args.output, inputs=[args.urdf], force=args.force)
     collision = _collision(args, tree)
     if args.check is not None:
+        assert collision is not None  # --check builds the model
         return _run_check(args, tree, collision)
     count = args.random or 40
     plan = plan_tree(

@@ -67,7 +67,7 @@ def tree_sampler(
     chain, columns = tree.chains[k], tree.columns(k)
     joints = collision.chain
 
-    def draw(_, count: int, rng: np.random.Generator, margin: float) -> np.ndarray:
+    def draw(_: object, count: int, rng: np.random.Generator, margin: float) -> np.ndarray:
         q = random_configs(joints, count, rng, margin)  # type: ignore[arg-type]
         if view is not None:
             assert isinstance(chain, PathChain)
