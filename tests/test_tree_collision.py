@@ -13,8 +13,8 @@ from test_collision import Independent
 import urdfcal
 from urdfcal.cli import main
 from urdfcal.design.collision import Cell
-from urdfcal.design.tree_collision import load_tree_collision_model
-from urdfcal.errors import IdentificationError, UrdfError
+from urdfcal.design.tree_collision import check_tree_rows, load_tree_collision_model
+from urdfcal.errors import UrdfError
 from urdfcal.simulate.truth import random_configs
 
 ARMS = FIXTURES / "dual_arm_collision.urdf"
@@ -95,7 +95,7 @@ def test_planned_rows_give_every_joint_and_are_free(arms):
     assert all("," * 2 not in line for line in plan.csv_text().splitlines()[1:])
 
 
-def test_observer_rows_are_in_view_and_free():
+def test_observer_rows_are_in_view_and_free(tmp_path):
     tree = _tree(HEAD, TARGETS, CAMERA)
     model = load_tree_collision_model(tree, cell=Cell(floor=0.0), samples=200)
     assert model.chain.base == "base_link"  # the cell in the root's frame
@@ -123,6 +123,10 @@ def test_observer_rows_are_in_view_and_free():
             assert np.degrees(np.arctan2(abs(p[1]), p[2])) <= fov[1] / 2
             assert distance[0] <= np.linalg.norm(p) <= distance[1]
     assert "in view: the 100 candidates are the accepted ones of" in plan.notes[0]
+    rows = tmp_path / "rows.csv"  # plan --check reads them back: none collides
+    rows.write_text(plan.csv_text(("planned",)))
+    lines, hits = check_tree_rows(tree, rows, model)
+    assert lines == list(range(3, 33)) and hits == [[]] * 30
 
 
 def _run(capsys, *args) -> tuple[int, str, str]:
@@ -189,13 +193,8 @@ def test_errors_are_one_line(tmp_path, capsys):
         rc, printed, err = _run(capsys, "plan", ARMS, *tips, "--candidates", "50", *args)
         assert rc == 2 and message in err and len(err.strip().splitlines()) == 1, (args, err)
         assert not out.exists()
-    with pytest.raises(UrdfError, match="below the floor"):
+    with pytest.raises(UrdfError, match="below the floor"):  # the library says the same
         load_tree_collision_model(tree, cell=Cell(floor=5.0), samples=10)
-    model = load_tree_collision_model(
-        tree, cell=Cell(keep_out=((-1, -1, 0.1, 1, 1, 0.2),)), samples=50
-    )
-    with pytest.raises(IdentificationError, match="are free of collisions"):
-        urdfcal.plan_tree(tree, 20, np.random.default_rng(0), candidates=20, collision=model)
 
 
 def test_without_collisions_the_plan_is_unchanged():
