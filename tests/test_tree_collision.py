@@ -75,8 +75,12 @@ def test_the_model_moves_every_link_of_the_tree(arms):
         assert {tuple(sorted(t.split(" / "))) for t in row_ours} >= row_exact
     assert sum(bool(h) for h in ours) - sum(bool(h) for h in exact) <= 5
     # the arms collide with each other too (3 of these 200), and the model sees it
-    between = [k for k, hits in enumerate(exact) if any(a[:4] != b[:4] == "righ" for a, b in hits)]
-    assert len(between) >= 2 and all(ours[k] for k in between)
+    between = [
+        {(a, b) for a, b in h if a.startswith("left") and b.startswith("right")} for h in exact
+    ]
+    assert sum(map(bool, between)) >= 2
+    for hits, row_ours in zip(between, ours, strict=True):
+        assert {f"{a} / {b}" for a, b in hits} <= set(row_ours)
 
 
 def test_planned_rows_give_every_joint_and_are_free(arms):
