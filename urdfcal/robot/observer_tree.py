@@ -21,7 +21,7 @@ from typing import NoReturn
 from urdfcal.errors import UrdfError
 from urdfcal.robot.document import UrdfDocument, read_document
 from urdfcal.robot.path import PathChain, load_path
-from urdfcal.robot.tree import Tree, shared_joints
+from urdfcal.robot.tree import Tree, distinct_tips, shared_joints
 
 
 @dataclass(frozen=True)
@@ -75,13 +75,8 @@ def load_observer_tree(
     repeats, lies on the path to another tip or to the observer, or adds no actuated joint
     of its own below the joints the paths share."""
     document = source if isinstance(source, UrdfDocument) else read_document(source)
-    tips = tuple(tips)
+    tips = distinct_tips(document, tips)
     name = document.path.name
-    if len(tips) < 2:
-        raise ValueError("an observer tree needs two or more tips")
-    repeated = sorted({tip for tip in tips if tips.count(tip) > 1})
-    if repeated:
-        raise UrdfError(f"{name}: --tip {repeated[0]} is given twice; name each tip once")
     chains = tuple(load_path(document, observer, tip) for tip in tips)
     for a in chains:
         for b in chains:

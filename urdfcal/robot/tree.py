@@ -77,13 +77,8 @@ def load_tree(
     more distinct links). Raises :class:`UrdfError` when a tip repeats, lies on the path to
     another tip, or adds no actuated joint of its own below the joints the tips share."""
     document = source if isinstance(source, UrdfDocument) else read_document(source)
-    tips = tuple(tips)
+    tips = distinct_tips(document, tips)
     name = document.path.name
-    if len(tips) < 2:
-        raise ValueError("a tree needs two or more tips")
-    repeated = sorted({tip for tip in tips if tips.count(tip) > 1})
-    if repeated:
-        raise UrdfError(f"{name}: --tip {repeated[0]} is given twice; name each tip once")
     chains = tuple(load_chain(document, base=base, tip=tip) for tip in tips)
     for a in chains:
         for b in chains:
@@ -101,6 +96,19 @@ def load_tree(
                 f"share ({', '.join(chain.names)}); give tips on separate branches"
             )
     return Tree(chains[0].base, tips, chains, trunk, document)
+
+
+def distinct_tips(document: UrdfDocument, tips) -> tuple[str, ...]:
+    """``tips`` as a tuple: two or more (ValueError), none repeated (UrdfError, one line)."""
+    tips = tuple(tips)
+    if len(tips) < 2:
+        raise ValueError("a tree needs two or more tips")
+    repeated = sorted({tip for tip in tips if tips.count(tip) > 1})
+    if repeated:
+        raise UrdfError(
+            f"{document.path.name}: --tip {repeated[0]} is given twice; name each tip once"
+        )
+    return tips
 
 
 def _fixed_links(chain: Chain) -> set[str]:
