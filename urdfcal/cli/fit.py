@@ -302,8 +302,8 @@ def run(args: argparse.Namespace) -> int:
         return _run(args, progress)
 
 
-def _options(args: argparse.Namespace) -> api.FitOptions:
-    """The flags as :class:`urdfcal.FitOptions`."""
+def fit_options(args: argparse.Namespace) -> api.FitOptions:
+    """The flags as :class:`urdfcal.FitOptions` (a tree's fit too, ``cli/trees.py``)."""
     return api.FitOptions(
         method=args.method,
         world_T_base=args.world_T_base,
@@ -331,7 +331,7 @@ def _options(args: argparse.Namespace) -> api.FitOptions:
 
 
 def _run(args: argparse.Namespace, progress: Progress) -> int:
-    options = _options(args)
+    options = fit_options(args)
     if args.observer is not None:  # camera axes: read the rows as the camera's (its chain)
         args.pose_of = observer_pose_of(args.pose_of, options.sigma_mm)
     options.check(args.pose_of)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -92,6 +93,7 @@ def _known_base(given: str | None) -> np.ndarray | None:
 def run_fit(args: argparse.Namespace) -> int:
     """``urdfcal fit URDF DATA --tip A --tip B ...``."""
     from urdfcal import api, fitting, read_tree_measurements
+    from urdfcal.cli.fit import fit_options
 
     _refuse(args, _FIT_UNSUPPORTED)
     tree = _tree(args)
@@ -113,24 +115,9 @@ def run_fit(args: argparse.Namespace) -> int:
                 "several --tip: give one value (the same std on every axis)"
             )
         raise MeasurementError("--sigma-mm takes one value (the tracker's) with several --tip")
-    options = api.FitOptions(
-        world_T_base=known,
-        sigma_mm=args.sigma_mm,
-        sigma_deg=args.sigma_deg,
-        prior_mm=args.prior_mm,
-        prior_deg=args.prior_deg,
-        model=args.model,
-        free=tuple(args.free),
-        fix=tuple(args.fix),
-        holdout=args.holdout,
-        seed=args.seed,
-        accept_poor_fit=args.accept_poor_fit,
-        allow_unidentifiable=args.allow_unidentifiable,
-        outlier_threshold=args.outlier_threshold,
-        loss=args.loss,
-        drop_outliers=args.drop_outliers,
-        measured_frame=args.measured_frame,
-    )
+    # the options refused above are at their defaults; --group-tol (the closed form's held
+    # readings) does not apply to a tree fit and is left unused, as it always was
+    options = replace(fit_options(args), world_T_base=known, group_tol=api.FitOptions.group_tol)
     cal = fitting.fit_tree_options(tree, measured, options, source=args.urdf)
     written = cal.write(
         output,
