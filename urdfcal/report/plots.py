@@ -12,7 +12,7 @@ import base64
 import html
 import io
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -59,17 +59,39 @@ def plot_fit(
     The file goes through :func:`urdfcal.output.atomic_output` (refused if it exists
     and not `force`, or if it is one of `inputs`; no partial file on error).
     """
-    splits = _check_errors(errors)
+    fig = _figure(report, _check_errors(errors))
+    return write_figure(
+        path,
+        fig,
+        lambda png: _html_page(report, png, scene),
+        dpi=110,
+        inputs=inputs,
+        force=force,
+    )
+
+
+def write_figure(
+    path: StrPath,
+    fig,
+    page: Callable[[bytes], str],
+    *,
+    dpi: int,
+    inputs: Sequence[StrPath] = (),
+    force: bool = False,
+) -> Path:
+    """Write the matplotlib figure ``fig`` to ``path``: a PNG at ``dpi``, or, if ``path``
+    ends in ``.html``, the page ``page(png bytes)``; through
+    :func:`urdfcal.output.atomic_output` (refused if it exists and not ``force``, or is one
+    of ``inputs``; no partial file on error). Returns the real path written."""
     as_html = os.fspath(path).lower().endswith(".html")
-    fig = _figure(report, splits)
     with atomic_output(
         path, inputs=inputs, force=force, suffix=".html" if as_html else ".png"
     ) as tmp:
         buffer = io.BytesIO()  # rendered in memory, written through the temporary's descriptor
-        fig.savefig(buffer, format="png", dpi=110)
+        fig.savefig(buffer, format="png", dpi=dpi)
         try:
             if as_html:
-                tmp.write_text(_html_page(report, buffer.getvalue(), scene), encoding="utf-8")
+                tmp.write_text(page(buffer.getvalue()), encoding="utf-8")
             else:
                 tmp.write_bytes(buffer.getvalue())
         except OSError as err:

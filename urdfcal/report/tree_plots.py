@@ -10,16 +10,13 @@ from __future__ import annotations
 
 import base64
 import html
-import io
-import os
 from pathlib import Path
 
 import numpy as np
 
-from urdfcal.errors import OutputError
 from urdfcal.identify.row_errors import row_errors
-from urdfcal.output import StrPath, atomic_output
-from urdfcal.report.plots import _check_errors, _residual_panel
+from urdfcal.output import StrPath
+from urdfcal.report.plots import _check_errors, _residual_panel, write_figure
 
 
 def tip_errors(nominal, model, rows: dict, targets: dict) -> dict:
@@ -57,20 +54,10 @@ def plot_tree_fit(
     Through :func:`urdfcal.output.atomic_output` (refused if it exists and not ``force``,
     or is one of ``inputs``)."""
     splits = {tip: _check_errors(entry) for tip, entry in errors.items()}
-    as_html = os.fspath(path).lower().endswith(".html")
-    buffer = io.BytesIO()
-    _figure(splits, title).savefig(buffer, format="png", dpi=100)
-    with atomic_output(
-        path, inputs=inputs, force=force, suffix=".html" if as_html else ".png"
-    ) as tmp:
-        try:
-            if as_html:
-                tmp.write_text(_page(title, buffer.getvalue(), summary), encoding="utf-8")
-            else:
-                tmp.write_bytes(buffer.getvalue())
-        except OSError as err:
-            raise OutputError(f"cannot write {os.fspath(path)}: {err.strerror}") from err
-    return Path(os.path.realpath(path))
+    fig = _figure(splits, title)
+    return write_figure(
+        path, fig, lambda png: _page(title, png, summary), dpi=100, inputs=inputs, force=force
+    )
 
 
 def _figure(splits: dict[str, dict], title: str):
