@@ -326,8 +326,12 @@ def _fit(tree, problem: _Problem, data, sigma, estimate, names, base, allow) -> 
             converged = True
             break
     fit = _result(tree, problem, theta, sigma, base, any(estimate), rounds, converged)
-    fit = replace(fit, converged=converged and not stalled, stalled=stalled)
-    return replace(fit, unidentifiable=tuple(unidentifiable))
+    return replace(
+        fit,
+        converged=converged and not stalled,
+        stalled=stalled,
+        unidentifiable=tuple(unidentifiable),
+    )
 
 
 def _solve(
