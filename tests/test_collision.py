@@ -336,3 +336,34 @@ def test_plan_without_collisions_loads_no_collision_model(tmp_path):
         "assert 'urdfcal.design.collision' not in sys.modules, 'imported'\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
+
+
+ALWAYS_TOUCHING = """<robot name="always">
+  <link name="base"><collision><geometry><box size="0.4 0.4 0.2"/></geometry></collision></link>
+  <link name="upper"><collision><origin xyz="0 0 0.8"/><geometry><box size="0.05 0.05 0.2"/></geometry></collision></link>
+  <link name="hub"><collision><origin xyz="0 0 0.200001"/><geometry><box size="0.3 0.3 0.2"/></geometry></collision></link>
+  <link name="arm"><collision><origin xyz="0.5 0 0"/><geometry><box size="0.4 0.05 0.05"/></geometry></collision></link>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="upper"/>
+    <axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
+  <joint name="j2" type="prismatic"><parent link="upper"/><child link="hub"/>
+    <axis xyz="0 0 -1"/><limit lower="0" upper="0.2" effort="1" velocity="1"/></joint>
+  <joint name="j3" type="revolute"><parent link="hub"/><child link="arm"/><origin xyz="0 0 0.4"/>
+    <axis xyz="0 1 0"/><limit lower="-1.5" upper="1.5" effort="1" velocity="1"/></joint>
+</robot>
+"""
+
+
+def test_pairs_in_contact_in_every_sampled_configuration_are_allowed(tmp_path):
+    """The hub's box clears the base by 1 µm at the default pose (the slide at 0) and
+    overlaps it at every other slide value: allowed as "always" (as MoveIt's setup assistant
+    would); the arm, which reaches the base only in some configurations, stays checked."""
+    path = tmp_path / "always.urdf"
+    path.write_text(ALWAYS_TOUCHING)
+    chain = load_chain(path, base="base", tip="arm")
+    model = load_collision_model(chain, samples=200)
+    assert model.allowed[("base", "hub")] == "always"
+    assert ("arm", "base") not in model.allowed
+    exact = Independent(path, "base", chain.names)
+    assert ("base", "hub") not in exact.hits(model.default)
+    hits = [exact.hits(row) for row in random_configs(chain, 100, np.random.default_rng(1))]
+    assert all(("base", "hub") in h for h in hits) and any(("arm", "base") in h for h in hits)
