@@ -340,9 +340,12 @@ def test_plan_without_collisions_loads_no_collision_model(tmp_path):
 
 ALWAYS_TOUCHING = """<robot name="always">
   <link name="base"><collision><geometry><box size="0.4 0.4 0.2"/></geometry></collision></link>
-  <link name="upper"><collision><origin xyz="0 0 0.8"/><geometry><box size="0.05 0.05 0.2"/></geometry></collision></link>
-  <link name="hub"><collision><origin xyz="0 0 0.200001"/><geometry><box size="0.3 0.3 0.2"/></geometry></collision></link>
-  <link name="arm"><collision><origin xyz="0.5 0 0"/><geometry><box size="0.4 0.05 0.05"/></geometry></collision></link>
+  <link name="upper"><collision><origin xyz="0 0 0.8"/>
+    <geometry><box size="0.05 0.05 0.2"/></geometry></collision></link>
+  <link name="hub"><collision><origin xyz="0 0 0.200001"/>
+    <geometry><box size="0.3 0.3 0.2"/></geometry></collision></link>
+  <link name="arm"><collision><origin xyz="0.5 0 0"/>
+    <geometry><box size="0.4 0.05 0.05"/></geometry></collision></link>
   <joint name="j1" type="revolute"><parent link="base"/><child link="upper"/>
     <axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
   <joint name="j2" type="prismatic"><parent link="upper"/><child link="hub"/>
