@@ -57,10 +57,6 @@ def fit_tree_options(
     for name, default in UNSUPPORTED:
         if getattr(options, name) != default:
             raise MeasurementError(f"FitOptions.{name} is not available with several tips")
-    if isinstance(options.sigma_mm, tuple):
-        raise MeasurementError(
-            "FitOptions.sigma_mm takes one value (the same std on every axis) with several tips"
-        )
     return fit_tree(
         tree,
         data,

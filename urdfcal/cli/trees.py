@@ -108,12 +108,7 @@ def run_fit(args: argparse.Namespace) -> int:
     measured = read_tree_measurements(
         args.data, tree, angle_unit=args.angle_unit, length_unit=args.length_unit
     )
-    if isinstance(args.sigma_mm, tuple):
-        if args.observer is not None:
-            raise MeasurementError(
-                "--sigma-mm X,Y,Z (a std per camera axis) is not available with --observer and "
-                "several --tip: give one value (the same std on every axis)"
-            )
+    if isinstance(args.sigma_mm, tuple) and args.observer is None:  # (an observer's: x, y, z)
         raise MeasurementError("--sigma-mm takes one value (the tracker's) with several --tip")
     # the options refused above are at their defaults; --group-tol (the closed form's held
     # readings) does not apply to a tree fit and is left unused, as it always was
@@ -141,10 +136,16 @@ def format_tree_summary(report: dict) -> str:
     shared = ", ".join(tree["shared_joints"]) or "none"
     sigma = report["sigma"]
     where = f"seen by {tree['base']}" if "observer" in report else f"below {tree['base']}"
+    axes = sigma.get("sigma_mm_camera")
+    position = (
+        "x, y, z " + ", ".join(f"{axes[a]:.4g}" for a in "xyz")
+        if axes
+        else f"{sigma['position_mm']:.4g}"
+    )
     lines = [
         f"tree {where}: tips {', '.join(tree['tips'])}; shared joints (fitted once): {shared}",
         f"parameters: {report['parameters']['count']} (rank {report['parameters']['rank']}); "
-        f"noise std {sigma['position_mm']:.4g} mm"
+        f"noise std {position} mm"
         + (f", {sigma['orientation_deg']:.4g} deg" if "orientation_deg" in sigma else "")
         + (" (estimated)" if sigma["estimated"] else ""),
         f"model: {report['selection']['decision']}",

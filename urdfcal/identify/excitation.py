@@ -77,7 +77,7 @@ def unseen_joints(
         scale = math.sqrt(len(q) / EXCITATION_ROWS)
         q = q[rows]
     pose = data.poses is not None
-    position_std = float(np.sqrt(np.mean(np.square(sigma[:-1] if pose else sigma[:1]))))
+    position_std = float(np.sqrt(np.mean(np.square(sigma[:-1] if pose else sigma))))
     position_std = min(position_std, plausible_m)
     reference = model.fk(q)
     if pose:

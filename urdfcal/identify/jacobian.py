@@ -9,10 +9,14 @@ Camera rows (an eye-in-hand camera seeing a fixed marker, ``pose_of="world-in-ti
 their own residual kind (:func:`evaluate_camera`): the position residual is the one the
 camera measures, the marker (world origin) in the camera (measured) frame, −R_mᵀ p_m of
 the model minus −R_Mᵀ p_M of the measurement, in three noise groups (x, y, z of the
-camera), each with its own std; the orientation residual is the pose path's.
+camera), each with its own std; the orientation residual is the pose path's. Rows with
+``axes`` (:class:`Observations`) keep the plain residuals, each position coordinate of the
+measurement frame divided by its own std (:func:`_per_axis`).
 """
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 
@@ -126,6 +130,8 @@ def evaluate(
     noise group, then coordinate (x of every observation, then y, then z)."""
     if obs.camera:
         return evaluate_camera(layout, obs, theta, sigma, basis, jacobian)
+    if obs.axes:
+        return _per_axis(layout, obs, theta, sigma, basis, jacobian)
     model, targets = layout.apply(theta)
     q = _deflected(layout, obs, theta)
     R_rows_last, t_rows_last, tip_rotation, tip_position = model.rows_last_frames(q)
@@ -190,10 +196,27 @@ def evaluate(
     return z, J
 
 
+def _per_axis(layout: Layout, obs: Observations, theta, sigma, basis, jacobian: bool):
+    """:func:`evaluate` of rows with a position std per axis of the measurement frame
+    (``obs.axes``; ``sigma``: x, y, z, then the orientation's for pose rows): the plain
+    residuals at a unit position std, each coordinate's rows then divided by its own."""
+    unit = np.array([1.0, sigma[3]]) if obs.pose else np.ones(1)
+    out = evaluate(layout, replace(obs, axes=False), theta, unit, basis, jacobian)
+    scale = np.ones(obs.n_residuals)
+    count = obs.n_residuals // (6 if obs.pose else 3)  # rows (or seen points) per coordinate
+    scale[: 3 * count] = np.repeat(1.0 / np.asarray(sigma[:3], dtype=float), count)
+    if not jacobian:
+        return out * scale
+    z, J = out
+    return z * scale, J * scale[:, None]
+
+
 def noise_group_names(obs: Observations) -> list[str]:
     """The names of the noise groups of :meth:`Observations.groups`, in order."""
     if obs.camera:
         return [f"camera {a} position" for a in "xyz"] + ["orientation"]
+    if obs.axes:
+        return [f"{a} position" for a in "xyz"] + (["orientation"] if obs.pose else [])
     return ["position", "orientation"] if obs.pose else ["position"]
 
 

@@ -21,7 +21,9 @@ class Observations:
     point of each row (:mod:`urdfcal.identify.contact`), ``n_targets`` their count.
     ``torques`` (N, k): the compliance regressors of the rows (see
     :mod:`urdfcal.identify.compliance`), N·m, or None. ``camera``: pose rows of an
-    eye-in-hand camera (world-in-tip data), scored by :func:`evaluate_camera`."""
+    eye-in-hand camera (world-in-tip data), scored by :func:`evaluate_camera`. ``axes``:
+    the position residuals (pose or point rows) in three noise groups, x, y and z of the
+    measurement frame (a camera at the base of an observer tree), each with its own std."""
 
     q: np.ndarray
     position: np.ndarray | None
@@ -34,6 +36,7 @@ class Observations:
     contact_kind: str | None = None
     contact: np.ndarray | None = None
     camera: bool = False
+    axes: bool = False
 
     @property
     def pose(self) -> bool:
@@ -47,10 +50,11 @@ class Observations:
 
     def groups(self) -> list[slice]:
         """Residual slices of the noise groups: position (then orientation); for camera
-        rows the camera's x, y, z positions, then orientation."""
-        if self.camera:
-            N = len(self.q)
-            return [slice(k * N, (k + 1) * N) for k in range(3)] + [slice(3 * N, 6 * N)]
+        rows (and ``axes``) the x, y, z positions, then orientation (pose rows)."""
+        if self.camera or self.axes:
+            N = len(self.q) if self.pose else len(self.row)
+            axes = [slice(k * N, (k + 1) * N) for k in range(3)]
+            return axes + ([slice(3 * N, 6 * N)] if self.pose else [])
         if self.pose:
             N = len(self.q)
             return [slice(0, 3 * N), slice(3 * N, 6 * N)]

@@ -39,14 +39,14 @@ def start_sigma(
     obs: Observations, group_names: list[str], sigma_mm, sigma_deg
 ) -> tuple[np.ndarray, list[bool]]:
     """The starting noise std of each noise group (m, rad: the given ``sigma_mm`` (mm, or
-    three for camera x, y, z) and ``sigma_deg`` (deg), else SIGMA_START) and which of them
-    are estimated."""
+    three for x, y, z of camera or ``axes`` rows) and ``sigma_deg`` (deg), else
+    SIGMA_START) and which of them are estimated."""
     pose = obs.pose
     axes = sigma_mm is not None and np.ndim(sigma_mm) == 1
-    if axes and not obs.camera:
+    if axes and not (obs.camera or obs.axes):
         raise ValueError("three sigma_mm values (x, y, z) need camera (world-in-tip) rows")
-    if obs.camera:
-        given = [*(sigma_mm if axes else [sigma_mm] * 3), sigma_deg]
+    if obs.camera or obs.axes:
+        given = [*(sigma_mm if axes else [sigma_mm] * 3), *([sigma_deg] if pose else [])]
     else:
         given = [sigma_mm, sigma_deg] if pose else [sigma_mm]
     sigma = np.array(

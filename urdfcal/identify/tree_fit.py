@@ -3,9 +3,10 @@ rows in one weighted fit, the shared joints fitted once.
 
 The start is the nominal URDF with world_T_base registered in closed form on all tips'
 rows (the SVD fit of tip poses, Kabsch for tip positions). The stds of the noise groups
-(position, m; orientation, rad) are the instrument's, the same for every tip: given, or
-estimated by variance components (:func:`urdfcal.identify.noise.variance_components`)
-between fits, as a single chain's refinement does. A :class:`~urdfcal.identify.prior.Prior`
+(position, m, or one per axis x, y, z of the measurement frame when three are given;
+orientation, rad) are the instrument's, the same for every tip: given, or estimated by
+variance components (:func:`urdfcal.identify.noise.variance_components`) between fits, as
+a single chain's refinement does. A :class:`~urdfcal.identify.prior.Prior`
 (``--prior-mm``, ``--prior-deg``) adds its rows ``θ / std`` for the link parameters (the
 base has none), as a single chain's MAP fit does. Rank and the unobservable combinations
 come from :mod:`urdfcal.identify.identifiability`; the covariance is ``(JᵀJ)⁻¹`` of the
@@ -31,6 +32,7 @@ from urdfcal.identify.noise import (
 from urdfcal.identify.observations import Observations
 from urdfcal.identify.parameters import rotvecs
 from urdfcal.identify.prior import Prior
+from urdfcal.identify.refine_setup import start_sigma
 from urdfcal.identify.registration import (
     base_and_targets_from_points,
     base_and_tool_from_poses,
@@ -45,9 +47,8 @@ from urdfcal.model.cpc import CpcModel
 from urdfcal.robot.tree import Tree
 from urdfcal.threads import one_thread
 
-#: Starting stds (m, rad) of estimated noise groups; the stds are re-estimated until they
-#: change by less than SIGMA_TOLERANCE, in at most MAX_ROUNDS fits.
-SIGMA_START = 1e-3
+#: Estimated noise stds start at refine_setup.SIGMA_START (m, rad) and are re-estimated
+#: until they change by less than SIGMA_TOLERANCE, in at most MAX_ROUNDS fits.
 SIGMA_TOLERANCE = 1e-3
 MAX_ROUNDS = 12
 #: A fit ends after a step that lowers the squared normalised residuals by less than
@@ -67,7 +68,8 @@ class TreeFit:
     """The fitted tree: ``models[k]`` is chain k's CPC model (world = the measurement
     frame), ``world_T_base`` (4, 4) the registered start's base pose; ``names`` (P,) the
     parameters, ``theta`` their values (rad, m) relative to the registered nominal model,
-    ``std`` (P,) and ``covariance`` (P, P) with the stds ``sigma`` (m, then rad)
+    ``std`` (P,) and ``covariance`` (P, P) with the stds ``sigma`` (m, then rad; per
+    noise group of :func:`noise_group_names`)
     (``sigma_estimated``); ``residuals[k]`` (N_k, 3 or 6): chain k's rows, model minus
     measurement (m, then rad); ``rank``, ``condition`` of the column-scaled Jacobian;
     ``selection``: the model chosen (the report's entry, :mod:`~urdfcal.identify
@@ -183,7 +185,7 @@ def fit_tree(
     data: list,
     *,
     world_T_base: np.ndarray | None = None,
-    sigma_mm: float | None = None,
+    sigma_mm: float | tuple[float, float, float] | None = None,
     sigma_deg: float | None = None,
     prior: Prior | None = None,
     model: str = "auto",
@@ -206,7 +208,10 @@ def fit_tree(
     (scale ROBUST_SCALE noise stds) on the rows' normalised residuals, as for one chain
     (the prior's rows stay squared). ``estimate``: each tip's measured frame is an unknown
     frame fixed to its tip link (full poses only), fitted as its last link Vn (the start's
-    from :func:`measured_frames`), as ``--measured-frame estimate`` for one chain."""
+    from :func:`measured_frames`), as ``--measured-frame estimate`` for one chain.
+    ``sigma_mm`` / ``sigma_deg``: the noise stds (mm, deg; None: estimated); three
+    ``sigma_mm`` values are the stds of x, y and z of the measurement frame (an observer
+    tree's camera), each position coordinate its own noise group."""
     if model not in TREE_MODELS:
         raise IdentificationError(
             f"--model {model} is not available with several --tip links; "
@@ -222,16 +227,10 @@ def fit_tree(
         )
     base, models, targets = start_models(tree, data, world_T_base, estimate)
     layout = TreeLayout.of(tree, models, pose, frozenset(free), frozenset(fix), targets)
-    observations = [Observations.from_data(d) for d in data]
+    axes = sigma_mm is not None and np.ndim(sigma_mm) == 1  # a std per measurement axis
+    observations = [replace(Observations.from_data(d), axes=axes) for d in data]
     names = noise_group_names(observations[0])
-    given = [sigma_mm, sigma_deg] if pose else [sigma_mm]
-    estimate = [g is None for g in given]
-    sigma = np.array(
-        [
-            SIGMA_START if g is None else (g / 1000.0 if k == 0 else float(np.deg2rad(g)))
-            for k, g in enumerate(given)
-        ]
-    )
+    sigma, estimate = start_sigma(observations[0], names, sigma_mm, sigma_deg)
     count = sum(obs.n_residuals for obs in observations)
     if count < layout.size:
         raise IdentificationError(

@@ -46,8 +46,8 @@ from urdfcal.robot.tree import Tree
 class TipRefinement:
     """What the judge reads of a tip's least squares (the fields of
     :class:`~urdfcal.identify.refine_result.RefineResult` it uses): ``sigma`` the tree's
-    noise stds (m, then rad), ``sigma_mm`` / ``sigma_deg`` the same in mm / deg (None for
-    positions), ``outliers`` the tip's train rows over the threshold (``row``, ``line``,
+    noise stds (m, then rad), ``sigma_mm`` / ``sigma_deg`` the same in mm / deg (the RMS
+    of the three axes' when the position has one per axis; None for positions), ``outliers`` the tip's train rows over the threshold (``row``, ``line``,
     ``normalised_residual``)."""
 
     sigma: tuple[float, ...]
@@ -132,9 +132,10 @@ def tip_calibration(
         nominal_targets = fit.targets[k] if fit.targets else None
     sigma = tuple(fit.sigma)
     pose = train.poses is not None
+    position = np.array(sigma[:-1] if pose else sigma)  # one std, or one per axis
     refinement = TipRefinement(
         sigma=sigma,
-        sigma_mm=1000.0 * sigma[0],
+        sigma_mm=1000.0 * float(np.sqrt(np.mean(position**2))),
         sigma_deg=float(np.degrees(sigma[-1])) if pose else None,
         converged=fit.converged,
         message=(

@@ -27,13 +27,14 @@ from urdfcal.robot.tree import Tree
 class TreeSettings:
     """The options of a tree fit (the flags of ``urdfcal fit`` with several ``--tip``):
     ``world_T_base`` (4, 4) m, known; ``sigma_mm`` / ``sigma_deg`` the instrument's stds
-    (None: estimated); ``prior``, ``model``, ``free`` / ``fix`` and ``loss`` as
+    (None: estimated; three ``sigma_mm``: x, y, z of an observer's frame); ``prior``,
+    ``model``, ``free`` / ``fix`` and ``loss`` as
     :func:`~urdfcal.identify.tree_fit.fit_tree` takes them; ``accept_poor_fit``,
     ``allow_unidentifiable``, ``outlier_threshold`` (noise stds), ``drop_outliers`` and
     ``estimate`` (``--measured-frame estimate``) as for one chain."""
 
     world_T_base: np.ndarray | None = None
-    sigma_mm: float | None = None
+    sigma_mm: float | tuple[float, float, float] | None = None
     sigma_deg: float | None = None
     prior: Prior | None = None
     model: str = "auto"

@@ -130,9 +130,6 @@ def tree_report(
         if targets is not None:  # in the tip link's frame, mm
             ids = train[k].target_ids
             tips[tip]["targets"] = {i: format_vector(t * 1000.0) for i, t in zip(ids, targets)}
-    sigma = {"position_mm": fit.sigma[0] * 1000.0, "estimated": fit.sigma_estimated}
-    if len(fit.sigma) > 1:
-        sigma["orientation_deg"] = float(np.degrees(fit.sigma[1]))
     return {
         "inputs": {"urdf": source, "data": None, "output": None},
         "tree": {
@@ -142,7 +139,7 @@ def tree_report(
             "split_link": tree.split_link,
         },
         "world_T_base": export.world_T_base.tolist(),
-        "sigma": sigma,
+        "sigma": _sigma_entry(fit, train[0].poses is not None),
         "parameters": {"count": len(fit.names), "rank": fit.rank, "condition": fit.condition},
         "converged": fit.converged,
         "tips": tips,
@@ -225,3 +222,18 @@ class _Placed:
 
     def fk(self, q: np.ndarray) -> np.ndarray:
         return self.world_T_base @ self.chain.fk(q) @ self.tool
+
+
+def _sigma_entry(fit: TreeFit, pose: bool) -> dict:
+    """The report's ``sigma``: ``position_mm`` (with a std per axis of the observer frame,
+    the RMS of the three), whether the stds were ``estimated``, ``orientation_deg`` (pose
+    rows) and with a std per axis ``sigma_mm_camera`` (x, y, z, mm, as one camera's report
+    names them)."""
+    position = np.array(fit.sigma[:-1] if pose else fit.sigma) * 1000.0
+    rms = float(position[0]) if len(position) == 1 else float(np.sqrt(np.mean(position**2)))
+    sigma: dict = {"position_mm": rms, "estimated": fit.sigma_estimated}
+    if pose:
+        sigma["orientation_deg"] = float(np.degrees(fit.sigma[-1]))
+    if len(position) == 3:
+        sigma["sigma_mm_camera"] = dict(zip("xyz", map(float, position), strict=True))
+    return sigma
