@@ -193,11 +193,10 @@ def test_cli_fit_check_and_refusals(tmp_path, capsys):
     for tip in TIPS:  # the written URDF in the camera frame, nothing registered: the fit's
         rms = written["tips"][tip]["train"]["position_rms_mm"]
         assert f"{tip} train: 30 rows, position RMS {rms:.4g} mm" in checked
-    for extra in (["--sigma-mm", "0.1,0.1,0.3"], ["--base", "base_link"]):
-        bad = tmp_path / "bad.urdf"
-        assert main(["fit", URDF, data, *argv, "-o", str(bad), *extra]) == 2
-        err = capsys.readouterr().err.strip()
-        assert len(err.splitlines()) == 1 and not bad.exists()
+    bad = tmp_path / "bad.urdf"  # (--sigma-mm X,Y,Z: test_observer_tree_axes.py)
+    assert main(["fit", URDF, data, *argv, "-o", str(bad), "--base", "base_link"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and not bad.exists()
 
 
 def test_plan_rows_in_view(tree):

@@ -47,7 +47,8 @@ class TipRefinement:
     """What the judge reads of a tip's least squares (the fields of
     :class:`~urdfcal.identify.refine_result.RefineResult` it uses): ``sigma`` the tree's
     noise stds (m, then rad), ``sigma_mm`` / ``sigma_deg`` the same in mm / deg (the RMS
-    of the three axes' when the position has one per axis; None for positions), ``outliers`` the tip's train rows over the threshold (``row``, ``line``,
+    of the three axes' when the position has one per axis; None for positions),
+    ``outliers`` the tip's train rows over the threshold (``row``, ``line``,
     ``normalised_residual``)."""
 
     sigma: tuple[float, ...]
