@@ -110,7 +110,8 @@ def _add_noise_options(parser: argparse.ArgumentParser) -> None:
         type=one_or_three,
         metavar="S|X,Y,Z",
         help="position noise std of the instrument (default: estimated); three values for "
-        "--pose-of world-in-tip: x, y, z of the camera frame",
+        "--pose-of world-in-tip: x, y, z of the camera frame (with --observer: of the "
+        "observer frame)",
     )
     parser.add_argument(
         "--sigma-deg",
