@@ -64,9 +64,10 @@ def one_seed(chain, seed: int, rows: int) -> dict[str, float]:
 
     marker = place_marker(base_T_camera(random_configs(chain, 1, rng))[0], rng, view)
     draw = lambda k: random_configs(chain, k, rng)  # noqa: E731
-    q = configurations_in_view(draw, base_T_camera, marker, rows, view)
     marker_T_base = invert_transforms(marker)
-    seen = invert_transforms(marker_T_base @ base_T_camera(q))
+    seen_at = lambda q: invert_transforms(marker_T_base @ base_T_camera(q))  # noqa: E731
+    q = configurations_in_view(draw, seen_at, rows, view)
+    seen = seen_at(q)
     noisy = invert_transforms(add_camera_noise(seen, rng, CAMERA_MM, CAMERA_DEG))
     camera = Measurements.of_rows(chain.joints, q, poses=noisy, pose_of="world-in-tip")
     q_test = random_configs(chain, HELD_OUT, rng)

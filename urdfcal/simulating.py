@@ -380,15 +380,14 @@ def _camera(
         base_T_camera(random_configs(chain, 1, rng, o.margin))[0], rng, view
     )
     n_train = o.random or 42
+    marker_T_base = invert_transforms(base_T_marker)
     q = configurations_in_view(
         lambda k: random_configs(chain, k, rng, o.margin),
-        base_T_camera,
-        base_T_marker,
+        lambda q: invert_transforms(marker_T_base @ base_T_camera(q)),
         n_train + o.test,
         view,
     )
     split = np.array(["train"] * n_train + ["test"] * o.test)
-    marker_T_base = invert_transforms(base_T_marker)
     assert o.noise_mm is not None and o.noise_deg is not None
     sigma_mm = o.noise_mm if isinstance(o.noise_mm, tuple) else (o.noise_mm,) * 3
     camera_T_marker = invert_transforms(marker_T_base @ base_T_camera(q))

@@ -18,7 +18,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from urdfcal.errors import UrdfcalError
-from urdfcal.model.spatial import invert_transforms, transforms_from
+from urdfcal.model.spatial import transforms_from
 
 #: Configurations drawn at a time, and at most in all, when looking for views of the marker.
 DRAW_BATCH = 20_000
@@ -47,6 +47,13 @@ class View:
         facing = -np.einsum("ni,ni->n", normal, p) > distance * np.cos(np.radians(self.facing_deg))
         return cone & near & facing
 
+    def comment(self, target: str = "the target") -> str:
+        """The view as a line of the simulated CSV's comments."""
+        return (
+            f"view: within {self.fov_deg:g} deg of the optical axis (+z), {self.near_m:g} to "
+            f"{self.far_m:g} m, {target}'s +z facing the camera within {self.facing_deg:g} deg"
+        )
+
 
 def random_mount(rng: np.random.Generator, offset_m: float, angle_deg: float) -> np.ndarray:
     """tip_T_camera (4, 4): an offset U[±offset_m] per axis and a rotation of
@@ -70,27 +77,26 @@ def place_marker(base_T_camera: np.ndarray, rng: np.random.Generator, view: View
 
 def configurations_in_view(
     draw: Callable[[int], np.ndarray],
-    base_T_camera: Callable[[np.ndarray], np.ndarray],
-    base_T_marker: np.ndarray,
+    camera_T_marker: Callable[[np.ndarray], np.ndarray],
     count: int,
     view: View,
+    *,
+    what: str = "the marker",
 ) -> np.ndarray:
     """``count`` configurations (count, n) from ``draw(k)`` (k random configurations)
-    whose camera (``base_T_camera(q)``, (k, 4, 4)) sees the marker; raises UrdfcalError
-    when MAX_DRAWS draws do not give enough."""
+    in which the camera sees the marker (``camera_T_marker(q)``, (k, 4, 4), m); raises
+    UrdfcalError naming ``what`` is seen when MAX_DRAWS draws do not give enough."""
     kept: list[np.ndarray] = []
     found = drawn = 0
-    marker_T_base = invert_transforms(base_T_marker)
     while found < count and drawn < MAX_DRAWS:
         q = draw(DRAW_BATCH)
         drawn += len(q)
-        camera_T_marker = invert_transforms(marker_T_base @ base_T_camera(q))
-        seen = q[view.sees(camera_T_marker)]
+        seen = q[view.sees(camera_T_marker(q))]
         kept.append(seen)
         found += len(seen)
     if found < count:
         raise UrdfcalError(
-            f"only {found} of {drawn} random configurations see the marker, {count} wanted: "
+            f"only {found} of {drawn} random configurations see {what}, {count} wanted: "
             "widen the view (--fov-deg, --near-m, --far-m) or ask for fewer rows"
         )
     return np.concatenate(kept)[:count]

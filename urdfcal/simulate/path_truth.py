@@ -16,7 +16,7 @@ from scipy.spatial.transform import Rotation
 
 from urdfcal import __version__
 from urdfcal.data.measurements import Measurements
-from urdfcal.model.spatial import invert_transforms, transforms_from
+from urdfcal.model.spatial import transforms_from
 from urdfcal.robot.chain import Chain
 from urdfcal.robot.document import parse_document
 from urdfcal.robot.export import edit_urdf
@@ -94,11 +94,7 @@ def observer_camera_rows(
     chain = truth.chain
     assert isinstance(chain, PathChain)
     q = configurations_in_view(
-        lambda k: random_configs(chain, k, rng, margin),
-        lambda q: invert_transforms(chain.fk(q)),  # the camera seen from the target
-        np.eye(4),
-        sum(counts),
-        view,
+        lambda k: random_configs(chain, k, rng, margin), chain.fk, sum(counts), view
     )
     noisy = add_camera_noise(chain.fk(q), rng, sigma_mm, sigma_deg)
     split = np.array(["train"] * counts[0] + ["test"] * counts[1])
@@ -106,8 +102,7 @@ def observer_camera_rows(
     comments = [
         f"the observer {chain.observer} is a camera seeing {chain.tip} (rows observer_T_tip); "
         f"{counts[0]} random poses in view, {counts[1]} test poses",
-        f"view: within {view.fov_deg:g} deg of the optical axis (+z), {view.near_m:g} to "
-        f"{view.far_m:g} m, the target's +z facing the camera within {view.facing_deg:g} deg",
+        view.comment(),
         "noise: Gaussian in the camera frame, std x, y, z "
         + ", ".join(f"{v:g}" for v in sigma_mm)
         + f" mm, {sigma_deg:g} deg per rotation component (fit --sigma-mm "
