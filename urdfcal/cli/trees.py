@@ -43,9 +43,6 @@ _SIMULATE_UNSUPPORTED = (
     ("true_cells", None),
     ("mount_mm", 80.0),
     ("mount_deg", 20.0),
-    ("fov_deg", 30.0),
-    ("near_m", 0.2),
-    ("far_m", 1.0),
     ("planes", None),
     ("points", None),
     ("rows", None),
@@ -55,6 +52,8 @@ _SIMULATE_UNSUPPORTED = (
     ("joint_noise_deg", None),
     ("joint_noise_mm", None),
 )
+#: simulate's view options (dest, default): with --observer only.
+_VIEW = (("fov_deg", 30.0), ("near_m", 0.2), ("far_m", 1.0))
 
 
 def _tree(args: argparse.Namespace):
@@ -178,6 +177,12 @@ def run_simulate(args: argparse.Namespace) -> int:
     from urdfcal.output import atomic_write_bytes, atomic_write_text, check_output_path
 
     _refuse(args, _SIMULATE_UNSUPPORTED)
+    if args.observer is None:
+        for dest, default in _VIEW:
+            if getattr(args, dest) != default:
+                flag = "--" + dest.replace("_", "-")
+                raise MeasurementError(f"{flag} is for --observer (a camera seeing the tips)")
+    view = {dest: getattr(args, dest) for dest, _ in _VIEW} if args.observer else {}
     tree = _tree(args)
     for target in (args.output, args.true_urdf):
         if target is not None:
@@ -196,15 +201,13 @@ def run_simulate(args: argparse.Namespace) -> int:
         offset_mm=args.offset_mm,
         tilt_deg=args.tilt_deg,
         margin=args.margin,
+        **view,
     )
     text = simulation.csv_text(
         args.output, angle_unit=args.angle_unit, length_unit=args.length_unit
     )
     atomic_write_text(args.output, text, inputs=[args.urdf], force=args.force)
-    print(
-        f"wrote {args.output} ({args.random or 60} train + {args.test} test rows, "
-        f"split between {', '.join(tree.tips)})"
-    )
+    print(f"wrote {args.output} ({simulation.summary()})")
     if args.true_urdf:
         atomic_write_bytes(
             args.true_urdf, simulation.true_urdf(), inputs=[args.urdf], force=args.force

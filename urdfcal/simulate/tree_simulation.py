@@ -3,6 +3,9 @@
 :func:`simulate_tree` measures a seeded true tree (:mod:`urdfcal.simulate.tree_truth`):
 random configurations of all joints, the rows split between the tips in turn, the tracker
 noise of ``simulate`` (U[±θ] on the Z-Y-Z Euler angles, U[±τ] per position coordinate).
+With an observer (a camera) every row of tip k is a configuration in which the observer
+sees tip k, as ``simulate --kind camera --observer`` draws them for one tip
+(:class:`urdfcal.simulate.camera.View`).
 """
 
 from __future__ import annotations
@@ -16,11 +19,13 @@ from urdfcal import __version__
 from urdfcal.data.measurements import Measurements
 from urdfcal.data.tree_data import TIP_COLUMN, TreeData
 from urdfcal.data.writer import write_measurements
+from urdfcal.errors import MeasurementError
 from urdfcal.output import StrPath
 from urdfcal.robot.document import parse_document
 from urdfcal.robot.observer_tree import ObserverTree
 from urdfcal.robot.tree import Tree
-from urdfcal.simulate.tree_truth import TrueTree, perturb_tree, tree_configs
+from urdfcal.simulate.camera import View
+from urdfcal.simulate.tree_truth import TrueTree, perturb_tree, tree_configs, tree_configs_in_view
 from urdfcal.simulate.truth import add_point_noise, add_pose_noise
 
 
@@ -32,6 +37,16 @@ class TreeSimulation:
     truth: TrueTree
     measured: TreeData
     comments: tuple[str, ...]
+    view: View | None = None
+
+    def summary(self) -> str:
+        """What was simulated, in a few words (``simulate`` prints it)."""
+        train = int(np.count_nonzero(self.measured.data.split == "train"))
+        where = f", in view of {self.tree.base}" if self.view is not None else ""
+        return (
+            f"{train} train + {len(self.measured.tip) - train} test rows, split between "
+            f"{', '.join(self.tree.tips)}{where}"
+        )
 
     def csv_text(
         self, name: StrPath = "<simulated>", *, angle_unit: str = "rad", length_unit: str = "m"
@@ -71,14 +86,24 @@ def simulate_tree(
     offset_mm: float = 2.0,
     tilt_deg: float = 0.5,
     margin: float = 0.05,
+    fov_deg: float | None = None,
+    near_m: float | None = None,
+    far_m: float | None = None,
 ) -> TreeSimulation:
     """``rows`` train and ``test`` test rows of random configurations, split between the
     tips in turn, of a true tree drawn with ``seed`` (offsets U[±offset_mm], tilts up to
     ``tilt_deg``) inside the joint limits less ``margin`` (a fraction of each range), with
-    the tracker's noise; full poses unless ``position_only``."""
+    the tracker's noise; full poses unless ``position_only``. An observer tree's rows are
+    in view of the observer: tip k within ``fov_deg`` of its +z, ``near_m`` to ``far_m``
+    away, facing it (None: the defaults of ``simulate --observer``, 30 deg, 0.2 to 1 m);
+    a world tree takes no view. Raises UrdfcalError (one line)."""
+    view = _view(tree, fov_deg, near_m, far_m)
     rng = np.random.default_rng(seed)
     truth = perturb_tree(tree, rng, offset_mm=offset_mm, angle_deg=tilt_deg)
-    q, tip = tree_configs(tree, rows + test, rng, margin)
+    if view is None:
+        q, tip = tree_configs(tree, rows + test, rng, margin)
+    else:
+        q, tip = tree_configs_in_view(truth.tree, rows + test, rng, margin, view)
     poses = np.zeros((len(q), 4, 4))
     for k in range(len(tree.tips)):
         poses[tip == k] = truth.world_T_tip(k, q[tip == k][:, tree.columns(k)])
@@ -90,15 +115,33 @@ def simulate_tree(
         data = Measurements.of_rows(
             tree.joints, q, poses=add_pose_noise(poses, rng, noise_deg, noise_mm), split=split
         )
+    how = "random poses" if view is None else "random poses in view"
     comments = (
         f"urdfcal {__version__} simulate {Path(tree.document.path).name} (tips "
-        f"{', '.join(tree.tips)} {_where(tree)}), seed {seed}: {rows} random poses split "
+        f"{', '.join(tree.tips)} {_where(tree)}), seed {seed}: {rows} {how} split "
         f"between the tips, {test} test poses",
+        *([] if view is None else [view.comment("each target")]),
         f"noise: U[±{noise_deg}] deg on Z-Y-Z Euler angles, U[±{noise_mm}] mm per axis",
         "true world_T_base (row-major): "
         + " ".join(repr(float(v)) for v in truth.world_T_base.reshape(-1)),
     )
-    return TreeSimulation(tree, truth, TreeData(data, tip), comments)
+    return TreeSimulation(tree, truth, TreeData(data, tip), comments, view)
+
+
+def _view(
+    tree: Tree, fov_deg: float | None, near_m: float | None, far_m: float | None
+) -> View | None:
+    """The observer's view of :func:`simulate_tree` (None for a world tree)."""
+    given = {"fov_deg": fov_deg, "near_m": near_m, "far_m": far_m}
+    if not isinstance(tree, ObserverTree):
+        for name, value in given.items():
+            if value is not None:
+                raise MeasurementError(f"{name} is for an observer tree (--observer)")
+        return None
+    view = View(**{name: value for name, value in given.items() if value is not None})
+    if not view.near_m < view.far_m:
+        raise MeasurementError(f"--near-m {view.near_m:g} must be below --far-m {view.far_m:g}")
+    return view
 
 
 def reload_tree(text: bytes, tree: Tree) -> Tree:

@@ -3,7 +3,8 @@
 Every actuated joint origin of every chain and each chain's last tool joint origin are
 perturbed as :func:`urdfcal.simulate.truth.perturb_robot` does for one chain (the shared
 trunk's once); the true robot is the input URDF with those origins, in a random
-measurement frame. Rows are split between the tips in turn.
+measurement frame. Rows are split between the tips in turn; an observer tree's rows of
+tip k are configurations in which the observer sees tip k (:func:`tree_configs_in_view`).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import numpy as np
 from urdfcal.robot.document import parse_document
 from urdfcal.robot.export import edit_urdf
 from urdfcal.robot.tree import Tree
+from urdfcal.simulate.camera import View, configurations_in_view
 from urdfcal.simulate.path_truth import perturb_chain
 from urdfcal.simulate.truth import random_configs
 
@@ -65,3 +67,24 @@ def tree_configs(
     for k, chain in enumerate(chains):
         q[:, tree.columns(k)] = random_configs(chain, count, rng, margin)
     return q, np.arange(count) % len(chains)
+
+
+def tree_configs_in_view(
+    truth: Tree, count: int, rng: np.random.Generator, margin: float, view: View
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`tree_configs` of an observer tree whose row of tip k is a configuration (of
+    every joint) in which the observer (a camera, its optical axis +z) sees tip k's frame
+    in ``view`` on the ``truth`` (the true tree: chain k gives observer_T_tip, m). Raises
+    UrdfcalError (one line) when too few random configurations are in view."""
+    tip = np.arange(count) % len(truth.chains)
+    q = np.zeros((count, len(truth.joints)))
+    for k, chain in enumerate(truth.chains):
+        columns = truth.columns(k)
+        q[tip == k] = configurations_in_view(
+            lambda n: tree_configs(truth, n, rng, margin)[0],
+            lambda q: chain.fk(q[:, columns]),  # noqa: B023 (used within the iteration)
+            int(np.count_nonzero(tip == k)),
+            view,
+            what=f"tip '{chain.tip}'",
+        )
+    return q, tip
