@@ -117,7 +117,9 @@ def _add_noise_options(parser: argparse.ArgumentParser) -> None:
 
 def _add_camera_options(parser: argparse.ArgumentParser) -> None:
     """The group of the camera kind: its mount and its view."""
-    camera = parser.add_argument_group("--kind camera")
+    camera = parser.add_argument_group(
+        "--kind camera (the view also with --observer and several --tip)"
+    )
     camera.add_argument(
         "--mount-mm",
         type=non_negative,
