@@ -21,7 +21,8 @@ and the ratio (b)/(d). Run: ``python scripts/tree_efficiency.py [--seeds 10]``.
 measurement frame) sees a target on each tool (``urdfcal fit --observer
 head_camera_optical_frame --tip left_target --tip right_target``): every origin on both
 observer → tip paths perturbed, the head's reversed joints and the torso yaw shared; the
-errors are the targets' in the camera frame.
+rows in view of the camera (``simulate``'s default view), the held-out configurations
+random (not only in view); the errors are the targets' in the camera frame.
 """
 
 from __future__ import annotations
