@@ -12,11 +12,11 @@ from scipy.spatial.transform import Rotation
 
 from tests.conftest import FIXTURES
 from tests.test_trees import TIPS, URDF, _tree
-from urdfcal import TreeData, fit_tree, load_tree_robot, read_tree_measurements, simulate_tree
+from urdfcal import TreeData, fit_tree, read_tree_measurements, simulate_tree
 from urdfcal.cli import main
 from urdfcal.data.measurements import Measurements
 from urdfcal.data.writer import write_measurements
-from urdfcal.errors import IdentificationError, PoorFitError, UrdfError
+from urdfcal.errors import IdentificationError, PoorFitError
 
 
 @pytest.fixture(scope="module")
@@ -239,17 +239,6 @@ def test_plot_draws_every_tips_errors(sim, tmp_path):
     for tip in TIPS:
         assert f"<h2>{tip}</h2><ul><li>train: 30 rows, position RMS " in text
     assert out.exists()
-
-
-def test_measured_frame_estimate_is_refused_with_an_observer():
-    from tests.test_observer_trees import OBSERVER
-    from tests.test_observer_trees import TIPS as SEEN
-    from tests.test_observer_trees import URDF as HEAD
-
-    tree = load_tree_robot(HEAD, None, SEEN, observer=OBSERVER)
-    rows = read_tree_measurements(FIXTURES / "dual_arm_head.csv", tree)
-    with pytest.raises(UrdfError, match="--measured-frame estimate is not available with --obs"):
-        fit_tree(tree, rows, measured_frame="estimate")
 
 
 def test_a_fit_that_does_not_settle_is_refused(sim, monkeypatch):

@@ -227,8 +227,10 @@ def run_check(args: argparse.Namespace) -> int:
         args.data, tree, angle_unit=args.angle_unit, length_unit=args.length_unit
     )
     known, tools = (None, None)
-    if args.report and args.observer is None:
+    if args.report:
         known, tools = _report_base(args.report)
+    if args.observer is not None:  # the rows are in the observer's frame: only the tools
+        known = None
     result = check_tree(tree, measured, known, tools)
     how = "fitted to the train rows of all tips" if result["registered"] else "from the report"
     if args.observer is not None:

@@ -120,7 +120,7 @@ def export_tree(
     tools: dict[str, np.ndarray] | None = {} if estimate else None
     if isinstance(tree, ObserverTree):  # the measurement frame is the observer link's
         base = np.eye(4)
-        origins, axes = path_tree_origins(tree, models, pose=pose)
+        origins, axes = path_tree_origins(tree, models, pose=pose, tools=tools)
     else:
         origins, axes, base = tree_origins(
             tree, models, pose=pose, world_T_base=world_T_base, tools=tools

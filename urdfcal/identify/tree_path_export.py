@@ -8,6 +8,8 @@ branch and its target. That fixes the URDF frame after the trunk's last joint; e
 branch is then the chain from that frame to its tip, whose base is the fitted link from
 the trunk's last joint frame to the branch's first one, written the same way with every
 origin the earlier paths decided kept (its own first joint origin takes its mount).
+With estimated measured frames (``--measured-frame estimate``) every path's tool joints
+keep their origins and each tip's measured frame is returned as its ``tip_T_measured``.
 Frames: the measurement frame is the observer link's (world_T_base = identity); origins
 are parent link to child link at q = 0 (m, rad).
 """
@@ -26,11 +28,21 @@ from urdfcal.robot.path import PathChain
 
 
 def path_tree_origins(
-    tree: ObserverTree, models: tuple[CpcModel, ...], *, pose: bool
+    tree: ObserverTree,
+    models: tuple[CpcModel, ...],
+    *,
+    pose: bool,
+    tools: dict[str, np.ndarray] | None = None,
 ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
-    """New own origins and axes of every calibrated joint of every path, each once."""
+    """New own origins and axes of every calibrated joint of every path, each once.
+    ``tools`` (given: the models' tips are estimated measured frames) receives each tip's
+    tip_T_measured (4, 4), m; the tool joints then keep their origins."""
     m, first = tree.trunk, tree.paths[0]
-    written = urdf_from_cpc(models[0], first, hold_last_link=not pose, world_T_base=np.eye(4))
+    estimate = tools is not None
+    options = {"hold_last_link": not pose, "world_T_base": np.eye(4), "measured_frame": estimate}
+    written = urdf_from_cpc(models[0], first, **options)
+    if tools is not None:
+        tools[first.tip] = written.tip_T_measured
     frame = _trunk_frame(first, models[0], written, m)
     mine = path_origins(first, written)
     origins, axes = dict(mine.origins), dict(mine.axes)
@@ -38,7 +50,9 @@ def path_tree_origins(
     for chain, model in zip(tree.paths[1:], models[1:], strict=True):
         branch = _branch_chain(chain, m)
         sub = _branch_model(model, m, frame)
-        written = urdf_from_cpc(sub, branch, hold_last_link=not pose, world_T_base=np.eye(4))
+        written = urdf_from_cpc(sub, branch, **options)
+        if tools is not None:
+            tools[chain.tip] = written.tip_T_measured
         mine = path_origins(branch, written, fixed=decided)
         origins.update(mine.origins)
         axes.update(mine.axes)
