@@ -1,7 +1,8 @@
 """``fit --observer LINK --tip A --tip B --measured-frame estimate``: one head camera sees a
 marker on each gripper, bolted at an unknown frame on its tip link. Noise-free rows are
 recovered to 1e-9 m / rad through the written URDF (yourdfpy's FK) and each reported
-``tip_T_measured``; without the flag the judge refuses them; position rows are an error."""
+``tip_T_measured``; without the flag the target joints absorb markers near their tip link
+and the judge refuses far ones; position rows are an error."""
 
 from __future__ import annotations
 
@@ -17,8 +18,10 @@ from scipy.spatial.transform import Rotation
 
 import urdfcal
 from urdfcal.cli import main
+from urdfcal.data.measurements import Measurements
 from urdfcal.data.tree_data import TIP_COLUMN, TreeData
 from urdfcal.data.writer import write_measurements
+from urdfcal.simulate.tree_truth import perturb_tree, tree_configs
 
 URDF = "tests/fixtures/dual_arm_head.urdf"
 OBSERVER = "head_camera_optical_frame"
@@ -70,11 +73,12 @@ def far(case):
 
 def _observer_T(text: bytes, tree, q: np.ndarray, k: int) -> np.ndarray:
     """(N, 4, 4) tip link k in the observer frame by yourdfpy's FK of URDF ``text``."""
+    tips = tree.tips
     urdf = yourdfpy.URDF.load(io.BytesIO(text), build_scene_graph=True, load_meshes=False)
     out = []
     for row in q:
         urdf.update_cfg({tree.joint_names[j]: row[i] for i, j in enumerate(tree.columns(k))})
-        out.append(urdf.get_transform(TIPS[k], OBSERVER))
+        out.append(urdf.get_transform(tips[k], OBSERVER))
     return np.array(out)
 
 
@@ -213,3 +217,20 @@ def test_on_noisy_rows_estimate_fits_the_same_kinematics_as_tip(tree):
     assert estimate.report["sigma"]["position_mm"] == pytest.approx(
         tip.report["sigma"]["position_mm"], rel=1e-6
     )
+
+
+def test_tips_that_are_the_last_joints_own_children():
+    """No fixed joint between the last arm joint and the tip link: the measured frame is
+    still recovered, the written URDF reproducing every row through it."""
+    tree = urdfcal.load_tree_robot(URDF, None, ("left_link5", "right_link5"), observer=OBSERVER)
+    truth, markers = perturb_tree(tree, np.random.default_rng(1)).tree, _markers(3)
+    q, tip = tree_configs(tree, 40, np.random.default_rng(0))
+    poses = np.zeros((len(q), 4, 4))
+    for k in range(2):
+        poses[tip == k] = truth.chains[k].fk(q[tip == k][:, tree.columns(k)]) @ markers[k]
+    rows = TreeData(Measurements.of_rows(tree.joints, q, poses=poses), tip)
+    cal = urdfcal.fit(tree, rows, ESTIMATE)
+    for k, name in enumerate(tree.tips):
+        X = np.array(cal.report["tips"][name]["tip_T_measured"])
+        got = _observer_T(cal.export.text, tree, q[tip == k][:, tree.columns(k)], k) @ X
+        assert np.max(np.abs(got - poses[tip == k])) < 1e-9
