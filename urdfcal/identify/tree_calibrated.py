@@ -201,10 +201,11 @@ def fit_tree(
     ``outlier_threshold``, ``drop_outliers`` (the report's ``tips.<tip>.dropped_rows``) as
     for one chain; ``measured_frame="estimate"``: each tip's measured frame is fitted on its
     tip link (full poses; the report's ``tip_T_measured``; tool joints keep their XML), on an
-    observer tree too (the rows stay in the observer link's frame). An observer tree (:func:`load_tree_robot` with ``observer``) is fitted in the observer
-    link's frame (no ``world_T_base``) and its report gains an ``observer`` entry; there
-    ``sigma_mm`` may be three stds (mm), of x, y and z of the observer frame (a camera
-    sees depth worse), each its own noise group (the report's ``sigma.sigma_mm_camera``).
+    observer tree too. An observer tree (:func:`load_tree_robot` with ``observer``) is
+    fitted in the observer link's frame (no ``world_T_base``) and its report gains an
+    ``observer`` entry; there ``sigma_mm`` may be three stds (mm), of x, y and z of the
+    observer frame (a camera sees depth worse), each its own noise group (the report's
+    ``sigma.sigma_mm_camera``).
     """
     if measured_frame not in ("tip", "estimate"):
         raise UrdfError(f"--measured-frame {measured_frame} is not 'tip' or 'estimate'")
