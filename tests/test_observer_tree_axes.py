@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import urdfcal
-from tests.test_observer_trees import OBSERVER, TIPS, URDF, _observer_T_tip
+from tests.test_observer_trees import OBSERVER, TIPS, URDF, _both_paths
 from urdfcal.cli import main
 from urdfcal.data.tree_data import TreeData
 from urdfcal.identify.jacobian import evaluate
@@ -77,10 +77,7 @@ def test_noise_free_rows_recovered_with_three_stds(tree, position_only):
     cal = urdfcal.fit_tree(tree, sim.measured, sigma_mm=DEPTH, sigma_deg=sigma_deg, model="full")
     assert cal.report["sigma"]["sigma_mm_camera"] == dict(zip("xyz", DEPTH))
     q, _ = tree_configs(tree, 8, np.random.default_rng(9))
-    for k in range(2):
-        mine = np.where(np.isin(np.arange(len(tree.joint_names)), tree.columns(k)), q, np.nan)
-        got = _observer_T_tip(cal.export.text, tree, mine, k)
-        true = _observer_T_tip(sim.truth.text, tree, mine, k)
+    for _, got, true in _both_paths(tree, cal.export.text, sim.truth.text, q):
         assert np.max(np.abs(got[:, :3, 3] - true[:, :3, 3])) < 1e-9
         if not position_only:
             assert np.max(np.abs(got[:, :3, :3] - true[:, :3, :3])) < 1e-9

@@ -48,6 +48,14 @@ def _observer_T_tip(text: bytes, tree, q: np.ndarray, k: int) -> np.ndarray:
     return np.array(out)
 
 
+def _both_paths(tree, written: bytes, truth: bytes, q: np.ndarray):
+    """(k, observer_T_tip (N, 4, 4) by URDF ``written``, the same by ``truth``) of each tip k
+    at configurations q, by yourdfpy's FK, the other tips' joints left out."""
+    for k in range(len(TIPS)):
+        mine = np.where(np.isin(np.arange(len(tree.joint_names)), tree.columns(k)), q, np.nan)
+        yield k, _observer_T_tip(written, tree, mine, k), _observer_T_tip(truth, tree, mine, k)
+
+
 def test_load_names_the_shared_joints(tree):
     assert tree.joint_names[:3] == (*HEAD, "torso_yaw")
     assert tree.trunk == 3 and tree.above == ("torso_lift",)
@@ -57,10 +65,7 @@ def test_load_names_the_shared_joints(tree):
 def test_noise_free_poses_recovered_through_both_paths(tree, noise_free):
     sim, cal = noise_free
     q, _ = tree_configs(tree, 12, np.random.default_rng(9))
-    for k in range(2):
-        mine = np.where(np.isin(np.arange(len(tree.joint_names)), tree.columns(k)), q, np.nan)
-        got = _observer_T_tip(cal.export.text, tree, mine, k)
-        true = _observer_T_tip(sim.truth.text, tree, mine, k)
+    for _, got, true in _both_paths(tree, cal.export.text, sim.truth.text, q):
         assert np.max(np.abs(got[:, :3, 3] - true[:, :3, 3])) < 1e-9
         assert np.max(np.abs(got[:, :3, :3] - true[:, :3, :3])) < 1e-9
     # head, camera mount and targets free; the head and torso yaw fitted once
@@ -93,10 +98,8 @@ def test_noise_free_positions_recovered(tree):
     )
     cal = urdfcal.fit_tree(tree, sim.measured, sigma_mm=0.1, model="full")
     q, _ = tree_configs(tree, 6, np.random.default_rng(1))
-    for k in range(2):
-        mine = np.where(np.isin(np.arange(len(tree.joint_names)), tree.columns(k)), q, np.nan)
-        got = _observer_T_tip(cal.export.text, tree, mine, k)[:, :3, 3]
-        assert np.max(np.abs(got - _observer_T_tip(sim.truth.text, tree, mine, k)[:, :3, 3])) < 1e-9
+    for _, got, true in _both_paths(tree, cal.export.text, sim.truth.text, q):
+        assert np.max(np.abs(got[:, :3, 3] - true[:, :3, 3])) < 1e-9
 
 
 def _target_rows(tree, sim, targets):
@@ -127,10 +130,7 @@ def test_noise_free_targets_recovered(tree, noise_free):
     measured = _target_rows(tree, sim, targets)
     cal = urdfcal.fit_tree(tree, measured, sigma_mm=0.1, model="full")
     q, _ = tree_configs(tree, 6, np.random.default_rng(4))
-    for k in range(2):
-        mine = np.where(np.isin(np.arange(len(tree.joint_names)), tree.columns(k)), q, np.nan)
-        got = _observer_T_tip(cal.export.text, tree, mine, k)
-        true = _observer_T_tip(sim.truth.text, tree, mine, k)
+    for k, got, true in _both_paths(tree, cal.export.text, sim.truth.text, q):
         assert list(cal.report["tips"][TIPS[k]]["targets"]) == list(targets[k])
         fitted = cal.fit.targets[k] * 1000.0
         local = np.array(list(targets[k].values()))
