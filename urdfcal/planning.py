@@ -36,6 +36,11 @@ if TYPE_CHECKING:
     from urdfcal.design.collision import CollisionModel
 
 KINDS = ("tracker", "plane", "point")
+#: The refusal of a std per axis for one chain.
+THREE_SIGMAS = (
+    "--sigma-mm takes three values (x, y, z of the observer frame) only with --observer and "
+    "several --tip; give one value for one chain"
+)
 
 
 @dataclass(frozen=True)
@@ -79,6 +84,8 @@ class PlanOptions:
         (``check``: poses are checked, ``plan --check``)."""
         if self.kind not in KINDS:
             raise UrdfcalError(f"kind must be one of {', '.join(KINDS)}, not {self.kind!r}")
+        if np.ndim(self.sigma_mm) != 0:
+            raise UrdfcalError(THREE_SIGMAS)
         if self.kind != "tracker":
             for flag, given in (
                 ("--per-joint", self.per_joint is not None),

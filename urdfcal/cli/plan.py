@@ -13,6 +13,7 @@ from urdfcal.cli.common import (
     file_name,
     fraction,
     non_negative,
+    one_or_three,
     positive,
     positive_int,
     print_warnings,
@@ -23,7 +24,7 @@ from urdfcal.cli.common import (
 from urdfcal.cli.pixels import add_plan_options, check_not_pixel_plan, run_plan
 from urdfcal.errors import UrdfcalError
 from urdfcal.output import check_output_path
-from urdfcal.planning import KINDS, PlanOptions, check_poses, plan_poses
+from urdfcal.planning import KINDS, THREE_SIGMAS, PlanOptions, check_poses, plan_poses
 from urdfcal.progress import Progress
 
 
@@ -88,10 +89,11 @@ def _add_pose_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     parser.add_argument(
         "--sigma-mm",
-        type=positive,
+        type=one_or_three,
         default=0.1,
-        metavar="S",
-        help="measurement noise std of each position coordinate, mm (default 0.1)",
+        metavar="S|X,Y,Z",
+        help="measurement noise std of each position coordinate, mm (default 0.1); three "
+        "values (x, y, z of the observer frame) with --observer and several --tip",
     )
     parser.add_argument(
         "--sigma-deg",
@@ -291,6 +293,8 @@ def run(args: argparse.Namespace) -> int:
         from urdfcal.cli.trees import run_plan as run_tree_plan
 
         return run_tree_plan(args)
+    if isinstance(args.sigma_mm, tuple):
+        raise UrdfcalError(THREE_SIGMAS)
     if args.kind == "pixels":
         return run_plan(args, robot_from_args(args))
     check_not_pixel_plan(args)

@@ -331,6 +331,8 @@ def run_plan(args: argparse.Namespace) -> int:
     from urdfcal.planning import describe_cell
 
     _refuse(args, _PLAN_UNSUPPORTED)
+    if isinstance(args.sigma_mm, tuple) and args.observer is None:  # (an observer's: x, y, z)
+        raise MeasurementError("--sigma-mm takes one value (the tracker's) with several --tip")
     if args.check is None and args.output is None:
         raise MeasurementError("give -o ROWS.csv, the configurations file to write")
     tree = _tree(args)

@@ -40,20 +40,24 @@ class Accuracy:
     least-squares calibration, over ``poses`` random configurations: ``mean`` (the expected
     error, averaged over the configurations), ``rms`` and ``max`` (the largest
     per-configuration RMS). ``sigma_mm``, ``sigma_deg`` (None for position data): the noise
-    stds assumed."""
+    stds assumed (``sigma_mm`` three of them, x, y, z of the measurement frame, when each
+    axis has its own: an observer tree's camera)."""
 
     mean_mm: float
     rms_mm: float
     max_mm: float
     poses: int
-    sigma_mm: float
+    sigma_mm: float | tuple[float, ...]
     sigma_deg: float | None
 
     def describe(self, *, ascii: bool = False, note: str = "") -> str:
         """``predicted after calibration (σ = 0.1 mm, 0.05°): mean … over 1000 random poses``;
         ``note`` goes inside the parentheses, ``ascii`` spells σ and ° out."""
         sigma, deg = ("sigma", " deg") if ascii else ("σ", "°")
-        noise = f"{sigma} = {self.sigma_mm:g} mm"
+        if isinstance(self.sigma_mm, tuple):
+            noise = f"{sigma} x, y, z = {', '.join(f'{v:g}' for v in self.sigma_mm)} mm"
+        else:
+            noise = f"{sigma} = {self.sigma_mm:g} mm"
         if self.sigma_deg is not None:
             noise += f", {self.sigma_deg:g}{deg}"
         if note:
@@ -98,10 +102,13 @@ def predict_accuracy(
 
 
 def accuracy_from(
-    G: np.ndarray, covariance: np.ndarray, sigma_mm: float, sigma_deg: float | None
+    G: np.ndarray,
+    covariance: np.ndarray,
+    sigma_mm: float | tuple[float, ...],
+    sigma_deg: float | None,
 ) -> Accuracy:
     """The Accuracy of points whose moves per parameter unit are G (K, 3, P), m, for the
-    parameter covariance (P, P)."""
+    parameter covariance (P, P) (``sigma_mm``, ``sigma_deg``: the stds it assumed)."""
     cov = np.einsum("kip,pq,kjq->kij", G, covariance, G)
     lam = np.clip(np.linalg.eigvalsh(cov), 0.0, None)  # (K, 3) m²
     z2 = np.random.default_rng(0).standard_normal((ACCURACY_SAMPLES, 3)) ** 2
@@ -112,7 +119,7 @@ def accuracy_from(
         rms_mm=float(np.sqrt(np.mean(trace))) * 1000.0,
         max_mm=float(np.sqrt(np.max(trace))) * 1000.0,
         poses=len(G),
-        sigma_mm=float(sigma_mm),
+        sigma_mm=float(sigma_mm) if np.ndim(sigma_mm) == 0 else tuple(map(float, sigma_mm)),
         sigma_deg=None if sigma_deg is None else float(sigma_deg),
     )
 

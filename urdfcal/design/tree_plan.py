@@ -21,7 +21,7 @@ from __future__ import annotations
 import csv
 import io
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -33,11 +33,13 @@ from urdfcal.design.d_optimal import information_log_det, select_d_optimal
 from urdfcal.design.free_poses import Sampler, free_configs
 from urdfcal.design.prediction import ACCURACY_POSES, Accuracy, accuracy_from
 from urdfcal.design.view import FieldOfView, observer_view
-from urdfcal.errors import IdentificationError
+from urdfcal.errors import IdentificationError, MeasurementError
 from urdfcal.identify.identifiability import analyse_jacobian
 from urdfcal.identify.jacobian import evaluate
+from urdfcal.identify.noise import checked_sigma_mm
 from urdfcal.identify.observations import Observations
 from urdfcal.identify.tree_layout import TreeLayout, tree_models
+from urdfcal.robot.observer_tree import ObserverTree
 from urdfcal.robot.path import PathChain
 from urdfcal.robot.tree import Tree
 
@@ -79,19 +81,37 @@ def _blocks(
     tree: Tree, layout: TreeLayout, models, k: int, q: np.ndarray, pose: bool, sigma
 ) -> np.ndarray:
     """(N, r, P): the weighted Jacobian rows of tip k at configurations ``q`` (N, n_k) in
-    the tree's parameters, row by row (r = 6 for poses, 3 for tip positions)."""
+    the tree's parameters, row by row (r = 6 for poses, 3 for tip positions): x, y, z
+    (then the orientation), each over its std of ``sigma`` (:func:`_sigma`)."""
     T, joints = models[k].fk(q), tree.chains[k].joints
     if pose:
         data = Measurements.of_rows(joints, q, poses=T)
     else:
         data = Measurements.of_rows(joints, q, points=T[:, None, :3, 3])
-    obs = Observations.from_data(data)
+    obs = replace(Observations.from_data(data), axes=len(sigma) > 2)  # a std per axis
     cols = layout.columns[k]
     _, Jk = evaluate(layout.layouts[k], obs, np.zeros(len(cols)), sigma)
     J = np.zeros((len(Jk), layout.size))
     J[:, cols] = Jk
     order = np.argsort(obs.residual_rows(), kind="stable")
     return J[order].reshape(len(q), -1, layout.size)
+
+
+def _sigma(
+    tree: Tree, sigma_mm: float | tuple[float, float, float], sigma_deg: float, pose: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """The stds :func:`_blocks` weights by (m, rad): one position std, or on an observer
+    tree three (x, y, z of the observer frame), then the orientation's (full poses); and
+    the position std of each axis (3,), m. MeasurementError for stds that are not
+    positive (or three on a world tree)."""
+    checked = checked_sigma_mm(sigma_mm, isinstance(tree, ObserverTree))
+    position = np.atleast_1d(np.asarray(checked, dtype=float)) / 1000.0
+    if not (np.all(np.isfinite(position)) and np.all(position > 0)):
+        raise MeasurementError(f"sigma_mm must be a positive number, not {sigma_mm!r}")
+    if pose and not (math.isfinite(sigma_deg) and sigma_deg > 0):
+        raise MeasurementError(f"sigma_deg must be a positive number, not {sigma_deg!r}")
+    sigma = np.concatenate([position, [np.deg2rad(sigma_deg)] if pose else []])
+    return sigma, np.broadcast_to(position, 3)
 
 
 def _sampler(
@@ -138,7 +158,7 @@ def plan_tree(
     candidates: int = 1000,
     margin: float = 0.05,
     pose: bool = True,
-    sigma_mm: float = 0.1,
+    sigma_mm: float | tuple[float, float, float] = 0.1,
     sigma_deg: float = 0.05,
     fov_deg: tuple[float, float] | None = None,
     range_m: tuple[float, float] | None = None,
@@ -148,7 +168,10 @@ def plan_tree(
     """``count`` rows chosen D-optimally from ``candidates`` random configurations per tip
     (see the module docstring), with each tip's predicted accuracy after a fit from them
     (noise stds ``sigma_mm`` per position coordinate, ``sigma_deg`` per orientation
-    component for full poses). Raises IdentificationError when ``count`` rows cannot
+    component for full poses; on an observer tree ``sigma_mm`` may be three stds, of x, y
+    and z of the observer frame, which weight the rows and the prediction axis by axis as
+    the fit's noise groups do). Raises MeasurementError for stds that are not positive, or
+    three on a world tree; raises IdentificationError when ``count`` rows cannot
     determine the tree's parameters. ``fov_deg`` (H, V), ``range_m`` (min, max) and
     ``facing_deg`` (an observer tree, ``plan --observer --fov-deg --range-m``): every
     candidate, and every configuration the accuracy is predicted at, has its observer
@@ -160,7 +183,7 @@ def plan_tree(
     every joint."""
     models = tree_models(tree)
     layout = TreeLayout.of(tree, models, pose)
-    sigma = np.array([sigma_mm / 1000.0, np.deg2rad(sigma_deg)][: 2 if pose else 1])
+    sigma, position = _sigma(tree, sigma_mm, sigma_deg, pose)
     view = observer_view(tree.chains[0], fov_deg, range_m, facing_deg)
     whole = collision is not None
     samplers = [_sampler(tree, k, view, collision) for k in range(len(tree.chains))]
@@ -187,7 +210,7 @@ def plan_tree(
         q_test = _configs(tree, k, ACCURACY_POSES, rng, margin, samplers[k], whole)[0]
         G = _blocks(tree, layout, models, k, q_test[:, tree.columns(k)], pose, sigma)
         accuracy[name] = accuracy_from(
-            G[:, :3] * (sigma_mm / 1000.0), covariance, sigma_mm, sigma_deg if pose else None
+            G[:, :3] * position[:, None], covariance, sigma_mm, sigma_deg if pose else None
         )
     notes = tuple(
         f"{name}: {s.note(candidates, n)}"

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from urdfcal.errors import IdentificationError
+from urdfcal.errors import IdentificationError, MeasurementError
 
 LOSSES = ("linear", "huber", "soft_l1", "cauchy")
 #: Where a robust loss starts to down-weight a residual, in units of its noise std.
@@ -167,3 +167,25 @@ def _other_group_floors(stds: np.ndarray, names: list[str]) -> np.ndarray:
     floors = np.full(len(names), stds[orientation])
     floors[orientation] = max(stds[k] for k in positions)
     return floors * SIGMA_RATIO_FLOOR
+
+
+def checked_sigma_mm(
+    sigma_mm: float | tuple[float, float, float] | None, observer: bool
+) -> float | tuple[float, float, float] | None:
+    """``sigma_mm`` as a tree fit or plan takes it: one std (mm) or, on an observer tree
+    (``observer``), three positive ones (x, y, z of the observer frame); MeasurementError
+    otherwise."""
+    if sigma_mm is None or np.ndim(sigma_mm) == 0:
+        return sigma_mm
+    if not observer:
+        raise MeasurementError(
+            "sigma_mm takes one value (the same std on every axis) with several tips below a "
+            "world frame; three (x, y, z of a camera's frame) need an observer"
+        )
+    values = tuple(float(v) for v in np.ravel(sigma_mm))
+    if len(values) != 3 or not all(math.isfinite(v) and v > 0 for v in values):
+        raise MeasurementError(
+            f"sigma_mm takes one positive std (mm) or three (x, y, z of the observer frame), "
+            f"not {sigma_mm!r}"
+        )
+    return values  # type: ignore[return-value]

@@ -9,7 +9,6 @@ the joints the tips share once, each branch's own. Frames and units as in
 
 from __future__ import annotations
 
-import math
 import os
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
@@ -19,7 +18,8 @@ import numpy as np
 
 from urdfcal.data.columns import check_column_names
 from urdfcal.data.tree_data import TIP_COLUMN, TreeData
-from urdfcal.errors import MeasurementError, UrdfError
+from urdfcal.errors import UrdfError
+from urdfcal.identify.noise import checked_sigma_mm
 from urdfcal.identify.prior import Prior
 from urdfcal.identify.tree_export import TreeExport, export_tree
 from urdfcal.identify.tree_fit import TreeFit, start_models
@@ -210,7 +210,7 @@ def fit_tree(
     if measured_frame not in ("tip", "estimate"):
         raise UrdfError(f"--measured-frame {measured_frame} is not 'tip' or 'estimate'")
     world_T_base = observer_frame(tree, world_T_base)
-    sigma_mm = _checked_sigma_mm(tree, sigma_mm)
+    sigma_mm = checked_sigma_mm(sigma_mm, isinstance(tree, ObserverTree))
     if holdout:
         measured = measured.held_out(tree, holdout, seed)
     train = [measured.of_tip(tree, k) for k in range(len(tree.tips))]
@@ -236,27 +236,6 @@ def fit_tree(
     )
     stages = run_tree_stages(tree, train, settings)
     return _calibrated(tree, measured, stages, settings, source, holdout, warnings)
-
-
-def _checked_sigma_mm(
-    tree: Tree, sigma_mm: float | tuple[float, float, float] | None
-) -> float | tuple[float, float, float] | None:
-    """``sigma_mm`` as :func:`fit_tree` takes it: one std (mm) or, on an observer tree,
-    three positive ones (x, y, z of the observer frame); MeasurementError otherwise."""
-    if sigma_mm is None or np.ndim(sigma_mm) == 0:
-        return sigma_mm
-    if not isinstance(tree, ObserverTree):
-        raise MeasurementError(
-            "sigma_mm takes one value (the same std on every axis) with several tips below a "
-            "world frame; three (x, y, z of a camera's frame) need an observer"
-        )
-    values = tuple(float(v) for v in np.ravel(sigma_mm))
-    if len(values) != 3 or not all(math.isfinite(v) and v > 0 for v in values):
-        raise MeasurementError(
-            f"sigma_mm takes one positive std (mm) or three (x, y, z of the observer frame), "
-            f"not {sigma_mm!r}"
-        )
-    return values  # type: ignore[return-value]
 
 
 def _calibrated(
