@@ -149,9 +149,11 @@ def format_tree_summary(report: dict) -> str:
         + (" (estimated)" if sigma["estimated"] else ""),
         f"model: {report['selection']['decision']}",
     ]
+    observer = report.get("observer", {}).get("observer", "")
     for tip, entry in report["tips"].items():
         for split in ("train", "test"):
             lines.append(f"  {tip} {split}: {_summary_text(entry[split])}")
+            lines += _axes_lines(tip, split, entry[split], observer)
         lines.append(f"  {tip}: {len(entry['corrections'])} joint origins corrected")
     return "\n".join(lines)
 
@@ -170,6 +172,16 @@ def _summary_text(summary: dict) -> str:
             f"(max {summary['rotation_max_deg']:.4g})"
         )
     return text
+
+
+def _axes_lines(tip: str, split: str, summary: dict, observer: str) -> list[str]:
+    """The line under a split's residuals with an observer: RMS of the position error per
+    axis of the observer frame, mm (none without)."""
+    axes = summary.get("camera_mm")
+    if not axes:
+        return []
+    rms = ", ".join(f"{axes[a]['rms']:.4g}" for a in "xyz")
+    return [f"    {tip} {split} per axis of {observer}: RMS x, y, z {rms} mm"]
 
 
 def run_simulate(args: argparse.Namespace) -> int:
@@ -240,6 +252,8 @@ def run_check(args: argparse.Namespace) -> int:
         for split in ("train", "test"):
             if args.split in ("all", split):
                 print(f"  {tip} {split}: {_summary_text(entry[split])}")
+                for line in _axes_lines(tip, split, entry[split], args.observer or ""):
+                    print(line)
     return 0
 
 

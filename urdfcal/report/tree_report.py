@@ -19,6 +19,7 @@ from urdfcal.identify.registration import base_from_tip_poses
 from urdfcal.identify.tree_export import TreeExport
 from urdfcal.identify.tree_fit import TreeFit, register_tree
 from urdfcal.model.gauge import origin_changes
+from urdfcal.report.residuals import camera_summary
 from urdfcal.robot.export import format_vector, origin_from_transform
 from urdfcal.robot.observer_tree import ObserverTree
 from urdfcal.robot.overlay import changed_joints, overlay_text
@@ -26,10 +27,13 @@ from urdfcal.robot.path import PathChain
 from urdfcal.robot.tree import Tree
 
 
-def residual_summary(model, data, targets: np.ndarray | None = None) -> dict:
+def residual_summary(model, data, targets: np.ndarray | None = None, axes: bool = False) -> dict:
     """RMS and largest 3-D position error (mm) and rotation error (deg) of ``data``'s rows
-    predicted by ``model`` (world frame); for target data, of every seen target at
-    ``targets`` (K, 3; tip frame, m)."""
+    predicted by ``model`` (measurement frame); for target data, of every seen target at
+    ``targets`` (K, 3; tip frame, m). ``axes`` (an observer tree, whose measurement frame
+    is the observer's): also ``camera_mm``, the position error per axis of that frame
+    (``x``, ``y``, ``z``: mean, RMS, max of |error|, and ``total``, mm; as one camera's
+    report gives it, :func:`urdfcal.report.residuals.camera_summary`)."""
     if not len(data.q):
         return {"rows": 0}
     T = model.fk(data.q)
@@ -54,6 +58,8 @@ def residual_summary(model, data, targets: np.ndarray | None = None) -> dict:
     if angle is not None:
         out["rotation_rms_deg"] = float(np.sqrt(np.mean(angle**2)))
         out["rotation_max_deg"] = float(np.max(angle))
+    if axes:
+        out["camera_mm"] = camera_summary(position)
     return out
 
 
@@ -109,6 +115,7 @@ def tree_report(
 ) -> dict:
     """The JSON-ready report of a tree fit (see the module docstring)."""
     corrections = _corrections(tree, export)
+    axes = isinstance(tree, ObserverTree)  # residuals in the observer's frame, per axis
     tips = {}
     for k, (tip, chain, model) in enumerate(zip(tree.tips, tree.chains, fit.models, strict=True)):
         joints = [*chain.names, *chain.tool_joints]
@@ -116,8 +123,8 @@ def tree_report(
         targets = fit.targets[k] if fit.targets else None
         tips[tip] = {
             "joints": list(chain.names),
-            "train": residual_summary(model, train[k], targets),
-            "test": residual_summary(model, test[k], targets),
+            "train": residual_summary(model, train[k], targets, axes),
+            "test": residual_summary(model, test[k], targets, axes),
             "corrections": {name: corrections[name] for name in joints if name in corrections},
             "parameters": _parameters(fit, owned),
             "export_check": {
@@ -182,8 +189,9 @@ def check_tree(
 ) -> dict:
     """Per tip, the residuals of its train and test rows predicted by the tree's URDF:
     ``{"world_T_base", "registered", "tips": {tip: {"train": summary, "test": summary}}}``
-    (mm, deg); the base is registered on all tips' train rows unless given (an observer
-    tree's rows are in the observer link's frame: the identity). Pose rows of a tip in
+    (mm, deg; :func:`residual_summary`); the base is registered on all tips' train rows
+    unless given (an observer tree's rows are in the observer link's frame: the identity,
+    and each summary adds ``camera_mm``, per axis of that frame). Pose rows of a tip in
     ``tip_T_measured`` (4, 4), m, measure that frame on its tip link (a fit's
     ``--measured-frame estimate``)."""
     if world_T_base is None and isinstance(tree, ObserverTree):
@@ -206,7 +214,9 @@ def check_tree(
     for k, (tip, chain) in enumerate(zip(tree.tips, tree.chains, strict=True)):
         placed = _Placed(chain, base, tools[k])
         tips[tip] = {
-            split: residual_summary(placed, measured.of_tip(tree, k, split), targets[k])
+            split: residual_summary(
+                placed, measured.of_tip(tree, k, split), targets[k], isinstance(tree, ObserverTree)
+            )
             for split in ("train", "test")
         }
     return {"world_T_base": base.tolist(), "registered": world_T_base is None, "tips": tips}
