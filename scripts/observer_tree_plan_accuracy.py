@@ -12,9 +12,13 @@ its mean error against the truth on 1000 in-view configurations per tip drawn as
 prediction draws them. With ``--avoid-collisions``: the same on
 `tests/fixtures/dual_arm_head_collision.urdf` standing on the floor z = 0, every row and
 test configuration a whole-robot configuration free of collisions (both arms, the head;
-:mod:`urdfcal.design.tree_collision`), the rows fitted with every joint filled in.
+:mod:`urdfcal.design.tree_collision`), the rows fitted with every joint filled in. With
+``--sigma-mm X,Y,Z``: the noise std per axis of the camera frame (mm), planned with and
+fitted with (the fit's stds given, not estimated); ``--plan-one-std`` plans with one std,
+the three's RMS, instead (the fit still per axis).
 
     python scripts/observer_tree_plan_accuracy.py [--seeds 10] [--avoid-collisions]
+        [--sigma-mm X,Y,Z [--plan-one-std]]
 """
 
 from __future__ import annotations
@@ -47,9 +51,10 @@ SIGMA_MM, SIGMA_DEG = 0.1, 0.05
 FOV, RANGE, FACING = (60.0, 45.0), (0.3, 1.5), 80.0
 
 
-def achieved(tree, plan, seed: int, tests: list[np.ndarray]) -> list[float]:
+def achieved(tree, plan, seed: int, tests: list[np.ndarray], axes=None) -> list[float]:
     """Per tip, the mean 3-D target error (mm) in the camera frame of a fit from the
-    planned rows measured on a true tree drawn with ``seed``."""
+    planned rows measured on a true tree drawn with ``seed`` (``axes``: the noise std of
+    x, y, z of the camera frame, mm, given to the fit; else SIGMA_MM, estimated)."""
     rng = np.random.default_rng(1000 + seed)
     truth = perturb_tree(tree, rng)
     poses = np.zeros((len(plan.q), 4, 4))
@@ -59,10 +64,11 @@ def achieved(tree, plan, seed: int, tests: list[np.ndarray]) -> list[float]:
     turn = Rotation.from_rotvec(rng.normal(0.0, np.deg2rad(SIGMA_DEG), (len(poses), 3)))
     noisy = transforms_from(
         (turn * Rotation.from_matrix(poses[:, :3, :3])).as_matrix(),
-        poses[:, :3, 3] + rng.normal(0.0, SIGMA_MM / 1000.0, (len(poses), 3)),
+        poses[:, :3, 3] + rng.normal(size=(len(poses), 3)) * np.array(axes or SIGMA_MM) / 1000.0,
     )
     data = Measurements.of_rows(tree.joints, plan.q, poses=noisy, path="<plan>")
-    models = fit_tree(tree, TreeData(data, plan.tip)).fit.models
+    given = {} if axes is None else {"sigma_mm": axes, "sigma_deg": SIGMA_DEG}
+    models = fit_tree(tree, TreeData(data, plan.tip), **given).fit.models
     out = []
     for k, q in enumerate(tests):
         expected = truth.world_T_tip(k, q)[:, :3, 3]
@@ -74,7 +80,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=10)
     parser.add_argument("--avoid-collisions", action="store_true")
+    parser.add_argument("--sigma-mm", type=lambda t: tuple(float(v) for v in t.split(",")))
+    parser.add_argument("--plan-one-std", action="store_true")
     args = parser.parse_args()
+    axes = args.sigma_mm
+    planned = SIGMA_MM if axes is None else axes
+    if axes is not None and args.plan_one_std:
+        planned = float(np.sqrt(np.mean(np.square(axes))))
     urdf = COLLISION_URDF if args.avoid_collisions else URDF
     tree = load_tree_robot(urdf, None, TIPS, observer=OBSERVER)
     collision = None
@@ -85,7 +97,7 @@ def main() -> None:
         tree,
         40,
         rng,
-        sigma_mm=SIGMA_MM,
+        sigma_mm=planned,
         sigma_deg=SIGMA_DEG,
         fov_deg=FOV,
         range_m=RANGE,
@@ -102,8 +114,15 @@ def main() -> None:
             ]
             for k, c in enumerate(tree.paths)
         ]
-    errors = np.array([achieved(tree, plan, seed, tests) for seed in range(args.seeds)])
-    print(f"σ = {SIGMA_MM} mm / {SIGMA_DEG}°, {args.seeds} seeds: mean 3-D target error (mm)")
+    errors = np.array([achieved(tree, plan, seed, tests, axes) for seed in range(args.seeds)])
+    if axes is None:
+        print(f"σ = {SIGMA_MM} mm / {SIGMA_DEG}°, {args.seeds} seeds: mean 3-D target error (mm)")
+    else:
+        stds = ", ".join(f"{v:g}" for v in np.ravel(planned))
+        print(
+            f"σ x, y, z = {', '.join(f'{v:g}' for v in axes)} mm / {SIGMA_DEG}°, planned with "
+            f"{stds} mm, {args.seeds} seeds: mean 3-D target error (mm)"
+        )
     print(f"{'tip':<14} {'rows':>5} {'predicted':>10} {'achieved':>16} {'ratio':>6}")
     for k, tip in enumerate(TIPS):
         predicted = plan.accuracy[tip].mean_mm
