@@ -76,8 +76,9 @@ def _ratio(tree, plan, seeds: int, view: FieldOfView | None) -> np.ndarray:
 
 def test_rows_planned_and_fitted_per_axis_reach_the_prediction(tree):
     """30 rows from 200 candidates per tip, 6 seeded truths: the mean error over both
-    tips is within 25 % of the predicted one (ratios 1.07 and 1.19); a plan with one std
-    (the three's RMS) predicts 1.4 times the error its rows reach fitted per axis."""
+    tips is within 25 % of the predicted one (ratios 1.07 and 1.19; a plan with one std,
+    the three's RMS, predicts about 1.6 times what its rows reach: ``python
+    scripts/observer_tree_plan_accuracy.py --sigma-mm 0.1,0.1,0.5 --plan-one-std``)."""
     plan = urdfcal.plan_tree(
         tree, 30, np.random.default_rng(0), candidates=200, sigma_mm=DEPTH, sigma_deg=SIGMA_DEG
     )
