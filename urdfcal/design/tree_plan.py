@@ -4,7 +4,9 @@
 The candidates are random configurations of every tip's chain (``candidates`` per tip,
 inside the joint limits less ``margin``); each candidate's block is its weighted
 Jacobian rows (full poses or the plain tip position) in the tree's parameters at the
-nominal tree. :func:`urdfcal.design.d_optimal.select_d_optimal` picks ``count`` of them
+nominal tree (on an observer tree with three position stds, each row of x, y and z of
+the observer frame over its own, as the fit weights them).
+:func:`urdfcal.design.d_optimal.select_d_optimal` picks ``count`` of them
 over all tips at once, so the D-optimal choice splits the rows between the tips. The
 predicted accuracy per tip is :func:`urdfcal.design.prediction.accuracy_from` of the
 parameter covariance (JᵀJ)⁻¹ of the chosen rows, at ACCURACY_POSES random configurations
