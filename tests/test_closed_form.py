@@ -191,3 +191,24 @@ def test_random_poses_have_no_per_joint_groups(robot):
     poses = truth.world_T_base @ truth.chain.fk(q)
     with pytest.raises(IdentificationError, match="no per-joint groups.*--method refine"):
         identify_closed_form(CpcModel.from_chain(chain), q, poses)
+
+
+def test_a_protocol_value_near_the_home_value_is_held_exactly():
+    """Seed 24454 draws joint 3's home value 6e-7 rad from one of its spread values: the
+    closed form would pair that row with the rows held at home (within ``group_tol``) and
+    miss by 2e-8 m. The protocol sets such a value to the home value exactly, and the
+    noise-free closed form stays exact."""
+    from tests.conftest import SAMPLES
+    from urdfcal.robot.chain import load_chain
+
+    chain = load_chain(SAMPLES / "puma560.urdf", tip="tool0")
+    truth = perturb_robot(chain, np.random.default_rng(1), offset_mm=5.0, angle_deg=2.0)
+    q = protocol_configs(chain, 7, np.random.default_rng(24454))
+    home = q[-1]  # the last joint's rows hold every other joint at home
+    assert np.count_nonzero(q[14:21, 2] == home[2]) == 1
+    result = identify_closed_form(
+        CpcModel.from_chain(chain), q, truth.world_T_base @ truth.chain.fk(q)
+    )
+    held_out = random_configs(chain, 50, np.random.default_rng(2))
+    error = result.model.fk(held_out) - truth.world_T_base @ truth.chain.fk(held_out)
+    assert np.max(np.abs(error[:, :3])) < 1e-12

@@ -27,6 +27,11 @@ class TrueRobot:
     world_T_base: np.ndarray
 
 
+#: Relative distance (of the joint range) within which a protocol spread value is set to
+#: the home value: see :func:`protocol_configs`.
+HOME_SNAP = 1e-3
+
+
 def joint_ranges(chain: Chain, margin: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Lower and upper joint values (n,) inside the limits by ``margin`` (a fraction of the
     range). Continuous or unlimited revolute joints span [−π, π]; a revolute range wider
@@ -58,14 +63,19 @@ def protocol_configs(
 ) -> np.ndarray:
     """The paper's protocol, (n·per_joint, n): for joint i, ``per_joint`` poses with joints
     before i held at one home configuration, joint i spread over its whole range (large
-    moves) and the joints after it random."""
+    moves) and the joints after it random. A spread value within HOME_SNAP of the range
+    of joint i's home value is set to it exactly, so that a row is held at the home
+    joints either exactly or far from it (the closed form pairs rows whose held joints
+    agree within a tolerance, ``--group-tol``)."""
     lo, hi = joint_ranges(chain, margin)
     home = rng.uniform(lo, hi)
     rows = []
     for i in range(chain.n):
         block = rng.uniform(lo, hi, size=(per_joint, chain.n))
         block[:, :i] = home[:i]
-        block[:, i] = rng.permutation(np.linspace(lo[i], hi[i], per_joint))
+        spread = np.linspace(lo[i], hi[i], per_joint)
+        spread[np.abs(spread - home[i]) < HOME_SNAP * (hi[i] - lo[i])] = home[i]
+        block[:, i] = rng.permutation(spread)
         rows.append(block)
     return np.concatenate(rows)
 
