@@ -36,10 +36,10 @@ if TYPE_CHECKING:
     from urdfcal.design.collision import CollisionModel
 
 KINDS = ("tracker", "plane", "point")
-#: The refusal of a std per axis for one chain.
+#: The refusal of a std per axis without an observer (or for another kind).
 THREE_SIGMAS = (
-    "--sigma-mm takes three values (x, y, z of the observer frame) only with --observer and "
-    "several --tip; give one value for one chain"
+    "--sigma-mm takes three values (x, y, z of the observer frame) only with --observer, for "
+    "--kind tracker; give one value otherwise"
 )
 
 
@@ -61,7 +61,7 @@ class PlanOptions:
     random: int | None = None
     candidates: int | None = None
     margin: float = 0.05
-    sigma_mm: float = 0.1
+    sigma_mm: float | tuple[float, float, float] = 0.1
     sigma_deg: float | None = None
     position_only: bool = False
     angle_unit: str = "rad"
@@ -78,14 +78,15 @@ class PlanOptions:
     range_m: tuple[float, float] | None = None
     facing_deg: float = 60.0
 
-    def checked(self, *, check: bool = False) -> PlanOptions:
+    def checked(self, *, check: bool = False, observer: bool = False) -> PlanOptions:
         """These options with the tracker defaults filled in; an error (one line) for an
-        option of the other kind, or a collision option without a collision check
-        (``check``: poses are checked, ``plan --check``)."""
+        option of the other kind, a collision option without a collision check (``check``:
+        poses are checked, ``plan --check``), or three ``sigma_mm`` (x, y, z of the observer
+        frame) without an ``observer`` (the robot's chain starts at one) or with positions."""
         if self.kind not in KINDS:
             raise UrdfcalError(f"kind must be one of {', '.join(KINDS)}, not {self.kind!r}")
         if np.ndim(self.sigma_mm) != 0:
-            raise UrdfcalError(THREE_SIGMAS)
+            _check_three(self, observer)
         if self.kind != "tracker":
             for flag, given in (
                 ("--per-joint", self.per_joint is not None),
@@ -147,6 +148,21 @@ class PlanOptions:
     def input_files(self) -> list[str]:
         """The files these options read (the cell file)."""
         return [self.cells] if self.cells else []
+
+
+def _check_three(o: PlanOptions, observer: bool) -> None:
+    """An error (one line) unless three position stds can weight a tracker plan: full poses
+    of an observer's chain, the rows ``fit --observer --sigma-mm X,Y,Z`` reads per axis."""
+    if not (observer and o.kind == "tracker"):
+        raise UrdfcalError(THREE_SIGMAS)
+    if o.position_only:
+        raise UrdfcalError(
+            "--sigma-mm X,Y,Z with --observer and one --tip plans full poses (fit reads three "
+            "stds for one tip from pose rows only): drop --position-only or give one value"
+        )
+    values = np.ravel(o.sigma_mm)
+    if len(values) != 3 or not np.all(np.isfinite(values) & (values > 0)):
+        raise UrdfcalError(f"sigma_mm takes one positive std (mm) or three, not {o.sigma_mm!r}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -236,7 +252,8 @@ def plan_poses(
     >>> planned.plan.q.shape
     (12, 6)
     """
-    o = (PlanOptions() if options is None else options).checked()
+    observer = isinstance(robot.chain, PathChain)
+    o = (PlanOptions() if options is None else options).checked(observer=observer)
     o.check_ranges()
     chain = robot.chain
     rng = np.random.default_rng(o.seed)

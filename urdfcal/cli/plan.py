@@ -93,7 +93,7 @@ def _add_pose_options(parser: argparse.ArgumentParser) -> None:
         default=0.1,
         metavar="S|X,Y,Z",
         help="measurement noise std of each position coordinate, mm (default 0.1); three "
-        "values (x, y, z of the observer frame) with --observer and several --tip",
+        "values (x, y, z of the observer frame) with --observer",
     )
     parser.add_argument(
         "--sigma-deg",
@@ -293,12 +293,14 @@ def run(args: argparse.Namespace) -> int:
         from urdfcal.cli.trees import run_plan as run_tree_plan
 
         return run_tree_plan(args)
-    if isinstance(args.sigma_mm, tuple):
+    if isinstance(args.sigma_mm, tuple) and args.kind == "pixels":
         raise UrdfcalError(THREE_SIGMAS)
     if args.kind == "pixels":
         return run_plan(args, robot_from_args(args))
     check_not_pixel_plan(args)
-    options = _options(args).checked(check=args.check is not None)
+    options = _options(args).checked(
+        check=args.check is not None, observer=args.observer is not None
+    )
     if args.check is not None:
         if args.output is not None:
             raise UrdfcalError("--check writes nothing: drop -o (or drop --check to plan)")

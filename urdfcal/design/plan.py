@@ -50,6 +50,8 @@ from urdfcal.simulate.truth import joint_ranges, protocol_configs, random_config
 
 __all__ = ["Plan", "check_plan_options", "plan_d_optimal", "plan_per_joint"]
 
+#: A position noise std (mm), or three: x, y, z of the measurement frame (an observer's).
+Sigma = float | tuple[float, float, float]
 #: Below these joint motions (rad, m) the closed form's axis of that joint is poorly
 #: determined (the paper: larger motions give better conditioning).
 WEAK_MOTION_RAD = math.radians(30.0)
@@ -100,20 +102,25 @@ class Plan:
         return len(self.parameter_names)
 
 
-def check_plan_options(margin: float, sigma_mm: float, sigma_deg: float) -> None:
-    """ValueError unless ``margin`` is in [0, 0.5) and the noise stds (mm, deg) are positive."""
+def check_plan_options(margin: float, sigma_mm: Sigma, sigma_deg: float) -> None:
+    """ValueError unless ``margin`` is in [0, 0.5) and the noise stds (mm, deg) are positive
+    (``sigma_mm`` one, or three: x, y, z of an observer's frame)."""
     if not 0.0 <= margin < 0.5:
         raise ValueError(f"margin {margin!r} is not in [0, 0.5)")
-    for name, value in (("sigma_mm", sigma_mm), ("sigma_deg", sigma_deg)):
-        if not (math.isfinite(value) and value > 0):
-            raise ValueError(f"{name} must be a positive number, not {value!r}")
+    position = tuple(sigma_mm) if isinstance(sigma_mm, tuple) else (sigma_mm,)
+    for name, values, given in (
+        ("sigma_mm", position, sigma_mm),
+        ("sigma_deg", (sigma_deg,), sigma_deg),
+    ):
+        if len(values) not in (1, 3) or not all(math.isfinite(v) and v > 0 for v in values):
+            raise ValueError(f"{name} must be a positive number, not {given!r}")
 
 
 def _summary(
     model: CpcModel,
     q: np.ndarray,
     pose: bool,
-    sigma_mm: float,
+    sigma_mm: Sigma,
     sigma_deg: float,
     rng: np.random.Generator,
     margin: float,
@@ -166,7 +173,7 @@ def plan_per_joint(
     *,
     margin: float = 0.05,
     pose: bool = True,
-    sigma_mm: float = 0.1,
+    sigma_mm: Sigma = 0.1,
     sigma_deg: float = 0.05,
     free: Free | None = None,
 ) -> Plan:
@@ -243,7 +250,7 @@ def plan_d_optimal(
     candidates: int | None = None,
     margin: float = 0.05,
     pose: bool = True,
-    sigma_mm: float = 0.1,
+    sigma_mm: Sigma = 0.1,
     sigma_deg: float = 0.05,
     passes: int = EXCHANGE_PASSES,
     progress: Progress | None = None,

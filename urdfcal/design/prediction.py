@@ -74,14 +74,15 @@ def predict_accuracy(
     q_test: np.ndarray,
     *,
     pose: bool = True,
-    sigma_mm: float = 0.1,
+    sigma_mm: float | tuple[float, float, float] = 0.1,
     sigma_deg: float = 0.05,
     basis: np.ndarray | None = None,
 ) -> Accuracy:
     """The 3-D position error of the tip origin at ``q_test`` (K, n) expected after a
     least-squares calibration from measurements at ``q`` (N, n) (rad or m) with noise stds
-    ``sigma_mm`` per position coordinate and ``sigma_deg`` per orientation component (full
-    poses; ignored with ``pose=False``). Linearised at ``model``: the parameter covariance
+    ``sigma_mm`` per position coordinate (or three, x, y, z of the measurement frame: an
+    observer's) and ``sigma_deg`` per orientation component (full poses; ignored with
+    ``pose=False``). Linearised at ``model``: the parameter covariance
     (JᵀJ)⁻¹ of the weighted Jacobian, mapped to each configuration's tip position (3, 3);
     the mean error ‖δp‖ by Monte Carlo over ACCURACY_SAMPLES normal samples (seeded).
     ``basis`` (P, r): only the parameter moves it spans are estimated (the others cannot be,
@@ -97,7 +98,8 @@ def predict_accuracy(
     covariance = ident.whitened @ ident.whitened.T  # (JᵀJ)⁻¹
     Jt = weighted_jacobian(model, q_test, pose, sigma_mm, sigma_deg, basis)
     r = 6 if pose else 3
-    G = Jt.reshape(len(q_test), r, -1)[:, :3] * (sigma_mm / 1000.0)  # m per parameter unit
+    position = np.broadcast_to(np.ravel(sigma_mm), 3)[:, None] / 1000.0  # (3, 1) m per axis
+    G = Jt.reshape(len(q_test), r, -1)[:, :3] * position  # m per parameter unit
     return accuracy_from(G, covariance, sigma_mm, sigma_deg if pose else None)
 
 
@@ -128,7 +130,7 @@ def weighted_jacobian(
     model: CpcModel,
     q: np.ndarray,
     pose: bool,
-    sigma_mm: float,
+    sigma_mm: float | tuple[float, float, float],
     sigma_deg: float,
     basis: np.ndarray | None = None,
 ) -> np.ndarray:

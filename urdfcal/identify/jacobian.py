@@ -324,7 +324,7 @@ def design_jacobian(
     *,
     pose: bool,
     targets: np.ndarray | None = None,
-    sigma_mm: float = 0.1,
+    sigma_mm: float | tuple[float, float, float] = 0.1,
     sigma_deg: float = 0.05,
     contact_kind: str | None = None,
     contact: np.ndarray | None = None,
@@ -341,7 +341,8 @@ def design_jacobian(
     ``pose=False``: points seen in every configuration, the tip origin (``targets`` None)
     or the K ``targets`` (K, 3) in the tip frame, m; r = 3K (target by target, x, y, z,
     / σ_p). ``sigma_mm``, ``sigma_deg``: the noise std of each position coordinate and of
-    each orientation-error component. Rows k·r … (k+1)·r − 1 belong to configuration k,
+    each orientation-error component; three ``sigma_mm`` (x, y, z of the measurement
+    frame, an observer's) weight each position coordinate by its own. Rows k·r … (k+1)·r − 1 belong to configuration k,
     so that JᵀJ is the information matrix, the inverse covariance of the parameters that
     :func:`refine` would report for such data. Parameters: the twists as in
     :attr:`RefineResult.parameter_names` (rad, m), then, for points, the free moves of the
@@ -370,16 +371,28 @@ def design_jacobian(
             probe=probe,
             sigma_mm=sigma_mm,
         )
-    for name, value in (("sigma_mm", sigma_mm), ("sigma_deg", sigma_deg if pose else 1.0)):
-        if not (np.isfinite(value) and value > 0):
-            raise ValueError(f"{name} must be a positive number, not {value!r}")
+    position = np.ravel(np.asarray(sigma_mm, dtype=float))
+    for name, values, given in (
+        ("sigma_mm", position, sigma_mm),
+        ("sigma_deg", np.ravel(sigma_deg if pose else 1.0), sigma_deg),
+    ):
+        if len(values) not in (1, 3 if name == "sigma_mm" else 1) or not np.all(
+            np.isfinite(values) & (values > 0)
+        ):
+            raise ValueError(f"{name} must be a positive number, not {given!r}")
     blocks = blocks_for(model, pose, "all")
     obs, layout, sigma, shape, extra = _design_rows(
-        model, q, blocks, pose, targets, sigma_mm, sigma_deg
+        model, q, blocks, pose, targets, 1.0 if position.size == 3 else sigma_mm, sigma_deg
     )
     _, J = evaluate(layout, obs, np.zeros(layout.size), sigma)
     # refine's order (group, coordinate, observation) -> configuration, target, coordinate
     J = J.reshape(shape + (layout.size,)).transpose(1, 2, 0, 3).reshape(-1, layout.size)
+    if position.size == 3:  # computed at 1 mm: each coordinate over its own std (mm)
+        r = len(J) // len(q)
+        scale = np.tile(1.0 / position, r // 3)
+        if pose:
+            scale[3:] = 1.0
+        J = J * np.tile(scale, len(q))[:, None]
     names = tuple(name for b in blocks for name in b.names) + tuple(extra)
     return np.ascontiguousarray(J), names
 
