@@ -189,7 +189,7 @@ def test_cli_plan_takes_three_stds_and_refuses_bad_ones(tmp_path, capsys):
         ),
         (
             ["plan", "sample_robots/puma560.urdf", "-o", str(rows), "--sigma-mm", "0.1,0.1,0.3"],
-            "only with --observer and several --tip",
+            "only with --observer, for --kind tracker",
         ),
     ]
     for argv, message in refusals:
