@@ -15,6 +15,8 @@ import urdfcal
 from tests.test_observer import CAMERA, TARGET, URDF
 from urdfcal.cli import main
 from urdfcal.data.measurements import Measurements
+from urdfcal.design.prediction import predict_accuracy
+from urdfcal.model.cpc import CpcModel
 from urdfcal.model.spatial import invert_transforms, transforms_from
 from urdfcal.observing import load_observer_robot
 from urdfcal.planning import THREE_SIGMAS, PlanOptions, plan_poses
@@ -64,7 +66,9 @@ def _achieved(robot, camera, q: np.ndarray, seed: int, q_test: np.ndarray) -> fl
 
 def test_rows_planned_and_fitted_per_axis_reach_the_prediction(robot, camera):
     """30 poses from 200 candidates, 4 seeded truths: the mean error of the fits over
-    random configurations (as the prediction draws them) is within 25 % of the predicted."""
+    random configurations (as the prediction draws them) is within 25 % of the predicted
+    (0.170 against 0.164 mm); the same rows predicted with one std on every axis (the
+    three's RMS) overstate it (0.30 mm)."""
     planned = plan_poses(
         robot, PlanOptions(random=30, candidates=200, sigma_mm=DEPTH, sigma_deg=SIGMA_DEG)
     )
@@ -72,9 +76,15 @@ def test_rows_planned_and_fitted_per_axis_reach_the_prediction(robot, camera):
     assert accuracy.sigma_mm == DEPTH
     assert "σ x, y, z = 0.1, 0.1, 0.5 mm, 0.05°" in accuracy.describe()
     q_test = random_configs(robot.chain, 300, np.random.default_rng(5), 0.05)
-    achieved = [_achieved(robot, camera, planned.plan.q, s, q_test) for s in range(4)]
-    ratio = float(np.mean(achieved)) / accuracy.mean_mm
-    assert abs(ratio - 1.0) < 0.25, (achieved, accuracy.mean_mm)
+    achieved = float(
+        np.mean([_achieved(robot, camera, planned.plan.q, s, q_test) for s in range(4)])
+    )
+    assert abs(achieved / accuracy.mean_mm - 1.0) < 0.25, (achieved, accuracy.mean_mm)
+    rms = float(np.sqrt(np.mean(np.square(DEPTH))))  # one std on every axis misstates it
+    one = predict_accuracy(
+        CpcModel.from_chain(robot.chain), planned.plan.q, q_test, sigma_mm=rms, sigma_deg=SIGMA_DEG
+    )
+    assert achieved / one.mean_mm < 0.75, (achieved, one.mean_mm)
 
 
 def test_three_equal_stds_plan_as_one(robot):
@@ -97,7 +107,6 @@ def test_per_axis_weighting_is_the_rows_over_their_stds(robot):
     """design_jacobian with three stds: each configuration's x, y, z rows are the 1 mm
     rows over their own std, the orientation rows unchanged (the fit's noise groups)."""
     from urdfcal.identify.jacobian import design_jacobian
-    from urdfcal.model.cpc import CpcModel
 
     model = CpcModel.from_chain(robot.chain)
     q = random_configs(robot.chain, 5, np.random.default_rng(1), 0.05)

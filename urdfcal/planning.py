@@ -303,7 +303,7 @@ def _plan_contact(
     from urdfcal.data.cells import read_cells
     from urdfcal.design.contact_plan import plan_contact
 
-    assert o.cells is not None
+    assert o.cells is not None and not isinstance(o.sigma_mm, tuple)  # (checked)
     chain = robot.chain
     cells = read_cells(o.cells, o.kind)
     if o.probe is not None:

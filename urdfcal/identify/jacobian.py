@@ -342,9 +342,10 @@ def design_jacobian(
     or the K ``targets`` (K, 3) in the tip frame, m; r = 3K (target by target, x, y, z,
     / σ_p). ``sigma_mm``, ``sigma_deg``: the noise std of each position coordinate and of
     each orientation-error component; three ``sigma_mm`` (x, y, z of the measurement
-    frame, an observer's) weight each position coordinate by its own. Rows k·r … (k+1)·r − 1 belong to configuration k,
-    so that JᵀJ is the information matrix, the inverse covariance of the parameters that
-    :func:`refine` would report for such data. Parameters: the twists as in
+    frame, an observer's) weight each position coordinate by its own. Rows k·r …
+    (k+1)·r − 1 belong to configuration k, so that JᵀJ is the information matrix, the
+    inverse covariance of the parameters that :func:`refine` would report for such data.
+    Parameters: the twists as in
     :attr:`RefineResult.parameter_names` (rad, m), then, for points, the free moves of the
     points in the tip frame (m) less those that the last joint's motion absorbs, named
     ``tip.free_1`` … (the tip origin) or ``targets.free_1`` ….
