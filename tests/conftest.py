@@ -93,3 +93,16 @@ def draw_once(monkeypatch):
 
     monkeypatch.setattr(Figure, "savefig", savefig)
     return png
+
+
+def assert_refused(capsys, refusals, output: Path) -> None:
+    """Each (argv, message) of ``refusals`` exits 2 from the CLI with one stderr line that
+    holds ``message``, and ``output`` is not written."""
+    from urdfcal.cli import main
+
+    for argv, message in refusals:
+        output.unlink(missing_ok=True)
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and message in err, err
+        assert not output.exists()

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import assert_refused
 from scipy.spatial.transform import Rotation
 
 import urdfcal
@@ -134,12 +135,7 @@ def test_cli_plan_takes_three_stds_and_refuses_bad_ones(tmp_path, capsys):
         ([*puma, "--kind", "plane", "--cells", "x.yaml"], THREE_SIGMAS),
         ([*puma, "--kind", "pixels"], THREE_SIGMAS),
     ]
-    for argv, message in refusals:
-        rows.unlink(missing_ok=True)
-        assert main(argv) == 2
-        err = capsys.readouterr().err.strip()
-        assert len(err.splitlines()) == 1 and message in err, err
-        assert not rows.exists()
+    assert_refused(capsys, refusals, rows)
 
 
 def test_library_takes_three_stds_with_an_observer_only(robot):

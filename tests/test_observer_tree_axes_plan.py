@@ -11,6 +11,7 @@ import json
 
 import numpy as np
 import pytest
+from conftest import assert_refused
 from scipy.spatial.transform import Rotation
 
 import urdfcal
@@ -192,12 +193,7 @@ def test_cli_plan_takes_three_stds_and_refuses_bad_ones(tmp_path, capsys):
             "only with --observer, for --kind tracker",
         ),
     ]
-    for argv, message in refusals:
-        rows.unlink(missing_ok=True)
-        assert main(argv) == 2
-        err = capsys.readouterr().err.strip()
-        assert len(err.splitlines()) == 1 and message in err, err
-        assert not rows.exists()
+    assert_refused(capsys, refusals, rows)
 
 
 def test_library_refuses_bad_stds(tree):
