@@ -12,10 +12,10 @@ error. Pairs are checked by python-fcl through trimesh's
 ``CollisionManager`` (convex shapes by GJK, so one inside another counts; non-convex
 meshes as triangle BVHs, as MoveIt does).
 
-Allowed pairs are decided as MoveIt's setup assistant decides them, by sampling: links
-joined by a joint (through links without geometry), pairs in contact at the default pose,
-and pairs in contact in every one of SAMPLES random configurations. Pairs that never
-collide are checked like any other. The cell: ``clearance`` (m) is the smallest distance
+Allowed pairs are decided as MoveIt's setup assistant decides them, by sampling
+(:mod:`urdfcal.design.allowed_pairs`): links joined by a joint (through links without
+geometry), pairs in contact at the default pose, and pairs in contact in every one of
+SAMPLES random configurations. Pairs that never collide are checked like any other. The cell: ``clearance`` (m) is the smallest distance
 allowed between any other pair (and to keep-out boxes and the floor); ``floor`` a ground
 plane z = floor in base coordinates that every link except those touching it at the
 default pose stays above; ``keep_out`` axis-aligned boxes in base coordinates that no link
@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from urdfcal.design.allowed_pairs import allowed_pairs, sorted_pair
 from urdfcal.design.meshes import geometry_mesh
 from urdfcal.errors import UrdfError
 from urdfcal.model.spatial import axis_motions, invert_transforms
@@ -164,7 +165,7 @@ class CollisionModel:
                     what = f"{names[a]} / keep-out box {box + 1}"
                     other = self._boxes[box]
                 else:
-                    pair = _sorted_pair(names[a], names[b])
+                    pair = sorted_pair(names[a], names[b])
                     what = f"{pair[0]} / {pair[1]}"
                     other = self._objects[b]
                 if what not in found:
@@ -212,9 +213,9 @@ class CollisionModel:
         if la is None or lb is None:
             link, box = (lb, a) if la is None else (la, b)
             return f"{link} / keep-out box {int(box.split()[-1])}"
-        if la == lb or _sorted_pair(la, lb) in self.allowed:
+        if la == lb or sorted_pair(la, lb) in self.allowed:
             return None
-        pair = _sorted_pair(la, lb)
+        pair = sorted_pair(la, lb)
         return f"{pair[0]} / {pair[1]}"
 
     def _object_link(self, name: str) -> str | None:
@@ -259,6 +260,7 @@ def load_collision_model(
     empty."""
     import trimesh
 
+    boxes = _keep_out_boxes(cell)
     path = chain.path
     robot = _robot(chain)
     warnings: list[str] = []
@@ -282,10 +284,22 @@ def load_collision_model(
     model = CollisionModel(
         chain, cell, shapes, warnings=warnings, _tree=tree, _root_T_base=root_T_base
     )
+    if cell.floor is not None:
+        model.on_floor = _on_floor(model, cell.floor + cell.clearance + TOUCH)
     manager = trimesh.collision.CollisionManager()
     model._objects = [manager.add_object(f"shape {k}", s.mesh) for k, s in enumerate(shapes)]
     model._manager = manager
-    model.allowed = _allowed_pairs(model, robot, samples)
+    model.allowed = allowed_pairs(model, robot, samples)
+    model._boxes = [manager.add_object(f"keep-out box {k + 1}", b) for k, b in enumerate(boxes)]
+    return model
+
+
+def _keep_out_boxes(cell: Cell) -> list:
+    """The trimesh boxes of the cell's keep-out boxes (base coordinates, m); UrdfError for a
+    flat one."""
+    import trimesh
+
+    meshes = []
     for k, box in enumerate(cell.keep_out):
         lo, hi = np.minimum(box[:3], box[3:]), np.maximum(box[:3], box[3:])
         if np.any(hi - lo <= 0.0):
@@ -295,31 +309,31 @@ def load_collision_model(
             )
         mesh = trimesh.creation.box(extents=hi - lo)
         mesh.apply_translation((lo + hi) / 2.0)
-        model._boxes.append(manager.add_object(f"keep-out box {k + 1}", mesh))
-    if cell.floor is not None:
-        level = cell.floor + cell.clearance + TOUCH
-        poses = model.link_poses(model.default[None])
-        model.on_floor = frozenset(
-            s.link
-            for s in shapes
-            if np.min(poses[s.link][0, 2, :3] @ s.hull.T + poses[s.link][0, 2, 3]) < level
+        meshes.append(mesh)
+    return meshes
+
+
+def _on_floor(model: CollisionModel, level: float) -> frozenset[str]:
+    """The links that reach below z = ``level`` (base coordinates, m) at the default pose
+    (a pedestal standing on the floor); UrdfError when every link does."""
+    poses = model.link_poses(model.default[None])
+    low = frozenset(
+        s.link
+        for s in model.shapes
+        if np.min(poses[s.link][0, 2, :3] @ s.hull.T + poses[s.link][0, 2, 3]) < level
+    )
+    if low == {s.link for s in model.shapes}:
+        raise UrdfError(
+            f"every link reaches below the floor z = {model.cell.floor:g} m at the default pose: "
+            "give --floor in metres, in base coordinates"
         )
-        if model.on_floor == {s.link for s in shapes}:
-            raise UrdfError(
-                f"every link reaches below the floor z = {cell.floor:g} m at the default pose: "
-                "give --floor in metres, in base coordinates"
-            )
-    return model
+    return low
 
 
 def _default_value(lower: float | None, upper: float | None) -> float:
     """0, or the limit nearest to it."""
     value = 0.0 if lower is None else max(0.0, lower)
     return value if upper is None else min(value, upper)
-
-
-def _sorted_pair(a: str, b: str) -> tuple[str, str]:
-    return (a, b) if a <= b else (b, a)
 
 
 def _robot(chain: Chain | JointSet):
@@ -413,75 +427,3 @@ def _joint_steps(joint, values: np.ndarray | None, count: int) -> np.ndarray:
         values = np.full(count, _default_value(lower, upper))
     axis = np.array([1.0, 0.0, 0.0]) if joint.axis is None else np.asarray(joint.axis, float)
     return origin @ axis_motions(axis / np.linalg.norm(axis), joint.type == "prismatic", values)
-
-
-def _adjacent(robot, with_geometry: set[str]) -> set[tuple[str, str]]:
-    """Link pairs joined by a joint, looking through links without collision geometry."""
-    neighbours: dict[str, set[str]] = {}
-    for joint in robot.joints:
-        neighbours.setdefault(joint.parent, set()).add(joint.child)
-        neighbours.setdefault(joint.child, set()).add(joint.parent)
-    out = set()
-    for start in with_geometry:
-        seen, stack = {start}, [start]
-        while stack:
-            for other in neighbours.get(stack.pop(), ()):
-                if other in seen:
-                    continue
-                seen.add(other)
-                if other in with_geometry:
-                    out.add(_sorted_pair(start, other))
-                else:
-                    stack.append(other)
-    return out
-
-
-def _pair_touches(
-    model: CollisionModel, pair: tuple[str, str], poses: dict[str, np.ndarray], row: int
-) -> bool:
-    """Whether a shape of link pair[0] touches one of link pair[1] in configuration ``row``
-    of base_T_link ``poses`` (FCL's narrow phase, as the collision manager runs it)."""
-    import fcl
-
-    objects = {}
-    for k, shape in enumerate(model.shapes):
-        if shape.link in pair:
-            pose = poses[shape.link][row]
-            model._objects[k].setTransform(fcl.Transform(pose[:3, :3], pose[:3, 3]))
-            objects.setdefault(shape.link, []).append(model._objects[k])
-    return any(
-        fcl.collide(a, b, fcl.CollisionRequest(), fcl.CollisionResult()) > 0
-        for a in objects.get(pair[0], ())
-        for b in objects.get(pair[1], ())
-    )
-
-
-def _allowed_pairs(model: CollisionModel, robot, samples: int) -> dict[tuple[str, str], str]:
-    """MoveIt's default allowed pairs: adjacent, in contact at the default pose, in contact
-    in every one of ``samples`` seeded random configurations within the limits (the
-    sampling stops at the first configuration that leaves no pair in contact in all)."""
-    from urdfcal.simulate.truth import random_configs
-
-    allowed = {pair: "adjacent" for pair in _adjacent(robot, {s.link for s in model.shapes})}
-
-    def touching(pose: np.ndarray) -> set[tuple[str, str]]:
-        """The link pairs in contact in configuration ``pose`` (n,)."""
-        poses = model.link_poses(pose)
-        for k, shape in enumerate(model.shapes):
-            model._manager.set_transform(f"shape {k}", poses[shape.link][0])
-        _, names = model._manager.in_collision_internal(return_names=True)
-        links = {_sorted_pair(model._object_link(a), model._object_link(b)) for a, b in names}
-        return {pair for pair in links if pair[0] != pair[1]}
-
-    for pair in touching(model.default):
-        allowed.setdefault(pair, "default")
-    q = random_configs(model.chain, samples, np.random.default_rng(0), margin=0.0)
-    always = touching(q[0]) if len(q) else set()
-    poses = model.link_poses(q[1:])
-    for row in range(len(q) - 1):  # only the pairs still touching in every configuration
-        always = {pair for pair in always if _pair_touches(model, pair, poses, row)}
-        if not always:
-            break
-    for pair in sorted(always):
-        allowed.setdefault(pair, "always")
-    return allowed
