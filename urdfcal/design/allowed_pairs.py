@@ -40,24 +40,31 @@ def _adjacent(robot, with_geometry: set[str]) -> set[tuple[str, str]]:
     return out
 
 
-def _pair_touches(
-    model: CollisionModel, pair: tuple[str, str], poses: dict[str, np.ndarray], row: int
-) -> bool:
-    """Whether a shape of link pair[0] touches one of link pair[1] in configuration ``row``
-    of base_T_link ``poses`` (FCL's narrow phase, as the collision manager runs it)."""
+def _still_touching(
+    model: CollisionModel, pairs: set[tuple[str, str]], poses: dict[str, np.ndarray], row: int
+) -> set[tuple[str, str]]:
+    """The link pairs of ``pairs`` with a shape of one touching a shape of the other in
+    configuration ``row`` of base_T_link ``poses`` (FCL's narrow phase, as the collision
+    manager runs it)."""
     import fcl
 
-    objects = {}
+    links = {link for pair in pairs for link in pair}
+    objects: dict[str, list] = {}
     for k, shape in enumerate(model.shapes):
-        if shape.link in pair:
+        if shape.link in links:
             pose = poses[shape.link][row]
             model._objects[k].setTransform(fcl.Transform(pose[:3, :3], pose[:3, 3]))
             objects.setdefault(shape.link, []).append(model._objects[k])
-    return any(
-        fcl.collide(a, b, fcl.CollisionRequest(), fcl.CollisionResult()) > 0
-        for a in objects.get(pair[0], ())
-        for b in objects.get(pair[1], ())
-    )
+    request = fcl.CollisionRequest()
+    return {
+        pair
+        for pair in pairs
+        if any(
+            fcl.collide(a, b, request, fcl.CollisionResult()) > 0
+            for a in objects.get(pair[0], ())
+            for b in objects.get(pair[1], ())
+        )
+    }
 
 
 def allowed_pairs(model: CollisionModel, robot, samples: int) -> dict[tuple[str, str], str]:
@@ -80,10 +87,10 @@ def allowed_pairs(model: CollisionModel, robot, samples: int) -> dict[tuple[str,
     for pair in touching(model.default):
         allowed.setdefault(pair, "default")
     q = random_configs(model.chain, samples, np.random.default_rng(0), margin=0.0)
-    always = touching(q[0]) if len(q) else set()
+    always = (touching(q[0]) if len(q) else set()) - allowed.keys()
     poses = model.link_poses(q[1:])
     for row in range(len(q) - 1):  # only the pairs still touching in every configuration
-        always = {pair for pair in always if _pair_touches(model, pair, poses, row)}
+        always = _still_touching(model, always, poses, row)
         if not always:
             break
     for pair in sorted(always):
