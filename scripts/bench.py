@@ -28,6 +28,7 @@ Numbers are for the machine it runs on; the README quotes a 2-core run.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import statistics
 import subprocess
@@ -425,6 +426,37 @@ def thread_cases(puma, rows_sweep: tuple[int, ...]) -> None:
         )
 
 
+def collision_cases(repeats: int = 5) -> list[str]:
+    """The collision model's load (meshes, allowed pairs) and its check per configuration,
+    best of ``repeats``, on the bundled 6-axis arm and on the KUKA iiwa's STL meshes."""
+    from urdfcal.design.collision import load_collision_model
+    from urdfcal.simulate.truth import random_configs
+
+    lines = []
+    for path, options in (
+        (ROOT / "sample_robots" / "arm6_collision.urdf", {}),
+        (
+            ROOT / "tests" / "fixtures" / "kuka_iiwa_model.urdf",
+            {"base": "lbr_iiwa_link_0", "tip": "lbr_iiwa_link_7"},
+        ),
+    ):
+        chain = load_chain(path, **options)
+        load = check = math.inf
+        q = random_configs(chain, 200, np.random.default_rng(0))
+        for _ in range(repeats):
+            start = time.perf_counter()
+            model = load_collision_model(chain)
+            load = min(load, time.perf_counter() - start)
+            start = time.perf_counter()
+            model.free(q)
+            check = min(check, (time.perf_counter() - start) / len(q))
+        lines.append(
+            f"{path.name}: collision model loaded in {load:.3f} s, "
+            f"{check * 1000:.2f} ms per configuration checked"
+        )
+    return lines
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
@@ -439,7 +471,14 @@ def main() -> None:
     parser.add_argument(
         "--large", action="store_true", help="only `fit` and `check` of 10^6 simulated poses"
     )
+    parser.add_argument(
+        "--collision", action="store_true", help="only the collision model's load and check"
+    )
     args = parser.parse_args()
+    if args.collision:
+        for line in collision_cases():
+            print(line, flush=True)
+        return
     if args.large:
         with tempfile.TemporaryDirectory() as folder:  # a 261 MB CSV
             for line in large_data(Path(folder)):
