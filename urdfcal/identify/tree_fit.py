@@ -299,7 +299,8 @@ class _Problem:
 
 def _fit(tree, problem: _Problem, data, sigma, estimate, names, base, allow) -> TreeFit:
     """:func:`fit_tree` from the registered start: fit, re-estimate the stds, repeat (with
-    ``allow``, within the combinations the start determines)."""
+    ``allow``, within the combinations the start determines) until they settle, or after
+    a fit that did not (it is refused as not converged)."""
     layout, observations = problem.layout, problem.observations
     theta = np.zeros(layout.size)
     unidentifiable, basis = [], None
@@ -323,6 +324,8 @@ def _fit(tree, problem: _Problem, data, sigma, estimate, names, base, allow) -> 
         sigma = sigma * factors
         if np.max(np.abs(factors - 1.0)) < SIGMA_TOLERANCE:
             converged = True
+            break
+        if stalled:  # a fit that did not settle is refused: more rounds cannot change that
             break
     fit = _result(tree, problem, theta, sigma, base, any(estimate), rounds, converged)
     return replace(
