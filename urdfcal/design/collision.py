@@ -15,11 +15,11 @@ meshes as triangle BVHs, as MoveIt does).
 Allowed pairs are decided as MoveIt's setup assistant decides them, by sampling
 (:mod:`urdfcal.design.allowed_pairs`): links joined by a joint (through links without
 geometry), pairs in contact at the default pose, and pairs in contact in every one of
-SAMPLES random configurations. Pairs that never collide are checked like any other. The cell: ``clearance`` (m) is the smallest distance
-allowed between any other pair (and to keep-out boxes and the floor); ``floor`` a ground
-plane z = floor in base coordinates that every link except those touching it at the
-default pose stays above; ``keep_out`` axis-aligned boxes in base coordinates that no link
-may touch.
+SAMPLES random configurations. Pairs that never collide are checked like any other. The
+cell: ``clearance`` (m) is the smallest distance allowed between any other pair (and to
+keep-out boxes and the floor); ``floor`` a ground plane z = floor in base coordinates
+that every link except those touching it at the default pose stays above; ``keep_out``
+axis-aligned boxes in base coordinates that no link may touch.
 
 trimesh and python-fcl are imported only when a model is built.
 """
