@@ -35,7 +35,6 @@ UNSUPPORTED = (
     ("compliance", "auto"),
     ("probe", None),
     ("known_length", None),
-    ("overlay_format", "urdfcal"),
     ("group_tol", 1e-5),
 )
 
@@ -76,6 +75,7 @@ def fit_tree_options(
         loss=options.loss,
         drop_outliers=options.drop_outliers,
         measured_frame=options.measured_frame,
+        overlay_format=options.overlay_format,
     )
 
 

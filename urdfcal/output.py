@@ -68,6 +68,21 @@ def check_output_path(
     return target
 
 
+def per_tip_paths(path: StrPath, tips: Sequence[str]) -> dict[str, str]:
+    """``{tip: path}`` of one file per tip: ``path`` with ``.<tip>`` before its extension
+    (``cell.yaml`` -> ``cell.left_tool0.yaml``), in the same folder. Raises
+    :class:`OutputError` for a tip name that cannot be part of a file name."""
+    given = os.fspath(path)
+    folder, name = os.path.split(given)
+    stem, suffix = os.path.splitext(name)
+    paths = {}
+    for tip in tips:
+        if not tip or tip in (".", "..") or any(c in tip for c in "/\\\0"):
+            raise OutputError(f"tip '{tip}' cannot be part of a file name next to {given}")
+        paths[tip] = os.path.join(folder, f"{stem}.{tip}{suffix}")
+    return paths
+
+
 def atomic_write_bytes(
     path: StrPath, data: bytes, *, inputs: Sequence[StrPath] = (), force: bool = False
 ) -> Path:

@@ -32,7 +32,6 @@ _FIT_UNSUPPORTED = (
     ("compensation", None),
     ("pose_of", "tip-in-world"),
     ("group_column", None),
-    ("overlay_format", "urdfcal"),
 )
 #: simulate options (dest, default) of other kinds, which a tree does not take.
 _SIMULATE_UNSUPPORTED = (
@@ -99,9 +98,12 @@ def run_fit(args: argparse.Namespace) -> int:
     known = _known_base(args.world_T_base)
     output = args.output if args.output is not None else api.default_output(args.urdf)
     inputs = [args.urdf, args.data] + ([args.world_T_base] if known is not None else [])
-    from urdfcal.output import check_output_path
+    from urdfcal.output import check_output_path, per_tip_paths
 
-    for target in (output, args.report, args.overlay, args.plot):
+    overlays = [args.overlay] if args.overlay is not None else []
+    if overlays and args.overlay_format == "ur":  # one UR kinematics file per tip's arm
+        overlays = list(per_tip_paths(args.overlay, tree.tips).values())
+    for target in (output, args.report, *overlays, args.plot):
         if target is not None:
             check_output_path(target, inputs=inputs, force=args.force)
     measured = read_tree_measurements(

@@ -24,7 +24,13 @@ from urdfcal.identify.prior import Prior
 from urdfcal.identify.tree_export import TreeExport, export_tree
 from urdfcal.identify.tree_fit import TreeFit, start_models
 from urdfcal.identify.tree_stages import TreeSettings, TreeStages, run_tree_stages
-from urdfcal.output import StrPath, atomic_write_bytes, atomic_write_text, check_output_path
+from urdfcal.output import (
+    StrPath,
+    atomic_write_bytes,
+    atomic_write_text,
+    check_output_path,
+    per_tip_paths,
+)
 from urdfcal.report.observer_tree_report import (
     observer_frame,
     observer_tree_entry,
@@ -34,6 +40,7 @@ from urdfcal.report.tree_report import tree_overlay, tree_report
 from urdfcal.robot.document import read_document
 from urdfcal.robot.observer_tree import ObserverTree, load_observer_tree
 from urdfcal.robot.tree import Tree, load_tree
+from urdfcal.robot.ur_tree_overlay import check_ur_tree, ur_tree_overlays
 
 __all__ = ["TreeCalibrated", "fit_tree", "load_tree_robot"]
 
@@ -86,7 +93,8 @@ def load_tree_robot(
 @dataclass(frozen=True)
 class TreeCalibrated:
     """The result of :func:`fit_tree`: the fit, the calibrated URDF (``export.text``,
-    checked by FK on every chain), the report (a JSON-ready dict) and the overlay."""
+    checked by FK on every chain), the report (a JSON-ready dict) and the overlay; fitted
+    with ``overlay_format="ur"``, also UR's calibration YAML of each tip's arm."""
 
     tree: Tree
     source: str
@@ -97,6 +105,9 @@ class TreeCalibrated:
     #: per tip, its rows fitted ("train") and held out ("test"); the start's options
     rows: tuple[dict, ...] = field(default=(), repr=False)
     settings: TreeSettings = field(default_factory=TreeSettings, repr=False)
+    overlay_format: str = "urdfcal"
+    #: {tip: UR calibration YAML text} (``overlay_format="ur"``)
+    ur_texts: dict[str, str] = field(default_factory=dict, repr=False)
 
     def plot(self, path: StrPath, *, inputs: Iterable[StrPath] = (), force: bool = False) -> Path:
         """Write the figure of every tip's errors before (the registered nominal tree, the
@@ -128,6 +139,21 @@ class TreeCalibrated:
         """The ``urdfcal`` overlay YAML of every joint the fit changed, on every chain."""
         return tree_overlay(self.tree, self.export, self.source)
 
+    def ur_overlays(self) -> dict[str, str]:
+        """``{tip: YAML text}``: Universal Robots' calibration file of each tip's arm
+        (:mod:`urdfcal.robot.ur_tree_overlay`), for a fit run with ``overlay_format="ur"``
+        (which keeps the tool joints nominal where it can); else :class:`UrdfError`."""
+        if self.overlay_format != "ur":
+            raise UrdfError("the ur overlays need the fit run with overlay_format='ur'")
+        return dict(self.ur_texts)
+
+    def overlay_paths(self, overlay: StrPath) -> dict[str, str]:
+        """``{what: path}`` the overlay ``overlay`` is written to: itself (``"overlay"``), or
+        with ``overlay_format="ur"`` one file per tip, ``cell.yaml`` -> ``cell.<tip>.yaml``."""
+        if self.overlay_format != "ur":
+            return {"overlay": os.fspath(overlay)}
+        return per_tip_paths(overlay, self.tree.tips)
+
     def write(
         self,
         output: StrPath,
@@ -138,13 +164,15 @@ class TreeCalibrated:
         force: bool = False,
         inputs: Iterable[StrPath] = (),
     ) -> list[str]:
-        """Write the calibrated URDF (and the JSON report, the overlay YAML, the figure)
+        """Write the calibrated URDF (and the JSON report, the overlay YAML, with
+        ``overlay_format="ur"`` one per tip (:meth:`overlay_paths`), the figure)
         atomically, after every output path is checked (the figure first: a figure that
         cannot be drawn leaves nothing written); returns the paths written."""
         from urdfcal.output import strict_json
 
         sources = [self.source, *inputs]
-        targets = [p for p in (output, report, overlay, plot) if p is not None]
+        overlays = self.overlay_paths(overlay) if overlay is not None else {}
+        targets = [p for p in (output, report, *overlays.values(), plot) if p is not None]
         for target in targets:
             check_output_path(target, inputs=sources, force=force)
         if len({os.path.realpath(os.fspath(t)) for t in targets}) < len(targets):
@@ -153,7 +181,9 @@ class TreeCalibrated:
         if report is not None:
             document = dict(self.report, inputs={**self.report["inputs"], "output": str(output)})
             texts[report] = strict_json(document) + "\n"
-        if overlay is not None:
+        if overlay is not None and self.overlay_format == "ur":
+            texts.update({overlays[tip]: text for tip, text in self.ur_texts.items()})
+        elif overlay is not None:
             texts[overlay] = self.overlay()
         if plot is not None:
             self.plot(plot, inputs=inputs, force=force)
@@ -183,6 +213,7 @@ def fit_tree(
     loss: str = "linear",
     drop_outliers: bool = False,
     measured_frame: str = "tip",
+    overlay_format: str = "urdfcal",
 ) -> TreeCalibrated:
     """Fit every tip's train rows in one least squares, write the corrected URDF bytes
     (checked by FK on every chain at all rows) and the report; nothing is written to disk.
@@ -201,7 +232,9 @@ def fit_tree(
     ``outlier_threshold``, ``drop_outliers`` (the report's ``tips.<tip>.dropped_rows``) as
     for one chain; ``measured_frame="estimate"``: each tip's measured frame is fitted on its
     tip link (full poses; the report's ``tip_T_measured``; tool joints keep their XML), on an
-    observer tree too. An observer tree (:func:`load_tree_robot` with ``observer``) is
+    observer tree too; ``overlay_format="ur"``: each tip's arm also in UR's layout
+    (:meth:`TreeCalibrated.ur_overlays`; OverlayError before the fit for a tip that is not a
+    UR arm). An observer tree (:func:`load_tree_robot` with ``observer``) is
     fitted in the observer link's frame (no ``world_T_base``) and its report gains an
     ``observer`` entry; there ``sigma_mm`` may be three stds (mm), of x, y and z of the
     observer frame (a camera sees depth worse), each its own noise group (the report's
@@ -209,6 +242,10 @@ def fit_tree(
     """
     if measured_frame not in ("tip", "estimate"):
         raise UrdfError(f"--measured-frame {measured_frame} is not 'tip' or 'estimate'")
+    if overlay_format not in ("urdfcal", "ur"):
+        raise UrdfError(f"--overlay-format {overlay_format} is not 'urdfcal' or 'ur'")
+    if overlay_format == "ur":
+        check_ur_tree(tree)
     world_T_base = observer_frame(tree, world_T_base)
     sigma_mm = checked_sigma_mm(sigma_mm, isinstance(tree, ObserverTree))
     if holdout:
@@ -235,7 +272,7 @@ def fit_tree(
         estimate=measured_frame == "estimate",
     )
     stages = run_tree_stages(tree, train, settings)
-    return _calibrated(tree, measured, stages, settings, source, holdout, warnings)
+    return _calibrated(tree, measured, stages, settings, source, holdout, warnings, overlay_format)
 
 
 def _calibrated(
@@ -246,8 +283,10 @@ def _calibrated(
     source: str,
     holdout: float | None,
     warnings: list[str],
+    overlay_format: str = "urdfcal",
 ) -> TreeCalibrated:
-    """The URDF bytes and the report of the fit ``stages`` found (see :func:`fit_tree`)."""
+    """The URDF bytes, the report and the UR overlays of the fit ``stages`` found (see
+    :func:`fit_tree`)."""
     fit, pose = stages.fit, measured.data.poses is not None
     every = [measured.of_tip(tree, k, None) for k in range(len(tree.tips))]
     export = export_tree(
@@ -257,11 +296,16 @@ def _calibrated(
         pose=pose,
         world_T_base=settings.world_T_base,
         estimate=settings.estimate,
+        hold_tool=overlay_format == "ur",  # the UR layout has no tool entries
     )
     test = [measured.of_tip(tree, k, "test") for k in range(len(tree.tips))]
     source = source or str(tree.document.path)
     report = tree_report(tree, fit, export, stages.kept, test, source)
     report["inputs"]["data"] = measured.data.path
+    ur_texts: dict[str, str] = {}
+    if overlay_format == "ur":
+        ur_texts, found = _ur_texts(tree, export, source, measured)
+        warnings = [*warnings, *found]
     report["data"] = {"warnings": list(warnings)}
     if holdout:
         data = measured.data
@@ -275,7 +319,24 @@ def _calibrated(
     rows = tuple(
         {"train": kept, "test": held} for kept, held in zip(stages.kept, test, strict=True)
     )
-    return TreeCalibrated(tree, source, fit, export, report, tuple(warnings), rows, settings)
+    return TreeCalibrated(
+        tree, source, fit, export, report, tuple(warnings), rows, settings, overlay_format, ur_texts
+    )
+
+
+def _ur_texts(
+    tree: Tree, export: TreeExport, source: str, measured: TreeData
+) -> tuple[dict[str, str], list[str]]:
+    """Each tip's UR calibration YAML of the written URDF, and the layout's warnings."""
+    from urdfcal import __version__
+
+    comments = [
+        f"Universal Robots calibration written by urdfcal {__version__} from {source} and "
+        f"{measured.data.path}",
+        "hash: of these values, not the robot controller's own calibration checksum",
+    ]
+    pose = measured.data.poses is not None
+    return ur_tree_overlays(tree, tree.document.data, export.text, pose=pose, comments=comments)
 
 
 def _judged(tree: Tree, stages: TreeStages, report: dict) -> list[str]:

@@ -48,11 +48,14 @@ def tree_origins(
     pose: bool,
     world_T_base: np.ndarray | None,
     tools: dict[str, np.ndarray] | None = None,
+    hold_tool: bool = False,
 ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], np.ndarray]:
     """New origins and axes of every calibrated joint of the tree, and world_T_base: the
     given one (joint 1's origin then is calibrated), else the one the trunk (or the first
     chain) absorbs. ``tools`` (given: the models' tips are estimated measured frames)
-    receives each tip's tip_T_measured; the tool joints then keep their origins."""
+    receives each tip's tip_T_measured; the tool joints then keep their origins.
+    ``hold_tool``: each branch's tool joints kept nominal where the fit allows (the UR
+    layout, :func:`~urdfcal.model.cpc.urdf_from_cpc`)."""
     origins: dict[str, np.ndarray] = {}
     axes: dict[str, np.ndarray] = {}
     estimate = tools is not None
@@ -68,7 +71,12 @@ def tree_origins(
         if m:
             model = _branch_model(model, m, nominal_last)
         written = urdf_from_cpc(
-            model, chain, hold_last_link=not pose, world_T_base=branch_base, measured_frame=estimate
+            model,
+            chain,
+            hold_last_link=not pose,
+            world_T_base=branch_base,
+            measured_frame=estimate,
+            hold_tool=hold_tool,
         )
         _collect(written, origins, axes)
         if tools is not None:
@@ -113,17 +121,19 @@ def export_tree(
     pose: bool,
     world_T_base: np.ndarray | None = None,
     estimate: bool = False,
+    hold_tool: bool = False,
 ) -> TreeExport:
     """The input URDF with every calibrated joint of the tree rewritten (every other byte
     kept), checked by FK on every chain at its rows ``q[k]`` (N_k, n_k) (through each tip's
-    tip_T_measured when ``estimate``: the models' tips are estimated measured frames)."""
+    tip_T_measured when ``estimate``: the models' tips are estimated measured frames;
+    ``hold_tool``: the UR layout's gauge, :func:`tree_origins`)."""
     tools: dict[str, np.ndarray] | None = {} if estimate else None
     if isinstance(tree, ObserverTree):  # the measurement frame is the observer link's
         base = np.eye(4)
         origins, axes = path_tree_origins(tree, models, pose=pose, tools=tools)
     else:
         origins, axes, base = tree_origins(
-            tree, models, pose=pose, world_T_base=world_T_base, tools=tools
+            tree, models, pose=pose, world_T_base=world_T_base, tools=tools, hold_tool=hold_tool
         )
     text = edit_urdf(tree.document.data, origins=origins, axes=axes)
     document = parse_document(text, tree.document.path)

@@ -113,14 +113,10 @@ def urdfcal_overlay(
     }
 
 
-def ur_overlay(
-    source: bytes, calibrated: bytes, chain: Chain, pose: bool = True
-) -> tuple[dict, list[str]]:
-    """Universal Robots' calibration layout of the calibrated URDF text, and warnings for
-    the changed chain joints the layout has no entry for (the tool joints), with how far
-    that puts the tip from the calibrated URDF's (mm, deg) and, for ``pose`` data, the
-    ``--fix`` names that fit only what the layout holds. Raises :class:`OverlayError`
-    unless the chain is a UR arm as ur_description describes it."""
+def check_ur_chain(chain: Chain) -> None:
+    """Raise :class:`OverlayError` unless ``chain`` is a UR arm as ur_description describes
+    it: the six UR joints in order (one prefix), each turning about its own z axis, no
+    fixed joint between them."""
     names = chain.names
     suffixes = [joint for _, joint in UR_ENTRIES]
     prefix = names[0].removesuffix(suffixes[0]) if names else ""
@@ -143,6 +139,18 @@ def ur_overlay(
                 f"'{joint.name}' are not part of ur_description's chain; use --overlay-format "
                 "urdfcal"
             )
+
+
+def ur_overlay(
+    source: bytes, calibrated: bytes, chain: Chain, pose: bool = True
+) -> tuple[dict, list[str]]:
+    """Universal Robots' calibration layout of the calibrated URDF text, and warnings for
+    the changed chain joints the layout has no entry for (the tool joints), with how far
+    that puts the tip from the calibrated URDF's (mm, deg) and, for ``pose`` data, the
+    ``--fix`` names that fit only what the layout holds. Raises :class:`OverlayError`
+    unless the chain is a UR arm as ur_description describes it."""
+    check_ur_chain(chain)
+    names = chain.names
     changed = changed_joints(source, calibrated, chain)
     if any("axis" in entry for entry in changed.values()):
         raise OverlayError(
