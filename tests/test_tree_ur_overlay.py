@@ -125,6 +125,11 @@ def test_each_arm_gets_its_own_ur_file_of_the_written_origins(cell):
         assert joint_attributes(out.read_bytes(), kept) == joint_attributes(
             nominal.read_bytes(), kept
         )
+    # the measurement frame took the first arm's place: its shoulder stays nominal
+    left, right = (
+        joint_attributes(f.read_bytes(), ["left_shoulder_pan_joint"]) for f in (out, nominal)
+    )
+    assert left == right
     # ur_description's way: the cell with each arm's file is the calibrated cell
     files = {f"{p}kin": str((tmp / f"cell.{p}tool0.yaml").resolve()) for p in PREFIXES}
     deployed_source = tmp / "deployed" / "cell.urdf.xacro"
@@ -192,3 +197,21 @@ def test_a_tip_that_is_not_a_ur_arm_is_one_line_and_nothing_is_written(
     err = capsys.readouterr().err
     assert message in err and err.count("\n") == 1, err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["data.csv"]
+
+
+def test_a_tool_off_the_layout_is_a_warning_per_tip(cell, tmp_path, capsys):
+    # simulate's own truth also moves each flange-tool0: the layout has no entry for it
+    data, report = tmp_path / "data.csv", tmp_path / "report.json"
+    tips = [a for tip in TIPS for a in ("--tip", tip)]
+    nominal = str(cell["nominal"])
+    flags = ["--noise-mm", "0", "--noise-deg", "0", "--random", "30"]
+    assert main(["simulate", nominal, "-o", str(data), *tips, *flags]) == 0
+    args = ["-o", str(tmp_path / "cal.urdf"), "--report", str(report), *tips]
+    args += ["--overlay", str(tmp_path / "cell.yaml"), "--overlay-format", "ur"]
+    assert main(["fit", nominal, str(data), *args]) == 0
+    err = capsys.readouterr().err
+    warnings = yaml.safe_load(report.read_text())["data"]["warnings"]
+    for prefix in PREFIXES:
+        (found,) = [w for w in warnings if "UR calibration layout" in w and prefix in w]
+        assert found.startswith(f"tip '{prefix}tool0': ") and f"'{prefix}flange-tool0'" in found
+        assert f"--fix {prefix}wrist_3_joint.rot_x" in found and found in err
