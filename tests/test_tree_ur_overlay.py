@@ -181,6 +181,11 @@ def test_existing_files_are_kept_without_force(cell, capsys):
             "hangs below the moving joint(s) torso_lift, torso_yaw",
         ),
         (None, ["left_tool0", "right_wrist_2_link"], "tip 'right_wrist_2_link': --overlay-format"),
+        (
+            FIXTURES / "dual_arm_head.urdf",
+            ["left_target", "right_target"],
+            "are seen from observer link 'head_camera_optical_frame'",
+        ),
     ],
 )
 def test_a_tip_that_is_not_a_ur_arm_is_one_line_and_nothing_is_written(
@@ -189,6 +194,8 @@ def test_a_tip_that_is_not_a_ur_arm_is_one_line_and_nothing_is_written(
     urdf = urdf or cell["nominal"]
     data = tmp_path / "data.csv"
     flags = [a for tip in tips for a in ("--tip", tip)]
+    if urdf.name == "dual_arm_head.urdf":
+        flags += ["--observer", "head_camera_optical_frame"]
     assert main(["simulate", str(urdf), "-o", str(data), *flags, "--random", "20"]) == 0
     capsys.readouterr()
     out = tmp_path / "cal.urdf"
