@@ -28,7 +28,6 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -41,7 +40,7 @@ from urdfcal.design.collision import Cell  # noqa: E402
 from urdfcal.design.free_poses import free_configs  # noqa: E402
 from urdfcal.design.tree_collision import load_tree_collision_model, tree_sampler  # noqa: E402
 from urdfcal.design.view import FieldOfView  # noqa: E402
-from urdfcal.model.spatial import transforms_from  # noqa: E402
+from urdfcal.simulate.camera import add_camera_noise  # noqa: E402
 from urdfcal.simulate.tree_truth import perturb_tree  # noqa: E402
 
 URDF = ROOT / "tests" / "fixtures" / "dual_arm_head.urdf"
@@ -61,11 +60,7 @@ def achieved(tree, plan, seed: int, tests: list[np.ndarray], axes=None) -> list[
     for k in range(len(TIPS)):
         rows = plan.tip == k
         poses[rows] = truth.world_T_tip(k, plan.q[rows][:, tree.columns(k)])
-    turn = Rotation.from_rotvec(rng.normal(0.0, np.deg2rad(SIGMA_DEG), (len(poses), 3)))
-    noisy = transforms_from(
-        (turn * Rotation.from_matrix(poses[:, :3, :3])).as_matrix(),
-        poses[:, :3, 3] + rng.normal(size=(len(poses), 3)) * np.array(axes or SIGMA_MM) / 1000.0,
-    )
+    noisy = add_camera_noise(poses, rng, axes or (SIGMA_MM,) * 3, SIGMA_DEG)
     data = Measurements.of_rows(tree.joints, plan.q, poses=noisy, path="<plan>")
     given = {} if axes is None else {"sigma_mm": axes, "sigma_deg": SIGMA_DEG}
     models = fit_tree(tree, TreeData(data, plan.tip), **given).fit.models

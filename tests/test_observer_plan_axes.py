@@ -10,7 +10,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from conftest import assert_refused
-from scipy.spatial.transform import Rotation
 
 import urdfcal
 from tests.test_observer import CAMERA, TARGET, URDF
@@ -18,10 +17,11 @@ from urdfcal.cli import main
 from urdfcal.data.measurements import Measurements
 from urdfcal.design.prediction import predict_accuracy
 from urdfcal.model.cpc import CpcModel
-from urdfcal.model.spatial import invert_transforms, transforms_from
+from urdfcal.model.spatial import invert_transforms
 from urdfcal.observing import load_observer_robot
 from urdfcal.planning import THREE_SIGMAS, PlanOptions, plan_poses
 from urdfcal.robot.document import parse_document
+from urdfcal.simulate.camera import add_camera_noise
 from urdfcal.simulate.path_truth import perturb_path
 from urdfcal.simulate.truth import random_configs
 
@@ -49,11 +49,7 @@ def _achieved(robot, camera, q: np.ndarray, seed: int, q_test: np.ndarray) -> fl
     rng = np.random.default_rng(100 + seed)
     truth = perturb_path(robot.chain, rng)
     poses = truth.chain.fk(q)  # camera_T_target
-    turn = Rotation.from_rotvec(rng.normal(0.0, np.deg2rad(SIGMA_DEG), (len(q), 3)))
-    noisy = transforms_from(
-        (turn * Rotation.from_matrix(poses[:, :3, :3])).as_matrix(),
-        poses[:, :3, 3] + rng.normal(size=(len(q), 3)) * np.array(DEPTH) / 1000.0,
-    )
+    noisy = add_camera_noise(poses, rng, DEPTH, SIGMA_DEG)
     columns = [robot.joint_names.index(name) for name in camera.joint_names]
     data = Measurements.of_rows(  # world-in-tip rows hold world_T_measured: target_T_camera
         camera.chain.joints, q[:, columns], poses=invert_transforms(noisy), pose_of="world-in-tip"
@@ -66,10 +62,11 @@ def _achieved(robot, camera, q: np.ndarray, seed: int, q_test: np.ndarray) -> fl
 
 
 def test_rows_planned_and_fitted_per_axis_reach_the_prediction(robot, camera):
-    """30 poses from 200 candidates, 4 seeded truths: the mean error of the fits over
-    random configurations (as the prediction draws them) is within 25 % of the predicted
-    (0.170 against 0.164 mm); the same rows predicted with one std on every axis (the
-    three's RMS) overstate it (0.30 mm)."""
+    """30 poses from 200 candidates, 12 seeded truths (one truth's error is 0.65 to 1.8
+    times the prediction): the mean error of the fits over random configurations (as the
+    prediction draws them) is within 25 % of the predicted (0.169 against 0.164 mm); the
+    same rows predicted with one std on every axis (the three's RMS) overstate it
+    (0.30 mm)."""
     planned = plan_poses(
         robot, PlanOptions(random=30, candidates=200, sigma_mm=DEPTH, sigma_deg=SIGMA_DEG)
     )
@@ -78,7 +75,7 @@ def test_rows_planned_and_fitted_per_axis_reach_the_prediction(robot, camera):
     assert "σ x, y, z = 0.1, 0.1, 0.5 mm, 0.05°" in accuracy.describe()
     q_test = random_configs(robot.chain, 300, np.random.default_rng(5), 0.05)
     achieved = float(
-        np.mean([_achieved(robot, camera, planned.plan.q, s, q_test) for s in range(4)])
+        np.mean([_achieved(robot, camera, planned.plan.q, s, q_test) for s in range(12)])
     )
     assert abs(achieved / accuracy.mean_mm - 1.0) < 0.25, (achieved, accuracy.mean_mm)
     rms = float(np.sqrt(np.mean(np.square(DEPTH))))  # one std on every axis misstates it

@@ -12,7 +12,6 @@ import json
 import numpy as np
 import pytest
 from conftest import assert_refused
-from scipy.spatial.transform import Rotation
 
 import urdfcal
 from tests.test_observer_trees import OBSERVER, TIPS, URDF, _observer_T_tip
@@ -22,7 +21,7 @@ from urdfcal.data.tree_data import TreeData
 from urdfcal.design.aim import observer_sampler
 from urdfcal.design.free_poses import free_configs
 from urdfcal.design.view import FieldOfView
-from urdfcal.model.spatial import transforms_from
+from urdfcal.simulate.camera import add_camera_noise
 from urdfcal.simulate.tree_truth import perturb_tree
 
 DATA = "tests/fixtures/dual_arm_head.csv"  # the ready file (noisy rows of both tips)
@@ -48,11 +47,7 @@ def _achieved(tree, plan, seed: int, tests: list[np.ndarray]) -> list[float]:
     for k in range(len(TIPS)):
         rows = plan.tip == k
         poses[rows] = truth.world_T_tip(k, plan.q[rows][:, tree.columns(k)])
-    turn = Rotation.from_rotvec(rng.normal(0.0, np.deg2rad(SIGMA_DEG), (len(poses), 3)))
-    noisy = transforms_from(
-        (turn * Rotation.from_matrix(poses[:, :3, :3])).as_matrix(),
-        poses[:, :3, 3] + rng.normal(size=(len(poses), 3)) * np.array(DEPTH) / 1000.0,
-    )
+    noisy = add_camera_noise(poses, rng, DEPTH, SIGMA_DEG)
     data = Measurements.of_rows(tree.joints, plan.q, poses=noisy, path="<plan>")
     rows = TreeData(data, plan.tip)
     models = urdfcal.fit_tree(tree, rows, sigma_mm=DEPTH, sigma_deg=SIGMA_DEG, model="full")
@@ -77,8 +72,8 @@ def _ratio(tree, plan, seeds: int, view: FieldOfView | None) -> np.ndarray:
 
 def test_rows_planned_and_fitted_per_axis_reach_the_prediction(tree):
     """30 rows from 200 candidates per tip, 6 seeded truths: the mean error over both
-    tips is within 25 % of the predicted one (ratios 1.07 and 1.19; a plan with one std,
-    the three's RMS, predicts about 1.6 times what its rows reach: ``python
+    tips is within 25 % of the predicted one (ratios 1.13 and 1.04; a plan with one std,
+    the three's RMS, predicts about 1.7 times what its rows reach: ``python
     scripts/observer_tree_plan_accuracy.py --sigma-mm 0.1,0.1,0.5 --plan-one-std``)."""
     plan = urdfcal.plan_tree(
         tree, 30, np.random.default_rng(0), candidates=200, sigma_mm=DEPTH, sigma_deg=SIGMA_DEG
