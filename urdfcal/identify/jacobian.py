@@ -383,17 +383,14 @@ def design_jacobian(
             raise ValueError(f"{name} must be a positive number, not {given!r}")
     blocks = blocks_for(model, pose, "all")
     obs, layout, sigma, shape, extra = _design_rows(
-        model, q, blocks, pose, targets, 1.0 if position.size == 3 else sigma_mm, sigma_deg
+        model, q, blocks, pose, targets, float(position[0]), sigma_deg
     )
+    if position.size == 3:  # a std per axis of the measurement frame: the fit's noise groups
+        obs = replace(obs, axes=True)
+        sigma = np.concatenate([position / 1000.0, sigma[1:]])
     _, J = evaluate(layout, obs, np.zeros(layout.size), sigma)
     # refine's order (group, coordinate, observation) -> configuration, target, coordinate
     J = J.reshape(shape + (layout.size,)).transpose(1, 2, 0, 3).reshape(-1, layout.size)
-    if position.size == 3:  # computed at 1 mm: each coordinate over its own std (mm)
-        r = len(J) // len(q)
-        scale = np.tile(1.0 / position, r // 3)
-        if pose:
-            scale[3:] = 1.0
-        J = J * np.tile(scale, len(q))[:, None]
     names = tuple(name for b in blocks for name in b.names) + tuple(extra)
     return np.ascontiguousarray(J), names
 
