@@ -18,7 +18,13 @@ from urdfcal.identify.registration import base_from_points
 from urdfcal.model.cpc import CpcModel
 from urdfcal.model.spatial import rotvecs_from_rotations, transforms_from
 from urdfcal.robot.chain import load_chain
-from urdfcal.simulate.truth import add_pose_noise, perturb_robot, protocol_configs, random_configs
+from urdfcal.simulate.truth import (
+    add_gaussian_pose_noise,
+    add_pose_noise,
+    perturb_robot,
+    protocol_configs,
+    random_configs,
+)
 
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_robots"
 
@@ -358,17 +364,9 @@ def test_refining_the_closed_form_lowers_the_held_out_error(rrpr):
     assert np.mean(after) < 0.8 * np.mean(before)
 
 
-def gaussian_poses(true, q, rng, sigma_m, sigma_rad):
-    T = true.fk(q)
-    rotations = Rotation.from_rotvec(rng.normal(0.0, sigma_rad, (len(q), 3))).as_matrix()
-    return transforms_from(
-        rotations @ T[:, :3, :3], T[:, :3, 3] + rng.normal(0.0, sigma_m, (len(q), 3))
-    )
-
-
 def test_noise_stds_are_estimated(rrpr):
     true, start, q, _, rng = pose_case(rrpr, rows=400)
-    measured = gaussian_poses(true, q, rng, 0.2e-3, np.deg2rad(0.02))
+    measured = add_gaussian_pose_noise(true.fk(q), rng, sigma_mm=0.2, sigma_deg=0.02)
     result = refine(start, Data(q, poses=measured))
     assert result.converged and result.sigma_estimated
     assert result.sigma_mm == pytest.approx(0.2, rel=0.1)
@@ -400,7 +398,7 @@ def test_covariance_predicts_the_held_out_error(rrpr):
     q_test = random_configs(rrpr, 20, rng)
     squared, predicted = [], []
     for _ in range(40):
-        measured = gaussian_poses(true, q, rng, 0.1e-3, np.deg2rad(0.01))
+        measured = add_gaussian_pose_noise(true.fk(q), rng, sigma_mm=0.1, sigma_deg=0.01)
         result = refine(true, Data(q, poses=measured), sigma_mm=0.1, sigma_deg=0.01)
         error = result.model.fk(q_test)[:, :3, 3] - true.fk(q_test)[:, :3, 3]
         squared.append(np.sum(error**2, axis=1))

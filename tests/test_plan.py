@@ -8,7 +8,6 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 from conftest import SAMPLES
-from scipy.spatial.transform import Rotation
 
 from urdfcal.cli import main
 from urdfcal.data.joint_table import read_configurations
@@ -20,9 +19,14 @@ from urdfcal.identify.closed_form import identify_closed_form
 from urdfcal.identify.jacobian import design_jacobian
 from urdfcal.identify.least_squares import refine
 from urdfcal.model.cpc import CpcModel
-from urdfcal.model.spatial import transforms_from
 from urdfcal.robot.chain import load_chain
-from urdfcal.simulate.truth import joint_ranges, perturb_robot, protocol_configs, random_configs
+from urdfcal.simulate.truth import (
+    add_gaussian_pose_noise,
+    joint_ranges,
+    perturb_robot,
+    protocol_configs,
+    random_configs,
+)
 
 PUMA = SAMPLES / "puma560.urdf"
 STANFORD = SAMPLES / "stanford_arm.urdf"  # a prismatic joint, for the mm columns
@@ -173,9 +177,7 @@ def test_predicted_error_matches_least_squares_on_simulated_robots(puma):
         truth = perturb_robot(puma, rng)
         true_model = CpcModel.from_chain(truth.chain, truth.world_T_base)
         T = true_model.fk(plan.q)
-        turn = Rotation.from_rotvec(rng.normal(0, np.deg2rad(sigma_deg), (len(T), 3)))
-        moved = T[:, :3, 3] + rng.normal(0, sigma_mm / 1000, (len(T), 3))
-        measured = transforms_from(turn.as_matrix() @ T[:, :3, :3], moved)
+        measured = add_gaussian_pose_noise(T, rng, sigma_mm=sigma_mm, sigma_deg=sigma_deg)
         start = CpcModel.from_chain(puma, truth.world_T_base)
         fit = refine(start, _pose_data(plan.q, measured), sigma_mm=sigma_mm, sigma_deg=sigma_deg)
         q_test = random_configs(puma, 1000, rng)

@@ -19,6 +19,7 @@ from scipy.spatial.transform import Rotation
 
 from urdfcal.errors import UrdfcalError
 from urdfcal.model.spatial import transforms_from
+from urdfcal.simulate.truth import add_gaussian_pose_noise
 
 #: Configurations drawn at a time, and at most in all, when looking for views of the marker.
 DRAW_BATCH = 20_000
@@ -110,8 +111,6 @@ def add_camera_noise(
 ) -> np.ndarray:
     """camera_T_marker (N, 4, 4) with Gaussian noise in the camera frame: std
     ``sigma_mm`` (x, y, z) on the marker position and ``sigma_deg`` on each component of a
-    rotation vector applied on the left (a turn of the camera)."""
-    N = len(camera_T_marker)
-    position = camera_T_marker[:, :3, 3] + rng.normal(size=(N, 3)) * np.asarray(sigma_mm) / 1000.0
-    turn = Rotation.from_rotvec(rng.normal(size=(N, 3)) * np.radians(sigma_deg)).as_matrix()
-    return transforms_from(turn @ camera_T_marker[:, :3, :3], position)
+    rotation vector applied on the left (a turn of the camera): :func:`add_gaussian_pose_noise`
+    with the camera as the frame."""
+    return add_gaussian_pose_noise(camera_T_marker, rng, sigma_mm=sigma_mm, sigma_deg=sigma_deg)

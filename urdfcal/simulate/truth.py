@@ -3,7 +3,8 @@
 The true robot differs from the nominal URDF in every joint origin on the chain (offsets,
 axis tilts, encoder zero offsets), and is written as a URDF of its own. Measurements are
 taken in a random measurement frame, with the paper's noise: independent uniform errors
-U[−θ, θ] on the tool's Z-Y-Z Euler angles and U[−τ, τ] on each position coordinate.
+U[−θ, θ] on the tool's Z-Y-Z Euler angles and U[−τ, τ] on each position coordinate, or
+with Gaussian noise in the measurement frame (:func:`add_gaussian_pose_noise`).
 """
 
 from __future__ import annotations
@@ -125,6 +126,23 @@ def add_pose_noise(
     euler += rng.uniform(-1.0, 1.0, euler.shape) * np.deg2rad(noise_deg)
     position = world_T_tip[:, :3, 3] + rng.uniform(-1.0, 1.0, (len(euler), 3)) * noise_mm / 1000.0
     return transforms_from(Rotation.from_euler("ZYZ", euler).as_matrix(), position)
+
+
+def add_gaussian_pose_noise(
+    frame_T_pose: np.ndarray,
+    rng: np.random.Generator,
+    *,
+    sigma_mm: float | tuple[float, float, float],
+    sigma_deg: float,
+) -> np.ndarray:
+    """frame_T_pose (N, 4, 4) with Gaussian noise in the frame it is expressed in (a
+    tracker's, a camera's): std ``sigma_mm`` (mm; one value, or x, y, z of that frame) on
+    each position coordinate, and a turn on the left whose rotation vector has std
+    ``sigma_deg`` (deg) per component. The position draws (N, 3) come first."""
+    N = len(frame_T_pose)
+    position = frame_T_pose[:, :3, 3] + rng.normal(size=(N, 3)) * np.asarray(sigma_mm) / 1000.0
+    turn = Rotation.from_rotvec(rng.normal(size=(N, 3)) * np.radians(sigma_deg)).as_matrix()
+    return transforms_from(turn @ frame_T_pose[:, :3, :3], position)
 
 
 def add_point_noise(points: np.ndarray, rng: np.random.Generator, noise_mm: float) -> np.ndarray:
