@@ -20,17 +20,15 @@ import argparse
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from urdfcal.data.measurements import Measurements
 from urdfcal.design.aim import aimed_configs, observer_sampler
 from urdfcal.design.free_poses import free_configs
 from urdfcal.design.view import FieldOfView
-from urdfcal.model.spatial import transforms_from
 from urdfcal.observing import fit_observer, load_observer_robot
 from urdfcal.planning import PlanOptions, plan_poses
 from urdfcal.simulate.path_truth import perturb_path
-from urdfcal.simulate.truth import random_configs
+from urdfcal.simulate.truth import add_gaussian_pose_noise, random_configs
 
 ROOT = Path(__file__).resolve().parents[1]
 URDF = ROOT / "sample_robots" / "mobile_manipulator.urdf"
@@ -43,11 +41,7 @@ def achieved(robot, q: np.ndarray, seed: int, sampler) -> float:
     rng = np.random.default_rng(1000 + seed)
     truth = perturb_path(robot.chain, rng)
     tip = truth.chain.fk(q)
-    turn = Rotation.from_rotvec(rng.normal(0.0, np.deg2rad(SIGMA_DEG), (len(q), 3)))
-    noisy = transforms_from(
-        (turn * Rotation.from_matrix(tip[:, :3, :3])).as_matrix(),
-        tip[:, :3, 3] + rng.normal(0.0, SIGMA_MM / 1000.0, (len(q), 3)),
-    )
+    noisy = add_gaussian_pose_noise(tip, rng, sigma_mm=SIGMA_MM, sigma_deg=SIGMA_DEG)
     data = Measurements.of_rows(robot.chain.joints, q, poses=noisy, path="<plan>")
     model = fit_observer(robot, data).calibration.model
     q_test = free_configs(robot.chain, 1000, rng, 0.05, sampler)[0]

@@ -17,14 +17,12 @@ import argparse
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from urdfcal.data.measurements import Measurements
 from urdfcal.design.plan import plan_d_optimal, plan_per_joint
 from urdfcal.identify.calibrate import calibrate
-from urdfcal.model.spatial import transforms_from
 from urdfcal.robot.chain import load_chain
-from urdfcal.simulate.truth import perturb_robot, random_configs
+from urdfcal.simulate.truth import add_gaussian_pose_noise, perturb_robot, random_configs
 
 ROOT = Path(__file__).resolve().parents[1]
 SIGMA_MM, SIGMA_DEG = 0.1, 0.05
@@ -34,11 +32,7 @@ def achieved(chain, q: np.ndarray, seed: int, free=None) -> float:
     rng = np.random.default_rng(1000 + seed)
     truth = perturb_robot(chain, rng)
     tip = truth.world_T_base @ truth.chain.fk(q)
-    turn = Rotation.from_rotvec(rng.normal(0.0, np.deg2rad(SIGMA_DEG), (len(q), 3)))
-    noisy = transforms_from(
-        (turn * Rotation.from_matrix(tip[:, :3, :3])).as_matrix(),
-        tip[:, :3, 3] + rng.normal(0.0, SIGMA_MM / 1000.0, (len(q), 3)),
-    )
+    noisy = add_gaussian_pose_noise(tip, rng, sigma_mm=SIGMA_MM, sigma_deg=SIGMA_DEG)
     data = Measurements.of_rows(chain.joints, q, poses=noisy, path="<plan>")
     model = calibrate(chain, data).model
     q_test = random_configs(chain, 1000 if free is None else 3000, rng)
