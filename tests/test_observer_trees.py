@@ -261,3 +261,32 @@ def urdfcal_document(text: bytes):
     from urdfcal.robot.document import parse_document
 
     return parse_document(text, Path(URDF))
+
+
+@pytest.mark.parametrize(
+    ("tips", "message"),
+    [
+        (  # on the way from the camera up to the arms' common ancestor
+            ("left_target", "head_pan_link"),
+            "tip 'head_pan_link' lies on the chain from 'head_camera_optical_frame' to tip "
+            "'left_target'; give tips on separate branches (or fit that chain alone)",
+        ),
+        (  # the ancestor itself
+            ("torso_lift_link", "left_target"),
+            "tip 'torso_lift_link' lies on the chain from 'head_camera_optical_frame' to tip "
+            "'left_target'; give tips on separate branches (or fit that chain alone)",
+        ),
+        (  # off the right arm's path, no joint below the shared ones
+            ("left_mount_link", "right_target"),
+            "tip 'left_mount_link' adds no actuated joint below the joints the chains from "
+            "'head_camera_optical_frame' share (head_tilt_joint, head_pan_joint, torso_yaw); "
+            "give tips on separate branches",
+        ),
+    ],
+)
+def test_tips_that_are_no_branches_are_one_line(tips, message):
+    from urdfcal.robot.observer_tree import load_observer_tree
+
+    with pytest.raises(urdfcal.UrdfError) as err:
+        load_observer_tree(URDF, OBSERVER, tips)
+    assert str(err.value) == f"dual_arm_head.urdf: {message}"

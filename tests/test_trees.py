@@ -240,8 +240,19 @@ def test_rows_of_another_tip_and_bad_trees_are_refused(tmp_path):
     data.write_text(data.read_text().replace(",tip\n", ",tool\n", 1))
     with pytest.raises(MeasurementError, match="no 'tip' column; with several --tip"):
         read_tree_measurements(data, tree)
-    with pytest.raises(UrdfError, match="lies on the chain"):
-        load_tree(str(URDF), None, ("left_tool", "left_link3"))
+    for tips in [("left_tool", "left_link3"), ("left_link3", "left_tool")]:
+        with pytest.raises(UrdfError) as err:
+            load_tree(str(URDF), None, tips)
+        assert str(err.value) == (
+            "dual_arm.urdf: tip 'left_link3' lies on the chain from 'base_link' to tip "
+            "'left_tool'; give tips on separate branches (or fit that chain alone)"
+        )
+    with pytest.raises(UrdfError) as err:  # on the chest, off the right arm's chain
+        load_tree(str(URDF), None, ("left_mount_link", "right_tool"))
+    assert str(err.value) == (
+        "dual_arm.urdf: tip 'left_mount_link' adds no actuated joint below the joints the "
+        "chains from 'base_link' share (torso_lift, torso_yaw); give tips on separate branches"
+    )
     with pytest.raises(UrdfError, match="given twice"):
         load_tree(str(URDF), None, ("left_tool", "left_tool"))
 

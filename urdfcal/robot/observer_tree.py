@@ -18,10 +18,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import NoReturn
 
-from urdfcal.errors import UrdfError
 from urdfcal.robot.document import UrdfDocument, read_document
 from urdfcal.robot.path import PathChain, load_path
-from urdfcal.robot.tree import Tree, distinct_tips, shared_joints
+from urdfcal.robot.tree import Tree, check_branches, distinct_tips
 
 
 @dataclass(frozen=True)
@@ -76,32 +75,7 @@ def load_observer_tree(
     of its own below the joints the paths share."""
     document = source if isinstance(source, UrdfDocument) else read_document(source)
     tips = distinct_tips(document, tips)
-    name = document.path.name
     chains = tuple(load_path(document, observer, tip) for tip in tips)
-    for a in chains:
-        for b in chains:
-            if a is not b and a.tip in _path_links(b):
-                raise UrdfError(
-                    f"{name}: tip '{a.tip}' lies on the path from '{observer}' to tip "
-                    f"'{b.tip}'; give tips on separate branches (or fit that path alone)"
-                )
-    trunk = shared_joints(chains)
-    for chain in chains:
-        if chain.n == trunk:
-            raise UrdfError(
-                f"{name}: tip '{chain.tip}' adds no actuated joint below the joints the "
-                f"paths from '{observer}' share ({', '.join(chain.names)}); give tips on "
-                "separate branches"
-            )
+    trunk = check_branches(document.path.name, chains)
     return ObserverTree(observer, tips, chains, trunk, document)
 
-
-def _path_links(chain: PathChain) -> set[str]:
-    """Every link on ``chain``'s path but its tip (the observer and the ancestor too)."""
-    assert chain.urdf is not None
-    joints = {j.name: j for j in chain.urdf.robot.joints}
-    out = {chain.base, chain.ancestor}
-    for element in (e for group in chain.groups for e in group):
-        joint = joints[element.joint]
-        out |= {joint.parent, joint.child}
-    return out - {chain.tip}

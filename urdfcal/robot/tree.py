@@ -78,23 +78,8 @@ def load_tree(
     another tip, or adds no actuated joint of its own below the joints the tips share."""
     document = source if isinstance(source, UrdfDocument) else read_document(source)
     tips = distinct_tips(document, tips)
-    name = document.path.name
     chains = tuple(load_chain(document, base=base, tip=tip) for tip in tips)
-    for a in chains:
-        for b in chains:
-            links = {j.child for j in b.joints} | set(b.tool_joints)
-            if a is not b and (a.tip in links or a.tip in _fixed_links(b)):
-                raise UrdfError(
-                    f"{name}: tip '{a.tip}' lies on the chain to tip '{b.tip}'; give tips on "
-                    "separate branches (or fit that chain alone)"
-                )
-    trunk = shared_joints(chains)
-    for chain in chains:
-        if chain.n == trunk:
-            raise UrdfError(
-                f"{name}: tip '{chain.tip}' adds no actuated joint below the joints the tips "
-                f"share ({', '.join(chain.names)}); give tips on separate branches"
-            )
+    trunk = check_branches(document.path.name, chains)
     return Tree(chains[0].base, tips, chains, trunk, document)
 
 
@@ -111,11 +96,46 @@ def distinct_tips(document: UrdfDocument, tips) -> tuple[str, ...]:
     return tips
 
 
-def _fixed_links(chain: Chain) -> set[str]:
-    """The links reached by the fixed joints of ``chain`` (as seen from its URDF)."""
-    joints = {j.name: j for j in chain.urdf.robot.joints}
-    names = [*(n for j in chain.joints for n in j.fixed_before), *chain.tool_joints]
-    return {joints[n].child for n in names if n in joints}
+def check_branches(name: str, chains: tuple[Chain, ...]) -> int:
+    """How many leading actuated joints ``chains`` (from one base, one per tip) share.
+    Raises :class:`UrdfError` (one line, naming URDF file ``name``) when a tip lies on the
+    URDF path from the base to another tip, or adds no actuated joint of its own below
+    the shared ones: then its chain is no branch."""
+    base = chains[0].base
+    for a in chains:
+        for b in chains:
+            if a is not b and a.tip in path_links(b):
+                raise UrdfError(
+                    f"{name}: tip '{a.tip}' lies on the chain from '{base}' to tip '{b.tip}'; "
+                    "give tips on separate branches (or fit that chain alone)"
+                )
+    trunk = shared_joints(chains)
+    for chain in chains:
+        if chain.n == trunk:
+            raise UrdfError(
+                f"{name}: tip '{chain.tip}' adds no actuated joint below the joints the chains "
+                f"from '{base}' share ({', '.join(chain.names)}); give tips on separate branches"
+            )
+    return trunk
+
+
+def path_links(chain: Chain) -> set[str]:
+    """Every link of the URDF tree on the path from ``chain.base`` up to the deepest link
+    it shares with ``chain.tip`` and down to the tip, but the tip itself (for a chain read
+    base to tip: the base and every link below it on the way)."""
+    assert chain.urdf is not None
+    parent = {joint.child: joint.parent for joint in chain.urdf.robot.joints}
+    up, down = _to_root(chain.base, parent), _to_root(chain.tip, parent)
+    ancestor = next(link for link in down if link in up)
+    return (set(up) ^ set(down) | {ancestor}) - {chain.tip}
+
+
+def _to_root(link: str, parent: dict[str, str]) -> list[str]:
+    """``link`` and its ancestors in the URDF tree, up to the root link."""
+    out = [link]
+    while out[-1] in parent:
+        out.append(parent[out[-1]])
+    return out
 
 
 def shared_joints(chains: tuple[Chain, ...]) -> int:
