@@ -78,4 +78,3 @@ def load_observer_tree(
     chains = tuple(load_path(document, observer, tip) for tip in tips)
     trunk = check_branches(document.path.name, chains)
     return ObserverTree(observer, tips, chains, trunk, document)
-

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from urdfcal.errors import UrdfError
-from urdfcal.robot.chain import Chain, ChainJoint, load_chain
+from urdfcal.robot.chain import Chain, ChainJoint, _ancestors, load_chain
 from urdfcal.robot.document import UrdfDocument, read_document
 
 
@@ -124,18 +124,13 @@ def path_links(chain: Chain) -> set[str]:
     it shares with ``chain.tip`` and down to the tip, but the tip itself (for a chain read
     base to tip: the base and every link below it on the way)."""
     assert chain.urdf is not None
-    parent = {joint.child: joint.parent for joint in chain.urdf.robot.joints}
-    up, down = _to_root(chain.base, parent), _to_root(chain.tip, parent)
-    ancestor = next(link for link in down if link in up)
+    parent_joint = {joint.child: joint for joint in chain.urdf.robot.joints}
+    up, down = (
+        [*(joint.parent for joint in _ancestors(link, parent_joint)), link]  # root first
+        for link in (chain.base, chain.tip)
+    )
+    ancestor = [link for link in down if link in up][-1]
     return (set(up) ^ set(down) | {ancestor}) - {chain.tip}
-
-
-def _to_root(link: str, parent: dict[str, str]) -> list[str]:
-    """``link`` and its ancestors in the URDF tree, up to the root link."""
-    out = [link]
-    while out[-1] in parent:
-        out.append(parent[out[-1]])
-    return out
 
 
 def shared_joints(chains: tuple[Chain, ...]) -> int:
