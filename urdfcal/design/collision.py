@@ -39,6 +39,7 @@ from urdfcal.errors import UrdfError
 from urdfcal.model.spatial import axis_motions, invert_transforms
 from urdfcal.robot.chain import Chain, ChainJoint
 from urdfcal.robot.document import UrdfDocument
+from urdfcal.robot.joints import JointNames
 
 #: Random configurations that decide the allowed pairs (seeded: the same every run).
 SAMPLES = 1000
@@ -50,24 +51,17 @@ UNITS_FACTOR = 10.0
 
 
 @dataclass(frozen=True)
-class JointSet:
+class JointSet(JointNames):
     """The joints that move the robot when they are not one chain's (a tree of tips):
     ``joints`` in the configurations' column order, the cell in the frame of link ``base``;
-    ``path``, ``document`` and ``urdf`` (its yourdfpy URDF) as a :class:`Chain`'s."""
+    ``path``, ``document`` and ``urdf`` (its yourdfpy URDF), ``names`` and ``n`` as a
+    :class:`Chain`'s."""
 
     path: Path
     base: str
     joints: tuple[ChainJoint, ...]
     document: UrdfDocument | None = field(default=None, repr=False)
     urdf: Any = field(default=None, repr=False)
-
-    @property
-    def names(self) -> list[str]:
-        return [j.name for j in self.joints]
-
-    @property
-    def n(self) -> int:
-        return len(self.joints)
 
 
 @dataclass(frozen=True)

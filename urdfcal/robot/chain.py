@@ -20,6 +20,7 @@ from lxml import etree
 
 from urdfcal.errors import UrdfError
 from urdfcal.robot.document import UrdfDocument, read_document
+from urdfcal.robot.joints import JointNames
 
 ACTUATED = {"revolute": "revolute", "continuous": "revolute", "prismatic": "prismatic"}
 #: Joint origins farther than this (m) are typos: no arm is 10 km long.
@@ -68,7 +69,7 @@ class ChainJoint:
 
 
 @dataclass(frozen=True)
-class Chain:
+class Chain(JointNames):
     """The actuated joints from ``base`` to ``tip`` and the fixed tool transform after them."""
 
     path: Path
@@ -80,14 +81,6 @@ class Chain:
     tool_origins: tuple[np.ndarray, ...]  # their own <origin>s (4, 4)
     document: UrdfDocument | None = field(default=None, repr=False, compare=False)
     urdf: Any = field(default=None, repr=False, compare=False)  # its yourdfpy URDF, read once
-
-    @property
-    def names(self) -> list[str]:
-        return [j.name for j in self.joints]
-
-    @property
-    def n(self) -> int:
-        return len(self.joints)
 
     def reread(self, source: str | Path | UrdfDocument) -> Chain:
         """The same chain (base, tip) read from another URDF (a written one)."""
