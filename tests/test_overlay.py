@@ -3,6 +3,7 @@ xacro files (the ``xacro`` package, in-process) that load it."""
 
 from __future__ import annotations
 
+import datetime
 import json
 import re
 from pathlib import Path
@@ -14,12 +15,19 @@ import yaml
 from lxml import etree
 
 from tests.conftest import FIXTURES, SAMPLES
+from urdfcal import __version__
 from urdfcal.cli import main
 from urdfcal.errors import OverlayError
 from urdfcal.model.spatial import rotvecs_from_rotations
 from urdfcal.robot.chain import load_chain
 from urdfcal.robot.export import edit_urdf, format_vector, transform_from_origin
-from urdfcal.robot.overlay import UR_ENTRIES, changed_joints, joint_attributes, ur_overlay
+from urdfcal.robot.overlay import (
+    UR_ENTRIES,
+    UR_HEADER,
+    changed_joints,
+    joint_attributes,
+    ur_overlay,
+)
 from urdfcal.simulate.truth import random_configs
 
 XACRO_NS = "http://www.ros.org/wiki/xacro"
@@ -33,6 +41,32 @@ UR5_DEFAULT = {
     "wrist_3": (0, 0.0823, -1.688001216681175e-11, 1.570796326589793, np.pi, np.pi),
 }
 KEYS = ("x", "y", "z", "roll", "pitch", "yaw")
+#: The ``#`` lines heading a UR calibration file (of one chain, or of each arm of a tree).
+UR_HEAD = re.compile(
+    r"# Universal Robots calibration written by urdfcal (?P<urdfcal_version>\S+) from "
+    r"(?P<urdf>\S+) and (?P<data>\S+) \((?P<created>[^)]+)\)\n"
+    r"# hash: of these values, not the robot controller's own calibration checksum\n"
+)
+
+
+def utc_second() -> datetime.datetime:
+    """Now, UTC, to the second (what a file's ``created`` holds)."""
+    return datetime.datetime.now(datetime.timezone.utc).replace(microsecond=0)
+
+
+def ur_header(text: str, started: datetime.datetime) -> dict[str, str]:
+    """The provenance named by the first lines of UR calibration file ``text``, in the
+    order of :data:`UR_HEADER`; its urdfcal version this one's, its ``created`` a UTC ISO
+    8601 time to the second between ``started`` and now."""
+    found = UR_HEAD.match(text)
+    assert found, text[:300]
+    assert tuple(found.groupdict()) == UR_HEADER
+    assert found["urdfcal_version"] == __version__
+    created = datetime.datetime.fromisoformat(found["created"])
+    assert created.isoformat(timespec="seconds") == found["created"]
+    assert created.utcoffset() == datetime.timedelta(0)
+    assert started <= created <= utc_second()
+    return found.groupdict()
 
 
 def _simulate_and_fit(tmp: Path, urdf: Path, tip: str, *fit_flags: str) -> tuple[int, Path]:
@@ -211,6 +245,7 @@ def test_ur_overlay_loads_into_ur_descriptions_xacro_as_the_calibrated_arm(tmp_p
     # that, and the warning says by how much ur_description misplaces tool0
     source, nominal = _ur_nominal(tmp_path)
     overlay, report = tmp_path / "cal.yaml", tmp_path / "report.json"
+    started = utc_second()
     status, out = _simulate_and_fit(
         tmp_path,
         nominal,
@@ -230,6 +265,8 @@ def test_ur_overlay_loads_into_ur_descriptions_xacro_as_the_calibrated_arm(tmp_p
     ]
     found = re.search(r"'flange-tool0', which the fit changed by (\S+) mm / (\S+) deg", warning)
     assert found and "--fix wrist_3_joint.rot_x wrist_3_joint.rot_y wrist_3_joint.x" in warning
+    head = ur_header(overlay.read_text(), started)
+    assert (head["urdf"], head["data"]) == (str(nominal), str(tmp_path / "data.csv"))
     cal = yaml.safe_load(overlay.read_text())
     assert list(cal) == ["kinematics"]
     assert list(cal["kinematics"]) == [e for e, _ in UR_ENTRIES] + ["hash"]

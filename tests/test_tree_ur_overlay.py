@@ -17,7 +17,15 @@ import pytest
 import yaml
 
 from tests.conftest import FIXTURES
-from tests.test_overlay import KEYS, UR5_DEFAULT, XACRO_NS, _expand, _perturbed_ur
+from tests.test_overlay import (
+    KEYS,
+    UR5_DEFAULT,
+    XACRO_NS,
+    _expand,
+    _perturbed_ur,
+    ur_header,
+    utc_second,
+)
 from urdfcal import FitOptions, load_tree_robot, read_tree_measurements
 from urdfcal.cli import main
 from urdfcal.fitting import fit_tree_options
@@ -106,8 +114,16 @@ def cell(tmp_path_factory) -> dict[str, Path]:
     out, report = tmp / "cal.urdf", tmp / "report.json"
     args = ["-o", str(out), "--report", str(report), "--overlay", str(tmp / "cell.yaml")]
     args += ["--overlay-format", "ur", "--quiet"]
+    started = utc_second()
     assert main(["fit", str(nominal), str(data), *tips, *args]) == 0
-    return {"tmp": tmp, "source": source, "nominal": nominal, "data": data, "out": out}
+    return {
+        "tmp": tmp,
+        "source": source,
+        "nominal": nominal,
+        "data": data,
+        "out": out,
+        "started": started,
+    }
 
 
 def test_each_arm_gets_its_own_ur_file_of_the_written_origins(cell):
@@ -143,14 +159,33 @@ def test_each_arm_gets_its_own_ur_file_of_the_written_origins(cell):
         assert np.abs(_fk(nominal, tip, q) - calibrated).max() > 1e-3
 
 
+def test_each_file_is_headed_as_one_chains_ur_file(cell):
+    """The provenance lines of one chain's UR file (tests/test_overlay.py), then the tip's."""
+    created = set()
+    for tip in TIPS:
+        text = (cell["tmp"] / f"cell.{tip}.yaml").read_text()
+        head = ur_header(text, cell["started"])
+        assert (head["urdf"], head["data"]) == (str(cell["nominal"]), str(cell["data"]))
+        third = text.splitlines()[2]
+        prefix = tip.removesuffix("tool0")
+        arm = f"{prefix}shoulder_pan_joint ... {prefix}wrist_3_joint"
+        assert third == f"# the arm of tip {tip} (joints {arm})"
+        created.add(head["created"])
+    assert len(created) == 1  # both arms' files come from one fit
+
+
 def test_the_library_returns_the_same_files(cell):
     tree = load_tree_robot(cell["nominal"], None, TIPS)
     rows = read_tree_measurements(str(cell["data"]), tree)
+    started = utc_second()
     cal = fit_tree_options(tree, rows, FitOptions(overlay_format="ur"), source=str(cell["nominal"]))
     texts = cal.ur_overlays()
     assert list(texts) == TIPS
     for tip, text in texts.items():
-        assert text == (cell["tmp"] / f"cell.{tip}.yaml").read_text()
+        written = (cell["tmp"] / f"cell.{tip}.yaml").read_text()
+        mine, theirs = (ur_header(t, cell["started"])["created"] for t in (text, written))
+        assert ur_header(text, started)  # made by this fit, not read from the CLI's files
+        assert text == written.replace(f"({theirs})", f"({mine})", 1)  # but for the time
     assert not [w for w in cal.warnings if "UR calibration layout" in w]
 
 

@@ -39,6 +39,7 @@ from urdfcal.report.observer_tree_report import (
 from urdfcal.report.tree_report import tree_overlay, tree_report
 from urdfcal.robot.document import read_document
 from urdfcal.robot.observer_tree import ObserverTree, load_observer_tree
+from urdfcal.robot.overlay import ur_comments, utc_now
 from urdfcal.robot.tree import Tree, load_tree
 from urdfcal.robot.ur_tree_overlay import check_ur_tree, ur_tree_overlays
 
@@ -327,14 +328,11 @@ def _calibrated(
 def _ur_texts(
     tree: Tree, export: TreeExport, source: str, measured: TreeData
 ) -> tuple[dict[str, str], list[str]]:
-    """Each tip's UR calibration YAML of the written URDF, and the layout's warnings."""
+    """Each tip's UR calibration YAML of the written URDF (headed as one chain's file),
+    and the layout's warnings."""
     from urdfcal import __version__
 
-    comments = [
-        f"Universal Robots calibration written by urdfcal {__version__} from {source} and "
-        f"{measured.data.path}",
-        "hash: of these values, not the robot controller's own calibration checksum",
-    ]
+    comments = ur_comments(__version__, source, str(measured.data.path), utc_now())
     pose = measured.data.poses is not None
     return ur_tree_overlays(tree, tree.document.data, export.text, pose=pose, comments=comments)
 

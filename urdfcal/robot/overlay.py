@@ -206,7 +206,7 @@ def overlay_yaml(
     inputs = report["inputs"]
     provenance = {
         "urdfcal_version": report["urdfcal_version"],
-        "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "created": utc_now(),
         "urdf": inputs["urdf"],
         "data": inputs["data"],
         "calibrated_urdf": inputs["output"],
@@ -224,14 +224,29 @@ def overlay_yaml(
         overlay, warnings = ur_overlay(
             source, calibrated, chain, pose=report["data"]["kind"] == "pose"
         )
-        comments = [
-            f"Universal Robots calibration written by urdfcal {provenance['urdfcal_version']} "
-            f"from {provenance['urdf']} and {provenance['data']} ({provenance['created']})",
-            "hash: of these values, not the robot controller's own calibration checksum",
-        ]
+        comments = ur_comments(**{k: str(provenance[k]) for k in UR_HEADER})
         return overlay_text(overlay, comments), warnings
     overlay = urdfcal_overlay(source, calibrated, chain, exported.world_T_base, provenance)
     return overlay_text(overlay), []
+
+
+#: The provenance a UR calibration file's ``#`` lines name (:func:`ur_comments`).
+UR_HEADER = ("urdfcal_version", "urdf", "data", "created")
+
+
+def utc_now() -> str:
+    """The time now, UTC, ISO 8601 to the second (an overlay's ``created``)."""
+    return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+
+
+def ur_comments(urdfcal_version: str, urdf: str, data: str, created: str) -> list[str]:
+    """The ``#`` lines heading a UR calibration file: the urdfcal version, the URDF and data
+    files it was fitted from, when (:func:`utc_now`), and what its ``hash`` is."""
+    return [
+        f"Universal Robots calibration written by urdfcal {urdfcal_version} from {urdf} and "
+        f"{data} ({created})",
+        "hash: of these values, not the robot controller's own calibration checksum",
+    ]
 
 
 def overlay_text(overlay: Mapping, comments: Sequence[str] = ()) -> str:
