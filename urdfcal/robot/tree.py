@@ -11,6 +11,7 @@ Lengths in metres, angles in radians.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -71,7 +72,7 @@ class Tree:
 
 
 def load_tree(
-    source: str | UrdfDocument, base: str | None, tips: tuple[str, ...] | list[str]
+    source: str | Path | UrdfDocument, base: str | None, tips: tuple[str, ...] | list[str]
 ) -> Tree:
     """Read the chains from ``base`` (default: the root link) to each of ``tips`` (two or
     more distinct links). Raises :class:`UrdfError` when a tip repeats, lies on the path to
@@ -83,7 +84,7 @@ def load_tree(
     return Tree(chains[0].base, tips, chains, trunk, document)
 
 
-def distinct_tips(document: UrdfDocument, tips) -> tuple[str, ...]:
+def distinct_tips(document: UrdfDocument, tips: Iterable[str]) -> tuple[str, ...]:
     """``tips`` as a tuple: two or more (ValueError), none repeated (UrdfError, one line)."""
     tips = tuple(tips)
     if len(tips) < 2:
