@@ -180,8 +180,8 @@ def test_check_scores_camera_rows_in_the_camera_frame(tmp_path: Path, capsys) ->
     ("argv", "message"),
     [
         (["fit", "{urdf}", "{tracker}", "--sigma-mm", "0.1,0.1,1"], "needs --pose-of world-in-tip"),
-        (["fit", "{urdf}", "{camera}", "--sigma-mm", "0.1,1"], "one value or three"),
-        (["fit", "{urdf}", "{camera}", "--sigma-mm", "0.1,0,1"], "must be > 0"),
+        (["fit", "{urdf}", "{camera}", "--sigma-mm", "0.1,1"], "or three (x, y, z of the camera"),
+        (["fit", "{urdf}", "{camera}", "--sigma-mm", "0.1,0,1"], "positive std (mm) or three"),
         (["fit", "{urdf}", "{camera}", "--sigma-mm", "a,b,c"], "is not a number"),
         (["fit", "{urdf}", "{points}", "--pose-of", "world-in-tip"], "needs full poses"),
         (["check", "{urdf}", "{points}", "--pose-of", "world-in-tip"], "needs full poses"),

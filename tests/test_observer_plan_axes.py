@@ -112,7 +112,7 @@ def test_per_axis_weighting_is_the_rows_over_their_stds(robot):
     axes, _ = design_jacobian(model, q, pose=True, sigma_mm=DEPTH)
     scale = np.array([*(1.0 / np.array(DEPTH)), 1.0, 1.0, 1.0])
     np.testing.assert_allclose(axes, unit * np.tile(scale, 5)[:, None], rtol=1e-14, atol=0)
-    with pytest.raises(ValueError, match="sigma_mm must be a positive number"):
+    with pytest.raises(ValueError, match=r"sigma_mm takes one positive std .*, not \(0.1, -0.1"):
         design_jacobian(model, q, pose=True, sigma_mm=(0.1, -0.1, 0.5))  # type: ignore
 
 
@@ -125,8 +125,8 @@ def test_cli_plan_takes_three_stds_and_refuses_bad_ones(tmp_path, capsys):
     assert "(sigma x, y, z = 0.1, 0.1, 0.5 mm, 0.05 deg)" in rows.read_text().splitlines()[4]
     puma = ["plan", "sample_robots/puma560.urdf", "-o", str(rows), "--sigma-mm", "0.1,0.1,0.3"]
     refusals = [
-        ([*plan, "--sigma-mm=0.1,0.5"], "one value or three"),
-        ([*plan, "--sigma-mm=-0.1,0.1,0.5"], "must be > 0"),
+        ([*plan, "--sigma-mm=0.1,0.5"], "sigma_mm takes one positive std (mm) or three"),
+        ([*plan, "--sigma-mm=-0.1,0.1,0.5"], "observer frame), not (-0.1, 0.1, 0.5)"),
         ([*plan, "--sigma-mm=0.1,0.1,0.5", "--position-only"], "drop --position-only"),
         (puma, THREE_SIGMAS),
         ([*puma, "--kind", "plane", "--cells", "x.yaml"], THREE_SIGMAS),

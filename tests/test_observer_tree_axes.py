@@ -155,7 +155,7 @@ def test_cli_three_stds_report_and_bad_values(tmp_path, capsys):
     sigma = json.loads(report.read_text())["sigma"]
     assert sigma["sigma_mm_camera"] == {"x": 0.05, "y": 0.05, "z": 0.2}
     assert sigma["position_mm"] == pytest.approx(float(np.sqrt((0.05**2 * 2 + 0.2**2) / 3)))
-    for bad, said in (("-0.1,0.1,0.3", "must be > 0"), ("0.1,0.3", "one value or three")):
+    for bad, said in (("-0.1,0.1,0.3", "not (-0.1, 0.1, 0.3)"), ("0.1,0.3", "not (0.1, 0.3)")):
         bad_out = tmp_path / "bad.urdf"
         assert main(["fit", URDF, DATA, *argv, "-o", str(bad_out), f"--sigma-mm={bad}"]) == 2
         err = capsys.readouterr().err.strip()

@@ -177,8 +177,8 @@ def test_cli_plan_takes_three_stds_and_refuses_bad_ones(tmp_path, capsys):
     said = "sigma x, y, z = 0.1, 0.1, 0.5 mm, 0.05 deg"
     assert said in capsys.readouterr().out and said in rows.read_text().splitlines()[1]
     refusals = [
-        ([*plan, "--sigma-mm=0.1,0.5"], "one value or three"),
-        ([*plan, "--sigma-mm=-0.1,0.1,0.5"], "must be > 0"),
+        ([*plan, "--sigma-mm=0.1,0.5"], "sigma_mm takes one positive std (mm) or three"),
+        ([*plan, "--sigma-mm=-0.1,0.1,0.5"], "observer frame), not (-0.1, 0.1, 0.5)"),
         (
             ["plan", *WORLD, "-o", str(rows), "--sigma-mm", "0.1,0.1,0.3"],
             "--sigma-mm takes one value (the tracker's) with several --tip",

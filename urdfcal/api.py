@@ -39,6 +39,7 @@ from urdfcal.data.measurements import Measurements
 from urdfcal.data.reader import read_measurements as _read_csv
 from urdfcal.errors import MeasurementError, UrdfError
 from urdfcal.identify.calibrate import Calibration, calibrate
+from urdfcal.identify.noise import checked_stds
 from urdfcal.identify.prior import Prior
 from urdfcal.identify.settings import (  # the choices of --method, --model, --compliance
     COMPLIANCE,
@@ -67,6 +68,7 @@ __all__ = [
     "Outputs",
     "Robot",
     "Written",
+    "checked_stds",
     "compensation_urdf_path",
     "default_output",
     "fit_chain",
@@ -241,7 +243,9 @@ class FitOptions:
 
     def check(self, pose_of: str | None = None) -> None:
         """Raise :class:`MeasurementError` for a combination of options that cannot work
-        (``pose_of``: the data's, when known)."""
+        (``pose_of``: the data's, when known), NoiseStdError for noise stds that are not
+        positive (:func:`checked_stds`, which the CLI's ``--sigma-mm`` also calls)."""
+        checked_stds(self.sigma_mm, self.sigma_deg)
         if isinstance(self.sigma_mm, tuple) and pose_of is not None and pose_of != "world-in-tip":
             raise MeasurementError(
                 "--sigma-mm with three values (x, y, z in the camera frame) needs --pose-of "

@@ -19,6 +19,11 @@ class MeasurementError(UrdfcalError):
     """The measurements file is malformed (names the row and column where possible)."""
 
 
+class NoiseStdError(MeasurementError, ValueError):
+    """A noise std (``sigma_mm``, ``sigma_deg``) that is not a positive number, or a wrong
+    count of them; a ValueError too, as a bad argument of a library call."""
+
+
 class IdentificationError(UrdfcalError):
     """The data cannot determine the model (a joint that never moves, rank deficiency...)."""
 

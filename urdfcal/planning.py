@@ -29,6 +29,7 @@ from urdfcal.design.d_optimal import Progress as PlanProgress
 from urdfcal.design.plan import Plan, plan_d_optimal, plan_per_joint
 from urdfcal.design.view import observer_view
 from urdfcal.errors import UrdfcalError
+from urdfcal.identify.noise import checked_stds
 from urdfcal.output import StrPath, atomic_write_text
 from urdfcal.robot.path import PathChain, root_link
 
@@ -81,10 +82,13 @@ class PlanOptions:
     def checked(self, *, check: bool = False, observer: bool = False) -> PlanOptions:
         """These options with the tracker defaults filled in; an error (one line) for an
         option of the other kind, a collision option without a collision check (``check``:
-        poses are checked, ``plan --check``), or three ``sigma_mm`` (x, y, z of the observer
-        frame) without an ``observer`` (the robot's chain starts at one) or with positions."""
+        poses are checked, ``plan --check``), noise stds that are not positive
+        (NoiseStdError: :func:`~urdfcal.identify.noise.checked_stds`), or three ``sigma_mm``
+        (x, y, z of the observer frame) without an ``observer`` (the robot's chain starts at
+        one) or with positions."""
         if self.kind not in KINDS:
             raise UrdfcalError(f"kind must be one of {', '.join(KINDS)}, not {self.kind!r}")
+        checked_stds(self.sigma_mm, self.sigma_deg)  # positive (NoiseStdError), then where
         if np.ndim(self.sigma_mm) != 0:
             _check_three(self, observer)
         if self.kind != "tracker":
@@ -160,9 +164,6 @@ def _check_three(o: PlanOptions, observer: bool) -> None:
             "--sigma-mm X,Y,Z with --observer and one --tip plans full poses (fit reads three "
             "stds for one tip from pose rows only): drop --position-only or give one value"
         )
-    values = np.ravel(o.sigma_mm)
-    if len(values) != 3 or not np.all(np.isfinite(values) & (values > 0)):
-        raise UrdfcalError(f"sigma_mm takes one positive std (mm) or three, not {o.sigma_mm!r}")
 
 
 @dataclass(frozen=True, eq=False)

@@ -272,9 +272,36 @@ def _one_or_three(text: str, each) -> float | tuple[float, float, float]:
     return values[0] if len(values) == 1 else values
 
 
-def one_or_three(text: str) -> float | tuple[float, float, float]:
-    """A positive number, or three separated by commas (x, y, z in the camera frame)."""
-    return _one_or_three(text, positive)
+def sigma_mm_arg(text: str) -> float | tuple[float, float, float]:
+    """``--sigma-mm`` (argparse type): one noise std (mm), or three separated by commas (x,
+    y, z of the camera or observer frame), refused in the library's one wording
+    (:func:`urdfcal.api.checked_stds`)."""
+    checked, _ = _stds(text, "sigma_mm")
+    assert checked is not None
+    return checked
+
+
+def sigma_deg_arg(text: str) -> float:
+    """``--sigma-deg`` (argparse type): one noise std (deg), refused as :func:`sigma_mm_arg`."""
+    _, checked = _stds(text, "sigma_deg")
+    assert checked is not None
+    return checked
+
+
+def _stds(text: str, name: str) -> tuple[float | tuple[float, float, float] | None, float | None]:
+    """:func:`urdfcal.api.checked_stds` of the numbers in ``text`` as ``name``."""
+    from urdfcal.api import checked_stds
+    from urdfcal.errors import NoiseStdError
+
+    try:
+        values = tuple(float(part) for part in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    given = values[0] if len(values) == 1 else values
+    try:
+        return checked_stds(given, None) if name == "sigma_mm" else checked_stds(None, given)
+    except NoiseStdError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
 
 
 def non_negative_one_or_three(text: str) -> float | tuple[float, float, float]:

@@ -18,11 +18,12 @@ from urdfcal.cli.common import (
     file_name,
     fraction,
     measurements_from_args,
-    one_or_three,
     positive,
     print_warnings,
     robot_from_args,
     several_tips,
+    sigma_deg_arg,
+    sigma_mm_arg,
 )
 from urdfcal.cli.pixels import add_fit_options, check_not_pixels, run_fit
 from urdfcal.model.frames import MEASURED_FRAMES
@@ -107,7 +108,7 @@ def _add_noise_options(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--sigma-mm",
-        type=one_or_three,
+        type=sigma_mm_arg,
         metavar="S|X,Y,Z",
         help="position noise std of the instrument (default: estimated); three values for "
         "--pose-of world-in-tip: x, y, z of the camera frame (with --observer: of the "
@@ -115,7 +116,7 @@ def _add_noise_options(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--sigma-deg",
-        type=positive,
+        type=sigma_deg_arg,
         metavar="S",
         help="orientation noise std of the instrument (default: estimated)",
     )

@@ -13,12 +13,13 @@ from urdfcal.cli.common import (
     file_name,
     fraction,
     non_negative,
-    one_or_three,
     positive,
     positive_int,
     print_warnings,
     robot_from_args,
     several_tips,
+    sigma_deg_arg,
+    sigma_mm_arg,
     xyz_m,
 )
 from urdfcal.cli.pixels import add_plan_options, check_not_pixel_plan, run_plan
@@ -89,7 +90,7 @@ def _add_pose_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     parser.add_argument(
         "--sigma-mm",
-        type=one_or_three,
+        type=sigma_mm_arg,
         default=0.1,
         metavar="S|X,Y,Z",
         help="measurement noise std of each position coordinate, mm (default 0.1); three "
@@ -97,7 +98,7 @@ def _add_pose_options(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--sigma-deg",
-        type=positive,
+        type=sigma_deg_arg,
         metavar="S",
         help="measurement noise std of each orientation component, degrees (default 0.05)",
     )

@@ -44,14 +44,14 @@ from urdfcal.design.prediction import (
 from urdfcal.errors import IdentificationError
 from urdfcal.identify.identifiability import analyse_jacobian
 from urdfcal.identify.jacobian import design_jacobian
+from urdfcal.identify.noise import SigmaMm as Sigma
+from urdfcal.identify.noise import checked_stds
 from urdfcal.model.cpc import CpcModel
 from urdfcal.robot.chain import Chain
 from urdfcal.simulate.truth import joint_ranges, protocol_configs, random_configs
 
 __all__ = ["Plan", "check_plan_options", "plan_d_optimal", "plan_per_joint"]
 
-#: A position noise std (mm), or three: x, y, z of the measurement frame (an observer's).
-Sigma = float | tuple[float, float, float]
 #: Below these joint motions (rad, m) the closed form's axis of that joint is poorly
 #: determined (the paper: larger motions give better conditioning).
 WEAK_MOTION_RAD = math.radians(30.0)
@@ -103,17 +103,12 @@ class Plan:
 
 
 def check_plan_options(margin: float, sigma_mm: Sigma, sigma_deg: float) -> None:
-    """ValueError unless ``margin`` is in [0, 0.5) and the noise stds (mm, deg) are positive
-    (``sigma_mm`` one, or three: x, y, z of an observer's frame)."""
+    """ValueError unless ``margin`` is in [0, 0.5); NoiseStdError (a ValueError too) unless
+    the noise stds (mm, deg) are positive (:func:`~urdfcal.identify.noise.checked_stds`:
+    ``sigma_mm`` one, or three: x, y, z of an observer's frame)."""
     if not 0.0 <= margin < 0.5:
         raise ValueError(f"margin {margin!r} is not in [0, 0.5)")
-    position = tuple(sigma_mm) if isinstance(sigma_mm, tuple) else (sigma_mm,)
-    for name, values, given in (
-        ("sigma_mm", position, sigma_mm),
-        ("sigma_deg", (sigma_deg,), sigma_deg),
-    ):
-        if len(values) not in (1, 3) or not all(math.isfinite(v) and v > 0 for v in values):
-            raise ValueError(f"{name} must be a positive number, not {given!r}")
+    checked_stds(sigma_mm, sigma_deg)
 
 
 def _summary(

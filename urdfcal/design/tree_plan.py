@@ -35,10 +35,10 @@ from urdfcal.design.d_optimal import information_log_det, select_d_optimal
 from urdfcal.design.free_poses import Sampler, free_configs
 from urdfcal.design.prediction import ACCURACY_POSES, Accuracy, accuracy_from
 from urdfcal.design.view import FieldOfView, observer_view
-from urdfcal.errors import IdentificationError, MeasurementError
+from urdfcal.errors import IdentificationError
 from urdfcal.identify.identifiability import analyse_jacobian
 from urdfcal.identify.jacobian import evaluate
-from urdfcal.identify.noise import checked_sigma_mm
+from urdfcal.identify.noise import checked_sigma_mm, checked_stds
 from urdfcal.identify.observations import Observations
 from urdfcal.identify.tree_layout import TreeLayout, tree_models
 from urdfcal.robot.observer_tree import ObserverTree
@@ -104,14 +104,12 @@ def _sigma(
 ) -> tuple[np.ndarray, np.ndarray]:
     """The stds :func:`_blocks` weights by (m, rad): one position std, or on an observer
     tree three (x, y, z of the observer frame), then the orientation's (full poses); and
-    the position std of each axis (3,), m. MeasurementError for stds that are not
-    positive (or three on a world tree)."""
+    the position std of each axis (3,), m. NoiseStdError (a MeasurementError) for stds
+    that are not positive (:func:`~urdfcal.identify.noise.checked_stds`), or three on a
+    world tree."""
     checked = checked_sigma_mm(sigma_mm, isinstance(tree, ObserverTree))
+    checked_stds(None, sigma_deg if pose else None)
     position = np.atleast_1d(np.asarray(checked, dtype=float)) / 1000.0
-    if not (np.all(np.isfinite(position)) and np.all(position > 0)):
-        raise MeasurementError(f"sigma_mm must be a positive number, not {sigma_mm!r}")
-    if pose and not (math.isfinite(sigma_deg) and sigma_deg > 0):
-        raise MeasurementError(f"sigma_deg must be a positive number, not {sigma_deg!r}")
     sigma = np.concatenate([position, [np.deg2rad(sigma_deg)] if pose else []])
     return sigma, np.broadcast_to(position, 3)
 
@@ -172,8 +170,8 @@ def plan_tree(
     (noise stds ``sigma_mm`` per position coordinate, ``sigma_deg`` per orientation
     component for full poses; on an observer tree ``sigma_mm`` may be three stds, of x, y
     and z of the observer frame, which weight the rows and the prediction axis by axis as
-    the fit's noise groups do). Raises MeasurementError for stds that are not positive, or
-    three on a world tree; raises IdentificationError when ``count`` rows cannot
+    the fit's noise groups do). Raises NoiseStdError (a MeasurementError) for stds that are
+    not positive, or three on a world tree; raises IdentificationError when ``count`` rows cannot
     determine the tree's parameters. ``fov_deg`` (H, V), ``range_m`` (min, max) and
     ``facing_deg`` (an observer tree, ``plan --observer --fov-deg --range-m``): every
     candidate, and every configuration the accuracy is predicted at, has its observer

@@ -20,6 +20,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from urdfcal.identify.noise import checked_stds
 from urdfcal.identify.observations import Observations
 from urdfcal.identify.parameters import (
     Layout,
@@ -342,7 +343,9 @@ def design_jacobian(
     or the K ``targets`` (K, 3) in the tip frame, m; r = 3K (target by target, x, y, z,
     / σ_p). ``sigma_mm``, ``sigma_deg``: the noise std of each position coordinate and of
     each orientation-error component; three ``sigma_mm`` (x, y, z of the measurement
-    frame, an observer's) weight each position coordinate by its own. Rows k·r …
+    frame, an observer's) weight each position coordinate by its own (NoiseStdError, a
+    ValueError, for stds that are not positive: :func:`~urdfcal.identify.noise.checked_stds`,
+    three only for tracker rows). Rows k·r …
     (k+1)·r − 1 belong to configuration k, so that JᵀJ is the information matrix, the
     inverse covariance of the parameters that :func:`refine` would report for such data.
     Parameters: the twists as in
@@ -359,6 +362,8 @@ def design_jacobian(
     q = np.atleast_2d(np.asarray(q, dtype=float))
     if q.shape[1] != model.n:
         raise ValueError(f"q has {q.shape[1]} columns for {model.n} joints")
+    tracker = contact_kind is None
+    checked_stds(sigma_mm, sigma_deg if pose and tracker else None, three=tracker)
     if contact_kind is not None:
         from urdfcal.identify.contact import contact_design_jacobian
 
@@ -373,14 +378,6 @@ def design_jacobian(
             sigma_mm=sigma_mm,
         )
     position = np.ravel(np.asarray(sigma_mm, dtype=float))
-    for name, values, given in (
-        ("sigma_mm", position, sigma_mm),
-        ("sigma_deg", np.ravel(sigma_deg if pose else 1.0), sigma_deg),
-    ):
-        if len(values) not in (1, 3 if name == "sigma_mm" else 1) or not np.all(
-            np.isfinite(values) & (values > 0)
-        ):
-            raise ValueError(f"{name} must be a positive number, not {given!r}")
     blocks = blocks_for(model, pose, "all")
     obs, layout, sigma, shape, extra = _design_rows(
         model, q, blocks, pose, targets, float(position[0]), sigma_deg

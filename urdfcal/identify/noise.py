@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from urdfcal.errors import IdentificationError, MeasurementError
+from urdfcal.errors import IdentificationError, NoiseStdError
 
 LOSSES = ("linear", "huber", "soft_l1", "cauchy")
 #: Where a robust loss starts to down-weight a residual, in units of its noise std.
@@ -169,23 +169,74 @@ def _other_group_floors(stds: np.ndarray, names: list[str]) -> np.ndarray:
     return floors * SIGMA_RATIO_FLOOR
 
 
-def checked_sigma_mm(
-    sigma_mm: float | tuple[float, float, float] | None, observer: bool
-) -> float | tuple[float, float, float] | None:
-    """``sigma_mm`` as a tree fit or plan takes it: one std (mm) or, on an observer tree
-    (``observer``), three positive ones (x, y, z of the observer frame); MeasurementError
-    otherwise."""
-    if sigma_mm is None or np.ndim(sigma_mm) == 0:
-        return sigma_mm
-    if not observer:
-        raise MeasurementError(
+#: A position noise std (mm), or three: x, y, z of a camera's or an observer's frame.
+SigmaMm = float | tuple[float, float, float]
+
+
+def checked_stds(
+    sigma_mm: SigmaMm | None, sigma_deg: float | None = None, *, three: bool = True
+) -> tuple[SigmaMm | None, float | None]:
+    """The noise stds as floats: ``sigma_mm`` (mm) one, or three (x, y, z of a camera's or
+    an observer's frame) where the caller takes them (``three``), and ``sigma_deg`` (deg)
+    one; None (not given) passes. NoiseStdError (one line, :func:`std_refusal`) unless
+    each is finite and > 0."""
+    position, orientation = _floats(sigma_mm), _floats(sigma_deg)
+    counts = (1, 3) if three else (1,)
+    if sigma_mm is not None and not (
+        position is not None and len(position) in counts and _positive(position)
+    ):
+        raise NoiseStdError(std_refusal("sigma_mm", sigma_mm, three))
+    if sigma_deg is not None and not (
+        orientation is not None and np.ndim(sigma_deg) == 0 and _positive(orientation)
+    ):
+        raise NoiseStdError(std_refusal("sigma_deg", sigma_deg))
+    deg = None if orientation is None else orientation[0]
+    if position is None or len(position) == 1:
+        return None if position is None else position[0], deg
+    return (position[0], position[1], position[2]), deg
+
+
+def std_refusal(name: str, given: object, three: bool = False) -> str:
+    """The one wording of a bad noise std ``name`` (``"sigma_mm"``, mm, with ``three``: or
+    three of them; ``"sigma_deg"``, deg)."""
+    if name == "sigma_deg":
+        what = "one positive std (deg)"
+    else:
+        what = "one positive std (mm)" + (
+            " or three (x, y, z of the camera or observer frame)" if three else ""
+        )
+    values = _floats(given)
+    if values is None:
+        shown = repr(given)
+    elif np.ndim(given) == 0:
+        shown = f"{values[0]:g}"
+    else:
+        shown = "(" + ", ".join(f"{v:g}" for v in values) + ")"
+    return f"{name} takes {what}, not {shown}"
+
+
+def _floats(given: object) -> list[float] | None:
+    """``given`` as a flat list of floats (None: not numbers, or not given)."""
+    if given is None or isinstance(given, (str, bytes)):
+        return None
+    try:
+        return [float(v) for v in np.ravel(np.asarray(given, dtype=float))]
+    except (TypeError, ValueError):
+        return None
+
+
+def _positive(values: list[float]) -> bool:
+    return all(math.isfinite(v) and v > 0 for v in values)
+
+
+def checked_sigma_mm(sigma_mm: SigmaMm | None, observer: bool) -> SigmaMm | None:
+    """``sigma_mm`` as a tree fit or plan takes it (:func:`checked_stds`): one std (mm) or,
+    on an observer tree (``observer``), three (x, y, z of the observer frame);
+    NoiseStdError otherwise."""
+    checked, _ = checked_stds(sigma_mm)
+    if isinstance(checked, tuple) and not observer:
+        raise NoiseStdError(
             "sigma_mm takes one value (the same std on every axis) with several tips below a "
             "world frame; three (x, y, z of a camera's frame) need an observer"
         )
-    values = tuple(float(v) for v in np.ravel(sigma_mm))
-    if len(values) != 3 or not all(math.isfinite(v) and v > 0 for v in values):
-        raise MeasurementError(
-            f"sigma_mm takes one positive std (mm) or three (x, y, z of the observer frame), "
-            f"not {sigma_mm!r}"
-        )
-    return values  # type: ignore[return-value]
+    return checked

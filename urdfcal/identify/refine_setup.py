@@ -10,7 +10,7 @@ from dataclasses import replace
 import numpy as np
 
 from urdfcal.errors import IdentificationError
-from urdfcal.identify.noise import LOSSES
+from urdfcal.identify.noise import LOSSES, checked_stds
 from urdfcal.identify.observations import Observations
 from urdfcal.model.cpc import CpcModel
 
@@ -19,18 +19,13 @@ SIGMA_START = 1e-3
 
 
 def check_options(loss: str, free, sigma_mm, sigma_deg, outlier_threshold) -> None:
-    """A ValueError for an option of :func:`~urdfcal.identify.least_squares.refine` out of range."""
+    """A ValueError for an option of :func:`~urdfcal.identify.least_squares.refine` out of range
+    (NoiseStdError for the noise stds: :func:`~urdfcal.identify.noise.checked_stds`)."""
     if loss not in LOSSES:
         raise ValueError(f"loss {loss!r} is not one of: {', '.join(LOSSES)}")
     if isinstance(free, str) and free not in ("all", "base"):
         raise ValueError(f"free {free!r} is not 'all', 'base' or a collection of names")
-    if sigma_mm is not None and np.ndim(sigma_mm) == 1 and len(sigma_mm) == 3:
-        values = [("sigma_mm", float(v)) for v in sigma_mm]
-    else:
-        values = [("sigma_mm", sigma_mm)]
-    for name, value in (*values, ("sigma_deg", sigma_deg)):
-        if value is not None and not (np.isscalar(value) and np.isfinite(value) and value > 0):
-            raise ValueError(f"{name} must be a positive number (or 3 of them), not {value!r}")
+    checked_stds(sigma_mm, sigma_deg)  # NoiseStdError, a ValueError
     if not outlier_threshold > 0:
         raise ValueError("outlier_threshold must be positive")
 

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from urdfcal.errors import IdentificationError
+from urdfcal.identify.noise import checked_stds
 from urdfcal.identify.prior import Prior
 from urdfcal.model.frames import MEASURED_FRAMES
 
@@ -64,7 +65,9 @@ class FitSettings:
 
     def validate(self, train) -> None:
         """Raise IdentificationError (one line) for an unknown choice or a combination that
-        cannot work with the train rows ``train`` (Measurements: their kind and count)."""
+        cannot work with the train rows ``train`` (Measurements: their kind and count);
+        NoiseStdError for noise stds that are not positive."""
+        checked_stds(self.sigma_mm, self.sigma_deg)
         self._check_choices()
         kind = getattr(train, "contact_kind", None)
         if kind is None and (self.probe is not None or self.known_length is not None):
