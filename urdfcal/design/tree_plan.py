@@ -38,7 +38,7 @@ from urdfcal.design.view import FieldOfView, observer_view
 from urdfcal.errors import IdentificationError
 from urdfcal.identify.identifiability import analyse_jacobian
 from urdfcal.identify.jacobian import evaluate
-from urdfcal.identify.noise import checked_sigma_mm, checked_stds
+from urdfcal.identify.noise import checked_sigma_mm
 from urdfcal.identify.observations import Observations
 from urdfcal.identify.tree_layout import TreeLayout, tree_models
 from urdfcal.robot.observer_tree import ObserverTree
@@ -107,8 +107,9 @@ def _sigma(
     the position std of each axis (3,), m. NoiseStdError (a MeasurementError) for stds
     that are not positive (:func:`~urdfcal.identify.noise.checked_stds`), or three on a
     world tree."""
-    checked = checked_sigma_mm(sigma_mm, isinstance(tree, ObserverTree))
-    checked_stds(None, sigma_deg if pose else None)
+    checked = checked_sigma_mm(
+        sigma_mm, isinstance(tree, ObserverTree), sigma_deg if pose else None
+    )
     position = np.atleast_1d(np.asarray(checked, dtype=float)) / 1000.0
     sigma = np.concatenate([position, [np.deg2rad(sigma_deg)] if pose else []])
     return sigma, np.broadcast_to(position, 3)

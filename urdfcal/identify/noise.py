@@ -229,11 +229,13 @@ def _positive(values: list[float]) -> bool:
     return all(math.isfinite(v) and v > 0 for v in values)
 
 
-def checked_sigma_mm(sigma_mm: SigmaMm | None, observer: bool) -> SigmaMm | None:
-    """``sigma_mm`` as a tree fit or plan takes it (:func:`checked_stds`): one std (mm) or,
-    on an observer tree (``observer``), three (x, y, z of the observer frame);
-    NoiseStdError otherwise."""
-    checked, _ = checked_stds(sigma_mm)
+def checked_sigma_mm(
+    sigma_mm: SigmaMm | None, observer: bool, sigma_deg: float | None = None
+) -> SigmaMm | None:
+    """``sigma_mm`` as a tree fit or plan takes it (:func:`checked_stds`, with
+    ``sigma_deg``): one std (mm) or, on an observer tree (``observer``), three (x, y, z of
+    the observer frame); NoiseStdError otherwise."""
+    checked, _ = checked_stds(sigma_mm, sigma_deg)
     if isinstance(checked, tuple) and not observer:
         raise NoiseStdError(
             "sigma_mm takes one value (the same std on every axis) with several tips below a "

@@ -247,7 +247,7 @@ def fit_tree(
     if overlay_format == "ur":
         check_ur_tree(tree)
     world_T_base = observer_frame(tree, world_T_base)
-    sigma_mm = checked_sigma_mm(sigma_mm, isinstance(tree, ObserverTree))
+    sigma_mm = checked_sigma_mm(sigma_mm, isinstance(tree, ObserverTree), sigma_deg)
     if holdout:
         measured = measured.held_out(tree, holdout, seed)
     train = [measured.of_tip(tree, k) for k in range(len(tree.tips))]
