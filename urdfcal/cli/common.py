@@ -7,7 +7,7 @@ import math
 import sys
 from collections.abc import Iterable
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from urdfcal.data.columns import POSE_OF, check_column_names
 from urdfcal.errors import UrdfError
@@ -297,7 +297,7 @@ def _stds(text: str, name: str) -> tuple[float | tuple[float, float, float] | No
         values = tuple(float(part) for part in text.split(","))
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    given = values[0] if len(values) == 1 else values
+    given: Any = values[0] if len(values) == 1 else values  # checked there
     try:
         return checked_stds(given, None) if name == "sigma_mm" else checked_stds(None, given)
     except NoiseStdError as err:

@@ -1,5 +1,7 @@
 """Noise weights for least squares: robust losses (scipy's, as IRLS weights) and the
-variance-component estimate of the position and orientation noise stds.
+variance-component estimate of the position and orientation noise stds; and the one check
+(:func:`checked_stds`) of the stds a user gives (``sigma_mm``, ``sigma_deg``) that every
+plan, design Jacobian and fit calls.
 """
 
 from __future__ import annotations
