@@ -413,8 +413,9 @@ def _check_link(name: str, links: list[str], role: str, path: Path) -> None:
         raise UrdfError(f"{path.name}: no link named '{name}' for --{role}{hint}")
 
 
-def _ancestors(link: str, parent_joint: dict) -> list:
-    """Joints from the root down to ``link``."""
+def ancestors(link: str, parent_joint: dict) -> list:
+    """The yourdfpy joints from the root down to ``link`` (``parent_joint``: each link's
+    joint to its parent, by child link name)."""
     out = []
     while link in parent_joint:
         joint = parent_joint[link]
@@ -424,10 +425,10 @@ def _ancestors(link: str, parent_joint: dict) -> list:
 
 
 def _path(base: str, tip: str, parent_joint: dict, path: Path) -> list:
-    joints = _ancestors(tip, parent_joint)
+    joints = ancestors(tip, parent_joint)
     parents = [j.parent for j in joints]
     if base not in parents:
-        swapped = tip in [j.parent for j in _ancestors(base, parent_joint)]
+        swapped = tip in [j.parent for j in ancestors(base, parent_joint)]
         hint = " (--base and --tip swapped?)" if swapped else ""
         raise UrdfError(
             f"{path.name}: no chain from '{base}' down to '{tip}'; the tip must be a descendant "
@@ -448,7 +449,7 @@ def _default_tip(base: str, links: list[str], parent_joint: dict, path: Path) ->
     excluded = ""
     gripper: list[str] = []
     for leaf in (link for link in links if link not in has_child):
-        joints = _ancestors(leaf, parent_joint)
+        joints = ancestors(leaf, parent_joint)
         parents = [j.parent for j in joints]
         if base not in parents:
             continue

@@ -27,6 +27,7 @@ from urdfcal.robot.chain import (
     Chain,
     ChainJoint,
     _check_structure,
+    ancestors,
     load_chain,
     load_yourdfpy,
 )
@@ -103,7 +104,7 @@ def load_path(source: str | Path | UrdfDocument, observer: str, tip: str) -> Pat
             raise UrdfError(f"{name}: no link named '{link}' for --{role}")
     if observer == tip:
         raise UrdfError(f"{name}: --observer and --tip are the same link '{tip}'")
-    up, down = _lineage(observer, parent_joint), _lineage(tip, parent_joint)
+    up, down = ancestors(observer, parent_joint), ancestors(tip, parent_joint)
     shared = 0
     while shared < min(len(up), len(down)) and up[shared] is down[shared]:
         shared += 1
@@ -185,15 +186,6 @@ def _assemble(document, links, elements, crossed, above, urdf) -> PathChain:
 def _tool_name(element: Element) -> str:
     """The name a tool element is listed by: its joint's, marked when inverted."""
     return f"{element.joint} (reversed)" if element.inverse else element.joint
-
-
-def _lineage(link: str, parent_joint: dict) -> list:
-    """The yourdfpy joints from the root down to ``link``."""
-    out = []
-    while link in parent_joint:
-        out.append(parent_joint[link])
-        link = parent_joint[link].parent
-    return out[::-1]
 
 
 def _origin(joint) -> np.ndarray:

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from urdfcal.errors import UrdfError
-from urdfcal.robot.chain import Chain, ChainJoint, _ancestors, load_chain
+from urdfcal.robot.chain import Chain, ChainJoint, ancestors, load_chain
 from urdfcal.robot.document import UrdfDocument, read_document
 
 
@@ -127,7 +127,7 @@ def path_links(chain: Chain) -> set[str]:
     assert chain.urdf is not None
     parent_joint = {joint.child: joint for joint in chain.urdf.robot.joints}
     up, down = (
-        [*(joint.parent for joint in _ancestors(link, parent_joint)), link]  # root first
+        [*(joint.parent for joint in ancestors(link, parent_joint)), link]  # root first
         for link in (chain.base, chain.tip)
     )
     ancestor = [link for link in down if link in up][-1]
