@@ -241,12 +241,14 @@ class FitOptions:
     probe: tuple[float, float, float] | None = None
     known_length: tuple[str, str, float] | None = None
 
-    def check(self, pose_of: str | None = None) -> None:
+    def check(self, pose_of: str | None = None, axes: bool = False) -> None:
         """Raise :class:`MeasurementError` for a combination of options that cannot work
-        (``pose_of``: the data's, when known), NoiseStdError for noise stds that are not
+        (``pose_of``: the data's, when known; ``axes``: rows with a std per axis, an
+        observer's, :attr:`Measurements.axes`), NoiseStdError for noise stds that are not
         positive (:func:`checked_stds`, which the CLI's ``--sigma-mm`` also calls)."""
         checked_stds(self.sigma_mm, self.sigma_deg)
-        if isinstance(self.sigma_mm, tuple) and pose_of is not None and pose_of != "world-in-tip":
+        three = isinstance(self.sigma_mm, tuple) and not axes
+        if three and pose_of is not None and pose_of != "world-in-tip":
             raise MeasurementError(
                 "--sigma-mm with three values (x, y, z in the camera frame) needs --pose-of "
                 "world-in-tip (a camera on the tip seeing a marker); give one value for "
@@ -349,7 +351,7 @@ def fit_chain(
             f"{data.path}: a corners CSV (pixels) is fitted by urdfcal.fit_pixel_data(robot, "
             "data, urdfcal.PixelOptions(...))"
         )
-    options.check(data.pose_of)
+    options.check(data.pose_of, data.axes)
     step: ProgressFn = progress if progress is not None else (lambda n, note: None)
     data = _in_chain_order(data, robot)
     known_base = options.known_base()

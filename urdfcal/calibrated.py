@@ -405,7 +405,7 @@ def _plot_errors(calibration: Calibration, data: Measurements) -> dict[str, Any]
         ("calibrated", calibration.model, calibration.targets),
     ):
         orientation = orientation_errors(model, data)
-        camera = camera_errors(model, data)  # camera rows: the marker in the camera frame
+        camera = camera_errors(model, data, targets)  # camera rows: per camera axis
         out[which] = {
             "position_mm": 1000.0
             * (

@@ -28,17 +28,19 @@ from urdfcal.data.holdout import hold_out
 from urdfcal.data.measurements import Measurements
 from urdfcal.errors import IdentificationError, MeasurementError, UrdfError
 from urdfcal.model.frames import base_warnings
+from urdfcal.model.spatial import invert_transforms
 from urdfcal.output import StrPath
 from urdfcal.robot.document import read_document
 from urdfcal.robot.path import PathChain, load_path
 
 __all__ = [
+    "camera_rows",
+    "check_observer_pose_of",
     "check_targets_seen",
     "fit_observer",
     "load_observer_robot",
     "observer_notes",
     "observer_options",
-    "observer_pose_of",
 ]
 
 
@@ -72,16 +74,42 @@ def load_observer_robot(
     return Robot(chain, os.fspath(path), default_tip=False, packages=packages)
 
 
-def observer_pose_of(pose_of: str, sigma_mm: float | tuple | None) -> str:
-    """How observer rows (``observer_T_tip``) are read: as a camera's (``"world-in-tip"``
-    on the chain from the tip to the observer) when ``sigma_mm`` has a std per camera axis
-    (x, y, z of the observer frame), otherwise as they are (``"tip-in-world"``)."""
+def check_observer_pose_of(pose_of: str) -> None:
+    """MeasurementError unless observer rows are read as they are (``"tip-in-world"``: the
+    pose columns are observer_T_tip); :func:`fit_observer` reads pose rows with a std per
+    camera axis as a camera's itself (:func:`camera_rows`)."""
     if pose_of != "tip-in-world":
         raise MeasurementError(
             "with --observer the pose columns are observer_T_tip (the tip in the observer "
             "frame): leave --pose-of out (three --sigma-mm values give a std per camera axis)"
         )
-    return "world-in-tip" if isinstance(sigma_mm, tuple) else "tip-in-world"
+
+
+def camera_rows(robot: Robot, data: Measurements) -> tuple[Robot, Measurements]:
+    """Observer pose rows (observer_T_tip, m) of ``robot`` (:func:`load_observer_robot`) as
+    a camera's: the chain from the tip to the observer (``camera=True``) and the rows as
+    ``pose_of="world-in-tip"`` reads them (``poses`` = tip_T_observer), whose position
+    noise has a std per axis of the observer (camera) frame. The q columns keep their
+    order (:func:`urdfcal.fit` puts them in the chain's)."""
+    chain = robot.chain
+    if not isinstance(chain, PathChain) or data.poses is None or data.pose_of != "tip-in-world":
+        raise MeasurementError("camera_rows takes an observer's pose rows, as read (tip-in-world)")
+    camera = load_path(chain.document, chain.tip, chain.observer)
+    rows = replace(data, poses=invert_transforms(data.poses), pose_of="world-in-tip")
+    return Robot(camera, robot.source, default_tip=False, packages=robot.packages), rows
+
+
+def _per_axis(robot: Robot, data: Measurements, options: FitOptions) -> tuple[Robot, Measurements]:
+    """``robot`` and ``data`` as a fit with three ``sigma_mm`` (x, y, z of the observer
+    frame) reads them: pose rows as a camera's (:func:`camera_rows`, unless read so
+    already), points as they are with a std per axis (``data.axes``); else unchanged."""
+    if not isinstance(options.sigma_mm, tuple):
+        return robot, data
+    if data.kind in ("position", "targets"):
+        return robot, replace(data, axes=True)
+    if data.kind == "pose" and data.pose_of == "tip-in-world":
+        return camera_rows(robot, data)
+    return robot, data
 
 
 def observer_options(options: FitOptions, data: Measurements | None = None) -> FitOptions:
@@ -126,12 +154,18 @@ def fit_observer(
     progress: ProgressFn | None = None,
 ) -> Calibrated:
     """:func:`urdfcal.fit` of observer rows on the composite chain of ``robot``
-    (:func:`load_observer_robot`); the report gains an ``observer`` entry. Raises as
+    (:func:`load_observer_robot`); the report gains an ``observer`` entry. Three
+    ``options.sigma_mm`` (x, y, z of the observer frame, mm) weigh each axis by its own
+    std: pose rows are fitted as a camera's (:func:`camera_rows`), points (tip position or
+    targets, in the observer frame) as they are (``data.axes``). Raises as
     :func:`urdfcal.fit` does."""
-    chain = robot.chain
-    if not isinstance(chain, PathChain):
+    if not isinstance(robot.chain, PathChain):
         raise UrdfError("fit_observer needs a robot read by load_observer_robot")
-    options = observer_options(FitOptions() if options is None else options, data)
+    options = FitOptions() if options is None else options
+    robot, data = _per_axis(robot, data, options)
+    chain = robot.chain
+    assert isinstance(chain, PathChain)
+    options = observer_options(options, data)
     if options.world_T_base is not None and not chain.groups[0]:
         raise UrdfError(
             f"'{chain.base}' is the child of joint '{chain.joints[0].name}', so its frame is "

@@ -27,7 +27,7 @@ from urdfcal.cli.common import (
 )
 from urdfcal.cli.pixels import add_fit_options, check_not_pixels, run_fit
 from urdfcal.model.frames import MEASURED_FRAMES
-from urdfcal.observing import observer_pose_of
+from urdfcal.observing import check_observer_pose_of
 from urdfcal.progress import Progress
 from urdfcal.report.summary import format_summary
 from urdfcal.robot.overlay import FORMATS as OVERLAY_FORMATS
@@ -334,9 +334,10 @@ def fit_options(args: argparse.Namespace) -> api.FitOptions:
 
 def _run(args: argparse.Namespace, progress: Progress) -> int:
     options = fit_options(args)
-    if args.observer is not None:  # camera axes: read the rows as the camera's (its chain)
-        args.pose_of = observer_pose_of(args.pose_of, options.sigma_mm)
-    options.check(args.pose_of)
+    if args.observer is not None:  # rows as read; three stds: fit_observer reads them per axis
+        check_observer_pose_of(args.pose_of)
+    else:
+        options.check(args.pose_of)
     robot = robot_from_args(args)
     options.known_base()  # a bad --world-T-base file: its error before the outputs' checks
     output = Path(args.output) if args.output is not None else api.default_output(args.urdf)

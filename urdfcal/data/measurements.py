@@ -32,7 +32,9 @@ class Measurements:
     or ``"test"``; ``lines``: (N,) 1-based line numbers in ``path``. ``joint_types`` (as
     :attr:`JointSpec.type`, same order as ``joint_names``) is needed only to write revolute
     or prismatic columns in deg or mm. ``pose_of``: what the file's pose columns held
-    (:data:`POSE_OF`); ``poses`` is world_T_measured either way.
+    (:data:`POSE_OF`); ``poses`` is world_T_measured either way. ``axes``: the position
+    noise has a std per axis (x, y, z) of the measurement frame, fitted as three noise
+    groups (an observer's camera, whose depth noise is larger than its image noise).
     """
 
     joint_names: tuple[str, ...]
@@ -51,6 +53,7 @@ class Measurements:
     contact: np.ndarray | None = None  # (N,) int: index into contact_ids
     contact_ids: tuple[str, ...] = ()
     pose_of: str = "tip-in-world"
+    axes: bool = False
     warnings: tuple[str, ...] = ()  # one-line warnings of reading (the CLI prints them)
 
     @property

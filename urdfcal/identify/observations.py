@@ -23,7 +23,8 @@ class Observations:
     :mod:`urdfcal.identify.compliance`), N·m, or None. ``camera``: pose rows of an
     eye-in-hand camera (world-in-tip data), scored by :func:`evaluate_camera`. ``axes``:
     the position residuals (pose or point rows) in three noise groups, x, y and z of the
-    measurement frame (a camera at the base of an observer tree), each with its own std."""
+    measurement frame (an observer's camera: ``data.axes``, or at the base of an observer
+    tree), each with its own std."""
 
     q: np.ndarray
     position: np.ndarray | None
@@ -103,16 +104,19 @@ class Observations:
         q = np.atleast_2d(np.asarray(data.q, dtype=float))
         if getattr(data, "contact_kind", None) is not None:
             return cls.of_contact(q, data.contact, data.contact_kind, len(data.contact_ids))
+        axes = bool(getattr(data, "axes", False))  # a std per axis of the measurement frame
         if data.poses is not None:
             poses = np.asarray(data.poses, dtype=float)
             # R_measᵀ as a view of an array holding the rows last, as evaluate reads it
             rotation_t = np.ascontiguousarray(poses[:, :3, :3].transpose(2, 1, 0))
             rotation_t = rotation_t.transpose(2, 0, 1)
             camera = getattr(data, "pose_of", "tip-in-world") == "world-in-tip"
-            return cls(q, poses[:, :3, 3].copy(), rotation_t, None, None, None, 0, camera=camera)
+            return cls(
+                q, poses[:, :3, 3].copy(), rotation_t, None, None, None, 0, camera=camera, axes=axes
+            )
         points = np.asarray(data.points, dtype=float)
         if points.ndim == 2:
             points = points[:, None, :]
         seen = np.all(np.isfinite(points), axis=2)
         row, target = np.nonzero(seen)
-        return cls(q, None, None, row, target, points[row, target], points.shape[1])
+        return cls(q, None, None, row, target, points[row, target], points.shape[1], axes=axes)

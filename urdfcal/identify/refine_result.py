@@ -38,8 +38,9 @@ class RefineResult:
     ``sigma_estimated``; ``sigma_deg`` is None for position data. ``outliers``: rows whose
     normalised residual sqrt(χ²/dof) exceeds the threshold. ``cost``: half the sum of the
     (robust) squared normalised residuals; ``iterations``: Jacobian evaluations. ``sigma``:
-    the std of each noise group (m, then rad), and for camera rows ``sigma_mm_camera`` the
-    camera's x, y, z position stds (mm; ``sigma_mm`` is then their RMS).
+    the std of each noise group (m, then rad), and for camera rows (or ``axes`` rows: an
+    observer's points) ``sigma_mm_camera`` the camera's x, y, z position stds (mm;
+    ``sigma_mm`` is then their RMS).
     """
 
     model: CpcModel
@@ -137,7 +138,8 @@ def result_of(a, state, obs, data, pose, tip_point, fixed_tip, estimate, loss, t
         targets = np.zeros((1, 3))
     elif not pose:
         point = targets.mean(axis=0)
-    position = 1000.0 * state.sigma[:3] if obs.camera else 1000.0 * state.sigma[:1]
+    axes = obs.camera or obs.axes  # a std per axis of the camera (measurement) frame
+    position = 1000.0 * state.sigma[:3] if axes else 1000.0 * state.sigma[:1]
     return RefineResult(
         model=model,
         targets=targets,
@@ -163,7 +165,7 @@ def result_of(a, state, obs, data, pose, tip_point, fixed_tip, estimate, loss, t
         residual_counts=tuple(g.stop - g.start for g in obs.groups()),
         effective_parameters=_effective_parameters(a),
         sigma=tuple(float(v) for v in state.sigma),
-        sigma_mm_camera=tuple(float(v) for v in position) if obs.camera else None,
+        sigma_mm_camera=tuple(float(v) for v in position) if axes else None,
         _blocks=layout.blocks,
         _point=point,
     )

@@ -35,7 +35,8 @@ from urdfcal.robot.path import PathChain
 def residual_summary(model, targets, data, errors=None) -> dict | None:
     """Position (mm) and orientation (deg) error statistics of ``model`` on ``data``; for
     world-in-tip (camera) data also ``camera_mm``, the marker position error in the camera
-    frame per axis and in all (:func:`~urdfcal.report.residuals.camera_summary`).
+    frame per axis and in all (:func:`~urdfcal.report.residuals.camera_summary`), for an
+    observer's points with a std per axis (``data.axes``) that of the points.
     ``errors``: the per-row (position, orientation) errors (m, rad) of pose rows, if known."""
     if data is None or len(data.q) == 0:
         return None
@@ -49,7 +50,7 @@ def residual_summary(model, targets, data, errors=None) -> dict | None:
         "position_mm": summary(position, 1000.0),
         "orientation_deg": summary(orientation, np.degrees(1.0)),
     }
-    camera = camera_errors(model, data)
+    camera = camera_errors(model, data, targets)
     if camera is not None:
         out["camera_mm"] = camera_summary(camera)
     return out

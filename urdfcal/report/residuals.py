@@ -3,7 +3,8 @@
 Positions in metres, angles in radians. Pose rows give one position error (the tip
 origin) and one orientation error per row; target rows give one position error per seen
 target. Camera rows (world-in-tip data) also give the error of the marker position in the
-camera frame, per axis (:func:`camera_errors`).
+camera frame, per axis, and an observer's point rows with a std per axis that of each
+point in the observer frame (:func:`camera_errors`).
 """
 
 from __future__ import annotations
@@ -57,9 +58,18 @@ def pose_errors(model: CpcModel, data) -> tuple[np.ndarray, np.ndarray]:
     return position, orientation
 
 
-def camera_errors(model: CpcModel, data) -> np.ndarray | None:
-    """(N, 3) m: the error of the marker (world origin) position in the camera (measured)
-    frame, model minus measurement, per camera axis, for world-in-tip data; else None."""
+def camera_errors(
+    model: CpcModel, data, targets: np.ndarray | None = None
+) -> np.ndarray | None:
+    """Position errors per camera axis, model minus measurement, m: (N, 3) of the marker
+    (world origin) in the camera (measured) frame for world-in-tip data; (M, 3) of every
+    seen point (``targets`` (K, 3) in the tip frame, default the tip origin; row-major as
+    :func:`position_errors`) in the measurement frame for point rows with a std per axis
+    of it (``data.axes``: an observer camera's frame); else None."""
+    if data.poses is None and getattr(data, "axes", False):
+        offsets = np.zeros((data.points.shape[1], 3)) if targets is None else targets
+        diff = predicted_points(model, data.q, offsets) - data.points
+        return diff[np.all(np.isfinite(diff), axis=2)]
     if data.poses is None or getattr(data, "pose_of", "tip-in-world") != "world-in-tip":
         return None
     return camera_error_of(model.fk(data.q), data.poses)
