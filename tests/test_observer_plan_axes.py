@@ -2,8 +2,8 @@
 ``--sigma-mm X,Y,Z`` and fitted as ``fit --observer --sigma-mm X,Y,Z`` fits them (the
 chain read from the target to the camera, the rows as a camera's) reach the predicted
 accuracy (seeded simulation); three equal stds plan as one; three values without an
-observer, for other kinds or with positions, and bad values are one-line errors with
-nothing written."""
+observer or for other kinds, and bad values are one-line errors with nothing written
+(positions with three stds: tests/test_observer_point_axes.py)."""
 
 from __future__ import annotations
 
@@ -127,7 +127,6 @@ def test_cli_plan_takes_three_stds_and_refuses_bad_ones(tmp_path, capsys):
     refusals = [
         ([*plan, "--sigma-mm=0.1,0.5"], "sigma_mm takes one positive std (mm) or three"),
         ([*plan, "--sigma-mm=-0.1,0.1,0.5"], "observer frame), not (-0.1, 0.1, 0.5)"),
-        ([*plan, "--sigma-mm=0.1,0.1,0.5", "--position-only"], "drop --position-only"),
         (puma, THREE_SIGMAS),
         ([*puma, "--kind", "plane", "--cells", "x.yaml"], THREE_SIGMAS),
         ([*puma, "--kind", "pixels"], THREE_SIGMAS),

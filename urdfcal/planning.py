@@ -85,7 +85,7 @@ class PlanOptions:
         poses are checked, ``plan --check``), noise stds that are not positive
         (NoiseStdError: :func:`~urdfcal.identify.noise.checked_stds`), or three ``sigma_mm``
         (x, y, z of the observer frame) without an ``observer`` (the robot's chain starts at
-        one) or with positions."""
+        one)."""
         if self.kind not in KINDS:
             raise UrdfcalError(f"kind must be one of {', '.join(KINDS)}, not {self.kind!r}")
         checked_stds(self.sigma_mm, self.sigma_deg)  # positive (NoiseStdError), then where
@@ -155,15 +155,11 @@ class PlanOptions:
 
 
 def _check_three(o: PlanOptions, observer: bool) -> None:
-    """An error (one line) unless three position stds can weight a tracker plan: full poses
-    of an observer's chain, the rows ``fit --observer --sigma-mm X,Y,Z`` reads per axis."""
+    """An error (one line) unless three position stds can weight a tracker plan: poses or
+    positions of an observer's chain, the rows ``fit --observer --sigma-mm X,Y,Z`` reads
+    per axis."""
     if not (observer and o.kind == "tracker"):
         raise UrdfcalError(THREE_SIGMAS)
-    if o.position_only:
-        raise UrdfcalError(
-            "--sigma-mm X,Y,Z with --observer and one --tip plans full poses (fit reads three "
-            "stds for one tip from pose rows only): drop --position-only or give one value"
-        )
 
 
 @dataclass(frozen=True, eq=False)
