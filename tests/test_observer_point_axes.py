@@ -158,12 +158,19 @@ def test_cli_fit_reads_points_per_axis_as_the_library(robot, tmp_path, capsys):
 
 def test_a_world_tracker_still_refuses_three_stds(tmp_path, capsys):
     """Point rows without --observer: three values stay an error (exit 2, nothing
-    written), in the library too."""
+    written), in the library too; so are they for an observer's contact rows."""
     puma = "sample_robots/puma560.urdf"
     csv, out = tmp_path / "points.csv", tmp_path / "o.urdf"
     assert main(["simulate", puma, "-o", str(csv), "--targets", "2", "--random", "20"]) == 0
+    plane = tmp_path / "plane.csv"
+    assert main(["simulate", str(URDF), *ARGV, "-o", str(plane), "--kind", "plane"]) == 0
     fit = ["fit", puma, str(csv), "-o", str(out), "--sigma-mm", "0.1,0.1,0.5"]
-    assert_refused(capsys, [(fit, "needs --pose-of world-in-tip")], out)
+    contact = ["fit", str(URDF), str(plane), *ARGV, "-o", str(out), "--sigma-mm=.1,.1,.5"]
+    refusals = [
+        (fit, "needs --pose-of world-in-tip"),
+        (contact, "needs pose or point rows; these are plane contact data: give one value"),
+    ]
+    assert_refused(capsys, refusals, out)
     world = urdfcal.load_robot(puma)
     data = urdfcal.read_measurements(csv, world)
     with pytest.raises(urdfcal.MeasurementError, match="needs --pose-of world-in-tip"):

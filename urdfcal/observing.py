@@ -102,13 +102,19 @@ def camera_rows(robot: Robot, data: Measurements) -> tuple[Robot, Measurements]:
 def _per_axis(robot: Robot, data: Measurements, options: FitOptions) -> tuple[Robot, Measurements]:
     """``robot`` and ``data`` as a fit with three ``sigma_mm`` (x, y, z of the observer
     frame) reads them: pose rows as a camera's (:func:`camera_rows`, unless read so
-    already), points as they are with a std per axis (``data.axes``); else unchanged."""
+    already), points as they are with a std per axis (``data.axes``); MeasurementError
+    for contact rows."""
     if not isinstance(options.sigma_mm, tuple):
         return robot, data
     if data.kind in ("position", "targets"):
         return robot, replace(data, axes=True)
     if data.kind == "pose" and data.pose_of == "tip-in-world":
         return camera_rows(robot, data)
+    if data.kind in ("plane", "point"):
+        raise MeasurementError(
+            "--sigma-mm with three values (x, y, z of the observer frame) needs pose or point "
+            f"rows; these are {data.kind} contact data: give one value"
+        )
     return robot, data
 
 
