@@ -94,6 +94,7 @@ def camera_rows(robot: Robot, data: Measurements) -> tuple[Robot, Measurements]:
     chain = robot.chain
     if not isinstance(chain, PathChain) or data.poses is None or data.pose_of != "tip-in-world":
         raise MeasurementError("camera_rows takes an observer's pose rows, as read (tip-in-world)")
+    assert chain.document is not None  # (load_observer_robot reads one)
     camera = load_path(chain.document, chain.tip, chain.observer)
     rows = replace(data, poses=invert_transforms(data.poses), pose_of="world-in-tip")
     return Robot(camera, robot.source, default_tip=False, packages=robot.packages), rows

@@ -58,9 +58,7 @@ def pose_errors(model: CpcModel, data) -> tuple[np.ndarray, np.ndarray]:
     return position, orientation
 
 
-def camera_errors(
-    model: CpcModel, data, targets: np.ndarray | None = None
-) -> np.ndarray | None:
+def camera_errors(model: CpcModel, data, targets: np.ndarray | None = None) -> np.ndarray | None:
     """Position errors per camera axis, model minus measurement, m: (N, 3) of the marker
     (world origin) in the camera (measured) frame for world-in-tip data; (M, 3) of every
     seen point (``targets`` (K, 3) in the tip frame, default the tip origin; row-major as
