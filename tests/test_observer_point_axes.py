@@ -156,6 +156,23 @@ def test_cli_fit_reads_points_per_axis_as_the_library(robot, tmp_path, capsys):
     assert cal.urdf_text == out.read_bytes()
 
 
+def test_pose_rows_with_three_stds_are_read_as_a_camera_s(robot, tmp_path, capsys):
+    """The plain robot's pose rows with three stds: fit_observer reads them as a camera's
+    (camera_rows), the bytes of the chain read from the target to the camera with the
+    rows read world-in-tip, and of the CLI."""
+    csv, out = tmp_path / "cam.csv", tmp_path / "cam.urdf"
+    simulate = ["simulate", str(URDF), *ARGV, "-o", str(csv), "--kind", "camera"]
+    assert main([*simulate, "--random", "30", "--test", "0", "--far-m", "1.5"]) == 0
+    fit = ["fit", str(URDF), str(csv), *ARGV, "-o", str(out), "--quiet"]
+    assert main([*fit, "--sigma-mm", "0.1,0.1,0.5"]) == 0
+    options = urdfcal.FitOptions(sigma_mm=DEPTH)
+    plain = fit_observer(robot, urdfcal.read_measurements(csv, robot), options)
+    camera = load_observer_robot(URDF, CAMERA, TARGET, camera=True)
+    rows = urdfcal.read_measurements(csv, camera, pose_of="world-in-tip")
+    assert plain.urdf_text == fit_observer(camera, rows, options).urdf_text == out.read_bytes()
+    assert plain.report["chain"]["base"] == TARGET and plain.data.pose_of == "world-in-tip"
+
+
 def test_a_world_tracker_still_refuses_three_stds(tmp_path, capsys):
     """Point rows without --observer: three values stay an error (exit 2, nothing
     written), in the library too; so are they for an observer's contact rows."""
