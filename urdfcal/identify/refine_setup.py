@@ -39,7 +39,10 @@ def start_sigma(
     pose = obs.pose
     axes = sigma_mm is not None and np.ndim(sigma_mm) == 1
     if axes and not (obs.camera or obs.axes):
-        raise ValueError("three sigma_mm values (x, y, z) need camera (world-in-tip) rows")
+        raise ValueError(
+            "three sigma_mm values (x, y, z) need camera (world-in-tip) rows or rows with a "
+            "std per axis (data.axes)"
+        )
     if obs.camera or obs.axes:
         given = [*(sigma_mm if axes else [sigma_mm] * 3), *([sigma_deg] if pose else [])]
     else:
