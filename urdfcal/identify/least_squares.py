@@ -324,8 +324,8 @@ def refine(
     each orientation-error component; a missing one is estimated. Camera rows
     (``data.pose_of == "world-in-tip"``) and rows with a std per axis of the measurement
     frame (``data.axes``: an observer's points) take three ``sigma_mm`` (x, y, z of the
-    camera) or one for all three, and estimate each axis's std on its own. ``loss``: one of LOSSES,
-    its scale ROBUST_SCALE stds. ``free="base"`` fits the base (and the targets) only;
+    camera) or one for all three, and estimate each axis's std on its own. ``loss``: one
+    of LOSSES, its scale ROBUST_SCALE stds. ``free="base"`` fits the base (and the targets) only;
     a collection of names (from :func:`~urdfcal.identify.parameters.candidate_names`) fits
     the base, the targets and those link parameters. ``prior``: a Gaussian prior on the link
     parameters' departures from ``model`` (MAP estimate; the covariance is the posterior's).
