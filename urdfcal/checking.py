@@ -38,6 +38,7 @@ from urdfcal.output import StrPath, atomic_write_text
 from urdfcal.report.base_report import BaseReport, read_base_report
 from urdfcal.report.compare import ReportError, RowResiduals, residual_summaries, row_residuals
 from urdfcal.report.ranges import format_excess, outside_train_ranges
+from urdfcal.robot.apply_compensation import checked_deflection
 from urdfcal.robot.path import PathChain
 
 if TYPE_CHECKING:
@@ -297,7 +298,8 @@ def _deflected(
             f"{robot.source} is not the URDF of {reference.compensation_path} "
             f"({compensation.urdf.name}), whose geometry was fitted with the term"
         )
-    return compensation.compliance.deflect(data.q)
+    compliance = compensation.compliance
+    return checked_deflection(compliance, data.q, compliance.deflect(data.q), data.lines)
 
 
 def _contact_geometry(

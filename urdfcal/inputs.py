@@ -15,6 +15,7 @@ import math
 import os
 import reprlib
 import stat
+from functools import cache
 
 from urdfcal.errors import UrdfcalError
 
@@ -135,3 +136,47 @@ def check_digits(text: str) -> None:
     digits = sum(c.isalnum() for c in text)
     if digits > MAX_DIGITS:
         raise ValueError(f"an integer of {digits} digits (at most {MAX_DIGITS} are read)")
+
+
+@cache
+def safe_yaml_loader(long_integers_as_floats: bool = False) -> type:
+    """PyYAML's safe loader (plain data, no tags that make objects; libyaml's parser where
+    installed) whose mappings have no duplicate keys (readers disagree on which one wins,
+    so it could hide another value) and whose integers have at most MAX_DIGITS digits, or
+    with ``long_integers_as_floats`` are read as floats beyond (inf past 1.8e308, for the
+    reader's own "must be a number"). Errors are ``yaml.constructor.ConstructorError`` (a
+    MarkedYAMLError) naming the line; yaml is imported on first use, so that a command
+    reading no YAML never pays for it."""
+    import yaml
+
+    class Loader(getattr(yaml, "CSafeLoader", yaml.SafeLoader)):  # type: ignore[misc]
+        def construct_mapping(self, node, deep=False):  # type: ignore[no-untyped-def]
+            if isinstance(node, yaml.MappingNode):
+                _unique_keys(self, node)
+            return super().construct_mapping(node, deep)
+
+    def _unique_keys(loader: yaml.SafeLoader, node: yaml.MappingNode) -> None:
+        seen = set()
+        for key_node, _ in node.value:
+            if key_node.tag == "tag:yaml.org,2002:merge":
+                continue  # (a key given beside a merge key overrides it, as YAML says)
+            key = loader.construct_object(key_node, deep=True)
+            if isinstance(key, list | dict | set):
+                continue  # PyYAML's own error says it is unhashable
+            if key in seen:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"duplicate key {shown(key)}", key_node.start_mark
+                )
+            seen.add(key)
+
+    def integer(loader: yaml.SafeLoader, node: yaml.ScalarNode) -> int | float:
+        try:
+            check_digits(str(node.value))
+        except ValueError as err:
+            if long_integers_as_floats and str(node.value).lstrip("+-").isdigit():
+                return float(str(node.value))
+            raise yaml.constructor.ConstructorError(None, None, str(err), node.start_mark) from None
+        return yaml.SafeLoader.construct_yaml_int(loader, node)
+
+    Loader.add_constructor("tag:yaml.org,2002:int", integer)
+    return Loader

@@ -27,7 +27,7 @@ import yaml
 
 from urdfcal.design.contact_poses import Plate
 from urdfcal.errors import CellError
-from urdfcal.inputs import MAX_YAML_BYTES, check_digits, read_input, shown
+from urdfcal.inputs import MAX_YAML_BYTES, read_input, safe_yaml_loader, shown
 
 __all__ = ["Cells", "format_cells", "read_cells"]
 
@@ -47,23 +47,6 @@ class Cells:
     probe: np.ndarray | None
 
 
-class _Loader(getattr(yaml, "CSafeLoader", yaml.SafeLoader)):  # type: ignore[misc]
-    """PyYAML's safe loader (plain data, no tags that make objects; libyaml's parser where
-    installed) whose integers have at most :data:`urdfcal.inputs.MAX_DIGITS` digits (they
-    fit a float)."""
-
-
-def _integer(loader: _Loader, node: yaml.ScalarNode) -> int:
-    try:
-        check_digits(str(node.value))
-    except ValueError as err:
-        raise yaml.constructor.ConstructorError(None, None, str(err), node.start_mark) from None
-    return yaml.SafeLoader.construct_yaml_int(loader, node)
-
-
-_Loader.add_constructor("tag:yaml.org,2002:int", _integer)
-
-
 def read_cells(path: str | os.PathLike[str], kind: str) -> Cells:
     """Read the cell file at ``path`` for ``kind`` ``"plane"`` (it must list plates) or
     ``"point"`` (points). Raises CellError with one line naming the file and the entry."""
@@ -73,7 +56,7 @@ def read_cells(path: str | os.PathLike[str], kind: str) -> Cells:
     except OSError as err:
         raise CellError(f"cannot read cell file {name}: {err.strerror}") from err
     try:
-        document = yaml.load(raw.decode("utf-8"), Loader=_Loader)  # a safe loader
+        document = yaml.load(raw.decode("utf-8"), Loader=safe_yaml_loader())  # noqa: S506
     except yaml.MarkedYAMLError as err:  # what is wrong, and where
         where = f" (line {err.problem_mark.line + 1})" if err.problem_mark else ""
         problem = err.problem or str(err).splitlines()[0]

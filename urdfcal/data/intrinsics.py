@@ -22,7 +22,7 @@ from functools import cache
 import numpy as np
 
 from urdfcal.errors import MeasurementError
-from urdfcal.inputs import MAX_YAML_BYTES, read_input
+from urdfcal.inputs import MAX_YAML_BYTES, read_input, safe_yaml_loader
 from urdfcal.model.pinhole import CameraIntrinsics
 
 __all__ = ["camera_info_yaml", "check_resolution", "read_intrinsics"]
@@ -36,11 +36,11 @@ _DISTORTION_KEYS = ("distortion_coefficients", "dist_coeffs", "distCoeffs", "D")
 
 @cache
 def _loader():
-    """PyYAML's safe loader, reading OpenCV's ``!!opencv-matrix`` as a plain mapping (yaml
-    is imported only when a file is read: ``fit`` on other data never pays for it)."""
-    import yaml
+    """urdfcal's safe YAML loader (:func:`~urdfcal.inputs.safe_yaml_loader`), reading
+    OpenCV's ``!!opencv-matrix`` as a plain mapping (yaml is imported only when a file is
+    read: ``fit`` on other data never pays for it)."""
 
-    class Loader(yaml.SafeLoader):
+    class Loader(safe_yaml_loader()):  # type: ignore[misc]
         pass
 
     Loader.add_constructor(_OPENCV_TAG, lambda loader, node: loader.construct_mapping(node, True))
@@ -67,6 +67,8 @@ def read_intrinsics(path: str | os.PathLike[str]) -> CameraIntrinsics:
     except (UnicodeDecodeError, yaml.YAMLError) as error:
         first = str(error).splitlines()[0] if str(error) else type(error).__name__
         raise MeasurementError(f"{name}: not a YAML intrinsics file ({first})") from None
+    except RecursionError:
+        raise MeasurementError(f"{name}: its YAML is nested too deeply to read") from None
     if not isinstance(document, dict):
         raise MeasurementError(
             f"{name}: expected a CameraInfo or OpenCV YAML mapping (image_width, image_height, "

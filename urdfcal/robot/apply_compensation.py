@@ -18,19 +18,48 @@ from urdfcal.errors import CompensationError, MeasurementError
 from urdfcal.identify.compliance import Compliance
 from urdfcal.robot.compensation import DIRECTIONS, CompensationFile
 
-__all__ = ["compensate", "compensate_csv"]
+__all__ = ["MAX_DEFLECTION_RAD", "checked_deflection", "compensate", "compensate_csv"]
+
+#: The largest joint deflection (rad) a compensation may give: gearboxes give milliradians
+#: under an arm's own weight, so a term that turns a joint by a tenth of a radian is no
+#: compliance but a wrong mass, gravity vector or coefficient in the file.
+MAX_DEFLECTION_RAD = 0.1
 
 
-def compensate(compliance: Compliance, q: np.ndarray, direction: str) -> np.ndarray:
+def compensate(
+    compliance: Compliance, q: np.ndarray, direction: str, lines: np.ndarray | None = None
+) -> np.ndarray:
     """Joint values (N, n), rad or m, of rows q (N, n) in ``direction``:
     ``reading-to-true`` q + c·(τ(q) − τ̄), ``plan-to-command`` its inverse
-    (:meth:`~urdfcal.identify.compliance.Compliance.command`)."""
+    (:meth:`~urdfcal.identify.compliance.Compliance.command`); checked by
+    :func:`checked_deflection` (``lines``: the rows' file lines, for its message)."""
     if direction == "reading-to-true":
-        return compliance.deflect(q)
+        return checked_deflection(compliance, q, compliance.deflect(q), lines)
     if direction == "plan-to-command":
-        return compliance.command(q)
+        return checked_deflection(compliance, q, compliance.command(q), lines)
     raise CompensationError(
         f"unknown direction '{direction}'; choose one of {', '.join(DIRECTIONS)}"
+    )
+
+
+def checked_deflection(
+    compliance: Compliance, q: np.ndarray, new: np.ndarray, lines: np.ndarray | None = None
+) -> np.ndarray:
+    """``new`` (N, n), the rows q (N, n) compensated (rad or m), once every compliant
+    joint's change is finite and at most MAX_DEFLECTION_RAD; else CompensationError naming
+    the first such row (its file line when ``lines`` (N,) is given) and joint."""
+    joints = list(compliance.joints)
+    change = np.abs(np.asarray(new)[:, joints] - np.atleast_2d(q)[:, joints])
+    bad = ~(change <= MAX_DEFLECTION_RAD)  # NaN and inf too
+    if not bad.any():
+        return new
+    row, k = (int(i) for i in np.argwhere(bad)[0])
+    where = f"line {int(lines[row])}" if lines is not None else f"row {row + 1}"
+    raise CompensationError(
+        f"the compensation turns joint '{compliance.gravity.names[joints[k]]}' by "
+        f"{change[row, k]:.3g} rad at {where} ({int(bad.any(axis=1).sum())} row(s) beyond "
+        f"{MAX_DEFLECTION_RAD:g} rad): no gearbox gives that under the arm's weight; check the "
+        "file's compliance coefficients, masses and gravity vector"
     )
 
 
@@ -59,7 +88,7 @@ def compensate_csv(
             f"{exc} ({compensation.path} is the compensation of robot '{compensation.robot}', "
             f"joints {', '.join(compensation.names)})"
         ) from None
-    new = compensate(compensation.compliance, q, direction)
+    new = compensate(compensation.compliance, q, direction, np.asarray(lines))
     text = read_text(name)  # without its BOM, if it has one: that is written back
     bom = "\ufeff" if Path(name).read_bytes()[:3] == b"\xef\xbb\xbf" else ""
     rows = text.splitlines(keepends=True)

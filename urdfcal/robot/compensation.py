@@ -28,7 +28,7 @@ import yaml
 from urdfcal import __version__
 from urdfcal.errors import CompensationError
 from urdfcal.identify.compliance import Compliance, GravityModel
-from urdfcal.inputs import read_input, require_file
+from urdfcal.inputs import read_input, require_file, safe_yaml_loader
 from urdfcal.report.base_report import BaseReport
 from urdfcal.robot.chain import Chain
 
@@ -203,7 +203,8 @@ def compensation_yaml(
 
 
 def read_compensation(path: str | os.PathLike[str]) -> CompensationFile:
-    """Read and check a compensation file (yaml.safe_load, at most MAX_BYTES). Raises
+    """Read and check a compensation file (PyYAML's safe loader, at most MAX_BYTES, no
+    duplicate keys: :func:`~urdfcal.inputs.safe_yaml_loader`). Raises
     CompensationError with one line naming the file and the entry.
 
     >>> read_compensation("missing.yaml")
@@ -213,7 +214,7 @@ def read_compensation(path: str | os.PathLike[str]) -> CompensationFile:
     name = os.fspath(path)
     try:
         raw = read_input(name, limit=MAX_BYTES, what="a compensation YAML", error=CompensationError)
-        document = yaml.safe_load(raw.decode("utf-8"))
+        document = yaml.load(raw.decode("utf-8"), Loader=safe_yaml_loader(True))  # noqa: S506
     except FileNotFoundError:
         raise CompensationError(
             f"{name}: no such file (write one with `urdfcal fit --compensation`)"
@@ -224,6 +225,8 @@ def read_compensation(path: str | os.PathLike[str]) -> CompensationFile:
         raise CompensationError(f"{name}: cannot be read ({err.strerror})") from None
     except (yaml.YAMLError, UnicodeDecodeError) as err:
         raise CompensationError(f"{name}: is not YAML ({str(err).splitlines()[0]})") from None
+    except RecursionError:
+        raise CompensationError(f"{name}: its YAML is nested too deeply to read") from None
     if not isinstance(document, dict) or document.get("format") != FORMAT:
         raise CompensationError(
             f"{name}: is not a compensation file (no 'format: {FORMAT}'; write one with "
@@ -345,14 +348,11 @@ def _gravity(name: str, entry: dict) -> tuple[GravityModel, tuple[JointEntry, ..
         kind = joint.get("type")
         if kind not in ("revolute", "prismatic"):
             raise CompensationError(f"{name}: '{where}.type' must be revolute or prismatic")
-        joints.append(
-            JointEntry(
-                _text(name, f"{where}.name", joint.get("name")),
-                kind,
-                _limit(name, f"{where}.lower", joint.get("lower")),
-                _limit(name, f"{where}.upper", joint.get("upper")),
-            )
-        )
+        lower = _limit(name, f"{where}.lower", joint.get("lower"))
+        upper = _limit(name, f"{where}.upper", joint.get("upper"))
+        if lower is not None and upper is not None and lower > upper:
+            raise CompensationError(f"{name}: '{where}' has lower > upper: swap them")
+        joints.append(JointEntry(_text(name, f"{where}.name", joint.get("name")), kind, lower, upper))
         origins.append(_rigid(name, f"{where}.origin", joint.get("origin")))
         axis = _numbers(name, f"{where}.axis", joint.get("axis"), (3,))
         if abs(np.linalg.norm(axis) - 1.0) > 1e-9:
