@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from urdfcal.data.units import MAX_READING_LENGTH
 from urdfcal.errors import ReportError, UrdfError
 from urdfcal.inputs import MAX_JSON_BYTES, check_digits, read_input
 from urdfcal.report.residuals import camera_error_of, camera_summary, summary
@@ -110,6 +111,11 @@ def rigid_matrix(value, name: str, key: str = "world_T_base") -> np.ndarray:
     T = np.array(value, dtype=float)
     if not np.all(np.isfinite(T)):
         raise ReportError(f"{name}: '{key}' holds non-finite numbers")
+    if np.max(np.abs(T[:3, 3])) > MAX_READING_LENGTH:
+        raise ReportError(
+            f"{name}: '{key}' has a translation of {np.max(np.abs(T[:3, 3])):.3g} m, more "
+            f"than {MAX_READING_LENGTH:g} m: check the value (lengths are in metres)"
+        )
     R = T[:3, :3]
     off = max(
         float(np.max(np.abs(R.T @ R - np.eye(3)))), float(np.max(np.abs(T[3] - [0, 0, 0, 1])))

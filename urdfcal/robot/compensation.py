@@ -26,6 +26,7 @@ import numpy as np
 import yaml
 
 from urdfcal import __version__
+from urdfcal.data.units import MAX_READING_LENGTH
 from urdfcal.errors import CompensationError
 from urdfcal.identify.compliance import Compliance, GravityModel
 from urdfcal.inputs import read_input, require_file, safe_yaml_loader
@@ -241,6 +242,7 @@ def read_compensation(path: str | os.PathLike[str]) -> CompensationFile:
         or not urdf
         or urdf != os.path.basename(urdf)
         or urdf in (".", "..")
+        or "\0" in urdf
     ):
         raise CompensationError(
             f"{name}: 'urdf' must be the file name of the compensated URDF, in the YAML's folder"
@@ -328,6 +330,10 @@ def _rigid(name: str, key: str, value) -> np.ndarray:
         or np.any(T[3] != (0, 0, 0, 1))
     ):
         raise CompensationError(f"{name}: '{key}' is not a rigid transform")
+    if np.max(np.abs(T[:3, 3])) > MAX_READING_LENGTH:
+        raise CompensationError(
+            f"{name}: '{key}' has a translation of more than {MAX_READING_LENGTH:g} m"
+        )
     return T
 
 
