@@ -45,6 +45,14 @@ def check_output_path(
     given = os.fspath(path)
     if not given:
         raise OutputError("output path is empty: give a file name")
+    try:
+        return _checked_output_path(given, inputs, force)
+    except OSError as err:  # a name too long, a loop of symlinks, a folder not searchable
+        raise OutputError(f"cannot write {given}: {err.strerror}") from None
+
+
+def _checked_output_path(given: str, inputs: Sequence[StrPath], force: bool) -> Path:
+    """:func:`check_output_path` of a non-empty path (OSError propagates)."""
     if given.endswith(("/", os.sep)) or os.path.isdir(given):
         raise OutputError(f"output {given} is a folder: give a file name")
     folder = Path(os.path.realpath(os.path.dirname(os.path.abspath(given))))

@@ -5,7 +5,13 @@ from __future__ import annotations
 
 import argparse
 
-from urdfcal.cli.common import add_chain_options, document_from_args, file_name, positive_int
+from urdfcal.cli.common import (
+    add_chain_options,
+    document_from_args,
+    file_name,
+    non_negative_int,
+    positive_int,
+)
 from urdfcal.diffing import diff_urdfs
 from urdfcal.model.frames import IDENTITY, read_world_T_base
 from urdfcal.output import atomic_write_text, check_output_path, strict_json
@@ -30,7 +36,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         metavar="N",
         help="random configurations (default 1000)",
     )
-    parser.add_argument("--seed", type=int, default=0, help="seed of the samples (default 0)")
+    parser.add_argument(
+        "--seed", type=non_negative_int, default=0, help="seed of the samples (default 0)"
+    )
     parser.add_argument(
         "--world-T-base",
         nargs=2,

@@ -18,6 +18,7 @@ from urdfcal.cli.common import (
     file_name,
     fraction,
     measurements_from_args,
+    non_negative_int,
     positive,
     print_warnings,
     robot_from_args,
@@ -223,7 +224,9 @@ def _add_row_options(parser: argparse.ArgumentParser) -> None:
         metavar="F",
         help="hold out a random fraction F of the train rows for validation",
     )
-    parser.add_argument("--seed", type=int, default=0, help="seed for --holdout (default 0)")
+    parser.add_argument(
+        "--seed", type=non_negative_int, default=0, help="seed for --holdout (default 0)"
+    )
 
 
 def _add_output_options(parser: argparse.ArgumentParser) -> None:

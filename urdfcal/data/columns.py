@@ -51,6 +51,18 @@ def check_column_names(joint_names: Sequence[str], urdf: str) -> None:
             )
 
 
+def check_group_column(path: str, group_column: str | None, joint_names: Sequence[str]) -> None:
+    """Raise :class:`MeasurementError` if ``--group-column`` names a joint or a numeric
+    measurement column (x, qw, x_<id>, u...): those are read as numbers, not as groups."""
+    if group_column is None:
+        return
+    numeric = {*POSITION, *QUATERNION, *CORNERS} - {"image"}
+    if group_column in joint_names or group_column in numeric or _TARGET.fullmatch(group_column):
+        raise MeasurementError(
+            f"{path}: --group-column {group_column!r} is a joint or measurement column"
+        )
+
+
 def check_commented_header(
     path: str, header: list[str], joint_names: tuple[str, ...], before: list[str], delimiter: str
 ) -> None:

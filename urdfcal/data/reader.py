@@ -49,6 +49,7 @@ from urdfcal.data.columns import (
     POSE_OF,
     POSITION,
     QUATERNION,
+    check_group_column,
     contact_column,
     measurement_columns,
 )
@@ -87,6 +88,7 @@ def read_measurements(
     text_columns += () if group_column is None else (group_column,)
     if pose_of not in POSE_OF:
         raise ValueError(f"pose_of {pose_of!r} is not one of {', '.join(POSE_OF)}")
+    check_group_column(path, group_column, [joint.name for joint in joints])
     table = read_joint_table(
         path,
         joints,
