@@ -49,6 +49,11 @@ PLAUSIBLE_FRACTION = 0.01
 #: corrects the error it sees, not ten times more).
 CHANGE_FACTOR = 10.0
 CHANGE_FRACTION = 0.1
+#: Measured points that spread about their centre this many times more (or less) than the
+#: nominal URDF's tip over the same joint values are at another scale than the robot (metres
+#: read as millimetres are 1000 times too small, inches 25.4 times too large): a fit that
+#: matches them resizes the arm rather than calibrating it.
+SCALE_FACTOR = 2.0
 #: Configurations drawn within the train rows' joint ranges for the change (seeded).
 CHANGE_SAMPLES = 256
 #: No instrument resolves less than this (m) over a robot's reach: smaller residuals are
@@ -119,6 +124,9 @@ def judge_fit(calibration, train, chain=None) -> Verdict:
             f"({1000 * nominal_rms:.4g} mm) and {CHANGE_FRACTION:.0%} of the reach: it changed "
             "the robot rather than calibrating it"
         )
+    scale = _scale(cal, nom, judged)
+    if scale is not None:
+        findings.append(scale)
     refinement = calibration.refinement
     if refinement is not None and not refinement.converged:
         findings.append(f"least squares did not converge ({refinement.message})")
@@ -203,6 +211,24 @@ def _residuals(
                 "instrument can give"
             )
     return figures, findings, bool(findings)
+
+
+def _scale(cal: RowErrors, nom: RowErrors, judged: np.ndarray) -> str | None:
+    """The finding when the measured points of the ``judged`` rows (N,) bool spread (RMS
+    distance from their centre, m) SCALE_FACTOR times more or less than the points the
+    nominal URDF predicts at the same joint values; else None."""
+    points = judged[cal.row]
+    measured, predicted = cal.measured[points], nom.predicted[points]
+    spread = float(np.sqrt(np.mean(np.sum((measured - measured.mean(axis=0)) ** 2, axis=1))))
+    robot = float(np.sqrt(np.mean(np.sum((predicted - predicted.mean(axis=0)) ** 2, axis=1))))
+    if not robot > 0.0 or 1.0 / SCALE_FACTOR <= spread / robot <= SCALE_FACTOR:
+        return None
+    return (
+        f"the measured points spread {1000 * spread:.4g} mm about their centre, the nominal "
+        f"URDF's tip {1000 * robot:.4g} mm over the same joint values: the data are "
+        f"{spread / robot:.3g} times the robot's size (lengths in another unit? check "
+        "--length-unit)"
+    )
 
 
 def _flagged(calibration, train) -> np.ndarray:
