@@ -6,6 +6,7 @@ gravity load (joints 2 and 3), as in tests/test_model_selection.py."""
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -278,6 +279,15 @@ def _bad(tmp_path, fitted, edit) -> str:
             lambda d: d["frames"].update(world_T_base=np.diag([2.0, 1, 1, 1]).tolist()),
             "not a rigid",
         ),
+        (
+            lambda d: d["frames"]["world_T_base"][0].__setitem__(3, 1e300),
+            "'frames.world_T_base' has a translation of more than 10000 m",
+        ),
+        (
+            lambda d: d["gravity"]["joints"][1].update(lower=1.0, upper=-1.0),
+            "has lower > upper: swap them",
+        ),
+        (lambda d: d.update(urdf="comp\0.urdf"), "'urdf' must be the file name"),
     ],
 )
 def test_bad_compensation_files(tmp_path, fitted, edit, message, capsys):
@@ -298,6 +308,63 @@ def test_bad_compensation_files(tmp_path, fitted, edit, message, capsys):
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert message in err and len(err.strip().splitlines()) == 1 and not out.exists()
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (
+            lambda text: text.replace("format:", "robot: other\nformat:", 1),
+            r"is not YAML \(duplicate key 'robot'\)",
+        ),
+        (
+            lambda text: re.sub(r"rad_per_nm: [-+.\de]+", f"rad_per_nm: {'9' * 5000}", text, 1),
+            "'compliance.joint_2.rad_per_nm' must be a number",
+        ),
+        (lambda text: text + "x: " + "[" * 5000 + "]" * 5000 + "\n", "is not YAML|too deeply"),
+    ],
+    ids=["duplicate key", "5000-digit integer", "deep nesting"],
+)
+def test_hostile_compensation_yaml(tmp_path, fitted, edit, message, capsys):
+    """Raw YAML that no dump makes: a key given twice (readers disagree on which wins), an
+    integer beyond Python's int-from-text limit, nesting beyond the recursion limit."""
+    path = tmp_path / "bad.yaml"
+    path.write_text(edit((fitted / "comp.yaml").read_text()))
+    with pytest.raises(CompensationError, match=message):
+        read_compensation(path)
+    out = tmp_path / "o.csv"
+    argv = ["compensate", str(path), str(fitted / "d.csv"), "-o", str(out)]
+    assert main([*argv, "--direction", "reading-to-true"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("urdfcal: error: ") and not out.exists(), err
+
+
+@pytest.mark.parametrize(
+    "edit",
+    [
+        lambda d: d["gravity"].update(vector_m_s2=[0.0, 0.0, -1e300]),
+        lambda d: d["gravity"]["joints"][2].update(mass_kg=1e300),
+        lambda d: d["compliance"]["joint_2"].update(rad_per_nm=1.0),
+    ],
+    ids=["gravity 1e300", "mass 1e300", "1 rad per N·m"],
+)
+def test_implausible_deflection_is_refused(tmp_path, fitted, edit, capsys):
+    """A file whose term turns a joint by more than 0.1 rad (up to 1e301 rad before) is
+    refused by compensate (both directions) and check, nothing written."""
+    path = _bad(tmp_path, fitted, edit)
+    out = tmp_path / "o.csv"
+    data = str(fitted / "d.csv")
+    for argv in (
+        ["compensate", path, data, "-o", str(out), "--direction", "reading-to-true"],
+        ["compensate", path, data, "-o", str(out), "--direction", "plan-to-command"],
+        ["check", str(fitted / "comp.urdf"), data, "--compensation", path],
+    ):
+        capsys.readouterr()
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1, err
+        assert re.search(r"turns joint 'joint_\d' by .* rad at line \d+|does not converge", err[0])
+    assert not out.exists()
 
 
 def test_missing_unreadable_and_foreign_files(tmp_path, fitted, capsys):

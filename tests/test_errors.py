@@ -563,6 +563,12 @@ CSV_CASES: dict[str, tuple[Callable[[dict[str, str]], str], list[str], str]] = {
         [],
         "column 'y': 1e\\+300 m is implausibly large",
     ),
+    "metres read as millimetres": (
+        lambda d: d["protocol"],
+        ["--length-unit", "mm"],
+        r"cannot be this robot's: the measured points spread 0\.\d+ mm about their centre, "
+        r"the nominal URDF's tip \d+\.?\d* mm .* 0\.00\d+ times the robot's size .*--length-unit",
+    ),
     "joint columns in capitals": (
         lambda d: edit_csv(d["protocol"], _rename("j2", "J2")),
         [],
@@ -577,6 +583,17 @@ def test_bad_csv(ws: Workspace, data: dict[str, str], name: str) -> None:
     ws.write("r.urdf", URDF_P if "prismatic" in name else URDF)
     ws.write("d.csv", make(data))
     ws.fails([*FIT, *extra], phrase)
+
+
+@pytest.mark.parametrize("column", ["j1", "x", "qw", "x_a"])
+def test_group_column_of_numbers(ws: Workspace, data: dict[str, str], column: str) -> None:
+    """--group-column naming a joint or a numeric measurement column (read as numbers, not
+    as group names) is one line for fit and check."""
+    ws.write("r.urdf", URDF)
+    ws.write("d.csv", data["protocol"])
+    phrase = f"--group-column '{column}' is a joint or measurement column"
+    ws.fails(["check", "IN/r.urdf", "IN/d.csv", "--group-column", column], phrase)
+    ws.fails([*FIT, "--group-column", column], phrase)
 
 
 def test_csv_not_a_file(ws: Workspace) -> None:
@@ -724,6 +741,13 @@ def test_output_folder_missing(fit_inputs: Workspace) -> None:
     fit_inputs.fails([*FIT[:5], "--report", "OUT/nope/r.json"], "nope does not exist")
 
 
+def test_output_path_the_system_refuses(fit_inputs: Workspace) -> None:
+    """A path longer than the system takes (ENAMETOOLONG) is one line, not an OSError."""
+    deep = "OUT/" + "a/" * 2100 + "o.urdf"
+    fit_inputs.fails([*FIT[:4], deep], r"cannot write .*: File name too long")
+    fit_inputs.fails([*FIT[:5], "--report", deep], r"cannot write .*: File name too long")
+
+
 def test_output_folder_not_writable(fit_inputs: Workspace, monkeypatch: pytest.MonkeyPatch) -> None:
     real_access = os.access
     out = os.path.realpath(fit_inputs.out)
@@ -797,6 +821,8 @@ def test_existing_output_needs_force(fit_inputs: Workspace) -> None:
         (["fit", "IN/r.urdf", "IN/d.csv", "-o", ""], "argument -o/--output: is empty"),
         ([*FIT, "--report", ""], "argument --report: is empty: give a file name"),
         (["simulate", "IN/r.urdf", "-o", ""], "argument -o/--output: is empty"),
+        ([*FIT, "--seed", "-1"], "argument --seed: must be an integer >= 0, got -1"),
+        (["diff", "IN/r.urdf", "IN/r.urdf", "--seed", "-5"], "--seed: must be an integer >= 0"),
     ],
 )
 def test_usage_errors(fit_inputs: Workspace, args: list[str], phrase: str) -> None:
