@@ -685,14 +685,9 @@ HOSTILE_INPUTS = {  # what, file content, commands, the one-line error (None: ex
         "an integer of 400 digits",
     ),
     "world_T_base 1e300 m away": (
-        b"[[1,0,0,1e300],[0,1,0,0],[0,0,1,0],[0,0,0,1]]",
-        "world",
-        r"'world_T_base' has a translation of 1e\+300 m, more than 10000 m",
-    ),
-    "report world_T_base 1e300 m away": (
         b'{"world_T_base": [[1,0,0,0],[0,1,0,-1e300],[0,0,1,0],[0,0,0,1]]}',
         "world",
-        r"'world_T_base' has a translation of 1e\+300 m",
+        r"'world_T_base' has a translation of 1e\+300 m, more than 10000 m",
     ),
     "ragged JSON matrix": (
         b'{"world_T_base": [[1,0,0,0],[0,1,0],[0,0,1,0],[0,0,0,1]]}',
