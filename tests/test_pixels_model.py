@@ -87,6 +87,9 @@ def test_opencv_filestorage_yaml_is_read(tmp_path):
         ("- 1\n- 2\n", "expected a CameraInfo or OpenCV YAML mapping"),
         ("a: [\n", "not a YAML intrinsics file"),
         ("!!python/object/apply:os.system ['true']\n", "not a YAML intrinsics file"),
+        (SIZE + "image_width: 641\n", r"not a YAML intrinsics file \(duplicate key 'image_width'"),
+        (f"image_width: {'9' * 5000}\n", "not a YAML intrinsics file .*integer of 5000 digits"),
+        ("a: " + "[" * 5000 + "]" * 5000 + "\n", "not a YAML intrinsics file|nested too deeply"),
         (
             SIZE + "camera_matrix: {data: [1, 0, 1, 0, 1, 1, 0, 0]}\n",
             "must hold 9 finite numbers",
