@@ -318,7 +318,9 @@ def test_bad_compensation_files(tmp_path, fitted, edit, message, capsys):
             r"is not YAML \(duplicate key 'robot'\)",
         ),
         (
-            lambda text: re.sub(r"rad_per_nm: [-+.\de]+", f"rad_per_nm: {'9' * 5000}", text, 1),
+            lambda text: re.sub(
+                r"rad_per_nm: [-+.\de]+", f"rad_per_nm: {'9' * 5000}", text, count=1
+            ),
             "'compliance.joint_2.rad_per_nm' must be a number",
         ),
         (lambda text: text + "x: " + "[" * 5000 + "]" * 5000 + "\n", "is not YAML|too deeply"),

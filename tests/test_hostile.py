@@ -780,7 +780,7 @@ HOSTILE_INPUTS = {  # what, file content, commands, the one-line error (None: ex
         "an integer of 400 digits",
     ),
     "YAML key given twice": (
-        f"plates:\n- {{id: p, centre: [0.5, 0, 0.2], centre: [9, 9, 9], size: 0.2}}\n".encode(),
+        b"plates:\n- {id: p, centre: [0.5, 0, 0.2], centre: [9, 9, 9], size: 0.2}\n",
         "cells",
         r"is not a YAML file: duplicate key 'centre' \(line 2\)",
     ),

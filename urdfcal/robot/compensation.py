@@ -358,7 +358,9 @@ def _gravity(name: str, entry: dict) -> tuple[GravityModel, tuple[JointEntry, ..
         upper = _limit(name, f"{where}.upper", joint.get("upper"))
         if lower is not None and upper is not None and lower > upper:
             raise CompensationError(f"{name}: '{where}' has lower > upper: swap them")
-        joints.append(JointEntry(_text(name, f"{where}.name", joint.get("name")), kind, lower, upper))
+        joints.append(
+            JointEntry(_text(name, f"{where}.name", joint.get("name")), kind, lower, upper)
+        )
         origins.append(_rigid(name, f"{where}.origin", joint.get("origin")))
         axis = _numbers(name, f"{where}.axis", joint.get("axis"), (3,))
         if abs(np.linalg.norm(axis) - 1.0) > 1e-9:
