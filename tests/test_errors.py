@@ -340,6 +340,11 @@ URDF_CASES = {
         [],
         '<limit lower="nan">, not a finite number',
     ),
+    "limit without lower": (  # 0 by the URDF spec, as ROS reads it: the rows below are out
+        _sub('lower="-2" upper="2"', 'upper="2"'),
+        [],
+        r"joint 'j2': -\d.* rad is outside the joint limits \[0, 2\] rad",
+    ),
     "limit not a number": (
         _sub('lower="-2" upper="2"', 'lower="low" upper="2"'),
         [],

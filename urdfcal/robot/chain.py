@@ -231,8 +231,9 @@ def _actuated(
         )
     limit = joint.limit
     continuous = joint.type == "continuous"
-    lower = None if continuous or limit is None or limit.lower is None else float(limit.lower)
-    upper = None if continuous or limit is None or limit.upper is None else float(limit.upper)
+    # a <limit> without lower or upper means 0 there (URDF spec, as ROS's urdfdom reads it)
+    lower = None if continuous or limit is None else float(limit.lower or 0.0)
+    upper = None if continuous or limit is None else float(limit.upper or 0.0)
     if lower is not None and upper is not None and lower > upper:
         raise UrdfError(
             f"{path.name}: joint '{joint.name}' has <limit lower=\"{lower:g}\" "
