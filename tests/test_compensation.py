@@ -288,6 +288,10 @@ def _bad(tmp_path, fitted, edit) -> str:
             "has lower > upper: swap them",
         ),
         (lambda d: d.update(urdf="comp\0.urdf"), "'urdf' must be the file name"),
+        (
+            lambda d: d["frames"].update(targets={"a": [1e300, 0.0, 0.0]}),
+            "'frames.targets.a' is more than 10000 m away",
+        ),
     ],
 )
 def test_bad_compensation_files(tmp_path, fitted, edit, message, capsys):

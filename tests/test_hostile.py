@@ -575,6 +575,7 @@ def test_out_of_memory_while_parsing_says_so(tmp_path) -> None:
 
 IDENTITY_JSON = "[[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]"
 PLATE = "{id: p, centre: [0.5, 0, 0.2], normal: [0, 0, 1], size: 0.2}"
+TARGET_1E300 = '{"1": {"tip_xyz_m": [1e300, 0, 0]}}'
 
 
 def input_commands(clean: dict[str, Path], out: Path) -> dict[str, Callable[[Path], list[str]]]:
@@ -688,6 +689,11 @@ HOSTILE_INPUTS = {  # what, file content, commands, the one-line error (None: ex
         b'{"world_T_base": [[1,0,0,0],[0,1,0,-1e300],[0,0,1,0],[0,0,0,1]]}',
         "world",
         r"'world_T_base' has a translation of 1e\+300 m, more than 10000 m",
+    ),
+    "report target 1e300 m away": (
+        f'{{"world_T_base": {IDENTITY_JSON}, "targets": {TARGET_1E300}}}'.encode(),
+        "check world",
+        r"target '1' needs 'tip_xyz_m': three finite numbers \(m, at most 10000\)",
     ),
     "ragged JSON matrix": (
         b'{"world_T_base": [[1,0,0,0],[0,1,0],[0,0,1,0],[0,0,0,1]]}',

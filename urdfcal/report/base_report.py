@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from urdfcal.data.units import MAX_READING_LENGTH
 from urdfcal.errors import ReportError
 from urdfcal.report.compare import read_json, rigid_matrix
 from urdfcal.report.ranges import JointRange, ranges_from_report
@@ -131,11 +132,13 @@ def read_base_report(path: str | os.PathLike[str]) -> BaseReport:
 
 
 def _finite(value, count: int) -> bool:
+    """Whether ``value`` is a list of ``count`` finite numbers (lengths in m, unit vectors)
+    within MAX_READING_LENGTH of 0: a target or probe 1e300 m away is no offset."""
     return (
         isinstance(value, list)
         and len(value) == count
         and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in value)
-        and bool(np.all(np.isfinite(np.array(value, dtype=float))))
+        and bool(np.all(np.abs(np.array(value, dtype=float)) <= MAX_READING_LENGTH))
     )
 
 
@@ -144,7 +147,10 @@ def _contact(report: dict, name: str):
     if report.get("probe_xyz_m") is None:
         return None
     if not _finite(report["probe_xyz_m"], 3):
-        raise ReportError(f"{name}: 'probe_xyz_m' must be three finite numbers (m)")
+        raise ReportError(
+            f"{name}: 'probe_xyz_m' must be three finite numbers (m, at most "
+            f"{MAX_READING_LENGTH:g})"
+        )
     probe = np.array(report["probe_xyz_m"], dtype=float)
     kind = "plane" if report.get("planes") is not None else "point"
     entries = report.get(f"{kind}s")
@@ -165,7 +171,10 @@ def _contact(report: dict, name: str):
             out[str(cid)] = np.array([*normal, offset], dtype=float)
         else:
             if not _finite(entry.get("xyz_m"), 3):
-                raise ReportError(f"{name}: point '{cid}' needs 'xyz_m': three finite numbers")
+                raise ReportError(
+                    f"{name}: point '{cid}' needs 'xyz_m': three finite numbers (m, at most "
+                    f"{MAX_READING_LENGTH:g})"
+                )
             out[str(cid)] = np.array(entry["xyz_m"], dtype=float)
     return probe, kind, out
 
@@ -176,12 +185,10 @@ def _targets(value, name: str) -> dict[str, np.ndarray]:
     out = {}
     for tid, entry in value.items():
         xyz = entry.get("tip_xyz_m") if isinstance(entry, dict) else None
-        ok = (
-            isinstance(xyz, list)
-            and len(xyz) == 3
-            and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in xyz)
-        )
-        if not ok or not np.all(np.isfinite(np.array(xyz, dtype=float))):
-            raise ReportError(f"{name}: target '{tid}' needs 'tip_xyz_m': three finite numbers")
+        if not _finite(xyz, 3):
+            raise ReportError(
+                f"{name}: target '{tid}' needs 'tip_xyz_m': three finite numbers (m, at most "
+                f"{MAX_READING_LENGTH:g})"
+            )
         out[str(tid)] = np.array(xyz, dtype=float)
     return out

@@ -265,9 +265,7 @@ def read_compensation(path: str | os.PathLike[str]) -> CompensationFile:
     targets = None
     if frames.get("targets") is not None:
         entries = _mapping(name, "frames.targets", frames["targets"])
-        targets = {
-            str(t): _numbers(name, f"frames.targets.{t}", v, (3,)) for t, v in entries.items()
-        }
+        targets = {str(t): _offset(name, f"frames.targets.{t}", v) for t, v in entries.items()}
     provenance = document.get("provenance")
     return CompensationFile(
         name,
@@ -335,6 +333,14 @@ def _rigid(name: str, key: str, value) -> np.ndarray:
             f"{name}: '{key}' has a translation of more than {MAX_READING_LENGTH:g} m"
         )
     return T
+
+
+def _offset(name: str, key: str, value) -> np.ndarray:
+    """A target offset (3,), m, within MAX_READING_LENGTH."""
+    xyz = _numbers(name, key, value, (3,))
+    if np.max(np.abs(xyz)) > MAX_READING_LENGTH:
+        raise CompensationError(f"{name}: '{key}' is more than {MAX_READING_LENGTH:g} m away")
+    return xyz
 
 
 def _limit(name: str, key: str, value) -> float | None:
