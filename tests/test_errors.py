@@ -846,6 +846,15 @@ def test_help_and_version_exit_0(fit_inputs: Workspace) -> None:
         assert (rc, err) == (0, []) and out
 
 
+def test_diff_frame_beyond_10_km(fit_inputs: Workspace) -> None:
+    """A --world-T-base matrix 1e300 m away (inf mm tip differences before) is one line."""
+    fit_inputs.write("w.json", "[[1,0,0,1e300],[0,1,0,0],[0,0,1,0],[0,0,0,1]]")
+    fit_inputs.fails(
+        ["diff", "IN/r.urdf", "IN/r.urdf", "--world-T-base", "identity", "IN/w.json"],
+        r"w\.json: 'world_T_base' has a translation of 1e\+300 m, more than 10000 m",
+    )
+
+
 def test_out_of_memory_is_a_usage_error(fit_inputs: Workspace) -> None:
     fit_inputs.fails(
         ["diff", "IN/r.urdf", "IN/r.urdf", "--samples", "10" * 7], "not enough memory .*use fewer"
