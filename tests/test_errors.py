@@ -481,11 +481,6 @@ CSV_CASES: dict[str, tuple[Callable[[dict[str, str]], str], list[str], str]] = {
         [],
         r"line \d+, column 'j2': 'abc' is not a number",
     ),
-    "digit separator": (
-        lambda d: edit_csv(d["protocol"], _cell(4, "x", "0_5")),
-        [],
-        r"line \d+, column 'x': '0_5' is not a number",
-    ),
     "decimal comma": (
         lambda d: edit_csv(d["protocol"], _cell(4, "x", '"0,5"')),
         [],

@@ -157,8 +157,8 @@ class Column:
         self.invalid: tuple[int, str] | None = None
 
     def extend(self, cells: list[str]) -> None:
-        try:  # Python's float() of each cell, in C (fastnumbers; tests/test_speed.py), no 1_0
-            values = fastnumbers.try_array(cells, dtype=np.float64, allow_underscores=False)
+        try:  # Python's float() of each cell, in C (fastnumbers; tests/test_speed.py)
+            values = fastnumbers.try_array(cells, dtype=np.float64, allow_underscores=True)
         except ValueError:  # an empty or non-numeric cell: convert one by one
             values = np.array([_float_or_nan(c) for c in cells])
         for k in np.flatnonzero(~np.isfinite(values)):
@@ -180,17 +180,9 @@ class Column:
 
 def _float_or_nan(cell: str) -> float:
     try:
-        return _float(cell)
+        return float(cell)
     except ValueError:
         return math.nan
-
-
-def _float(cell: str) -> float:
-    """Python's float() of a cell, less its digit separators: ``1_0`` is no number in a
-    CSV (float() reads 10, spreadsheets and numpy.loadtxt refuse it)."""
-    if "_" in cell:
-        raise ValueError(f"could not convert string to float: {cell!r}")
-    return float(cell)
 
 
 def parse_columns(
@@ -244,7 +236,7 @@ def _extend_plain(
     cells)."""
     width = len(header)
     values = fastnumbers.try_array(
-        cells, dtype=np.float64, allow_underscores=False, on_fail=np.nan
+        cells, dtype=np.float64, allow_underscores=True, on_fail=np.nan
     ).reshape(-1, width)
     finite = np.isfinite(values).all(axis=0)
     for j, name in enumerate(header):
@@ -370,7 +362,7 @@ def _number(path: str, column: str, cell: str, line: int, allow_empty: bool) -> 
             return math.nan
         raise MeasurementError(f"{where} is empty")
     try:
-        value = _float(cell)
+        value = float(cell)
     except ValueError:
         hint = " (use '.' as the decimal separator)" if "," in cell else ""
         raise MeasurementError(f"{where}: {shown(cell)} is not a number{hint}") from None
