@@ -26,9 +26,10 @@ import numpy as np
 import yaml
 
 from urdfcal import __version__
+from urdfcal.data.units import MAX_READING_LENGTH
 from urdfcal.errors import CompensationError
 from urdfcal.identify.compliance import Compliance, GravityModel
-from urdfcal.inputs import read_input, require_file
+from urdfcal.inputs import read_input, require_file, safe_yaml_loader
 from urdfcal.report.base_report import BaseReport
 from urdfcal.robot.chain import Chain
 
@@ -203,7 +204,8 @@ def compensation_yaml(
 
 
 def read_compensation(path: str | os.PathLike[str]) -> CompensationFile:
-    """Read and check a compensation file (yaml.safe_load, at most MAX_BYTES). Raises
+    """Read and check a compensation file (PyYAML's safe loader, at most MAX_BYTES, no
+    duplicate keys: :func:`~urdfcal.inputs.safe_yaml_loader`). Raises
     CompensationError with one line naming the file and the entry.
 
     >>> read_compensation("missing.yaml")
@@ -213,7 +215,7 @@ def read_compensation(path: str | os.PathLike[str]) -> CompensationFile:
     name = os.fspath(path)
     try:
         raw = read_input(name, limit=MAX_BYTES, what="a compensation YAML", error=CompensationError)
-        document = yaml.safe_load(raw.decode("utf-8"))
+        document = yaml.load(raw.decode("utf-8"), Loader=safe_yaml_loader(True))  # noqa: S506
     except FileNotFoundError:
         raise CompensationError(
             f"{name}: no such file (write one with `urdfcal fit --compensation`)"
@@ -224,6 +226,8 @@ def read_compensation(path: str | os.PathLike[str]) -> CompensationFile:
         raise CompensationError(f"{name}: cannot be read ({err.strerror})") from None
     except (yaml.YAMLError, UnicodeDecodeError) as err:
         raise CompensationError(f"{name}: is not YAML ({str(err).splitlines()[0]})") from None
+    except RecursionError:
+        raise CompensationError(f"{name}: its YAML is nested too deeply to read") from None
     if not isinstance(document, dict) or document.get("format") != FORMAT:
         raise CompensationError(
             f"{name}: is not a compensation file (no 'format: {FORMAT}'; write one with "
@@ -238,6 +242,7 @@ def read_compensation(path: str | os.PathLike[str]) -> CompensationFile:
         or not urdf
         or urdf != os.path.basename(urdf)
         or urdf in (".", "..")
+        or "\0" in urdf
     ):
         raise CompensationError(
             f"{name}: 'urdf' must be the file name of the compensated URDF, in the YAML's folder"
@@ -260,9 +265,7 @@ def read_compensation(path: str | os.PathLike[str]) -> CompensationFile:
     targets = None
     if frames.get("targets") is not None:
         entries = _mapping(name, "frames.targets", frames["targets"])
-        targets = {
-            str(t): _numbers(name, f"frames.targets.{t}", v, (3,)) for t, v in entries.items()
-        }
+        targets = {str(t): _offset(name, f"frames.targets.{t}", v) for t, v in entries.items()}
     provenance = document.get("provenance")
     return CompensationFile(
         name,
@@ -325,7 +328,19 @@ def _rigid(name: str, key: str, value) -> np.ndarray:
         or np.any(T[3] != (0, 0, 0, 1))
     ):
         raise CompensationError(f"{name}: '{key}' is not a rigid transform")
+    if np.max(np.abs(T[:3, 3])) > MAX_READING_LENGTH:
+        raise CompensationError(
+            f"{name}: '{key}' has a translation of more than {MAX_READING_LENGTH:g} m"
+        )
     return T
+
+
+def _offset(name: str, key: str, value) -> np.ndarray:
+    """A target offset (3,), m, within MAX_READING_LENGTH."""
+    xyz = _numbers(name, key, value, (3,))
+    if np.max(np.abs(xyz)) > MAX_READING_LENGTH:
+        raise CompensationError(f"{name}: '{key}' is more than {MAX_READING_LENGTH:g} m away")
+    return xyz
 
 
 def _limit(name: str, key: str, value) -> float | None:
@@ -345,13 +360,12 @@ def _gravity(name: str, entry: dict) -> tuple[GravityModel, tuple[JointEntry, ..
         kind = joint.get("type")
         if kind not in ("revolute", "prismatic"):
             raise CompensationError(f"{name}: '{where}.type' must be revolute or prismatic")
+        lower = _limit(name, f"{where}.lower", joint.get("lower"))
+        upper = _limit(name, f"{where}.upper", joint.get("upper"))
+        if lower is not None and upper is not None and lower > upper:
+            raise CompensationError(f"{name}: '{where}' has lower > upper: swap them")
         joints.append(
-            JointEntry(
-                _text(name, f"{where}.name", joint.get("name")),
-                kind,
-                _limit(name, f"{where}.lower", joint.get("lower")),
-                _limit(name, f"{where}.upper", joint.get("upper")),
-            )
+            JointEntry(_text(name, f"{where}.name", joint.get("name")), kind, lower, upper)
         )
         origins.append(_rigid(name, f"{where}.origin", joint.get("origin")))
         axis = _numbers(name, f"{where}.axis", joint.get("axis"), (3,))
