@@ -367,3 +367,24 @@ def test_an_exact_nominal_urdf_is_not_refused(puma, seed):
     )
     verdict = calibrate(puma, Measurements.of_rows(puma.joints, q, poses=poses)).verdict
     assert not verdict.poor, verdict.findings
+
+
+def test_an_origin_moved_far_from_nominal_is_a_warning(puma, tmp_path):
+    """Rows of a PUMA 560 whose upper arm and forearm are 170 mm longer (another robot's):
+    the fit is exact and written, with a warning per joint origin moved over 50 mm; the
+    PUMA's own rows (a few mm off) give none."""
+    import urdfcal
+
+    text = (SAMPLES / "puma560.urdf").read_text()
+    for old in ('xyz="0.4318 0 0" rpy="0 0 0"', 'xyz="0 0 0.4318" rpy="1.5707963267949 0 0"'):
+        assert text.count(old) == 1
+        text = text.replace(old, old.replace("0.4318", "0.6018"))
+    (tmp_path / "longer.urdf").write_text(text)
+    longer = load_chain(tmp_path / "longer.urdf")
+    q = random_configs(puma, 40, np.random.default_rng(5))
+    rows = Measurements.of_rows(puma.joints, q, poses=CpcModel.from_chain(longer).fk(q))
+    robot = urdfcal.load_robot(SAMPLES / "puma560.urdf")
+    said = [w for w in urdfcal.fit(robot, rows).warnings if "far more than a robot" in w]
+    assert len(said) >= 1 and "joint 'joint_3' 170.0 mm" in said[0]
+    own, *_ = _simulate(puma, 6)
+    assert not [w for w in urdfcal.fit(robot, own).warnings if "far more than a robot" in w]

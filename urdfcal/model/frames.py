@@ -69,6 +69,27 @@ def turn_and_slide(world_T_base: np.ndarray, chain: Chain) -> tuple[float, float
     return float(turn), float(a @ (R.T @ t))
 
 
+def origin_warnings(joints: list[dict]) -> list[str]:
+    """A warning for each joint (a report ``joints`` entry) whose calibrated origin moves
+    more than SUSPECT_MM, or whose axis tilts more than SUSPECT_DEG, from nominal: far more
+    than a robot built to its URDF is off (a few mm, a fraction of a degree), as when the
+    URDF is another robot's or another version's. Joint 1's origin when world_T_base is
+    fitted (its change is held there) and its encoder zero offsets are left out."""
+    out = []
+    for joint in joints:
+        change = joint["change"]
+        moved, tilt = change["translation_mm"], change["axis_deg"]
+        if change["in_world_T_base"] or (moved <= SUSPECT_MM and tilt <= SUSPECT_DEG):
+            continue
+        out.append(
+            f"the calibration moves the origin of joint '{joint['name']}' {moved:.1f} mm and "
+            f"tilts its axis {tilt:.2f} deg from nominal, far more than a robot built to its URDF "
+            "is off: check that the URDF is this robot's (its meshes and collision shapes "
+            "are not changed)"
+        )
+    return out
+
+
 def base_warnings(first_joint: dict, given: str) -> list[str]:
     """A warning when joint 1's calibrated origin (a report ``joints`` entry) is further
     from nominal than SUSPECT_MM or SUSPECT_DEG, as when ``--world-T-base`` is not the
