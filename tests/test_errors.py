@@ -850,9 +850,22 @@ def test_diff_frame_beyond_10_km(fit_inputs: Workspace) -> None:
     )
 
 
-def test_out_of_memory_is_a_usage_error(fit_inputs: Workspace) -> None:
+def test_out_of_memory_is_a_usage_error(
+    fit_inputs: Workspace, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A size that does not fit in memory is one line (the handler in urdfcal.cli.main)."""
+
+    def exhausted(*args, **kwargs):
+        raise MemoryError
+
+    monkeypatch.setattr("urdfcal.cli.diff.diff_urdfs", exhausted)
+    fit_inputs.fails(["diff", "IN/r.urdf", "IN/r.urdf"], "not enough memory .*use fewer")
+
+
+def test_too_many_diff_samples_are_refused_before_drawing(fit_inputs: Workspace) -> None:
     fit_inputs.fails(
-        ["diff", "IN/r.urdf", "IN/r.urdf", "--samples", "10" * 7], "not enough memory .*use fewer"
+        ["diff", "IN/r.urdf", "IN/r.urdf", "--samples", "10" * 7],
+        r"samples must be 1 to 1,000,000, not 10,101,010,101,010",
     )
 
 

@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from urdfcal.errors import UrdfcalError
 from urdfcal.output import StrPath
 from urdfcal.report.compare import (
     ORIGIN_TOLERANCE,
@@ -21,6 +22,9 @@ from urdfcal.robot.chain import load_chain
 from urdfcal.robot.document import UrdfDocument
 from urdfcal.robot.export import origin_from_transform
 from urdfcal.simulate.truth import random_configs
+
+#: Most random configurations a comparison draws (bounded time and memory: about 1 GB).
+MAX_SAMPLES = 1_000_000
 
 
 def diff_urdfs(
@@ -39,11 +43,14 @@ def diff_urdfs(
     frame), ``tip_difference`` ({position_mm, rotation_deg}: {mean, rms, max}) and
     ``joints`` (one entry per differing joint; see :func:`joint_entry`). ``a`` and ``b``:
     URDF files or read documents (:func:`urdfcal.robot.document.read_document`, e.g. xacro); the
-    samples are ``samples`` random configurations within a's limits (seeded by ``seed``).
+    samples are ``samples`` random configurations within a's limits (seeded by ``seed``),
+    1 to MAX_SAMPLES (UrdfcalError otherwise).
 
     >>> diff_urdfs("sample_robots/puma560.urdf", "sample_robots/puma560.urdf")["joints"]
     []
     """
+    if not 1 <= samples <= MAX_SAMPLES:
+        raise UrdfcalError(f"samples must be 1 to {MAX_SAMPLES:,}, not {samples:,}")
     chain_a = load_chain(_source(a), base=base, tip=tip)
     chain_b = load_chain(_source(b), base=chain_a.base, tip=chain_a.tip)
     check_same_joints(chain_a, chain_b, str(chain_a.path), str(chain_b.path))
