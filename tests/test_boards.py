@@ -155,6 +155,8 @@ def test_rendering_applies_gain_offset_and_noise():
         ("charuco:1x5:0.04:0.03:DICT_5X5_100", "a count 1 is outside 2..64"),
         ("checkerboard:9x6:-0.03", "square_m -0.03 must be in (0, 10] m"),
         ("checkerboard:9x6:nan", "square_m nan must be in"),
+        ("charuco:3x2:1e-300:1e-301:DICT_4X4_50", "square_m 1e-300 m is below 0.0001 m"),
+        ("arucogrid:4x3:0.05:1e-5:DICT_4X4_50", "sep_m 1e-5 m is below 0.0001 m"),
         ("checkerboard:8x6:0.03", "one even and one odd inner-corner count"),
         ("charuco:7x5:0.04:0.04:DICT_5X5_100", "must be smaller than the square"),
         ("charuco:7x5:0.04:0.03:DICT_5x5_100", "not an OpenCV ArUco dictionary"),

@@ -361,6 +361,18 @@ def test_a_chain_joint_missing_from_the_messages_is_named(tmp_path, capsys):
     assert f"never name chain joint(s) {CHAIN.names[5]}" in err
 
 
+def test_joint_messages_all_not_finite_are_one_line(tmp_path, capsys):
+    t = np.arange(0.0, 3.0, 0.02)
+    pose = Topic(
+        "/p", "geometry_msgs/msg/PoseStamped", t, np.broadcast_to(np.eye(4), (len(t), 4, 4))
+    )
+    q = np.zeros((len(t), 6))
+    q[::2, 0], q[1::2, 3] = np.nan, np.inf  # every message has one joint not finite
+    bag = _bag(tmp_path, CHAIN.names, q, t, [pose])
+    err = _error(capsys, tmp_path, bag, "--pose-topic", "/p")
+    assert "every /joint_states message has a chain joint that is not finite" in err
+
+
 def test_tf_errors_name_the_frames(tmp_path, capsys):
     rec = _record(tmp_path, "ros1", "tf", plateaus=3)
     err = _error(capsys, tmp_path, rec.bag, "--tf", "world:gripper")

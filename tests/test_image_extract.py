@@ -17,7 +17,7 @@ pytest.importorskip("cv2")  # the camera extra: pip install urdfcal[camera]
 
 from urdfcal.cli import main
 from urdfcal.data.boards import parse_board
-from urdfcal.data.images import extract_corners
+from urdfcal.data.images import extract_corners, image_files
 from urdfcal.errors import ImageError
 from urdfcal.model.spatial import transforms_from
 from urdfcal.robot.chain import load_chain
@@ -330,6 +330,23 @@ def test_unreadable_images_are_counted_and_a_missing_folder_is_an_error(scene, t
     assert result.counts["unreadable"] == 2
     with pytest.raises(ImageError, match="not a folder of images"):
         extract_corners(scene.chain, tmp_path / "nothing", SPEC, joints_csv=joints)
+
+
+@pytest.mark.parametrize("target", ["../outside.png", "/etc/passwd"])
+def test_an_image_linked_from_outside_the_folder_is_refused(tmp_path, target):
+    chain = load_chain(PUMA, tip="tool0")
+    folder = tmp_path / "images"
+    folder.mkdir()
+    (tmp_path / "outside.png").write_bytes(b"\x89PNG")
+    (folder / "inside.png").write_bytes(b"\x89PNG")
+    (folder / "also_inside.png").symlink_to("inside.png")  # a link within the folder is fine
+    (folder / "img_0.png").symlink_to(target)
+    joints = tmp_path / "joints.csv"
+    joints.write_text("image," + ",".join(chain.names) + "\n")
+    with pytest.raises(ImageError, match="image img_0.png is a symbolic link to .*outside the"):
+        extract_corners(chain, folder, SPEC, joints_csv=joints)
+    (folder / "img_0.png").unlink()
+    assert sorted(image_files(folder)) == ["also_inside.png", "inside.png"]
 
 
 @pytest.mark.parametrize("encoding", ["mono8", "mono16", "bgr8", "rgb8", "bgra8", "rgba8"])

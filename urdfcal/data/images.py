@@ -252,8 +252,10 @@ def _some(names: Sequence[str]) -> str:
 
 def image_files(folder: Path) -> dict[str, Path]:
     """The folder's image files (by suffix, any case) by name; other files are ignored,
-    device files and FIFOs too."""
+    device files and FIFOs too. An image that is a symbolic link resolving outside the
+    folder is an :class:`ImageError` (only the named folder is read)."""
     found = {}
+    inside = folder.resolve()
     for entry in sorted(os.scandir(folder), key=lambda e: e.name):
         if not entry.name.lower().endswith(IMAGE_SUFFIXES):
             continue
@@ -261,8 +263,15 @@ def image_files(folder: Path) -> dict[str, Path]:
             mode = os.stat(entry.path).st_mode
         except OSError:
             continue
-        if stat.S_ISREG(mode):
-            found[entry.name] = Path(entry.path)
+        if not stat.S_ISREG(mode):
+            continue
+        target = Path(entry.path).resolve()
+        if not target.is_relative_to(inside):
+            raise ImageError(
+                f"{folder}: image {entry.name} is a symbolic link to {target}, outside the "
+                "folder: copy the image into the folder"
+            )
+        found[entry.name] = target  # read where it was checked
     return found
 
 

@@ -128,6 +128,10 @@ def joint_series(
     if bad.any():
         skipped[f"{topic}: a chain joint not finite"] = int(bad.sum())
     t, q = t[~bad], q[~bad]
+    if not len(t):
+        raise RecordingError(
+            f"{name}: every {topic} message has a chain joint that is not finite (NaN or inf)"
+        )
     continuous = [j.continuous for j in chain.joints]
     q[:, continuous] = np.unwrap(q[:, continuous], axis=0)
     return t, q

@@ -38,6 +38,9 @@ KINDS = {
 #: Bounds that keep a spec's board (and its picture) small: squares or markers per side, m.
 MAX_COUNT = 64
 MAX_LENGTH_M = 10.0
+#: The smallest square, marker or gap (m): OpenCV holds lengths as float32, which a tiny
+#: length underflows to 0.
+MIN_LENGTH_M = 1e-4
 MAX_MARKER_ID = 2**20
 
 
@@ -185,6 +188,10 @@ class _Fields:
         if not (math.isfinite(value) and 0 < value <= MAX_LENGTH_M):
             raise self.error(
                 f"board spec {self.spec!r}: {what} {text} must be in (0, {MAX_LENGTH_M:g}] m"
+            )
+        if value < MIN_LENGTH_M:
+            raise self.error(
+                f"board spec {self.spec!r}: {what} {text} m is below {MIN_LENGTH_M:g} m (0.1 mm)"
             )
         return value
 
