@@ -96,6 +96,11 @@ def test_opencv_filestorage_yaml_is_read(tmp_path):
             "distortion_model: equidistant\ndistortion_coefficients: {data: [0, 0, 0, 0]}\n",
             "distortion_model 'equidistant' is not supported",
         ),
+        (
+            SIZE + "camera_matrix: {data: [1, 0, 1, 0, 1, 1, 0, 0, 1]}\n"
+            "distortion_coefficients: {data: [.inf, 0, 0, 0]}\n",
+            "distortion_coefficients.data must hold only finite numbers",
+        ),
     ],
 )
 def test_bad_intrinsics_files(tmp_path, text, message):
@@ -103,6 +108,19 @@ def test_bad_intrinsics_files(tmp_path, text, message):
     path.write_text(text)
     with pytest.raises(MeasurementError, match=message):
         read_intrinsics(path)
+
+
+def test_yaml_1_2_numbers_are_numbers(tmp_path):
+    """1e-05 without a dot (yaml-cpp, i.e. ROS 2's camera_calibration_parsers, writes so) is
+    a number, not text as YAML 1.1 would have it; ints stay ints."""
+    path = tmp_path / "camera.yaml"
+    path.write_text(
+        SIZE + "camera_matrix: {data: [6e2, 0, 3.195e+2, 0, 600, 239.5, 0, 0, 1]}\n"
+        "distortion_coefficients: {data: [-1e-1, 2E-2, 1e-05, -5e-4, 0]}\n"
+    )
+    intrinsics = read_intrinsics(path)
+    assert intrinsics.values.tolist() == [600, 600, 319.5, 239.5, -0.1, 0.02, 1e-05, -5e-4, 0]
+    assert isinstance(intrinsics.width, int)
 
 
 def test_intrinsics_of_another_resolution_are_an_error():

@@ -254,3 +254,40 @@ def test_plan_errors_are_one_line_and_write_nothing(tmp_path, capsys):
     rc, _, err = _run(capsys, "plan", PUMA, "-o", out, "--per-joint", "2", "--force", "--quiet")
     assert rc == 0 and err == ""
     assert read_configurations(out, load_chain(PUMA).joints).shape == (12, 6)
+
+
+ARM6 = SAMPLES / "arm6_collision.urdf"
+HUGE_BOX = "--keep-out=-1e300,-1e300,-1e300,1e300,1e300,1e300"
+
+
+@pytest.mark.parametrize(
+    "argv, phrase",
+    [
+        (["plan", PUMA, "--random", "10000000"], "10,000,000 poses asked for: a plan chooses at"),
+        (["plan", PUMA, "--per-joint", "10000000"], "60,000,000 poses asked for"),
+        (["plan", PUMA, "--random", "40", "--candidates", "100000000"], "draws at most 200,000"),
+        (["plan", PUMA, "--seed", "-1"], "--seed: must be an integer >= 0"),
+        (["plan", ARM6, "--random", "20", "--avoid-collisions", HUGE_BOX], "beyond 1e+06 m"),
+        (
+            ["plan", PUMA, "--kind", "pixels", "--frames", "none.json", "--near-m", "2"],
+            "--near-m must be positive and below --far-m",
+        ),
+        (["simulate", PUMA, "--random", "10000000"], "10,000,000 configurations asked for"),
+        (["simulate", PUMA, "--test", "10000000"], "at most 2,000,000 at once"),
+        (["simulate", PUMA, "--per-joint", "10000000"], "60,000,000 configurations"),
+        (
+            ["simulate", PUMA, "--random", "10", "--test", "0", "--targets", "300000"],
+            "3,000,000 target positions",
+        ),
+        (["simulate", PUMA, "--seed", "-1"], "--seed: must be an integer >= 0"),
+        (["simulate", PUMA, "--tilt-deg", "1e300"], "--tilt-deg: must be at most 180"),
+        (["simulate", PUMA, "--kind", "camera", "--mount-deg", "181"], "must be at most 180"),
+    ],
+)
+def test_sizes_and_ranges_beyond_reason_are_quick_one_line_errors(tmp_path, capsys, argv, phrase):
+    """Sizes that would take minutes and gigabytes (or fail deep inside numpy, OpenCV or
+    python-fcl) are refused before any work, in one line, writing nothing."""
+    out = tmp_path / "out.csv"
+    rc, _, err = _run(capsys, *argv, "-o", out)
+    assert rc == 2 and err.count("\n") == 1 and phrase in err, err
+    assert err.startswith("urdfcal: error:") and not out.exists()

@@ -44,6 +44,7 @@ from urdfcal.simulate.truth import (
     add_joint_noise,
     add_point_noise,
     add_pose_noise,
+    check_count,
     perturb_robot,
     protocol_configs,
     random_configs,
@@ -342,6 +343,7 @@ def simulate_measurements(robot: Robot, options: SimulateOptions | None = None) 
     poses = points = None
     target_ids: tuple[str, ...] = ("tip",)
     if o.targets:
+        check_count(len(q) * o.targets, "target positions (rows x --targets)")
         offsets = rng.uniform(-0.1, 0.1, size=(o.targets, 3))
         target_ids = tuple(str(k + 1) for k in range(o.targets))
         points = (

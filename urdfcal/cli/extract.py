@@ -14,6 +14,7 @@ from urdfcal.cli.common import (
     file_name,
     fraction,
     non_negative,
+    non_negative_int,
     positive,
     positive_int,
     print_warnings,
@@ -153,7 +154,12 @@ def _add_split(parser: argparse.ArgumentParser) -> None:
         metavar="F",
         help="make a seeded random fraction F of the rows split=test",
     )
-    parser.add_argument("--seed", type=int, default=0, help="seed for --test-fraction (default 0)")
+    parser.add_argument(
+        "--seed",
+        type=non_negative_int,
+        default=0,
+        help="seed for --test-fraction, an integer >= 0 (default 0)",
+    )
     parser.add_argument(
         "--allow-partial",
         action="store_true",

@@ -13,6 +13,7 @@ from urdfcal.cli.common import (
     file_name,
     fraction,
     non_negative,
+    non_negative_int,
     positive,
     positive_int,
     print_warnings,
@@ -87,7 +88,9 @@ def _add_pose_options(parser: argparse.ArgumentParser) -> None:
         metavar="F",
         help="stay this fraction of each joint range inside the limits (default 0.05)",
     )
-    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument(
+        "--seed", type=non_negative_int, default=0, help="random seed, an integer >= 0 (default 0)"
+    )
     parser.add_argument(
         "--sigma-mm",
         type=sigma_mm_arg,

@@ -48,7 +48,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--true-urdf", type=file_name, metavar="PATH", help="also write the true robot's URDF"
     )
-    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument(
+        "--seed", type=non_negative_int, default=0, help="random seed, an integer >= 0 (default 0)"
+    )
     _add_pose_options(parser)
     _add_noise_options(parser)
     _add_camera_options(parser)
@@ -109,7 +111,7 @@ def _add_noise_options(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--tilt-deg",
-        type=non_negative,
+        type=turn_deg,
         default=0.5,
         help="true robot: origin rotations (tilts, zero offsets) up to this (default 0.5)",
     )
@@ -128,7 +130,7 @@ def _add_camera_options(parser: argparse.ArgumentParser) -> None:
     )
     camera.add_argument(
         "--mount-deg",
-        type=non_negative,
+        type=turn_deg,
         default=20.0,
         help="the camera's turn from the tip link's axes (default 20)",
     )
@@ -228,6 +230,14 @@ def _add_contact_options(parser: argparse.ArgumentParser) -> None:
         metavar="PATH",
         help="also write the true plates or points and probe (YAML, as plan --cells reads it)",
     )
+
+
+def turn_deg(text: str) -> float:
+    """A turn of at most half a revolution (argparse type): 0 to 180 deg."""
+    value = non_negative(text)
+    if value > 180.0:
+        raise argparse.ArgumentTypeError(f"must be at most 180 (deg, half a turn), got {text}")
+    return value
 
 
 def run(args: argparse.Namespace) -> int:

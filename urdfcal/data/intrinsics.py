@@ -29,6 +29,7 @@ __all__ = ["camera_info_yaml", "check_resolution", "read_intrinsics"]
 
 _HEADER = re.compile(r"\A(\ufeff)?%YAML[: ]1\.[0-9]+[^\n]*\n")
 _OPENCV_TAG = "tag:yaml.org,2002:opencv-matrix"
+_FLOAT_1_2 = r"^[-+]?(\.[0-9]+|[0-9]+(\.[0-9]*)?)([eE][-+]?[0-9]+)?$"
 _MODELS = ("plumb_bob", "rational_polynomial")
 _MATRIX_KEYS = ("camera_matrix", "cameraMatrix", "K")
 _DISTORTION_KEYS = ("distortion_coefficients", "dist_coeffs", "distCoeffs", "D")
@@ -44,6 +45,10 @@ def _loader():
         pass
 
     Loader.add_constructor(_OPENCV_TAG, lambda loader, node: loader.construct_mapping(node, True))
+    # YAML 1.2 numbers such as 1e-05 (as yaml-cpp writes them), which YAML 1.1 reads as text
+    Loader.add_implicit_resolver(
+        "tag:yaml.org,2002:float", re.compile(_FLOAT_1_2), list("-+0123456789.")
+    )
     return Loader
 
 
@@ -119,7 +124,7 @@ def _matrix(name: str, document: dict, keys: tuple[str, ...], size: int | None) 
     array = np.asarray(data, dtype=float)
     if not np.all(np.isfinite(array)) or (size is not None and len(array) != size):
         raise MeasurementError(
-            f"{name}: {key}.data must hold {size or 'finite'} finite numbers, got {len(array)}"
+            f"{name}: {key}.data must hold {size or 'only'} finite numbers, got {len(array)}"
         )
     return array
 

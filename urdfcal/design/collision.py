@@ -48,6 +48,9 @@ TOUCH = 1e-9
 #: A link's collision geometry spanning more than this many times the sum of all joint
 #: offsets is in the wrong units (a mesh in mm is 1000 times too large).
 UNITS_FACTOR = 10.0
+#: The farthest keep-out box corner from the base (m): python-fcl's box tests fail silently
+#: (free everywhere) on boxes of about 1e300 m.
+MAX_BOX_M = 1e6
 
 
 @dataclass(frozen=True)
@@ -290,11 +293,16 @@ def load_collision_model(
 
 def _keep_out_boxes(cell: Cell) -> list:
     """The trimesh boxes of the cell's keep-out boxes (base coordinates, m); UrdfError for a
-    flat one."""
+    flat one or a corner farther than :data:`MAX_BOX_M` (python-fcl fails silently there)."""
     import trimesh
 
     meshes = []
     for k, box in enumerate(cell.keep_out):
+        if not np.all(np.abs(box) <= MAX_BOX_M):
+            raise UrdfError(
+                f"--keep-out box {k + 1} ({','.join(f'{v:g}' for v in box)}) has a corner "
+                f"beyond {MAX_BOX_M:g} m: give its corners in metres, base coordinates"
+            )
         lo, hi = np.minimum(box[:3], box[3:]), np.maximum(box[:3], box[3:])
         if np.any(hi - lo <= 0.0):
             raise UrdfError(

@@ -38,6 +38,7 @@ from urdfcal.design.prediction import (
     few_residuals,
     identifiable,
 )
+from urdfcal.design.sizes import check_plan_size
 from urdfcal.errors import IdentificationError
 from urdfcal.identify.contact import ROWS_PER_CONTACT, design_scale_constraint
 from urdfcal.identify.identifiability import analyse_jacobian
@@ -158,6 +159,7 @@ def _contact_pool(
     Raises IdentificationError when there are fewer than ``count``."""
     default = max(2000, 20 * count) if kind == "plane" else max(500, 10 * count)
     candidates = default if candidates is None else candidates
+    check_plan_size(count, candidates)
     if count > candidates:
         raise IdentificationError(
             f"{count} rows cannot be chosen from {candidates} candidates: give at least "

@@ -15,6 +15,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from urdfcal.design.sizes import check_plan_size
 from urdfcal.errors import IdentificationError
 from urdfcal.identify.parameters import Layout, blocks_for
 from urdfcal.identify.pixel_residuals import Corners, PixelLayout, evaluate
@@ -106,6 +107,7 @@ def plan_views(
     rng: np.random.Generator,
 ) -> ViewPlan:
     """``count`` D-optimal views among ``candidates`` good ones drawn by ``draw(k)``."""
+    check_plan_size(count, candidates)
     model = pixel_model(template, mount, fixed)
     nominal_fk = template.fk
 

@@ -41,6 +41,7 @@ from urdfcal.design.prediction import (
     predict_accuracy,
     weighted_jacobian,
 )
+from urdfcal.design.sizes import check_plan_size
 from urdfcal.errors import IdentificationError
 from urdfcal.identify.identifiability import analyse_jacobian
 from urdfcal.identify.jacobian import design_jacobian
@@ -183,6 +184,7 @@ def plan_per_joint(
     ((18, 6), 'per-joint', True)
     """
     check_plan_options(margin, sigma_mm, sigma_deg)
+    check_plan_size(per_joint * chain.n)
     if per_joint < 2:
         raise IdentificationError(
             f"{per_joint} pose per joint gives the closed form no pair of poses to compare: "
@@ -264,6 +266,7 @@ def plan_d_optimal(
     """
     check_plan_options(margin, sigma_mm, sigma_deg)
     candidates = max(2000, 20 * count) if candidates is None else candidates
+    check_plan_size(count, candidates)
     if count > candidates:
         raise IdentificationError(
             f"{count} poses cannot be chosen from {candidates} candidates: give at least "

@@ -18,7 +18,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from urdfcal.data.corners import PixelMeasurements
-from urdfcal.errors import UrdfcalError
+from urdfcal.errors import MeasurementError, UrdfcalError
 from urdfcal.model.board import Board
 from urdfcal.model.pinhole import CameraIntrinsics, in_image, project
 from urdfcal.model.spatial import invert_transforms, transforms_from
@@ -42,6 +42,10 @@ class BoardView:
     oblique_deg: float = 45.0
     margin_px: float = 10.0
 
+    def __post_init__(self) -> None:
+        if not 0.0 < self.near_m < self.far_m:
+            raise MeasurementError("--near-m must be positive and below --far-m")
+
     def sees(
         self, camera_T_board: np.ndarray, board: Board, intrinsics: CameraIntrinsics
     ) -> np.ndarray:
@@ -52,13 +56,21 @@ class BoardView:
         ray = centre / np.linalg.norm(centre, axis=1, keepdims=True)
         facing = np.einsum("ni,ni->n", R[:, :, 2], ray) > np.cos(np.radians(self.oblique_deg))
         good = (depth >= self.near_m) & (depth <= self.far_m) & facing
-        if not good.any():
-            return good
-        P = np.einsum("nij,kj->nki", R[good], board.points) + t[good, None]
-        uv = project(P.reshape(-1, 3), intrinsics.values).uv
-        inside = in_image(uv, intrinsics.width, intrinsics.height, self.margin_px)
-        good[np.flatnonzero(good)] = inside.reshape(len(P), -1).all(axis=1)
+        for points in (board.points[_outer(board.points)], board.points):  # quick test first
+            if not good.any():
+                return good
+            P = np.einsum("nij,kj->nki", R[good], points) + t[good, None]
+            uv = project(P.reshape(-1, 3), intrinsics.values).uv
+            inside = in_image(uv, intrinsics.width, intrinsics.height, self.margin_px)
+            good[np.flatnonzero(good)] = inside.reshape(len(P), -1).all(axis=1)
         return good
+
+
+def _outer(points: np.ndarray) -> np.ndarray:
+    """Indices of the board's outermost corners (extremes of x + y and x - y, board frame):
+    a view missing one misses the board, which is found before projecting every corner."""
+    s, d = points[:, 0] + points[:, 1], points[:, 0] - points[:, 1]
+    return np.unique([s.argmin(), s.argmax(), d.argmin(), d.argmax()])
 
 
 def facing_pose(board: Board, distance: float, spin: float) -> np.ndarray:

@@ -14,7 +14,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from urdfcal.errors import UrdfError
+from urdfcal.errors import UrdfcalError, UrdfError
 from urdfcal.model.spatial import transforms_from
 from urdfcal.robot.chain import Chain, ChainJoint
 
@@ -31,6 +31,9 @@ class TrueRobot:
 #: Relative distance (of the joint range) within which a protocol spread value is set to
 #: the home value: see :func:`protocol_configs`.
 HOME_SNAP = 1e-3
+#: The most configurations drawn at once (rows of a simulation, test rows, candidates): a
+#: CSV of more would pass the 1 GiB that ``fit`` reads.
+MAX_CONFIGS = 2_000_000
 
 
 def joint_ranges(chain: Chain, margin: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
@@ -54,9 +57,21 @@ def joint_ranges(chain: Chain, margin: float = 0.0) -> tuple[np.ndarray, np.ndar
 
 
 def random_configs(chain: Chain, count: int, rng: np.random.Generator, margin: float = 0.05):
-    """``count`` configurations (count, n) drawn uniformly inside the limits."""
+    """``count`` configurations (count, n) drawn uniformly inside the limits (at most
+    :data:`MAX_CONFIGS`)."""
+    check_count(count)
     lo, hi = joint_ranges(chain, margin)
     return rng.uniform(lo, hi, size=(count, chain.n))
+
+
+def check_count(count: int, what: str = "configurations") -> None:
+    """An error (one line) for more than :data:`MAX_CONFIGS` configurations (or ``what``)
+    at once."""
+    if count > MAX_CONFIGS:
+        raise UrdfcalError(
+            f"{count:,} {what} asked for: at most {MAX_CONFIGS:,} at once (the measurements "
+            "CSV of more would pass the 1 GiB fit reads); ask for fewer rows"
+        )
 
 
 def protocol_configs(
@@ -68,6 +83,7 @@ def protocol_configs(
     of joint i's home value is set to it exactly, so that a row is held at the home
     joints either exactly or far from it (the closed form pairs rows whose held joints
     agree within a tolerance, ``--group-tol``)."""
+    check_count(per_joint * chain.n)
     lo, hi = joint_ranges(chain, margin)
     home = rng.uniform(lo, hi)
     rows = []
