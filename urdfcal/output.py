@@ -40,7 +40,8 @@ def check_output_path(
 
     Raises :class:`OutputError` if the folder is missing or not writable, `path` is a
     folder or not a regular file, `path` is the same file as one of `inputs` (also
-    through symlinks and hard links), or `path` exists and `force` is False.
+    through symlinks and hard links) or inside one that is a folder (a ROS 2 bag, images),
+    or `path` exists and `force` is False.
     """
     given = os.fspath(path)
     if not given:
@@ -59,6 +60,11 @@ def check_output_path(
         if _same_file(target, source):
             raise OutputError(
                 f"output {given} is the input file {os.fspath(source)}: choose another output path"
+            )
+        if os.path.isdir(source) and target.is_relative_to(os.path.realpath(source)):
+            raise OutputError(
+                f"output {given} is inside the input folder {os.fspath(source)}: choose a path "
+                "outside it"
             )
     if os.path.lexists(given):
         if not force:

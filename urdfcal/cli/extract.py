@@ -22,6 +22,7 @@ from urdfcal.cli.common import (
 from urdfcal.cli.extract_images import (
     add_image_options,
     plateau_thresholds,
+    recording_inputs,
     run_images,
     uses_images,
 )
@@ -172,7 +173,7 @@ def run(args: argparse.Namespace) -> int:
     if uses_images(args):
         return run_images(args)
     chain = chain_from_args(args)
-    inputs = [args.urdf, args.recording]
+    inputs = [args.urdf, *recording_inputs(args.recording)]
     check_output_path(args.output, inputs=inputs, force=args.force)
     source = Source(
         pose_topic=args.pose_topic, point_topics=tuple(args.point_topic or ()), tf=args.tf

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 from typing import Any
 
 from urdfcal import __version__
@@ -16,6 +17,14 @@ from urdfcal.data.images import extract_corners, rejected_text
 from urdfcal.errors import ImageError
 from urdfcal.output import atomic_write_text, check_output_path
 from urdfcal.progress import Progress
+
+
+def recording_inputs(recording: str) -> list[str]:
+    """The recording and, for a file of a ROS 2 bag folder (its metadata.yaml or a storage
+    file), that folder: outputs may be written in none of them."""
+    folder = os.path.dirname(os.path.abspath(recording))
+    inside_bag = os.path.isfile(recording) and os.path.isfile(os.path.join(folder, "metadata.yaml"))
+    return [recording, folder] if inside_bag else [recording]
 
 
 def add_image_options(parser: argparse.ArgumentParser, source: Any) -> None:
@@ -92,7 +101,7 @@ def run_images(args: argparse.Namespace) -> int:
             "--allow-partial"
         )
     chain = chain_from_args(args)
-    inputs = [args.urdf, args.recording, *([args.joints] if args.joints else [])]
+    inputs = [args.urdf, *recording_inputs(args.recording), *([args.joints] if args.joints else [])]
     check_output_path(args.output, inputs=inputs, force=args.force)
     thresholds = plateau_thresholds(args)
     with Progress(f"reading {args.recording}", quiet=args.quiet) as progress:
