@@ -47,7 +47,7 @@ from urdfcal.simulate.truth import (
     check_count,
     perturb_robot,
     protocol_configs,
-    random_configs,
+    random_rows,
 )
 
 KINDS = ("tracker", "plane", "point", "camera")
@@ -322,13 +322,13 @@ def simulate_measurements(robot: Robot, options: SimulateOptions | None = None) 
         )
         protocol = f"poses from {Path(o.poses).name}"
     elif o.random:
-        q_train = random_configs(chain, o.random, rng, o.margin)
+        q_train = random_rows(chain, o.random, rng, o.margin)
         protocol = f"{o.random} random poses"
     else:
         per_joint = o.per_joint or 7
         q_train = protocol_configs(chain, per_joint, rng, o.margin)
         protocol = f"{per_joint} poses per joint (Shih, Hung & Lin protocol)"
-    q = np.concatenate([q_train, random_configs(chain, max(o.test, 0), rng, o.margin)])
+    q = np.concatenate([q_train, random_rows(chain, max(o.test, 0), rng, o.margin)])
     split = np.array(["train"] * len(q_train) + ["test"] * max(o.test, 0))
     world_T_tip = truth.world_T_base @ truth.chain.fk(q)
     comments = [
@@ -379,12 +379,12 @@ def _camera(
         return truth.chain.fk(q) @ tip_T_camera
 
     base_T_marker = place_marker(
-        base_T_camera(random_configs(chain, 1, rng, o.margin))[0], rng, view
+        base_T_camera(random_rows(chain, 1, rng, o.margin))[0], rng, view
     )
     n_train = o.random or 42
     marker_T_base = invert_transforms(base_T_marker)
     q = configurations_in_view(
-        lambda k: random_configs(chain, k, rng, o.margin),
+        lambda k: random_rows(chain, k, rng, o.margin),
         lambda q: invert_transforms(marker_T_base @ base_T_camera(q)),
         n_train + o.test,
         view,

@@ -57,11 +57,15 @@ def joint_ranges(chain: Chain, margin: float = 0.0) -> tuple[np.ndarray, np.ndar
 
 
 def random_configs(chain: Chain, count: int, rng: np.random.Generator, margin: float = 0.05):
-    """``count`` configurations (count, n) drawn uniformly inside the limits (at most
-    :data:`MAX_CONFIGS`)."""
-    check_count(count)
+    """``count`` configurations (count, n) drawn uniformly inside the limits."""
     lo, hi = joint_ranges(chain, margin)
     return rng.uniform(lo, hi, size=(count, chain.n))
+
+
+def random_rows(chain: Chain, count: int, rng: np.random.Generator, margin: float = 0.05):
+    """:func:`random_configs` for the rows of a simulation: at most :data:`MAX_CONFIGS`."""
+    check_count(count)
+    return random_configs(chain, count, rng, margin)
 
 
 def check_count(count: int, what: str = "configurations") -> None:
