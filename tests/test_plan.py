@@ -7,7 +7,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from conftest import SAMPLES
+from conftest import FIXTURES, SAMPLES
 
 from urdfcal.cli import main
 from urdfcal.data.joint_table import read_configurations
@@ -258,6 +258,8 @@ def test_plan_errors_are_one_line_and_write_nothing(tmp_path, capsys):
 
 ARM6 = SAMPLES / "arm6_collision.urdf"
 HUGE_BOX = "--keep-out=-1e300,-1e300,-1e300,1e300,1e300,1e300"
+TWO_TIPS = ["--tip", "left_tool", "--tip", "right_tool"]
+DUAL = ["DUAL"]  # the command, then the dual arm and its two tips (a tree)
 
 
 @pytest.mark.parametrize(
@@ -282,12 +284,22 @@ HUGE_BOX = "--keep-out=-1e300,-1e300,-1e300,1e300,1e300,1e300"
         (["simulate", PUMA, "--seed", "-1"], "--seed: must be an integer >= 0"),
         (["simulate", PUMA, "--tilt-deg", "1e300"], "--tilt-deg: must be at most 180"),
         (["simulate", PUMA, "--kind", "camera", "--mount-deg", "181"], "must be at most 180"),
+        ([*DUAL, "simulate", "--random", "10000000"], "10,000,032 configurations asked for"),
+        ([*DUAL, "plan", "--random", "10000000"], "10,000,000 poses asked for"),
+        ([*DUAL, "plan", "--random", "3000"], "from 1000 candidates per tip (2 tips)"),
     ],
 )
 def test_sizes_and_ranges_beyond_reason_are_quick_one_line_errors(tmp_path, capsys, argv, phrase):
     """Sizes that would take minutes and gigabytes (or fail deep inside numpy, OpenCV or
     python-fcl) are refused before any work, in one line, writing nothing."""
     out = tmp_path / "out.csv"
+    if argv[0] == "DUAL":
+        argv = [
+            argv[1],
+            FIXTURES / "dual_arm.urdf",
+            *TWO_TIPS,
+            *argv[2:],
+        ]
     rc, _, err = _run(capsys, *argv, "-o", out)
     assert rc == 2 and err.count("\n") == 1 and phrase in err, err
     assert err.startswith("urdfcal: error:") and not out.exists()

@@ -34,6 +34,7 @@ from urdfcal.design.aim import observer_sampler
 from urdfcal.design.d_optimal import information_log_det, select_d_optimal
 from urdfcal.design.free_poses import Sampler, free_configs
 from urdfcal.design.prediction import ACCURACY_POSES, Accuracy, accuracy_from
+from urdfcal.design.sizes import check_plan_size
 from urdfcal.design.view import FieldOfView, observer_view
 from urdfcal.errors import IdentificationError
 from urdfcal.identify.identifiability import analyse_jacobian
@@ -182,6 +183,13 @@ def plan_tree(
     :func:`urdfcal.design.tree_collision.load_tree_collision_model`): the candidates and
     those configurations are whole-tree configurations it finds free, and every row gives
     every joint."""
+    tips = len(tree.chains)
+    check_plan_size(count, candidates * tips)
+    if count > candidates * tips:
+        raise IdentificationError(
+            f"{count} rows cannot be chosen from {candidates} candidates per tip ({tips} "
+            f"tips): give at least {-(-count // tips)} candidates"
+        )
     models = tree_models(tree)
     layout = TreeLayout.of(tree, models, pose)
     sigma, position = _sigma(tree, sigma_mm, sigma_deg, pose)

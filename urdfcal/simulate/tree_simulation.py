@@ -26,7 +26,7 @@ from urdfcal.robot.observer_tree import ObserverTree
 from urdfcal.robot.tree import Tree
 from urdfcal.simulate.camera import View
 from urdfcal.simulate.tree_truth import TrueTree, perturb_tree, tree_configs, tree_configs_in_view
-from urdfcal.simulate.truth import add_point_noise, add_pose_noise
+from urdfcal.simulate.truth import add_point_noise, add_pose_noise, check_count
 
 
 @dataclass(frozen=True)
@@ -98,6 +98,7 @@ def simulate_tree(
     away, facing it (None: the defaults of ``simulate --observer``, 30 deg, 0.2 to 1 m);
     a world tree takes no view. Raises UrdfcalError (one line)."""
     view = _view(tree, fov_deg, near_m, far_m)
+    check_count(rows + test)
     rng = np.random.default_rng(seed)
     truth = perturb_tree(tree, rng, offset_mm=offset_mm, angle_deg=tilt_deg)
     if view is None:
