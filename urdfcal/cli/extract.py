@@ -14,6 +14,7 @@ from urdfcal.cli.common import (
     file_name,
     fraction,
     non_negative,
+    non_negative_int,
     positive,
     positive_int,
     print_warnings,
@@ -21,6 +22,7 @@ from urdfcal.cli.common import (
 from urdfcal.cli.extract_images import (
     add_image_options,
     plateau_thresholds,
+    recording_inputs,
     run_images,
     uses_images,
 )
@@ -153,7 +155,12 @@ def _add_split(parser: argparse.ArgumentParser) -> None:
         metavar="F",
         help="make a seeded random fraction F of the rows split=test",
     )
-    parser.add_argument("--seed", type=int, default=0, help="seed for --test-fraction (default 0)")
+    parser.add_argument(
+        "--seed",
+        type=non_negative_int,
+        default=0,
+        help="seed for --test-fraction, an integer >= 0 (default 0)",
+    )
     parser.add_argument(
         "--allow-partial",
         action="store_true",
@@ -166,7 +173,7 @@ def run(args: argparse.Namespace) -> int:
     if uses_images(args):
         return run_images(args)
     chain = chain_from_args(args)
-    inputs = [args.urdf, args.recording]
+    inputs = [args.urdf, *recording_inputs(args.recording)]
     check_output_path(args.output, inputs=inputs, force=args.force)
     source = Source(
         pose_topic=args.pose_topic, point_topics=tuple(args.point_topic or ()), tf=args.tf
