@@ -1,5 +1,6 @@
-"""Outputs never land inside an input folder (a ROS 2 bag folder, a folder of images):
-``extract -o BAG/metadata.yaml --force`` once overwrote the recording it read."""
+"""Outputs never overwrite a file inside an input folder (a ROS 2 bag folder, a folder of
+images), even with --force: ``extract -o BAG/metadata.yaml --force`` once overwrote the
+recording it read. A new file there is allowed."""
 
 from __future__ import annotations
 
@@ -31,7 +32,7 @@ def _contents(folder):
 
 
 @pytest.mark.parametrize("given", ["folder", "metadata.yaml"])
-@pytest.mark.parametrize("output", ["metadata.yaml", "session.mcap", "new.csv"])
+@pytest.mark.parametrize("output", ["metadata.yaml", "session.mcap"])
 def test_extract_writes_nothing_inside_the_bag_folder(bag, capsys, given, output):
     before = _contents(bag)
     recording = bag if given == "folder" else bag / "metadata.yaml"
@@ -39,7 +40,7 @@ def test_extract_writes_nothing_inside_the_bag_folder(bag, capsys, given, output
     assert main([*argv, "-o", str(bag / output), "--force"]) == 2
     err = capsys.readouterr().err
     same = given != "folder" and output == "metadata.yaml"  # the very file given
-    phrase = "is the input file" if same else f"is inside the input folder {bag}"
+    phrase = "is the input file" if same else f"is a file of the input folder {bag}"
     assert err.count("\n") == 1 and phrase in err, err
     assert _contents(bag) == before
 
@@ -54,5 +55,16 @@ def test_extract_writes_nothing_inside_the_images_folder(tmp_path, capsys):
     argv += ["--board", "charuco:7x5:0.04:0.03:DICT_5X5_100", "--tip", "tool0"]
     assert main([*argv, "-o", str(folder / "img_0.png"), "--force"]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "is inside the input folder" in err, err
+    assert err.count("\n") == 1 and "is a file of the input folder" in err, err
     assert (folder / "img_0.png").read_bytes() == b"\x89PNG original"
+
+
+def test_a_new_file_inside_an_input_folder_may_be_written(bag):
+    """Only the folder's own files are protected: corners.csv beside the images is fine."""
+    from urdfcal.errors import OutputError
+    from urdfcal.output import check_output_path
+
+    target = check_output_path(bag / "new.csv", inputs=[bag], force=True)
+    assert target.name == "new.csv"
+    with pytest.raises(OutputError, match="is a file of the input folder"):
+        check_output_path(bag / "metadata.yaml", inputs=[bag], force=True)

@@ -40,8 +40,8 @@ def check_output_path(
 
     Raises :class:`OutputError` if the folder is missing or not writable, `path` is a
     folder or not a regular file, `path` is the same file as one of `inputs` (also
-    through symlinks and hard links) or inside one that is a folder (a ROS 2 bag, images),
-    or `path` exists and `force` is False.
+    through symlinks and hard links) or a file already inside one that is a folder (a ROS 2
+    bag, images: never overwritten, even with `force`), or `path` exists and `force` is False.
     """
     given = os.fspath(path)
     if not given:
@@ -69,10 +69,11 @@ def _checked_output_path(given: str, inputs: Sequence[StrPath], force: bool) -> 
             raise OutputError(
                 f"output {given} is the input file {os.fspath(source)}: choose another output path"
             )
-        if os.path.isdir(source) and target.is_relative_to(os.path.realpath(source)):
+        inside = os.path.isdir(source) and target.is_relative_to(os.path.realpath(source))
+        if inside and os.path.lexists(given):
             raise OutputError(
-                f"output {given} is inside the input folder {os.fspath(source)}: choose a path "
-                "outside it"
+                f"output {given} is a file of the input folder {os.fspath(source)}: choose a "
+                "path outside it (or a new file name)"
             )
     if os.path.lexists(given):
         if not force:
