@@ -378,9 +378,7 @@ def _camera(
     def base_T_camera(q: np.ndarray) -> np.ndarray:
         return truth.chain.fk(q) @ tip_T_camera
 
-    base_T_marker = place_marker(
-        base_T_camera(random_rows(chain, 1, rng, o.margin))[0], rng, view
-    )
+    base_T_marker = place_marker(base_T_camera(random_rows(chain, 1, rng, o.margin))[0], rng, view)
     n_train = o.random or 42
     marker_T_base = invert_transforms(base_T_marker)
     q = configurations_in_view(
