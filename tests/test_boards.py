@@ -205,6 +205,9 @@ def test_a_yaml_board_file_is_its_spec_string(tmp_path):
         ("kind: hexboard\n", "'kind' must be one of charuco"),
         ("[unclosed", "not YAML"),
         ("kind: checkerboard\ncorners: [8, 6]\nsquare_m: 0.03\n", "one even and one odd"),
+        ("kind: aruco\nid: 7\nid: 8\nmarker_m: 0.12\n", "duplicate key 'id'"),
+        ("kind: aruco\nid: 1" + "0" * 5000 + "\n", "5001 digits"),
+        ("[" * 20000 + "]" * 20000, "nesting depth"),
     ]:
         path.write_text(text)
         with pytest.raises(ImageError, match="board") as err:

@@ -11,7 +11,7 @@ import numpy as np
 
 from urdfcal.data.cv import cv2
 from urdfcal.errors import ImageError
-from urdfcal.inputs import MAX_YAML_BYTES, read_input
+from urdfcal.inputs import MAX_YAML_BYTES, read_input, safe_yaml_loader
 from urdfcal.model import board as board_model
 from urdfcal.model.board import Board
 
@@ -65,9 +65,11 @@ def spec_from_yaml(path: str) -> str:
     except OSError as err:
         raise ImageError(f"board file {path}: cannot read it ({err.strerror})") from None
     try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as err:
+        data = yaml.load(text.decode("utf-8"), Loader=safe_yaml_loader())  # noqa: S506
+    except (yaml.YAMLError, UnicodeDecodeError) as err:
         raise ImageError(f"board file {path}: not YAML ({' '.join(str(err).split())})") from None
+    except RecursionError:
+        raise ImageError(f"board file {path}: its YAML is nested too deeply to read") from None
     kind = data.get("kind") if isinstance(data, dict) else None
     if kind not in YAML_KEYS:
         raise ImageError(f"board file {path}: 'kind' must be one of {', '.join(YAML_KEYS)}")
