@@ -50,7 +50,7 @@ from urdfcal.identify.settings import (  # the choices of --method, --model, --c
 from urdfcal.identify.verify import verify_urdf
 from urdfcal.model.cpc import CpcModel, urdf_from_cpc
 from urdfcal.model.describe import chain_table
-from urdfcal.model.frames import IDENTITY, base_warnings, origin_warnings, read_world_T_base
+from urdfcal.model.frames import IDENTITY, change_warnings, read_world_T_base
 from urdfcal.output import StrPath
 from urdfcal.report.report import build_report
 from urdfcal.robot.chain import Chain, load_chain
@@ -368,11 +368,8 @@ def fit_chain(
     if compensation is not None:
         comp = _export(compensation.model, robot, train, known_base, options)
     report = _report(robot, data, train, test, options, calibration, main, comp, warnings)
-    if known_base is not None:
-        given = options.world_T_base if isinstance(options.world_T_base, str) else "(an array)"
-        warnings += base_warnings(report["joints"][0], given)
-    joints = report["joints"][0 if known_base is None else 1 :]  # joint 1's: base_warnings
-    warnings += origin_warnings(joints)
+    given = options.world_T_base if isinstance(options.world_T_base, str) else "(an array)"
+    warnings += change_warnings(report["joints"], given if known_base is not None else None)
     position, rotation = _verify(main, robot, data.q)
     if comp is not None:
         _verify(comp, robot, data.q)

@@ -69,6 +69,15 @@ def turn_and_slide(world_T_base: np.ndarray, chain: Chain) -> tuple[float, float
     return float(turn), float(a @ (R.T @ t))
 
 
+def change_warnings(joints: list[dict], given: str | None) -> list[str]:
+    """The warnings of a fit's calibrated origins (report ``joints`` entries):
+    :func:`base_warnings` of joint 1 when world_T_base was ``given`` (its name), then
+    :func:`origin_warnings` of the others (and of joint 1 when world_T_base is fitted)."""
+    if given is None:
+        return origin_warnings(joints)
+    return base_warnings(joints[0], given) + origin_warnings(joints[1:])
+
+
 def origin_warnings(joints: list[dict]) -> list[str]:
     """A warning for each joint (a report ``joints`` entry) whose calibrated origin moves
     more than SUSPECT_MM, or whose axis tilts more than SUSPECT_DEG, from nominal: far more
