@@ -61,6 +61,7 @@ def _achieved(robot, camera, q: np.ndarray, seed: int, q_test: np.ndarray) -> fl
     return 1000.0 * float(np.mean(np.linalg.norm(error, axis=1)))
 
 
+@pytest.mark.slow  # a statistical check over seeded truths (make test-slow)
 def test_rows_planned_and_fitted_per_axis_reach_the_prediction(robot, camera):
     """30 poses from 200 candidates, 12 seeded truths (one truth's error is 0.65 to 1.8
     times the prediction): the mean error of the fits over random configurations (as the

@@ -111,6 +111,7 @@ def _mean_error(cal, truth, q: np.ndarray) -> float:
     return 1000.0 * float(np.mean(np.linalg.norm(fitted - _seen(truth.chain, q, TARGETS), axis=2)))
 
 
+@pytest.mark.slow  # a statistical check over seeded truths (make test-slow)
 def test_depth_noise_weighted_per_axis_beats_one_std(robot):
     """Depth noise 5x the image noise, 30 rows of three targets, 4 seeded truths: the fit
     with the three stds places the targets better than with one (their RMS, 0.3 mm) on
@@ -209,6 +210,7 @@ def _achieved(robot, q: np.ndarray, seed: int, q_test: np.ndarray) -> float:
     return 1000.0 * float(np.mean(np.linalg.norm(error, axis=1)))
 
 
+@pytest.mark.slow  # a statistical check over seeded truths (make test-slow)
 def test_position_plan_with_three_stds_reaches_its_prediction(robot):
     """30 positions from 200 candidates planned with DEPTH, 12 seeded truths (one truth's
     error is 0.80 to 1.68 times the prediction): the mean error of the per-axis fits is

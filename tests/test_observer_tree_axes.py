@@ -105,6 +105,7 @@ def _true_error(tree, cal, truth, q: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.concatenate(errors) ** 2)))
 
 
+@pytest.mark.slow  # a statistical check over seeded truths (make test-slow)
 def test_per_axis_weighting_beats_one_std_on_every_axis(tree):
     """Depth noise five times the image's: weighting each axis by its own std gives a
     lower error against the true tree than one std (the three's RMS) on all axes, on

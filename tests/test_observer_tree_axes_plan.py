@@ -70,6 +70,7 @@ def _ratio(tree, plan, seeds: int, view: FieldOfView | None) -> np.ndarray:
     return achieved / np.array([plan.accuracy[tip].mean_mm for tip in TIPS])
 
 
+@pytest.mark.slow  # a statistical check over seeded truths (make test-slow)
 def test_rows_planned_and_fitted_per_axis_reach_the_prediction(tree):
     """30 rows from 200 candidates per tip, 6 seeded truths: the mean error over both
     tips is within 25 % of the predicted one (ratios 1.13 and 1.04; a plan with one std,
