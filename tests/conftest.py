@@ -106,3 +106,15 @@ def assert_refused(capsys, refusals, output: Path) -> None:
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and message in err, err
         assert not output.exists()
+
+
+def central_differences(residuals, theta, step: float = 1e-7):
+    """(m, P) central-difference Jacobian of ``residuals(theta)`` (m,) at ``theta`` (P,)."""
+    import numpy as np
+
+    columns = []
+    for k in range(len(theta)):
+        d = np.zeros(len(theta))
+        d[k] = step
+        columns.append((residuals(theta + d) - residuals(theta - d)) / (2.0 * step))
+    return np.stack(columns, axis=1)

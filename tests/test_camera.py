@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.conftest import ROBOTS
+from tests.conftest import ROBOTS, central_differences
 from urdfcal.cli import main
 from urdfcal.data.measurements import Measurements
 from urdfcal.data.reader import read_measurements
@@ -119,13 +119,7 @@ def test_camera_jacobian_is_exact() -> None:
     sigma = np.array([1e-3, 2e-3, 5e-3, 1e-3])
     theta = rng.normal(size=layout.size) * 1e-2
     z, J = evaluate(layout, obs, theta, sigma)
-    numeric = np.empty_like(J)
-    for k in range(layout.size):
-        d = np.zeros(layout.size)
-        d[k] = 1e-7
-        up = evaluate(layout, obs, theta + d, sigma, jacobian=False)
-        down = evaluate(layout, obs, theta - d, sigma, jacobian=False)
-        numeric[:, k] = (up - down) / 2e-7
+    numeric = central_differences(lambda t: evaluate(layout, obs, t, sigma, jacobian=False), theta)
     assert np.max(np.abs(J - numeric)) < 1e-7 * np.max(np.abs(J))
     basis = rng.normal(size=(layout.size, 4))
     np.testing.assert_allclose(evaluate(layout, obs, theta, sigma, basis)[1], J @ basis)

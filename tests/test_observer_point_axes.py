@@ -14,7 +14,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from conftest import assert_refused
+from conftest import assert_refused, central_differences
 
 import urdfcal
 from tests.test_observer import CAMERA, TARGET, URDF
@@ -74,13 +74,7 @@ def test_the_per_axis_jacobian_of_targets_is_exact(robot):
     sigma = np.array([1e-4, 2e-4, 5e-4])
     theta = np.random.default_rng(2).normal(size=layout.size) * 1e-2
     z, J = evaluate(layout, obs, theta, sigma)
-    numeric = np.empty_like(J)
-    for k in range(layout.size):
-        d = np.zeros(layout.size)
-        d[k] = 1e-7
-        up = evaluate(layout, obs, theta + d, sigma, jacobian=False)
-        down = evaluate(layout, obs, theta - d, sigma, jacobian=False)
-        numeric[:, k] = (up - down) / 2e-7
+    numeric = central_differences(lambda t: evaluate(layout, obs, t, sigma, jacobian=False), theta)
     assert np.max(np.abs(J - numeric)) < 1e-7 * np.max(np.abs(J))
     plain = evaluate(layout, replace(obs, axes=False), theta, np.ones(1), jacobian=False)
     for a, group in enumerate(obs.groups()):

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 import urdfcal
+from tests.conftest import central_differences
 from tests.test_observer_trees import OBSERVER, TIPS, URDF, _both_paths
 from urdfcal.cli import main
 from urdfcal.data.tree_data import TreeData
@@ -47,13 +48,7 @@ def test_per_axis_residuals_and_their_jacobian_are_exact(tree, position_only):
     rng = np.random.default_rng(2)
     theta = rng.normal(size=layout.size) * 1e-2
     z, J = layout.evaluate(axes, theta, sigma)
-    numeric = np.empty_like(J)
-    for k in range(layout.size):
-        d = np.zeros(layout.size)
-        d[k] = 1e-7
-        up = layout.evaluate(axes, theta + d, sigma, jacobian=False)
-        down = layout.evaluate(axes, theta - d, sigma, jacobian=False)
-        numeric[:, k] = (up - down) / 2e-7
+    numeric = central_differences(lambda t: layout.evaluate(axes, t, sigma, jacobian=False), theta)
     assert np.max(np.abs(J - numeric)) < 1e-7 * np.max(np.abs(J))
     groups = layout.groups(axes)
     assert len(groups) == len(sigma)
