@@ -56,10 +56,7 @@ def achieved(tree, plan, seed: int, tests: list[np.ndarray], axes=None) -> list[
     x, y, z of the camera frame, mm, given to the fit; else SIGMA_MM, estimated)."""
     rng = np.random.default_rng(1000 + seed)
     truth = perturb_tree(tree, rng)
-    poses = np.zeros((len(plan.q), 4, 4))
-    for k in range(len(TIPS)):
-        rows = plan.tip == k
-        poses[rows] = truth.world_T_tip(k, plan.q[rows][:, tree.columns(k)])
+    poses = truth.rows_T_tip(plan.q, plan.tip)
     noisy = add_camera_noise(poses, rng, axes or (SIGMA_MM,) * 3, SIGMA_DEG)
     data = Measurements.of_rows(tree.joints, plan.q, poses=noisy, path="<plan>")
     given = {} if axes is None else {"sigma_mm": axes, "sigma_deg": SIGMA_DEG}

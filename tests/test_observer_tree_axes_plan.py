@@ -43,10 +43,7 @@ def _achieved(tree, plan, seed: int, tests: list[np.ndarray]) -> list[float]:
     ``seed``, with Gaussian noise of DEPTH along x, y, z of the observer frame."""
     rng = np.random.default_rng(1000 + seed)
     truth = perturb_tree(tree, rng)
-    poses = np.zeros((len(plan.q), 4, 4))
-    for k in range(len(TIPS)):
-        rows = plan.tip == k
-        poses[rows] = truth.world_T_tip(k, plan.q[rows][:, tree.columns(k)])
+    poses = truth.rows_T_tip(plan.q, plan.tip)
     noisy = add_camera_noise(poses, rng, DEPTH, SIGMA_DEG)
     data = Measurements.of_rows(tree.joints, plan.q, poses=noisy, path="<plan>")
     rows = TreeData(data, plan.tip)

@@ -217,10 +217,7 @@ def _fit_from(tree, plan, truth, rng, noise_mm: float, noise_deg: float, **optio
     from urdfcal.data.tree_data import TreeData
     from urdfcal.simulate.truth import add_pose_noise
 
-    poses = np.zeros((len(plan.q), 4, 4))
-    for k in range(len(tree.tips)):
-        rows = plan.tip == k
-        poses[rows] = truth.world_T_tip(k, plan.q[rows][:, tree.columns(k)])
+    poses = truth.rows_T_tip(plan.q, plan.tip)
     if noise_mm:
         poses = add_pose_noise(poses, rng, noise_deg, noise_mm)
     data = Measurements.of_rows(tree.joints, plan.q, poses=poses)

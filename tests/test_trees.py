@@ -597,10 +597,7 @@ def test_a_fit_from_the_planned_rows_reaches_the_predicted_accuracy():
     for seed in range(4):
         rng = np.random.default_rng(100 + seed)
         truth = perturb_tree(tree, rng)
-        poses = np.zeros((len(plan.q), 4, 4))
-        for k in range(2):
-            rows = plan.tip == k
-            poses[rows] = truth.world_T_tip(k, plan.q[rows][:, tree.columns(k)])
+        poses = truth.rows_T_tip(plan.q, plan.tip)
         noisy = add_pose_noise(poses, rng, noise_deg, noise_mm)
         rows = TreeData(Measurements.of_rows(tree.joints, plan.q, poses=noisy), plan.tip)
         cal = fit_tree(tree, rows)

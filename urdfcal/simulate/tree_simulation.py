@@ -105,9 +105,7 @@ def simulate_tree(
         q, tip = tree_configs(tree, rows + test, rng, margin)
     else:
         q, tip = tree_configs_in_view(truth.tree, rows + test, rng, margin, view)
-    poses = np.zeros((len(q), 4, 4))
-    for k in range(len(tree.tips)):
-        poses[tip == k] = truth.world_T_tip(k, q[tip == k][:, tree.columns(k)])
+    poses = truth.rows_T_tip(q, tip)
     split = np.array(["train"] * rows + ["test"] * test)
     if position_only:
         points = add_point_noise(poses[:, None, :3, 3], rng, noise_mm)

@@ -35,6 +35,15 @@ class TrueTree:
         """(N, 4, 4) tip k's true pose in the measurement frame at q (N, n_k)."""
         return self.world_T_base @ self.tree.chains[k].fk(q)
 
+    def rows_T_tip(self, q: np.ndarray, tip: np.ndarray) -> np.ndarray:
+        """(N, 4, 4) the true pose in the measurement frame of each row's tip: q (N, n) the
+        tree's joint columns (:attr:`Tree.joints`), ``tip`` (N,) the tip index of each row."""
+        poses = np.zeros((len(q), 4, 4))
+        for k in range(len(self.tree.tips)):
+            rows = tip == k
+            poses[rows] = self.world_T_tip(k, q[rows][:, self.tree.columns(k)])
+        return poses
+
 
 def perturb_tree(
     tree: Tree, rng: np.random.Generator, *, offset_mm: float = 2.0, angle_deg: float = 0.5
